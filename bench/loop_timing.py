@@ -9,17 +9,20 @@ for the given time on a domain of its own. The figures are measured inside the n
 
 - jitter: |interval between two commands adrc_node published - 50 ms|;
 - latency: the round trip measured at the sim (the rig's drives' view): state published ->
-  the command answering it received, so both DDS hops, queueing in adrc_node's executor and
+  the command answering it received, so both DDS hops, adrc_node's control thread and
   the control law; adrc_node's own receipt -> publish figure is given beside it. With
   `reference_sync: latest`, the rig's setting (the newest reference, extrapolated; `exact`,
   the lockstep setting, would add reference_node's scheduling to the controller's);
 - deadline misses: intervals > 1.5 periods or latencies > 1 period (adrc_node), plus the sim's
-  steps taken without the answer to the previous state (held command).
+  steps taken without the answer to the previous state (held command), each timestamped by
+  LoopStats so the warm-up's are left out.
 
 The first 5 s (start-up, numba JIT warm-up, DDS matching) are left out. Options compared:
 default CPython GC and SCHED_OTHER, vs `gc.freeze()` + GC only in the slack after each command
-(`realtime.gc: idle`) + SCHED_FIFO 50 (if permitted). Executor: rclpy's SingleThreadedExecutor
-(rclpy.spin) in every node. Prints Markdown; also writes bench/results/loop_timing.json.
+(`realtime.gc: idle`) + SCHED_FIFO 50 (if permitted). In both, the control path of sim_node and
+adrc_node runs on a thread and wait set of its own (uwarm_sim.control_thread: one FIFO priority
+above the node's other threads, GIL switch interval 0.5 ms); the rest of each node spins in
+rclpy's SingleThreadedExecutor. Prints Markdown; also writes bench/results/loop_timing.json.
 """
 
 from __future__ import annotations
@@ -75,6 +78,13 @@ def run_graph(seconds: float, env_extra: dict[str, str], load: str, tag: str) ->
     return {p.stem: json.loads(p.read_text()) for p in (work / "stats").glob("*.json")}, " ".join(cmd), note
 
 
+def misses_after_warmup(node: dict[str, Any]) -> int:
+    """The node's deadline misses (LoopStats: long intervals, late answers, held steps) after the warm-up."""
+    if node.get("first_tick_s") is None:
+        return int(node["misses"])
+    return int(np.sum(np.asarray(node.get("miss_times_s", [])) >= node["first_tick_s"] + WARMUP_S))
+
+
 def analyse(stats: dict[str, Any]) -> dict[str, Any]:
     adrc, sim = stats["adrc_node"], stats["sim_node"]
     period = adrc["period_s"]
@@ -82,15 +92,15 @@ def analyse(stats: dict[str, Any]) -> dict[str, Any]:
     periods = np.asarray(adrc["periods_s"][skip:])
     lat = np.asarray(adrc["latencies_s"][skip:])
     jit = np.abs(periods - period)
-    adrc_misses = int(np.sum(periods > 1.5 * period) + np.sum(lat > period))
+    adrc_misses, sim_misses = misses_after_warmup(adrc), misses_after_warmup(sim)
     trip = np.asarray(sim["latencies_s"][skip:])  # state published -> its command received, at the sim
     return {"cycles": len(periods), "jitter_p50_ms": float(np.percentile(jit, 50) * 1e3),
             "jitter_p99_ms": float(np.percentile(jit, 99) * 1e3), "jitter_max_ms": float(jit.max() * 1e3),
             "latency_p50_ms": float(np.percentile(trip, 50) * 1e3),
             "latency_p99_ms": float(np.percentile(trip, 99) * 1e3), "latency_max_ms": float(trip.max() * 1e3),
             "adrc_latency_p99_ms": float(np.percentile(lat, 99) * 1e3),
-            "adrc_misses": adrc_misses, "sim_held_steps": int(sim["misses"]),
-            "misses": adrc_misses + int(sim["misses"]),
+            "adrc_misses": adrc_misses, "sim_held_steps": sim_misses,
+            "misses": adrc_misses + sim_misses,
             "sim_step_p99_ms": float(sim.get("extra", {}).get("step_compute_p99_ms", float("nan"))),
             "options": adrc.get("options", {})}
 
@@ -121,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"Real-time `sim` graph at 20 Hz, {seconds:g} s measured per configuration (after {WARMUP_S:g} s "
           f"warm-up), {os.cpu_count()} cores. SCHED_FIFO for the nodes: {fifo_permitted()}.\n")
     print("| options | load | cycles | jitter p50 / p99 / max [ms] | state→command p50 / p99 / max [ms] | "
-          "adrc_node alone p99 [ms] | misses (adrc + sim held) | sim step p99 [ms] |")
+          "adrc_node alone p99 [ms] | misses (adrc + sim) | sim step p99 [ms] |")
     print("|---|---|---:|---|---|---:|---|---:|")
     for r in rows:
         o = r["options"]

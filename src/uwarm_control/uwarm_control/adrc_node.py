@@ -33,6 +33,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from uwarm_sim.config import ConfigError, get_float, get_str
+from uwarm_sim.control_thread import ControlThread
 from uwarm_sim.diagnostics import DiagnosticsPublisher, LoopStats, apply_realtime_options
 from uwarm_sim.model import ArmModel, ArmParams
 from uwarm_sim.rosutil import (
@@ -84,13 +85,18 @@ class AdrcNode(Node):
         self._change_logged = (-math.inf, 0)  # (monotonic time, param_changes) of the last "accepted" line
         self.pub_cmd = self.create_publisher(JointTorqueCommand, "/joint_command", PUBLISH_QOS)
         self.pub_state = self.create_publisher(AdrcState, "/adrc/state", PUBLISH_QOS)
-        self.create_subscription(JointState, "/joint_states", self.on_state, STATE_QOS)
-        self.create_subscription(JointReference, "/reference", self.on_reference, STATE_QOS)
+        # The control path (states, references, the law, the command) runs on a thread of its
+        # own; parameters, the stale check and diagnostics stay on the executor, under its lock.
+        self.control = ControlThread(self)
+        self.control.subscribe(JointState, "/joint_states", STATE_QOS, self.on_state)
+        self.control.subscribe(JointReference, "/reference", STATE_QOS, self.on_reference)
         self.add_on_set_parameters_callback(self.on_parameters)
         publish_run_config(self, "uwarm_control")
-        # Staleness runs on the node's clock: wall time on the rig, sim time on sim graphs, so a
-        # lockstep sim waiting for us is never "stale" and runs stay deterministic.
-        self.create_timer(self.dt, self.check_stale)
+        # Staleness is judged on the node's clock: wall time on the rig, sim time on sim graphs, so
+        # a lockstep sim waiting for us is never "stale" and runs stay deterministic. The check
+        # itself runs every period on the steady clock, on the control thread with /clock.
+        self.control.take_clock()
+        self.control.every(self.dt, self.check_stale)
         # Timing hooks only: the control path above is untouched. Latency = state receipt -> command out.
         self.loop = LoopStats(self.dt)
         self.pending_t = 0.0  # perf_counter at the receipt of the pending state
@@ -102,6 +108,11 @@ class AdrcNode(Node):
                                          level=lambda: (2, "no joint state: not commanding") if self.stale else None)
         self.get_logger().info(f"controller '{self.controller.name}' at {rate:g} Hz, reference sync '{self.sync}', "
                                f"rho {p.get('rho', 1.0)}; switchable to {', '.join(self.available)}")
+        self.control.start()
+
+    def destroy_node(self) -> None:
+        self.control.stop()
+        super().destroy_node()
 
     def _buildable(self, name: str) -> bool:
         try:
@@ -125,9 +136,10 @@ class AdrcNode(Node):
         except ConfigError as exc:
             self.get_logger().warning(f"parameter change {changes} refused: {exc}")
             return SetParametersResult(successful=False, reason=str(exc))
-        self.params = candidate
-        self.next_controller = built[name]
-        self.param_changes += 1
+        with self.control.lock:
+            self.params = candidate
+            self.next_controller = built[name]
+            self.param_changes += 1
         # One line per second at most: a tuning script at 100 changes/s must not turn the log (and
         # /rosout, recorded) into the node's main load. Every change is on /parameter_events.
         now = time.monotonic()

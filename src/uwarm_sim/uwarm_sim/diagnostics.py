@@ -72,6 +72,8 @@ class LoopStats:
         self.latency_deadline = self.period if latency_deadline_s is None else latency_deadline_s
         self.periods = _Ring(capacity)
         self.latencies = _Ring(capacity)
+        self.miss_times = _Ring(4096)  # perf_counter of each miss: a bench can leave out its warm-up
+        self.first_tick: float | None = None
         self.cycles = 0
         self.misses = 0
         self.errors = 0
@@ -85,12 +87,14 @@ class LoopStats:
     def tick(self, t: float) -> None:
         """One cycle happened at ``t``."""
         self.cycles += 1
+        if self.first_tick is None:
+            self.first_tick = t
         if self.last_tick is not None:
             interval = t - self.last_tick
             self.periods.add(interval)
             self.max_jitter = max(self.max_jitter, abs(interval - self.period))
             if interval > self.miss_factor * self.period:
-                self.misses += max(1, round(interval / self.period) - 1)
+                self.miss(max(1, round(interval / self.period) - 1), t)
         self.last_tick = t
 
     def restart(self) -> None:
@@ -101,11 +105,14 @@ class LoopStats:
         self.latencies.add(seconds)
         self.max_latency = max(self.max_latency, seconds)
         if seconds > self.latency_deadline:
-            self.misses += 1
+            self.miss()
 
-    def miss(self, n: int = 1) -> None:
-        """A deadline miss the node detected itself (e.g. the sim advancing without a fresh command)."""
+    def miss(self, n: int = 1, t: float | None = None) -> None:
+        """``n`` deadline misses at ``t`` (default: now), e.g. the sim advancing without a fresh command."""
         self.misses += n
+        at = time.perf_counter() if t is None else t
+        for _ in range(n):
+            self.miss_times.add(at)
 
     def error(self, text: str, t: float | None = None) -> None:
         self.errors += 1
@@ -138,7 +145,8 @@ class LoopStats:
     def to_json(self) -> dict[str, Any]:
         """The summary plus the raw samples (periods and latencies, oldest first)."""
         return {**self.summary(), "periods_s": self.periods.values().tolist(),
-                "latencies_s": self.latencies.values().tolist()}
+                "latencies_s": self.latencies.values().tolist(), "first_tick_s": self.first_tick,
+                "miss_times_s": self.miss_times.values().tolist()}
 
 
 def _fmt(x: Any) -> str:

@@ -35,6 +35,7 @@ from sensor_msgs.msg import JointState
 from uwarm_msgs.msg import JointTorqueCommand, SimGroundTruth
 
 from .config import ConfigError, get_float, get_str
+from .control_thread import ControlThread
 from .diagnostics import DiagnosticsPublisher, LoopStats, apply_realtime_options
 from .plant import make_plant
 from .rosutil import (
@@ -94,11 +95,20 @@ class SimNode(Node):
         self.command = np.zeros(2)
         self.command_step: int | None = None  # the step the held command answers
         self.stepped_ahead = False  # realtime: this period already stepped on the command's arrival
+        self.ready: tuple[int, tuple[Clock, JointState, SimGroundTruth]] | None = None  # prebuilt for a step
         self.rejected = 0
         self.pub_state = self.create_publisher(JointState, "/joint_states", PUBLISH_QOS)
         self.pub_truth = self.create_publisher(SimGroundTruth, "/sim/ground_truth", PUBLISH_QOS)
         self.pub_clock = self.create_publisher(Clock, "/clock", PUBLISH_QOS)
-        self.create_subscription(JointTorqueCommand, "/joint_command", self.on_command, STATE_QOS)
+        # Realtime: the tick and the commands run on a thread of their own (ControlThread), away
+        # from the executor's latency; lockstep spins them in run_lockstep, in this thread.
+        self.control: ControlThread | None = None
+        if self.mode == "realtime":
+            self.control = ControlThread(self)
+            self.control.subscribe(JointTorqueCommand, "/joint_command", STATE_QOS, self.on_command)
+            self.control.every(self.period, lambda: None if self.done else self.advance())
+        else:
+            self.create_subscription(JointTorqueCommand, "/joint_command", self.on_command, STATE_QOS)
         publish_run_config(self, "uwarm_sim")
         # Health: period = the step timer's (realtime); latency = the round trip the rig's drives
         # see, state published -> the command answering it received (both DDS hops and the
@@ -120,6 +130,11 @@ class SimNode(Node):
             f"{physics_dt:g} s, {self.duration:g} s; actuators {list(act.models)}, command delay "
             f"{act.command_delay_s * 1e3:g} ms; sensors {'on' if self.plant.sensors.config.enabled else 'off'}; "
             f"waves {'on' if self.model.waves_enabled else 'off'}")
+
+    def destroy_node(self) -> None:
+        if self.control is not None:
+            self.control.stop()
+        super().destroy_node()
 
     @property
     def now_ns(self) -> int:
@@ -146,10 +161,12 @@ class SimNode(Node):
         if self.mode == "realtime" and self.command_step == self.step and not self.stepped_ahead:
             self.step_plant()  # the coming period's physics now; its state is published on the tick
             self.stepped_ahead = True
+            self.ready = (self.step + 1, self._messages(self.step + 1))  # the tick only publishes
+            self.rt.idle()  # GC ('idle' mode) here, in the slack before the tick, never mid-cycle
 
-    def publish(self) -> None:
-        stamp = ns_to_stamp(self.now_ns)
-        self.pub_clock.publish(Clock(clock=stamp))
+    def _messages(self, step: int) -> tuple[Clock, JointState, SimGroundTruth]:
+        """The /clock, /joint_states and /sim/ground_truth messages of the plant's present state."""
+        stamp = ns_to_stamp(step * self.period_ns)
         q, dq = self.plant.measure()  # idempotent at one plant time: a resend publishes the same
         applied = self.plant.applied_torque.tolist()
         state = JointState()
@@ -158,9 +175,6 @@ class SimNode(Node):
         state.position = q.tolist()
         state.velocity = dq.tolist()
         state.effort = applied
-        self.pub_state.publish(state)
-        if self.published_at is None or self.published_at[0] != self.step:  # a resend keeps the first
-            self.published_at = (self.step, time.perf_counter())
         truth = SimGroundTruth()
         truth.header.stamp = stamp
         truth.name = self.joints
@@ -170,6 +184,21 @@ class SimNode(Node):
         truth.total_disturbance = self.plant.total_disturbance.tolist()
         truth.external_torque = self.plant.external_torque.tolist()
         truth.applied_torque = applied
+        return Clock(clock=stamp), state, truth
+
+    def publish(self) -> None:
+        ready, self.ready = self.ready, None
+        clock, state, truth = ready[1] if ready is not None and ready[0] == self.step else self._messages(self.step)
+        # Lockstep: /clock first, so every node's clock reads the state's time when the state comes.
+        # Realtime: the state first; it is what the controller waits for, and a node woken by
+        # /clock at the same instant (reference_node, the recorder) would stand in its way.
+        if self.mode == "lockstep":
+            self.pub_clock.publish(clock)
+        self.pub_state.publish(state)
+        if self.published_at is None or self.published_at[0] != self.step:  # a resend keeps the first
+            self.published_at = (self.step, time.perf_counter())
+        if self.mode != "lockstep":
+            self.pub_clock.publish(clock)
         self.pub_truth.publish(truth)
 
     def step_plant(self) -> None:
@@ -239,12 +268,17 @@ def run_lockstep(node: SimNode) -> int:
 
 def run_realtime(node: SimNode) -> int:
     import rclpy
+    from rclpy.executors import SingleThreadedExecutor
 
+    assert node.control is not None
     node.publish()
-    node.create_timer(node.period, node.advance)
+    node.control.start()  # steps and publishes on the tick; the executor keeps diagnostics
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
     try:
-        while rclpy.ok() and not node.done:
-            rclpy.spin_once(node, timeout_sec=0.1)
+        while rclpy.ok() and not node.done and node.control.running:
+            executor.spin_once(timeout_sec=0.1)
+        node.control.raise_failure()
     finally:  # also on Ctrl-C: the count of rejected commands is part of the run's record
         node.get_logger().info(f"realtime: {'scenario complete' if node.done else 'stopped'} at "
                                f"t = {node.now_ns / 1e9:.2f} s, {node.rejected} command(s) rejected")
