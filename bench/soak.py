@@ -6,7 +6,9 @@
 - resident memory of each node: /proc/<pid>/status VmRSS, sampled every 5 s; growth = last
   sample - the sample at the end of the warm-up (20 s: numba JIT, DDS discovery, first chunks);
 - CPU of each node: /proc/<pid>/stat utime + stime over the run;
-- the bag: `uwarm report` on it must say complete, with the recorded duration;
+- the bag: `uwarm report` on it must say complete, with the recorded duration; runs longer than
+  --split-s (900 s) are split as the rig's (config/profiles/rig.yaml), which keeps the recorder's
+  memory flat (an unsplit MCAP file's index grows ~6.8 MB/h: config/recorder.yaml);
 - loop timing over the run (adrc_node's period jitter, the sim's state->command round trip).
 Runs with the loop-timing bench's tuned options (OPTIONS) and `reference_sync: latest`.
 Prints Markdown; also writes bench/results/soak.json.
@@ -31,6 +33,7 @@ SAMPLE_S = 5.0
 TICK = os.sysconf("SC_CLK_TCK")
 # The loop-timing bench's "tuned" options (gc idle, SCHED_FIFO for every thread), as for the rig.
 OPTIONS = {"UWARM_RT_GC": "idle", "UWARM_RT_FIFO": "50"}
+SPLIT_S = 900.0  # the rig profile's recorder split: an unsplit file's MCAP index grows ~6.8 MB/h
 
 
 def descendants(pid: int) -> list[int]:
@@ -83,7 +86,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=120.0)
     ap.add_argument("--hours", type=float, default=None, help="soak this many hours instead (the issue: 1)")
+    ap.add_argument("--split-s", type=float, default=SPLIT_S, help="recorder split for runs longer than this")
     ns = ap.parse_args(argv)
+    split_s = ns.split_s
     seconds = ns.hours * 3600.0 if ns.hours else ns.seconds
     work = Path(tempfile.mkdtemp(prefix="uwarm-soak-"))
     env = dict(os.environ, ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 101)),
@@ -91,6 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     cmd = ["uwarm", "launch", "sim", "--duration", f"{seconds:g}", "--arg", "clock=realtime",
            "--arg", "reference_sync=latest", "--arg", "scenario=realtime_endurance", "--arg", "run=soak",
            "--arg", f"run_dir={work / 'run'}"]
+    if seconds > split_s:  # as the rig records a long session (config/profiles/rig.yaml)
+        cmd += ["--arg", f"split_s={split_s:.1f}"]
     t0 = time.monotonic()
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     samples: dict[str, list[tuple[float, int]]] = {n: [] for n in NODES}
@@ -114,8 +121,8 @@ def main(argv: list[str] | None = None) -> int:
 
     from uwarm_tools.report import write_report
 
-    bag = work / "run" / "soak.mcap"
-    rep = write_report(bag, work / "report", figures=False, quiet=True) if bag.is_file() else {"complete": False}
+    bag = work / "run" if seconds > split_s else work / "run" / "soak.mcap"
+    rep = write_report(bag, work / "report", figures=False, quiet=True) if bag.exists() else {"complete": False}
     run = (rep.get("runs") or [{}])[0]
     rows = []
     for name in NODES:

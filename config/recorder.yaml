@@ -13,5 +13,9 @@ recorder_node:
     queue_size: 10000
     # Split into <run>_0.mcap, <run>_1.mcap, ... (0 = one file <run>.mcap). `uwarm demo` reads
     # <run>.mcap, so leave these at 0 for demo runs; `uwarm report` takes the bag directory.
+    # Memory: the MCAP writer keeps one chunk index per chunk until the file is closed, for the
+    # file's summary: 0.94 KB each with the control topics, i.e. 6.8 MB per hour at a 0.5 s flush
+    # (measured: tracemalloc over 7200 flushes, mcap 1.2; the 1-h soak's recorder grew 6.4 MB).
+    # Splitting closes the file and frees it: the rig profile splits every 900 s.
     split_size_mb: 0.0           # MiB per file
     split_duration_s: 0.0        # s of log time per file

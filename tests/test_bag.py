@@ -368,3 +368,40 @@ def test_split_by_duration_and_errors(tmp_path: Path) -> None:
         bag_files(tmp_path / "empty_dir")
     with pytest.raises(BagError, match="no such file"):
         bag_files(tmp_path / "nothing")
+
+
+def _index_memory(path: Path, flushes: int, **kwargs: Any) -> float:
+    """Bytes the writer still holds after ``flushes`` flushed chunks of two 20 Hz topics (tracemalloc)."""
+    import tracemalloc
+
+    from sensor_msgs.msg import JointState
+
+    data = serialize_message(JointState(name=["a", "b"], position=[1.0, 2.0]))
+    w = BagWriter(path, **kwargs)
+    w.add_topic("/joint_states", "sensor_msgs/msg/JointState", None)
+    w.add_topic("/joint_command", "sensor_msgs/msg/JointState", None)
+    tracemalloc.start()
+    try:
+        base = tracemalloc.take_snapshot()
+        for k in range(flushes):  # one flush per 0.5 s of log time, as the recorder's default
+            for j in range(10):
+                t = (k * 10 + j) * 50_000_000
+                w.write("/joint_states", data, t)
+                w.write("/joint_command", data, t)
+            w.flush(fsync=False)
+        grown = sum(s.size_diff for s in tracemalloc.take_snapshot().compare_to(base, "filename"))
+    finally:
+        tracemalloc.stop()
+        w.close()
+    return float(grown)
+
+
+def test_split_files_bound_the_writers_index_memory(tmp_path: Path) -> None:
+    """An unsplit file keeps one chunk index per flush until it is closed; a split frees them.
+
+    The reason the rig profile splits a pool session (config/recorder.yaml has the figures)."""
+    unsplit = _index_memory(tmp_path / "a" / "run.mcap", 2000)
+    split = _index_memory(tmp_path / "b" / "run.mcap", 2000, split_duration_ns=60_000_000_000)  # 120 flushes a file
+    assert unsplit > 400_000, f"expected the chunk indexes to add up, got {unsplit:.0f} B over 2000 chunks"
+    assert split < unsplit / 5, f"split writer holds {split:.0f} B, unsplit {unsplit:.0f} B"
+    assert len(list((tmp_path / "b").glob("run_*.mcap"))) == 17

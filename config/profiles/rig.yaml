@@ -15,7 +15,9 @@ nodes:
     package: uwarm_tools
     executable: recorder_node
     params: [config/recorder.yaml]
-    parameters: {output_dir: "${run_dir}", run_name: "${run}"}
+    # A pool session runs for hours: one file per 15 min keeps the recorder's memory flat
+    # (config/recorder.yaml, split_duration_s) and a crash costs one file's index, not the day's.
+    parameters: {output_dir: "${run_dir}", run_name: "${run}", split_duration_s: 900.0}
     stop_timeout_s: 10.0
   - name: reference_node
     package: uwarm_control

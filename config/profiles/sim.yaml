@@ -10,13 +10,15 @@ args:
   reference_sync: exact              # exact: the reference of the state's instant (deterministic lockstep);
                                      # latest: newest reference, extrapolated (the rig's; for realtime timing)
   run_dir: bags/${run}
+  split_s: 0.0                       # recorder split_duration_s: 0 = one <run>.mcap; long sessions: 900
+                                     # (an unsplit file's MCAP index grows ~6.8 MB/h: config/recorder.yaml)
 nodes:
   # Started first, stopped last: the recorder sees the whole run.
   - name: recorder_node
     package: uwarm_tools
     executable: recorder_node
     params: [config/recorder.yaml]
-    parameters: {output_dir: "${run_dir}", run_name: "${run}", use_sim_time: true}
+    parameters: {output_dir: "${run_dir}", run_name: "${run}", use_sim_time: true, split_duration_s: "${split_s}"}
     stop_timeout_s: 10.0
   - name: reference_node
     package: uwarm_control
