@@ -98,6 +98,10 @@ def main(argv: list[str] | None = None) -> int:
            "--arg", f"run_dir={work / 'run'}"]
     if seconds > split_s:  # as the rig records a long session (config/profiles/rig.yaml)
         cmd += ["--arg", f"split_s={split_s:.1f}"]
+    import _probe
+
+    probe_out = str(work / "probe.json")
+    probe = _probe.start(seconds + 120, probe_out, ROOT)  # the machine's own stalls, beside the graph
     t0 = time.monotonic()
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     samples: dict[str, list[tuple[float, int]]] = {n: [] for n in NODES}
@@ -117,7 +121,10 @@ def main(argv: list[str] | None = None) -> int:
                 cpu0.setdefault(name, (now, c))
                 cpu1[name] = (now, c)
     code = proc.wait()
+    machine = _probe.finish(probe, probe_out)
     stats = {p.stem: json.loads(p.read_text()) for p in (work / "stats").glob("*.json")}
+    miss_times = [t for n in ("adrc_node", "sim_node") for t in stats.get(n, {}).get("miss_times_s", [])]
+    stalled = _probe.coincident(miss_times, machine.get("stalls", []))
 
     from uwarm_tools.report import write_report
 
@@ -154,10 +161,17 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\nBag: complete = {rep.get('complete')}, recorded duration {run.get('duration_s', float('nan')):.1f} s "
           f"(sim time), warnings {rep.get('warnings', [])}. Missed cycles (adrc + sim, whole run incl. start-up): "
           f"{sum((r['misses'] or 0) for r in rows if r['node'] in ('adrc_node', 'sim_node'))}.\n")
+    if machine:
+        print(f"Machine probe (`bench/_probe.py`, {machine['sched']}, {machine['hz']:g} Hz sleeps doing no work): "
+              f"wake-up late p99 {machine['late_p99_ms']:.2f} ms, max {machine['late_max_ms']:.1f} ms, "
+              f"{len(machine['stalls'])} stalls > {machine['stall_ms']:g} ms. Of the {len(miss_times)} misses, "
+              f"{stalled} fell within 0.25 s of a probe stall: the machine held every thread then.\n")
     print(f"Command: `{' '.join(cmd)}`")
     (ROOT / "bench" / "results" / "soak.json").write_text(json.dumps(
         {"seconds": seconds, "rows": rows, "timing": timing, "options": OPTIONS, "bag_complete": rep.get("complete"),
-         "bag_duration_s": run.get("duration_s"), "command": " ".join(cmd)}, indent=1))
+         "bag_duration_s": run.get("duration_s"), "command": " ".join(cmd),
+         "machine_probe": {k: v for k, v in machine.items() if k != "stalls"},
+         "machine_stalls": len(machine.get("stalls", [])), "misses_at_machine_stalls": stalled}, indent=1))
     return 0 if code == 0 else 1
 
 
