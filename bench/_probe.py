@@ -6,7 +6,8 @@ Sleeps to absolute deadlines ``1/hz`` apart under SCHED_FIFO (when permitted) an
 late each wake-up is. It does no work, so a late wake-up is the machine's (the hypervisor, the
 kernel, another FIFO thread), not Python's work. Run beside the loop-timing bench and the soak,
 it tells a deadline miss the graph caused from one the machine imposed on every thread at that
-moment. Its priority (40) is below the nodes' (50, control threads 51), so it never delays them.
+moment. Its priority (98) is above the nodes' (50, control threads 51), so nothing of the graph
+can delay it; a wake-up costs a node at most the few tens of microseconds the probe runs.
 Writes JSON: the probe's settings, the lateness percentiles and each stall (> --stall-ms) as
 ``[time.monotonic(), lateness_s]`` (CLOCK_MONOTONIC, the clock of the nodes' LoopStats).
 """
@@ -28,7 +29,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--hz", type=float, default=200.0)
-    ap.add_argument("--priority", type=int, default=40)
+    ap.add_argument("--priority", type=int, default=98)
     ap.add_argument("--stall-ms", type=float, default=5.0, help="a wake-up this late is recorded as a stall")
     ap.add_argument("--out", default="", help="write the JSON here (default: stdout)")
     ns = ap.parse_args(argv)

@@ -56,7 +56,10 @@ STRESS = [sys.executable, "-c", "while True: pass"]
 
 
 def run_graph(seconds: float, env_extra: dict[str, str], load: str, tag: str) -> tuple[dict[str, Any], str, str]:
-    """One real-time run of the sim profile; the nodes' stats JSON by node name, the command, the load's note."""
+    """One real-time run of the sim profile; the nodes' stats JSON by node name (plus the machine
+    probe's, as "machine"), the command, the load's note."""
+    import _probe
+
     work = Path(tempfile.mkdtemp(prefix=f"uwarm-timing-{tag}-"))
     env = dict(os.environ, ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 101)),
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", UWARM_STATS_DIR=str(work / "stats"), **env_extra)
@@ -65,9 +68,12 @@ def run_graph(seconds: float, env_extra: dict[str, str], load: str, tag: str) ->
            "--arg", f"run_dir={work / 'run'}"]
     side = {"stress": STRESS, "flood": FLOOD}.get(load)
     helper = subprocess.Popen(side, cwd=ROOT, env=env, stdout=subprocess.PIPE, text=True) if side else None
+    probe_out = str(work / "probe.json")
+    probe = _probe.start(seconds + WARMUP_S + 60, probe_out, ROOT)
     try:
         proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
     finally:
+        machine = _probe.finish(probe, probe_out)
         note = ""
         if helper is not None:
             helper.terminate()
@@ -75,14 +81,14 @@ def run_graph(seconds: float, env_extra: dict[str, str], load: str, tag: str) ->
     if proc.returncode != 0:
         sys.stderr.write(proc.stdout[-3000:] + proc.stderr[-3000:])
         raise SystemExit(f"launch failed ({proc.returncode}): {' '.join(cmd)}")
-    return {p.stem: json.loads(p.read_text()) for p in (work / "stats").glob("*.json")}, " ".join(cmd), note
+    stats = {p.stem: json.loads(p.read_text()) for p in (work / "stats").glob("*.json")}
+    return {**stats, "machine": machine}, " ".join(cmd), note
 
 
-def misses_after_warmup(node: dict[str, Any]) -> int:
-    """The node's deadline misses (LoopStats: long intervals, late answers, held steps) after the warm-up."""
-    if node.get("first_tick_s") is None:
-        return int(node["misses"])
-    return int(np.sum(np.asarray(node.get("miss_times_s", [])) >= node["first_tick_s"] + WARMUP_S))
+def miss_times_after_warmup(node: dict[str, Any]) -> list[float]:
+    """When the node missed a deadline (LoopStats: long intervals, late answers, held steps), after the warm-up."""
+    start = node.get("first_tick_s")
+    return [t for t in node.get("miss_times_s", []) if start is None or t >= start + WARMUP_S]
 
 
 def analyse(stats: dict[str, Any]) -> dict[str, Any]:
@@ -92,7 +98,13 @@ def analyse(stats: dict[str, Any]) -> dict[str, Any]:
     periods = np.asarray(adrc["periods_s"][skip:])
     lat = np.asarray(adrc["latencies_s"][skip:])
     jit = np.abs(periods - period)
-    adrc_misses, sim_misses = misses_after_warmup(adrc), misses_after_warmup(sim)
+    import _probe
+
+    adrc_missed, sim_missed = miss_times_after_warmup(adrc), miss_times_after_warmup(sim)
+    adrc_misses, sim_misses = len(adrc_missed), len(sim_missed)
+    machine = stats.get("machine", {})
+    start = (sim.get("first_tick_s") or 0.0) + WARMUP_S
+    stalls = [st for st in machine.get("stalls", []) if st[0] >= start]
     trip = np.asarray(sim["latencies_s"][skip:])  # state published -> its command received, at the sim
     return {"cycles": len(periods), "jitter_p50_ms": float(np.percentile(jit, 50) * 1e3),
             "jitter_p99_ms": float(np.percentile(jit, 99) * 1e3), "jitter_max_ms": float(jit.max() * 1e3),
@@ -101,6 +113,8 @@ def analyse(stats: dict[str, Any]) -> dict[str, Any]:
             "adrc_latency_p99_ms": float(np.percentile(lat, 99) * 1e3),
             "adrc_misses": adrc_misses, "sim_held_steps": sim_misses,
             "misses": adrc_misses + sim_misses,
+            "machine_stalls": len(stalls), "machine_late_max_ms": machine.get("late_max_ms", float("nan")),
+            "misses_at_machine_stalls": _probe.coincident(adrc_missed + sim_missed, stalls),
             "sim_step_p99_ms": float(sim.get("extra", {}).get("step_compute_p99_ms", float("nan"))),
             "options": adrc.get("options", {})}
 
@@ -131,15 +145,20 @@ def main(argv: list[str] | None = None) -> int:
     print(f"Real-time `sim` graph at 20 Hz, {seconds:g} s measured per configuration (after {WARMUP_S:g} s "
           f"warm-up), {os.cpu_count()} cores. SCHED_FIFO for the nodes: {fifo_permitted()}.\n")
     print("| options | load | cycles | jitter p50 / p99 / max [ms] | state→command p50 / p99 / max [ms] | "
-          "adrc_node alone p99 [ms] | misses (adrc + sim) | sim step p99 [ms] |")
-    print("|---|---|---:|---|---|---:|---|---:|")
+          "adrc_node alone p99 [ms] | misses (adrc + sim) | sim step p99 [ms] | machine stalls > 5 ms "
+          "(probe max [ms]) | misses at a machine stall |")
+    print("|---|---|---:|---|---|---:|---|---:|---:|---:|")
     for r in rows:
         o = r["options"]
         print(f"| {r['config']} (gc {o.get('gc')}, {o.get('sched')}) | {r['load']} | {r['cycles']} | "
               f"{r['jitter_p50_ms']:.3f} / {r['jitter_p99_ms']:.3f} / {r['jitter_max_ms']:.3f} | "
               f"{r['latency_p50_ms']:.3f} / {r['latency_p99_ms']:.3f} / {r['latency_max_ms']:.3f} | "
               f"{r['adrc_latency_p99_ms']:.3f} | {r['misses']} ({r['adrc_misses']} + {r['sim_held_steps']}) | "
-              f"{r['sim_step_p99_ms']:.2f} |")
+              f"{r['sim_step_p99_ms']:.2f} | {r['machine_stalls']} ({r['machine_late_max_ms']:.1f}) | "
+              f"{r['misses_at_machine_stalls']} |")
+    print("\nMachine stalls: `bench/_probe.py` ran beside each graph (SCHED_FIFO 98, above the nodes; 200 Hz "
+          "sleeps doing no work); a stall is a wake-up > 5 ms late, which the machine imposed on every thread. "
+          "A miss within 0.25 s of one is counted in the last column.\n")
     print("\nTargets (issue 8): jitter p99 <= 1 ms, max <= 5 ms; latency p99 <= 2 ms; zero deadline misses.\n")
     print("| options | load | jitter p99 | jitter max | latency p99 | misses |")
     print("|---|---|---|---|---|---|")
