@@ -93,6 +93,11 @@ def test_canopen_virtual_arm_command_and_stale_zero(ros_workspace, rclpy_context
         assert all(e == 0.0 for e in states[-1].effort)
         assert next(s.effort[0] for s in states[n1:]) != 0.0  # held first, then zero: ordering, not timing
         assert any(d.status[0].level == d.status[0].WARN and "stale" in d.status[0].message for d in diags)
+        # The cycle's own health, as every node reports it: rate, cycles, misses, jitter, latency.
+        values = {kv.key: kv.value for kv in diags[-1].status[0].values}
+        assert {"rate_hz", "cycles", "misses", "jitter_p99_ms", "latency_p99_ms", "last_error"} <= set(values)
+        assert int(values["cycles"]) >= 20 and float(values["rate_hz"]) > 0.0
+        assert "option.sched" in values and "option.gc" in values
     finally:
         proc.terminate()
         out, _ = proc.communicate(timeout=20)

@@ -27,10 +27,14 @@ nodes:
     package: uwarm_control
     executable: adrc_node
     params: [config/arm.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml]
-    parameters: {reference_sync: latest, controller: "${controller}"}
+    # The loop's real-time options (bench/results/loop_timing.md): GC only in the slack after each
+    # command, SCHED_FIFO 50 where permitted (root, CAP_SYS_NICE or an rtprio limit; otherwise the
+    # node logs it, runs SCHED_OTHER and says so on /diagnostics as option.sched).
+    parameters: {reference_sync: latest, controller: "${controller}", realtime.gc: idle, realtime.fifo_priority: 50}
   # Stopped first (reverse order): on a stop the drives go to zero torque before the controller goes.
   - name: driver_node
     package: uwarm_driver
     executable: driver_node
     params: [config/arm.yaml, config/driver.yaml]
-    parameters: {transport: "${transport}", arm_on_start: false, canopen.virtual_hardware: false}
+    parameters: {transport: "${transport}", arm_on_start: false, canopen.virtual_hardware: false,
+                 realtime.gc: idle, realtime.fifo_priority: 50}

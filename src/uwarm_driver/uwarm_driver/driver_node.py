@@ -4,9 +4,13 @@ Out: ``/joint_states`` (rad, rad/s, N m), ``/driver/status`` (uwarm_msgs/Actuato
 ``/diagnostics``. In: ``/joint_command``. Services (std_srvs/Trigger): ``/driver/arm``,
 ``/driver/disarm``, ``/driver/reset_faults``.
 
-Each period (wall timer): faults from the transport -> arming; the command filter's torque
-(zero unless armed and fresh) -> the transport (RPDO + SYNC, or one RS232 frame); the
-feedback of that cycle -> ``/joint_states``. Wall clock always: the rig has no sim time.
+Each period (absolute deadlines on the steady clock): faults from the transport -> arming; the
+command filter's torque (zero unless armed and fresh) -> the transport (RPDO + SYNC, or one
+RS232 frame); the feedback of that cycle -> ``/joint_states``. Wall clock always: the rig has no
+sim time. The cycle and the commands run on a thread of their own (uwarm_sim.control_thread);
+the services run on the executor, under the thread's lock. Health on ``/diagnostics``: the
+cycle's rate, jitter, deadline misses (a cycle longer than a period, or a late one) and its
+time from start to feedback published (latency), next to arming and faults.
 """
 
 from __future__ import annotations
@@ -20,6 +24,8 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from uwarm_sim.config import ConfigError, get_float, get_floats, get_str
+from uwarm_sim.control_thread import ControlThread
+from uwarm_sim.diagnostics import LoopStats, apply_realtime_options, render_values, stats_values
 from uwarm_sim.rosutil import (
     PUBLISH_QOS,
     STATE_QOS,
@@ -99,15 +105,16 @@ class DriverNode(Node):
         self.pub_state = self.create_publisher(JointState, "/joint_states", PUBLISH_QOS)
         self.pub_status = self.create_publisher(ActuatorStatus, "/driver/status", PUBLISH_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", PUBLISH_QOS)
-        self.create_subscription(JointTorqueCommand, "/joint_command", self.on_command, STATE_QOS)
-        self.create_service(Trigger, "/driver/arm", self.on_arm)
-        self.create_service(Trigger, "/driver/disarm", self.on_disarm)
-        self.create_service(Trigger, "/driver/reset_faults", self.on_reset)
+        self.control = ControlThread(self)
+        self.control.subscribe(JointTorqueCommand, "/joint_command", STATE_QOS, self.on_command)
+        self.create_service(Trigger, "/driver/arm", self._locked(self.on_arm))
+        self.create_service(Trigger, "/driver/disarm", self._locked(self.on_disarm))
+        self.create_service(Trigger, "/driver/reset_faults", self._locked(self.on_reset))
         if self.virtual_can is not None:
             # HIL only: the virtual drives live in this process (python-can's virtual bus does not
             # cross processes), so a test can reach them only through the node.
             self.virtual_fault_code = int(get_float(p, "canopen.virtual_fault_code", 0x1000, 0xFFFF, 0x2310))
-            self.create_service(Trigger, "/virtual_hw/inject_fault", self.on_inject_fault)
+            self.create_service(Trigger, "/virtual_hw/inject_fault", self._locked(self.on_inject_fault))
         publish_run_config(self, "uwarm_driver")
         try:
             self.transport.start()
@@ -118,8 +125,19 @@ class DriverNode(Node):
             self.get_logger().error(f"transport start-up failed: {exc}")
         self.ticks = 0
         self.arm_on_start = bool(p.get("arm_on_start", False))
-        self.create_timer(self.period, self.tick)
-        self.get_logger().info(f"{self.kind} driver at {rate:g} Hz, disarmed: call /driver/arm to apply torque")
+        self.loop = LoopStats(self.period)  # latency: the cycle, start -> feedback published
+        self.rt = apply_realtime_options(p)
+        self.control.every(self.period, self.tick)
+        self.get_logger().info(f"{self.kind} driver at {rate:g} Hz, disarmed: call /driver/arm to apply torque"
+                               f" (gc {self.rt.applied['gc']}, {self.rt.applied['sched']})")
+        self.control.start()
+
+    def _locked(self, callback: Any) -> Any:
+        """A service callback run under the control thread's lock (it touches arming and the transport)."""
+        def run(req: Any, res: Any) -> Any:
+            with self.control.lock:
+                return callback(req, res)
+        return run
 
     # ---- inputs -----------------------------------------------------------------------------------
     def on_command(self, msg: JointTorqueCommand) -> None:
@@ -170,10 +188,12 @@ class DriverNode(Node):
 
     # ---- the cycle ----------------------------------------------------------------------------------
     def tick(self) -> None:
+        t0 = time.perf_counter()
         self.ticks += 1
         if self.ready:
             for ev in self.transport.poll():
                 if ev.kind == "fault":
+                    self.loop.error(f"{ev.source}: {ev.text}")
                     if self.arming.fault(ev.source, ev.code, ev.text):
                         self.get_logger().error(f"fault: {ev.source}: {ev.text}: disarmed, zero torque")
                 elif ev.kind == "warning":
@@ -197,8 +217,11 @@ class DriverNode(Node):
                 self.transport.cycle(res.torque)
                 self._await_can()
             self.publish(self.transport.readings(), res.stale, self._has_feedback())
+            self.loop.latency(time.perf_counter() - t0)
         elif self.ticks % 4 == 0:  # no transport (no hardware): nothing to publish but the reason, at ERROR
             self.publish_diagnostics(res.stale)
+        self.loop.tick(t0)
+        self.rt.idle()
 
     def _await_serial(self) -> None:
         t_end = time.monotonic() + 0.5 * self.period
@@ -259,15 +282,16 @@ class DriverNode(Node):
             s.message = "command stale: zero torque" if stale else "; ".join(self.warnings.values())
         else:
             s.level, s.message = DiagnosticStatus.OK, self.arming.state.lower()
-        s.values = [KeyValue(key="arming", value=self.arming.state),
-                    KeyValue(key="commands_refused", value=str(self.filter.refused)),
-                    KeyValue(key="stale_events", value=str(self.filter.stale_events)),
-                    KeyValue(key="history", value=" | ".join(self.arming.history[-5:]))]
+        values = {"arming": self.arming.state, "commands_refused": self.filter.refused,
+                  "stale_events": self.filter.stale_events, "history": " | ".join(self.arming.history[-5:]),
+                  **stats_values(self.loop), **{f"option.{k}": v for k, v in self.rt.applied.items()}}
+        s.values = [KeyValue(key=k, value=v) for k, v in render_values(values)]
         arr.status = [s]
         self.pub_diag.publish(arr)
 
     def destroy_node(self) -> None:
         try:
+            self.control.stop()  # no cycle runs while the transport stops
             if self.ready:
                 self.transport.stop()
             if self.virtual_can is not None:

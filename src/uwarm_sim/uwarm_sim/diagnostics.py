@@ -149,10 +149,24 @@ class LoopStats:
                 "miss_times_s": self.miss_times.values().tolist()}
 
 
+def stats_values(s: LoopStats) -> dict[str, Any]:
+    """The /diagnostics key/values of a loop: rate since the last call, misses, jitter, latency, errors."""
+    j, lat = s.jitter(), s.latency_pct()
+    return {"rate_hz": s.rate(time.perf_counter()), "expected_hz": 1.0 / s.period, "cycles": s.cycles,
+            "misses": s.misses, "jitter_p50_ms": j[0] * 1e3, "jitter_p99_ms": j[1] * 1e3, "jitter_max_ms": j[2] * 1e3,
+            "latency_p50_ms": lat[0] * 1e3, "latency_p99_ms": lat[1] * 1e3, "latency_max_ms": lat[2] * 1e3,
+            "errors": s.errors, "last_error": s.last_error}
+
+
 def _fmt(x: Any) -> str:
     if isinstance(x, float):
         return "nan" if x != x else f"{x:.6g}"
     return str(x)
+
+
+def render_values(values: dict[str, Any]) -> list[tuple[str, str]]:
+    """``values`` as the (key, text) pairs of a DiagnosticStatus."""
+    return [(k, _fmt(v)) for k, v in values.items()]
 
 
 class DiagnosticsPublisher:
@@ -194,12 +208,8 @@ class DiagnosticsPublisher:
         level, message = OK, "ok"
         s = self.stats
         if s is not None:
-            rate = s.rate(time.perf_counter())
-            j, lat = s.jitter(), s.latency_pct()
-            values.update({"rate_hz": rate, "expected_hz": 1.0 / s.period, "cycles": s.cycles, "misses": s.misses,
-                           "jitter_p50_ms": j[0] * 1e3, "jitter_p99_ms": j[1] * 1e3, "jitter_max_ms": j[2] * 1e3,
-                           "latency_p50_ms": lat[0] * 1e3, "latency_p99_ms": lat[1] * 1e3,
-                           "latency_max_ms": lat[2] * 1e3, "errors": s.errors, "last_error": s.last_error})
+            values.update(stats_values(s))
+            rate = values["rate_hz"]
             new_misses = s.misses - self._misses_seen
             self._misses_seen = s.misses
             if s.last_error_time is not None and now - s.last_error_time < 2.5 * self.period:
@@ -225,7 +235,7 @@ class DiagnosticsPublisher:
         arr.header.stamp = self.node.get_clock().now().to_msg()
         st = DiagnosticStatus(name=self.name, hardware_id=self.hardware_id, message=message)
         st.level = bytes([level])
-        st.values = [KeyValue(key=k, value=_fmt(v)) for k, v in values.items()]
+        st.values = [KeyValue(key=k, value=v) for k, v in render_values(values)]
         arr.status = [st]
         self.pub.publish(arr)
 
