@@ -39,7 +39,7 @@ def test_commands_then_stops_on_stale_state_and_refuses_nan(ros_workspace, rclpy
             assert time.monotonic() < t_end, "adrc_node did not come up"
             rclpy_context.spin_once(node, timeout_sec=0.05)
 
-        def send(position: list[float]) -> None:
+        def send(position: list[float]):
             now = node.get_clock().now().to_msg()
             ref = JointReference(name=["joint1", "joint2"], position=[1.2, 0.3], velocity=[0.0, 0.0],
                                  acceleration=[0.0, 0.0])
@@ -48,12 +48,19 @@ def test_commands_then_stops_on_stale_state_and_refuses_nan(ros_workspace, rclpy
             js = JointState(name=["joint1", "joint2"], position=position, velocity=[0.0, 0.0])
             js.header.stamp = now
             pub_state.publish(js)
+            return now
 
         for _ in range(20):  # 1 s of good states at 20 Hz
-            send([1.15, 0.28])
+            last = send([1.15, 0.28])
             t_next = time.monotonic() + 0.05
             while time.monotonic() < t_next:
                 rclpy_context.spin_once(node, timeout_sec=0.01)
+        # The answer to the last good state may still be on its way (a loaded machine): count
+        # from after it, so only what the node sends after the good states is judged below.
+        t_end = time.monotonic() + 10
+        while not any(c.header.stamp == last for _, c in commands):
+            assert time.monotonic() < t_end, "no command answered the last good state"
+            rclpy_context.spin_once(node, timeout_sec=0.01)
         good = len(commands)
         assert good >= 15, f"only {good} commands for 20 states"
         assert all(c.controller == "adrc" and len(c.effort) == 2 for _, c in commands)

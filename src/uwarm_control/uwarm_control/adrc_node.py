@@ -17,6 +17,9 @@ lockstep simulation possible. The reference is matched to the state by stamp:
 - ``reference_sync: latest`` takes the newest reference not after the state and extrapolates
   it to the state's stamp with its velocity and acceleration (the rig, separate clocks).
 
+States, references, /clock and the stale check run on the node's control thread
+(uwarm_sim.control_thread), away from the executor that serves parameters and diagnostics.
+
 A state whose stamp was already commanded (a lockstep resend) gets the same command again,
 without stepping the controller twice. Non-finite measurements are refused and counted; the
 last command is held.
