@@ -82,7 +82,7 @@ def coincident(miss_times: list[float], stalls: list[list[float]], window_s: flo
     for t in miss_times:
         i = int(np.searchsorted(at, t))
         near = [abs(at[j] - t) for j in (i - 1, i) if 0 <= j < len(at)]
-        count += bool(near) and min(near) <= window_s
+        count += int(bool(near) and float(min(near)) <= window_s)
     return count
 
 
