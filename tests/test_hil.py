@@ -225,7 +225,8 @@ def test_rig_profile_without_hardware_stays_disarmed_and_says_why(ros_workspace,
     assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-2000:]
     assert "transport start-up failed" in out.stdout, out.stdout[-3000:]
     assert "armed" not in out.stdout.replace("disarmed", ""), out.stdout[-3000:]  # never armed
-    bag = run_dir / "rig.mcap"
+    assert (run_dir / "rig_0.mcap").is_file(), "the rig records split files (a pool session runs for hours)"
+    bag = run_dir  # the split bag, read as one
     assert _messages(bag, "/joint_states") == [] and _messages(bag, "/joint_command") == []
     levels = [st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level)
               for m in _messages(bag, "/diagnostics") for st in m.status if st.name == "uwarm_driver"]
