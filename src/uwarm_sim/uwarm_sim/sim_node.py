@@ -95,7 +95,7 @@ class SimNode(Node):
         self.command = np.zeros(2)
         self.command_step: int | None = None  # the step the held command answers
         self.stepped_ahead = False  # realtime: this period already stepped on the command's arrival
-        self.ready: tuple[int, tuple[Clock, JointState, SimGroundTruth]] | None = None  # prebuilt for a step
+        self.prebuilt: tuple[int, tuple[Clock, JointState, SimGroundTruth]] | None = None  # for a step
         self.rejected = 0
         self.pub_state = self.create_publisher(JointState, "/joint_states", PUBLISH_QOS)
         self.pub_truth = self.create_publisher(SimGroundTruth, "/sim/ground_truth", PUBLISH_QOS)
@@ -161,7 +161,7 @@ class SimNode(Node):
         if self.mode == "realtime" and self.command_step == self.step and not self.stepped_ahead:
             self.step_plant()  # the coming period's physics now; its state is published on the tick
             self.stepped_ahead = True
-            self.ready = (self.step + 1, self._messages(self.step + 1))  # the tick only publishes
+            self.prebuilt = (self.step + 1, self._messages(self.step + 1))  # the tick only publishes
             self.rt.idle()  # GC ('idle' mode) here, in the slack before the tick, never mid-cycle
 
     def _messages(self, step: int) -> tuple[Clock, JointState, SimGroundTruth]:
@@ -187,8 +187,9 @@ class SimNode(Node):
         return Clock(clock=stamp), state, truth
 
     def publish(self) -> None:
-        ready, self.ready = self.ready, None
-        clock, state, truth = ready[1] if ready is not None and ready[0] == self.step else self._messages(self.step)
+        prebuilt, self.prebuilt = self.prebuilt, None
+        clock, state, truth = prebuilt[1] if prebuilt is not None and prebuilt[0] == self.step \
+            else self._messages(self.step)
         # Lockstep: /clock first, so every node's clock reads the state's time when the state comes.
         # Realtime: the state first; it is what the controller waits for, and a node woken by
         # /clock at the same instant (reference_node, the recorder) would stand in its way.
