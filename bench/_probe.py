@@ -1,6 +1,6 @@
 """The machine's own wake-up latency, beside a benchmark: a cyclictest-like probe in Python.
 
-    python bench/_probe.py --seconds 60 [--hz 200] [--priority 40] [--out probe.json]
+    python bench/_probe.py --seconds 60 [--hz 200] [--priority 98] [--out probe.json]
 
 Sleeps to absolute deadlines ``1/hz`` apart under SCHED_FIFO (when permitted) and records how
 late each wake-up is. It does no work, so a late wake-up is the machine's (the hypervisor, the
@@ -70,7 +70,6 @@ def main(argv: list[str] | None = None) -> int:
     else:
         print(text)
     return 0
-
 
 
 def coincident(miss_times: list[float], stalls: list[list[float]], window_s: float = 0.25) -> int:

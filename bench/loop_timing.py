@@ -37,6 +37,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+import _probe  # bench/_probe.py (this script's directory is on sys.path)
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -58,8 +59,6 @@ STRESS = [sys.executable, "-c", "while True: pass"]
 def run_graph(seconds: float, env_extra: dict[str, str], load: str, tag: str) -> tuple[dict[str, Any], str, str]:
     """One real-time run of the sim profile; the nodes' stats JSON by node name (plus the machine
     probe's, as "machine"), the command, the load's note."""
-    import _probe
-
     work = Path(tempfile.mkdtemp(prefix=f"uwarm-timing-{tag}-"))
     env = dict(os.environ, ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 101)),
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", UWARM_STATS_DIR=str(work / "stats"), **env_extra)
@@ -98,8 +97,6 @@ def analyse(stats: dict[str, Any]) -> dict[str, Any]:
     periods = np.asarray(adrc["periods_s"][skip:])
     lat = np.asarray(adrc["latencies_s"][skip:])
     jit = np.abs(periods - period)
-    import _probe
-
     adrc_missed, sim_missed = miss_times_after_warmup(adrc), miss_times_after_warmup(sim)
     adrc_misses, sim_misses = len(adrc_missed), len(sim_missed)
     machine = stats.get("machine", {})
@@ -157,8 +154,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['sim_step_p99_ms']:.2f} | {r['machine_stalls']} ({r['machine_late_max_ms']:.1f}) | "
               f"{r['misses_at_machine_stalls']} |")
     print("\nMachine stalls: `bench/_probe.py` ran beside each graph (SCHED_FIFO 98, above the nodes; 200 Hz "
-          "sleeps doing no work); a stall is a wake-up > 5 ms late, which the machine imposed on every thread. "
-          "A miss within 0.25 s of one is counted in the last column.\n")
+          "sleeps doing no work); a stall is a wake-up > 5 ms late, which only the machine (hypervisor, "
+          "kernel) can cause. A miss within 0.25 s of one is counted in the last column.\n")
     print("\nTargets (issue 8): jitter p99 <= 1 ms, max <= 5 ms; latency p99 <= 2 ms; zero deadline misses.\n")
     print("| options | load | jitter p99 | jitter max | latency p99 | misses |")
     print("|---|---|---|---|---|---|")

@@ -26,6 +26,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import _probe  # bench/_probe.py (this script's directory is on sys.path)
+
 ROOT = Path(__file__).resolve().parents[1]
 NODES = ("recorder_node", "reference_node", "adrc_node", "sim_node")
 WARMUP_S = 20.0
@@ -98,8 +100,6 @@ def main(argv: list[str] | None = None) -> int:
            "--arg", f"run_dir={work / 'run'}"]
     if seconds > split_s:  # as the rig records a long session (config/profiles/rig.yaml)
         cmd += ["--arg", f"split_s={split_s:.1f}"]
-    import _probe
-
     probe_out = str(work / "probe.json")
     probe = _probe.start(seconds + 120, probe_out, ROOT)  # the machine's own stalls, beside the graph
     t0 = time.monotonic()
@@ -165,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"Machine probe (`bench/_probe.py`, {machine['sched']}, {machine['hz']:g} Hz sleeps doing no work): "
               f"wake-up late p99 {machine['late_p99_ms']:.2f} ms, max {machine['late_max_ms']:.1f} ms, "
               f"{len(machine['stalls'])} stalls > {machine['stall_ms']:g} ms. Of the {len(miss_times)} misses, "
-              f"{stalled} fell within 0.25 s of a probe stall: the machine held every thread then.\n")
+              f"{stalled} fell within 0.25 s of a probe stall, which only the machine can cause.\n")
     print(f"Command: `{' '.join(cmd)}`")
     (ROOT / "bench" / "results" / "soak.json").write_text(json.dumps(
         {"seconds": seconds, "rows": rows, "timing": timing, "options": OPTIONS, "bag_complete": rep.get("complete"),
