@@ -143,3 +143,79 @@ def test_take_clock_on_wall_time_changes_nothing(host) -> None:
     control = ControlThread(node)
     control.take_clock()
     assert not [s for s in node.subscriptions if s.topic_name == "/clock"]
+
+
+def _own_context(domain: int):
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from uwarm_sim.rosutil import init_rclpy
+
+    ctx = Context()
+    init_rclpy(context=ctx, domain_id=domain)
+    return ctx, SingleThreadedExecutor(context=ctx)
+
+
+def _spin_in_thread(spin) -> tuple[threading.Thread, list[str]]:
+    from rclpy.executors import ExternalShutdownException
+
+    ended: list[str] = []
+
+    def run() -> None:
+        try:
+            spin()
+            ended.append("returned")
+        except ExternalShutdownException:
+            ended.append("external shutdown")
+
+    t = threading.Thread(target=run, daemon=True)  # daemon: a hang fails the test, not the run
+    t.start()
+    return t, ended
+
+
+def test_a_shutdown_in_c_wakes_an_executor_that_has_only_the_control_thread(domain) -> None:
+    """rclpy's SIGINT/SIGTERM handler shuts the context down in C, with no Python on_shutdown wake
+    of the executors (and its own guard condition may have been consumed just before). driver_node
+    has no timer on its executor, only this thread's deadline: the thread must wake it (CI: a
+    driver_node hung on SIGTERM)."""
+    import rclpy
+    from rclpy.node import Node
+    from uwarm_sim.control_thread import ControlThread
+
+    ctx, executor = _own_context(domain)
+    node = Node("ct_shutdown", context=ctx)
+    control = ControlThread(node)
+    ticks: list[int] = []
+    control.every(0.05, lambda: ticks.append(1))
+    control.start()
+    t, ended = _spin_in_thread(lambda: rclpy.spin(node, executor))  # an unbounded wait, as in rclpy
+    try:
+        time.sleep(0.3)
+        assert ticks and not ended
+        ctx.handle.shutdown()  # what the signal handler does: the C context only
+        t.join(5.0)
+        assert ended == ["external shutdown"], "the executor was never woken after the shutdown"
+        assert not control.running
+    finally:
+        control.stop()
+        node.destroy_node()
+        executor.shutdown(timeout_sec=1.0)
+        ctx.try_shutdown()
+
+
+def test_spin_until_shutdown_notices_a_shutdown_in_c_with_nothing_to_wake_it(domain) -> None:
+    from rclpy.node import Node
+    from uwarm_sim.rosutil import SHUTDOWN_POLL_S, spin_until_shutdown
+
+    ctx, executor = _own_context(domain)
+    node = Node("spin_shutdown", context=ctx)  # no timer, no control thread: rclpy.spin would hang
+    t, ended = _spin_in_thread(lambda: spin_until_shutdown(node, executor))
+    try:
+        time.sleep(0.3)
+        assert not ended
+        ctx.handle.shutdown()
+        t.join(5.0)
+        assert ended, f"spin_until_shutdown did not return within 5 s (it polls every {SHUTDOWN_POLL_S} s)"
+    finally:
+        node.destroy_node()
+        executor.shutdown(timeout_sec=1.0)
+        ctx.try_shutdown()

@@ -68,6 +68,7 @@ class ControlThread:
         self._thread: threading.Thread | None = None
         self._failure: BaseException | None = None
         self._wake = node.create_guard_condition(lambda: None, callback_group=self._group)
+        # On the executor: raises this thread's failure, or wakes it to notice a shutdown.
         self._fail_gc = node.create_guard_condition(self.raise_failure)
 
     def subscribe(self, msg_type: Any, topic: str, qos: Any, callback: Callable[[Any], None]) -> Any:
@@ -152,11 +153,17 @@ class ControlThread:
                     if self._next_ns <= now - self._period_ns:
                         self._next_ns = now + self._period_ns
         except BaseException as exc:  # handed to the executor's thread (raise_failure), not swallowed
-            if self._stop.is_set() or not context.ok():
-                return  # torn down under us by the node's shutdown
-            self._failure = exc
-            with contextlib.suppress(Exception):
-                self._fail_gc.trigger()
+            if not (self._stop.is_set() or not context.ok()):  # else: torn down under us by the shutdown
+                self._failure = exc
+        finally:
+            # Wake the executor on the way out. On SIGINT/SIGTERM rclpy triggers the executors'
+            # signal guard condition *before* it shuts the context down (in C, so the Python
+            # on_shutdown wake never runs): an executor that woke in between saw the context still
+            # ok and went back to wait with nothing left to wake it. A node whose only timer is
+            # this thread's deadline (driver_node) then never exits (seen in CI: SIGTERM, hung).
+            if self._failure is not None or not context.ok():
+                with contextlib.suppress(Exception):
+                    self._fail_gc.trigger()
 
     def _wait(self, wait_set: Any, timeout_ns: int) -> list[int]:
         with contextlib.ExitStack() as stack:

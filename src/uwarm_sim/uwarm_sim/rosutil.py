@@ -14,7 +14,7 @@ from typing import Any
 
 import rclpy
 from builtin_interfaces.msg import Time
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 
@@ -101,7 +101,7 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
     try:
         node = factory()
         if body is None:
-            rclpy.spin(node)
+            spin_until_shutdown(node)
         else:
             code = int(body(node) or 0)
     except ConfigError as exc:
@@ -126,6 +126,26 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
         if rclpy.ok():
             rclpy.shutdown()
     return code
+
+
+SHUTDOWN_POLL_S = 0.5
+
+
+def spin_until_shutdown(node: Node, executor: Executor | None = None) -> None:
+    """``rclpy.spin``, but the wait is bounded so a shutdown is noticed within ``SHUTDOWN_POLL_S``.
+
+    rclpy's signal handler triggers the executors' guard condition and only then shuts the
+    context down, in C (the executor's Python on_shutdown wake never runs). An executor that
+    wakes in between finds the context still ok and waits again; if nothing else ever wakes it
+    (a node with no timer of its own on the executor), SIGINT/SIGTERM never ends the process.
+    """
+    executor = executor or rclpy.get_global_executor()
+    executor.add_node(node)
+    try:
+        while executor.context.ok():
+            executor.spin_once(timeout_sec=SHUTDOWN_POLL_S)
+    finally:
+        executor.remove_node(node)
 
 
 def flush_publishers(node: Node, timeout_s: float = 1.0) -> bool:
