@@ -125,7 +125,9 @@ def main() -> int:
                  ">= 2", " / ".join(f"{ratio[j]:.1f}x" for j in JOINTS)
                  + f" (PD-FL {pair(pd['rmse_rad'])}, CSMC {pair(sm['rmse_rad'])})",
                  all(v >= 2.0 for v in ratio.values()),
-                 "baselines tuned by the same procedure on paper_nominal; Eq. 19 is outside their model"))
+                 "all three tuned by one procedure (uwarm_control.tuning: paper_nominal and paper_disturbance "
+                 "at rho 0.7, 1, 1.3, mean cost). Eq. 19 is outside the baselines' model and neither estimates it: "
+                 "PD-FL has no integral action, CSMC holds it only to within its boundary layer"))
     for scen in [s for s in ("paper_nominal", "paper_disturbance") if s in SCENARIOS]:
         base = find(main_sweep, controller="adrc", scenario=scen, rho=1.0)["rmse_rad"]
         for rho in (0.7, 1.3):
@@ -170,14 +172,18 @@ def main() -> int:
     print("python -m uwarm_control.tuning --write     # the committed gains (config/tuned/*.json)")
     print("```")
     print("\n## Tuning (uwarm_control.tuning, same procedure for all)\n")
-    print("| controller | evaluations | wall [s] | cost of the written gains | gains |")
-    print("|---|---|---|---|---|")
+    print("Cost of a case: sum_j RMSE_j(t >= 3 s) + 1e-5 sum_j TV_j; the tuning minimizes their mean.\n")
+    print("| controller | evaluations | wall [s] | mean cost of the written gains | cost per case (scenario rho) "
+          "| gains |")
+    print("|---|---|---|---|---|---|")
     for name in ("adrc", "pd_fl", "csmc"):
         path = CFG / "tuned" / f"{name}.json"
         if path.is_file():
             rec = json.loads(path.read_text())
+            per = "; ".join(f"{c['scenario'].removeprefix('paper_')} {c['rho']:g}: {c['cost']:.4f}"
+                            for c in rec.get("cases", []))
             print(f"| {name} | {rec['evaluations']} | {rec['wall_s']} | {rec['cost_of_written_gains']:.5f} | "
-                  f"{rec['gains']} |")
+                  f"{per} | {rec['gains']} |")
     print(f"\n## Sweep at 20 Hz (rad; TV in N m), {len(main_sweep)} runs\n")
     print(md_table(main_sweep))
     print(f"\n## paper_disturbance at 100 Hz and 1 kHz, {len(rate_sweep)} runs\n")

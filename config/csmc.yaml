@@ -6,9 +6,9 @@
 adrc_node:
   ros__parameters:
     csmc:
-      # Tuned by uwarm_control.tuning (same scenario, cost, budget and seed as ADRC and PD-FL;
+      # Tuned by uwarm_control.tuning (same cases, cost, budget and seed as ADRC and PD-FL;
       # record in config/tuned/csmc.json). Inside the layer: a PD with kd = lambda + k/phi.
-      lambda: [20.28, 11.2]  # 1/s, tuned
-      k: [3.071, 83.39]       # rad/s^2, tuned
-      phi: [0.3236, 5.586]     # rad/s, tuned
+      lambda: [9.127, 11.73]  # 1/s, tuned
+      k: [93.05, 111.5]       # rad/s^2, tuned
+      phi: [8.406, 8.902]     # rad/s, tuned
       switching: sat      # sat (linear inside the layer) or tanh

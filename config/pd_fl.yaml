@@ -6,7 +6,7 @@
 adrc_node:
   ros__parameters:
     pd_fl:
-      # Tuned by uwarm_control.tuning (same scenario, cost, budget and seed as ADRC and CSMC;
+      # Tuned by uwarm_control.tuning (same cases, cost, budget and seed as ADRC and CSMC;
       # record in config/tuned/pd_fl.json). Must satisfy the sampled-PD limits at rho 0.7-1.3.
-      kp: [161.3, 296.7]  # 1/s^2, tuned
-      kd: [8.548, 16.77]  # 1/s, tuned
+      kp: [137.1, 230.8]  # 1/s^2, tuned
+      kd: [6.537, 8.568]  # 1/s, tuned

@@ -464,9 +464,14 @@ def test_adrc_observer_sees_the_slewed_torque(model: ArmModel) -> None:
 
 def test_slew_aware_adrc_rides_out_late_commands_the_unaware_one_does_not() -> None:
     """The HIL failure of issue 8, in the pure loop: for 0.5 s (a DDS stall at start-up) every
-    command reaches the arm two periods late, and the driver slews at the rig's limit. An ADRC
-    that does not know the slew feeds its observer torque the arm never got and falls into a
-    limit cycle; the one that slews itself (the default) tracks as if nothing had happened."""
+    command reaches the arm two periods late, and the driver slews at its limit. An ADRC that
+    does not know the slew feeds its observer torque the arm never got and falls into a limit
+    cycle; the one that slews itself (the default) tracks as if nothing had happened.
+
+    The drive here slews at half the rig's rate (140 / 55 N m/s: a slower drive, or Eq. 17 at
+    twice the speed): with the disturbance-aware gains the rig's own limit no longer binds on
+    Eq. 17 (aware and unaware agree to 1e-4 rad), while at half of it the unaware ADRC fails
+    with or without the stall (0.26 / 0.40 rad) and the aware one still tracks."""
     from uwarm_control.offline import controller_params
     from uwarm_control.reference_sources import make_analytic
     from uwarm_sim.config import load_params
@@ -475,9 +480,11 @@ def test_slew_aware_adrc_rides_out_late_commands_the_unaware_one_does_not() -> N
     scen = CONFIG / "scenarios" / "paper_nominal.yaml"
     p_sim = load_params([CONFIG / "arm.yaml", CONFIG / "sim.yaml", scen], "sim_node")
     p_ref = load_params([CONFIG / "arm.yaml", CONFIG / "reference.yaml", scen], "reference_node")
-    p_ctl = controller_params(CONFIG, None, {}, scen)
+    slow_drive = [0.5 * r for r in ArmParams.from_params(p_sim).torque_rate_limit]
+    p_sim = {**p_sim, "arm.torque_rate_limit": slow_drive}
+    p_ctl = controller_params(CONFIG, None, {"arm.torque_rate_limit": slow_drive}, scen)
     dt, late, lag = 0.05, range(0, 10), 2
-    rig_step = np.asarray(ArmParams.from_params(p_sim).torque_rate_limit) * dt
+    rig_step = np.asarray(slow_drive) * dt
 
     def rmse(nominal: ArmModel | None) -> np.ndarray:
         plant, ref = make_plant(p_sim), make_analytic(p_ref)
@@ -496,5 +503,5 @@ def test_slew_aware_adrc_rides_out_late_commands_the_unaware_one_does_not() -> N
 
     unaware = ArmModel(ArmParams.from_params({**p_ctl, "arm.torque_rate_limit": [1e6, 1e6]}))
     aware = rmse(None)
-    assert np.all(aware < 0.006), aware  # as without the stall (0.002 / 0.0047)
+    assert np.all(aware < 0.006), aware  # as without the stall (0.0021 / 0.0057)
     assert np.any(rmse(unaware) > 3 * aware), "the test no longer reproduces the limit cycle"

@@ -125,6 +125,8 @@ def test_committed_gains_are_the_tuning_records() -> None:
             assert params[key] == value, (name, key)
         assert rec["evaluations"] == tuning.POPULATION * (tuning.GENERATIONS + 1)
         assert rec["optimizer"]["seed"] == tuning.SEED
+        # written by the current procedure: its cases, each reported
+        assert [(c["scenario"], c["rho"]) for c in rec["cases"]] == list(tuning.CASES)
 
 
 def test_tuning_is_reproducible() -> None:

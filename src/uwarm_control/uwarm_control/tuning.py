@@ -1,17 +1,27 @@
-"""One tuning procedure for every controller: same scenario, cost, budget and seed.
+"""One tuning procedure for every controller: same cases, cost, budget and seed.
 
     python -m uwarm_control.tuning [--controllers adrc,pd_fl,csmc] [--seed 1] [--write]
     uwarm experiment tune ...                       (the same)
 
 Procedure (identical for each controller, only the gains searched differ):
 
-- **Scenario**: ``paper_nominal`` (Eq. 17, no external disturbance, rho = 1) at 20 Hz, the
-  plant as config/ describes it (friction, speed limit, 5 ms command delay) with the 14-bit
-  encoder quantization on (``SIM_OVERRIDES``), through ``offline.run_scenario`` (the loop
-  the lockstep graph runs).
-- **Cost**: ``J = sum_j RMSE_j(t >= 3 s) + W_TV sum_j TV_j`` with TV the torque total
-  variation (N m) and ``W_TV = 1e-5`` rad per N m: a chattering loop (TV ~ 1e4 N m) pays
-  ~0.1 rad, a smooth one (~100 N m) ~1e-3, so smoothness breaks ties without hiding error.
+- **Cases**: ``paper_nominal`` (Eq. 17, no external disturbance) and ``paper_disturbance``
+  (Eq. 17 with Eq. 19's torques on both joints), each at the paper's model-error set
+  rho = 0.7, 1.0, 1.3 (Eq. 18): six runs per evaluation (``CASES``), at 20 Hz, the plant as
+  config/ describes it (friction, speed limit, 5 ms command delay) with the 14-bit encoder
+  quantization on (``SIM_OVERRIDES``), through ``offline.run_scenario`` (the loop the
+  lockstep graph runs). Tuning on the nominal case alone (until 2026-12-12) gave baselines
+  on the edge of stability: PD-FL underdamped (zeta 0.34 / 0.49), which fell into a slew
+  limit cycle at rho = 1.3 and at Eq. 19's onset, and a CSMC switching gain too small for
+  Eq. 19's 20 N m. A gain set is judged by what it does over the conditions it is meant
+  for, for every controller alike. ``pool_waves`` stays out of the tuning: it is the
+  held-out check.
+- **Cost**: the mean over the cases of ``sum_j RMSE_j(t >= 3 s) + W_TV sum_j TV_j``, with TV
+  the torque total variation (N m) and ``W_TV = 1e-5`` rad per N m: a chattering loop
+  (TV ~ 1e4 N m) pays ~0.1 rad, a smooth one (~100 N m) ~1e-3, so smoothness breaks ties
+  without hiding error. The mean, not the worst case (tried: minimax, same budget): the
+  mean still rewards being good where the loop is well modelled, and a case that loses the
+  loop (~1 rad) dominates it anyway; each case's cost is in the record.
 - **Admissible gains**: the controller must accept them (stable at the rate, base.py /
   adrc.py checks) at rho = 0.7, 1.0 and 1.3, the paper's model-error set (Eq. 18), with a
   2.5 % margin (``RHO_ADMISSIBLE``); otherwise, or if the plant blows up, ``J = 10``.
@@ -20,8 +30,10 @@ Procedure (identical for each controller, only the gains searched differ):
   ~1 rad/s to well past the rate's Nyquist limit). scipy's differential evolution,
   population = a seeded Latin hypercube of ``POPULATION`` points, ``GENERATIONS``
   generations, no polishing, no early stop (tol = 0): exactly
-  ``POPULATION * (GENERATIONS + 1)`` plant runs per controller, on all cores (the
-  population of a generation is evaluated in parallel, ``updating='deferred'``).
+  ``POPULATION * (GENERATIONS + 1)`` evaluations (each ``len(CASES)`` plant runs) per
+  controller, on all cores (the population of a generation is evaluated in parallel,
+  ``updating='deferred'``). 20 x 20 was too few for CSMC's six gains: a minimax search of
+  the same budget found CSMC gains with a lower *mean* than the mean's own search did.
 - **Seed** 1: a re-run reproduces the gains (deterministic simulator, seeded optimizer).
   Written gains are rounded to 4 significant digits; the record in config/tuned/NAME.json
   holds the cost, the run count, the wall time and the unrounded optimum.
@@ -34,14 +46,16 @@ loop and ``make_controller`` all read.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import logging
 import math
 import os
 import re
 import subprocess
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
@@ -55,7 +69,7 @@ from uwarm_sim.config import ConfigError, load_params
 from .controllers import CONFIG_FILES, config_dir, make_controller
 from .offline import controller_params, run_scenario
 
-SCENARIO = "paper_nominal"
+SCENARIOS = ("paper_nominal", "paper_disturbance")
 RATE_HZ = 20.0
 # The rig's measurement: 14-bit encoder quantization on (config/sim.yaml's sensors block;
 # paper_nominal keeps the paper's exact states by default). Friction, speed limit and the
@@ -65,11 +79,12 @@ T_SETTLE = 3.0
 W_TV = 1e-5  # rad per N m of torque total variation
 PENALTY = 10.0
 RHO_SET = (0.7, 1.0, 1.3)
+CASES: tuple[tuple[str, float], ...] = tuple((sc, rho) for sc in SCENARIOS for rho in RHO_SET)
 # Checked during the search: the set widened by ~2.5 %, so that rounding the written gains to
 # SIG_DIGITS cannot push an optimum on the stability edge out of RHO_SET.
 RHO_ADMISSIBLE = (0.68, 1.0, 1.333)
-POPULATION = 20
-GENERATIONS = 19  # -> 400 runs per controller
+POPULATION = 30
+GENERATIONS = 39  # -> 1200 evaluations (7200 plant runs) per controller
 SEED = 1
 SIG_DIGITS = 4
 
@@ -133,20 +148,41 @@ class Objective:
             return False
         return True
 
+    def case_costs(self, ov: Mapping[str, Any]) -> list[float]:
+        """The cost of each of ``CASES`` (PENALTY where the plant blew up or refused the gains)."""
+        out = []
+        for scenario, rho in CASES:
+            try:
+                run = run_scenario(self.cfg, scenario, ov, controller=self.controller, rate_hz=RATE_HZ, rho=rho,
+                                   sim_overrides=SIM_OVERRIDES)
+            except (FloatingPointError, ConfigError):
+                out.append(PENALTY)
+                continue
+            tv = np.sum(np.abs(np.diff(run.tau, axis=0)), axis=0)
+            j = float(np.sum(run.rmse(T_SETTLE)) + W_TV * np.sum(tv))
+            out.append(min(j, PENALTY) if math.isfinite(j) else PENALTY)
+        return out
+
     def cost_of(self, ov: Mapping[str, Any]) -> float:
         if not self.admissible(ov):
             return PENALTY
-        try:
-            run = run_scenario(self.cfg, SCENARIO, ov, controller=self.controller, rate_hz=RATE_HZ, rho=1.0,
-                               sim_overrides=SIM_OVERRIDES)
-        except (FloatingPointError, ConfigError):
-            return PENALTY
-        tv = np.sum(np.abs(np.diff(run.tau, axis=0)), axis=0)
-        j = float(np.sum(run.rmse(T_SETTLE)) + W_TV * np.sum(tv))
-        return j if math.isfinite(j) else PENALTY
+        return float(np.mean(self.case_costs(ov)))
 
     def __call__(self, x: np.ndarray) -> float:
         return self.cost_of(self.overrides(x))
+
+
+@contextlib.contextmanager
+def _quiet_plant() -> Iterator[None]:
+    """The plant's overheating warning is for a run someone reads, not for each of thousands of
+    trial gains: silenced during a search (forked workers inherit the level), then restored."""
+    plant_log = logging.getLogger("uwarm_sim.plant")
+    level = plant_log.level
+    plant_log.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        plant_log.setLevel(level)
 
 
 def tune(controller: str, cfg: Path | None = None, seed: int = SEED, workers: int | None = None,
@@ -160,7 +196,7 @@ def tune(controller: str, cfg: Path | None = None, seed: int = SEED, workers: in
     objective = Objective(controller, str(cfg))
     workers = workers or os.cpu_count() or 1
     start = time.perf_counter()
-    with get_context("spawn" if sys.platform == "darwin" else "fork").Pool(workers) as pool:
+    with _quiet_plant(), get_context("spawn" if sys.platform == "darwin" else "fork").Pool(workers) as pool:
         res = differential_evolution(objective, list(zip(lo, hi, strict=True)), init=init, maxiter=generations,
                                      seed=seed, polish=False, tol=0.0, atol=0.0, updating="deferred",
                                      workers=pool.map, mutation=(0.5, 1.0), recombination=0.7)
@@ -168,13 +204,16 @@ def tune(controller: str, cfg: Path | None = None, seed: int = SEED, workers: in
     best = gains_from_x(controller, res.x)
     rounded = {k: [round_sig(v) for v in vals] for k, vals in best.items()}
     written = {**FIXED.get(controller, {}), **rounded}
-    cost_rounded = objective.cost_of(written) if objective.admissible(written, RHO_SET) else PENALTY
+    ok = objective.admissible(written, RHO_SET)
+    with _quiet_plant():
+        per_case = objective.case_costs(written) if ok else [PENALTY] * len(CASES)
     return {
         "controller": controller,
-        "scenario": SCENARIO,
+        "cases": [{"scenario": sc, "rho": rho, "cost": round(c, 6)} for (sc, rho), c in zip(CASES, per_case,
+                                                                                            strict=True)],
         "rate_hz": RATE_HZ,
         "sim_overrides": SIM_OVERRIDES,
-        "cost": f"sum_j RMSE_j(t >= {T_SETTLE:g} s) + {W_TV:g} * sum_j TV_j",
+        "cost": f"mean over cases of sum_j RMSE_j(t >= {T_SETTLE:g} s) + {W_TV:g} * sum_j TV_j",
         "admissible": f"accepted at rho in {list(RHO_SET)}, else cost {PENALTY:g}",
         "optimizer": {"method": "scipy.optimize.differential_evolution", "init": "LatinHypercube",
                       "population": population, "generations": generations, "seed": seed,
@@ -188,7 +227,7 @@ def tune(controller: str, cfg: Path | None = None, seed: int = SEED, workers: in
         "best_cost": float(res.fun),
         "best_unrounded": best,
         "gains": rounded,
-        "cost_of_written_gains": cost_rounded,
+        "cost_of_written_gains": float(np.mean(per_case)),
     }
 
 
