@@ -3,6 +3,10 @@
 Each benchmark script prints Markdown on stdout. The record adds the exact command, the date,
 the source version and the machine, so a figure in a results file can always be traced back
 to the run that produced it. Benchmarks measure; tests never assert wall-clock times.
+
+A results file may end with notes written by hand (why a target is not met, what a figure
+means): everything from the NOTES_MARKER line on is kept when the benchmark is rerun, under
+the new output, with the date and source of the run it was written against.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+NOTES_MARKER = "<!-- notes written by hand: kept by bench/run_all.py when the benchmark is rerun -->"
 
 
 def machine() -> str:
@@ -28,6 +33,27 @@ def machine() -> str:
         pass
     return f"{platform.node()}: {os.cpu_count()} cores ({cpu}), {platform.system()} {platform.release()}, " \
            f"Python {platform.python_version()}"
+
+
+def kept_notes(old: str) -> str:
+    """The hand-written notes of a results file (from NOTES_MARKER on, marker included), or ''."""
+    i = old.find(NOTES_MARKER)
+    return "" if i < 0 else old[i:]
+
+
+def compose(header: str, output: str, old: str) -> str:
+    """A results file: the run's header and output, then the old file's notes if it had any,
+    saying which run they were written against (that run's date and source lines)."""
+    notes = kept_notes(old)
+    if not notes:
+        return header + output
+    written = [ln for ln in old[:old.find(NOTES_MARKER)].splitlines() if ln.startswith(("- date:", "- source:"))]
+    against = "; ".join(ln[2:] for ln in written) or "an earlier run"
+    first, _, rest = notes.partition("\n")
+    if rest.startswith("_Written against"):  # kept before: keep the run it was first written against
+        return header + output.rstrip("\n") + "\n\n" + notes
+    return (header + output.rstrip("\n") + "\n\n" + first + "\n"
+            + f"_Written against the run of {against}; the figures above may be newer._\n" + rest)
 
 
 def main(argv: list[str]) -> int:
@@ -52,7 +78,8 @@ def main(argv: list[str]) -> int:
                   f"- source: {os.environ.get('UWARM_SOURCE_VERSION', 'unknown')}\n"
                   f"- machine: {machine()}\n"
                   f"- wall time of the whole benchmark: {wall:.1f} s\n\n")
-        (HERE / "results" / f"{name}.md").write_text(header + proc.stdout)
+        out = HERE / "results" / f"{name}.md"
+        out.write_text(compose(header, proc.stdout, out.read_text() if out.is_file() else ""))
     if failed:
         print(f"bench: failed: {', '.join(failed)}", file=sys.stderr)
         return 1
