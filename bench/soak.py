@@ -125,6 +125,9 @@ def main(argv: list[str] | None = None) -> int:
     stats = {p.stem: json.loads(p.read_text()) for p in (work / "stats").glob("*.json")}
     miss_times = [t for n in ("adrc_node", "sim_node") for t in stats.get(n, {}).get("miss_times_s", [])]
     stalled = _probe.coincident(miss_times, machine.get("stalls", []))
+    # Start-up (the nodes discovering one another, the first cycles) is told apart from the soak
+    # itself: LoopStats stamps misses on CLOCK_MONOTONIC, as time.monotonic() here.
+    startup_misses = sum(1 for t in miss_times if t - t0 < WARMUP_S)
 
     from uwarm_tools.report import write_report
 
@@ -160,7 +163,8 @@ def main(argv: list[str] | None = None) -> int:
           f"the sim p99 {timing['round_trip_p99_ms']:.2f} ms, max {timing['round_trip_max_ms']:.2f} ms.")
     print(f"\nBag: complete = {rep.get('complete')}, recorded duration {run.get('duration_s', float('nan')):.1f} s "
           f"(sim time), warnings {rep.get('warnings', [])}. Missed cycles (adrc + sim, whole run incl. start-up): "
-          f"{sum((r['misses'] or 0) for r in rows if r['node'] in ('adrc_node', 'sim_node'))}.\n")
+          f"{sum((r['misses'] or 0) for r in rows if r['node'] in ('adrc_node', 'sim_node'))}: "
+          f"{startup_misses} in the first {WARMUP_S:g} s (start-up), {len(miss_times) - startup_misses} after.\n")
     if machine:
         print(f"Machine probe (`bench/_probe.py`, {machine['sched']}, {machine['hz']:g} Hz sleeps doing no work): "
               f"wake-up late p99 {machine['late_p99_ms']:.2f} ms, max {machine['late_max_ms']:.1f} ms, "
@@ -171,7 +175,8 @@ def main(argv: list[str] | None = None) -> int:
         {"seconds": seconds, "rows": rows, "timing": timing, "options": OPTIONS, "bag_complete": rep.get("complete"),
          "bag_duration_s": run.get("duration_s"), "command": " ".join(cmd),
          "machine_probe": {k: v for k, v in machine.items() if k != "stalls"},
-         "machine_stalls": len(machine.get("stalls", [])), "misses_at_machine_stalls": stalled}, indent=1))
+         "machine_stalls": len(machine.get("stalls", [])), "misses_at_machine_stalls": stalled,
+         "misses_startup": startup_misses, "misses_after_warmup": len(miss_times) - startup_misses}, indent=1))
     return 0 if code == 0 else 1
 
 
