@@ -61,7 +61,7 @@ def run_graph(seconds: float, env_extra: dict[str, str], load: str, tag: str) ->
     probe's, as "machine"), the command, the load's note."""
     work = Path(tempfile.mkdtemp(prefix=f"uwarm-timing-{tag}-"))
     env = dict(os.environ, ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 101)),
-               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", UWARM_STATS_DIR=str(work / "stats"), **env_extra)
+               UWARM_STATS_DIR=str(work / "stats"), **env_extra)
     cmd = ["uwarm", "launch", "sim", "--duration", f"{seconds + WARMUP_S + 3:g}", "--arg", "clock=realtime",
            "--arg", "reference_sync=latest", "--arg", "scenario=realtime_endurance", "--arg", f"run=timing-{tag}",
            "--arg", f"run_dir={work / 'run'}"]

@@ -94,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     seconds = ns.hours * 3600.0 if ns.hours else ns.seconds
     work = Path(tempfile.mkdtemp(prefix="uwarm-soak-"))
     env = dict(os.environ, ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 101)),
-               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", UWARM_STATS_DIR=str(work / "stats"), **OPTIONS)
+               UWARM_STATS_DIR=str(work / "stats"), **OPTIONS)
     cmd = ["uwarm", "launch", "sim", "--duration", f"{seconds:g}", "--arg", "clock=realtime",
            "--arg", "reference_sync=latest", "--arg", "scenario=realtime_endurance", "--arg", "run=soak",
            "--arg", f"run_dir={work / 'run'}"]

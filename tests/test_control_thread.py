@@ -219,3 +219,47 @@ def test_spin_until_shutdown_notices_a_shutdown_in_c_with_nothing_to_wake_it(dom
         node.destroy_node()
         executor.shutdown(timeout_sec=1.0)
         ctx.try_shutdown()
+
+
+def test_a_stalled_loop_dumps_every_threads_stack_and_a_smooth_one_does_not(host, monkeypatch, tmp_path) -> None:
+    """UWARM_STALL_DUMP_S: a round of the loop that overruns its wait by more than the allowance
+    (here a callback blocked for 1.5 s, as a publish blocked in the middleware) writes the stack of
+    every thread, naming the blocked call; rounds that do not overrun write nothing."""
+    from uwarm_sim.control_thread import ControlThread
+
+    monkeypatch.setenv("UWARM_STALL_DUMP_S", "0.5")
+    _, executor, make = host
+    control = ControlThread(make())
+    dump = tmp_path / "dump.txt"
+    control.stall_dump_file = dump.open("w")
+    ticks: list[float] = []
+
+    def blocked_publish() -> None:
+        time.sleep(1.5)
+
+    def tick() -> None:
+        ticks.append(time.monotonic())
+        if len(ticks) == 20:
+            blocked_publish()
+
+    control.every(0.01, tick)
+    control.start()
+    assert _spin_until(executor, lambda: len(ticks) >= 15)
+    assert dump.read_text() == "", "no dump while the loop keeps its beat"
+    assert _spin_until(executor, lambda: len(ticks) >= 30)
+    control.stop()
+    control.stall_dump_file.close()
+    text = dump.read_text()
+    assert "Timeout" in text and "in blocked_publish" in text and "in tick" in text, text
+
+
+@pytest.mark.parametrize("value", ["soon", "-1", "nan"])
+def test_a_bad_stall_dump_setting_names_the_variable(host, monkeypatch, value) -> None:
+    from uwarm_sim.control_thread import ControlThread
+
+    monkeypatch.setenv("UWARM_STALL_DUMP_S", value)
+    _, _, make = host
+    control = ControlThread(make())
+    with pytest.raises(ValueError, match=r"UWARM_STALL_DUMP_S=.*expected seconds >= 0"):
+        control.start()
+    assert not control.running

@@ -145,10 +145,58 @@ def test_middleware_defaults_apply_before_init_and_yield_to_the_environment(monk
     from uwarm_sim import rosutil
 
     monkeypatch.delenv("RMW_FASTRTPS_PUBLICATION_MODE", raising=False)
+    monkeypatch.delenv("FASTDDS_BUILTIN_TRANSPORTS", raising=False)
     rosutil.middleware_env()
     import os
 
     assert os.environ["RMW_FASTRTPS_PUBLICATION_MODE"] == "ASYNCHRONOUS"
+    assert os.environ["FASTDDS_BUILTIN_TRANSPORTS"] == "UDPv4"
     monkeypatch.setenv("RMW_FASTRTPS_PUBLICATION_MODE", "SYNCHRONOUS")
+    monkeypatch.setenv("FASTDDS_BUILTIN_TRANSPORTS", "DEFAULT")
     rosutil.middleware_env()
     assert os.environ["RMW_FASTRTPS_PUBLICATION_MODE"] == "SYNCHRONOUS"  # the user's choice wins
+    assert os.environ["FASTDDS_BUILTIN_TRANSPORTS"] == "DEFAULT"
+
+
+_SHM_PROBE = """
+import sys, time
+from uwarm_sim.rosutil import init_rclpy
+import rclpy
+from std_msgs.msg import String
+init_rclpy()
+node = rclpy.create_node("shm_probe")
+pub = node.create_publisher(String, "/shm_probe", 10)
+for _ in range(20):
+    pub.publish(String(data="x"))
+    time.sleep(0.02)
+print("ready", flush=True)
+sys.stdin.readline()
+"""
+
+
+@pytest.mark.parametrize("discovery, transports, uses_shm", [
+    ("SUBNET", None, False),  # the default range: init_rclpy's UDPv4 applies
+    ("SUBNET", "DEFAULT", True),  # the control case: Fast DDS's own default has shared memory
+    ("LOCALHOST", None, True),  # rmw_fastrtps builds its own transports for LOCALHOST, SHM included
+])
+def test_a_uwarm_process_talks_without_fast_dds_shared_memory(discovery, transports, uses_shm, tmp_path):
+    """init_rclpy's UDPv4-only default reaches Fast DDS: the process maps no Fast DDS shared-memory
+    segment, unless the environment says otherwise (a transport choice, or the LOCALHOST range)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    env = {k: v for k, v in os.environ.items() if k != "FASTDDS_BUILTIN_TRANSPORTS"}
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = discovery
+    if transports:
+        env["FASTDDS_BUILTIN_TRANSPORTS"] = transports
+    proc = subprocess.Popen([sys.executable, "-c", _SHM_PROBE], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            text=True, env=env)
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+        maps = Path(f"/proc/{proc.pid}/maps").read_text()
+    finally:
+        proc.communicate("\n", timeout=20)
+    segments = {ln.split()[-1] for ln in maps.splitlines() if "/dev/shm/fastrtps_" in ln}
+    assert bool(segments) is uses_shm, segments

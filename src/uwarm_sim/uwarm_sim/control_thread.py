@@ -19,11 +19,18 @@ threads; the interpreter's GIL switch interval is cut to 0.5 ms (CPython's defau
 how long a waking control thread may wait for the GIL while another thread runs Python). An
 exception in a callback stops the thread and is re-raised on the executor (via a guard
 condition), so the node fails as it would in an executor callback.
+
+Stall dumps: with ``UWARM_STALL_DUMP_S`` set (seconds), every thread's Python stack is written to
+the node's stderr (its log) whenever the loop has not come round that long after its wait was
+due to end: a blocked publish, a long callback, or a wake-up the thread never got. The dump comes
+from faulthandler's own C watchdog, which needs no GIL, so it works when Python itself is stuck.
 """
 
 from __future__ import annotations
 
 import contextlib
+import faulthandler
+import math
 import os
 import sys
 import threading
@@ -37,6 +44,19 @@ from rclpy.node import Node
 
 SWITCH_INTERVAL_S = 0.0005
 IDLE_WAKE_NS = 100_000_000  # without a deadline, wake this often to notice a shutdown
+STALL_DUMP_ENV = "UWARM_STALL_DUMP_S"
+
+
+def stall_dump_s() -> float:
+    """``UWARM_STALL_DUMP_S`` in seconds (0 or unset: off); anything else is a clear error."""
+    raw = os.environ.get(STALL_DUMP_ENV, "").strip()
+    try:
+        value = float(raw) if raw else 0.0
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value) or value < 0:
+        raise ValueError(f"{STALL_DUMP_ENV}={raw!r}: expected seconds >= 0 (0 or unset: no stall dumps)")
+    return value
 
 
 class _NotInExecutor(CallbackGroup):
@@ -70,6 +90,8 @@ class ControlThread:
         self._wake = node.create_guard_condition(lambda: None, callback_group=self._group)
         # On the executor: raises this thread's failure, or wakes it to notice a shutdown.
         self._fail_gc = node.create_guard_condition(self.raise_failure)
+        self._stall_s = 0.0
+        self.stall_dump_file: Any = sys.__stderr__  # where a stall dump goes: the node's log
 
     def subscribe(self, msg_type: Any, topic: str, qos: Any, callback: Callable[[Any], None]) -> Any:
         """Like ``node.create_subscription``, but ``callback`` runs on this thread, under ``lock``."""
@@ -108,6 +130,10 @@ class ControlThread:
         self._on_deadline = callback
 
     def start(self) -> None:
+        self._stall_s = stall_dump_s()
+        if self._stall_s:
+            self.node.get_logger().info(f"{STALL_DUMP_ENV}={self._stall_s:g}: every thread's stack goes to "
+                                        f"stderr when the {self.name} loop stalls that long")
         sys.setswitchinterval(min(sys.getswitchinterval(), SWITCH_INTERVAL_S))
         self._next_ns = time.monotonic_ns() + self._period_ns
         self._thread = threading.Thread(target=self._run, name=f"{self.node.get_name()}-{self.name}", daemon=True)
@@ -139,6 +165,8 @@ class ControlThread:
             while not self._stop.is_set() and context.ok():
                 deadline = self._on_deadline is not None
                 timeout = max(0, self._next_ns - time.monotonic_ns()) if deadline else IDLE_WAKE_NS
+                if self._stall_s:  # re-armed each time round: fires only if this round overruns
+                    faulthandler.dump_traceback_later(timeout / 1e9 + self._stall_s, file=self.stall_dump_file)
                 ready = self._wait(wait_set, timeout)
                 if self._stop.is_set() or not context.ok():
                     break
@@ -156,6 +184,8 @@ class ControlThread:
             if not (self._stop.is_set() or not context.ok()):  # else: torn down under us by the shutdown
                 self._failure = exc
         finally:
+            if self._stall_s:
+                faulthandler.cancel_dump_traceback_later()
             # Wake the executor on the way out. On SIGINT/SIGTERM rclpy triggers the executors'
             # signal guard condition *before* it shuts the context down (in C, so the Python
             # on_shutdown wake never runs): an executor that woke in between saw the context still

@@ -36,8 +36,12 @@ PUBLISH_QOS = QoSProfile(depth=1000, reliability=QoSReliabilityPolicy.RELIABLE,
 # write can block for its max_blocking_time (100 ms). Measured in HIL: 0.3 s stalls of the driver's
 # cycle (three publishers) and of reference_node, in 3 of 7 HIL runs. Asynchronous mode hands the
 # sample to Fast DDS's sender thread, so a control loop's publish() never waits on the network.
-# Defaults only: a variable set in the environment wins.
-MIDDLEWARE_ENV = {"RMW_FASTRTPS_PUBLICATION_MODE": "ASYNCHRONOUS"}
+# Fast DDS's shared-memory transport (on by default, beside UDP) still blocked publish() at start-up:
+# in 8 of 51 ten-second realtime sim graphs a node stalled 0.1-0.3 s in its first 4 s, the sim's
+# in its /clock publish (stack dumps, UWARM_STALL_DUMP_S); with UDPv4 alone, 1 of 50 (reference_node,
+# 2 misses), and none of the sim or the controller. Loopback UDP costs the 20 Hz loop nothing
+# measurable (bench/results/loop_timing.md). Defaults only: a variable set in the environment wins.
+MIDDLEWARE_ENV = {"RMW_FASTRTPS_PUBLICATION_MODE": "ASYNCHRONOUS", "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
 
 
 def middleware_env() -> None:
