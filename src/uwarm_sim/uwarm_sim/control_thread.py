@@ -24,6 +24,7 @@ Stall dumps: with ``UWARM_STALL_DUMP_S`` set (seconds), every thread's Python st
 the node's stderr (its log) whenever the loop has not come round that long after its wait was
 due to end: a blocked publish, a long callback, or a wake-up the thread never got. The dump comes
 from faulthandler's own C watchdog, which needs no GIL, so it works when Python itself is stuck.
+That watchdog is one per process: a node has one ControlThread.
 """
 
 from __future__ import annotations

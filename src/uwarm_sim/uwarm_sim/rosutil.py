@@ -39,8 +39,10 @@ PUBLISH_QOS = QoSProfile(depth=1000, reliability=QoSReliabilityPolicy.RELIABLE,
 # Fast DDS's shared-memory transport (on by default, beside UDP) still blocked publish() at start-up:
 # in 8 of 51 ten-second realtime sim graphs a node stalled 0.1-0.3 s in its first 4 s, the sim's
 # in its /clock publish (stack dumps, UWARM_STALL_DUMP_S); with UDPv4 alone, 1 of 50 (reference_node,
-# 2 misses), and none of the sim or the controller. Loopback UDP costs the 20 Hz loop nothing
-# measurable (bench/results/loop_timing.md). Defaults only: a variable set in the environment wins.
+# 2 misses), and none of the sim or the controller. Loopback UDP costs up to 1.5 ms of p99 jitter
+# (bench/results/loop_timing.md), cheap next to 0.3 s without a command. ROS_AUTOMATIC_DISCOVERY_RANGE
+# =LOCALHOST brings shared memory back (rmw_fastrtps then builds its own transports).
+# Defaults only: a variable set in the environment wins.
 MIDDLEWARE_ENV = {"RMW_FASTRTPS_PUBLICATION_MODE": "ASYNCHRONOUS", "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
 
 
