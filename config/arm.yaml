@@ -6,6 +6,11 @@
 # `actuators:` is read by the simulator only (uwarm_sim.actuators); controllers ignore it.
 /**:
   ros__parameters:
+    plant:
+      # The engagement contract of every plant (sim_node and driver_node alike, uwarm_sim.engagement):
+      # while armed, no fresh command for more than this many control periods means zero torque and
+      # disarmed until armed again. Source: issue 6 / issue 12 (3 periods = 0.15 s at 20 Hz).
+      deadline_periods: 3.0
     arm:
       joint_names: [joint1, joint2]   # source: project convention (JointState names)
       link_mass: [2.38, 1.96]         # kg, source: paper Table 1

@@ -14,11 +14,20 @@
                                       # pose, as in the lockstep sim
     rs232:
       port: /tmp/uwarm-ttyRIG      # assumption: a udev symlink on the rig; the hil profile's pty link here
+      watchdog_s: 0.35             # s, the box's own watchdog: no valid command frame for this long and it zeroes
+                                   # the torque by itself, flags it in its feedback and needs enable low, then a
+                                   # fresh enable. Assumption (the paper gives no box firmware; the frame format is
+                                   # ours, rs232.py): the CAN drives' consumer time (canopen.heartbeat_timeout_s),
+                                   # 7 missed frames at 20 Hz, above the host's worst stall measured (110 ms,
+                                   # bench/results/soak_1h.md). virtual_hw_node's box keeps it; the driver says it.
+    canopen:
+      node_ids: [1, 2]             # assumption: joint 1 node 1, joint 2 node 2 (commissioning sets them); the
+                                   # virtual drives (virtual_hw_node) take the same
 driver_node:
   ros__parameters:
     transport: canopen             # canopen | rs232 (paper: host -> RS232 9600 bps -> box -> CAN)
-    arm_on_start: false            # HIL only (the hil profile sets it): arm once the transport is up. Never on the rig.
-    deadline_periods: 3.0          # issue 6: a command older than 3 periods means zero torque
+    # Arming is always a call of /plant/arm (uwarm arm, or uwarm launch --engage for demos and tests);
+    # the command deadline is plant.deadline_periods (config/arm.yaml), the same rule as the sim's.
     limits:
       # torque / torque_rate: default to arm.torque_limit / arm.torque_rate_limit (config/arm.yaml),
       # which every controller also respects. Set them here only to be stricter while commissioning
@@ -26,13 +35,20 @@ driver_node:
       position_min: [-0.6, -2.4]   # rad, assumption: pool mounting; Eq. 17 needs q1 in [0, pi/2], q2 in
       position_max: [2.2, 2.4]     # [-pi/6, pi/6]; margins leave the transient room. Commission per rig.
     canopen:
-      interface: socketcan         # python-can interface: socketcan | virtual | pcan | slcan | ...
-      channel: can0                # socketcan device (docs/pool.md bring-up)
+      interface: socketcan         # python-can interface: socketcan | virtual | udp_multicast | pcan | slcan | ...
+      channel: can0                # socketcan device (docs/pool.md bring-up); udp_multicast (hil): a key naming a
+                                   # private bus on this host (uwarm_driver.canbus)
       bitrate: 1000000             # bit/s, assumption: the FHA-C's 1 Mbit/s default (set on the drive)
-      node_ids: [1, 2]             # assumption: joint 1 node 1, joint 2 node 2 (commissioning sets them)
       mode: cst                    # cst (cyclic synchronous torque, 10) | tq (profile torque, 4)
       heartbeat_ms: 100            # drive heartbeat producer time written to 0x1017
-      heartbeat_timeout_s: 0.35    # 3.5 heartbeats missing = fault (CiA 301 consumer practice: > 1 period)
+      heartbeat_timeout_s: 0.35    # both ways: a drive's heartbeat older than this is a fault here, and each drive's
+                                   # consumer time for ours (0x1016 sub 1, in ms: 350). 3.5 heartbeats (CiA 301
+                                   # consumer practice: > 1 producer period; the measured stalls stay under it)
+      master_node_id: 127          # our heartbeat's node id (COB 0x77F), assumption: free on the rig's bus
+      master_heartbeat_ms: 100     # our heartbeat producer time, sent from the control cycle: it stops when the
+                                   # driver dies, hangs or loses the cable (2 periods; < heartbeat_timeout_s)
+      abort_connection_option: 3   # written to each drive's 0x6007: what it does on its own when our heartbeat is
+                                   # lost (CiA 402: 1 fault, 2 disable voltage, 3 quick stop; 0 no action refused)
       virtual_hardware: false      # true (interface virtual only): virtual drives in this process
       virtual_fault_code: 0x2310   # HIL only: EMCY code /virtual_hw/inject_fault makes the last virtual drive send
                                    # (CiA 301: 0x2310 continuous over-current)

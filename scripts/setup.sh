@@ -48,7 +48,11 @@ if [ "$(cat install/.uwarm-src 2>/dev/null)" != "$src_hash" ]; then
   echo "$src_hash" > install/.uwarm-src
 fi
 
-# 3. the front door: `uwarm` on the venv's PATH, with the overlay sourced
+# 3. bytecode for our sources: this environment sets PYTHONDONTWRITEBYTECODE, so without it every
+# node would compile every uwarm module again at each start (bench/startup.py measures start-up).
+"$VENV/bin/python" -m compileall -q src >/dev/null
+
+# 4. the front door: `uwarm` on the venv's PATH, with the overlay sourced
 cat > "$VENV/bin/uwarm" <<SHIM
 #!/usr/bin/env bash
 source "$ROOT/scripts/env.sh"

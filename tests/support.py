@@ -137,6 +137,16 @@ def wait_for_subscribers(executor: Any, pubs: list[Any], proc: subprocess.Popen[
 
 
 
+def wait_until(cond: Any, timeout: float, poll_s: float = 0.005) -> bool:
+    """Poll ``cond()`` (a state another thread changes) until it holds (True) or ``timeout`` s pass (False)."""
+    t_end = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > t_end:
+            return False
+        time.sleep(poll_s)
+    return True
+
+
 def make_test_plant(q0: tuple[float, float] = (0.5, 0.2)) -> Any:
     """The simulator's plant for the arm of config/arm.yaml, at rest at ``q0`` (virtual hardware tests)."""
     from uwarm_sim.config import load_params
@@ -145,3 +155,51 @@ def make_test_plant(q0: tuple[float, float] = (0.5, 0.2)) -> Any:
     p = load_params(Path(__file__).resolve().parents[1] / "config" / "arm.yaml", "sim_node")
     p["initial_position"] = list(q0)
     return make_plant(p)
+
+
+# --------------------------------------------------------------------------- engagement
+
+
+def fake_plant_engagement(node: Any, state: str = "ARMED", epoch: int = 1) -> Any:
+    """Publish a plant's latched /plant/engagement from the test (for a controller or reference
+    tested without a plant); returns the publisher, to publish later states with ``engagement_msg``."""
+    from uwarm_sim.engagement import ENGAGEMENT_TOPIC
+    from uwarm_sim.engagement_ros import ENGAGEMENT_QOS
+
+    from uwarm_msgs.msg import Engagement
+
+    pub = node.create_publisher(Engagement, ENGAGEMENT_TOPIC, ENGAGEMENT_QOS)
+    pub.publish(engagement_msg(state, epoch))
+    return pub
+
+
+def engagement_msg(state: str, epoch: int, reason: str = "test") -> Any:
+    from uwarm_msgs.msg import Engagement
+
+    return Engagement(state=state, epoch=epoch, reason=reason, plant="test", deadline_s=0.15)
+
+
+def call_trigger(node: Any, service: str, timeout: float = 30.0, executor: Any = None) -> tuple[bool, str]:
+    """Call a std_srvs/Trigger service, waiting for it; (success, message). Fails the test if none answers."""
+    import pytest
+    import rclpy
+    from std_srvs.srv import Trigger
+
+    client = node.create_client(Trigger, service)
+    spin = executor.spin_once if executor is not None else \
+        (lambda timeout_sec: rclpy.spin_once(node, timeout_sec=timeout_sec))
+    try:
+        t_end = time.monotonic() + timeout
+        while not client.service_is_ready():
+            if time.monotonic() > t_end:
+                pytest.fail(f"{service}: no service within {timeout:g} s")
+            spin(timeout_sec=0.05)
+        future = client.call_async(Trigger.Request())
+        while not future.done():
+            if time.monotonic() > t_end:
+                pytest.fail(f"{service}: no answer within {timeout:g} s")
+            spin(timeout_sec=0.05)
+        res = future.result()
+        return bool(res.success), str(res.message)
+    finally:
+        node.destroy_client(client)

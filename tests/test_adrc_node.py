@@ -1,4 +1,5 @@
-"""adrc_node over DDS: it commands from joint states, refuses garbage, and stops when states go stale."""
+"""adrc_node over DDS: it commands from joint states while the plant is armed, refuses garbage, stops
+when states go stale, and follows the plant's engagement (no torque and no windup while disarmed)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import time
 from pathlib import Path
 
 import pytest
+from support import engagement_msg, fake_plant_engagement
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -21,12 +23,13 @@ def _start_adrc() -> subprocess.Popen[str]:
 
 
 @pytest.mark.timeout(90)
-def test_commands_then_stops_on_stale_state_and_refuses_nan(ros_workspace, rclpy_context):
+def test_commands_then_stops_on_stale_state_and_refuses_nan(ros_workspace, domain, rclpy_context):
     from sensor_msgs.msg import JointState
 
     from uwarm_msgs.msg import JointReference, JointTorqueCommand
 
     node = rclpy_context.create_node("adrc_test_peer")
+    fake_plant_engagement(node, "ARMED")
     pub_state = node.create_publisher(JointState, "/joint_states", 10)
     pub_ref = node.create_publisher(JointReference, "/reference", 10)
     commands: list[tuple[float, JointTorqueCommand]] = []
@@ -84,7 +87,7 @@ def test_commands_then_stops_on_stale_state_and_refuses_nan(ros_workspace, rclpy
 
 
 @pytest.mark.timeout(120)
-def test_runtime_switch_is_bumpless_and_bad_gains_are_refused(ros_workspace, rclpy_context):
+def test_runtime_switch_is_bumpless_and_bad_gains_are_refused(ros_workspace, domain, rclpy_context):
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
     from sensor_msgs.msg import JointState
@@ -92,6 +95,7 @@ def test_runtime_switch_is_bumpless_and_bad_gains_are_refused(ros_workspace, rcl
     from uwarm_msgs.msg import JointReference, JointTorqueCommand
 
     node = rclpy_context.create_node("adrc_switch_peer")
+    fake_plant_engagement(node, "ARMED")
     pub_state = node.create_publisher(JointState, "/joint_states", 10)
     pub_ref = node.create_publisher(JointReference, "/reference", 10)
     commands: list[JointTorqueCommand] = []
@@ -154,3 +158,75 @@ def test_runtime_switch_is_bumpless_and_bad_gains_are_refused(ros_workspace, rcl
         out, _ = proc.communicate(timeout=20)
         node.destroy_node()
     assert "refused" in out and "accepted" in out
+
+
+@pytest.mark.timeout(90)
+def test_follows_the_plant_no_torque_no_windup_while_disarmed(ros_workspace, domain, rclpy_context):
+    """Disarmed plant: no command, nothing integrates (a still arm 0.05 rad off its reference for 1 s
+    would wind ADRC up to its torque limits). Armed: the first command is a fresh controller's for that
+    state, within the slew limit from zero, and it commands every state. Disarmed again: silence."""
+    import numpy as np
+    from sensor_msgs.msg import JointState
+    from uwarm_control.controllers import make_controller
+    from uwarm_sim.config import load_params
+
+    from uwarm_msgs.msg import JointReference, JointTorqueCommand
+
+    node = rclpy_context.create_node("adrc_engage_peer")
+    plant = fake_plant_engagement(node, "DISARMED", 0)
+    pub_state = node.create_publisher(JointState, "/joint_states", 10)
+    pub_ref = node.create_publisher(JointReference, "/reference", 10)
+    commands: list[JointTorqueCommand] = []
+    node.create_subscription(JointTorqueCommand, "/joint_command", commands.append, 100)
+    proc = _start_adrc()
+    q, qd = [1.15, 0.28], [1.2, 0.33]  # 0.05 rad off, still
+
+    def send() -> object:
+        now = node.get_clock().now().to_msg()
+        ref = JointReference(name=["joint1", "joint2"], position=qd, velocity=[0.0, 0.0], acceleration=[0.0, 0.0])
+        ref.header.stamp = now
+        pub_ref.publish(ref)
+        js = JointState(name=["joint1", "joint2"], position=q, velocity=[0.0, 0.0], effort=[0.0, 0.0])
+        js.header.stamp = now
+        pub_state.publish(js)
+        t_next = time.monotonic() + 0.05
+        while time.monotonic() < t_next:
+            rclpy_context.spin_once(node, timeout_sec=0.01)
+        return now
+
+    try:
+        t_end = time.monotonic() + 30
+        while pub_state.get_subscription_count() < 1 or plant.get_subscription_count() < 1:
+            assert time.monotonic() < t_end, "adrc_node did not come up"
+            rclpy_context.spin_once(node, timeout_sec=0.05)
+        for _ in range(20):  # 1 s disarmed
+            send()
+        assert commands == [], "a disarmed plant got commands"
+        plant.publish(engagement_msg("ARMED", 1))
+        t_end = time.monotonic() + 10
+        while len(commands) < 10:  # it answers the newest state at once, then every state
+            assert time.monotonic() < t_end, f"only {len(commands)} commands after arming"
+            send()
+        # The first command is what a controller reset at this state computes: nothing was integrated.
+        p = load_params([ROOT / "config" / f"{f}.yaml" for f in ("arm", "adrc", "pd_fl", "csmc")], "adrc_node")
+        fresh = make_controller("adrc", p, 0.05)
+        fresh.reset(q)
+        expected = fresh.update(q, [0.0, 0.0], qd, [0.0, 0.0], [0.0, 0.0])
+        np.testing.assert_allclose(commands[0].effort, expected, atol=1e-9)
+        step = np.asarray(p["arm.torque_rate_limit"]) * 0.05
+        efforts = np.array([[0.0, 0.0]] + [list(c.effort) for c in commands])
+        assert np.all(np.abs(np.diff(efforts, axis=0)) <= step + 1e-9)  # from zero, within the slew limit
+        plant.publish(engagement_msg("DISARMED", 1, "requested"))
+        t_end = time.monotonic() + 10
+        n = len(commands)
+        quiet = 0
+        while quiet < 20:  # it stops at the disarm and stays silent (a straggler in flight is allowed)
+            assert time.monotonic() < t_end, "it kept commanding a disarmed plant"
+            send()
+            quiet = quiet + 1 if len(commands) == n else 0
+            n = len(commands)
+    finally:
+        proc.terminate()
+        out, _ = proc.communicate(timeout=20)
+        node.destroy_node()
+    assert "plant armed (epoch 1)" in out and "not commanding" in out, out[-3000:]

@@ -12,11 +12,11 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "uwarm_driver"))
 
-from support import make_test_plant
+from support import make_test_plant, wait_until
 from uwarm_driver.canopen_drive import CanopenConfig, CanopenError, CanopenTransport, next_controlword, state_of
 from uwarm_driver.virtual_can import VirtualCanArm, next_state
 
-from uwarm_driver import units
+from uwarm_driver import cia402, units
 
 ROOT = Path(__file__).resolve().parents[1]
 PERIOD = 0.05
@@ -26,13 +26,8 @@ RATED = (6.8, 4.2)
 
 
 
-def _wait(cond, timeout=2.0) -> bool:
-    t_end = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > t_end:
-            return False
-        time.sleep(0.005)
-    return True
+def _wait(cond, timeout: float = 2.0) -> bool:
+    return wait_until(cond, timeout)
 
 
 @pytest.fixture()
@@ -85,6 +80,9 @@ def test_bring_up_to_operation_enabled_with_pdo_mapping(rig):
         assert d.node.data_store[0x1a01][1] == (0x60640020).to_bytes(4, "little")
         assert d.node.data_store[0x6060][0] == bytes([10])  # cyclic synchronous torque
         assert int.from_bytes(d.node.data_store[0x1017][0], "little") == 50
+        # and what to do without the master: consume its heartbeat (node 127, the 0.2 s timeout), quick stop
+        assert int.from_bytes(d.node.data_store[0x1016][1], "little") == (127 << 16) | 200
+        assert int.from_bytes(d.node.data_store[0x6007][0], "little", signed=True) == cia402.ABORT_QUICK_STOP
     assert int.from_bytes(arm.drives[0].node.data_store[0x6072][0], "little") == 4118
 
 
@@ -94,7 +92,7 @@ def test_torque_reaches_drive_in_permille_and_feedback_in_rad(rig):
     _cycle(t, arm, (3.4, -2.1), n=3)
     assert [d.target_permille for d in arm.drives] == [500, -500]
     r = t.readings()
-    q = arm.plant.q.tolist()
+    q = arm.last_sample[0]  # what the last SYNC sampled (the plant's clock may have stepped since)
     for i in range(2):
         assert abs(r[i].position - q[i]) <= 2 * 3.1416 / 16384  # one count
         assert r[i].state == "OPERATION ENABLED"
@@ -155,3 +153,100 @@ def test_bus_off_by_error_frame_and_by_dead_bus(rig):
 
 def test_units_of_the_drive_match_the_driver():
     assert units.nm_to_permille(3.4, 6.8) == 500
+
+
+def _alive_until(t: CanopenTransport, arm: VirtualCanArm, heartbeats: int) -> None:
+    """The master cycling (its heartbeat from the cycle) until every drive has heard it ``heartbeats`` times."""
+    t_end = time.monotonic() + 10.0
+    while not all(d.heartbeats_seen >= heartbeats for d in arm.drives):
+        assert time.monotonic() < t_end, [d.heartbeats_seen for d in arm.drives]
+        _cycle(t, arm, (2.0, -1.0))
+
+
+@pytest.mark.parametrize(("option", "state"), [(cia402.ABORT_QUICK_STOP, "QUICK STOP ACTIVE"),
+                                               (cia402.ABORT_FAULT, "FAULT"),
+                                               (cia402.ABORT_DISABLE_VOLTAGE, "SWITCH ON DISABLED")])
+def test_master_heartbeat_lost_the_drives_stop_on_their_own(rig, option, state):
+    """The master stops (killed, hung, cable cut: its heartbeat comes from its cycle): each drive's consumer
+    trips after the time the master wrote to 0x1016 and does what 0x6007 says, zero torque, EMCY 0x8130."""
+    arm, t, _ = rig
+    t.cfg.abort_connection = option
+    t.start()
+    _alive_until(t, arm, 4)  # 4 heartbeats ~ 0.3 s > the 0.2 s consumer time: alive means no trip
+    assert [d.heartbeat_trips for d in arm.drives] == [0, 0]
+    assert [d.state for d in arm.drives] == ["OPERATION ENABLED"] * 2
+    assert arm.held_torque()[0] == pytest.approx(2.0, abs=0.01)
+    # the master goes silent
+    assert _wait(lambda: all(d.heartbeat_trips == 1 for d in arm.drives), 5.0)
+    for d in arm.drives:
+        assert d.state == state and d.torque_nm == 0.0 and d.error_code == cia402.EMCY_HEARTBEAT
+        assert d.last_trip_age >= 0.2 - 1e-9  # never before the consumer time (it is measured on the drive's clock)
+    assert arm.held_torque() == [0.0, 0.0]
+    # the master, still listening, got the EMCY: a fault of each joint with its code and text
+    assert _wait(lambda: all(d.error_code == cia402.EMCY_HEARTBEAT for d in t.drives))
+    ev = [e for e in t.poll() if e.kind == "fault"]
+    assert {e.source for e in ev if e.code == cia402.EMCY_HEARTBEAT} == {"joint1", "joint2"}, ev
+
+
+def test_after_a_lost_master_the_drive_needs_a_fresh_start(rig):
+    """Quick-stopped for a lost master, a drive does not go back to torque when the heartbeat and the
+    cyclic 'enable operation' resume; the master's fresh start (fault reset / bring-up through SWITCH ON
+    DISABLED) enables it again."""
+    arm, t, _ = rig
+    t.start()
+    _alive_until(t, arm, 2)
+    assert _wait(lambda: all(d.heartbeat_trips == 1 for d in arm.drives), 5.0)
+    _alive_until(t, arm, arm.drives[0].heartbeats_seen + 2)  # the master is back, RPDO says enable operation
+    assert [d.state for d in arm.drives] == ["QUICK STOP ACTIVE"] * 2 and arm.held_torque() == [0.0, 0.0]
+    assert any(e.source == "joint1" and e.kind == "fault" for e in t.poll())
+    assert not t.faults_gone("joint1")
+    t.reset_faults()
+    # enabled again with target 0: never the last command from before the stop
+    assert [d.state for d in arm.drives] == ["OPERATION ENABLED"] * 2 and arm.held_torque() == [0.0, 0.0]
+    _cycle(t, arm, (2.0, -1.0))
+    assert arm.held_torque()[0] == pytest.approx(2.0, abs=0.01) and t.faults_gone("joint1") and t.faults_gone("joint2")
+
+
+def test_virtual_plant_keeps_its_own_time_without_a_master():
+    """No SYNC at all: the plant's clock steps it every period with the torque held (zero), so the arm
+    falls under gravity and buoyancy; with hold_until_torque it rests on its stand (time stands)."""
+    channel = "uwarm-" + uuid.uuid4().hex
+    free = VirtualCanArm(make_test_plant((1.2, 0.3)), PERIOD, (1, 2), RATED,
+                         bus=can.Bus(interface="virtual", channel=channel)).start()
+    held = VirtualCanArm(make_test_plant((1.2, 0.3)), PERIOD, (1, 2), RATED, hold_until_torque=True,
+                         bus=can.Bus(interface="virtual", channel=channel + "-held")).start()
+    try:
+        assert _wait(lambda: free.plant_clock.free_steps >= 20 and held.plant_clock.free_steps >= 20, 10.0)
+        with free.lock:
+            assert free.plant.t == pytest.approx(free.plant_clock.steps * PERIOD)
+            assert free.plant.q[0] < 1.2 - 0.05  # it fell
+            assert free.plant_clock.command_steps == 0
+        with held.lock:
+            assert held.plant.t == 0.0 and held.plant.q.tolist() == [1.2, 0.3]
+    finally:
+        free.stop()
+        held.stop()
+
+
+def test_udp_multicast_bus_is_private_to_its_key_and_on_this_host(monkeypatch):
+    """The hil profile's bus between processes: a key names an interface-local IPv6 group (ff11::, never on
+    a wire) and a port; buses of one key meet, of two keys never, not even on the same port."""
+    from uwarm_driver import canbus
+
+    g1, p1 = canbus.udp_multicast_endpoint("run-a")
+    assert (g1, p1) == canbus.udp_multicast_endpoint("run-a") and g1 != canbus.udp_multicast_endpoint("run-b")[0]
+    assert g1.startswith("ff11::") and 7400 <= p1 < 32768 and (p1 - 7400) % 250 >= 230  # clear of Fast DDS ports
+    same_port = {"a": ("ff11::a", p1), "b": ("ff11::b", p1)}  # the worst case: two runs on one port
+    monkeypatch.setattr(canbus, "udp_multicast_endpoint", same_port.__getitem__)
+    a1, a2, b1 = (canbus.open_bus("udp_multicast", k) for k in ("a", "a", "b"))
+    b2 = canbus.open_bus("udp_multicast", "b")
+    try:
+        a1.send(can.Message(arbitration_id=0x181, data=b"run a", is_extended_id=False))
+        got = a2.recv(5.0)
+        assert got is not None and bytes(got.data) == b"run a"
+        b2.send(can.Message(arbitration_id=0x181, data=b"run b", is_extended_id=False))
+        got = b1.recv(5.0)  # had run a's frame crossed, it would come first
+        assert got is not None and bytes(got.data) == b"run b"
+    finally:
+        for bus in (a1, a2, b1, b2):
+            bus.shutdown()

@@ -48,7 +48,7 @@ def each(model: ArmModel, **overrides: Any) -> list[Any]:
 # ----------------------------------------------------------------------------- contract
 def test_make_controller_by_name_path_and_mapping(model: ArmModel) -> None:
     for name in CONTROLLERS:
-        ctrl = make_controller(name)  # the project's config/<name>.yaml, arm.yaml beside it
+        ctrl = make_controller(name)  # the project's files, as adrc_node reads them
         assert ctrl.name == name and ctrl.dt == pytest.approx(0.05)
         ctrl.reset(ARGS[0])
         tau = ctrl.update(*ARGS)
@@ -86,6 +86,8 @@ def test_rho_scales_the_nominal_inertia() -> None:
     q, dq, qd, dqd, ddqd = ARGS
     for name in ("pd_fl", "csmc"):
         a, b = (make_controller(name, {}, 0.05, model=model, overrides={"rho": r}) for r in (1.0, 0.7))
+        for c in (a, b):
+            c.reset(q)
         ta, tb = a.update(q, dq, qd, dqd, ddqd), b.update(q, dq, qd, dqd, ddqd)
         bias = model.bias(q, dq)
         np.testing.assert_allclose(tb - bias, 0.7 * (ta - bias), rtol=1e-12)
@@ -218,6 +220,7 @@ def test_unstable_linear_gains_refused_with_keys_and_a_stable_limit() -> None:
 def test_pd_fl_is_the_model_inverse(model: ArmModel) -> None:
     ctrl = PdFl(model, 0.05, kp=[30.0, 40.0], kd=[8.0, 9.0])
     q, dq, qd, dqd, ddqd = ARGS
+    ctrl.reset(q)
     tau = ctrl.update(q, dq, qd, dqd, ddqd)
     v = ddqd + np.array([8.0, 9.0]) * (dqd - dq) + np.array([30.0, 40.0]) * (qd - q)
     np.testing.assert_allclose(tau, model.inverse_dynamics(q, dq, v), rtol=1e-12)
@@ -229,12 +232,15 @@ def test_csmc_is_a_pd_inside_the_layer_and_bounded_outside(model: ArmModel) -> N
     ctrl = Csmc(model, 0.05, lam, k, phi)
     pd = PdFl(model, 0.05, kp=lam * k / phi, kd=lam + k / phi)
     small = qd + 1e-3  # |s| < phi
+    for c in (ctrl, pd):
+        c.reset(small)
     np.testing.assert_allclose(ctrl.update(small, dqd, qd, dqd, ddqd), pd.update(small, dqd, qd, dqd, ddqd),
                                rtol=1e-12)
     far = qd - 5.0  # s >> phi: the switching term saturates at k
     v = ddqd + lam * (dqd - dq) + k
     np.testing.assert_allclose(ctrl._compute(far, dq, qd, dqd, ddqd), model.inverse_dynamics(far, dq, v), rtol=1e-12)
     smooth = Csmc(model, 0.05, lam, k, phi, switching="tanh")
+    smooth.reset(far)
     smooth.update(far, dq, qd, dqd, ddqd)
     np.testing.assert_allclose(smooth.internals["v"], v, rtol=1e-6)
 
@@ -289,8 +295,11 @@ def test_non_finite_input_holds_the_last_safe_command(which: int, bad: float, mo
         args[which][1] = bad
         tau = ctrl.update(*args)
         if which == 1 and ctrl.name.startswith("adrc"):
-            # ADRC does not need dq: a missing velocity falls back to the observer's z2.
-            assert ctrl.rejected == 0 and np.all(np.isfinite(tau))
+            # ADRC counts a non-finite dq as the baselines do, but computes on: the observer's z2
+            # stands in for the missing velocity, so the command is not the held one.
+            assert ctrl.rejected == 1 and ctrl.last_rejection.startswith("dq = "), ctrl.last_rejection
+            assert np.all(np.isfinite(tau)) and not np.array_equal(tau, good)
+            assert np.all(np.isfinite(ctrl.update(*ARGS))) and ctrl.rejected == 1
             continue
         assert ctrl.rejected == 1, ctrl.name
         np.testing.assert_array_equal(tau, good)
@@ -314,10 +323,32 @@ def test_first_sample_refused_holds_zero_and_adrc_predicts_open_loop(model: ArmM
     np.testing.assert_allclose(adrc.eso.z1, z1 + 0.05 * z2 + 0.5 * 0.05 ** 2 * acc, rtol=1e-12)
 
 
-def test_wrong_shape_refused(model: ArmModel) -> None:
-    ctrl = make_controller("pd_fl", {}, 0.05, model=model)
-    ctrl.update([0.1, 0.2, 0.3], *ARGS[1:])
-    assert ctrl.rejected == 1 and "shape" in ctrl.last_rejection
+def test_wrong_shape_is_an_error_not_a_rejected_sample(model: ArmModel) -> None:
+    for ctrl in each(model):
+        ctrl.reset(ARGS[0])
+        for which in range(5):  # every input, dq too (ADRC's fallback is for NaN, not for a bad call)
+            args = list(ARGS)
+            args[which] = np.zeros(3)
+            name = ("q", "dq", "qd", "dqd", "ddqd")[which]
+            with pytest.raises(ValueError, match=rf"{ctrl.name}: {name} has shape \(3,\), expected \(2,\)"):
+                ctrl.update(*args)
+        assert ctrl.rejected == 0
+        with pytest.raises(ValueError, match=r"q0 has shape \(3,\)"):
+            ctrl.reset(np.zeros(3))
+        with pytest.raises(ValueError, match="dq has shape"):
+            ctrl.reset_bumpless(ARGS[0], np.zeros(3), np.zeros(2), *ARGS[2:])
+
+
+def test_update_before_reset_names_reset(model: ArmModel) -> None:
+    for ctrl in [*each(model), PdFl(model, 0.05, kp=30.0, kd=8.0)]:
+        with pytest.raises(RuntimeError, match=r"update\(\) before reset\(q0\)"):
+            ctrl.update(*ARGS)
+        ctrl.reset(ARGS[0])
+        assert np.all(np.isfinite(ctrl.update(*ARGS)))
+    # reset_bumpless starts a controller too (adrc_node's take-over and arming path).
+    for ctrl in each(model):
+        ctrl.reset_bumpless(ARGS[0], ARGS[1], np.zeros(2), *ARGS[2:])
+        assert np.all(np.isfinite(ctrl.update(*ARGS)))
 
 
 # ----------------------------------------------------------------------------- saturation
@@ -325,6 +356,7 @@ def test_every_controller_saturates(model: ArmModel) -> None:
     rng = np.random.default_rng(7)
     hits = 0
     for ctrl in each(model):
+        ctrl.reset(np.zeros(2))
         for _ in range(200):
             tau = ctrl.update(rng.uniform(-3, 3, 2), rng.uniform(-5, 5, 2), rng.uniform(-3, 3, 2),
                               rng.uniform(-5, 5, 2), rng.uniform(-50, 50, 2))
@@ -428,6 +460,7 @@ def test_blend_is_second_order() -> None:
     ctrl = make_controller("pd_fl", {"bumpless.tau_s": 0.1}, 0.05, model=model)
     ctrl.reset_bumpless(*ARGS[:2], np.array([5.0, -2.0]), *ARGS[2:])
     law = PdFl(model, 0.05, ctrl.kp, ctrl.kd)
+    law.reset(ARGS[0])
     offsets = [ctrl.update(*ARGS) - law.update(*ARGS) for _ in range(60)]
     for k in range(1, 6):
         np.testing.assert_allclose(offsets[k], offsets[0] * (1 + k * 0.5) * math.exp(-0.5 * k), rtol=1e-9)

@@ -1,4 +1,4 @@
-"""Driver pure cores: units, command limits and deadlines, arming."""
+"""Driver pure cores: units, command limits, and the engagement contract (arming, faults, deadline)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "uwarm_driver"))
 
 from uwarm_driver.limits import CommandFilter, Limits, limits_from_params
-from uwarm_driver.safety import ARMED, DISARMED, FAULT, Arming
+from uwarm_sim.engagement import ARMED, DISARMED, FAULT, Engagement
 
 from uwarm_driver import units
 
@@ -20,7 +20,7 @@ PERIOD = 0.05
 
 def _limits(**kw) -> Limits:
     args = dict(torque=(28.0, 11.0), rate=(200.0, 100.0), position_min=(-1.0, -2.0), position_max=(2.5, 2.0),
-                period=PERIOD, deadline_periods=3.0)
+                period=PERIOD)
     args.update(kw)
     return Limits(**args)
 
@@ -42,19 +42,21 @@ def test_units_round_trip_and_scale():
         units.nm_to_permille(float("nan"), 6.8)
 
 
-def test_disarmed_or_no_command_gives_zero():
+def test_disarmed_or_no_command_gives_zero_and_a_rearming_needs_a_fresh_command():
     f = CommandFilter(_limits())
-    assert f.step(0.0, armed=True).torque == [0.0, 0.0]
-    f.submit([5.0, 1.0], 0.0)
-    assert f.step(0.0, armed=False).torque == [0.0, 0.0]
+    assert f.step(armed=True).torque == [0.0, 0.0]
+    f.submit([5.0, 1.0])
+    assert f.step(armed=True).torque == [5.0, 1.0]
+    assert f.step(armed=False).torque == [0.0, 0.0]
+    assert f.step(armed=True).torque == [0.0, 0.0]  # the command from before the disarm is gone
 
 
 def test_clip_and_rate_limit_make_a_ramp_not_a_jump():
     f = CommandFilter(_limits())
-    f.submit([100.0, -100.0], 0.0)
+    f.submit([100.0, -100.0])
     outs = []
-    for k in range(10):
-        r = f.step(k * 0.01, armed=True)
+    for _ in range(10):
+        r = f.step(armed=True)
         outs.append(r.torque)
     assert any("clipped" in e for e in r.events)
     # per period at most rate * period: 10 N m and 5 N m
@@ -65,35 +67,42 @@ def test_clip_and_rate_limit_make_a_ramp_not_a_jump():
 
 def test_nan_and_wrong_length_refused_and_output_held():
     f = CommandFilter(_limits())
-    f.submit([4.0, 2.0], 0.0)
-    held = f.step(0.0, armed=True).torque
-    assert f.submit([float("nan"), 1.0], 0.01) is not None
-    assert f.submit([1.0], 0.01) is not None
-    assert f.submit([float("inf"), 1.0], 0.01) is not None
-    assert f.step(0.02, armed=True).torque == held
+    f.submit(f.check([4.0, 2.0])[0])
+    held = f.step(armed=True).torque
+    assert f.check([float("nan"), 1.0])[1] is not None
+    assert f.check([1.0])[1] is not None
+    assert f.check([float("inf"), 1.0])[1] is not None
+    assert f.step(armed=True).torque == held
     assert f.refused == 3
 
 
-def test_stale_command_zero_torque_once_reported():
-    f = CommandFilter(_limits())
-    f.submit([4.0, 2.0], 0.0)
-    assert f.step(3 * PERIOD, armed=True).torque == [4.0, 2.0]  # exactly at the deadline: still fresh
-    r = f.step(3 * PERIOD + 1e-6, armed=True)
-    assert r.stale and r.torque == [0.0, 0.0] and r.events
-    r2 = f.step(4 * PERIOD, armed=True)
-    assert r2.stale and r2.torque == [0.0, 0.0] and not r2.events  # reported once
-    f.submit([1.0, 1.0], 4 * PERIOD)
-    assert not f.step(4 * PERIOD, armed=True).stale
-    assert f.stale_events == 1
+def test_command_deadline_disarms_once_and_needs_a_fresh_arming():
+    e = Engagement.for_period(PERIOD)
+    assert e.state == DISARMED and not e.command(0.0) and e.ignored == 1  # disarmed: ignored
+    assert e.arm(1.0)[0] and e.epoch == 1
+    assert e.check(1.0 + 3 * PERIOD) is None  # exactly at the deadline, counted from the arming: still fresh
+    assert e.command(1.1) and e.check(1.1 + 3 * PERIOD) is None
+    why = e.check(1.1 + 3 * PERIOD + 1e-6)
+    assert why is not None and "command deadline" in why and "3 periods" in why
+    assert e.state == DISARMED and e.deadline_trips == 1 and e.reason == why
+    assert e.check(5.0) is None and e.deadline_trips == 1  # reported once
+    assert not e.command(5.0)  # a returning controller does not drive the arm
+    assert e.arm(5.0)[0] and e.epoch == 2  # a fresh arming does
+    assert e.arm(5.01) == (True, "already armed (epoch 2)") and e.epoch == 2
+
+
+def test_engagement_deadline_must_be_positive():
+    with pytest.raises(ValueError, match="deadline_s"):
+        Engagement(deadline_s=0.0)
 
 
 def test_position_limit_removes_outward_torque_only():
     f = CommandFilter(_limits())
-    f.submit([5.0, -3.0], 0.0)
-    r = f.step(0.0, armed=True, q=[2.6, -2.1])
+    f.submit([5.0, -3.0])
+    r = f.step(armed=True, q=[2.6, -2.1])
     assert r.torque == [0.0, 0.0] and len(r.events) == 2
-    f.submit([-5.0, 3.0], 0.0)
-    assert f.step(0.0, armed=True, q=[2.6, -2.1]).torque == [-5.0, 3.0]
+    f.submit([-5.0, 3.0])
+    assert f.step(armed=True, q=[2.6, -2.1]).torque == [-5.0, 3.0]
 
 
 def test_limits_validation():
@@ -106,19 +115,19 @@ def test_limits_validation():
 
 
 def test_arming_state_machine():
-    a = Arming()
+    a = Engagement.for_period(PERIOD)
     assert a.state == DISARMED and not a.armed
-    assert a.arm(ready=False)[0] is False and a.state == DISARMED
-    assert a.arm()[0] and a.state == ARMED
+    assert a.arm(0.0, ready=False)[0] is False and a.state == DISARMED
+    assert a.arm(0.0)[0] and a.state == ARMED
     assert a.fault("joint1", 0x2310, "over-current")
     assert a.state == FAULT and not a.armed
-    ok, msg = a.arm()
+    ok, msg = a.arm(0.0)
     assert not ok and "0x2310" in msg and "over-current" in msg
     assert not a.fault("joint1", 0x2310, "again")  # idempotent
     a.fault("can", 0, "bus off")
     assert not a.clear_fault("joint1") and a.state == FAULT  # the bus fault is still there
     assert a.clear_fault("can") and a.state == DISARMED  # cleared, but not re-armed by itself
-    assert a.arm()[0]
+    assert a.arm(0.0)[0]
     a.disarm("requested")
     assert a.state == DISARMED
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from uwarm_sim.engagement import ARM_SERVICE
 from uwarm_sim.rosutil import spin_until
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,7 +41,7 @@ def _call(rclpy, node, client, timeout=10.0):
 
 
 def _peer(rclpy_context, name: str):
-    """The test's side of the driver: state/status/diagnostics listeners, a command publisher, /driver/arm."""
+    """The test's side of the driver: state/status/diagnostics listeners, a command publisher, /plant/arm."""
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
     from std_srvs.srv import Trigger
@@ -55,10 +56,10 @@ def _peer(rclpy_context, name: str):
     node.create_subscription(ActuatorStatus, "/driver/status", status.append, 100)
     node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
     pub = node.create_publisher(JointTorqueCommand, "/joint_command", 10)
-    return node, states, status, diags, pub, node.create_client(Trigger, "/driver/arm")
+    return node, states, status, diags, pub, node.create_client(Trigger, ARM_SERVICE)
 
 @pytest.mark.timeout(90)
-def test_canopen_virtual_arm_command_and_stale_zero(ros_workspace, rclpy_context, tmp_path):
+def test_canopen_virtual_arm_command_and_stale_zero(ros_workspace, domain, rclpy_context, tmp_path):
 
     from uwarm_msgs.msg import JointTorqueCommand
 
@@ -87,12 +88,21 @@ def test_canopen_virtual_arm_command_and_stale_zero(ros_workspace, rclpy_context
         assert status[-1].armed
         assert any(abs(s.effort[0] - 3.4) < 0.01 and abs(s.effort[1] + 2.1) < 0.01 for s in states[n0:])
         send([float("nan"), 0.0])  # refused, output held
-        # the controller goes silent: zero torque after the deadline, reported
+        # the controller goes silent: zero torque after the deadline, disarmed, reported
         n1 = len(states)
-        _spin(rclpy_context, node, lambda: False, 0.6)
+        assert _spin(rclpy_context, node, lambda: not status[-1].armed, 10), "still armed without commands"
+        _spin(rclpy_context, node, lambda: len(states) > n1 + 10, 10)
         assert all(e == 0.0 for e in states[-1].effort)
         assert next(s.effort[0] for s in states[n1:]) != 0.0  # held first, then zero: ordering, not timing
-        assert any(d.status[0].level == d.status[0].WARN and "stale" in d.status[0].message for d in diags)
+        assert _spin(rclpy_context, node, lambda: any(
+            d.status[0].level == d.status[0].WARN and "command deadline" in d.status[0].message for d in diags), 10)
+        # A returning controller does not drive the arm: disarmed until armed again.
+        n2 = len(states)
+        for _ in range(10):
+            send([3.4, -2.1])
+            _spin(rclpy_context, node, lambda: False, 0.05)
+        assert all(s.effort == [0.0, 0.0] or list(s.effort) == [0.0, 0.0] for s in states[n2:])
+        assert not status[-1].armed
         # The cycle's own health, as every node reports it: rate, cycles, misses, jitter, latency.
         values = {kv.key: kv.value for kv in diags[-1].status[0].values}
         assert {"rate_hz", "cycles", "misses", "jitter_p99_ms", "latency_p99_ms", "last_error"} <= set(values)
@@ -102,18 +112,19 @@ def test_canopen_virtual_arm_command_and_stale_zero(ros_workspace, rclpy_context
         proc.terminate()
         out, _ = proc.communicate(timeout=20)
         node.destroy_node()
-    assert "command refused" in out and "zero torque" in out
+    assert "command refused" in out and "command deadline" in out and "zero torque" in out
+    assert "command ignored" in out
 
 
 @pytest.mark.timeout(60)
-def test_arm_refused_while_fault_active(ros_workspace, rclpy_context, tmp_path):
+def test_arm_refused_while_fault_active(ros_workspace, domain, rclpy_context, tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray
     from std_srvs.srv import Trigger
 
     node = rclpy_context.create_node("driver_test_peer2")
     diags: list[DiagnosticArray] = []
     node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
-    arm = node.create_client(Trigger, "/driver/arm")
+    arm = node.create_client(Trigger, ARM_SERVICE)
     proc = _start(tmp_path, {"transport": "rs232", "rs232": {"port": str(tmp_path / "no-such-tty")}})
     try:
         assert _spin(rclpy_context, node, lambda: any(d.status[0].level == d.status[0].ERROR for d in diags), 30)
@@ -128,7 +139,7 @@ def test_arm_refused_while_fault_active(ros_workspace, rclpy_context, tmp_path):
 
 
 @pytest.mark.timeout(60)
-def test_emcy_mid_run_disarms_zero_torque_cause_on_diagnostics(ros_workspace, rclpy_context, tmp_path):
+def test_emcy_mid_run_disarms_zero_torque_cause_on_diagnostics(ros_workspace, domain, rclpy_context, tmp_path):
     """Armed and commanded, a drive sends an EMCY (the in-process virtual drive, via the HIL hook):
     disarmed, zero torque, the code and its text in /driver/status and /diagnostics (ERROR)."""
     from std_srvs.srv import Trigger

@@ -40,7 +40,7 @@ def _independent_rmse(bag: Path) -> dict[str, float]:
 
 
 @pytest.mark.timeout(300)
-def test_lockstep_run_tracks_and_records(ros_workspace, tmp_path):
+def test_lockstep_run_tracks_and_records(ros_workspace, domain, tmp_path):
     root = tmp_path / "ws"
     shutil.copytree(ROOT / "config", root / "config")
     scen = yaml.safe_load((ROOT / "config" / "scenarios" / "paper_disturbance.yaml").read_text())
@@ -49,8 +49,8 @@ def test_lockstep_run_tracks_and_records(ros_workspace, tmp_path):
     (root / "config" / "scenarios" / "e2e.yaml").write_text(yaml.safe_dump(scen))
     run_dir = tmp_path / "bags" / "e2e"
     env = {**os.environ, "UWARM_ROOT": str(root)}
-    out = subprocess.run([sys.executable, "-m", "uwarm_tools.cli", "launch", "sim", "--arg", "scenario=e2e",
-                          "--arg", "run=e2e", "--arg", f"run_dir={run_dir}"],
+    out = subprocess.run([sys.executable, "-m", "uwarm_tools.cli", "launch", "sim", "--engage",
+                          "--arg", "scenario=e2e", "--arg", "run=e2e", "--arg", f"run_dir={run_dir}"],
                          capture_output=True, text=True, timeout=280, env=env)
     assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-2000:]
     assert "scenario complete" in out.stdout
@@ -89,7 +89,7 @@ def test_lockstep_run_tracks_and_records(ros_workspace, tmp_path):
 
 
 @pytest.mark.timeout(120)
-def test_realtime_clock_paces_the_sim_at_wall_speed(ros_workspace, tmp_path):
+def test_realtime_clock_paces_the_sim_at_wall_speed(ros_workspace, domain, tmp_path):
     """clock=realtime: wall-paced, the latest command held; the graph still closes the loop."""
     root = tmp_path / "ws"
     shutil.copytree(ROOT / "config", root / "config")
@@ -100,8 +100,9 @@ def test_realtime_clock_paces_the_sim_at_wall_speed(ros_workspace, tmp_path):
     (root / "config" / "scenarios" / "rt.yaml").write_text(yaml.safe_dump(scen))
     run_dir = tmp_path / "rt"
     t0 = time.monotonic()
-    out = subprocess.run([sys.executable, "-m", "uwarm_tools.cli", "launch", "sim", "--arg", "clock=realtime",
-                          "--arg", "scenario=rt", "--arg", "run=rt", "--arg", f"run_dir={run_dir}"],
+    out = subprocess.run([sys.executable, "-m", "uwarm_tools.cli", "launch", "sim", "--engage",
+                          "--arg", "clock=realtime", "--arg", "scenario=rt", "--arg", "run=rt",
+                          "--arg", f"run_dir={run_dir}"],
                          capture_output=True, text=True, timeout=100, env={**os.environ, "UWARM_ROOT": str(root)})
     wall = time.monotonic() - t0
     assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-2000:]
@@ -113,9 +114,9 @@ def test_realtime_clock_paces_the_sim_at_wall_speed(ros_workspace, tmp_path):
     stamps = [m.message.header.stamp.sec + m.message.header.stamp.nanosec * 1e-9
               for m in read_messages(run_dir / "rt.mcap", topics=["/joint_states"])]
     commands = [m.message for m in read_messages(run_dir / "rt.mcap", topics=["/joint_command"])]
-    assert len(stamps) == 121 and np.allclose(np.diff(stamps), 0.05)  # every state, t = 0 .. 6 s
-    # Once the controller is up (nodes start in parallel with the sim's clock), it answers each
-    # state, within the actuator limits.
+    # Every tick's state, from the sim's start: the arm on its stand until armed, then 6 s of scenario.
+    assert len(stamps) >= 121 and np.allclose(np.diff(stamps), 0.05)
+    # Once armed, the controller answers each state, within the actuator limits.
     assert commands, "the controller never commanded"
     first = commands[0].header.stamp.sec + commands[0].header.stamp.nanosec * 1e-9
     answered = [s for s in stamps if s >= first - 1e-9]

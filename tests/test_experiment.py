@@ -68,6 +68,49 @@ def test_unknown_names_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
     assert "unknown controllers ['pid']" in capsys.readouterr().err
 
 
+def test_unknown_set_key_is_refused_with_close_matches(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "run.json"
+    for key, close in (("rhoo", "'rho'"), ("pd_fl.kpp", "'pd_fl.kp'"), ("eso.omega", "'eso.omega_o'")):
+        assert experiment.main(["--scenario", "paper_nominal", "--set", f"{key}=0.7", "--json", str(out), *SHORT]) == 2
+        err = capsys.readouterr().err
+        assert f"--set {key!r}: unknown controller key; did you mean {close}" in err, err
+        assert not out.exists()  # refused before running
+    assert experiment.main(["sweep", "--controllers", "pd_fl", "--scenarios", "paper_nominal", "--set", "kp=1",
+                            "--out", str(tmp_path / "sw"), "--no-progress"]) == 2
+    assert "--set 'kp': unknown controller key" in capsys.readouterr().err
+    assert not (tmp_path / "sw.csv").exists()
+    # Known keys still go through: a controller's gain, a shared key, an arm key from arm.yaml.
+    rc = experiment.main(["--scenario", "paper_nominal", "--controller", "pd_fl", "--set", "pd_fl.kp=[120, 200]",
+                          "--set", "bumpless.tau_s=0.3", "--set", "arm.torque_limit=[28, 11]", "--json", str(out),
+                          *SHORT])
+    assert rc == 0 and json.loads(out.read_text())["overrides"]["pd_fl.kp"] == [120, 200]
+
+
+def test_json_gives_the_rho_the_controller_used(tmp_path: Path) -> None:
+    cfg = tmp_path / "config"
+    shutil.copytree(CONFIG, cfg)
+    adrc_yaml = cfg / "adrc.yaml"
+    text = adrc_yaml.read_text()
+    assert "    rho: 1.0" in text
+    adrc_yaml.write_text(text.replace("    rho: 1.0", "    rho: 0.9", 1))
+    for controller in ("adrc", "pd_fl", "csmc"):
+        out = tmp_path / f"{controller}.json"
+        assert experiment.main(["--scenario", "paper_nominal", "--controller", controller, "--config-dir", str(cfg),
+                                "--json", str(out), *SHORT]) == 0
+        assert json.loads(out.read_text())["rho"] == 0.9, controller  # the file's, not null
+    out = tmp_path / "given.json"
+    assert experiment.main(["--scenario", "paper_nominal", "--rho", "1.3", "--json", str(out), *SHORT]) == 0
+    assert json.loads(out.read_text())["rho"] == 1.3
+
+
+def test_missing_config_dir_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    missing = tmp_path / "no_config"
+    assert experiment.main(["--scenario", "paper_nominal", "--config-dir", str(missing)]) == 2
+    assert f"config directory {missing} does not exist" in capsys.readouterr().err
+    assert experiment.main(["sweep", "--config-dir", str(missing), "--out", str(tmp_path / "x")]) == 2
+    assert f"config directory {missing} does not exist" in capsys.readouterr().err
+
+
 def test_refused_gains_are_a_record_not_a_crash() -> None:
     rec = experiment.run_one("paper_nominal", "pd_fl", 20.0, overrides={"pd_fl.kd": 100.0},
                              sim_overrides={"duration_s": 0.2})

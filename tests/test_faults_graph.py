@@ -4,17 +4,22 @@ The graph is the `sim` profile's nodes, started one by one (`uwarm run`) on a do
 test's own, sim in realtime, the others on sim time, adrc_node with ``reference_sync: latest``
 (the rig's setting). What each node promises, and what is asserted:
 
-- adrc_node killed -9: the sim keeps stepping and holds the last command (it is the driver, on
-  the rig, that zeroes torque), and reports the missing answers on /diagnostics (WARN, misses
-  growing). Restarted: every state is answered again.
+The graph starts disarmed; the test arms the plant and starts the reference through their
+services (/plant/arm, /reference/start), as an operator would.
+
+- adrc_node killed -9: the sim keeps stepping, and its command deadline (as the driver's) zeroes
+  the torque and disarms it within 3 periods, saying so on /diagnostics (WARN, "command
+  deadline"). Restarted, the controller does not drive the arm (the plant stays disarmed) until it
+  is armed again; then every state is answered.
 - reference_node killed: adrc_node keeps answering every state, extrapolating the newest
-  reference (latest sync). Restarted: references flow again.
+  reference (latest sync). Restarted, it holds where the arm is (the plant is armed) and
+  references flow again.
 - recorder_node killed -9 and restarted under another run name: the second bag gets the rest.
 - sim_node killed: no state, so no command (adrc_node never commands without a state); on sim
   time its own clock stops, so its stale check cannot fire, but /diagnostics (steady clock) shows
-  its rate at 0 (WARN). Restarted, it is a new run with time from 0: reference_node and
+  its rate at 0 (WARN). Restarted, it is a new run with time from 0, disarmed: reference_node and
   adrc_node see time go back, say so, start over (the controller re-initialized from where the
-  arm is, the old run's references dropped), and every new state is answered.
+  arm is, the old run's references dropped); armed again, every new state is answered.
 - a parameter flood (100 set_parameters/s, rho 1.0 <-> 1.01) while running: every state is answered.
 
 Assertions are on behaviour (who answered which stamp, which level was reported), never on
@@ -23,6 +28,7 @@ wall time. UWARM_FAULTS_LONG=1 (bench/faults.py) repeats each kill/restart more 
 
 from __future__ import annotations
 
+import io
 import os
 import signal
 import subprocess
@@ -33,7 +39,8 @@ from typing import Any
 
 import pytest
 import yaml
-from support import dds_env, pick_domain, stop
+from support import call_trigger, dds_env, pick_domain, stop
+from uwarm_sim.engagement import ARM_SERVICE
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
@@ -41,6 +48,7 @@ SCENARIO = CONFIG / "scenarios" / "realtime_endurance.yaml"
 LONG = os.environ.get("UWARM_FAULTS_LONG", "") not in ("", "0")
 REPEATS = 3 if LONG else 1
 FLOOD_S = 10.0 if LONG else 2.0
+RT_ENV = {"UWARM_RT_GC": "idle", "UWARM_RT_FIFO": "50"}  # the rig profile's realtime.* (config/profiles/rig.yaml)
 
 
 class Graph:
@@ -82,7 +90,11 @@ class Graph:
         self.starts[node] = self.starts.get(node, 0) + 1
         log = self.tmp / f"{node}-{self.starts[node]}.log"
         with log.open("w") as out:
-            self.procs[node] = subprocess.Popen(self.command(node, **kw), env=dds_env(self.domain), cwd=ROOT,
+            # The loop's nodes with the rig's real-time options (SCHED_FIFO where permitted, GC in the
+            # slack), as on the rig: the plant's 3-period command deadline must judge the graph, not
+            # whatever else a loaded 2-core machine runs while a node restarts.
+            env = {**dds_env(self.domain), **(RT_ENV if node in ("sim_node", "adrc_node") else {})}
+            self.procs[node] = subprocess.Popen(self.command(node, **kw), env=env, cwd=ROOT,
                                                 stdout=out, stderr=subprocess.STDOUT, text=True)
         self.log_files[node] = log
 
@@ -118,6 +130,7 @@ class Peer:
 
         # A context of its own on the graph's domain (the session's context is on another one).
         self.context = Context()
+        self.domain = domain
         init_rclpy(context=self.context, domain_id=domain)
         self.node = rclpy.create_node("faults_peer", context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -134,6 +147,9 @@ class Peer:
                                       lambda m: self.commands.append(self._ns(m)), qos)
         self.node.create_subscription(JointReference, "/reference", self._on_ref, qos)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, qos)
+        from uwarm_tools.operate import Operator
+
+        self.op = Operator("faults_operator", domain_id=domain)  # one participant for the test's life
 
     def _on_ref(self, _msg: Any) -> None:
         self.references += 1
@@ -157,6 +173,33 @@ class Peer:
         while not cond():
             assert time.monotonic() < t_end, f"timed out waiting for: {what}"
             self.executor.spin_once(timeout_sec=0.02)
+
+    def call(self, service: str) -> str:
+        ok, msg = call_trigger(self.node, service, executor=self.executor)
+        assert ok, f"{service}: {msg}"
+        return msg
+
+    def start(self) -> str:
+        """/reference/start, as `uwarm start` does it (it waits for the reference to see the arm and the arming)."""
+        from uwarm_tools import operate
+
+        out = io.StringIO()
+        assert operate.start(self.op, 30.0, out=out) == 0, out.getvalue()
+        return out.getvalue()
+
+    def engage(self) -> None:
+        """Arm if the plant is not armed (a node's start can stall DDS past the deadline on a loaded
+        machine: that disarms it, safely, with the reason), then start, as an operator would."""
+        self.spin_until(lambda: self.op.engagement is not None, 10, "the plant's engagement")
+        if self.op.engagement.state != "ARMED":
+            print(f"re-arming: {self.op.engagement.reason}")
+            self.call(ARM_SERVICE)
+        self.start()
+
+    def close(self) -> None:
+        self.op.close()
+        self.node.destroy_node()
+        self.context.try_shutdown()
 
     def answered(self, since_state: int) -> tuple[int, list[int]]:
         """States from index ``since_state`` (but the newest few, in flight) and those without a command."""
@@ -215,19 +258,37 @@ def test_kill_restart_each_node_others_notice_stay_safe_recover(ros_workspace, t
         for node in ("recorder_node", "reference_node", "adrc_node", "sim_node"):
             graph.start(node)
         peer = Peer(graph.domain)
+        # Ready to arm: the controller follows the plant, and references flow (reference_node has
+        # seen the arm), so the first state after the arming is answered within the deadline.
+        peer.spin_until(lambda: peer.diag.get("adrc_node", (0, {}))[1].get("plant") == "DISARMED"
+                        and len(peer.states) >= 10 and peer.references > 0, 60, "adrc_node following the sim")
+        assert not peer.commands, "commands before the plant was armed"
+        peer.call(ARM_SERVICE)
+        peer.start()
         _commands_flowing(peer, 40)
         peer.spin_until(lambda: {"sim_node", "adrc_node", "reference_node", "recorder_node"} <= set(peer.diag),
                         30, "every node on /diagnostics")
 
         for _ in range(REPEATS):
-            # adrc_node -9: the sim holds and reports the missing answers; restarted, it answers again.
+            # adrc_node -9: the sim's deadline disarms it and says so; restarted, the controller does
+            # not command until the plant is armed again, then it answers every state.
             graph.kill("adrc_node")
-            peer.fresh_diag("sim_node", lambda lvl, v: lvl == 1 and int(v["misses"]) > 0, 20,
-                            "sim_node WARN with deadline misses while adrc_node is dead")
+            peer.fresh_diag("sim_node", lambda lvl, v: lvl == 1 and v.get("engagement") == "DISARMED"
+                            and "command deadline" in v.get("engagement_reason", ""), 20,
+                            "sim_node WARN: disarmed by the command deadline while adrc_node is dead")
             n_states = len(peer.states)
             peer.spin(0.5)
-            assert len(peer.states) > n_states, "the sim must keep stepping (holding the command)"
+            assert len(peer.states) > n_states, "the sim must keep stepping"
             graph.start("adrc_node")
+            peer.fresh_diag("adrc_node", lambda lvl, v: v.get("plant") == "DISARMED", 60,
+                            "the restarted adrc_node following the disarmed plant")
+            peer.fresh_diag("adrc_node", lambda lvl, v: v.get("plant") == "DISARMED", 60,
+                            "the restarted adrc_node reporting again (its subscriptions are up)")
+            n_cmd = len(peer.commands)
+            n_states = len(peer.states)
+            peer.spin_until(lambda n=n_states: len(peer.states) > n + 10, 30, "states")
+            assert len(peer.commands) == n_cmd, "the restarted controller commanded a disarmed plant"
+            peer.call(ARM_SERVICE)
             _commands_flowing(peer, 20)
             mark = len(peer.states)
             peer.spin(1.0)
@@ -244,6 +305,7 @@ def test_kill_restart_each_node_others_notice_stay_safe_recover(ros_workspace, t
             refs = peer.references
             graph.start("reference_node")
             peer.spin_until(lambda refs=refs: peer.references > refs + 10, 60, "references after the restart")
+            peer.engage()  # the new reference_node holds where the arm is until started
             peer.fresh_diag("adrc_node", lambda lvl, v: lvl == 0, 20, "adrc_node OK with the reference back")
 
         # Parameter flood: 100 updates/s of a harmless gain; every state keeps its answer.
@@ -283,6 +345,12 @@ def test_kill_restart_each_node_others_notice_stay_safe_recover(ros_workspace, t
         peer.states.clear()
         peer.commands.clear()
         graph.start("sim_node")
+        peer.fresh_diag("adrc_node", lambda lvl, v: v.get("plant") == "DISARMED", 60,
+                        "adrc_node following the restarted, disarmed sim")
+        refs = peer.references
+        peer.spin_until(lambda: len(peer.states) >= 10 and peer.references > refs, 60, "the restarted sim's loop")
+        peer.call(ARM_SERVICE)
+        peer.start()
 
         def recovered(k: int = 20) -> bool:
             # The new run's first states can come before DDS matched reference_node to the new sim
@@ -302,6 +370,5 @@ def test_kill_restart_each_node_others_notice_stay_safe_recover(ros_workspace, t
         assert "went back" in graph.kill("reference_node", signal.SIGINT)
     finally:
         if peer is not None:
-            peer.node.destroy_node()
-            peer.context.try_shutdown()
+            peer.close()
         graph.close()

@@ -1,6 +1,8 @@
-"""Issue 6 "Must show": the `hil` profile (driver + virtual hardware + ADRC + reference + recorder,
-wall clock, 20 Hz) tracks Eq. 17 as well as the pure simulation of the same scenario, over both
-transports; and killing the driver makes the controller stop commanding (zero torque, said once)."""
+"""Issue 6 and 12 "Must show": the `hil` profile (driver + virtual hardware + ADRC + reference +
+recorder, wall clock, 20 Hz), engaged as an operator would (`--engage`: arm, then start), tracks
+Eq. 17 as well as the pure simulation of the same scenario, over both transports, counted from the
+start of the trajectory (the approach from the arm's pose to its first point apart); and killing the
+driver makes the controller stop commanding (zero torque, said once)."""
 
 from __future__ import annotations
 
@@ -21,11 +23,8 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = "hil_test"
-LAUNCH_S = 20.0  # s of graph: start-up (1-6 s to the first state on a loaded CI machine), transient, >= 3 s judged
-# Longer than the report's 3 s: the HIL arm waits at its start pose while reference_node's Eq. 17
-# runs on (up to 2.5 s on CI), so it starts 0.3 rad off, not the sim's 0.1 rad; 3 s after such a
-# start the HIL was still 1.4x the sim (CI, three times), the transient not the rig.
-TRANSIENT_S = 5.0
+LAUNCH_S = 24.0  # s of graph: start-up and engagement (up to ~8 s on a loaded CI machine), approach, >= 8 s judged
+JUDGED_MIN_S = 8.0  # s of Eq. 17 after its start that must be in the bag
 # One count of the FHA-C's 14-bit output encoder. The virtual hardware reports whole counts (as the
 # drives do); the pure-sim run reports the true state (sensors off). Quantization alone puts
 # ~count/sqrt(12) of noise on the HIL error, and the loop acting on quantized feedback adds as much
@@ -50,76 +49,66 @@ def _workspace(tmp_path: Path) -> tuple[Path, dict[str, str]]:
 
 
 def _launch_cmd(transport: str, run_dir: Path, profile: str = "hil", duration: float | None = LAUNCH_S) -> list[str]:
-    cmd = [sys.executable, "-m", "uwarm_tools.cli", "launch", profile, "--arg", f"transport={transport}",
+    cmd = [sys.executable, "-m", "uwarm_tools.cli", "launch", profile, "--engage", "--arg", f"transport={transport}",
            "--arg", f"scenario={SCENARIO}", "--arg", f"run={run_dir.name}", "--arg", f"run_dir={run_dir}"]
     return cmd + (["--duration", str(duration)] if duration is not None else [])
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(150)
 @pytest.mark.parametrize("transport", ["rs232", "canopen"])
-def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, tmp_path, transport):
+def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, transport):
     root, env = _workspace(tmp_path)
     # The rig's real-time options (bench/loop_timing.py "tuned": gc idle, SCHED_FIFO where
     # permitted, else ignored): a wall-clock loop judged against the lockstep sim must not be
     # judged on what else the shared CI machine happens to run.
     env = {**env, "UWARM_RT_GC": "idle", "UWARM_RT_FIFO": "50"}
     run_dir = tmp_path / f"hil-{transport}"
-    out = subprocess.run(_launch_cmd(transport, run_dir), capture_output=True, text=True, timeout=100, env=env)
+    out = subprocess.run(_launch_cmd(transport, run_dir), capture_output=True, text=True, timeout=130, env=env)
     assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-2000:]
-    assert "arm_on_start (HIL): armed" in out.stdout
+    assert "engaged: plant armed, reference started" in out.stdout, out.stdout[-4000:]
     assert f"{transport} driver at 20 Hz" in out.stdout
+    assert "command deadline" not in out.stdout, out.stdout[-4000:]  # armed once, and it stayed armed
 
-    from uwarm_tools.report import compute_report, load_run
+    from uwarm_tools.report import load_run
 
     bag = run_dir / f"{run_dir.name}.mcap"
     run = load_run(bag)
     assert run.command_t is not None and len(run.command_t) > 50
     np.testing.assert_allclose(run.q[0], START, atol=ENCODER_COUNT_RAD)  # the scenario's pose, held until torque
-    # The transient counts from the controller's first command (DDS discovery can take it seconds
-    # after the driver's first state; the virtual arm rests at the start pose until then).
-    transient = float(run.command_t[0]) + TRANSIENT_S
-    hil = compute_report(bag, transient_s=transient)
-    assert hil["controller"] == "adrc"
-    assert hil["duration_s"] - transient > 3.0, hil["duration_s"]  # seconds of tracking to judge
-    assert hil["software"]["/adrc_node"]["package"] == "uwarm_control"
-
-    # The pure-sim run of the same scenario (offline: the lockstep graph's loop), compared on the
-    # same stretch of Eq. 17: the HIL's reference clock starts with reference_node, before the
-    # driver's first state, so that state sits `offset` s into Eq. 17.
-    from uwarm_control.offline import run_scenario
-
-    offset = _reference_offset(root / "config", run.t, run.qd)
-    sim = run_scenario(root / "config", SCENARIO, sim_overrides={"duration_s": offset + hil["duration_s"]})
-    late = sim.t >= offset + transient - 1e-9
-    rmse_sim = np.sqrt(np.mean(sim.error[late] ** 2, axis=0))
-    for j, joint in enumerate(("joint1", "joint2")):
-        rmse_hil = hil["rmse_after_transient_rad"][joint]
-        if rmse_hil > 1.2 * rmse_sim[j] + ENCODER_COUNT_RAD:  # say where and what the graph logged
-            err = np.abs(run.qd[:, j] - run.q[:, j])
-            worst = [(round(float(run.t[k]), 2), round(float(err[k]), 4)) for k in np.argsort(err)[-5:]]
-            events = [ln for ln in out.stdout.splitlines() if "WARN" in ln or "ERROR" in ln][-15:]
-            pytest.fail(f"{transport} {joint}: RMSE {rmse_hil:.5f} > 1.2 x {rmse_sim[j]:.5f} + 1 count (offset "
-                        f"{offset:.3f} s, first command {run.command_t[0]:.2f} s); largest errors {worst}\n"
-                        + "\n".join(events))
-        assert rmse_hil < 0.02  # and it is tracking (zero torque lets the arm fall by radians)
-    print(f"\n{transport}: Eq. 17 offset {offset:.3f} s, controller from t = {transient - TRANSIENT_S:.2f} s, "
-          f"window {hil['duration_s'] - transient:.2f} s; RMSE hil {hil['rmse_after_transient_rad']}, "
-          f"sim {rmse_sim.tolist()}")
-
-
-def _reference_offset(cfg: Path, t: np.ndarray, qd: np.ndarray, step: float = 1e-3) -> float:
-    """Eq. 17's time at the run's first sample: the shift that best lays Eq. 17 over the recorded qd."""
+    # Until the start the reference is the arm's pose at rest, and the arm holds it; the reference
+    # is then Eq. 17 from its own t = 0 (its approach apart), judged from there.
     from uwarm_control.reference_sources import make_analytic
     from uwarm_sim.config import load_params
+    from uwarm_tools.engagement_report import analyse
 
-    ref = make_analytic(load_params([cfg / "arm.yaml", cfg / "reference.yaml", cfg / "scenarios" / f"{SCENARIO}.yaml"],
-                                    "reference_node"))
-    grid = np.array([ref.sample(k * step)[0] for k in range(round((10.0 + t[-1]) / step))])
-    idx = np.round(t / step).astype(int)
-    cost = [np.sqrt(np.mean((grid[k + idx] - qd) ** 2)) for k in range(round(10.0 / step))]
-    k = int(np.argmin(cost))
-    assert cost[k] < 1e-3, cost[k]  # it is Eq. 17, shifted (up to the reference timer's jitter)
-    return k * step
+    cfg = root / "config"
+    eq17 = make_analytic(load_params([cfg / "arm.yaml", cfg / "reference.yaml", cfg / "scenarios" / f"{SCENARIO}.yaml"],
+                                     "reference_node"))
+    got = analyse(run.t, run.q, run.qd, run.command_t, run.command, eq17.sample)
+    assert got.hold_max_rad < 0.02 and got.reference_fit < 1e-3, got.summary()
+    t0, window, rmse_hil = got.reference_t0_s, got.window_s, got.rmse
+    assert window >= JUDGED_MIN_S, f"only {window:.2f} s of Eq. 17 recorded: {got.summary()}"
+    judged = (run.t >= t0 - 1e-9)
+    err = run.qd[judged] - run.q[judged]
+
+    # The pure-sim run of the same scenario (offline: the lockstep graph's loop) over the same
+    # stretch of Eq. 17, from its t = 0 (lockstep starts there, 0.1 rad off; the HIL approached it).
+    from uwarm_control.offline import run_scenario
+
+    sim = run_scenario(root / "config", SCENARIO, sim_overrides={"duration_s": window})
+    rmse_sim = sim.rmse()
+    for j, joint in enumerate(("joint1", "joint2")):
+        if rmse_hil[j] > 1.2 * rmse_sim[j] + ENCODER_COUNT_RAD:  # say where and what the graph logged
+            e = np.abs(err[:, j])
+            tj = run.t[judged]
+            worst = [(round(float(tj[k]), 2), round(float(e[k]), 4)) for k in np.argsort(e)[-5:]]
+            events = [ln for ln in out.stdout.splitlines() if "WARN" in ln or "ERROR" in ln][-15:]
+            pytest.fail(f"{transport} {joint}: RMSE {rmse_hil[j]:.5f} > 1.2 x {rmse_sim[j]:.5f} + 1 count (trajectory "
+                        f"from {t0:.3f} s, first command {run.command_t[0]:.2f} s); largest errors {worst}\n"
+                        + "\n".join(events))
+        assert rmse_hil[j] < 0.02  # and it is tracking (zero torque lets the arm fall by radians)
+    print(f"\n{transport}: Eq. 17 from {t0:.3f} s, controller from {run.command_t[0]:.2f} s, window {window:.2f} s; "
+          f"RMSE hil {rmse_hil.tolist()}, sim {rmse_sim.tolist()}")
 
 
 def _messages(bag: Path, topic: str) -> list:
@@ -155,7 +144,7 @@ class _Output:
 
 
 @pytest.mark.timeout(120)
-def test_driver_killed_controller_stops_commanding(ros_workspace, rclpy_context, tmp_path):
+def test_driver_killed_controller_stops_commanding(ros_workspace, domain, rclpy_context, tmp_path):
     """kill -9 of driver_node in the running hil graph: adrc_node answers no more states, sends zero
     torque once the last state is older than 3 periods, and says so."""
     root, env = _workspace(tmp_path)
@@ -210,21 +199,41 @@ def test_driver_killed_controller_stops_commanding(ros_workspace, rclpy_context,
     assert "commanded zero torque and stopped commanding" in adrc_log
 
 
-@pytest.mark.timeout(120)
-def test_rig_profile_without_hardware_stays_disarmed_and_says_why(ros_workspace, tmp_path):
+@pytest.mark.timeout(150)
+def test_rig_profile_without_hardware_stays_disarmed_and_says_why(ros_workspace, domain, tmp_path):
     """`uwarm launch rig` on a machine with no CAN interface: the driver reports the start-up
-    failure (log and /diagnostics at ERROR), publishes no joint state, so nothing commands."""
+    failure (log and /diagnostics at ERROR), publishes no joint state, so nothing commands; a
+    person's `uwarm arm` is refused with that reason (exit 1), `uwarm status` leads with the
+    plant's FAULT, and `uwarm start` is refused (the plant is not armed)."""
     root, env = _workspace(tmp_path)
     driver = yaml.safe_load((root / "config" / "driver.yaml").read_text())
     driver["driver_node"]["ros__parameters"]["canopen"]["channel"] = "uwarm-no-such-can"  # never present
     (root / "config" / "driver.yaml").write_text(yaml.safe_dump(driver))
     run_dir = tmp_path / "rig"
-    cmd = [sys.executable, "-m", "uwarm_tools.cli", "launch", "rig", "--arg", "run=rig", "--arg", f"run_dir={run_dir}",
-           "--duration", "8"]
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=100, env=env)
-    assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-2000:]
-    assert "transport start-up failed" in out.stdout, out.stdout[-3000:]
-    assert "armed" not in out.stdout.replace("disarmed", ""), out.stdout[-3000:]  # never armed
+    cmd = [sys.executable, "-m", "uwarm_tools.cli", "launch", "rig", "--arg", "run=rig", "--arg", f"run_dir={run_dir}"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    out = _Output(proc)
+
+    def uwarm(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-m", "uwarm_tools.cli", *args], capture_output=True, text=True,
+                              timeout=60, env=env)
+
+    try:
+        assert out.wait(r"transport start-up failed", 60), "".join(out.lines)
+        arm = uwarm("arm", "--wait", "30")
+        assert arm.returncode == 1, arm.stdout + arm.stderr
+        assert "arm refused: fault active" in arm.stdout and "start-up failed" in arm.stdout, arm.stdout
+        status = uwarm("status", "--wait", "3")
+        assert status.stdout.splitlines()[0].startswith("plant: FAULT (canopen"), status.stdout
+        start = uwarm("start", "--wait", "30")
+        assert start.returncode == 1 and "not armed" in start.stdout, start.stdout + start.stderr
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=60)
+    log = out.text()
+    assert proc.returncode == 0, log[-4000:]
+    assert "armed (epoch" not in log and "ARMED" not in log, log[-3000:]  # never armed
     assert (run_dir / "rig_0.mcap").is_file(), "the rig records split files (a pool session runs for hours)"
     bag = run_dir  # the split bag, read as one
     assert _messages(bag, "/joint_states") == [] and _messages(bag, "/joint_command") == []

@@ -211,14 +211,17 @@ def test_sigkilled_launcher_leaves_no_orphans(ros_workspace, tmp_path):
 
 
 def test_rig_profile_is_the_real_rig_and_starts_disarmed():
-    """`uwarm launch rig`: the driver on real drives (no virtual hardware, no arm on start)."""
+    """`uwarm launch rig`: the driver on real drives (no virtual hardware), and no launch can arm it."""
     from uwarm_sim.config import load_params
-    from uwarm_tools.profile import load_profile
+    from uwarm_tools.profile import ProfileError, load_profile
 
     prof = load_profile("rig")
     assert [n.name for n in prof.nodes] == ["recorder_node", "reference_node", "adrc_node", "driver_node"]
     driver = next(n for n in prof.nodes if n.name == "driver_node")
-    assert driver.parameters["arm_on_start"] is False and driver.parameters["canopen.virtual_hardware"] is False
+    assert driver.parameters["canopen.virtual_hardware"] is False
+    assert "engage" not in prof.variables  # arming the rig is a person's `uwarm arm`, never the launcher's
+    with pytest.raises(ProfileError, match="engage"):
+        load_profile("rig", {"engage": "true"})
     p = {**load_params(list(driver.params_files), "driver_node"), **driver.parameters}
     assert p["transport"] == "canopen" and p["canopen.interface"] == "socketcan"
     assert p.get("virtual_hold_until_torque", False) is False

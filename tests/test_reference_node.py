@@ -1,6 +1,9 @@
-"""reference_node over DDS, alone, on the wall clock: its run-time sources. A JointTrajectory takes
-over without a jump and is followed to its end; a bad one is rejected with the reason logged and
-the reference keeps going; a reachable tip goal is planned and reached, an unreachable one rejected."""
+"""reference_node over DDS, alone, on the wall clock, beside a stand-in plant (its engagement and
+one joint state): it follows the measured pose while the plant is disarmed and refuses input then;
+armed, it holds the pose until started, then approaches Eq. 17's first point within the approach
+limits without a jump. Its run-time sources: a JointTrajectory takes over without a jump and is
+followed to its end; a bad one is rejected with the reason logged and the reference keeps going; a
+reachable tip goal is planned and reached, an unreachable one rejected; a hold brings it to rest."""
 
 from __future__ import annotations
 
@@ -11,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support import call_trigger, engagement_msg, fake_plant_engagement
+from uwarm_sim.engagement import HOLD_SERVICE, START_SERVICE
 from uwarm_sim.rosutil import spin_until
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -29,14 +34,17 @@ def _tip(q) -> np.ndarray:
 
 
 @pytest.mark.timeout(90)
-def test_trajectory_and_goal_sources_at_run_time(ros_workspace, rclpy_context):
+def test_trajectory_and_goal_sources_at_run_time(ros_workspace, domain, rclpy_context):
     from builtin_interfaces.msg import Duration
     from geometry_msgs.msg import PointStamped
+    from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
     from uwarm_msgs.msg import JointReference
 
     node = rclpy_context.create_node("reference_test_peer")
+    plant = fake_plant_engagement(node, "DISARMED", 0)
+    pub_state = node.create_publisher(JointState, "/joint_states", 10)
     refs: list[JointReference] = []
     node.create_subscription(JointReference, "/reference", refs.append, 1000)
     pub_traj = node.create_publisher(JointTrajectory, "/reference/trajectory", 10)
@@ -56,11 +64,37 @@ def test_trajectory_and_goal_sources_at_run_time(ros_workspace, rclpy_context):
         k = len(refs) + n
         assert _spin(rclpy_context, node, lambda: len(refs) >= k, 30), "reference stopped"
 
+    pose = [1.0, 0.2]
     try:
+        wait_matched(pub_state)
+        pub_state.publish(JointState(name=["joint1", "joint2"], position=pose, velocity=[0.0, 0.0]))
         assert _spin(rclpy_context, node, lambda: len(refs) >= 10, 30), "reference_node did not publish"
         wait_matched(pub_traj)
         wait_matched(pub_goal)
         assert list(refs[-1].name) == ["joint1", "joint2"]
+        # 0. Disarmed: the measured pose at rest; input and starts are refused.
+        np.testing.assert_allclose(pos(), pose, atol=1e-12)
+        assert list(refs[-1].velocity) == [0.0, 0.0]
+        ok, msg = call_trigger(node, START_SERVICE)
+        assert not ok and "not armed" in msg, msg
+        pub_traj.publish(JointTrajectory(joint_names=["joint1", "joint2"], points=[
+            JointTrajectoryPoint(positions=[0.6, 0.0], time_from_start=Duration(sec=1))]))
+        spin_for(10)
+        np.testing.assert_allclose(pos(), pose, atol=1e-12)
+        # Armed: it holds there until started; started, it approaches Eq. 17's first point smoothly,
+        # within the approach limits (config/reference.yaml approach.*), then runs Eq. 17 from t = 0.
+        plant.publish(engagement_msg("ARMED", 1))
+        spin_for(10)
+        np.testing.assert_allclose(pos(), pose, atol=1e-12)
+        n_start = len(refs)
+        ok, msg = call_trigger(node, START_SERVICE)
+        assert ok and "approach" in msg, msg
+        spin_for(100)  # 5 s: the ~1.5 s approach and Eq. 17's first seconds
+        moving = refs[n_start - 3:]
+        assert _kink(moving) < 0.01
+        assert np.abs([r.velocity for r in moving[:30]]).max() <= 0.5 + 1e-9
+        assert np.abs([r.acceleration for r in moving[:30]]).max() <= 1.0 + 1e-9
+        assert np.abs(np.array([r.position for r in moving]) - pose).max() > 0.1  # it did go somewhere
 
         # 1. A JointTrajectory takes over from where Eq. 17 is, continuously, and is followed.
         target = [0.3, -0.4]
@@ -100,12 +134,22 @@ def test_trajectory_and_goal_sources_at_run_time(ros_workspace, rclpy_context):
         assert _spin(rclpy_context, node, lambda: np.linalg.norm(_tip(pos()) - goal) < 1e-3
                      and len(refs) > n_before + 5, 60), (pos(), _tip(pos()))
         assert _kink(refs[n_before - 5:]) < 0.03  # the plan starts where, and as, the reference was
+
+        # 5. A hold brings it to rest where it is, and it stays there.
+        ok, msg = call_trigger(node, HOLD_SERVICE)
+        assert ok and "holding" in msg, msg
+        spin_for(40)
+        assert list(refs[-1].velocity) == [0.0, 0.0] and list(refs[-1].acceleration) == [0.0, 0.0]
+        held = pos()
+        spin_for(10)
+        np.testing.assert_allclose(pos(), held, atol=1e-12)
     finally:
         proc.terminate()
         out, _ = proc.communicate(timeout=20)
         node.destroy_node()
     assert "trajectory accepted" in out, out
-    rejected = [line for line in out.splitlines() if "trajectory rejected" in line]
+    assert "trajectory rejected: refused: the plant is not armed" in out, out
+    rejected = [line for line in out.splitlines() if "trajectory rejected" in line and "not armed" not in line]
     assert rejected and "shoulder" in rejected[0] and "the reference keeps going" in rejected[0], out
     unreachable = [line for line in out.splitlines() if "(1.000, 1.000)" in line or "unreachable" in line]
     assert unreachable and "the reference keeps going" in unreachable[0], out

@@ -6,7 +6,10 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -112,12 +115,14 @@ class Bag:
 
 def paper_like_run(path: Path, controller: str = "adrc", *, scale: float = 1.0, total_disturbance: bool = True,
                    prefixes: list[Path] | None = None, disturbance_at: float | None = 6.0,
-                   reference_kind: str = "eq17", seconds: float = 12.0, chunk_size: int = 1 << 20
-                   ) -> dict[str, np.ndarray]:
+                   reference_kind: str = "eq17", seconds: float = 12.0, chunk_size: int = 1 << 20,
+                   scenario_s: float | None = None) -> dict[str, np.ndarray]:
     """20 Hz for ``seconds``: e1 = 0.1 exp(-t) (+0.3 after the disturbance), e2 = 0.05 sin(t);
-    commands, ADRC state, ground truth and run_config like the graph publishes them."""
+    commands, ADRC state, ground truth and run_config like the graph publishes them. The
+    scenario lasts ``scenario_s`` (default ``seconds``: the run is whole)."""
     bag = Bag(path, prefixes, chunk_size)
-    sim = {"scenario": "paper_disturbance", "duration_s": seconds, "clock_mode": "lockstep",
+    sim = {"scenario": "paper_disturbance", "duration_s": seconds if scenario_s is None else scenario_s,
+           "clock_mode": "lockstep",
            "disturbance.kind": "eq19" if disturbance_at is not None else "none",
            "disturbance.start_s": disturbance_at if disturbance_at is not None else 10.0,
            "arm.link_length": [0.32, 0.32], "arm.link_mass": [2.38, 1.96]}
@@ -464,3 +469,79 @@ def test_end_effector_path_error_of_a_planned_run(tmp_path: Path) -> None:
     # A joint-space reference (Eq. 17) has no task-space path to judge.
     paper_like_run(tmp_path / "eq17.mcap", seconds=2.0, prefixes=msg_prefix(tmp_path, True))
     assert compute_report(tmp_path / "eq17.mcap")["ee_path_error"] is None
+
+
+def test_run_cut_short_is_marked_incomplete(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A run stopped (--duration) before its scenario's duration_s says so: run_complete false,
+    the seconds recorded against the scenario's, a warning, exit 1; a whole run does not."""
+    prefixes = msg_prefix(tmp_path, True)
+    whole, cut = tmp_path / "whole" / "whole.mcap", tmp_path / "cut" / "cut.mcap"
+    paper_like_run(whole, seconds=4.0, prefixes=prefixes)
+    paper_like_run(cut, seconds=4.0, prefixes=prefixes, scenario_s=20.0)
+    r = compute_report(whole)
+    assert r["run_complete"] is True and r["scenario_duration_s"] == 4.0 and r["duration_s"] == pytest.approx(4.0)
+    r = compute_report(cut)
+    assert r["run_complete"] is False and r["complete"] is True  # the bag is whole, the run is not
+    assert r["scenario_duration_s"] == 20.0 and r["duration_s"] == pytest.approx(4.0)
+    assert main([str(whole), "--no-progress", "--no-figures"]) == 0
+    assert "cut short" not in capsys.readouterr().err
+    assert main([str(cut), "--no-progress", "--no-figures"]) == 1
+    err = capsys.readouterr().err
+    assert "run cut short" in err and "4.00 s of the scenario's 20 s recorded" in err, err
+    doc = json.loads((cut.parent / "report.json").read_text())
+    assert doc["run_complete"] is False and doc["runs"][0]["run_complete"] is False and doc["complete"] is True
+    assert "> **Warning: run cut short.**" in (cut.parent / "report.md").read_text()
+    # No sim in the bag (hil, rig): no scenario to compare with, nothing to flag.
+    bag = Bag(tmp_path / "nosim.mcap")
+    for k in range(3):
+        bag.reference(BASE_NS + k, {"joint1": 1.0})
+        bag.state(BASE_NS + k, {"joint1": 0.5})
+    bag.close()
+    r = compute_report(tmp_path / "nosim.mcap")
+    assert r["run_complete"] is True and r["scenario_duration_s"] is None
+
+
+def test_demo_refuses_a_run_cut_short_by_the_reports_flag(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    from uwarm_tools import cli, launcher
+
+    prefixes = msg_prefix(tmp_path, True)
+    recorded = {"seconds": 2.0}
+
+    class FakeLauncher:  # "runs" the graph: writes the bag the recorder would, for recorded seconds
+        def __init__(self, prof: Any, log_dir: Path | None = None) -> None:
+            self.run_dir = Path(prof.variables["run_dir"])
+            self.run_name = prof.variables["run"]
+
+        def run(self, duration_s: float | None = None) -> int:
+            paper_like_run(self.run_dir / f"{self.run_name}.mcap", seconds=recorded["seconds"], prefixes=prefixes,
+                           scenario_s=4.0)
+            return 0
+
+    monkeypatch.setattr(launcher, "Launcher", FakeLauncher)
+    bag = cli._demo_run("paper_disturbance", "adrc", tmp_path / "bags", "t1", 600.0)
+    assert bag is None
+    assert "run incomplete" in capsys.readouterr().err
+    recorded["seconds"] = 4.0
+    bag = cli._demo_run("paper_disturbance", "adrc", tmp_path / "bags", "t2", 600.0)
+    assert bag is not None and bag.is_file()
+
+
+def test_report_into_a_closed_pipe_exits_quietly(tmp_path: Path) -> None:
+    """`uwarm report BAG | head`: a reader that closes early gets no BrokenPipe traceback. The
+    read end is closed before the report prints anything, so the write fails every time."""
+    bag = tmp_path / "run" / "run.mcap"
+    paper_like_run(bag, seconds=2.0, prefixes=msg_prefix(tmp_path, True))
+    src = os.pathsep.join(str(ROOT / "src" / p) for p in ("uwarm_tools", "uwarm_sim", "uwarm_control"))
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [src, os.environ.get("PYTHONPATH")]))}
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    try:
+        proc = subprocess.run([sys.executable, "-m", "uwarm_tools.cli", "report", str(bag), "--no-progress",
+                               "--no-figures"], stdout=write_end, stderr=subprocess.PIPE, text=True, env=env,
+                              timeout=120)
+    finally:
+        os.close(write_end)
+    assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr, proc.stderr
+    assert proc.returncode == 141, (proc.returncode, proc.stderr)
+    assert json.loads((bag.parent / "report.json").read_text())["complete"] is True  # written before printing

@@ -12,9 +12,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "uwarm_driv
 
 import itertools
 
-from support import make_test_plant
+from support import make_test_plant, wait_until
 from uwarm_driver.serial_link import SerialConfig, SerialLink
 from uwarm_driver.virtual_serial import VirtualSerialBox
+
+from uwarm_driver import cia402
 
 ROOT = Path(__file__).resolve().parents[1]
 RATED = (6.8, 4.2)
@@ -47,7 +49,7 @@ def test_torque_and_feedback_over_the_pty(box):
     _exchange(link, (3.4, -2.1), n=3)
     assert box.last_command.torque_permille == (500, -500) and box.last_command.enable
     r = link.readings()
-    q = box.plant.q.tolist()
+    q = box.reported[0]  # what the box sent last (its plant's clock may have stepped since)
     assert all(abs(r[i].position - q[i]) <= 2 * 3.1416 / 16384 for i in range(2))
     assert r[0].torque == pytest.approx(3.4, abs=0.01)
     assert link.decoder.stats.bad_frames == 0
@@ -112,8 +114,58 @@ def test_box_fault_reported_and_reset(box):
     box.inject_fault(0, 0x2310)
     _exchange(link, (1.0, 1.0))
     assert any(e.source == "joint1" and e.code == 0x2310 for e in link.poll())
-    assert box.plant.applied_torque.tolist()[0] == 0.0
+    assert box.held_torque()[0] == 0.0 and link.readings()[0].torque == 0.0  # a faulted joint applies nothing
     link.reset_faults()
     _exchange(link, (0.0, 0.0), enable=False)
     assert link.faults_gone("joint1")
     link.stop()
+
+
+def _wait(cond, timeout: float = 5.0) -> bool:
+    return wait_until(cond, timeout)
+
+
+def test_box_watchdog_zeroes_torque_and_needs_a_fresh_enable(tmp_path):
+    """No valid command frame for the box's watchdog time: it zeroes the torque by itself, flags the trip
+    in every feedback frame (a fault for the driver), ignores enable until a frame without it, and the
+    next enable drives again."""
+    b = VirtualSerialBox(make_test_plant(), 0.05, RATED, tmp_path / "ttyUWARM", watchdog_s=0.2).start()
+    link = SerialLink(SerialConfig(str(b.link), RATED, watchdog_s=0.2))
+    try:
+        link.start()
+        _exchange(link, (1.0, 1.0), n=2)
+        assert b.held_torque() == pytest.approx([1.0, 1.0], abs=0.01) and not b.tripped
+        # the host goes silent: the box's own clock trips it
+        assert _wait(lambda: b.tripped)
+        assert b.held_torque() == [0.0, 0.0] and b.watchdog_trips == 1 and b.last_trip_age >= 0.2 - 1e-9
+        # the host was killed (its port closed, no last frame); a new one counts its frames from 0 again, and
+        # it enables at once: refused, and the flag says why
+        link.port.close()
+        link = SerialLink(SerialConfig(str(b.link), RATED, watchdog_s=0.2))
+        link.start()
+        _exchange(link, (1.0, 1.0))
+        assert b.held_torque() == [0.0, 0.0] and link.feedback.watchdog and not link.feedback.enabled
+        ev = link.poll()
+        assert any(e.kind == "fault" and e.source == "box" and e.code == cia402.EMCY_HEARTBEAT for e in ev), ev
+        assert not link.faults_gone("box")
+        # a frame without enable (the disarmed driver's) clears it; the next enable drives
+        _exchange(link, (0.0, 0.0), enable=False)
+        assert not b.tripped and not link.feedback.watchdog and link.faults_gone("box")
+        _exchange(link, (1.0, 1.0))
+        assert b.held_torque() == pytest.approx([1.0, 1.0], abs=0.01) and link.feedback.enabled
+    finally:
+        link.stop()
+        b.stop()
+
+
+def test_box_plant_keeps_its_own_time_without_frames(tmp_path):
+    """The box's plant runs on its clock: with no frame at all (the driver dead) time goes on with zero
+    torque and the arm falls under gravity and buoyancy."""
+    b = VirtualSerialBox(make_test_plant((1.2, 0.3)), 0.05, RATED, tmp_path / "ttyUWARM").start()
+    try:
+        assert _wait(lambda: b.plant_clock.free_steps >= 20, 10.0)
+        with b.lock:
+            assert b.plant.t == pytest.approx(b.plant_clock.steps * 0.05) and b.plant.q[0] < 1.2 - 0.05
+            assert b.commands == 0
+    finally:
+        b.stop()

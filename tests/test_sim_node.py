@@ -1,5 +1,7 @@
-"""sim_node over DDS: a NaN command is rejected, counted and logged; the last valid command is held
-and the joint states keep coming."""
+"""sim_node over DDS, on the wall clock, as a plant: it starts disarmed with the arm resting at the
+start pose, arms only through /plant/arm, rejects a NaN command (counted, logged, the last valid one
+held), and keeps the rig's command deadline: no fresh command for 3 periods means zero torque,
+disarmed, and commands ignored until it is armed again."""
 
 from __future__ import annotations
 
@@ -12,24 +14,28 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support import call_trigger
+from uwarm_sim.engagement import ARM_SERVICE, ENGAGEMENT_TOPIC
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 
 
 @pytest.mark.timeout(120)
-def test_nan_command_rejected_counted_and_last_valid_held(ros_workspace, rclpy_context, tmp_path) -> None:
+def test_engagement_nan_command_and_deadline(ros_workspace, domain, rclpy_context, tmp_path) -> None:
     from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
     from sensor_msgs.msg import JointState
     from uwarm_sim.config import load_params
+    from uwarm_sim.engagement_ros import ENGAGEMENT_QOS
     from uwarm_sim.plant import make_plant
 
-    from uwarm_msgs.msg import JointTorqueCommand
+    from uwarm_msgs.msg import Engagement, JointTorqueCommand
 
     rclpy = rclpy_context
     scenario = CONFIG / "scenarios" / "paper_nominal.yaml"
     files = [CONFIG / "arm.yaml", CONFIG / "sim.yaml", scenario]
     # The torque that holds the arm where it starts: it stays slow, so the drive applies it exactly.
     plant = make_plant(load_params(files, "sim_node"))
+    q0 = plant.q.tolist()
     hold = plant.model.gravity(plant.q).tolist()
 
     # Node-named section, last: it overrides the files' sim_node sections (-p would not).
@@ -39,44 +45,75 @@ def test_nan_command_rejected_counted_and_last_valid_held(ros_workspace, rclpy_c
     for f in [*files, overrides]:
         cmd += ["--params-file", str(f)]
     sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    node = rclpy.create_node("nan_probe")
+    node = rclpy.create_node("sim_plant_probe")
+    answer: list[list[float] | None] = [None]  # what the test's "controller" answers each state with
     try:
-        states: list[tuple[float, JointState]] = []
+        states: list[JointState] = []
+        engagement: list[Engagement] = []
         qos = QoSProfile(depth=100, reliability=QoSReliabilityPolicy.RELIABLE,
                          durability=QoSDurabilityPolicy.VOLATILE)
-        node.create_subscription(JointState, "/joint_states", lambda m: states.append((time.monotonic(), m)), qos)
         pub = node.create_publisher(JointTorqueCommand, "/joint_command", qos)
 
-        def spin(seconds: float) -> None:
-            end = time.monotonic() + seconds
-            while time.monotonic() < end:
-                rclpy.spin_once(node, timeout_sec=0.02)
+        def on_state(m: JointState) -> None:
+            states.append(m)
+            if answer[0] is not None:
+                msg = JointTorqueCommand(name=["joint1", "joint2"], effort=answer[0], controller="test")
+                msg.header.stamp = m.header.stamp
+                pub.publish(msg)
 
-        def send(effort: list[float]) -> None:
-            msg = JointTorqueCommand(name=["joint1", "joint2"], effort=effort, controller="test")
-            pub.publish(msg)
+        node.create_subscription(JointState, "/joint_states", on_state, qos)
+        node.create_subscription(Engagement, ENGAGEMENT_TOPIC, engagement.append, ENGAGEMENT_QOS)
 
-        deadline = time.monotonic() + 60.0
-        while not states and time.monotonic() < deadline and sim.poll() is None:
-            spin(0.1)
-        assert states, f"no joint states from sim_node (exit {sim.poll()})"
-        while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
-            spin(0.05)
-        for _ in range(5):
-            send(hold)
-            spin(0.1)
-        spin(0.3)
-        assert states[-1][1].effort.tolist() == pytest.approx(hold, abs=1e-12)
-        t_nan = time.monotonic()
-        send([math.nan, 1.0])
-        send([0.0, math.inf])
-        spin(1.0)
-        after = [m for t, m in states if t > t_nan + 0.2]
-        assert len(after) >= 10  # ~20 Hz: still publishing
-        for m in after:  # the last valid command is what the drives apply
+        def spin_until(cond, timeout: float = 30.0) -> None:
+            end = time.monotonic() + timeout
+            while not cond():
+                assert time.monotonic() < end and sim.poll() is None, f"timed out (sim exit {sim.poll()})"
+                rclpy.spin_once(node, timeout_sec=0.01)
+
+        def more_states(n: int) -> list[JointState]:
+            k = len(states)
+            spin_until(lambda: len(states) >= k + n)
+            return states[k:]
+
+        # Disarmed at start: the arm rests at the start pose (time runs, the arm does not), no torque.
+        spin_until(lambda: engagement and len(states) >= 20 and pub.get_subscription_count() >= 1)
+        assert engagement[-1].state == "DISARMED" and engagement[-1].plant == "sim"
+        answer[0] = hold  # commands to a disarmed plant are ignored
+        for m in more_states(10):
+            np.testing.assert_array_equal(m.position, q0)
+            assert list(m.effort) == [0.0, 0.0]
+
+        ok, msg = call_trigger(node, ARM_SERVICE)
+        assert ok and "armed (epoch 1)" in msg, msg
+        spin_until(lambda: engagement[-1].state == "ARMED")
+        after = more_states(10)[3:]
+        for m in after:  # the held pose's torque, applied exactly
             np.testing.assert_allclose(m.effort, hold, atol=1e-12)
-            assert np.all(np.isfinite(m.position)) and np.all(np.isfinite(m.velocity))
+        # Two bad answers in a row (within the deadline): rejected, the last valid command held.
+        answer[0] = [math.nan, 1.0]
+        more_states(1)
+        answer[0] = [0.0, math.inf]
+        more_states(1)
+        answer[0] = hold
+        for m in more_states(5):
+            np.testing.assert_allclose(m.effort, hold, atol=1e-12)
+        assert engagement[-1].state == "ARMED"
+
+        # The controller goes silent: disarmed by the deadline, with the reason, zero torque.
+        answer[0] = None
+        spin_until(lambda: engagement[-1].state == "DISARMED")
+        assert "command deadline" in engagement[-1].reason and engagement[-1].deadline_trips == 1
+        zero = more_states(4)[1:]
+        assert all(list(m.effort) == [0.0, 0.0] for m in zero)
+        # It comes back: ignored until armed again.
+        answer[0] = hold
+        assert all(list(m.effort) == [0.0, 0.0] for m in more_states(10))
+        ok, msg = call_trigger(node, ARM_SERVICE)
+        assert ok and "epoch 2" in msg, msg
+        for m in more_states(10)[3:]:
+            np.testing.assert_allclose(m.effort, hold, atol=1e-12)
     finally:
+        answer[0] = None
         node.destroy_node()
         sim.send_signal(signal.SIGINT)
         try:
@@ -84,6 +121,8 @@ def test_nan_command_rejected_counted_and_last_valid_held(ros_workspace, rclpy_c
         except subprocess.TimeoutExpired:
             sim.kill()
             out, _ = sim.communicate()
+    assert "rests on its stand at the scenario's start pose" in out, out[-3000:]
     assert "rejected command #1" in out, out[-3000:]
     assert "holding the last valid command" in out
+    assert "command deadline: no fresh command" in out and "command ignored" in out
     assert "2 command(s) rejected" in out, out[-3000:]  # both counted (the log is throttled)

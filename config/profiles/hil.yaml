@@ -1,15 +1,15 @@
 # Profile `hil`: the whole rig minus the metal. driver_node talks to virtual hardware driven by
 # the simulator's plant, ADRC closes the loop, everything is recorded.
 # uwarm launch hil [--arg transport=rs232|canopen] [--arg run=NAME] --duration 25
-# Real-time (wall) clock: no lockstep, no /clock. The virtual plant advances one period per
-# SYNC / command frame, so its time is the driver's cycle count. The arm must be armed:
-# the driver starts disarmed (call /driver/arm; the profile's arm_on_start does it once up).
+# Real-time (wall) clock: no lockstep, no /clock. The driver starts disarmed: `uwarm arm` then
+# `uwarm start` (or --engage: the launcher does both once the graph is ready, through the same services).
 description: driver + virtual hardware + ADRC + reference + recorder, wall clock, 20 Hz
 args:
   scenario: paper_nominal
-  transport: rs232                 # rs232: virtual box process on a pty; canopen: virtual drives in the driver
+  transport: rs232                 # rs232: the virtual box on a pty; canopen: virtual CiA 402 drives; both in virtual_hw_node
   run: hil-run
   run_dir: bags/${run}
+  engage: false                    # true (or uwarm launch --engage): arm and start once the graph is ready
 nodes:
   - name: recorder_node
     package: uwarm_tools
@@ -21,10 +21,14 @@ nodes:
     package: uwarm_driver
     executable: virtual_hw_node
     params: [config/arm.yaml, config/driver.yaml, "config/scenarios/${scenario}.yaml"]
-    # canopen: idle (the virtual drives are in driver_node). Hold: the arm waits at the start pose
-    # for the controller's first torque, however long DDS discovery takes (driver.yaml). The plant:
-    # the scenario's, as sim_node builds it (uwarm_driver.virtual_plant), start pose included.
+    # rs232: the box on the pty; canopen: the CiA 402 drives, on a CAN bus between this process and
+    # driver_node's (python-can udp_multicast, on this host only; the channel, the same in driver_node's
+    # entry, is a key naming this run's private bus: uwarm_driver.canbus), so the driver can die alone.
+    # Both keep their own time and watchdogs (driver.yaml). Hold: the arm waits at the start pose for the
+    # controller's first torque, however long DDS discovery takes (driver.yaml). The plant: the
+    # scenario's, as sim_node builds it (uwarm_driver.virtual_plant), start pose included.
     parameters: {transport: "${transport}", virtual_hold_until_torque: true,
+                 canopen.interface: udp_multicast, canopen.channel: "uwarm-hil:${config}:${run_dir}",
                  virtual_plant_files: ["${config}/sim.yaml", "${config}/scenarios/${scenario}.yaml"]}
   - name: reference_node
     package: uwarm_control
@@ -39,6 +43,5 @@ nodes:
     package: uwarm_driver
     executable: driver_node
     params: [config/arm.yaml, config/driver.yaml]
-    parameters: {transport: "${transport}", canopen.interface: virtual, canopen.virtual_hardware: true,
-                 arm_on_start: true, virtual_hold_until_torque: true,
-                 virtual_plant_files: ["${config}/sim.yaml", "${config}/scenarios/${scenario}.yaml"]}
+    parameters: {transport: "${transport}", canopen.interface: udp_multicast,
+                 canopen.channel: "uwarm-hil:${config}:${run_dir}", canopen.virtual_hardware: false}

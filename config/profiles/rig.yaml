@@ -1,6 +1,7 @@
 # Profile `rig`: the pool rig. driver_node on the real FHA-C drives (no virtual hardware), ADRC,
 # the reference and the recorder, wall clock, 20 Hz. The driver starts DISARMED and stays so
-# until someone calls /driver/arm after the checks of docs/pool.md: no arm_on_start here.
+# until someone calls /plant/arm (uwarm arm) after the checks of docs/pool.md; it has no `engage`
+# argument, so no launch can arm it by itself.
 # uwarm launch rig [--arg transport=canopen|rs232] [--arg controller=adrc] [--arg run=NAME]
 # The arm's limits, model and mounting come from config/arm.yaml (commission them per rig);
 # the drive side (CAN interface and channel, node ids, serial port) from config/driver.yaml.
@@ -36,5 +37,5 @@ nodes:
     package: uwarm_driver
     executable: driver_node
     params: [config/arm.yaml, config/driver.yaml]
-    parameters: {transport: "${transport}", arm_on_start: false, canopen.virtual_hardware: false,
+    parameters: {transport: "${transport}", canopen.virtual_hardware: false,
                  realtime.gc: idle, realtime.fifo_priority: 50}

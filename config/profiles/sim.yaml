@@ -10,6 +10,8 @@ args:
   reference_sync: exact              # exact: the reference of the state's instant (deterministic lockstep);
                                      # latest: newest reference, extrapolated (the rig's; for realtime timing)
   run_dir: bags/${run}
+  engage: false                      # true (or uwarm launch --engage): once the graph is ready, arm the plant and
+                                     # start the reference through their services, as `uwarm arm; uwarm start`
   split_s: 0.0                       # recorder split_duration_s: 0 = one <run>.mcap; long sessions: 900
                                      # (an unsplit file's MCAP index grows ~6.8 MB/h: config/recorder.yaml)
 nodes:
@@ -24,14 +26,17 @@ nodes:
     package: uwarm_control
     executable: reference_node
     params: [config/arm.yaml, config/reference.yaml, "config/scenarios/${scenario}.yaml"]
-    parameters: {use_sim_time: true}
+    # lockstep: the source runs from sim time 0 (the sim holds time until armed); realtime: it holds
+    # the arm's pose until armed and started, then approaches the first point.
+    parameters: {use_sim_time: true, clock_mode: "${clock}"}
   - name: adrc_node
     package: uwarm_control
     executable: adrc_node
     params: [config/arm.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml, "config/scenarios/${scenario}.yaml"]
     parameters: {use_sim_time: true, reference_sync: "${reference_sync}", controller: "${controller}"}
   # Last: the sim owns /clock in both modes (as Gazebo does), so every other node runs on sim
-  # time. In lockstep it waits until every peer listens, then runs the scenario and exits 0.
+  # time. It starts disarmed (/plant/arm). In lockstep it waits until every peer listens and it is
+  # armed, then runs the scenario and exits 0; in realtime the arm rests at its start pose until armed.
   - name: sim_node
     package: uwarm_sim
     executable: sim_node

@@ -16,6 +16,7 @@
   <exec_depend>python3-can</exec_depend>
   <exec_depend>python3-canopen</exec_depend>
   <exec_depend>python3-serial</exec_depend>
+  <exec_depend>python3-msgpack</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -18,5 +18,5 @@ setup(
     description="Driver for the FHA-C actuators of the pool rig over CANopen (CiA 402) or RS232.",
     license="Apache-2.0",
     entry_points={"console_scripts": ["driver_node = uwarm_driver.driver_node:main",
-                                      "virtual_hw_node = uwarm_driver.virtual_serial:main"]},
+                                      "virtual_hw_node = uwarm_driver.virtual_hw_node:main"]},
 )

@@ -11,6 +11,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/AdrcState.msg"
   "msg/SimGroundTruth.msg"
   "msg/ActuatorStatus.msg"
+  "msg/Engagement.msg"
   DEPENDENCIES std_msgs
 )
 

@@ -322,13 +322,19 @@ class Adrc(Controller):
         self.internals = AdrcInternals.zeros(n)
         self._U_applied = np.zeros(n)
         self._fresh = False  # observer initialized at this sample: skip its first step
-        self.reset(np.zeros(n))
+        self._reset(np.zeros(n))  # state allocated; update() still needs reset(q0) from where the arm is
+
+    @property
+    def rho(self) -> float:
+        """Eq. 18's inertia factor in use (as the baselines' ``rho``)."""
+        return self.config.rho
 
     def _reset(self, q0: np.ndarray) -> None:
         """TD and ESO start at q0 at rest with zero disturbance estimate; no input applied yet."""
         self.td.reset(q0)
         self.eso.reset(q0)
         self._U_applied = np.zeros(self.n)
+        self._M: np.ndarray | None = None  # rho M(q) of the last command computed
         self._fresh = False
         self.internals = AdrcInternals.zeros(self.n)
         self.internals.v1 = q0.copy()
@@ -356,7 +362,10 @@ class Adrc(Controller):
             z1, z2, z3 = self.eso.step(q, self._U_applied)
         v1, v2, ff = self._reference(qd, dqd, ddqd)
         # A joint without a finite measured velocity (the node passes NaN when the
-        # JointState has none) falls back to the observer's estimate.
+        # JointState has none) falls back to the observer's estimate; counted as the baselines count it.
+        if self.measured_velocity and not np.isfinite(dq).all():
+            self.rejected += 1
+            self.last_rejection = f"dq = {dq.tolist()} is not finite (z2 used)"
         x2 = np.where(np.isfinite(dq), dq, z2) if self.measured_velocity else z2
         u = self._law(z1, x2, v1, v2)
         if self.feedforward:
@@ -375,6 +384,12 @@ class Adrc(Controller):
         U_applied = np.linalg.solve(self._M, tau_sat) if np.any(tau_sat != tau) else s.U
         self._U_applied = U_applied
         s.tau, s.U_applied = tau_sat, U_applied
+
+    def _plant_applied(self, tau: np.ndarray) -> None:
+        # The period's input is what the plant applied, not what was asked: same M as that command.
+        # Before this controller's first command since a reset there is nothing of its own to correct.
+        if self._M is not None and not np.array_equal(tau, self.internals.tau):
+            self._U_applied = np.linalg.solve(self._M, tau)
 
     def _hold(self) -> None:
         # A refused sample: the plant still gets the held torque over this period, so the

@@ -17,8 +17,18 @@ lockstep simulation possible. The reference is matched to the state by stamp:
 - ``reference_sync: latest`` takes the newest reference not after the state and extrapolates
   it to the state's stamp with its velocity and acceleration (the rig, separate clocks).
 
-States, references, /clock and the stale check run on the node's control thread
-(uwarm_sim.control_thread), away from the executor that serves parameters and diagnostics.
+It follows the plant's engagement (``/plant/engagement``, latched; uwarm_sim.engagement):
+
+- while the plant is not armed it sends no torque and re-initializes the controller from each
+  measured state, so nothing integrates and nothing winds up while the drives are off;
+- at an arming (a new epoch) it takes over from zero torque, from where the arm is (``reset``:
+  the controller's own slew, ``arm.torque_rate_limit``, then limits every step from zero), and
+  answers the latest state at once;
+- the observer is fed the torque the plant reports it applied (the state's effort), not the
+  torque asked for, so a plant that clamps harder (a stricter driver limit) cannot wind it up.
+
+States, references, the engagement, /clock and the stale check run on the node's control
+thread (uwarm_sim.control_thread), away from the executor that serves parameters and diagnostics.
 
 A state whose stamp was already commanded (a lockstep resend) gets the same command again,
 without stepping the controller twice. Non-finite measurements are refused and counted; the
@@ -38,6 +48,8 @@ from sensor_msgs.msg import JointState
 from uwarm_sim.config import ConfigError, get_float, get_str
 from uwarm_sim.control_thread import ControlThread
 from uwarm_sim.diagnostics import DiagnosticsPublisher, LoopStats, apply_realtime_options
+from uwarm_sim.engagement import ARMED, ENGAGEMENT_TOPIC
+from uwarm_sim.engagement_ros import ENGAGEMENT_QOS
 from uwarm_sim.model import ArmModel, ArmParams
 from uwarm_sim.rosutil import (
     PUBLISH_QOS,
@@ -51,7 +63,7 @@ from uwarm_sim.rosutil import (
     stamp_to_ns,
 )
 
-from uwarm_msgs.msg import AdrcState, JointReference, JointTorqueCommand
+from uwarm_msgs.msg import AdrcState, Engagement, JointReference, JointTorqueCommand
 
 from .adrc import AdrcInternals
 from .base import Controller
@@ -76,13 +88,18 @@ class AdrcNode(Node):
         self.available = [n for n in CONTROLLERS if self._buildable(n)]  # those whose params files were given
         self.next_controller: Controller | None = None  # takes over, bumpless, at the next sample
         self.refs: OrderedDict[int, Reference] = OrderedDict()
-        self.pending: tuple[int, np.ndarray, np.ndarray] | None = None
+        self.pending: tuple[int, np.ndarray, np.ndarray, np.ndarray | None] | None = None  # stamp, q, dq, applied
+        self.plant_state = "unknown"  # the plant's engagement, until its latched state arrives
+        self.plant_epoch = 0
+        self.ready = False  # it has had a state and a reference to answer it with: an arming can be answered
+        self.last_seen: tuple[int, np.ndarray, np.ndarray, np.ndarray | None] | None = None  # newest state
         self.last_stamp: int | None = None
         self.last_command: JointTorqueCommand | None = None
         self.started = False
         self.seq = 0
         self.refused = 0
         self.last_state_ns: int | None = None  # node clock (sim time on sim graphs), for staleness
+        self._last_check = time.monotonic()  # steady time of the last stale check (our own liveness)
         self.stale = False
         self.param_changes = 0
         self._change_logged = (-math.inf, 0)  # (monotonic time, param_changes) of the last "accepted" line
@@ -91,6 +108,8 @@ class AdrcNode(Node):
         # The control path (states, references, the law, the command) runs on a thread of its
         # own; parameters, the stale check and diagnostics stay on the executor, under its lock.
         self.control = ControlThread(self)
+        # The engagement first: when it and a state are both waiting, the arming is seen first.
+        self.control.subscribe(Engagement, ENGAGEMENT_TOPIC, ENGAGEMENT_QOS, self.on_engagement)
         self.control.subscribe(JointState, "/joint_states", STATE_QOS, self.on_state)
         self.control.subscribe(JointReference, "/reference", STATE_QOS, self.on_reference)
         self.add_on_set_parameters_callback(self.on_parameters)
@@ -106,9 +125,11 @@ class AdrcNode(Node):
         self.rt = apply_realtime_options(p)
         self.diag = DiagnosticsPublisher(self, self.loop, hardware_id="controller", options=self.rt.applied,
                                          extra=lambda: {"controller": self.controller.name, "stale": self.stale,
+                                                        "plant": self.plant_state, "plant_epoch": self.plant_epoch,
+                                                        "ready": self.ready,
                                                         "refused_states": self.refused,
                                                         "parameter_changes": self.param_changes},
-                                         level=lambda: (2, "no joint state: not commanding") if self.stale else None)
+                                         level=self.health)
         self.get_logger().info(f"controller '{self.controller.name}' at {rate:g} Hz, reference sync '{self.sync}', "
                                f"rho {p.get('rho', 1.0)}; switchable to {', '.join(self.available)}")
         self.control.start()
@@ -116,6 +137,42 @@ class AdrcNode(Node):
     def destroy_node(self) -> None:
         self.control.stop()
         super().destroy_node()
+
+    @property
+    def plant_armed(self) -> bool:
+        return self.plant_state == ARMED
+
+    def health(self) -> tuple[int, str] | None:
+        if self.stale:
+            return 2, "no joint state: not commanding"
+        if not self.plant_armed:
+            return 0, f"plant {self.plant_state}: not commanding"
+        return None
+
+    def _check_ready(self) -> None:
+        """States and references both flow: an arming would be answered. Said at once on /diagnostics
+        (uwarm engage waits for it), then in every report."""
+        if not self.ready and self.last_seen is not None and self.refs:
+            self.ready = True
+            self.diag.publish()
+
+    def on_engagement(self, msg: Engagement) -> None:
+        """The plant's latched engagement: command only while it is armed, from zero at each arming."""
+        was = self.plant_armed
+        new_epoch = msg.state == ARMED and (not was or msg.epoch != self.plant_epoch)
+        self.plant_state, self.plant_epoch = str(msg.state), int(msg.epoch)
+        log = self.get_logger()
+        if new_epoch:
+            self.started, self.stale = False, False
+            self.last_command = None
+            log.info(f"plant armed (epoch {msg.epoch}): taking over from zero torque where the arm is")
+            if self.pending is None and self.last_seen is not None:
+                self.pending = self.last_seen  # answer the newest state now, not a period later
+                self.try_compute()
+        elif was and not self.plant_armed:
+            self.started, self.pending, self.stale = False, None, False
+            self.last_command = None
+            log.info(f"plant {msg.state} ({msg.reason}): not commanding; following the measured state")
 
     def _buildable(self, name: str) -> bool:
         try:
@@ -166,6 +223,7 @@ class AdrcNode(Node):
         self.refs[stamp_to_ns(msg.header.stamp)] = ref  # type: ignore[assignment]
         while len(self.refs) > 64:
             self.refs.popitem(last=False)
+        self._check_ready()
         self.try_compute()
 
     def on_state(self, msg: JointState) -> None:
@@ -195,18 +253,35 @@ class AdrcNode(Node):
             self.refs.clear()
             self.started = False
             self.last_stamp, self.last_command = None, None
+        effort = np.asarray(msg.effort, dtype=float)
+        applied = effort[order] if len(effort) == len(msg.name) and np.all(np.isfinite(effort[order])) else None
+        state = (stamp, q[order], dq[order], applied)
+        self.last_seen = state
+        self.pending_t = t_recv
+        if not self.plant_armed:
+            # No torque reaches the arm: nothing may integrate. Start from here when it is armed.
+            self.controller.reset(q[order])
+            self.started, self.pending, self.last_state_ns = False, None, None
+            self._check_ready()
+            return
         self.last_state_ns = self.get_clock().now().nanoseconds
         if self.stale:
             self.stale = False
             self.started = False  # re-initialize the controller from where the arm is now
             self.get_logger().info("joint states are back: resuming control")
-        self.pending = (stamp, q[order], dq[order])
-        self.pending_t = t_recv
+        self.pending = state
         self.try_compute()
 
     def check_stale(self) -> None:
         """No joint state for more than ``stale_periods`` periods: command zero torque once, say so."""
-        if self.stale or self.last_state_ns is None:
+        now = time.monotonic()
+        if now - self._last_check > 2 * self.dt:
+            # This thread itself did not run (the process was stopped or starved): what is queued is
+            # taken first, then judged; a gap that is ours is not the plant's.
+            self._last_check = now
+            return
+        self._last_check = now
+        if self.stale or self.last_state_ns is None or not self.plant_armed:
             return
         age = (self.get_clock().now().nanoseconds - self.last_state_ns) / 1e9
         if age <= self.stale_periods * self.dt:
@@ -241,7 +316,7 @@ class AdrcNode(Node):
     def try_compute(self) -> None:
         if self.pending is None:
             return
-        stamp, q, dq = self.pending
+        stamp, q, dq, applied = self.pending
         ref = self._reference_for(stamp)
         if ref is None:
             return  # wait for the reference of this instant
@@ -252,13 +327,15 @@ class AdrcNode(Node):
             if self.started and self.last_command is not None:
                 new.reset_bumpless(q, dq, np.asarray(self.last_command.effort), qd, dqd, ddqd)
             else:
-                new.reset(q)
-            self.started = True
+                self.started = False  # nothing to take over from: it starts below
             self.controller = new
         if not self.started:
+            # From zero torque where the arm is: reset() starts the controller's slew at zero, so no
+            # first command steps by more than the slew limit, and the plant's report of the torque
+            # before it is not this controller's to correct (Controller.update).
             self.controller.reset(q)
             self.started = True
-        tau = self.controller.update(q, dq, qd, dqd, ddqd)
+        tau = self.controller.update(q, dq, qd, dqd, ddqd, applied=applied)
         self.seq += 1
         cmd = JointTorqueCommand()
         cmd.header.stamp = ns_to_stamp(stamp)

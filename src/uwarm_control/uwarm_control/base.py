@@ -1,14 +1,17 @@
 """The one contract every uwarm controller keeps (ADRC, PD-FL, CSMC), no ROS.
 
     ctrl.reset(q0)                                   # q0: (n,) rad, at rest
-    tau = ctrl.update(q, dq, qd, dqd, ddqd)          # (n,) each -> (n,) N m, saturated, slewed
+    tau = ctrl.update(q, dq, qd, dqd, ddqd[, applied])   # (n,) each -> (n,) N m, saturated, slewed;
+                                                     # applied: what the plant says it applied last period
     ctrl.extras()                                    # dict of (n,) arrays: internals to log/publish
     ctrl.reset_bumpless(q, dq, tau_prev, qd, dqd, ddqd)   # take over from another controller
     ctrl.rejected, ctrl.last_rejection               # refused samples (non-finite input)
 
 Bad input: a non-finite q or reference entry (or dq, for a law that needs it) computes no
 torque: the last safe command (zero before the first) is returned again, ``rejected`` counts
-the event and ``last_rejection`` says which input. The caller (adrc_node) reports it.
+the event and ``last_rejection`` says which input. The caller (adrc_node) reports it. ADRC
+with measured velocity counts a non-finite dq the same way, but computes with its z2 instead.
+Misuse raises: ``update`` before ``reset`` (RuntimeError), an input of the wrong shape (ValueError).
 
 Bumpless take-over, default method (laws without an integrator, PD-FL and CSMC): the law
 cannot reproduce an arbitrary torque, so the mismatch ``offset_0 = tau_prev - tau_law`` at the
@@ -99,19 +102,37 @@ class Controller:
         self._blend_k = 0
         self._blend_rate = self.dt / blend_tau_s
         self._decay = math.exp(-self._blend_rate)
+        self._ready = False  # reset() not called yet: no start state to compute from
 
     # ------------------------------------------------------------------ contract
     def reset(self, q0: Any) -> None:
         """Start at q0 at rest: no command applied yet, no blend, rejection count kept."""
-        q0 = np.broadcast_to(np.asarray(q0, dtype=float), (self.n,))
+        q0 = np.asarray(q0, dtype=float)
+        if q0.shape not in ((), (self.n,)):
+            raise ValueError(f"{self.name}.reset: q0 has shape {q0.shape}, expected ({self.n},)")
+        q0 = np.broadcast_to(q0, (self.n,))
         if not np.all(np.isfinite(q0)):
             raise ValueError(f"q0 must be finite, got {q0.tolist()}")
         self._tau = np.zeros(self.n)
         self._offset = None
         self._reset(q0.copy())
+        self._ready = True
 
-    def update(self, q: Any, dq: Any, qd: Any, dqd: Any, ddqd: Any) -> np.ndarray:
-        """One control period: the saturated torque command [N m], shape (n,)."""
+    def update(self, q: Any, dq: Any, qd: Any, dqd: Any, ddqd: Any, applied: Any = None) -> np.ndarray:
+        """One control period: the saturated torque command [N m], shape (n,).
+
+        ``applied``: the torque the plant reports it applied over the last period (the sim's or
+        the drives' JointState effort), or None. A law with an observer (ADRC) takes it as the
+        input of that period instead of its own command, so a plant that clamps harder than
+        the controller (a stricter driver limit) does not wind the observer up.
+        """
+        if not self._ready:
+            raise RuntimeError(f"{self.name}: update() before reset(q0); call reset(q0) (or reset_bumpless) "
+                               "with the arm's position first")
+        if applied is not None:
+            applied = np.asarray(applied, dtype=float)
+            if applied.shape == (self.n,) and np.all(np.isfinite(applied)):
+                self._plant_applied(applied)
         q = np.asarray(q, dtype=float)
         dq = np.asarray(dq, dtype=float)
         qd = np.asarray(qd, dtype=float)
@@ -163,14 +184,13 @@ class Controller:
     def _bad_input(self, q: np.ndarray, dq: np.ndarray, qd: np.ndarray, dqd: np.ndarray,
                    ddqd: np.ndarray) -> str | None:
         n = self.n
+        for name, x in (("q", q), ("dq", dq), ("qd", qd), ("dqd", dqd), ("ddqd", ddqd)):
+            if x.shape != (n,):  # a caller's bug, not a sensor's: no sample to hold over
+                raise ValueError(f"{self.name}: {name} has shape {x.shape}, expected ({n},)")
         for name, x in (("q", q), ("qd", qd), ("dqd", dqd), ("ddqd", ddqd)) + ((("dq", dq),)
                                                                              if self.needs_velocity else ()):
-            if x.shape != (n,):
-                return f"{name} has shape {x.shape}, expected ({n},)"
             if not np.isfinite(x).all():
                 return f"{name} = {x.tolist()} is not finite"
-        if not self.needs_velocity and dq.shape != (n,):
-            return f"dq has shape {dq.shape}, expected ({n},)"
         return None
 
     def _reset(self, q0: np.ndarray) -> None:
@@ -187,6 +207,9 @@ class Controller:
 
     def _applied(self, tau_sat: np.ndarray, tau: np.ndarray) -> None:
         pass
+
+    def _plant_applied(self, tau: np.ndarray) -> None:
+        """The plant's report of the last period's torque (laws without an observer ignore it)."""
 
     def _hold(self) -> None:
         pass

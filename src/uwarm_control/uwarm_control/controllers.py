@@ -1,7 +1,7 @@
 """Every uwarm controller behind one contract (base.py), built by name, no ROS.
 
     from uwarm_control.controllers import make_controller
-    ctrl = make_controller("adrc", config="config/adrc.yaml", dt=0.05)   # or "pd_fl", "csmc", "adrc_paper"
+    ctrl = make_controller("adrc", dt=0.05)   # or "pd_fl", "csmc", "adrc_paper": the project's files
     ctrl.reset(q0)
     tau = ctrl.update(q, dq, qd, dqd, ddqd)
 
@@ -37,11 +37,15 @@ from uwarm_sim.config import ConfigError, get_float, get_floats, get_str, load_p
 from uwarm_sim.model import ArmModel, ArmParams
 
 from .adrc import _PREFIXES as ADRC_PREFIXES
+from .adrc import KNOWN_KEYS as ADRC_KEYS
 from .adrc import Adrc, AdrcConfig
 from .base import Controller, bumpless_tau, sampled_pd_limit
 
 CONTROLLERS = ("adrc", "adrc_paper", "pd_fl", "csmc")
 CONFIG_FILES = {"adrc": "adrc.yaml", "adrc_paper": "adrc.yaml", "pd_fl": "pd_fl.yaml", "csmc": "csmc.yaml"}
+# The keys that hold a controller's own gains: a params file without any is not its file.
+OWN_PREFIXES = {"adrc": ADRC_PREFIXES, "pd_fl": ("pd_fl.",), "csmc": ("csmc.",)}
+SHARED_KEYS = ("rho", "rate_hz", "bumpless.tau_s")  # read by every controller
 NODE = "adrc_node"  # adrc_node hosts every controller: the files' section
 RHO_RANGE = (0.0, 10.0)
 _GAIN_MAX = 1e6
@@ -50,9 +54,17 @@ _GAIN_MAX = 1e6
 def config_dir() -> Path:
     """The project's config/: $UWARM_ROOT/config, else the source tree's."""
     root = os.environ.get("UWARM_ROOT")
-    if root and (Path(root) / "config").is_dir():
+    if root:
+        # Set but wrong: say so, rather than silently run on another tree's files.
+        if not (Path(root) / "config").is_dir():
+            raise ConfigError(f"UWARM_ROOT={root}: no config directory {Path(root) / 'config'}")
         return Path(root) / "config"
     return Path(__file__).resolve().parents[3] / "config"
+
+
+def known_keys() -> frozenset[str]:
+    """Every key the controllers read, but the nominal arm's (``arm.*``, ``water.*``: config/arm.yaml)."""
+    return frozenset((*ADRC_KEYS, *PdFl.KEYS, *Csmc.KEYS, *SHARED_KEYS))
 
 
 def _rho(params: Mapping[str, Any]) -> float:
@@ -185,21 +197,31 @@ class Csmc(_ModelBased):
 
 def _load(config: str | Path | Mapping[str, Any] | None, name: str) -> dict[str, Any]:
     if config is None:
-        config = config_dir() / CONFIG_FILES[name]
+        # adrc_node's view of the project: arm.yaml and every controller file (the shared rho is
+        # in adrc.yaml), so make_controller(name) is the node's controller `name`.
+        cfg = config_dir()
+        return load_params([cfg / "arm.yaml", *(cfg / f for f in dict.fromkeys(CONFIG_FILES.values()))], NODE)
     if isinstance(config, Mapping):
         return dict(config)
     path = Path(config)
     arm = path.parent / "arm.yaml"  # the nominal model: the arm file beside the controller's
     files = [arm, path] if arm.is_file() and arm.resolve() != path.resolve() else [path]
-    return load_params(files, NODE)
+    params = load_params(files, NODE)
+    own = OWN_PREFIXES.get(name)
+    if own and not any(k.startswith(own) for k in params):
+        # e.g. make_controller("pd_fl", config="config/adrc.yaml") ran on default gains, unnoticed.
+        raise ConfigError(f"{path} has no {name} gains (keys {', '.join(p + '*' for p in own)}); its file is "
+                          f"config/{CONFIG_FILES[name]}, or omit config= for the project's files")
+    return params
 
 
 def make_controller(name: str, config: str | Path | Mapping[str, Any] | None = None, dt: float | None = None,
                     model: Any = None, overrides: Mapping[str, Any] | None = None) -> Controller:
     """Build controller ``name`` from a params file (section ``adrc_node``) or a flat mapping.
 
-    ``config``: a path (config/arm.yaml beside it supplies the nominal arm), a mapping of
-    dotted keys (as adrc_node's parameters), or None for the project's config/<name>.yaml.
+    ``config``: a path (config/arm.yaml beside it supplies the nominal arm; it must hold the
+    controller's gains), a mapping of dotted keys (as adrc_node's parameters), or None for the
+    project's files as adrc_node reads them: config/arm.yaml and every controller's file.
     ``dt``: control period [s]; None takes ``rate_hz`` from the config (default 20 Hz).
     ``model``: the nominal model (anything with ``mass_matrix``, ``bias``, ``torque_limit``);
     None builds ``ArmModel(ArmParams.from_params(config))``. ``overrides``: keys applied last

@@ -8,7 +8,9 @@
     uwarm experiment tune [--controllers ...]        (uwarm_control.tuning, see there)
 
 Each run is ``offline.run_scenario``: the loop the lockstep graph runs, so the numbers equal a
-lockstep bag's ``uwarm report`` for the same scenario and files. Metrics, per joint, of
+lockstep bag's ``uwarm report`` for the same scenario and files. ``--set`` takes only keys a
+controller reads or adrc_node's files hold (a typo exits 2, naming close keys); the record's
+``rho`` is the one the controller used, the files' when ``--rho`` is not given. Metrics, per joint, of
 e = qd - q at the control instants (k = 0..N, the states the sim publishes):
 
 - ``rmse_rad``: RMSE over the whole run (what ``uwarm report`` gives from the bag);
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import difflib
 import json
 import os
 import sys
@@ -35,9 +38,10 @@ from typing import Any
 import numpy as np
 import yaml
 from uwarm_sim.config import ConfigError
+from uwarm_sim.scenarios import scenario_path
 
-from .controllers import CONTROLLERS, config_dir
-from .offline import Run, run_scenario
+from .controllers import CONTROLLERS, config_dir, known_keys
+from .offline import Run, controller_params, run_scenario
 
 JOINTS = ("joint1", "joint2")
 T_SETTLE = 3.0  # s: the paper's "first 3 s" transient
@@ -89,6 +93,7 @@ def run_one(scenario: str, controller: str, rate: float | None = None, rho: floa
     except FloatingPointError as exc:
         return {**rec, "status": f"diverged: {exc}"}
     rec.update(metrics(run))
+    rec["rho"] = run.rho  # what the controller used: the files' value when --rho is not given
     rec["status"] = "ok"
     rec["wall_s"] = round(time.perf_counter() - start, 3)
     return rec
@@ -106,6 +111,24 @@ def _overrides(pairs: Sequence[str]) -> dict[str, Any]:
             raise ConfigError(f"--set {pair!r}: expected KEY=VALUE")
         out[key] = _value(value)
     return out
+
+
+def check_inputs(cfg: Path | None, scenarios: Sequence[str], overrides: Mapping[str, Any]) -> Path:
+    """The config directory, after checking it, the scenarios and the ``--set`` keys: a typo must
+    not run with the files' value unnoticed. Known keys: adrc_node's files' and the controllers'."""
+    cfg = Path(cfg) if cfg is not None else config_dir()
+    if not cfg.is_dir():
+        raise ConfigError(f"config directory {cfg} does not exist (--config-dir, or $UWARM_ROOT/config)")
+    known = set(known_keys())
+    for scenario in scenarios:
+        known |= set(controller_params(cfg, scenario_file=scenario_path(cfg, scenario)))
+    for key in overrides:
+        if key not in known:
+            close = difflib.get_close_matches(key, sorted(known), n=3, cutoff=0.6)
+            hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else \
+                f"; controller keys are those of {cfg}/adrc.yaml, pd_fl.yaml, csmc.yaml and arm.yaml"
+            raise ConfigError(f"--set {key!r}: unknown controller key{hint}")
+    return cfg
 
 
 def _floats(text: str, what: str) -> list[float]:
@@ -219,8 +242,9 @@ def _single(argv: Sequence[str]) -> int:
         print(f"uwarm experiment: unknown controller {ns.controller!r}; known: {list(CONTROLLERS)}",
               file=sys.stderr)
         return 2
-    rec = run_one(ns.scenario, ns.controller, ns.rate, ns.rho, ns.seed, ns.config_dir, _overrides(ns.set),
-                  _overrides(ns.sim_set))
+    overrides = _overrides(ns.set)
+    cfg = check_inputs(ns.config_dir, [ns.scenario], overrides)
+    rec = run_one(ns.scenario, ns.controller, ns.rate, ns.rho, ns.seed, cfg, overrides, _overrides(ns.sim_set))
     if ns.json is not None:
         ns.json.parent.mkdir(parents=True, exist_ok=True)
         ns.json.write_text(json.dumps(rec, indent=2) + "\n")
@@ -245,9 +269,10 @@ def _sweep(argv: Sequence[str]) -> int:
     ns = p.parse_args(argv)
     controllers = _names(ns.controllers, "controllers", CONTROLLERS)
     seeds = [int(x) for x in _floats(ns.seeds, "--seeds")]
-    records = sweep(controllers, _names(ns.scenarios, "scenarios"), _floats(ns.rho, "--rho"),
-                    _floats(ns.rates, "--rates"), seeds, ns.config_dir, ns.jobs, _overrides(ns.set),
-                    progress=not ns.no_progress, sim_overrides=_overrides(ns.sim_set))
+    scenarios, overrides = _names(ns.scenarios, "scenarios"), _overrides(ns.set)
+    cfg = check_inputs(ns.config_dir, scenarios, overrides)
+    records = sweep(controllers, scenarios, _floats(ns.rho, "--rho"), _floats(ns.rates, "--rates"), seeds, cfg,
+                    ns.jobs, overrides, progress=not ns.no_progress, sim_overrides=_overrides(ns.sim_set))
     csv_path, md_path = write_table(records, ns.out)
     if ns.json is not None:
         ns.json.write_text(json.dumps(records, indent=2) + "\n")

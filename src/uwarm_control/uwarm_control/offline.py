@@ -29,6 +29,7 @@ class Run:
     tau: np.ndarray      # (N, 2) commanded torques, N m
     controller: str = "adrc"
     rejected: int = 0    # samples the controller refused (non-finite input)
+    rho: float | None = None  # Eq. 18's factor the controller used (the files' when not overridden)
 
     @property
     def error(self) -> np.ndarray:
@@ -105,6 +106,7 @@ def run_scenario(config_dir: str | Path, scenario: str, adrc_overrides: Mapping[
         qd[k] = ref[0]
         if k == steps:
             break
-        tau[k] = ctrl.update(q_meas, dq_meas, *ref)
+        tau[k] = ctrl.update(q_meas, dq_meas, *ref, applied=plant.applied_torque)  # as /joint_states' effort
         plant.step(tau[k], period)
-    return Run(t=t, q=q, qd=qd, tau=tau, controller=controller, rejected=ctrl.rejected)
+    return Run(t=t, q=q, qd=qd, tau=tau, controller=controller, rejected=ctrl.rejected,
+               rho=getattr(ctrl, "rho", None))

@@ -12,11 +12,21 @@ parameter or by sending input:
 On sim time it is driven by /clock: each time the clock reaches a new control instant
 k * period it publishes the reference for exactly that instant, so stamps match the sim's
 joint states (and a repeated clock, a lockstep resend, repeats the same reference). On wall
-time a timer does the same; the reference's time then counts from the node's start.
+time a timer does the same.
+
+The reference starts at engagement, from where the arm is (``uwarm_control.engaged_reference``):
+while the plant (``/plant/engagement``) is not armed it is the measured pose (``/joint_states``);
+armed, it holds the pose of the arming until ``/reference/start`` (std_srvs/Trigger: the
+``source`` parameter's source), which approaches the source's first point within
+``approach.*`` limits and then runs it from its t = 0; ``/reference/hold`` brings it to rest
+where it is. Trajectories, goals and starts while the plant is not armed are refused with the
+reason. With ``clock_mode: lockstep`` (the lockstep sim holds sim time until armed) the source
+runs from sim time 0, as the run starts.
 """
 
 from __future__ import annotations
 
+import math
 import time
 
 from geometry_msgs.msg import PointStamped
@@ -24,12 +34,17 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
-from uwarm_sim.config import get_float
+from uwarm_sim.config import get_float, get_str
 from uwarm_sim.diagnostics import DiagnosticsPublisher, LoopStats
+from uwarm_sim.engagement import ARMED, ENGAGEMENT_TOPIC, HOLD_SERVICE, START_SERVICE
+from uwarm_sim.engagement_ros import ENGAGEMENT_QOS
 from uwarm_sim.rosutil import (
     PUBLISH_QOS,
     STATE_QOS,
+    joint_order,
     make_node_options,
     node_params,
     ns_to_stamp,
@@ -38,9 +53,10 @@ from uwarm_sim.rosutil import (
     stamp_to_ns,
 )
 
-from uwarm_msgs.msg import JointReference
+from uwarm_msgs.msg import Engagement, JointReference
 
-from .reference_sources import ReferenceMux
+from .engaged_reference import ApproachLimits, EngagedReference
+from .reference_sources import SOURCES, ReferenceMux
 from .trajectory import JointTrajectory, TrajectoryPoint
 
 
@@ -56,14 +72,21 @@ class ReferenceNode(Node):
         self.period_ns = round(1e9 / rate)
         self.joints = [str(j) for j in p.get("joints", ["joint1", "joint2"])]
         self.params = p
-        self.mux = ReferenceMux(p, self.joints)
-        self.source0 = self.mux.source
+        self.immediate = get_str(p, "clock_mode", ("lockstep", "realtime", "wall"), "wall") == "lockstep"
+        self.limits = ApproachLimits.from_params(p, len(self.joints))
+        self.source0 = get_str(p, "source", SOURCES, "analytic")
+        self.gate = self._new_gate()
         self.last_k: int | None = None
         self.sim_time = bool(self.get_parameter("use_sim_time").value)
         self.t0 = 0 if self.sim_time else self.get_clock().now().nanoseconds
         self.pub = self.create_publisher(JointReference, "/reference", PUBLISH_QOS)
+        # Engagement and states before /clock: in lockstep the arming is known before t = 0 comes.
+        self.create_subscription(Engagement, ENGAGEMENT_TOPIC, self.on_engagement, ENGAGEMENT_QOS)
+        self.create_subscription(JointState, "/joint_states", self.on_state, STATE_QOS)
         self.create_subscription(JointTrajectoryMsg, "/reference/trajectory", self.on_trajectory, STATE_QOS)
         self.create_subscription(PointStamped, "/reference/goal", self.on_goal, STATE_QOS)
+        self.create_service(Trigger, START_SERVICE, self.on_start)
+        self.create_service(Trigger, HOLD_SERVICE, self.on_hold)
         self.add_on_set_parameters_callback(self.on_parameters)
         if self.sim_time:
             self.create_subscription(Clock, "/clock", self.on_clock,
@@ -74,9 +97,19 @@ class ReferenceNode(Node):
         # Health: period between published references; latency = /clock (or timer) -> publish.
         self.loop = LoopStats(self.period_ns / 1e9)
         self.diag = DiagnosticsPublisher(self, self.loop, hardware_id="reference",
-                                         extra=lambda: {"source": self.mux.source})
+                                         extra=lambda: {"source": self.gate.source, "phase": self.gate.phase,
+                                                        "plant_armed": self.gate.armed})
         self.get_logger().info(f"reference '{p.get('reference.kind', 'eq17')}' at {rate:g} Hz, "
-                               f"source '{self.mux.source}'")
+                               f"source '{self.source0}', "
+                               + ("lockstep: runs from sim time 0" if self.immediate else
+                                  f"holds the arm's pose until armed and started ({START_SERVICE})"))
+
+    def _new_gate(self) -> EngagedReference:
+        return EngagedReference(ReferenceMux(self.params, self.joints), self.limits, self.source0, self.immediate)
+
+    @property
+    def mux(self) -> ReferenceMux:
+        return self.gate.mux
 
     def now_s(self) -> float:
         """The reference's own time: sim time, or wall time since the node started."""
@@ -85,11 +118,40 @@ class ReferenceNode(Node):
     def on_parameters(self, params) -> SetParametersResult:
         for param in params:
             if param.name == "source":
-                outcome = self.mux.select(str(param.value), self.now_s())
+                outcome = self.gate.select(str(param.value), self.now_s())
                 if not outcome.accepted:
                     return SetParametersResult(successful=False, reason=outcome.reason)
-                self.get_logger().info(f"reference source: {self.mux.source}")
+                self.get_logger().info(f"reference source '{param.value}': {outcome.reason or 'selected'}")
         return SetParametersResult(successful=True)
+
+    def on_engagement(self, msg: Engagement) -> None:
+        said = self.gate.on_engagement(msg.state == ARMED, int(msg.epoch))
+        if said:
+            self.get_logger().info(said)
+
+    def on_state(self, msg: JointState) -> None:
+        order = joint_order(list(msg.name), self.joints)
+        if order is None or len(msg.position) != len(msg.name):
+            return
+        q = [float(msg.position[i]) for i in order]
+        if all(math.isfinite(x) for x in q):
+            self.gate.on_measured(q)
+
+    def _answer(self, res: Trigger.Response, accepted: bool, reason: str) -> Trigger.Response:
+        res.success, res.message = accepted, reason
+        if accepted:
+            self.get_logger().info(reason)
+        else:
+            self.get_logger().warning(reason)
+        return res
+
+    def on_start(self, _req, res: Trigger.Response) -> Trigger.Response:
+        outcome = self.gate.start(self.now_s())
+        return self._answer(res, outcome.accepted, outcome.reason)
+
+    def on_hold(self, _req, res: Trigger.Response) -> Trigger.Response:
+        outcome = self.gate.hold(self.now_s())
+        return self._answer(res, outcome.accepted, outcome.reason)
 
     def on_trajectory(self, msg: JointTrajectoryMsg) -> None:
         stamp = stamp_to_ns(msg.header.stamp)
@@ -98,7 +160,7 @@ class ReferenceNode(Node):
             points=[TrajectoryPoint(list(pt.positions), list(pt.velocities), list(pt.accelerations),
                                     _duration_s(pt.time_from_start)) for pt in msg.points],
             stamp=0.0 if stamp == 0 else (stamp - self.t0) / 1e9)
-        result = self.mux.submit_trajectory(traj, self.now_s())
+        result = self.gate.submit_trajectory(traj, self.now_s())
         if result.accepted:
             self.get_logger().info(f"trajectory accepted ({result.mode}, {len(msg.points)} points, "
                                    f"until t = {result.end_time:.3f} s)")
@@ -107,7 +169,7 @@ class ReferenceNode(Node):
             self.get_logger().warning(f"trajectory rejected: {result.reason}; the reference keeps going")
 
     def on_goal(self, msg: PointStamped) -> None:
-        outcome = self.mux.plan_to((msg.point.x, msg.point.y), self.now_s())
+        outcome = self.gate.plan_to((msg.point.x, msg.point.y), self.now_s())
         if outcome.accepted:
             plan = self.mux.plan
             self.get_logger().info(f"goal ({msg.point.x:.3f}, {msg.point.y:.3f}) m planned: {plan}")
@@ -116,8 +178,11 @@ class ReferenceNode(Node):
             self.get_logger().warning(f"{outcome.reason}; the reference keeps going")
 
     def publish_at(self, t_ns: int, stamp_ns: int) -> None:
-        """The reference at time ``t_ns`` of the run, stamped ``stamp_ns``."""
-        qd, dqd, ddqd = self.mux.sample(t_ns / 1e9)
+        """The reference at time ``t_ns`` of the run, stamped ``stamp_ns`` (nothing before a pose is known)."""
+        sample = self.gate.sample(t_ns / 1e9)
+        if sample is None:
+            return
+        qd, dqd, ddqd = sample
         msg = JointReference()
         msg.header.stamp = ns_to_stamp(stamp_ns)
         msg.name = self.joints
@@ -135,7 +200,10 @@ class ReferenceNode(Node):
                                       f"with it (source '{self.source0}')")
             self.loop.error("sim time went back: reference restarted")
             self.loop.restart()
-            self.mux = ReferenceMux(self.params, self.joints)
+            old, self.gate = self.gate, self._new_gate()
+            if old.measured is not None:
+                self.gate.on_measured(old.measured)
+            self.gate.on_engagement(old.armed, old.epoch)
             self.last_k = None
         if self.last_k is None or k >= self.last_k:
             new = k != self.last_k  # a lockstep resend repeats the instant: not a cycle

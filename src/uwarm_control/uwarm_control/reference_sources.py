@@ -80,6 +80,11 @@ class ReferenceMux:
         self.source = source  # type: ignore[assignment]
         return Outcome(True)
 
+    def hold_at(self, q: Sequence[float]) -> None:
+        """Select ``trajectory``, holding ``q`` until a trajectory arrives (a fresh follower)."""
+        self.follower = JointTrajectoryFollower(self.joint_names, q)
+        self._active, self.source = self.follower, "trajectory"
+
     def submit_trajectory(self, traj: JointTrajectory, now: float) -> Submission:
         """Follow ``traj`` (selecting ``trajectory`` if needed); a rejection changes nothing."""
         follower = self.follower if self.source == "trajectory" and self.follower is not None \
@@ -89,9 +94,9 @@ class ReferenceMux:
             self.follower, self._active, self.source = follower, follower, "trajectory"
         return result
 
-    def plan_to(self, goal_xy: Sequence[float], now: float) -> Outcome:
-        """Plan from the current reference position to a tip goal [m]; on success follow it."""
-        start = self.sample(now)[0]
+    def plan_to(self, goal_xy: Sequence[float], now: float, start: Sequence[float] | None = None) -> Outcome:
+        """Plan from ``start`` (default: the current reference position) to a tip goal [m]; on success follow it."""
+        start = self.sample(now)[0] if start is None else np.asarray(start, dtype=float)
         params = {**self.params, "reference.planned.goal": [float(g) for g in goal_xy],
                   "reference.planned.start": start.tolist()}
         params.setdefault("reference.planned.obstacles", [])

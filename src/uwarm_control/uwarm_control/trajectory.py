@@ -42,7 +42,6 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 PositionOnly = Literal["spline", "linear"]
 
@@ -92,7 +91,7 @@ class _Piece:
     coeffs: np.ndarray    # (n_joints, 6): q(t) = sum_k c_k (t - origin)^k
 
 
-def _hermite(q0, v0, a0, q1, v1, a1, T: float, order: int) -> np.ndarray:
+def hermite(q0, v0, a0, q1, v1, a1, T: float, order: int) -> np.ndarray:
     """Coefficients (n, 6) of the segment; JTC's closed forms (linear / cubic / quintic)."""
     n = len(q0)
     c = np.zeros((n, 6))
@@ -115,7 +114,7 @@ def _hermite(q0, v0, a0, q1, v1, a1, T: float, order: int) -> np.ndarray:
     return c
 
 
-def _eval(c: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def poly_eval(c: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     p = np.array([tau**k for k in range(6)])
     q = c @ p
     dq = c[:, 1:] @ (np.arange(1, 6) * p[:5])
@@ -200,7 +199,7 @@ class JointTrajectoryFollower:
         """``(q, dq, ddq)`` at time t [s], each shape (n_joints,)."""
         k = bisect.bisect_right(self._starts, t) - 1
         piece = self._pieces[max(k, 0)]
-        return _eval(piece.coeffs, t - piece.origin)
+        return poly_eval(piece.coeffs, t - piece.origin)
 
     @property
     def end_time(self) -> float:
@@ -245,7 +244,7 @@ class JointTrajectoryFollower:
             kt = np.concatenate(([cut], times))
             kq, kv, ka = np.vstack((q_b, Q)), np.vstack((v_b, V)), np.vstack((a_b, A))
         for i in range(len(kt) - 1):
-            c = _hermite(kq[i], kv[i], ka[i], kq[i + 1], kv[i + 1], ka[i + 1], kt[i + 1] - kt[i], order_poly)
+            c = hermite(kq[i], kv[i], ka[i], kq[i + 1], kv[i + 1], ka[i + 1], kt[i + 1] - kt[i], order_poly)
             if kt[i + 1] > cut:  # segments wholly in the past are skipped (stamp in the past)
                 self._push(_Piece(max(kt[i], cut), kt[i], c))
         self._push(self._hold(max(kt[-1], cut), kq[-1]))
@@ -260,6 +259,8 @@ class JointTrajectoryFollower:
         t = np.concatenate(([cut], times)) if lead_in else times
         q = np.vstack((q_b, Q)) if lead_in else Q
         bc_start = (1, v_b) if lead_in else (2, np.zeros(Q.shape[1]))
+        from scipy.interpolate import CubicSpline  # here: 0.7 s to import, only for position-only points
+
         spline = CubicSpline(t, q, axis=0, bc_type=(bc_start, (1, np.zeros(Q.shape[1]))))
         return spline(times, 1), spline(times, 2)
 

@@ -5,7 +5,9 @@ Start-up, per drive (``CanopenTransport.start``):
 1. NMT reset communication, wait for the boot-up message (the drive is PRE-OPERATIONAL).
 2. SDO: check 0x1000 is a CiA 402 device and 0x6076 (rated torque) equals the config; write
    0x6072 (max torque, per-mille), 0x6060 (mode: 10 cyclic synchronous torque or 4 profile
-   torque) and 0x1017 (heartbeat producer time).
+   torque), 0x1017 (heartbeat producer time), and what the drive does without us: 0x6007
+   (abort connection option, 3 = quick stop) and 0x1016 sub 1 (consume the master's
+   heartbeat: our node id, ``heartbeat_timeout`` in ms).
 3. PDO mapping over SDO (``canopen`` PdoMap.save): RPDO1 = controlword + target torque,
    TPDO1 = statusword + torque actual, TPDO2 = position + velocity actual, all synchronous
    (transmission type 1: applied / sampled at every SYNC). Other PDOs disabled.
@@ -13,12 +15,17 @@ Start-up, per drive (``CanopenTransport.start``):
    (shutdown, switch on, enable operation; fault reset first if the drive is in FAULT),
    using the library's transition table (canopen.profiles.p402.State402).
 
-Every period (``cycle``): RPDO1 per drive (controlword + per-mille torque), then SYNC. The
-drives answer with their TPDOs, collected by callbacks on the notifier thread.
+Every period (``cycle``): RPDO1 per drive (controlword + per-mille torque), then SYNC, and
+the master's heartbeat when due (every ``master_heartbeat_ms``, state OPERATIONAL). It is sent
+from the cycle, not from a timer thread of its own, so it stops when the control loop stops,
+not only when the process dies: a driver that is killed, crashes, hangs or loses its cable
+goes silent, and each drive quick-stops on its own after its consumer time. The drives
+answer with their TPDOs, collected by callbacks on the notifier thread.
 
 Monitoring (``poll``) turns into faults: EMCY (code + text), statusword fault bit, heartbeat
 older than ``heartbeat_timeout`` or not OPERATIONAL, missing TPDOs, bus-off (bus state,
-error frame, or a send that fails) and error-passive (warning).
+error frame, or a send that fails) and error-passive (warning). A drive in QUICK STOP ACTIVE
+that the driver did not stop (it lost the master's heartbeat) is a fault as well.
 """
 
 from __future__ import annotations
@@ -36,7 +43,9 @@ import canopen
 from canopen.emcy import EmcyError
 from canopen.profiles.p402 import State402
 
+from . import cia402 as cia
 from . import units
+from .canbus import open_bus
 
 MODES = {"cst": 10, "tq": 4}
 OPERATION_ENABLED = "OPERATION ENABLED"
@@ -48,8 +57,8 @@ CAN_ERR_CRTL_PASSIVE = 0x10 | 0x20  # rx | tx error passive
 # EMCY codes the FHA drive (or any CiA 402 drive) may send; CiA 301/402 classes as fallback
 EMCY_TEXT = {0x2310: "continuous over-current", 0x3210: "DC link over-voltage", 0x3220: "DC link under-voltage",
              0x4210: "excess temperature device", 0x7305: "encoder (incremental sensor 1) fault",
-             0x8130: "heartbeat/life guard error", 0x8140: "recovered from bus off", 0x8611: "following error",
-             0x8612: "reference limit", 0xFF00: "device specific"}
+             cia.EMCY_HEARTBEAT: "heartbeat/life guard error", 0x8140: "recovered from bus off",
+             0x8611: "following error", 0x8612: "reference limit", 0xFF00: "device specific"}
 
 
 def emcy_text(code: int) -> str:
@@ -87,10 +96,18 @@ class CanopenConfig:
     mode: str = "cst"
     period: float = 0.05
     heartbeat_ms: int = 100
-    heartbeat_timeout: float = 0.35      # s: 3 heartbeats and a half
+    heartbeat_timeout: float = 0.35      # s: 3 heartbeats and a half; both ways (our consumer time, the drives')
+    master_node_id: int = 127            # our heartbeat's node id (0x700 + id)
+    master_heartbeat_ms: int = 100       # our heartbeat producer time
+    abort_connection: int = cia.ABORT_QUICK_STOP  # 0x6007: the drives' own reaction to losing us
     feedback_timeout_periods: float = 3.0
     boot_timeout: float = 2.0
     state_timeout: float = 1.0
+
+    @property
+    def consumer_heartbeat_ms(self) -> int:
+        """What each drive's 0x1016 gets: the same timeout the driver applies to the drives' heartbeats."""
+        return round(self.heartbeat_timeout * 1000.0)
 
 
 @dataclass
@@ -139,6 +156,14 @@ class CanopenTransport:
     def __init__(self, config: CanopenConfig, bus: can.BusABC | None = None, clock: Any = time.monotonic) -> None:
         if config.mode not in MODES:
             raise ValueError(f"mode {config.mode!r}; allowed {sorted(MODES)}")
+        if config.master_node_id in config.node_ids:
+            raise ValueError(f"master node id {config.master_node_id} is a drive's (node ids {list(config.node_ids)})")
+        if config.consumer_heartbeat_ms <= config.master_heartbeat_ms:
+            raise ValueError(f"the drives' consumer time {config.consumer_heartbeat_ms} ms must exceed the master's "
+                             f"heartbeat time {config.master_heartbeat_ms} ms (CiA 301)")
+        if config.abort_connection not in cia.ABORT_ACTIONS or config.abort_connection == cia.ABORT_NO_ACTION:
+            raise ValueError(f"abort connection option {config.abort_connection}: the drives must stop without us "
+                             f"(1 fault, 2 disable voltage, 3 quick stop)")
         self.cfg = config
         self.clock = clock
         self._bus = bus
@@ -152,15 +177,16 @@ class CanopenTransport:
         self.started = False
         self.cycles = 0
         self.sync_times: collections.deque[float] = collections.deque(maxlen=64)  # recent SYNCs sent
+        self.heartbeat_sent = -1e9  # when our last heartbeat went out
+        self._quick_stop = False     # whether the last cycle asked the drives for a quick stop
 
     # ---- bring-up ------------------------------------------------------------------------------
     def start(self) -> None:
         cfg = self.cfg
         self.network.listeners.append(_ErrorFrameListener(self))
         if self._bus is None:
-            self.network.connect(interface=cfg.interface, channel=cfg.channel, bitrate=cfg.bitrate)
-        else:
-            self.network.connect()
+            self.network.bus = open_bus(cfg.interface, cfg.channel, cfg.bitrate)
+        self.network.connect()
         for node_id, rated in zip(cfg.node_ids, cfg.rated_torque_nm, strict=True):
             node = canopen.RemoteNode(node_id, cfg.eds)
             self.network.add_node(node)
@@ -179,16 +205,21 @@ class CanopenTransport:
         node.nmt.state = "RESET COMMUNICATION"
         if not d.booted.wait(cfg.boot_timeout):
             raise CanopenError(f"node {node.id}: no boot-up within {cfg.boot_timeout:g} s")
-        device_type = node.sdo[0x1000].raw
-        if device_type & 0xFFFF != 402:
+        device_type = node.sdo[cia.DEVICE_TYPE].raw
+        if device_type & 0xFFFF != cia.DEVICE_PROFILE:
             raise CanopenError(f"node {node.id}: device type 0x{device_type:08X} is not CiA 402")
-        rated = node.sdo[0x6076].raw
+        rated = node.sdo[cia.RATED_TORQUE].raw
         if rated != units.rated_mnm(d.rated):
             raise CanopenError(f"node {node.id}: rated torque 0x6076 = {rated} mN m, config says "
                                f"{units.rated_mnm(d.rated)} mN m: commission the drive (docs/pool.md)")
-        node.sdo[0x6072].raw = units.nm_to_permille(cfg.max_torque_nm[i], d.rated)
-        node.sdo[0x6060].raw = MODES[cfg.mode]
-        node.sdo[0x1017].raw = cfg.heartbeat_ms
+        node.sdo[cia.MAX_TORQUE].raw = units.nm_to_permille(cfg.max_torque_nm[i], d.rated)
+        node.sdo[cia.MODES_OF_OPERATION].raw = MODES[cfg.mode]
+        node.sdo[cia.PRODUCER_HEARTBEAT].raw = cfg.heartbeat_ms
+        # Without us the drive stops by itself: the action first, then the watch that triggers it
+        # (it starts with our first heartbeat, sent by the first cycle).
+        node.sdo[cia.ABORT_CONNECTION].raw = cfg.abort_connection
+        node.sdo[cia.CONSUMER_HEARTBEAT][1].raw = cia.consumer_heartbeat_entry(cfg.master_node_id,
+                                                                               cfg.consumer_heartbeat_ms)
         # PDO mapping over SDO, through the library
         node.rpdo.read()
         node.tpdo.read()
@@ -198,16 +229,16 @@ class CanopenTransport:
             m.enabled = False
         r = node.rpdo[1]
         r.clear()
-        r.add_variable(0x6040)
-        r.add_variable(0x6071)
+        r.add_variable(cia.CONTROLWORD)
+        r.add_variable(cia.TARGET_TORQUE)
         r.trans_type, r.enabled = 1, True
         t1, t2 = node.tpdo[1], node.tpdo[2]
         t1.clear()
-        t1.add_variable(0x6041)
-        t1.add_variable(0x6077)
+        t1.add_variable(cia.STATUSWORD)
+        t1.add_variable(cia.TORQUE_ACTUAL)
         t2.clear()
-        t2.add_variable(0x6064)
-        t2.add_variable(0x606C)
+        t2.add_variable(cia.POSITION_ACTUAL)
+        t2.add_variable(cia.VELOCITY_ACTUAL)
         for t in (t1, t2):
             t.trans_type, t.enabled = 1, True
         node.rpdo.save()
@@ -224,7 +255,11 @@ class CanopenTransport:
         d = self.drives[i]
         node = d.node
         t_end = self.clock() + self.cfg.state_timeout
-        state = state_of(node.sdo[0x6041].raw)
+        # Target torque 0 first: a drive keeps its last target through a stop, and would apply a dead
+        # master's last command the moment it is enabled again (a restarted driver, found by test).
+        node.rpdo[1][cia.TARGET_TORQUE].raw = 0
+        node.sdo[cia.TARGET_TORQUE].raw = 0
+        state = state_of(node.sdo[cia.STATUSWORD].raw)
         while state != OPERATION_ENABLED:
             cw = next_controlword(state)
             if cw is None or self.clock() > t_end:
@@ -232,26 +267,26 @@ class CanopenTransport:
             if state == "FAULT":
                 self._write_controlword(d, 0x0000)  # bit 7 low first: the reset is an edge
             self._write_controlword(d, cw)
-            state = state_of(node.sdo[0x6041].raw)
-        d.statusword = node.sdo[0x6041].raw
+            state = state_of(node.sdo[cia.STATUSWORD].raw)
+        d.statusword = node.sdo[cia.STATUSWORD].raw
         d.error_code, d.error_text = 0, ""
         return state
 
     def _write_controlword(self, d: _Drive, cw: int) -> None:
-        d.node.rpdo[1][0x6040].raw = cw  # the cyclic RPDO must carry the same word, or SYNC undoes it
-        d.node.sdo[0x6040].raw = cw
+        d.node.rpdo[1][cia.CONTROLWORD].raw = cw  # the cyclic RPDO must carry the same word, or SYNC undoes it
+        d.node.sdo[cia.CONTROLWORD].raw = cw
 
     # ---- callbacks (notifier thread) ------------------------------------------------------------
     def _on_tpdo1(self, d: _Drive, m: Any) -> None:
         with self._lock:
-            d.statusword = m[0x6041].raw
-            d.torque_permille = m[0x6077].raw
+            d.statusword = m[cia.STATUSWORD].raw
+            d.torque_permille = m[cia.TORQUE_ACTUAL].raw
             d.tpdo_time[1] = self.clock()
 
     def _on_tpdo2(self, d: _Drive, m: Any) -> None:
         with self._lock:
-            d.position = m[0x6064].raw
-            d.velocity = m[0x606C].raw
+            d.position = m[cia.POSITION_ACTUAL].raw
+            d.velocity = m[cia.VELOCITY_ACTUAL].raw
             d.tpdo_time[2] = self.clock()
 
     def _on_emcy(self, d: _Drive, e: EmcyError) -> None:
@@ -278,16 +313,23 @@ class CanopenTransport:
 
     # ---- cyclic -------------------------------------------------------------------------------
     def cycle(self, torque_nm: list[float], quick_stop: bool = False) -> None:
-        """RPDO1 to every drive (controlword + torque), then SYNC. Send failures become bus faults."""
+        """RPDO1 to every drive (controlword + torque), SYNC, our heartbeat when due. Send failures
+        become bus faults."""
+        self._quick_stop = quick_stop
         try:
             for d, tau in zip(self.drives, torque_nm, strict=True):
                 r = d.node.rpdo[1]
-                r[0x6040].raw = State402.CW_QUICK_STOP if quick_stop else State402.CW_OPERATION_ENABLED
-                r[0x6071].raw = units.nm_to_permille(tau, d.rated)
+                r[cia.CONTROLWORD].raw = State402.CW_QUICK_STOP if quick_stop else State402.CW_OPERATION_ENABLED
+                r[cia.TARGET_TORQUE].raw = units.nm_to_permille(tau, d.rated)
                 r.transmit()
             self.network.sync.transmit()
+            now = self.clock()
             self.cycles += 1
-            self.sync_times.append(self.clock())
+            self.sync_times.append(now)
+            # half a period early is on time: at 100 ms and 20 Hz, every second cycle
+            if now - self.heartbeat_sent >= self.cfg.master_heartbeat_ms / 1000.0 - 0.5 * self.cfg.period:
+                self.network.send_message(cia.HEARTBEAT_COB + self.cfg.master_node_id, [cia.NMT_OPERATIONAL])
+                self.heartbeat_sent = now
         except (can.CanError, RuntimeError, OSError) as exc:
             with self._lock:
                 self._bus_error = f"bus-off / send failed: {exc}"
@@ -315,12 +357,16 @@ class CanopenTransport:
             for i, d in enumerate(self.drives):
                 src = f"joint{i + 1}"
                 if d.heartbeat_time is None or now - d.heartbeat_time > self.cfg.heartbeat_timeout:
-                    events.append(Event("fault", src, 0x8130, f"heartbeat lost (node {d.node.id})"))
+                    events.append(Event("fault", src, cia.EMCY_HEARTBEAT, f"heartbeat lost (node {d.node.id})"))
                 elif d.heartbeat_state is not None and d.heartbeat_state != 5:
-                    events.append(Event("fault", src, 0x8130, f"node {d.node.id} left OPERATIONAL "
+                    events.append(Event("fault", src, cia.EMCY_HEARTBEAT, f"node {d.node.id} left OPERATIONAL "
                                         f"(NMT state {d.heartbeat_state})"))
-                if state_of(d.statusword) in ("FAULT", "FAULT REACTION ACTIVE"):
+                state = state_of(d.statusword)
+                if state in ("FAULT", "FAULT REACTION ACTIVE"):
                     events.append(Event("fault", src, d.error_code, f"drive in FAULT: {d.error_text or 'no EMCY'}"))
+                elif state == "QUICK STOP ACTIVE" and not self._quick_stop:  # it stopped by itself: it lost us
+                    events.append(Event("fault", src, d.error_code or cia.EMCY_HEARTBEAT,
+                                        f"drive quick-stopped by itself: {d.error_text or 'no EMCY'}"))
                 if self.cycles > self.cfg.feedback_timeout_periods:
                     # A TPDO answers a SYNC: missing means a SYNC unanswered for too long, so a host
                     # that stalled and sent no SYNC has not lost its drives.
@@ -350,6 +396,8 @@ class CanopenTransport:
             for d in self.drives:
                 with contextlib.suppress(Exception):  # best effort on the way out: the bus may be gone
                     self._write_controlword(d, State402.CW_DISABLE_VOLTAGE)
+                    # an orderly goodbye: stop watching us (a lost heartbeat is for a master that died)
+                    d.node.sdo[cia.CONSUMER_HEARTBEAT][1].raw = 0
         finally:
             self.network.disconnect()
 

@@ -1,12 +1,14 @@
 """driver_node: the rig's actuators behind sim_node's topics. Thin: the cores decide.
 
 Out: ``/joint_states`` (rad, rad/s, N m), ``/driver/status`` (uwarm_msgs/ActuatorStatus),
-``/diagnostics``. In: ``/joint_command``. Services (std_srvs/Trigger): ``/driver/arm``,
-``/driver/disarm``, ``/driver/reset_faults``.
+``/diagnostics``, and the plant's engagement, as sim_node offers it (uwarm_sim.engagement_ros):
+``/plant/engagement`` latched, services ``/plant/arm``, ``/plant/disarm``, ``/plant/reset_faults``.
+In: ``/joint_command``.
 
-Each period (absolute deadlines on the steady clock): faults from the transport -> arming; the
-command filter's torque (zero unless armed and fresh) -> the transport (RPDO + SYNC, or one
-RS232 frame); the feedback of that cycle -> ``/joint_states``. Wall clock always: the rig has no
+Each period (absolute deadlines on the steady clock): faults from the transport -> engagement;
+the command deadline (no fresh command for 3 periods: zero torque, disarmed); the command
+filter's torque (zero unless armed) -> the transport (RPDO + SYNC, or one RS232 frame); the
+feedback of that cycle -> ``/joint_states``. Wall clock always: the rig has no
 sim time. The cycle and the commands run on a thread of their own (uwarm_sim.control_thread);
 the services run on the executor, under the thread's lock. Health on ``/diagnostics``: the
 cycle's rate, jitter, deadline misses (a cycle longer than a period, or a late one) and its
@@ -26,10 +28,13 @@ from std_srvs.srv import Trigger
 from uwarm_sim.config import ConfigError, get_float, get_floats, get_str
 from uwarm_sim.control_thread import ControlThread
 from uwarm_sim.diagnostics import LoopStats, apply_realtime_options, render_values, stats_values
+from uwarm_sim.engagement import Engagement, deadline_periods
+from uwarm_sim.engagement_ros import EngagementServer
 from uwarm_sim.rosutil import (
     PUBLISH_QOS,
     STATE_QOS,
     joint_order,
+    log_at,
     make_node_options,
     node_params,
     publish_run_config,
@@ -39,7 +44,6 @@ from uwarm_sim.rosutil import (
 from uwarm_msgs.msg import ActuatorStatus, JointTorqueCommand
 
 from .limits import CommandFilter, limits_from_params
-from .safety import Arming
 
 
 def make_transport(p: dict[str, Any], period: float, rated: tuple[float, ...], max_torque: tuple[float, ...]
@@ -54,7 +58,9 @@ def make_transport(p: dict[str, Any], period: float, rated: tuple[float, ...], m
             rated_torque_nm=rated, baudrate=int(get_float(p, "rs232.baudrate", 1200, 115200, 9600)), period=period,
             backoff_min=get_float(p, "rs232.backoff_min_s", 0.01, 10.0, 0.1),
             backoff_max=get_float(p, "rs232.backoff_max_s", 0.01, 60.0, 2.0),
-            feedback_timeout_periods=get_float(p, "deadline_periods", 1.0, 100.0, 3.0))), None
+            feedback_timeout_periods=deadline_periods(p),
+            watchdog_s=get_float(p, "rs232.watchdog_s", 0.05, 10.0, 0.35))), None
+    from .canbus import UDP_MULTICAST
     from .canopen_drive import CanopenConfig, CanopenTransport
 
     cfg = CanopenConfig(
@@ -66,12 +72,29 @@ def make_transport(p: dict[str, Any], period: float, rated: tuple[float, ...], m
         mode=get_str(p, "canopen.mode", ("cst", "tq"), "cst"), period=period,
         heartbeat_ms=int(get_float(p, "canopen.heartbeat_ms", 10, 10_000, 100)),
         heartbeat_timeout=get_float(p, "canopen.heartbeat_timeout_s", 0.01, 60.0, 0.35),
-        feedback_timeout_periods=get_float(p, "deadline_periods", 1.0, 100.0, 3.0))
+        master_node_id=int(get_float(p, "canopen.master_node_id", 1, 127, 127)),
+        master_heartbeat_ms=int(get_float(p, "canopen.master_heartbeat_ms", 10, 10_000, 100)),
+        abort_connection=int(get_float(p, "canopen.abort_connection_option", 1, 3, 3)),
+        feedback_timeout_periods=deadline_periods(p))
     virtual = None
     if cfg.interface == "virtual" and p.get("canopen.virtual_hardware", False):
         cfg.channel = f"{cfg.channel}-{id(cfg)}"  # python-can's virtual bus is per process: make it private
         virtual = _start_virtual_can(p, cfg, period)
+    elif cfg.interface == UDP_MULTICAST:
+        # The virtual drives are another process (virtual_hw_node), which may come up after us: wait
+        # for their boot-up as long as a loaded machine may take to start a node, not a drive's 2 s.
+        cfg.boot_timeout = max(cfg.boot_timeout, VIRTUAL_BOOT_TIMEOUT_S)
     return kind, CanopenTransport(cfg), virtual
+
+
+VIRTUAL_BOOT_TIMEOUT_S = 30.0  # s: virtual_hw_node's start-up on a loaded 2-core machine (imports, plant compile)
+
+
+def _virtual_hw_event(level: str, text: str) -> None:
+    """The in-process virtual drives' events, in the driver's log. One call site per severity (rclpy)."""
+    from rclpy import logging as rclpy_logging
+
+    log_at(rclpy_logging.get_logger("driver_node.virtual_hw"), level, text)
 
 
 def _start_virtual_can(p: dict[str, Any], cfg: Any, period: float) -> Any:
@@ -80,7 +103,8 @@ def _start_virtual_can(p: dict[str, Any], cfg: Any, period: float) -> Any:
     from uwarm_driver.virtual_plant import virtual_plant
 
     return VirtualCanArm(virtual_plant(p), period, cfg.node_ids, cfg.rated_torque_nm, interface="virtual",
-                         channel=cfg.channel, hold_until_torque=bool(p.get("virtual_hold_until_torque", False))).start()
+                         channel=cfg.channel, hold_until_torque=bool(p.get("virtual_hold_until_torque", False)),
+                         on_event=_virtual_hw_event).start()
 
 
 class DriverNode(Node):
@@ -96,7 +120,7 @@ class DriverNode(Node):
         for w in warnings:
             self.get_logger().warning(w)
         self.filter = CommandFilter(self.limits)
-        self.arming = Arming()
+        self.engagement = Engagement.for_period(self.period, deadline_periods(p))
         self.kind, self.transport, self.virtual_can = make_transport(p, self.period, rated, self.limits.torque)
         self.mode = "rs232" if self.kind == "rs232" else str(p.get("canopen.mode", "cst"))
         self.ready = False
@@ -107,9 +131,9 @@ class DriverNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", PUBLISH_QOS)
         self.control = ControlThread(self)
         self.control.subscribe(JointTorqueCommand, "/joint_command", STATE_QOS, self.on_command)
-        self.create_service(Trigger, "/driver/arm", self._locked(self.on_arm))
-        self.create_service(Trigger, "/driver/disarm", self._locked(self.on_disarm))
-        self.create_service(Trigger, "/driver/reset_faults", self._locked(self.on_reset))
+        self.plant_if = EngagementServer(self, self.engagement, self.control.lock, self.kind, time.monotonic,
+                                         ready=lambda: (self.ready, self.start_error or "transport not up"),
+                                         reset_faults=self.reset_faults)
         if self.virtual_can is not None:
             # HIL only: the virtual drives live in this process (python-can's virtual bus does not
             # cross processes), so a test can reach them only through the node.
@@ -121,14 +145,14 @@ class DriverNode(Node):
             self.ready = True
         except Exception as exc:  # a rig that does not come up is a fault, not a crash
             self.start_error = str(exc)
-            self.arming.fault("driver", 0, f"start-up failed: {exc}")
+            self.engagement.fault("driver", 0, f"start-up failed: {exc}")
+            self.plant_if.publish()
             self.get_logger().error(f"transport start-up failed: {exc}")
         self.ticks = 0
-        self.arm_on_start = bool(p.get("arm_on_start", False))
         self.loop = LoopStats(self.period)  # latency: the cycle, start -> feedback published
         self.rt = apply_realtime_options(p)
         self.control.every(self.period, self.tick)
-        self.get_logger().info(f"{self.kind} driver at {rate:g} Hz, disarmed: call /driver/arm to apply torque"
+        self.get_logger().info(f"{self.kind} driver at {rate:g} Hz, disarmed: call /plant/arm to apply torque"
                                f" (gc {self.rt.applied['gc']}, {self.rt.applied['sched']})")
         self.control.start()
 
@@ -144,39 +168,31 @@ class DriverNode(Node):
         order = joint_order(list(msg.name), self.joints)
         effort = list(msg.effort)
         why = "joint names do not match" if order is None or len(effort) != len(msg.name) else None
+        values: list[float] = []
         if why is None:
-            why = self.filter.submit([effort[i] for i in order], time.monotonic())
+            values, why = self.filter.check([effort[i] for i in order])
         if why is not None:
             self.get_logger().warning(f"command refused: {why}", throttle_duration_sec=1.0)
-
-    def on_arm(self, _req: Any, res: Trigger.Response) -> Trigger.Response:
-        res.success, res.message = self.arming.arm(self.ready, self.start_error or "transport not up")
-        # Two call sites: rclpy refuses one call site logging at two severities (it raised here,
-        # killing the driver, on an arm refused after an accepted one).
-        if res.success:
-            self.get_logger().info(res.message)
+        elif self.engagement.command(time.monotonic()):
+            self.filter.submit(values)
         else:
-            self.get_logger().warning(res.message)
-        return res
+            self.get_logger().warning(f"command ignored: the plant is {self.engagement.state} "
+                                      f"({self.engagement.reason})", throttle_duration_sec=2.0)
 
-    def on_disarm(self, _req: Any, res: Trigger.Response) -> Trigger.Response:
-        res.success, res.message = self.arming.disarm("requested")
-        self.get_logger().info(res.message)
-        return res
-
-    def on_reset(self, _req: Any, res: Trigger.Response) -> Trigger.Response:
+    def reset_faults(self) -> tuple[bool, str]:
+        """/plant/reset_faults: the transport's fault reset, then clear what it says is gone."""
+        if not self.ready:
+            return False, f"fault reset failed: the transport is not up ({self.start_error})"
         try:
             self.transport.reset_faults()
         except Exception as exc:  # report, keep the fault
-            res.success, res.message = False, f"fault reset failed: {exc}"
-            return res
-        for f in list(self.arming.faults):
+            return False, f"fault reset failed: {exc}"
+        for f in list(self.engagement.faults):
             if f.source != "driver" and self.transport.faults_gone(f.source):
-                self.arming.clear_fault(f.source)
-        res.success = not self.arming.faults
-        res.message = "faults cleared (still disarmed)" if res.success else \
-            "still active: " + "; ".join(str(f) for f in self.arming.faults)
-        return res
+                self.engagement.clear_fault(f.source)
+        if self.engagement.faults:
+            return False, "still active: " + "; ".join(str(f) for f in self.engagement.faults)
+        return True, "faults cleared (still disarmed)"
 
     def on_inject_fault(self, _req: Any, res: Trigger.Response) -> Trigger.Response:
         """HIL fault injection: the last virtual drive goes to FAULT and sends an EMCY, as a real one would."""
@@ -194,32 +210,33 @@ class DriverNode(Node):
             for ev in self.transport.poll():
                 if ev.kind == "fault":
                     self.loop.error(f"{ev.source}: {ev.text}")
-                    if self.arming.fault(ev.source, ev.code, ev.text):
+                    if self.engagement.fault(ev.source, ev.code, ev.text):
                         self.get_logger().error(f"fault: {ev.source}: {ev.text}: disarmed, zero torque")
                 elif ev.kind == "warning":
                     self.warnings[ev.source] = ev.text
                 elif ev.kind == "clear":  # the cause is gone: clear it, but stay disarmed
-                    self.arming.clear_fault(ev.source)
+                    self.engagement.clear_fault(ev.source)
                     self.get_logger().info(f"{ev.source}: {ev.text}: fault cleared, still disarmed")
-        if self.arm_on_start and self.ready and self.ticks > 3 and not self.arming.faults:
-            self.arm_on_start = False  # once: a later fault stays disarmed
-            self.get_logger().warning("arm_on_start (HIL): " + self.arming.arm(True)[1])
+        tripped = self.engagement.check(time.monotonic())
+        if tripped is not None:
+            self.get_logger().warning(tripped)
+        self.plant_if.publish()  # only when the engagement changed
         readings = self.transport.readings() if self.ready else []
         q = [r.position for r in readings] if readings else None
-        res = self.filter.step(time.monotonic(), self.arming.armed, q)
+        res = self.filter.step(self.engagement.armed, q)
         for e in res.events:
             self.get_logger().warning(e)
         if self.ready:
             if self.kind == "rs232":
-                self.transport.cycle(res.torque, enable=self.arming.armed)
+                self.transport.cycle(res.torque, enable=self.engagement.armed)
                 self._await_serial()
             else:
                 self.transport.cycle(res.torque)
                 self._await_can()
-            self.publish(self.transport.readings(), res.stale, self._has_feedback())
+            self.publish(self.transport.readings(), self._has_feedback())
             self.loop.latency(time.perf_counter() - t0)
         elif self.ticks % 4 == 0:  # no transport (no hardware): nothing to publish but the reason, at ERROR
-            self.publish_diagnostics(res.stale)
+            self.publish_diagnostics()
         self.loop.tick(t0)
         self.rt.idle()
 
@@ -246,7 +263,7 @@ class DriverNode(Node):
             return self.transport.feedback is not None
         return all(d.tpdo_time for d in self.transport.drives)
 
-    def publish(self, readings: list[Any], stale: bool, states: bool = True) -> None:
+    def publish(self, readings: list[Any], states: bool = True) -> None:
         stamp = self.get_clock().now().to_msg()
         if states:  # never a placeholder 0 rad as a joint state: a controller would start from it
             js = JointState()
@@ -264,30 +281,37 @@ class DriverNode(Node):
         st.fault_code = [r.error_code for r in readings]
         st.fault_text = [r.error_text for r in readings]
         st.temperature = [math.nan] * len(readings)
-        st.armed, st.arming_state = self.arming.armed, self.arming.state
+        st.armed, st.arming_state = self.engagement.armed, self.engagement.state
         st.mode, st.transport = self.mode, self.kind
-        st.active_faults = [str(f) for f in self.arming.faults]
+        st.active_faults = [str(f) for f in self.engagement.faults]
         self.pub_status.publish(st)
-        if self.ticks % 4 == 0 or self.arming.faults:
-            self.publish_diagnostics(stale)
+        if self.ticks % 4 == 0 or self.engagement.faults:
+            self.publish_diagnostics()
 
-    def publish_diagnostics(self, stale: bool) -> None:
+    def publish_diagnostics(self) -> None:
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         s = DiagnosticStatus(name="uwarm_driver", hardware_id=self.kind)
-        if self.arming.faults:
-            s.level, s.message = DiagnosticStatus.ERROR, "; ".join(str(f) for f in self.arming.faults)
-        elif stale or self.warnings:
-            s.level = DiagnosticStatus.WARN
-            s.message = "command stale: zero torque" if stale else "; ".join(self.warnings.values())
+        e = self.engagement
+        if e.faults:
+            s.level, s.message = DiagnosticStatus.ERROR, "; ".join(str(f) for f in e.faults)
+        elif self.warnings:
+            s.level, s.message = DiagnosticStatus.WARN, "; ".join(self.warnings.values())
+        elif e.deadline_trips and not e.armed and e.reason.startswith("disarmed: command deadline"):
+            s.level, s.message = DiagnosticStatus.WARN, e.reason
         else:
-            s.level, s.message = DiagnosticStatus.OK, self.arming.state.lower()
-        values = {"arming": self.arming.state, "commands_refused": self.filter.refused,
-                  "stale_events": self.filter.stale_events, "history": " | ".join(self.arming.history[-5:]),
+            s.level, s.message = DiagnosticStatus.OK, e.state.lower()
+        values = {"commands_refused": self.filter.refused, **self.plant_if.values(),
                   **stats_values(self.loop), **{f"option.{k}": v for k, v in self.rt.applied.items()}}
         s.values = [KeyValue(key=k, value=v) for k, v in render_values(values)]
         arr.status = [s]
         self.pub_diag.publish(arr)
+
+    def on_stop(self) -> None:
+        """A clean stop disarms (zero torque from here) and says so before the transport stops."""
+        with self.control.lock:
+            self.engagement.disarm(f"{self.get_name()} stopping")
+            self.plant_if.publish()
 
     def destroy_node(self) -> None:
         try:

@@ -3,10 +3,11 @@ bad and stale commands. Pure: no ROS, no I/O; the node feeds it one call per per
 
 Rules (each reported in ``CommandResult.events``):
 
-- Not armed, or no command yet: zero torque.
-- A command older than ``deadline`` (default 3 periods): zero torque at once. Dropping to
-  zero is the fail-safe direction (the arm is nearly neutrally buoyant); ramping down
-  would keep applying a dead controller's torque.
+- Not armed, or no command since the arming: zero torque, and the held command is dropped,
+  so a re-arming never applies a command from before it. The command deadline (no fresh
+  command for 3 periods: zero torque and disarmed) is the engagement's rule,
+  ``uwarm_sim.engagement``, shared with the sim; dropping to zero is the fail-safe direction
+  (the arm is nearly neutrally buoyant), ramping down would keep a dead controller's torque.
 - A non-finite value or a wrong joint count: the command is refused and the last output
   is held (never a jump to whatever the garbage decodes to).
 - |torque| above the actuator limit: clipped to the limit.
@@ -31,7 +32,6 @@ class Limits:
     position_min: tuple[float, ...]    # rad
     position_max: tuple[float, ...]    # rad
     period: float                      # s, the control period
-    deadline_periods: float = 3.0
 
     def __post_init__(self) -> None:
         n = len(self.torque)
@@ -42,16 +42,12 @@ class Limits:
             raise ValueError("torque and rate limits must be positive and finite")
         if any(lo >= hi for lo, hi in zip(self.position_min, self.position_max, strict=True)):
             raise ValueError("position_min must be below position_max")
-        if not (self.period > 0 and self.deadline_periods >= 1):
-            raise ValueError("period must be > 0 and deadline_periods >= 1")
+        if not self.period > 0:
+            raise ValueError("period must be > 0")
 
     @property
     def n(self) -> int:
         return len(self.torque)
-
-    @property
-    def deadline(self) -> float:
-        return self.deadline_periods * self.period
 
 
 def limits_from_params(p: Mapping[str, Any], n: int, period: float) -> tuple[Limits, list[str]]:
@@ -63,7 +59,7 @@ def limits_from_params(p: Mapping[str, Any], n: int, period: float) -> tuple[Lim
     the torque applied. Stricter values are allowed (commissioning) but reported: the
     controllers do not know them.
     """
-    from uwarm_sim.config import get_float, get_floats
+    from uwarm_sim.config import get_floats
     from uwarm_sim.model import ArmParams
 
     defaults = ArmParams()  # the arm's defaults live there, once (config/arm.yaml keeps them equal)
@@ -80,7 +76,7 @@ def limits_from_params(p: Mapping[str, Any], n: int, period: float) -> tuple[Lim
         torque=torque, rate=rate,
         position_min=tuple(get_floats(p, "limits.position_min", n, -100.0, 100.0, (-math.pi,) * n)),
         position_max=tuple(get_floats(p, "limits.position_max", n, -100.0, 100.0, (math.pi,) * n)),
-        period=period, deadline_periods=get_float(p, "deadline_periods", 1.0, 100.0, 3.0))
+        period=period)
     return limits, warnings
 
 
@@ -88,52 +84,40 @@ def limits_from_params(p: Mapping[str, Any], n: int, period: float) -> tuple[Lim
 class CommandResult:
     torque: list[float]
     events: list[str] = field(default_factory=list)
-    stale: bool = False
 
 
 class CommandFilter:
-    """One call per period: ``step(now, armed, q)`` gives the torque to send."""
+    """One call per period: ``step(armed, q)`` gives the torque to send."""
 
     def __init__(self, limits: Limits) -> None:
         self.limits = limits
         self.output = [0.0] * limits.n
         self.command: list[float] | None = None
-        self.command_time: float | None = None
         self.refused = 0
-        self.stale_events = 0
-        self._was_stale = False
 
-    def submit(self, effort: Sequence[float], now: float) -> str | None:
+    def check(self, effort: Sequence[float]) -> tuple[list[float], str | None]:
+        """A controller command as floats, and why it is refused (None: valid); counts refusals."""
         """A controller command; returns why it was refused, or None."""
         values = [float(v) for v in effort] if effort is not None else []
         if len(values) != self.limits.n:
             self.refused += 1
-            return f"command has {len(values)} values, expected {self.limits.n}: holding last output"
+            return values, f"command has {len(values)} values, expected {self.limits.n}: holding last output"
         if not all(math.isfinite(v) for v in values):
             self.refused += 1
-            return f"non-finite command {values}: holding last output"
-        self.command, self.command_time = values, now
-        return None
+            return values, f"non-finite command {values}: holding last output"
+        return values, None
 
-    def step(self, now: float, armed: bool, q: Sequence[float] | None = None) -> CommandResult:
+    def submit(self, values: Sequence[float]) -> None:
+        """A command checked valid and accepted by the engagement: the one to apply."""
+        self.command = [float(v) for v in values]
+
+    def step(self, armed: bool, q: Sequence[float] | None = None) -> CommandResult:
         lim = self.limits
         res = CommandResult([0.0] * lim.n)
-        if not armed:
+        if not armed or self.command is None:
             self.output = [0.0] * lim.n
+            self.command = None  # a re-arming starts from a fresh command, never a held one
             return res
-        if self.command is None or self.command_time is None:
-            self.output = [0.0] * lim.n
-            return res
-        if now - self.command_time > lim.deadline:
-            res.stale = True
-            if not self._was_stale:
-                self.stale_events += 1
-                res.events.append(f"command {now - self.command_time:.3f} s old (> {lim.deadline_periods:g} periods): "
-                                  "zero torque")
-            self._was_stale = True
-            self.output = [0.0] * lim.n
-            return res
-        self._was_stale = False
         for i, want in enumerate(self.command):
             tau = want
             if abs(tau) > lim.torque[i]:

@@ -4,6 +4,12 @@ The port disappearing (USB adapter unplugged, cable pulled on a pty) shows as an
 exception from pyserial or an open that fails: the link closes, reports it, and retries
 the open with exponential backoff (``backoff_min`` doubling to ``backoff_max``). The
 clock is injected so tests can check the retry schedule without sleeping.
+
+The box has a watchdog of its own (``watchdog_s``, config/driver.yaml ``rs232.watchdog_s``):
+no valid command frame for that long and it zeroes the torque by itself, says so in every
+feedback frame (flag ``FB_WATCHDOG``) and ignores enable until a frame without it. The link
+reports that as a fault of source ``box`` for as long as the flag is up; the driver, disarmed
+by it, sends enable low, which clears the flag, and a fresh arming enables the box again.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from typing import Any
 
 import serial
 
+from . import cia402 as cia
 from . import rs232, units
 from .canopen_drive import Event, JointReading, state_of
 
@@ -29,6 +36,7 @@ class SerialConfig:
     backoff_min: float = 0.1
     backoff_max: float = 2.0
     feedback_timeout_periods: float = 3.0
+    watchdog_s: float = 0.35       # the box's own watchdog (for the fault's text: the box keeps its time)
 
 
 class SerialLink:
@@ -164,6 +172,11 @@ class SerialLink:
                                         f"drive in FAULT (0x{j.error_code:04X})"))
             if not fb.can_ok:
                 events.append(Event("fault", "can", 0x8140, "box reports CAN down"))
+            if fb.watchdog:
+                events.append(Event("fault", "box", cia.EMCY_HEARTBEAT,
+                                    f"box watchdog tripped: no valid command frame for {self.cfg.watchdog_s:g} s, "
+                                    "torque zeroed by the box; it drives again after a frame without enable, then a "
+                                    "fresh enable"))
         return events
 
     def faults_gone(self, source: str) -> bool:
@@ -175,6 +188,8 @@ class SerialLink:
             return False
         if source == "can":
             return fb.can_ok
+        if source == "box":
+            return not fb.watchdog
         i = int(source.removeprefix("joint")) - 1
         return state_of(fb.joints[i].statusword) != "FAULT"
 

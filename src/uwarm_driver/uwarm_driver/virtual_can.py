@@ -1,27 +1,38 @@
 """Virtual CiA 402 drives on a python-can bus, driven by the simulator's dynamics. No ROS.
 
 One ``canopen.LocalNode`` per joint, built from the driver's own EDS, on one python-can bus
-(``virtual`` interface in tests and the hil profile). What each node does, as an FHA-C
-integrated drive would:
+(``virtual`` interface in tests, ``udp_multicast`` in the hil profile, where the drives run in
+virtual_hw_node's process). What each node does, as an FHA-C integrated drive would:
 
-- NMT: boot-up message after reset, heartbeat at 0x1017 (canopen's NmtSlave).
+- NMT: boot-up message after reset, heartbeat at 0x1017 (canopen's NmtSlave). A reset of
+  communication also clears the communication objects the master set (0x1016).
 - SDO server over the object dictionary (canopen's SdoServer); the PDO mapping the master
   writes is read back at NMT start.
 - CiA 402 state machine from the controlword (SDO or RPDO), statusword out.
-- On SYNC: the torque received before it (per-mille of 0x6076, only in OPERATION ENABLED)
-  is applied for one control period to the shared ``Plant``, then position, velocity and
-  torque are sampled into the TPDOs. Virtual time is therefore SYNC-clocked: the command
-  computed from the state of SYNC k is applied over the next period, the sim's timing.
+- Its own time: the plant runs on the steady clock (``virtual_plant.PlantClock``). A SYNC
+  steps the period it opens with the torque the drives hold (per-mille of 0x6076 received
+  before it, only in OPERATION ENABLED), then position, velocity and torque are sampled into
+  the TPDOs: the command computed from SYNC k's state acts over the next period, the sim's
+  timing. Without SYNCs the clock steps the plant on with the torque held.
+- Losing the master: each drive consumes the master's heartbeat as the master configured it
+  (0x1016: producer id and consumer time). A heartbeat older than that time, the drive does
+  on its own what 0x6007 says (CiA 402 abort connection option: 1 fault, 2 disable voltage,
+  3 quick stop; the driver writes 3): zero torque, QUICK STOP ACTIVE (or FAULT / SWITCH ON
+  DISABLED), EMCY 0x8130. To move again it needs the master's fresh start: after a quick
+  stop for a lost master, enable operation is refused until the drive has been through
+  SWITCH ON DISABLED (the driver's bring-up and fault reset do that).
 - Faults on request (``inject_fault``): FAULT state, 0x603F, EMCY; ``stop_heartbeat``.
 """
 
 from __future__ import annotations
 
-import copy
+import contextlib
 import math
 import os
+import select
 import struct
 import threading
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -29,7 +40,13 @@ import can
 import canopen
 from uwarm_sim.plant import Plant
 
+from . import cia402 as cia
+from .canbus import open_bus
+from .virtual_plant import EventSink, PlantClock, log_event
+
 COUNTS_PER_REV = 16384  # FHA-C 14-bit output encoder, as uwarm_driver.units
+OPERATION_ENABLED = "OPERATION ENABLED"
+BACKLOG_RECHECK_S = 0.005  # s: a watchdog that found frames not yet handled looks again this soon
 
 # statusword per state (CiA 402), plus bit 4 voltage enabled and bit 9 remote
 SW = {"SWITCH ON DISABLED": 0x0040, "READY TO SWITCH ON": 0x0021, "SWITCHED ON": 0x0023,
@@ -69,16 +86,27 @@ def next_state(state: str, cw: int, prev_cw: int) -> str:
 
 
 class VirtualDrive:
-    def __init__(self, node_id: int, eds: str, rated_nm: float) -> None:
+    def __init__(self, node_id: int, eds: str, rated_nm: float, on_event: EventSink | None = None) -> None:
         self.node = canopen.LocalNode(node_id, eds)
         self.rated_nm = rated_nm
+        self.on_event = on_event or log_event
         self.state = "SWITCH ON DISABLED"
         self.controlword = 0
         self.target_permille = 0
         self.error_code = 0
         self.heartbeat_stopped = False
+        # consumer heartbeat (0x1016 sub 1): (producer id, ms), and when its last heartbeat came
+        self.consumer: tuple[int, int] | None = None
+        self.master_heartbeat: float | None = None  # None: not watching (none received since configured)
+        self.heartbeats_seen = 0
+        self.heartbeat_trips = 0
+        self.last_trip_age: float | None = None  # s since the master's last heartbeat, at the last trip
+        self._fresh_start_needed = False  # quick-stopped for a lost master: no way back but SWITCH ON DISABLED
+        self.on_consumer: Callable[[int], None] = lambda _producer: None  # the arm subscribes to the producer
+        self.backlog: Callable[[], bool] = lambda: False  # frames received but not yet handled (the arm's bus)
+        self.lock = threading.RLock()  # the arm's (its plant clock's): SDO / RPDO callbacks vs the watchdog
         self.node.add_write_callback(self._on_write)
-        self._store(0x6076, 0, "<I", round(rated_nm * 1000))
+        self._store(cia.RATED_TORQUE, 0, "<I", round(rated_nm * 1000))
         self._publish_state()
 
     def _store(self, index: int, sub: int, fmt: str, value: int) -> None:
@@ -86,26 +114,101 @@ class VirtualDrive:
 
     def _publish_state(self) -> None:
         sw = SW[self.state] | 0x0200 | (0x0010 if self.state not in ("SWITCH ON DISABLED", "FAULT") else 0)
-        self._store(0x6041, 0, "<H", sw)
-        self._store(0x603F, 0, "<H", self.error_code)
+        self._store(cia.STATUSWORD, 0, "<H", sw)
+        self._store(cia.ERROR_CODE, 0, "<H", self.error_code)
 
     @property
     def statusword(self) -> int:
-        return struct.unpack("<H", self.node.data_store[0x6041][0])[0]
+        return struct.unpack("<H", self.node.data_store[cia.STATUSWORD][0])[0]
 
     def _on_write(self, index: int, subindex: int, od: object, data: bytes) -> None:
-        if index == 0x6040:
+        with self.lock:
+            self._write(index, subindex, data)
+
+    def _write(self, index: int, subindex: int, data: bytes) -> None:
+        if index == cia.CONTROLWORD:
             self.apply_controlword(struct.unpack("<H", data)[0])
-        elif index == 0x6060:
-            self._store(0x6061, 0, "<b", struct.unpack("<b", data)[0])
+        elif index == cia.TARGET_TORQUE:
+            self.target_permille = struct.unpack("<h", data)[0]
+        elif index == cia.MODES_OF_OPERATION:
+            self._store(cia.MODES_DISPLAY, 0, "<b", struct.unpack("<b", data)[0])
+        elif index == cia.CONSUMER_HEARTBEAT and subindex == 1:
+            producer, ms = cia.parse_consumer_heartbeat(struct.unpack("<I", data)[0])
+            self.consumer = (producer, ms) if producer and ms else None
+            self.master_heartbeat = None  # CiA 301: watching starts with the first heartbeat after this
+            if self.consumer is not None:
+                self.on_consumer(producer)
+                self.on_event("info", f"node {self.node.id}: consumes node {producer}'s heartbeat, "
+                                      f"consumer time {ms} ms (0x1016)")
 
     def apply_controlword(self, cw: int) -> None:
-        self.state = next_state(self.state, cw, self.controlword)
+        new = next_state(self.state, cw, self.controlword)
+        if self._fresh_start_needed and self.state == "QUICK STOP ACTIVE" and new == OPERATION_ENABLED:
+            new = self.state  # CiA 402 transition 16 refused: the lost master's quick stop needs a fresh start
+        self.state = new
+        if self.state == "SWITCH ON DISABLED":
+            self._fresh_start_needed = False
         if self.state != "FAULT" and self.error_code:
             self.error_code = 0
             self.node.emcy.reset()
         self.controlword = cw
         self._publish_state()
+
+    def reset_communication(self) -> None:
+        """NMT reset (communication): the communication objects the master set are back to power-on."""
+        self.node.data_store.pop(cia.CONSUMER_HEARTBEAT, None)
+        self.consumer = None
+        self.master_heartbeat = None
+
+    def heartbeat_from(self, producer: int, now: float) -> None:
+        if self.consumer is None or self.consumer[0] != producer:
+            return
+        if self.master_heartbeat is None:
+            self.on_event("info", f"node {self.node.id}: watching node {producer}'s heartbeat")
+        self.master_heartbeat = now
+        self.heartbeats_seen += 1
+
+    def check_heartbeat(self, now: float) -> float | None:
+        """The consumer's watchdog, on the drive's own clock; returns when it next expires."""
+        if self.consumer is None or self.master_heartbeat is None:
+            return None
+        deadline = self.master_heartbeat + self.consumer[1] / 1000.0
+        if now < deadline:
+            return deadline
+        # A drive's firmware would have read the frames waiting in our process's socket: with some
+        # there, a heartbeat may be among them (this process stalled, not the master). Look again soon,
+        # for at most another consumer time: a bus busy with frames but no heartbeat still trips.
+        if now < deadline + self.consumer[1] / 1000.0 and self.backlog():
+            return now + BACKLOG_RECHECK_S
+        age = now - self.master_heartbeat
+        self.master_heartbeat = None  # the next heartbeat starts watching again (the action stays)
+        self.abort_connection(age)
+        return None
+
+    def abort_connection(self, age: float) -> None:
+        """Heartbeat event: EMCY 0x8130, and, operating, the 0x6007 action (CiA 402)."""
+        option = int(self.node.sdo[cia.ABORT_CONNECTION].raw)
+        held = self.torque_nm
+        was = self.state
+        if was == OPERATION_ENABLED:
+            if option == cia.ABORT_FAULT:
+                self.state = "FAULT"
+            elif option == cia.ABORT_DISABLE_VOLTAGE:
+                self.state = "SWITCH ON DISABLED"
+            elif option == cia.ABORT_QUICK_STOP:
+                self.state = "QUICK STOP ACTIVE"
+                self._fresh_start_needed = True
+        self.heartbeat_trips += 1
+        self.last_trip_age = age
+        self.error_code = cia.EMCY_HEARTBEAT
+        self._publish_state()
+        self.node.emcy.send(cia.EMCY_HEARTBEAT, register=cia.ERR_REG_GENERIC | cia.ERR_REG_COMMUNICATION)
+        action = cia.ABORT_ACTIONS.get(option, f"unknown option {option}") if was == OPERATION_ENABLED \
+            else f"not operating ({was}): no action"
+        self.on_event("warning", f"node {self.node.id}: master heartbeat lost: none for {age:.3f} s (consumer time "
+                                 f"{self.consumer[1] if self.consumer else 0} ms, 0x1016): {action} (0x6007 = "
+                                 f"{option}), {was} -> {self.state}, torque {held:.2f} -> {self.torque_nm:.2f} N m, "
+                                 f"EMCY 0x{cia.EMCY_HEARTBEAT:04X}")
 
     def on_nmt_start(self) -> None:
         """The master saved the PDO mapping into our OD over SDO: read it back and listen."""
@@ -117,25 +220,26 @@ class VirtualDrive:
                 m.add_callback(self._on_rpdo)
 
     def _on_rpdo(self, m: canopen.pdo.PdoMap) -> None:
-        for var in m:
-            if var.index == 0x6040:
-                if var.raw != self.controlword:
-                    self.apply_controlword(var.raw)
-            elif var.index == 0x6071:
-                self.target_permille = var.raw
+        with self.lock:
+            for var in m:
+                if var.index == cia.CONTROLWORD:
+                    if var.raw != self.controlword:
+                        self.apply_controlword(var.raw)
+                elif var.index == cia.TARGET_TORQUE:
+                    self.target_permille = var.raw
 
     @property
     def torque_nm(self) -> float:
         """What the drive applies: the target in OPERATION ENABLED, else nothing."""
-        return self.target_permille * self.rated_nm / 1000.0 if self.state == "OPERATION ENABLED" else 0.0
+        return self.target_permille * self.rated_nm / 1000.0 if self.state == OPERATION_ENABLED else 0.0
 
     def sample(self, q: float, dq: float, tau: float) -> None:
-        values = {0x6064: round(q * COUNTS_PER_REV / (2 * math.pi)),
-                  0x606C: round(dq * COUNTS_PER_REV / (2 * math.pi)),
-                  0x6077: round(tau / self.rated_nm * 1000.0), 0x6041: self.statusword}
-        self._store(0x6064, 0, "<i", values[0x6064])
-        self._store(0x606C, 0, "<i", values[0x606C])
-        self._store(0x6077, 0, "<h", values[0x6077])
+        values = {cia.POSITION_ACTUAL: round(q * COUNTS_PER_REV / (2 * math.pi)),
+                  cia.VELOCITY_ACTUAL: round(dq * COUNTS_PER_REV / (2 * math.pi)),
+                  cia.TORQUE_ACTUAL: round(tau / self.rated_nm * 1000.0), cia.STATUSWORD: self.statusword}
+        self._store(cia.POSITION_ACTUAL, 0, "<i", values[cia.POSITION_ACTUAL])
+        self._store(cia.VELOCITY_ACTUAL, 0, "<i", values[cia.VELOCITY_ACTUAL])
+        self._store(cia.TORQUE_ACTUAL, 0, "<h", values[cia.TORQUE_ACTUAL])
         for m in self.node.tpdo.values():
             if not m.enabled:
                 continue
@@ -148,7 +252,7 @@ class VirtualDrive:
         self.state = "FAULT"
         self.error_code = code
         self._publish_state()
-        self.node.emcy.send(code, register=0x01)
+        self.node.emcy.send(code, register=cia.ERR_REG_GENERIC)
 
     def stop_heartbeat(self) -> None:
         self.heartbeat_stopped = True
@@ -156,12 +260,13 @@ class VirtualDrive:
 
 
 class VirtualCanArm:
-    """Two (or n) virtual drives sharing one plant, on one python-can bus."""
+    """Two (or n) virtual drives sharing one plant on its own clock, on one python-can bus."""
 
     def __init__(self, plant: Plant, period: float, node_ids: Sequence[int], rated_nm: Sequence[float],
                  bus: can.BusABC | None = None, interface: str = "virtual", channel: str = "uwarm",
                  eds: str | None = None, on_step: Callable[[VirtualCanArm], None] | None = None,
-                 hold_until_torque: bool = False) -> None:
+                 hold_until_torque: bool = False, on_event: EventSink | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.plant = plant
         self.period = period
         self.eds = eds or default_eds()
@@ -169,21 +274,34 @@ class VirtualCanArm:
         self.network.NOTIFIER_CYCLE = 0.05  # how long a stop waits for the notifier thread
         self._own_bus = bus is None
         self._iface = (interface, channel)
-        self.drives = [VirtualDrive(n, self.eds, r) for n, r in zip(node_ids, rated_nm, strict=True)]
+        self.on_event = on_event or log_event
+        self.drives = [VirtualDrive(n, self.eds, r, self.on_event) for n, r in zip(node_ids, rated_nm, strict=True)]
         self.syncs = 0
         self.on_step = on_step
-        self.lock = threading.Lock()
+        self.last_sample: tuple[list[float], list[float], list[float]] | None = None  # q, dq, torque of the last SYNC
         # HIL: the arm rests on its stand at the scenario's start pose until the drives first apply
         # torque, as the lockstep sim waits for its graph; else it falls while the controller comes up.
-        self.holding = hold_until_torque
-        if hold_until_torque:  # compile the plant's kernel now: a first step mid-run would stall the bus
-            copy.deepcopy(plant).step([0.0] * len(plant.q), period)
+        self.plant_clock = PlantClock(plant, period, self.held_torque, hold_until_torque, self.on_event, clock)
+        self.lock = self.plant_clock.lock
+        self._producers: set[int] = set()
+        for d in self.drives:
+            d.on_consumer = self._watch_producer
+            d.backlog = self._backlog
+            d.lock = self.lock
+            self.plant_clock.watchdogs.append(d.check_heartbeat)
+
+    @property
+    def holding(self) -> bool:
+        return self.plant_clock.holding
+
+    def held_torque(self) -> list[float]:
+        """The torque every drive applies now (zero unless OPERATION ENABLED)."""
+        return [d.torque_nm for d in self.drives]
 
     def start(self) -> VirtualCanArm:
         if self._own_bus:
-            self.network.connect(interface=self._iface[0], channel=self._iface[1])
-        else:
-            self.network.connect()
+            self.network.bus = open_bus(*self._iface)
+        self.network.connect()
         for d in self.drives:
             self.network.add_node(d.node)
         self.network.subscribe(0x000, self._on_nmt)
@@ -191,37 +309,60 @@ class VirtualCanArm:
         for d in self.drives:  # power-on: boot-up, PRE-OPERATIONAL
             d.node.nmt.send_command(0x81)
             d.node.nmt.send_command(0x80)
+        self.plant_clock.start()
         return self
+
+    def _backlog(self) -> bool:
+        """Frames on our bus not read yet (python-can's virtual queue, or a socket with data)."""
+        bus = self.network.bus
+        queue = getattr(bus, "queue", None)
+        if queue is not None:
+            return not queue.empty()
+        with contextlib.suppress(Exception):  # no fileno on this interface: nothing to look at
+            return bool(select.select([bus.fileno()], [], [], 0)[0])
+        return False
+
+    def _watch_producer(self, producer: int) -> None:
+        if producer not in self._producers:
+            self._producers.add(producer)
+            self.network.subscribe(cia.HEARTBEAT_COB + producer, self._on_heartbeat)
+
+    def _on_heartbeat(self, can_id: int, data: bytes, timestamp: float) -> None:
+        now = self.plant_clock.clock()  # the drives' own clock, not the frame's timestamp
+        with self.lock:
+            for d in self.drives:
+                d.heartbeat_from(can_id - cia.HEARTBEAT_COB, now)
 
     def _on_nmt(self, can_id: int, data: bytes, timestamp: float) -> None:
         cmd, node_id = data[0], data[1]
-        for d in self.drives:
-            if node_id not in (0, d.node.id):
-                continue
-            if cmd in (0x81, 0x82):  # reset node / communication: boot-up again, then PRE-OPERATIONAL
-                d.node.nmt.send_command(0x81)
-                d.node.nmt.send_command(0x80)
-                if d.heartbeat_stopped:
-                    d.node.nmt.stop_heartbeat()
-            elif cmd == 0x01:
-                d.on_nmt_start()
+        with self.lock:
+            for d in self.drives:
+                if node_id not in (0, d.node.id):
+                    continue
+                if cmd in (0x81, 0x82):  # reset node / communication: boot-up again, then PRE-OPERATIONAL
+                    d.reset_communication()
+                    d.node.nmt.send_command(0x81)
+                    d.node.nmt.send_command(0x80)
+                    if d.heartbeat_stopped:
+                        d.node.nmt.stop_heartbeat()
+                elif cmd == 0x01:
+                    d.on_nmt_start()
 
     def _on_sync(self, can_id: int, data: bytes, timestamp: float) -> None:
         with self.lock:
-            tau = [d.torque_nm for d in self.drives]
-            self.holding = self.holding and not any(tau)
-            if not self.holding:
-                self.plant.step(tau, self.period)
+            self.plant_clock.command(self.held_torque())
             applied = self.plant.applied_torque.tolist()
             q, dq = self.plant.q.tolist(), self.plant.dq.tolist()
             for i, d in enumerate(self.drives):
                 if d.node.nmt.state == "OPERATIONAL":
-                    d.sample(q[i], dq[i], applied[i] if d.state == "OPERATION ENABLED" else 0.0)
+                    d.sample(q[i], dq[i], applied[i] if d.state == OPERATION_ENABLED else 0.0)
+            self.last_sample = (q, dq, applied)
             self.syncs += 1
         if self.on_step is not None:
             self.on_step(self)
 
     def stop(self) -> None:
+        self.plant_clock.stop()
         for d in self.drives:
             d.node.nmt.stop_heartbeat()
         self.network.disconnect()

@@ -5,15 +5,23 @@ The simulator's own ``make_plant`` of the node's parameters, plus, when
 scenario), their ``sim_node`` sections on top: the virtual arm then has the scenario's water,
 disturbances, sensors and start pose, as sim_node would. Without them: the node's own
 parameters (config/arm.yaml, config/driver.yaml's initial_position).
+
+``PlantClock`` runs that plant on the steady clock, whatever the master does (see there).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import copy
+import logging
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from uwarm_sim.config import ConfigError, load_params
 from uwarm_sim.plant import Plant, make_plant
+
+log = logging.getLogger(__name__)
 
 
 def virtual_plant(p: Mapping[str, Any]) -> Plant:
@@ -25,3 +33,140 @@ def virtual_plant(p: Mapping[str, Any]) -> Plant:
         except (OSError, ConfigError) as exc:
             raise ConfigError(f"config key 'virtual_plant_files' = {files}: {exc}") from exc
     return make_plant(params)
+
+
+# ---- the plant's own clock ---------------------------------------------------------------------
+
+REST_SPEED = 0.05  # rad/s on every joint: the arm counts as at rest (3 deg/s; the FHA-C's top speed is 6.3 rad/s)
+REST_TIME = 1.0    # s of plant time it must stay so before "at rest" is said
+MAX_CATCH_UP = 100  # periods stepped per wake-up at most, so a long stall cannot hold the lock for long
+
+EventSink = Callable[[str, str], None]  # (level "info" | "warning" | "error", text)
+
+
+def log_event(level: str, text: str) -> None:
+    """The default sink: Python logging (the nodes give their ROS logger instead)."""
+    log.log({"warning": logging.WARNING, "error": logging.ERROR}.get(level, logging.INFO), text)
+
+
+class PlantClock:
+    """The virtual plant on the steady clock, for the virtual drives and the RS232 box alike.
+
+    Time goes on whether or not a master commands: a thread steps the plant one control
+    period at a time with the torque the hardware holds (``held_torque()``: zero once its
+    watchdog has tripped), so a dead driver is seen as on the rig, the arm moving under
+    gravity and buoyancy. While commands come (a SYNC, a command frame), each steps the
+    period it opens with the torque it brings, and the hardware answers from the state after
+    it: the lockstep sim's timing, the command computed from state k acting over the next
+    period. (Answering from the state at the instant of the SYNC would add a whole period to
+    the loop, as the driver forwards the command of SYNC k's state with SYNC k+1; the ADRC as
+    tuned does not take that: offline, paper_nominal with 55 ms of command delay tracks to
+    0.19 / 0.35 rad RMSE against 0.002 / 0.006 rad with the arm's 5 ms.) The thread steps a
+    period only when no command has done so half a period after it was due: with a live
+    master it never steps, with a late one it keeps the pace, with a dead one it takes over.
+
+    ``hold_until_torque``: the arm rests at its start pose (the plant is not stepped, its time
+    stands) until torque is first applied, so a graph that comes up slowly starts there.
+    ``watchdogs`` are called on the thread with the time; each returns when it next wants
+    to be called (or None), so a watchdog trips on time, not at the next period.
+    """
+
+    def __init__(self, plant: Plant, period: float, held_torque: Callable[[], Sequence[float]],
+                 hold_until_torque: bool = False, on_event: EventSink | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.plant = plant
+        self.period = period
+        self.held_torque = held_torque
+        self.on_event = on_event or log_event
+        self.clock = clock
+        self.lock = threading.RLock()
+        self.holding = hold_until_torque
+        if hold_until_torque:  # compile the plant's kernel now: a first step mid-run would stall the bus
+            copy.deepcopy(plant).step([0.0] * len(plant.q), period)
+        self.steps = 0
+        self.command_steps = 0     # periods stepped by a command
+        self.free_steps = 0        # periods stepped by the clock, no command in time
+        self.watchdogs: list[Callable[[float], float | None]] = []
+        self._next_due: float | None = None  # steady time the next unstepped period starts
+        self._torque_on = False
+        self._moving = False
+        self._rest_since: float | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> PlantClock:
+        self._thread = threading.Thread(target=self._run, name="virtual-plant-clock", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+
+    def command(self, tau: Sequence[float]) -> bool:
+        """A command came now: step the period it opens with ``tau`` (False: the clock already had)."""
+        with self.lock:
+            now = self.clock()
+            if self._next_due is not None and now < self._next_due - 0.5 * self.period:
+                return False  # a second command within the period (a late master catching up)
+            self._step(tau)
+            self.command_steps += 1
+            self._next_due = now + self.period  # the master's phase: its next command is due then
+            return True
+
+    def _step(self, tau: Sequence[float]) -> None:
+        tau = [float(t) for t in tau]
+        self.holding = self.holding and not any(tau)
+        if not self.holding:
+            self.plant.step(tau, self.period)
+        self.steps += 1
+        self._watch(tau)
+
+    def _watch(self, tau: list[float]) -> None:
+        """Torque on/off and "at rest" events, for the logs a test or an operator reads."""
+        on = any(tau)
+        if on != self._torque_on:
+            self._torque_on = on
+            if on:
+                self.on_event("info", f"torque on: [{', '.join(f'{t:.2f}' for t in tau)}] N m")
+            else:
+                self.on_event("info", "torque off: zero on every joint")
+        if on or self.holding:
+            self._moving, self._rest_since = False, None
+            return
+        if max(abs(v) for v in self.plant.dq.tolist()) >= REST_SPEED:
+            self._moving, self._rest_since = True, None
+        elif self._moving:
+            t = self.plant.t
+            if self._rest_since is None:
+                self._rest_since = t
+            elif t - self._rest_since >= REST_TIME:
+                self._moving = False
+                q = ", ".join(f"{v:.3f}" for v in self.plant.q.tolist())
+                self.on_event("info", f"at rest with zero torque: q = [{q}] rad, every |dq| < {REST_SPEED:g} rad/s "
+                                      f"for {REST_TIME:g} s (plant time {t:.2f} s)")
+
+    def advance(self, now: float) -> float:
+        """The clock's part at ``now``: the watchdogs, then every period overdue; returns when to come back."""
+        with self.lock:
+            wake = [w for w in (check(now) for check in self.watchdogs) if w is not None]
+            if self._next_due is None:
+                self._next_due = now
+            for _ in range(MAX_CATCH_UP):
+                if now < self._next_due + 0.5 * self.period:
+                    break
+                self._step(self.held_torque())
+                self.free_steps += 1
+                self._next_due += self.period
+            wake.append(self._next_due + 0.5 * self.period)
+            return min(wake)
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.is_set():
+                wake = self.advance(self.clock())
+                self._stop.wait(max(0.0, wake - self.clock()))
+        except Exception as exc:  # said, then raised: a frozen plant must not look like a resting arm
+            self.on_event("error", f"virtual plant clock stopped: {exc!r}")
+            raise

@@ -5,24 +5,33 @@ udev rule gives a USB adapter), so "cable pulled" is: close master and slave, re
 link (open fails, the driver backs off); "restored" is: a new pty, the link re-pointed.
 
 Per command frame (rs232 framing of uwarm_driver, imported: the box speaks the driver's
-documented format): the torque is applied for one control period to the plant if the
-frame enables the drives and the joint is not faulted, then a feedback frame goes back.
-Virtual time is therefore clocked by the host's commands, as the CAN drives are by SYNC.
+documented format): the torque is what the box holds from then on (if the frame enables the
+drives and the joint is not faulted); the frame steps the period it opens on the plant's own
+clock (``virtual_plant.PlantClock``, as the CAN drives' SYNC does), and a feedback frame goes
+back from the state after it. Without frames the clock steps the plant on with the torque held.
+
+Watchdog (``watchdog_s``): enabled, and no valid (CRC-good) command frame for that long, the
+box trips by itself: zero torque, ``watchdog`` set in every feedback frame, and enable is
+ignored until a frame comes without it (the host has seen the trip and withdrawn enable);
+the next enable then drives again. A frame after a silence that long starts a new session: the
+host's sequence counter is taken afresh (a restarted driver counts from 0 again).
 """
 
 from __future__ import annotations
 
 import contextlib
-import copy
 import math
 import os
 import select
 import threading
+import time
 import tty
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from uwarm_sim.plant import Plant
+
+from .virtual_plant import EventSink, PlantClock, log_event
 
 COUNTS_PER_REV = 16384
 SW_ENABLED, SW_SWITCHED_ON, SW_FAULT = 0x0237, 0x0233, 0x0208
@@ -30,7 +39,8 @@ SW_ENABLED, SW_SWITCHED_ON, SW_FAULT = 0x0237, 0x0233, 0x0208
 
 class VirtualSerialBox:
     def __init__(self, plant: Plant, period: float, rated_nm: Sequence[float], link: str | Path,
-                 hold_until_torque: bool = False) -> None:
+                 hold_until_torque: bool = False, watchdog_s: float = 0.35, on_event: EventSink | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         from . import rs232  # the documented frame format, pure
 
         self.rs232 = rs232
@@ -42,17 +52,34 @@ class VirtualSerialBox:
         self.seq = 0
         self.errors = [0] * len(self.rated)
         self.enabled = False
+        self.target = [0] * len(self.rated)  # per-mille, the last frame's
         self.commands = 0
         self.last_command: object = None
+        self.last_frame: float | None = None  # steady time of the last valid command frame
+        self.watchdog_s = watchdog_s
+        self.tripped = False
+        self.watchdog_trips = 0
+        self.last_trip_age: float | None = None  # s since the last valid frame, at the last trip
+        self.reported: tuple[list[float], list[float], list[float]] | None = None  # q, dq, torque of the last reply
         self.garbage_out = b""  # test hook: bytes to send before the next reply
+        self.on_event = on_event or log_event
         self._master: int | None = None
         self._slave: int | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self.lock = threading.Lock()
-        self.holding = hold_until_torque  # HIL: at rest on the stand until torque is first applied (virtual_can)
-        if hold_until_torque:  # compile the plant's kernel now: a first step mid-run would stall the bus
-            copy.deepcopy(plant).step([0.0] * len(plant.q), period)
+        # HIL: at rest on the stand until torque is first applied (virtual_can)
+        self.plant_clock = PlantClock(plant, period, self.held_torque, hold_until_torque, self.on_event, clock)
+        self.plant_clock.watchdogs.append(self._check_watchdog)
+        self.lock = self.plant_clock.lock
+
+    @property
+    def holding(self) -> bool:
+        return self.plant_clock.holding
+
+    def held_torque(self) -> list[float]:
+        """What the box applies now: the last frame's torque, enabled and not faulted, else zero."""
+        return [p * r / 1000.0 if self.enabled and not e else 0.0
+                for p, r, e in zip(self.target, self.rated, self.errors, strict=True)]
 
     # ---- the cable ------------------------------------------------------------------------------
     def plug(self) -> None:
@@ -84,10 +111,12 @@ class VirtualSerialBox:
         self.plug()
         self._thread = threading.Thread(target=self._run, name="virtual-serial-box", daemon=True)
         self._thread.start()
+        self.plant_clock.start()
         return self
 
     def stop(self) -> None:
         self._stop.set()
+        self.plant_clock.stop()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
         self.unplug()
@@ -107,6 +136,9 @@ class VirtualSerialBox:
                 # the slave side closed (driver gone) or we were unplugged: wait and go on
                 self._stop.wait(0.01)
                 continue
+            with self.lock:  # silence longer than the watchdog: a new host (restarted), a new sequence count
+                if self.last_frame is not None and self.plant_clock.clock() - self.last_frame > self.watchdog_s:
+                    self.decoder.reset_sequence()
             for frame in self.decoder.feed(data):
                 reply = self.handle(self.rs232.decode_command(frame.payload))
                 with contextlib.suppress(OSError, TypeError):
@@ -118,25 +150,59 @@ class VirtualSerialBox:
         with self.lock:
             self.commands += 1
             self.last_command = cmd
+            self.last_frame = self.plant_clock.clock()
             if cmd.fault_reset:
                 self.errors = [0] * len(self.rated)
-            self.enabled = cmd.enable and not cmd.quick_stop
-            tau = [p * r / 1000.0 if self.enabled and not e else 0.0
-                   for p, r, e in zip(cmd.torque_permille, self.rated, self.errors, strict=True)]
-            self.holding = self.holding and not any(tau)
-            if not self.holding:
-                self.plant.step(tau, self.period)
-            q, dq, applied = self.plant.q.tolist(), self.plant.dq.tolist(), self.plant.applied_torque.tolist()
+            if self.tripped and not cmd.enable:
+                self.tripped = False
+                self.on_event("info", "box watchdog reset by a frame without enable: the next enable drives again")
+            self.enabled = cmd.enable and not cmd.quick_stop and not self.tripped  # tripped: a fresh enable only
+            self.target = list(cmd.torque_permille)
+            self.plant_clock.command(self.held_torque())
+            held = self.held_torque()
+            # a joint the box does not drive (disabled, faulted, tripped) reports no torque at once
+            applied = [a if h else 0.0 for a, h in zip(self.plant.applied_torque.tolist(), held, strict=True)]
+            q, dq = self.plant.q.tolist(), self.plant.dq.tolist()
+            self.reported = (q, dq, applied)
             joints = []
             for i, r in enumerate(self.rated):
                 sw = SW_FAULT if self.errors[i] else (SW_ENABLED if self.enabled else SW_SWITCHED_ON)
                 joints.append(rs.JointFeedback(round(q[i] * COUNTS_PER_REV / (2 * math.pi)),
                                                round(dq[i] * COUNTS_PER_REV / (2 * math.pi)),
                                                round(applied[i] / r * 1000.0), sw, self.errors[i]))
-            fb = rs.Feedback(tuple(joints), enabled=self.enabled, can_ok=True)
+            fb = rs.Feedback(tuple(joints), enabled=self.enabled, can_ok=True, watchdog=self.tripped)
             out = rs.encode_feedback(fb, self.seq)
             self.seq = (self.seq + 1) & 0xFF
             return out
+
+    def _line_pending(self) -> bool:
+        fd = self._master
+        if fd is None:
+            return False
+        try:
+            return bool(select.select([fd], [], [], 0)[0])
+        except (OSError, ValueError):
+            return False
+
+    def _check_watchdog(self, now: float) -> float | None:
+        """The box's watchdog, on its own clock (PlantClock's thread); returns when it next expires."""
+        if not self.enabled or self.last_frame is None:
+            return None  # nothing to stop: it runs while the box drives
+        deadline = self.last_frame + self.watchdog_s
+        if now < deadline:
+            return deadline
+        # bytes waiting on the line: the box's UART would have had them (this process stalled, not the
+        # host); look again soon, for at most another watchdog time
+        if now < deadline + self.watchdog_s and self._line_pending():
+            return now + 0.005
+        held = ", ".join(f"{t:.2f}" for t in self.held_torque())
+        self.tripped, self.enabled = True, False
+        self.watchdog_trips += 1
+        self.last_trip_age = now - self.last_frame
+        self.on_event("warning", f"box watchdog tripped: no valid command frame for {now - self.last_frame:.3f} s "
+                                 f"(watchdog {self.watchdog_s:g} s): torque [{held}] -> 0 N m; enable ignored until a "
+                                 "frame without it")
+        return None
 
     def inject_fault(self, joint: int, code: int) -> None:
         with self.lock:
@@ -144,38 +210,10 @@ class VirtualSerialBox:
 
 
 def main(args: list[str] | None = None) -> int:
-    """virtual_hw_node: the virtual RS232 box as a process of the hil graph (no topics)."""
+    """virtual_hw_node, for installs whose entry point still names this module (it moved)."""
+    from .virtual_hw_node import main as hw_main
 
-    from rclpy.node import Node
-    from uwarm_sim.config import get_float, get_floats, get_str
-    from uwarm_sim.rosutil import make_node_options, node_params, run_node
-
-    class VirtualHwNode(Node):
-        def __init__(self) -> None:
-            super().__init__("virtual_hw_node", **make_node_options())
-            p = node_params(self)
-            self.box: VirtualSerialBox | None = None
-            if get_str(p, "transport", ("canopen", "rs232"), "rs232") == "canopen":
-                # The virtual CAN drives run inside driver_node (python-can's virtual bus is per
-                # process); a box here would only re-point the pty link another run may be using.
-                self.get_logger().info("transport canopen: the virtual drives run in driver_node; no RS232 box")
-                return
-            from .virtual_plant import virtual_plant
-
-            plant = virtual_plant(p)
-            period = 1.0 / get_float(p, "control_rate_hz", 1.0, 1000.0, 20.0)
-            rated = get_floats(p, "rated_torque", 2, 0.01, 1000.0, (6.8, 4.2))
-            link = get_str(p, "rs232.port", default="/tmp/uwarm-ttyRIG")
-            hold = bool(p.get("virtual_hold_until_torque", False))
-            self.box = VirtualSerialBox(plant, period, rated, link, hold_until_torque=hold).start()
-            self.get_logger().info(f"virtual RS232 box on {link} -> {os.ttyname(self.box._slave)}")
-
-        def destroy_node(self) -> None:
-            if self.box is not None:
-                self.box.stop()
-            super().destroy_node()
-
-    return run_node(VirtualHwNode, args)
+    return hw_main(args)
 
 
 if __name__ == "__main__":

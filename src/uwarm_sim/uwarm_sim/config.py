@@ -16,6 +16,12 @@ from typing import Any
 import yaml
 
 Params = Mapping[str, Any]
+_YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's, where PyYAML was built with it
+
+
+def load_yaml(text: str) -> Any:
+    """``yaml.safe_load`` through the C loader when there is one (the same documents, faster)."""
+    return yaml.load(text, Loader=_YAML_LOADER)  # a safe loader, C or Python
 
 
 class ConfigError(ValueError):
@@ -48,7 +54,7 @@ def load_params(paths: str | Path | Iterable[str | Path], node: str) -> dict[str
         if not path.is_file():
             raise ConfigError(f"params file not found: {path}")
         try:
-            doc = yaml.safe_load(path.read_text()) or {}
+            doc = load_yaml(path.read_text()) or {}
         except yaml.YAMLError as exc:
             raise ConfigError(f"params file {path} is not valid YAML: {exc}") from exc
         if not isinstance(doc, Mapping):

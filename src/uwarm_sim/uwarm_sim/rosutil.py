@@ -7,6 +7,7 @@ package every other uwarm package already depends on, so it hosts this.)
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -81,6 +82,16 @@ def spin_until(node: Node, condition: Callable[[], bool], timeout_s: float, step
     return True
 
 
+def log_at(logger: Any, level: str, text: str) -> None:
+    """Log ``text`` at ``level`` (error | warning | info): one call site per severity, as rclpy requires."""
+    if level == "error":
+        logger.error(text)
+    elif level == "warning":
+        logger.warning(text)
+    else:
+        logger.info(text)
+
+
 def joint_order(names: Sequence[str], expected: Sequence[str]) -> list[int] | None:
     """Indices that put ``names`` into ``expected`` order, or None if a joint is missing."""
     index = {n: i for i, n in enumerate(names)}
@@ -89,16 +100,30 @@ def joint_order(names: Sequence[str], expected: Sequence[str]) -> list[int] | No
     return [index[n] for n in expected]
 
 
+def _interrupt(signum: int, _frame: Any) -> None:
+    for sig in (signal.SIGINT, signal.SIGTERM):  # once: the cleanup must not be interrupted
+        signal.signal(sig, signal.SIG_IGN)
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
              body: Callable[[Node], int | None] | None = None) -> int:
     """Init rclpy, build the node, spin (or run ``body``), shut down cleanly.
 
     A configuration error is printed with its key and range and exits 2, so a launcher sees
-    a node that died at start. SIGINT ends the node with 0.
+    a node that died at start. SIGINT or SIGTERM ends the node with 0, through our own handler
+    rather than rclpy's: rclpy's shuts the context down at once, so a node could not say its last
+    word (a plant's "disarmed: stopping", ``on_stop``) on the way out. Ours raises
+    KeyboardInterrupt in the main thread (every spin loop here wakes at least every 0.5 s) and
+    ignores a second signal, so the cleanup runs whole; the launcher's SIGKILL stays the backstop.
     """
+    from rclpy.signals import SignalHandlerOptions
+
     argv = list(args) if args is not None else sys.argv
     try:
-        init_rclpy(args=argv)
+        init_rclpy(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, _interrupt)
     except Exception as exc:
         print(f"error: cannot start: {exc}", file=sys.stderr, flush=True)
         return 2
@@ -127,6 +152,12 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
         code = 0
     finally:
         if node is not None:
+            on_stop = getattr(node, "on_stop", None)
+            if callable(on_stop):  # a last word before the flush, e.g. a plant's "disarmed: stopping"
+                try:
+                    on_stop()
+                except Exception as exc:  # a context already shut down: nothing more can be said
+                    print(f"[{node.get_name()}] on_stop: {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
             flush_publishers(node)
             node.destroy_node()
         if rclpy.ok():

@@ -20,10 +20,19 @@ and noisy when the scenario turns sensors on) and the drives' applied torque; th
 acceleration and disturbances go on ``/sim/ground_truth``. A command with a non-finite torque, a
 missing joint or mismatched lengths is rejected, counted and logged, and the last valid one is
 held.
+
+Engagement, as on the rig (uwarm_sim.engagement, the same rule and adapter as driver_node):
+the sim starts DISARMED, offers ``/plant/arm``, ``/plant/disarm``, ``/plant/reset_faults`` and
+publishes ``/plant/engagement`` latched. Commands drive the arm only while armed; no fresh
+command for ``plant.deadline_periods`` periods means zero torque and disarmed until armed again.
+Until the first arming the arm rests on its stand at the scenario's start pose and scenario
+time does not advance: realtime publishes that pose on every tick (the clock runs); lockstep
+publishes nothing and waits. After a disarm the arm moves on under its physics, zero torque.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 
@@ -36,7 +45,9 @@ from uwarm_msgs.msg import JointTorqueCommand, SimGroundTruth
 
 from .config import ConfigError, get_float, get_str
 from .control_thread import ControlThread
-from .diagnostics import DiagnosticsPublisher, LoopStats, apply_realtime_options
+from .diagnostics import WARN, DiagnosticsPublisher, LoopStats, apply_realtime_options
+from .engagement import ARM_SERVICE, Engagement, deadline_periods
+from .engagement_ros import EngagementServer
 from .plant import make_plant
 from .rosutil import (
     PUBLISH_QOS,
@@ -92,6 +103,8 @@ class SimNode(Node):
         self.command_timeout = get_float(p, "lockstep.command_timeout_s", 0.1, 3600.0, 10.0)
 
         self.step = 0
+        self.physics_steps = 0  # scenario time, in periods: none before the first arming
+        self.holding = True  # on the stand at the start pose until the first arming
         self.command = np.zeros(2)
         self.command_step: int | None = None  # the step the held command answers
         self.stepped_ahead = False  # realtime: this period already stepped on the command's arrival
@@ -109,6 +122,10 @@ class SimNode(Node):
             self.control.every(self.period, lambda: None if self.done else self.advance())
         else:
             self.create_subscription(JointTorqueCommand, "/joint_command", self.on_command, STATE_QOS)
+        self.engagement = Engagement.for_period(self.period, deadline_periods(p))
+        lock = self.control.lock if self.control is not None else contextlib.nullcontext()
+        self.plant_if = EngagementServer(self, self.engagement, lock, "sim", self.engagement_time,
+                                         lockstep=self.mode == "lockstep", on_change=self.on_engagement)
         publish_run_config(self, "uwarm_sim")
         # Health: period = the step timer's (realtime); latency = the round trip the rig's drives
         # see, state published -> the command answering it received (both DDS hops and the
@@ -121,24 +138,72 @@ class SimNode(Node):
         self.rt = apply_realtime_options(p)
         self.diag = DiagnosticsPublisher(self, self.loop, hardware_id="sim", options=self.rt.applied,
                                          extra=lambda: {"mode": self.mode, "sim_time_s": self.now_ns / 1e9,
+                                                        "scenario_time_s": self.scenario_s,
                                                         "rejected_commands": self.rejected,
                                                         "latency_meaning": "state published -> its command received",
-                                                        "step_compute_p99_ms": self.compute.latency_pct()[1] * 1e3})
+                                                        "step_compute_p99_ms": self.compute.latency_pct()[1] * 1e3,
+                                                        **self.plant_if.values()},
+                                         level=self.engagement_level)
         act = self.plant.actuators
         self.get_logger().info(
             f"scenario '{self.scenario}' v{self.scenario_version}, {self.mode}, {rate:g} Hz control, physics dt "
             f"{physics_dt:g} s, {self.duration:g} s; actuators {list(act.models)}, command delay "
             f"{act.command_delay_s * 1e3:g} ms; sensors {'on' if self.plant.sensors.config.enabled else 'off'}; "
             f"waves {'on' if self.model.waves_enabled else 'off'}")
+        self.say_holding()
 
     def destroy_node(self) -> None:
         if self.control is not None:
             self.control.stop()
         super().destroy_node()
 
+    def on_stop(self) -> None:
+        """A clean stop disarms and says so: the controller knows the plant went on purpose."""
+        with self.control.lock if self.control is not None else contextlib.nullcontext():
+            self.engagement.disarm(f"{self.get_name()} stopping")
+            self.on_engagement()
+            self.plant_if.publish()
+
     @property
     def now_ns(self) -> int:
         return self.step * self.period_ns
+
+    @property
+    def scenario_s(self) -> float:
+        """Scenario time: the physics' own, which starts at the first arming."""
+        return self.physics_steps * self.period_ns / 1e9
+
+    def engagement_time(self) -> float:
+        """The engagement's clock: steady wall time in realtime, sim time in lockstep (deterministic)."""
+        return time.monotonic() if self.mode == "realtime" else self.now_ns / 1e9
+
+    def say_holding(self) -> None:
+        q0 = self.plant.q
+        hold = self.model.gravity(q0)
+        text = (f"disarmed: the arm rests on its stand at the scenario's start pose {np.round(q0, 4).tolist()} rad, "
+                f"scenario time {self.scenario_s:g} s, until {ARM_SERVICE} (uwarm arm); holding it there "
+                f"takes {np.round(hold, 2).tolist()} N m against gravity and buoyancy")
+        over = np.abs(hold) > self.model.torque_limit
+        if np.any(over):
+            self.get_logger().warning(text + f", beyond the torque limits {self.model.torque_limit.tolist()}: "
+                                      "once armed it will sag under the drives' full torque")
+        else:
+            self.get_logger().info(text)
+
+    def on_engagement(self) -> None:
+        """After an arm/disarm/reset request (under the control lock): act on the new state."""
+        if not self.engagement.armed:
+            self.command = np.zeros(2)  # zero torque now; a later arming starts from a fresh command
+            self.commanded = False
+        elif self.holding:
+            self.holding = False
+            self.get_logger().info(f"armed: the arm leaves its stand, scenario time runs from {self.scenario_s:g} s")
+
+    def engagement_level(self) -> tuple[int, str] | None:
+        e = self.engagement
+        if not e.armed and e.reason.startswith("disarmed: command deadline"):
+            return WARN, e.reason
+        return None
 
     def on_command(self, msg: JointTorqueCommand) -> None:
         order = joint_order(list(msg.name), self.joints)
@@ -149,6 +214,10 @@ class SimNode(Node):
             self.get_logger().warning(
                 f"rejected command #{self.rejected} (names {list(msg.name)}, effort {list(msg.effort)}): "
                 f"holding the last valid command {self.command.tolist()}", throttle_duration_sec=1.0)
+            return
+        if not self.engagement.command(self.engagement_time()):
+            self.get_logger().warning(f"command ignored: the plant is {self.engagement.state} "
+                                      f"({self.engagement.reason})", throttle_duration_sec=2.0)
             return
         self.command = effort[order]
         self.commanded = True
@@ -203,9 +272,12 @@ class SimNode(Node):
         self.pub_truth.publish(truth)
 
     def step_plant(self) -> None:
-        """One control period of physics under the held command."""
+        """One control period of physics under the held command (none while on the stand)."""
+        if self.holding:
+            return
         t0 = time.perf_counter()
         self.plant.step(self.command, self.period)
+        self.physics_steps += 1
         for msg in self.plant.overload_warnings[self.warned:]:
             self.get_logger().warning(msg)
         self.warned = len(self.plant.overload_warnings)
@@ -213,8 +285,13 @@ class SimNode(Node):
 
     def advance(self) -> None:
         t0 = time.perf_counter()
+        tripped = self.engagement.check(self.engagement_time())
+        if tripped is not None:
+            self.on_engagement()
+            self.get_logger().warning(tripped)
+        self.plant_if.publish()  # only when the engagement changed
         if not self.stepped_ahead:
-            if self.mode == "realtime" and self.commanded:
+            if self.mode == "realtime" and self.commanded and self.engagement.armed:
                 self.loop.miss()  # the controller's answer to the last state is not here: held command
             self.step_plant()
         self.stepped_ahead = False
@@ -224,7 +301,7 @@ class SimNode(Node):
 
     @property
     def done(self) -> bool:
-        return self.now_ns >= round(self.duration * 1e9)
+        return self.physics_steps * self.period_ns >= round(self.duration * 1e9)
 
 
 def run_lockstep(node: SimNode) -> int:
@@ -244,18 +321,25 @@ def run_lockstep(node: SimNode) -> int:
         missing = [f"{t} ({listeners(t)}/{n})" for t, n in node.waits if listeners(t) < n]
         log.error(f"lockstep: peers not there after {node.wait_timeout:g} s: {', '.join(missing)}")
         return 1
-    log.info("lockstep: all peers listening, starting")
-    node.publish()
+    log.info("lockstep: all peers listening")
     wall0 = time.monotonic()
+    first = True
     while True:
+        if first or not node.engagement.armed:
+            wall0 += wait_armed(node)
+            node.publish()
+            first = False
         t_wait = time.monotonic()
-        while node.command_step != node.step:
-            if not spin_until(node, lambda: node.command_step == node.step, node.resend_s):
+        while node.command_step != node.step and node.engagement.armed:
+            if not spin_until(node, lambda: node.command_step == node.step or not node.engagement.armed,
+                              node.resend_s):
                 if time.monotonic() - t_wait > node.command_timeout:
                     log.error(f"lockstep: no command for t = {node.now_ns / 1e9:.3f} s "
                               f"within {node.command_timeout:g} s; stopping")
                     return 1
                 node.publish()  # resend: consumers are idempotent by stamp
+        if not node.engagement.armed:
+            continue  # disarmed mid-run: time stands still until armed again
         if node.done:
             # The last state's command is not applied, but waiting for it proves the whole graph
             # (reference, controller, their topics) got the final instant before the graph stops.
@@ -265,6 +349,30 @@ def run_lockstep(node: SimNode) -> int:
     log.info(f"lockstep: scenario complete, {node.duration:g} s simulated in {wall:.2f} s wall "
              f"({node.duration / max(wall, 1e-9):.1f}x real time), {node.rejected} command(s) rejected")
     return 0
+
+
+def wait_armed(node: SimNode) -> float:
+    """Lockstep: hold sim time until the plant is armed; returns the wall time waited.
+
+    Once armed, wait until every reader has the new engagement state before the first state goes
+    out, so the controller and the recorder see the arming before the instant it applies to: a
+    lockstep run stays deterministic however long the arming took.
+    """
+    from rclpy.duration import Duration
+
+    log = node.get_logger()
+    t0 = time.monotonic()
+    if not node.engagement.armed:
+        log.info(f"lockstep: waiting for {ARM_SERVICE} (uwarm arm, or uwarm launch --engage); sim time stays at "
+                 f"{node.now_ns / 1e9:g} s")
+    while not spin_until(node, lambda: node.engagement.armed, 10.0):
+        log.info(f"lockstep: still disarmed after {time.monotonic() - t0:.0f} s ({node.engagement.reason}); "
+                 f"waiting for {ARM_SERVICE}")
+    node.plant_if.publish()
+    if not node.plant_if.pub.wait_for_all_acked(Duration(seconds=node.wait_timeout)):
+        log.warning("lockstep: not every reader acknowledged the arming; starting anyway")
+    log.info(f"lockstep: armed, running from t = {node.now_ns / 1e9:g} s")
+    return time.monotonic() - t0
 
 
 def run_realtime(node: SimNode) -> int:

@@ -3,10 +3,14 @@
 For machines with ROS 2 Jazzy installed: builds the graph of a uwarm launch profile
 (config/profiles/NAME.yaml) with launch_ros, from the same profile reader that
 `uwarm launch` uses, so both start the same nodes with the same params files and remaps.
+With args:="engage=true" it also runs `uwarm engage`, as `uwarm launch --engage` does: once the
+graph is ready, arm the plant and start the reference through their services.
 """
 
+import sys
+
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
+from launch.actions import DeclareLaunchArgument, EmitEvent, ExecuteProcess, OpaqueFunction, RegisterEventHandler
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
@@ -35,6 +39,10 @@ def _nodes(context, *_args, **_kwargs):
             # Same rule as `uwarm launch`: a finished scenario or a dead required node ends the graph.
             actions.append(RegisterEventHandler(OnProcessExit(
                 target_action=node, on_exit=[EmitEvent(event=Shutdown(reason=f"{spec.name} exited"))])))
+    if str(profile.variables.get("engage", "false")).lower() == "true":
+        actions.append(ExecuteProcess(
+            cmd=[sys.executable, "-m", "uwarm_tools.cli", "engage", "--wait", "60",
+                 "--nodes", ",".join(spec.name for spec in profile.nodes)], output="screen"))
     return actions
 
 

@@ -4,11 +4,13 @@
     uwarm run PKG EXE [args...]                                 what `ros2 run` does
     uwarm report BAG... [--out DIR]                             tables, figures, report.md from bags
     uwarm demo [--scenario NAME] [--controllers a,b]            lockstep runs per controller + one report
+    uwarm arm | disarm | hold | start [--source S] | reset-faults   operate a running graph (uwarm_tools.operate)
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -17,6 +19,8 @@ from pathlib import Path
 from uwarm_sim.config import ConfigError
 
 from .ament import ResolveError, resolve_executable
+from .operate import COMMANDS as OPERATOR_COMMANDS
+from .operate import main as operate
 from .profile import ProfileError, available_profiles, config_root, load_profile
 
 
@@ -30,10 +34,24 @@ def _parse_kv(items: list[str]) -> dict[str, str]:
     return out
 
 
+def _seconds(text: str) -> float:
+    """A --duration: finite and > 0 (argparse turns the error into exit 2)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text!r}")
+    return value
+
+
 def cmd_launch(ns: argparse.Namespace) -> int:
     from .launcher import Launcher
 
-    profile = load_profile(ns.profile, _parse_kv(ns.arg))
+    args = _parse_kv(ns.arg)
+    if ns.engage:
+        args["engage"] = "true"
+    profile = load_profile(ns.profile, args)
     log_dir = Path(profile.variables["run_dir"]) / "logs" if "run_dir" in profile.variables else None
     print(f"[uwarm launch] profile '{profile.name}': {profile.description}", flush=True)
     return Launcher(profile, log_dir=log_dir).run(duration_s=ns.duration)
@@ -45,46 +63,43 @@ def cmd_run(ns: argparse.Namespace) -> int:
     return 0  # not reached
 
 
-def _demo_run(scenario: str, controller: str, bags: Path, stamp: str, timeout: float) -> tuple[Path | None, float]:
-    """One lockstep run of ``scenario`` under ``controller``: (bag or None, recorded duration)."""
+def _demo_run(scenario: str, controller: str, bags: Path, stamp: str, timeout: float) -> Path | None:
+    """One lockstep run of ``scenario`` under ``controller``: its bag, or None if not recorded whole."""
     from .launcher import Launcher
-    from .report import write_report
+    from .report import cut_short, write_report
 
     run = f"{scenario}-{controller}-{stamp}"
     run_dir = (bags / run).resolve()
     profile = load_profile("sim", {"scenario": scenario, "clock": "lockstep", "run_dir": str(run_dir),
-                                   "run": run, "controller": controller})
+                                   "run": run, "controller": controller, "engage": "true"})
     print(f"[uwarm demo] {scenario} under {controller}, lockstep, bag in {run_dir}", flush=True)
     code = Launcher(profile, log_dir=run_dir / "logs").run(duration_s=timeout)
     bag = run_dir / f"{run}.mcap"
     if code != 0 or not bag.is_file():
         print(f"[uwarm demo] run failed (launch exit code {code}); logs in {run_dir / 'logs'}", file=sys.stderr)
-        return None, 0.0
+        return None
     report = write_report(bag, run_dir, quiet=True)  # each run keeps its own report.json (rmse_rad, ...)
-    if not report.get("complete", True):
-        print(f"[uwarm demo] {bag} is damaged: {report.get('warnings')}", file=sys.stderr)
-        return None, 0.0
-    return bag, float(report["duration_s"])
+    if not report["complete"]:
+        print(f"[uwarm demo] {bag} is damaged: {report['warnings']}", file=sys.stderr)
+        return None
+    if not report["run_complete"]:  # the report's rule, the only one: recorded for the scenario's duration_s
+        print(f"[uwarm demo] run incomplete: {cut_short(report)}", file=sys.stderr)
+        return None
+    return bag
 
 
 def cmd_demo(ns: argparse.Namespace) -> int:
     """The main job: a scenario in lockstep under each controller, one bag each, one comparison report."""
-    from uwarm_sim.config import load_params
     from uwarm_sim.scenarios import scenario_path
 
     from .report import write_report
 
-    root = config_root()
-    scen_file = scenario_path(root / "config", ns.scenario)
-    expected = float(load_params(scen_file, "sim_node").get("duration_s", 0.0))
+    scenario_path(config_root() / "config", ns.scenario)  # an unknown scenario fails before any run
     stamp = time.strftime("%Y%m%dT%H%M%S")
     bags: list[Path] = []
     for controller in [c.strip() for c in ns.controllers.split(",") if c.strip()]:
-        bag, duration = _demo_run(ns.scenario, controller, Path(ns.bags), stamp, ns.timeout)
+        bag = _demo_run(ns.scenario, controller, Path(ns.bags), stamp, ns.timeout)
         if bag is None:
-            return 1
-        if duration + 1e-6 < expected:
-            print(f"[uwarm demo] run incomplete: {duration:.2f} s of {expected:g} s recorded", file=sys.stderr)
             return 1
         bags.append(bag)
     out = (Path(ns.bags) / f"{ns.scenario}-compare-{stamp}").resolve()
@@ -100,8 +115,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("launch", help="start a node graph from a profile")
     p.add_argument("profile", help="profile name (config/profiles/NAME.yaml)")
-    p.add_argument("--duration", type=float, default=None, help="stop after S seconds (wall clock)")
+    p.add_argument("--duration", type=_seconds, default=None, help="stop after S seconds (wall clock)")
     p.add_argument("--arg", action="append", default=[], metavar="KEY=VALUE", help="profile argument")
+    p.add_argument("--engage", action="store_true",
+                   help="once the graph is ready, arm the plant and start the reference (demos, tests); "
+                        "the same as --arg engage=true")
     p.set_defaults(func=cmd_launch)
 
     p = sub.add_parser("run", help="run a package's executable, as `ros2 run` does")
@@ -124,6 +142,12 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("replay", help="republish a bag with its recorded timing (uwarm replay --help)")
     sub.add_parser("report", help="tables, figures and report.md from one or more bags (uwarm report --help)")
     sub.add_parser("status", help="health of a running graph, from /diagnostics (uwarm status --help)")
+    for name, text in (("arm", "arm the plant (/plant/arm)"), ("disarm", "disarm the plant: zero torque"),
+                       ("hold", "bring the reference to rest where it is"),
+                       ("start", "start the reference from where the arm is (--source S)"),
+                       ("reset-faults", "clear the plant's faults (stays disarmed)"),
+                       ("engage", "wait for the graph, then arm and start (what launch --engage runs)")):
+        sub.add_parser(name, help=f"{text} (uwarm {name} --help)")
 
     sub.add_parser("profiles", help="list launch profiles").set_defaults(
         func=lambda ns: print("\n".join(available_profiles())) or 0)
@@ -136,13 +160,15 @@ DELEGATED = {"experiment": "uwarm_control.experiment", "replay": "uwarm_tools.re
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] in OPERATOR_COMMANDS:
+        return operate(argv[0], argv[1:])
     if argv and argv[0] in DELEGATED:
         # Their options are their modules' own: hand over before argparse sees `--scenario`.
         import importlib
 
         return int(importlib.import_module(DELEGATED[argv[0]]).main(argv[1:]) or 0)
-    ns = build_parser().parse_args(argv)
     try:
+        ns = build_parser().parse_args(argv)  # inside: the demo's default --bags needs the config root
         return int(ns.func(ns) or 0)
     except (ProfileError, ResolveError, ConfigError) as exc:
         print(f"uwarm: error: {exc}", file=sys.stderr)

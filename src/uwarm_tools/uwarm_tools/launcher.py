@@ -1,5 +1,10 @@
 """Start a profile's nodes as separate processes and supervise them, like ``ros2 launch``.
 
+With the profile argument ``engage`` true (``uwarm launch --engage``), once every node is
+started the launcher runs ``uwarm engage`` as a process of the graph: it waits until the graph
+is ready, then arms the plant and starts the reference through their services, exactly as an
+operator would. If the engagement fails, the graph stops and the launch exits 1.
+
 Shutdown is orderly: nodes stop in reverse start order (the recorder, started first, stops
 last and so sees every message), each with SIGINT, then SIGKILL after its timeout. Children
 get PR_SET_PDEATHSIG so that even a SIGKILLed launcher leaves no orphans.
@@ -23,6 +28,7 @@ from .ament import resolve_executable
 from .profile import NodeSpec, Profile
 
 _PR_SET_PDEATHSIG = 1
+ENGAGE_WAIT_S = 60.0  # s: how long ``uwarm engage`` waits for the graph (a loaded CI machine's start-up)
 
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec
@@ -49,6 +55,7 @@ class Launcher:
         self._stop_requested = False
         self._lock = threading.Lock()
         self._tmp = tempfile.TemporaryDirectory(prefix="uwarm-launch-")
+        self.engage = str(profile.variables.get("engage", "false")).lower() == "true"
 
     def say(self, text: str) -> None:
         with self._lock:
@@ -82,6 +89,17 @@ class Launcher:
         self.say(f"started {spec.name} (pid {proc.pid}): {spec.package}/{spec.executable}")
         return Child(spec, proc, pump)
 
+    def _start_engage(self) -> subprocess.Popen[bytes]:
+        cmd = [sys.executable, "-m", "uwarm_tools.cli", "engage", "--wait", str(ENGAGE_WAIT_S),
+               "--nodes", ",".join(spec.name for spec in self.profile.nodes)]
+        log = (self.log_dir / "engage.log").open("w") if self.log_dir is not None else None
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                start_new_session=True, preexec_fn=_die_with_parent)
+        self._engage_pump = threading.Thread(target=self._pump, args=("engage", proc.stdout, log), daemon=True)
+        self._engage_pump.start()
+        self.say("engage: waiting for the graph, then arm and start (uwarm engage)")
+        return proc
+
     def request_stop(self, *_: object) -> None:
         self._stop_requested = True
 
@@ -113,6 +131,7 @@ class Launcher:
                 self.children.append(self._start(spec))
             t_end = None if duration_s is None else time.monotonic() + duration_s
             reason = "interrupted"
+            engaging = self._start_engage() if self.engage and not self._stop_requested else None
             while not self._stop_requested:
                 if t_end is not None and time.monotonic() >= t_end:
                     reason = f"duration {duration_s:g} s reached"
@@ -121,7 +140,17 @@ class Launcher:
                 if done is not None:
                     reason = done
                     break
+                if engaging is not None and engaging.poll() is not None:
+                    code, engaging = engaging.returncode, None
+                    if code != 0:
+                        failed.append("engage")
+                        reason = f"engagement failed (exit code {code})"
+                        break
+                    self.say("engaged: plant armed, reference started")
                 time.sleep(0.05)
+            if engaging is not None and engaging.poll() is None:
+                engaging.kill()
+                engaging.wait()
             self.say(f"stopping ({reason})")
         finally:
             self._stop_all()

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from uwarm_sim.config import load_yaml
 
 _VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
 _NODE_KEYS = {"name", "package", "executable", "params", "parameters", "remaps", "required",
@@ -24,6 +25,35 @@ _NODE_KEYS = {"name", "package", "executable", "params", "parameters", "remaps",
 
 class ProfileError(ValueError):
     """A profile is unknown or malformed; the message names the profile and the field."""
+
+
+# Inline node parameters with a closed set of values, checked before anything starts: a bad
+# --arg must not reach a node that dies after the recorder has made the run's directory.
+# sim_node and driver_node spell these two inline (get_str); tests/test_cli_small_fixes.py
+# checks that they equal them.
+CLOCK_MODES = ("lockstep", "realtime")  # sim_node clock_mode
+TRANSPORTS = ("canopen", "rs232")  # driver_node and virtual_hw_node transport
+
+
+def parameter_choices() -> dict[tuple[str, str], tuple[str, ...]]:
+    """(executable, parameter) -> its allowed values; controllers from uwarm_control's own tuple."""
+    from uwarm_control.controllers import CONTROLLERS
+
+    return {("adrc_node", "controller"): CONTROLLERS, ("sim_node", "clock_mode"): CLOCK_MODES,
+            ("driver_node", "transport"): TRANSPORTS, ("virtual_hw_node", "transport"): TRANSPORTS}
+
+
+def _check_choices(raw: Mapping[str, Any], node: Mapping[str, Any], where: str,
+                   choices: Mapping[tuple[str, str], tuple[str, ...]]) -> None:
+    for key, value in (node.get("parameters") or {}).items():
+        allowed = choices.get((node["executable"], key))
+        if allowed is None or value in allowed:
+            continue
+        source = (raw.get("parameters") or {}).get(key)
+        arg = _VAR.fullmatch(source) if isinstance(source, str) else None
+        what = f"--arg {arg.group(1)}={value}" if arg else f"parameter {key} = {value!r}"
+        raise ProfileError(f"{where} ({node['name']}): {what} is not a valid {node['executable']} {key}; "
+                           f"allowed: {', '.join(allowed)}")
 
 
 @dataclass(frozen=True)
@@ -76,7 +106,10 @@ class Profile:
 def config_root() -> Path:
     """The directory holding ``config/``: the source tree if known, else the installed share."""
     env = os.environ.get("UWARM_ROOT")
-    if env and (Path(env) / "config").is_dir():
+    if env:
+        # Set but wrong: say which path is missing, rather than fall back to another tree.
+        if not (Path(env) / "config").is_dir():
+            raise ProfileError(f"UWARM_ROOT={env}: no config directory {Path(env) / 'config'}")
         return Path(env)
     here = Path(__file__).resolve()
     for parent in here.parents:
@@ -126,7 +159,7 @@ def load_profile(name: str, overrides: Mapping[str, str] | None = None,
     if not path.is_file():
         raise ProfileError(f"unknown profile '{name}'; available: {', '.join(available_profiles(root))}")
     try:
-        doc = yaml.safe_load(path.read_text()) or {}
+        doc = load_yaml(path.read_text()) or {}
     except yaml.YAMLError as exc:
         raise ProfileError(f"profile {path} is not valid YAML: {exc}") from exc
     defaults = doc.get("args") or {}
@@ -146,6 +179,7 @@ def load_profile(name: str, overrides: Mapping[str, str] | None = None,
     if not isinstance(raw_nodes, list) or not raw_nodes:
         raise ProfileError(f"profile '{name}': 'nodes' must be a non-empty list")
     nodes: list[NodeSpec] = []
+    choices = parameter_choices()
     for i, raw in enumerate(raw_nodes):
         where = f"profile '{name}' nodes[{i}]"
         if not isinstance(raw, dict):
@@ -157,9 +191,15 @@ def load_profile(name: str, overrides: Mapping[str, str] | None = None,
             if not isinstance(raw.get(key), str) or not raw[key]:
                 raise ProfileError(f"{where}: '{key}' is required and must be a string")
         node = _substitute(raw, variables, where)
+        _check_choices(raw, node, where, choices)
         params_files = []
         for p in node.get("params") or []:
             fp = Path(p) if Path(p).is_absolute() else root / p
+            if not fp.is_file() and fp.parent == root / "config" / "scenarios":
+                from uwarm_sim.scenarios import available
+
+                raise ProfileError(f"{where} ({node['name']}): unknown scenario '{fp.stem}' (no {fp}); "
+                                   f"available: {', '.join(available(root / 'config')) or 'none'}")
             if not fp.is_file():
                 raise ProfileError(f"{where} ({node['name']}): params file not found: {fp}")
             params_files.append(fp)

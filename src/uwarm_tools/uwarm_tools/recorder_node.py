@@ -50,6 +50,7 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterUninitializedException
@@ -172,12 +173,16 @@ class RecorderNode(Node):
         self.declare_parameter("compression", "zstd")
         self.declare_parameter("topics", Parameter.Type.STRING_ARRAY)
         self.declare_parameter("exclude", Parameter.Type.STRING_ARRAY)
-        self.declare_parameter("discovery_period_s", 0.1)
-        self.declare_parameter("split_size_mb", 0.0)
-        self.declare_parameter("split_duration_s", 0.0)
-        self.declare_parameter("flush_period_s", 0.5)
-        self.declare_parameter("queue_size", 10_000)
-        self.declare_parameter("chunk_size_kb", 1024)
+        # Numbers of either type: `--arg split_s=900` reaches the params file as an integer, and a
+        # DOUBLE declaration would refuse it at start. Every other node auto-declares from its
+        # files and reads through uwarm_sim.config, which takes both; _number checks the range.
+        number = ParameterDescriptor(dynamic_typing=True)
+        self.declare_parameter("discovery_period_s", 0.1, number)
+        self.declare_parameter("split_size_mb", 0.0, number)
+        self.declare_parameter("split_duration_s", 0.0, number)
+        self.declare_parameter("flush_period_s", 0.5, number)
+        self.declare_parameter("queue_size", 10_000, number)
+        self.declare_parameter("chunk_size_kb", 1024, number)
 
         output_dir = str(self.get_parameter("output_dir").value or "")
         if not output_dir:
@@ -189,7 +194,7 @@ class RecorderNode(Node):
             raise RecorderConfigError(f"compression must be one of {sorted(COMPRESSIONS)}: {compression!r}")
         self._only = set(self._string_array("topics"))
         self._exclude = set(self._string_array("exclude"))
-        period = float(self.get_parameter("discovery_period_s").value)
+        period = self._number("discovery_period_s", 0.0)
         if period <= 0.0:
             raise RecorderConfigError(f"discovery_period_s must be > 0, got {period}")
         split_mb = self._number("split_size_mb", 0.0)

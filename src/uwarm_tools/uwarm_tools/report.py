@@ -8,7 +8,7 @@ BAG is a run's .mcap file or its bag directory (split bags are read in order). O
 several (e.g. ADRC, PD-FL and CSMC on one scenario: one table, one figure set comparing them).
 DIR defaults to the bag's directory for one bag, ``./report`` for several. It receives:
 
-* ``report.json``: ``{"runs": [run, ...], "complete", "warnings", "figures", "notes"}``; with
+* ``report.json``: ``{"runs": [run, ...], "complete", "run_complete", "warnings", "figures", "notes"}``; with
   one bag the run's keys (``rmse_rad``, ``max_abs_error_rad``, ``duration_s``...) are also at the
   top level, as ``uwarm demo`` reads them.
 * ``table4.md`` / ``table4.csv``: the paper's Table 4 layout, RMSE per controller and joint.
@@ -39,6 +39,10 @@ the first matched stamp:
 
 Bad input: a truncated or corrupt bag is reported up to the damage, with a warning naming the
 file and byte offset in report.md, report.json (``complete: false``) and on stderr, and exit 1.
+A run recorded for less than its scenario's ``duration_s`` (sim_node's, from run_config; stopped
+by ``--duration`` or Ctrl-C) is cut short: ``run_complete: false`` with ``duration_s`` against
+``scenario_duration_s``, a warning in report.md and on stderr, and exit 1 (``uwarm demo`` refuses
+it). A reader that closes the output early (``| head``) ends the command quietly, exit 141.
 A bag without joint states or reference, an unreadable bag, or an output directory that cannot
 be written is an error: exit 2, and nothing is written. Everything is built in a temporary
 directory next to the output and moved in at the end, ``report.json`` last (and removed first),
@@ -84,8 +88,10 @@ EXPECTED_TYPES = {
     RUN_CONFIG: "std_msgs/msg/String",
 }
 EXIT_OK, EXIT_PARTIAL, EXIT_ERROR = 0, 1, 2
+EXIT_BROKEN_PIPE = 128 + 13  # what a shell reports for a tool killed by SIGPIPE
 TRANSIENT_S = 3.0  # paper Sect. 5: "the first 3 s" are the initial transient
 SETTLE_BAND_RAD = 0.02
+RUN_END_TOL_S = 1e-6  # a whole run's samples span the scenario's duration_s to rounding
 # References that are joint-space curves; any other reference.kind is a planned path (Fig. 8).
 JOINT_SPACE_REFERENCES = frozenset({"eq17"})
 # Parameters that are not gains: the nominal arm model, water, and rclpy's own.
@@ -263,6 +269,12 @@ class Run:
         if kind in ("none", "") or "disturbance.start_s" not in p:
             return None
         return float(p["disturbance.start_s"]) - self.t0_ns / 1e9
+
+    def scenario_duration_s(self) -> float | None:
+        """sim_node's ``duration_s`` (the scenario's length), None without a sim in the bag."""
+        value = self.node_config("sim_node").get("duration_s")
+        ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+        return float(value) if ok else None
 
 
 def _schema_comment(raw: RawMessage | None, field_name: str) -> str | None:
@@ -485,6 +497,8 @@ def run_metrics(run: Run, transient_s: float = TRANSIENT_S, band: float = SETTLE
         else:
             per["torque_total_variation_nm"][joint] = None
     warnings = [f"{d.path}: {d.detail}" for d in run.damage]
+    duration = float(run.t[-1] - run.t[0]) if len(run.t) else 0.0
+    scenario_s = run.scenario_duration_s()
     return {
         "bag": str(run.bag),
         "run": run.name,
@@ -496,7 +510,10 @@ def run_metrics(run: Run, transient_s: float = TRANSIENT_S, band: float = SETTLE
         "settling_band_rad": band,
         "settling_window_end_s": window,
         "samples": len(run.t),
-        "duration_s": float(run.t[-1] - run.t[0]) if len(run.t) else 0.0,
+        "duration_s": duration,
+        # False: the recording covers less than the scenario (stopped early, e.g. by --duration).
+        "run_complete": scenario_s is None or duration + RUN_END_TOL_S >= scenario_s,
+        "scenario_duration_s": scenario_s,
         "first_stamp_s": run.t0_ns / 1e9,
         "last_stamp_s": run.t0_ns / 1e9 + (float(run.t[-1]) if len(run.t) else 0.0),
         "matching": run.matching,
@@ -650,12 +667,23 @@ def _config_section(run: Run) -> list[str]:
     return lines
 
 
+def cut_short(report: dict[str, Any]) -> str | None:
+    """Why a run's recording is shorter than its scenario, or None if it is not."""
+    if report.get("run_complete", True):
+        return None
+    return (f"{report['label']}: {report['duration_s']:.2f} s of the scenario's {report['scenario_duration_s']:g} s "
+            f"recorded (t = {report['first_stamp_s']:.2f} .. {report['last_stamp_s']:.2f} s): the run was "
+            "stopped before the scenario's end (e.g. by --duration)")
+
+
 def report_markdown(runs: Sequence[Run], reports: Sequence[dict[str, Any]], joints: Sequence[str],
                     figures: dict[str, str], notes: list[str], warnings: list[str]) -> str:
     names = ", ".join(r["label"] for r in reports)
     lines = [f"# Run report: {names}", ""]
     for w in warnings:
         lines += [f"> **Warning: incomplete bag.** {w}. The report covers only the data before the damage.", ""]
+    for text in filter(None, map(cut_short, reports)):
+        lines += [f"> **Warning: run cut short.** {text}. The metrics cover only the recorded part.", ""]
     lines += [f"Computed from the bag{'s' if len(runs) > 1 else ''} alone by `uwarm report` on "
               f"{time.strftime('%Y-%m-%d %H:%M:%S')}.", "", "## Runs", "",
               "| controller | scenario | samples | duration [s] | source | bag |", "|---|---|---:|---:|---|---|"]
@@ -822,6 +850,7 @@ def write_report(
             notes += fig_notes
         bar.stage("writing")
         doc: dict[str, Any] = {"runs": reports, "complete": not warnings, "warnings": warnings,
+                               "run_complete": all(r["run_complete"] for r in reports),
                                "figures": made, "notes": notes}
         if len(reports) == 1:
             doc = {**reports[0], **doc}
@@ -852,10 +881,24 @@ def write_report(
         print(f"\nreport: {out / 'report.md'}")
     for w in warnings:
         print(f"uwarm report: warning: incomplete bag: {w}; reported up to the damage", file=sys.stderr)
+    for text in filter(None, map(cut_short, reports)):
+        print(f"uwarm report: warning: run cut short: {text}", file=sys.stderr)
     return doc
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:
+        code = _main(argv)
+        sys.stdout.flush()  # a closed pipe fails here, not in the interpreter's final flush
+        return code
+    except BrokenPipeError:
+        # `uwarm report ... | head`: the reader left. Nothing more to say, and no traceback; stdout
+        # goes to devnull so the interpreter's final flush does not fail again.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
+
+
+def _main(argv: list[str] | None) -> int:
     parser = argparse.ArgumentParser(prog="uwarm report", description="Tracking report of recorded runs "
                                      "(tables, figures, report.md) from the bags alone")
     parser.add_argument("bags", nargs="+", type=Path, metavar="BAG", help="a run's .mcap file or bag directory")
@@ -880,7 +923,7 @@ def main(argv: list[str] | None = None) -> int:
     except ReportError as exc:
         print(f"uwarm report: error: {exc}", file=sys.stderr)
         return EXIT_ERROR
-    return EXIT_OK if doc["complete"] else EXIT_PARTIAL
+    return EXIT_OK if doc["complete"] and doc["run_complete"] else EXIT_PARTIAL
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@
 
 Listens to /diagnostics for ``--wait`` seconds (default 2.5: every node reports at 1 Hz), keeps
 each node's newest status and prints node, level, rate, deadline misses, latency and last error.
+The first line is the plant's engagement (``/plant/engagement``, latched): state, epoch, reason.
 Exit 0 if any node was heard, 2 if none (nothing running on this ROS_DOMAIN_ID).
 """
 
@@ -18,14 +19,25 @@ from typing import Any
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 
 
-def collect(wait_s: float) -> dict[str, dict[str, Any]]:
-    """Newest status per node name heard within ``wait_s``: level, message, hardware_id, values."""
+def collect(wait_s: float, engagement: dict[str, Any] | None = None) -> dict[str, dict[str, Any]]:
+    """Newest status per node name heard within ``wait_s``: level, message, hardware_id, values.
+
+    ``engagement``, if given, receives the plant's latest engagement state (state, epoch, reason, ...)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+    from uwarm_sim.engagement import ENGAGEMENT_TOPIC
+    from uwarm_sim.engagement_ros import ENGAGEMENT_QOS
     from uwarm_sim.rosutil import init_rclpy
 
+    from uwarm_msgs.msg import Engagement
+
     seen: dict[str, dict[str, Any]] = {}
+
+    def on_engagement(msg: Engagement) -> None:
+        if engagement is not None:
+            engagement.update(state=msg.state, epoch=int(msg.epoch), reason=msg.reason, plant=msg.plant,
+                              faults=list(msg.active_faults), deadline_trips=int(msg.deadline_trips))
 
     def on_diag(msg: DiagnosticArray) -> None:
         for st in msg.status:
@@ -39,6 +51,7 @@ def collect(wait_s: float) -> dict[str, dict[str, Any]]:
         # Volatile: the current health, not a publisher's history of it.
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, QoSProfile(
             depth=100, reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.VOLATILE))
+        node.create_subscription(Engagement, ENGAGEMENT_TOPIC, on_engagement, ENGAGEMENT_QOS)
         t_end = time.monotonic() + wait_s
         while time.monotonic() < t_end:
             rclpy.spin_once(node, timeout_sec=0.05)
@@ -56,6 +69,15 @@ def _num(values: dict[str, str], key: str, scale: str = "{:.1f}") -> str:
         return scale.format(float(v))
     except ValueError:
         return v
+
+
+def engagement_line(e: dict[str, Any]) -> str:
+    """The status's first line: what the plant is doing with torque."""
+    if not e:
+        return "plant: no engagement state heard (no sim_node or driver_node on this ROS_DOMAIN_ID?)"
+    faults = f"; faults: {'; '.join(e['faults'])}" if e.get("faults") else ""
+    return (f"plant: {e['state']} ({e['plant']}, arming epoch {e['epoch']}, deadline trips {e['deadline_trips']})"
+            f": {e['reason']}{faults}")
 
 
 def render(seen: dict[str, dict[str, Any]]) -> str:
@@ -81,12 +103,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--wait", type=float, default=2.5, help="listen this long, s (nodes report at 1 Hz)")
     parser.add_argument("--json", action="store_true", help="print the statuses as JSON")
     ns = parser.parse_args(argv)
-    seen = collect(ns.wait)
-    if not seen:
+    engagement: dict[str, Any] = {}
+    seen = collect(ns.wait, engagement)
+    if not seen and not engagement:
         print(f"uwarm status: no /diagnostics heard in {ns.wait:g} s (nothing running on this ROS_DOMAIN_ID?)",
               file=sys.stderr)
         return 2
-    print(json.dumps(seen, indent=1, sort_keys=True) if ns.json else render(seen))
+    if ns.json:
+        print(json.dumps({"engagement": engagement, "nodes": seen}, indent=1, sort_keys=True))
+    else:
+        print(engagement_line(engagement))
+        print(render(seen))
     return 0
 
 

@@ -1,0 +1,66 @@
+"""The CANopen objects the driver and the virtual drives use, named once. Pure: no I/O.
+
+Communication objects are CiA 301's, drive objects CiA 402's; both are in the package's EDS
+(config/fha_c.eds), which is what the master and the virtual drives build their object
+dictionaries from. Values and their meaning:
+
+- ``CONSUMER_HEARTBEAT`` (0x1016, ARRAY of UNSIGNED32): sub-index n is one producer the
+  node watches: bits 23..16 its node id, bits 15..0 the consumer time in ms (0 = off;
+  bits 31..24 reserved, 0). Monitoring starts at the first heartbeat received after it is
+  written; a heartbeat older than the time is a heartbeat event (EMCY 0x8130).
+- ``ABORT_CONNECTION`` (0x6007, INTEGER16): what a CiA 402 drive does on a communication
+  loss (heartbeat or node-guarding event, bus-off) while operating: 0 no action,
+  1 fault signal (-> FAULT), 2 disable voltage, 3 quick stop (``ABORT_*`` below).
+"""
+
+from __future__ import annotations
+
+# ---- CiA 301 communication profile --------------------------------------------------------------
+DEVICE_TYPE = 0x1000
+ERROR_REGISTER = 0x1001
+CONSUMER_HEARTBEAT = 0x1016
+PRODUCER_HEARTBEAT = 0x1017
+HEARTBEAT_COB = 0x700            # + node id: boot-up (state 0) and heartbeat (NMT state) frames
+NMT_OPERATIONAL = 0x05           # heartbeat state byte of an OPERATIONAL node
+ERR_REG_GENERIC = 0x01           # 0x1001 bit 0: generic error (set with any other)
+ERR_REG_COMMUNICATION = 0x10     # 0x1001 bit 4: communication error (heartbeat, bus-off)
+
+# ---- CiA 402 drive profile ----------------------------------------------------------------------
+ABORT_CONNECTION = 0x6007
+ERROR_CODE = 0x603F
+CONTROLWORD = 0x6040
+STATUSWORD = 0x6041
+MODES_OF_OPERATION = 0x6060
+MODES_DISPLAY = 0x6061
+POSITION_ACTUAL = 0x6064
+VELOCITY_ACTUAL = 0x606C
+TARGET_TORQUE = 0x6071
+MAX_TORQUE = 0x6072
+RATED_TORQUE = 0x6076
+TORQUE_ACTUAL = 0x6077
+DEVICE_PROFILE = 402             # 0x1000 bits 15..0
+
+# 0x6007 values (CiA 402): the drive's own reaction to losing its master
+ABORT_NO_ACTION = 0
+ABORT_FAULT = 1
+ABORT_DISABLE_VOLTAGE = 2
+ABORT_QUICK_STOP = 3
+ABORT_ACTIONS = {ABORT_NO_ACTION: "no action", ABORT_FAULT: "fault", ABORT_DISABLE_VOLTAGE: "disable voltage",
+                 ABORT_QUICK_STOP: "quick stop"}
+
+# EMCY / 0x603F codes (CiA 301 / 402)
+EMCY_HEARTBEAT = 0x8130          # heartbeat / life guard error
+
+
+def consumer_heartbeat_entry(producer_id: int, time_ms: int) -> int:
+    """0x1016 sub-index value: watch ``producer_id`` with a consumer time of ``time_ms``."""
+    if not 1 <= producer_id <= 127:
+        raise ValueError(f"producer node id {producer_id} must be 1..127")
+    if not 0 <= time_ms <= 0xFFFF:
+        raise ValueError(f"consumer heartbeat time {time_ms} ms must be 0..65535")
+    return (producer_id << 16) | time_ms
+
+
+def parse_consumer_heartbeat(entry: int) -> tuple[int, int]:
+    """(producer node id, consumer time in ms) of a 0x1016 sub-index value."""
+    return (entry >> 16) & 0xFF, entry & 0xFFFF

@@ -1,0 +1,84 @@
+"""virtual_hw_node: the rig's hardware, minus the metal, as a process of its own (no topics).
+
+- ``transport: rs232``: the electronics box on a pty (``virtual_serial.VirtualSerialBox``),
+  its link at ``rs232.port``, its watchdog ``rs232.watchdog_s``.
+- ``transport: canopen`` with ``canopen.interface: udp_multicast``: the CiA 402 drives
+  (``virtual_can.VirtualCanArm``, ``canopen.node_ids``) on the bus ``canopen.channel`` names
+  (``canbus``: a private, host-only bus per key), which driver_node joins from its process.
+  So the driver can be killed alone and the drives, keeping their own time, react as the
+  real ones would. With ``canopen.interface: virtual`` (python-can's in-process bus) the
+  drives can only live in driver_node (``canopen.virtual_hardware``): this node idles.
+
+Both run the scenario's plant (``virtual_plant``) on its own clock and say in the log what a
+test or an operator watches the hardware for: torque on / off, a watchdog's trip (with the
+time since the master was last heard and the torque it took away), the arm at rest.
+"""
+
+from __future__ import annotations
+
+import os
+
+from rclpy.node import Node
+from uwarm_sim.config import get_float, get_floats, get_str
+from uwarm_sim.rosutil import log_at, make_node_options, node_params, run_node
+
+
+class VirtualHwNode(Node):
+    def __init__(self) -> None:
+        super().__init__("virtual_hw_node", **make_node_options())
+        p = node_params(self)
+        self.hardware: object | None = None
+        transport = get_str(p, "transport", ("canopen", "rs232"), "rs232")
+        interface = get_str(p, "canopen.interface", default="virtual")
+        if transport == "canopen" and interface == "virtual":
+            # python-can's virtual bus is per process; a box here would only re-point the pty link
+            # another run may be using.
+            self.get_logger().info("transport canopen on the in-process virtual bus: the virtual drives run in "
+                                   "driver_node; nothing here")
+            return
+        from .virtual_plant import virtual_plant
+
+        plant = virtual_plant(p)
+        period = 1.0 / get_float(p, "control_rate_hz", 1.0, 1000.0, 20.0)
+        rated = get_floats(p, "rated_torque", 2, 0.01, 1000.0, (6.8, 4.2))
+        hold = bool(p.get("virtual_hold_until_torque", False))
+        if transport == "rs232":
+            from .virtual_serial import VirtualSerialBox
+
+            link = get_str(p, "rs232.port", default="/tmp/uwarm-ttyRIG")
+            box = VirtualSerialBox(plant, period, rated, link, hold_until_torque=hold,
+                                   watchdog_s=get_float(p, "rs232.watchdog_s", 0.05, 10.0, 0.35),
+                                   on_event=self._event).start()
+            self.hardware = box
+            self.get_logger().info(f"virtual RS232 box on {link} -> {os.ttyname(box._slave)}, "
+                                   f"watchdog {box.watchdog_s:g} s")
+            return
+        from .canbus import UDP_MULTICAST, udp_multicast_endpoint
+        from .virtual_can import VirtualCanArm
+
+        channel = get_str(p, "canopen.channel", default="uwarm")
+        node_ids = tuple(int(v) for v in get_floats(p, "canopen.node_ids", len(rated), 1, 127, (1, 2)))
+        arm = VirtualCanArm(plant, period, node_ids, rated, interface=interface, channel=channel,
+                            hold_until_torque=hold, on_event=self._event).start()
+        self.hardware = arm
+        where = f"{interface} {channel!r}"
+        if interface == UDP_MULTICAST:
+            where += " = [{}]:{}".format(*udp_multicast_endpoint(channel))
+        self.get_logger().info(f"virtual CiA 402 drives, nodes {list(node_ids)}, on {where}")
+
+    def _event(self, level: str, text: str) -> None:
+        """The hardware's events, on the hardware's threads."""
+        log_at(self.get_logger(), level, text)
+
+    def destroy_node(self) -> None:
+        if self.hardware is not None:
+            self.hardware.stop()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(VirtualHwNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,12 @@
+# A plant's engagement (sim_node or driver_node: the same for both), latched on /plant/engagement.
+# Published at every change and once a second. Services beside it (std_srvs/Trigger):
+# /plant/arm, /plant/disarm, /plant/reset_faults.
+std_msgs/Header header
+string state             # DISARMED | ARMED | FAULT
+string reason            # why: the last transition's cause ("armed", "command deadline: ...", a fault)
+uint32 epoch             # +1 at every arming; 0 before the first
+string[] active_faults   # every active fault with its cause; arming is refused while non-empty
+uint32 deadline_trips    # times the command deadline disarmed the plant
+float64 deadline_s       # the command deadline: no fresh command for longer means zero torque, disarmed
+string plant             # sim | canopen | rs232
+string clock             # steady (the deadline counts wall time) | lockstep (sim time: nothing runs until armed)

@@ -1,0 +1,157 @@
+"""The engagement contract every plant keeps (sim_node, driver_node): pure, no ROS.
+
+A plant starts DISARMED (zero torque). Only an arm request arms it; every fault and every
+missed command deadline disarms it; re-arming is always a fresh, explicit request. States:
+
+- ``DISARMED``: zero torque; commands are ignored.
+- ``ARMED``: fresh commands pass (through the plant's own limits).
+- ``FAULT``: zero torque; arming refused until every fault is cleared, which leaves DISARMED.
+
+The command deadline (``deadline_periods`` control periods, 3 by default as the driver had):
+while armed, no fresh command for longer than the deadline (counted from the arming for the
+first) disarms the plant with the reason. So a dead, frozen or restarted controller never
+keeps torque on, and never drives the arm again without a new arming, in the sim as on the rig.
+
+Time is the caller's: the steady clock on the wall-clock plants, sim time in lockstep.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from .config import ConfigError, get_float
+
+DISARMED = "DISARMED"
+ARMED = "ARMED"
+FAULT = "FAULT"
+
+# The contract's names, one home: the plant's latched state and services, the reference's services.
+ENGAGEMENT_TOPIC = "/plant/engagement"
+ARM_SERVICE = "/plant/arm"
+DISARM_SERVICE = "/plant/disarm"
+RESET_FAULTS_SERVICE = "/plant/reset_faults"
+START_SERVICE = "/reference/start"
+HOLD_SERVICE = "/reference/hold"
+NO_POSE = "no joint state yet"  # the reference's refusal that passes once it has seen the arm: retry
+
+DEFAULT_DEADLINE_PERIODS = 3.0
+
+
+def deadline_periods(params: Mapping[str, Any]) -> float:
+    """``plant.deadline_periods`` (config/arm.yaml), the one key for every plant; the old key is refused."""
+    if "deadline_periods" in params:
+        raise ConfigError("config key 'deadline_periods' was renamed 'plant.deadline_periods' (config/arm.yaml): "
+                          "the sim and the driver share it")
+    return get_float(params, "plant.deadline_periods", 1.0, 100.0, DEFAULT_DEADLINE_PERIODS)
+
+
+@dataclass
+class Fault:
+    source: str      # "joint1", "can", "serial", "driver", ...
+    code: int        # CiA 402 / EMCY code where there is one, else 0
+    text: str
+
+    def __str__(self) -> str:
+        return f"{self.source}: {self.text}" + (f" (0x{self.code:04X})" if self.code else "")
+
+
+@dataclass
+class Engagement:
+    """Arming, faults and the command deadline of one plant."""
+
+    deadline_s: float
+    deadline_periods: float = DEFAULT_DEADLINE_PERIODS
+    state: str = DISARMED
+    reason: str = "start-up: disarmed until armed"
+    epoch: int = 0                  # +1 at every arming
+    deadline_trips: int = 0         # disarms by the command deadline
+    ignored: int = 0                # commands that came while not armed
+    faults: list[Fault] = field(default_factory=list)   # active
+    history: list[str] = field(default_factory=list)    # every transition, for diagnostics
+    _fresh_at: float = -math.inf    # time of the last fresh command (or of the arming)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.deadline_s) and self.deadline_s > 0):
+            raise ValueError(f"deadline_s = {self.deadline_s!r} must be > 0 and finite")
+
+    @classmethod
+    def for_period(cls, period_s: float, deadline_periods: float = DEFAULT_DEADLINE_PERIODS) -> Engagement:
+        return cls(deadline_s=deadline_periods * period_s, deadline_periods=deadline_periods)
+
+    @property
+    def armed(self) -> bool:
+        return self.state == ARMED
+
+    def _say(self, text: str) -> None:
+        self.reason = text
+        self.history.append(text)
+        del self.history[:-50]
+
+    def arm(self, now: float, ready: bool = True, why_not_ready: str = "transport not ready") -> tuple[bool, str]:
+        """Arm (a new epoch), or refuse with the reason. Arming an armed plant changes nothing."""
+        if self.faults:
+            msg = "arm refused: fault active: " + "; ".join(str(f) for f in self.faults)
+            self.history.append(msg)
+            return False, msg
+        if not ready:
+            msg = f"arm refused: {why_not_ready}"
+            self.history.append(msg)
+            return False, msg
+        if self.armed:
+            return True, f"already armed (epoch {self.epoch})"
+        self.state = ARMED
+        self.epoch += 1
+        self._fresh_at = now  # the first command is due within the deadline of the arming
+        self._say(f"armed (epoch {self.epoch})")
+        return True, self.reason
+
+    def disarm(self, reason: str = "requested") -> tuple[bool, str]:
+        if self.state == ARMED:
+            self.state = DISARMED
+        self._say(f"disarmed: {reason}")
+        return True, self.reason
+
+    def command(self, now: float) -> bool:
+        """A valid command arrived at ``now``: True if it may drive the arm (armed), else it is ignored."""
+        if not self.armed:
+            self.ignored += 1
+            return False
+        self._fresh_at = now
+        return True
+
+    def check(self, now: float) -> str | None:
+        """Once per period: the deadline's verdict. Returns the reason if it disarmed the plant now."""
+        if not self.armed:
+            return None
+        age = now - self._fresh_at
+        if age <= self.deadline_s:
+            return None
+        self.deadline_trips += 1
+        self.disarm(f"command deadline: no fresh command for {age:.3f} s (> {self.deadline_periods:g} periods, "
+                    f"{self.deadline_s:.3f} s): zero torque; arm again to move")
+        return self.reason
+
+    def fault(self, source: str, code: int, text: str) -> bool:
+        """Raise a fault (idempotent per source+code); returns True if it is new."""
+        if any(f.source == source and f.code == code for f in self.faults):
+            return False
+        f = Fault(source, code, text)
+        self.faults.append(f)
+        self.state = FAULT
+        self._say(f"fault: {f}")
+        return True
+
+    def clear_fault(self, source: str) -> bool:
+        """The cause behind ``source`` is gone; True if that cleared the last fault (now DISARMED)."""
+        before = len(self.faults)
+        self.faults = [f for f in self.faults if f.source != source]
+        if before != len(self.faults):
+            self.history.append(f"fault cleared: {source}")
+        if not self.faults and self.state == FAULT:
+            self.state = DISARMED
+            self._say(f"fault cleared ({source}): disarmed until armed")
+            return True
+        return False

@@ -1,0 +1,112 @@
+"""The engagement contract on ROS: one adapter for every plant node (sim_node, driver_node).
+
+Offers ``/plant/arm``, ``/plant/disarm`` and ``/plant/reset_faults`` (std_srvs/Trigger) and
+publishes ``/plant/engagement`` (uwarm_msgs/Engagement), latched (transient local, depth 1),
+at every change and once a second. The rule itself is :class:`uwarm_sim.engagement.Engagement`;
+this only adapts it, so the sim and the driver cannot differ.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+from std_srvs.srv import Trigger
+
+from uwarm_msgs.msg import Engagement as EngagementMsg
+
+from .engagement import ARM_SERVICE, DISARM_SERVICE, ENGAGEMENT_TOPIC, RESET_FAULTS_SERVICE, Engagement
+
+# Latched: a node that starts (or restarts) later learns the plant's state at once.
+ENGAGEMENT_QOS = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
+                            durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class EngagementServer:
+    """Services and latched state of ``engagement`` for ``node``; callbacks run under ``lock``.
+
+    ``clock()`` is the engagement's time (steady seconds, or sim time in lockstep, ``lockstep``);
+    ``ready()`` says whether the plant can be armed now, and why not; ``reset_faults()`` asks
+    the plant to clear what it can and returns (success, message); ``on_change()`` is called
+    after every arm/disarm/reset, so the plant can act on it (zero its held command, ...).
+    """
+
+    def __init__(self, node: Node, engagement: Engagement, lock: Any, plant: str, clock: Callable[[], float],
+                 lockstep: bool = False, ready: Callable[[], tuple[bool, str]] | None = None,
+                 reset_faults: Callable[[], tuple[bool, str]] | None = None,
+                 on_change: Callable[[], None] | None = None) -> None:
+        self.node, self.engagement, self.lock, self.plant = node, engagement, lock, plant
+        self.clock_kind = "lockstep" if lockstep else "steady"
+        self.clock = clock
+        self.ready = ready or (lambda: (True, ""))
+        self.reset_fn = reset_faults
+        self.on_change = on_change
+        self.pub = node.create_publisher(EngagementMsg, ENGAGEMENT_TOPIC, ENGAGEMENT_QOS)
+        node.create_service(Trigger, ARM_SERVICE, self._locked(self._on_arm))
+        node.create_service(Trigger, DISARM_SERVICE, self._locked(self._on_disarm))
+        node.create_service(Trigger, RESET_FAULTS_SERVICE, self._locked(self._on_reset))
+        self._last: tuple[str, str, int] | None = None
+        # Steady clock: a lockstep sim's frozen time must not silence the state.
+        node.create_timer(1.0, self._heartbeat, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.publish()
+
+    def _locked(self, callback: Callable[[], tuple[bool, str]]) -> Callable[[Any, Any], Any]:
+        def run(_req: Any, res: Trigger.Response) -> Trigger.Response:
+            with self.lock:
+                res.success, res.message = callback()
+                if self.on_change is not None:
+                    self.on_change()
+                self.publish()
+            log = self.node.get_logger()
+            # Two call sites: rclpy refuses one call site logging at two severities.
+            if res.success:
+                log.info(res.message)
+            else:
+                log.warning(res.message)
+            return res
+        return run
+
+    def _on_arm(self) -> tuple[bool, str]:
+        ok, why = self.ready()
+        return self.engagement.arm(self.clock(), ok, why or "not ready")
+
+    def _on_disarm(self) -> tuple[bool, str]:
+        return self.engagement.disarm("requested")
+
+    def _on_reset(self) -> tuple[bool, str]:
+        if self.reset_fn is not None:
+            return self.reset_fn()
+        for f in list(self.engagement.faults):
+            self.engagement.clear_fault(f.source)
+        return True, "faults cleared (still disarmed)"
+
+    def _heartbeat(self) -> None:
+        with self.lock:
+            self.publish(force=True)
+
+    def publish(self, force: bool = False) -> bool:
+        """Publish the state if it changed since the last time (or ``force``); True if published."""
+        e = self.engagement
+        key = (e.state, e.reason, e.epoch)
+        if key == self._last and not force:
+            return False
+        self._last = key
+        msg = EngagementMsg()
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        msg.state, msg.reason, msg.epoch = e.state, e.reason, e.epoch
+        msg.active_faults = [str(f) for f in e.faults]
+        msg.deadline_trips = e.deadline_trips
+        msg.deadline_s = e.deadline_s
+        msg.plant, msg.clock = self.plant, self.clock_kind
+        self.pub.publish(msg)
+        return True
+
+    def values(self) -> dict[str, Any]:
+        """For /diagnostics: the engagement beside the loop's health."""
+        e = self.engagement
+        return {"engagement": e.state, "engagement_reason": e.reason, "arm_epoch": e.epoch,
+                "deadline_trips": e.deadline_trips, "commands_ignored_disarmed": e.ignored,
+                "history": " | ".join(e.history[-5:])}

@@ -1,0 +1,281 @@
+"""Operator commands: arm, disarm, hold, start, reset faults, and engage (arm + start) for demos.
+
+    uwarm arm | disarm | hold | reset-faults [--wait S]
+    uwarm start [--source analytic|trajectory|planned] [--wait S]
+    uwarm engage [--nodes a,b,...] [--wait S]        # launch --engage: graph ready, arm, start
+
+Each waits (up to ``--wait``) for the service it calls, prints the answer and exits 0 only if
+it was accepted; a refusal exits 1 with the reason (``arm refused: fault active: ...``), a
+service that never appeared exits 2. ``arm`` also watches the plant a few periods after an
+accepted arming: a plant that the command deadline disarms at once (no controller is
+commanding) is reported as a failure, with the plant's reason. Everything goes through the
+plant's and the reference's own services (uwarm_sim.engagement's names), never a shortcut.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from typing import Any
+
+from uwarm_sim.engagement import (
+    ARM_SERVICE,
+    ARMED,
+    DISARM_SERVICE,
+    ENGAGEMENT_TOPIC,
+    HOLD_SERVICE,
+    NO_POSE,
+    RESET_FAULTS_SERVICE,
+    START_SERVICE,
+)
+
+RESEND_S = 2.0  # s without an answer before a request is sent again (see Operator.call)
+WATCH_DEADLINES = 2.0  # after an arming: command deadlines the plant must stay armed through
+
+
+class Operator:
+    """A short-lived rclpy node that calls the graph's engagement services."""
+
+    def __init__(self, name: str = "uwarm_operator", domain_id: int | None = None) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from uwarm_sim.engagement_ros import ENGAGEMENT_QOS
+        from uwarm_sim.rosutil import init_rclpy
+
+        from uwarm_msgs.msg import Engagement
+
+        self.rclpy = rclpy
+        self.context = Context()
+        init_rclpy(context=self.context, **({} if domain_id is None else {"domain_id": domain_id}))
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.engagement: Any = None
+        self.clients: dict[str, Any] = {}
+        self.node.create_subscription(Engagement, ENGAGEMENT_TOPIC, self._on_engagement, ENGAGEMENT_QOS)
+        self.heard: set[str] = set()  # data topics a message came on (volatile: live data, not history)
+
+    def listen(self, *topics: str) -> None:
+        """Note which of the loop's topics carry live data (graph_ready asks for them)."""
+        from sensor_msgs.msg import JointState
+        from uwarm_sim.rosutil import STATE_QOS
+
+        from uwarm_msgs.msg import JointReference
+
+        types = {"/joint_states": JointState, "/reference": JointReference}
+        for topic in topics:
+            self.node.create_subscription(types[topic], topic, lambda _m, t=topic: self.heard.add(t), STATE_QOS)
+        self._listen_diagnostics()
+
+    def _listen_diagnostics(self) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        def on_diag(msg: Any) -> None:
+            for st in msg.status:
+                self.diag[st.name] = {kv.key: kv.value for kv in st.values}
+
+        self.diag: dict[str, dict[str, str]] = {}
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+
+    def _on_engagement(self, msg: Any) -> None:
+        self.engagement = msg
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.context)
+
+    def spin_until(self, cond: Any, timeout_s: float) -> bool:
+        t_end = time.monotonic() + timeout_s
+        while not cond():
+            if time.monotonic() > t_end:
+                return False
+            self.executor.spin_once(timeout_sec=0.02)
+        return True
+
+    def call(self, service: str, timeout_s: float) -> tuple[bool | None, str]:
+        """(accepted, message) of a std_srvs/Trigger call; (None, why) if there was no answer.
+
+        One client per service for the operator's life. A request that gets no answer within
+        ``RESEND_S`` is sent again: a server that has just (re)started may not have matched this
+        client's response reader yet, and DDS then drops the answer (the requests here are safe
+        to repeat: arming an armed plant, starting from where the reference is)."""
+        from std_srvs.srv import Trigger
+
+        client = self.clients.get(service)
+        if client is None:
+            client = self.clients[service] = self.node.create_client(Trigger, service)
+        t_end = time.monotonic() + timeout_s
+        if not self.spin_until(client.service_is_ready, timeout_s):
+            return None, f"{service}: no such service within {timeout_s:g} s (is the graph running on this " \
+                         "ROS_DOMAIN_ID?)"
+        while True:
+            future = client.call_async(Trigger.Request())
+            left = t_end - time.monotonic()
+            if self.spin_until(future.done, max(0.1, min(RESEND_S, left))):
+                res = future.result()
+                return bool(res.success), str(res.message)
+            client.remove_pending_request(future)
+            if time.monotonic() >= t_end:
+                return None, f"{service}: no answer within {timeout_s:g} s"
+
+    def set_parameter(self, node_name: str, name: str, value: str, timeout_s: float) -> tuple[bool | None, str]:
+        from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+        from rcl_interfaces.srv import SetParameters
+
+        client = self.node.create_client(SetParameters, f"/{node_name}/set_parameters")
+        try:
+            if not self.spin_until(client.service_is_ready, timeout_s):
+                return None, f"/{node_name}/set_parameters: not there within {timeout_s:g} s"
+            req = SetParameters.Request(parameters=[Parameter(name=name, value=ParameterValue(
+                type=ParameterType.PARAMETER_STRING, string_value=value))])
+            future = client.call_async(req)
+            if not self.spin_until(future.done, timeout_s):
+                return None, f"/{node_name}/set_parameters: no answer within {timeout_s:g} s"
+            result = future.result().results[0]
+            return bool(result.successful), str(result.reason)
+        finally:
+            self.node.destroy_client(client)
+
+    def graph_ready(self, nodes: Sequence[str]) -> list[str]:
+        """What is still missing before an arming is safe (after ``listen``): the nodes; a controller
+        and a reference that follow the plant, its states and each other; and live states and
+        references (the reference publishes only once it has seen the arm), so the controller can
+        answer the first state after the arming within the plant's deadline."""
+        names = set(self.node.get_node_names())
+        missing = [n for n in nodes if n not in names]
+        needs = {"/joint_command": ("/joint_states", ENGAGEMENT_TOPIC, "/reference"),
+                 "/reference": ("/joint_states", ENGAGEMENT_TOPIC)}
+        for out, inputs in needs.items():
+            writers = {i.node_name for i in self.node.get_publishers_info_by_topic(out)}
+            if not writers:
+                missing.append(f"a {out} publisher")
+            for topic in inputs:
+                readers = {i.node_name for i in self.node.get_subscriptions_info_by_topic(topic)}
+                missing += [f"{w} reading {topic}" for w in sorted(writers - readers)]
+        if self.engagement is None:
+            return [*missing, "the plant's /plant/engagement"]
+        if self.engagement.clock == "lockstep":
+            return missing  # nothing runs before the arming, and sim time cannot pass the deadline
+        missing += [f"live {t}" for t in ("/joint_states", "/reference") if t not in self.heard]
+        # The controller's own word that it has a state and a reference to answer an arming with.
+        commanders = {i.node_name for i in self.node.get_publishers_info_by_topic("/joint_command")}
+        missing += [f"{c} ready (its /diagnostics)" for c in sorted(commanders)
+                    if self.diag.get(c, {}).get("ready") != "True"]
+        return missing
+
+    def watch_armed(self, epoch: int, seconds: float) -> str | None:
+        """After an arming: the plant's reason if it left ARMED (same epoch) within ``seconds``."""
+        def left() -> bool:
+            e = self.engagement
+            return e is not None and e.epoch == epoch and e.state != ARMED
+        if self.spin_until(left, seconds):
+            return str(self.engagement.reason)
+        return None
+
+
+def _epoch(text: str) -> int | None:
+    marker = "(epoch "
+    if marker not in text:
+        return None
+    digits = text.split(marker, 1)[1].split(")", 1)[0]
+    return int(digits) if digits.isdigit() else None
+
+
+def arm(op: Operator, wait_s: float, out: Any = sys.stdout) -> int:
+    ok, msg = op.call(ARM_SERVICE, wait_s)
+    print(f"arm: {msg}", file=out, flush=True)
+    if not ok:
+        return 2 if ok is None else 1
+    epoch = _epoch(msg)
+    op.spin_until(lambda: op.engagement is not None and op.engagement.epoch == epoch, 2.0)
+    deadline_s = float(op.engagement.deadline_s) if op.engagement is not None else 0.15
+    why = op.watch_armed(epoch, WATCH_DEADLINES * deadline_s) if epoch is not None else None
+    if why is not None:
+        print(f"arm: the plant did not stay armed: {why} (is a controller commanding?)", file=out, flush=True)
+        return 1
+    return 0
+
+
+def _news_in_flight(op: Operator, refusal: str) -> bool:
+    """A start refused as 'not armed' while the plant says it is armed: the arming is on its way."""
+    return "not armed" in refusal and op.engagement is not None and op.engagement.state == ARMED
+
+
+def start(op: Operator, wait_s: float, source: str | None = None, out: Any = sys.stdout) -> int:
+    if source:
+        ok, msg = op.set_parameter("reference_node", "source", source, wait_s)
+        if not ok:
+            print(f"start: source '{source}' refused: {msg}", file=out, flush=True)
+            return 2 if ok is None else 1
+    t_end = time.monotonic() + wait_s
+    op.spin_until(lambda: op.engagement is not None, min(wait_s, 3.0))  # the plant's word, to judge a refusal
+    ok, msg = op.call(START_SERVICE, wait_s)
+    while ok is False and time.monotonic() < t_end and (NO_POSE in msg or _news_in_flight(op, msg)):
+        op.spin_until(lambda: False, 0.1)  # the reference has not seen the arm, or the arming, yet
+        ok, msg = op.call(START_SERVICE, max(0.5, t_end - time.monotonic()))
+    print(f"start: {msg}", file=out, flush=True)
+    return 0 if ok else (2 if ok is None else 1)
+
+
+def simple(op: Operator, service: str, label: str, wait_s: float, out: Any = sys.stdout) -> int:
+    ok, msg = op.call(service, wait_s)
+    print(f"{label}: {msg}", file=out, flush=True)
+    return 0 if ok else (2 if ok is None else 1)
+
+
+def engage(op: Operator, nodes: Sequence[str], wait_s: float, out: Any = sys.stdout) -> int:
+    """Wait until the graph is up and the controller follows the plant, then arm and start."""
+    t0 = time.monotonic()
+    missing: list[str] = list(nodes)
+    op.listen("/joint_states", "/reference")
+
+    def ready() -> bool:
+        missing[:] = op.graph_ready(nodes)
+        return not missing
+    if not op.spin_until(ready, wait_s):
+        print(f"engage: the graph is not ready after {wait_s:g} s: missing {', '.join(missing)}", file=out, flush=True)
+        return 2
+    print(f"engage: graph ready after {time.monotonic() - t0:.2f} s", file=out, flush=True)
+    code = arm(op, wait_s, out)
+    if code != 0:
+        return code
+    return start(op, wait_s, out=out)
+
+
+def build_parser(command: str) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog=f"uwarm {command}", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--wait", type=float, default=10.0, help="how long to wait for the graph, s (default 10)")
+    if command == "start":
+        parser.add_argument("--source", choices=("analytic", "trajectory", "planned"),
+                            help="the reference source to start (default: reference_node's configured one)")
+    if command == "engage":
+        parser.add_argument("--nodes", default="", help="comma-separated node names that must be up first")
+    return parser
+
+
+COMMANDS = ("arm", "disarm", "hold", "start", "reset-faults", "engage")
+
+
+def main(command: str, argv: Sequence[str] | None = None) -> int:
+    ns = build_parser(command).parse_args(list(argv or []))
+    if not (ns.wait > 0):
+        print(f"uwarm {command}: --wait must be > 0, got {ns.wait}", file=sys.stderr)
+        return 2
+    op = Operator(f"uwarm_{command.replace('-', '_')}")
+    try:
+        if command == "arm":
+            return arm(op, ns.wait)
+        if command == "start":
+            return start(op, ns.wait, ns.source)
+        if command == "engage":
+            return engage(op, [n for n in ns.nodes.split(",") if n], ns.wait)
+        service, label = {"disarm": (DISARM_SERVICE, "disarm"), "hold": (HOLD_SERVICE, "hold"),
+                          "reset-faults": (RESET_FAULTS_SERVICE, "reset-faults")}[command]
+        return simple(op, service, label, ns.wait)
+    finally:
+        op.close()

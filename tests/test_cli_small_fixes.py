@@ -1,0 +1,229 @@
+"""Issue 12's small fixes: launch arguments refused before anything starts, ints for float
+parameters, make_controller's files, the README's controller example, config roots that are missing."""
+
+from __future__ import annotations
+
+import ast
+import math
+import re
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from uwarm_control.controllers import CONTROLLERS, PdFl, config_dir, make_controller
+from uwarm_sim.config import ConfigError, load_params
+
+from uwarm_tools import cli, profile
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "config"
+
+
+class NoLaunch:
+    """Stands in for the Launcher: a refused profile must never get this far."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        raise AssertionError("the launcher was started for a refused profile")
+
+
+@pytest.fixture
+def no_launch(monkeypatch: pytest.MonkeyPatch) -> None:
+    from uwarm_tools import launcher
+
+    monkeypatch.setattr(launcher, "Launcher", NoLaunch)
+
+
+# ----------------------------------------------------------------------------- --duration
+@pytest.mark.parametrize("bad", ["0", "-1", "nan", "inf", "-inf", "soon"])
+def test_duration_must_be_finite_and_positive(bad: str, no_launch: None, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["launch", "sim", f"--duration={bad}"])  # = form: argparse reads "-inf" as an option
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "argument --duration" in err and repr(bad) in err, err
+
+
+def test_a_good_duration_is_a_float() -> None:
+    assert cli.build_parser().parse_args(["launch", "sim", "--duration", "2.5"]).duration == 2.5
+    assert cli.build_parser().parse_args(["launch", "sim"]).duration is None
+
+
+# ----------------------------------------------------------------------------- profile arguments
+@pytest.mark.parametrize(("prof", "arg", "allowed"), [
+    ("sim", "controller=pid", "adrc, adrc_paper, pd_fl, csmc"),
+    ("rig", "controller=pid", "adrc, adrc_paper, pd_fl, csmc"),
+    ("sim", "clock=bogus", "lockstep, realtime"),
+    ("hil", "transport=usb", "canopen, rs232"),
+    ("rig", "transport=usb", "canopen, rs232"),
+])
+def test_bad_profile_argument_is_refused_before_anything_starts(
+        prof: str, arg: str, allowed: str, tmp_path: Path, no_launch: None,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    run_dir = tmp_path / "run"
+    assert cli.main(["launch", prof, "--arg", arg, "--arg", f"run_dir={run_dir}"]) == 2
+    err = capsys.readouterr().err
+    assert f"--arg {arg} is not a valid" in err and f"allowed: {allowed}" in err, err
+    assert not tmp_path.joinpath("run").exists()  # no junk run directory, no bag
+
+
+def test_every_profile_default_is_a_valid_choice() -> None:
+    for name in profile.available_profiles():
+        profile.load_profile(name)  # would raise on a default outside its node's choices
+
+
+def test_hard_coded_bad_choice_names_the_parameter(tmp_path: Path) -> None:
+    shutil.copytree(CONFIG, tmp_path / "config")
+    (tmp_path / "config" / "profiles" / "odd.yaml").write_text(yaml.safe_dump({"args": {}, "nodes": [
+        {"name": "sim_node", "package": "uwarm_sim", "executable": "sim_node", "parameters": {"clock_mode": "fast"}},
+    ]}))
+    with pytest.raises(profile.ProfileError, match=r"parameter clock_mode = 'fast' is not a valid sim_node "
+                                                   r"clock_mode; allowed: lockstep, realtime"):
+        profile.load_profile("odd", root=tmp_path)
+
+
+def test_unknown_scenario_lists_the_known_ones(tmp_path: Path, no_launch: None,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    from uwarm_sim.scenarios import available
+
+    assert cli.main(["launch", "sim", "--arg", "scenario=paper_nominall", "--arg", f"run_dir={tmp_path / 'r'}"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown scenario 'paper_nominall'" in err, err
+    assert f"available: {', '.join(available(CONFIG))}" in err and "paper_nominal" in err
+    assert not (tmp_path / "r").exists()
+
+
+def test_missing_config_root_says_which_path(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, no_launch: None,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setenv("UWARM_ROOT", str(tmp_path / "nowhere"))
+    missing = tmp_path / "nowhere" / "config"
+    for argv in (["launch", "sim"], ["profiles"], ["demo"]):
+        assert cli.main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert f"no config directory {missing}" in err, (argv, err)
+    with pytest.raises(ConfigError, match=f"no config directory {re.escape(str(missing))}"):
+        config_dir()  # the controllers' root, the same rule
+
+
+def _choices_in_source(package: Path, key: str) -> dict[str, tuple[str, ...]]:
+    """file -> the literal choices of each ``get_str(p, key, (...), ...)`` call in a package's sources."""
+    found = {}
+    for path in sorted(package.glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "get_str" and len(node.args) >= 3 \
+                    and isinstance(node.args[1], ast.Constant) and node.args[1].value == key:
+                found[f"{path.name}:{node.lineno}"] = tuple(ast.literal_eval(node.args[2]))
+    return found
+
+
+def test_choice_table_matches_the_nodes() -> None:
+    # sim_node and the driver's nodes spell their choices inline: the table must say the same.
+    src = ROOT / "src"
+    for package, key, table_value in (("uwarm_sim", "clock_mode", profile.CLOCK_MODES),
+                                      ("uwarm_driver", "transport", profile.TRANSPORTS)):
+        found = _choices_in_source(src / package / package, key)
+        assert found and set(found.values()) == {table_value}, (key, found)
+    table = profile.parameter_choices()
+    assert table[("adrc_node", "controller")] is CONTROLLERS  # uwarm_control's own tuple, not a copy
+
+
+# ----------------------------------------------------------------------------- ints for floats
+def test_integer_split_reaches_the_recorder_as_a_number(tmp_path: Path, ros: Any) -> None:
+    """`uwarm launch sim --arg split_s=900` wrote `split_duration_s: 900` (an int): the recorder's
+    DOUBLE declaration refused it at start. Every other node auto-declares and reads via get_float."""
+    from rclpy.parameter import Parameter
+    from uwarm_tools.recorder_node import RecorderNode
+
+    spec = next(n for n in profile.load_profile("sim", {"split_s": "900", "run_dir": str(tmp_path / "run")}).nodes
+                if n.name == "recorder_node")
+    assert spec.parameters["split_duration_s"] == 900 and isinstance(spec.parameters["split_duration_s"], int)
+    overrides = {k: v for k, v in spec.parameters.items() if k != "use_sim_time"}
+    node, _executor = ros
+    rec = RecorderNode(context=node.context, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()]
+                       + [Parameter("queue_size", value=500.0)])  # and a float for an int: the same rule
+    try:
+        assert rec.writer.bag.split_duration_ns == 900 * 10**9
+        assert rec.writer.max_queue == 500
+    finally:
+        rec.close()
+        rec.destroy_node()
+
+
+# ----------------------------------------------------------------------------- make_controller's files
+def test_make_controller_without_config_reads_the_controllers_own_file() -> None:
+    for name, prefix in (("pd_fl", "pd_fl."), ("csmc", "csmc.")):
+        own = load_params(CONFIG / f"{name}.yaml", "adrc_node")
+        ctrl = make_controller(name)
+        gains = {"pd_fl.kp": "kp", "pd_fl.kd": "kd", "csmc.lambda": "lam", "csmc.k": "k", "csmc.phi": "phi"}
+        for key, attr in gains.items():
+            if key.startswith(prefix):
+                np.testing.assert_array_equal(getattr(ctrl, attr), own[key], err_msg=key)
+    assert not np.array_equal(make_controller("pd_fl").kp, PdFl.DEFAULT_KP)  # the file's, not the code's
+    adrc = make_controller("adrc")
+    own = load_params(CONFIG / "adrc.yaml", "adrc_node")
+    assert list(adrc.config.eso_omega_o) == list(np.broadcast_to(own["eso.omega_o"], 2))
+
+
+def test_make_controller_reads_the_shared_rho_as_adrc_node_does(tmp_path: Path,
+                                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    shutil.copytree(CONFIG, tmp_path / "config")
+    adrc_yaml = tmp_path / "config" / "adrc.yaml"
+    adrc_yaml.write_text(re.sub(r"(?m)^    rho: 1\.0", "    rho: 0.8", adrc_yaml.read_text()))
+    monkeypatch.setenv("UWARM_ROOT", str(tmp_path))
+    for name in CONTROLLERS:
+        assert make_controller(name).rho == pytest.approx(0.8), name
+
+
+def test_a_file_without_the_controllers_gains_is_refused() -> None:
+    with pytest.raises(ConfigError, match=r"adrc\.yaml has no pd_fl gains \(keys pd_fl\.\*\).*config/pd_fl\.yaml"):
+        make_controller("pd_fl", config=CONFIG / "adrc.yaml")
+    with pytest.raises(ConfigError, match="has no csmc gains"):
+        make_controller("csmc", config=CONFIG / "pd_fl.yaml")
+    with pytest.raises(ConfigError, match="has no adrc gains"):
+        make_controller("adrc", config=CONFIG / "csmc.yaml")
+    make_controller("adrc_paper", config=CONFIG / "adrc.yaml")  # the paper's gains are the code's
+
+
+def _readme_controller_example() -> str:
+    text = (ROOT / "README.md").read_text()
+    section = text.split("## Controllers", 1)[1]
+    return re.search(r"```python\n(.*?)```", section, re.S).group(1)
+
+
+def test_readme_controller_example_runs_for_every_controller() -> None:
+    code = _readme_controller_example()
+    names = re.findall(r'"(adrc|adrc_paper|pd_fl|csmc)"', code)
+    assert set(names) == set(CONTROLLERS), code  # the example names every controller it claims
+    q = np.array([0.5, -0.2])
+    for name in CONTROLLERS:
+        ns: dict[str, Any] = {"q0": q, "q": q, "dq": np.zeros(2), "qd": q + 0.1, "dqd": np.zeros(2),
+                              "ddqd": np.zeros(2)}
+        exec(code.replace('make_controller("adrc"', f'make_controller("{name}"'), ns)
+        ctrl = ns["ctrl"]
+        assert ctrl.name == name and ctrl.dt == 0.05 and np.all(np.isfinite(ns["tau"]))
+        assert ctrl.rejected == 0 and set(ctrl.extras()) >= {"tau"}
+        # the example's controller is the node's: the same gains as adrc_node's files give
+        node_view = make_controller(name, {**load_params([CONFIG / "arm.yaml", CONFIG / "adrc.yaml",
+                                                          CONFIG / "pd_fl.yaml", CONFIG / "csmc.yaml"],
+                                                         "adrc_node")}, 0.05)
+        node_view.reset(q)
+        np.testing.assert_array_equal(node_view.update(q, np.zeros(2), q + 0.1, np.zeros(2), np.zeros(2)),
+                                      ns["tau"])
+
+
+# ----------------------------------------------------------------------------- ADRC and a NaN dq
+def test_adrc_counts_a_nan_velocity_only_when_it_uses_measured_velocity() -> None:
+    args = [np.array([0.5, -0.2]), np.array([math.nan, 0.0]), np.array([0.6, -0.1]), np.zeros(2), np.zeros(2)]
+    measured = make_controller("adrc", {"nlsef.velocity": "measured"}, 0.05)
+    eso = make_controller("adrc", {"nlsef.velocity": "eso"}, 0.05)
+    for ctrl in (measured, eso):
+        ctrl.reset(args[0])
+        assert np.all(np.isfinite(ctrl.update(*args)))  # computed, not held
+    assert measured.rejected == 1 and measured.last_rejection == "dq = [nan, 0.0] is not finite (z2 used)"
+    assert eso.rejected == 0 and eso.last_rejection is None  # dq is not its input
+    pd = make_controller("pd_fl", dt=0.05)
+    pd.reset(args[0])
+    np.testing.assert_array_equal(pd.update(*args), [0.0, 0.0])  # the baselines hold
+    assert pd.rejected == 1

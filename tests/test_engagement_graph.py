@@ -1,0 +1,166 @@
+"""Issue 12 "Done when", on the realtime sim, as a person at the pool does it: launch the graph (no
+--engage), wait for it, `uwarm arm`, wait, `uwarm start`, then freeze the controller (SIGSTOP) and
+let it go (SIGCONT). Judged from the bag and the live topics:
+
+- disarmed until `uwarm arm`: the arm rests at the start pose, no command;
+- at the arming no torque step above the slew limit, and the arm holds its pose within 0.02 rad
+  until the start;
+- from the start of the trajectory (its approach apart) the RMSE is within 1.2x of lockstep's;
+- a frozen controller leads to zero torque within 3 periods (the plant's deadline), the plant
+  disarmed with the reason, and it stays at zero after SIGCONT until armed again.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO = "engage_rt"
+PERIOD = 0.05
+RT_ENV = {"UWARM_RT_GC": "idle", "UWARM_RT_FIFO": "50"}  # the rig profile's realtime.* options
+
+
+class _Output:
+    """The launcher's output, read by a thread (a blocking readline must not outlive a timeout)."""
+
+    def __init__(self, proc: subprocess.Popen[str]) -> None:
+        self.lines: list[str] = []
+        self._thread = threading.Thread(target=lambda: self.lines.extend(iter(proc.stdout.readline, "")), daemon=True)
+        self._thread.start()
+
+    def find(self, pattern: str) -> re.Match[str] | None:
+        for line in list(self.lines):
+            if m := re.search(pattern, line):
+                return m
+        return None
+
+    def text(self) -> str:
+        self._thread.join(timeout=10)
+        return "".join(self.lines)
+
+
+def _uwarm(env: dict[str, str], *args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "uwarm_tools.cli", *args], capture_output=True, text=True,
+                          timeout=60, env=env)
+
+
+def _stamp(msg) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+@pytest.mark.timeout(200)
+def test_realtime_sim_arm_hold_start_track_freeze(ros_workspace, domain, tmp_path):
+    from uwarm_sim.engagement import ARMED
+
+    from uwarm_tools import operate
+
+    root = tmp_path / "ws"
+    shutil.copytree(ROOT / "config", root / "config")
+    scen = yaml.safe_load((root / "config" / "scenarios" / "paper_nominal.yaml").read_text())
+    scen["sim_node"]["ros__parameters"]["scenario"] = SCENARIO
+    scen["sim_node"]["ros__parameters"]["duration_s"] = 600.0  # the person stops the run, not the scenario
+    (root / "config" / "scenarios" / f"{SCENARIO}.yaml").write_text(yaml.safe_dump(scen))
+    run_dir = tmp_path / "run"
+    env = {**os.environ, "UWARM_ROOT": str(root), **RT_ENV}
+    launch = subprocess.Popen([sys.executable, "-m", "uwarm_tools.cli", "launch", "sim", "--arg", "clock=realtime",
+                               "--arg", "reference_sync=latest", "--arg", f"scenario={SCENARIO}",
+                               "--arg", "run=run", "--arg", f"run_dir={run_dir}"],
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    out = _Output(launch)
+    op = operate.Operator("engage_test_person")
+    states: list = []
+    from sensor_msgs.msg import JointState
+    from uwarm_sim.rosutil import STATE_QOS
+
+    op.node.create_subscription(JointState, "/joint_states", states.append, STATE_QOS)
+
+    def wait(cond, what: str, timeout: float = 60.0) -> None:
+        assert op.spin_until(cond, timeout), f"timed out waiting for {what}\n" + "".join(out.lines[-30:])
+
+    def more_states(n: int) -> None:
+        k = len(states)
+        wait(lambda: len(states) >= k + n, f"{n} more states")
+
+    try:
+        op.listen("/joint_states", "/reference")
+        nodes = ["recorder_node", "reference_node", "adrc_node", "sim_node"]
+        wait(lambda: not op.graph_ready(nodes), "the graph")  # what a person waits 10 s for
+        more_states(20)  # 1 s disarmed: the arm on its stand
+        assert op.engagement.state == "DISARMED"
+        arm = _uwarm(env, "arm")
+        assert arm.returncode == 0, arm.stdout + arm.stderr
+        wait(lambda: op.engagement is not None and op.engagement.state == ARMED, "ARMED")
+        more_states(60)  # 3 s armed, holding
+        assert op.engagement.state == ARMED, op.engagement.reason + "\n" + "".join(out.lines[-40:])
+        start = _uwarm(env, "start")
+        assert start.returncode == 0 and "approach" in start.stdout, \
+            start.stdout + start.stderr + op.engagement.reason + "\n" + "".join(out.lines[-40:])
+        more_states(20 * 14)  # the approach (~1 s) and 13 s of Eq. 17
+        assert op.engagement.state == ARMED, op.engagement.reason + "\n" + "".join(out.lines[-40:])  # stayed armed
+
+        # Freeze the controller: the plant's deadline zeroes the torque and disarms it.
+        pid = int(out.find(r"started adrc_node \(pid (\d+)\)").group(1))
+        frozen_at, t_freeze = len(states), _stamp(states[-1])
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            wait(lambda: op.engagement.state != ARMED, "the deadline to disarm the plant", 10)
+            assert "command deadline" in op.engagement.reason
+            more_states(5)
+        finally:
+            os.kill(pid, signal.SIGCONT)
+        thawed_at = len(states)
+        more_states(20)  # 1 s after SIGCONT: the controller is back, the plant stays disarmed
+        assert op.engagement.state == "DISARMED"
+        after_freeze = states[frozen_at:]
+        zero_from = next(i for i, m in enumerate(after_freeze) if list(m.effort) == [0.0, 0.0])
+        assert zero_from <= 4, f"torque still on {zero_from} periods after the freeze"  # deadline: 3 periods
+        assert all(list(m.effort) == [0.0, 0.0] for m in states[thawed_at:])
+        rearm = _uwarm(env, "arm")
+        assert rearm.returncode == 0 and "epoch 2" in rearm.stdout, rearm.stdout + rearm.stderr
+        more_states(20)
+        assert any(np.any(np.abs(m.effort) > 0.01) for m in states[-10:]), "not driving after the re-arm"
+    finally:
+        op.close()
+        if launch.poll() is None:
+            launch.send_signal(signal.SIGINT)
+        launch.wait(timeout=60)
+    log = out.text()
+    assert launch.returncode == 0, log[-4000:]
+    assert "ERROR" not in log, [ln for ln in log.splitlines() if "ERROR" in ln]  # a clean run logs no ERROR
+
+    from uwarm_control.offline import run_scenario
+    from uwarm_control.reference_sources import make_analytic
+    from uwarm_sim.config import load_params
+    from uwarm_tools.engagement_report import analyse
+    from uwarm_tools.report import load_run
+
+    cfg = root / "config"
+    run = load_run(run_dir / "run.mcap")
+    t_freeze_run = t_freeze - run.t0_ns / 1e9  # the run's time axis starts at its first sample
+    eq17 = make_analytic(load_params([cfg / "arm.yaml", cfg / "reference.yaml", cfg / "scenarios" / f"{SCENARIO}.yaml"],
+                                     "reference_node"))
+    got = analyse(run.t, run.q, run.qd, run.command_t, run.command, eq17.sample, until_s=t_freeze_run - 0.2)
+    print(f"\n{got.summary()}")
+    # Disarmed: on the stand, exactly; the first commands step from zero within the slew limit.
+    assert np.abs(run.q[run.t < got.armed_s] - run.q[0]).max() == 0.0
+    slew = np.array(yaml.safe_load((cfg / "arm.yaml").read_text())
+                    ["/**"]["ros__parameters"]["arm"]["torque_rate_limit"]) * PERIOD
+    assert np.all(got.step_max <= slew + 1e-9), (got.step_max, slew)
+    # Held within 0.02 rad from the arming until the start; the reference is Eq. 17 from its t = 0.
+    assert got.moving_s - got.armed_s > 2.0 and got.hold_max_rad < 0.02, got.summary()
+    assert got.reference_fit < 1e-3, got.summary()  # Eq. 17 from t0 (t0 found to the ms)
+    assert got.window_s > 10.0, got.summary()
+    lock = run_scenario(cfg, SCENARIO, sim_overrides={"duration_s": got.window_s})
+    print(f"lockstep over the same {got.window_s:.1f} s of Eq. 17: {lock.rmse().tolist()}")
+    assert np.all(got.rmse <= 1.2 * lock.rmse()), (got.rmse, lock.rmse())
