@@ -100,10 +100,14 @@ def test_realtime_clock_paces_the_sim_at_wall_speed(ros_workspace, domain, tmp_p
     (root / "config" / "scenarios" / "rt.yaml").write_text(yaml.safe_dump(scen))
     run_dir = tmp_path / "rt"
     t0 = time.monotonic()
+    # As on the rig: the newest reference extrapolated (a reference late by a tick does not hold the
+    # answer back) and the loop's real-time options, so the plant's 3-period deadline judges the loop,
+    # not what else a loaded machine runs.
+    env = {**os.environ, "UWARM_ROOT": str(root), "UWARM_RT_GC": "idle", "UWARM_RT_FIFO": "50"}
     out = subprocess.run([sys.executable, "-m", "uwarm_tools.cli", "launch", "sim", "--engage",
-                          "--arg", "clock=realtime", "--arg", "scenario=rt", "--arg", "run=rt",
-                          "--arg", f"run_dir={run_dir}"],
-                         capture_output=True, text=True, timeout=100, env={**os.environ, "UWARM_ROOT": str(root)})
+                          "--arg", "clock=realtime", "--arg", "reference_sync=latest", "--arg", "scenario=rt",
+                          "--arg", "run=rt", "--arg", f"run_dir={run_dir}"],
+                         capture_output=True, text=True, timeout=100, env=env)
     wall = time.monotonic() - t0
     assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-2000:]
     assert "realtime: scenario complete" in out.stdout

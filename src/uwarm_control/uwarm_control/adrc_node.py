@@ -86,6 +86,7 @@ class AdrcNode(Node):
         self.controller: Controller = make_controller(get_str(p, "controller", CONTROLLERS, "adrc"), p,
                                                       self.dt, self.model)
         self.available = [n for n in CONTROLLERS if self._buildable(n)]  # those whose params files were given
+        self._warm_up()
         self.next_controller: Controller | None = None  # takes over, bumpless, at the next sample
         self.refs: OrderedDict[int, Reference] = OrderedDict()
         self.pending: tuple[int, np.ndarray, np.ndarray, np.ndarray | None] | None = None  # stamp, q, dq, applied
@@ -173,6 +174,16 @@ class AdrcNode(Node):
             self.started, self.pending, self.stale = False, None, False
             self.last_command = None
             log.info(f"plant {msg.state} ({msg.reason}): not commanding; following the measured state")
+
+    def _warm_up(self) -> None:
+        """Run every hosted law once on a throw-away copy: the first update compiles (or loads) the
+        model's kernels, ~0.5 s here, which must not fall on the first sample after an arming."""
+        q = np.asarray(self.params.get("initial_position", [0.0] * len(self.joints)), dtype=float)
+        zero = np.zeros(len(self.joints))
+        for name in self.available:
+            law = make_controller(name, self.params, self.dt, self.model)
+            law.reset(q)
+            law.update(q, zero, q, zero, zero, applied=zero)
 
     def _buildable(self, name: str) -> bool:
         try:

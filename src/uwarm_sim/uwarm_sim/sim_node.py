@@ -33,6 +33,7 @@ publishes nothing and waits. After a disarm the arm moves on under its physics, 
 from __future__ import annotations
 
 import contextlib
+import copy
 import logging
 import time
 
@@ -80,6 +81,9 @@ class SimNode(Node):
         # The plant's warnings reach the log through this node's logger (advance), not twice.
         logging.getLogger("uwarm_sim.plant").addHandler(logging.NullHandler())
         self.plant = make_plant(p)
+        # Compile (or load the cached) physics now: a first step at the arming would stall the loop
+        # past the command deadline (numba's first call costs ~0.5 s here).
+        copy.deepcopy(self.plant).step(np.zeros(2), 0.05)
         self.model = self.plant.model
         self.joints = list(self.model.joint_names)
         rate = get_float(p, "control_rate_hz", 1.0, 1000.0, 20.0)
