@@ -26,6 +26,9 @@
 driver_node:
   ros__parameters:
     transport: canopen             # canopen | rs232 (paper: host -> RS232 9600 bps -> box -> CAN)
+    startup_grace_s: 10.0          # s: transport faults this soon after start are logged at WARN (a port or drive
+                                   # still coming up, the HIL box's pty a moment after the driver); still faults
+                                   # (arming refused), and an ERROR if any remains after it. Assumption.
     # Arming is always a call of /plant/arm (uwarm arm, or uwarm launch --engage for demos and tests);
     # the command deadline is plant.deadline_periods (config/arm.yaml), the same rule as the sim's.
     limits:

@@ -149,6 +149,8 @@ class DriverNode(Node):
             self.plant_if.publish()
             self.get_logger().error(f"transport start-up failed: {exc}")
         self.ticks = 0
+        self.grace_s = get_float(p, "startup_grace_s", 0.0, 600.0, 10.0)
+        self.grace_end: float | None = time.monotonic() + self.grace_s if self.grace_s > 0 else None
         self.loop = LoopStats(self.period)  # latency: the cycle, start -> feedback published
         self.rt = apply_realtime_options(p)
         self.control.every(self.period, self.tick)
@@ -178,6 +180,14 @@ class DriverNode(Node):
         else:
             self.get_logger().warning(f"command ignored: the plant is {self.engagement.state} "
                                       f"({self.engagement.reason})", throttle_duration_sec=2.0)
+
+    def _say_fault(self, text: str) -> None:
+        """A fault in the start-up grace (the hardware, or the virtual hardware, still coming up) is a
+        WARN: a clean start logs no ERROR. It is a fault all the same: arming is refused meanwhile."""
+        if self.grace_end is not None:
+            self.get_logger().warning(f"{text} (start-up: waiting up to {self.grace_s:g} s for the hardware)")
+        else:
+            self.get_logger().error(text)
 
     def reset_faults(self) -> tuple[bool, str]:
         """/plant/reset_faults: the transport's fault reset, then clear what it says is gone."""
@@ -211,12 +221,17 @@ class DriverNode(Node):
                 if ev.kind == "fault":
                     self.loop.error(f"{ev.source}: {ev.text}")
                     if self.engagement.fault(ev.source, ev.code, ev.text):
-                        self.get_logger().error(f"fault: {ev.source}: {ev.text}: disarmed, zero torque")
+                        self._say_fault(f"fault: {ev.source}: {ev.text}: disarmed, zero torque")
                 elif ev.kind == "warning":
                     self.warnings[ev.source] = ev.text
                 elif ev.kind == "clear":  # the cause is gone: clear it, but stay disarmed
                     self.engagement.clear_fault(ev.source)
                     self.get_logger().info(f"{ev.source}: {ev.text}: fault cleared, still disarmed")
+        if self.grace_end is not None and time.monotonic() >= self.grace_end:
+            self.grace_end = None
+            if self.engagement.faults:  # the hardware did not come up in the grace time: now it is an error
+                self.get_logger().error("still faulted after the start-up grace of "
+                                        f"{self.grace_s:g} s: " + "; ".join(str(f) for f in self.engagement.faults))
         tripped = self.engagement.check(time.monotonic())
         if tripped is not None:
             self.get_logger().warning(tripped)
