@@ -44,9 +44,10 @@ driver_node:
       bitrate: 1000000             # bit/s, assumption: the FHA-C's 1 Mbit/s default (set on the drive)
       mode: cst                    # cst (cyclic synchronous torque, 10) | tq (profile torque, 4)
       heartbeat_ms: 100            # drive heartbeat producer time written to 0x1017
-      heartbeat_timeout_s: 0.35    # both ways: a drive's heartbeat older than this is a fault here, and each drive's
-                                   # consumer time for ours (0x1016 sub 1, in ms: 350). 3.5 heartbeats (CiA 301
-                                   # consumer practice: > 1 producer period; the measured stalls stay under it)
+      heartbeat_timeout_s: 1.0     # both ways: a drive's heartbeat older than this is a fault here, and each drive's
+                                   # consumer time for ours (0x1016 sub 1, in ms: 1000). 10 heartbeats: at 0.35 s the
+                                   # drives quick-stopped at HIL start-up in 2 of 20 rounds with the other core loaded
+                                   # (bench/results/hil_repeat.md), when our cycle stalled as the graph's nodes came up
       master_node_id: 127          # our heartbeat's node id (COB 0x77F), assumption: free on the rig's bus
       master_heartbeat_ms: 100     # our heartbeat producer time, sent from the control cycle: it stops when the
                                    # driver dies, hangs or loses the cable (2 periods; < heartbeat_timeout_s)
