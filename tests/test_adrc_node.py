@@ -107,7 +107,10 @@ def test_runtime_switch_is_bumpless_and_bad_gains_are_refused(ros_workspace, dom
         pv = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value) if isinstance(value, str) \
             else ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=list(value))
         fut = client.call_async(SetParameters.Request(parameters=[Parameter(name=name, value=pv)]))
-        rclpy_context.spin_until_future_complete(node, fut, timeout_sec=10)
+        t_end = time.monotonic() + 10
+        while not fut.done():  # the arm's states keep coming meanwhile, as on the rig (else: stale)
+            assert time.monotonic() < t_end, "no answer to set_parameters"
+            run(1)
         res = fut.result().results[0]
         return res.successful, res.reason
 

@@ -190,7 +190,7 @@ def test_driver_killed_controller_stops_commanding(ros_workspace, domain, rclpy_
     log = out.text()
     assert proc.returncode == 0, log[-4000:]  # driver_node not required in this copy of the profile
     assert "driver_node died" in log
-    assert float(stale.group(1)) >= 3 * 0.05  # fired on the 3-period rule (> 0.15 s, logged to the ms), not earlier
+    assert float(stale.group(1)) >= 0.150  # fired on the 3-period rule (> 0.15 s, logged to the ms), not earlier
 
     bag = run_dir / f"{run_dir.name}.mcap"
     states, commands = _messages(bag, "/joint_states"), _messages(bag, "/joint_command")
