@@ -145,14 +145,16 @@ def test_runtime_switch_is_bumpless_and_bad_gains_are_refused(ros_workspace, dom
         n_before = len(commands)
         run(5)
         assert all(c.controller == "adrc" for c in commands[n_before:])
-        # Switch to PD-FL: the first PD-FL command continues from the last ADRC one.
+        # Switch to PD-FL: the first PD-FL command continues from the last ADRC one (the states keep
+        # coming while the change is answered, so the switch may come before set_param returns).
+        n_switch = len(commands)
         ok, reason = set_param("controller", "pd_fl")
         assert ok, reason
-        n_switch = len(commands)
         run(20)
         after = commands[n_switch:]
         first = next(i for i, c in enumerate(after) if c.controller == "pd_fl")
         last_adrc = (commands[n_switch - 1] if first == 0 else after[first - 1]).effort
+        assert (commands[n_switch - 1] if first == 0 else after[first - 1]).controller == "adrc"
         jump = [abs(a - b) for a, b in zip(after[first].effort, last_adrc, strict=True)]
         assert max(jump) < 0.02 * 28.0, f"torque jump at the switch {jump} N m"
         assert all(c.controller == "pd_fl" for c in after[first:])

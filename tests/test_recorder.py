@@ -131,8 +131,12 @@ def test_kill_minus_9_loses_at_most_the_last_second(
 
     node, executor = ros
     run_dir = tmp_path / "killed"
-    pub_js = node.create_publisher(JointState, "/joint_states", 10)
-    pub_ref = node.create_publisher(JointReference, "/reference", 10)
+    from uwarm_sim.rosutil import PUBLISH_QOS
+
+    # The nodes' publishing QoS (transient local, deep history): a reader matched a moment after the
+    # writer saw it still gets the first messages (with a volatile writer the first 5 were lost once).
+    pub_js = node.create_publisher(JointState, "/joint_states", PUBLISH_QOS)
+    pub_ref = node.create_publisher(JointReference, "/reference", PUBLISH_QOS)
     proc = start_recorder(domain, f"output_dir:={run_dir}", "topics:=[/joint_states,/reference]")
     sent: list[tuple[float, int, JointState, JointReference]] = []
     try:
