@@ -40,6 +40,7 @@ from __future__ import annotations
 import math
 import time
 from collections import OrderedDict
+from collections.abc import Iterable
 
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
@@ -85,8 +86,9 @@ class AdrcNode(Node):
         self.params = p
         self.controller: Controller = make_controller(get_str(p, "controller", CONTROLLERS, "adrc"), p,
                                                       self.dt, self.model)
-        self.available = [n for n in CONTROLLERS if self._buildable(n)]  # those whose params files were given
-        self._warm_up()
+        hosted = {n: law for n in CONTROLLERS if (law := self._build(n)) is not None}  # params files given
+        self.available = list(hosted)
+        self._warm_up(hosted.values())
         self.next_controller: Controller | None = None  # takes over, bumpless, at the next sample
         self.refs: OrderedDict[int, Reference] = OrderedDict()
         self.pending: tuple[int, np.ndarray, np.ndarray, np.ndarray | None] | None = None  # stamp, q, dq, applied
@@ -175,22 +177,21 @@ class AdrcNode(Node):
             self.last_command = None
             log.info(f"plant {msg.state} ({msg.reason}): not commanding; following the measured state")
 
-    def _warm_up(self) -> None:
-        """Run every hosted law once on a throw-away copy: the first update compiles (or loads) the
-        model's kernels, ~0.5 s here, which must not fall on the first sample after an arming."""
+    def _warm_up(self, laws: Iterable[Controller]) -> None:
+        """Run every hosted law once (fresh instances, thrown away): the first update compiles (or loads)
+        the model's kernels, ~0.5 s here, which must not fall on the first sample after an arming."""
         q = np.asarray(self.params.get("initial_position", [0.0] * len(self.joints)), dtype=float)
         zero = np.zeros(len(self.joints))
-        for name in self.available:
-            law = make_controller(name, self.params, self.dt, self.model)
+        for law in laws:
             law.reset(q)
             law.update(q, zero, q, zero, zero, applied=zero)
 
-    def _buildable(self, name: str) -> bool:
+    def _build(self, name: str) -> Controller | None:
+        """The controller ``name`` from the node's parameters, or None if its params were not given."""
         try:
-            make_controller(name, self.params, self.dt, self.model)
+            return make_controller(name, self.params, self.dt, self.model)
         except ConfigError:
-            return False
-        return True
+            return None
 
     def on_parameters(self, params) -> SetParametersResult:
         """Validate a run-time change by building the controller it implies; refuse on any error."""
