@@ -1,7 +1,8 @@
 """Shared test setup.
 
 - The pure cores import from src/ (no install needed for them).
-- DDS is isolated per test session: its own ROS_DOMAIN_ID and localhost-only discovery, set
+- DDS is isolated per test session: its own ROS_DOMAIN_ID and localhost-only discovery over UDP
+  (support.LOCALHOST_DDS: no shared memory, as the nodes run on the rig), set
   before anything imports rclpy, and inherited by every node a test starts.
 - Tests that start nodes need the built workspace (`make test` builds it first) and fail,
   not skip, when it is missing.
@@ -16,6 +17,8 @@ from pathlib import Path
 
 import pytest
 
+from support import LOCALHOST_DDS
+
 ROOT = Path(__file__).resolve().parents[1]
 for pkg in ("uwarm_sim", "uwarm_control", "uwarm_tools", "uwarm_driver"):
     path = str(ROOT / "src" / pkg)
@@ -25,7 +28,7 @@ for pkg in ("uwarm_sim", "uwarm_control", "uwarm_tools", "uwarm_driver"):
 # Domain IDs 0..101 and 215..232 are the safe range for Fast DDS's port mapping; pick one
 # per session so parallel runs on one machine never see each other.
 os.environ["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 101))
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.update(LOCALHOST_DDS)  # one host, off the network, no shared memory
 os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
 os.environ["UWARM_ROOT"] = str(ROOT)
 
@@ -60,7 +63,8 @@ def domain(monkeypatch: pytest.MonkeyPatch) -> int:
 
     domain_id = pick_domain()
     monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    for key, value in LOCALHOST_DDS.items():
+        monkeypatch.setenv(key, value)
     return domain_id
 
 

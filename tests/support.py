@@ -85,11 +85,17 @@ def pick_domain() -> int:
     return random.choice([d for d in range(1, 102) if d != session])
 
 
+# The suite's DDS: one host, off the network, no shared memory (config/dds/localhost_udp.xml says
+# why not ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST). conftest sets it for the session.
+LOCALHOST_DDS = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SYSTEM_DEFAULT",
+                 "FASTRTPS_DEFAULT_PROFILES_FILE": str(ROOT / "config" / "dds" / "localhost_udp.xml")}
+
+
 def dds_env(domain_id: int) -> dict[str, str]:
     """The environment for a node subprocess: the domain, localhost discovery, the sources under test."""
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain_id)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.update(LOCALHOST_DDS)
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "src" / "uwarm_tools"), env.get("PYTHONPATH", "")])
     env["PYTHONUNBUFFERED"] = "1"
     return env

@@ -11,7 +11,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "uwarm_driver"))
 
 from uwarm_driver.limits import CommandFilter, Limits, limits_from_params
-from uwarm_sim.engagement import ARMED, DISARMED, FAULT, Engagement
+from uwarm_sim.engagement import ARMED, DISARMED, FAULT, CycleClock, Engagement
 
 from uwarm_driver import units
 
@@ -89,6 +89,28 @@ def test_command_deadline_disarms_once_and_needs_a_fresh_arming():
     assert not e.command(5.0)  # a returning controller does not drive the arm
     assert e.arm(5.0)[0] and e.epoch == 2  # a fresh arming does
     assert e.arm(5.01) == (True, "already armed (epoch 2)") and e.epoch == 2
+
+
+def test_the_deadline_counts_the_plants_own_cycles_so_a_stalled_plant_blames_no_one():
+    """Commands answer the plant's states: a plant that stalls publishes none, and its cycle clock
+    stands still with it. Exactly 3 cycles (float products of the period) is still fresh; the 4th trips."""
+    clock = CycleClock(PERIOD)
+    e = Engagement.for_period(PERIOD)
+    for _ in range(7):
+        clock.tick()
+    assert e.arm(clock())[0]
+    for _ in range(3):
+        clock.tick()
+        assert e.check(clock()) is None, f"tripped after {clock.cycles - 7} cycles"
+    assert e.command(clock())  # the answer to the third state
+    # The plant itself stalls, for however long: its checks see no cycle go by, so no trip.
+    assert e.check(clock()) is None and e.check(clock()) is None and e.armed
+    for _ in range(3):
+        clock.tick()
+        assert e.check(clock()) is None
+    clock.tick()
+    why = e.check(clock())
+    assert why is not None and "4 periods" in why and e.deadline_trips == 1
 
 
 def test_engagement_deadline_must_be_positive():
@@ -187,6 +209,7 @@ sys.stdin.readline()
     ("SUBNET", None, False),  # the default range: init_rclpy's UDPv4 applies
     ("SUBNET", "DEFAULT", True),  # the control case: Fast DDS's own default has shared memory
     ("LOCALHOST", None, True),  # rmw_fastrtps builds its own transports for LOCALHOST, SHM included
+    ("suite", None, False),  # what the tests run: support.LOCALHOST_DDS (config/dds/localhost_udp.xml)
 ])
 def test_a_uwarm_process_talks_without_fast_dds_shared_memory(discovery, transports, uses_shm, tmp_path):
     """init_rclpy's UDPv4-only default reaches Fast DDS: the process maps no Fast DDS shared-memory
@@ -196,8 +219,10 @@ def test_a_uwarm_process_talks_without_fast_dds_shared_memory(discovery, transpo
     import sys
     from pathlib import Path
 
-    env = {k: v for k, v in os.environ.items() if k != "FASTDDS_BUILTIN_TRANSPORTS"}
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = discovery
+    from support import LOCALHOST_DDS
+
+    env = {k: v for k, v in os.environ.items() if k not in ("FASTDDS_BUILTIN_TRANSPORTS", *LOCALHOST_DDS)}
+    env.update(LOCALHOST_DDS if discovery == "suite" else {"ROS_AUTOMATIC_DISCOVERY_RANGE": discovery})
     if transports:
         env["FASTDDS_BUILTIN_TRANSPORTS"] = transports
     proc = subprocess.Popen([sys.executable, "-c", _SHM_PROBE], stdin=subprocess.PIPE, stdout=subprocess.PIPE,

@@ -94,9 +94,7 @@ def test_realtime_sim_arm_hold_start_track_freeze(ros_workspace, domain, tmp_pat
         wait(lambda: not op.graph_ready(nodes), "the graph")  # what a person waits 10 s for
         more_states(20)  # 1 s disarmed: the arm on its stand
         assert op.engagement.state == "DISARMED"
-        # The person's commands through the test's own operator (what `uwarm arm` / `uwarm start` run):
-        # a CLI process joining and leaving the graph while the arm is held can stall DDS past the
-        # deadline on a loaded machine (an open problem, bench/results/hil_repeat.md notes).
+        # The person's commands through the test's own operator (what `uwarm arm` / `uwarm start` run).
         said = io.StringIO()
         assert operate.arm(op, 30.0, said) == 0, said.getvalue()
         wait(lambda: op.engagement is not None and op.engagement.state == ARMED, "ARMED")

@@ -188,12 +188,9 @@ class Peer:
         return out.getvalue()
 
     def engage(self) -> None:
-        """Arm if the plant is not armed (a node's start can stall DDS past the deadline on a loaded
-        machine: that disarms it, safely, with the reason), then start, as an operator would."""
+        """Start the restarted reference on the plant that stayed armed throughout, as an operator would."""
         self.spin_until(lambda: self.op.engagement is not None, 10, "the plant's engagement")
-        if self.op.engagement.state != "ARMED":
-            print(f"re-arming: {self.op.engagement.reason}")
-            self.call(ARM_SERVICE)
+        assert self.op.engagement.state == "ARMED", f"the plant did not stay armed: {self.op.engagement.reason}"
         self.start()
 
     def close(self) -> None:

@@ -67,8 +67,8 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, tran
     assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-2000:]
     assert "engaged: plant armed, reference started" in out.stdout, out.stdout[-4000:]
     assert f"{transport} driver at 20 Hz" in out.stdout
-    # Armed, and it stayed armed (uwarm engage re-arms once if the deadline trips at the arming itself).
-    assert out.stdout.count("disarmed: command deadline") <= 1, out.stdout[-4000:]
+    # Armed, and it stayed armed: not one deadline trip.
+    assert "disarmed: command deadline" not in out.stdout, out.stdout[-4000:]
     # A clean run logs no ERROR: not the RS232 port a moment before the box makes it, not the
     # controller at the clean stop (the driver disarms first, and says so).
     assert "[ERROR]" not in out.stdout, [ln for ln in out.stdout.splitlines() if "[ERROR]" in ln]

@@ -28,7 +28,7 @@ from std_srvs.srv import Trigger
 from uwarm_sim.config import ConfigError, get_float, get_floats, get_str
 from uwarm_sim.control_thread import ControlThread
 from uwarm_sim.diagnostics import LoopStats, apply_realtime_options, render_values, stats_values
-from uwarm_sim.engagement import Engagement, deadline_periods
+from uwarm_sim.engagement import CycleClock, Engagement, deadline_periods
 from uwarm_sim.engagement_ros import EngagementServer
 from uwarm_sim.rosutil import (
     PUBLISH_QOS,
@@ -121,6 +121,7 @@ class DriverNode(Node):
             self.get_logger().warning(w)
         self.filter = CommandFilter(self.limits)
         self.engagement = Engagement.for_period(self.period, deadline_periods(p))
+        self.cycle_clock = CycleClock(self.period)
         self.kind, self.transport, self.virtual_can = make_transport(p, self.period, rated, self.limits.torque)
         self.mode = "rs232" if self.kind == "rs232" else str(p.get("canopen.mode", "cst"))
         self.ready = False
@@ -131,7 +132,7 @@ class DriverNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", PUBLISH_QOS)
         self.control = ControlThread(self)
         self.control.subscribe(JointTorqueCommand, "/joint_command", STATE_QOS, self.on_command)
-        self.plant_if = EngagementServer(self, self.engagement, self.control.lock, self.kind, time.monotonic,
+        self.plant_if = EngagementServer(self, self.engagement, self.control.lock, self.kind, self.cycle_clock,
                                          ready=lambda: (self.ready, self.start_error or "transport not up"),
                                          reset_faults=self.reset_faults)
         if self.virtual_can is not None:
@@ -148,7 +149,6 @@ class DriverNode(Node):
             self.engagement.fault("driver", 0, f"start-up failed: {exc}")
             self.plant_if.publish()
             self.get_logger().error(f"transport start-up failed: {exc}")
-        self.ticks = 0
         self.grace_s = get_float(p, "startup_grace_s", 0.0, 600.0, 10.0)
         self.grace_end: float | None = time.monotonic() + self.grace_s if self.grace_s > 0 else None
         self.loop = LoopStats(self.period)  # latency: the cycle, start -> feedback published
@@ -175,7 +175,7 @@ class DriverNode(Node):
             values, why = self.filter.check([effort[i] for i in order])
         if why is not None:
             self.get_logger().warning(f"command refused: {why}", throttle_duration_sec=1.0)
-        elif self.engagement.command(time.monotonic()):
+        elif self.engagement.command(self.cycle_clock()):
             self.filter.submit(values)
         else:
             self.get_logger().warning(f"command ignored: the plant is {self.engagement.state} "
@@ -215,7 +215,7 @@ class DriverNode(Node):
     # ---- the cycle ----------------------------------------------------------------------------------
     def tick(self) -> None:
         t0 = time.perf_counter()
-        self.ticks += 1
+        self.cycle_clock.tick()
         if self.ready:
             for ev in self.transport.poll():
                 if ev.kind == "fault":
@@ -232,7 +232,7 @@ class DriverNode(Node):
             if self.engagement.faults:  # the hardware did not come up in the grace time: now it is an error
                 self.get_logger().error("still faulted after the start-up grace of "
                                         f"{self.grace_s:g} s: " + "; ".join(str(f) for f in self.engagement.faults))
-        tripped = self.engagement.check(time.monotonic())
+        tripped = self.engagement.check(self.cycle_clock())
         if tripped is not None:
             self.get_logger().warning(tripped)
         self.plant_if.publish()  # only when the engagement changed
@@ -250,7 +250,7 @@ class DriverNode(Node):
                 self._await_can()
             self.publish(self.transport.readings(), self._has_feedback())
             self.loop.latency(time.perf_counter() - t0)
-        elif self.ticks % 4 == 0:  # no transport (no hardware): nothing to publish but the reason, at ERROR
+        elif self.cycle_clock.cycles % 4 == 0:  # no transport: nothing to publish but the reason (ERROR)
             self.publish_diagnostics()
         self.loop.tick(t0)
         self.rt.idle()
@@ -300,7 +300,7 @@ class DriverNode(Node):
         st.mode, st.transport = self.mode, self.kind
         st.active_faults = [str(f) for f in self.engagement.faults]
         self.pub_status.publish(st)
-        if self.ticks % 4 == 0 or self.engagement.faults:
+        if self.cycle_clock.cycles % 4 == 0 or self.engagement.faults:
             self.publish_diagnostics()
 
     def publish_diagnostics(self) -> None:

@@ -9,4 +9,4 @@ string[] active_faults   # every active fault with its cause; arming is refused 
 uint32 deadline_trips    # times the command deadline disarmed the plant
 float64 deadline_s       # the command deadline: no fresh command for longer means zero torque, disarmed
 string plant             # sim | canopen | rs232
-string clock             # steady (the deadline counts wall time) | lockstep (sim time: nothing runs until armed)
+string clock             # steady (cycles paced by the wall clock) | lockstep (sim time: nothing runs until armed)

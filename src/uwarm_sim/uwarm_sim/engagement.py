@@ -12,7 +12,10 @@ while armed, no fresh command for longer than the deadline (counted from the arm
 first) disarms the plant with the reason. So a dead, frozen or restarted controller never
 keeps torque on, and never drives the arm again without a new arming, in the sim as on the rig.
 
-Time is the caller's: the steady clock on the wall-clock plants, sim time in lockstep.
+Time is the plant's cycle clock (``CycleClock``): one period per plant cycle begun. The
+controller's commands answer the plant's states, so a plant that stalls itself publishes no
+state and must not blame the controller: counting its own cycles, it does not. In lockstep the
+cycle clock is sim time.
 """
 
 from __future__ import annotations
@@ -46,6 +49,20 @@ def deadline_periods(params: Mapping[str, Any]) -> float:
         raise ConfigError("config key 'deadline_periods' was renamed 'plant.deadline_periods' (config/arm.yaml): "
                           "the sim and the driver share it")
     return get_float(params, "plant.deadline_periods", 1.0, 100.0, DEFAULT_DEADLINE_PERIODS)
+
+
+class CycleClock:
+    """The engagement's time: cycles begun x period. ``tick()`` at the start of every plant cycle."""
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s = period_s
+        self.cycles = 0
+
+    def tick(self) -> None:
+        self.cycles += 1
+
+    def __call__(self) -> float:
+        return self.cycles * self.period_s
 
 
 @dataclass
@@ -127,11 +144,12 @@ class Engagement:
         if not self.armed:
             return None
         age = now - self._fresh_at
-        if age <= self.deadline_s:
+        if age <= self.deadline_s * (1 + 1e-9):  # cycles x period: exactly 3 periods must not trip on rounding
             return None
         self.deadline_trips += 1
-        self.disarm(f"command deadline: no fresh command for {age:.3f} s (> {self.deadline_periods:g} periods, "
-                    f"{self.deadline_s:.3f} s): zero torque; arm again to move")
+        periods = age * self.deadline_periods / self.deadline_s
+        self.disarm(f"command deadline: no fresh command for {periods:.0f} periods ({age:.3f} s of the plant's "
+                    f"cycles; the deadline is {self.deadline_periods:g} periods): zero torque; arm again to move")
         return self.reason
 
     def fault(self, source: str, code: int, text: str) -> bool:

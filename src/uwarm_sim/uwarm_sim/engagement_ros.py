@@ -28,7 +28,8 @@ ENGAGEMENT_QOS = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
 class EngagementServer:
     """Services and latched state of ``engagement`` for ``node``; callbacks run under ``lock``.
 
-    ``clock()`` is the engagement's time (steady seconds, or sim time in lockstep, ``lockstep``);
+    ``clock()`` is the engagement's time, the plant's ``CycleClock``; ``lockstep`` says its cycles
+    are paced by the controller's answers, not by the wall clock (the message's ``clock``);
     ``ready()`` says whether the plant can be armed now, and why not; ``reset_faults()`` asks
     the plant to clear what it can and returns (success, message); ``on_change()`` is called
     after every arm/disarm/reset, so the plant can act on it (zero its held command, ...).

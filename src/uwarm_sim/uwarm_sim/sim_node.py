@@ -47,7 +47,7 @@ from uwarm_msgs.msg import JointTorqueCommand, SimGroundTruth
 from .config import ConfigError, get_float, get_str
 from .control_thread import ControlThread
 from .diagnostics import WARN, DiagnosticsPublisher, LoopStats, apply_realtime_options
-from .engagement import ARM_SERVICE, Engagement, deadline_periods
+from .engagement import ARM_SERVICE, CycleClock, Engagement, deadline_periods
 from .engagement_ros import EngagementServer
 from .plant import make_plant
 from .rosutil import (
@@ -127,8 +127,9 @@ class SimNode(Node):
         else:
             self.create_subscription(JointTorqueCommand, "/joint_command", self.on_command, STATE_QOS)
         self.engagement = Engagement.for_period(self.period, deadline_periods(p))
+        self.cycle_clock = CycleClock(self.period)  # one period per step: in lockstep, sim time
         lock = self.control.lock if self.control is not None else contextlib.nullcontext()
-        self.plant_if = EngagementServer(self, self.engagement, lock, "sim", self.engagement_time,
+        self.plant_if = EngagementServer(self, self.engagement, lock, "sim", self.cycle_clock,
                                          lockstep=self.mode == "lockstep", on_change=self.on_engagement)
         publish_run_config(self, "uwarm_sim")
         # Health: period = the step timer's (realtime); latency = the round trip the rig's drives
@@ -177,10 +178,6 @@ class SimNode(Node):
         """Scenario time: the physics' own, which starts at the first arming."""
         return self.physics_steps * self.period_ns / 1e9
 
-    def engagement_time(self) -> float:
-        """The engagement's clock: steady wall time in realtime, sim time in lockstep (deterministic)."""
-        return time.monotonic() if self.mode == "realtime" else self.now_ns / 1e9
-
     def say_holding(self) -> None:
         q0 = self.plant.q
         hold = self.model.gravity(q0)
@@ -219,7 +216,7 @@ class SimNode(Node):
                 f"rejected command #{self.rejected} (names {list(msg.name)}, effort {list(msg.effort)}): "
                 f"holding the last valid command {self.command.tolist()}", throttle_duration_sec=1.0)
             return
-        if not self.engagement.command(self.engagement_time()):
+        if not self.engagement.command(self.cycle_clock()):
             self.get_logger().warning(f"command ignored: the plant is {self.engagement.state} "
                                       f"({self.engagement.reason})", throttle_duration_sec=2.0)
             return
@@ -289,7 +286,8 @@ class SimNode(Node):
 
     def advance(self) -> None:
         t0 = time.perf_counter()
-        tripped = self.engagement.check(self.engagement_time())
+        self.cycle_clock.tick()
+        tripped = self.engagement.check(self.cycle_clock())
         if tripped is not None:
             self.on_engagement()
             self.get_logger().warning(tripped)

@@ -241,11 +241,6 @@ def engage(op: Operator, nodes: Sequence[str], wait_s: float, out: Any = sys.std
         return 2
     print(f"engage: graph ready after {time.monotonic() - t0:.2f} s", file=out, flush=True)
     code = arm(op, wait_s, out)
-    if code == 1 and op.engagement is not None and "command deadline" in op.engagement.reason:
-        # Once, as a person would: the loop's first answers after an arming can stall past the deadline
-        # on a loaded machine (an open DDS problem: bench/results/hil_repeat.md); a second trip fails.
-        print("engage: the plant's deadline tripped at the arming; arming once more", file=out, flush=True)
-        code = arm(op, wait_s, out)
     if code != 0:
         return code
     return start(op, wait_s, out=out)
