@@ -16,7 +16,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from support import LOCALHOST_DDS
 
 ROOT = Path(__file__).resolve().parents[1]
