@@ -1,8 +1,10 @@
 """Issue 6 and 12 "Must show": the `hil` profile (driver + virtual hardware + ADRC + reference +
-recorder, wall clock, 20 Hz), engaged as an operator would (`--engage`: arm, then start), tracks
-Eq. 17 as well as the pure simulation of the same scenario, over both transports, counted from the
-start of the trajectory (the approach from the arm's pose to its first point apart); and killing the
-driver makes the controller stop commanding (zero torque, said once)."""
+recorder, wall clock, 20 Hz), engaged as an operator would, tracks Eq. 17 as well as the pure
+simulation of the same scenario, over both transports, counted from the start of the trajectory
+(the approach from the arm's pose to its first point apart). Over RS232 the launcher engages
+(`--engage`); over CANopen a person does: `uwarm arm` once the graph is up, 3 s of hold, then
+`uwarm start`. At the arming no command steps by more than the slew limit, and the arm holds its
+pose within 0.02 rad until the start. Killing the driver makes the controller stop commanding."""
 
 from __future__ import annotations
 
@@ -63,9 +65,12 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, tran
     # judged on what else the shared CI machine happens to run.
     env = {**env, "UWARM_RT_GC": "idle", "UWARM_RT_FIFO": "50"}
     run_dir = tmp_path / f"hil-{transport}"
-    out = subprocess.run(_launch_cmd(transport, run_dir), capture_output=True, text=True, timeout=130, env=env)
+    if transport == "rs232":
+        out = subprocess.run(_launch_cmd(transport, run_dir), capture_output=True, text=True, timeout=130, env=env)
+        assert "engaged: plant armed, reference started" in out.stdout, out.stdout[-4000:]
+    else:
+        out = _by_hand(transport, run_dir, env)
     assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-2000:]
-    assert "engaged: plant armed, reference started" in out.stdout, out.stdout[-4000:]
     assert f"{transport} driver at 20 Hz" in out.stdout
     # Armed, and it stayed armed: not one deadline trip.
     assert "disarmed: command deadline" not in out.stdout, out.stdout[-4000:]
@@ -92,6 +97,8 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, tran
     # The recorded reference is Eq. 17 from t0 (matched to the driver's stamps on another wall clock,
     # so the reference timer's jitter shows: 1.1 mrad RMS once on a loaded machine; Eq. 17 spans 0.5 rad).
     assert got.hold_max_rad < 0.02 and got.reference_fit < 5e-3, got.summary()
+    slew = np.array(load_params(cfg / "arm.yaml", "adrc_node")["arm.torque_rate_limit"]) * 0.05
+    assert np.all(got.step_max <= slew + 1e-9), (got.step_max, slew)
     t0, window, rmse_hil = got.reference_t0_s, got.window_s, got.rmse
     assert window >= JUDGED_MIN_S, f"only {window:.2f} s of Eq. 17 recorded: {got.summary()}"
     judged = (run.t >= t0 - 1e-9)
@@ -115,6 +122,33 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, tran
         assert rmse_hil[j] < 0.02  # and it is tracking (zero torque lets the arm fall by radians)
     print(f"\n{transport}: Eq. 17 from {t0:.3f} s, controller from {run.command_t[0]:.2f} s, window {window:.2f} s; "
           f"RMSE hil {rmse_hil.tolist()}, sim {rmse_sim.tolist()}")
+
+
+HOLD_S = 3.0  # the person's pause between `uwarm arm` and `uwarm start`: the hold that is judged
+
+
+def _by_hand(transport: str, run_dir: Path, env: dict[str, str]) -> subprocess.CompletedProcess[str]:
+    """The launch without --engage, then a person's `uwarm arm` (it waits for the graph), 3 s of
+    hold, `uwarm start`; the launcher's output once its --duration is over."""
+    def uwarm(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-m", "uwarm_tools.cli", *args, "--wait", "40"], capture_output=True,
+                              text=True, timeout=90, env=env)
+
+    cmd = [c for c in _launch_cmd(transport, run_dir, duration=LAUNCH_S + HOLD_S) if c != "--engage"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    out = _Output(proc)
+    try:
+        arm = uwarm("arm")
+        assert arm.returncode == 0 and "armed" in arm.stdout, arm.stdout + arm.stderr + "".join(out.lines[-30:])
+        time.sleep(HOLD_S)  # what is measured: the arm held, armed, with the reference at rest
+        start = uwarm("start")
+        assert start.returncode == 0, start.stdout + start.stderr + "".join(out.lines[-30:])
+        proc.wait(timeout=LAUNCH_S + HOLD_S + 60)
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            proc.wait(timeout=60)
+    return subprocess.CompletedProcess(cmd, proc.returncode, out.text(), "")
 
 
 def _messages(bag: Path, topic: str) -> list:

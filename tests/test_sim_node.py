@@ -83,6 +83,15 @@ def test_engagement_nan_command_and_deadline(ros_workspace, domain, rclpy_contex
             np.testing.assert_array_equal(m.position, q0)
             assert list(m.effort) == [0.0, 0.0]
 
+        # A person's `uwarm arm` with no controller that follows the plant: refused before it asks,
+        # saying what is missing (the test's probe publishes commands but reads no reference).
+        person = subprocess.run([sys.executable, "-m", "uwarm_tools.cli", "arm", "--wait", "2"],
+                                capture_output=True, text=True, timeout=60)
+        assert person.returncode == 1, person.stdout + person.stderr
+        assert "the loop is not ready" in person.stdout and "a /reference publisher" in person.stdout, person.stdout
+        more_states(2)
+        assert engagement[-1].state == "DISARMED" and engagement[-1].epoch == 0
+
         ok, msg = call_trigger(node, ARM_SERVICE)
         assert ok and "armed (epoch 1)" in msg, msg
         spin_until(lambda: engagement[-1].state == "ARMED")

@@ -5,8 +5,11 @@
     uwarm engage [--nodes a,b,...] [--wait S]        # launch --engage: graph ready, arm, start
 
 Each waits (up to ``--wait``) for the service it calls, prints the answer and exits 0 only if
-it was accepted; a refusal exits 1 with the reason (``arm refused: fault active: ...``), a
-service that never appeared exits 2. ``arm`` also watches the plant a few periods after an
+it was accepted. ``arm`` first waits for the loop to be able to answer the arming: a controller
+that reads the plant's state, engagement and reference and says on /diagnostics it is ready,
+and live states (``--now`` skips that; a plant in FAULT is asked at once, for its reason). A
+refusal exits 1 with the reason (``arm refused: fault active: ...``), a service that never
+appeared exits 2. ``arm`` also watches the plant a few periods after an
 accepted arming: a plant that the command deadline disarms at once (no controller is
 commanding) is reported as a failure, with the plant's reason. Everything goes through the
 plant's and the reference's own services (uwarm_sim.engagement's names), never a shortcut.
@@ -25,6 +28,7 @@ from uwarm_sim.engagement import (
     ARMED,
     DISARM_SERVICE,
     ENGAGEMENT_TOPIC,
+    FAULT,
     HOLD_SERVICE,
     NO_POSE,
     RESET_FAULTS_SERVICE,
@@ -57,6 +61,7 @@ class Operator:
         self.clients: dict[str, Any] = {}
         self.node.create_subscription(Engagement, ENGAGEMENT_TOPIC, self._on_engagement, ENGAGEMENT_QOS)
         self.heard: set[str] = set()  # data topics a message came on (volatile: live data, not history)
+        self._listening: set[str] = set()
 
     def listen(self, *topics: str) -> None:
         """Note which of the loop's topics carry live data (graph_ready asks for them)."""
@@ -66,9 +71,12 @@ class Operator:
         from uwarm_msgs.msg import JointReference
 
         types = {"/joint_states": JointState, "/reference": JointReference}
-        for topic in topics:
+        for topic in set(topics) - self._listening:
             self.node.create_subscription(types[topic], topic, lambda _m, t=topic: self.heard.add(t), STATE_QOS)
-        self._listen_diagnostics()
+            self._listening.add(topic)
+        if "/diagnostics" not in self._listening:
+            self._listening.add("/diagnostics")
+            self._listen_diagnostics()
 
     def _listen_diagnostics(self) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
@@ -185,8 +193,23 @@ def _epoch(text: str) -> int | None:
     return int(digits) if digits.isdigit() else None
 
 
-def arm(op: Operator, wait_s: float, out: Any = sys.stdout) -> int:
-    ok, msg = op.call(ARM_SERVICE, wait_s)
+def arm(op: Operator, wait_s: float, out: Any = sys.stdout, now: bool = False) -> int:
+    """Arm once the loop can answer the arming (``graph_ready``; ``now``: at once). A plant in
+    FAULT is asked at once: its refusal says why, which no wait would change."""
+    t_end = time.monotonic() + wait_s
+    if not now:
+        op.listen("/joint_states", "/reference")
+        op.spin_until(lambda: op.engagement is not None, min(wait_s, 3.0))
+        missing: list[str] = []
+
+        def ready() -> bool:
+            missing[:] = op.graph_ready([])
+            return not missing or (op.engagement is not None and op.engagement.state == FAULT)
+        if not op.spin_until(ready, wait_s):
+            print(f"arm: not armed: the loop is not ready after {wait_s:g} s: missing {', '.join(missing)} "
+                  "(uwarm arm --now arms without waiting)", file=out, flush=True)
+            return 1
+    ok, msg = op.call(ARM_SERVICE, max(0.5, t_end - time.monotonic()))
     print(f"arm: {msg}", file=out, flush=True)
     if not ok:
         return 2 if ok is None else 1
@@ -255,6 +278,10 @@ def build_parser(command: str) -> argparse.ArgumentParser:
                             help="the reference source to start (default: reference_node's configured one)")
     if command == "engage":
         parser.add_argument("--nodes", default="", help="comma-separated node names that must be up first")
+    if command == "arm":
+        parser.add_argument("--now", action="store_true",
+                            help="arm at once, without waiting for a controller that follows the plant and says "
+                                 "it is ready (a controller of your own)")
     return parser
 
 
@@ -269,7 +296,7 @@ def main(command: str, argv: Sequence[str] | None = None) -> int:
     op = Operator(f"uwarm_{command.replace('-', '_')}")
     try:
         if command == "arm":
-            return arm(op, ns.wait)
+            return arm(op, ns.wait, now=ns.now)
         if command == "start":
             return start(op, ns.wait, ns.source)
         if command == "engage":
