@@ -6,6 +6,11 @@
 # `actuators:` is read by the simulator only (uwarm_sim.actuators); controllers ignore it.
 /**:
   ros__parameters:
+    loop:
+      # The control loop's rate, one for every node: the sim's /joint_states and /clock, the driver's
+      # cycle, the controller, the reference (uwarm_sim.config.control_rate_hz). Source: paper
+      # Sect. 6.2, a 0.05 s control period.
+      rate_hz: 20.0
     plant:
       # The engagement contract of every plant (sim_node and driver_node alike, uwarm_sim.engagement):
       # while armed, no fresh command for more than this many control periods means zero torque and

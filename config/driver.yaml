@@ -2,7 +2,6 @@
 # The arm's joint names come from config/arm.yaml (arm.joint_names), loaded with this file.
 /**:
   ros__parameters:
-    control_rate_hz: 20.0          # paper Sect. 6.2: control period 0.05 s
     rated_torque: [6.8, 4.2]       # N m, CiA 402 0x6076 (per-mille base): allowable continuous torque,
                                    # FHA-C mini catalog (FHA-14C-100 joint 1, FHA-11C-100 joint 2); assumption:
                                    # drives commissioned in output-side units (docs/pool.md)

@@ -1,7 +1,6 @@
 # sim_node: how the simulator runs (the arm itself is config/arm.yaml, the run config/scenarios/).
 sim_node:
   ros__parameters:
-    control_rate_hz: 20.0        # /joint_states and /clock rate = the rig's control period 0.05 s (paper Sect. 6.2)
     physics_dt: 0.001            # RK4 step, s (issue 2: >= 1 kHz)
     clock_mode: lockstep         # lockstep | realtime (the profile overrides)
     seed: 0                      # one integer seeds every random stream of the plant (disturbance noise,

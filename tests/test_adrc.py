@@ -65,7 +65,7 @@ def test_rclpy_array_values_accepted() -> None:
 
 
 def test_node_keys_are_ignored_and_scalars_broadcast() -> None:
-    cfg = AdrcConfig.from_params({"rate_hz": 20.0, "arm.link_mass": [1.0, 2.0], "reference.kind": "eq17",
+    cfg = AdrcConfig.from_params({"loop.rate_hz": 20.0, "arm.link_mass": [1.0, 2.0], "reference.kind": "eq17",
                                   "eso.delta": 0.05, "rho": 1.3})
     assert cfg.eso_delta == (0.05, 0.05) and cfg.rho == 1.3
 

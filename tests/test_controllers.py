@@ -59,7 +59,7 @@ def test_make_controller_by_name_path_and_mapping(model: ArmModel) -> None:
     for c in (a, b):
         c.reset(ARGS[0])
     np.testing.assert_array_equal(a.update(*ARGS), b.update(*ARGS))
-    assert make_controller("pd_fl", {"rate_hz": 100.0}).dt == pytest.approx(0.01)
+    assert make_controller("pd_fl", {"loop.rate_hz": 100.0}).dt == pytest.approx(0.01)
 
 
 def _file_gains() -> dict[str, Any]:

@@ -56,9 +56,9 @@ def test_uwarm_run_execs_the_resolved_executable(ros_workspace):
 
 
 @pytest.mark.parametrize(("pkg", "exe", "param", "key"), [
-    ("uwarm_sim", "sim_node", "control_rate_hz:=-5.0", "control_rate_hz"),
-    ("uwarm_control", "adrc_node", "rate_hz:=0.0", "rate_hz"),
-    ("uwarm_control", "reference_node", "rate_hz:=5000.0", "rate_hz"),
+    ("uwarm_sim", "sim_node", "loop.rate_hz:=-5.0", "loop.rate_hz"),
+    ("uwarm_control", "adrc_node", "loop.rate_hz:=0.0", "loop.rate_hz"),
+    ("uwarm_control", "reference_node", "loop.rate_hz:=5000.0", "loop.rate_hz"),
 ])
 def test_nodes_refuse_invalid_parameters_naming_key_and_range(ros_workspace, pkg, exe, param, key):
     cfg = ROOT / "config"
@@ -70,6 +70,20 @@ def test_nodes_refuse_invalid_parameters_naming_key_and_range(ros_workspace, pkg
     assert out.returncode == 2, out.stdout + out.stderr
     text = out.stdout + out.stderr
     assert f"'{key}'" in text and "allowed range" in text, text
+
+
+def test_every_node_reads_the_one_rate_key_and_the_old_ones_are_refused_by_name():
+    from uwarm_sim.config import RATE_KEY, ConfigError, control_rate_hz, load_params
+
+    cfg = ROOT / "config"
+    files = {"sim_node": ["arm", "sim"], "driver_node": ["arm", "driver"], "virtual_hw_node": ["arm", "driver"],
+             "adrc_node": ["arm", "adrc"], "reference_node": ["arm", "reference"]}
+    for node, names in files.items():
+        p = load_params([cfg / f"{n}.yaml" for n in names], node)
+        assert p[RATE_KEY] == control_rate_hz(p) == 20.0, node
+    for old in ("rate_hz", "control_rate_hz"):
+        with pytest.raises(ConfigError, match=rf"'{old}' was renamed 'loop\.rate_hz'"):
+            control_rate_hz({old: 20.0, RATE_KEY: 20.0})
 
 
 def test_unknown_package_and_executable_are_clear_errors(ros_workspace):

@@ -46,7 +46,7 @@ import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from uwarm_sim.config import ConfigError, get_float, get_str
+from uwarm_sim.config import RATE_KEY, ConfigError, control_rate_hz, get_float, get_str
 from uwarm_sim.control_thread import ControlThread
 from uwarm_sim.diagnostics import DiagnosticsPublisher, LoopStats, apply_realtime_options
 from uwarm_sim.engagement import ARMED, ENGAGEMENT_TOPIC
@@ -79,7 +79,7 @@ class AdrcNode(Node):
         p = node_params(self)
         self.model = ArmModel(ArmParams.from_params(p))  # the controller's nominal model
         self.joints = list(self.model.joint_names)
-        rate = get_float(p, "rate_hz", 1.0, 1000.0, 20.0)
+        rate = control_rate_hz(p)
         self.dt = 1.0 / rate
         self.sync = get_str(p, "reference_sync", ("exact", "latest"), "latest")
         self.stale_periods = get_float(p, "stale_periods", 1.0, 100.0, 3.0)
@@ -196,7 +196,7 @@ class AdrcNode(Node):
     def on_parameters(self, params) -> SetParametersResult:
         """Validate a run-time change by building the controller it implies; refuse on any error."""
         changes = {prm.name: prm.value for prm in params}
-        fixed = sorted(set(changes) & {"rate_hz", "reference_sync", "arm.joint_names"})
+        fixed = sorted(set(changes) & {RATE_KEY, "reference_sync", "arm.joint_names"})
         if fixed:
             return SetParametersResult(successful=False, reason=f"{fixed} cannot change at run time")
         candidate = {**self.params, **changes}

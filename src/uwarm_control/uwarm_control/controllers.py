@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from uwarm_sim.config import ConfigError, get_float, get_floats, get_str, load_params
+from uwarm_sim.config import RATE_KEY, ConfigError, control_rate_hz, get_float, get_floats, get_str, load_params
 from uwarm_sim.model import ArmModel, ArmParams
 
 from .adrc import _PREFIXES as ADRC_PREFIXES
@@ -45,7 +45,7 @@ CONTROLLERS = ("adrc", "adrc_paper", "pd_fl", "csmc")
 CONFIG_FILES = {"adrc": "adrc.yaml", "adrc_paper": "adrc.yaml", "pd_fl": "pd_fl.yaml", "csmc": "csmc.yaml"}
 # The keys that hold a controller's own gains: a params file without any is not its file.
 OWN_PREFIXES = {"adrc": ADRC_PREFIXES, "pd_fl": ("pd_fl.",), "csmc": ("csmc.",)}
-SHARED_KEYS = ("rho", "rate_hz", "bumpless.tau_s")  # read by every controller
+SHARED_KEYS = ("rho", RATE_KEY, "bumpless.tau_s")  # read by every controller
 NODE = "adrc_node"  # adrc_node hosts every controller: the files' section
 RHO_RANGE = (0.0, 10.0)
 _GAIN_MAX = 1e6
@@ -222,7 +222,7 @@ def make_controller(name: str, config: str | Path | Mapping[str, Any] | None = N
     ``config``: a path (config/arm.yaml beside it supplies the nominal arm; it must hold the
     controller's gains), a mapping of dotted keys (as adrc_node's parameters), or None for the
     project's files as adrc_node reads them: config/arm.yaml and every controller's file.
-    ``dt``: control period [s]; None takes ``rate_hz`` from the config (default 20 Hz).
+    ``dt``: control period [s]; None takes ``loop.rate_hz`` from the config (default 20 Hz).
     ``model``: the nominal model (anything with ``mass_matrix``, ``bias``, ``torque_limit``);
     None builds ``ArmModel(ArmParams.from_params(config))``. ``overrides``: keys applied last
     (e.g. ``{"rho": 0.7}``).
@@ -231,7 +231,7 @@ def make_controller(name: str, config: str | Path | Mapping[str, Any] | None = N
         raise ConfigError(f"unknown controller {name!r}; known controllers: {list(CONTROLLERS)}")
     params = {**_load(config, name), **(overrides or {})}
     if dt is None:
-        dt = 1.0 / get_float(params, "rate_hz", 1.0, 1000.0, 20.0)
+        dt = 1.0 / control_rate_hz(params)
     elif isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (math.isfinite(dt) and dt > 0):
         raise ConfigError(f"control period dt = {dt!r} is out of range; allowed range (0, inf)")
     if model is None:

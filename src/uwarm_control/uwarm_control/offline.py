@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from uwarm_sim.config import ConfigError, get_float, load_params
+from uwarm_sim.config import RATE_KEY, ConfigError, control_rate_hz, get_float, load_params
 from uwarm_sim.plant import make_plant
 
 from .controllers import CONFIG_FILES, make_controller
@@ -81,17 +81,17 @@ def run_scenario(config_dir: str | Path, scenario: str, adrc_overrides: Mapping[
     if rho is not None:
         overrides["rho"] = rho
     if rate_hz is not None:
-        p_sim["control_rate_hz"] = overrides["rate_hz"] = rate_hz
+        p_sim[RATE_KEY] = overrides[RATE_KEY] = rate_hz
     p_ctl = controller_params(cfg, controller_config, overrides, scen)
 
     # The plant, as sim_node builds it.
-    period_ns = round(1e9 / get_float(p_sim, "control_rate_hz", 1.0, 1000.0, 20.0))
+    period_ns = round(1e9 / control_rate_hz(p_sim))
     period = period_ns / 1e9
     duration_ns = round(get_float(p_sim, "duration_s", 0.0, 1e6, 20.0, lo_open=True) * 1e9)
     plant = make_plant(p_sim)
     # The reference and the controller, as reference_node and adrc_node build them.
     reference = make_analytic(p_ref)
-    ctrl = make_controller(controller, p_ctl, 1.0 / get_float(p_ctl, "rate_hz", 1.0, 1000.0, 20.0))
+    ctrl = make_controller(controller, p_ctl, 1.0 / control_rate_hz(p_ctl))
 
     steps = -(-duration_ns // period_ns)  # states at k = 0..steps, as the lockstep sim publishes
     t = np.arange(steps + 1) * period_ns / 1e9

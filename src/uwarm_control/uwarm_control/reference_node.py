@@ -37,7 +37,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
-from uwarm_sim.config import get_float, get_str
+from uwarm_sim.config import control_rate_hz, get_str
 from uwarm_sim.diagnostics import DiagnosticsPublisher, LoopStats
 from uwarm_sim.engagement import ARMED, ENGAGEMENT_TOPIC, HOLD_SERVICE, START_SERVICE
 from uwarm_sim.engagement_ros import ENGAGEMENT_QOS
@@ -68,7 +68,7 @@ class ReferenceNode(Node):
     def __init__(self) -> None:
         super().__init__("reference_node", **make_node_options())
         p = node_params(self)
-        rate = get_float(p, "rate_hz", 1.0, 1000.0, 20.0)
+        rate = control_rate_hz(p)
         self.period_ns = round(1e9 / rate)
         self.joints = [str(j) for j in p.get("joints", ["joint1", "joint2"])]
         self.params = p

@@ -25,7 +25,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
-from uwarm_sim.config import ConfigError, get_float, get_floats, get_str
+from uwarm_sim.config import ConfigError, control_rate_hz, get_float, get_floats, get_str
 from uwarm_sim.control_thread import ControlThread
 from uwarm_sim.diagnostics import LoopStats, apply_realtime_options, render_values, stats_values
 from uwarm_sim.engagement import CycleClock, Engagement, deadline_periods
@@ -113,7 +113,7 @@ class DriverNode(Node):
         p = node_params(self)
         self.joints = [str(j) for j in p.get("arm.joint_names", ["joint1", "joint2"])]
         n = len(self.joints)
-        rate = get_float(p, "control_rate_hz", 1.0, 1000.0, 20.0)
+        rate = control_rate_hz(p)
         self.period = 1.0 / rate
         rated = tuple(get_floats(p, "rated_torque", n, 0.01, 1000.0, (6.8, 4.2)))
         self.limits, warnings = limits_from_params(p, n, self.period)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import os
 
 from rclpy.node import Node
-from uwarm_sim.config import get_float, get_floats, get_str
+from uwarm_sim.config import control_rate_hz, get_float, get_floats, get_str
 from uwarm_sim.rosutil import log_at, make_node_options, node_params, run_node
 
 
@@ -39,7 +39,7 @@ class VirtualHwNode(Node):
         from .virtual_plant import virtual_plant
 
         plant = virtual_plant(p)
-        period = 1.0 / get_float(p, "control_rate_hz", 1.0, 1000.0, 20.0)
+        period = 1.0 / control_rate_hz(p)
         rated = get_floats(p, "rated_torque", 2, 0.01, 1000.0, (6.8, 4.2))
         hold = bool(p.get("virtual_hold_until_torque", False))
         if transport == "rs232":

@@ -163,3 +163,17 @@ def check_known(params: Params, known: Iterable[str], where: str) -> None:
     unknown = sorted(k for k in params if k not in known_set)
     if unknown:
         raise ConfigError(f"{where}: unknown config key(s) {unknown}; known keys: {sorted(known_set)}")
+
+
+RATE_KEY = "loop.rate_hz"  # the control loop's rate, every node's (config/arm.yaml)
+DEFAULT_RATE_HZ = 20.0     # paper Sect. 6.2: a 0.05 s control period
+_OLD_RATE_KEYS = ("rate_hz", "control_rate_hz")
+
+
+def control_rate_hz(params: Params) -> float:
+    """``loop.rate_hz``: one rate for the sim, the driver, the controller and the reference. The
+    keys it replaced (``rate_hz``, ``control_rate_hz``) are refused by name, not ignored."""
+    if old := [k for k in _OLD_RATE_KEYS if k in params]:
+        raise ConfigError(f"config key '{old[0]}' was renamed '{RATE_KEY}' (config/arm.yaml): every node "
+                          "runs at that one rate")
+    return get_float(params, RATE_KEY, 1.0, 1000.0, DEFAULT_RATE_HZ)

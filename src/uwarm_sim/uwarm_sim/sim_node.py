@@ -44,7 +44,7 @@ from sensor_msgs.msg import JointState
 
 from uwarm_msgs.msg import JointTorqueCommand, SimGroundTruth
 
-from .config import ConfigError, get_float, get_str
+from .config import ConfigError, control_rate_hz, get_float, get_str
 from .control_thread import ControlThread
 from .diagnostics import WARN, DiagnosticsPublisher, LoopStats, apply_realtime_options
 from .engagement import ARM_SERVICE, CycleClock, Engagement, deadline_periods
@@ -86,7 +86,7 @@ class SimNode(Node):
         copy.deepcopy(self.plant).step(np.zeros(2), 0.05)
         self.model = self.plant.model
         self.joints = list(self.model.joint_names)
-        rate = get_float(p, "control_rate_hz", 1.0, 1000.0, 20.0)
+        rate = control_rate_hz(p)
         self.period_ns = round(1e9 / rate)
         self.period = self.period_ns / 1e9
         physics_dt = self.plant.physics_dt

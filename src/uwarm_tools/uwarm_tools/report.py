@@ -69,6 +69,7 @@ from typing import Any
 
 import numpy as np
 import yaml
+from uwarm_sim.config import RATE_KEY
 
 from . import cdr
 from .bag import BagDamageError, BagError, MessageDecoder, RawMessage, bag_files, bag_size, iter_raw
@@ -250,7 +251,7 @@ class Run:
     def scenario(self) -> dict[str, Any]:
         p = self.node_config("sim_node")
         keys = ("scenario", "duration_s", "disturbance.kind", "disturbance.start_s", "initial_position",
-                "initial_velocity", "clock_mode", "control_rate_hz")
+                "initial_velocity", "clock_mode", RATE_KEY, "control_rate_hz")
         out = {k: p[k] for k in keys if k in p}
         ref = self.node_config("reference_node")
         if "reference.kind" in ref:
