@@ -91,6 +91,11 @@ LOCALHOST_DDS = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SYSTEM_DEFAULT",
                  "FASTRTPS_DEFAULT_PROFILES_FILE": str(ROOT / "config" / "dds" / "localhost_udp.xml")}
 
 
+# The rig profile's real-time options (config/profiles/rig.yaml realtime.*), as environment for
+# a loop node a test starts: a wall-clock loop is judged on the graph, not on the machine's other jobs.
+RT_ENV = {"UWARM_RT_GC": "idle", "UWARM_RT_FIFO": "50"}
+
+
 def dds_env(domain_id: int) -> dict[str, str]:
     """The environment for a node subprocess: the domain, localhost discovery, the sources under test."""
     env = dict(os.environ)

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from support import RT_ENV
 
 ROOT = Path(__file__).resolve().parents[1]
 DURATION = 6.0  # s: past the initial transient, short enough for every `make test`
@@ -103,7 +104,7 @@ def test_realtime_clock_paces_the_sim_at_wall_speed(ros_workspace, domain, tmp_p
     # As on the rig: the newest reference extrapolated (a reference late by a tick does not hold the
     # answer back) and the loop's real-time options, so the plant's 3-period deadline judges the loop,
     # not what else a loaded machine runs.
-    env = {**os.environ, "UWARM_ROOT": str(root), "UWARM_RT_GC": "idle", "UWARM_RT_FIFO": "50"}
+    env = {**os.environ, "UWARM_ROOT": str(root), **RT_ENV}
     out = subprocess.run([sys.executable, "-m", "uwarm_tools.cli", "launch", "sim", "--engage",
                           "--arg", "clock=realtime", "--arg", "reference_sync=latest", "--arg", "scenario=rt",
                           "--arg", "run=rt", "--arg", f"run_dir={run_dir}"],

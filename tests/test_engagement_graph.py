@@ -25,11 +25,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from support import RT_ENV
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = "engage_rt"
 PERIOD = 0.05
-RT_ENV = {"UWARM_RT_GC": "idle", "UWARM_RT_FIFO": "50"}  # the rig profile's realtime.* options
 
 
 class _Output:

@@ -39,7 +39,7 @@ from typing import Any
 
 import pytest
 import yaml
-from support import call_trigger, dds_env, pick_domain, stop
+from support import RT_ENV, call_trigger, dds_env, pick_domain, stop
 from uwarm_sim.engagement import ARM_SERVICE
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -48,7 +48,6 @@ SCENARIO = CONFIG / "scenarios" / "realtime_endurance.yaml"
 LONG = os.environ.get("UWARM_FAULTS_LONG", "") not in ("", "0")
 REPEATS = 3 if LONG else 1
 FLOOD_S = 10.0 if LONG else 2.0
-RT_ENV = {"UWARM_RT_GC": "idle", "UWARM_RT_FIFO": "50"}  # the rig profile's realtime.* (config/profiles/rig.yaml)
 
 
 class Graph:

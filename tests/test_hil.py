@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from support import RT_ENV
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = "hil_test"
@@ -63,7 +64,7 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, tran
     # The rig's real-time options (bench/loop_timing.py "tuned": gc idle, SCHED_FIFO where
     # permitted, else ignored): a wall-clock loop judged against the lockstep sim must not be
     # judged on what else the shared CI machine happens to run.
-    env = {**env, "UWARM_RT_GC": "idle", "UWARM_RT_FIFO": "50"}
+    env = {**env, **RT_ENV}
     run_dir = tmp_path / f"hil-{transport}"
     if transport == "rs232":
         out = subprocess.run(_launch_cmd(transport, run_dir), capture_output=True, text=True, timeout=130, env=env)
