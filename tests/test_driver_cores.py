@@ -111,6 +111,21 @@ def test_the_deadline_counts_the_plants_own_cycles_so_a_stalled_plant_blames_no_
     clock.tick()
     why = e.check(clock())
     assert why is not None and "4 periods" in why and e.deadline_trips == 1
+    # The controller returns: ignored, and said (it is not an answer in flight).
+    assert not e.command(clock()) and e.ignored_note(clock()) == f"command ignored: the plant is DISARMED ({why})"
+
+
+def test_commands_in_flight_at_a_disarm_are_ignored_without_a_word():
+    clock = CycleClock(PERIOD)
+    e = Engagement.for_period(PERIOD)
+    assert e.arm(clock())[0] and e.command(clock())
+    e.disarm("driver_node stopping")
+    for _ in range(3):  # answers to states from before the disarm
+        clock.tick()
+        assert not e.command(clock()) and e.ignored_note(clock()) is None
+    clock.tick()
+    assert not e.command(clock()) and "driver_node stopping" in e.ignored_note(clock())
+    assert e.ignored == 4
 
 
 def test_engagement_deadline_must_be_positive():

@@ -177,9 +177,8 @@ class DriverNode(Node):
             self.get_logger().warning(f"command refused: {why}", throttle_duration_sec=1.0)
         elif self.engagement.command(self.cycle_clock()):
             self.filter.submit(values)
-        else:
-            self.get_logger().warning(f"command ignored: the plant is {self.engagement.state} "
-                                      f"({self.engagement.reason})", throttle_duration_sec=2.0)
+        elif note := self.engagement.ignored_note(self.cycle_clock()):
+            self.get_logger().warning(note, throttle_duration_sec=2.0)
 
     def _say_fault(self, text: str) -> None:
         """A fault in the start-up grace (the hardware, or the virtual hardware, still coming up) is a

@@ -139,6 +139,13 @@ class Engagement:
         self._fresh_at = now
         return True
 
+    def ignored_note(self, now: float) -> str | None:
+        """What to log for a command just ignored, or None while it may still be in flight: within a
+        deadline of the last fresh one, it answers a state from before the plant left ARMED."""
+        if now - self._fresh_at <= self.deadline_s * (1 + 1e-9):
+            return None
+        return f"command ignored: the plant is {self.state} ({self.reason})"
+
     def check(self, now: float) -> str | None:
         """Once per period: the deadline's verdict. Returns the reason if it disarmed the plant now."""
         if not self.armed:

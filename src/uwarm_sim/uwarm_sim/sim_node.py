@@ -217,8 +217,8 @@ class SimNode(Node):
                 f"holding the last valid command {self.command.tolist()}", throttle_duration_sec=1.0)
             return
         if not self.engagement.command(self.cycle_clock()):
-            self.get_logger().warning(f"command ignored: the plant is {self.engagement.state} "
-                                      f"({self.engagement.reason})", throttle_duration_sec=2.0)
+            if note := self.engagement.ignored_note(self.cycle_clock()):
+                self.get_logger().warning(note, throttle_duration_sec=2.0)
             return
         self.command = effort[order]
         self.commanded = True
