@@ -29,7 +29,7 @@ def main(argv: list[str] | None = None) -> int:
     from rcl_interfaces.srv import SetParameters
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
-    from uwarm_sim.rosutil import init_rclpy
+    from uwarm_ros.rosutil import init_rclpy
 
     stop = False
 

@@ -19,7 +19,7 @@ from typing import Any
 
 NO_SLEW = {"arm.torque_rate_limit": [1e6, 1e6]}  # N m/s: no slew to speak of, for the rate comparison
 ROOT = Path(__file__).resolve().parents[1]
-for pkg in ("uwarm_sim", "uwarm_control"):
+for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control"):
     sys.path.insert(0, str(ROOT / "src" / pkg))
 
 import numpy as np  # noqa: E402

@@ -37,7 +37,7 @@ NODES = ["recorder_node", "reference_node", "adrc_node"]
 def one_run(name: str, tmp: Path, hold_s: float, track_s: float) -> dict[str, object]:
     from uwarm_control.offline import run_scenario
     from uwarm_control.reference_sources import make_analytic
-    from uwarm_sim.config import load_params
+    from uwarm_core.config import load_params
     from uwarm_tools.engagement_report import analyse
     from uwarm_tools.operate import Operator
     from uwarm_tools.report import load_run

@@ -20,7 +20,7 @@ for the given time on a domain of its own. The figures are measured inside the n
 The first 5 s (start-up, numba JIT warm-up, DDS matching) are left out. Options compared:
 default CPython GC and SCHED_OTHER, vs `gc.freeze()` + GC only in the slack after each command
 (`realtime.gc: idle`) + SCHED_FIFO 50 (if permitted). In both, the control path of sim_node and
-adrc_node runs on a thread and wait set of its own (uwarm_sim.control_thread: one FIFO priority
+adrc_node runs on a thread and wait set of its own (uwarm_ros.control_thread: one FIFO priority
 above the node's other threads, GIL switch interval 0.5 ms); the rest of each node spins in
 rclpy's SingleThreadedExecutor. Prints Markdown; also writes bench/results/loop_timing.json.
 """

@@ -15,12 +15,12 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-for pkg in ("uwarm_sim", "uwarm_control"):
+for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control"):
     sys.path.insert(0, str(ROOT / "src" / pkg))
 
 import numpy as np  # noqa: E402
 from uwarm_control.planning import TimedPath, TimingLimits, planner_from_params  # noqa: E402
-from uwarm_sim.config import get_floats, load_params  # noqa: E402
+from uwarm_core.config import get_floats, load_params  # noqa: E402
 
 
 def main() -> int:

@@ -23,7 +23,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT / "src" / "uwarm_sim")]
 
-from uwarm_sim.config import load_params  # noqa: E402
+from uwarm_core.config import load_params  # noqa: E402
 from uwarm_sim.plant import make_plant  # noqa: E402
 
 CONFIG = ROOT / "config"
@@ -59,7 +59,7 @@ def pure_python(scenario: str, seconds: float = 1.0) -> float:
     here = str(Path(__file__).resolve().parent)
     code = (f"import sys; sys.path[:0] = [{here!r}]\n"
             "from plant import params, run\n"
-            "from uwarm_sim import kernel\n"
+            "from uwarm_core import kernel\n"
             "assert not kernel.JIT\n"
             f"print(run(params({scenario!r}), {seconds!r}))\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
@@ -68,7 +68,7 @@ def pure_python(scenario: str, seconds: float = 1.0) -> float:
 
 
 def main() -> int:
-    from uwarm_sim import kernel
+    from uwarm_core import kernel
 
     t0 = time.perf_counter()
     run(params("pool_waves"), PERIOD)  # loads (or compiles, the first time ever) the kernel

@@ -76,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
     from sensor_msgs.msg import JointState
-    from uwarm_sim.rosutil import init_rclpy
+    from uwarm_ros.rosutil import init_rclpy
 
     init_rclpy(domain_id=domain)
     node = rclpy.create_node("throughput_pub")

@@ -2,7 +2,7 @@
 
     python bench/soak.py [--seconds 120] [--hours 1]
 
-- missed cycles: adrc_node's and sim_node's own counts (uwarm_sim.diagnostics, dumped at exit);
+- missed cycles: adrc_node's and sim_node's own counts (uwarm_ros.diagnostics, dumped at exit);
 - resident memory of each node: /proc/<pid>/status VmRSS, sampled every 5 s; growth = last
   sample - the sample at the end of the warm-up (20 s: numba JIT, DDS discovery, first chunks);
 - CPU of each node: /proc/<pid>/stat utime + stime over the run;

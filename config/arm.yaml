@@ -1,4 +1,4 @@
-# The physical arm (uwarm_sim.model.ArmParams): Tang et al. 2023 Table 1/2 plus documented
+# The physical arm (uwarm_core.model.ArmParams): Tang et al. 2023 Table 1/2 plus documented
 # assumptions. Read by sim_node (the true plant) and by the controllers (their nominal model);
 # ArmParams' code defaults equal these values. Arrays are [link/joint 1, link/joint 2].
 # Frame: vertical plane, x horizontal, gravity along -y (arm.gravity_direction); q1 from the base
@@ -8,11 +8,11 @@
   ros__parameters:
     loop:
       # The control loop's rate, one for every node: the sim's /joint_states and /clock, the driver's
-      # cycle, the controller, the reference (uwarm_sim.config.control_rate_hz). Source: paper
+      # cycle, the controller, the reference (uwarm_core.config.control_rate_hz). Source: paper
       # Sect. 6.2, a 0.05 s control period.
       rate_hz: 20.0
     plant:
-      # The engagement contract of every plant (sim_node and driver_node alike, uwarm_sim.engagement):
+      # The engagement contract of every plant (sim_node and driver_node alike, uwarm_core.engagement):
       # while armed, no fresh command for more than this many control periods means zero torque and
       # disarmed until armed again. Source: issue 6 / issue 12 (3 periods = 0.15 s at 20 Hz).
       deadline_periods: 3.0

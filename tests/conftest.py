@@ -19,7 +19,7 @@ import pytest
 from support import LOCALHOST_DDS
 
 ROOT = Path(__file__).resolve().parents[1]
-for pkg in ("uwarm_sim", "uwarm_control", "uwarm_tools", "uwarm_driver"):
+for pkg in ("uwarm_core", "uwarm_ros", "uwarm_sim", "uwarm_control", "uwarm_tools", "uwarm_driver"):
     path = str(ROOT / "src" / pkg)
     if path not in sys.path:
         sys.path.insert(0, path)
@@ -36,7 +36,7 @@ os.environ["UWARM_ROOT"] = str(ROOT)
 def ros_workspace() -> Path:
     """The colcon install/ with every uwarm package; fails loudly if `make setup` was not run."""
     install = ROOT / "install"
-    packages = ("uwarm_msgs", "uwarm_sim", "uwarm_control", "uwarm_tools", "uwarm_driver")
+    packages = ("uwarm_msgs", "uwarm_core", "uwarm_ros", "uwarm_sim", "uwarm_control", "uwarm_tools", "uwarm_driver")
     missing = [p for p in packages if not (install / p).is_dir()]
     if missing or "install/uwarm_msgs" not in os.environ.get("AMENT_PREFIX_PATH", ""):
         pytest.fail(f"workspace not built/sourced (missing {missing}); run tests via `make test`")
@@ -74,7 +74,7 @@ def ros(domain: int, request: pytest.FixtureRequest):
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
-    from uwarm_sim.rosutil import init_rclpy
+    from uwarm_ros.rosutil import init_rclpy
 
     ctx = Context()
     init_rclpy(context=ctx, domain_id=domain)
@@ -93,7 +93,7 @@ def ros(domain: int, request: pytest.FixtureRequest):
 def rclpy_context():
     """An initialized rclpy for the test process, shut down afterwards."""
     import rclpy
-    from uwarm_sim.rosutil import init_rclpy
+    from uwarm_ros.rosutil import init_rclpy
 
     init_rclpy()
     yield rclpy

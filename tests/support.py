@@ -160,7 +160,7 @@ def wait_until(cond: Any, timeout: float, poll_s: float = 0.005) -> bool:
 
 def make_test_plant(q0: tuple[float, float] = (0.5, 0.2)) -> Any:
     """The simulator's plant for the arm of config/arm.yaml, at rest at ``q0`` (virtual hardware tests)."""
-    from uwarm_sim.config import load_params
+    from uwarm_core.config import load_params
     from uwarm_sim.plant import make_plant
 
     p = load_params(Path(__file__).resolve().parents[1] / "config" / "arm.yaml", "sim_node")
@@ -174,8 +174,8 @@ def make_test_plant(q0: tuple[float, float] = (0.5, 0.2)) -> Any:
 def fake_plant_engagement(node: Any, state: str = "ARMED", epoch: int = 1) -> Any:
     """Publish a plant's latched /plant/engagement from the test (for a controller or reference
     tested without a plant); returns the publisher, to publish later states with ``engagement_msg``."""
-    from uwarm_sim.engagement import ENGAGEMENT_TOPIC
-    from uwarm_sim.engagement_ros import ENGAGEMENT_QOS
+    from uwarm_core.engagement import ENGAGEMENT_TOPIC
+    from uwarm_ros.engagement_ros import ENGAGEMENT_QOS
 
     from uwarm_msgs.msg import Engagement
 

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from uwarm_core.config import ConfigError, load_params
+from uwarm_core.model import ArmModel, ArmParams
 from uwarm_sim.actuators import Actuators
-from uwarm_sim.config import ConfigError, load_params
-from uwarm_sim.model import ArmModel, ArmParams
 from uwarm_sim.plant import Plant
 
 ROOT = Path(__file__).resolve().parents[1]

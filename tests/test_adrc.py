@@ -13,7 +13,7 @@ import pytest
 from uwarm_control.adrc import TABLE3, Adrc, AdrcConfig
 from uwarm_control.eso import Eso
 from uwarm_control.td import Td
-from uwarm_sim.config import ConfigError, load_params
+from uwarm_core.config import ConfigError, load_params
 
 ROOT = Path(__file__).resolve().parents[1]
 ADRC_YAML = ROOT / "config" / "adrc.yaml"
@@ -21,7 +21,7 @@ LIMIT = np.array([28.0, 11.0])
 
 
 class StandInArm:
-    """mass_matrix(q) and torque_limit, like uwarm_sim.model.ArmModel; SPD for all q."""
+    """mass_matrix(q) and torque_limit, like uwarm_core.model.ArmModel; SPD for all q."""
 
     torque_limit = LIMIT
 

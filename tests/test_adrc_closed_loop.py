@@ -17,12 +17,12 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 if __name__ == "__main__":  # pytest gets these paths from conftest.py
-    sys.path[:0] = [str(ROOT / "src" / "uwarm_sim"), str(ROOT / "src" / "uwarm_control")]
+    sys.path[:0] = [str(ROOT / "src" / p) for p in ("uwarm_core", "uwarm_sim", "uwarm_control")]
 
 from uwarm_control.adrc import Adrc, AdrcConfig  # noqa: E402
 from uwarm_control.reference import Eq17Reference  # noqa: E402
+from uwarm_core.model import ArmModel, ArmParams  # noqa: E402
 from uwarm_sim.disturbance import Eq19Disturbance  # noqa: E402
-from uwarm_sim.model import ArmModel, ArmParams  # noqa: E402
 from uwarm_sim.plant import Plant  # noqa: E402
 
 ARM_YAML = ROOT / "config" / "arm.yaml"

@@ -173,7 +173,7 @@ def test_follows_the_plant_no_torque_no_windup_while_disarmed(ros_workspace, dom
     import numpy as np
     from sensor_msgs.msg import JointState
     from uwarm_control.controllers import make_controller
-    from uwarm_sim.config import load_params
+    from uwarm_core.config import load_params
 
     from uwarm_msgs.msg import JointReference, JointTorqueCommand
 

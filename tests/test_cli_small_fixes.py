@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import yaml
 from uwarm_control.controllers import CONTROLLERS, PdFl, config_dir, make_controller
-from uwarm_sim.config import ConfigError, load_params
+from uwarm_core.config import ConfigError, load_params
 
 from uwarm_tools import cli, profile
 

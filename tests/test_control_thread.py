@@ -1,4 +1,4 @@
-"""uwarm_sim.control_thread over real DDS: who takes the messages, the deadline, failures, /clock."""
+"""uwarm_ros.control_thread over real DDS: who takes the messages, the deadline, failures, /clock."""
 
 from __future__ import annotations
 
@@ -38,8 +38,8 @@ def host(ros):
 
 def test_messages_reach_the_control_thread_and_never_the_executor(host) -> None:
     from sensor_msgs.msg import JointState
-    from uwarm_sim.control_thread import ControlThread
-    from uwarm_sim.rosutil import STATE_QOS
+    from uwarm_ros.control_thread import ControlThread
+    from uwarm_ros.rosutil import STATE_QOS
 
     peer, executor, make = host
     node = make()
@@ -72,7 +72,7 @@ def test_messages_reach_the_control_thread_and_never_the_executor(host) -> None:
 
 
 def test_deadline_fires_on_the_thread_until_stopped(host) -> None:
-    from uwarm_sim.control_thread import ControlThread
+    from uwarm_ros.control_thread import ControlThread
 
     _, executor, make = host
     control = ControlThread(make())
@@ -89,8 +89,8 @@ def test_deadline_fires_on_the_thread_until_stopped(host) -> None:
 
 def test_a_failing_callback_is_raised_on_the_executor(host) -> None:
     from std_msgs.msg import String
-    from uwarm_sim.control_thread import ControlThread
-    from uwarm_sim.rosutil import STATE_QOS
+    from uwarm_ros.control_thread import ControlThread
+    from uwarm_ros.rosutil import STATE_QOS
 
     peer, executor, make = host
     control = ControlThread(make())
@@ -111,8 +111,8 @@ def test_a_failing_callback_is_raised_on_the_executor(host) -> None:
 def test_take_clock_moves_sim_time_onto_the_thread(host) -> None:
     from rclpy.parameter import Parameter
     from rosgraph_msgs.msg import Clock
-    from uwarm_sim.control_thread import ControlThread
-    from uwarm_sim.rosutil import PUBLISH_QOS
+    from uwarm_ros.control_thread import ControlThread
+    from uwarm_ros.rosutil import PUBLISH_QOS
 
     peer, executor, make = host
     node = make("ct_sim_time", parameter_overrides=[Parameter("use_sim_time", value=True)])
@@ -136,7 +136,7 @@ def test_take_clock_moves_sim_time_onto_the_thread(host) -> None:
 
 
 def test_take_clock_on_wall_time_changes_nothing(host) -> None:
-    from uwarm_sim.control_thread import ControlThread
+    from uwarm_ros.control_thread import ControlThread
 
     _, _, make = host
     node = make("ct_wall")
@@ -148,7 +148,7 @@ def test_take_clock_on_wall_time_changes_nothing(host) -> None:
 def _own_context(domain: int):
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
-    from uwarm_sim.rosutil import init_rclpy
+    from uwarm_ros.rosutil import init_rclpy
 
     ctx = Context()
     init_rclpy(context=ctx, domain_id=domain)
@@ -179,7 +179,7 @@ def test_a_shutdown_in_c_wakes_an_executor_that_has_only_the_control_thread(doma
     driver_node hung on SIGTERM)."""
     import rclpy
     from rclpy.node import Node
-    from uwarm_sim.control_thread import ControlThread
+    from uwarm_ros.control_thread import ControlThread
 
     ctx, executor = _own_context(domain)
     node = Node("ct_shutdown", context=ctx)
@@ -204,7 +204,7 @@ def test_a_shutdown_in_c_wakes_an_executor_that_has_only_the_control_thread(doma
 
 def test_spin_until_shutdown_notices_a_shutdown_in_c_with_nothing_to_wake_it(domain) -> None:
     from rclpy.node import Node
-    from uwarm_sim.rosutil import SHUTDOWN_POLL_S, spin_until_shutdown
+    from uwarm_ros.rosutil import SHUTDOWN_POLL_S, spin_until_shutdown
 
     ctx, executor = _own_context(domain)
     node = Node("spin_shutdown", context=ctx)  # no timer, no control thread: rclpy.spin would hang
@@ -225,7 +225,7 @@ def test_a_stalled_loop_dumps_every_threads_stack_and_a_smooth_one_does_not(host
     """UWARM_STALL_DUMP_S: a round of the loop that overruns its wait by more than the allowance
     (here a callback blocked for 1.5 s, as a publish blocked in the middleware) writes the stack of
     every thread, naming the blocked call; rounds that do not overrun write nothing."""
-    from uwarm_sim.control_thread import ControlThread
+    from uwarm_ros.control_thread import ControlThread
 
     monkeypatch.setenv("UWARM_STALL_DUMP_S", "0.5")
     _, executor, make = host
@@ -255,7 +255,7 @@ def test_a_stalled_loop_dumps_every_threads_stack_and_a_smooth_one_does_not(host
 
 @pytest.mark.parametrize("value", ["soon", "-1", "nan"])
 def test_a_bad_stall_dump_setting_names_the_variable(host, monkeypatch, value) -> None:
-    from uwarm_sim.control_thread import ControlThread
+    from uwarm_ros.control_thread import ControlThread
 
     monkeypatch.setenv("UWARM_STALL_DUMP_S", value)
     _, _, make = host

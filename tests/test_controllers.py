@@ -20,8 +20,8 @@ from uwarm_control.adrc import (
 from uwarm_control.base import sampled_pd_limit
 from uwarm_control.controllers import CONTROLLERS, Csmc, PdFl, make_controller
 from uwarm_control.eso import LinearEso, leso_continuous_gains, leso_gains, leso_plant
-from uwarm_sim.config import ConfigError
-from uwarm_sim.model import ArmModel, ArmParams
+from uwarm_core.config import ConfigError
+from uwarm_core.model import ArmModel, ArmParams
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
@@ -63,7 +63,7 @@ def test_make_controller_by_name_path_and_mapping(model: ArmModel) -> None:
 
 
 def _file_gains() -> dict[str, Any]:
-    from uwarm_sim.config import load_params
+    from uwarm_core.config import load_params
 
     p = load_params(CONFIG / "adrc.yaml", "adrc_node")
     return {k: p[k] for k in ("eso.omega_o", "law.omega_c", "nlsef.velocity", "rho")}
@@ -507,7 +507,7 @@ def test_slew_aware_adrc_rides_out_late_commands_the_unaware_one_does_not() -> N
     with or without the stall (0.26 / 0.40 rad) and the aware one still tracks."""
     from uwarm_control.offline import controller_params
     from uwarm_control.reference_sources import make_analytic
-    from uwarm_sim.config import load_params
+    from uwarm_core.config import load_params
     from uwarm_sim.plant import make_plant
 
     scen = CONFIG / "scenarios" / "paper_nominal.yaml"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from uwarm_sim.diagnostics import LoopStats
+from uwarm_core.loop_stats import LoopStats
 from uwarm_tools.status import render
 
 

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from uwarm_sim.config import ConfigError
+from uwarm_core.config import ConfigError
 from uwarm_sim.disturbance import (
     ConstantDisturbance,
     Eq19Disturbance,

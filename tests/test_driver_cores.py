@@ -10,8 +10,8 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "uwarm_driver"))
 
+from uwarm_core.engagement import ARMED, DISARMED, FAULT, CycleClock, Engagement
 from uwarm_driver.limits import CommandFilter, Limits, limits_from_params
-from uwarm_sim.engagement import ARMED, DISARMED, FAULT, CycleClock, Engagement
 
 from uwarm_driver import units
 
@@ -170,7 +170,7 @@ def test_arming_state_machine():
 
 
 def test_driver_limits_default_to_the_arms_and_stricter_ones_are_reported():
-    from uwarm_sim.config import load_params
+    from uwarm_core.config import load_params
 
     root = Path(__file__).resolve().parents[1] / "config"
     p = load_params([root / "arm.yaml", root / "driver.yaml"], "driver_node")
@@ -188,7 +188,7 @@ def test_driver_limits_default_to_the_arms_and_stricter_ones_are_reported():
 
 
 def test_middleware_defaults_apply_before_init_and_yield_to_the_environment(monkeypatch):
-    from uwarm_sim import rosutil
+    from uwarm_ros import rosutil
 
     monkeypatch.delenv("RMW_FASTRTPS_PUBLICATION_MODE", raising=False)
     monkeypatch.delenv("FASTDDS_BUILTIN_TRANSPORTS", raising=False)
@@ -206,7 +206,7 @@ def test_middleware_defaults_apply_before_init_and_yield_to_the_environment(monk
 
 _SHM_PROBE = """
 import sys, time
-from uwarm_sim.rosutil import init_rclpy
+from uwarm_ros.rosutil import init_rclpy
 import rclpy
 from std_msgs.msg import String
 init_rclpy()

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 import yaml
-from uwarm_sim.engagement import ARM_SERVICE
-from uwarm_sim.rosutil import spin_until
+from uwarm_core.engagement import ARM_SERVICE
+from uwarm_ros.rosutil import spin_until
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -10,7 +10,7 @@ import pytest
 from uwarm_control.engaged_reference import ApproachLimits, EngagedReference, quintic_within
 from uwarm_control.reference_sources import ReferenceMux
 from uwarm_control.trajectory import JointTrajectory, TrajectoryPoint
-from uwarm_sim.config import load_params
+from uwarm_core.config import load_params
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 JOINTS = ("joint1", "joint2")

@@ -57,7 +57,7 @@ def _stamp(msg) -> float:
 
 @pytest.mark.timeout(200)
 def test_realtime_sim_arm_hold_start_track_freeze(ros_workspace, domain, tmp_path):
-    from uwarm_sim.engagement import ARMED
+    from uwarm_core.engagement import ARMED
 
     from uwarm_tools import operate
 
@@ -77,7 +77,7 @@ def test_realtime_sim_arm_hold_start_track_freeze(ros_workspace, domain, tmp_pat
     op = operate.Operator("engage_test_person")
     states: list = []
     from sensor_msgs.msg import JointState
-    from uwarm_sim.rosutil import STATE_QOS
+    from uwarm_ros.rosutil import STATE_QOS
 
     op.node.create_subscription(JointState, "/joint_states", states.append, STATE_QOS)
 
@@ -137,7 +137,7 @@ def test_realtime_sim_arm_hold_start_track_freeze(ros_workspace, domain, tmp_pat
 
     from uwarm_control.offline import run_scenario
     from uwarm_control.reference_sources import make_analytic
-    from uwarm_sim.config import load_params
+    from uwarm_core.config import load_params
     from uwarm_tools.engagement_report import analyse
     from uwarm_tools.report import load_run
 

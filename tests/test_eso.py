@@ -9,7 +9,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from uwarm_control.eso import Eso, check_eso, linear_gains, spectral_radius
 from uwarm_control.nonlinear import fal
-from uwarm_sim.config import ConfigError
+from uwarm_core.config import ConfigError
 
 # Table 3, joint 1 and joint 2.
 B1, B2, B3 = [2000.0, 2000.0], [1290.0, 1936.0], [1200.0, 780.0]

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from uwarm_control.offline import Run, run_scenario
-from uwarm_sim.config import ConfigError, load_params
+from uwarm_core.config import ConfigError, load_params
 
 from uwarm_control import experiment, tuning
 

@@ -40,7 +40,7 @@ from typing import Any
 import pytest
 import yaml
 from support import RT_ENV, call_trigger, dds_env, pick_domain, stop
-from uwarm_sim.engagement import ARM_SERVICE
+from uwarm_core.engagement import ARM_SERVICE
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
@@ -123,7 +123,7 @@ class Peer:
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
         from sensor_msgs.msg import JointState
-        from uwarm_sim.rosutil import init_rclpy
+        from uwarm_ros.rosutil import init_rclpy
 
         from uwarm_msgs.msg import JointReference, JointTorqueCommand
 

@@ -88,7 +88,7 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, tran
     # Until the start the reference is the arm's pose at rest, and the arm holds it; the reference
     # is then Eq. 17 from its own t = 0 (its approach apart), judged from there.
     from uwarm_control.reference_sources import make_analytic
-    from uwarm_sim.config import load_params
+    from uwarm_core.config import load_params
     from uwarm_tools.engagement_report import analyse
 
     cfg = root / "config"

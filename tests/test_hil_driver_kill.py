@@ -24,7 +24,7 @@ from pathlib import Path
 import pytest
 import yaml
 from support import call_trigger, dds_env
-from uwarm_sim.engagement import ARM_SERVICE
+from uwarm_core.engagement import ARM_SERVICE
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = "paper_nominal"

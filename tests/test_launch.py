@@ -31,7 +31,7 @@ def _entry_points() -> list[tuple[str, str]]:
 
 
 def test_every_package_is_in_the_ament_index(ros_workspace):
-    for pkg in ("uwarm_msgs", "uwarm_sim", "uwarm_control", "uwarm_tools", "uwarm_driver"):
+    for pkg in ("uwarm_msgs", "uwarm_core", "uwarm_ros", "uwarm_sim", "uwarm_control", "uwarm_tools", "uwarm_driver"):
         marker = ros_workspace / pkg / "share" / "ament_index" / "resource_index" / "packages" / pkg
         assert marker.is_file(), marker
 
@@ -73,7 +73,7 @@ def test_nodes_refuse_invalid_parameters_naming_key_and_range(ros_workspace, pkg
 
 
 def test_every_node_reads_the_one_rate_key_and_the_old_ones_are_refused_by_name():
-    from uwarm_sim.config import RATE_KEY, ConfigError, control_rate_hz, load_params
+    from uwarm_core.config import RATE_KEY, ConfigError, control_rate_hz, load_params
 
     cfg = ROOT / "config"
     files = {"sim_node": ["arm", "sim"], "driver_node": ["arm", "driver"], "virtual_hw_node": ["arm", "driver"],
@@ -226,7 +226,7 @@ def test_sigkilled_launcher_leaves_no_orphans(ros_workspace, tmp_path):
 
 def test_rig_profile_is_the_real_rig_and_starts_disarmed():
     """`uwarm launch rig`: the driver on real drives (no virtual hardware), and no launch can arm it."""
-    from uwarm_sim.config import load_params
+    from uwarm_core.config import load_params
     from uwarm_tools.profile import ProfileError, load_profile
 
     prof = load_profile("rig")

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from uwarm_sim.config import ConfigError, load_params
-from uwarm_sim.model import ArmModel, ArmParams
+from uwarm_core.config import ConfigError, load_params
+from uwarm_core.model import ArmModel, ArmParams
 
 ROOT = Path(__file__).resolve().parents[1]
 RNG = np.random.default_rng(20230711)

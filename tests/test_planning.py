@@ -32,8 +32,8 @@ from uwarm_control.planning.timing import (
     TimingLimits,
     torque_acceleration_limit,
 )
-from uwarm_sim.config import ConfigError, load_params
-from uwarm_sim.model import ArmModel, ArmParams
+from uwarm_core.config import ConfigError, load_params
+from uwarm_core.model import ArmModel, ArmParams
 
 KIN = Kinematics()
 

@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
-from uwarm_sim.config import ConfigError, load_params
+from uwarm_core.config import ConfigError, load_params
+from uwarm_core.model import ArmModel, ArmParams
 from uwarm_sim.disturbance import ConstantDisturbance, Eq19Disturbance, NoisyDisturbance
-from uwarm_sim.model import ArmModel, ArmParams
 from uwarm_sim.plant import Plant, make_plant
 
 WATER = ArmModel(ArmParams())
@@ -251,7 +251,7 @@ def test_compiled_kernel_equals_the_pure_python_reference() -> None:
     import subprocess
     import sys
 
-    from uwarm_sim import kernel
+    from uwarm_core import kernel
 
     assert kernel.JIT, "numba missing: the plant runs as pure Python"
     code = (
@@ -259,7 +259,7 @@ def test_compiled_kernel_equals_the_pure_python_reference() -> None:
         f"sys.path[:0] = [{str(ROOT / 'src' / 'uwarm_sim')!r}]\n"
         f"sys.path[:0] = [{str(Path(__file__).resolve().parent)!r}]\n"
         "from test_plant import _run, scenario_params\n"
-        "from uwarm_sim import kernel\n"
+        "from uwarm_core import kernel\n"
         "assert not kernel.JIT\n"
         "out = [_run(scenario_params(s, **{'disturbance.start_s': 0.0}), 1.0).tolist()\n"
         "       for s in ('pool_waves', 'paper_disturbance_noise')]\n"

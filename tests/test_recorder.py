@@ -131,7 +131,7 @@ def test_kill_minus_9_loses_at_most_the_last_second(
 
     node, executor = ros
     run_dir = tmp_path / "killed"
-    from uwarm_sim.rosutil import PUBLISH_QOS
+    from uwarm_ros.rosutil import PUBLISH_QOS
 
     # The nodes' publishing QoS (transient local, deep history): a reader matched a moment after the
     # writer saw it still gets the first messages (with a volatile writer the first 5 were lost once).

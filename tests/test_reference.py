@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 from uwarm_control.reference import Eq17Reference, make_reference
-from uwarm_sim.config import ConfigError
+from uwarm_core.config import ConfigError
 
 
 def test_values_at_known_times() -> None:

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from support import call_trigger, engagement_msg, fake_plant_engagement
-from uwarm_sim.engagement import HOLD_SERVICE, START_SERVICE
-from uwarm_sim.rosutil import spin_until
+from uwarm_core.engagement import HOLD_SERVICE, START_SERVICE
+from uwarm_ros.rosutil import spin_until
 
 ROOT = Path(__file__).resolve().parents[1]
 PERIOD = 0.05

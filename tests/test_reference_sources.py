@@ -9,7 +9,7 @@ import pytest
 from uwarm_control.reference import Eq17Reference
 from uwarm_control.reference_sources import ReferenceMux
 from uwarm_control.trajectory import JointTrajectory, TrajectoryPoint
-from uwarm_sim.config import load_params
+from uwarm_core.config import load_params
 
 ROOT = Path(__file__).resolve().parents[1]
 JOINTS = ("joint1", "joint2")

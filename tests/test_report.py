@@ -532,7 +532,8 @@ def test_report_into_a_closed_pipe_exits_quietly(tmp_path: Path) -> None:
     read end is closed before the report prints anything, so the write fails every time."""
     bag = tmp_path / "run" / "run.mcap"
     paper_like_run(bag, seconds=2.0, prefixes=msg_prefix(tmp_path, True))
-    src = os.pathsep.join(str(ROOT / "src" / p) for p in ("uwarm_tools", "uwarm_sim", "uwarm_control"))
+    pkgs = ("uwarm_tools", "uwarm_core", "uwarm_ros", "uwarm_sim", "uwarm_control")
+    src = os.pathsep.join(str(ROOT / "src" / p) for p in pkgs)
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [src, os.environ.get("PYTHONPATH")]))}
     read_end, write_end = os.pipe()
     os.close(read_end)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from uwarm_sim.config import ConfigError, load_params
+from uwarm_core.config import ConfigError, load_params
 from uwarm_sim.plant import make_plant
 from uwarm_sim.scenarios import available, scenario_path
 

@@ -7,8 +7,8 @@ import re
 
 import numpy as np
 import pytest
-from uwarm_sim.config import ConfigError
-from uwarm_sim.model import ArmModel, ArmParams
+from uwarm_core.config import ConfigError
+from uwarm_core.model import ArmModel, ArmParams
 from uwarm_sim.plant import Plant
 from uwarm_sim.sensors import SensorConfig, Sensors
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from support import call_trigger
-from uwarm_sim.engagement import ARM_SERVICE, ENGAGEMENT_TOPIC
+from uwarm_core.engagement import ARM_SERVICE, ENGAGEMENT_TOPIC
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 
@@ -24,8 +24,8 @@ CONFIG = Path(__file__).resolve().parents[1] / "config"
 def test_engagement_nan_command_and_deadline(ros_workspace, domain, rclpy_context, tmp_path) -> None:
     from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
     from sensor_msgs.msg import JointState
-    from uwarm_sim.config import load_params
-    from uwarm_sim.engagement_ros import ENGAGEMENT_QOS
+    from uwarm_core.config import load_params
+    from uwarm_ros.engagement_ros import ENGAGEMENT_QOS
     from uwarm_sim.plant import make_plant
 
     from uwarm_msgs.msg import Engagement, JointTorqueCommand

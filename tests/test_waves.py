@@ -11,8 +11,8 @@ import re
 import numpy as np
 import pytest
 from scipy.optimize import brentq
-from uwarm_sim.config import ConfigError
-from uwarm_sim.model import ArmModel, ArmParams, wave_number
+from uwarm_core.config import ConfigError
+from uwarm_core.model import ArmModel, ArmParams, wave_number
 
 G, RHO, D = 9.81, 1000.0, 0.06
 AREA = math.pi * D**2 / 4.0

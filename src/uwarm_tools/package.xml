@@ -12,6 +12,8 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>uwarm_msgs</exec_depend>
+  <exec_depend>uwarm_core</exec_depend>
+  <exec_depend>uwarm_ros</exec_depend>
   <exec_depend>uwarm_sim</exec_depend>
   <exec_depend>uwarm_control</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

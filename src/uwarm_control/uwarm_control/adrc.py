@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from uwarm_sim.config import ConfigError, get_bool, get_float, get_floats, get_str
+from uwarm_core.config import ConfigError, get_bool, get_float, get_floats, get_str
 
 from .base import Controller
 from .eso import Eso, LinearEso, check_eso, leso_gains, leso_plant

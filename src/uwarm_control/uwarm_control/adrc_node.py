@@ -17,7 +17,7 @@ lockstep simulation possible. The reference is matched to the state by stamp:
 - ``reference_sync: latest`` takes the newest reference not after the state and extrapolates
   it to the state's stamp with its velocity and acceleration (the rig, separate clocks).
 
-It follows the plant's engagement (``/plant/engagement``, latched; uwarm_sim.engagement):
+It follows the plant's engagement (``/plant/engagement``, latched; uwarm_core.engagement):
 
 - while the plant is not armed it sends no torque and re-initializes the controller from each
   measured state, so nothing integrates and nothing winds up while the drives are off;
@@ -28,7 +28,7 @@ It follows the plant's engagement (``/plant/engagement``, latched; uwarm_sim.eng
   torque asked for, so a plant that clamps harder (a stricter driver limit) cannot wind it up.
 
 States, references, the engagement, /clock and the stale check run on the node's control
-thread (uwarm_sim.control_thread), away from the executor that serves parameters and diagnostics.
+thread (uwarm_ros.control_thread), away from the executor that serves parameters and diagnostics.
 
 A state whose stamp was already commanded (a lockstep resend) gets the same command again,
 without stepping the controller twice. Non-finite measurements are refused and counted; the
@@ -46,13 +46,14 @@ import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from uwarm_sim.config import RATE_KEY, ConfigError, control_rate_hz, get_float, get_str
-from uwarm_sim.control_thread import ControlThread
-from uwarm_sim.diagnostics import DiagnosticsPublisher, LoopStats, apply_realtime_options
-from uwarm_sim.engagement import ARMED, ENGAGEMENT_TOPIC
-from uwarm_sim.engagement_ros import ENGAGEMENT_QOS
-from uwarm_sim.model import ArmModel, ArmParams
-from uwarm_sim.rosutil import (
+from uwarm_core.config import RATE_KEY, ConfigError, control_rate_hz, get_float, get_str
+from uwarm_core.engagement import ARMED, ENGAGEMENT_TOPIC
+from uwarm_core.loop_stats import LoopStats
+from uwarm_core.model import ArmModel, ArmParams
+from uwarm_ros.control_thread import ControlThread
+from uwarm_ros.diagnostics import DiagnosticsPublisher, apply_realtime_options
+from uwarm_ros.engagement_ros import ENGAGEMENT_QOS
+from uwarm_ros.rosutil import (
     PUBLISH_QOS,
     STATE_QOS,
     joint_order,

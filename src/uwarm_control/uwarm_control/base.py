@@ -31,7 +31,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-from uwarm_sim.config import ConfigError, get_float
+from uwarm_core.config import ConfigError, get_float
 
 DEFAULT_BUMPLESS_TAU_S = 0.25  # s: 5 periods at 20 Hz; assumption, long next to one period,
 # short next to the reference's ~8 s period, so the blend hides the jump, not the new law.

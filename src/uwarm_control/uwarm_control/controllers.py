@@ -6,7 +6,7 @@
     tau = ctrl.update(q, dq, qd, dqd, ddqd)
 
 From a plain shell: ``source scripts/env.sh`` (after ``make setup``) puts the packages on
-sys.path through the colcon overlay; or add ``src/uwarm_sim`` and ``src/uwarm_control`` to
+sys.path through the colcon overlay; or add ``src/uwarm_core`` and ``src/uwarm_control`` to
 PYTHONPATH.
 
 Names:
@@ -33,8 +33,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from uwarm_sim.config import RATE_KEY, ConfigError, control_rate_hz, get_float, get_floats, get_str, load_params
-from uwarm_sim.model import ArmModel, ArmParams
+from uwarm_core.config import RATE_KEY, ConfigError, control_rate_hz, get_float, get_floats, get_str, load_params
+from uwarm_core.model import ArmModel, ArmParams
 
 from .adrc import _PREFIXES as ADRC_PREFIXES
 from .adrc import KNOWN_KEYS as ADRC_KEYS

@@ -25,8 +25,8 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from uwarm_sim.config import get_floats
-from uwarm_sim.engagement import NO_POSE
+from uwarm_core.config import get_floats
+from uwarm_core.engagement import NO_POSE
 
 from .reference_sources import SOURCES, Outcome, ReferenceMux, Sample
 from .trajectory import JointTrajectory, Submission, hermite, poly_eval

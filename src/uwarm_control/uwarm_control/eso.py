@@ -35,7 +35,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import expm
-from uwarm_sim.config import ConfigError
+from uwarm_core.config import ConfigError
 
 FloatArray = NDArray[np.float64]
 

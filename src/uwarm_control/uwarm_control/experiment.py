@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 import yaml
-from uwarm_sim.config import ConfigError
+from uwarm_core.config import ConfigError
 from uwarm_sim.scenarios import scenario_path
 
 from .controllers import CONTROLLERS, config_dir, known_keys

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from uwarm_sim.config import RATE_KEY, ConfigError, control_rate_hz, get_float, load_params
+from uwarm_core.config import RATE_KEY, ConfigError, control_rate_hz, get_float, load_params
 from uwarm_sim.plant import make_plant
 
 from .controllers import CONFIG_FILES, make_controller

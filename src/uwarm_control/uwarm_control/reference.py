@@ -13,7 +13,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-from uwarm_sim.config import get_str
+from uwarm_core.config import get_str
 
 KINDS = ("eq17",)
 

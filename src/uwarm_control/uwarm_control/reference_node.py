@@ -37,11 +37,12 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
-from uwarm_sim.config import control_rate_hz, get_str
-from uwarm_sim.diagnostics import DiagnosticsPublisher, LoopStats
-from uwarm_sim.engagement import ARMED, ENGAGEMENT_TOPIC, HOLD_SERVICE, START_SERVICE
-from uwarm_sim.engagement_ros import ENGAGEMENT_QOS
-from uwarm_sim.rosutil import (
+from uwarm_core.config import control_rate_hz, get_str
+from uwarm_core.engagement import ARMED, ENGAGEMENT_TOPIC, HOLD_SERVICE, START_SERVICE
+from uwarm_core.loop_stats import LoopStats
+from uwarm_ros.diagnostics import DiagnosticsPublisher
+from uwarm_ros.engagement_ros import ENGAGEMENT_QOS
+from uwarm_ros.rosutil import (
     PUBLISH_QOS,
     STATE_QOS,
     joint_order,

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from typing import Any, Literal, Protocol
 
 import numpy as np
-from uwarm_sim.config import get_str
+from uwarm_core.config import get_str
 
 from .planning import PlannedReference, planned_reference
 from .reference import make_reference

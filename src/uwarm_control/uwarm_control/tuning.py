@@ -64,7 +64,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import differential_evolution
 from scipy.stats import qmc
-from uwarm_sim.config import ConfigError, load_params
+from uwarm_core.config import ConfigError, load_params
 
 from .controllers import CONFIG_FILES, config_dir, make_controller
 from .offline import controller_params, run_scenario

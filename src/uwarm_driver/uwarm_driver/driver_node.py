@@ -1,7 +1,7 @@
 """driver_node: the rig's actuators behind sim_node's topics. Thin: the cores decide.
 
 Out: ``/joint_states`` (rad, rad/s, N m), ``/driver/status`` (uwarm_msgs/ActuatorStatus),
-``/diagnostics``, and the plant's engagement, as sim_node offers it (uwarm_sim.engagement_ros):
+``/diagnostics``, and the plant's engagement, as sim_node offers it (uwarm_ros.engagement_ros):
 ``/plant/engagement`` latched, services ``/plant/arm``, ``/plant/disarm``, ``/plant/reset_faults``.
 In: ``/joint_command``.
 
@@ -9,7 +9,7 @@ Each period (absolute deadlines on the steady clock): faults from the transport 
 the command deadline (no fresh command for 3 periods: zero torque, disarmed); the command
 filter's torque (zero unless armed) -> the transport (RPDO + SYNC, or one RS232 frame); the
 feedback of that cycle -> ``/joint_states``. Wall clock always: the rig has no
-sim time. The cycle and the commands run on a thread of their own (uwarm_sim.control_thread);
+sim time. The cycle and the commands run on a thread of their own (uwarm_ros.control_thread);
 the services run on the executor, under the thread's lock. Health on ``/diagnostics``: the
 cycle's rate, jitter, deadline misses (a cycle longer than a period, or a late one) and its
 time from start to feedback published (latency), next to arming and faults.
@@ -25,12 +25,13 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
-from uwarm_sim.config import ConfigError, control_rate_hz, get_float, get_floats, get_str
-from uwarm_sim.control_thread import ControlThread
-from uwarm_sim.diagnostics import LoopStats, apply_realtime_options, render_values, stats_values
-from uwarm_sim.engagement import CycleClock, Engagement, deadline_periods
-from uwarm_sim.engagement_ros import EngagementServer
-from uwarm_sim.rosutil import (
+from uwarm_core.config import ConfigError, control_rate_hz, get_float, get_floats, get_str
+from uwarm_core.engagement import CycleClock, Engagement, deadline_periods
+from uwarm_core.loop_stats import LoopStats, render_values, stats_values
+from uwarm_ros.control_thread import ControlThread
+from uwarm_ros.diagnostics import apply_realtime_options
+from uwarm_ros.engagement_ros import EngagementServer
+from uwarm_ros.rosutil import (
     PUBLISH_QOS,
     STATE_QOS,
     joint_order,

@@ -6,7 +6,7 @@ Rules (each reported in ``CommandResult.events``):
 - Not armed, or no command since the arming: zero torque, and the held command is dropped,
   so a re-arming never applies a command from before it. The command deadline (no fresh
   command for 3 periods: zero torque and disarmed) is the engagement's rule,
-  ``uwarm_sim.engagement``, shared with the sim; dropping to zero is the fail-safe direction
+  ``uwarm_core.engagement``, shared with the sim; dropping to zero is the fail-safe direction
   (the arm is nearly neutrally buoyant), ramping down would keep a dead controller's torque.
 - A non-finite value or a wrong joint count: the command is refused and the last output
   is held (never a jump to whatever the garbage decodes to).
@@ -59,8 +59,8 @@ def limits_from_params(p: Mapping[str, Any], n: int, period: float) -> tuple[Lim
     the torque applied. Stricter values are allowed (commissioning) but reported: the
     controllers do not know them.
     """
-    from uwarm_sim.config import get_floats
-    from uwarm_sim.model import ArmParams
+    from uwarm_core.config import get_floats
+    from uwarm_core.model import ArmParams
 
     defaults = ArmParams()  # the arm's defaults live there, once (config/arm.yaml keeps them equal)
     arm_torque = tuple(get_floats(p, "arm.torque_limit", n, 0.01, 1000.0, tuple(defaults.torque_limit.tolist())))

@@ -19,8 +19,8 @@ from __future__ import annotations
 import os
 
 from rclpy.node import Node
-from uwarm_sim.config import control_rate_hz, get_float, get_floats, get_str
-from uwarm_sim.rosutil import log_at, make_node_options, node_params, run_node
+from uwarm_core.config import control_rate_hz, get_float, get_floats, get_str
+from uwarm_ros.rosutil import log_at, make_node_options, node_params, run_node
 
 
 class VirtualHwNode(Node):

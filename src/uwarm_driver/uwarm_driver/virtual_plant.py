@@ -18,7 +18,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-from uwarm_sim.config import ConfigError, load_params
+from uwarm_core.config import ConfigError, load_params
 from uwarm_sim.plant import Plant, make_plant
 
 log = logging.getLogger(__name__)

@@ -25,10 +25,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from uwarm_core.config import ConfigError, get_float, get_floats
+from uwarm_core.model import ArmModel
 
-from uwarm_sim import kernel as kn
-from uwarm_sim.config import ConfigError, get_float, get_floats
-from uwarm_sim.model import ArmModel
+from uwarm_core import kernel as kn
 
 # RK4's real-axis stability limit is h lambda = 2.785; stay well inside it so the friction's
 # stiff zone is also integrated accurately.

@@ -22,8 +22,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any, Protocol
 
 import numpy as np
-
-from uwarm_sim.config import ConfigError, get_float, get_floats, get_str
+from uwarm_core.config import ConfigError, get_float, get_floats, get_str
 
 KINDS = ("none", "eq19", "constant")
 KEYS = ("disturbance.kind", "disturbance.start_s", "disturbance.torque", "disturbance.noise.power",

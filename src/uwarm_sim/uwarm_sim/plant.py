@@ -14,12 +14,12 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+from uwarm_core.config import ConfigError, get_float, get_floats
+from uwarm_core.model import ArmModel, ArmParams
 
-from uwarm_sim import kernel as kn
+from uwarm_core import kernel as kn
 from uwarm_sim.actuators import Actuators
-from uwarm_sim.config import ConfigError, get_float, get_floats
 from uwarm_sim.disturbance import Disturbance, NoDisturbance, make_disturbance
-from uwarm_sim.model import ArmModel, ArmParams
 from uwarm_sim.sensors import SensorConfig, Sensors
 
 log = logging.getLogger(__name__)

@@ -21,8 +21,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-
-from uwarm_sim.config import ConfigError, get_bool, get_float
+from uwarm_core.config import ConfigError, get_bool, get_float
 
 KEYS = ("sensors.enabled", "sensors.counts_per_rev", "sensors.quantize", "sensors.position_noise_std",
         "sensors.velocity_noise_std")

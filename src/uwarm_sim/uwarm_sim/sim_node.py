@@ -21,7 +21,7 @@ acceleration and disturbances go on ``/sim/ground_truth``. A command with a non-
 missing joint or mismatched lengths is rejected, counted and logged, and the last valid one is
 held.
 
-Engagement, as on the rig (uwarm_sim.engagement, the same rule and adapter as driver_node):
+Engagement, as on the rig (uwarm_core.engagement, the same rule and adapter as driver_node):
 the sim starts DISARMED, offers ``/plant/arm``, ``/plant/disarm``, ``/plant/reset_faults`` and
 publishes ``/plant/engagement`` latched. Commands drive the arm only while armed; no fresh
 command for ``plant.deadline_periods`` periods means zero torque and disarmed until armed again.
@@ -41,16 +41,13 @@ import numpy as np
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-
-from uwarm_msgs.msg import JointTorqueCommand, SimGroundTruth
-
-from .config import ConfigError, control_rate_hz, get_float, get_str
-from .control_thread import ControlThread
-from .diagnostics import WARN, DiagnosticsPublisher, LoopStats, apply_realtime_options
-from .engagement import ARM_SERVICE, CycleClock, Engagement, deadline_periods
-from .engagement_ros import EngagementServer
-from .plant import make_plant
-from .rosutil import (
+from uwarm_core.config import ConfigError, control_rate_hz, get_float, get_str
+from uwarm_core.engagement import ARM_SERVICE, CycleClock, Engagement, deadline_periods
+from uwarm_core.loop_stats import WARN, LoopStats
+from uwarm_ros.control_thread import ControlThread
+from uwarm_ros.diagnostics import DiagnosticsPublisher, apply_realtime_options
+from uwarm_ros.engagement_ros import EngagementServer
+from uwarm_ros.rosutil import (
     PUBLISH_QOS,
     STATE_QOS,
     joint_order,
@@ -62,6 +59,10 @@ from .rosutil import (
     spin_until,
     stamp_to_ns,
 )
+
+from uwarm_msgs.msg import JointTorqueCommand, SimGroundTruth
+
+from .plant import make_plant
 
 
 def _parse_waits(items: list[str]) -> list[tuple[str, int]]:

@@ -16,7 +16,7 @@ import sys
 import time
 from pathlib import Path
 
-from uwarm_sim.config import ConfigError
+from uwarm_core.config import ConfigError
 
 from .ament import ResolveError, resolve_executable
 from .operate import COMMANDS as OPERATOR_COMMANDS

@@ -12,7 +12,7 @@ refusal exits 1 with the reason (``arm refused: fault active: ...``), a service 
 appeared exits 2. ``arm`` also watches the plant a few periods after an
 accepted arming: a plant that the command deadline disarms at once (no controller is
 commanding) is reported as a failure, with the plant's reason. Everything goes through the
-plant's and the reference's own services (uwarm_sim.engagement's names), never a shortcut.
+plant's and the reference's own services (uwarm_core.engagement's names), never a shortcut.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-from uwarm_sim.engagement import (
+from uwarm_core.engagement import (
     ARM_SERVICE,
     ARMED,
     DISARM_SERVICE,
@@ -46,8 +46,8 @@ class Operator:
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
-        from uwarm_sim.engagement_ros import ENGAGEMENT_QOS
-        from uwarm_sim.rosutil import init_rclpy
+        from uwarm_ros.engagement_ros import ENGAGEMENT_QOS
+        from uwarm_ros.rosutil import init_rclpy
 
         from uwarm_msgs.msg import Engagement
 
@@ -66,7 +66,7 @@ class Operator:
     def listen(self, *topics: str) -> None:
         """Note which of the loop's topics carry live data (graph_ready asks for them)."""
         from sensor_msgs.msg import JointState
-        from uwarm_sim.rosutil import STATE_QOS
+        from uwarm_ros.rosutil import STATE_QOS
 
         from uwarm_msgs.msg import JointReference
 

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from uwarm_sim.config import load_yaml
+from uwarm_core.config import load_yaml
 
 _VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
 _NODE_KEYS = {"name", "package", "executable", "params", "parameters", "remaps", "required",

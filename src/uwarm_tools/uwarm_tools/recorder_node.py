@@ -65,8 +65,9 @@ from rclpy.qos import (
 )
 from rclpy.signals import SignalHandlerOptions
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
-from uwarm_sim.diagnostics import WARN, DiagnosticsPublisher
-from uwarm_sim.rosutil import init_rclpy
+from uwarm_core.loop_stats import WARN
+from uwarm_ros.diagnostics import DiagnosticsPublisher
+from uwarm_ros.rosutil import init_rclpy
 
 from . import msgdefs
 from .bag import COMPRESSIONS, BagError, BagWriter, split_file_name
@@ -175,7 +176,7 @@ class RecorderNode(Node):
         self.declare_parameter("exclude", Parameter.Type.STRING_ARRAY)
         # Numbers of either type: `--arg split_s=900` reaches the params file as an integer, and a
         # DOUBLE declaration would refuse it at start. Every other node auto-declares from its
-        # files and reads through uwarm_sim.config, which takes both; _number checks the range.
+        # files and reads through uwarm_core.config, which takes both; _number checks the range.
         number = ParameterDescriptor(dynamic_typing=True)
         self.declare_parameter("discovery_period_s", 0.1, number)
         self.declare_parameter("split_size_mb", 0.0, number)

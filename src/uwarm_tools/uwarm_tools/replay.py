@@ -193,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import rclpy
     from rclpy.signals import SignalHandlerOptions
-    from uwarm_sim.rosutil import init_rclpy
+    from uwarm_ros.rosutil import init_rclpy
 
     stop = threading.Event()
     # Own handlers: rclpy's would shut the context down under a publish; we stop between messages.

@@ -69,7 +69,7 @@ from typing import Any
 
 import numpy as np
 import yaml
-from uwarm_sim.config import RATE_KEY
+from uwarm_core.config import RATE_KEY
 
 from . import cdr
 from .bag import BagDamageError, BagError, MessageDecoder, RawMessage, bag_files, bag_size, iter_raw
@@ -435,7 +435,7 @@ def settling_time(t: np.ndarray, e: np.ndarray, band: float, window_end: float |
 
 def arm_model(run: Run) -> tuple[Any, str]:
     """The arm's kinematics from the bag's run_config (the sim's arm, else a controller's), and where from."""
-    from uwarm_sim.model import ArmModel, ArmParams
+    from uwarm_core.model import ArmModel, ArmParams
 
     for source, params in (("sim_node", run.node_config("sim_node")),
                            *((n, (d.get("parameters") or {})) for n, d in run.controller_nodes().items()),

@@ -26,9 +26,9 @@ def collect(wait_s: float, engagement: dict[str, Any] | None = None) -> dict[str
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
-    from uwarm_sim.engagement import ENGAGEMENT_TOPIC
-    from uwarm_sim.engagement_ros import ENGAGEMENT_QOS
-    from uwarm_sim.rosutil import init_rclpy
+    from uwarm_core.engagement import ENGAGEMENT_TOPIC
+    from uwarm_ros.engagement_ros import ENGAGEMENT_QOS
+    from uwarm_ros.rosutil import init_rclpy
 
     from uwarm_msgs.msg import Engagement
 

@@ -30,8 +30,8 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from uwarm_sim.config import ConfigError, get_float, get_floats, get_str
-from uwarm_sim.model import ArmParams
+from uwarm_core.config import ConfigError, get_float, get_floats, get_str
+from uwarm_core.model import ArmParams
 
 from .collision import Circle, CollisionChecker, Obstacle, Polygon, circle_from_list, polygon_from_list
 from .kinematics import DEFAULT_LOWER, DEFAULT_UPPER, Kinematics, KinematicsError

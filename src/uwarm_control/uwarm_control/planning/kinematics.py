@@ -1,9 +1,9 @@
 """Planar 2-link kinematics for planning: FK (vectorised), IK with both elbows, reachability,
 singularities, joint limits and the Jacobian. Pure numpy, no ROS.
 
-Frame and angles as in ``uwarm_sim.model`` (paper Fig. 1, Table 2): vertical task plane, x
+Frame and angles as in ``uwarm_core.model`` (paper Fig. 1, Table 2): vertical task plane, x
 horizontal, y up, base at the origin; q1 from the base x axis, q2 relative to link 1.
-Link lengths come from ``uwarm_sim.model.ArmParams`` (one source of truth). ``forward``
+Link lengths come from ``uwarm_core.model.ArmParams`` (one source of truth). ``forward``
 vectorises the same equations as ``ArmModel.forward_kinematics`` for the planner's hot loop;
 a test keeps the two equal.
 
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from uwarm_sim.model import ArmParams
+from uwarm_core.model import ArmParams
 
 Elbow = Literal["up", "down"]
 ELBOWS: tuple[Elbow, Elbow] = ("up", "down")

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from uwarm_sim.model import ArmModel, ArmParams
+from uwarm_core.model import ArmModel, ArmParams
 
 Profile = Literal["quintic", "trapezoid"]
 

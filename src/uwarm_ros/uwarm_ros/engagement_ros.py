@@ -2,7 +2,7 @@
 
 Offers ``/plant/arm``, ``/plant/disarm`` and ``/plant/reset_faults`` (std_srvs/Trigger) and
 publishes ``/plant/engagement`` (uwarm_msgs/Engagement), latched (transient local, depth 1),
-at every change and once a second. The rule itself is :class:`uwarm_sim.engagement.Engagement`;
+at every change and once a second. The rule itself is :class:`uwarm_core.engagement.Engagement`;
 this only adapts it, so the sim and the driver cannot differ.
 """
 
@@ -15,10 +15,9 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from std_srvs.srv import Trigger
+from uwarm_core.engagement import ARM_SERVICE, DISARM_SERVICE, ENGAGEMENT_TOPIC, RESET_FAULTS_SERVICE, Engagement
 
 from uwarm_msgs.msg import Engagement as EngagementMsg
-
-from .engagement import ARM_SERVICE, DISARM_SERVICE, ENGAGEMENT_TOPIC, RESET_FAULTS_SERVICE, Engagement
 
 # Latched: a node that starts (or restarts) later learns the plant's state at once.
 ENGAGEMENT_QOS = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,

@@ -1,7 +1,7 @@
 """The little every uwarm node needs from rclpy: parameters as a flat dict, stamps, a main().
 
-Nodes are thin adapters; this keeps their boilerplate in one place. (uwarm_sim is the
-package every other uwarm package already depends on, so it hosts this.)
+Nodes are thin adapters; this keeps their boilerplate in one place. Only nodes (and the
+tools that talk to a graph) import uwarm_ros; the pure cores import uwarm_core.
 """
 
 from __future__ import annotations
@@ -18,8 +18,7 @@ from builtin_interfaces.msg import Time
 from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
-
-from .config import ConfigError
+from uwarm_core.config import ConfigError
 
 # The control loop's topics. Subscribers: reliable (a lockstep sim must not lose a step) and
 # volatile (a controller must never act on replayed history).

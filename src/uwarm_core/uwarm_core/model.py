@@ -21,7 +21,7 @@ m_a (J_n q'' + J_n' q'). With that form the fluid kinetic energy is exactly 1/2 
 energy is conserved when drag is off (a test relies on it). The axial (Munk-type) force of a
 rotating strip is neglected.
 
-The equations themselves are in ``uwarm_sim.kernel`` (compiled with numba); this module turns
+The equations themselves are in ``uwarm_core.kernel`` (compiled with numba); this module turns
 parameters into the kernel's coefficient arrays and offers the array API. The same class
 serves the simulator and the controllers' nominal models: only the parameters differ.
 """
@@ -36,8 +36,8 @@ from typing import Any
 
 import numpy as np
 
-from uwarm_sim import kernel as kn
-from uwarm_sim.config import ConfigError, get_bool, get_float, get_floats, get_str, load_params
+from . import kernel as kn
+from .config import ConfigError, get_bool, get_float, get_floats, get_str, load_params
 
 # Per-link (or 2-vector) field -> (config key, lower bound, lower bound open?, default). Defaults
 # (here and in _SCALARS): the paper's arm and the assumptions documented in config/arm.yaml; a
@@ -237,7 +237,7 @@ class ArmParams:
     @classmethod
     def from_params(cls, params: Mapping[str, Any], prefix: str = "") -> ArmParams:
         """From flat dotted keys (``arm.link_mass``, ``water.strips``, ...), as produced by
-        ``uwarm_sim.config.load_params``. Missing keys take the paper's arm; ``prefix`` lets a
+        ``uwarm_core.config.load_params``. Missing keys take the paper's arm; ``prefix`` lets a
         node keep a second arm (e.g. a controller's nominal model) under ``prefix + 'arm.'``."""
         return cls(**_read(params, prefix))
 

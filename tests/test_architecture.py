@@ -1,0 +1,41 @@
+"""Issue 13 item 1: where imports may go. The pure core imports no ROS and nothing of ours; the
+rig's path (controller, reference, driver) imports nothing of the simulator. Each check imports
+in a fresh interpreter and looks at what got loaded, so a lazy import inside a function (the
+virtual hardware, canopen for a CAN rig) does not count, and a top-level one anywhere does."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+CORE = ("uwarm_core.config", "uwarm_core.kernel", "uwarm_core.model", "uwarm_core.engagement", "uwarm_core.loop_stats")
+RIG = ("uwarm_control.adrc_node", "uwarm_control.reference_node", "uwarm_driver.driver_node")
+
+
+def _loaded(modules: tuple[str, ...]) -> list[str]:
+    code = (f"import sys\nfor m in {list(modules)!r}:\n    __import__(m)\n"
+            "import json\nprint(json.dumps(sorted(sys.modules)))\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p), "UWARM_SIM_JIT": "0"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert out.returncode == 0, out.stderr[-3000:]
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_the_core_imports_no_ros_and_nothing_of_ours():
+    loaded = _loaded(CORE)
+    ours = sorted({m.split(".")[0] for m in loaded if m.startswith("uwarm_")} - {"uwarm_core"})
+    assert ours == [], f"uwarm_core imports {ours}"
+    ros = [m for m in loaded if m.split(".")[0] in ("rclpy", "rcl_interfaces", "builtin_interfaces", "uwarm_msgs")]
+    assert ros == [], f"uwarm_core imports ROS: {ros[:5]}"
+
+
+@pytest.mark.parametrize("module", RIG)
+def test_the_rigs_nodes_import_nothing_of_the_simulator(ros_workspace, module):
+    loaded = _loaded((module,))
+    assert module in loaded
+    assert [m for m in loaded if m.split(".")[0] == "uwarm_sim"] == [], f"{module} loads the simulator"
+    assert "canopen" not in loaded, f"{module} loads python-canopen at import (an RS232 rig needs none)"
