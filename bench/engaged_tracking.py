@@ -40,7 +40,7 @@ def one_run(name: str, tmp: Path, hold_s: float, track_s: float) -> dict[str, ob
     from uwarm_core.config import load_params
     from uwarm_tools.engagement_report import analyse
     from uwarm_tools.operate import Operator
-    from uwarm_tools.report import load_run
+    from uwarm_tools.runs import load_run
 
     domain = random.randint(1, 101)
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "UWARM_RT_GC": "idle", "UWARM_RT_FIFO": "50"}

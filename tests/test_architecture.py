@@ -1,7 +1,12 @@
-"""Issue 13 item 1: where imports may go. The pure core imports no ROS and nothing of ours; the
-rig's path (controller, reference, driver) imports nothing of the simulator. Each check imports
-in a fresh interpreter and looks at what got loaded, so a lazy import inside a function (the
-virtual hardware, canopen for a CAN rig) does not count, and a top-level one anywhere does."""
+"""Issue 13 items 1 and 7: where imports may go.
+
+- The written rules (.importlinter, drawn in docs/architecture.md), checked statically by
+  import-linter: packages import downwards only, the core and the control laws import no ROS,
+  the rig's nodes never reach the simulator, and no package has an import cycle.
+- What a process really loads: the pure core loads no ROS and nothing of ours; the rig's nodes
+  (controller, reference, driver) load nothing of the simulator, nor canopen. Each check imports
+  in a fresh interpreter and looks at sys.modules, so a lazy import inside a function (the
+  virtual hardware, canopen for a CAN rig) does not count, and a top-level one anywhere does."""
 
 from __future__ import annotations
 
@@ -9,8 +14,11 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
 
 CORE = ("uwarm_core.config", "uwarm_core.kernel", "uwarm_core.model", "uwarm_core.engagement", "uwarm_core.loop_stats")
 RIG = ("uwarm_control.adrc_node", "uwarm_control.reference_node", "uwarm_driver.driver_node")
@@ -39,3 +47,14 @@ def test_the_rigs_nodes_import_nothing_of_the_simulator(ros_workspace, module):
     assert module in loaded
     assert [m for m in loaded if m.split(".")[0] == "uwarm_sim"] == [], f"{module} loads the simulator"
     assert "canopen" not in loaded, f"{module} loads python-canopen at import (an RS232 rig needs none)"
+
+
+def test_the_import_rules_hold():
+    lint = Path(sys.executable).with_name("lint-imports")
+    assert lint.is_file(), f"{lint}: import-linter is missing (requirements/python.txt; make setup installs it)"
+    src = [str(ROOT / "src" / p) for p in ("uwarm_core", "uwarm_ros", "uwarm_sim", "uwarm_control", "uwarm_driver",
+                                           "uwarm_tools")]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([*src, os.environ.get("PYTHONPATH", "")])}
+    out = subprocess.run([str(lint), "--no-cache"], cwd=ROOT, capture_output=True, text=True, env=env, timeout=300)
+    assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-2000:]
+    assert "0 broken" in out.stdout, out.stdout[-2000:]

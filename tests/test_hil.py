@@ -79,7 +79,7 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, tran
     # controller at the clean stop (the driver disarms first, and says so).
     assert "[ERROR]" not in out.stdout, [ln for ln in out.stdout.splitlines() if "[ERROR]" in ln]
 
-    from uwarm_tools.report import load_run
+    from uwarm_tools.runs import load_run
 
     bag = run_dir / f"{run_dir.name}.mcap"
     run = load_run(bag)

@@ -18,7 +18,8 @@ import pytest
 import yaml
 from mcap_ros2._dynamic import serialize_dynamic
 from uwarm_tools.bag import BagWriter
-from uwarm_tools.report import ReportError, compute_report, main, write_report
+from uwarm_tools.report import compute_report, main, write_report
+from uwarm_tools.runs import ReportError
 
 from uwarm_tools import cdr, msgdefs
 

@@ -207,14 +207,3 @@ class VirtualSerialBox:
     def inject_fault(self, joint: int, code: int) -> None:
         with self.lock:
             self.errors[joint] = code
-
-
-def main(args: list[str] | None = None) -> int:
-    """virtual_hw_node, for installs whose entry point still names this module (it moved)."""
-    from .virtual_hw_node import main as hw_main
-
-    return hw_main(args)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

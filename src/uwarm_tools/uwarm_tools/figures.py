@@ -9,12 +9,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from .report import Run
+from .runs import JOINT_SPACE_REFERENCES, Run, arm_model
 
 DPI = 130
 SIZE = (9.0, 6.4)
@@ -150,8 +149,6 @@ def disturbance(plt: Any, runs: Sequence[Run], joints: Sequence[str], path: Path
 
 def _arm_model(run: Run) -> tuple[Any, str]:
     """The arm's kinematics from the bag's run_config (one rule for the figure and the metric)."""
-    from .report import arm_model
-
     return arm_model(run)
 
 
@@ -222,8 +219,6 @@ def end_effector_path(plt: Any, runs: Sequence[Run], path: Path) -> str:
 def draw_all(runs: Sequence[Run], out: Path, *, settle_band: float, ee_path: bool | None = None
              ) -> tuple[dict[str, str], list[str]]:
     """Draw every figure the bags allow into ``out``: ({key: file name}, notes on what was skipped)."""
-    from .report import JOINT_SPACE_REFERENCES
-
     plt = _pyplot()
     out.mkdir(parents=True, exist_ok=True)
     joints: list[str] = []

@@ -1,0 +1,367 @@
+"""Runs from bags: the loop's topics matched by stamp into arrays (``load_run`` -> ``Run``), the
+recording's metadata, and the arm model a run was recorded with. No ROS, no re-simulation;
+``uwarm_tools.report`` computes the metrics and writes the report, ``uwarm_tools.figures`` draws.
+Matching and bad-input rules: see ``uwarm_tools.report``'s module doc.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from uwarm_core.config import RATE_KEY
+
+from . import cdr
+from .bag import BagDamageError, BagError, MessageDecoder, RawMessage, bag_files, iter_raw
+
+JOINT_STATES = "/joint_states"
+REFERENCE = "/reference"
+COMMAND = "/joint_command"
+ADRC_STATE = "/adrc/state"
+GROUND_TRUTH = "/sim/ground_truth"
+RUN_CONFIG = "/uwarm/run_config"
+EXPECTED_TYPES = {
+    JOINT_STATES: "sensor_msgs/msg/JointState",
+    REFERENCE: "uwarm_msgs/msg/JointReference",
+    COMMAND: "uwarm_msgs/msg/JointTorqueCommand",
+    ADRC_STATE: "uwarm_msgs/msg/AdrcState",
+    GROUND_TRUTH: "uwarm_msgs/msg/SimGroundTruth",
+    RUN_CONFIG: "std_msgs/msg/String",
+}
+RUN_END_TOL_S = 1e-6  # a whole run's samples span the scenario's duration_s to rounding
+# References that are joint-space curves; any other reference.kind is a planned path (Fig. 8).
+JOINT_SPACE_REFERENCES = frozenset({"eq17"})
+
+
+class ReportError(Exception):
+    """The bags cannot give a report (missing file, topic or overlap, unwritable output)."""
+
+
+# --------------------------------------------------------------------------- loading
+
+
+@dataclass
+class Columns:
+    """One topic's messages as columns, deduplicated by header stamp (first wins), by stamp."""
+
+    stamp_ns: np.ndarray  # int64
+    values: dict[str, Any]  # key -> per-row values (see uwarm_tools.cdr.FlatCodec.decode_many)
+    duplicates: int = 0
+
+    def __len__(self) -> int:
+        return len(self.stamp_ns)
+
+
+def _flatten(obj: Any, prefix: str = "") -> dict[str, Any]:
+    """An mcap_ros2 message as the flat dict uwarm_tools.cdr gives (the fallback path)."""
+    out: dict[str, Any] = {}
+    for name in obj.__slots__:
+        value = getattr(obj, name)
+        key = prefix + name
+        slots = set(getattr(value, "__slots__", ()))
+        if slots == {"sec", "nanosec"}:
+            out[key] = int(value.sec) * 1_000_000_000 + int(value.nanosec)
+        elif slots == {"stamp", "frame_id"}:
+            out[key + ".stamp"] = int(value.stamp.sec) * 1_000_000_000 + int(value.stamp.nanosec)
+            out[key + ".frame_id"] = value.frame_id
+        elif slots:
+            out.update(_flatten(value, key + "."))
+        elif isinstance(value, str | bytes | int | float | bool):
+            out[key] = value
+        elif value and isinstance(value[0], str):
+            out[key] = list(value)
+        else:
+            out[key] = tuple(value)
+    return out
+
+
+def _decode_topic(raws: list[RawMessage], bag: Path) -> dict[str, Any]:
+    """Columns of one topic's messages: the fast CDR path, else mcap_ros2 message by message."""
+    first = raws[0]
+    datas = [r.data for r in raws]
+    schema = first.schema
+    codec = cdr.compile_codec(schema.data) if schema is not None and schema.encoding == "ros2msg" else None
+    if codec is not None:
+        try:
+            return codec.decode_many(datas)
+        except ValueError:
+            pass  # let mcap_ros2 decide (and name the message it cannot read)
+    decode = MessageDecoder()
+    try:
+        rows = [_flatten(decode(r, bag)) for r in raws]
+    except BagError as exc:
+        raise ReportError(str(exc)) from exc
+    keys = list(rows[0])
+    return {k: [row.get(k) for row in rows] for k in keys}
+
+
+def _columns(raws: list[RawMessage], bag: Path) -> Columns | None:
+    if not raws:
+        return None
+    values = _decode_topic(raws, bag)
+    stamps = np.asarray(values.get("header.stamp", [r.log_time_ns for r in raws]), dtype=np.int64)
+    unique, first_index = np.unique(stamps, return_index=True)  # sorted; first occurrence of each
+    dup = len(stamps) - len(unique)
+    if dup == 0 and np.all(np.diff(stamps) > 0):
+        return Columns(stamps, values, 0)
+    picked = {}
+    for key, col in values.items():
+        picked[key] = col[first_index] if isinstance(col, np.ndarray) else [col[i] for i in first_index]
+    return Columns(unique, picked, dup)
+
+
+def _joint_matrix(col: Columns, key: str, joints: list[str]) -> np.ndarray:
+    """``key`` (a per-joint array) as (rows, joints) floats in ``joints`` order, NaN if absent."""
+    n = len(col)
+    out = np.full((n, len(joints)), np.nan)
+    values = col.values.get(key)
+    names = col.values.get("name")
+    if values is None or names is None or n == 0:
+        return out
+    first = names[0]
+    if isinstance(values, np.ndarray) and values.ndim == 2 and all(nm == first for nm in names):
+        for j, joint in enumerate(joints):
+            if joint in first and first.index(joint) < values.shape[1]:
+                out[:, j] = values[:, first.index(joint)]
+        return out
+    index = {joint: j for j, joint in enumerate(joints)}
+    for i in range(n):
+        row = values[i]
+        for k, name in enumerate(names[i]):
+            if name in index and k < len(row):  # arrays shorter than name: no value
+                out[i, index[name]] = row[k]
+    return out
+
+
+def _joint_names(*cols: Columns | None) -> list[str]:
+    joints: list[str] = []
+    for col in cols:
+        if col is None or "name" not in col.values:
+            continue
+        seen_first = None
+        for names in col.values["name"]:
+            if names is seen_first:
+                continue  # the fast path repeats one list object
+            seen_first = names
+            joints.extend(n for n in names if n not in joints)
+    return joints
+
+
+@dataclass
+class Run:
+    """Everything a report needs from one bag."""
+
+    bag: Path
+    name: str
+    topics: dict[str, int]
+    damage: list[BagDamageError]
+    configs: dict[str, dict[str, Any]]  # node name -> its run_config document
+    recording: dict[str, Any]  # what the recorder wrote in the rosbag2 metadata (drops)
+    joints: list[str] = field(default_factory=list)
+    t0_ns: int = 0
+    t: np.ndarray = field(default_factory=lambda: np.zeros(0))  # matched samples, s from t0
+    q: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    qd: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    matching: dict[str, int] = field(default_factory=dict)
+    controller: str | None = None
+    command_t: np.ndarray | None = None
+    command: np.ndarray | None = None
+    adrc_t: np.ndarray | None = None
+    z3: np.ndarray | None = None
+    truth_t: np.ndarray | None = None
+    total_disturbance: np.ndarray | None = None
+    total_disturbance_doc: str | None = None  # the field's comment in the bag's schema
+    label: str = ""
+
+    @property
+    def error(self) -> np.ndarray:
+        return self.qd - self.q
+
+    def node_config(self, node: str) -> dict[str, Any]:
+        doc = self.configs.get(node) or self.configs.get(f"/{node}") or {}
+        return doc.get("parameters", {}) if isinstance(doc, dict) else {}
+
+    @property
+    def scenario(self) -> dict[str, Any]:
+        p = self.node_config("sim_node")
+        keys = ("scenario", "duration_s", "disturbance.kind", "disturbance.start_s", "initial_position",
+                "initial_velocity", "clock_mode", RATE_KEY, "control_rate_hz")
+        out = {k: p[k] for k in keys if k in p}
+        ref = self.node_config("reference_node")
+        if "reference.kind" in ref:
+            out["reference.kind"] = ref["reference.kind"]
+        return out
+
+    def controller_nodes(self) -> dict[str, dict[str, Any]]:
+        """run_config documents of the nodes that are neither the sim, the reference nor the recorder."""
+        others = {"/sim_node", "/reference_node", "/recorder_node"}
+        return {n: d for n, d in self.configs.items() if n not in others and isinstance(d, dict)}
+
+    def disturbance_start_t(self) -> float | None:
+        """When the scenario's disturbance starts, in this run's t (None: no disturbance)."""
+        p = self.node_config("sim_node")
+        kind = str(p.get("disturbance.kind", "none")).lower()
+        if kind in ("none", "") or "disturbance.start_s" not in p:
+            return None
+        return float(p["disturbance.start_s"]) - self.t0_ns / 1e9
+
+    def scenario_duration_s(self) -> float | None:
+        """sim_node's ``duration_s`` (the scenario's length), None without a sim in the bag."""
+        value = self.node_config("sim_node").get("duration_s")
+        ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+        return float(value) if ok else None
+
+
+def _schema_comment(raw: RawMessage | None, field_name: str) -> str | None:
+    """The comment of a field in the bag's own message definition (continuation lines joined)."""
+    if raw is None or raw.schema is None:
+        return None
+    top = raw.schema.data.decode(errors="replace").split("\n" + "=" * 80 + "\n", 1)[0]
+    parts: list[str] | None = None
+    for line in top.splitlines():
+        code, _, comment = line.partition("#")
+        words = code.split()
+        if parts is None:
+            if len(words) >= 2 and words[1] == field_name:
+                parts = [comment.strip()]
+        elif not words and comment.strip():
+            parts.append(comment.strip())  # a comment-only line continues the field's comment
+        else:
+            break
+    text = " ".join(p for p in parts or [] if p)
+    return text or None
+
+
+def _recording_info(bag: Path) -> dict[str, Any]:
+    """The recorder's custom_data (dropped counts) from each file's rosbag2 metadata record."""
+    from mcap.reader import make_reader
+
+    info: dict[str, Any] = {}
+    for file in bag_files(bag):
+        try:
+            with open(file, "rb") as fh:
+                for meta in make_reader(fh).iter_metadata():
+                    if meta.name == "rosbag2":
+                        doc = yaml.safe_load(meta.metadata.get("serialized_metadata", "")) or {}
+                        info.update(doc.get("custom_data") or {})
+        except Exception:  # a damaged file has no index: the damage is reported elsewhere
+            continue
+    return info
+
+
+def load_run(bag: str | os.PathLike[str], progress: Callable[[int], None] | None = None) -> Run:
+    """Read one bag (up to any damage) into a :class:`Run`; :class:`ReportError` if it cannot report."""
+    path = Path(bag)
+    if not path.exists():
+        raise ReportError(f"no such file or bag directory: {path}")
+    damage: list[BagDamageError] = []
+    wanted = set(EXPECTED_TYPES)
+    raws: dict[str, list[RawMessage]] = {t: [] for t in wanted}
+    topics: Counter[str] = Counter()
+    try:
+        for raw in iter_raw(path, recover=True, damage=damage, progress=progress):
+            topics[raw.topic] += 1
+            if raw.topic in wanted:
+                raws[raw.topic].append(raw)
+    except BagError as exc:  # not an MCAP file at all, missing file
+        raise ReportError(str(exc)) from exc
+    where = f"{path}" + (f" (read up to the damage: {damage[0].detail})" if damage else "")
+    for topic, expected in EXPECTED_TYPES.items():
+        if raws[topic] and raws[topic][0].type_name != expected:
+            raise ReportError(f"{path}: {topic} has type {raws[topic][0].type_name}, expected {expected}")
+    if not raws[JOINT_STATES]:
+        raise ReportError(f"{where}: no joint states ({JOINT_STATES}, sensor_msgs/msg/JointState) in the bag")
+    if not raws[REFERENCE]:
+        raise ReportError(f"{where}: no reference ({REFERENCE}, uwarm_msgs/msg/JointReference) in the bag")
+
+    configs: dict[str, dict[str, Any]] = {}
+    for raw in raws[RUN_CONFIG]:
+        try:
+            doc = yaml.safe_load(_decode_topic([raw], path)["data"][0])
+        except (yaml.YAMLError, ReportError, KeyError, IndexError):
+            continue
+        if isinstance(doc, dict):
+            configs[str(doc.get("node", f"unknown{len(configs)}"))] = doc
+
+    states = _columns(raws[JOINT_STATES], path)
+    reference = _columns(raws[REFERENCE], path)
+    assert states is not None and reference is not None
+    commands = _columns(raws[COMMAND], path)
+    adrc = _columns(raws[ADRC_STATE], path)
+    truth = _columns(raws[GROUND_TRUTH], path)
+    joints = _joint_names(states)
+    ref_joints = set(_joint_names(reference))
+
+    run = Run(path, path.stem if path.is_file() else path.name, dict(topics), damage, configs,
+              _recording_info(path))
+    q_all = _joint_matrix(states, "position", joints)
+    ref_pos = _joint_matrix(reference, "position", joints)
+    s_ns, r_ns = states.stamp_ns, reference.stamp_ns
+    exact = np.isin(s_ns, r_ns)
+    inside = (s_ns >= r_ns[0]) & (s_ns <= r_ns[-1])
+    names_col = states.values["name"]
+    if all(n is names_col[0] for n in names_col):  # one layout (the fast path shares the list)
+        has_common = np.full(len(states), any(n in ref_joints for n in names_col[0]))
+    else:
+        has_common = np.array([any(n in ref_joints for n in names) for names in names_col])
+    keep = inside & has_common
+    if not keep.any():
+        raise ReportError(
+            f"{where}: no joint state lies within the reference's stamps "
+            f"[{r_ns[0] / 1e9:.3f}, {r_ns[-1] / 1e9:.3f}] s with a common joint name"
+        )
+    # Relative times in float: epoch stamps in ns lose precision as float64.
+    base = int(r_ns[0])
+    rs = (r_ns - base).astype(np.float64)
+    ss = (s_ns[keep] - base).astype(np.float64)
+    qd = np.column_stack([np.interp(ss, rs, ref_pos[:, j]) for j in range(len(joints))]) \
+        if joints else np.zeros((int(keep.sum()), 0))
+    # np.interp on a NaN neighbour gives NaN: a joint missing in a reference sample is no value.
+    run.joints = joints
+    run.t0_ns = int(s_ns[keep][0])
+    run.t = (s_ns[keep] - run.t0_ns) / 1e9
+    run.q = q_all[keep]
+    run.qd = qd
+    run.matching = {
+        "exact": int((exact & keep).sum()),
+        "interpolated": int((~exact & keep).sum()),
+        "unmatched": int((~keep).sum()),
+        "duplicate_joint_states": states.duplicates,
+    }
+    if commands is not None:
+        controllers = Counter(str(c) for c in commands.values.get("controller", []) if c)
+        run.controller = controllers.most_common(1)[0][0] if controllers else None
+        run.command_t = (commands.stamp_ns - run.t0_ns) / 1e9
+        run.command = _joint_matrix(commands, "effort", joints)
+    if adrc is not None:
+        run.adrc_t = (adrc.stamp_ns - run.t0_ns) / 1e9
+        run.z3 = _joint_matrix(adrc, "eso_z3", joints)
+    if truth is not None:
+        run.truth_t = (truth.stamp_ns - run.t0_ns) / 1e9
+        if "total_disturbance" in truth.values:
+            run.total_disturbance = _joint_matrix(truth, "total_disturbance", joints)
+            run.total_disturbance_doc = _schema_comment(raws[GROUND_TRUTH][0], "total_disturbance")
+    return run
+
+
+# --------------------------------------------------------------------------- metrics
+
+
+def arm_model(run: Run) -> tuple[Any, str]:
+    """The arm's kinematics from the bag's run_config (the sim's arm, else a controller's), and where from."""
+    from uwarm_core.model import ArmModel, ArmParams
+
+    for source, params in (("sim_node", run.node_config("sim_node")),
+                           *((n, (d.get("parameters") or {})) for n, d in run.controller_nodes().items()),
+                           ("reference_node", run.node_config("reference_node"))):
+        arm = {k: v for k, v in params.items() if k.startswith("arm.")}
+        if arm:
+            return ArmModel(ArmParams.from_params(arm)), f"arm parameters of {source} from the bag"
+    return ArmModel(ArmParams.from_params({})), "the paper's arm (no arm parameters in the bag)"
