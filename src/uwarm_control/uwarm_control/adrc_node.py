@@ -50,6 +50,7 @@ from uwarm_core.config import RATE_KEY, ConfigError, control_rate_hz, get_float,
 from uwarm_core.engagement import ARMED, ENGAGEMENT_TOPIC
 from uwarm_core.loop_stats import LoopStats
 from uwarm_core.model import ArmModel, ArmParams
+from uwarm_core.names import ADRC_STATE, JOINT_COMMAND, JOINT_STATES, REFERENCE
 from uwarm_ros.control_thread import ControlThread
 from uwarm_ros.diagnostics import DiagnosticsPublisher, apply_realtime_options
 from uwarm_ros.engagement_ros import ENGAGEMENT_QOS
@@ -107,15 +108,15 @@ class AdrcNode(Node):
         self.stale = False
         self.param_changes = 0
         self._change_logged = (-math.inf, 0)  # (monotonic time, param_changes) of the last "accepted" line
-        self.pub_cmd = self.create_publisher(JointTorqueCommand, "/joint_command", PUBLISH_QOS)
-        self.pub_state = self.create_publisher(AdrcState, "/adrc/state", PUBLISH_QOS)
+        self.pub_cmd = self.create_publisher(JointTorqueCommand, JOINT_COMMAND, PUBLISH_QOS)
+        self.pub_state = self.create_publisher(AdrcState, ADRC_STATE, PUBLISH_QOS)
         # The control path (states, references, the law, the command) runs on a thread of its
         # own; parameters, the stale check and diagnostics stay on the executor, under its lock.
         self.control = ControlThread(self)
         # The engagement first: when it and a state are both waiting, the arming is seen first.
         self.control.subscribe(Engagement, ENGAGEMENT_TOPIC, ENGAGEMENT_QOS, self.on_engagement)
-        self.control.subscribe(JointState, "/joint_states", STATE_QOS, self.on_state)
-        self.control.subscribe(JointReference, "/reference", STATE_QOS, self.on_reference)
+        self.control.subscribe(JointState, JOINT_STATES, STATE_QOS, self.on_state)
+        self.control.subscribe(JointReference, REFERENCE, STATE_QOS, self.on_reference)
         self.add_on_set_parameters_callback(self.on_parameters)
         publish_run_config(self, "uwarm_control")
         # Staleness is judged on the node's clock: wall time on the rig, sim time on sim graphs, so

@@ -40,6 +40,7 @@ from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 from uwarm_core.config import control_rate_hz, get_str
 from uwarm_core.engagement import ARMED, ENGAGEMENT_TOPIC, HOLD_SERVICE, START_SERVICE
 from uwarm_core.loop_stats import LoopStats
+from uwarm_core.names import CLOCK, JOINT_STATES, REFERENCE
 from uwarm_ros.diagnostics import DiagnosticsPublisher
 from uwarm_ros.engagement_ros import ENGAGEMENT_QOS
 from uwarm_ros.rosutil import (
@@ -80,17 +81,17 @@ class ReferenceNode(Node):
         self.last_k: int | None = None
         self.sim_time = bool(self.get_parameter("use_sim_time").value)
         self.t0 = 0 if self.sim_time else self.get_clock().now().nanoseconds
-        self.pub = self.create_publisher(JointReference, "/reference", PUBLISH_QOS)
+        self.pub = self.create_publisher(JointReference, REFERENCE, PUBLISH_QOS)
         # Engagement and states before /clock: in lockstep the arming is known before t = 0 comes.
         self.create_subscription(Engagement, ENGAGEMENT_TOPIC, self.on_engagement, ENGAGEMENT_QOS)
-        self.create_subscription(JointState, "/joint_states", self.on_state, STATE_QOS)
+        self.create_subscription(JointState, JOINT_STATES, self.on_state, STATE_QOS)
         self.create_subscription(JointTrajectoryMsg, "/reference/trajectory", self.on_trajectory, STATE_QOS)
         self.create_subscription(PointStamped, "/reference/goal", self.on_goal, STATE_QOS)
         self.create_service(Trigger, START_SERVICE, self.on_start)
         self.create_service(Trigger, HOLD_SERVICE, self.on_hold)
         self.add_on_set_parameters_callback(self.on_parameters)
         if self.sim_time:
-            self.create_subscription(Clock, "/clock", self.on_clock,
+            self.create_subscription(Clock, CLOCK, self.on_clock,
                                      QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         else:
             self.create_timer(self.period_ns / 1e9, self.on_timer)

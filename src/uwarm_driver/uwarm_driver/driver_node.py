@@ -28,6 +28,7 @@ from std_srvs.srv import Trigger
 from uwarm_core.config import ConfigError, control_rate_hz, get_float, get_floats, get_str
 from uwarm_core.engagement import CycleClock, Engagement, deadline_periods
 from uwarm_core.loop_stats import LoopStats, render_values, stats_values
+from uwarm_core.names import DIAGNOSTICS, DRIVER_STATUS, JOINT_COMMAND, JOINT_STATES
 from uwarm_ros.control_thread import ControlThread
 from uwarm_ros.diagnostics import apply_realtime_options
 from uwarm_ros.engagement_ros import EngagementServer
@@ -128,11 +129,11 @@ class DriverNode(Node):
         self.ready = False
         self.start_error = ""
         self.warnings: dict[str, str] = {}
-        self.pub_state = self.create_publisher(JointState, "/joint_states", PUBLISH_QOS)
-        self.pub_status = self.create_publisher(ActuatorStatus, "/driver/status", PUBLISH_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", PUBLISH_QOS)
+        self.pub_state = self.create_publisher(JointState, JOINT_STATES, PUBLISH_QOS)
+        self.pub_status = self.create_publisher(ActuatorStatus, DRIVER_STATUS, PUBLISH_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, PUBLISH_QOS)
         self.control = ControlThread(self)
-        self.control.subscribe(JointTorqueCommand, "/joint_command", STATE_QOS, self.on_command)
+        self.control.subscribe(JointTorqueCommand, JOINT_COMMAND, STATE_QOS, self.on_command)
         self.plant_if = EngagementServer(self, self.engagement, self.control.lock, self.kind, self.cycle_clock,
                                          ready=lambda: (self.ready, self.start_error or "transport not up"),
                                          reset_faults=self.reset_faults)

@@ -42,6 +42,7 @@ from typing import Any
 from rclpy.callback_groups import CallbackGroup
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from uwarm_core.names import CLOCK
 
 SWITCH_INTERVAL_S = 0.0005
 IDLE_WAKE_NS = 100_000_000  # without a deadline, wake this often to notice a shutdown
@@ -119,7 +120,7 @@ class ControlThread:
             return  # wall time: nothing to move
         self.node.destroy_subscription(source._clock_sub)
         qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)  # TimeSource's
-        source._clock_sub = self.subscribe(Clock, "/clock", qos, source.clock_callback)
+        source._clock_sub = self.subscribe(Clock, CLOCK, qos, source.clock_callback)
 
     def every(self, period_s: float, callback: Callable[[], None]) -> None:
         """Call ``callback`` (under ``lock``) at absolute deadlines ``period_s`` apart on the steady clock.

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from uwarm_core.loop_stats import ERROR, OK, WARN, LoopStats, render_values, stats_values
+from uwarm_core.names import DIAGNOSTICS
 
 
 class DiagnosticsPublisher:
@@ -47,7 +48,7 @@ class DiagnosticsPublisher:
         self.options = dict(options or {})
         self.period = period_s
         self._misses_seen = 0
-        self.pub = node.create_publisher(DiagnosticArray, "/diagnostics", QoSProfile(
+        self.pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS, QoSProfile(
             depth=10, reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.VOLATILE))
         self.timer = node.create_timer(period_s, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
         path = ""

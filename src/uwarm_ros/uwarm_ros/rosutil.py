@@ -19,6 +19,7 @@ from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from uwarm_core.config import ConfigError
+from uwarm_core.names import RUN_CONFIG
 
 # The control loop's topics. Subscribers: reliable (a lockstep sim must not lose a step) and
 # volatile (a controller must never act on replayed history).
@@ -203,7 +204,7 @@ def flush_publishers(node: Node, timeout_s: float = 1.0) -> bool:
     return ok
 
 
-RUN_CONFIG_TOPIC = "/uwarm/run_config"
+RUN_CONFIG_TOPIC = RUN_CONFIG
 
 
 def publish_run_config(node: Node, package: str, extra: dict[str, Any] | None = None) -> None:

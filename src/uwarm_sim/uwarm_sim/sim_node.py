@@ -44,6 +44,7 @@ from sensor_msgs.msg import JointState
 from uwarm_core.config import ConfigError, control_rate_hz, get_float, get_str
 from uwarm_core.engagement import ARM_SERVICE, CycleClock, Engagement, deadline_periods
 from uwarm_core.loop_stats import WARN, LoopStats
+from uwarm_core.names import CLOCK, GROUND_TRUTH, JOINT_COMMAND, JOINT_STATES
 from uwarm_ros.control_thread import ControlThread
 from uwarm_ros.diagnostics import DiagnosticsPublisher, apply_realtime_options
 from uwarm_ros.engagement_ros import EngagementServer
@@ -115,18 +116,18 @@ class SimNode(Node):
         self.stepped_ahead = False  # realtime: this period already stepped on the command's arrival
         self.prebuilt: tuple[int, tuple[Clock, JointState, SimGroundTruth]] | None = None  # for a step
         self.rejected = 0
-        self.pub_state = self.create_publisher(JointState, "/joint_states", PUBLISH_QOS)
-        self.pub_truth = self.create_publisher(SimGroundTruth, "/sim/ground_truth", PUBLISH_QOS)
-        self.pub_clock = self.create_publisher(Clock, "/clock", PUBLISH_QOS)
+        self.pub_state = self.create_publisher(JointState, JOINT_STATES, PUBLISH_QOS)
+        self.pub_truth = self.create_publisher(SimGroundTruth, GROUND_TRUTH, PUBLISH_QOS)
+        self.pub_clock = self.create_publisher(Clock, CLOCK, PUBLISH_QOS)
         # Realtime: the tick and the commands run on a thread of their own (ControlThread), away
         # from the executor's latency; lockstep spins them in run_lockstep, in this thread.
         self.control: ControlThread | None = None
         if self.mode == "realtime":
             self.control = ControlThread(self)
-            self.control.subscribe(JointTorqueCommand, "/joint_command", STATE_QOS, self.on_command)
+            self.control.subscribe(JointTorqueCommand, JOINT_COMMAND, STATE_QOS, self.on_command)
             self.control.every(self.period, lambda: None if self.done else self.advance())
         else:
-            self.create_subscription(JointTorqueCommand, "/joint_command", self.on_command, STATE_QOS)
+            self.create_subscription(JointTorqueCommand, JOINT_COMMAND, self.on_command, STATE_QOS)
         self.engagement = Engagement.for_period(self.period, deadline_periods(p))
         self.cycle_clock = CycleClock(self.period)  # one period per step: in lockstep, sim time
         lock = self.control.lock if self.control is not None else contextlib.nullcontext()
@@ -310,7 +311,7 @@ class SimNode(Node):
 def run_lockstep(node: SimNode) -> int:
     log = node.get_logger()
 
-    own = {"/joint_states": node.pub_state, "/sim/ground_truth": node.pub_truth, "/clock": node.pub_clock}
+    own = {JOINT_STATES: node.pub_state, GROUND_TRUTH: node.pub_truth, CLOCK: node.pub_clock}
 
     def listeners(topic: str) -> int:
         # Our own topics: DDS-matched readers (discovery lists a reader before it is matched).

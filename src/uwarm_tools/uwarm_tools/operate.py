@@ -34,6 +34,7 @@ from uwarm_core.engagement import (
     RESET_FAULTS_SERVICE,
     START_SERVICE,
 )
+from uwarm_core.names import DIAGNOSTICS, JOINT_COMMAND, JOINT_STATES, REFERENCE
 
 RESEND_S = 2.0  # s without an answer before a request is sent again (see Operator.call)
 WATCH_DEADLINES = 2.0  # after an arming: command deadlines the plant must stay armed through
@@ -70,12 +71,12 @@ class Operator:
 
         from uwarm_msgs.msg import JointReference
 
-        types = {"/joint_states": JointState, "/reference": JointReference}
+        types = {JOINT_STATES: JointState, REFERENCE: JointReference}
         for topic in set(topics) - self._listening:
             self.node.create_subscription(types[topic], topic, lambda _m, t=topic: self.heard.add(t), STATE_QOS)
             self._listening.add(topic)
-        if "/diagnostics" not in self._listening:
-            self._listening.add("/diagnostics")
+        if DIAGNOSTICS not in self._listening:
+            self._listening.add(DIAGNOSTICS)
             self._listen_diagnostics()
 
     def _listen_diagnostics(self) -> None:
@@ -86,7 +87,7 @@ class Operator:
                 self.diag[st.name] = {kv.key: kv.value for kv in st.values}
 
         self.diag: dict[str, dict[str, str]] = {}
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+        self.node.create_subscription(DiagnosticArray, DIAGNOSTICS, on_diag, 50)
 
     def _on_engagement(self, msg: Any) -> None:
         self.engagement = msg
@@ -155,8 +156,8 @@ class Operator:
         answer the first state after the arming within the plant's deadline."""
         names = set(self.node.get_node_names())
         missing = [n for n in nodes if n not in names]
-        needs = {"/joint_command": ("/joint_states", ENGAGEMENT_TOPIC, "/reference"),
-                 "/reference": ("/joint_states", ENGAGEMENT_TOPIC)}
+        needs = {JOINT_COMMAND: (JOINT_STATES, ENGAGEMENT_TOPIC, REFERENCE),
+                 REFERENCE: (JOINT_STATES, ENGAGEMENT_TOPIC)}
         for out, inputs in needs.items():
             writers = {i.node_name for i in self.node.get_publishers_info_by_topic(out)}
             if not writers:
@@ -168,9 +169,9 @@ class Operator:
             return [*missing, "the plant's /plant/engagement"]
         if self.engagement.clock == "lockstep":
             return missing  # nothing runs before the arming, and sim time cannot pass the deadline
-        missing += [f"live {t}" for t in ("/joint_states", "/reference") if t not in self.heard]
+        missing += [f"live {t}" for t in (JOINT_STATES, REFERENCE) if t not in self.heard]
         # The controller's own word that it has a state and a reference to answer an arming with.
-        commanders = {i.node_name for i in self.node.get_publishers_info_by_topic("/joint_command")}
+        commanders = {i.node_name for i in self.node.get_publishers_info_by_topic(JOINT_COMMAND)}
         missing += [f"{c} ready (its /diagnostics)" for c in sorted(commanders)
                     if self.diag.get(c, {}).get("ready") != "True"]
         return missing
@@ -198,7 +199,7 @@ def arm(op: Operator, wait_s: float, out: Any = sys.stdout, now: bool = False) -
     FAULT is asked at once: its refusal says why, which no wait would change."""
     t_end = time.monotonic() + wait_s
     if not now:
-        op.listen("/joint_states", "/reference")
+        op.listen(JOINT_STATES, REFERENCE)
         op.spin_until(lambda: op.engagement is not None, min(wait_s, 3.0))
         missing: list[str] = []
 
@@ -254,7 +255,7 @@ def engage(op: Operator, nodes: Sequence[str], wait_s: float, out: Any = sys.std
     """Wait until the graph is up and the controller follows the plant, then arm and start."""
     t0 = time.monotonic()
     missing: list[str] = list(nodes)
-    op.listen("/joint_states", "/reference")
+    op.listen(JOINT_STATES, REFERENCE)
 
     def ready() -> bool:
         missing[:] = op.graph_ready(nodes)

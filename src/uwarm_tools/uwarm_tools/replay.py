@@ -31,9 +31,11 @@ import time
 from pathlib import Path
 from typing import Any
 
+from uwarm_core.names import CLOCK
+
 from .bag import BagDamageError, BagError, TopicInfo, bag_topics, iter_raw
 
-CLOCK = "/clock"
+CLOCK = CLOCK
 DEPTH = 1000
 EXIT_OK, EXIT_DAMAGED, EXIT_ERROR = 0, 1, 2
 

@@ -17,20 +17,15 @@ from typing import Any
 import numpy as np
 import yaml
 from uwarm_core.config import RATE_KEY
+from uwarm_core.names import ADRC_STATE, GROUND_TRUTH, JOINT_COMMAND, JOINT_STATES, REFERENCE, RUN_CONFIG
 
 from . import cdr
 from .bag import BagDamageError, BagError, MessageDecoder, RawMessage, bag_files, iter_raw
 
-JOINT_STATES = "/joint_states"
-REFERENCE = "/reference"
-COMMAND = "/joint_command"
-ADRC_STATE = "/adrc/state"
-GROUND_TRUTH = "/sim/ground_truth"
-RUN_CONFIG = "/uwarm/run_config"
 EXPECTED_TYPES = {
     JOINT_STATES: "sensor_msgs/msg/JointState",
     REFERENCE: "uwarm_msgs/msg/JointReference",
-    COMMAND: "uwarm_msgs/msg/JointTorqueCommand",
+    JOINT_COMMAND: "uwarm_msgs/msg/JointTorqueCommand",
     ADRC_STATE: "uwarm_msgs/msg/AdrcState",
     GROUND_TRUTH: "uwarm_msgs/msg/SimGroundTruth",
     RUN_CONFIG: "std_msgs/msg/String",
@@ -293,7 +288,7 @@ def load_run(bag: str | os.PathLike[str], progress: Callable[[int], None] | None
     states = _columns(raws[JOINT_STATES], path)
     reference = _columns(raws[REFERENCE], path)
     assert states is not None and reference is not None
-    commands = _columns(raws[COMMAND], path)
+    commands = _columns(raws[JOINT_COMMAND], path)
     adrc = _columns(raws[ADRC_STATE], path)
     truth = _columns(raws[GROUND_TRUTH], path)
     joints = _joint_names(states)

@@ -16,7 +16,7 @@ import sys
 import time
 from typing import Any
 
-LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
+from uwarm_core.loop_stats import LEVEL_NAMES
 
 
 def collect(wait_s: float, engagement: dict[str, Any] | None = None) -> dict[str, dict[str, Any]]:
@@ -27,6 +27,7 @@ def collect(wait_s: float, engagement: dict[str, Any] | None = None) -> dict[str
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
     from uwarm_core.engagement import ENGAGEMENT_TOPIC
+    from uwarm_core.names import DIAGNOSTICS
     from uwarm_ros.engagement_ros import ENGAGEMENT_QOS
     from uwarm_ros.rosutil import init_rclpy
 
@@ -42,14 +43,14 @@ def collect(wait_s: float, engagement: dict[str, Any] | None = None) -> dict[str
     def on_diag(msg: DiagnosticArray) -> None:
         for st in msg.status:
             level = st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level)
-            seen[st.name] = {"level": LEVELS.get(level, str(level)), "message": st.message,
+            seen[st.name] = {"level": LEVEL_NAMES.get(level, str(level)), "message": st.message,
                              "hardware_id": st.hardware_id, "values": {kv.key: kv.value for kv in st.values}}
 
     init_rclpy()
     try:
         node = rclpy.create_node("uwarm_status")
         # Volatile: the current health, not a publisher's history of it.
-        node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, QoSProfile(
+        node.create_subscription(DiagnosticArray, DIAGNOSTICS, on_diag, QoSProfile(
             depth=100, reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.VOLATILE))
         node.create_subscription(Engagement, ENGAGEMENT_TOPIC, on_engagement, ENGAGEMENT_QOS)
         t_end = time.monotonic() + wait_s

@@ -1,0 +1,17 @@
+"""The graph's topic names, one home (the engagement's topic and services are uwarm_core.engagement's).
+
+sim_node and driver_node publish the same plant topics, so the rest of the graph cannot tell
+them apart; the README's topic table lists each with its type.
+"""
+
+from __future__ import annotations
+
+JOINT_STATES = "/joint_states"          # sensor_msgs/JointState: the plant's measured state (effort: applied torque)
+JOINT_COMMAND = "/joint_command"        # uwarm_msgs/JointTorqueCommand: the controller's answer to a state
+REFERENCE = "/reference"                # uwarm_msgs/JointReference: position, velocity, acceleration per joint
+ADRC_STATE = "/adrc/state"              # uwarm_msgs/AdrcState: TD, ESO z1..z3, u, U, tau
+GROUND_TRUTH = "/sim/ground_truth"      # uwarm_msgs/SimGroundTruth: the simulator's true state and disturbance
+DRIVER_STATUS = "/driver/status"        # uwarm_msgs/ActuatorStatus: per-drive state words, faults, temperatures
+CLOCK = "/clock"                        # rosgraph_msgs/Clock: sim time, the sim's (lockstep) or a replay's
+DIAGNOSTICS = "/diagnostics"            # diagnostic_msgs/DiagnosticArray: every node's loop health at 1 Hz
+RUN_CONFIG = "/uwarm/run_config"        # std_msgs/String: each node's parameters and version, latched
