@@ -1,0 +1,113 @@
+"""What a bag holds, per topic (type, count, encodings, QoS), from its summary or a full scan.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+from mcap.records import Channel, Header, Metadata, Schema
+
+from .common import BagDamageError
+from .qos import parse_qos_yaml
+from .reader import _MSG_OP, _scan, bag_files
+
+
+@dataclass
+class TopicInfo:
+    """What a bag says about one topic."""
+
+    topic: str
+    type_name: str
+    count: int
+    qos_profiles: list[dict[str, Any]]
+    metadata: dict[str, str]
+    schema_encoding: str | None
+
+
+def _summary_topics(file: Path) -> dict[str, TopicInfo] | None:
+    """Topics from a complete file's summary section (no scan); None if it has none."""
+    from mcap.reader import make_reader
+
+    try:
+        with open(file, "rb") as fh:
+            summary = make_reader(fh).get_summary()
+    except Exception:  # truncated or damaged: the caller scans instead
+        return None
+    if summary is None or summary.statistics is None:
+        return None
+    counts = summary.statistics.channel_message_counts
+    out: dict[str, TopicInfo] = {}
+    for cid, ch in summary.channels.items():
+        schema = summary.schemas.get(ch.schema_id)
+        out[ch.topic] = TopicInfo(ch.topic, schema.name if schema else "", int(counts.get(cid, 0)),
+                                  parse_qos_yaml(ch.metadata.get("offered_qos_profiles", "")),
+                                  dict(ch.metadata), schema.encoding if schema else None)
+    return out
+
+
+def bag_topics(path: str | os.PathLike[str], recover: bool = True) -> dict[str, TopicInfo]:
+    """Topics of a bag (all files), from the summaries when complete, else by a scan."""
+    merged: dict[str, TopicInfo] = {}
+    for file in bag_files(path):
+        topics = _summary_topics(file)
+        if topics is None:
+            topics = {}
+            for t, info in bag_summary(file, recover=recover)["topics"].items():
+                topics[t] = TopicInfo(t, info["type"], info["count"],
+                                      parse_qos_yaml(info["metadata"].get("offered_qos_profiles", "")),
+                                      info["metadata"], info["schema_encoding"])
+        for t, info in topics.items():
+            if t in merged:
+                merged[t].count += info.count
+            else:
+                merged[t] = info
+    return merged
+
+
+def bag_summary(
+    path: str | os.PathLike[str], recover: bool = False, damage: list[BagDamageError] | None = None
+) -> dict[str, Any]:
+    """Profile, per-topic type/count/encodings/channel metadata and the rosbag2 metadata, by a full scan."""
+    profile = None
+    topics: dict[str, dict[str, Any]] = {}
+    rosbag2: dict[str, Any] | None = None
+    start = end = None
+    for file in bag_files(path):
+        schemas: dict[int, Schema] = {}
+        by_channel: dict[int, dict[str, Any]] = {}
+        for _, opcode, rec in _scan(file, recover, damage, None):
+            if opcode == _MSG_OP:
+                info = by_channel.get(rec[0])
+                if info is not None:
+                    info["count"] += 1
+                start = rec[1] if start is None else min(start, rec[1])
+                end = rec[1] if end is None else max(end, rec[1])
+            elif isinstance(rec, Header):
+                profile = rec.profile
+            elif isinstance(rec, Schema):
+                schemas[rec.id] = rec
+            elif isinstance(rec, Channel):
+                if rec.topic not in topics:
+                    schema = schemas.get(rec.schema_id)
+                    topics[rec.topic] = {
+                        "type": schema.name if schema else "",
+                        "schema_encoding": schema.encoding if schema else None,
+                        "message_encoding": rec.message_encoding,
+                        "metadata": dict(rec.metadata),
+                        "count": 0,
+                    }
+                by_channel[rec.id] = topics[rec.topic]
+            elif isinstance(rec, Metadata) and rec.name == "rosbag2":
+                rosbag2 = yaml.safe_load(rec.metadata.get("serialized_metadata", "")) or {}
+    return {
+        "path": str(path),
+        "profile": profile,
+        "topics": topics,
+        "start_ns": start,
+        "end_ns": end,
+        "rosbag2": rosbag2,
+    }
