@@ -281,3 +281,14 @@ def compile_decoder(schema_text: str | bytes) -> Callable[[bytes], dict[str, Any
 
 
 __all__ = ["FlatCodec", "UnsupportedTypeError", "compile_codec", "compile_decoder"]
+
+
+def header_stamp_ns(data: bytes) -> int | None:
+    """Header stamp of a CDR message whose first field is a Header (None if unset/unknown)."""
+    # Encapsulation: 0x0000 CDR big endian, 0x0001 CDR little endian; then int32 sec, uint32 nsec.
+    if len(data) < 12 or data[0] != 0 or data[1] not in (0, 1):
+        return None
+    sec, nsec = struct.unpack_from("<iI" if data[1] == 1 else ">iI", data, 4)
+    if sec < 0 or (sec == 0 and nsec == 0) or nsec >= 1_000_000_000:
+        return None
+    return sec * 1_000_000_000 + nsec

@@ -11,6 +11,7 @@ dependency once, depth first, dependencies of one message in sorted order, each 
 
 from __future__ import annotations
 
+import importlib
 import os
 import re
 from collections.abc import Iterable, Sequence
@@ -150,3 +151,26 @@ __all__ = [
     "normalize_type_name",
     "split_type_name",
 ]
+
+
+def import_message_class(type_name: str) -> type:
+    """``"pkg/msg/Type"`` -> the Python class ``pkg.msg.Type``."""
+    pkg, name = split_type_name(type_name)
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+def starts_with_header(type_name: str) -> bool:
+    """Whether the type's first field is a std_msgs/Header (so its stamp sits at CDR offset 4)."""
+    try:
+        text = find_msg_file(type_name).read_text(encoding="utf-8")
+    except MsgDefError:
+        return False
+    for raw in text.splitlines():
+        line = raw.split("#", 1)[0].strip()
+        if not line:
+            continue
+        parts = line.split()
+        if len(parts) >= 2 and "=" in line:
+            continue  # a constant, not a field
+        return parts[0] in ("std_msgs/Header", "std_msgs/msg/Header", "Header")
+    return False

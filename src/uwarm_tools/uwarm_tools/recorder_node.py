@@ -38,10 +38,8 @@ the file (summary, footer, fsync), log the count per topic and the drops, exit 0
 
 from __future__ import annotations
 
-import importlib
 import json
 import signal
-import struct
 import sys
 import threading
 import time
@@ -69,7 +67,7 @@ from uwarm_core.loop_stats import WARN
 from uwarm_ros.diagnostics import DiagnosticsPublisher
 from uwarm_ros.rosutil import init_rclpy
 
-from . import msgdefs
+from . import cdr, msgdefs
 from .bag import COMPRESSIONS, BagError, BagWriter, split_file_name
 from .recording import QueuedBagWriter
 
@@ -83,12 +81,6 @@ DRAIN_BATCH = 200  # extra messages a callback takes from its own reader (then o
 
 class RecorderConfigError(Exception):
     """Bad parameters: the recorder cannot start."""
-
-
-def import_message_class(type_name: str) -> type:
-    """``"pkg/msg/Type"`` -> the Python class ``pkg.msg.Type``."""
-    pkg, name = msgdefs.split_type_name(type_name)
-    return getattr(importlib.import_module(f"{pkg}.msg"), name)
 
 
 def qos_to_dict(qos: QoSProfile) -> dict[str, Any]:
@@ -116,34 +108,6 @@ def request_qos(offered: list[QoSProfile]) -> QoSProfile:
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
     )
-
-
-def starts_with_header(type_name: str) -> bool:
-    """Whether the type's first field is a std_msgs/Header (so its stamp sits at CDR offset 4)."""
-    try:
-        text = msgdefs.find_msg_file(type_name).read_text(encoding="utf-8")
-    except msgdefs.MsgDefError:
-        return False
-    for raw in text.splitlines():
-        line = raw.split("#", 1)[0].strip()
-        if not line:
-            continue
-        parts = line.split()
-        if len(parts) >= 2 and "=" in line:
-            continue  # a constant, not a field
-        return parts[0] in ("std_msgs/Header", "std_msgs/msg/Header", "Header")
-    return False
-
-
-def header_stamp_ns(data: bytes) -> int | None:
-    """Header stamp of a CDR message whose first field is a Header (None if unset/unknown)."""
-    # Encapsulation: 0x0000 CDR big endian, 0x0001 CDR little endian; then int32 sec, uint32 nsec.
-    if len(data) < 12 or data[0] != 0 or data[1] not in (0, 1):
-        return None
-    sec, nsec = struct.unpack_from("<iI" if data[1] == 1 else ">iI", data, 4)
-    if sec < 0 or (sec == 0 and nsec == 0) or nsec >= 1_000_000_000:
-        return None
-    return sec * 1_000_000_000 + nsec
 
 
 class _Recorded:
@@ -303,7 +267,7 @@ class RecorderNode(Node):
 
     def _subscribe(self, topic: str, type_name: str, pubs: list[Any]) -> None:
         try:
-            msg_class = import_message_class(type_name)
+            msg_class = msgdefs.import_message_class(type_name)
         except (ImportError, AttributeError, msgdefs.MsgDefError) as exc:
             self._ignored.add(topic)
             self.get_logger().error(f"{topic}: cannot import {type_name} ({exc}); not recorded")
@@ -313,7 +277,7 @@ class RecorderNode(Node):
         type_hash = str(pubs[0].topic_type_hash) if getattr(pubs[0], "topic_type_hash", None) else ""
         self.writer.add_topic(topic, type_name, [qos_to_dict(q) for q in offered], type_hash=type_hash)
         reliable = qos.reliability == ReliabilityPolicy.RELIABLE
-        entry = _Recorded(type_name, starts_with_header(type_name), reliable)
+        entry = _Recorded(type_name, msgdefs.starts_with_header(type_name), reliable)
         events = SubscriptionEventCallbacks(message_lost=partial(self._on_lost, topic))
         try:
             entry.subscription = self.create_subscription(
@@ -362,7 +326,7 @@ class RecorderNode(Node):
 
     def _queue(self, topic: str, entry: _Recorded, data: bytes) -> None:
         log_time = self.get_clock().now().nanoseconds
-        publish = header_stamp_ns(data) if entry.has_header else None
+        publish = cdr.header_stamp_ns(data) if entry.has_header else None
         self.received += 1
         if not self.writer.put(topic, data, log_time, publish if publish is not None else log_time):
             self.get_logger().warn(
