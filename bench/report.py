@@ -145,7 +145,7 @@ def main() -> int:
 
     # One in-process run, by phase.
     from uwarm_tools.figures import draw_all
-    from uwarm_tools.report import run_metrics
+    from uwarm_tools.metrics import run_metrics
     from uwarm_tools.runs import load_run
 
     t0 = time.perf_counter()

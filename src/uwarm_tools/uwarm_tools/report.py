@@ -52,144 +52,31 @@ so a report.json always belongs to complete files next to it.
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import json
-import math
 import os
 import shutil
 import sys
 import tempfile
 import time
-from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import yaml
 
 from .bag import BagError, bag_size
+from .metrics import SETTLE_BAND_RAD, TRANSIENT_S, run_metrics
 from .runs import (
-    JOINT_SPACE_REFERENCES,
-    RUN_END_TOL_S,
     ReportError,
     Run,
-    arm_model,
     load_run,
 )
+from .tables import label_runs, metrics_csv, metrics_markdown, table4_csv, table4_markdown
 
 EXIT_OK, EXIT_PARTIAL, EXIT_ERROR = 0, 1, 2
 EXIT_BROKEN_PIPE = 128 + 13  # what a shell reports for a tool killed by SIGPIPE
-TRANSIENT_S = 3.0  # paper Sect. 5: "the first 3 s" are the initial transient
-SETTLE_BAND_RAD = 0.02
 # Parameters that are not gains: the nominal arm model, water, and rclpy's own.
 NOT_GAINS = ("arm.", "water.", "use_sim_time", "start_type_description_service", "qos_overrides.")
-
-
-def _finite(x: float) -> float | None:
-    return float(x) if x is not None and math.isfinite(x) else None
-
-
-def settling_time(t: np.ndarray, e: np.ndarray, band: float, window_end: float | None = None) -> float | None:
-    """First t after which |e| stays within ``band`` until ``window_end`` (None: never settles)."""
-    ok = np.isfinite(e)
-    t, e = t[ok], e[ok]
-    if window_end is not None:
-        inside = t < window_end
-        t, e = t[inside], e[inside]
-    if len(t) == 0:
-        return None
-    outside = np.flatnonzero(np.abs(e) > band)
-    if len(outside) == 0:
-        return float(t[0])
-    last = outside[-1]
-    return float(t[last + 1]) if last + 1 < len(t) else None
-
-
-def is_planned(run: Run) -> bool:
-    """A task-space plan (Fig. 8) rather than a joint-space curve such as Eq. 17."""
-    kind = str(run.scenario.get("reference.kind", ""))
-    return bool(kind) and kind not in JOINT_SPACE_REFERENCES
-
-
-def ee_path_error(run: Run) -> dict[str, Any] | None:
-    """Tip position error |FK(q_ref) - FK(q)| over the matched samples [m]: RMSE and max.
-
-    None unless the run has two joints; the error is in the task plane, where a plan is given."""
-    if len(run.joints) < 2:
-        return None
-    cols = [run.joints.index(j) for j in ("joint1", "joint2")] if {"joint1", "joint2"} <= set(run.joints) else [0, 1]
-    q, qd = run.q[:, cols], run.qd[:, cols]
-    ok = np.all(np.isfinite(q), axis=1) & np.all(np.isfinite(qd), axis=1)
-    if not ok.any():
-        return None
-    model, source = arm_model(run)
-    d = np.array([model.forward_kinematics(a)[1] - model.forward_kinematics(b)[1] for a, b in zip(qd[ok], q[ok],
-                                                                                              strict=True)])
-    dist = np.hypot(d[:, 0], d[:, 1])
-    return {"rmse_m": float(np.sqrt(np.mean(dist ** 2))), "max_m": float(np.max(dist)), "samples": int(ok.sum()),
-            "arm": source}
-
-
-def run_metrics(run: Run, transient_s: float = TRANSIENT_S, band: float = SETTLE_BAND_RAD) -> dict[str, Any]:
-    """The report dict of one run (JSON-ready: NaN/inf become None)."""
-    err = run.error
-    per: dict[str, dict[str, float | None]] = {k: {} for k in (
-        "rmse_rad", "rmse_after_transient_rad", "max_abs_error_rad", "settling_time_s",
-        "torque_total_variation_nm")}
-    window = run.disturbance_start_t()
-    joints = []
-    for j, joint in enumerate(run.joints):
-        e = err[:, j]
-        ok = np.isfinite(e)
-        if not ok.any():
-            continue
-        joints.append(joint)
-        per["rmse_rad"][joint] = _finite(math.sqrt(float(np.mean(e[ok] ** 2))))
-        late = ok & (run.t >= transient_s)
-        per["rmse_after_transient_rad"][joint] = _finite(math.sqrt(float(np.mean(e[late] ** 2)))) \
-            if late.any() else None
-        per["max_abs_error_rad"][joint] = _finite(float(np.max(np.abs(e[ok]))))
-        per["settling_time_s"][joint] = settling_time(run.t, e, band, window)
-        if run.command is not None:
-            tau = run.command[:, j]
-            tau = tau[np.isfinite(tau)]
-            per["torque_total_variation_nm"][joint] = float(np.sum(np.abs(np.diff(tau)))) if len(tau) > 1 else None
-        else:
-            per["torque_total_variation_nm"][joint] = None
-    warnings = [f"{d.path}: {d.detail}" for d in run.damage]
-    duration = float(run.t[-1] - run.t[0]) if len(run.t) else 0.0
-    scenario_s = run.scenario_duration_s()
-    return {
-        "bag": str(run.bag),
-        "run": run.name,
-        "label": run.label or run.controller or run.name,
-        "controller": run.controller,
-        "joints": joints,
-        **per,
-        "transient_s": transient_s,
-        "settling_band_rad": band,
-        "settling_window_end_s": window,
-        "samples": len(run.t),
-        "duration_s": duration,
-        # False: the recording covers less than the scenario (stopped early, e.g. by --duration).
-        "run_complete": scenario_s is None or duration + RUN_END_TOL_S >= scenario_s,
-        "scenario_duration_s": scenario_s,
-        "first_stamp_s": run.t0_ns / 1e9,
-        "last_stamp_s": run.t0_ns / 1e9 + (float(run.t[-1]) if len(run.t) else 0.0),
-        "matching": run.matching,
-        "topics": run.topics,
-        "complete": not run.damage,
-        "damage": [{"file": str(d.path), "byte_offset": d.offset, "kind": d.kind, "detail": d.detail}
-                   for d in run.damage],
-        "warnings": warnings,
-        "scenario": run.scenario,
-        # planned references only: a joint-space curve is judged per joint
-        "ee_path_error": ee_path_error(run) if is_planned(run) else None,
-        "recording": run.recording,
-        "software": {n: {k: d.get(k) for k in ("package", "version", "source")} for n, d in run.configs.items()},
-    }
 
 
 def compute_report(bag_path: str | os.PathLike[str], transient_s: float = TRANSIENT_S,
@@ -199,93 +86,6 @@ def compute_report(bag_path: str | os.PathLike[str], transient_s: float = TRANSI
 
 
 # --------------------------------------------------------------------------- tables
-
-
-def _fmt(x: Any, digits: int = 4) -> str:
-    if x is None:
-        return "—"
-    if isinstance(x, float):
-        return f"{x:.{digits}f}"
-    return str(x)
-
-
-def _labels(runs: Sequence[Run]) -> None:
-    """Legend labels: the controller name, with the run name where two runs share one."""
-    base = [r.controller or r.name for r in runs]
-    counts = Counter(base)
-    for r, b in zip(runs, base, strict=True):
-        r.label = b if counts[b] == 1 else f"{b} ({r.name})"
-
-
-def table4_rows(reports: Sequence[dict[str, Any]], joints: Sequence[str]) -> list[list[str]]:
-    return [[r["label"], *(_fmt(r["rmse_rad"].get(j)) for j in joints)] for r in reports]
-
-
-def table4_markdown(reports: Sequence[dict[str, Any]], joints: Sequence[str]) -> str:
-    head = "| controller | " + " | ".join(f"{j} RMSE [rad]" for j in joints) + " |"
-    sep = "|---|" + "---:|" * len(joints)
-    rows = ["| " + " | ".join(row) + " |" for row in table4_rows(reports, joints)]
-    return "\n".join([head, sep, *rows])
-
-
-METRIC_COLUMNS = (
-    ("rmse_rad", "RMSE [rad]"),
-    ("rmse_after_transient_rad", "RMSE t ≥ {transient:g} s [rad]"),
-    ("max_abs_error_rad", "max abs error [rad]"),
-    ("settling_time_s", "settling time [s]"),
-    ("torque_total_variation_nm", "torque TV [N m]"),
-)
-
-
-def metrics_markdown(reports: Sequence[dict[str, Any]]) -> str:
-    transient = reports[0]["transient_s"] if reports else TRANSIENT_S
-    head = "| controller | joint | " + " | ".join(h.format(transient=transient) for _, h in METRIC_COLUMNS) + " |"
-    sep = "|---|---|" + "---:|" * len(METRIC_COLUMNS)
-    rows = []
-    for r in reports:
-        for j in r["joints"]:
-            digits = {"settling_time_s": 2, "torque_total_variation_nm": 2}
-            cells = [_fmt(r[k].get(j), digits.get(k, 4)) for k, _ in METRIC_COLUMNS]
-            rows.append(f"| {r['label']} | {j} | " + " | ".join(cells) + " |")
-    lines = [head, sep, *rows]
-    ee = [(r["label"], r["ee_path_error"]) for r in reports if r.get("ee_path_error")]
-    if ee:
-        lines += ["", "| controller | end-effector path error RMSE [m] | end-effector path error max [m] |",
-                  "|---|---:|---:|"]
-        lines += [f"| {label} | {e['rmse_m']:.4f} | {e['max_m']:.4f} |" for label, e in ee]
-    return "\n".join(lines)
-
-
-def _csv(rows: list[list[Any]]) -> str:
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    for row in rows:
-        writer.writerow(["" if v is None else v for v in row])
-    return buf.getvalue()
-
-
-def metrics_csv(reports: Sequence[dict[str, Any]]) -> str:
-    rows: list[list[Any]] = [["run", "controller", "joint", *(k for k, _ in METRIC_COLUMNS), "samples",
-                              "duration_s", "complete", "bag"]]
-    for r in reports:
-        for j in r["joints"]:
-            rows.append([r["run"], r["label"], j, *(r[k].get(j) for k, _ in METRIC_COLUMNS), r["samples"],
-                         r["duration_s"], r["complete"], r["bag"]])
-    return _csv(rows)
-
-
-def table4_csv(reports: Sequence[dict[str, Any]], joints: Sequence[str]) -> str:
-    rows: list[list[Any]] = [["controller", *(f"{j}_rmse_rad" for j in joints)]]
-    rows += [[r["label"], *(r["rmse_rad"].get(j) for j in joints)] for r in reports]
-    return _csv(rows)
-
-
-def markdown_table(report: dict[str, Any]) -> str:
-    """The printed summary of one run's report dict (kept for callers of the first version)."""
-    return "\n".join([f"Run report: {report['bag']}", "", metrics_markdown([report])])
-
-
-# --------------------------------------------------------------------------- report.md
 
 
 def _gains(params: dict[str, Any]) -> dict[str, Any]:
@@ -495,7 +295,7 @@ def write_report(
         for p in paths:
             bar.stage(f"reading {p.name}")
             runs.append(load_run(p, bar.update))
-        _labels(runs)
+        label_runs(runs)
         reports = [run_metrics(r, transient_s, settle_band) for r in runs]
         joints = []
         for r in reports:
