@@ -24,8 +24,8 @@ CORE = ("uwarm_core.config", "uwarm_core.kernel", "uwarm_core.model", "uwarm_cor
 RIG = ("uwarm_control.adrc_node", "uwarm_control.reference_node", "uwarm_driver.driver_node")
 
 
-def _loaded(modules: tuple[str, ...]) -> list[str]:
-    code = (f"import sys\nfor m in {list(modules)!r}:\n    __import__(m)\n"
+def _loaded(modules: tuple[str, ...], then: str = "") -> list[str]:
+    code = (f"import sys\nfor m in {list(modules)!r}:\n    __import__(m)\n{then}\n"
             "import json\nprint(json.dumps(sorted(sys.modules)))\n")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p), "UWARM_SIM_JIT": "0"}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
@@ -58,3 +58,14 @@ def test_the_import_rules_hold():
     out = subprocess.run([str(lint), "--no-cache"], cwd=ROOT, capture_output=True, text=True, env=env, timeout=300)
     assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-2000:]
     assert "0 broken" in out.stdout, out.stdout[-2000:]
+
+
+def test_an_rs232_rig_loads_no_canopen(ros_workspace, tmp_path):
+    """The driver's RS232 transport, built as driver_node builds it, without python-canopen."""
+    then = ("from uwarm_driver.driver_node import make_transport\n"
+            f"kind, link, virtual = make_transport({{'transport': 'rs232', 'rs232.port': {str(tmp_path / 'tty')!r}}}, "
+            "0.05, (6.8, 4.2), (28.0, 11.0))\n"
+            "assert kind == 'rs232' and virtual is None, kind\n")
+    loaded = _loaded(("uwarm_driver.driver_node",), then)
+    assert "uwarm_driver.serial_link" in loaded
+    assert not [m for m in loaded if m.split(".")[0] in ("canopen", "can")], "an RS232 rig loads python-can/canopen"

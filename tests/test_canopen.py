@@ -13,7 +13,8 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "uwarm_driver"))
 
 from support import make_test_plant, wait_until
-from uwarm_driver.canopen_drive import CanopenConfig, CanopenError, CanopenTransport, next_controlword, state_of
+from uwarm_driver.canopen_drive import CanopenConfig, CanopenError, CanopenTransport, next_controlword
+from uwarm_driver.cia402 import STATUSWORD_STATES, state_of
 from uwarm_driver.virtual_can import VirtualCanArm, next_state
 
 from uwarm_driver import cia402, units
@@ -250,3 +251,10 @@ def test_udp_multicast_bus_is_private_to_its_key_and_on_this_host(monkeypatch):
     finally:
         for bus in (a1, a2, b1, b2):
             bus.shutdown()
+
+
+def test_the_statusword_table_is_canopens():
+    """The RS232 path decodes statuswords without canopen: with the same table, in the same order."""
+    from canopen.profiles.p402 import State402
+
+    assert list(STATUSWORD_STATES.items()) == list(State402.SW_MASK.items())

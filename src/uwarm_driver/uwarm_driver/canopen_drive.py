@@ -46,9 +46,10 @@ from canopen.profiles.p402 import State402
 from . import cia402 as cia
 from . import units
 from .canbus import open_bus
+from .cia402 import OPERATION_ENABLED, state_of
+from .transport import Event, JointReading
 
 MODES = {"cst": 10, "tq": 4}
-OPERATION_ENABLED = "OPERATION ENABLED"
 # python-can / SocketCAN error frame bits (linux/can/error.h): id CAN_ERR_BUSOFF, data[1] controller
 CAN_ERR_BUSOFF = 0x40
 CAN_ERR_CRTL = 0x04
@@ -65,13 +66,6 @@ def emcy_text(code: int) -> str:
     if code in EMCY_TEXT:
         return EMCY_TEXT[code]
     return EmcyError(code, 0, b"", 0.0).get_desc() or "unknown"
-
-
-def state_of(statusword: int) -> str:
-    for name, (mask, value) in State402.SW_MASK.items():
-        if statusword & mask == value:
-            return name
-    return "UNKNOWN"
 
 
 def next_controlword(state: str) -> int | None:
@@ -108,25 +102,6 @@ class CanopenConfig:
     def consumer_heartbeat_ms(self) -> int:
         """What each drive's 0x1016 gets: the same timeout the driver applies to the drives' heartbeats."""
         return round(self.heartbeat_timeout * 1000.0)
-
-
-@dataclass
-class JointReading:
-    position: float = 0.0      # rad
-    velocity: float = 0.0      # rad/s
-    torque: float = 0.0        # N m
-    statusword: int = 0
-    state: str = "UNKNOWN"
-    error_code: int = 0
-    error_text: str = ""
-
-
-@dataclass
-class Event:
-    kind: str        # "fault" | "warning" | "clear"
-    source: str
-    code: int
-    text: str
 
 
 @dataclass

@@ -48,6 +48,30 @@ ABORT_QUICK_STOP = 3
 ABORT_ACTIONS = {ABORT_NO_ACTION: "no action", ABORT_FAULT: "fault", ABORT_DISABLE_VOLTAGE: "disable voltage",
                  ABORT_QUICK_STOP: "quick stop"}
 
+# 0x6041 statusword -> CiA 402 state: (mask, value), in the order canopen's p402 (State402.SW_MASK)
+# tests them; tests/test_architecture.py checks the table is canopen's. Here so that the RS232 box,
+# whose frames carry the drives' statuswords, needs no python-canopen.
+STATUSWORD_STATES = {
+    "NOT READY TO SWITCH ON": (0x4F, 0x00),
+    "SWITCH ON DISABLED": (0x4F, 0x40),
+    "READY TO SWITCH ON": (0x6F, 0x21),
+    "SWITCHED ON": (0x6F, 0x23),
+    "OPERATION ENABLED": (0x6F, 0x27),
+    "FAULT": (0x4F, 0x08),
+    "FAULT REACTION ACTIVE": (0x4F, 0x0F),
+    "QUICK STOP ACTIVE": (0x6F, 0x07),
+}
+OPERATION_ENABLED = "OPERATION ENABLED"
+
+
+def state_of(statusword: int) -> str:
+    """The CiA 402 state a 0x6041 statusword shows ("UNKNOWN" if none)."""
+    for name, (mask, value) in STATUSWORD_STATES.items():
+        if statusword & mask == value:
+            return name
+    return "UNKNOWN"
+
+
 # EMCY / 0x603F codes (CiA 301 / 402)
 EMCY_HEARTBEAT = 0x8130          # heartbeat / life guard error
 

@@ -24,7 +24,8 @@ import serial
 
 from . import cia402 as cia
 from . import rs232, units
-from .canopen_drive import Event, JointReading, state_of
+from .cia402 import state_of
+from .transport import Event, JointReading
 
 
 @dataclass
