@@ -264,10 +264,10 @@ def test_baseline_gains_unstable_at_the_rate_refused(name: str, params: dict[str
     ("pd_fl.kd", "fast", r"'pd_fl\.kd' = 'fast' must be a list of 2 numbers"),
     ("pd_fl.kd", [1.0, 2.0, 3.0], r"'pd_fl\.kd' .* must be a list of 2 numbers"),
     ("pd_fl.kp", math.nan, r"'pd_fl\.kp\[0\]' = nan is out of range"),
-    ("pd_fl.kpp", 1.0, r"unknown config key\(s\) \['pd_fl\.kpp'\]"),
+    ("pd_fl.kpp", 1.0, r"unknown PD-FL config key\(s\) \['pd_fl\.kpp'\]"),
     ("csmc.phi", 0.0, r"'csmc\.phi\[0\]' = 0\.0 is out of range; allowed range \(0, 1e\+06\]"),
     ("csmc.switching", "sign", r"'csmc\.switching' = 'sign' is invalid; allowed: one of \['sat', 'tanh'\]"),
-    ("csmc.gamma", 1.0, r"unknown config key\(s\) \['csmc\.gamma'\]"),
+    ("csmc.gamma", 1.0, r"unknown CSMC config key\(s\) \['csmc\.gamma'\]"),
     ("rho", 0.0, r"'rho' = 0\.0 is out of range; allowed range \(0, 10\]"),
     ("bumpless.tau_s", -1.0, r"'bumpless\.tau_s' = -1\.0 is out of range; allowed range \(0, 10\]"),
 ])

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from uwarm_core.config import ConfigError, get_bool, get_float, get_floats, get_str
+from uwarm_core.config import ConfigError, check_known, get_bool, get_float, get_floats, get_str
 
 from .base import Controller
 from .eso import Eso, LinearEso, check_eso, leso_gains, leso_plant
@@ -131,10 +131,7 @@ class AdrcConfig:
         # rclpy hands double arrays over as array.array; the getters expect YAML lists.
         params = {k: (v.tolist() if isinstance(v, (array.array, np.ndarray)) else v)
                   for k, v in params.items()}
-        unknown = sorted(k for k in params if k.startswith(_PREFIXES)
-                         and k not in KNOWN_KEYS)
-        if unknown:
-            raise ConfigError(f"unknown ADRC config key(s) {unknown}; known keys: {list(KNOWN_KEYS)}")
+        check_known(params, KNOWN_KEYS, "ADRC", _PREFIXES)
 
         def pos(key: str) -> tuple[float, ...]:
             default = TABLE3[key] if n == 2 else (TABLE3[key][0],) * n

@@ -33,7 +33,16 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from uwarm_core.config import RATE_KEY, ConfigError, control_rate_hz, get_float, get_floats, get_str, load_params
+from uwarm_core.config import (
+    RATE_KEY,
+    ConfigError,
+    check_known,
+    control_rate_hz,
+    get_float,
+    get_floats,
+    get_str,
+    load_params,
+)
 from uwarm_core.model import ArmModel, ArmParams
 
 from .adrc import _PREFIXES as ADRC_PREFIXES
@@ -73,12 +82,6 @@ def _rho(params: Mapping[str, Any]) -> float:
 
 def _gains(params: Mapping[str, Any], key: str, n: int, default: tuple[float, ...]) -> np.ndarray:
     return np.array(get_floats(params, key, n, 0.0, _GAIN_MAX, default, lo_open=True))
-
-
-def _check_known(params: Mapping[str, Any], prefix: str, known: tuple[str, ...]) -> None:
-    unknown = sorted(k for k in params if k.startswith(prefix) and k not in known)
-    if unknown:
-        raise ConfigError(f"unknown config key(s) {unknown}; known keys: {list(known)}")
 
 
 class _ModelBased(Controller):
@@ -128,7 +131,7 @@ class PdFl(_ModelBased):
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], model: Any, dt: float, n: int = 2) -> PdFl:
-        _check_known(params, "pd_fl.", cls.KEYS)
+        check_known(params, cls.KEYS, "PD-FL", "pd_fl.")
         return cls(model, dt, _gains(params, "pd_fl.kp", n, cls.DEFAULT_KP),
                    _gains(params, "pd_fl.kd", n, cls.DEFAULT_KD), _rho(params), n, bumpless_tau(params))
 
@@ -178,7 +181,7 @@ class Csmc(_ModelBased):
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], model: Any, dt: float, n: int = 2) -> Csmc:
-        _check_known(params, "csmc.", cls.KEYS)
+        check_known(params, cls.KEYS, "CSMC", "csmc.")
         return cls(model, dt, _gains(params, "csmc.lambda", n, cls.DEFAULT_LAMBDA),
                    _gains(params, "csmc.k", n, cls.DEFAULT_K), _gains(params, "csmc.phi", n, cls.DEFAULT_PHI),
                    get_str(params, "csmc.switching", SWITCHING, "sat"), _rho(params), n, bumpless_tau(params))

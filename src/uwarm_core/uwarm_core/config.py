@@ -157,12 +157,13 @@ def get_bool(params: Params, key: str, default: bool | None = None) -> bool:
     return value
 
 
-def check_known(params: Params, known: Iterable[str], where: str) -> None:
-    """Refuse keys nobody reads: a typo in a gain name must not pass silently."""
+def check_known(params: Params, known: Iterable[str], what: str, prefixes: str | tuple[str, ...] = "") -> None:
+    """Refuse keys nobody reads: a typo in a gain name must not pass silently. Only the keys under
+    ``prefixes`` are judged (every key when empty): the rest of a node's parameters are not ``what``'s."""
     known_set = set(known)
-    unknown = sorted(k for k in params if k not in known_set)
+    unknown = sorted(k for k in params if k.startswith(prefixes) and k not in known_set)
     if unknown:
-        raise ConfigError(f"{where}: unknown config key(s) {unknown}; known keys: {sorted(known_set)}")
+        raise ConfigError(f"unknown {what} config key(s) {unknown}; known keys: {sorted(known_set)}")
 
 
 RATE_KEY = "loop.rate_hz"  # the control loop's rate, every node's (config/arm.yaml)

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from . import kernel as kn
-from .config import ConfigError, get_bool, get_float, get_floats, get_str, load_params
+from .config import ConfigError, check_known, get_bool, get_float, get_floats, get_str, load_params
 
 # Per-link (or 2-vector) field -> (config key, lower bound, lower bound open?, default). Defaults
 # (here and in _SCALARS): the paper's arm and the assumptions documented in config/arm.yaml; a
@@ -104,10 +104,7 @@ def _plain(value: Any) -> Any:
 def _read(params: Mapping[str, Any], prefix: str) -> dict[str, Any]:
     """Validated field values from flat dotted params; errors name the (prefixed) key."""
     known = {prefix + key for key in _KEYS.values()}
-    unknown = sorted(k for k in params
-                     if k.startswith((prefix + "arm.", prefix + "water.")) and k not in known)
-    if unknown:
-        raise ConfigError(f"unknown arm/water config key(s) {unknown}; known keys: {sorted(known)}")
+    check_known(params, known, "arm/water", (prefix + "arm.", prefix + "water."))
 
     out: dict[str, Any] = {}
     key = prefix + "arm.joint_names"

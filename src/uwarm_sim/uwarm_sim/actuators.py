@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from uwarm_core.config import ConfigError, get_float, get_floats
+from uwarm_core.config import ConfigError, check_known, get_float, get_floats
 from uwarm_core.model import ArmModel
 
 from uwarm_core import kernel as kn
@@ -58,9 +58,7 @@ class Actuators:
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any]) -> Actuators:
-        unknown = sorted(k for k in params if k.startswith("actuators.") and k not in KEYS)
-        if unknown:
-            raise ConfigError(f"unknown actuator config key(s) {unknown}; known keys: {sorted(KEYS)}")
+        check_known(params, KEYS, "actuator", "actuators.")
         names = params.get("actuators.models", cls.models)
         names = names.tolist() if isinstance(names, np.ndarray) else names
         if not isinstance(names, (list, tuple)) or len(names) != 2 or not all(isinstance(n, str) and n for n in names):

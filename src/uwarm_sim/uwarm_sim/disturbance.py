@@ -22,7 +22,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any, Protocol
 
 import numpy as np
-from uwarm_core.config import ConfigError, get_float, get_floats, get_str
+from uwarm_core.config import ConfigError, check_known, get_float, get_floats, get_str
 
 KINDS = ("none", "eq19", "constant")
 KEYS = ("disturbance.kind", "disturbance.start_s", "disturbance.torque", "disturbance.noise.power",
@@ -160,9 +160,7 @@ def make_disturbance(params: Mapping[str, Any], rng: np.random.Generator | None 
     ``disturbance.noise.power`` (2 numbers >= 0, PSD height in N^2 m^2 s; all zero: no noise),
     ``disturbance.noise.sample_time_s`` (t_c, default 0.1 s) and ``disturbance.noise.start_s``
     (default: the disturbance's start). ``rng`` draws the noise (default: seed 0)."""
-    unknown = sorted(k for k in params if k.startswith("disturbance.") and k not in KEYS)
-    if unknown:
-        raise ConfigError(f"unknown disturbance config key(s) {unknown}; known keys: {sorted(KEYS)}")
+    check_known(params, KEYS, "disturbance", "disturbance.")
     kind = get_str(params, "disturbance.kind", KINDS, default="none")
     start = get_float(params, "disturbance.start_s", default=10.0 if kind == "eq19" else 0.0)
     base: Disturbance

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from uwarm_core.config import ConfigError, get_bool, get_float
+from uwarm_core.config import ConfigError, check_known, get_bool, get_float
 
 KEYS = ("sensors.enabled", "sensors.counts_per_rev", "sensors.quantize", "sensors.position_noise_std",
         "sensors.velocity_noise_std")
@@ -42,9 +42,7 @@ class SensorConfig:
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any]) -> SensorConfig:
-        unknown = sorted(k for k in params if k.startswith("sensors.") and k not in KEYS)
-        if unknown:
-            raise ConfigError(f"unknown sensor config key(s) {unknown}; known keys: {sorted(KEYS)}")
+        check_known(params, KEYS, "sensor", "sensors.")
         counts = params.get("sensors.counts_per_rev", cls.counts_per_rev)
         if isinstance(counts, bool) or not isinstance(counts, (int, np.integer)) or not 2 <= counts <= 2**31:
             raise ConfigError(f"config key 'sensors.counts_per_rev' = {counts!r} is invalid; allowed: an "

@@ -30,7 +30,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from uwarm_core.config import ConfigError, get_float, get_floats, get_str
+from uwarm_core.config import ConfigError, check_known, get_float, get_floats, get_str
 from uwarm_core.model import ArmParams
 
 from .collision import Circle, CollisionChecker, Obstacle, Polygon, circle_from_list, polygon_from_list
@@ -84,9 +84,7 @@ class PlannedReference:
 def _check_known(params: Mapping[str, Any], names: Sequence[str]) -> None:
     known = {P + k for k in _SCALAR_KEYS} | {P + "rrt." + k for k in (*_RRT_FLOATS, *_RRT_INTS)}
     known |= {f"{P}obstacle.{n}.{kind}" for n in names for kind in ("circle", "polygon")}
-    unknown = sorted(k for k in params if k.startswith(P) and k not in known)
-    if unknown:
-        raise ConfigError(f"unknown planner config key(s) {unknown}; known keys: {sorted(known)}")
+    check_known(params, known, "planner", P)
 
 
 def _get_int(params: Mapping[str, Any], key: str, default: int, lo: int = 0) -> int:
