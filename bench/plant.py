@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(ROOT / "src" / "uwarm_sim")]
+sys.path[:0] = [str(ROOT / "src" / "uwarm_core"), str(ROOT / "src" / "uwarm_sim")]
 
 from uwarm_core.config import load_params  # noqa: E402
 from uwarm_sim.plant import make_plant  # noqa: E402
