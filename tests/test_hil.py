@@ -279,5 +279,5 @@ def test_rig_profile_without_hardware_stays_disarmed_and_says_why(ros_workspace,
     bag = run_dir  # the split bag, read as one
     assert _messages(bag, "/joint_states") == [] and _messages(bag, "/joint_command") == []
     levels = [st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level)
-              for m in _messages(bag, "/diagnostics") for st in m.status if st.name == "uwarm_driver"]
+              for m in _messages(bag, "/diagnostics") for st in m.status if st.name == "driver_node"]
     assert levels and set(levels) == {2}, levels  # ERROR, every report

@@ -21,16 +21,15 @@ import math
 import time
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from uwarm_core.config import ConfigError, control_rate_hz, get_float, get_floats, get_str
 from uwarm_core.engagement import CycleClock, Engagement, deadline_periods
-from uwarm_core.loop_stats import LoopStats, render_values, stats_values
-from uwarm_core.names import DIAGNOSTICS, DRIVER_STATUS, JOINT_COMMAND, JOINT_STATES
+from uwarm_core.loop_stats import ERROR, WARN, LoopStats
+from uwarm_core.names import DRIVER_STATUS, JOINT_COMMAND, JOINT_STATES
 from uwarm_ros.control_thread import ControlThread
-from uwarm_ros.diagnostics import apply_realtime_options
+from uwarm_ros.diagnostics import DiagnosticsPublisher, apply_realtime_options
 from uwarm_ros.engagement_ros import EngagementServer
 from uwarm_ros.rosutil import (
     PUBLISH_QOS,
@@ -131,7 +130,6 @@ class DriverNode(Node):
         self.warnings: dict[str, str] = {}
         self.pub_state = self.create_publisher(JointState, JOINT_STATES, PUBLISH_QOS)
         self.pub_status = self.create_publisher(ActuatorStatus, DRIVER_STATUS, PUBLISH_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, PUBLISH_QOS)
         self.control = ControlThread(self)
         self.control.subscribe(JointTorqueCommand, JOINT_COMMAND, STATE_QOS, self.on_command)
         self.plant_if = EngagementServer(self, self.engagement, self.control.lock, self.kind, self.cycle_clock,
@@ -155,6 +153,10 @@ class DriverNode(Node):
         self.grace_end: float | None = time.monotonic() + self.grace_s if self.grace_s > 0 else None
         self.loop = LoopStats(self.period)  # latency: the cycle, start -> feedback published
         self.rt = apply_realtime_options(p)
+        self.diag = DiagnosticsPublisher(self, self.loop, hardware_id=self.kind, options=self.rt.applied,
+                                         extra=lambda: {"commands_refused": self.filter.refused,
+                                                        **self.plant_if.values()},
+                                         level=self.diagnostic_level)
         self.control.every(self.period, self.tick)
         self.get_logger().info(f"{self.kind} driver at {rate:g} Hz, disarmed: call /plant/arm to apply torque"
                                f" (gc {self.rt.applied['gc']}, {self.rt.applied['sched']})")
@@ -251,8 +253,6 @@ class DriverNode(Node):
                 self._await_can()
             self.publish(self.transport.readings(), self._has_feedback())
             self.loop.latency(time.perf_counter() - t0)
-        elif self.cycle_clock.cycles % 4 == 0:  # no transport: nothing to publish but the reason (ERROR)
-            self.publish_diagnostics()
         self.loop.tick(t0)
         self.rt.idle()
 
@@ -301,27 +301,18 @@ class DriverNode(Node):
         st.mode, st.transport = self.mode, self.kind
         st.active_faults = [str(f) for f in self.engagement.faults]
         self.pub_status.publish(st)
-        if self.cycle_clock.cycles % 4 == 0 or self.engagement.faults:
-            self.publish_diagnostics()
 
-    def publish_diagnostics(self) -> None:
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        s = DiagnosticStatus(name="uwarm_driver", hardware_id=self.kind)
+    def diagnostic_level(self) -> tuple[int, str] | None:
+        """/diagnostics: ERROR with the active faults, WARN with the transport's warnings or a deadline
+        disarm; else the loop's own verdict (misses, rate, errors)."""
         e = self.engagement
         if e.faults:
-            s.level, s.message = DiagnosticStatus.ERROR, "; ".join(str(f) for f in e.faults)
-        elif self.warnings:
-            s.level, s.message = DiagnosticStatus.WARN, "; ".join(self.warnings.values())
-        elif e.deadline_trips and not e.armed and e.reason.startswith("disarmed: command deadline"):
-            s.level, s.message = DiagnosticStatus.WARN, e.reason
-        else:
-            s.level, s.message = DiagnosticStatus.OK, e.state.lower()
-        values = {"commands_refused": self.filter.refused, **self.plant_if.values(),
-                  **stats_values(self.loop), **{f"option.{k}": v for k, v in self.rt.applied.items()}}
-        s.values = [KeyValue(key=k, value=v) for k, v in render_values(values)]
-        arr.status = [s]
-        self.pub_diag.publish(arr)
+            return ERROR, "; ".join(str(f) for f in e.faults)
+        if self.warnings:
+            return WARN, "; ".join(self.warnings.values())
+        if e.deadline_trips and not e.armed and e.reason.startswith("disarmed: command deadline"):
+            return WARN, e.reason
+        return None
 
     def on_stop(self) -> None:
         """A clean stop disarms (zero torque from here) and says so before the transport stops."""
