@@ -1,11 +1,8 @@
 """The control path on a thread and wait set of its own, outside the node's executor.
 
-rclpy's executors rebuild their wait set from every entity of the node on each wake-up (the
-parameter services alone are six) and run each callback through a Task: on the rig's 2-core
-machine that is about 0.5 ms per hop, paid on every state and every command, and a parameter
-request or /diagnostics report in the queue delays the sample behind it. Measured with an
-empty JointState echo between two processes (20 Hz, synchronous publishing): round trip p50
-1.47 / p99 2.09 ms through SingleThreadedExecutor, 0.99 / 1.63 ms through a bare wait set.
+rclpy's executors rebuild their wait set from every entity of the node on each wake-up and run
+each callback through a Task, and a parameter request or /diagnostics report in the queue delays
+the sample behind it: about 0.5 ms per hop on the rig's machine (docs/decisions.md, "Control thread").
 
 :class:`ControlThread` serves a few subscriptions (and optionally a periodic deadline) of a node
 from one dedicated thread, using the same rclpy wait-set calls as ``rclpy.wait_for_message``.

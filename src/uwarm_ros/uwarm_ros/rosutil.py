@@ -32,17 +32,8 @@ PUBLISH_QOS = QoSProfile(depth=1000, reliability=QoSReliabilityPolicy.RELIABLE,
                          durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
 
 
-# Fast DDS publishes synchronously by default: publish() sends on the caller's thread, and while
-# a new reader is being matched (a node starting, the recorder discovering a topic) each reliable
-# write can block for its max_blocking_time (100 ms). Measured in HIL: 0.3 s stalls of the driver's
-# cycle (three publishers) and of reference_node, in 3 of 7 HIL runs. Asynchronous mode hands the
-# sample to Fast DDS's sender thread, so a control loop's publish() never waits on the network.
-# Fast DDS's shared-memory transport (on by default, beside UDP) still blocked publish() at start-up:
-# in 8 of 51 ten-second realtime sim graphs a node stalled 0.1-0.3 s in its first 4 s, the sim's
-# in its /clock publish (stack dumps, UWARM_STALL_DUMP_S); with UDPv4 alone, 1 of 50 (reference_node,
-# 2 misses), and none of the sim or the controller. Loopback UDP costs up to 1.5 ms of p99 jitter
-# (bench/results/loop_timing.md), cheap next to 0.3 s without a command. ROS_AUTOMATIC_DISCOVERY_RANGE
-# =LOCALHOST brings shared memory back (rmw_fastrtps then builds its own transports).
+# Asynchronous publishing and UDPv4 only: a control loop's publish() must never wait on a reader
+# being matched or on the shared-memory transport (measurements: docs/decisions.md, "Middleware").
 # Defaults only: a variable set in the environment wins.
 MIDDLEWARE_ENV = {"RMW_FASTRTPS_PUBLICATION_MODE": "ASYNCHRONOUS", "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
 
