@@ -52,6 +52,23 @@ def test_without_a_master_the_clock_keeps_the_pace():
     assert pc.steps == pytest.approx(60.0 / PERIOD, abs=2)
 
 
+def test_a_pause_of_the_plants_own_process_is_not_time_for_the_arm():
+    """The clock's thread woke 0.14 s late (the host paused the VM): the virtual world waited; the
+    same gap without a pause of its own (a dead master) is stepped with the held torque."""
+    pc, now, _ = _clock()
+    t0 = now[0]
+    pc.command([1.0, -0.5])
+    pc.advance(t0 + 0.14, paused_s=0.14)
+    assert (pc.free_steps, pc.pauses) == (0, 1) and pc.paused_s == pytest.approx(0.14)
+    now[0] = t0 + 0.15
+    assert pc.command([1.0, -0.5])  # the master, resumed with it, steps the next period
+    assert pc.steps == 2 and pc.plant.t == pytest.approx(2 * PERIOD)
+    other, now2, _ = _clock()
+    other.command([1.0, -0.5])
+    other.advance(now2[0] + 0.14)  # on time, but no master: that is time for the arm
+    assert other.free_steps == 2 and other.pauses == 0
+
+
 def test_a_late_master_does_not_run_the_plant_ahead():
     """A tick late by more than half a period: the clock steps that period with the held torque, the late
     command steps the next, the master's next one (back on its schedule) is only answered; the plant stays

@@ -40,6 +40,7 @@ def virtual_plant(p: Mapping[str, Any]) -> Plant:
 REST_SPEED = 0.05  # rad/s on every joint: the arm counts as at rest (3 deg/s; the FHA-C's top speed is 6.3 rad/s)
 REST_TIME = 1.0    # s of plant time it must stay so before "at rest" is said
 MAX_CATCH_UP = 100  # periods stepped per wake-up at most, so a long stall cannot hold the lock for long
+PAUSE_PERIODS = 0.5  # the clock's thread woke this much later than it asked: this process was paused
 
 EventSink = Callable[[str, str], None]  # (level "info" | "warning" | "error", text)
 
@@ -65,6 +66,11 @@ class PlantClock:
     period only when no command has done so half a period after it was due: with a live
     master it never steps, with a late one it keeps the pace, with a dead one it takes over.
 
+    A pause of this process itself (its thread wakes more than half a period after it asked: a
+    host that deschedules the VM, a starved process) is not time for the arm: the virtual world
+    waits with it, as sim_node's does, instead of stepping the held torque over the lost time
+    on resuming. A dead or late master is still time for the arm (``paused_s`` counts the rest).
+
     ``hold_until_torque``: the arm rests at its start pose (the plant is not stepped, its time
     stands) until torque is first applied, so a graph that comes up slowly starts there.
     ``watchdogs`` are called on the thread with the time; each returns when it next wants
@@ -88,6 +94,8 @@ class PlantClock:
         self.free_steps = 0        # periods stepped by the clock, no command in time
         self.watchdogs: list[Callable[[float], float | None]] = []
         self._next_due: float | None = None  # steady time the next unstepped period starts
+        self.pauses = 0            # times this process was paused (see the class doc)
+        self.paused_s = 0.0        # their total, s: time the virtual world did not see
         self._torque_on = False
         self._moving = False
         self._rest_since: float | None = None
@@ -147,12 +155,17 @@ class PlantClock:
                 self.on_event("info", f"at rest with zero torque: q = [{q}] rad, every |dq| < {REST_SPEED:g} rad/s "
                                       f"for {REST_TIME:g} s (plant time {t:.2f} s)")
 
-    def advance(self, now: float) -> float:
-        """The clock's part at ``now``: the watchdogs, then every period overdue; returns when to come back."""
+    def advance(self, now: float, paused_s: float = 0.0) -> float:
+        """The clock's part at ``now``: the watchdogs, then every period overdue; returns when to come
+        back. ``paused_s``: this process was paused that long just before (not stepped over)."""
         with self.lock:
             wake = [w for w in (check(now) for check in self.watchdogs) if w is not None]
             if self._next_due is None:
                 self._next_due = now
+            if paused_s > 0.0:  # the world resumes with this process: its next period starts now
+                self._next_due = max(self._next_due, now)
+                self.pauses += 1
+                self.paused_s += paused_s
             for _ in range(MAX_CATCH_UP):
                 if now < self._next_due + 0.5 * self.period:
                     break
@@ -164,9 +177,16 @@ class PlantClock:
 
     def _run(self) -> None:
         try:
+            wake = self.advance(self.clock())
             while not self._stop.is_set():
-                wake = self.advance(self.clock())
                 self._stop.wait(max(0.0, wake - self.clock()))
+                now = self.clock()
+                late = now - wake
+                paused = late if late > PAUSE_PERIODS * self.period else 0.0
+                if paused >= 2 * self.period:
+                    self.on_event("info", f"this process was paused {paused:.3f} s (the host?): the virtual arm "
+                                          "waited with it")
+                wake = self.advance(now, paused)
         except Exception as exc:  # said, then raised: a frozen plant must not look like a resting arm
             self.on_event("error", f"virtual plant clock stopped: {exc!r}")
             raise
