@@ -85,10 +85,13 @@ def test_engagement_nan_command_and_deadline(ros_workspace, domain, rclpy_contex
 
         # A person's `uwarm arm` with no controller that follows the plant: refused before it asks,
         # saying what is missing (the test's probe publishes commands but reads no reference).
-        person = subprocess.run([sys.executable, "-m", "uwarm_tools.cli", "arm", "--wait", "2"],
-                                capture_output=True, text=True, timeout=60)
-        assert person.returncode == 1, person.stdout + person.stderr
-        assert "the loop is not ready" in person.stdout and "a /reference publisher" in person.stdout, person.stdout
+        # The probe keeps taking states meanwhile, so what it reads next is current, not a backlog.
+        person = subprocess.Popen([sys.executable, "-m", "uwarm_tools.cli", "arm", "--wait", "2"],
+                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        spin_until(lambda: person.poll() is not None, 60)
+        said = person.communicate()[0]
+        assert person.returncode == 1, said
+        assert "the loop is not ready" in said and "a /reference publisher" in said, said
         more_states(2)
         assert engagement[-1].state == "DISARMED" and engagement[-1].epoch == 0
 
