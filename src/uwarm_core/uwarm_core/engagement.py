@@ -41,6 +41,7 @@ HOLD_SERVICE = "/reference/hold"
 NO_POSE = "no joint state yet"  # the reference's refusal that passes once it has seen the arm: retry
 
 DEFAULT_DEADLINE_PERIODS = 3.0
+DEADLINE_REASON = "disarmed: command deadline"  # how a deadline disarm's reason begins
 
 
 def deadline_periods(params: Mapping[str, Any]) -> float:
@@ -101,6 +102,11 @@ class Engagement:
     @property
     def armed(self) -> bool:
         return self.state == ARMED
+
+    @property
+    def disarmed_by_deadline(self) -> bool:
+        """Disarmed, and the last word was the command deadline (a WARN until someone arms again)."""
+        return not self.armed and self.reason.startswith(DEADLINE_REASON)
 
     def _say(self, text: str) -> None:
         self.reason = text

@@ -310,7 +310,7 @@ class DriverNode(Node):
             return ERROR, "; ".join(str(f) for f in e.faults)
         if self.warnings:
             return WARN, "; ".join(self.warnings.values())
-        if e.deadline_trips and not e.armed and e.reason.startswith("disarmed: command deadline"):
+        if e.disarmed_by_deadline:
             return WARN, e.reason
         return None
 

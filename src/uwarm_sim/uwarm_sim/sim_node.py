@@ -204,7 +204,7 @@ class SimNode(Node):
 
     def engagement_level(self) -> tuple[int, str] | None:
         e = self.engagement
-        if not e.armed and e.reason.startswith("disarmed: command deadline"):
+        if e.disarmed_by_deadline:
             return WARN, e.reason
         return None
 

@@ -176,6 +176,17 @@ class Operator:
                     if self.diag.get(c, {}).get("ready") != "True"]
         return missing
 
+    def wait_ready(self, nodes: Sequence[str], wait_s: float, fault_ok: bool = False) -> list[str]:
+        """Spin (up to ``wait_s``) until ``graph_ready(nodes)`` has nothing missing, or, with
+        ``fault_ok``, until the plant says FAULT; what is still missing (empty: ready)."""
+        self.listen(JOINT_STATES, REFERENCE)
+        missing: list[str] = list(nodes)
+
+        def ready() -> bool:
+            missing[:] = self.graph_ready(nodes)
+            return not missing or (fault_ok and self.engagement is not None and self.engagement.state == FAULT)
+        return [] if self.spin_until(ready, wait_s) else missing
+
     def watch_armed(self, epoch: int, seconds: float) -> str | None:
         """After an arming: the plant's reason if it left ARMED (same epoch) within ``seconds``."""
         def left() -> bool:
@@ -198,18 +209,10 @@ def arm(op: Operator, wait_s: float, out: Any = sys.stdout, now: bool = False) -
     """Arm once the loop can answer the arming (``graph_ready``; ``now``: at once). A plant in
     FAULT is asked at once: its refusal says why, which no wait would change."""
     t_end = time.monotonic() + wait_s
-    if not now:
-        op.listen(JOINT_STATES, REFERENCE)
-        op.spin_until(lambda: op.engagement is not None, min(wait_s, 3.0))
-        missing: list[str] = []
-
-        def ready() -> bool:
-            missing[:] = op.graph_ready([])
-            return not missing or (op.engagement is not None and op.engagement.state == FAULT)
-        if not op.spin_until(ready, wait_s):
-            print(f"arm: not armed: the loop is not ready after {wait_s:g} s: missing {', '.join(missing)} "
-                  "(uwarm arm --now arms without waiting)", file=out, flush=True)
-            return 1
+    if not now and (missing := op.wait_ready([], wait_s, fault_ok=True)):
+        print(f"arm: not armed: the loop is not ready after {wait_s:g} s: missing {', '.join(missing)} "
+              "(uwarm arm --now arms without waiting)", file=out, flush=True)
+        return 1
     ok, msg = op.call(ARM_SERVICE, max(0.5, t_end - time.monotonic()))
     print(f"arm: {msg}", file=out, flush=True)
     if not ok:
@@ -254,13 +257,7 @@ def simple(op: Operator, service: str, label: str, wait_s: float, out: Any = sys
 def engage(op: Operator, nodes: Sequence[str], wait_s: float, out: Any = sys.stdout) -> int:
     """Wait until the graph is up and the controller follows the plant, then arm and start."""
     t0 = time.monotonic()
-    missing: list[str] = list(nodes)
-    op.listen(JOINT_STATES, REFERENCE)
-
-    def ready() -> bool:
-        missing[:] = op.graph_ready(nodes)
-        return not missing
-    if not op.spin_until(ready, wait_s):
+    if missing := op.wait_ready(nodes, wait_s):
         print(f"engage: the graph is not ready after {wait_s:g} s: missing {', '.join(missing)}", file=out, flush=True)
         return 2
     print(f"engage: graph ready after {time.monotonic() - t0:.2f} s", file=out, flush=True)
