@@ -52,10 +52,11 @@ def _count(log: str) -> tuple[int, int]:
 
 def run_mode(mode: str, rounds: int) -> dict[str, object]:
     """One mode's churn, in this process (``--child``)."""
-    for pkg in ("uwarm_core", "uwarm_ros", "uwarm_sim", "uwarm_control", "uwarm_tools", "uwarm_driver"):
-        sys.path.insert(0, str(ROOT / "src" / pkg))
     sys.path.insert(0, str(ROOT / "tests"))
     import support
+
+    for pkg in support.PYTHON_PACKAGES:
+        sys.path.insert(0, str(ROOT / "src" / pkg))
 
     env_of = support.dds_env
     extra = {**_mode_env(mode), "UWARM_STALL_DUMP_S": DUMP_S}

@@ -1,4 +1,4 @@
-# driver_node (and virtual_hw_node): the pool rig. Every value with its source or assumption.
+# driver_node (and uwarm_virtual's virtual_hw_node): the pool rig. Every value with its source or assumption.
 # The arm's joint names come from config/arm.yaml (arm.joint_names), loaded with this file.
 /**:
   ros__parameters:
@@ -24,7 +24,8 @@
                                    # virtual drives (virtual_hw_node) take the same
 driver_node:
   ros__parameters:
-    transport: canopen             # canopen | rs232 (paper: host -> RS232 9600 bps -> box -> CAN)
+    transport: canopen             # canopen | rs232 (paper: host -> RS232 9600 bps -> box -> CAN) | virtual_canopen
+                                   # (tests: virtual drives in this process, from package uwarm_virtual)
     startup_grace_s: 10.0          # s: transport faults this soon after start are logged at WARN (a port or drive
                                    # still coming up, the HIL box's pty a moment after the driver); still faults
                                    # (arming refused), and an ERROR if any remains after it. Assumption.
@@ -52,8 +53,7 @@ driver_node:
                                    # driver dies, hangs or loses the cable (2 periods; < heartbeat_timeout_s)
       abort_connection_option: 3   # written to each drive's 0x6007: what it does on its own when our heartbeat is
                                    # lost (CiA 402: 1 fault, 2 disable voltage, 3 quick stop; 0 no action refused)
-      virtual_hardware: false      # true (interface virtual only): virtual drives in this process
-      virtual_fault_code: 0x2310   # HIL only: EMCY code /virtual_hw/inject_fault makes the last virtual drive send
+      virtual_fault_code: 0x2310   # transport virtual_canopen only: EMCY code /virtual_hw/inject_fault makes the last virtual drive send
                                    # (CiA 301: 0x2310 continuous over-current)
     rs232:
       baudrate: 9600               # paper Sect. 6.2

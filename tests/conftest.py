@@ -16,10 +16,10 @@ import sys
 from pathlib import Path
 
 import pytest
-from support import LOCALHOST_DDS
+from support import LOCALHOST_DDS, PACKAGES, PYTHON_PACKAGES
 
 ROOT = Path(__file__).resolve().parents[1]
-for pkg in ("uwarm_core", "uwarm_ros", "uwarm_sim", "uwarm_control", "uwarm_tools", "uwarm_driver"):
+for pkg in PYTHON_PACKAGES:
     path = str(ROOT / "src" / pkg)
     if path not in sys.path:
         sys.path.insert(0, path)
@@ -36,8 +36,7 @@ os.environ["UWARM_ROOT"] = str(ROOT)
 def ros_workspace() -> Path:
     """The colcon install/ with every uwarm package; fails loudly if `make setup` was not run."""
     install = ROOT / "install"
-    packages = ("uwarm_msgs", "uwarm_core", "uwarm_ros", "uwarm_sim", "uwarm_control", "uwarm_tools", "uwarm_driver")
-    missing = [p for p in packages if not (install / p).is_dir()]
+    missing = [p for p in PACKAGES if not (install / p).is_dir()]
     if missing or "install/uwarm_msgs" not in os.environ.get("AMENT_PREFIX_PATH", ""):
         pytest.fail(f"workspace not built/sourced (missing {missing}); run tests via `make test`")
     return install

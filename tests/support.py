@@ -76,6 +76,9 @@ def fill(msg: Any, k: int) -> Any:
 # --------------------------------------------------------------------------- DDS processes
 
 ROOT = Path(__file__).resolve().parents[1]
+# The workspace's packages, from the tree itself; the Python ones (a setup.py) are imported from src/.
+PACKAGES = tuple(sorted(p.parent.name for p in (ROOT / "src").glob("*/package.xml")))
+PYTHON_PACKAGES = tuple(p for p in PACKAGES if (ROOT / "src" / p / "setup.py").is_file())
 
 
 def pick_domain() -> int:

@@ -17,10 +17,12 @@ import sys
 from pathlib import Path
 
 import pytest
+from support import PYTHON_PACKAGES
 
 ROOT = Path(__file__).resolve().parents[1]
 
-CORE = ("uwarm_core.config", "uwarm_core.kernel", "uwarm_core.model", "uwarm_core.engagement", "uwarm_core.loop_stats")
+CORE = ("uwarm_core.config", "uwarm_core.kernel", "uwarm_core.model", "uwarm_core.engagement", "uwarm_core.loop_stats",
+        "uwarm_core.catalog", "uwarm_core.paths", "uwarm_core.names")
 RIG = ("uwarm_control.adrc_node", "uwarm_control.reference_node", "uwarm_driver.driver_node")
 
 
@@ -45,15 +47,15 @@ def test_the_core_imports_no_ros_and_nothing_of_ours():
 def test_the_rigs_nodes_import_nothing_of_the_simulator(ros_workspace, module):
     loaded = _loaded((module,))
     assert module in loaded
-    assert [m for m in loaded if m.split(".")[0] == "uwarm_sim"] == [], f"{module} loads the simulator"
+    assert [m for m in loaded if m.split(".")[0] in ("uwarm_sim", "uwarm_virtual")] == [], \
+        f"{module} loads the simulator or the virtual hardware"
     assert "canopen" not in loaded, f"{module} loads python-canopen at import (an RS232 rig needs none)"
 
 
 def test_the_import_rules_hold():
     lint = Path(sys.executable).with_name("lint-imports")
     assert lint.is_file(), f"{lint}: import-linter is missing (requirements/python.txt; make setup installs it)"
-    src = [str(ROOT / "src" / p) for p in ("uwarm_core", "uwarm_ros", "uwarm_sim", "uwarm_control", "uwarm_driver",
-                                           "uwarm_tools")]
+    src = [str(ROOT / "src" / p) for p in PYTHON_PACKAGES]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([*src, os.environ.get("PYTHONPATH", "")])}
     out = subprocess.run([str(lint), "--no-cache"], cwd=ROOT, capture_output=True, text=True, env=env, timeout=300)
     assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-2000:]
@@ -62,10 +64,10 @@ def test_the_import_rules_hold():
 
 def test_an_rs232_rig_loads_no_canopen(ros_workspace, tmp_path):
     """The driver's RS232 transport, built as driver_node builds it, without python-canopen."""
-    then = ("from uwarm_driver.driver_node import make_transport\n"
-            f"kind, link, virtual = make_transport({{'transport': 'rs232', 'rs232.port': {str(tmp_path / 'tty')!r}}}, "
-            "0.05, (6.8, 4.2), (28.0, 11.0))\n"
-            "assert kind == 'rs232' and virtual is None, kind\n")
+    then = ("from uwarm_driver.transport import DriveLimits, make_transport\n"
+            f"link = make_transport({{'transport': 'rs232', 'rs232.port': {str(tmp_path / 'tty')!r}}}, "
+            "DriveLimits(0.05, (6.8, 4.2), (28.0, 11.0)))\n"
+            "assert link.name == 'rs232', link.name\n")
     loaded = _loaded(("uwarm_driver.driver_node",), then)
     assert "uwarm_driver.serial_link" in loaded
     assert not [m for m in loaded if m.split(".")[0] in ("canopen", "can")], "an RS232 rig loads python-can/canopen"

@@ -15,7 +15,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "uwarm_driv
 from support import make_test_plant, wait_until
 from uwarm_driver.canopen_drive import CanopenConfig, CanopenError, CanopenTransport, next_controlword
 from uwarm_driver.cia402 import STATUSWORD_STATES, state_of
-from uwarm_driver.virtual_can import VirtualCanArm, next_state
+from uwarm_virtual.can_drives import VirtualCanArm, next_state
 
 from uwarm_driver import cia402, units
 
@@ -41,17 +41,16 @@ def rig():
     bus = can.Bus(interface="virtual", channel=channel)
     t = CanopenTransport(cfg, bus=bus)
     yield arm, t, channel
-    t.stop()
+    t.close()
     arm.stop()
 
 
 def _cycle(t: CanopenTransport, arm: VirtualCanArm, tau, n=1) -> None:
     for _ in range(n):
         k = arm.syncs
-        t.cycle(list(tau))
+        t.cycle(list(tau), enable=True)
         assert _wait(lambda k=k: arm.syncs > k), "virtual drive did not see the SYNC"
-        _wait(lambda: all(len(d.tpdo_time) == 2 for d in t.drives), 0.5)
-        time.sleep(0.005)  # TPDOs of this SYNC
+        t.await_feedback(0.5)  # the TPDOs of this SYNC
 
 
 def test_state_machine_tables():
@@ -148,7 +147,7 @@ def test_bus_off_by_error_frame_and_by_dead_bus(rig):
     # and the bus itself going away: sending fails, reported as bus-off, no exception escapes
     t._bus_error = None
     t.network.bus.shutdown()
-    t.cycle([0.0, 0.0])
+    t.cycle([0.0, 0.0], enable=True)
     assert any(e.source == "can" and e.kind == "fault" for e in t.poll())
 
 

@@ -16,6 +16,7 @@ import yaml
 from uwarm_control.controllers import CONTROLLERS, PdFl, config_dir, make_controller
 from uwarm_core.config import ConfigError, load_params
 
+from uwarm_driver import transport
 from uwarm_tools import cli, profile
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -119,12 +120,12 @@ def _choices_in_source(package: Path, key: str) -> dict[str, tuple[str, ...]]:
 
 
 def test_choice_table_matches_the_nodes() -> None:
-    # sim_node and the driver's nodes spell their choices inline: the table must say the same.
+    # sim_node spells its choices inline: the table must say the same.
     src = ROOT / "src"
-    for package, key, table_value in (("uwarm_sim", "clock_mode", profile.CLOCK_MODES),
-                                      ("uwarm_driver", "transport", profile.TRANSPORTS)):
-        found = _choices_in_source(src / package / package, key)
-        assert found and set(found.values()) == {table_value}, (key, found)
+    found = _choices_in_source(src / "uwarm_sim" / "uwarm_sim", "clock_mode")
+    assert found and set(found.values()) == {profile.CLOCK_MODES}, found
+    # the profiles' transports are the driver's built-in ones, every one of them registered
+    assert set(profile.TRANSPORTS) == set(transport.BUILTIN) <= set(transport.available())
     table = profile.parameter_choices()
     assert table[("adrc_node", "controller")] is CONTROLLERS  # uwarm_control's own tuple, not a copy
 

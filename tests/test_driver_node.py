@@ -64,7 +64,7 @@ def test_canopen_virtual_arm_command_and_stale_zero(ros_workspace, domain, rclpy
     from uwarm_msgs.msg import JointTorqueCommand
 
     node, states, status, diags, pub, arm = _peer(rclpy_context, "driver_test_peer")
-    proc = _start(tmp_path, {"transport": "canopen", "canopen": {"interface": "virtual", "virtual_hardware": True}})
+    proc = _start(tmp_path, {"transport": "virtual_canopen"})
     try:
         assert _spin(rclpy_context, node, lambda: len(status) >= 5, 30), "driver did not come up"
         assert not status[-1].armed and status[-1].arming_state == "DISARMED"
@@ -148,7 +148,7 @@ def test_emcy_mid_run_disarms_zero_torque_cause_on_diagnostics(ros_workspace, do
 
     node, states, status, diags, pub, arm = _peer(rclpy_context, "driver_test_peer3")
     inject = node.create_client(Trigger, "/virtual_hw/inject_fault")
-    proc = _start(tmp_path, {"transport": "canopen", "canopen": {"interface": "virtual", "virtual_hardware": True}})
+    proc = _start(tmp_path, {"transport": "virtual_canopen"})
 
     def command(n: int) -> None:
         for _ in range(n):
@@ -180,3 +180,11 @@ def test_emcy_mid_run_disarms_zero_torque_cause_on_diagnostics(ros_workspace, do
         out, _ = proc.communicate(timeout=20)
         node.destroy_node()
     assert "EMCY 0x2310 injected" in out and "disarmed, zero torque" in out
+
+
+def test_the_old_in_process_switch_is_refused_naming_its_replacement(ros_workspace, domain, tmp_path):
+    """``canopen.virtual_hardware`` became a transport of its own (uwarm_virtual): said, not ignored."""
+    proc = _start(tmp_path, {"transport": "canopen", "canopen": {"interface": "virtual", "virtual_hardware": True}})
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 2, out
+    assert "'canopen.virtual_hardware' was replaced by transport: virtual_canopen" in out, out

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from support import PACKAGES
 
 ROOT = Path(__file__).resolve().parents[1]
 UWARM = [sys.executable, "-m", "uwarm_tools.cli"]
@@ -24,14 +25,16 @@ def _entry_points() -> list[tuple[str, str]]:
     for setup in sorted(ROOT.glob("src/*/setup.py")):
         tree = ast.parse(setup.read_text())
         for node in ast.walk(tree):
-            if isinstance(node, ast.Constant) and isinstance(node.value, str) and " = " in node.value \
-                    and ":" in node.value:
-                out.append((setup.parent.name, node.value.split(" = ")[0].strip()))
+            if not isinstance(node, ast.Dict):
+                continue
+            for key, value in zip(node.keys, node.values, strict=True):
+                if isinstance(key, ast.Constant) and key.value == "console_scripts":
+                    out += [(setup.parent.name, spec.split(" = ")[0].strip()) for spec in ast.literal_eval(value)]
     return out
 
 
 def test_every_package_is_in_the_ament_index(ros_workspace):
-    for pkg in ("uwarm_msgs", "uwarm_core", "uwarm_ros", "uwarm_sim", "uwarm_control", "uwarm_tools", "uwarm_driver"):
+    for pkg in PACKAGES:
         marker = ros_workspace / pkg / "share" / "ament_index" / "resource_index" / "packages" / pkg
         assert marker.is_file(), marker
 
@@ -232,7 +235,7 @@ def test_rig_profile_is_the_real_rig_and_starts_disarmed():
     prof = load_profile("rig")
     assert [n.name for n in prof.nodes] == ["recorder_node", "reference_node", "adrc_node", "driver_node"]
     driver = next(n for n in prof.nodes if n.name == "driver_node")
-    assert driver.parameters["canopen.virtual_hardware"] is False
+    assert not [k for k in driver.parameters if "virtual" in k]
     assert "engage" not in prof.variables  # arming the rig is a person's `uwarm arm`, never the launcher's
     with pytest.raises(ProfileError, match="engage"):
         load_profile("rig", {"engage": "true"})

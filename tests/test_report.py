@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 import yaml
 from mcap_ros2._dynamic import serialize_dynamic
+from support import PYTHON_PACKAGES
 from uwarm_tools.bag import BagWriter
 from uwarm_tools.report import compute_report, main, write_report
 from uwarm_tools.runs import ReportError
@@ -533,8 +534,7 @@ def test_report_into_a_closed_pipe_exits_quietly(tmp_path: Path) -> None:
     read end is closed before the report prints anything, so the write fails every time."""
     bag = tmp_path / "run" / "run.mcap"
     paper_like_run(bag, seconds=2.0, prefixes=msg_prefix(tmp_path, True))
-    pkgs = ("uwarm_tools", "uwarm_core", "uwarm_ros", "uwarm_sim", "uwarm_control")
-    src = os.pathsep.join(str(ROOT / "src" / p) for p in pkgs)
+    src = os.pathsep.join(str(ROOT / "src" / p) for p in PYTHON_PACKAGES)
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [src, os.environ.get("PYTHONPATH")]))}
     read_end, write_end = os.pipe()
     os.close(read_end)

@@ -14,7 +14,7 @@ import itertools
 
 from support import make_test_plant, wait_until
 from uwarm_driver.serial_link import SerialConfig, SerialLink
-from uwarm_driver.virtual_serial import VirtualSerialBox
+from uwarm_virtual.serial_box import VirtualSerialBox
 
 from uwarm_driver import cia402
 
@@ -53,7 +53,7 @@ def test_torque_and_feedback_over_the_pty(box):
     assert all(abs(r[i].position - q[i]) <= 2 * 3.1416 / 16384 for i in range(2))
     assert r[0].torque == pytest.approx(3.4, abs=0.01)
     assert link.decoder.stats.bad_frames == 0
-    link.stop()
+    link.close()
 
 
 def test_garbage_on_the_line_is_counted_and_survived(box):
@@ -65,7 +65,7 @@ def test_garbage_on_the_line_is_counted_and_survived(box):
     s = link.decoder.stats
     assert s.garbage_runs >= 1 and s.discarded_bytes > 0
     assert any(e.kind == "warning" and "resyncs" in e.text for e in link.poll())
-    link.stop()
+    link.close()
 
 
 def test_cable_pulled_and_restored_reconnects_with_backoff(box):
@@ -104,7 +104,7 @@ def test_cable_pulled_and_restored_reconnects_with_backoff(box):
     assert any(e.kind == "clear" for e in link.poll())
     _exchange(link, (1.0, 1.0))
     assert link.decoder.stats.reordered == 0  # the box's new counter is not taken as reordering
-    link.stop()
+    link.close()
 
 
 def test_box_fault_reported_and_reset(box):
@@ -118,7 +118,7 @@ def test_box_fault_reported_and_reset(box):
     link.reset_faults()
     _exchange(link, (0.0, 0.0), enable=False)
     assert link.faults_gone("joint1")
-    link.stop()
+    link.close()
 
 
 def _wait(cond, timeout: float = 5.0) -> bool:
@@ -154,7 +154,7 @@ def test_box_watchdog_zeroes_torque_and_needs_a_fresh_enable(tmp_path):
         _exchange(link, (1.0, 1.0))
         assert b.held_torque() == pytest.approx([1.0, 1.0], abs=0.01) and link.feedback.enabled
     finally:
-        link.stop()
+        link.close()
         b.stop()
 
 

@@ -1,4 +1,4 @@
-"""The virtual plant's own clock (uwarm_driver.virtual_plant.PlantClock), on a clock the test turns:
+"""The virtual plant's own clock (uwarm_virtual.plant_clock.PlantClock), on a clock the test turns:
 commands step the period they open, the clock steps the periods no command did, so time goes on
 without a master; the torque and rest events the hardware logs. Pure: no bus, no thread."""
 
@@ -12,7 +12,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "uwarm_driver"))
 
 from support import make_test_plant
-from uwarm_driver.virtual_plant import PlantClock
+from uwarm_virtual.plant_clock import PlantClock
 
 PERIOD = 0.05
 

@@ -18,7 +18,7 @@ nodes:
     parameters: {output_dir: "${run_dir}", run_name: "${run}"}
     stop_timeout_s: 10.0
   - name: virtual_hw_node
-    package: uwarm_driver
+    package: uwarm_virtual
     executable: virtual_hw_node
     params: [config/arm.yaml, config/driver.yaml, "config/scenarios/${scenario}.yaml"]
     # rs232: the box on the pty; canopen: the CiA 402 drives, on a CAN bus between this process and
@@ -26,7 +26,7 @@ nodes:
     # entry, is a key naming this run's private bus: uwarm_driver.canbus), so the driver can die alone.
     # Both keep their own time and watchdogs (driver.yaml). Hold: the arm waits at the start pose for the
     # controller's first torque, however long DDS discovery takes (driver.yaml). The plant: the
-    # scenario's, as sim_node builds it (uwarm_driver.virtual_plant), start pose included.
+    # scenario's, as sim_node builds it (uwarm_virtual.plant_clock), start pose included.
     parameters: {transport: "${transport}", virtual_hold_until_torque: true,
                  canopen.interface: udp_multicast, canopen.channel: "uwarm-hil:${config}:${run_dir}",
                  virtual_plant_files: ["${config}/sim.yaml", "${config}/scenarios/${scenario}.yaml"]}
@@ -44,4 +44,4 @@ nodes:
     executable: driver_node
     params: [config/arm.yaml, config/driver.yaml]
     parameters: {transport: "${transport}", canopen.interface: udp_multicast,
-                 canopen.channel: "uwarm-hil:${config}:${run_dir}", canopen.virtual_hardware: false}
+                 canopen.channel: "uwarm-hil:${config}:${run_dir}"}

@@ -37,5 +37,4 @@ nodes:
     package: uwarm_driver
     executable: driver_node
     params: [config/arm.yaml, config/driver.yaml]
-    parameters: {transport: "${transport}", canopen.virtual_hardware: false,
-                 realtime.gc: idle, realtime.fifo_priority: 50}
+    parameters: {transport: "${transport}", realtime.gc: idle, realtime.fifo_priority: 50}

@@ -14,7 +14,6 @@
   <exec_depend>uwarm_msgs</exec_depend>
   <exec_depend>uwarm_core</exec_depend>
   <exec_depend>uwarm_ros</exec_depend>
-  <exec_depend>uwarm_sim</exec_depend>
   <exec_depend>python3-can</exec_depend>
   <exec_depend>python3-canopen</exec_depend>
   <exec_depend>python3-serial</exec_depend>

@@ -17,6 +17,5 @@ setup(
     maintainer_email="uwarm@example.com",
     description="Driver for the FHA-C actuators of the pool rig over CANopen (CiA 402) or RS232.",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["driver_node = uwarm_driver.driver_node:main",
-                                      "virtual_hw_node = uwarm_driver.virtual_hw_node:main"]},
+    entry_points={"console_scripts": ["driver_node = uwarm_driver.driver_node:main"]},
 )

@@ -16,6 +16,8 @@
   <exec_depend>uwarm_ros</exec_depend>
   <exec_depend>uwarm_sim</exec_depend>
   <exec_depend>uwarm_control</exec_depend>
+  <exec_depend>uwarm_driver</exec_depend>
+  <exec_depend>uwarm_virtual</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <test_depend>python3-pytest</test_depend>

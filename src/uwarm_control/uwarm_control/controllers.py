@@ -27,7 +27,6 @@ torque limit for all.
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -44,6 +43,7 @@ from uwarm_core.config import (
     load_params,
 )
 from uwarm_core.model import ArmModel, ArmParams
+from uwarm_core.paths import config_dir
 
 from .adrc import _PREFIXES as ADRC_PREFIXES
 from .adrc import KNOWN_KEYS as ADRC_KEYS
@@ -58,17 +58,6 @@ SHARED_KEYS = ("rho", RATE_KEY, "bumpless.tau_s")  # read by every controller
 NODE = "adrc_node"  # adrc_node hosts every controller: the files' section
 RHO_RANGE = (0.0, 10.0)
 _GAIN_MAX = 1e6
-
-
-def config_dir() -> Path:
-    """The project's config/: $UWARM_ROOT/config, else the source tree's."""
-    root = os.environ.get("UWARM_ROOT")
-    if root:
-        # Set but wrong: say so, rather than silently run on another tree's files.
-        if not (Path(root) / "config").is_dir():
-            raise ConfigError(f"UWARM_ROOT={root}: no config directory {Path(root) / 'config'}")
-        return Path(root) / "config"
-    return Path(__file__).resolve().parents[3] / "config"
 
 
 def known_keys() -> frozenset[str]:

@@ -8,9 +8,12 @@ Start-up, per drive (``CanopenTransport.start``):
    torque), 0x1017 (heartbeat producer time), and what the drive does without us: 0x6007
    (abort connection option, 3 = quick stop) and 0x1016 sub 1 (consume the master's
    heartbeat: our node id, ``heartbeat_timeout`` in ms).
-3. PDO mapping over SDO (``canopen`` PdoMap.save): RPDO1 = controlword + target torque,
-   TPDO1 = statusword + torque actual, TPDO2 = position + velocity actual, all synchronous
-   (transmission type 1: applied / sampled at every SYNC). Other PDOs disabled.
+3. PDO mapping over SDO (``canopen`` PdoMap.save) as the EDS (or a DCF) lays it out: the
+   package's config/fha_c.eds maps RPDO1 = controlword + target torque, TPDO1 = statusword +
+   torque actual, TPDO2 = position + velocity actual, all synchronous (transmission type 1:
+   applied / sampled at every SYNC). The code names the objects, never their place or type: a
+   mapping without one of them is refused at start-up, and every value is encoded by its
+   object's data type in the EDS.
 4. NMT start (OPERATIONAL), then the CiA 402 state machine over SDO to OPERATION ENABLED
    (shutdown, switch on, enable operation; fault reset first if the drive is in FAULT),
    using the library's transition table (canopen.profiles.p402.State402).
@@ -34,22 +37,31 @@ import collections
 import contextlib
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import can
 import canopen
 from canopen.emcy import EmcyError
 from canopen.profiles.p402 import State402
+from uwarm_core.config import get_float, get_floats, get_str
+from uwarm_core.engagement import deadline_periods
+from uwarm_core.paths import package_file
 
 from . import cia402 as cia
 from . import units
-from .canbus import open_bus
+from .canbus import UDP_MULTICAST, open_bus
 from .cia402 import OPERATION_ENABLED, state_of
-from .transport import Event, JointReading
+from .transport import DriveLimits, Event, JointReading, Transport
 
 MODES = {"cst": 10, "tq": 4}
+EDS = "config/fha_c.eds"  # in this package's share (uwarm_core.paths.package_file)
+COMMAND_OBJECTS = (cia.CONTROLWORD, cia.TARGET_TORQUE)  # what the driver writes, in one RPDO
+# what it reads, in any TPDO, into which field of a drive's record
+FEEDBACK_FIELDS = {cia.STATUSWORD: "statusword", cia.TORQUE_ACTUAL: "torque_permille",
+                   cia.POSITION_ACTUAL: "position", cia.VELOCITY_ACTUAL: "velocity"}
+VIRTUAL_BOOT_TIMEOUT_S = 30.0  # s: a virtual_hw_node coming up on a loaded 2-core machine (imports, plant compile)
 # python-can / SocketCAN error frame bits (linux/can/error.h): id CAN_ERR_BUSOFF, data[1] controller
 CAN_ERR_BUSOFF = 0x40
 CAN_ERR_CRTL = 0x04
@@ -86,7 +98,7 @@ class CanopenConfig:
     interface: str = "virtual"
     channel: str = "uwarm"
     bitrate: int = 1_000_000
-    eds: str = str(Path(__file__).resolve().parents[1] / "config" / "fha_c.eds")
+    eds: str = field(default_factory=lambda: str(package_file("uwarm_driver", EDS)))
     mode: str = "cst"
     period: float = 0.05
     heartbeat_ms: int = 100
@@ -112,6 +124,8 @@ class _Drive:
     torque_permille: int = 0
     position: int = 0
     velocity: int = 0
+    command: Any = None                  # the RPDO that carries controlword and target torque
+    tpdos: tuple[int, ...] = ()          # the enabled TPDOs' numbers
     tpdo_time: dict[int, float] = field(default_factory=dict)
     heartbeat_time: float | None = None
     heartbeat_state: int | None = None
@@ -125,8 +139,37 @@ class CanopenError(RuntimeError):
     pass
 
 
-class CanopenTransport:
+class CanopenTransport(Transport):
     """The CAN side of the driver. ``bus`` may be given (tests); otherwise it comes from config."""
+
+    name = "canopen"
+
+    @staticmethod
+    def config_from_params(p: Any, limits: DriveLimits) -> CanopenConfig:
+        """driver_node's ``canopen.*`` keys (config/driver.yaml), checked."""
+        n = len(limits.rated_torque_nm)
+        cfg = CanopenConfig(
+            node_ids=tuple(int(v) for v in get_floats(p, "canopen.node_ids", n, 1, 127, (1, 2))),
+            rated_torque_nm=limits.rated_torque_nm, max_torque_nm=limits.max_torque_nm,
+            interface=get_str(p, "canopen.interface", default="socketcan"),
+            channel=get_str(p, "canopen.channel", default="can0"),
+            bitrate=int(get_float(p, "canopen.bitrate", 10_000, 1_000_000, 1_000_000)),
+            mode=get_str(p, "canopen.mode", tuple(MODES), "cst"), period=limits.period,
+            heartbeat_ms=int(get_float(p, "canopen.heartbeat_ms", 10, 10_000, 100)),
+            heartbeat_timeout=get_float(p, "canopen.heartbeat_timeout_s", 0.01, 60.0, 0.35),
+            master_node_id=int(get_float(p, "canopen.master_node_id", 1, 127, 127)),
+            master_heartbeat_ms=int(get_float(p, "canopen.master_heartbeat_ms", 10, 10_000, 100)),
+            abort_connection=int(get_float(p, "canopen.abort_connection_option", 1, 3, 3)),
+            feedback_timeout_periods=deadline_periods(p))
+        if cfg.interface == UDP_MULTICAST:
+            # The virtual drives are another process (virtual_hw_node), which may come up after us: wait
+            # for their boot-up as long as a loaded machine may take to start a node, not a drive's 2 s.
+            cfg.boot_timeout = max(cfg.boot_timeout, VIRTUAL_BOOT_TIMEOUT_S)
+        return cfg
+
+    @classmethod
+    def from_params(cls, params: Any, limits: DriveLimits) -> CanopenTransport:
+        return cls(cls.config_from_params(params, limits))
 
     def __init__(self, config: CanopenConfig, bus: can.BusABC | None = None, clock: Any = time.monotonic) -> None:
         if config.mode not in MODES:
@@ -154,6 +197,11 @@ class CanopenTransport:
         self.sync_times: collections.deque[float] = collections.deque(maxlen=64)  # recent SYNCs sent
         self.heartbeat_sent = -1e9  # when our last heartbeat went out
         self._quick_stop = False     # whether the last cycle asked the drives for a quick stop
+        self._cycle_start = 0.0      # when the last cycle began
+
+    @property
+    def mode(self) -> str:
+        return self.cfg.mode
 
     # ---- bring-up ------------------------------------------------------------------------------
     def start(self) -> None:
@@ -195,35 +243,32 @@ class CanopenTransport:
         node.sdo[cia.ABORT_CONNECTION].raw = cfg.abort_connection
         node.sdo[cia.CONSUMER_HEARTBEAT][1].raw = cia.consumer_heartbeat_entry(cfg.master_node_id,
                                                                                cfg.consumer_heartbeat_ms)
-        # PDO mapping over SDO, through the library
-        node.rpdo.read()
-        node.tpdo.read()
-        for m in node.rpdo.values():
-            m.enabled = False
-        for m in node.tpdo.values():
-            m.enabled = False
-        r = node.rpdo[1]
-        r.clear()
-        r.add_variable(cia.CONTROLWORD)
-        r.add_variable(cia.TARGET_TORQUE)
-        r.trans_type, r.enabled = 1, True
-        t1, t2 = node.tpdo[1], node.tpdo[2]
-        t1.clear()
-        t1.add_variable(cia.STATUSWORD)
-        t1.add_variable(cia.TORQUE_ACTUAL)
-        t2.clear()
-        t2.add_variable(cia.POSITION_ACTUAL)
-        t2.add_variable(cia.VELOCITY_ACTUAL)
-        for t in (t1, t2):
-            t.trans_type, t.enabled = 1, True
-        node.rpdo.save()
-        node.tpdo.save()
-        t1.add_callback(lambda m, d=d: self._on_tpdo1(d, m))
-        t2.add_callback(lambda m, d=d: self._on_tpdo2(d, m))
+        self._map_pdos(d)
         node.nmt.state = "OPERATIONAL"
         with self._lock:  # grace: the first heartbeat in OPERATIONAL is one heartbeat time away
             d.heartbeat_time, d.heartbeat_state = self.clock(), None
         self.enable(i)
+
+    def _map_pdos(self, d: _Drive) -> None:
+        """The EDS's PDO layout, written to the drive over SDO (the library's PdoMap.save); the
+        objects the driver needs must be in it: refused with what is missing, else."""
+        node = d.node
+        node.rpdo.read(from_od=True)
+        node.tpdo.read(from_od=True)
+        rpdos = [m for m in node.rpdo.map.values() if m.enabled]
+        commands = [m for m in rpdos if all(any(v.index == i for v in m) for i in COMMAND_OBJECTS)]
+        tpdos = {n: m for n, m in node.tpdo.map.items() if m.enabled}
+        mapped = {v.index for m in tpdos.values() for v in m}
+        missing = [f"0x{i:04X}" for i in FEEDBACK_FIELDS if i not in mapped]
+        if not commands or missing:
+            raise CanopenError(f"node {node.id}: the EDS's PDO mapping ({self.cfg.eds}) lacks "
+                               + (f"TPDO object(s) {missing}" if missing else "an RPDO with controlword and "
+                                  "target torque"))
+        node.rpdo.save()
+        node.tpdo.save()
+        d.command, d.tpdos = commands[0], tuple(tpdos)
+        for n, m in tpdos.items():
+            m.add_callback(lambda m, d=d, n=n: self._on_tpdo(d, n, m))
 
     def enable(self, i: int) -> str:
         """Step drive i to OPERATION ENABLED over SDO (fault reset first if faulted)."""
@@ -232,7 +277,7 @@ class CanopenTransport:
         t_end = self.clock() + self.cfg.state_timeout
         # Target torque 0 first: a drive keeps its last target through a stop, and would apply a dead
         # master's last command the moment it is enabled again (a restarted driver, found by test).
-        node.rpdo[1][cia.TARGET_TORQUE].raw = 0
+        d.command[cia.TARGET_TORQUE].raw = 0
         node.sdo[cia.TARGET_TORQUE].raw = 0
         state = state_of(node.sdo[cia.STATUSWORD].raw)
         while state != OPERATION_ENABLED:
@@ -248,21 +293,16 @@ class CanopenTransport:
         return state
 
     def _write_controlword(self, d: _Drive, cw: int) -> None:
-        d.node.rpdo[1][cia.CONTROLWORD].raw = cw  # the cyclic RPDO must carry the same word, or SYNC undoes it
+        d.command[cia.CONTROLWORD].raw = cw  # the cyclic RPDO must carry the same word, or SYNC undoes it
         d.node.sdo[cia.CONTROLWORD].raw = cw
 
     # ---- callbacks (notifier thread) ------------------------------------------------------------
-    def _on_tpdo1(self, d: _Drive, m: Any) -> None:
+    def _on_tpdo(self, d: _Drive, number: int, m: Any) -> None:
         with self._lock:
-            d.statusword = m[cia.STATUSWORD].raw
-            d.torque_permille = m[cia.TORQUE_ACTUAL].raw
-            d.tpdo_time[1] = self.clock()
-
-    def _on_tpdo2(self, d: _Drive, m: Any) -> None:
-        with self._lock:
-            d.position = m[cia.POSITION_ACTUAL].raw
-            d.velocity = m[cia.VELOCITY_ACTUAL].raw
-            d.tpdo_time[2] = self.clock()
+            for v in m:
+                if (name := FEEDBACK_FIELDS.get(v.index)) is not None:
+                    setattr(d, name, v.raw)
+            d.tpdo_time[number] = self.clock()
 
     def _on_emcy(self, d: _Drive, e: EmcyError) -> None:
         with self._lock:
@@ -287,15 +327,17 @@ class CanopenTransport:
                 self._error_passive = True
 
     # ---- cyclic -------------------------------------------------------------------------------
-    def cycle(self, torque_nm: list[float], quick_stop: bool = False) -> None:
-        """RPDO1 to every drive (controlword + torque), SYNC, our heartbeat when due. Send failures
-        become bus faults."""
+    def cycle(self, torque_nm: Sequence[float], enable: bool, quick_stop: bool = False) -> None:
+        """The command RPDO to every drive (controlword + torque), SYNC, our heartbeat when due. The
+        drives stay OPERATION ENABLED: without ``enable`` their target is zero. Send failures become
+        bus faults."""
         self._quick_stop = quick_stop
+        self._cycle_start = self.clock()  # the answers to this SYNC come after it (await_feedback)
         try:
             for d, tau in zip(self.drives, torque_nm, strict=True):
-                r = d.node.rpdo[1]
+                r = d.command
                 r[cia.CONTROLWORD].raw = State402.CW_QUICK_STOP if quick_stop else State402.CW_OPERATION_ENABLED
-                r[cia.TARGET_TORQUE].raw = units.nm_to_permille(tau, d.rated)
+                r[cia.TARGET_TORQUE].raw = units.nm_to_permille(tau if enable else 0.0, d.rated)
                 r.transmit()
             self.network.sync.transmit()
             now = self.clock()
@@ -308,6 +350,25 @@ class CanopenTransport:
         except (can.CanError, RuntimeError, OSError) as exc:
             with self._lock:
                 self._bus_error = f"bus-off / send failed: {exc}"
+
+    def await_feedback(self, timeout_s: float) -> None:
+        """Until every drive's TPDOs answered the last SYNC (their callbacks run on the notifier thread,
+        and may have come already)."""
+        start = self._cycle_start
+        t_end = self.clock() + timeout_s
+        while self.clock() < t_end:
+            with self._lock:
+                if all(min(d.tpdo_time.values(), default=0.0) >= start for d in self.drives):
+                    return
+            time.sleep(0.001)
+
+    @property
+    def has_feedback(self) -> bool:
+        with self._lock:
+            return bool(self.drives) and all(len(d.tpdo_time) == len(d.tpdos) for d in self.drives)
+
+    def health(self) -> dict[str, Any]:
+        return {"syncs_sent": self.cycles}
 
     def readings(self) -> list[JointReading]:
         with self._lock:
@@ -346,7 +407,7 @@ class CanopenTransport:
                     # A TPDO answers a SYNC: missing means a SYNC unanswered for too long, so a host
                     # that stalled and sent no SYNC has not lost its drives.
                     limit = self.cfg.feedback_timeout_periods * self.cfg.period
-                    stale = [n for n in (1, 2) if any(t > d.tpdo_time.get(n, -1e9) and now - t > limit
+                    stale = [n for n in d.tpdos if any(t > d.tpdo_time.get(n, -1e9) and now - t > limit
                                                       for t in self.sync_times)]
                     if stale:
                         events.append(Event("fault", src, 0x8250, f"no TPDO{stale} from node {d.node.id}"))
@@ -366,7 +427,7 @@ class CanopenTransport:
             if state_of(d.statusword) != OPERATION_ENABLED:
                 self.enable(i)
 
-    def stop(self) -> None:
+    def close(self) -> None:
         try:
             for d in self.drives:
                 with contextlib.suppress(Exception):  # best effort on the way out: the bus may be gone

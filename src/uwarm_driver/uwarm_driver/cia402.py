@@ -64,6 +64,16 @@ STATUSWORD_STATES = {
 OPERATION_ENABLED = "OPERATION ENABLED"
 
 
+SW_VOLTAGE_ENABLED = 0x0010     # 0x6041 bit 4
+SW_REMOTE = 0x0200              # 0x6041 bit 9: the controlword is obeyed (remote)
+
+
+def statusword_of(state: str) -> int:
+    """The statusword a drive in ``state`` shows (remote; voltage on but when disabled or faulted)."""
+    voltage = 0 if state in ("SWITCH ON DISABLED", "FAULT") else SW_VOLTAGE_ENABLED
+    return STATUSWORD_STATES[state][1] | SW_REMOTE | voltage
+
+
 def state_of(statusword: int) -> str:
     """The CiA 402 state a 0x6041 statusword shows ("UNKNOWN" if none)."""
     for name, (mask, value) in STATUSWORD_STATES.items():

@@ -5,7 +5,9 @@ Out: ``/joint_states`` (rad, rad/s, N m), ``/driver/status`` (uwarm_msgs/Actuato
 ``/plant/engagement`` latched, services ``/plant/arm``, ``/plant/disarm``, ``/plant/reset_faults``.
 In: ``/joint_command``.
 
-Each period (absolute deadlines on the steady clock): faults from the transport -> engagement;
+The transport is the one ``transport`` names (uwarm_driver.transport's registry: canopen, rs232,
+or one another package declares, such as uwarm_virtual's in-process drives); the node never asks
+which. Each period (absolute deadlines on the steady clock): faults from the transport -> engagement;
 the command deadline (no fresh command for 3 periods: zero torque, disarmed); the command
 filter's torque (zero unless armed) -> the transport (RPDO + SYNC, or one RS232 frame); the
 feedback of that cycle -> ``/joint_states``. Wall clock always: the rig has no
@@ -24,7 +26,8 @@ from typing import Any
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
-from uwarm_core.config import ConfigError, control_rate_hz, get_float, get_floats, get_str
+from uwarm_core.catalog import CONTINUOUS_TORQUE_NM
+from uwarm_core.config import ConfigError, control_rate_hz, get_float, get_floats
 from uwarm_core.engagement import CycleClock, Engagement, deadline_periods
 from uwarm_core.loop_stats import ERROR, WARN, LoopStats
 from uwarm_core.names import DRIVER_STATUS, JOINT_COMMAND, JOINT_STATES
@@ -35,7 +38,6 @@ from uwarm_ros.rosutil import (
     PUBLISH_QOS,
     STATE_QOS,
     joint_order,
-    log_at,
     make_node_options,
     node_params,
     publish_run_config,
@@ -45,67 +47,9 @@ from uwarm_ros.rosutil import (
 from uwarm_msgs.msg import ActuatorStatus, JointTorqueCommand
 
 from .limits import CommandFilter, limits_from_params
+from .transport import DriveLimits, make_transport
 
-
-def make_transport(p: dict[str, Any], period: float, rated: tuple[float, ...], max_torque: tuple[float, ...]
-                   ) -> tuple[str, Any, Any]:
-    """(kind, transport, in-process virtual CAN arm or None)."""
-    kind = get_str(p, "transport", ("canopen", "rs232"), "canopen")
-    if kind == "rs232":
-        from .serial_link import SerialConfig, SerialLink
-
-        return kind, SerialLink(SerialConfig(
-            port=get_str(p, "rs232.port", default="/dev/ttyUSB0"),
-            rated_torque_nm=rated, baudrate=int(get_float(p, "rs232.baudrate", 1200, 115200, 9600)), period=period,
-            backoff_min=get_float(p, "rs232.backoff_min_s", 0.01, 10.0, 0.1),
-            backoff_max=get_float(p, "rs232.backoff_max_s", 0.01, 60.0, 2.0),
-            feedback_timeout_periods=deadline_periods(p),
-            watchdog_s=get_float(p, "rs232.watchdog_s", 0.05, 10.0, 0.35))), None
-    from .canbus import UDP_MULTICAST
-    from .canopen_drive import CanopenConfig, CanopenTransport
-
-    cfg = CanopenConfig(
-        node_ids=tuple(int(v) for v in get_floats(p, "canopen.node_ids", len(rated), 1, 127, (1, 2))),
-        rated_torque_nm=rated, max_torque_nm=max_torque,
-        interface=get_str(p, "canopen.interface", default="socketcan"),
-        channel=get_str(p, "canopen.channel", default="can0"),
-        bitrate=int(get_float(p, "canopen.bitrate", 10_000, 1_000_000, 1_000_000)),
-        mode=get_str(p, "canopen.mode", ("cst", "tq"), "cst"), period=period,
-        heartbeat_ms=int(get_float(p, "canopen.heartbeat_ms", 10, 10_000, 100)),
-        heartbeat_timeout=get_float(p, "canopen.heartbeat_timeout_s", 0.01, 60.0, 0.35),
-        master_node_id=int(get_float(p, "canopen.master_node_id", 1, 127, 127)),
-        master_heartbeat_ms=int(get_float(p, "canopen.master_heartbeat_ms", 10, 10_000, 100)),
-        abort_connection=int(get_float(p, "canopen.abort_connection_option", 1, 3, 3)),
-        feedback_timeout_periods=deadline_periods(p))
-    virtual = None
-    if cfg.interface == "virtual" and p.get("canopen.virtual_hardware", False):
-        cfg.channel = f"{cfg.channel}-{id(cfg)}"  # python-can's virtual bus is per process: make it private
-        virtual = _start_virtual_can(p, cfg, period)
-    elif cfg.interface == UDP_MULTICAST:
-        # The virtual drives are another process (virtual_hw_node), which may come up after us: wait
-        # for their boot-up as long as a loaded machine may take to start a node, not a drive's 2 s.
-        cfg.boot_timeout = max(cfg.boot_timeout, VIRTUAL_BOOT_TIMEOUT_S)
-    return kind, CanopenTransport(cfg), virtual
-
-
-VIRTUAL_BOOT_TIMEOUT_S = 30.0  # s: virtual_hw_node's start-up on a loaded 2-core machine (imports, plant compile)
-
-
-def _virtual_hw_event(level: str, text: str) -> None:
-    """The in-process virtual drives' events, in the driver's log. One call site per severity (rclpy)."""
-    from rclpy import logging as rclpy_logging
-
-    log_at(rclpy_logging.get_logger("driver_node.virtual_hw"), level, text)
-
-
-def _start_virtual_can(p: dict[str, Any], cfg: Any, period: float) -> Any:
-    """HIL on one process: python-can's virtual bus does not cross processes."""
-    from uwarm_driver.virtual_can import VirtualCanArm
-    from uwarm_driver.virtual_plant import virtual_plant
-
-    return VirtualCanArm(virtual_plant(p), period, cfg.node_ids, cfg.rated_torque_nm, interface="virtual",
-                         channel=cfg.channel, hold_until_torque=bool(p.get("virtual_hold_until_torque", False)),
-                         on_event=_virtual_hw_event).start()
+RENAMED = {"canopen.virtual_hardware": "transport: virtual_canopen (package uwarm_virtual)"}
 
 
 class DriverNode(Node):
@@ -116,15 +60,16 @@ class DriverNode(Node):
         n = len(self.joints)
         rate = control_rate_hz(p)
         self.period = 1.0 / rate
-        rated = tuple(get_floats(p, "rated_torque", n, 0.01, 1000.0, (6.8, 4.2)))
+        if old := [k for k in RENAMED if k in p]:
+            raise ConfigError(f"config key '{old[0]}' was replaced by {RENAMED[old[0]]}")
+        rated = tuple(get_floats(p, "rated_torque", n, 0.01, 1000.0, CONTINUOUS_TORQUE_NM))
         self.limits, warnings = limits_from_params(p, n, self.period)
         for w in warnings:
             self.get_logger().warning(w)
         self.filter = CommandFilter(self.limits)
         self.engagement = Engagement.for_period(self.period, deadline_periods(p))
         self.cycle_clock = CycleClock(self.period)
-        self.kind, self.transport, self.virtual_can = make_transport(p, self.period, rated, self.limits.torque)
-        self.mode = "rs232" if self.kind == "rs232" else str(p.get("canopen.mode", "cst"))
+        self.transport = make_transport(p, DriveLimits(self.period, rated, tuple(self.limits.torque)))
         self.ready = False
         self.start_error = ""
         self.warnings: dict[str, str] = {}
@@ -132,14 +77,12 @@ class DriverNode(Node):
         self.pub_status = self.create_publisher(ActuatorStatus, DRIVER_STATUS, PUBLISH_QOS)
         self.control = ControlThread(self)
         self.control.subscribe(JointTorqueCommand, JOINT_COMMAND, STATE_QOS, self.on_command)
-        self.plant_if = EngagementServer(self, self.engagement, self.control.lock, self.kind, self.cycle_clock,
+        self.plant_if = EngagementServer(self, self.engagement, self.control.lock, self.transport.name,
+                                         self.cycle_clock,
                                          ready=lambda: (self.ready, self.start_error or "transport not up"),
                                          reset_faults=self.reset_faults)
-        if self.virtual_can is not None:
-            # HIL only: the virtual drives live in this process (python-can's virtual bus does not
-            # cross processes), so a test can reach them only through the node.
-            self.virtual_fault_code = int(get_float(p, "canopen.virtual_fault_code", 0x1000, 0xFFFF, 0x2310))
-            self.create_service(Trigger, "/virtual_hw/inject_fault", self._locked(self.on_inject_fault))
+        for name, service in self.transport.services().items():  # virtual hardware's fault injection
+            self.create_service(Trigger, name, self._locked(self._trigger(name, service)))
         publish_run_config(self, "uwarm_driver")
         try:
             self.transport.start()
@@ -153,12 +96,12 @@ class DriverNode(Node):
         self.grace_end: float | None = time.monotonic() + self.grace_s if self.grace_s > 0 else None
         self.loop = LoopStats(self.period)  # latency: the cycle, start -> feedback published
         self.rt = apply_realtime_options(p)
-        self.diag = DiagnosticsPublisher(self, self.loop, hardware_id=self.kind, options=self.rt.applied,
+        self.diag = DiagnosticsPublisher(self, self.loop, hardware_id=self.transport.name, options=self.rt.applied,
                                          extra=lambda: {"commands_refused": self.filter.refused,
-                                                        **self.plant_if.values()},
+                                                        **self.plant_if.values(), **self.transport.health()},
                                          level=self.diagnostic_level)
         self.control.every(self.period, self.tick)
-        self.get_logger().info(f"{self.kind} driver at {rate:g} Hz, disarmed: call /plant/arm to apply torque"
+        self.get_logger().info(f"{self.transport.name} driver at {rate:g} Hz, disarmed: call /plant/arm to apply torque"
                                f" (gc {self.rt.applied['gc']}, {self.rt.applied['sched']})")
         self.control.start()
 
@@ -167,6 +110,14 @@ class DriverNode(Node):
         def run(req: Any, res: Any) -> Any:
             with self.control.lock:
                 return callback(req, res)
+        return run
+
+    def _trigger(self, name: str, service: Any) -> Any:
+        """A transport's extra service as a Trigger, its answer logged."""
+        def run(_req: Any, res: Trigger.Response) -> Trigger.Response:
+            res.success, res.message = service()
+            self.get_logger().warning(f"{name}: {res.message}")
+            return res
         return run
 
     # ---- inputs -----------------------------------------------------------------------------------
@@ -207,14 +158,6 @@ class DriverNode(Node):
             return False, "still active: " + "; ".join(str(f) for f in self.engagement.faults)
         return True, "faults cleared (still disarmed)"
 
-    def on_inject_fault(self, _req: Any, res: Trigger.Response) -> Trigger.Response:
-        """HIL fault injection: the last virtual drive goes to FAULT and sends an EMCY, as a real one would."""
-        drive = self.virtual_can.drives[-1]
-        drive.inject_fault(self.virtual_fault_code)
-        res.success, res.message = True, f"virtual drive {drive.node.id}: EMCY 0x{self.virtual_fault_code:04X} injected"
-        self.get_logger().warning(res.message)
-        return res
-
     # ---- the cycle ----------------------------------------------------------------------------------
     def tick(self) -> None:
         t0 = time.perf_counter()
@@ -245,39 +188,12 @@ class DriverNode(Node):
         for e in res.events:
             self.get_logger().warning(e)
         if self.ready:
-            if self.kind == "rs232":
-                self.transport.cycle(res.torque, enable=self.engagement.armed)
-                self._await_serial()
-            else:
-                self.transport.cycle(res.torque)
-                self._await_can()
-            self.publish(self.transport.readings(), self._has_feedback())
+            self.transport.cycle(res.torque, enable=self.engagement.armed)
+            self.transport.await_feedback(0.5 * self.period)
+            self.publish(self.transport.readings(), self.transport.has_feedback)
             self.loop.latency(time.perf_counter() - t0)
         self.loop.tick(t0)
         self.rt.idle()
-
-    def _await_serial(self) -> None:
-        t_end = time.monotonic() + 0.5 * self.period
-        before = self.transport.decoder.stats.frames_ok
-        while time.monotonic() < t_end and self.transport.connected:
-            self.transport.read()
-            if self.transport.decoder.stats.frames_ok != before:
-                return
-            time.sleep(0.001)
-
-    def _await_can(self) -> None:
-        t_end = time.monotonic() + 0.5 * self.period
-        start = time.monotonic()
-        while time.monotonic() < t_end:
-            if all(min(d.tpdo_time.values(), default=0.0) >= start for d in self.transport.drives):
-                return
-            time.sleep(0.001)
-
-    def _has_feedback(self) -> bool:
-        """Whether every joint has reported at least once (before that, readings are placeholders)."""
-        if self.kind == "rs232":
-            return self.transport.feedback is not None
-        return all(d.tpdo_time for d in self.transport.drives)
 
     def publish(self, readings: list[Any], states: bool = True) -> None:
         stamp = self.get_clock().now().to_msg()
@@ -298,7 +214,7 @@ class DriverNode(Node):
         st.fault_text = [r.error_text for r in readings]
         st.temperature = [math.nan] * len(readings)
         st.armed, st.arming_state = self.engagement.armed, self.engagement.state
-        st.mode, st.transport = self.mode, self.kind
+        st.mode, st.transport = self.transport.mode, self.transport.name
         st.active_faults = [str(f) for f in self.engagement.faults]
         self.pub_status.publish(st)
 
@@ -324,9 +240,7 @@ class DriverNode(Node):
         try:
             self.control.stop()  # no cycle runs while the transport stops
             if self.ready:
-                self.transport.stop()
-            if self.virtual_can is not None:
-                self.virtual_can.stop()
+                self.transport.close()
         finally:
             super().destroy_node()
 

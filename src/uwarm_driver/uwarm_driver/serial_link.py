@@ -16,16 +16,18 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import serial
+from uwarm_core.config import get_float, get_str
+from uwarm_core.engagement import deadline_periods
 
 from . import cia402 as cia
 from . import rs232, units
 from .cia402 import state_of
-from .transport import Event, JointReading
+from .transport import DriveLimits, Event, JointReading, Transport
 
 
 @dataclass
@@ -40,7 +42,20 @@ class SerialConfig:
     watchdog_s: float = 0.35       # the box's own watchdog (for the fault's text: the box keeps its time)
 
 
-class SerialLink:
+class SerialLink(Transport):
+    name = "rs232"
+
+    @classmethod
+    def from_params(cls, p: Mapping[str, Any], limits: DriveLimits) -> SerialLink:
+        """driver_node's ``rs232.*`` keys (config/driver.yaml), checked."""
+        return cls(SerialConfig(
+            port=get_str(p, "rs232.port", default="/dev/ttyUSB0"), rated_torque_nm=limits.rated_torque_nm,
+            baudrate=int(get_float(p, "rs232.baudrate", 1200, 115200, 9600)), period=limits.period,
+            backoff_min=get_float(p, "rs232.backoff_min_s", 0.01, 10.0, 0.1),
+            backoff_max=get_float(p, "rs232.backoff_max_s", 0.01, 60.0, 2.0),
+            feedback_timeout_periods=deadline_periods(p),
+            watchdog_s=get_float(p, "rs232.watchdog_s", 0.05, 10.0, 0.35)))
+
     def __init__(self, config: SerialConfig, clock: Callable[[], float] = time.monotonic,
                  opener: Callable[..., Any] | None = None) -> None:
         self.cfg = config
@@ -120,7 +135,7 @@ class SerialLink:
             self.feedback_time = self.clock()
             self.awaiting_since = None
 
-    def cycle(self, torque_nm: list[float], enable: bool, quick_stop: bool = False) -> None:
+    def cycle(self, torque_nm: Sequence[float], enable: bool, quick_stop: bool = False) -> None:
         if self.port is None:
             self._try_open()
             if self.port is None:
@@ -138,6 +153,25 @@ class SerialLink:
             return
         if self.awaiting_since is None:
             self.awaiting_since = self.clock()
+
+    def await_feedback(self, timeout_s: float) -> None:
+        """Until the box's answer to the frame just sent is decoded (or the line is gone)."""
+        t_end = time.monotonic() + timeout_s
+        before = self.decoder.stats.frames_ok
+        while time.monotonic() < t_end and self.connected:
+            self.read()
+            if self.decoder.stats.frames_ok != before:
+                return
+            time.sleep(0.001)
+
+    @property
+    def has_feedback(self) -> bool:
+        return self.feedback is not None
+
+    def health(self) -> dict[str, Any]:
+        s = self.decoder.stats
+        return {"frames_ok": s.frames_ok, "bad_frames": s.bad_frames, "frames_lost": s.lost,
+                "reconnects": self.reconnects}
 
     def readings(self) -> list[JointReading]:
         fb = self.feedback
@@ -198,7 +232,7 @@ class SerialLink:
         """The next command frame carries the fault-reset flag: the box resets its drives."""
         self._reset_request = True
 
-    def stop(self) -> None:
+    def close(self) -> None:
         if self.port is not None:
             try:
                 self.cycle([0.0] * len(self.cfg.rated_torque_nm), enable=False)

@@ -1,8 +1,28 @@
-"""What every transport of the driver hands it, whatever the wire (CANopen, the RS232 box). Pure."""
+"""The driver's transports behind one interface, and their registry by name. Pure: no I/O here.
+
+As python-can puts its backends behind ``BusABC`` and finds them by name (its own, then the
+``can.interface`` entry points), every transport of driver_node is a ``Transport`` and is found by
+the ``transport`` parameter: the built-in ones (``canopen``, ``rs232``) first, then the
+``uwarm_driver.transports`` entry points other packages declare (uwarm_virtual's in-process
+drives). A transport's module is imported only when chosen, so an RS232 rig never loads
+python-can or canopen.
+
+The driver's cycle, whatever the wire: ``poll()`` (faults, warnings, clears since the last call),
+``cycle(torque, enable)`` (one command to every joint), ``await_feedback(timeout)`` (this cycle's
+answer), ``readings()``. Around it: ``start``, ``reset_faults`` / ``faults_gone``, ``health``
+(counters for /diagnostics), ``services`` (extra Trigger services, e.g. a virtual fault), ``close``.
+"""
 
 from __future__ import annotations
 
+import importlib
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from importlib.metadata import entry_points
+from typing import Any, ClassVar
+
+from uwarm_core.config import ConfigError, get_str
 
 
 @dataclass
@@ -22,3 +42,106 @@ class Event:
     source: str
     code: int
     text: str
+
+
+@dataclass(frozen=True)
+class DriveLimits:
+    """What every transport is built with beside its own parameters (driver_node's)."""
+
+    period: float                      # s, the control period
+    rated_torque_nm: tuple[float, ...]  # per joint: the drives' per-mille base (0x6076)
+    max_torque_nm: tuple[float, ...]    # per joint: the driver's torque limit
+
+
+Service = Callable[[], tuple[bool, str]]  # a Trigger service's answer: (success, message)
+
+
+class Transport(ABC):
+    """One wire to the arm's drives. Methods run on the driver's control thread, under its lock."""
+
+    name: ClassVar[str]  # the ``transport`` parameter's value that selects it
+
+    @classmethod
+    @abstractmethod
+    def from_params(cls, params: Mapping[str, Any], limits: DriveLimits) -> Transport:
+        """Built from driver_node's parameters (its own keys checked, naming the key and range)."""
+
+    @property
+    def mode(self) -> str:
+        """What /driver/status shows as the drives' mode."""
+        return self.name
+
+    @abstractmethod
+    def start(self) -> None:
+        """Bring the hardware up (raise with the reason if it does not come)."""
+
+    @abstractmethod
+    def cycle(self, torque_nm: Sequence[float], enable: bool) -> None:
+        """One command: torque per joint (N m); without ``enable`` the drives apply none."""
+
+    @abstractmethod
+    def await_feedback(self, timeout_s: float) -> None:
+        """Wait up to ``timeout_s`` for the answer to the last cycle (return as soon as it is in)."""
+
+    @abstractmethod
+    def readings(self) -> list[JointReading]:
+        """The latest reading per joint (placeholders until ``has_feedback``)."""
+
+    @property
+    @abstractmethod
+    def has_feedback(self) -> bool:
+        """Every joint has reported at least once."""
+
+    @abstractmethod
+    def poll(self) -> list[Event]:
+        """Faults, warnings and clears since the last call."""
+
+    @abstractmethod
+    def faults_gone(self, source: str) -> bool:
+        """Whether the fault of ``source`` may be cleared now."""
+
+    @abstractmethod
+    def reset_faults(self) -> None:
+        """Ask the drives to reset their faults (the arm stays disarmed)."""
+
+    def health(self) -> dict[str, Any]:
+        """Counters for /diagnostics (frames, resyncs, reconnects, ...)."""
+        return {}
+
+    def services(self) -> dict[str, Service]:
+        """Extra Trigger services by name (virtual hardware's fault injection); none on a real rig."""
+        return {}
+
+    @abstractmethod
+    def close(self) -> None:
+        """Leave the drives safe (disabled, or stopped watching us) and release the wire."""
+
+
+BUILTIN = {"canopen": "uwarm_driver.canopen_drive:CanopenTransport",
+           "rs232": "uwarm_driver.serial_link:SerialLink"}
+ENTRY_POINTS = "uwarm_driver.transports"
+DEFAULT = "canopen"
+
+
+def available() -> dict[str, str]:
+    """Every transport's name and ``module:class``: the built-ins, then the entry points."""
+    found = dict(BUILTIN)
+    for ep in entry_points(group=ENTRY_POINTS):
+        found.setdefault(ep.name, ep.value)
+    return found
+
+
+def transport_class(name: str) -> type[Transport]:
+    where = available().get(name)
+    if where is None:
+        raise ConfigError(f"config key 'transport' = {name!r} is invalid; allowed: one of {sorted(available())}")
+    module, _, attr = where.partition(":")
+    cls = getattr(importlib.import_module(module), attr)
+    if not (isinstance(cls, type) and issubclass(cls, Transport)):
+        raise ConfigError(f"transport {name!r} ({where}) is not a uwarm_driver.transport.Transport")
+    return cls
+
+
+def make_transport(params: Mapping[str, Any], limits: DriveLimits) -> Transport:
+    """The transport ``params['transport']`` names, built from the parameters."""
+    return transport_class(get_str(params, "transport", sorted(available()), DEFAULT)).from_params(params, limits)

@@ -8,7 +8,6 @@ ROS launch file and the uwarm launcher build the same graph from the same code.
 
 from __future__ import annotations
 
-import os
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -16,7 +15,9 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from uwarm_core.config import load_yaml
+from uwarm_core.config import ConfigError, load_yaml
+from uwarm_core.paths import config_dir
+from uwarm_driver.transport import BUILTIN
 
 _VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
 _NODE_KEYS = {"name", "package", "executable", "params", "parameters", "remaps", "required",
@@ -32,7 +33,7 @@ class ProfileError(ValueError):
 # sim_node and driver_node spell these two inline (get_str); tests/test_cli_small_fixes.py
 # checks that they equal them.
 CLOCK_MODES = ("lockstep", "realtime")  # sim_node clock_mode
-TRANSPORTS = ("canopen", "rs232")  # driver_node and virtual_hw_node transport
+TRANSPORTS = tuple(BUILTIN)  # the profiles' transports: the hardware ones (virtual_hw_node plays either)
 
 
 def parameter_choices() -> dict[tuple[str, str], tuple[str, ...]]:
@@ -104,23 +105,11 @@ class Profile:
 
 
 def config_root() -> Path:
-    """The directory holding ``config/``: the source tree if known, else the installed share."""
-    env = os.environ.get("UWARM_ROOT")
-    if env:
-        # Set but wrong: say which path is missing, rather than fall back to another tree.
-        if not (Path(env) / "config").is_dir():
-            raise ProfileError(f"UWARM_ROOT={env}: no config directory {Path(env) / 'config'}")
-        return Path(env)
-    here = Path(__file__).resolve()
-    for parent in here.parents:
-        if (parent / "config" / "profiles").is_dir():
-            return parent
+    """The directory holding ``config/`` (uwarm_core.paths.config_dir: UWARM_ROOT, the sources, the share)."""
     try:
-        from ament_index_python.packages import get_package_share_directory
-
-        return Path(get_package_share_directory("uwarm_tools"))
-    except Exception as exc:
-        raise ProfileError("cannot find the uwarm config directory; set UWARM_ROOT") from exc
+        return config_dir().parent
+    except ConfigError as exc:
+        raise ProfileError(str(exc)) from exc
 
 
 def available_profiles(root: Path | None = None) -> list[str]:

@@ -1,6 +1,7 @@
 """Virtual CiA 402 drives on a python-can bus, driven by the simulator's dynamics. No ROS.
 
-One ``canopen.LocalNode`` per joint, built from the driver's own EDS, on one python-can bus
+One ``canopen.LocalNode`` per joint, built from the driver's own EDS (every value stored and read
+by its object's data type there, never a format of ours), on one python-can bus
 (``virtual`` interface in tests, ``udp_multicast`` in the hil profile, where the drives run in
 virtual_hw_node's process). What each node does, as an FHA-C integrated drive would:
 
@@ -9,7 +10,7 @@ virtual_hw_node's process). What each node does, as an FHA-C integrated drive wo
 - SDO server over the object dictionary (canopen's SdoServer); the PDO mapping the master
   writes is read back at NMT start.
 - CiA 402 state machine from the controlword (SDO or RPDO), statusword out.
-- Its own time: the plant runs on the steady clock (``virtual_plant.PlantClock``). A SYNC
+- Its own time: the plant runs on the steady clock (``plant_clock.PlantClock``). A SYNC
   steps the period it opens with the torque the drives hold (per-mille of 0x6076 received
   before it, only in OPERATION ENABLED), then position, velocity and torque are sampled into
   the TPDOs: the command computed from SYNC k's state acts over the next period, the sim's
@@ -27,44 +28,31 @@ virtual_hw_node's process). What each node does, as an FHA-C integrated drive wo
 from __future__ import annotations
 
 import contextlib
-import math
-import os
 import select
-import struct
 import threading
 import time
 from collections.abc import Callable, Sequence
-from pathlib import Path
+from typing import Any
 
 import can
 import canopen
+from uwarm_core.paths import package_file
+from uwarm_driver.canbus import open_bus
+from uwarm_driver.canopen_drive import EDS
+from uwarm_driver.cia402 import OPERATION_ENABLED, statusword_of
 from uwarm_sim.plant import Plant
 
-from . import cia402 as cia
-from .canbus import open_bus
-from .virtual_plant import EventSink, PlantClock, log_event
+from uwarm_driver import cia402 as cia
+from uwarm_driver import units
 
-COUNTS_PER_REV = 16384  # FHA-C 14-bit output encoder, as uwarm_driver.units
-OPERATION_ENABLED = "OPERATION ENABLED"
+from .plant_clock import EventSink, PlantClock, log_event
+
 BACKLOG_RECHECK_S = 0.005  # s: a watchdog that found frames not yet handled looks again this soon
-
-# statusword per state (CiA 402), plus bit 4 voltage enabled and bit 9 remote
-SW = {"SWITCH ON DISABLED": 0x0040, "READY TO SWITCH ON": 0x0021, "SWITCHED ON": 0x0023,
-      "OPERATION ENABLED": 0x0027, "QUICK STOP ACTIVE": 0x0007, "FAULT": 0x0008}
 
 
 def default_eds() -> str:
-    """The driver package's EDS: installed share/ first, else the source tree."""
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        path = Path(get_package_share_directory("uwarm_driver")) / "config" / "fha_c.eds"
-        if path.is_file():
-            return str(path)
-    except Exception:  # no ament index (pure tests): fall back to the source tree
-        pass
-    root = Path(os.environ.get("UWARM_ROOT", Path(__file__).resolve().parents[3]))
-    return str(root / "src" / "uwarm_driver" / "config" / "fha_c.eds")
+    """The driver's EDS, the one its master reads."""
+    return str(package_file("uwarm_driver", EDS))
 
 
 def next_state(state: str, cw: int, prev_cw: int) -> str:
@@ -106,34 +94,39 @@ class VirtualDrive:
         self.backlog: Callable[[], bool] = lambda: False  # frames received but not yet handled (the arm's bus)
         self.lock = threading.RLock()  # the arm's (its plant clock's): SDO / RPDO callbacks vs the watchdog
         self.node.add_write_callback(self._on_write)
-        self._store(cia.RATED_TORQUE, 0, "<I", round(rated_nm * 1000))
+        self._store(cia.RATED_TORQUE, units.rated_mnm(rated_nm))
         self._publish_state()
 
-    def _store(self, index: int, sub: int, fmt: str, value: int) -> None:
-        self.node.data_store.setdefault(index, {})[sub] = struct.pack(fmt, value)
+    def _store(self, index: int, value: int) -> None:
+        """An object's value in the drive's dictionary, encoded by its EDS data type."""
+        od = self.node.object_dictionary[index]
+        self.node.data_store.setdefault(index, {})[od.subindex] = od.encode_raw(value)
+
+    def _value(self, index: int) -> Any:
+        od = self.node.object_dictionary[index]
+        return od.decode_raw(self.node.data_store[index][od.subindex])
 
     def _publish_state(self) -> None:
-        sw = SW[self.state] | 0x0200 | (0x0010 if self.state not in ("SWITCH ON DISABLED", "FAULT") else 0)
-        self._store(cia.STATUSWORD, 0, "<H", sw)
-        self._store(cia.ERROR_CODE, 0, "<H", self.error_code)
+        self._store(cia.STATUSWORD, statusword_of(self.state))
+        self._store(cia.ERROR_CODE, self.error_code)
 
     @property
     def statusword(self) -> int:
-        return struct.unpack("<H", self.node.data_store[cia.STATUSWORD][0])[0]
+        return int(self._value(cia.STATUSWORD))
 
-    def _on_write(self, index: int, subindex: int, od: object, data: bytes) -> None:
+    def _on_write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
         with self.lock:
-            self._write(index, subindex, data)
+            self._write(index, subindex, od.decode_raw(data))
 
-    def _write(self, index: int, subindex: int, data: bytes) -> None:
+    def _write(self, index: int, subindex: int, value: Any) -> None:
         if index == cia.CONTROLWORD:
-            self.apply_controlword(struct.unpack("<H", data)[0])
+            self.apply_controlword(value)
         elif index == cia.TARGET_TORQUE:
-            self.target_permille = struct.unpack("<h", data)[0]
+            self.target_permille = value
         elif index == cia.MODES_OF_OPERATION:
-            self._store(cia.MODES_DISPLAY, 0, "<b", struct.unpack("<b", data)[0])
+            self._store(cia.MODES_DISPLAY, value)
         elif index == cia.CONSUMER_HEARTBEAT and subindex == 1:
-            producer, ms = cia.parse_consumer_heartbeat(struct.unpack("<I", data)[0])
+            producer, ms = cia.parse_consumer_heartbeat(value)
             self.consumer = (producer, ms) if producer and ms else None
             self.master_heartbeat = None  # CiA 301: watching starts with the first heartbeat after this
             if self.consumer is not None:
@@ -234,12 +227,10 @@ class VirtualDrive:
         return self.target_permille * self.rated_nm / 1000.0 if self.state == OPERATION_ENABLED else 0.0
 
     def sample(self, q: float, dq: float, tau: float) -> None:
-        values = {cia.POSITION_ACTUAL: round(q * COUNTS_PER_REV / (2 * math.pi)),
-                  cia.VELOCITY_ACTUAL: round(dq * COUNTS_PER_REV / (2 * math.pi)),
-                  cia.TORQUE_ACTUAL: round(tau / self.rated_nm * 1000.0), cia.STATUSWORD: self.statusword}
-        self._store(cia.POSITION_ACTUAL, 0, "<i", values[cia.POSITION_ACTUAL])
-        self._store(cia.VELOCITY_ACTUAL, 0, "<i", values[cia.VELOCITY_ACTUAL])
-        self._store(cia.TORQUE_ACTUAL, 0, "<h", values[cia.TORQUE_ACTUAL])
+        values = {cia.POSITION_ACTUAL: units.rad_to_counts(q), cia.VELOCITY_ACTUAL: units.rad_s_to_velocity(dq),
+                  cia.TORQUE_ACTUAL: units.nm_to_permille(tau, self.rated_nm), cia.STATUSWORD: self.statusword}
+        for index in (cia.POSITION_ACTUAL, cia.VELOCITY_ACTUAL, cia.TORQUE_ACTUAL):
+            self._store(index, values[index])
         for m in self.node.tpdo.values():
             if not m.enabled:
                 continue

@@ -7,7 +7,7 @@ link (open fails, the driver backs off); "restored" is: a new pty, the link re-p
 Per command frame (rs232 framing of uwarm_driver, imported: the box speaks the driver's
 documented format): the torque is what the box holds from then on (if the frame enables the
 drives and the joint is not faulted); the frame steps the period it opens on the plant's own
-clock (``virtual_plant.PlantClock``, as the CAN drives' SYNC does), and a feedback frame goes
+clock (``plant_clock.PlantClock``, as the CAN drives' SYNC does), and a feedback frame goes
 back from the state after it. Without frames the clock steps the plant on with the torque held.
 
 Watchdog (``watchdog_s``): enabled, and no valid (CRC-good) command frame for that long, the
@@ -20,7 +20,6 @@ host's sequence counter is taken afresh (a restarted driver counts from 0 again)
 from __future__ import annotations
 
 import contextlib
-import math
 import os
 import select
 import threading
@@ -29,21 +28,21 @@ import tty
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from uwarm_driver.cia402 import statusword_of
 from uwarm_sim.plant import Plant
 
-from .virtual_plant import EventSink, PlantClock, log_event
+from uwarm_driver import rs232, units
 
-COUNTS_PER_REV = 16384
-SW_ENABLED, SW_SWITCHED_ON, SW_FAULT = 0x0237, 0x0233, 0x0208
+from .plant_clock import EventSink, PlantClock, log_event
+
+SW_ENABLED, SW_SWITCHED_ON, SW_FAULT = (statusword_of(s) for s in ("OPERATION ENABLED", "SWITCHED ON", "FAULT"))
 
 
 class VirtualSerialBox:
     def __init__(self, plant: Plant, period: float, rated_nm: Sequence[float], link: str | Path,
                  hold_until_torque: bool = False, watchdog_s: float = 0.35, on_event: EventSink | None = None,
                  clock: Callable[[], float] = time.monotonic) -> None:
-        from . import rs232  # the documented frame format, pure
-
-        self.rs232 = rs232
+        self.rs232 = rs232  # the driver's documented frame format, pure
         self.plant = plant
         self.period = period
         self.rated = list(rated_nm)
@@ -67,7 +66,7 @@ class VirtualSerialBox:
         self._slave: int | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        # HIL: at rest on the stand until torque is first applied (virtual_can)
+        # HIL: at rest on the stand until torque is first applied (can_drives)
         self.plant_clock = PlantClock(plant, period, self.held_torque, hold_until_torque, self.on_event, clock)
         self.plant_clock.watchdogs.append(self._check_watchdog)
         self.lock = self.plant_clock.lock
@@ -167,9 +166,8 @@ class VirtualSerialBox:
             joints = []
             for i, r in enumerate(self.rated):
                 sw = SW_FAULT if self.errors[i] else (SW_ENABLED if self.enabled else SW_SWITCHED_ON)
-                joints.append(rs.JointFeedback(round(q[i] * COUNTS_PER_REV / (2 * math.pi)),
-                                               round(dq[i] * COUNTS_PER_REV / (2 * math.pi)),
-                                               round(applied[i] / r * 1000.0), sw, self.errors[i]))
+                joints.append(rs.JointFeedback(units.rad_to_counts(q[i]), units.rad_s_to_velocity(dq[i]),
+                                               units.nm_to_permille(applied[i], r), sw, self.errors[i]))
             fb = rs.Feedback(tuple(joints), enabled=self.enabled, can_ok=True, watchdog=self.tripped)
             out = rs.encode_feedback(fb, self.seq)
             self.seq = (self.seq + 1) & 0xFF

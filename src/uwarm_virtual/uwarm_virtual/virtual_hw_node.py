@@ -1,15 +1,15 @@
 """virtual_hw_node: the rig's hardware, minus the metal, as a process of its own (no topics).
 
-- ``transport: rs232``: the electronics box on a pty (``virtual_serial.VirtualSerialBox``),
+- ``transport: rs232``: the electronics box on a pty (``serial_box.VirtualSerialBox``),
   its link at ``rs232.port``, its watchdog ``rs232.watchdog_s``.
 - ``transport: canopen`` with ``canopen.interface: udp_multicast``: the CiA 402 drives
-  (``virtual_can.VirtualCanArm``, ``canopen.node_ids``) on the bus ``canopen.channel`` names
+  (``can_drives.VirtualCanArm``, ``canopen.node_ids``) on the bus ``canopen.channel`` names
   (``canbus``: a private, host-only bus per key), which driver_node joins from its process.
   So the driver can be killed alone and the drives, keeping their own time, react as the
   real ones would. With ``canopen.interface: virtual`` (python-can's in-process bus) the
-  drives can only live in driver_node (``canopen.virtual_hardware``): this node idles.
+  drives can only live in driver_node (``transport: virtual_canopen``, inprocess.py): this node idles.
 
-Both run the scenario's plant (``virtual_plant``) on its own clock and say in the log what a
+Both run the scenario's plant (``plant_clock.virtual_plant``) on its own clock and say in the log what a
 test or an operator watches the hardware for: torque on / off, a watchdog's trip (with the
 time since the master was last heard and the torque it took away), the arm at rest.
 """
@@ -19,7 +19,9 @@ from __future__ import annotations
 import os
 
 from rclpy.node import Node
+from uwarm_core.catalog import CONTINUOUS_TORQUE_NM
 from uwarm_core.config import control_rate_hz, get_float, get_floats, get_str
+from uwarm_driver.transport import BUILTIN
 from uwarm_ros.rosutil import log_at, make_node_options, node_params, run_node
 
 
@@ -28,7 +30,7 @@ class VirtualHwNode(Node):
         super().__init__("virtual_hw_node", **make_node_options())
         p = node_params(self)
         self.hardware: object | None = None
-        transport = get_str(p, "transport", ("canopen", "rs232"), "rs232")
+        transport = get_str(p, "transport", tuple(BUILTIN), "rs232")
         interface = get_str(p, "canopen.interface", default="virtual")
         if transport == "canopen" and interface == "virtual":
             # python-can's virtual bus is per process; a box here would only re-point the pty link
@@ -36,14 +38,14 @@ class VirtualHwNode(Node):
             self.get_logger().info("transport canopen on the in-process virtual bus: the virtual drives run in "
                                    "driver_node; nothing here")
             return
-        from .virtual_plant import virtual_plant
+        from .plant_clock import virtual_plant
 
         plant = virtual_plant(p)
         period = 1.0 / control_rate_hz(p)
-        rated = get_floats(p, "rated_torque", 2, 0.01, 1000.0, (6.8, 4.2))
+        rated = get_floats(p, "rated_torque", 2, 0.01, 1000.0, CONTINUOUS_TORQUE_NM)
         hold = bool(p.get("virtual_hold_until_torque", False))
         if transport == "rs232":
-            from .virtual_serial import VirtualSerialBox
+            from .serial_box import VirtualSerialBox
 
             link = get_str(p, "rs232.port", default="/tmp/uwarm-ttyRIG")
             box = VirtualSerialBox(plant, period, rated, link, hold_until_torque=hold,
@@ -53,8 +55,9 @@ class VirtualHwNode(Node):
             self.get_logger().info(f"virtual RS232 box on {link} -> {os.ttyname(box._slave)}, "
                                    f"watchdog {box.watchdog_s:g} s")
             return
-        from .canbus import UDP_MULTICAST, udp_multicast_endpoint
-        from .virtual_can import VirtualCanArm
+        from uwarm_driver.canbus import UDP_MULTICAST, udp_multicast_endpoint
+
+        from .can_drives import VirtualCanArm
 
         channel = get_str(p, "canopen.channel", default="uwarm")
         node_ids = tuple(int(v) for v in get_floats(p, "canopen.node_ids", len(rated), 1, 127, (1, 2)))

@@ -1,0 +1,70 @@
+"""``transport: virtual_canopen``: the CiA 402 master and its virtual drives in driver_node's process.
+
+python-can's ``virtual`` bus does not cross processes, so drives on it must live where the master
+does: this transport is the CANopen one on a private virtual bus, with ``can_drives.VirtualCanArm``
+started before it and stopped after it. driver_node finds it by name through the
+``uwarm_driver.transports`` entry point this package declares, and never imports it: the rig's
+path stays free of the simulator. Tests use it; the hil profile runs the drives in a process of
+their own (virtual_hw_node on ``udp_multicast``) so the driver can be killed alone.
+
+Its one extra service, ``/virtual_hw/inject_fault``: the last drive goes to FAULT with
+``canopen.virtual_fault_code`` and sends the EMCY, as a real drive would.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from uwarm_core.config import get_bool, get_float
+from uwarm_driver.canopen_drive import CanopenTransport
+from uwarm_driver.transport import DriveLimits, Service
+
+from .can_drives import VirtualCanArm
+from .plant_clock import EventSink, log_event, virtual_plant
+
+INJECT_FAULT = "/virtual_hw/inject_fault"
+
+
+class VirtualCanopenTransport(CanopenTransport):
+    name = "virtual_canopen"
+
+    def __init__(self, params: Mapping[str, Any], limits: DriveLimits, on_event: EventSink | None = None) -> None:
+        cfg = CanopenTransport.config_from_params({**params, "canopen.interface": "virtual"}, limits)
+        cfg.channel = f"{cfg.channel}-{id(cfg)}"  # python-can's virtual bus is per process: make it private
+        super().__init__(cfg)
+        self.fault_code = int(get_float(params, "canopen.virtual_fault_code", 0x1000, 0xFFFF, 0x2310))
+        self.arm = VirtualCanArm(virtual_plant(params), limits.period, cfg.node_ids, cfg.rated_torque_nm,
+                                 interface="virtual", channel=cfg.channel,
+                                 hold_until_torque=get_bool(params, "virtual_hold_until_torque", False),
+                                 on_event=on_event or log_event)
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any], limits: DriveLimits) -> VirtualCanopenTransport:
+        return cls(params, limits, _ros_log_event)
+
+    def start(self) -> None:
+        self.arm.start()
+        super().start()
+
+    def close(self) -> None:
+        try:
+            super().close()
+        finally:
+            self.arm.stop()
+
+    def services(self) -> dict[str, Service]:
+        return {INJECT_FAULT: self.inject_fault}
+
+    def inject_fault(self) -> tuple[bool, str]:
+        drive = self.arm.drives[-1]
+        drive.inject_fault(self.fault_code)
+        return True, f"virtual drive {drive.node.id}: EMCY 0x{self.fault_code:04X} injected"
+
+
+def _ros_log_event(level: str, text: str) -> None:
+    """The drives' events in the driver's log (this transport runs inside driver_node)."""
+    from rclpy import logging as rclpy_logging
+    from uwarm_ros.rosutil import log_at
+
+    log_at(rclpy_logging.get_logger("driver_node.virtual_hw"), level, text)
