@@ -1,10 +1,13 @@
-"""The graph's topic names, one home (the engagement's topic and services are uwarm_core.engagement's).
+"""The graph's topic names and joint-name ordering, one home (the engagement's topic and services
+are uwarm_core.engagement's).
 
 sim_node and driver_node publish the same plant topics, so the rest of the graph cannot tell
 them apart; the README's topic table lists each with its type.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 JOINT_STATES = "/joint_states"          # sensor_msgs/JointState: the plant's measured state (effort: applied torque)
 JOINT_COMMAND = "/joint_command"        # uwarm_msgs/JointTorqueCommand: the controller's answer to a state
@@ -15,3 +18,14 @@ DRIVER_STATUS = "/driver/status"        # uwarm_msgs/ActuatorStatus: per-drive s
 CLOCK = "/clock"                        # rosgraph_msgs/Clock: sim time, the sim's (lockstep) or a replay's
 DIAGNOSTICS = "/diagnostics"            # diagnostic_msgs/DiagnosticArray: every node's loop health at 1 Hz
 RUN_CONFIG = "/uwarm/run_config"        # std_msgs/String: each node's parameters and version, latched
+
+
+def joint_order(names: Sequence[str], expected: Sequence[str]) -> list[int] | None:
+    """Indices that put ``names`` into ``expected`` order, or None if a joint is missing.
+
+    Messages name their joints; every consumer reorders to its own (a publisher may list them
+    in any order)."""
+    index = {n: i for i, n in enumerate(names)}
+    if any(n not in index for n in expected):
+        return None
+    return [index[n] for n in expected]

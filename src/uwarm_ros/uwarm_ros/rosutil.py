@@ -20,6 +20,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from uwarm_core.config import ConfigError
 from uwarm_core.names import RUN_CONFIG
+from uwarm_core.names import joint_order as joint_order  # re-exported: its home is uwarm_core.names
 
 # The control loop's topics. Subscribers: reliable (a lockstep sim must not lose a step) and
 # volatile (a controller must never act on replayed history).
@@ -81,14 +82,6 @@ def log_at(logger: Any, level: str, text: str) -> None:
         logger.warning(text)
     else:
         logger.info(text)
-
-
-def joint_order(names: Sequence[str], expected: Sequence[str]) -> list[int] | None:
-    """Indices that put ``names`` into ``expected`` order, or None if a joint is missing."""
-    index = {n: i for i, n in enumerate(names)}
-    if any(n not in index for n in expected):
-        return None
-    return [index[n] for n in expected]
 
 
 def _interrupt(signum: int, _frame: Any) -> None:
