@@ -1,0 +1,375 @@
+"""The control loop's logic as one pure object (no ROS): what a host feeds it, what it answers.
+
+A host (adrc_node today; driver_node, composed, later) converts its inputs to plain values and
+calls :class:`ControlLoop`; every call that can produce a torque returns a :class:`Command` (or
+None) for the host to send. Times are passed in: stamps and the host clock's now in ns (sim
+time on sim graphs), a steady time in s for the loop's own liveness.
+
+- **Reference matching by stamp** (``reference_sync``): ``exact`` waits for the reference with
+  the state's stamp (sim graphs, one clock stamps both); ``latest`` takes the newest reference
+  not after the state and extrapolates it to the state's stamp with its velocity and
+  acceleration (the rig, separate clocks). A state without its reference waits, pending.
+- **Engagement:** while the plant is not armed no torque is commanded and the controller is
+  re-initialized from each measured state, so nothing winds up while the drives are off; at an
+  arming (a new epoch) it takes over from zero torque where the arm is and answers the latest
+  state at once. The observer is fed the torque the plant reports it applied (the state's effort).
+- **Stale states:** none for ``stale_periods`` periods of the host clock: one zero-torque
+  command, then none until states return, then a fresh start from where the arm is.
+- **Bumpless changes:** :meth:`ControlLoop.propose` builds every hosted controller from the
+  parameters plus the change, refuses it with the reason on any ConfigError (the running one
+  untouched), else the new one takes over at the next sample through ``reset_bumpless``.
+- A stamp already commanded (a lockstep resend) gets the same command, the law stepped once;
+  a stamp that goes back is a new run (references dropped, controller re-initialized);
+  non-finite states are refused and counted, the last command held.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections import OrderedDict
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from contextlib import AbstractContextManager, nullcontext
+from dataclasses import dataclass, replace
+from typing import Any, Literal, NamedTuple
+
+import numpy as np
+from uwarm_core.config import RATE_KEY, ConfigError, control_rate_hz, get_float, get_str
+from uwarm_core.engagement import ARMED
+from uwarm_core.loop_stats import ERROR, OK, LoopStats
+from uwarm_core.model import ArmModel, ArmParams
+from uwarm_core.names import joint_order
+
+from .adrc import AdrcInternals
+from .base import Controller
+from .controllers import CONTROLLERS, make_controller
+
+EventSink = Callable[[str, str], None]  # (level "info" | "warning" | "error", text)
+Reference = tuple[np.ndarray, np.ndarray, np.ndarray]
+FIXED_KEYS = frozenset({RATE_KEY, "reference_sync", "arm.joint_names"})  # cannot change at run time
+MAX_REFERENCES = 64  # references kept for matching (3 s at 20 Hz)
+
+log = logging.getLogger("uwarm_control.loop")
+
+
+def log_event(level: str, text: str) -> None:
+    """The default sink: Python logging (a node gives its ROS logger instead)."""
+    log.log({"warning": logging.WARNING, "error": logging.ERROR}.get(level, logging.INFO), text)
+
+
+@dataclass(frozen=True)
+class Command:
+    """A torque command for the host to send.
+
+    ``kind``: ``law`` (the controller's answer to the state stamped ``stamp_ns``), ``resend``
+    (that same answer again, for a state whose stamp was already answered) or ``zero`` (the
+    stale stop, stamped with the host's now). ``received_s``: the host's receipt time of the
+    state answered, as given to :meth:`ControlLoop.on_state` (for its latency measurement).
+    """
+
+    stamp_ns: int
+    effort: tuple[float, ...]
+    controller: str
+    seq: int
+    kind: Literal["law", "resend", "zero"] = "law"
+    received_s: float = math.nan
+
+
+class _State(NamedTuple):
+    stamp: int
+    q: np.ndarray
+    dq: np.ndarray
+    applied: np.ndarray | None
+    received_s: float
+
+
+class ControlLoop:
+    """Reference matching, engagement, staleness and bumpless switching of one control loop.
+
+    ``params``: the node's flat parameters (arm, controllers, ``reference_sync``,
+    ``stale_periods``, ``loop.rate_hz``); a ConfigError names a bad key. ``on_event(level,
+    text)`` receives what to log; ``on_ready()`` is called once, when a state and a reference
+    have both been seen (an arming can then be answered). ``stats``: the loop's timing (the
+    runner records its errors there; the host its latency and ticks). ``steady()``: seconds on a
+    steady clock, for throttling log lines only. Not thread-safe: the host serializes calls
+    (``propose`` takes the host's lock for its commit).
+    """
+
+    def __init__(self, params: Mapping[str, Any], *, on_event: EventSink | None = None,
+                 on_ready: Callable[[], None] | None = None, stats: LoopStats | None = None,
+                 steady: Callable[[], float] = time.monotonic, warm_up: bool = True) -> None:
+        p = dict(params)
+        self.model = ArmModel(ArmParams.from_params(p))  # the controller's nominal model
+        self.joints = list(self.model.joint_names)
+        self.rate_hz = control_rate_hz(p)
+        self.dt = 1.0 / self.rate_hz
+        self.sync = get_str(p, "reference_sync", ("exact", "latest"), "latest")
+        self.stale_periods = get_float(p, "stale_periods", 1.0, 100.0, 3.0)
+        self.params = p
+        self.on_event = on_event or log_event
+        self.on_ready = on_ready
+        self.stats = stats if stats is not None else LoopStats(self.dt)
+        self.steady = steady
+        self.controller: Controller = make_controller(get_str(p, "controller", CONTROLLERS, "adrc"), p,
+                                                      self.dt, self.model)
+        hosted = {n: law for n in CONTROLLERS if (law := self._build(n)) is not None}  # params files given
+        self.available = list(hosted)
+        if warm_up:
+            self._warm_up(hosted.values())
+        self.next_controller: Controller | None = None  # takes over, bumpless, at the next sample
+        self.refs: OrderedDict[int, Reference] = OrderedDict()
+        self.pending: _State | None = None
+        self.last_seen: _State | None = None  # the newest accepted state
+        self.plant_state = "unknown"  # the plant's engagement, until its latched state arrives
+        self.plant_epoch = 0
+        self.ready = False  # it has had a state and a reference to answer it with
+        self.last_stamp: int | None = None
+        self.last_command: Command | None = None
+        self.started = False
+        self.seq = 0
+        self.refused = 0
+        self.last_state_ns: int | None = None  # host clock at the last armed state, for staleness
+        self._last_check: float | None = None  # steady time of the last stale check (our own liveness)
+        self.stale = False
+        self.param_changes = 0
+        self._change_logged = (-math.inf, 0)  # (steady time, param_changes) of the last "accepted" line
+        self._logged: dict[str, float] = {}  # steady time of each throttled line's last showing
+        self.on_event("info", f"controller '{self.controller.name}' at {self.rate_hz:g} Hz, reference sync "
+                              f"'{self.sync}', rho {p.get('rho', 1.0)}; switchable to {', '.join(self.available)}")
+
+    # ------------------------------------------------------------------ what a host reads
+    @property
+    def plant_armed(self) -> bool:
+        return self.plant_state == ARMED
+
+    def health(self) -> tuple[int, str] | None:
+        """A diagnostic level and message that override the loop's timing, or None."""
+        if self.stale:
+            return ERROR, "no joint state: not commanding"
+        if not self.plant_armed:
+            return OK, f"plant {self.plant_state}: not commanding"
+        return None
+
+    def status(self) -> dict[str, Any]:
+        """The loop's state for /diagnostics."""
+        return {"controller": self.controller.name, "stale": self.stale, "plant": self.plant_state,
+                "plant_epoch": self.plant_epoch, "ready": self.ready, "refused_states": self.refused,
+                "parameter_changes": self.param_changes}
+
+    def internals(self) -> AdrcInternals | None:
+        """The running ADRC's TD, ESO and law values of its last update (None for the baselines)."""
+        s = getattr(self.controller, "internals", None)
+        return s if isinstance(s, AdrcInternals) else None
+
+    # ------------------------------------------------------------------ inputs
+    def on_engagement(self, state: str, epoch: int, reason: str = "") -> Command | None:
+        """The plant's latched engagement: command only while it is armed, from zero at each arming."""
+        was = self.plant_armed
+        new_epoch = state == ARMED and (not was or epoch != self.plant_epoch)
+        self.plant_state, self.plant_epoch = str(state), int(epoch)
+        if new_epoch:
+            self.started, self.stale = False, False
+            self.last_command = None
+            self.on_event("info", f"plant armed (epoch {epoch}): taking over from zero torque where the arm is")
+            if self.pending is None and self.last_seen is not None:
+                self.pending = self.last_seen  # answer the newest state now, not a period later
+                return self._try_compute()
+        elif was and not self.plant_armed:
+            self.started, self.pending, self.stale = False, None, False
+            self.last_command = None
+            self.on_event("info", f"plant {state} ({reason}): not commanding; following the measured state")
+        return None
+
+    def on_reference(self, stamp_ns: int, names: Sequence[str], qd: Sequence[float], dqd: Sequence[float],
+                     ddqd: Sequence[float]) -> Command | None:
+        """A reference sample; it may complete a pending state (the answer is returned)."""
+        order = joint_order(list(names), self.joints)
+        if order is None:
+            self._throttled("ref-joints", 2.0, "warning",
+                            f"reference for joints {list(names)} ignored; expected {self.joints}")
+            return None
+        ref = tuple(np.asarray(v, dtype=float)[order] for v in (qd, dqd, ddqd))
+        if not all(np.all(np.isfinite(v)) for v in ref):
+            self._throttled("ref-finite", 2.0, "warning", "non-finite reference ignored")
+            return None
+        self.refs[int(stamp_ns)] = ref  # type: ignore[assignment]
+        while len(self.refs) > MAX_REFERENCES:
+            self.refs.popitem(last=False)
+        self._check_ready()
+        return self._try_compute()
+
+    def on_state(self, stamp_ns: int, names: Sequence[str], q: Sequence[float], dq: Sequence[float],
+                 effort: Sequence[float], now_ns: int, received_s: float = math.nan) -> Command | None:
+        """A measured joint state (``dq``, ``effort`` may be empty); the answer, if it can be given now.
+
+        ``now_ns``: the host clock (staleness is judged on it); ``received_s``: the host's receipt
+        time, handed back in the command for the host's latency measurement.
+        """
+        stamp = int(stamp_ns)
+        if stamp == self.last_stamp and self.last_command is not None:
+            return replace(self.last_command, kind="resend")  # lockstep resend: same answer, no second step
+        names = list(names)
+        order = joint_order(names, self.joints)
+        qa = np.asarray(q, dtype=float)
+        dqa = np.asarray(dq, dtype=float) if len(dq) == len(names) else np.full(len(qa), np.nan)
+        if order is None or len(qa) != len(names) or not np.all(np.isfinite(qa[order])):
+            self.refused += 1
+            self.stats.error(f"joint state refused (#{self.refused})")
+            self._throttled("state-refused", 1.0, "warning",
+                            f"joint state refused (#{self.refused}): names {names}, position {list(q)}; "
+                            "holding the last command")
+            return None
+        if self.last_stamp is not None and stamp < self.last_stamp:
+            # Time went back: a new run (the sim restarted at t = 0; on the rig, a clock step).
+            # Nothing of the old one applies: its references, its observer state.
+            self.on_event("warning", f"joint state stamp went back from {self.last_stamp / 1e9:.3f} s to "
+                                     f"{stamp / 1e9:.3f} s: a new run; controller re-initialized from "
+                                     "where the arm is, old references dropped")
+            self.stats.error("state stamp went back: controller re-initialized")
+            self.stats.restart()
+            self.refs.clear()
+            self.started = False
+            self.last_stamp, self.last_command = None, None
+        ea = np.asarray(effort, dtype=float)
+        applied = ea[order] if len(ea) == len(names) and np.all(np.isfinite(ea[order])) else None
+        state = _State(stamp, qa[order], dqa[order], applied, received_s)
+        self.last_seen = state
+        if not self.plant_armed:
+            # No torque reaches the arm: nothing may integrate. Start from here when it is armed.
+            self.controller.reset(state.q)
+            self.started, self.pending, self.last_state_ns = False, None, None
+            self._check_ready()
+            return None
+        self.last_state_ns = int(now_ns)
+        if self.stale:
+            self.stale = False
+            self.started = False  # re-initialize the controller from where the arm is now
+            self.on_event("info", "joint states are back: resuming control")
+        self.pending = state
+        return self._try_compute()
+
+    def check_stale(self, now_ns: int, steady_s: float) -> Command | None:
+        """Call every period: no joint state for more than ``stale_periods`` periods of the host
+        clock (``now_ns``) gives one zero-torque command, and none after it until states return."""
+        last, self._last_check = self._last_check, steady_s
+        if last is None or steady_s - last > 2 * self.dt:
+            # This check itself did not run (the process was stopped or starved): what is queued is
+            # taken first, then judged; a gap that is ours is not the plant's.
+            return None
+        if self.stale or self.last_state_ns is None or not self.plant_armed:
+            return None
+        age = (now_ns - self.last_state_ns) / 1e9
+        if age <= self.stale_periods * self.dt:
+            return None
+        self.stale = True
+        self.pending = None
+        self.seq += 1
+        cmd = Command(int(now_ns), (0.0,) * len(self.joints), self.controller.name, self.seq, "zero")
+        self.last_command = None
+        self.stats.error(f"no joint state for {age:.3f} s: zero torque, not commanding")
+        self.stats.restart()  # the gap is reported as this error, not as jitter
+        self.on_event("error", f"no joint state for {age:.3f} s (> {self.stale_periods:g} periods): "
+                               "commanded zero torque and stopped commanding until states return")
+        return cmd
+
+    def propose(self, changes: Mapping[str, Any],
+                lock: AbstractContextManager[Any] | None = None) -> tuple[bool, str]:
+        """Validate a run-time parameter change by building the controllers it implies; refuse on any
+        error, with the reason (naming the key). Built outside ``lock``, swapped in under it."""
+        changes = dict(changes)
+        fixed = sorted(set(changes) & FIXED_KEYS)
+        if fixed:
+            return False, f"{fixed} cannot change at run time"
+        candidate = {**self.params, **changes}
+        try:
+            name = get_str(candidate, "controller", self.available, "adrc")
+            # Every hosted controller must stay valid, not only the active one: a later switch
+            # must never meet gains that were accepted without a check.
+            built = {n: make_controller(n, candidate, self.dt, self.model) for n in self.available}
+        except ConfigError as exc:
+            self.on_event("warning", f"parameter change {changes} refused: {exc}")
+            return False, str(exc)
+        with lock if lock is not None else nullcontext():
+            self.params = candidate
+            self.next_controller = built[name]
+            self.param_changes += 1
+        # One line per second at most: a tuning script at 100 changes/s must not turn the log (and
+        # /rosout, recorded) into the host's main load. Every change is on /parameter_events.
+        now = self.steady()
+        if now - self._change_logged[0] >= 1.0:
+            more = self.param_changes - self._change_logged[1] - 1
+            self.on_event("info", f"parameter change {changes} accepted: '{name}' takes over at the next sample"
+                                  + (f" ({more} more accepted since the last such line)" if more else ""))
+            self._change_logged = (now, self.param_changes)
+        return True, ""
+
+    # ------------------------------------------------------------------ the loop
+    def _reference_for(self, stamp: int) -> Reference | None:
+        if self.sync == "exact":
+            return self.refs.get(stamp)
+        older = [s for s in self.refs if s <= stamp]
+        if not older:
+            return None
+        s = max(older)
+        qd, dqd, ddqd = self.refs[s]
+        h = (stamp - s) / 1e9
+        return qd + dqd * h + 0.5 * ddqd * h * h, dqd + ddqd * h, ddqd
+
+    def _try_compute(self) -> Command | None:
+        if self.pending is None:
+            return None
+        stamp, q, dq, applied, received_s = self.pending
+        ref = self._reference_for(stamp)
+        if ref is None:
+            return None  # wait for the reference of this instant
+        self.pending = None
+        qd, dqd, ddqd = ref
+        if self.next_controller is not None:
+            new, self.next_controller = self.next_controller, None
+            if self.started and self.last_command is not None:
+                new.reset_bumpless(q, dq, np.asarray(self.last_command.effort), qd, dqd, ddqd)
+            else:
+                self.started = False  # nothing to take over from: it starts below
+            self.controller = new
+        if not self.started:
+            # From zero torque where the arm is: reset() starts the controller's slew at zero, so no
+            # first command steps by more than the slew limit, and the plant's report of the torque
+            # before it is not this controller's to correct (Controller.update).
+            self.controller.reset(q)
+            self.started = True
+        tau = self.controller.update(q, dq, qd, dqd, ddqd, applied=applied)
+        self.seq += 1
+        cmd = Command(stamp, tuple(float(x) for x in tau), self.controller.name, self.seq, "law", received_s)
+        self.last_stamp, self.last_command = stamp, cmd
+        return cmd
+
+    def _check_ready(self) -> None:
+        if not self.ready and self.last_seen is not None and self.refs:
+            self.ready = True
+            if self.on_ready is not None:
+                self.on_ready()
+
+    def _throttled(self, key: str, period_s: float, level: str, text: str) -> None:
+        """``text`` at most once per ``period_s`` for each ``key`` (as rclpy's throttle_duration_sec)."""
+        now = self.steady()
+        if now < self._logged.get(key, -math.inf) + period_s:
+            return
+        self._logged[key] = now
+        self.on_event(level, text)
+
+    def _build(self, name: str) -> Controller | None:
+        """The controller ``name`` from the parameters, or None if its params were not given."""
+        try:
+            return make_controller(name, self.params, self.dt, self.model)
+        except ConfigError:
+            return None
+
+    def _warm_up(self, laws: Iterable[Controller]) -> None:
+        """Run every hosted law once (fresh instances, thrown away): the first update compiles (or loads)
+        the model's kernels, ~0.5 s here, which must not fall on the first sample after an arming."""
+        q = np.asarray(self.params.get("initial_position", [0.0] * len(self.joints)), dtype=float)
+        zero = np.zeros(len(self.joints))
+        for law in laws:
+            law.reset(q)
+            law.update(q, zero, q, zero, zero, applied=zero)
