@@ -25,7 +25,6 @@ time on sim graphs), a steady time in s for the loop's own liveness.
 
 from __future__ import annotations
 
-import logging
 import math
 import time
 from collections import OrderedDict
@@ -37,6 +36,7 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 from uwarm_core.config import RATE_KEY, ConfigError, control_rate_hz, get_float, get_str
 from uwarm_core.engagement import ARMED
+from uwarm_core.events import EventSink, python_logging
 from uwarm_core.loop_stats import ERROR, OK, LoopStats
 from uwarm_core.model import ArmModel, ArmParams
 from uwarm_core.names import joint_order
@@ -45,17 +45,11 @@ from .adrc import AdrcInternals
 from .base import Controller
 from .controllers import CONTROLLERS, make_controller
 
-EventSink = Callable[[str, str], None]  # (level "info" | "warning" | "error", text)
 Reference = tuple[np.ndarray, np.ndarray, np.ndarray]
 FIXED_KEYS = frozenset({RATE_KEY, "reference_sync", "arm.joint_names"})  # cannot change at run time
 MAX_REFERENCES = 64  # references kept for matching (3 s at 20 Hz)
 
-log = logging.getLogger("uwarm_control.loop")
-
-
-def log_event(level: str, text: str) -> None:
-    """The default sink: Python logging (a node gives its ROS logger instead)."""
-    log.log({"warning": logging.WARNING, "error": logging.ERROR}.get(level, logging.INFO), text)
+log_event = python_logging("uwarm_control.loop")  # the default sink (a node gives its ROS logger)
 
 
 @dataclass(frozen=True)

@@ -40,13 +40,12 @@ from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 from uwarm_core.config import control_rate_hz, get_str
 from uwarm_core.engagement import ARMED, ENGAGEMENT_TOPIC, HOLD_SERVICE, START_SERVICE
 from uwarm_core.loop_stats import LoopStats
-from uwarm_core.names import CLOCK, JOINT_STATES, REFERENCE
+from uwarm_core.names import CLOCK, JOINT_STATES, REFERENCE, joint_order
 from uwarm_ros.diagnostics import DiagnosticsPublisher
 from uwarm_ros.engagement_ros import ENGAGEMENT_QOS
 from uwarm_ros.rosutil import (
     PUBLISH_QOS,
     STATE_QOS,
-    joint_order,
     make_node_options,
     node_params,
     ns_to_stamp,

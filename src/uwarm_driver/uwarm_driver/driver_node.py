@@ -30,14 +30,13 @@ from uwarm_core.catalog import CONTINUOUS_TORQUE_NM
 from uwarm_core.config import ConfigError, control_rate_hz, get_float, get_floats
 from uwarm_core.engagement import CycleClock, Engagement, deadline_periods
 from uwarm_core.loop_stats import ERROR, WARN, LoopStats
-from uwarm_core.names import DRIVER_STATUS, JOINT_COMMAND, JOINT_STATES
+from uwarm_core.names import DRIVER_STATUS, JOINT_COMMAND, JOINT_STATES, joint_order
 from uwarm_ros.control_thread import ControlThread
 from uwarm_ros.diagnostics import DiagnosticsPublisher, apply_realtime_options
 from uwarm_ros.engagement_ros import EngagementServer
 from uwarm_ros.rosutil import (
     PUBLISH_QOS,
     STATE_QOS,
-    joint_order,
     make_node_options,
     node_params,
     publish_run_config,

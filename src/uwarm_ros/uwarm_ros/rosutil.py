@@ -20,7 +20,6 @@ from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from uwarm_core.config import ConfigError
 from uwarm_core.names import RUN_CONFIG
-from uwarm_core.names import joint_order as joint_order  # re-exported: its home is uwarm_core.names
 
 # The control loop's topics. Subscribers: reliable (a lockstep sim must not lose a step) and
 # volatile (a controller must never act on replayed history).

@@ -44,14 +44,13 @@ from sensor_msgs.msg import JointState
 from uwarm_core.config import ConfigError, control_rate_hz, get_float, get_str
 from uwarm_core.engagement import ARM_SERVICE, CycleClock, Engagement, deadline_periods
 from uwarm_core.loop_stats import WARN, LoopStats
-from uwarm_core.names import CLOCK, GROUND_TRUTH, JOINT_COMMAND, JOINT_STATES
+from uwarm_core.names import CLOCK, GROUND_TRUTH, JOINT_COMMAND, JOINT_STATES, joint_order
 from uwarm_ros.control_thread import ControlThread
 from uwarm_ros.diagnostics import DiagnosticsPublisher, apply_realtime_options
 from uwarm_ros.engagement_ros import EngagementServer
 from uwarm_ros.rosutil import (
     PUBLISH_QOS,
     STATE_QOS,
-    joint_order,
     make_node_options,
     node_params,
     ns_to_stamp,

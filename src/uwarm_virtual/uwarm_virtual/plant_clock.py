@@ -12,16 +12,14 @@ parameters (config/arm.yaml, config/driver.yaml's initial_position).
 from __future__ import annotations
 
 import copy
-import logging
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from uwarm_core.config import ConfigError, load_params
+from uwarm_core.events import EventSink, python_logging
 from uwarm_sim.plant import Plant, make_plant
-
-log = logging.getLogger(__name__)
 
 
 def virtual_plant(p: Mapping[str, Any]) -> Plant:
@@ -42,12 +40,7 @@ REST_TIME = 1.0    # s of plant time it must stay so before "at rest" is said
 MAX_CATCH_UP = 100  # periods stepped per wake-up at most, so a long stall cannot hold the lock for long
 PAUSE_PERIODS = 0.5  # the clock's thread woke this much later than it asked: this process was paused
 
-EventSink = Callable[[str, str], None]  # (level "info" | "warning" | "error", text)
-
-
-def log_event(level: str, text: str) -> None:
-    """The default sink: Python logging (the nodes give their ROS logger instead)."""
-    log.log({"warning": logging.WARNING, "error": logging.ERROR}.get(level, logging.INFO), text)
+log_event = python_logging(__name__)  # the default sink (the nodes give their ROS logger)
 
 
 class PlantClock:
