@@ -1,6 +1,7 @@
-"""Loop timing of the full `sim` graph in real-time mode: idle, other core loaded, parameter flood.
+"""Loop timing of the full `sim` graph in real-time mode: idle, other core loaded, parameter flood;
+and of the composed loop (the controller inside driver_node, `hil_composed` over CANopen).
 
-    python bench/loop_timing.py [--seconds 60] [--full] [--only tuned-flood,...]   # --full: 600 s each
+    python bench/loop_timing.py [--seconds 60] [--full] [--only tuned-flood,composed-idle,...]   # --full: 600 s each
 
 Each configuration launches `uwarm launch sim --arg clock=realtime` (scenario realtime_endurance)
 for the given time on a domain of its own. The figures are measured inside the nodes (uwarm_sim
@@ -22,7 +23,14 @@ default CPython GC and SCHED_OTHER, vs `gc.freeze()` + GC only in the slack afte
 (`realtime.gc: idle`) + SCHED_FIFO 50 (if permitted). In both, the control path of sim_node and
 adrc_node runs on a thread and wait set of its own (uwarm_ros.control_thread: one FIFO priority
 above the node's other threads, GIL switch interval 0.5 ms); the rest of each node spins in
-rclpy's SingleThreadedExecutor. Prints Markdown; also writes bench/results/loop_timing.json.
+rclpy's SingleThreadedExecutor.
+
+Composed rows (issue 13): `uwarm launch hil_composed --engage --arg transport=canopen`, the same
+scenario, the loop in driver_node (uwarm_driver.composed): jitter is that of the driver's cycle,
+whose start writes each command to the drives (RPDO, then SYNC), and state→command is the loop's
+own figure, from the cycle's feedback read to the command handed to
+the driver's command path: no DDS hop is left between them. Prints Markdown; also writes
+bench/results/loop_timing.json.
 """
 
 from __future__ import annotations
@@ -43,6 +51,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 WARMUP_S = 5.0
 TARGETS = {"jitter_p99_ms": 1.0, "jitter_max_ms": 5.0, "latency_p99_ms": 2.0, "misses": 0}
+COMPOSED_TARGETS = {**TARGETS, "latency_p99_ms": 1.0}  # issue 13: state->command p99 <= 1 ms, jitter p99 <= 1 ms
 
 
 def fifo_permitted() -> str:
@@ -56,15 +65,18 @@ FLOOD = [sys.executable, "bench/_param_flood.py", "--rate", "100", "--start-afte
 STRESS = [sys.executable, "-c", "while True: pass"]
 
 
-def run_graph(seconds: float, env_extra: dict[str, str], load: str, tag: str) -> tuple[dict[str, Any], str, str]:
-    """One real-time run of the sim profile; the nodes' stats JSON by node name (plus the machine
-    probe's, as "machine"), the command, the load's note."""
+def run_graph(seconds: float, env_extra: dict[str, str], load: str, tag: str, composed: bool = False
+              ) -> tuple[dict[str, Any], str, str]:
+    """One real-time run of the sim profile (or hil_composed); the nodes' stats JSON by node name (plus
+    the machine probe's, as "machine"), the command, the load's note."""
     work = Path(tempfile.mkdtemp(prefix=f"uwarm-timing-{tag}-"))
     env = dict(os.environ, ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 101)),
                UWARM_STATS_DIR=str(work / "stats"), **env_extra)
-    cmd = ["uwarm", "launch", "sim", "--duration", f"{seconds + WARMUP_S + 3:g}", "--arg", "clock=realtime",
-           "--arg", "reference_sync=latest", "--arg", "scenario=realtime_endurance", "--arg", f"run=timing-{tag}",
-           "--arg", f"run_dir={work / 'run'}"]
+    graph = ["hil_composed", "--engage", "--arg", "transport=canopen"] if composed else \
+        ["sim", "--arg", "clock=realtime", "--arg", "reference_sync=latest"]
+    # the composed graph arms once it is ready (2-4 s): give it that beside the warm-up
+    cmd = ["uwarm", "launch", *graph, "--duration", f"{seconds + WARMUP_S + (8 if composed else 3):g}",
+           "--arg", "scenario=realtime_endurance", "--arg", f"run=timing-{tag}", "--arg", f"run_dir={work / 'run'}"]
     side = {"stress": STRESS, "flood": FLOOD}.get(load)
     helper = subprocess.Popen(side, cwd=ROOT, env=env, stdout=subprocess.PIPE, text=True) if side else None
     probe_out = str(work / "probe.json")
@@ -116,6 +128,33 @@ def analyse(stats: dict[str, Any]) -> dict[str, Any]:
             "options": adrc.get("options", {})}
 
 
+def analyse_composed(stats: dict[str, Any]) -> dict[str, Any]:
+    """The composed loop's figures, in analyse()'s keys: jitter of the driver's cycle (whose start writes
+    the command to the drives: RPDO, then SYNC), the loop's latencies (driver_node's dump, "controller"),
+    the loop's misses and the driver cycle's."""
+    driver = stats["driver_node"]
+    loop = driver["controller"]
+    period = loop["period_s"]
+    skip = int(WARMUP_S / period)
+    cycles = np.asarray(driver["periods_s"])
+    armed_at = len(cycles) - len(loop["periods_s"])  # the loop commands from the arming on
+    jit = np.abs(cycles[max(armed_at, 0) + skip:] - period)
+    lat = np.asarray(loop["latencies_s"][skip:])
+    loop_missed, driver_missed = miss_times_after_warmup(loop), miss_times_after_warmup(driver)
+    machine = stats.get("machine", {})
+    start = (loop.get("first_tick_s") or 0.0) + WARMUP_S
+    stalls = [st for st in machine.get("stalls", []) if st[0] >= start]
+    pct = {f"latency_{k}_ms": float(v * 1e3) for k, v in
+           zip(("p50", "p99", "max"), (np.percentile(lat, 50), np.percentile(lat, 99), lat.max()), strict=True)}
+    return {"cycles": len(jit), "jitter_p50_ms": float(np.percentile(jit, 50) * 1e3),
+            "jitter_p99_ms": float(np.percentile(jit, 99) * 1e3), "jitter_max_ms": float(jit.max() * 1e3), **pct,
+            "adrc_latency_p99_ms": pct["latency_p99_ms"], "adrc_misses": len(loop_missed),
+            "sim_held_steps": len(driver_missed), "misses": len(loop_missed) + len(driver_missed),
+            "machine_stalls": len(stalls), "machine_late_max_ms": machine.get("late_max_ms", float("nan")),
+            "misses_at_machine_stalls": _probe.coincident(loop_missed + driver_missed, stalls),
+            "sim_step_p99_ms": float("nan"), "options": driver.get("options", {})}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=60.0, help="measured time per configuration (after warm-up)")
@@ -128,22 +167,25 @@ def main(argv: list[str] | None = None) -> int:
     loads = {"idle": "idle", "stress": "other core loaded", "flood": "parameter flood 100/s"}
     runs = [(name, env, load) for name, env in configs for load in ("idle", "stress")]
     runs.append(("tuned", configs[1][1], "flood"))  # the flood: with the options that meet the most
+    runs += [("composed", configs[1][1], load) for load in ("idle", "stress")]  # the loop inside driver_node
     if ns.only:
         runs = [r for r in runs if f"{r[0]}-{r[2]}" in ns.only.split(",")]
     rows, commands = [], []
     for name, env, load in runs:
         tag = f"{name}-{load}"
-        stats, cmd, note = run_graph(seconds, env, load, tag)
+        composed = name == "composed"
+        stats, cmd, note = run_graph(seconds, env, load, tag, composed)
         extra = {"stress": "  (+ `python -c 'while True: pass'`)",
                  "flood": f"  (+ `python {' '.join(FLOOD[1:])}`: {note})"}.get(load, "")
         commands.append(f"{' '.join(f'{k}={v}' for k, v in env.items())} {cmd}{extra}")
-        rows.append({"config": name, "load": loads[load], **analyse(stats)})
+        rows.append({"config": name, "load": loads[load], **(analyse_composed(stats) if composed else analyse(stats))})
 
-    print(f"Real-time `sim` graph at 20 Hz, {seconds:g} s measured per configuration (after {WARMUP_S:g} s "
-          f"warm-up), {os.cpu_count()} cores. SCHED_FIFO for the nodes: {fifo_permitted()}.\n")
+    print(f"Real-time `sim` graph (two nodes: sim_node, adrc_node) and `hil_composed` (composed: the loop in "
+          f"driver_node, virtual CANopen drives) at 20 Hz, {seconds:g} s measured per configuration "
+          f"(after {WARMUP_S:g} s warm-up), {os.cpu_count()} cores. SCHED_FIFO for the nodes: {fifo_permitted()}.\n")
     print("| options | load | cycles | jitter p50 / p99 / max [ms] | state→command p50 / p99 / max [ms] | "
-          "adrc_node alone p99 [ms] | misses (adrc + sim) | sim step p99 [ms] | machine stalls > 5 ms "
-          "(probe max [ms]) | misses at a machine stall |")
+          "adrc_node alone p99 [ms] | misses (adrc + sim; composed: loop + driver) | sim step p99 [ms] | "
+          "machine stalls > 5 ms (probe max [ms]) | misses at a machine stall |")
     print("|---|---|---:|---|---|---:|---|---:|---:|---:|")
     for r in rows:
         o = r["options"]
@@ -156,13 +198,17 @@ def main(argv: list[str] | None = None) -> int:
     print("\nMachine stalls: `bench/_probe.py` ran beside each graph (SCHED_FIFO 98, above the nodes; 200 Hz "
           "sleeps doing no work); a stall is a wake-up > 5 ms late, which only the machine (hypervisor, "
           "kernel) can cause. A miss within 0.25 s of one is counted in the last column.\n")
-    print("\nTargets (issue 8): jitter p99 <= 1 ms, max <= 5 ms; latency p99 <= 2 ms; zero deadline misses.\n")
+    print("\nComposed rows: state→command is the loop's own (feedback read -> command handed to the driver), "
+          "jitter that of the driver's cycle, whose start writes the command to the drives.\n")
+    print("\nTargets (issue 8): jitter p99 <= 1 ms, max <= 5 ms; latency p99 <= 2 ms; zero deadline misses. "
+          "Composed (issue 13): state→command p99 <= 1 ms, jitter p99 <= 1 ms.\n")
     print("| options | load | jitter p99 | jitter max | latency p99 | misses |")
     print("|---|---|---|---|---|---|")
     for r in rows:
         def ok(key: str, fmt: str = "{:.3f} ms", r: dict[str, Any] = r) -> str:
             v = r[key]
-            return f"{fmt.format(v)} {'met' if v <= TARGETS[key] else '**not met**'}"
+            target = (COMPOSED_TARGETS if r["config"] == "composed" else TARGETS)[key]
+            return f"{fmt.format(v)} {'met' if v <= target else '**not met**'}"
         print(f"| {r['config']} | {r['load']} | {ok('jitter_p99_ms')} | {ok('jitter_max_ms')} | "
               f"{ok('latency_p99_ms')} | {ok('misses', '{}')} |")
     print("\nCommands:\n")

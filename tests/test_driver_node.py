@@ -188,3 +188,80 @@ def test_the_old_in_process_switch_is_refused_naming_its_replacement(ros_workspa
     out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 2, out
     assert "'canopen.virtual_hardware' was replaced by transport: virtual_canopen" in out, out
+
+
+@pytest.mark.timeout(120)
+def test_composed_driver_hosts_the_loop_with_adrc_nodes_parameters(ros_workspace, domain, rclpy_context, tmp_path):
+    """``composed: true`` (the hil_composed / rig_composed profiles' driver): the driver answers its own
+    states with the control loop in its process. It publishes /joint_command stamped as the state it
+    answers, takes the gains as its own parameters (a bad one refused with the key, a controller
+    switch accepted), says ``ready`` on /diagnostics once it has a reference, and a /joint_command
+    from outside moves nothing."""
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    from uwarm_tools.profile import load_profile
+
+    from uwarm_msgs.msg import JointReference, JointTorqueCommand
+
+    spec = next(n for n in load_profile("hil_composed").nodes if n.name == "driver_node")
+    params = {k: v for k, v in spec.parameters.items() if not k.startswith("canopen.")}
+    params["transport"] = "virtual_canopen"
+    override = tmp_path / "composed.yaml"
+    override.write_text(yaml.safe_dump({"driver_node": {"ros__parameters": params}}))
+    cmd = [sys.executable, "-m", "uwarm_tools.cli", "run", "uwarm_driver", "driver_node", "--ros-args"]
+    for f in [p for p in spec.params_files if "scenarios" not in str(p)] + [override]:
+        cmd += ["--params-file", str(f)]
+    node, states, status, diags, pub, arm = _peer(rclpy_context, "composed_test_peer")
+    commands: list[JointTorqueCommand] = []
+    node.create_subscription(JointTorqueCommand, "/joint_command", commands.append, 100)
+    pub_ref = node.create_publisher(JointReference, "/reference", 10)
+    client = node.create_client(SetParameters, "/driver_node/set_parameters")
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+    def reference() -> None:  # hold where the arm is, as reference_node does before the start
+        if states:
+            ref = JointReference(name=["joint1", "joint2"], position=list(states[-1].position),
+                                 velocity=[0.0, 0.0], acceleration=[0.0, 0.0])
+            ref.header.stamp = states[-1].header.stamp
+            pub_ref.publish(ref)
+
+    def until(cond, timeout: float) -> bool:
+        return _spin(rclpy_context, node, lambda: (reference(), cond())[1], timeout)
+
+    def set_param(name: str, value) -> tuple[bool, str]:
+        pv = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value) if isinstance(value, str) \
+            else ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
+        fut = client.call_async(SetParameters.Request(parameters=[Parameter(name=name, value=pv)]))
+        assert until(fut.done, 10), "no answer to set_parameters"
+        res = fut.result().results[0]
+        return res.successful, res.reason
+
+    try:
+        assert until(lambda: len(states) >= 3 and client.service_is_ready(), 40), "driver did not come up"
+
+        def ready() -> bool:
+            return any(kv.key == "ready" and kv.value == "True" for d in diags for s in d.status
+                       if s.name == "driver_node" for kv in s.values)
+        assert until(ready, 20), "the composed loop never said ready"
+        assert not commands  # disarmed: the loop follows the arm, commands nothing
+        res = _call(rclpy_context, node, arm)
+        assert res.success, res.message
+        assert until(lambda: len(commands) >= 20, 10), "no commands from the composed loop"
+        assert status[-1].armed  # its own commands keep the deadline fed
+        by_stamp = {(s.header.stamp.sec, s.header.stamp.nanosec) for s in states}
+        assert all((c.header.stamp.sec, c.header.stamp.nanosec) in by_stamp for c in commands[1:])
+        assert {c.controller for c in commands} == {"adrc"}
+        ok, reason = set_param("rho", -1.0)
+        assert not ok and "'rho'" in reason, reason
+        ok, reason = set_param("controller", "pd_fl")
+        assert ok, reason
+        n = len(commands)
+        assert until(lambda: len(commands) > n + 5 and commands[-1].controller == "pd_fl", 10)
+        for _ in range(10):  # another commander is not listened to
+            pub.publish(JointTorqueCommand(name=["joint1", "joint2"], effort=[5.0, 5.0], controller="outside"))
+            until(lambda: False, 0.05)
+        assert all(abs(s.effort[0] - 5.0) > 0.5 for s in states[-5:])
+    finally:
+        proc.terminate()
+        out, _ = proc.communicate(timeout=30)
+    assert "composed with controller 'adrc'" in out, out[-3000:]

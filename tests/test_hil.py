@@ -1,4 +1,4 @@
-"""Issue 6 and 12 "Must show": the `hil` profile (driver + virtual hardware + ADRC + reference +
+"""Issue 6, 12 and 13 "Must show": the `hil` profile (driver + virtual hardware + ADRC + reference +
 recorder, wall clock, 20 Hz), engaged as an operator would, tracks Eq. 17 as well as the pure
 simulation of the same scenario, over both transports, counted from the start of the trajectory
 (the approach from the arm's pose to its first point apart). Over RS232 the launcher engages
@@ -58,21 +58,24 @@ def _launch_cmd(transport: str, run_dir: Path, profile: str = "hil", duration: f
 
 
 @pytest.mark.timeout(150)
-@pytest.mark.parametrize("transport", ["rs232", "canopen"])
-def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, transport):
+@pytest.mark.parametrize(("profile", "transport"), [("hil", "rs232"), ("hil", "canopen"), ("hil_composed", "canopen")])
+def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, profile, transport):
     root, env = _workspace(tmp_path)
     # The rig's real-time options (bench/loop_timing.py "tuned": gc idle, SCHED_FIFO where
     # permitted, else ignored): a wall-clock loop judged against the lockstep sim must not be
     # judged on what else the shared CI machine happens to run.
     env = {**env, **RT_ENV}
-    run_dir = tmp_path / f"hil-{transport}"
+    run_dir = tmp_path / f"{profile}-{transport}"
     if transport == "rs232":
-        out = subprocess.run(_launch_cmd(transport, run_dir), capture_output=True, text=True, timeout=130, env=env)
+        out = subprocess.run(_launch_cmd(transport, run_dir, profile), capture_output=True, text=True, timeout=130,
+                             env=env)
         assert "engaged: plant armed, reference started" in out.stdout, out.stdout[-4000:]
     else:
-        out = _by_hand(transport, run_dir, env)
+        out = _by_hand(transport, run_dir, env, profile)
     assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-2000:]
-    assert f"{transport} driver at 20 Hz" in out.stdout
+    composed = profile == "hil_composed"  # the loop in driver_node: no adrc_node, the same topics
+    assert f"{transport} driver at 20 Hz" + (", composed with controller 'adrc'" if composed else "") in out.stdout
+    assert ("started adrc_node" in out.stdout) is not composed
     # Armed, and it stayed armed: not one deadline trip.
     assert "disarmed: command deadline" not in out.stdout, out.stdout[-4000:]
     # A clean run logs no ERROR: not the RS232 port a moment before the box makes it, not the
@@ -121,21 +124,23 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, tran
                         f"from {t0:.3f} s, first command {run.command_t[0]:.2f} s); largest errors {worst}\n"
                         + "\n".join(events))
         assert rmse_hil[j] < 0.02  # and it is tracking (zero torque lets the arm fall by radians)
-    print(f"\n{transport}: Eq. 17 from {t0:.3f} s, controller from {run.command_t[0]:.2f} s, window {window:.2f} s; "
+    print(f"\n{profile} {transport}: Eq. 17 from {t0:.3f} s, controller from {run.command_t[0]:.2f} s, "
+          f"window {window:.2f} s; "
           f"RMSE hil {rmse_hil.tolist()}, sim {rmse_sim.tolist()}")
 
 
 HOLD_S = 3.0  # the person's pause between `uwarm arm` and `uwarm start`: the hold that is judged
 
 
-def _by_hand(transport: str, run_dir: Path, env: dict[str, str]) -> subprocess.CompletedProcess[str]:
+def _by_hand(transport: str, run_dir: Path, env: dict[str, str], profile: str = "hil"
+             ) -> subprocess.CompletedProcess[str]:
     """The launch without --engage, then a person's `uwarm arm` (it waits for the graph), 3 s of
     hold, `uwarm start`; the launcher's output once its --duration is over."""
     def uwarm(*args: str) -> subprocess.CompletedProcess[str]:
         return subprocess.run([sys.executable, "-m", "uwarm_tools.cli", *args, "--wait", "40"], capture_output=True,
                               text=True, timeout=90, env=env)
 
-    cmd = [c for c in _launch_cmd(transport, run_dir, duration=LAUNCH_S + HOLD_S) if c != "--engage"]
+    cmd = [c for c in _launch_cmd(transport, run_dir, profile, duration=LAUNCH_S + HOLD_S) if c != "--engage"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     out = _Output(proc)
     try:

@@ -23,30 +23,27 @@ same loop; this node only adapts it to ROS:
 from __future__ import annotations
 
 import time
-from typing import Any
 
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from uwarm_core.engagement import ENGAGEMENT_TOPIC
-from uwarm_core.names import ADRC_STATE, JOINT_COMMAND, JOINT_STATES, REFERENCE
+from uwarm_core.names import JOINT_STATES, REFERENCE
 from uwarm_ros.control_thread import ControlThread
 from uwarm_ros.diagnostics import DiagnosticsPublisher, apply_realtime_options
 from uwarm_ros.engagement_ros import ENGAGEMENT_QOS
 from uwarm_ros.rosutil import (
-    PUBLISH_QOS,
     STATE_QOS,
     log_at,
     make_node_options,
     node_params,
-    ns_to_stamp,
     publish_run_config,
     run_node,
     stamp_to_ns,
 )
 
-from uwarm_msgs.msg import AdrcState, Engagement, JointReference, JointTorqueCommand
+from uwarm_msgs.msg import Engagement, JointReference
 
+from .loop_ros import LoopOutput, on_reference, parameter_callback
 from .loop_runner import Command, ControlLoop
 
 
@@ -59,8 +56,7 @@ class AdrcNode(Node):
                                   on_ready=lambda: self.diag.publish())  # said at once: uwarm engage waits for it
         self.joints = self.runner.joints
         self.loop = self.runner.stats
-        self.pub_cmd = self.create_publisher(JointTorqueCommand, JOINT_COMMAND, PUBLISH_QOS)
-        self.pub_state = self.create_publisher(AdrcState, ADRC_STATE, PUBLISH_QOS)
+        self.output = LoopOutput(self, self.runner)
         # The control path (states, references, the law, the command) runs on a thread of its
         # own; parameters and diagnostics stay on the executor, under its lock.
         self.control = ControlThread(self)
@@ -68,7 +64,7 @@ class AdrcNode(Node):
         self.control.subscribe(Engagement, ENGAGEMENT_TOPIC, ENGAGEMENT_QOS, self.on_engagement)
         self.control.subscribe(JointState, JOINT_STATES, STATE_QOS, self.on_state)
         self.control.subscribe(JointReference, REFERENCE, STATE_QOS, self.on_reference)
-        self.add_on_set_parameters_callback(self.on_parameters)
+        self.add_on_set_parameters_callback(parameter_callback(self.runner, self.control.lock))
         publish_run_config(self, "uwarm_control")
         # The stale check runs every period on the steady clock, on the control thread with /clock.
         self.control.take_clock()
@@ -85,13 +81,8 @@ class AdrcNode(Node):
     def on_engagement(self, msg: Engagement) -> None:
         self.send(self.runner.on_engagement(str(msg.state), int(msg.epoch), str(msg.reason)))
 
-    def on_parameters(self, params: list[Any]) -> SetParametersResult:
-        ok, reason = self.runner.propose({prm.name: prm.value for prm in params}, self.control.lock)
-        return SetParametersResult(successful=ok, reason=reason)
-
     def on_reference(self, msg: JointReference) -> None:
-        self.send(self.runner.on_reference(stamp_to_ns(msg.header.stamp), msg.name, msg.position, msg.velocity,
-                                           msg.acceleration))
+        self.send(on_reference(self.runner, msg))
 
     def on_state(self, msg: JointState) -> None:
         t_recv = time.perf_counter()
@@ -102,35 +93,8 @@ class AdrcNode(Node):
         self.send(self.runner.check_stale(self.get_clock().now().nanoseconds, time.monotonic()))
 
     def send(self, command: Command | None) -> None:
-        """Publish the runner's command; for a law's answer, also its timing and the ADRC's internals."""
-        if command is None:
-            return
-        cmd = JointTorqueCommand()
-        cmd.header.stamp = ns_to_stamp(command.stamp_ns)
-        cmd.name = self.joints
-        cmd.effort = list(command.effort)
-        cmd.controller = command.controller
-        cmd.seq = command.seq
-        self.pub_cmd.publish(cmd)
-        if command.kind != "law":
-            return
-        t_out = time.perf_counter()
-        self.loop.latency(t_out - command.received_s)
-        self.loop.tick(t_out)
-        self.publish_internals(cmd.header.stamp)
-        self.rt.idle()
-
-    def publish_internals(self, stamp: Any) -> None:
-        s = self.runner.internals()
-        if s is None:
-            return  # the baselines have no observer: their torque and error are in the other topics
-        msg = AdrcState()
-        msg.header.stamp = stamp
-        msg.name = self.joints
-        msg.td_v1, msg.td_v2 = s.v1.tolist(), s.v2.tolist()
-        msg.eso_z1, msg.eso_z2, msg.eso_z3 = s.z1.tolist(), s.z2.tolist(), s.z3.tolist()
-        msg.u, msg.u_comp, msg.tau, msg.error = s.u.tolist(), s.U.tolist(), s.tau.tolist(), s.error.tolist()
-        self.pub_state.publish(msg)
+        if self.output.send(command):
+            self.rt.idle()  # GC in the slack after the answer
 
 
 def main(args: list[str] | None = None) -> int:

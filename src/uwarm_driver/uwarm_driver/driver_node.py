@@ -3,7 +3,8 @@
 Out: ``/joint_states`` (rad, rad/s, N m), ``/driver/status`` (uwarm_msgs/ActuatorStatus),
 ``/diagnostics``, and the plant's engagement, as sim_node offers it (uwarm_ros.engagement_ros):
 ``/plant/engagement`` latched, services ``/plant/arm``, ``/plant/disarm``, ``/plant/reset_faults``.
-In: ``/joint_command``.
+In: ``/joint_command``; or, with ``composed: true``, the control loop runs in this node, on its
+control thread (uwarm_driver.composed): ``/reference`` in, ``/joint_command`` and ``/adrc/state`` out.
 
 The transport is the one ``transport`` names (uwarm_driver.transport's registry: canopen, rs232,
 or one another package declares, such as uwarm_virtual's in-process drives); the node never asks
@@ -27,9 +28,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from uwarm_core.catalog import CONTINUOUS_TORQUE_NM
-from uwarm_core.config import ConfigError, control_rate_hz, get_float, get_floats
+from uwarm_core.config import ConfigError, control_rate_hz, get_bool, get_float, get_floats
 from uwarm_core.engagement import CycleClock, Engagement, deadline_periods
-from uwarm_core.loop_stats import ERROR, WARN, LoopStats
+from uwarm_core.loop_stats import ERROR, OK, WARN, LoopStats
 from uwarm_core.names import DRIVER_STATUS, JOINT_COMMAND, JOINT_STATES, joint_order
 from uwarm_ros.control_thread import ControlThread
 from uwarm_ros.diagnostics import DiagnosticsPublisher, apply_realtime_options
@@ -75,7 +76,14 @@ class DriverNode(Node):
         self.pub_state = self.create_publisher(JointState, JOINT_STATES, PUBLISH_QOS)
         self.pub_status = self.create_publisher(ActuatorStatus, DRIVER_STATUS, PUBLISH_QOS)
         self.control = ControlThread(self)
-        self.control.subscribe(JointTorqueCommand, JOINT_COMMAND, STATE_QOS, self.on_command)
+        self.composed = None
+        if get_bool(p, "composed", False):  # the controller in this process: no /joint_command from outside
+            from .composed import ComposedLoop
+
+            self.composed = ComposedLoop(self, p, self.control, self.engagement, self.accept,
+                                         on_ready=lambda: self.diag.publish())  # uwarm arm waits for it
+        else:
+            self.control.subscribe(JointTorqueCommand, JOINT_COMMAND, STATE_QOS, self.on_command)
         self.plant_if = EngagementServer(self, self.engagement, self.control.lock, self.transport.name,
                                          self.cycle_clock,
                                          ready=lambda: (self.ready, self.start_error or "transport not up"),
@@ -95,12 +103,17 @@ class DriverNode(Node):
         self.grace_end: float | None = time.monotonic() + self.grace_s if self.grace_s > 0 else None
         self.loop = LoopStats(self.period)  # latency: the cycle, start -> feedback published
         self.rt = apply_realtime_options(p)
+        runner = self.composed.runner if self.composed is not None else None
         self.diag = DiagnosticsPublisher(self, self.loop, hardware_id=self.transport.name, options=self.rt.applied,
                                          extra=lambda: {"commands_refused": self.filter.refused,
-                                                        **self.plant_if.values(), **self.transport.health()},
-                                         level=self.diagnostic_level)
+                                                        **self.plant_if.values(), **self.transport.health(),
+                                                        **(runner.status() if runner is not None else {})},
+                                         level=self.diagnostic_level,
+                                         controller_stats=runner.stats if runner is not None else None)
         self.control.every(self.period, self.tick)
-        self.get_logger().info(f"{self.transport.name} driver at {rate:g} Hz, disarmed: call /plant/arm to apply torque"
+        self.get_logger().info(f"{self.transport.name} driver at {rate:g} Hz"
+                               + (f", composed with controller '{runner.controller.name}'" if runner else "")
+                               + ", disarmed: call /plant/arm to apply torque"
                                f" (gc {self.rt.applied['gc']}, {self.rt.applied['sched']})")
         self.control.start()
 
@@ -124,9 +137,15 @@ class DriverNode(Node):
         order = joint_order(list(msg.name), self.joints)
         effort = list(msg.effort)
         why = "joint names do not match" if order is None or len(effort) != len(msg.name) else None
-        values: list[float] = []
-        if why is None:
-            values, why = self.filter.check([effort[i] for i in order])
+        if why is not None:
+            self.get_logger().warning(f"command refused: {why}", throttle_duration_sec=1.0)
+            return
+        self.accept([effort[i] for i in order])
+
+    def accept(self, effort: list[float]) -> None:
+        """A command in joint order (from /joint_command, or the composed loop): checked, then held
+        for the next cycle if the plant is armed."""
+        values, why = self.filter.check(effort)
         if why is not None:
             self.get_logger().warning(f"command refused: {why}", throttle_duration_sec=1.0)
         elif self.engagement.command(self.cycle_clock()):
@@ -180,6 +199,8 @@ class DriverNode(Node):
         tripped = self.engagement.check(self.cycle_clock())
         if tripped is not None:
             self.get_logger().warning(tripped)
+        if self.composed is not None:
+            self.composed.follow()  # an arming is answered at once, from the last state, this cycle
         self.plant_if.publish()  # only when the engagement changed
         readings = self.transport.readings() if self.ready else []
         q = [r.position for r in readings] if readings else None
@@ -189,13 +210,21 @@ class DriverNode(Node):
         if self.ready:
             self.transport.cycle(res.torque, enable=self.engagement.armed)
             self.transport.await_feedback(0.5 * self.period)
-            self.publish(self.transport.readings(), self.transport.has_feedback)
+            received = time.perf_counter()
+            readings, fresh = self.transport.readings(), self.transport.has_feedback
+            stamp = self.publish(readings, fresh)
+            if self.composed is not None and fresh:
+                self.composed.update(stamp, self.joints, readings, stamp, received)
             self.loop.latency(time.perf_counter() - t0)
+        if self.composed is not None:
+            self.composed.check_stale(self.get_clock().now().nanoseconds)
         self.loop.tick(t0)
         self.rt.idle()
 
-    def publish(self, readings: list[Any], states: bool = True) -> None:
-        stamp = self.get_clock().now().to_msg()
+    def publish(self, readings: list[Any], states: bool = True) -> int:
+        """/joint_states (once every joint has reported) and /driver/status; their stamp, in ns."""
+        now = self.get_clock().now()
+        stamp = now.to_msg()
         if states:  # never a placeholder 0 rad as a joint state: a controller would start from it
             js = JointState()
             js.header.stamp = stamp
@@ -216,6 +245,7 @@ class DriverNode(Node):
         st.mode, st.transport = self.transport.mode, self.transport.name
         st.active_faults = [str(f) for f in self.engagement.faults]
         self.pub_status.publish(st)
+        return now.nanoseconds
 
     def diagnostic_level(self) -> tuple[int, str] | None:
         """/diagnostics: ERROR with the active faults, WARN with the transport's warnings or a deadline
@@ -227,6 +257,8 @@ class DriverNode(Node):
             return WARN, "; ".join(self.warnings.values())
         if e.disarmed_by_deadline:
             return WARN, e.reason
+        if self.composed is not None and (said := self.composed.runner.health()) is not None and said[0] > OK:
+            return said
         return None
 
     def on_stop(self) -> None:

@@ -37,12 +37,13 @@ class DiagnosticsPublisher:
     def __init__(self, node: Any, stats: LoopStats | None, hardware_id: str = "",
                  extra: Callable[[], dict[str, Any]] | None = None,
                  level: Callable[[], tuple[int, str] | None] | None = None, period_s: float = 1.0,
-                 options: dict[str, str] | None = None) -> None:
+                 options: dict[str, str] | None = None, controller_stats: LoopStats | None = None) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.clock import Clock, ClockType
         from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 
         self.node, self.stats, self.extra, self.level_fn = node, stats, extra, level
+        self.controller_stats = controller_stats  # a composed node's control loop: in the JSON dump
         self.name = node.get_name()
         self.hardware_id = hardware_id
         self.options = dict(options or {})
@@ -103,6 +104,8 @@ class DiagnosticsPublisher:
         doc: dict[str, Any] = {"node": self.name, "options": self.options}
         if self.stats is not None:
             doc.update(self.stats.to_json())
+        if self.controller_stats is not None:
+            doc["controller"] = self.controller_stats.to_json()
         if self.extra is not None:
             doc["extra"] = {k: (v if isinstance(v, (int, float, str)) else str(v)) for k, v in self.extra().items()}
         try:

@@ -163,8 +163,10 @@ class Operator:
             if not writers:
                 missing.append(f"a {out} publisher")
             for topic in inputs:
-                readers = {i.node_name for i in self.node.get_subscriptions_info_by_topic(topic)}
-                missing += [f"{w} reading {topic}" for w in sorted(writers - readers)]
+                # a node that publishes an input itself has it in-process (a composed driver_node)
+                has = {i.node_name for i in self.node.get_subscriptions_info_by_topic(topic)} | \
+                    {i.node_name for i in self.node.get_publishers_info_by_topic(topic)}
+                missing += [f"{w} reading {topic}" for w in sorted(writers - has)]
         if self.engagement is None:
             return [*missing, "the plant's /plant/engagement"]
         if self.engagement.clock == "lockstep":

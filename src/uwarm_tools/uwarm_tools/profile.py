@@ -15,13 +15,13 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from uwarm_core.config import ConfigError, load_yaml
+from uwarm_core.config import ConfigError, load_params, load_yaml
 from uwarm_core.paths import config_dir
 from uwarm_driver.transport import BUILTIN
 
 _VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
 _NODE_KEYS = {"name", "package", "executable", "params", "parameters", "remaps", "required",
-              "exit_ends_graph", "start_delay_s", "stop_timeout_s", "args"}
+              "exit_ends_graph", "start_delay_s", "stop_timeout_s", "args", "sections"}
 
 
 class ProfileError(ValueError):
@@ -40,7 +40,8 @@ def parameter_choices() -> dict[tuple[str, str], tuple[str, ...]]:
     """(executable, parameter) -> its allowed values; controllers from uwarm_control's own tuple."""
     from uwarm_control.controllers import CONTROLLERS
 
-    return {("adrc_node", "controller"): CONTROLLERS, ("sim_node", "clock_mode"): CLOCK_MODES,
+    return {("adrc_node", "controller"): CONTROLLERS, ("driver_node", "controller"): CONTROLLERS,
+            ("sim_node", "clock_mode"): CLOCK_MODES,
             ("driver_node", "transport"): TRANSPORTS, ("virtual_hw_node", "transport"): TRANSPORTS}
 
 
@@ -140,6 +141,23 @@ def _substitute(value: Any, variables: Mapping[str, str], where: str) -> Any:
     return value
 
 
+def _parameters(node: Mapping[str, Any], files: list[Path], where: str) -> dict[str, Any]:
+    """A node's inline parameters, after what ``sections`` takes from its params files: the sections
+    of the nodes it stands in for (a composed driver_node hosts adrc_node's loop and takes its gains
+    as its own parameters); the node's own sections and inline parameters win."""
+    sections = node.get("sections") or []
+    if not isinstance(sections, list) or not all(isinstance(n, str) for n in sections):
+        raise ProfileError(f"{where}: 'sections' must be a list of node names")
+    taken: dict[str, Any] = {}
+    try:
+        own = load_params(files, node["name"]) if sections else {}
+        for other in sections:
+            taken.update({k: v for k, v in load_params(files, other).items() if k not in own})
+    except ConfigError as exc:
+        raise ProfileError(f"{where}: {exc}") from exc
+    return {**taken, **dict(node.get("parameters") or {})}
+
+
 def load_profile(name: str, overrides: Mapping[str, str] | None = None,
                  root: Path | None = None) -> Profile:
     """Read ``config/profiles/<name>.yaml``, substitute variables, check every node and file."""
@@ -194,7 +212,7 @@ def load_profile(name: str, overrides: Mapping[str, str] | None = None,
             params_files.append(fp)
         nodes.append(NodeSpec(
             name=node["name"], package=node["package"], executable=node["executable"],
-            params_files=tuple(params_files), parameters=dict(node.get("parameters") or {}),
+            params_files=tuple(params_files), parameters=_parameters(node, params_files, where),
             remaps=dict(node.get("remaps") or {}), args=tuple(str(a) for a in node.get("args") or []),
             required=bool(node.get("required", True)), exit_ends_graph=bool(node.get("exit_ends_graph", False)),
             start_delay_s=float(node.get("start_delay_s", 0.0)),

@@ -1,0 +1,47 @@
+# Profile `hil_composed`: `hil` with the control loop inside driver_node (composed: read, update,
+# write on the driver's control thread, as ros2_control's controller manager runs them; issue 13).
+# No adrc_node: the driver hosts its loop (uwarm_control.loop_runner) and takes adrc_node's sections
+# of the controllers' files as its own parameters (`sections`), so `ros2 param set /driver_node ...`
+# tunes it. The same topics for the recorder and the live tools, the same services for a person.
+# uwarm launch hil_composed [--arg transport=rs232|canopen] [--arg run=NAME] --duration 25
+# Real-time (wall) clock: no lockstep, no /clock. The driver starts disarmed: `uwarm arm` then
+# `uwarm start` (or --engage: the launcher does both once the graph is ready, through the same services).
+description: hil with the controller composed into driver_node (no adrc_node), wall clock, 20 Hz
+args:
+  scenario: paper_nominal
+  transport: rs232                 # rs232: the virtual box on a pty; canopen: virtual CiA 402 drives; both in virtual_hw_node
+  run: hil-composed-run
+  run_dir: bags/${run}
+  engage: false                    # true (or uwarm launch --engage): arm and start once the graph is ready
+nodes:
+  - name: recorder_node
+    package: uwarm_tools
+    executable: recorder_node
+    params: [config/recorder.yaml]
+    parameters: {output_dir: "${run_dir}", run_name: "${run}"}
+    stop_timeout_s: 10.0
+  - name: virtual_hw_node
+    package: uwarm_virtual
+    executable: virtual_hw_node
+    params: [config/arm.yaml, config/driver.yaml, "config/scenarios/${scenario}.yaml"]
+    # rs232: the box on the pty; canopen: the CiA 402 drives, on a CAN bus between this process and
+    # driver_node's (python-can udp_multicast, on this host only; the channel, the same in driver_node's
+    # entry, is a key naming this run's private bus: uwarm_driver.canbus), so the driver can die alone.
+    # Both keep their own time and watchdogs (driver.yaml). Hold: the arm waits at the start pose for the
+    # controller's first torque, however long DDS discovery takes (driver.yaml). The plant: the
+    # scenario's, as sim_node builds it (uwarm_virtual.plant_clock), start pose included.
+    parameters: {transport: "${transport}", virtual_hold_until_torque: true,
+                 canopen.interface: udp_multicast, canopen.channel: "uwarm-hil:${config}:${run_dir}",
+                 virtual_plant_files: ["${config}/sim.yaml", "${config}/scenarios/${scenario}.yaml"]}
+  - name: reference_node
+    package: uwarm_control
+    executable: reference_node
+    params: [config/arm.yaml, config/reference.yaml, "config/scenarios/${scenario}.yaml"]
+  - name: driver_node
+    package: uwarm_driver
+    executable: driver_node
+    params: [config/arm.yaml, config/driver.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml,
+             "config/scenarios/${scenario}.yaml"]
+    sections: [adrc_node]
+    parameters: {transport: "${transport}", canopen.interface: udp_multicast,
+                 canopen.channel: "uwarm-hil:${config}:${run_dir}", composed: true, reference_sync: latest}

@@ -1,0 +1,38 @@
+# Profile `rig_composed`: `rig` with the control loop inside driver_node (composed: read, update,
+# write on the driver's control thread, no DDS hop between a state and its command; issue 13). The
+# driver takes adrc_node's sections of the controllers' files as its own parameters (`sections`):
+# tune with `ros2 param set /driver_node ...`. Otherwise as `rig`:
+# the pool rig. driver_node on the real FHA-C drives (no virtual hardware), ADRC,
+# the reference and the recorder, wall clock, 20 Hz. The driver starts DISARMED and stays so
+# until someone calls /plant/arm (uwarm arm) after the checks of docs/pool.md; it has no `engage`
+# argument, so no launch can arm it by itself.
+# uwarm launch rig_composed [--arg transport=canopen|rs232] [--arg controller=adrc] [--arg run=NAME]
+# The arm's limits, model and mounting come from config/arm.yaml (commission them per rig);
+# the drive side (CAN interface and channel, node ids, serial port) from config/driver.yaml.
+description: the pool rig with the controller composed into driver_node - real drives + reference + recorder, wall clock, 20 Hz; starts disarmed
+args:
+  transport: canopen                 # canopen: SocketCAN (driver.yaml canopen.*); rs232: the 9600 bps box (rs232.*)
+  controller: adrc                   # adrc | adrc_paper | pd_fl | csmc
+  run: pool-composed-run
+  run_dir: bags/${run}
+nodes:
+  - name: recorder_node
+    package: uwarm_tools
+    executable: recorder_node
+    params: [config/recorder.yaml]
+    # A pool session runs for hours: one file per 15 min keeps the recorder's memory flat
+    # (config/recorder.yaml, split_duration_s) and a crash costs one file's index, not the day's.
+    parameters: {output_dir: "${run_dir}", run_name: "${run}", split_duration_s: 900.0}
+    stop_timeout_s: 10.0
+  - name: reference_node
+    package: uwarm_control
+    executable: reference_node
+    params: [config/arm.yaml, config/reference.yaml]
+  # The loop's real-time options (bench/results/loop_timing.md), as adrc_node's in `rig`.
+  - name: driver_node
+    package: uwarm_driver
+    executable: driver_node
+    params: [config/arm.yaml, config/driver.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml]
+    sections: [adrc_node]
+    parameters: {transport: "${transport}", composed: true, reference_sync: latest, controller: "${controller}",
+                 realtime.gc: idle, realtime.fifo_priority: 50}

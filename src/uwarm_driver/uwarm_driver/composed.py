@@ -1,0 +1,68 @@
+"""driver_node composed (``composed: true``): the control loop on the driver's own control thread.
+
+As ros2_control's controller manager runs read, update and write in one cycle, the driver then
+hosts ``uwarm_control.loop_runner.ControlLoop`` (adrc_node's loop, the same object): each cycle's
+feedback goes to the runner the moment it is read, and its answer takes the driver's own command
+path (the limits, the engagement's deadline) for the next cycle, with no DDS hop between
+state and command. Everything else stays as in the two-node graph: /joint_command and
+/adrc/state are published for the recorder and live tools, the controllers' gains are this
+node's parameters (validated by the runner, refused with its reason), the engagement is the
+plant's own (followed in-process), references come from reference_node, and /diagnostics carries
+the runner's state (``ready``: what ``uwarm arm`` waits for) beside the driver's.
+
+Imported only when composed: a driver that is not loads no controller.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from uwarm_control.loop_ros import LoopOutput, on_reference, parameter_callback
+from uwarm_control.loop_runner import Command, ControlLoop
+from uwarm_core.engagement import Engagement
+from uwarm_core.names import REFERENCE
+from uwarm_ros.rosutil import STATE_QOS, log_at
+
+from uwarm_msgs.msg import JointReference
+
+from .transport import JointReading
+
+
+class ComposedLoop:
+    def __init__(self, node: Any, params: Any, control: Any, engagement: Engagement,
+                 accept: Callable[[list[float]], None], on_ready: Callable[[], None]) -> None:
+        logger = node.get_logger()
+        self.runner = ControlLoop(params, on_event=lambda level, text: log_at(logger, level, text), on_ready=on_ready)
+        self.output = LoopOutput(node, self.runner)
+        self.engagement = engagement
+        self.accept = accept
+        self._seen: tuple[str, int] | None = None
+        control.subscribe(JointReference, REFERENCE, STATE_QOS, self.on_reference)
+        node.add_on_set_parameters_callback(parameter_callback(self.runner, control.lock))
+
+    def on_reference(self, msg: JointReference) -> None:
+        self._send(on_reference(self.runner, msg))
+
+    def follow(self) -> None:
+        """The plant's engagement, as adrc_node gets it latched: the runner sees each change once."""
+        e = self.engagement
+        if (e.state, e.epoch) != self._seen:
+            self._seen = (e.state, e.epoch)
+            self._send(self.runner.on_engagement(e.state, e.epoch, e.reason))
+
+    def update(self, stamp_ns: int, names: Sequence[str], readings: Sequence[JointReading], now_ns: int,
+               received_s: float) -> None:
+        """This cycle's feedback: the runner's answer goes to the driver's command path."""
+        self._send(self.runner.on_state(stamp_ns, names, [r.position for r in readings],
+                                        [r.velocity for r in readings], [r.torque for r in readings],
+                                        now_ns, received_s))
+
+    def check_stale(self, now_ns: int) -> None:
+        self._send(self.runner.check_stale(now_ns, time.monotonic()))
+
+    def _send(self, command: Command | None) -> None:
+        if command is not None:
+            self.output.send(command)
+            self.accept(list(command.effort))
