@@ -4,7 +4,7 @@
 
 Each run does what a person at the pool does: `uwarm launch` (no --engage), wait until the graph
 is ready, `uwarm arm`, hold ``--hold`` s, `uwarm start`, let the approach and ``--track`` s of
-Eq. 17 (paper_nominal) run, stop. From the bag (uwarm_tools.engagement_report.analyse): the
+Eq. 17 (paper_nominal) run, stop. From the bag (uwarm_tools.report.engagement.analyse): the
 largest command step after the arming (against the slew limit), the hold's largest deviation
 (target 0.02 rad), and the RMSE over the ``--track`` s from Eq. 17's t = 0 (the approach apart),
 against the lockstep run of the same scenario over the same span (target: within 1.2x). Nodes
@@ -38,9 +38,9 @@ def one_run(name: str, tmp: Path, hold_s: float, track_s: float) -> dict[str, ob
     from uwarm_control.offline import run_scenario
     from uwarm_control.reference_sources import make_analytic
     from uwarm_core.config import load_params
-    from uwarm_tools.engagement_report import analyse
     from uwarm_tools.operate import Operator
-    from uwarm_tools.runs import load_run
+    from uwarm_tools.report.engagement import analyse
+    from uwarm_tools.report.runs import load_run
 
     domain = random.randint(1, 101)
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "UWARM_RT_GC": "idle", "UWARM_RT_FIFO": "50"}

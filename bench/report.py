@@ -32,9 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src" / "uwarm_tools"))
 
 from mcap_ros2._dynamic import serialize_dynamic  # noqa: E402
-from uwarm_tools.bag import BagWriter  # noqa: E402
-
-from uwarm_tools import msgdefs  # noqa: E402
+from uwarm_tools.bag import BagWriter, msgdefs  # noqa: E402
 
 RATE_HZ = 20.0
 TYPES = {
@@ -144,9 +142,9 @@ def main() -> int:
           f"median {statistics.median(times):.2f} s, max {max(times):.2f} s")
 
     # One in-process run, by phase.
-    from uwarm_tools.figures import draw_all
-    from uwarm_tools.metrics import run_metrics
-    from uwarm_tools.runs import load_run
+    from uwarm_tools.report.figures import draw_all
+    from uwarm_tools.report.metrics import run_metrics
+    from uwarm_tools.report.runs import load_run
 
     t0 = time.perf_counter()
     run = load_run(ns.bag)

@@ -1,4 +1,4 @@
-"""The report's hand-written CDR fast path (uwarm_tools.cdr) against mcap_ros2's decoder, field for
+"""The report's hand-written CDR fast path (uwarm_tools.bag.cdr) against mcap_ros2's decoder, field for
 field, on bytes serialized by rclpy (rmw_fastrtps), one by one and as columns."""
 
 from __future__ import annotations
@@ -17,10 +17,10 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 from support import fill
-from uwarm_tools.cdr import compile_codec, compile_decoder
+from uwarm_tools.bag import msgdefs
+from uwarm_tools.bag.cdr import compile_codec, compile_decoder
 
 from uwarm_msgs.msg import AdrcState, JointReference, JointTorqueCommand, SimGroundTruth
-from uwarm_tools import msgdefs
 
 # The built workspace: rclpy classes and .msg definitions from the same build (install/), so a
 # field being added to a .msg in src/ cannot make the two disagree.

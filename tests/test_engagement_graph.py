@@ -138,8 +138,8 @@ def test_realtime_sim_arm_hold_start_track_freeze(ros_workspace, domain, tmp_pat
     from uwarm_control.offline import run_scenario
     from uwarm_control.reference_sources import make_analytic
     from uwarm_core.config import load_params
-    from uwarm_tools.engagement_report import analyse
-    from uwarm_tools.runs import load_run
+    from uwarm_tools.report.engagement import analyse
+    from uwarm_tools.report.runs import load_run
 
     cfg = root / "config"
     run = load_run(run_dir / "run.mcap")

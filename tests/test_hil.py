@@ -82,7 +82,7 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, prof
     # controller at the clean stop (the driver disarms first, and says so).
     assert "[ERROR]" not in out.stdout, [ln for ln in out.stdout.splitlines() if "[ERROR]" in ln]
 
-    from uwarm_tools.runs import load_run
+    from uwarm_tools.report.runs import load_run
 
     bag = run_dir / f"{run_dir.name}.mcap"
     run = load_run(bag)
@@ -92,7 +92,7 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, prof
     # is then Eq. 17 from its own t = 0 (its approach apart), judged from there.
     from uwarm_control.reference_sources import make_analytic
     from uwarm_core.config import load_params
-    from uwarm_tools.engagement_report import analyse
+    from uwarm_tools.report.engagement import analyse
 
     cfg = root / "config"
     eq17 = make_analytic(load_params([cfg / "arm.yaml", cfg / "reference.yaml", cfg / "scenarios" / f"{SCENARIO}.yaml"],

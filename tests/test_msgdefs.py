@@ -8,8 +8,7 @@ from pathlib import Path
 import pytest
 from mcap_ros2._dynamic import generate_dynamic
 from rosbags.typesys import get_types_from_msg
-
-from uwarm_tools import msgdefs
+from uwarm_tools.bag import msgdefs
 
 ROOT = Path(__file__).resolve().parents[1]
 VENV = ROOT / ".venv"

@@ -18,11 +18,9 @@ import pytest
 import yaml
 from mcap_ros2._dynamic import serialize_dynamic
 from support import PYTHON_PACKAGES
-from uwarm_tools.bag import BagWriter
+from uwarm_tools.bag import BagWriter, cdr, msgdefs
 from uwarm_tools.report import compute_report, main, write_report
-from uwarm_tools.runs import ReportError
-
-from uwarm_tools import cdr, msgdefs
+from uwarm_tools.report.runs import ReportError
 
 ROOT = Path(__file__).resolve().parents[1]
 JS = "sensor_msgs/msg/JointState"
@@ -427,7 +425,7 @@ def test_failure_while_writing_leaves_no_report(tmp_path: Path, monkeypatch: pyt
     out = tmp_path / "out"
     write_report(bag, out, quiet=True)
     old = (out / "report.json").read_text()
-    from uwarm_tools import figures
+    from uwarm_tools.report import figures
 
     def broken(*args: Any, **kwargs: Any) -> Any:
         raise OSError(28, "No space left on device")

@@ -67,8 +67,7 @@ from uwarm_core.loop_stats import WARN
 from uwarm_ros.diagnostics import DiagnosticsPublisher
 from uwarm_ros.rosutil import init_rclpy
 
-from . import cdr, msgdefs
-from .bag import COMPRESSIONS, BagError, BagWriter, split_file_name
+from .bag import COMPRESSIONS, BagError, BagWriter, cdr, msgdefs, split_file_name
 from .recording import QueuedBagWriter
 
 # Deep enough that a burst (or a slow disk) never overflows the reader queue at rig rates.

@@ -85,7 +85,7 @@ class Player:
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from rosgraph_msgs.msg import Clock
 
-        from .msgdefs import import_message_class
+        from .bag.msgdefs import import_message_class
 
         self.node, self.bag, self.rate, self.start_s = node, bag, rate, start_s
         self.stop = stop or threading.Event()

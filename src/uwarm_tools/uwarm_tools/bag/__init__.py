@@ -8,7 +8,7 @@ Layout written, as rosbag2_storage_mcap (Jazzy, bag metadata version 9) does it:
 
 * Header profile ``ros2``.
 * One Schema per type: name ``pkg/msg/Type``, encoding ``ros2msg``, data = the complete
-  definition from :mod:`uwarm_tools.msgdefs`.
+  definition from :mod:`uwarm_tools.bag.msgdefs`.
 * One Channel per topic: message encoding ``cdr``, metadata ``offered_qos_profiles`` (the
   YAML string ``serialize_rclcpp_qos_vector`` makes: a block sequence of maps with v9 policy
   names such as ``reliable``/``keep_last``) and ``topic_type_hash``.
@@ -29,7 +29,7 @@ byte offset and record. ``recover=True`` turns that error into an entry of a ``d
 and, for a chunk whose framing is intact but whose content is not, skips it and reads on.
 Messages inside chunks are parsed by hand (struct on the decompressed bytes): mcap's
 record objects cost several microseconds each, which an hour-long bag cannot afford.
-CDR is decoded with ``mcap_ros2``'s dynamic decoder (or :mod:`uwarm_tools.cdr`'s fast path),
+CDR is decoded with ``mcap_ros2``'s dynamic decoder (or :mod:`uwarm_tools.bag.cdr`'s fast path),
 so reports need no ROS installation.
 """
 

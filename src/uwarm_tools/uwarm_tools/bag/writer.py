@@ -13,7 +13,7 @@ from typing import Any
 
 from mcap.writer import Writer
 
-from .. import msgdefs
+from . import msgdefs
 from .common import COMPRESSIONS, LIBRARY, METADATA_VERSION, ROS_DISTRO, BagError
 from .qos import _dump, normalize_qos, qos_yaml
 

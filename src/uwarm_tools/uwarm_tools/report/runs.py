@@ -1,6 +1,6 @@
 """Runs from bags: the loop's topics matched by stamp into arrays (``load_run`` -> ``Run``), the
 recording's metadata, and the arm model a run was recorded with. No ROS, no re-simulation;
-``uwarm_tools.report`` computes the metrics and writes the report, ``uwarm_tools.figures`` draws.
+``uwarm_tools.report`` computes the metrics and writes the report, ``uwarm_tools.report.figures`` draws.
 Matching and bad-input rules: see ``uwarm_tools.report``'s module doc.
 """
 
@@ -19,8 +19,7 @@ import yaml
 from uwarm_core.config import RATE_KEY
 from uwarm_core.names import ADRC_STATE, GROUND_TRUTH, JOINT_COMMAND, JOINT_STATES, REFERENCE, RUN_CONFIG
 
-from . import cdr
-from .bag import BagDamageError, BagError, MessageDecoder, RawMessage, bag_files, iter_raw
+from ..bag import BagDamageError, BagError, MessageDecoder, RawMessage, bag_files, cdr, iter_raw
 
 EXPECTED_TYPES = {
     JOINT_STATES: "sensor_msgs/msg/JointState",
@@ -47,7 +46,7 @@ class Columns:
     """One topic's messages as columns, deduplicated by header stamp (first wins), by stamp."""
 
     stamp_ns: np.ndarray  # int64
-    values: dict[str, Any]  # key -> per-row values (see uwarm_tools.cdr.FlatCodec.decode_many)
+    values: dict[str, Any]  # key -> per-row values (see uwarm_tools.bag.cdr.FlatCodec.decode_many)
     duplicates: int = 0
 
     def __len__(self) -> int:
@@ -55,7 +54,7 @@ class Columns:
 
 
 def _flatten(obj: Any, prefix: str = "") -> dict[str, Any]:
-    """An mcap_ros2 message as the flat dict uwarm_tools.cdr gives (the fallback path)."""
+    """An mcap_ros2 message as the flat dict uwarm_tools.bag.cdr gives (the fallback path)."""
     out: dict[str, Any] = {}
     for name in obj.__slots__:
         value = getattr(obj, name)

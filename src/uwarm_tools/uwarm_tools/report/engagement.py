@@ -5,7 +5,7 @@ and holding (the reference at rest where the arm was), the approach to the refer
 point, and the reference from its own t = 0. :func:`analyse` finds them and measures what the
 contract promises: no torque step above the slew limit at the arming, the hold's largest
 deviation, and the tracking RMSE from the reference's t = 0 over a window, to set beside the
-lockstep run of the same scenario. Pure: numpy on a loaded :class:`uwarm_tools.runs.Run`.
+lockstep run of the same scenario. Pure: numpy on a loaded :class:`uwarm_tools.report.runs.Run`.
 """
 
 from __future__ import annotations
