@@ -52,10 +52,8 @@ class PlantClock:
     gravity and buoyancy. While commands come (a SYNC, a command frame), each steps the
     period it opens with the torque it brings, and the hardware answers from the state after
     it: the lockstep sim's timing, the command computed from state k acting over the next
-    period. (Answering from the state at the instant of the SYNC would add a whole period to
-    the loop, as the driver forwards the command of SYNC k's state with SYNC k+1; the ADRC as
-    tuned does not take that: offline, paper_nominal with 55 ms of command delay tracks to
-    0.19 / 0.35 rad RMSE against 0.002 / 0.006 rad with the arm's 5 ms.) The thread steps a
+    period (answering from the state at the SYNC would add a period to the loop: docs/pool.md
+    says what that costs). The thread steps a
     period only when no command has done so half a period after it was due: with a live
     master it never steps, with a late one it keeps the pace, with a dead one it takes over.
 
