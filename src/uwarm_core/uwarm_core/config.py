@@ -9,6 +9,7 @@ name the key and the allowed range.
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
@@ -69,12 +70,13 @@ def load_params(paths: str | Path | Iterable[str | Path], node: str) -> dict[str
     return merged
 
 
-def _range_text(lo: float, hi: float, lo_open: bool, hi_open: bool) -> str:
+def range_text(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False) -> str:
+    """``[lo, hi]`` with ``(`` / ``)`` for open ends, as every range in a message is written."""
     return f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
 
 
 def _check_number(key: str, value: Any, lo: float, hi: float, lo_open: bool, hi_open: bool) -> float:
-    allowed = _range_text(lo, hi, lo_open, hi_open)
+    allowed = range_text(lo, hi, lo_open, hi_open)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(f"config key '{key}' = {value!r} is not a number; allowed range {allowed}")
     x = float(value)
@@ -99,7 +101,7 @@ def get_float(
     if key not in params:
         if default is None:
             raise ConfigError(f"config key '{key}' is missing; allowed range "
-                              f"{_range_text(lo, hi, lo_open, hi_open)}")
+                              f"{range_text(lo, hi, lo_open, hi_open)}")
         return float(default)
     return _check_number(key, params[key], lo, hi, lo_open, hi_open)
 
@@ -119,7 +121,7 @@ def get_floats(
     if key not in params:
         if default is None:
             raise ConfigError(f"config key '{key}' is missing; expected {n} numbers in "
-                              f"{_range_text(lo, hi, lo_open, hi_open)}")
+                              f"{range_text(lo, hi, lo_open, hi_open)}")
         value: Any = list(default)
     else:
         value = params[key]
@@ -157,6 +159,57 @@ def get_bool(params: Params, key: str, default: bool | None = None) -> bool:
     return value
 
 
+def int_text(lo: int | None, hi: int | None) -> str:
+    """How an integer's bounds are written in a message: ``an integer in [1, 1000]``, ``an integer >= 0``."""
+    if lo is not None and hi is not None:
+        return f"an integer in [{lo}, {hi}]"
+    if lo is not None:
+        return f"an integer >= {lo}"
+    return "an integer" if hi is None else f"an integer <= {hi}"
+
+
+def get_int(params: Params, key: str, lo: int | None = None, hi: int | None = None,
+            default: int | None = None) -> int:
+    """An integer (numpy's too, never a bool or a float) in [lo, hi]; None: no bound that side."""
+    allowed = int_text(lo, hi)
+    if key not in params:
+        if default is None:
+            raise ConfigError(f"config key '{key}' is missing; allowed: {allowed}")
+        return int(default)
+    value = params[key]
+    ok = not isinstance(value, bool) and isinstance(value, numbers.Integral)  # numpy's integers too
+    if not ok or (lo is not None and value < lo) or (hi is not None and value > hi):
+        raise ConfigError(f"config key '{key}' = {value!r} is invalid; allowed: {allowed}")
+    return int(value)
+
+
+_COUNTS = {2: "two"}
+
+
+def strs_text(n: int | None, distinct: bool) -> str:
+    """What a string list must be, in a message: ``two distinct non-empty strings``, ``a list of strings``."""
+    if n is not None:
+        return f"{_COUNTS.get(n, n)} {'distinct ' if distinct else ''}non-empty strings"
+    return "a list of distinct names" if distinct else "a list of strings"
+
+
+def get_strs(params: Params, key: str, n: int | None = None, distinct: bool = False,
+             default: Iterable[str] | None = None) -> list[str]:
+    """A list of strings: ``n`` of them (each non-empty) or any number; ``distinct``: no repeats,
+    none empty."""
+    if key not in params:
+        if default is None:
+            raise ConfigError(f"config key '{key}' is missing; allowed: {strs_text(n, distinct)}")
+        return list(default)
+    value = params[key]
+    ok = isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value)
+    if ok and (n is not None or distinct):
+        ok = all(value) and (n is None or len(value) == n) and (not distinct or len(set(value)) == len(value))
+    if not ok:
+        raise ConfigError(f"config key '{key}' = {value!r} must be {strs_text(n, distinct)}")
+    return list(value)
+
+
 def check_known(params: Params, known: Iterable[str], what: str, prefixes: str | tuple[str, ...] = "") -> None:
     """Refuse keys nobody reads: a typo in a gain name must not pass silently. Only the keys under
     ``prefixes`` are judged (every key when empty): the rest of a node's parameters are not ``what``'s."""
@@ -168,6 +221,7 @@ def check_known(params: Params, known: Iterable[str], what: str, prefixes: str |
 
 RATE_KEY = "loop.rate_hz"  # the control loop's rate, every node's (config/arm.yaml)
 DEFAULT_RATE_HZ = 20.0     # paper Sect. 6.2: a 0.05 s control period
+RATE_RANGE_HZ = (1.0, 1000.0)  # declared as uwarm_core.params.RATE
 _OLD_RATE_KEYS = ("rate_hz", "control_rate_hz")
 
 
@@ -177,4 +231,4 @@ def control_rate_hz(params: Params) -> float:
     if old := [k for k in _OLD_RATE_KEYS if k in params]:
         raise ConfigError(f"config key '{old[0]}' was renamed '{RATE_KEY}' (config/arm.yaml): every node "
                           "runs at that one rate")
-    return get_float(params, RATE_KEY, 1.0, 1000.0, DEFAULT_RATE_HZ)
+    return get_float(params, RATE_KEY, *RATE_RANGE_HZ, DEFAULT_RATE_HZ)

@@ -25,7 +25,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from .config import ConfigError, get_float
+from .config import ConfigError
+from .params import Param, ParamGroup
 
 DISARMED = "DISARMED"
 ARMED = "ARMED"
@@ -41,6 +42,9 @@ HOLD_SERVICE = "/reference/hold"
 NO_POSE = "no joint state yet"  # the reference's refusal that passes once it has seen the arm: retry
 
 DEFAULT_DEADLINE_PERIODS = 3.0
+DEADLINE = Param("plant.deadline_periods", "float", DEFAULT_DEADLINE_PERIODS, "while armed, no fresh command for "
+                 "this many control periods disarms the plant", lo=1.0, hi=100.0)
+ENGAGEMENT = ParamGroup("the engagement (uwarm_core.engagement; the old deadline_periods is refused)", (DEADLINE,))
 DEADLINE_REASON = "disarmed: command deadline"  # how a deadline disarm's reason begins
 
 
@@ -49,7 +53,7 @@ def deadline_periods(params: Mapping[str, Any]) -> float:
     if "deadline_periods" in params:
         raise ConfigError("config key 'deadline_periods' was renamed 'plant.deadline_periods' (config/arm.yaml): "
                           "the sim and the driver share it")
-    return get_float(params, "plant.deadline_periods", 1.0, 100.0, DEFAULT_DEADLINE_PERIODS)
+    return DEADLINE.read(params)
 
 
 class CycleClock:

@@ -37,89 +37,87 @@ from typing import Any
 import numpy as np
 
 from . import kernel as kn
-from .config import ConfigError, check_known, get_bool, get_float, get_floats, get_str, load_params
+from .config import ConfigError, load_params
+from .params import Param, ParamGroup
 
-# Per-link (or 2-vector) field -> (config key, lower bound, lower bound open?, default). Defaults
-# (here and in _SCALARS): the paper's arm and the assumptions documented in config/arm.yaml; a
-# test keeps them equal.
-_PAIRS: dict[str, tuple[str, float, bool, tuple[float, float] | None]] = {
-    "link_mass": ("arm.link_mass", 0.0, True, (2.38, 1.96)),
-    "link_length": ("arm.link_length", 0.0, True, (0.32, 0.32)),
-    "link_com": ("arm.link_com", 0.0, False, None),  # default: mid-link
-    "link_izz": ("arm.link_izz", 0.0, True, (0.0198, 0.0168)),
-    "rotor_inertia": ("arm.rotor_inertia", 0.0, False, (0.20, 0.067)),
-    "torque_limit": ("arm.torque_limit", 0.0, True, (28.0, 11.0)),
-    "torque_rate_limit": ("arm.torque_rate_limit", 0.0, True, (280.0, 110.0)),
-    "continuous_torque": ("arm.continuous_torque", 0.0, True, (6.8, 4.2)),
-    "gravity_direction": ("arm.gravity_direction", -math.inf, False, (0.0, -1.0)),
-    "link_diameter": ("water.link_diameter", 0.0, True, (0.06, 0.06)),
-    "drag_coefficient": ("water.drag_coefficient", 0.0, False, (1.1, 1.1)),
-    "added_mass_coefficient": ("water.added_mass_coefficient", 0.0, False, (1.0, 1.0)),
-    "current_velocity": ("water.current_velocity", -math.inf, False, (0.0, 0.0)),
-}
-# Scalar float field -> (config key, lower bound, lower bound open?, upper bound).
-_FLOATS: dict[str, tuple[str, float, bool, float]] = {
-    "gravity": ("arm.gravity", 0.0, False, math.inf),
-    "water_density": ("water.density", 0.0, False, math.inf),
-    "water_depth": ("water.depth", 0.0, True, math.inf),
-    "joint1_depth": ("water.joint1_depth", 0.0, False, math.inf),
-    "wave_height": ("water.waves.height", 0.0, False, math.inf),
-    "wave_frequency": ("water.waves.frequency_hz", 0.0, True, math.inf),
-    "wave_phase": ("water.waves.phase", -math.inf, False, math.inf),
-    "wave_heading": ("water.waves.heading_deg", -180.0, False, 180.0),
-}
 WAVE_STRETCHING = ("wheeler", "none")
-_KEYS = {
-    "joint_names": "arm.joint_names",
-    "water_enabled": "water.enabled",
-    "strips": "water.strips",
-    "waves_enabled": "water.waves.enabled",
-    "wave_stretching": "water.waves.stretching",
-    **{name: spec[0] for name, spec in _FLOATS.items()},
-    **{name: spec[0] for name, spec in _PAIRS.items()},
-}
-_SCALARS: dict[str, Any] = {
-    "joint_names": ("joint1", "joint2"),
-    "gravity": 9.81,
-    "water_enabled": True,
-    "water_density": 1000.0,
-    "strips": 16,
-    "water_depth": 1.5,
-    "joint1_depth": 0.0,
-    "waves_enabled": False,
-    "wave_height": 0.1,
-    "wave_frequency": 0.5,
-    "wave_phase": 0.0,
-    "wave_heading": 0.0,
-    "wave_stretching": "wheeler",
-}
 _MAX_STRIPS = 1000
 
 
-def _plain(value: Any) -> Any:
-    """ndarray -> list so the config getters (which expect YAML types) can check it."""
-    return value.tolist() if isinstance(value, np.ndarray) else value
+def _pair(key: str, lo: float, lo_open: bool, default: tuple[float, float] | None, text: str,
+          default_doc: str = "") -> Param:
+    """Per link (or a 2-vector): two finite numbers above ``lo``."""
+    return Param(key, "floats", default, text, lo=lo, lo_open=lo_open, hi_open=True, n=2, default_doc=default_doc)
+
+
+def _scalar(key: str, default: float, text: str, lo: float = 0.0, lo_open: bool = False,
+            hi: float = math.inf) -> Param:
+    return Param(key, "float", default, text, lo=lo, hi=hi, lo_open=lo_open, hi_open=math.isinf(hi))
+
+
+# ArmParams field -> its declaration, in the order they are read. Defaults: the paper's arm and the
+# assumptions documented in config/arm.yaml (a test keeps them equal).
+_ARM: dict[str, Param] = {
+    "joint_names": Param("arm.joint_names", "strs", ("joint1", "joint2"), "the joints' names, as in every "
+                         "JointState", n=2, distinct=True),
+    "link_mass": _pair("arm.link_mass", 0.0, True, (2.38, 1.96), "link masses, actuator housings included [kg]"),
+    "link_length": _pair("arm.link_length", 0.0, True, (0.32, 0.32), "link lengths, D-H a_i [m]"),
+    "link_com": _pair("arm.link_com", 0.0, False, None, "joint to centre of mass, at most the link length [m]",
+                      "mid-link"),
+    "link_izz": _pair("arm.link_izz", 0.0, True, (0.0198, 0.0168), "link inertias about the centre of mass "
+                      "[kg m^2]"),
+    "rotor_inertia": _pair("arm.rotor_inertia", 0.0, False, (0.20, 0.067), "output-side rotor inertias, on M's "
+                           "diagonal [kg m^2]"),
+    "torque_limit": _pair("arm.torque_limit", 0.0, True, (28.0, 11.0), "maximum joint torques: every command's "
+                          "saturation [N m]"),
+    "torque_rate_limit": _pair("arm.torque_rate_limit", 0.0, True, (280.0, 110.0), "torque slew limits of every "
+                               "command [N m/s]"),
+    "continuous_torque": _pair("arm.continuous_torque", 0.0, True, (6.8, 4.2), "allowable continuous torques, "
+                               "for warnings [N m]"),
+    "gravity_direction": _pair("arm.gravity_direction", -math.inf, False, (0.0, -1.0), "direction of gravity "
+                               "in the base frame, non-zero"),
+    "link_diameter": _pair("water.link_diameter", 0.0, True, (0.06, 0.06), "link diameters (cylinders): "
+                           "buoyancy, drag, added mass [m]"),
+    "drag_coefficient": _pair("water.drag_coefficient", 0.0, False, (1.1, 1.1), "cross-flow drag coefficients "
+                              "Cd"),
+    "added_mass_coefficient": _pair("water.added_mass_coefficient", 0.0, False, (1.0, 1.0), "added-mass "
+                                    "coefficients Ca"),
+    "current_velocity": _pair("water.current_velocity", -math.inf, False, (0.0, 0.0), "uniform water velocity "
+                              "in the base frame [m/s]"),
+    "gravity": _scalar("arm.gravity", 9.81, "gravitational acceleration [m/s^2]"),
+    "water_density": _scalar("water.density", 1000.0, "water density [kg/m^3]"),
+    "water_depth": _scalar("water.depth", 1.5, "still-water depth, with waves [m]", lo_open=True),
+    "joint1_depth": _scalar("water.joint1_depth", 0.0, "joint 1's axis below the still-water level [m]"),
+    "wave_height": _scalar("water.waves.height", 0.1, "wave height, crest to trough, below breaking [m]"),
+    "wave_frequency": _scalar("water.waves.frequency_hz", 0.5, "wave frequency [Hz]", lo_open=True),
+    "wave_phase": _scalar("water.waves.phase", 0.0, "wave phase above joint 1 at t = 0 [rad]", lo=-math.inf),
+    "wave_heading": _scalar("water.waves.heading_deg", 0.0, "waves' travel from the arm plane's horizontal "
+                            "axis [deg]", lo=-180.0, hi=180.0),
+    "water_enabled": Param("water.enabled", "bool", True, "water: buoyancy, drag, added mass (false: vacuum)"),
+    "waves_enabled": Param("water.waves.enabled", "bool", False, "linear (Airy) waves on a free surface"),
+    "wave_stretching": Param("water.waves.stretching", "str", "wheeler", "wheeler: kinematics stretched to the "
+                             "surface; none: linear theory to the still-water level", choices=WAVE_STRETCHING),
+    "strips": Param("water.strips", "int", 16, "Gauss-Legendre strips per link", lo=1, hi=_MAX_STRIPS),
+}
+ARM = ParamGroup("the arm and the water (uwarm_core.model.ArmParams)", tuple(_ARM.values()), "arm/water",
+                 ("arm.", "water."))
+_PAIRS = tuple(name for name, p in _ARM.items() if p.type == "floats")
+_OTHERS = tuple(name for name, p in _ARM.items() if p.type != "floats" and name != "joint_names")
 
 
 def _read(params: Mapping[str, Any], prefix: str) -> dict[str, Any]:
     """Validated field values from flat dotted params; errors name the (prefixed) key."""
-    known = {prefix + key for key in _KEYS.values()}
-    check_known(params, known, "arm/water", (prefix + "arm.", prefix + "water."))
+    group = ARM.with_prefix(prefix)
+    group.check_known(params)
 
-    out: dict[str, Any] = {}
-    key = prefix + "arm.joint_names"
-    names = _plain(params.get(key, _SCALARS["joint_names"]))
-    if (not isinstance(names, (list, tuple)) or len(names) != 2
-            or not all(isinstance(n, str) and n for n in names) or names[0] == names[1]):
-        raise ConfigError(f"config key '{key}' = {names!r} must be two distinct non-empty strings")
-    out["joint_names"] = (names[0], names[1])
+    def decl(name: str) -> Param:
+        return group[prefix + _ARM[name].name]
 
-    for name, (key, lo, lo_open, default) in _PAIRS.items():
-        if name == "link_com":
-            default = tuple(0.5 * x for x in out["link_length"])  # homogeneous links (paper Sect. 2)
-        value = _plain(params[prefix + key]) if prefix + key in params else default
-        out[name] = tuple(get_floats({prefix + key: value}, prefix + key, 2, lo, math.inf,
-                                      lo_open=lo_open, hi_open=True))  # hi_open: refuse +inf
+    out: dict[str, Any] = {"joint_names": tuple(decl("joint_names").read(params))}
+    for name in _PAIRS:
+        # link_com's default: homogeneous links (paper Sect. 2)
+        default = tuple(0.5 * x for x in out["link_length"]) if name == "link_com" else decl(name).default
+        out[name] = tuple(decl(name).read(params, default))
     for i, (com, length) in enumerate(zip(out["link_com"], out["link_length"], strict=True)):
         if com > length:
             raise ConfigError(f"config key '{prefix}arm.link_com[{i}]' = {com} is out of range; "
@@ -127,21 +125,8 @@ def _read(params: Mapping[str, Any], prefix: str) -> dict[str, Any]:
     if math.hypot(*out["gravity_direction"]) < 1e-9:
         raise ConfigError(f"config key '{prefix}arm.gravity_direction' = {list(out['gravity_direction'])} "
                           "must be a non-zero 2-vector (the direction of gravity in the base frame)")
-
-    for name, (key, lo, lo_open, hi) in _FLOATS.items():
-        out[name] = get_float(params, prefix + key, lo, hi, default=_SCALARS[name], lo_open=lo_open,
-                              hi_open=math.isinf(hi))
-    out["water_enabled"] = get_bool(params, prefix + "water.enabled", default=_SCALARS["water_enabled"])
-    out["waves_enabled"] = get_bool(params, prefix + "water.waves.enabled", default=_SCALARS["waves_enabled"])
-    out["wave_stretching"] = get_str(params, prefix + "water.waves.stretching", WAVE_STRETCHING,
-                                     default=_SCALARS["wave_stretching"])
-    key = prefix + "water.strips"
-    strips = params.get(key, _SCALARS["strips"])
-    if isinstance(strips, bool) or not isinstance(strips, (int, np.integer)) \
-            or not 1 <= strips <= _MAX_STRIPS:
-        raise ConfigError(f"config key '{key}' = {strips!r} is invalid; allowed: an integer in "
-                          f"[1, {_MAX_STRIPS}]")
-    out["strips"] = int(strips)
+    for name in _OTHERS:
+        out[name] = decl(name).read(params)
 
     if out["waves_enabled"] and out["water_enabled"]:
         reach = sum(out["link_length"])
@@ -182,8 +167,8 @@ def _frozen(values: Sequence[float]) -> np.ndarray:
 
 
 def _default(name: str) -> Callable[[], np.ndarray]:
-    """Dataclass default factory: the table's default as a read-only array."""
-    return lambda: _frozen(_PAIRS[name][3] or ())
+    """Dataclass default factory: the declared default as a read-only array."""
+    return lambda: _frozen(_ARM[name].default or ())
 
 
 @dataclass(frozen=True, eq=False)  # eq=False: ndarray fields make generated __eq__/__hash__ meaningless
@@ -199,7 +184,7 @@ class ArmParams:
     joint 1, used only when waves_enabled (otherwise the water is unbounded).
     """
 
-    joint_names: tuple[str, str] = _SCALARS["joint_names"]
+    joint_names: tuple[str, str] = _ARM["joint_names"].default
     link_mass: np.ndarray = field(default_factory=_default("link_mass"))
     link_length: np.ndarray = field(default_factory=_default("link_length"))
     link_com: np.ndarray | None = None
@@ -208,26 +193,26 @@ class ArmParams:
     torque_limit: np.ndarray = field(default_factory=_default("torque_limit"))
     torque_rate_limit: np.ndarray = field(default_factory=_default("torque_rate_limit"))
     continuous_torque: np.ndarray = field(default_factory=_default("continuous_torque"))
-    gravity: float = _SCALARS["gravity"]
+    gravity: float = _ARM["gravity"].default
     gravity_direction: np.ndarray = field(default_factory=_default("gravity_direction"))
-    water_enabled: bool = _SCALARS["water_enabled"]
-    water_density: float = _SCALARS["water_density"]
+    water_enabled: bool = _ARM["water_enabled"].default
+    water_density: float = _ARM["water_density"].default
     link_diameter: np.ndarray = field(default_factory=_default("link_diameter"))
     drag_coefficient: np.ndarray = field(default_factory=_default("drag_coefficient"))
     added_mass_coefficient: np.ndarray = field(default_factory=_default("added_mass_coefficient"))
-    strips: int = _SCALARS["strips"]
+    strips: int = _ARM["strips"].default
     current_velocity: np.ndarray = field(default_factory=_default("current_velocity"))
-    water_depth: float = _SCALARS["water_depth"]
-    joint1_depth: float = _SCALARS["joint1_depth"]
-    waves_enabled: bool = _SCALARS["waves_enabled"]
-    wave_height: float = _SCALARS["wave_height"]
-    wave_frequency: float = _SCALARS["wave_frequency"]
-    wave_phase: float = _SCALARS["wave_phase"]
-    wave_heading: float = _SCALARS["wave_heading"]
-    wave_stretching: str = _SCALARS["wave_stretching"]
+    water_depth: float = _ARM["water_depth"].default
+    joint1_depth: float = _ARM["joint1_depth"].default
+    waves_enabled: bool = _ARM["waves_enabled"].default
+    wave_height: float = _ARM["wave_height"].default
+    wave_frequency: float = _ARM["wave_frequency"].default
+    wave_phase: float = _ARM["wave_phase"].default
+    wave_heading: float = _ARM["wave_heading"].default
+    wave_stretching: str = _ARM["wave_stretching"].default
 
     def __post_init__(self) -> None:
-        raw = {key: getattr(self, name) for name, key in _KEYS.items() if getattr(self, name) is not None}
+        raw = {p.name: getattr(self, name) for name, p in _ARM.items() if getattr(self, name) is not None}
         for name, value in _read(raw, "").items():
             object.__setattr__(self, name, _frozen(value) if name in _PAIRS else value)
 
