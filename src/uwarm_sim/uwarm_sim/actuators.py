@@ -25,8 +25,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from uwarm_core.config import ConfigError, check_known, get_float, get_floats
+from uwarm_core.config import ConfigError
 from uwarm_core.model import ArmModel
+from uwarm_core.params import Param, ParamGroup
 
 from uwarm_core import kernel as kn
 
@@ -34,9 +35,28 @@ from uwarm_core import kernel as kn
 # stiff zone is also integrated accurately.
 _MAX_STIFF_STEP = 1.0
 
-KEYS = ("actuators.models", "actuators.speed_limit", "actuators.speed_limit_band",
-        "actuators.coulomb_friction", "actuators.viscous_friction", "actuators.friction_velocity_scale",
-        "actuators.command_delay_s", "actuators.continuous_warn_s")
+
+def _pair(key: str, default: tuple[float, float], lo_open: bool, text: str) -> Param:
+    return Param(key, "floats", default, text, lo=0.0, lo_open=lo_open, n=2)
+
+
+# The defaults are ideal actuators (a bare Plant); config/arm.yaml holds the real ones.
+ACTUATORS = ParamGroup("actuators (uwarm_sim.actuators)", (
+    Param("actuators.models", "strs", ("ideal", "ideal"), "the drives' model names, for messages", n=2),
+    _pair("actuators.speed_limit", (math.inf, math.inf), True, "maximum output speeds [rad/s]"),
+    _pair("actuators.speed_limit_band", (1.0, 1.0), True, "drive torque falls to zero over this band below the "
+          "speed limit [rad/s]"),
+    _pair("actuators.coulomb_friction", (0.0, 0.0), False, "gear Coulomb friction at the output [N m]"),
+    _pair("actuators.viscous_friction", (0.0, 0.0), False, "gear viscous friction [N m s/rad]"),
+    _pair("actuators.friction_velocity_scale", (1.0, 1.0), True, "w_s of the smooth Coulomb term "
+          "Fc tanh(w / w_s), stiff enough for RK4 [rad/s]"),
+    Param("actuators.command_delay_s", "float", 0.0, "a command reaches the drives this late, whole physics "
+          "steps [s]", lo=0.0, hi=1.0),
+    Param("actuators.continuous_warn_s", "float", math.inf, "log once above the continuous torque this long [s]",
+          lo=0.0, lo_open=True),
+), "actuator", ("actuators.",))
+KEYS = ACTUATORS.names
+_DEFAULT = {p.name.removeprefix("actuators."): p.default for p in ACTUATORS}
 
 
 @dataclass(frozen=True)
@@ -47,39 +67,20 @@ class Actuators:
     ``from_params`` reads the real ones from config.
     """
 
-    models: tuple[str, str] = ("ideal", "ideal")
-    speed_limit: tuple[float, float] = (math.inf, math.inf)          # rad/s
-    speed_limit_band: tuple[float, float] = (1.0, 1.0)               # rad/s
-    coulomb_friction: tuple[float, float] = (0.0, 0.0)               # N m
-    viscous_friction: tuple[float, float] = (0.0, 0.0)               # N m s/rad
-    friction_velocity_scale: tuple[float, float] = (1.0, 1.0)        # rad/s
-    command_delay_s: float = 0.0
-    continuous_warn_s: float = math.inf
+    models: tuple[str, str] = _DEFAULT["models"]
+    speed_limit: tuple[float, float] = _DEFAULT["speed_limit"]                          # rad/s
+    speed_limit_band: tuple[float, float] = _DEFAULT["speed_limit_band"]                # rad/s
+    coulomb_friction: tuple[float, float] = _DEFAULT["coulomb_friction"]                # N m
+    viscous_friction: tuple[float, float] = _DEFAULT["viscous_friction"]                # N m s/rad
+    friction_velocity_scale: tuple[float, float] = _DEFAULT["friction_velocity_scale"]  # rad/s
+    command_delay_s: float = _DEFAULT["command_delay_s"]
+    continuous_warn_s: float = _DEFAULT["continuous_warn_s"]
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any]) -> Actuators:
-        check_known(params, KEYS, "actuator", "actuators.")
-        names = params.get("actuators.models", cls.models)
-        names = names.tolist() if isinstance(names, np.ndarray) else names
-        if not isinstance(names, (list, tuple)) or len(names) != 2 or not all(isinstance(n, str) and n for n in names):
-            raise ConfigError(f"config key 'actuators.models' = {names!r} must be two non-empty strings")
-
-        def pair(key: str, default: tuple[float, float], lo: float, lo_open: bool) -> tuple[float, float]:
-            a, b = get_floats(params, key, 2, lo, math.inf, default, lo_open=lo_open)
-            return a, b
-
-        return cls(
-            models=(names[0], names[1]),
-            speed_limit=pair("actuators.speed_limit", cls.speed_limit, 0.0, True),
-            speed_limit_band=pair("actuators.speed_limit_band", cls.speed_limit_band, 0.0, True),
-            coulomb_friction=pair("actuators.coulomb_friction", cls.coulomb_friction, 0.0, False),
-            viscous_friction=pair("actuators.viscous_friction", cls.viscous_friction, 0.0, False),
-            friction_velocity_scale=pair("actuators.friction_velocity_scale", cls.friction_velocity_scale,
-                                         0.0, True),
-            command_delay_s=get_float(params, "actuators.command_delay_s", 0.0, 1.0, cls.command_delay_s),
-            continuous_warn_s=get_float(params, "actuators.continuous_warn_s", 0.0, math.inf,
-                                        cls.continuous_warn_s, lo_open=True),
-        )
+        v = ACTUATORS.read(params)
+        return cls(**{name.removeprefix("actuators."): tuple(value) if isinstance(value, list) else value
+                      for name, value in v.items()})
 
     def kernel_params(self, model: ArmModel) -> np.ndarray:
         """The kernel's ACT vector (torque limits from the model)."""

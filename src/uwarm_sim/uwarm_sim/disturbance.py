@@ -22,11 +22,24 @@ from collections.abc import Mapping, Sequence
 from typing import Any, Protocol
 
 import numpy as np
-from uwarm_core.config import ConfigError, check_known, get_float, get_floats, get_str
+from uwarm_core.config import ConfigError
+from uwarm_core.params import Param, ParamGroup
 
 KINDS = ("none", "eq19", "constant")
-KEYS = ("disturbance.kind", "disturbance.start_s", "disturbance.torque", "disturbance.noise.power",
-        "disturbance.noise.sample_time_s", "disturbance.noise.start_s")
+DISTURBANCE = ParamGroup("the external disturbance w(t) (uwarm_sim.disturbance)", (
+    Param("disturbance.kind", "str", "none", "none, eq19 (paper Eq. 19) or constant", choices=KINDS),
+    Param("disturbance.start_s", "float", None, "the disturbance starts here, zero before [s]",
+          default_doc="10 for eq19 (the paper's), 0 for constant"),
+    Param("disturbance.torque", "floats", None, "the constant torque per joint [N m]", n=2,
+          default_doc="required by kind constant"),
+    Param("disturbance.noise.power", "floats", (0.0, 0.0), "band-limited white noise PSD height per joint, "
+          "Simulink's noise power (0: none) [N^2 m^2 s]", lo=0.0, hi=1e6, n=2),
+    Param("disturbance.noise.sample_time_s", "float", 0.1, "the noise's correlation time t_c [s]", lo=0.0,
+          hi=100.0, lo_open=True),
+    Param("disturbance.noise.start_s", "float", None, "the noise starts here [s]",
+          default_doc="the disturbance's start (0 for kind none)"),
+), "disturbance", ("disturbance.",))
+KEYS = DISTURBANCE.names
 _NOISE_BLOCK = 1024  # noise samples are drawn in blocks of this many, always, for determinism
 
 
@@ -160,9 +173,10 @@ def make_disturbance(params: Mapping[str, Any], rng: np.random.Generator | None 
     ``disturbance.noise.power`` (2 numbers >= 0, PSD height in N^2 m^2 s; all zero: no noise),
     ``disturbance.noise.sample_time_s`` (t_c, default 0.1 s) and ``disturbance.noise.start_s``
     (default: the disturbance's start). ``rng`` draws the noise (default: seed 0)."""
-    check_known(params, KEYS, "disturbance", "disturbance.")
-    kind = get_str(params, "disturbance.kind", KINDS, default="none")
-    start = get_float(params, "disturbance.start_s", default=10.0 if kind == "eq19" else 0.0)
+    d = DISTURBANCE
+    d.check_known(params)
+    kind = d["disturbance.kind"].read(params)
+    start = d["disturbance.start_s"].read(params, 10.0 if kind == "eq19" else 0.0)
     base: Disturbance
     if kind == "none":
         base = NoDisturbance()
@@ -172,12 +186,10 @@ def make_disturbance(params: Mapping[str, Any], rng: np.random.Generator | None 
         if "disturbance.torque" not in params:
             raise ConfigError("config key 'disturbance.torque' is missing; kind 'constant' needs "
                               "2 numbers in N m")
-        base = ConstantDisturbance(get_floats(params, "disturbance.torque", 2), start)
-    power = get_floats(params, "disturbance.noise.power", 2, 0.0, 1e6, (0.0, 0.0))
+        base = ConstantDisturbance(d["disturbance.torque"].read(params), start)
+    power = d["disturbance.noise.power"].read(params)
     if not any(power):
         return base
-    return NoisyDisturbance(base, power,
-                            get_float(params, "disturbance.noise.sample_time_s", 0.0, 100.0, 0.1, lo_open=True),
+    return NoisyDisturbance(base, power, d["disturbance.noise.sample_time_s"].read(params),
                             rng if rng is not None else np.random.default_rng(0),
-                            get_float(params, "disturbance.noise.start_s",
-                                      default=start if kind != "none" else 0.0))
+                            d["disturbance.noise.start_s"].read(params, start if kind != "none" else 0.0))

@@ -14,13 +14,13 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-from uwarm_core.config import ConfigError, get_float, get_floats
-from uwarm_core.model import ArmModel, ArmParams
+from uwarm_core.model import ARM, ArmModel, ArmParams
+from uwarm_core.params import Param, ParamGroup
 
 from uwarm_core import kernel as kn
-from uwarm_sim.actuators import Actuators
-from uwarm_sim.disturbance import Disturbance, NoDisturbance, make_disturbance
-from uwarm_sim.sensors import SensorConfig, Sensors
+from uwarm_sim.actuators import ACTUATORS, Actuators
+from uwarm_sim.disturbance import DISTURBANCE, Disturbance, NoDisturbance, make_disturbance
+from uwarm_sim.sensors import SENSORS, SensorConfig, Sensors
 
 log = logging.getLogger(__name__)
 
@@ -215,11 +215,15 @@ class Plant:
                 self._over_s[j] = 0.0
 
 
-def _seed(params: Mapping[str, Any]) -> int:
-    seed = params.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ConfigError(f"config key 'seed' = {seed!r} is invalid; allowed: an integer >= 0")
-    return int(seed)
+PLANT = ParamGroup("the plant (uwarm_sim.plant.make_plant)", (
+    Param("physics_dt", "float", 1e-3, "the RK4 step; divides the control period [s]", lo=1e-5, hi=0.01),
+    Param("initial_position", "floats", (0.0, 0.0), "the arm's pose at t = 0 (and on its stand) [rad]",
+          lo=-2 * math.pi, hi=2 * math.pi, n=2),
+    Param("initial_velocity", "floats", (0.0, 0.0), "joint velocities at t = 0 [rad/s]", lo=-10.0, hi=10.0, n=2),
+    Param("seed", "int", 0, "seeds every random stream of the plant (disturbance and sensor noise)", lo=0),
+))
+# Everything make_plant reads: the arm and the water, the drives, the sensors, the disturbance.
+PLANT_GROUPS = (PLANT, ARM, ACTUATORS, SENSORS, DISTURBANCE)
 
 
 def make_plant(params: Mapping[str, Any]) -> Plant:
@@ -229,11 +233,11 @@ def make_plant(params: Mapping[str, Any]) -> Plant:
     the sensor noise get independent streams spawned from it, so the same seed gives the same
     run). Other keys (the node's) are ignored; unknown keys inside those sections are refused."""
     model = ArmModel(ArmParams.from_params(params))
-    physics_dt = get_float(params, "physics_dt", 1e-5, 0.01, 1e-3)
-    noise_seq, sensor_seq = np.random.SeedSequence(_seed(params)).spawn(2)
+    physics_dt = PLANT["physics_dt"].read(params)
+    noise_seq, sensor_seq = np.random.SeedSequence(PLANT["seed"].read(params)).spawn(2)
     return Plant(model, physics_dt=physics_dt,
                  disturbance=make_disturbance(params, np.random.default_rng(noise_seq)),
-                 q0=get_floats(params, "initial_position", 2, -2 * math.pi, 2 * math.pi, (0.0, 0.0)),
-                 dq0=get_floats(params, "initial_velocity", 2, -10.0, 10.0, (0.0, 0.0)),
+                 q0=PLANT["initial_position"].read(params),
+                 dq0=PLANT["initial_velocity"].read(params),
                  actuators=Actuators.from_params(params),
                  sensors=Sensors(SensorConfig.from_params(params), np.random.default_rng(sensor_seq)))

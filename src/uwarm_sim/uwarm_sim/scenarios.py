@@ -6,6 +6,15 @@ import re
 from pathlib import Path
 
 from uwarm_core.config import ConfigError
+from uwarm_core.params import Param, ParamGroup
+
+# What a scenario file says about itself (sim_node's section); the offline loop reads the same.
+SCENARIO = ParamGroup("the scenario (uwarm_sim.scenarios)", (
+    Param("scenario", "str", "unnamed", "the scenario's name, for the log and the report"),
+    Param("scenario_version", "int", 0, "the scenario's version, for the log and the report", lo=0),
+    Param("duration_s", "float", 20.0, "scenario time to run; lockstep ends there [s]", lo=0.0, hi=1e6,
+          lo_open=True),
+))
 
 _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
 

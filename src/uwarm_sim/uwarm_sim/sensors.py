@@ -21,19 +21,28 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from uwarm_core.config import ConfigError, check_known, get_bool, get_float
+from uwarm_core.params import Param, ParamGroup
 
-KEYS = ("sensors.enabled", "sensors.counts_per_rev", "sensors.quantize", "sensors.position_noise_std",
-        "sensors.velocity_noise_std")
+SENSORS = ParamGroup("sensors (uwarm_sim.sensors)", (
+    Param("sensors.enabled", "bool", False, "report quantized, noisy measurements (false: the true state)"),
+    Param("sensors.counts_per_rev", "int", 16384, "output encoder counts per revolution", lo=2, hi=2**31),
+    Param("sensors.quantize", "bool", True, "quantize the position to the encoder's counts"),
+    Param("sensors.position_noise_std", "float", 0.0, "Gaussian position noise, before quantization [rad]",
+          lo=0.0, hi=1.0),
+    Param("sensors.velocity_noise_std", "float", 0.0, "Gaussian noise on the backward-difference velocity "
+          "[rad/s]", lo=0.0, hi=10.0),
+), "sensor", ("sensors.",))
+KEYS = SENSORS.names
+_DEFAULT = {p.name.removeprefix("sensors."): p.default for p in SENSORS}
 
 
 @dataclass(frozen=True)
 class SensorConfig:
-    enabled: bool = False
-    quantize: bool = True
-    counts_per_rev: int = 16384
-    position_noise_std: float = 0.0   # rad
-    velocity_noise_std: float = 0.0   # rad/s
+    enabled: bool = _DEFAULT["enabled"]
+    quantize: bool = _DEFAULT["quantize"]
+    counts_per_rev: int = _DEFAULT["counts_per_rev"]
+    position_noise_std: float = _DEFAULT["position_noise_std"]   # rad
+    velocity_noise_std: float = _DEFAULT["velocity_noise_std"]   # rad/s
 
     @property
     def step(self) -> float:
@@ -42,18 +51,8 @@ class SensorConfig:
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any]) -> SensorConfig:
-        check_known(params, KEYS, "sensor", "sensors.")
-        counts = params.get("sensors.counts_per_rev", cls.counts_per_rev)
-        if isinstance(counts, bool) or not isinstance(counts, (int, np.integer)) or not 2 <= counts <= 2**31:
-            raise ConfigError(f"config key 'sensors.counts_per_rev' = {counts!r} is invalid; allowed: an "
-                              f"integer in [2, {2**31}]")
-        return cls(enabled=get_bool(params, "sensors.enabled", cls.enabled),
-                   quantize=get_bool(params, "sensors.quantize", cls.quantize),
-                   counts_per_rev=int(counts),
-                   position_noise_std=get_float(params, "sensors.position_noise_std", 0.0, 1.0,
-                                                cls.position_noise_std),
-                   velocity_noise_std=get_float(params, "sensors.velocity_noise_std", 0.0, 10.0,
-                                                cls.velocity_noise_std))
+        v = SENSORS.read(params)
+        return cls(**{name.removeprefix("sensors."): value for name, value in v.items()})
 
 
 class Sensors:
