@@ -35,9 +35,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from uwarm_core.config import ConfigError, check_known, get_bool, get_float, get_floats, get_str
+from uwarm_core.config import ConfigError
+from uwarm_core.params import Param, ParamGroup
 
-from .base import Controller
+from .base import RHO, Controller
 from .eso import Eso, LinearEso, check_eso, leso_gains, leso_plant
 from .nonlinear import fhan
 from .td import Td
@@ -72,21 +73,48 @@ DEFAULT_LAW_KIND = "fhan"
 DEFAULT_OMEGA_O = (40.0, 40.0)
 DEFAULT_OMEGA_C = (8.0, 8.0)
 
-KNOWN_KEYS = (
-    "td.r", "td.h", "eso.b1", "eso.b2", "eso.b3", "eso.alpha", "eso.delta", "eso.substeps",
-    "nlsef.r1", "nlsef.h1", "nlsef.kd_dt_max", "nlsef.c", "nlsef.velocity", "rho", "reference.mode",
-    "reference.feedforward", "eso.kind", "eso.omega_o", "law.kind", "law.omega_c",
-)
-_PREFIXES = ("td.", "eso.", "nlsef.", "law.")
 _MAX_SUBSTEPS = 1000
 
 
-def _get_int(params: Mapping[str, Any], key: str, lo: int, hi: int, default: int) -> int:
-    value = params.get(key, default)
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= value <= hi:
-        raise ConfigError(f"config key '{key}' = {value!r} is invalid; allowed: an integer in "
-                          f"[{lo}, {hi}]")
-    return int(value)
+def _gain(key: str, text: str, default: tuple[float, ...] | None = None, hi: float = math.inf) -> Param:
+    """A per-joint gain > 0 (Table 3's by default); settable while the node runs."""
+    return Param(key, "floats", default or TABLE3[key], text, lo=0.0, hi=hi, lo_open=True, n=2, read_only=False)
+
+
+def _choice(key: str, default: str, choices: tuple[str, ...], text: str) -> Param:
+    return Param(key, "str", default, text, choices=choices, read_only=False)
+
+
+ADRC = ParamGroup("ADRC (uwarm_control.adrc.AdrcConfig)", (
+    _gain("td.r", "TD speed factor r, Eq. 7 (td mode)"),
+    Param("td.h", "float", 0.01, "the paper's TD step; informational, the TD is exact at the rate [s]", lo=0.0,
+          lo_open=True, read_only=False),
+    _gain("eso.b1", "nonlinear ESO gain beta1, Eq. 11"),
+    _gain("eso.b2", "nonlinear ESO gain beta2, Eq. 11"),
+    _gain("eso.b3", "nonlinear ESO gain beta3, Eq. 11"),
+    Param("eso.alpha", "floats", (1.0, 0.5, 0.25), "fal exponents alpha1..3 of the nonlinear ESO", lo=0.0, hi=1.0,
+          lo_open=True, n=3, read_only=False),
+    _gain("eso.delta", "fal's linear zone delta of the nonlinear ESO"),
+    Param("eso.substeps", "int", DEFAULT_SUBSTEPS, "backward-Euler sub-steps of the nonlinear ESO per period",
+          lo=1, hi=_MAX_SUBSTEPS, read_only=False),
+    _gain("nlsef.r1", "fhan's r1, Eqs. 14-15"),
+    _gain("nlsef.h1", "fhan's precision factor h1 (raised where the rate needs it: kd_dt_max)"),
+    Param("nlsef.kd_dt_max", "float", DEFAULT_KD_DT_MAX, "caps fhan's linear-zone kd dt: h1 >= 2 c dt / kd_dt_max "
+          "(.inf: Table 3's h1)", lo=0.0, lo_open=True, read_only=False),
+    _gain("nlsef.c", "fhan's damping factor c"),
+    _choice("nlsef.velocity", DEFAULT_VELOCITY, VELOCITY_SOURCES, "the law's velocity: the ESO's z2 (the "
+            "paper) or the measured one"),
+    RHO,
+    _choice("reference.mode", DEFAULT_MODE, MODES, "td: the TD filters qd; direct: qd, dqd of the reference"),
+    Param("reference.feedforward", "bool", DEFAULT_FEEDFORWARD, "add the reference's acceleration to u",
+          read_only=False),
+    _choice("eso.kind", DEFAULT_ESO_KIND, ESO_KINDS, "nonlinear: Eq. 11; linear: the bandwidth LESO"),
+    _gain("eso.omega_o", "linear ESO bandwidth [rad/s]", DEFAULT_OMEGA_O, 1e5),
+    _choice("law.kind", DEFAULT_LAW_KIND, LAW_KINDS, "fhan: the paper's NLSEF; linear: PD by bandwidth"),
+    _gain("law.omega_c", "linear law's bandwidth [rad/s]", DEFAULT_OMEGA_C, 1e5),
+), "ADRC", ("td.", "eso.", "nlsef.", "law."))
+KNOWN_KEYS = ADRC.names
+_PREFIXES = ADRC.prefixes
 
 
 @dataclass(frozen=True)
@@ -94,11 +122,11 @@ class AdrcConfig:
     """Validated ADRC gains; per-joint values are tuples of length n."""
 
     td_r: tuple[float, ...] = TABLE3["td.r"]
-    td_h: float = 0.01  # paper's Euler step for the TD; informational (the TD is exact at dt)
+    td_h: float = ADRC["td.h"].default  # paper's Euler step for the TD; informational (the TD is exact at dt)
     eso_b1: tuple[float, ...] = TABLE3["eso.b1"]
     eso_b2: tuple[float, ...] = TABLE3["eso.b2"]
     eso_b3: tuple[float, ...] = TABLE3["eso.b3"]
-    eso_alpha: tuple[float, float, float] = (1.0, 0.5, 0.25)
+    eso_alpha: tuple[float, float, float] = ADRC["eso.alpha"].default
     eso_delta: tuple[float, ...] = TABLE3["eso.delta"]
     eso_substeps: int = DEFAULT_SUBSTEPS
     nlsef_r1: tuple[float, ...] = TABLE3["nlsef.r1"]
@@ -106,7 +134,7 @@ class AdrcConfig:
     nlsef_kd_dt_max: float = DEFAULT_KD_DT_MAX
     nlsef_c: tuple[float, ...] = TABLE3["nlsef.c"]
     nlsef_velocity: str = DEFAULT_VELOCITY
-    rho: float = 1.0
+    rho: float = RHO.default
     reference_mode: str = DEFAULT_MODE
     reference_feedforward: bool = DEFAULT_FEEDFORWARD
     eso_kind: str = DEFAULT_ESO_KIND
@@ -131,40 +159,12 @@ class AdrcConfig:
         # rclpy hands double arrays over as array.array; the getters expect YAML lists.
         params = {k: (v.tolist() if isinstance(v, (array.array, np.ndarray)) else v)
                   for k, v in params.items()}
-        check_known(params, KNOWN_KEYS, "ADRC", _PREFIXES)
-
-        def pos(key: str) -> tuple[float, ...]:
-            default = TABLE3[key] if n == 2 else (TABLE3[key][0],) * n
-            return tuple(get_floats(params, key, n, 0.0, math.inf, default, lo_open=True))
-
-
-        alpha = get_floats(params, "eso.alpha", 3, 0.0, 1.0, (1.0, 0.5, 0.25), lo_open=True)
-        return cls(
-            td_r=pos("td.r"),
-            td_h=get_float(params, "td.h", 0.0, math.inf, 0.01, lo_open=True),
-            eso_b1=pos("eso.b1"),
-            eso_b2=pos("eso.b2"),
-            eso_b3=pos("eso.b3"),
-            eso_alpha=(alpha[0], alpha[1], alpha[2]),
-            eso_delta=pos("eso.delta"),
-            eso_substeps=_get_int(params, "eso.substeps", 1, _MAX_SUBSTEPS, DEFAULT_SUBSTEPS),
-            nlsef_r1=pos("nlsef.r1"),
-            nlsef_h1=pos("nlsef.h1"),
-            nlsef_kd_dt_max=get_float(params, "nlsef.kd_dt_max", 0.0, math.inf, DEFAULT_KD_DT_MAX,
-                                      lo_open=True),
-            nlsef_c=pos("nlsef.c"),
-            nlsef_velocity=get_str(params, "nlsef.velocity", VELOCITY_SOURCES, DEFAULT_VELOCITY),
-            rho=get_float(params, "rho", 0.0, 10.0, 1.0, lo_open=True),
-            reference_mode=get_str(params, "reference.mode", MODES, DEFAULT_MODE),
-            reference_feedforward=get_bool(params, "reference.feedforward", DEFAULT_FEEDFORWARD),
-            eso_kind=get_str(params, "eso.kind", ESO_KINDS, DEFAULT_ESO_KIND),
-            eso_omega_o=tuple(get_floats(params, "eso.omega_o", n, 0.0, 1e5, DEFAULT_OMEGA_O[:1] * n,
-                                         lo_open=True)),
-            law_kind=get_str(params, "law.kind", LAW_KINDS, DEFAULT_LAW_KIND),
-            law_omega_c=tuple(get_floats(params, "law.omega_c", n, 0.0, 1e5, DEFAULT_OMEGA_C[:1] * n,
-                                         lo_open=True)),
-            n=n,
-        )
+        ADRC.check_known(params)
+        fields: dict[str, Any] = {}
+        for p in ADRC:  # per joint: n of them (another n: each default's first entry n times)
+            x = p.read(params, n=n if p.n == 2 else None)
+            fields[p.name.replace(".", "_")] = tuple(x) if isinstance(x, list) else x
+        return cls(**fields, n=n)
 
     def effective_h1(self, dt: float) -> np.ndarray:
         """fhan's precision factor actually used: ``max(h1, 2 c dt / nlsef.kd_dt_max)``.

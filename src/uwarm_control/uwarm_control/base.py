@@ -31,16 +31,23 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-from uwarm_core.config import ConfigError, get_float
+from uwarm_core.config import ConfigError
+from uwarm_core.params import Param
 
 DEFAULT_BUMPLESS_TAU_S = 0.25  # s: 5 periods at 20 Hz; assumption, long next to one period,
 # short next to the reference's ~8 s period, so the blend hides the jump, not the new law.
+# Read by every controller (controllers.SHARED); settable while the node runs.
+RHO = Param("rho", "float", 1.0, "Eq. 18's inertia factor: tau = rho M(q) U, in every controller", lo=0.0,
+            hi=10.0, lo_open=True, read_only=False)
+BUMPLESS_TAU = Param("bumpless.tau_s", "float", DEFAULT_BUMPLESS_TAU_S, "time constant of the blend when "
+                     "PD-FL or CSMC takes over from another controller [s]", lo=0.0, hi=10.0, lo_open=True,
+                     read_only=False)
 _OFFSET_EPS = 1e-9  # N m: below this the blend has ended
 
 
 def bumpless_tau(params: Mapping[str, Any]) -> float:
     """``bumpless.tau_s``: blend time constant, s."""
-    return get_float(params, "bumpless.tau_s", 0.0, 10.0, DEFAULT_BUMPLESS_TAU_S, lo_open=True)
+    return BUMPLESS_TAU.read(params)
 
 
 def check_dt(dt: float) -> float:

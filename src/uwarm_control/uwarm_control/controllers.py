@@ -33,31 +33,27 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from uwarm_core.config import (
-    RATE_KEY,
-    ConfigError,
-    check_known,
-    control_rate_hz,
-    get_float,
-    get_floats,
-    get_str,
-    load_params,
-)
-from uwarm_core.model import ArmModel, ArmParams
+from uwarm_core.config import ConfigError, control_rate_hz, load_params
+from uwarm_core.model import ARM, ArmModel, ArmParams
+from uwarm_core.params import RATE, Param, ParamGroup
 
 from .adrc import _PREFIXES as ADRC_PREFIXES
-from .adrc import KNOWN_KEYS as ADRC_KEYS
-from .adrc import Adrc, AdrcConfig
-from .base import Controller, bumpless_tau, sampled_pd_limit
+from .adrc import ADRC, Adrc, AdrcConfig
+from .base import BUMPLESS_TAU, RHO, Controller, bumpless_tau, sampled_pd_limit
 
 CONTROLLERS = ("adrc", "adrc_paper", "pd_fl", "csmc")
 CONFIG_FILES = {"adrc": "adrc.yaml", "adrc_paper": "adrc.yaml", "pd_fl": "pd_fl.yaml", "csmc": "csmc.yaml"}
 # The keys that hold a controller's own gains: a params file without any is not its file.
 OWN_PREFIXES = {"adrc": ADRC_PREFIXES, "pd_fl": ("pd_fl.",), "csmc": ("csmc.",)}
-SHARED_KEYS = ("rho", RATE_KEY, "bumpless.tau_s")  # read by every controller
+SHARED = ParamGroup("every controller (uwarm_control.base)", (RHO, RATE, BUMPLESS_TAU))
+SHARED_KEYS = SHARED.names
 NODE = "adrc_node"  # adrc_node hosts every controller: the files' section
-RHO_RANGE = (0.0, 10.0)
 _GAIN_MAX = 1e6
+
+
+def _gain(key: str, default: tuple[float, float], text: str) -> Param:
+    """A baseline's per-joint gain in (0, 1e6]; settable while the node runs."""
+    return Param(key, "floats", default, text, lo=0.0, hi=_GAIN_MAX, lo_open=True, n=2, read_only=False)
 
 
 def config_dir() -> Path:
@@ -73,15 +69,11 @@ def config_dir() -> Path:
 
 def known_keys() -> frozenset[str]:
     """Every key the controllers read, but the nominal arm's (``arm.*``, ``water.*``: config/arm.yaml)."""
-    return frozenset((*ADRC_KEYS, *PdFl.KEYS, *Csmc.KEYS, *SHARED_KEYS))
+    return frozenset(name for group in CONTROLLER_GROUPS if group is not ARM for name in group.names)
 
 
-def _rho(params: Mapping[str, Any]) -> float:
-    return get_float(params, "rho", RHO_RANGE[0], RHO_RANGE[1], 1.0, lo_open=True)
-
-
-def _gains(params: Mapping[str, Any], key: str, n: int, default: tuple[float, ...]) -> np.ndarray:
-    return np.array(get_floats(params, key, n, 0.0, _GAIN_MAX, default, lo_open=True))
+def _gains(params: Mapping[str, Any], group: ParamGroup, key: str, n: int) -> np.ndarray:
+    return np.array(group[key].read(params, n=n))
 
 
 class _ModelBased(Controller):
@@ -118,9 +110,13 @@ class PdFl(_ModelBased):
     """
 
     name = "pd_fl"
-    KEYS = ("pd_fl.kp", "pd_fl.kd")
     DEFAULT_KP = (100.0, 100.0)  # assumption: 10 rad/s, critically damped; tuned values in the file
     DEFAULT_KD = (20.0, 20.0)
+    PARAMS = ParamGroup("PD-FL (uwarm_control.controllers.PdFl)", (
+        _gain("pd_fl.kp", DEFAULT_KP, "position gain per joint [1/s^2]"),
+        _gain("pd_fl.kd", DEFAULT_KD, "velocity gain per joint [1/s]"),
+    ), "PD-FL", ("pd_fl.",))
+    KEYS = PARAMS.names
 
     def __init__(self, model: Any, dt: float, kp: Any, kd: Any, rho: float = 1.0, n: int = 2,
                  blend_tau_s: float = 0.25) -> None:
@@ -131,9 +127,10 @@ class PdFl(_ModelBased):
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], model: Any, dt: float, n: int = 2) -> PdFl:
-        check_known(params, cls.KEYS, "PD-FL", "pd_fl.")
-        return cls(model, dt, _gains(params, "pd_fl.kp", n, cls.DEFAULT_KP),
-                   _gains(params, "pd_fl.kd", n, cls.DEFAULT_KD), _rho(params), n, bumpless_tau(params))
+        g = cls.PARAMS
+        g.check_known(params)
+        return cls(model, dt, _gains(params, g, "pd_fl.kp", n), _gains(params, g, "pd_fl.kd", n), RHO.read(params),
+                   n, bumpless_tau(params))
 
     def _compute(self, q: np.ndarray, dq: np.ndarray, qd: np.ndarray, dqd: np.ndarray,
                  ddqd: np.ndarray) -> np.ndarray:
@@ -160,10 +157,17 @@ class Csmc(_ModelBased):
     """
 
     name = "csmc"
-    KEYS = ("csmc.lambda", "csmc.k", "csmc.phi", "csmc.switching")
     DEFAULT_LAMBDA = (5.0, 5.0)  # assumptions; tuned values in config/csmc.yaml
     DEFAULT_K = (5.0, 5.0)
     DEFAULT_PHI = (0.5, 0.5)
+    PARAMS = ParamGroup("CSMC (uwarm_control.controllers.Csmc)", (
+        _gain("csmc.lambda", DEFAULT_LAMBDA, "sliding surface slope per joint [1/s]"),
+        _gain("csmc.k", DEFAULT_K, "switching gain per joint [rad/s^2]"),
+        _gain("csmc.phi", DEFAULT_PHI, "boundary layer per joint [rad/s]"),
+        Param("csmc.switching", "str", "sat", "psi: sat (linear inside the layer) or tanh", choices=SWITCHING,
+              read_only=False),
+    ), "CSMC", ("csmc.",))
+    KEYS = PARAMS.names
 
     def __init__(self, model: Any, dt: float, lam: Any, k: Any, phi: Any, switching: str = "sat",
                  rho: float = 1.0, n: int = 2, blend_tau_s: float = 0.25) -> None:
@@ -181,10 +185,11 @@ class Csmc(_ModelBased):
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], model: Any, dt: float, n: int = 2) -> Csmc:
-        check_known(params, cls.KEYS, "CSMC", "csmc.")
-        return cls(model, dt, _gains(params, "csmc.lambda", n, cls.DEFAULT_LAMBDA),
-                   _gains(params, "csmc.k", n, cls.DEFAULT_K), _gains(params, "csmc.phi", n, cls.DEFAULT_PHI),
-                   get_str(params, "csmc.switching", SWITCHING, "sat"), _rho(params), n, bumpless_tau(params))
+        g = cls.PARAMS
+        g.check_known(params)
+        return cls(model, dt, _gains(params, g, "csmc.lambda", n), _gains(params, g, "csmc.k", n),
+                   _gains(params, g, "csmc.phi", n), g["csmc.switching"].read(params), RHO.read(params), n,
+                   bumpless_tau(params))
 
     def _compute(self, q: np.ndarray, dq: np.ndarray, qd: np.ndarray, dqd: np.ndarray,
                  ddqd: np.ndarray) -> np.ndarray:
@@ -196,6 +201,10 @@ class Csmc(_ModelBased):
         v = ddqd + self.lam * de + self.k * psi
         self.internals = {"error": e, "derror": de, "s": s, "v": v}
         return self._torque(q, dq, v)
+
+
+# What make_controller reads, every controller's and the nominal arm (adrc_node hosts them all).
+CONTROLLER_GROUPS = (SHARED, ADRC, PdFl.PARAMS, Csmc.PARAMS, ARM)
 
 
 def _load(config: str | Path | Mapping[str, Any] | None, name: str) -> dict[str, Any]:

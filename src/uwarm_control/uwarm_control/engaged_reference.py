@@ -25,8 +25,8 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from uwarm_core.config import get_floats
 from uwarm_core.engagement import NO_POSE
+from uwarm_core.params import Param, ParamGroup
 
 from .reference_sources import SOURCES, Outcome, ReferenceMux, Sample
 from .trajectory import JointTrajectory, Submission, hermite, poly_eval
@@ -38,6 +38,14 @@ _TRIES = 90     # stretches before giving up (1.08^90 ~ 1000x): past a point a l
                 # end velocity travels further, not slower
 
 
+APPROACH = ParamGroup("the approach and the stop (uwarm_control.engaged_reference)", (
+    Param("approach.velocity_limit", "floats", (0.5, 0.5), "joint speed limits of the approach and the stop "
+          "[rad/s]", lo=1e-3, hi=2 * math.pi, n=2),
+    Param("approach.acceleration_limit", "floats", (1.0, 1.0), "joint acceleration limits of the approach and "
+          "the stop [rad/s^2]", lo=1e-3, hi=100.0, n=2),
+))
+
+
 @dataclass(frozen=True)
 class ApproachLimits:
     """Joint velocity and acceleration bounds of the approach and the stop (rad/s, rad/s^2)."""
@@ -47,8 +55,8 @@ class ApproachLimits:
 
     @staticmethod
     def from_params(params: Mapping[str, Any], n: int = 2) -> ApproachLimits:
-        v = get_floats(params, "approach.velocity_limit", n, 1e-3, 2 * math.pi, (0.5,) * n)
-        a = get_floats(params, "approach.acceleration_limit", n, 1e-3, 100.0, (1.0,) * n)
+        v = APPROACH["approach.velocity_limit"].read(params, n=n)
+        a = APPROACH["approach.acceleration_limit"].read(params, n=n)
         return ApproachLimits(np.asarray(v, dtype=float), np.asarray(a, dtype=float))
 
 

@@ -14,8 +14,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from uwarm_core.config import RATE_KEY, ConfigError, control_rate_hz, get_float, load_params
+from uwarm_core.config import RATE_KEY, ConfigError, control_rate_hz, load_params
 from uwarm_sim.plant import make_plant
+from uwarm_sim.scenarios import SCENARIO
 
 from .controllers import CONFIG_FILES, make_controller
 from .reference_sources import make_analytic
@@ -87,7 +88,7 @@ def run_scenario(config_dir: str | Path, scenario: str, adrc_overrides: Mapping[
     # The plant, as sim_node builds it.
     period_ns = round(1e9 / control_rate_hz(p_sim))
     period = period_ns / 1e9
-    duration_ns = round(get_float(p_sim, "duration_s", 0.0, 1e6, 20.0, lo_open=True) * 1e9)
+    duration_ns = round(SCENARIO["duration_s"].read(p_sim) * 1e9)
     plant = make_plant(p_sim)
     # The reference and the controller, as reference_node and adrc_node build them.
     reference = make_analytic(p_ref)

@@ -10,12 +10,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
-from uwarm_core.config import get_str
+from uwarm_core.params import Param
 
-KINDS = ("eq17",)
+KINDS = ("eq17",)  # what make_reference builds; the planned kind is uwarm_control.planning's
+KIND = Param("reference.kind", "str", "eq17", "the analytic source: eq17 (paper Eq. 17) or planned "
+             "(reference.planned.*)", choices=(*KINDS, "planned"))
 
 
 class Eq17Reference:
@@ -41,6 +44,6 @@ class Eq17Reference:
 
 
 def make_reference(params: Mapping[str, Any]) -> Eq17Reference:
-    """From flat key ``reference.kind`` (default ``eq17``, the only kind so far)."""
-    get_str(params, "reference.kind", KINDS, default="eq17")
+    """From flat key ``reference.kind`` (default ``eq17``, the only kind this builder makes)."""
+    replace(KIND, choices=KINDS).read(params)
     return Eq17Reference()

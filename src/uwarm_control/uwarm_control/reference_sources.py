@@ -19,10 +19,9 @@ from dataclasses import dataclass
 from typing import Any, Literal, Protocol
 
 import numpy as np
-from uwarm_core.config import get_str
 
 from .planning import PlannedReference, planned_reference
-from .reference import make_reference
+from .reference import KIND, make_reference
 from .trajectory import JointTrajectory, JointTrajectoryFollower, Submission
 
 Source = Literal["analytic", "trajectory", "planned"]
@@ -36,7 +35,7 @@ class Reference(Protocol):
 
 def make_analytic(params: Mapping[str, Any]) -> Reference:
     """The configured reference: ``reference.kind`` eq17 (default) or planned."""
-    if get_str(params, "reference.kind", ("eq17", "planned"), default="eq17") == "planned":
+    if KIND.read(params) == "planned":
         return planned_reference(params)
     return make_reference(params)
 

@@ -30,8 +30,9 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from uwarm_core.config import ConfigError, check_known, get_float, get_floats, get_str
+from uwarm_core.config import ConfigError
 from uwarm_core.model import ArmParams
+from uwarm_core.params import Param, ParamGroup
 
 from .collision import Circle, CollisionChecker, Obstacle, Polygon, circle_from_list, polygon_from_list
 from .kinematics import DEFAULT_LOWER, DEFAULT_UPPER, Kinematics, KinematicsError
@@ -48,8 +49,46 @@ __all__ = [
 P = "reference.planned."
 _RRT_FLOATS = ("step_rad", "resolution_m", "margin_m", "link_radius", "max_time_s")
 _RRT_INTS = ("max_iterations", "shortcut_iterations")
-_SCALAR_KEYS = ("start", "goal", "elbow", "seed", "start_delay_s", "profile", "velocity_limit",
-                "acceleration_limit", "joint_limits.lower", "joint_limits.upper", "obstacles")
+_D = PlannerConfig()
+
+
+def _rrt(key: str, text: str, lo_open: bool = True, default_doc: str = "") -> Param:
+    kind = "int" if key in _RRT_INTS else "float"
+    return Param(f"{P}rrt.{key}", kind, getattr(_D, key), text, lo=0.0, lo_open=lo_open and kind == "float",
+                 default_doc=default_doc)
+
+
+PLANNER = ParamGroup("the planned reference (uwarm_control.planning, reference.kind planned)", (
+    Param(P + "start", "floats", None, "the arm's configuration when planning (= the sim's initial_position) "
+          "[rad]", n=2, default_doc="required"),
+    Param(P + "goal", "floats", None, "the tip's target in the task plane, base at the origin [m]", n=2,
+          default_doc="required"),
+    Param(P + "elbow", "str", _D.elbow, "which IK solution may be the goal (auto: either)",
+          choices=("auto", "up", "down")),
+    Param(P + "seed", "int", 0, "the planner's random seed: the same seed, the same plan", lo=0),
+    Param(P + "start_delay_s", "float", 0.0, "hold the start this long before moving [s]", lo=0.0),
+    Param(P + "profile", "str", "quintic", "time scaling of each segment", choices=("quintic", "trapezoid")),
+    Param(P + "velocity_limit", "floats", (ACTUATOR_MAX_SPEED, ACTUATOR_MAX_SPEED), "joint speed limits of "
+          "the plan [rad/s]", lo=0.0, hi=ACTUATOR_MAX_SPEED, lo_open=True, n=2),
+    Param(P + "acceleration_limit", "floats", None, "joint acceleration limits of the plan [rad/s^2]", lo=0.0,
+          lo_open=True, n=2, default_doc="the torque headroom's (planning.timing)"),
+    Param(P + "joint_limits.lower", "floats", DEFAULT_LOWER, "lower joint limits [rad]", n=2),
+    Param(P + "joint_limits.upper", "floats", DEFAULT_UPPER, "upper joint limits [rad]", n=2),
+    Param(P + "obstacles", "strs", (), "the obstacles' names, each with a circle or a polygon below",
+          distinct=True),
+    Param(P + "obstacle.<name>.circle", "floats", None, "a circular obstacle [x, y, r] [m]", n=3,
+          default_doc="one of circle, polygon"),
+    Param(P + "obstacle.<name>.polygon", "floats", None, "a simple polygon [x0, y0, x1, y1, ...] [m]",
+          default_doc="one of circle, polygon"),
+    _rrt("step_rad", "RRT-Connect's extension step in joint space [rad]"),
+    _rrt("resolution_m", "no arm point moves more than this between checked configurations [m]"),
+    _rrt("margin_m", "clearance beyond the link radius [m]", lo_open=False),
+    _rrt("link_radius", "the links' radius for collisions [m]", lo_open=False,
+         default_doc="half of water.link_diameter"),
+    _rrt("max_time_s", "wall-time safety stop of the search [s]"),
+    _rrt("max_iterations", "RRT-Connect iterations"),
+    _rrt("shortcut_iterations", "shortcutting iterations on the path found"),
+), "planner", (P,))
 
 
 class PlannedReference:
@@ -82,24 +121,12 @@ class PlannedReference:
 
 
 def _check_known(params: Mapping[str, Any], names: Sequence[str]) -> None:
-    known = {P + k for k in _SCALAR_KEYS} | {P + "rrt." + k for k in (*_RRT_FLOATS, *_RRT_INTS)}
-    known |= {f"{P}obstacle.{n}.{kind}" for n in names for kind in ("circle", "polygon")}
-    check_known(params, known, "planner", P)
-
-
-def _get_int(params: Mapping[str, Any], key: str, default: int, lo: int = 0) -> int:
-    v = params.get(key, default)
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
-        raise ConfigError(f"config key '{key}' = {v!r} is invalid; allowed: an integer >= {lo}")
-    return int(v)
+    PLANNER.check_known(params, {f"{P}obstacle.{n}.{kind}" for n in names for kind in ("circle", "polygon")})
 
 
 def obstacles_from_params(params: Mapping[str, Any]) -> list[Obstacle]:
     """``reference.planned.obstacles`` names, each with exactly one ``circle`` or ``polygon``."""
-    names = params.get(P + "obstacles", [])
-    if not isinstance(names, (list, tuple)) or not all(isinstance(n, str) and n for n in names) \
-            or len(set(names)) != len(names):
-        raise ConfigError(f"config key '{P}obstacles' = {names!r} must be a list of distinct names")
+    names = PLANNER[P + "obstacles"].read(params)
     out: list[Obstacle] = []
     for n in names:
         ck, pk = f"{P}obstacle.{n}.circle", f"{P}obstacle.{n}.polygon"
@@ -123,22 +150,18 @@ def planner_from_params(params: Mapping[str, Any]) -> tuple[JointSpacePlanner, A
     names = params.get(P + "obstacles", [])
     _check_known(params, names if isinstance(names, (list, tuple)) else [])
     arm = ArmParams.from_params(params)
-    lower = get_floats(params, P + "joint_limits.lower", 2, default=DEFAULT_LOWER)
-    upper = get_floats(params, P + "joint_limits.upper", 2, default=DEFAULT_UPPER)
+    lower = PLANNER[P + "joint_limits.lower"].read(params)
+    upper = PLANNER[P + "joint_limits.upper"].read(params)
     try:
         kin = Kinematics(arm, lower, upper)
     except ValueError as exc:
         raise ConfigError(f"config keys '{P}joint_limits.*': {exc}") from exc
-    d = PlannerConfig()
     kw: dict[str, Any] = {}
-    for k in _RRT_FLOATS:
-        default = getattr(d, k)
-        if k == "link_radius":
-            default = float(arm.link_diameter.max()) / 2.0  # the 60 mm cylinders of arm.yaml
-        kw[k] = get_float(params, P + "rrt." + k, 0.0, default=default, lo_open=k not in ("margin_m", "link_radius"))
-    for k in _RRT_INTS:
-        kw[k] = _get_int(params, P + "rrt." + k, getattr(d, k))
-    kw["elbow"] = get_str(params, P + "elbow", ("auto", "up", "down"), default="auto")
+    for k in (*_RRT_FLOATS, *_RRT_INTS):
+        decl = PLANNER[f"{P}rrt.{k}"]
+        # link_radius: the 60 mm cylinders of arm.yaml
+        kw[k] = decl.read(params, float(arm.link_diameter.max()) / 2.0) if k == "link_radius" else decl.read(params)
+    kw["elbow"] = PLANNER[P + "elbow"].read(params)
     return JointSpacePlanner(kin, obstacles_from_params(params), PlannerConfig(**kw)), arm
 
 
@@ -151,15 +174,14 @@ def planned_reference(params: Mapping[str, Any], start: Sequence[float] | None =
     for bad config and ``PlanningError`` (with ``reason``) when no plan exists.
     """
     planner, arm = planner_from_params(params)
-    q0 = start if start is not None else get_floats(params, P + "start", 2)
-    goal = get_floats(params, P + "goal", 2)
-    seed = _get_int(params, P + "seed", 0)
-    delay = get_float(params, P + "start_delay_s", 0.0, default=0.0) if t0 is None else float(t0)
-    profile = get_str(params, P + "profile", ("quintic", "trapezoid"), default="quintic")
-    vel = get_floats(params, P + "velocity_limit", 2, 0.0, ACTUATOR_MAX_SPEED, lo_open=True,
-                     default=(ACTUATOR_MAX_SPEED, ACTUATOR_MAX_SPEED))
-    acc = params.get(P + "acceleration_limit")
-    acc = None if acc is None else get_floats(params, P + "acceleration_limit", 2, 0.0, lo_open=True)
+    q0 = start if start is not None else PLANNER[P + "start"].read(params)
+    goal = PLANNER[P + "goal"].read(params)
+    seed = PLANNER[P + "seed"].read(params)
+    delay = PLANNER[P + "start_delay_s"].read(params) if t0 is None else float(t0)
+    profile = PLANNER[P + "profile"].read(params)
+    vel = PLANNER[P + "velocity_limit"].read(params)
+    acc_key = P + "acceleration_limit"
+    acc = PLANNER[acc_key].read(params) if params.get(acc_key) is not None else None
     limits = TimingLimits.of(vel, acc, arm)
     plan = planner.plan_to_point(q0, goal, np.random.default_rng(seed))
     return PlannedReference(plan, TimedPath(plan.path, limits, profile, t0=delay), planner.kin, goal)
