@@ -119,14 +119,16 @@ def _choices_in_source(package: Path, key: str) -> dict[str, tuple[str, ...]]:
 
 
 def test_choice_table_matches_the_nodes() -> None:
-    # sim_node and the driver's nodes spell their choices inline: the table must say the same.
+    # The driver's nodes spell their choices inline: the table must say the same.
     src = ROOT / "src"
-    for package, key, table_value in (("uwarm_sim", "clock_mode", profile.CLOCK_MODES),
-                                      ("uwarm_driver", "transport", profile.TRANSPORTS)):
-        found = _choices_in_source(src / package / package, key)
-        assert found and set(found.values()) == {table_value}, (key, found)
+    found = _choices_in_source(src / "uwarm_driver" / "uwarm_driver", "transport")
+    assert found and set(found.values()) == {profile.TRANSPORTS}, found
     table = profile.parameter_choices()
     assert table[("adrc_node", "controller")] is CONTROLLERS  # uwarm_control's own tuple, not a copy
+    # The declared nodes' choices are their declarations', not copies.
+    from uwarm_sim.sim_params import SIM_NODE
+
+    assert table[("sim_node", "clock_mode")] is SIM_NODE["clock_mode"].choices == ("lockstep", "realtime")
 
 
 # ----------------------------------------------------------------------------- ints for floats

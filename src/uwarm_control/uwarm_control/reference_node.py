@@ -37,18 +37,18 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
-from uwarm_core.config import control_rate_hz, get_str
+from uwarm_core.config import control_rate_hz
 from uwarm_core.engagement import ARMED, ENGAGEMENT_TOPIC, HOLD_SERVICE, START_SERVICE
 from uwarm_core.loop_stats import LoopStats
 from uwarm_core.names import CLOCK, JOINT_STATES, REFERENCE
 from uwarm_ros.diagnostics import DiagnosticsPublisher
 from uwarm_ros.engagement_ros import ENGAGEMENT_QOS
+from uwarm_ros.params import declare_params
 from uwarm_ros.rosutil import (
     PUBLISH_QOS,
     STATE_QOS,
     joint_order,
     make_node_options,
-    node_params,
     ns_to_stamp,
     publish_run_config,
     run_node,
@@ -58,7 +58,8 @@ from uwarm_ros.rosutil import (
 from uwarm_msgs.msg import Engagement, JointReference
 
 from .engaged_reference import ApproachLimits, EngagedReference
-from .reference_sources import SOURCES, ReferenceMux
+from .reference_params import REFERENCE_NODE, REFERENCE_OWN
+from .reference_sources import KIND, ReferenceMux
 from .trajectory import JointTrajectory, TrajectoryPoint
 
 
@@ -69,14 +70,14 @@ def _duration_s(d) -> float:
 class ReferenceNode(Node):
     def __init__(self) -> None:
         super().__init__("reference_node", **make_node_options())
-        p = node_params(self)
+        p = declare_params(self, REFERENCE_NODE)
         rate = control_rate_hz(p)
         self.period_ns = round(1e9 / rate)
-        self.joints = [str(j) for j in p.get("joints", ["joint1", "joint2"])]
+        self.joints = REFERENCE_OWN["joints"].read(p)
         self.params = p
-        self.immediate = get_str(p, "clock_mode", ("lockstep", "realtime", "wall"), "wall") == "lockstep"
+        self.immediate = REFERENCE_OWN["clock_mode"].read(p) == "lockstep"
         self.limits = ApproachLimits.from_params(p, len(self.joints))
-        self.source0 = get_str(p, "source", SOURCES, "analytic")
+        self.source0 = REFERENCE_OWN["source"].read(p)
         self.gate = self._new_gate()
         self.last_k: int | None = None
         self.sim_time = bool(self.get_parameter("use_sim_time").value)
@@ -101,7 +102,7 @@ class ReferenceNode(Node):
         self.diag = DiagnosticsPublisher(self, self.loop, hardware_id="reference",
                                          extra=lambda: {"source": self.gate.source, "phase": self.gate.phase,
                                                         "plant_armed": self.gate.armed})
-        self.get_logger().info(f"reference '{p.get('reference.kind', 'eq17')}' at {rate:g} Hz, "
+        self.get_logger().info(f"reference '{KIND.read(p)}' at {rate:g} Hz, "
                                f"source '{self.source0}', "
                                + ("lockstep: runs from sim time 0" if self.immediate else
                                   f"holds the arm's pose until armed and started ({START_SERVICE})"))

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from typing import Any, Literal, Protocol
 
 import numpy as np
+from uwarm_core.params import ParamGroup
 
 from .planning import PlannedReference, planned_reference
 from .reference import KIND, make_reference
@@ -27,6 +28,7 @@ from .trajectory import JointTrajectory, JointTrajectoryFollower, Submission
 Source = Literal["analytic", "trajectory", "planned"]
 SOURCES: tuple[Source, ...] = ("analytic", "trajectory", "planned")
 Sample = tuple[np.ndarray, np.ndarray, np.ndarray]
+ANALYTIC = ParamGroup("the analytic reference (uwarm_control.reference_sources)", (KIND,))
 
 
 class Reference(Protocol):

@@ -78,7 +78,7 @@ class Param:
         if self.type == "floats" and self.n is None and not self.pattern:
             raise ValueError(f"parameter {self.name}: a float list needs its length n")
         if self.default is not None and not self.pattern:
-            self.read({})  # a declaration whose default breaks its own rule fails at import
+            self.read({self.name: self.default})  # a default that breaks its own rule fails at import
 
     @property
     def pattern(self) -> bool:

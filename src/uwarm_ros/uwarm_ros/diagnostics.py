@@ -25,6 +25,20 @@ from typing import Any
 
 from uwarm_core.loop_stats import ERROR, OK, WARN, LoopStats, render_values, stats_values
 from uwarm_core.names import DIAGNOSTICS
+from uwarm_core.params import Param, ParamGroup
+
+GC_MODES = ("default", "freeze", "idle")
+# A loop process's options (apply_realtime_options; never refused: a bad value is the default's).
+REALTIME = ParamGroup("real-time options (uwarm_ros.diagnostics.apply_realtime_options)", (
+    Param("realtime.gc", "str", None, "garbage collection: default, freeze (after start-up) or idle (between "
+          "cycles only)", default_doc="$UWARM_RT_GC, else default"),
+    Param("realtime.fifo_priority", "int", None, "SCHED_FIFO priority of every thread (0: off)", lo=0, hi=99,
+          default_doc="$UWARM_RT_FIFO, else 0"),
+))
+HEALTH = ParamGroup("health (uwarm_ros.diagnostics.DiagnosticsPublisher)", (
+    Param("diagnostics.stats_file", "str", "", "write the loop statistics here as JSON at exit (empty: "
+          "$UWARM_STATS_DIR/<node>.json if that is set)"),
+))
 
 
 class DiagnosticsPublisher:
@@ -131,7 +145,7 @@ class RealtimeOptions:
 def apply_realtime_options(params: dict[str, Any]) -> RealtimeOptions:
     """GC control and SCHED_FIFO for this process; see the module doc. Never raises."""
     mode = str(params.get("realtime.gc", os.environ.get("UWARM_RT_GC", "default")))
-    if mode not in ("default", "freeze", "idle"):
+    if mode not in GC_MODES:
         mode = "default"
     prio = int(params.get("realtime.fifo_priority", os.environ.get("UWARM_RT_FIFO", "0")) or 0)
     opts = RealtimeOptions(mode)

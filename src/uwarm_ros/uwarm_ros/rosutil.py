@@ -6,6 +6,7 @@ tools that talk to a graph) import uwarm_ros; the pure cores import uwarm_core.
 
 from __future__ import annotations
 
+import array
 import os
 import signal
 import sys
@@ -51,8 +52,10 @@ def init_rclpy(**kwargs: Any) -> None:
 
 
 def node_params(node: Node) -> dict[str, Any]:
-    """Every parameter of the node (params files, -p overrides) as ``{dotted.name: value}``."""
-    return {name: p.value for name, p in node.get_parameters_by_prefix("").items()}
+    """Every parameter of the node that has a value (params files, -p overrides, declared defaults) as
+    ``{dotted.name: value}``; arrays as lists, as a params file gives them."""
+    return {name: p.value.tolist() if isinstance(p.value, array.array) else p.value
+            for name, p in node.get_parameters_by_prefix("").items() if p.value is not None}
 
 
 def stamp_to_ns(stamp: Time) -> int:
@@ -226,5 +229,6 @@ def publish_run_config(node: Node, package: str, extra: dict[str, Any] | None = 
 
 
 def make_node_options() -> dict[str, Any]:
-    """Parameters come from params files; declare whatever they hold."""
+    """Parameters come from params files; declare whatever they hold (``uwarm_ros.params.declare_params``
+    then describes the node's declared ones and declares the rest)."""
     return {"automatically_declare_parameters_from_overrides": True, "allow_undeclared_parameters": True}

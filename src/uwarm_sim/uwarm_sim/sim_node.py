@@ -41,19 +41,19 @@ import numpy as np
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from uwarm_core.config import ConfigError, control_rate_hz, get_float, get_str
+from uwarm_core.config import ConfigError, control_rate_hz
 from uwarm_core.engagement import ARM_SERVICE, CycleClock, Engagement, deadline_periods
 from uwarm_core.loop_stats import WARN, LoopStats
 from uwarm_core.names import CLOCK, GROUND_TRUTH, JOINT_COMMAND, JOINT_STATES
 from uwarm_ros.control_thread import ControlThread
 from uwarm_ros.diagnostics import DiagnosticsPublisher, apply_realtime_options
 from uwarm_ros.engagement_ros import EngagementServer
+from uwarm_ros.params import declare_params
 from uwarm_ros.rosutil import (
     PUBLISH_QOS,
     STATE_QOS,
     joint_order,
     make_node_options,
-    node_params,
     ns_to_stamp,
     publish_run_config,
     run_node,
@@ -64,6 +64,8 @@ from uwarm_ros.rosutil import (
 from uwarm_msgs.msg import JointTorqueCommand, SimGroundTruth
 
 from .plant import make_plant
+from .scenarios import SCENARIO
+from .sim_params import SIM_NODE, SIM_OWN
 
 
 def _parse_waits(items: list[str]) -> list[tuple[str, int]]:
@@ -79,7 +81,7 @@ def _parse_waits(items: list[str]) -> list[tuple[str, int]]:
 class SimNode(Node):
     def __init__(self) -> None:
         super().__init__("sim_node", **make_node_options())
-        p = node_params(self)
+        p = declare_params(self, SIM_NODE)
         # The plant's warnings reach the log through this node's logger (advance), not twice.
         logging.getLogger("uwarm_sim.plant").addHandler(logging.NullHandler())
         self.plant = make_plant(p)
@@ -95,18 +97,15 @@ class SimNode(Node):
         if abs(self.period / physics_dt - round(self.period / physics_dt)) > 1e-6:
             raise ConfigError(f"config key 'physics_dt' = {physics_dt} must divide the control period "
                               f"{self.period} s into whole steps")
-        self.mode = get_str(p, "clock_mode", ("lockstep", "realtime"), "lockstep")
-        self.duration = get_float(p, "duration_s", 0.0, 1e6, 20.0, lo_open=True)
-        self.scenario = get_str(p, "scenario", default="unnamed")
-        version = p.get("scenario_version", 0)
-        if isinstance(version, bool) or not isinstance(version, int) or version < 0:
-            raise ConfigError(f"config key 'scenario_version' = {version!r} is invalid; allowed: an integer >= 0")
-        self.scenario_version = version
+        self.mode = SIM_OWN["clock_mode"].read(p)
+        self.duration = SCENARIO["duration_s"].read(p)
+        self.scenario = SCENARIO["scenario"].read(p)
+        self.scenario_version = SCENARIO["scenario_version"].read(p)
         self.warned = 0  # plant overload warnings already logged
-        self.waits = _parse_waits(list(p.get("lockstep.wait_for_subscribers", [])))
-        self.wait_timeout = get_float(p, "lockstep.wait_timeout_s", 0.0, 3600.0, 30.0)
-        self.resend_s = get_float(p, "lockstep.resend_s", 0.01, 60.0, 0.5)
-        self.command_timeout = get_float(p, "lockstep.command_timeout_s", 0.1, 3600.0, 10.0)
+        self.waits = _parse_waits(SIM_OWN["lockstep.wait_for_subscribers"].read(p))
+        self.wait_timeout = SIM_OWN["lockstep.wait_timeout_s"].read(p)
+        self.resend_s = SIM_OWN["lockstep.resend_s"].read(p)
+        self.command_timeout = SIM_OWN["lockstep.command_timeout_s"].read(p)
 
         self.step = 0
         self.physics_steps = 0  # scenario time, in periods: none before the first arming

@@ -5,6 +5,7 @@
     uwarm report BAG... [--out DIR]                             tables, figures, report.md from bags
     uwarm demo [--scenario NAME] [--controllers a,b]            lockstep runs per controller + one report
     uwarm arm | disarm | hold | start [--source S] | reset-faults   operate a running graph (uwarm_tools.operate)
+    uwarm params [--check]                                      docs/parameters.md from the declarations
 """
 
 from __future__ import annotations
@@ -142,6 +143,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("replay", help="republish a bag with its recorded timing (uwarm replay --help)")
     sub.add_parser("report", help="tables, figures and report.md from one or more bags (uwarm report --help)")
     sub.add_parser("status", help="health of a running graph, from /diagnostics (uwarm status --help)")
+    sub.add_parser("params", help="write docs/parameters.md from the nodes' declarations (uwarm params --help)")
     for name, text in (("arm", "arm the plant (/plant/arm)"), ("disarm", "disarm the plant: zero torque"),
                        ("hold", "bring the reference to rest where it is"),
                        ("start", "start the reference from where the arm is (--source S)"),
@@ -155,7 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 DELEGATED = {"experiment": "uwarm_control.experiment", "replay": "uwarm_tools.replay", "report": "uwarm_tools.report",
-             "status": "uwarm_tools.status"}
+             "status": "uwarm_tools.status", "params": "uwarm_tools.paramdocs"}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -29,9 +29,8 @@ class ProfileError(ValueError):
 
 # Inline node parameters with a closed set of values, checked before anything starts: a bad
 # --arg must not reach a node that dies after the recorder has made the run's directory.
-# sim_node and driver_node spell these two inline (get_str); tests/test_cli_small_fixes.py
-# checks that they equal them.
-CLOCK_MODES = ("lockstep", "realtime")  # sim_node clock_mode
+# The declared nodes' choices come from their declarations (uwarm_tools.paramdocs); the driver's
+# nodes spell theirs inline (get_str), and tests/test_cli_small_fixes.py checks that they equal this.
 TRANSPORTS = ("canopen", "rs232")  # driver_node and virtual_hw_node transport
 
 
@@ -39,7 +38,10 @@ def parameter_choices() -> dict[tuple[str, str], tuple[str, ...]]:
     """(executable, parameter) -> its allowed values; controllers from uwarm_control's own tuple."""
     from uwarm_control.controllers import CONTROLLERS
 
-    return {("adrc_node", "controller"): CONTROLLERS, ("sim_node", "clock_mode"): CLOCK_MODES,
+    from .paramdocs import declared_nodes
+
+    table = {(node.node, p.name): p.choices for node in declared_nodes() for p in node.params if p.choices}
+    return {**table, ("adrc_node", "controller"): CONTROLLERS,
             ("driver_node", "transport"): TRANSPORTS, ("virtual_hw_node", "transport"): TRANSPORTS}
 
 

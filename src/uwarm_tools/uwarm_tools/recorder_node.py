@@ -48,13 +48,10 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -65,10 +62,12 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 from uwarm_core.loop_stats import WARN
 from uwarm_ros.diagnostics import DiagnosticsPublisher
-from uwarm_ros.rosutil import init_rclpy
+from uwarm_ros.params import declare_params
+from uwarm_ros.rosutil import init_rclpy, make_node_options
 
 from . import cdr, msgdefs
 from .bag import COMPRESSIONS, BagError, BagWriter, split_file_name
+from .recorder_params import RECORDER_NODE
 from .recording import QueuedBagWriter
 
 # Deep enough that a burst (or a slow disk) never overflows the reader queue at rig rates.
@@ -132,41 +131,26 @@ def _stale_files(base: Path) -> list[Path]:
 
 class RecorderNode(Node):
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__("recorder_node", **kwargs)
-        self.declare_parameter("output_dir", "")
-        self.declare_parameter("run_name", "")
-        self.declare_parameter("compression", "zstd")
-        self.declare_parameter("topics", Parameter.Type.STRING_ARRAY)
-        self.declare_parameter("exclude", Parameter.Type.STRING_ARRAY)
-        # Numbers of either type: `--arg split_s=900` reaches the params file as an integer, and a
-        # DOUBLE declaration would refuse it at start. Every other node auto-declares from its
-        # files and reads through uwarm_core.config, which takes both; _number checks the range.
-        number = ParameterDescriptor(dynamic_typing=True)
-        self.declare_parameter("discovery_period_s", 0.1, number)
-        self.declare_parameter("split_size_mb", 0.0, number)
-        self.declare_parameter("split_duration_s", 0.0, number)
-        self.declare_parameter("flush_period_s", 0.5, number)
-        self.declare_parameter("queue_size", 10_000, number)
-        self.declare_parameter("chunk_size_kb", 1024, number)
+        # The files' parameters, described; numbers of either type (recorder_params), read by _number.
+        super().__init__("recorder_node", **{**make_node_options(), **kwargs})
+        self.params = declare_params(self, RECORDER_NODE)
 
-        output_dir = str(self.get_parameter("output_dir").value or "")
+        output_dir = str(self.params["output_dir"] or "")
         if not output_dir:
             raise RecorderConfigError("parameter output_dir is required (the run's directory, bags/<run>)")
         out = Path(output_dir).expanduser()
-        run_name = str(self.get_parameter("run_name").value or "") or out.resolve().name
-        compression = str(self.get_parameter("compression").value)
+        run_name = str(self.params["run_name"] or "") or out.resolve().name
+        compression = str(self.params["compression"])
         if compression not in COMPRESSIONS:
             raise RecorderConfigError(f"compression must be one of {sorted(COMPRESSIONS)}: {compression!r}")
         self._only = set(self._string_array("topics"))
         self._exclude = set(self._string_array("exclude"))
-        period = self._number("discovery_period_s", 0.0)
-        if period <= 0.0:
-            raise RecorderConfigError(f"discovery_period_s must be > 0, got {period}")
-        split_mb = self._number("split_size_mb", 0.0)
-        split_s = self._number("split_duration_s", 0.0)
-        flush_s = self._number("flush_period_s", 1e-3)
-        queue_size = int(self._number("queue_size", 1))
-        chunk_kb = int(self._number("chunk_size_kb", 1))
+        period = self._number("discovery_period_s")
+        split_mb = self._number("split_size_mb")
+        split_s = self._number("split_duration_s")
+        flush_s = self._number("flush_period_s")
+        queue_size = int(self._number("queue_size"))
+        chunk_kb = int(self._number("chunk_size_kb"))
 
         self.bag_path = out / f"{run_name}.mcap"
         for stale in _stale_files(self.bag_path):
@@ -215,22 +199,22 @@ class RecorderNode(Node):
         new, self._drops_seen = dropped - self._drops_seen, dropped
         return (WARN, f"{new} message(s) dropped in the last second") if new else (0, f"recording {self.bag_path.name}")
 
-    def _number(self, name: str, minimum: float) -> float:
-        value = self.get_parameter(name).value
+    def _number(self, name: str) -> float:
+        """A number of either type, at least its declared lower bound (above it, if open)."""
+        value, lo = self.params[name], RECORDER_NODE[name].lo
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise RecorderConfigError(f"{name} must be a number, got {value!r}")
         if name.startswith("split_") and value == 0:
             return 0.0  # 0 = no split
-        if value < minimum:
-            raise RecorderConfigError(f"{name} = {value} is out of range; allowed: >= {minimum:g}"
+        if value < lo:
+            raise RecorderConfigError(f"{name} = {value} is out of range; allowed: >= {lo:g}"
                                       + (" (or 0: no split)" if name.startswith("split_") else ""))
+        if RECORDER_NODE[name].lo_open and value == lo:
+            raise RecorderConfigError(f"{name} must be > {lo:g}, got {float(value)}")
         return float(value)
 
     def _string_array(self, name: str) -> list[str]:
-        try:
-            value = self.get_parameter(name).value
-        except ParameterUninitializedException:
-            return []
+        value = self.params.get(name)
         # Relative names resolve against the root namespace, as the graph reports them.
         return [v if v.startswith("/") else f"/{v}" for v in (str(v).strip() for v in value or []) if v]
 
