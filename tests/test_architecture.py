@@ -20,7 +20,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
-CORE = ("uwarm_core.config", "uwarm_core.kernel", "uwarm_core.model", "uwarm_core.engagement", "uwarm_core.loop_stats")
+CORE = ("uwarm_core.config", "uwarm_core.params", "uwarm_core.kernel", "uwarm_core.model", "uwarm_core.engagement",
+        "uwarm_core.loop_stats")
 RIG = ("uwarm_control.adrc_node", "uwarm_control.reference_node", "uwarm_driver.driver_node")
 
 

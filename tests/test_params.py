@@ -4,6 +4,9 @@ they give a node, and docs/parameters.md kept in step with them."""
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -27,6 +30,16 @@ def test_the_parameter_table_is_in_step_with_the_declarations() -> None:
 
     committed = (ROOT / DOC).read_text() if (ROOT / DOC).is_file() else ""
     assert committed == render(), f"{DOC} is out of step with the nodes' declarations: run `{COMMAND}`"
+
+
+def test_the_declarations_load_no_ros() -> None:
+    """The nodes' declarations are pure: the table (and the launcher's choices) need no rclpy."""
+    code = ("import sys\nfrom uwarm_tools.paramdocs import render\nrender()\n"
+            "print(sorted({m.split('.')[0] for m in sys.modules if m.split('.')[0] in ('rclpy', 'rcl_interfaces')}))")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.strip().splitlines()[-1] == "[]", out.stdout
 
 
 @pytest.mark.parametrize(("param", "value", "getter"), [
