@@ -128,11 +128,12 @@ class Param:
         """What the value may be, in words (the docs' column, the descriptor's constraints)."""
         bounded = not (math.isinf(self.lo) and math.isinf(self.hi))
         rng = range_text(self.lo, self.hi, self.lo_open, self.hi_open)
+        finite = "finite " if self.hi_open else ""  # unbounded: +inf passes only a closed upper end
         if self.type == "float":
-            return rng if bounded else "any number"
+            return rng if bounded else f"any {finite}number"
         if self.type == "floats":
-            count = f"{self.n} numbers" if self.n else "numbers"
-            return f"{count}, each in {rng}" if bounded else count
+            count = f"{self.n} {finite}numbers" if self.n else f"{finite}numbers"
+            return f"{self.n or ''} numbers, each in {rng}".lstrip() if bounded else count
         if self.type == "int":
             return int_text(*self.int_bounds)
         if self.type == "bool":
@@ -155,6 +156,8 @@ class Param:
 
 
 def _scalar_text(value: Any) -> str:
+    if value == "":
+        return '""'
     if isinstance(value, float):
         return "inf" if value == math.inf else ("-inf" if value == -math.inf else f"{value:g}")
     return str(value)
