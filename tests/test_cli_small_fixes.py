@@ -3,7 +3,6 @@ parameters, make_controller's files, the README's controller example, config roo
 
 from __future__ import annotations
 
-import ast
 import math
 import re
 import shutil
@@ -108,26 +107,15 @@ def test_missing_config_root_says_which_path(tmp_path: Path, monkeypatch: pytest
         config_dir()  # the controllers' root, the same rule
 
 
-def _choices_in_source(package: Path, key: str) -> dict[str, tuple[str, ...]]:
-    """file -> the literal choices of each ``get_str(p, key, (...), ...)`` call in a package's sources."""
-    found = {}
-    for path in sorted(package.glob("*.py")):
-        for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "get_str" and len(node.args) >= 3 \
-                    and isinstance(node.args[1], ast.Constant) and node.args[1].value == key:
-                found[f"{path.name}:{node.lineno}"] = tuple(ast.literal_eval(node.args[2]))
-    return found
-
-
 def test_choice_table_matches_the_nodes() -> None:
-    # sim_node spells its choices inline: the table must say the same.
-    src = ROOT / "src"
-    found = _choices_in_source(src / "uwarm_sim" / "uwarm_sim", "clock_mode")
-    assert found and set(found.values()) == {profile.CLOCK_MODES}, found
     # the profiles' transports are the driver's built-in ones, every one of them registered
     assert set(profile.TRANSPORTS) == set(transport.BUILTIN) <= set(transport.available())
     table = profile.parameter_choices()
     assert table[("adrc_node", "controller")] is CONTROLLERS  # uwarm_control's own tuple, not a copy
+    # The declared nodes' choices are their declarations', not copies.
+    from uwarm_sim.sim_params import SIM_NODE
+
+    assert table[("sim_node", "clock_mode")] is SIM_NODE["clock_mode"].choices == ("lockstep", "realtime")
 
 
 # ----------------------------------------------------------------------------- ints for floats

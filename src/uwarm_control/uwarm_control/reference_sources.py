@@ -19,15 +19,16 @@ from dataclasses import dataclass
 from typing import Any, Literal, Protocol
 
 import numpy as np
-from uwarm_core.config import get_str
+from uwarm_core.params import ParamGroup
 
 from .planning import PlannedReference, planned_reference
-from .reference import make_reference
+from .reference import KIND, make_reference
 from .trajectory import JointTrajectory, JointTrajectoryFollower, Submission
 
 Source = Literal["analytic", "trajectory", "planned"]
 SOURCES: tuple[Source, ...] = ("analytic", "trajectory", "planned")
 Sample = tuple[np.ndarray, np.ndarray, np.ndarray]
+ANALYTIC = ParamGroup("the analytic reference (uwarm_control.reference_sources)", (KIND,))
 
 
 class Reference(Protocol):
@@ -36,7 +37,7 @@ class Reference(Protocol):
 
 def make_analytic(params: Mapping[str, Any]) -> Reference:
     """The configured reference: ``reference.kind`` eq17 (default) or planned."""
-    if get_str(params, "reference.kind", ("eq17", "planned"), default="eq17") == "planned":
+    if KIND.read(params) == "planned":
         return planned_reference(params)
     return make_reference(params)
 
