@@ -251,7 +251,9 @@ def test_composed_driver_hosts_the_loop_with_adrc_nodes_parameters(ros_workspace
         by_stamp = {(s.header.stamp.sec, s.header.stamp.nanosec) for s in states}
         assert all((c.header.stamp.sec, c.header.stamp.nanosec) in by_stamp for c in commands[1:])
         assert {c.controller for c in commands} == {"adrc"}
-        ok, reason = set_param("rho", -1.0)
+        ok, reason = set_param("rho", -1.0)  # outside the declared range: ROS refuses it by the descriptor
+        assert not ok and "rho" in reason, reason
+        ok, reason = set_param("rho", 0.0)  # within ROS's closed range, refused by the loop's own check (open end)
         assert not ok and "'rho'" in reason, reason
         ok, reason = set_param("controller", "pd_fl")
         assert ok, reason

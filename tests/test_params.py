@@ -109,9 +109,13 @@ def test_every_key_of_the_config_files_is_declared() -> None:
     from uwarm_tools.paramdocs import declared_nodes
 
     files = {"sim_node": ["arm.yaml", "sim.yaml"], "reference_node": ["arm.yaml", "reference.yaml"],
-             "adrc_node": ["arm.yaml", "adrc.yaml", "pd_fl.yaml", "csmc.yaml"], "recorder_node": ["recorder.yaml"]}
+             "adrc_node": ["arm.yaml", "adrc.yaml", "pd_fl.yaml", "csmc.yaml"], "recorder_node": ["recorder.yaml"],
+             "driver_node": ["arm.yaml", "driver.yaml"], "virtual_hw_node": ["arm.yaml", "driver.yaml"]}
     # arm.yaml's /** section is every node's; these parts of it only the plants read.
-    not_theirs = {"reference_node": ("actuators.", "plant."), "adrc_node": ("actuators.", "plant.")}
+    not_theirs = {"reference_node": ("actuators.", "plant."), "adrc_node": ("actuators.", "plant."),
+                  # driver.yaml's /** section is the driver's and the virtual hardware's: each reads its part
+                  "driver_node": ("actuators.", "initial_position", "virtual_"),
+                  "virtual_hw_node": ("plant.deadline_periods",)}
     scenarios = sorted((ROOT / "config" / "scenarios").glob("*.yaml"))
     for node in declared_nodes():
         names = {p.name for p in node.params}

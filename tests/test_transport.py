@@ -50,7 +50,7 @@ def test_transports_are_built_from_the_drivers_params_with_their_checks():
     link = transport.make_transport({"transport": "rs232", "rs232.port": "/nonexistent/tty", "rs232.baudrate": 19200},
                                     LIMITS)
     assert isinstance(link, SerialLink) and link.cfg.baudrate == 19200 and link.mode == "rs232"
-    with pytest.raises(ConfigError, match=r"'rs232.baudrate' = 50 is out of range; allowed range \[1200, 115200\]"):
+    with pytest.raises(ConfigError, match=r"'rs232.baudrate' = 50 is invalid; allowed: an integer in \[1200, 115200\]"):
         transport.make_transport({"transport": "rs232", "rs232.baudrate": 50}, LIMITS)
     can_t = transport.make_transport({"transport": "canopen", "canopen.mode": "tq", "canopen.interface": "virtual"},
                                      LIMITS)

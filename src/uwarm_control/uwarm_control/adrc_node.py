@@ -31,11 +31,11 @@ from uwarm_core.names import JOINT_STATES, REFERENCE
 from uwarm_ros.control_thread import ControlThread
 from uwarm_ros.diagnostics import DiagnosticsPublisher, apply_realtime_options
 from uwarm_ros.engagement_ros import ENGAGEMENT_QOS
+from uwarm_ros.params import declare_params
 from uwarm_ros.rosutil import (
     STATE_QOS,
     log_at,
     make_node_options,
-    node_params,
     publish_run_config,
     run_node,
     stamp_to_ns,
@@ -43,6 +43,7 @@ from uwarm_ros.rosutil import (
 
 from uwarm_msgs.msg import Engagement, JointReference
 
+from .adrc_params import ADRC_NODE
 from .loop_ros import LoopOutput, on_reference, parameter_callback
 from .loop_runner import Command, ControlLoop
 
@@ -50,7 +51,7 @@ from .loop_runner import Command, ControlLoop
 class AdrcNode(Node):
     def __init__(self) -> None:
         super().__init__("adrc_node", **make_node_options())
-        p = node_params(self)
+        p = declare_params(self, ADRC_NODE)
         logger = self.get_logger()
         self.runner = ControlLoop(p, on_event=lambda level, text: log_at(logger, level, text),
                                   on_ready=lambda: self.diag.publish())  # said at once: uwarm engage waits for it

@@ -34,19 +34,28 @@ from dataclasses import dataclass, replace
 from typing import Any, Literal, NamedTuple
 
 import numpy as np
-from uwarm_core.config import RATE_KEY, ConfigError, control_rate_hz, get_float, get_str
+from uwarm_core.config import RATE_KEY, ConfigError, control_rate_hz, get_str
 from uwarm_core.engagement import ARMED
 from uwarm_core.events import EventSink, python_logging
 from uwarm_core.loop_stats import ERROR, OK, LoopStats
 from uwarm_core.model import ArmModel, ArmParams
 from uwarm_core.names import joint_order
+from uwarm_core.params import Param, ParamGroup
 
 from .adrc import AdrcInternals
-from .base import Controller
+from .base import RHO, Controller
 from .controllers import CONTROLLERS, make_controller
 
 Reference = tuple[np.ndarray, np.ndarray, np.ndarray]
 FIXED_KEYS = frozenset({RATE_KEY, "reference_sync", "arm.joint_names"})  # cannot change at run time
+LOOP_RUNNER = ParamGroup("the control loop (uwarm_control.loop_runner, hosted by adrc_node or driver_node)", (
+    Param("controller", "str", "adrc", "the running controller; switchable while running (bumpless)",
+          choices=CONTROLLERS, read_only=False),
+    Param("reference_sync", "str", "latest", "exact: the reference of the state's stamp (one clock, sim graphs); "
+          "latest: the newest one, extrapolated to the state's stamp (the rig)", choices=("exact", "latest")),
+    Param("stale_periods", "float", 3.0, "no joint state for this many periods: one zero command, then none "
+          "until states return", lo=1.0, hi=100.0),
+))
 MAX_REFERENCES = 64  # references kept for matching (3 s at 20 Hz)
 
 log_event = python_logging("uwarm_control.loop")  # the default sink (a node gives its ROS logger)
@@ -98,15 +107,14 @@ class ControlLoop:
         self.joints = list(self.model.joint_names)
         self.rate_hz = control_rate_hz(p)
         self.dt = 1.0 / self.rate_hz
-        self.sync = get_str(p, "reference_sync", ("exact", "latest"), "latest")
-        self.stale_periods = get_float(p, "stale_periods", 1.0, 100.0, 3.0)
+        self.sync = LOOP_RUNNER["reference_sync"].read(p)
+        self.stale_periods = LOOP_RUNNER["stale_periods"].read(p)
         self.params = p
         self.on_event = on_event or log_event
         self.on_ready = on_ready
         self.stats = stats if stats is not None else LoopStats(self.dt)
         self.steady = steady
-        self.controller: Controller = make_controller(get_str(p, "controller", CONTROLLERS, "adrc"), p,
-                                                      self.dt, self.model)
+        self.controller: Controller = make_controller(LOOP_RUNNER["controller"].read(p), p, self.dt, self.model)
         hosted = {n: law for n in CONTROLLERS if (law := self._build(n)) is not None}  # params files given
         self.available = list(hosted)
         if warm_up:
@@ -130,7 +138,7 @@ class ControlLoop:
         self._change_logged = (-math.inf, 0)  # (steady time, param_changes) of the last "accepted" line
         self._logged: dict[str, float] = {}  # steady time of each throttled line's last showing
         self.on_event("info", f"controller '{self.controller.name}' at {self.rate_hz:g} Hz, reference sync "
-                              f"'{self.sync}', rho {p.get('rho', 1.0)}; switchable to {', '.join(self.available)}")
+                              f"'{self.sync}', rho {RHO.read(p)}; switchable to {', '.join(self.available)}")
 
     # ------------------------------------------------------------------ what a host reads
     @property
@@ -277,7 +285,7 @@ class ControlLoop:
             return False, f"{fixed} cannot change at run time"
         candidate = {**self.params, **changes}
         try:
-            name = get_str(candidate, "controller", self.available, "adrc")
+            name = get_str(candidate, "controller", self.available, LOOP_RUNNER["controller"].default)
             # Every hosted controller must stay valid, not only the active one: a later switch
             # must never meet gains that were accepted without a check.
             built = {n: make_controller(n, candidate, self.dt, self.model) for n in self.available}

@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from . import catalog
 from . import kernel as kn
 from .config import ConfigError, load_params
 from .params import Param, ParamGroup
@@ -66,14 +67,14 @@ _ARM: dict[str, Param] = {
                       "mid-link"),
     "link_izz": _pair("arm.link_izz", 0.0, True, (0.0198, 0.0168), "link inertias about the centre of mass "
                       "[kg m^2]"),
-    "rotor_inertia": _pair("arm.rotor_inertia", 0.0, False, (0.20, 0.067), "output-side rotor inertias, on M's "
+    "rotor_inertia": _pair("arm.rotor_inertia", 0.0, False, catalog.ROTOR_INERTIA, "output-side rotor inertias, on M's "
                            "diagonal [kg m^2]"),
-    "torque_limit": _pair("arm.torque_limit", 0.0, True, (28.0, 11.0), "maximum joint torques: every command's "
-                          "saturation [N m]"),
+    "torque_limit": _pair("arm.torque_limit", 0.0, True, catalog.PEAK_TORQUE_NM, "maximum joint torques: every "
+                          "command's saturation [N m]"),
     "torque_rate_limit": _pair("arm.torque_rate_limit", 0.0, True, (280.0, 110.0), "torque slew limits of every "
                                "command [N m/s]"),
-    "continuous_torque": _pair("arm.continuous_torque", 0.0, True, (6.8, 4.2), "allowable continuous torques, "
-                               "for warnings [N m]"),
+    "continuous_torque": _pair("arm.continuous_torque", 0.0, True, catalog.CONTINUOUS_TORQUE_NM, "allowable "
+                               "continuous torques, for warnings [N m]"),
     "gravity_direction": _pair("arm.gravity_direction", -math.inf, False, (0.0, -1.0), "direction of gravity "
                                "in the base frame, non-zero"),
     "link_diameter": _pair("water.link_diameter", 0.0, True, (0.06, 0.06), "link diameters (cylinders): "

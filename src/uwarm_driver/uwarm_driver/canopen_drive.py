@@ -45,7 +45,6 @@ import can
 import canopen
 from canopen.emcy import EmcyError
 from canopen.profiles.p402 import State402
-from uwarm_core.config import get_float, get_floats, get_str
 from uwarm_core.engagement import deadline_periods
 from uwarm_core.paths import package_file
 
@@ -53,9 +52,10 @@ from . import cia402 as cia
 from . import units
 from .canbus import UDP_MULTICAST, open_bus
 from .cia402 import OPERATION_ENABLED, state_of
+from .driver_params import CANOPEN
 from .transport import DriveLimits, Event, JointReading, Transport
 
-MODES = {"cst": 10, "tq": 4}
+MODES = cia.TORQUE_MODES
 EDS = "config/fha_c.eds"  # in this package's share (uwarm_core.paths.package_file)
 COMMAND_OBJECTS = (cia.CONTROLWORD, cia.TARGET_TORQUE)  # what the driver writes, in one RPDO
 # what it reads, in any TPDO, into which field of a drive's record
@@ -147,19 +147,13 @@ class CanopenTransport(Transport):
     @staticmethod
     def config_from_params(p: Any, limits: DriveLimits) -> CanopenConfig:
         """driver_node's ``canopen.*`` keys (config/driver.yaml), checked."""
-        n = len(limits.rated_torque_nm)
+        c = {q.name.removeprefix("canopen."): q.read(p) for q in CANOPEN}
         cfg = CanopenConfig(
-            node_ids=tuple(int(v) for v in get_floats(p, "canopen.node_ids", n, 1, 127, (1, 2))),
-            rated_torque_nm=limits.rated_torque_nm, max_torque_nm=limits.max_torque_nm,
-            interface=get_str(p, "canopen.interface", default="socketcan"),
-            channel=get_str(p, "canopen.channel", default="can0"),
-            bitrate=int(get_float(p, "canopen.bitrate", 10_000, 1_000_000, 1_000_000)),
-            mode=get_str(p, "canopen.mode", tuple(MODES), "cst"), period=limits.period,
-            heartbeat_ms=int(get_float(p, "canopen.heartbeat_ms", 10, 10_000, 100)),
-            heartbeat_timeout=get_float(p, "canopen.heartbeat_timeout_s", 0.01, 60.0, 0.35),
-            master_node_id=int(get_float(p, "canopen.master_node_id", 1, 127, 127)),
-            master_heartbeat_ms=int(get_float(p, "canopen.master_heartbeat_ms", 10, 10_000, 100)),
-            abort_connection=int(get_float(p, "canopen.abort_connection_option", 1, 3, 3)),
+            node_ids=tuple(int(v) for v in c["node_ids"]), rated_torque_nm=limits.rated_torque_nm,
+            max_torque_nm=limits.max_torque_nm, interface=c["interface"], channel=c["channel"], bitrate=c["bitrate"],
+            mode=c["mode"], period=limits.period, heartbeat_ms=c["heartbeat_ms"],
+            heartbeat_timeout=c["heartbeat_timeout_s"], master_node_id=c["master_node_id"],
+            master_heartbeat_ms=c["master_heartbeat_ms"], abort_connection=c["abort_connection_option"],
             feedback_timeout_periods=deadline_periods(p))
         if cfg.interface == UDP_MULTICAST:
             # The virtual drives are another process (virtual_hw_node), which may come up after us: wait

@@ -39,6 +39,7 @@ MAX_TORQUE = 0x6072
 RATED_TORQUE = 0x6076
 TORQUE_ACTUAL = 0x6077
 DEVICE_PROFILE = 402             # 0x1000 bits 15..0
+TORQUE_MODES = {"cst": 10, "tq": 4}  # 0x6060 values: cyclic synchronous torque, profile torque
 
 # 0x6007 values (CiA 402): the drive's own reaction to losing its master
 ABORT_NO_ACTION = 0

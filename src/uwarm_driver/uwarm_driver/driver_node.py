@@ -27,14 +27,15 @@ from typing import Any
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
-from uwarm_core.catalog import CONTINUOUS_TORQUE_NM
-from uwarm_core.config import ConfigError, control_rate_hz, get_bool, get_float, get_floats
+from uwarm_core.config import ConfigError, control_rate_hz
 from uwarm_core.engagement import CycleClock, Engagement, deadline_periods
 from uwarm_core.loop_stats import ERROR, OK, WARN, LoopStats
+from uwarm_core.model import ARM
 from uwarm_core.names import DRIVER_STATUS, JOINT_COMMAND, JOINT_STATES, joint_order
 from uwarm_ros.control_thread import ControlThread
 from uwarm_ros.diagnostics import DiagnosticsPublisher, apply_realtime_options
 from uwarm_ros.engagement_ros import EngagementServer
+from uwarm_ros.params import declare_params
 from uwarm_ros.rosutil import (
     PUBLISH_QOS,
     STATE_QOS,
@@ -46,6 +47,7 @@ from uwarm_ros.rosutil import (
 
 from uwarm_msgs.msg import ActuatorStatus, JointTorqueCommand
 
+from .driver_params import DRIVER_OWN, driver_node_params
 from .limits import CommandFilter, limits_from_params
 from .transport import DriveLimits, make_transport
 
@@ -55,14 +57,16 @@ RENAMED = {"canopen.virtual_hardware": "transport: virtual_canopen (package uwar
 class DriverNode(Node):
     def __init__(self) -> None:
         super().__init__("driver_node", **make_node_options())
-        p = node_params(self)
-        self.joints = [str(j) for j in p.get("arm.joint_names", ["joint1", "joint2"])]
+        given = node_params(self)
+        composed = DRIVER_OWN["composed"].read(given)
+        p = declare_params(self, driver_node_params(DRIVER_OWN["transport"].read(given), composed))
+        self.joints = list(ARM["arm.joint_names"].read(p))
         n = len(self.joints)
         rate = control_rate_hz(p)
         self.period = 1.0 / rate
         if old := [k for k in RENAMED if k in p]:
             raise ConfigError(f"config key '{old[0]}' was replaced by {RENAMED[old[0]]}")
-        rated = tuple(get_floats(p, "rated_torque", n, 0.01, 1000.0, CONTINUOUS_TORQUE_NM))
+        rated = tuple(DRIVER_OWN["rated_torque"].read(p, n=n))
         self.limits, warnings = limits_from_params(p, n, self.period)
         for w in warnings:
             self.get_logger().warning(w)
@@ -77,7 +81,7 @@ class DriverNode(Node):
         self.pub_status = self.create_publisher(ActuatorStatus, DRIVER_STATUS, PUBLISH_QOS)
         self.control = ControlThread(self)
         self.composed = None
-        if get_bool(p, "composed", False):  # the controller in this process: no /joint_command from outside
+        if composed:  # the controller in this process: no /joint_command from outside
             from .composed import ComposedLoop
 
             self.composed = ComposedLoop(self, p, self.control, self.engagement, self.accept,
@@ -99,7 +103,7 @@ class DriverNode(Node):
             self.engagement.fault("driver", 0, f"start-up failed: {exc}")
             self.plant_if.publish()
             self.get_logger().error(f"transport start-up failed: {exc}")
-        self.grace_s = get_float(p, "startup_grace_s", 0.0, 600.0, 10.0)
+        self.grace_s = DRIVER_OWN["startup_grace_s"].read(p)
         self.grace_end: float | None = time.monotonic() + self.grace_s if self.grace_s > 0 else None
         self.loop = LoopStats(self.period)  # latency: the cycle, start -> feedback published
         self.rt = apply_realtime_options(p)

@@ -59,14 +59,14 @@ def limits_from_params(p: Mapping[str, Any], n: int, period: float) -> tuple[Lim
     the torque applied. Stricter values are allowed (commissioning) but reported: the
     controllers do not know them.
     """
-    from uwarm_core.config import get_floats
-    from uwarm_core.model import ArmParams
+    from uwarm_core.model import ARM
 
-    defaults = ArmParams()  # the arm's defaults live there, once (config/arm.yaml keeps them equal)
-    arm_torque = tuple(get_floats(p, "arm.torque_limit", n, 0.01, 1000.0, tuple(defaults.torque_limit.tolist())))
-    arm_rate = tuple(get_floats(p, "arm.torque_rate_limit", n, 0.01, 1e5, tuple(defaults.torque_rate_limit.tolist())))
-    torque = tuple(get_floats(p, "limits.torque", n, 0.01, 1000.0, arm_torque))
-    rate = tuple(get_floats(p, "limits.torque_rate", n, 0.01, 1e5, arm_rate))
+    from .driver_params import LIMITS
+
+    arm_torque = tuple(ARM["arm.torque_limit"].read(p, n=n))
+    arm_rate = tuple(ARM["arm.torque_rate_limit"].read(p, n=n))
+    torque = tuple(LIMITS["limits.torque"].read(p, arm_torque, n=n))
+    rate = tuple(LIMITS["limits.torque_rate"].read(p, arm_rate, n=n))
     warnings = [f"{key} {list(mine)} is stricter than the arm's {list(arm)} ({arm_key}): the controllers do "
                 "not know it, and their observers will see torque they did not get"
                 for key, arm_key, mine, arm in (("limits.torque", "arm.torque_limit", torque, arm_torque),
@@ -74,8 +74,8 @@ def limits_from_params(p: Mapping[str, Any], n: int, period: float) -> tuple[Lim
                 if any(a < b for a, b in zip(mine, arm, strict=True))]
     limits = Limits(
         torque=torque, rate=rate,
-        position_min=tuple(get_floats(p, "limits.position_min", n, -100.0, 100.0, (-math.pi,) * n)),
-        position_max=tuple(get_floats(p, "limits.position_max", n, -100.0, 100.0, (math.pi,) * n)),
+        position_min=tuple(LIMITS["limits.position_min"].read(p, n=n)),
+        position_max=tuple(LIMITS["limits.position_max"].read(p, n=n)),
         period=period)
     return limits, warnings
 

@@ -21,12 +21,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import serial
-from uwarm_core.config import get_float, get_str
 from uwarm_core.engagement import deadline_periods
 
 from . import cia402 as cia
 from . import rs232, units
 from .cia402 import state_of
+from .driver_params import RS232
 from .transport import DriveLimits, Event, JointReading, Transport
 
 
@@ -48,13 +48,11 @@ class SerialLink(Transport):
     @classmethod
     def from_params(cls, p: Mapping[str, Any], limits: DriveLimits) -> SerialLink:
         """driver_node's ``rs232.*`` keys (config/driver.yaml), checked."""
+        r = {q.name.removeprefix("rs232."): q.read(p) for q in RS232}
         return cls(SerialConfig(
-            port=get_str(p, "rs232.port", default="/dev/ttyUSB0"), rated_torque_nm=limits.rated_torque_nm,
-            baudrate=int(get_float(p, "rs232.baudrate", 1200, 115200, 9600)), period=limits.period,
-            backoff_min=get_float(p, "rs232.backoff_min_s", 0.01, 10.0, 0.1),
-            backoff_max=get_float(p, "rs232.backoff_max_s", 0.01, 60.0, 2.0),
-            feedback_timeout_periods=deadline_periods(p),
-            watchdog_s=get_float(p, "rs232.watchdog_s", 0.05, 10.0, 0.35)))
+            port=r["port"], rated_torque_nm=limits.rated_torque_nm, baudrate=r["baudrate"], period=limits.period,
+            backoff_min=r["backoff_min_s"], backoff_max=r["backoff_max_s"],
+            feedback_timeout_periods=deadline_periods(p), watchdog_s=r["watchdog_s"]))
 
     def __init__(self, config: SerialConfig, clock: Callable[[], float] = time.monotonic,
                  opener: Callable[..., Any] | None = None) -> None:

@@ -23,6 +23,7 @@ from importlib.metadata import entry_points
 from typing import Any, ClassVar
 
 from uwarm_core.config import ConfigError, get_str
+from uwarm_core.params import ParamGroup
 
 
 @dataclass
@@ -60,6 +61,9 @@ class Transport(ABC):
     """One wire to the arm's drives. Methods run on the driver's control thread, under its lock."""
 
     name: ClassVar[str]  # the ``transport`` parameter's value that selects it
+    # Parameters of driver_node that only this transport reads, beyond uwarm_driver.driver_params'
+    # (declared on the node when it is chosen; a package's own transport brings its own).
+    extra_params: ClassVar[tuple[ParamGroup, ...]] = ()
 
     @classmethod
     @abstractmethod

@@ -21,11 +21,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from uwarm_core.catalog import COUNTS_PER_REV
 from uwarm_core.params import Param, ParamGroup
 
 SENSORS = ParamGroup("sensors (uwarm_sim.sensors)", (
     Param("sensors.enabled", "bool", False, "report quantized, noisy measurements (false: the true state)"),
-    Param("sensors.counts_per_rev", "int", 16384, "output encoder counts per revolution", lo=2, hi=2**31),
+    Param("sensors.counts_per_rev", "int", COUNTS_PER_REV, "output encoder counts per revolution", lo=2, hi=2**31),
     Param("sensors.quantize", "bool", True, "quantize the position to the encoder's counts"),
     Param("sensors.position_noise_std", "float", 0.0, "Gaussian position noise, before quantization [rad]",
           lo=0.0, hi=1.0),

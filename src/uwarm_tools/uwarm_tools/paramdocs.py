@@ -23,11 +23,13 @@ def declared_nodes() -> tuple[NodeParams, ...]:
     """Every node whose parameters are declared, in the order of the graph."""
     from uwarm_control.adrc_params import ADRC_NODE
     from uwarm_control.reference_params import REFERENCE_NODE
+    from uwarm_driver.driver_params import documented_driver_node
     from uwarm_sim.sim_params import SIM_NODE
+    from uwarm_virtual.virtual_params import VIRTUAL_HW_NODE
 
     from .recorder_params import RECORDER_NODE
 
-    return (SIM_NODE, REFERENCE_NODE, ADRC_NODE, RECORDER_NODE)
+    return (SIM_NODE, REFERENCE_NODE, ADRC_NODE, documented_driver_node(), VIRTUAL_HW_NODE, RECORDER_NODE)
 
 
 def _cell(text: str) -> str:

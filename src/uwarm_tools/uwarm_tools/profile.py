@@ -43,7 +43,7 @@ def parameter_choices() -> dict[tuple[str, str], tuple[str, ...]]:
 
     table = {(node.node, p.name): p.choices for node in declared_nodes() for p in node.params if p.choices}
     return {**table, ("adrc_node", "controller"): CONTROLLERS, ("driver_node", "controller"): CONTROLLERS,
-            ("driver_node", "transport"): TRANSPORTS, ("virtual_hw_node", "transport"): TRANSPORTS}
+            ("driver_node", "transport"): TRANSPORTS}
 
 
 def _check_choices(raw: Mapping[str, Any], node: Mapping[str, Any], where: str,

@@ -16,27 +16,28 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from uwarm_core.config import get_bool, get_float
 from uwarm_driver.canopen_drive import CanopenTransport
 from uwarm_driver.transport import DriveLimits, Service
 
 from .can_drives import VirtualCanArm
 from .plant_clock import EventSink, log_event, virtual_plant
+from .virtual_params import VIRTUAL
 
 INJECT_FAULT = "/virtual_hw/inject_fault"
 
 
 class VirtualCanopenTransport(CanopenTransport):
     name = "virtual_canopen"
+    extra_params = (VIRTUAL,)
 
     def __init__(self, params: Mapping[str, Any], limits: DriveLimits, on_event: EventSink | None = None) -> None:
         cfg = CanopenTransport.config_from_params({**params, "canopen.interface": "virtual"}, limits)
         cfg.channel = f"{cfg.channel}-{id(cfg)}"  # python-can's virtual bus is per process: make it private
         super().__init__(cfg)
-        self.fault_code = int(get_float(params, "canopen.virtual_fault_code", 0x1000, 0xFFFF, 0x2310))
+        self.fault_code = VIRTUAL["canopen.virtual_fault_code"].read(params)
         self.arm = VirtualCanArm(virtual_plant(params), limits.period, cfg.node_ids, cfg.rated_torque_nm,
                                  interface="virtual", channel=cfg.channel,
-                                 hold_until_torque=get_bool(params, "virtual_hold_until_torque", False),
+                                 hold_until_torque=VIRTUAL["virtual_hold_until_torque"].read(params),
                                  on_event=on_event or log_event)
 
     @classmethod

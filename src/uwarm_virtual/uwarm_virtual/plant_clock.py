@@ -21,9 +21,11 @@ from uwarm_core.config import ConfigError, load_params
 from uwarm_core.events import EventSink, python_logging
 from uwarm_sim.plant import Plant, make_plant
 
+from .virtual_params import VIRTUAL
+
 
 def virtual_plant(p: Mapping[str, Any]) -> Plant:
-    files = [str(f) for f in (p.get("virtual_plant_files") or []) if str(f)]
+    files = [str(f) for f in VIRTUAL["virtual_plant_files"].read(p) if str(f)]
     params = dict(p)
     if files:
         try:

@@ -19,19 +19,21 @@ from __future__ import annotations
 import os
 
 from rclpy.node import Node
-from uwarm_core.catalog import CONTINUOUS_TORQUE_NM
-from uwarm_core.config import control_rate_hz, get_float, get_floats, get_str
-from uwarm_driver.transport import BUILTIN
-from uwarm_ros.rosutil import log_at, make_node_options, node_params, run_node
+from uwarm_core.config import control_rate_hz
+from uwarm_driver.driver_params import CANOPEN, DRIVER_OWN, RS232
+from uwarm_ros.params import declare_params
+from uwarm_ros.rosutil import log_at, make_node_options, run_node
+
+from .virtual_params import VIRTUAL, VIRTUAL_HW_NODE, VIRTUAL_HW_OWN
 
 
 class VirtualHwNode(Node):
     def __init__(self) -> None:
         super().__init__("virtual_hw_node", **make_node_options())
-        p = node_params(self)
+        p = declare_params(self, VIRTUAL_HW_NODE)
         self.hardware: object | None = None
-        transport = get_str(p, "transport", tuple(BUILTIN), "rs232")
-        interface = get_str(p, "canopen.interface", default="virtual")
+        own = {q.name: q.read(p) for q in VIRTUAL_HW_OWN}
+        transport, interface = own["transport"], own["canopen.interface"]
         if transport == "canopen" and interface == "virtual":
             # python-can's virtual bus is per process; a box here would only re-point the pty link
             # another run may be using.
@@ -42,14 +44,14 @@ class VirtualHwNode(Node):
 
         plant = virtual_plant(p)
         period = 1.0 / control_rate_hz(p)
-        rated = get_floats(p, "rated_torque", 2, 0.01, 1000.0, CONTINUOUS_TORQUE_NM)
-        hold = bool(p.get("virtual_hold_until_torque", False))
+        rated = DRIVER_OWN["rated_torque"].read(p)
+        hold = VIRTUAL["virtual_hold_until_torque"].read(p)
         if transport == "rs232":
             from .serial_box import VirtualSerialBox
 
-            link = get_str(p, "rs232.port", default="/tmp/uwarm-ttyRIG")
+            link = own["rs232.port"]
             box = VirtualSerialBox(plant, period, rated, link, hold_until_torque=hold,
-                                   watchdog_s=get_float(p, "rs232.watchdog_s", 0.05, 10.0, 0.35),
+                                   watchdog_s=RS232["rs232.watchdog_s"].read(p),
                                    on_event=self._event).start()
             self.hardware = box
             self.get_logger().info(f"virtual RS232 box on {link} -> {os.ttyname(box._slave)}, "
@@ -59,8 +61,8 @@ class VirtualHwNode(Node):
 
         from .can_drives import VirtualCanArm
 
-        channel = get_str(p, "canopen.channel", default="uwarm")
-        node_ids = tuple(int(v) for v in get_floats(p, "canopen.node_ids", len(rated), 1, 127, (1, 2)))
+        channel = own["canopen.channel"]
+        node_ids = tuple(int(v) for v in CANOPEN["canopen.node_ids"].read(p))
         arm = VirtualCanArm(plant, period, node_ids, rated, interface=interface, channel=channel,
                             hold_until_torque=hold, on_event=self._event).start()
         self.hardware = arm
