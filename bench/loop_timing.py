@@ -3,7 +3,7 @@ and of the composed loop (the controller inside driver_node, `hil_composed` over
 
     python bench/loop_timing.py [--seconds 60] [--full] [--only tuned-flood,composed-idle,...]   # --full: 600 s each
 
-Each configuration launches `uwarm launch sim --arg clock=realtime` (scenario realtime_endurance)
+Each configuration launches `uwarm launch sim --arg clock=realtime --engage` (scenario realtime_endurance)
 for the given time on a domain of its own. The figures are measured inside the nodes (uwarm_sim
 .diagnostics.LoopStats, the same numbers /diagnostics carries) and dumped as JSON at exit
 (UWARM_STATS_DIR):
@@ -72,10 +72,10 @@ def run_graph(seconds: float, env_extra: dict[str, str], load: str, tag: str, co
     work = Path(tempfile.mkdtemp(prefix=f"uwarm-timing-{tag}-"))
     env = dict(os.environ, ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 101)),
                UWARM_STATS_DIR=str(work / "stats"), **env_extra)
-    graph = ["hil_composed", "--engage", "--arg", "transport=canopen"] if composed else \
+    graph = ["hil_composed", "--arg", "transport=canopen"] if composed else \
         ["sim", "--arg", "clock=realtime", "--arg", "reference_sync=latest"]
-    # the composed graph arms once it is ready (2-4 s): give it that beside the warm-up
-    cmd = ["uwarm", "launch", *graph, "--duration", f"{seconds + WARMUP_S + (8 if composed else 3):g}",
+    # a plant starts disarmed: --engage arms it once the graph is ready (2-4 s), given beside the warm-up
+    cmd = ["uwarm", "launch", *graph, "--engage", "--duration", f"{seconds + WARMUP_S + 8:g}",
            "--arg", "scenario=realtime_endurance", "--arg", f"run=timing-{tag}", "--arg", f"run_dir={work / 'run'}"]
     side = {"stress": STRESS, "flood": FLOOD}.get(load)
     helper = subprocess.Popen(side, cwd=ROOT, env=env, stdout=subprocess.PIPE, text=True) if side else None

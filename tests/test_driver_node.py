@@ -170,8 +170,9 @@ def test_emcy_mid_run_disarms_zero_torque_cause_on_diagnostics(ros_workspace, do
         assert any("0x2310" in f or "over-current" in f for f in after[-1].active_faults), after[-1].active_faults
         assert after[-1].state[1] == "FAULT" and after[-1].fault_code[1] == 0x2310
         assert all(e == 0.0 for e in states[-1].effort)
-        errors = [d.status[0] for d in diags if d.status[0].level == d.status[0].ERROR]
-        assert errors and "over-current" in errors[-1].message, [d.status[0].message for d in diags[-3:]]
+        def error_said() -> bool:
+            return any(d.status[0].level == d.status[0].ERROR and "over-current" in d.status[0].message for d in diags)
+        assert _spin(rclpy_context, node, error_said, 10), [d.status[0].message for d in diags[-3:]]
         res = _call(rclpy_context, node, arm)  # refused after an accepted arm: once crashed the node
         assert not res.success and "fault active" in res.message
         assert proc.poll() is None

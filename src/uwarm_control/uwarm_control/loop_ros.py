@@ -24,8 +24,10 @@ class LoopOutput:
         self.pub_cmd = node.create_publisher(JointTorqueCommand, JOINT_COMMAND, PUBLISH_QOS)
         self.pub_state = node.create_publisher(AdrcState, ADRC_STATE, PUBLISH_QOS)
 
-    def send(self, command: Command | None) -> bool:
-        """Publish the runner's command; True if it was the law's answer (timed, internals out)."""
+    def send(self, command: Command | None, handed_s: float | None = None) -> bool:
+        """Publish the runner's command; True if it was the law's answer (timed, internals out). The
+        answer is timed from its state's receipt to ``handed_s`` (a host that takes the command in
+        process, before this publishes it for the recorder) or to its publication here."""
         if command is None:
             return False
         cmd = JointTorqueCommand()
@@ -37,7 +39,7 @@ class LoopOutput:
         self.pub_cmd.publish(cmd)
         if command.kind != "law":
             return False
-        t_out = time.perf_counter()
+        t_out = time.perf_counter() if handed_s is None else handed_s
         self.runner.stats.latency(t_out - command.received_s)
         self.runner.stats.tick(t_out)
         self._internals(cmd.header.stamp)

@@ -63,6 +63,8 @@ class ComposedLoop:
         self._send(self.runner.check_stale(now_ns, time.monotonic()))
 
     def _send(self, command: Command | None) -> None:
+        """To the driver's command path first (timed there: the loop's state -> command), then on
+        /joint_command for the recorder and the live tools."""
         if command is not None:
-            self.output.send(command)
             self.accept(list(command.effort))
+            self.output.send(command, handed_s=time.perf_counter())

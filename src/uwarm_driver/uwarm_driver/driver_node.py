@@ -190,6 +190,7 @@ class DriverNode(Node):
                     self.loop.error(f"{ev.source}: {ev.text}")
                     if self.engagement.fault(ev.source, ev.code, ev.text):
                         self._say_fault(f"fault: {ev.source}: {ev.text}: disarmed, zero torque")
+                        self.diag.publish()  # a new fault on /diagnostics at once, not at the next report
                 elif ev.kind == "warning":
                     self.warnings[ev.source] = ev.text
                 elif ev.kind == "clear":  # the cause is gone: clear it, but stay disarmed
@@ -216,18 +217,18 @@ class DriverNode(Node):
             self.transport.await_feedback(0.5 * self.period)
             received = time.perf_counter()
             readings, fresh = self.transport.readings(), self.transport.has_feedback
-            stamp = self.publish(readings, fresh)
-            if self.composed is not None and fresh:
-                self.composed.update(stamp, self.joints, readings, stamp, received)
+            now = self.get_clock().now()
+            if self.composed is not None and fresh:  # read, update, write: the answer first, the topics after
+                self.composed.update(now.nanoseconds, self.joints, readings, now.nanoseconds, received)
+            self.publish(readings, fresh, now)
             self.loop.latency(time.perf_counter() - t0)
         if self.composed is not None:
             self.composed.check_stale(self.get_clock().now().nanoseconds)
         self.loop.tick(t0)
         self.rt.idle()
 
-    def publish(self, readings: list[Any], states: bool = True) -> int:
-        """/joint_states (once every joint has reported) and /driver/status; their stamp, in ns."""
-        now = self.get_clock().now()
+    def publish(self, readings: list[Any], states: bool, now: Any) -> None:
+        """/joint_states (once every joint has reported) and /driver/status, stamped ``now``."""
         stamp = now.to_msg()
         if states:  # never a placeholder 0 rad as a joint state: a controller would start from it
             js = JointState()
@@ -249,7 +250,6 @@ class DriverNode(Node):
         st.mode, st.transport = self.transport.mode, self.transport.name
         st.active_faults = [str(f) for f in self.engagement.faults]
         self.pub_status.publish(st)
-        return now.nanoseconds
 
     def diagnostic_level(self) -> tuple[int, str] | None:
         """/diagnostics: ERROR with the active faults, WARN with the transport's warnings or a deadline
