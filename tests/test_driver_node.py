@@ -256,6 +256,17 @@ def test_composed_driver_hosts_the_loop_with_adrc_nodes_parameters(ros_workspace
         assert not ok and "rho" in reason, reason
         ok, reason = set_param("rho", 0.0)  # within ROS's closed range, refused by the loop's own check (open end)
         assert not ok and "'rho'" in reason, reason
+        # Its parameters are described as declared (uwarm_driver.driver_params + the loop's): what `ros2 param
+        # describe /driver_node ...` shows
+        from rcl_interfaces.srv import DescribeParameters
+
+        describe = node.create_client(DescribeParameters, "/driver_node/describe_parameters")
+        fut = describe.call_async(DescribeParameters.Request(names=["canopen.mode", "rho", "transport"]))
+        assert until(fut.done, 10), "no answer to describe_parameters"
+        mode, rho, kind = fut.result().descriptors
+        assert "cst" in mode.additional_constraints and mode.read_only
+        assert rho.floating_point_range[0].to_value == 10.0 and not rho.read_only
+        assert "registered name" in kind.description
         ok, reason = set_param("controller", "pd_fl")
         assert ok, reason
         n = len(commands)
