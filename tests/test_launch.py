@@ -51,6 +51,15 @@ def test_every_executable_resolves_like_ros2_run(ros_workspace):
         assert os.access(path, os.X_OK)
 
 
+def test_a_moved_executable_is_named_with_its_new_package(ros_workspace):
+    from uwarm_tools.ament import ResolveError, resolve_executable
+
+    moved = r"moved to package 'uwarm_virtual' \(uwarm run uwarm_virtual virtual_hw_node\)"
+    with pytest.raises(ResolveError, match=moved):
+        resolve_executable("uwarm_driver", "virtual_hw_node")
+    assert resolve_executable("uwarm_virtual", "virtual_hw_node").is_file()
+
+
 def test_uwarm_run_execs_the_resolved_executable(ros_workspace):
     out = subprocess.run([*UWARM, "run", "uwarm_tools", "uwarm", "profiles"], capture_output=True, text=True,
                          timeout=60)

@@ -12,6 +12,10 @@ class ResolveError(LookupError):
     """Unknown package or executable; the message lists what exists."""
 
 
+# Executables that moved to another package, said by name (issue 13 put the virtual hardware in its own).
+MOVED = {("uwarm_driver", "virtual_hw_node"): "uwarm_virtual"}
+
+
 def package_executables(package: str) -> list[str]:
     """Executables a package installs under ``<prefix>/lib/<package>``."""
     try:
@@ -30,6 +34,8 @@ def resolve_executable(package: str, executable: str) -> Path:
     """Absolute path of ``executable`` of ``package``, as ``ros2 run`` finds it."""
     available = package_executables(package)
     if executable not in available:
-        raise ResolveError(f"package '{package}' has no executable '{executable}'; "
-                           f"available: {', '.join(available) or 'none'}")
+        moved = MOVED.get((package, executable))
+        raise ResolveError(f"package '{package}' has no executable '{executable}'"
+                           + (f": it moved to package '{moved}' (uwarm run {moved} {executable})" if moved else "")
+                           + f"; available: {', '.join(available) or 'none'}")
     return Path(get_package_prefix(package)) / "lib" / package / executable
