@@ -71,7 +71,7 @@ def test_bad_profile_argument_is_refused_before_anything_starts(
 
 def test_every_profile_default_is_a_valid_choice() -> None:
     for name in profile.available_profiles():
-        profile.load_profile(name)  # would raise on a default outside its node's choices
+        profile.load_profile(name, strict=True)  # would raise on a default outside its node's choices
 
 
 def test_hard_coded_bad_choice_names_the_parameter(tmp_path: Path) -> None:
@@ -81,7 +81,7 @@ def test_hard_coded_bad_choice_names_the_parameter(tmp_path: Path) -> None:
     ]}))
     with pytest.raises(profile.ProfileError, match=r"parameter clock_mode = 'fast' is not a valid sim_node "
                                                    r"clock_mode; allowed: lockstep, realtime"):
-        profile.load_profile("odd", root=tmp_path)
+        profile.load_profile("odd", root=tmp_path, strict=True)  # a profile's own literal: its test's to catch
 
 
 def test_unknown_scenario_lists_the_known_ones(tmp_path: Path, no_launch: None,

@@ -159,9 +159,17 @@ def _parameters(node: Mapping[str, Any], files: list[Path], where: str) -> dict[
     return {**taken, **dict(node.get("parameters") or {})}
 
 
+def _fed_by(raw: Mapping[str, Any], args: set[str]) -> bool:
+    """Whether one of ``args`` (given on the command line) reaches one of the node's inline parameters."""
+    params = raw.get("parameters") or {}
+    return isinstance(params, Mapping) and any(
+        isinstance(v, str) and set(_VAR.findall(v)) & args for v in params.values())
+
+
 def load_profile(name: str, overrides: Mapping[str, str] | None = None,
-                 root: Path | None = None) -> Profile:
-    """Read ``config/profiles/<name>.yaml``, substitute variables, check every node and file."""
+                 root: Path | None = None, strict: bool = False) -> Profile:
+    """Read ``config/profiles/<name>.yaml``, substitute variables, check every node and file. The
+    closed choices are checked where a given argument feeds a parameter (``strict``: everywhere)."""
     root = root or config_root()
     path = root / "config" / "profiles" / f"{name}.yaml"
     if not path.is_file():
@@ -187,7 +195,10 @@ def load_profile(name: str, overrides: Mapping[str, str] | None = None,
     if not isinstance(raw_nodes, list) or not raw_nodes:
         raise ProfileError(f"profile '{name}': 'nodes' must be a non-empty list")
     nodes: list[NodeSpec] = []
-    choices = parameter_choices()
+    # The choice table imports every node's declarations (numba, the simulator, canopen: ~1 s, all of it
+    # before the first node starts), so it is built only when an --arg feeds a parameter, or ``strict``.
+    given = set(overrides or {})
+    choices: dict[tuple[str, str], tuple[str, ...]] | None = None
     for i, raw in enumerate(raw_nodes):
         where = f"profile '{name}' nodes[{i}]"
         if not isinstance(raw, dict):
@@ -199,7 +210,9 @@ def load_profile(name: str, overrides: Mapping[str, str] | None = None,
             if not isinstance(raw.get(key), str) or not raw[key]:
                 raise ProfileError(f"{where}: '{key}' is required and must be a string")
         node = _substitute(raw, variables, where)
-        _check_choices(raw, node, where, choices)
+        if strict or _fed_by(raw, given):
+            choices = choices if choices is not None else parameter_choices()
+            _check_choices(raw, node, where, choices)
         params_files = []
         for p in node.get("params") or []:
             fp = Path(p) if Path(p).is_absolute() else root / p
