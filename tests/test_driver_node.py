@@ -249,8 +249,11 @@ def test_composed_driver_hosts_the_loop_with_adrc_nodes_parameters(ros_workspace
         assert res.success, res.message
         assert until(lambda: len(commands) >= 20, 10), "no commands from the composed loop"
         assert status[-1].armed  # its own commands keep the deadline fed
-        by_stamp = {(s.header.stamp.sec, s.header.stamp.nanosec) for s in states}
-        assert all((c.header.stamp.sec, c.header.stamp.nanosec) in by_stamp for c in commands[1:])
+        # Each command answers a state and carries its stamp; the loop answers before the driver publishes
+        # the state, so the state of the newest command may still be on its way: wait for it, not a time.
+        answered = [(c.header.stamp.sec, c.header.stamp.nanosec) for c in commands[1:20]]
+        assert until(lambda: set(answered) <= {(s.header.stamp.sec, s.header.stamp.nanosec) for s in states}, 5), \
+            "a command stamped as no state"
         assert {c.controller for c in commands} == {"adrc"}
         ok, reason = set_param("rho", -1.0)  # outside the declared range: ROS refuses it by the descriptor
         assert not ok and "rho" in reason, reason
