@@ -66,6 +66,13 @@ def test_state_machine_tables():
     assert next_state("FAULT", 0x80, 0x80) == "FAULT"  # reset needs the rising edge
     assert next_state("OPERATION ENABLED", 0x02, 0x0F) == "QUICK STOP ACTIVE"
     assert state_of(0x0237) == "OPERATION ENABLED" and state_of(0x0208) == "FAULT"
+    # the named device control commands are the ones canopen's p402 writes
+    from canopen.profiles.p402 import State402
+
+    assert [cia402.command_of(cw) for cw in (State402.CW_DISABLE_VOLTAGE, State402.CW_QUICK_STOP,
+                                             State402.CW_SHUTDOWN, State402.CW_SWITCH_ON,
+                                             State402.CW_OPERATION_ENABLED)] == list(cia402.CONTROLWORD_COMMANDS)
+    assert State402.CW_SWITCH_ON_DISABLED == cia402.CW_FAULT_RESET  # p402's fault reset word is bit 7 alone
 
 
 def test_bring_up_to_operation_enabled_with_pdo_mapping(rig):

@@ -41,6 +41,26 @@ TORQUE_ACTUAL = 0x6077
 DEVICE_PROFILE = 402             # 0x1000 bits 15..0
 TORQUE_MODES = {"cst": 10, "tq": 4}  # 0x6060 values: cyclic synchronous torque, profile torque
 
+# 0x6040 controlword device control commands (CiA 402): (mask, value), tested in this order. The
+# values canopen's p402 writes (State402.CW_*) match them (tests/test_canopen.py checks it).
+CONTROLWORD_COMMANDS = {
+    "disable voltage": (0x82, 0x00),
+    "quick stop": (0x86, 0x02),
+    "shutdown": (0x87, 0x06),
+    "switch on": (0x8F, 0x07),
+    "enable operation": (0x8F, 0x0F),
+}
+CW_FAULT_RESET = 0x0080          # bit 7: its rising edge resets a fault
+
+
+def command_of(controlword: int) -> str | None:
+    """The device control command a controlword gives (None: none of them)."""
+    for name, (mask, value) in CONTROLWORD_COMMANDS.items():
+        if controlword & mask == value:
+            return name
+    return None
+
+
 # 0x6007 values (CiA 402): the drive's own reaction to losing its master
 ABORT_NO_ACTION = 0
 ABORT_FAULT = 1

@@ -36,6 +36,7 @@ from typing import Any
 
 import can
 import canopen
+from canopen.nmt import NMT_COMMANDS as NMT
 from uwarm_core.paths import package_file
 from uwarm_driver.canbus import open_bus
 from uwarm_driver.canopen_drive import EDS
@@ -55,21 +56,29 @@ def default_eds() -> str:
     return str(package_file("uwarm_driver", EDS))
 
 
+# The state each device control command leads to, and the states it is allowed from (CiA 402);
+# from any other state the command changes nothing.
+_TRANSITIONS = {
+    "shutdown": ("READY TO SWITCH ON", ("SWITCH ON DISABLED", "SWITCHED ON", "OPERATION ENABLED",
+                                        "READY TO SWITCH ON")),
+    "switch on": ("SWITCHED ON", ("READY TO SWITCH ON", "OPERATION ENABLED", "SWITCHED ON")),
+    "enable operation": (OPERATION_ENABLED, ("SWITCHED ON", "QUICK STOP ACTIVE", OPERATION_ENABLED)),
+}
+
+
 def next_state(state: str, cw: int, prev_cw: int) -> str:
     """CiA 402 device state machine: the state after controlword ``cw``."""
     if state == "FAULT":
-        return "SWITCH ON DISABLED" if (cw & 0x80 and not prev_cw & 0x80) else state
-    if cw & 0x82 == 0x00:                                   # disable voltage
+        rising = cw & cia.CW_FAULT_RESET and not prev_cw & cia.CW_FAULT_RESET
+        return "SWITCH ON DISABLED" if rising else state
+    command = cia.command_of(cw)
+    if command == "disable voltage":
         return "SWITCH ON DISABLED"
-    if cw & 0x86 == 0x02:                                   # quick stop
-        return "QUICK STOP ACTIVE" if state in ("OPERATION ENABLED", "QUICK STOP ACTIVE") else "SWITCH ON DISABLED"
-    if cw & 0x87 == 0x06:                                   # shutdown
-        return "READY TO SWITCH ON" if state in ("SWITCH ON DISABLED", "SWITCHED ON", "OPERATION ENABLED",
-                                                 "READY TO SWITCH ON") else state
-    if cw & 0x8F == 0x07:                                   # switch on
-        return "SWITCHED ON" if state in ("READY TO SWITCH ON", "OPERATION ENABLED", "SWITCHED ON") else state
-    if cw & 0x8F == 0x0F:                                   # enable operation
-        return "OPERATION ENABLED" if state in ("SWITCHED ON", "QUICK STOP ACTIVE", "OPERATION ENABLED") else state
+    if command == "quick stop":
+        return "QUICK STOP ACTIVE" if state in (OPERATION_ENABLED, "QUICK STOP ACTIVE") else "SWITCH ON DISABLED"
+    if command in _TRANSITIONS:
+        target, sources = _TRANSITIONS[command]
+        return target if state in sources else state
     return state
 
 
@@ -298,8 +307,8 @@ class VirtualCanArm:
         self.network.subscribe(0x000, self._on_nmt)
         self.network.subscribe(0x080, self._on_sync)
         for d in self.drives:  # power-on: boot-up, PRE-OPERATIONAL
-            d.node.nmt.send_command(0x81)
-            d.node.nmt.send_command(0x80)
+            d.node.nmt.send_command(NMT["RESET"])  # the boot-up message
+            d.node.nmt.send_command(NMT["PRE-OPERATIONAL"])
         self.plant_clock.start()
         return self
 
@@ -330,13 +339,13 @@ class VirtualCanArm:
             for d in self.drives:
                 if node_id not in (0, d.node.id):
                     continue
-                if cmd in (0x81, 0x82):  # reset node / communication: boot-up again, then PRE-OPERATIONAL
+                if cmd in (NMT["RESET"], NMT["RESET COMMUNICATION"]):  # boot-up again, then PRE-OPERATIONAL
                     d.reset_communication()
-                    d.node.nmt.send_command(0x81)
-                    d.node.nmt.send_command(0x80)
+                    d.node.nmt.send_command(NMT["RESET"])
+                    d.node.nmt.send_command(NMT["PRE-OPERATIONAL"])
                     if d.heartbeat_stopped:
                         d.node.nmt.stop_heartbeat()
-                elif cmd == 0x01:
+                elif cmd == NMT["OPERATIONAL"]:
                     d.on_nmt_start()
 
     def _on_sync(self, can_id: int, data: bytes, timestamp: float) -> None:
