@@ -225,10 +225,17 @@ RATE_RANGE_HZ = (1.0, 1000.0)  # declared as uwarm_core.params.RATE
 _OLD_RATE_KEYS = ("rate_hz", "control_rate_hz")
 
 
+def refuse_retired(params: Params, retired: Mapping[str, str]) -> None:
+    """Refuse a key that another replaced, by name, not by ignoring it: ``retired`` maps each old
+    key to what the message says became of it (the first one present is named)."""
+    for key, fate in retired.items():
+        if key in params:
+            raise ConfigError(f"config key '{key}' {fate}")
+
+
 def control_rate_hz(params: Params) -> float:
     """``loop.rate_hz``: one rate for the sim, the driver, the controller and the reference. The
     keys it replaced (``rate_hz``, ``control_rate_hz``) are refused by name, not ignored."""
-    if old := [k for k in _OLD_RATE_KEYS if k in params]:
-        raise ConfigError(f"config key '{old[0]}' was renamed '{RATE_KEY}' (config/arm.yaml): every node "
-                          "runs at that one rate")
+    refuse_retired(params, {k: f"was renamed '{RATE_KEY}' (config/arm.yaml): every node runs at that one rate"
+                            for k in _OLD_RATE_KEYS})
     return get_float(params, RATE_KEY, *RATE_RANGE_HZ, DEFAULT_RATE_HZ)

@@ -25,7 +25,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from .config import ConfigError
+from .config import refuse_retired
 from .params import Param, ParamGroup
 
 DISARMED = "DISARMED"
@@ -50,9 +50,8 @@ DEADLINE_REASON = "disarmed: command deadline"  # how a deadline disarm's reason
 
 def deadline_periods(params: Mapping[str, Any]) -> float:
     """``plant.deadline_periods`` (config/arm.yaml), the one key for every plant; the old key is refused."""
-    if "deadline_periods" in params:
-        raise ConfigError("config key 'deadline_periods' was renamed 'plant.deadline_periods' (config/arm.yaml): "
-                          "the sim and the driver share it")
+    refuse_retired(params, {"deadline_periods": "was renamed 'plant.deadline_periods' (config/arm.yaml): the sim "
+                                                 "and the driver share it"})
     return DEADLINE.read(params)
 
 

@@ -27,7 +27,7 @@ from typing import Any
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
-from uwarm_core.config import ConfigError, control_rate_hz
+from uwarm_core.config import ConfigError, control_rate_hz, refuse_retired
 from uwarm_core.engagement import CycleClock, Engagement, deadline_periods
 from uwarm_core.loop_stats import ERROR, OK, WARN, LoopStats
 from uwarm_core.model import ARM
@@ -51,7 +51,7 @@ from .driver_params import DRIVER_OWN, driver_node_params
 from .limits import CommandFilter, limits_from_params
 from .transport import DriveLimits, make_transport
 
-RENAMED = {"canopen.virtual_hardware": "transport: virtual_canopen (package uwarm_virtual)"}
+RETIRED = {"canopen.virtual_hardware": "was replaced by transport: virtual_canopen (package uwarm_virtual)"}
 
 
 class DriverNode(Node):
@@ -64,8 +64,7 @@ class DriverNode(Node):
         n = len(self.joints)
         rate = control_rate_hz(p)
         self.period = 1.0 / rate
-        if old := [k for k in RENAMED if k in p]:
-            raise ConfigError(f"config key '{old[0]}' was replaced by {RENAMED[old[0]]}")
+        refuse_retired(p, RETIRED)
         rated = tuple(DRIVER_OWN["rated_torque"].read(p, n=n))
         self.limits, warnings = limits_from_params(p, n, self.period)
         for w in warnings:
