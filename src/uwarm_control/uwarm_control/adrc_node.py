@@ -34,7 +34,7 @@ from uwarm_ros.engagement_ros import ENGAGEMENT_QOS
 from uwarm_ros.params import declare_params
 from uwarm_ros.rosutil import (
     STATE_QOS,
-    log_at,
+    event_sink,
     make_node_options,
     publish_run_config,
     run_node,
@@ -52,8 +52,7 @@ class AdrcNode(Node):
     def __init__(self) -> None:
         super().__init__("adrc_node", **make_node_options())
         p = declare_params(self, ADRC_NODE)
-        logger = self.get_logger()
-        self.runner = ControlLoop(p, on_event=lambda level, text: log_at(logger, level, text),
+        self.runner = ControlLoop(p, on_event=event_sink(self.get_logger()),
                                   on_ready=lambda: self.diag.publish())  # said at once: uwarm engage waits for it
         self.joints = self.runner.joints
         self.loop = self.runner.stats

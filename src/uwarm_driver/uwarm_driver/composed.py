@@ -23,7 +23,7 @@ from uwarm_control.loop_ros import LoopOutput, on_reference, parameter_callback
 from uwarm_control.loop_runner import Command, ControlLoop
 from uwarm_core.engagement import Engagement
 from uwarm_core.names import REFERENCE
-from uwarm_ros.rosutil import STATE_QOS, log_at
+from uwarm_ros.rosutil import STATE_QOS, event_sink
 
 from uwarm_msgs.msg import JointReference
 
@@ -33,8 +33,7 @@ from .transport import JointReading
 class ComposedLoop:
     def __init__(self, node: Any, params: Any, control: Any, engagement: Engagement,
                  accept: Callable[[list[float]], None], on_ready: Callable[[], None]) -> None:
-        logger = node.get_logger()
-        self.runner = ControlLoop(params, on_event=lambda level, text: log_at(logger, level, text), on_ready=on_ready)
+        self.runner = ControlLoop(params, on_event=event_sink(node.get_logger()), on_ready=on_ready)
         self.output = LoopOutput(node, self.runner)
         self.engagement = engagement
         self.accept = accept

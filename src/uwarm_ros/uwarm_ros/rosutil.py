@@ -20,6 +20,7 @@ from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from uwarm_core.config import ConfigError
+from uwarm_core.events import EventSink
 from uwarm_core.names import RUN_CONFIG
 
 # The control loop's topics. Subscribers: reliable (a lockstep sim must not lose a step) and
@@ -84,6 +85,11 @@ def log_at(logger: Any, level: str, text: str) -> None:
         logger.warning(text)
     else:
         logger.info(text)
+
+
+def event_sink(logger: Any) -> EventSink:
+    """A pure core's event sink (uwarm_core.events) that writes to a ROS logger."""
+    return lambda level, text: log_at(logger, level, text)
 
 
 def _interrupt(signum: int, _frame: Any) -> None:

@@ -42,7 +42,11 @@ class VirtualCanopenTransport(CanopenTransport):
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], limits: DriveLimits) -> VirtualCanopenTransport:
-        return cls(params, limits, _ros_log_event)
+        from rclpy import logging as rclpy_logging
+        from uwarm_ros.rosutil import event_sink
+
+        # this transport runs inside driver_node: the drives' events go to its log
+        return cls(params, limits, event_sink(rclpy_logging.get_logger("driver_node.virtual_hw")))
 
     def start(self) -> None:
         self.arm.start()
@@ -62,10 +66,3 @@ class VirtualCanopenTransport(CanopenTransport):
         drive.inject_fault(self.fault_code)
         return True, f"virtual drive {drive.node.id}: EMCY 0x{self.fault_code:04X} injected"
 
-
-def _ros_log_event(level: str, text: str) -> None:
-    """The drives' events in the driver's log (this transport runs inside driver_node)."""
-    from rclpy import logging as rclpy_logging
-    from uwarm_ros.rosutil import log_at
-
-    log_at(rclpy_logging.get_logger("driver_node.virtual_hw"), level, text)

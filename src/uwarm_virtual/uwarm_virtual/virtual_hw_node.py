@@ -22,8 +22,9 @@ from rclpy.node import Node
 from uwarm_core.config import control_rate_hz
 from uwarm_driver.driver_params import CANOPEN, DRIVER_OWN, RS232
 from uwarm_ros.params import declare_params
-from uwarm_ros.rosutil import log_at, make_node_options, run_node
+from uwarm_ros.rosutil import event_sink, make_node_options, run_node
 
+from .plant_clock import virtual_plant
 from .virtual_params import VIRTUAL, VIRTUAL_HW_NODE, VIRTUAL_HW_OWN
 
 
@@ -40,8 +41,6 @@ class VirtualHwNode(Node):
             self.get_logger().info("transport canopen on the in-process virtual bus: the virtual drives run in "
                                    "driver_node; nothing here")
             return
-        from .plant_clock import virtual_plant
-
         plant = virtual_plant(p)
         period = 1.0 / control_rate_hz(p)
         rated = DRIVER_OWN["rated_torque"].read(p)
@@ -52,7 +51,7 @@ class VirtualHwNode(Node):
             link = own["rs232.port"]
             box = VirtualSerialBox(plant, period, rated, link, hold_until_torque=hold,
                                    watchdog_s=RS232["rs232.watchdog_s"].read(p),
-                                   on_event=self._event).start()
+                                   on_event=event_sink(self.get_logger())).start()
             self.hardware = box
             self.get_logger().info(f"virtual RS232 box on {link} -> {os.ttyname(box._slave)}, "
                                    f"watchdog {box.watchdog_s:g} s")
@@ -64,16 +63,12 @@ class VirtualHwNode(Node):
         channel = own["canopen.channel"]
         node_ids = tuple(int(v) for v in CANOPEN["canopen.node_ids"].read(p))
         arm = VirtualCanArm(plant, period, node_ids, rated, interface=interface, channel=channel,
-                            hold_until_torque=hold, on_event=self._event).start()
+                            hold_until_torque=hold, on_event=event_sink(self.get_logger())).start()
         self.hardware = arm
         where = f"{interface} {channel!r}"
         if interface == UDP_MULTICAST:
             where += " = [{}]:{}".format(*udp_multicast_endpoint(channel))
         self.get_logger().info(f"virtual CiA 402 drives, nodes {list(node_ids)}, on {where}")
-
-    def _event(self, level: str, text: str) -> None:
-        """The hardware's events, on the hardware's threads."""
-        log_at(self.get_logger(), level, text)
 
     def destroy_node(self) -> None:
         if self.hardware is not None:
