@@ -55,7 +55,6 @@ from .cia402 import OPERATION_ENABLED, state_of
 from .driver_params import CANOPEN
 from .transport import DriveLimits, Event, JointReading, Transport
 
-MODES = cia.TORQUE_MODES
 EDS = "config/fha_c.eds"  # in this package's share (uwarm_core.paths.package_file)
 COMMAND_OBJECTS = (cia.CONTROLWORD, cia.TARGET_TORQUE)  # what the driver writes, in one RPDO
 # what it reads, in any TPDO, into which field of a drive's record
@@ -166,8 +165,8 @@ class CanopenTransport(Transport):
         return cls(cls.config_from_params(params, limits))
 
     def __init__(self, config: CanopenConfig, bus: can.BusABC | None = None, clock: Any = time.monotonic) -> None:
-        if config.mode not in MODES:
-            raise ValueError(f"mode {config.mode!r}; allowed {sorted(MODES)}")
+        if config.mode not in cia.TORQUE_MODES:
+            raise ValueError(f"mode {config.mode!r}; allowed {sorted(cia.TORQUE_MODES)}")
         if config.master_node_id in config.node_ids:
             raise ValueError(f"master node id {config.master_node_id} is a drive's (node ids {list(config.node_ids)})")
         if config.consumer_heartbeat_ms <= config.master_heartbeat_ms:
@@ -230,7 +229,7 @@ class CanopenTransport(Transport):
             raise CanopenError(f"node {node.id}: rated torque 0x6076 = {rated} mN m, config says "
                                f"{units.rated_mnm(d.rated)} mN m: commission the drive (docs/pool.md)")
         node.sdo[cia.MAX_TORQUE].raw = units.nm_to_permille(cfg.max_torque_nm[i], d.rated)
-        node.sdo[cia.MODES_OF_OPERATION].raw = MODES[cfg.mode]
+        node.sdo[cia.MODES_OF_OPERATION].raw = cia.TORQUE_MODES[cfg.mode]
         node.sdo[cia.PRODUCER_HEARTBEAT].raw = cfg.heartbeat_ms
         # Without us the drive stops by itself: the action first, then the watch that triggers it
         # (it starts with our first heartbeat, sent by the first cycle).

@@ -19,6 +19,7 @@ import importlib
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from functools import cache
 from importlib.metadata import entry_points
 from typing import Any, ClassVar
 
@@ -127,11 +128,18 @@ ENTRY_POINTS = "uwarm_driver.transports"
 DEFAULT = "canopen"
 
 
+@cache
+def _declared() -> tuple[tuple[str, str], ...]:
+    """The entry points' (name, ``module:class``), scanned once a process (the installed packages do not
+    change under a running node; a scan reads every distribution's metadata, ~15 ms)."""
+    return tuple((ep.name, ep.value) for ep in entry_points(group=ENTRY_POINTS))
+
+
 def available() -> dict[str, str]:
     """Every transport's name and ``module:class``: the built-ins, then the entry points."""
     found = dict(BUILTIN)
-    for ep in entry_points(group=ENTRY_POINTS):
-        found.setdefault(ep.name, ep.value)
+    for name, value in _declared():
+        found.setdefault(name, value)
     return found
 
 
