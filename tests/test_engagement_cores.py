@@ -130,7 +130,10 @@ def test_observer_fed_the_applied_torque_does_not_wind_up_under_a_stricter_drive
         gap = []
         for k in range(200):  # 10 s
             q, dq = plant.measure()
-            tau = ctrl.update(q, dq, *ref.sample(0.05 * k), applied=plant.applied_torque if fed else None)
+            applied = plant.applied_torque.copy()
+            tau = ctrl.update(q, dq, *ref.sample(0.05 * k), applied=applied if fed else None)
+            if fed and k:  # what it took as applied, published on /adrc/state as tau_applied
+                np.testing.assert_array_equal(ctrl.internals.tau_applied, applied)
             gap.append(np.abs(ctrl.internals.z3 - plant.total_disturbance))
             plant.step(np.clip(tau, -drive, drive), 0.05)
         errors[fed] = np.sqrt(np.mean(np.array(gap[40:]) ** 2, axis=0))

@@ -286,3 +286,36 @@ def test_rig_profile_without_hardware_stays_disarmed_and_says_why(ros_workspace,
     levels = [st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level)
               for m in _messages(bag, "/diagnostics") for st in m.status if st.name == "driver_node"]
     assert levels and set(levels) == {2}, levels  # ERROR, every report
+
+
+DRIVE_LIMIT = (8.0, 3.0)  # N m: below what Eq. 17's approach and swing ask at times (up to ~10 / 4 N m)
+
+
+@pytest.mark.timeout(150)
+def test_a_stricter_drive_is_what_the_observer_is_fed(ros_workspace, domain, tmp_path):
+    """driver.yaml limits.torque stricter than the arm's (as while commissioning): the driver clips,
+    reports the clipped torque in /joint_states' effort, and adrc_node's observer is fed exactly that
+    (/adrc/state tau_applied), not its own larger command, so it does not wind up (the observer's
+    side: tests/test_engagement_cores.py)."""
+    root, env = _workspace(tmp_path)
+    path = root / "config" / "driver.yaml"
+    driver = yaml.safe_load(path.read_text())
+    driver["driver_node"]["ros__parameters"]["limits"]["torque"] = list(DRIVE_LIMIT)
+    path.write_text(yaml.safe_dump(driver))
+    run_dir = tmp_path / "strict"
+    out = subprocess.run(_launch_cmd("rs232", run_dir, duration=20.0), capture_output=True, text=True, timeout=130,
+                         env={**env, **RT_ENV})
+    assert out.returncode == 0 and "engaged: plant armed, reference started" in out.stdout, out.stdout[-4000:]
+    assert "limits.torque [8.0, 3.0] is stricter than the arm's" in out.stdout, out.stdout[-4000:]
+
+    bag = run_dir / f"{run_dir.name}.mcap"
+    effort = {_stamp(m): np.array(m.effort) for m in _messages(bag, "/joint_states")}
+    states = [m for m in _messages(bag, "/adrc/state") if _stamp(m) in effort]
+    assert len(states) > 100, len(states)
+    limit = np.array(DRIVE_LIMIT)
+    asked = np.array([m.tau for m in states])
+    fed = np.array([m.tau_applied for m in states])
+    reported = np.array([effort[_stamp(m)] for m in states])
+    assert np.any(np.abs(asked) > limit + 0.1), np.abs(asked).max(axis=0)  # the drive did clip
+    np.testing.assert_array_equal(fed, reported)  # the observer took the plant's report, every period
+    assert np.all(np.abs(fed) <= limit + 1e-9), np.abs(fed).max(axis=0)

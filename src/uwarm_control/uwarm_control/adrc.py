@@ -280,10 +280,11 @@ class AdrcInternals:
     tau: np.ndarray  # torque after decoupling and saturation [N m]
     error: np.ndarray  # qd - q [rad]
     U_applied: np.ndarray  # virtual input the saturated torque realizes (fed to the ESO)
+    tau_applied: np.ndarray  # torque the ESO took as applied over the last period [N m]
 
     @classmethod
     def zeros(cls, n: int) -> AdrcInternals:
-        return cls(*(np.zeros(n) for _ in range(10)))
+        return cls(*(np.zeros(n) for _ in range(11)))
 
 
 class Adrc(Controller):
@@ -318,6 +319,7 @@ class Adrc(Controller):
         self.feedforward = config.reference_feedforward
         self.internals = AdrcInternals.zeros(n)
         self._U_applied = np.zeros(n)
+        self._tau_fed = np.zeros(n)  # the torque behind _U_applied (published as tau_applied)
         self._fresh = False  # observer initialized at this sample: skip its first step
         self._reset(np.zeros(n))  # state allocated; update() still needs reset(q0) from where the arm is
 
@@ -331,6 +333,7 @@ class Adrc(Controller):
         self.td.reset(q0)
         self.eso.reset(q0)
         self._U_applied = np.zeros(self.n)
+        self._tau_fed = np.zeros(self.n)
         self._M: np.ndarray | None = None  # rho M(q) of the last command computed
         self._fresh = False
         self.internals = AdrcInternals.zeros(self.n)
@@ -371,7 +374,7 @@ class Adrc(Controller):
         M = self.config.rho * np.asarray(self.model.mass_matrix(q), dtype=float)
         self._M = M
         self.internals = AdrcInternals(v1=np.array(v1), v2=np.array(v2), z1=z1, z2=z2, z3=z3, u=u,
-                                       U=U, tau=U, error=qd - q, U_applied=U)
+                                       U=U, tau=U, error=qd - q, U_applied=U, tau_applied=self._tau_fed.copy())
         return M @ U
 
     def _applied(self, tau_sat: np.ndarray, tau: np.ndarray) -> None:
@@ -380,6 +383,7 @@ class Adrc(Controller):
         s = self.internals
         U_applied = np.linalg.solve(self._M, tau_sat) if np.any(tau_sat != tau) else s.U
         self._U_applied = U_applied
+        self._tau_fed = tau_sat.copy()
         s.tau, s.U_applied = tau_sat, U_applied
 
     def _plant_applied(self, tau: np.ndarray) -> None:
@@ -387,6 +391,7 @@ class Adrc(Controller):
         # Before this controller's first command since a reset there is nothing of its own to correct.
         if self._M is not None and not np.array_equal(tau, self.internals.tau):
             self._U_applied = np.linalg.solve(self._M, tau)
+            self._tau_fed = tau.copy()
 
     def _hold(self) -> None:
         # A refused sample: the plant still gets the held torque over this period, so the
@@ -423,10 +428,12 @@ class Adrc(Controller):
         U_prev = np.linalg.solve(self.config.rho * np.asarray(self.model.mass_matrix(q), dtype=float), tau_prev)
         self.eso.reset(q, z2, u - U_prev)
         self._U_applied = U_prev
+        self._tau_fed = tau_prev.copy()
         self._tau = tau_prev.copy()
         self._fresh = True
 
     def extras(self) -> dict[str, np.ndarray]:
         s = self.internals
         return {"v1": s.v1, "v2": s.v2, "z1": s.z1, "z2": s.z2, "z3": s.z3, "u": s.u, "U": s.U,
-                "tau": s.tau, "error": s.error, "U_applied": s.U_applied}
+                "tau": s.tau, "error": s.error, "U_applied": s.U_applied,
+                "tau_applied": s.tau_applied}

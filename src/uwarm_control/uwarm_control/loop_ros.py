@@ -55,6 +55,7 @@ class LoopOutput:
         msg.td_v1, msg.td_v2 = s.v1.tolist(), s.v2.tolist()
         msg.eso_z1, msg.eso_z2, msg.eso_z3 = s.z1.tolist(), s.z2.tolist(), s.z3.tolist()
         msg.u, msg.u_comp, msg.tau, msg.error = s.u.tolist(), s.U.tolist(), s.tau.tolist(), s.error.tolist()
+        msg.tau_applied = s.tau_applied.tolist()
         self.pub_state.publish(msg)
 
 
