@@ -155,3 +155,17 @@ def test_a_far_start_still_approaches_within_limits():
     assert np.abs(np.diff(s[:, :2], axis=0)).max() < 0.5 * 0.005 + 1e-9  # continuous: no jump
     np.testing.assert_allclose(np.concatenate(gate.sample(gate.offset)),
                                np.concatenate(gate.mux.analytic.sample(0.0)), atol=1e-9)
+
+
+def test_the_analytic_time_counts_from_the_first_point_after_the_approach():
+    gate = _gate()
+    gate.on_measured([1.2, 0.3])
+    assert gate.analytic_time(0.0) is None  # not armed, not started
+    gate.on_engagement(True, 1)
+    assert gate.analytic_time(0.0) is None  # holding
+    out = gate.start(1.0)
+    assert out.accepted, out.reason
+    assert gate.offset > 1.0 and gate.analytic_time(1.0) == pytest.approx(1.0 - gate.offset)  # approaching
+    assert gate.analytic_time(gate.offset + 2.5) == pytest.approx(2.5)
+    gate.hold(gate.offset + 3.0)
+    assert gate.analytic_time(gate.offset + 3.0) is None  # stopping: not the scenario's time any more

@@ -155,6 +155,13 @@ def test_profile_substitution_and_ros_args(tmp_path):
     assert args[-1] == str(tmp_path / "rec.yaml")
     written = yaml.safe_load((tmp_path / "rec.yaml").read_text())
     assert written["recorder_node"]["ros__parameters"]["use_sim_time"] is True
+    # A wall-clock scenario profile runs the scenario's length from the trajectory's start.
+    scen = root / "config" / "scenarios" / "paper_nominal.yaml"
+    scen.write_text(scen.read_text().replace("duration_s: 20.0", "duration_s: 7.5"))
+    for name in ("hil", "hil_composed"):
+        ref = next(n for n in load_profile(name, {"scenario": "paper_nominal"}, root=root).nodes
+                   if n.name == "reference_node")
+        assert ref.parameters["end_after_s"] == 7.5 and ref.exit_ends_graph, name
 
 
 def _idle_profile_env(tmp_path: Path) -> dict[str, str]:

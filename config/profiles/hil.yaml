@@ -34,6 +34,10 @@ nodes:
     package: uwarm_control
     executable: reference_node
     params: [config/arm.yaml, config/reference.yaml, "config/scenarios/${scenario}.yaml"]
+    # The run is the scenario's: it ends the scenario's duration_s after the trajectory's own t = 0
+    # (uwarm start, then the approach), as a sim run ends at the scenario's end; --duration cuts it short.
+    parameters: {end_after_s: "${scenario_duration_s}"}
+    exit_ends_graph: true
   - name: adrc_node
     package: uwarm_control
     executable: adrc_node

@@ -205,6 +205,13 @@ class EngagedReference:
             self.phase, self.segments = "running", []
         return self.mux.sample(now - self.offset)
 
+    def analytic_time(self, now: float) -> float | None:
+        """The started analytic source's own time (negative during its approach), or None when the
+        analytic source is not what runs."""
+        if self.phase in ("approach", "running") and self.source == "analytic" and self.mux.source == "analytic":
+            return now - self.offset
+        return None
+
     def _refusal(self, what: str) -> str | None:
         if not self.armed:
             return f"{what}: the plant is not armed (arm it first: uwarm arm)"

@@ -77,6 +77,7 @@ class ReferenceNode(Node):
         self.immediate = REFERENCE_OWN["clock_mode"].read(p) == "lockstep"
         self.limits = ApproachLimits.from_params(p, len(self.joints))
         self.source0 = REFERENCE_OWN["source"].read(p)
+        self.end_after_s = REFERENCE_OWN["end_after_s"].read(p)
         self.gate = self._new_gate()
         self.last_k: int | None = None
         self.sim_time = bool(self.get_parameter("use_sim_time").value)
@@ -219,6 +220,11 @@ class ReferenceNode(Node):
     def on_timer(self) -> None:
         t0 = time.perf_counter()
         now = self.get_clock().now().nanoseconds
+        ran = self.gate.analytic_time((now - self.t0) / 1e9)
+        if self.end_after_s > 0 and ran is not None and ran >= self.end_after_s:
+            self.get_logger().info(f"run complete: '{KIND.read(self.params)}' ran {self.end_after_s:g} s from its "
+                                   "start (end_after_s)")
+            raise SystemExit(0)  # run_node's cleanup runs on the way out; the launcher ends the graph
         self.publish_at(now - self.t0, now)
         t1 = time.perf_counter()
         self.loop.latency(t1 - t0)

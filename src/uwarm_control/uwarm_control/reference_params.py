@@ -19,6 +19,9 @@ REFERENCE_OWN = ParamGroup("the reference node (uwarm_control.reference_node)", 
     Param("source", "str", "analytic", "the source /reference/start runs; settable while running",
           choices=SOURCES, read_only=False),
     Param("joints", "strs", ("joint1", "joint2"), "the joints' names, in the reference's order"),
+    Param("end_after_s", "float", 0.0, "wall clock: once the started analytic reference has run this long "
+          "from its t = 0, the run is over and the node exits 0 (a profile's exit_ends_graph then stops the "
+          "graph; scenario profiles give the scenario's duration_s); 0: run until stopped [s]", lo=0.0, hi=1e6),
 ))
 
 REFERENCE_NODE = NodeParams("reference_node", "the joint reference on /reference at the control rate "

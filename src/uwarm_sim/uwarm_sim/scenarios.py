@@ -5,7 +5,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from uwarm_core.config import ConfigError
+from uwarm_core.config import ConfigError, load_params
 from uwarm_core.params import Param, ParamGroup
 
 # What a scenario file says about itself (sim_node's section); the offline loop reads the same.
@@ -35,3 +35,8 @@ def scenario_path(config_dir: str | Path, name: str) -> Path:
         names = available(config_dir)
         raise ConfigError(f"unknown scenario '{name}' (no {path}); available: {', '.join(names) or 'none'}")
     return path
+
+
+def scenario_duration_s(config_dir: str | Path, name: str) -> float:
+    """Scenario ``name``'s ``duration_s`` (its sim_node section), the length every clock runs it for."""
+    return float(SCENARIO["duration_s"].read(load_params(scenario_path(config_dir, name), "sim_node")))

@@ -8,6 +8,7 @@ ROS launch file and the uwarm launcher build the same graph from the same code.
 
 from __future__ import annotations
 
+import contextlib
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -190,6 +191,13 @@ def load_profile(name: str, overrides: Mapping[str, str] | None = None,
     # Arguments may refer to each other (run_dir: bags/${run}); resolve in order.
     for key in list(defaults):
         variables[key] = str(_substitute(variables[key], variables, f"profile '{name}' args.{key}"))
+    if "scenario" in variables:
+        # ${scenario_duration_s}: the scenario's own length, for the nodes that end a wall-clock run
+        # with it; an unknown scenario is reported below, where its params file is looked for.
+        from uwarm_sim.scenarios import scenario_duration_s
+
+        with contextlib.suppress(ConfigError):
+            variables["scenario_duration_s"] = str(scenario_duration_s(root / "config", variables["scenario"]))
 
     raw_nodes = doc.get("nodes")
     if not isinstance(raw_nodes, list) or not raw_nodes:
