@@ -1,6 +1,7 @@
 """``uwarm``: the front door for users without the ``ros2`` command line.
 
     uwarm launch PROFILE [--duration S] [--arg KEY=VALUE ...]   start a node graph
+                 [--only NODE,... | --without NODE,...]         (or this host's part of it)
     uwarm run PKG EXE [args...]                                 what `ros2 run` does
     uwarm report BAG... [--out DIR]                             tables, figures, report.md from bags
     uwarm demo [--scenario NAME] [--controllers a,b]            lockstep runs per controller + one report
@@ -46,13 +47,17 @@ def _seconds(text: str) -> float:
     return value
 
 
+def _names(text: str) -> list[str]:
+    return [x.strip() for x in text.split(",") if x.strip()]
+
+
 def cmd_launch(ns: argparse.Namespace) -> int:
     from .launcher import Launcher
 
     args = _parse_kv(ns.arg)
     if ns.engage:
         args["engage"] = "true"
-    profile = load_profile(ns.profile, args)
+    profile = load_profile(ns.profile, args).part(_names(ns.only), _names(ns.without))
     log_dir = Path(profile.variables["run_dir"]) / "logs" if "run_dir" in profile.variables else None
     print(f"[uwarm launch] profile '{profile.name}': {profile.description}", flush=True)
     return Launcher(profile, log_dir=log_dir).run(duration_s=ns.duration)
@@ -121,6 +126,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--engage", action="store_true",
                    help="once the graph is ready, arm the plant and start the reference (demos, tests); "
                         "the same as --arg engage=true")
+    p.add_argument("--only", default="", metavar="NODE,...",
+                   help="run only these nodes of the profile (a graph split over hosts: this host's part)")
+    p.add_argument("--without", default="", metavar="NODE,...",
+                   help="run the profile without these nodes (they run on another host)")
     p.set_defaults(func=cmd_launch)
 
     p = sub.add_parser("run", help="run a package's executable, as `ros2 run` does")

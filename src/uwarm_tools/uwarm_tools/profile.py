@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import contextlib
 import re
-from collections.abc import Mapping
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -105,6 +105,20 @@ class Profile:
     description: str
     nodes: tuple[NodeSpec, ...]
     variables: Mapping[str, str]
+
+    def part(self, only: Sequence[str] = (), without: Sequence[str] = ()) -> Profile:
+        """The nodes of this graph that run on one host (``only`` these, or all ``without`` those):
+        a graph split over the network starts each part on its own host, one profile for both."""
+        names = [n.name for n in self.nodes]
+        unknown = sorted(set(only) - set(names)) + sorted(set(without) - set(names))
+        if unknown:
+            raise ProfileError(f"profile '{self.name}' has no node(s) {unknown}; its nodes: {names}")
+        if only and without:
+            raise ProfileError("give the nodes to run (--only) or those to leave out (--without), not both")
+        nodes = tuple(n for n in self.nodes if (n.name in only if only else n.name not in without))
+        if not nodes:
+            raise ProfileError(f"profile '{self.name}': no node left to run on this host")
+        return replace(self, nodes=nodes)
 
 
 def config_root() -> Path:
