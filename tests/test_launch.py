@@ -261,3 +261,20 @@ def test_rig_profile_is_the_real_rig_and_starts_disarmed():
     adrc = next(n for n in prof.nodes if n.name == "adrc_node")
     assert adrc.parameters["reference_sync"] == "latest" and "use_sim_time" not in adrc.parameters
     assert load_profile("rig", {"transport": "rs232"}).nodes[-1].parameters["transport"] == "rs232"
+
+
+def test_a_profile_splits_into_one_hosts_part_by_node_names():
+    from uwarm_tools.profile import ProfileError, load_profile
+
+    prof = load_profile("hil")
+    rig = prof.part(only=["driver_node", "virtual_hw_node"])
+    top = prof.part(without=["driver_node", "virtual_hw_node"])
+    assert [n.name for n in rig.nodes] == ["virtual_hw_node", "driver_node"]
+    assert {n.name for n in top.nodes} | {n.name for n in rig.nodes} == {n.name for n in prof.nodes}
+    assert prof.part() == prof
+    with pytest.raises(ProfileError, match=r"no node\(s\) \['drivr_node'\]; its nodes: \["):
+        prof.part(only=["drivr_node"])
+    with pytest.raises(ProfileError, match="not both"):
+        prof.part(only=["driver_node"], without=["adrc_node"])
+    with pytest.raises(ProfileError, match="no node left"):
+        prof.part(without=[n.name for n in prof.nodes])
