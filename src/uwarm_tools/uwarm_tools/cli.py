@@ -3,6 +3,7 @@
     uwarm launch PROFILE [--duration S] [--arg KEY=VALUE ...]   start a node graph
     uwarm run PKG EXE [args...]                                 what `ros2 run` does
     uwarm report BAG... [--out DIR]                             tables, figures, report.md from bags
+    uwarm bag info BAG | bag recover BAG [--out PATH]           what a bag holds; a crashed bag made whole
     uwarm demo [--scenario NAME] [--controllers a,b]            lockstep runs per controller + one report
     uwarm arm | disarm | hold | start [--source S] | reset-faults   operate a running graph (uwarm_tools.operate)
     uwarm params [--check]                                      docs/parameters.md from the declarations
@@ -142,6 +143,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("experiment", help="offline scenario runs and sweeps, no ROS (uwarm experiment --help)")
     sub.add_parser("replay", help="republish a bag with its recorded timing (uwarm replay --help)")
     sub.add_parser("report", help="tables, figures and report.md from one or more bags (uwarm report --help)")
+    sub.add_parser("bag", help="bag info, and recovery of a crashed bag (uwarm bag --help)")
     sub.add_parser("status", help="health of a running graph, from /diagnostics (uwarm status --help)")
     sub.add_parser("params", help="write docs/parameters.md from the nodes' declarations (uwarm params --help)")
     for name, text in (("arm", "arm the plant (/plant/arm)"), ("disarm", "disarm the plant: zero torque"),
@@ -157,7 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 DELEGATED = {"experiment": "uwarm_control.experiment", "replay": "uwarm_tools.replay", "report": "uwarm_tools.report",
-             "status": "uwarm_tools.status", "params": "uwarm_tools.paramdocs"}
+             "bag": "uwarm_tools.bag.cli", "status": "uwarm_tools.status", "params": "uwarm_tools.paramdocs"}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -55,13 +55,18 @@ class BagError(Exception):
 
 
 class BagDamageError(BagError):
-    """A file is truncated or corrupt at ``offset``; what came before it was readable."""
+    """A file is truncated or corrupt at ``offset``; what came before it was readable.
 
-    def __init__(self, path: Path, offset: int, kind: str, detail: str) -> None:
+    ``resume_at`` is where a recovering read went on (after a corrupt chunk whose framing held);
+    None when the file's readable part ends at ``offset``.
+    """
+
+    def __init__(self, path: Path, offset: int, kind: str, detail: str, resume_at: int | None = None) -> None:
         self.path = path
         self.offset = offset
         self.kind = kind  # "truncated" or "corrupt"
         self.detail = detail
+        self.resume_at = resume_at
         super().__init__(f"{path}: {detail}")
 
 

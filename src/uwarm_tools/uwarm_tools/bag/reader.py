@@ -15,7 +15,7 @@ from typing import Any
 import yaml
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
-from mcap.records import Channel, Footer, Header, Message, Metadata, Schema
+from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
 
 from .common import _OPCODE_NAMES, _SPLIT_NAME, MCAP_MAGIC, BagDamageError, BagError, BagMessage, RawMessage
 
@@ -47,7 +47,9 @@ def _parse(opcode: int, body: bytes | memoryview) -> Any:
         return Metadata.read(stream)
     if opcode == Opcode.FOOTER:
         return Footer.read(stream)
-    return None  # indexes, statistics, attachments, DataEnd: not needed to read messages
+    if opcode == Opcode.ATTACHMENT:
+        return Attachment.read(stream)  # kept by recovery; the message iterators pass over it
+    return None  # indexes, statistics, DataEnd: not needed to read messages
 
 
 def _decompress(compression: str, data: bytes, size: int) -> bytes:
@@ -93,8 +95,8 @@ def _chunk_records(body: bytes) -> list[tuple[int, Any]]:
         if pos > end:
             raise ValueError(f"{_op_name(opcode)} record inside the chunk overruns it")
         if opcode == _MSG_OP:
-            channel_id, _seq, log_time, publish_time = msg.unpack_from(data, start)
-            out.append((_MSG_OP, (channel_id, log_time, publish_time, data[start + 22:pos])))
+            channel_id, seq, log_time, publish_time = msg.unpack_from(data, start)
+            out.append((_MSG_OP, (channel_id, log_time, publish_time, data[start + 22:pos], seq)))
         elif opcode in (_SCHEMA_OP, _CHANNEL_OP):
             out.append((opcode, _parse(opcode, data[start:pos])))
     return out
@@ -103,7 +105,7 @@ def _chunk_records(body: bytes) -> list[tuple[int, Any]]:
 def _scan(
     path: Path, recover: bool, damage: list[BagDamageError] | None, progress: Progress | None
 ) -> Iterator[tuple[int, int, Any]]:
-    """(byte offset, opcode, record) in file order; messages as (channel, log, publish, data).
+    """(byte offset, opcode, record) in file order; messages as (channel, log, publish, data, sequence).
 
     Records inside a chunk carry the chunk's offset. Damage raises :class:`BagDamageError`
     naming the offset, or with ``recover`` is appended to ``damage``: a chunk whose framing
@@ -113,9 +115,9 @@ def _scan(
         raise BagError(f"{path}: no such file")
     size = path.stat().st_size
 
-    def hurt(offset: int, kind: str, detail: str) -> bool:
+    def hurt(offset: int, kind: str, detail: str, resume_at: int | None = None) -> bool:
         """Raise, or note and tell the caller to go on (recover)."""
-        err = BagDamageError(path, offset, kind, detail)
+        err = BagDamageError(path, offset, kind, detail, resume_at)
         if not recover:
             raise err
         if damage is not None:
@@ -160,12 +162,13 @@ def _scan(
                     inner: list[tuple[int, Any]] | None = _chunk_records(body)
                     record = None
                 elif opcode == _MSG_OP:
-                    channel_id, _seq, log_time, publish_time = _MESSAGE_HEAD.unpack_from(body, 0)
-                    inner, record = None, (channel_id, log_time, publish_time, body[22:])
+                    channel_id, seq, log_time, publish_time = _MESSAGE_HEAD.unpack_from(body, 0)
+                    inner, record = None, (channel_id, log_time, publish_time, body[22:], seq)
                 else:
                     inner, record = None, _parse(opcode, body)
             except Exception as exc:  # zstd/lz4/CRC/struct/EOF errors all mean a damaged record
-                hurt(offset, "corrupt", f"corrupt {name} record at byte offset {offset}: {exc!r}")
+                hurt(offset, "corrupt", f"corrupt {name} record at byte offset {offset}: {exc!r}",
+                     f.tell() if opcode == _CHUNK_OP else None)
                 if opcode == _CHUNK_OP:
                     last_ok = f.tell()
                     continue  # its length was consistent: what follows may be fine
@@ -177,12 +180,40 @@ def _scan(
             elif record is not None:
                 yield offset, opcode, record
             if opcode == _FOOTER_OP:
+                end = f.tell()
                 if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
-                    hurt(offset, "truncated",
-                         f"truncated: no closing magic after the Footer record at byte offset {offset}")
+                    hurt(end, "truncated", f"truncated: no closing magic at byte offset {end}, "
+                         f"after the Footer record at byte offset {offset}")
                 elif progress:
                     progress(len(MCAP_MAGIC))
                 return
+
+
+def chunk_compressions(path: str | os.PathLike[str]) -> dict[str, int]:
+    """Chunks per compression (``""`` is none) in one file's data section, from the record heads.
+
+    Seeks past each record instead of reading it, so it costs one small read per record; it stops
+    quietly at the first record that does not fit the file (the scanner names that damage).
+    """
+    counts: dict[str, int] = {}
+    path = Path(path)
+    size = path.stat().st_size
+    with open(path, "rb") as f:
+        if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            return counts
+        offset = len(MCAP_MAGIC)
+        while offset + 9 <= size:
+            opcode, length = _RECORD_HEAD.unpack(f.read(9))
+            if opcode == _FOOTER_OP or offset + 9 + length > size:
+                break
+            if opcode == _CHUNK_OP and length >= _CHUNK_HEAD.size:
+                head = f.read(_CHUNK_HEAD.size)
+                clen = _CHUNK_HEAD.unpack(head)[4]
+                name = f.read(min(clen, 64)).decode(errors="replace")
+                counts[name] = counts.get(name, 0) + 1
+            offset += 9 + length
+            f.seek(offset)
+    return counts
 
 
 def bag_files(path: str | os.PathLike[str]) -> list[Path]:
@@ -225,7 +256,7 @@ def bag_size(path: str | os.PathLike[str]) -> int:
 def iter_records(
     path: str | os.PathLike[str], recover: bool = False, damage: list[BagDamageError] | None = None
 ) -> Iterator[tuple[int, Any]]:
-    """(byte offset, record) for each Header/Schema/Channel/Message/Metadata/Footer of one file.
+    """(byte offset, record) for each Header/Schema/Channel/Message/Metadata/Attachment/Footer of one file.
 
     Records inside a chunk are given the chunk's offset. Raises :class:`BagDamageError` naming
     the offset and record kind when the file is truncated or a record does not parse (after
@@ -233,9 +264,9 @@ def iter_records(
     """
     for offset, opcode, rec in _scan(Path(path), recover, damage, None):
         if opcode == _MSG_OP:
-            channel_id, log_time, publish_time, data = rec
+            channel_id, log_time, publish_time, data, seq = rec
             yield offset, Message(channel_id=channel_id, log_time=log_time, data=data,
-                                  publish_time=publish_time, sequence=0)
+                                  publish_time=publish_time, sequence=seq)
         else:
             yield offset, rec
 

@@ -26,10 +26,14 @@ class TopicInfo:
     qos_profiles: list[dict[str, Any]]
     metadata: dict[str, str]
     schema_encoding: str | None
+    message_encoding: str = "cdr"  # rosbag2's serialization_format
 
 
-def _summary_topics(file: Path) -> dict[str, TopicInfo] | None:
-    """Topics from a complete file's summary section (no scan); None if it has none."""
+def read_summary(file: Path) -> Any:
+    """A complete file's summary section (mcap's reader; no scan), or None if it has none or is damaged.
+
+    Only a summary with statistics counts: the counts and the time span come from there.
+    """
     from mcap.reader import make_reader
 
     try:
@@ -37,29 +41,38 @@ def _summary_topics(file: Path) -> dict[str, TopicInfo] | None:
             summary = make_reader(fh).get_summary()
     except Exception:  # truncated or damaged: the caller scans instead
         return None
-    if summary is None or summary.statistics is None:
-        return None
+    return summary if summary is not None and summary.statistics is not None else None
+
+
+def summary_topics(summary: Any) -> dict[str, TopicInfo]:
+    """Topics of one file from its summary (:func:`read_summary`)."""
     counts = summary.statistics.channel_message_counts
     out: dict[str, TopicInfo] = {}
     for cid, ch in summary.channels.items():
         schema = summary.schemas.get(ch.schema_id)
+        if ch.topic in out:  # two channels of one topic (a rewritten file): one topic, counts summed
+            out[ch.topic].count += int(counts.get(cid, 0))
+            continue
         out[ch.topic] = TopicInfo(ch.topic, schema.name if schema else "", int(counts.get(cid, 0)),
                                   parse_qos_yaml(ch.metadata.get("offered_qos_profiles", "")),
-                                  dict(ch.metadata), schema.encoding if schema else None)
+                                  dict(ch.metadata), schema.encoding if schema else None, ch.message_encoding)
     return out
+
+
+def scanned_topics(scan: dict[str, Any]) -> dict[str, TopicInfo]:
+    """Topics from a :func:`bag_summary` scan."""
+    return {t: TopicInfo(t, info["type"], info["count"],
+                         parse_qos_yaml(info["metadata"].get("offered_qos_profiles", "")),
+                         info["metadata"], info["schema_encoding"], info["message_encoding"])
+            for t, info in scan["topics"].items()}
 
 
 def bag_topics(path: str | os.PathLike[str], recover: bool = True) -> dict[str, TopicInfo]:
     """Topics of a bag (all files), from the summaries when complete, else by a scan."""
     merged: dict[str, TopicInfo] = {}
     for file in bag_files(path):
-        topics = _summary_topics(file)
-        if topics is None:
-            topics = {}
-            for t, info in bag_summary(file, recover=recover)["topics"].items():
-                topics[t] = TopicInfo(t, info["type"], info["count"],
-                                      parse_qos_yaml(info["metadata"].get("offered_qos_profiles", "")),
-                                      info["metadata"], info["schema_encoding"])
+        summary = read_summary(file)
+        topics = summary_topics(summary) if summary is not None else scanned_topics(bag_summary(file, recover=recover))
         for t, info in topics.items():
             if t in merged:
                 merged[t].count += info.count

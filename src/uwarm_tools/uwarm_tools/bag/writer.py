@@ -42,13 +42,83 @@ class _File:
     count: int = 0
 
     def stats(self) -> dict[str, Any]:
-        start = self.start_ns or 0
-        return {
-            "path": self.path.name,
-            "starting_time": {"nanoseconds_since_epoch": start},
-            "duration": {"nanoseconds": (self.end_ns - start) if self.end_ns is not None else 0},
-            "message_count": self.count,
-        }
+        return file_stats(self.path.name, self.start_ns, self.end_ns, self.count)
+
+
+def file_stats(name: str, start_ns: int | None, end_ns: int | None, count: int) -> dict[str, Any]:
+    """One entry of the rosbag2 metadata's ``files`` list."""
+    start = start_ns or 0
+    return {
+        "path": name,
+        "starting_time": {"nanoseconds_since_epoch": start},
+        "duration": {"nanoseconds": (end_ns - start) if end_ns is not None else 0},
+        "message_count": count,
+    }
+
+
+CHUNK_SIZE = 1024 * 1024  # bytes: a chunk is closed at this size (or at a flush); recorder chunk_size_kb
+
+
+def open_mcap_writer(fh: Any, compression: str = "zstd", chunk_size: int = CHUNK_SIZE,
+                     profile: str = "ros2", library: str = LIBRARY) -> Writer:
+    """The one configuration of the mcap Writer for uwarm's bags (recorder and recovery alike):
+    chunked, compressed per chunk, every index and the statistics; started (magic and Header)."""
+    if compression not in COMPRESSIONS:
+        raise BagError(f"compression must be one of {sorted(COMPRESSIONS)}, got {compression!r}")
+    writer = Writer(fh, chunk_size=int(chunk_size), compression=COMPRESSIONS[compression])
+    writer.start(profile=profile, library=library)
+    return writer
+
+
+def rosbag2_metadata(
+    topics: Sequence[tuple[str, str, Sequence[Mapping[str, Any]], str, int]],
+    files: Sequence[Mapping[str, Any]],
+    start_ns: int | None,
+    end_ns: int | None,
+    custom_data: Mapping[str, str] | None = None,
+    ros_distro: str = ROS_DISTRO,
+) -> dict[str, Any]:
+    """``rosbag2_storage::BagMetadata`` (v9) as rosbag2's YAML encoder lays it out.
+
+    ``topics``: (name, type, offered QoS profiles, type hash, message count); ``files``: one
+    ``{path, starting_time, duration, message_count}`` per file, in order.
+    """
+    start = start_ns or 0
+    return {
+        "version": METADATA_VERSION,
+        "storage_identifier": "mcap",
+        "duration": {"nanoseconds": (end_ns - start) if end_ns is not None else 0},
+        "starting_time": {"nanoseconds_since_epoch": start},
+        "message_count": sum(t[4] for t in topics),
+        "topics_with_message_count": [
+            {
+                "topic_metadata": {
+                    "name": name,
+                    "type": type_name,
+                    "serialization_format": "cdr",
+                    "offered_qos_profiles": list(qos),
+                    "type_description_hash": type_hash,
+                },
+                "message_count": count,
+            }
+            for name, type_name, qos, type_hash, count in topics
+        ],
+        # rosbag2's own (file/message) compression: none; MCAP chunk compression is separate.
+        "compression_format": "",
+        "compression_mode": "",
+        "relative_file_paths": [f["path"] for f in files],
+        "files": [dict(f) for f in files],
+        "custom_data": dict(custom_data or {}) or None,
+        "ros_distro": ros_distro,
+    }
+
+
+def write_metadata_yaml(directory: str | os.PathLike[str], meta: Mapping[str, Any]) -> Path:
+    """``<directory>/metadata.yaml`` for ``meta`` (:func:`rosbag2_metadata`), replaced atomically."""
+    directory = Path(directory)
+    tmp = directory / "metadata.yaml.tmp"
+    tmp.write_text(_dump({"rosbag2_bagfile_information": dict(meta)}), encoding="utf-8")
+    return tmp.replace(directory / "metadata.yaml")
 
 
 def split_file_name(base: str | os.PathLike[str], index: int) -> Path:
@@ -75,7 +145,7 @@ class BagWriter:
         self,
         path: str | os.PathLike[str],
         compression: str = "zstd",
-        chunk_size: int = 1024 * 1024,
+        chunk_size: int = CHUNK_SIZE,
         ros_distro: str = ROS_DISTRO,
         prefixes: Iterable[str | os.PathLike[str]] | None = None,
         metadata_yaml: bool = False,
@@ -123,8 +193,7 @@ class BagWriter:
     def _open(self, index: int) -> _File:
         path = split_file_name(self.path, index) if self.splitting else self.path
         fh = open(path, "wb")  # noqa: SIM115 - lives until the file is rolled or closed
-        writer = Writer(fh, chunk_size=self.chunk_size, compression=COMPRESSIONS[self.compression])
-        writer.start(profile="ros2", library=LIBRARY)
+        writer = open_mcap_writer(fh, self.compression, self.chunk_size)
         fh.flush()  # a file killed before its first chunk still starts like an MCAP file
         f = _File(path, fh, writer)
         for topic in self._topics:  # every file is self-contained, as rosbag2's splits are
@@ -244,38 +313,10 @@ class BagWriter:
     # -- metadata and close
 
     def bag_metadata(self) -> dict[str, Any]:
-        """``rosbag2_storage::BagMetadata`` (v9) as rosbag2's YAML encoder lays it out."""
-        start = self._start_ns or 0
-        duration = (self._end_ns - start) if self._end_ns is not None else 0
-        total = sum(e.count for e in self._topics.values())
-        files = [*self._done, self._file.stats()]
-        return {
-            "version": METADATA_VERSION,
-            "storage_identifier": "mcap",
-            "duration": {"nanoseconds": duration},
-            "starting_time": {"nanoseconds_since_epoch": start},
-            "message_count": total,
-            "topics_with_message_count": [
-                {
-                    "topic_metadata": {
-                        "name": topic,
-                        "type": e.type_name,
-                        "serialization_format": "cdr",
-                        "offered_qos_profiles": e.qos,
-                        "type_description_hash": e.type_hash,
-                    },
-                    "message_count": e.count,
-                }
-                for topic, e in self._topics.items()
-            ],
-            # rosbag2's own (file/message) compression: none; MCAP chunk compression is separate.
-            "compression_format": "",
-            "compression_mode": "",
-            "relative_file_paths": [f["path"] for f in files],
-            "files": files,
-            "custom_data": dict(self._custom_data) or None,
-            "ros_distro": self.ros_distro,
-        }
+        """``rosbag2_storage::BagMetadata`` (v9) of the bag so far (:func:`rosbag2_metadata`)."""
+        return rosbag2_metadata(
+            [(topic, e.type_name, e.qos, e.type_hash, e.count) for topic, e in self._topics.items()],
+            [*self._done, self._file.stats()], self._start_ns, self._end_ns, self._custom_data, self.ros_distro)
 
     def _finish_file(self, f: _File) -> None:
         try:
@@ -295,9 +336,7 @@ class BagWriter:
         meta = self.bag_metadata()
         self._finish_file(self._file)
         if self._metadata_yaml:
-            tmp = self.path.parent / "metadata.yaml.tmp"
-            tmp.write_text(_dump({"rosbag2_bagfile_information": meta}), encoding="utf-8")
-            tmp.replace(self.path.parent / "metadata.yaml")
+            write_metadata_yaml(self.path.parent, meta)
 
     def _check_open(self) -> None:
         if self._closed:
