@@ -29,6 +29,9 @@ from .reader import bag_files, chunk_compressions
 from .summary import TopicInfo, bag_summary, read_summary, scanned_topics, summary_topics
 
 INDENT = 19  # rosbag2's value column: the longest label ("Topic information: ") plus nothing
+# A duration at or beyond 2**31 - 1 s is "infinite": rmw's RMW_DURATION_INFINITE is INT64_MAX ns
+# (9223372036 s 854775807 ns, what Jazzy's graph reports), older rosbag2 wrote {2147483647, 4294967295}.
+INFINITE_S = 2**31 - 1
 
 
 @dataclass
@@ -191,16 +194,30 @@ def format_duration(ns: int) -> str:
     return f"{sec}.{frac:09d}s"
 
 
+def _seconds(d: Any) -> float | None:
+    """A QoS duration in seconds; None when unset (0) or infinite (what DDS reports for "none")."""
+    if not isinstance(d, dict):
+        return None
+    sec, nsec = int(d.get("sec", 0)), int(d.get("nsec", 0))
+    if (sec == 0 and nsec == 0) or sec >= INFINITE_S:
+        return None
+    return sec + nsec * 1e-9
+
+
 def format_qos(profile: dict[str, Any]) -> str:
-    """One offered profile on a line: the policies, and the durations that are set."""
+    """One offered profile on a line: the policies, and the durations that are set.
+
+    Discovery does not carry a publisher's history, so a profile taken from the live graph says
+    ``history unknown`` (rosbag2 records the same); depth is shown for keep_last only.
+    """
     parts = [str(profile.get("reliability", "?")), str(profile.get("durability", "?"))]
     history = str(profile.get("history", "?"))
-    parts.append(f"{history} {profile.get('depth')}" if history == "keep_last" else history)
+    parts.append(f"keep_last {profile.get('depth')}" if history == "keep_last" else f"history {history}")
     parts.append(f"liveliness {profile.get('liveliness', '?')}")
     for key in ("deadline", "lifespan", "liveliness_lease_duration"):
-        d = profile.get(key)
-        if isinstance(d, dict) and (d.get("sec") or d.get("nsec")):
-            parts.append(f"{key} {d.get('sec', 0) + d.get('nsec', 0) * 1e-9:g} s")
+        seconds = _seconds(profile.get(key))
+        if seconds is not None:
+            parts.append(f"{key} {seconds:g} s")
     return ", ".join(parts)
 
 
