@@ -10,6 +10,7 @@ from uwarm_core.params import NodeParams, Param, ParamGroup
 from uwarm_ros.diagnostics import HEALTH
 
 from .bag import COMPRESSIONS
+from .bag.writer import CHUNK_SIZE
 
 RECORDER = ParamGroup("the recorder (uwarm_tools.recorder_node)", (
     Param("output_dir", "str", "", "the run's directory, bags/<run>; required"),
@@ -25,7 +26,7 @@ RECORDER = ParamGroup("the recorder (uwarm_tools.recorder_node)", (
           lo=1e-3),
     Param("queue_size", "int", 10_000, "messages waiting for the writer thread; beyond it they are dropped and "
           "counted", lo=1),
-    Param("chunk_size_kb", "int", 1024, "a chunk is also closed at this size [KiB]", lo=1),
+    Param("chunk_size_kb", "int", CHUNK_SIZE // 1024, "a chunk is also closed at this size [KiB]", lo=1),
 ))
 
 RECORDER_NODE = NodeParams("recorder_node", "every topic of the graph into one MCAP bag per run, rosbag2 layout",

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import itertools
 import os
-import shutil
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -130,78 +130,91 @@ def _source_compression(file: Path) -> str:
     return name if name in COMPRESSIONS else "zstd"
 
 
+def _copy_records(src: Path, writer: Any, records: Iterable[tuple[int, int, Any]], rec: FileRecovery,
+                  bag: _BagState) -> bool:
+    """Write the scanned records into ``writer`` (ids renumbered, Schema/Channel once each);
+    True if the file had a rosbag2 metadata record."""
+    schema_ids: dict[int, int] = {}  # source schema id -> output id
+    schema_names: dict[int, str] = {}
+    channels: dict[int, tuple[int, str]] = {}  # source channel id -> (output id, topic)
+    had_rosbag2 = False
+    for offset, opcode, r in records:
+        if opcode == _MSG_OP:
+            entry = channels.get(r[0])
+            if entry is None:  # as iter_raw: the file's readable part ends here
+                rec.damage.append(BagDamageError(src, offset, "corrupt",
+                                                 f"message at byte offset {offset}: unknown channel {r[0]}"))
+                break
+            channel_id, topic = entry
+            writer.add_message(channel_id, r[1], r[3], r[2], r[4])
+            rec.counts[topic] += 1
+            bag.topics[topic][3] += 1
+            rec.start_ns = r[1] if rec.start_ns is None else min(rec.start_ns, r[1])
+            rec.end_ns = r[1] if rec.end_ns is None else max(rec.end_ns, r[1])
+        elif isinstance(r, Schema):
+            if r.id not in schema_ids:
+                schema_ids[r.id] = writer.register_schema(r.name, r.encoding, r.data)
+                schema_names[r.id] = r.name
+                rec.records["schemas"] += 1
+        elif isinstance(r, Channel):
+            if r.id not in channels:
+                cid = writer.register_channel(r.topic, r.message_encoding, schema_ids.get(r.schema_id, 0),
+                                              dict(r.metadata))
+                channels[r.id] = (cid, r.topic)
+                rec.records["channels"] += 1
+                rec.counts.setdefault(r.topic, 0)
+                if r.topic not in bag.topics:
+                    qos = parse_qos_yaml(r.metadata.get("offered_qos_profiles", ""))
+                    bag.topics[r.topic] = [schema_names.get(r.schema_id, ""), qos,
+                                           r.metadata.get("topic_type_hash", ""), 0]
+        elif isinstance(r, Metadata):
+            if r.name == "rosbag2":
+                had_rosbag2 = True
+                _note_rosbag2(bag, r.metadata.get("serialized_metadata", ""))
+            writer.add_metadata(r.name, dict(r.metadata))
+            rec.records["metadata"] += 1
+        elif isinstance(r, Attachment):
+            writer.add_attachment(r.create_time, r.log_time, r.name, r.media_type, r.data)
+            rec.records["attachments"] += 1
+    return had_rosbag2
+
+
 def _recover_file(src: Path, dst: Path, compression: str | None, chunk_size: int, bag: _BagState) -> FileRecovery:
+    """One file into ``dst`` (through ``dst.tmp``); ``bag`` gathers the bag's metadata across files."""
     comp = compression or _source_compression(src)
     rec = FileRecovery(src, dst, src.stat().st_size, comp,
                        records={"schemas": 0, "channels": 0, "metadata": 0, "attachments": 0})
     records = _scan(src, True, rec.damage, None)
     first = next(records, None)
     profile = "ros2"
-    if first is not None and isinstance(first[2], Header):
+    if first is not None and isinstance(first[2], Header):  # the Header goes first: it is the writer's start
         profile, first = first[2].profile, None
-    schema_ids: dict[int, int] = {}  # source schema id -> output id
-    schema_names: dict[int, str] = {}
-    channels: dict[int, tuple[int, str]] = {}  # source channel id -> (output id, topic)
-    had_rosbag2 = False
     tmp = dst.with_name(dst.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        writer = open_mcap_writer(fh, comp, chunk_size, profile=profile, library=f"{LIBRARY}, {RECOVERED_BY}")
-        for offset, opcode, r in itertools.chain([first] if first is not None else [], records):
-            if opcode == _MSG_OP:
-                entry = channels.get(r[0])
-                if entry is None:  # as iter_raw: the file's readable part ends here
-                    rec.damage.append(BagDamageError(src, offset, "corrupt",
-                                                     f"message at byte offset {offset}: unknown channel {r[0]}"))
-                    break
-                channel_id, topic = entry
-                writer.add_message(channel_id, r[1], r[3], r[2], r[4])
-                rec.counts[topic] = rec.counts.get(topic, 0) + 1
-                bag.topics[topic][3] += 1
-                rec.start_ns = r[1] if rec.start_ns is None else min(rec.start_ns, r[1])
-                rec.end_ns = r[1] if rec.end_ns is None else max(rec.end_ns, r[1])
-            elif isinstance(r, Schema):
-                if r.id not in schema_ids:
-                    schema_ids[r.id] = writer.register_schema(r.name, r.encoding, r.data)
-                    schema_names[r.id] = r.name
-                    rec.records["schemas"] += 1
-            elif isinstance(r, Channel):
-                if r.id not in channels:
-                    cid = writer.register_channel(r.topic, r.message_encoding, schema_ids.get(r.schema_id, 0),
-                                                  dict(r.metadata))
-                    channels[r.id] = (cid, r.topic)
-                    rec.records["channels"] += 1
-                    rec.counts.setdefault(r.topic, 0)
-                    if r.topic not in bag.topics:
-                        qos = parse_qos_yaml(r.metadata.get("offered_qos_profiles", ""))
-                        bag.topics[r.topic] = [schema_names.get(r.schema_id, ""), qos,
-                                               r.metadata.get("topic_type_hash", ""), 0]
-            elif isinstance(r, Metadata):
-                if r.name == "rosbag2":
-                    had_rosbag2 = True
-                    _note_rosbag2(bag, r.metadata.get("serialized_metadata", ""))
-                writer.add_metadata(r.name, dict(r.metadata))
-                rec.records["metadata"] += 1
-            elif isinstance(r, Attachment):
-                writer.add_attachment(r.create_time, r.log_time, r.name, r.media_type, r.data)
-                rec.records["attachments"] += 1
-        for d in rec.damage:
-            if d.resume_at is not None:
-                rec.skipped += d.resume_at - d.offset
-            else:
-                rec.tail_lost = max(rec.tail_lost, rec.source_size - d.offset)
-        if rec.start_ns is not None:
-            bag.start_ns = rec.start_ns if bag.start_ns is None else min(bag.start_ns, rec.start_ns)
-            bag.end_ns = rec.end_ns if bag.end_ns is None else max(bag.end_ns, rec.end_ns)
-        if not had_rosbag2:
-            bag.custom_data.update(recovered_by=RECOVERED_BY,
-                                   recovered_damage=rec.damage[0].detail if rec.damage else "none")
-            current = file_stats(dst.name, rec.start_ns, rec.end_ns, rec.message_count)
-            writer.add_metadata("rosbag2", {"serialized_metadata": _dump(bag.metadata(current))})
-            rec.wrote_rosbag2 = True
-        writer.finish()
-        fh.flush()
-        os.fsync(fh.fileno())
-    tmp.replace(dst)
+    try:
+        with open(tmp, "wb") as fh:
+            writer = open_mcap_writer(fh, comp, chunk_size, profile=profile, library=f"{LIBRARY}, {RECOVERED_BY}")
+            had_rosbag2 = _copy_records(src, writer, itertools.chain([first] if first else [], records), rec, bag)
+            for d in rec.damage:
+                if d.resume_at is not None:
+                    rec.skipped += d.resume_at - d.offset
+                else:
+                    rec.tail_lost = max(rec.tail_lost, rec.source_size - d.offset)
+            if rec.start_ns is not None:
+                bag.start_ns = rec.start_ns if bag.start_ns is None else min(bag.start_ns, rec.start_ns)
+                bag.end_ns = rec.end_ns if bag.end_ns is None else max(bag.end_ns, rec.end_ns)
+            if not had_rosbag2:  # a killed file never wrote its own: describe the bag recovered so far
+                bag.custom_data.update(recovered_by=RECOVERED_BY,
+                                       recovered_damage=rec.damage[0].detail if rec.damage else "none")
+                current = file_stats(dst.name, rec.start_ns, rec.end_ns, rec.message_count)
+                writer.add_metadata("rosbag2", {"serialized_metadata": _dump(bag.metadata(current))})
+                rec.wrote_rosbag2 = True
+            writer.finish()
+            fh.flush()
+            os.fsync(fh.fileno())
+        tmp.replace(dst)
+    except BaseException:  # no half-written file left under the output's name or beside it
+        tmp.unlink(missing_ok=True)
+        raise
     bag.files.append(file_stats(dst.name, rec.start_ns, rec.end_ns, rec.message_count))
     return rec
 
@@ -265,8 +278,6 @@ def recover_bag(
             done.append(_recover_file(f, target / f.name, compression, chunk_size, bag))
         meta = write_metadata_yaml(target, bag.metadata())
         return Recovery(source, target, done, meta)
-    if target.is_dir() and force:
-        shutil.rmtree(target)
     target.parent.mkdir(parents=True, exist_ok=True)
     done.append(_recover_file(files[0], target, compression, chunk_size, bag))
     return Recovery(source, target, done, None)

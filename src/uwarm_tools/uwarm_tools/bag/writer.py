@@ -56,7 +56,9 @@ def file_stats(name: str, start_ns: int | None, end_ns: int | None, count: int) 
     }
 
 
-CHUNK_SIZE = 1024 * 1024  # bytes: a chunk is closed at this size (or at a flush); recorder chunk_size_kb
+# Bytes: a chunk is closed at this size (or at a flush). The recorder's chunk_size_kb default and
+# what uwarm bag recover writes.
+CHUNK_SIZE = 1024 * 1024
 
 
 def open_mcap_writer(fh: Any, compression: str = "zstd", chunk_size: int = CHUNK_SIZE,
