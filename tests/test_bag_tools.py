@@ -26,7 +26,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from support import assert_same, start_recorder, stop, wait_for_subscribers
 from uwarm_tools.bag import BagDamageError, BagWriter, iter_raw
-from uwarm_tools.bag.info import bag_info, format_qos
+from uwarm_tools.bag.info import bag_info, format_qos, format_rate
 from uwarm_tools.bag.reader import chunk_compressions
 from uwarm_tools.bag.recover import default_output, recover_bag
 from uwarm_tools.bag.writer import open_mcap_writer
@@ -108,7 +108,7 @@ def test_info_on_a_bag_recorded_by_the_lockstep_graph(
         channels = {c.topic: c for c in make_reader(fh).get_summary().channels.values()}
     for topic, n in counts.items():
         at = next(i for i, line in enumerate(lines) if f"Topic: {topic} |" in line)
-        assert f"| Count: {n} | Rate: {info.rate_hz(topic):.2f} Hz | Serialization Format: cdr" in lines[at]
+        assert f"| Count: {n} | Rate: {format_rate(info.rate_hz(topic))} Hz | Serialization Format: cdr" in lines[at]
         offered = yaml.safe_load(channels[topic].metadata["offered_qos_profiles"])  # what the recorder wrote
         assert offered, topic
         qos_lines = [line.split(": ", 1)[1] for line in lines[at + 1:at + 1 + len(offered)]]

@@ -189,6 +189,11 @@ def format_time(ns: int | None) -> str:
     return f"{iso}.{frac:09d}Z ({ns} ns)"
 
 
+def format_rate(hz: float) -> str:
+    """Two decimals, or three significant digits below 1 Hz (a topic written a few times a run)."""
+    return f"{hz:.2f}" if hz >= 1.0 or hz == 0.0 else f"{hz:.3g}"
+
+
 def format_duration(ns: int) -> str:
     sec, frac = divmod(ns, 1_000_000_000)
     return f"{sec}.{frac:09d}s"
@@ -256,7 +261,7 @@ def format_info(info: BagInfo) -> str:
         lines.append("Topic information: ")
     for i, (topic, t) in enumerate(sorted(info.topics.items())):
         rate = info.rate_hz(topic)
-        hz = "-" if rate is None else f"{rate:.2f} Hz"
+        hz = "-" if rate is None else f"{format_rate(rate)} Hz"
         lines.append(("Topic information: " if i == 0 else pad)
                      + f"Topic: {topic} | Type: {t.type_name or 'unknown'} | Count: {t.count} | "
                      + f"Rate: {hz} | Serialization Format: {t.message_encoding}")
