@@ -329,8 +329,9 @@ def test_bad_input_is_refused_and_the_input_never_overwritten(
     _source_bag(src)
     src.write_bytes(src.read_bytes()[:3000])
     digest = hashlib.sha256(src.read_bytes()).hexdigest()
-    code, _, err = run_cli(capsys, "recover", str(src))
+    code, text, err = run_cli(capsys, "recover", str(src))
     assert code == 0, err
+    assert "would read both; recover the directory instead" in text  # two bags in one directory now
     first = (tmp_path / "run-recovered.mcap").read_bytes()
     code, _, err = run_cli(capsys, "recover", str(src))  # the output exists now
     assert code == 2 and "already exists" in err and "--force" in err, err

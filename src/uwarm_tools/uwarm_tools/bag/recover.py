@@ -306,4 +306,9 @@ def format_recovery(r: Recovery) -> str:
     lines.append(f"Bytes lost: {r.bytes_lost}")
     if r.metadata_yaml is not None:
         lines.append(f"metadata.yaml: written ({r.metadata_yaml})")
+    elif r.output.parent.resolve() == r.source.parent.resolve() and not (r.source.parent / "metadata.yaml").is_file():
+        # Without a metadata.yaml, a directory's bag is every .mcap in it (reader.bag_files).
+        lines.append(f"note: {r.output.parent} now holds both files and no metadata.yaml, so `uwarm report "
+                     f"{r.output.parent}` would read both; recover the directory instead "
+                     f"(uwarm bag recover {r.output.parent}), or move one file out")
     return "\n".join(lines) + "\n"
