@@ -233,9 +233,11 @@ def _note_rosbag2(bag: _BagState, text: str) -> None:
 
 
 def _check_output(source: Path, out: Path, force: bool) -> None:
+    """Refuse an output that is the input (or, for a directory, holds it or lies in it), or that exists."""
     src, dst = source.resolve(), out.resolve()
     if dst == src or (source.is_dir() and (dst in src.parents or src in dst.parents)):
-        raise BagError(f"{out}: the output would overwrite or sit inside the input {source}; choose another --out")
+        raise BagError(f"{out}: the output would overwrite, hold or sit inside the input {source}; "
+                       "choose another --out")
     if out.exists() or out.is_symlink():
         if not force:
             raise BagError(f"{out} already exists; choose another --out, or --force to replace it")
