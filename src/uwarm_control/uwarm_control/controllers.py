@@ -33,7 +33,8 @@ from typing import Any
 
 import numpy as np
 from uwarm_core.config import ConfigError, control_rate_hz, load_params
-from uwarm_core.model import ARM, ArmModel, ArmParams
+from uwarm_core.identified import IDENTIFIED, nominal_model
+from uwarm_core.model import ARM
 from uwarm_core.params import RATE, Param, ParamGroup
 from uwarm_core.paths import config_dir
 
@@ -193,7 +194,7 @@ class Csmc(_ModelBased):
 
 
 # What make_controller reads, every controller's and the nominal arm (adrc_node hosts them all).
-CONTROLLER_GROUPS = (SHARED, ADRC, PdFl.PARAMS, Csmc.PARAMS, ARM)
+CONTROLLER_GROUPS = (SHARED, ADRC, PdFl.PARAMS, Csmc.PARAMS, ARM, IDENTIFIED)
 
 
 def _load(config: str | Path | Mapping[str, Any] | None, name: str) -> dict[str, Any]:
@@ -225,7 +226,8 @@ def make_controller(name: str, config: str | Path | Mapping[str, Any] | None = N
     project's files as adrc_node reads them: config/arm.yaml and every controller's file.
     ``dt``: control period [s]; None takes ``loop.rate_hz`` from the config (default 20 Hz).
     ``model``: the nominal model (anything with ``mass_matrix``, ``bias``, ``torque_limit``);
-    None builds ``ArmModel(ArmParams.from_params(config))``. ``overrides``: keys applied last
+    None builds ``uwarm_core.identified.nominal_model(config)``: ``ArmModel`` of the ``arm.*`` keys,
+    or the identified model of an overlay's ``identified.*`` keys. ``overrides``: keys applied last
     (e.g. ``{"rho": 0.7}``).
     """
     if name not in CONTROLLERS:
@@ -236,7 +238,7 @@ def make_controller(name: str, config: str | Path | Mapping[str, Any] | None = N
     elif isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (math.isfinite(dt) and dt > 0):
         raise ConfigError(f"control period dt = {dt!r} is out of range; allowed range (0, inf)")
     if model is None:
-        model = ArmModel(ArmParams.from_params(params))
+        model = nominal_model(params)
     if name == "adrc_paper":
         # The paper's gains and kinds: drop the file's ADRC keys, keep rho (and the arm).
         params = {k: v for k, v in params.items()

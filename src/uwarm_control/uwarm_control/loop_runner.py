@@ -37,8 +37,8 @@ import numpy as np
 from uwarm_core.config import RATE_KEY, ConfigError, control_rate_hz, get_str
 from uwarm_core.engagement import ARMED
 from uwarm_core.events import EventSink, python_logging
+from uwarm_core.identified import nominal_model
 from uwarm_core.loop_stats import ERROR, OK, LoopStats
-from uwarm_core.model import ArmModel, ArmParams
 from uwarm_core.names import joint_order
 from uwarm_core.params import Param, ParamGroup
 
@@ -103,7 +103,7 @@ class ControlLoop:
                  on_ready: Callable[[], None] | None = None, stats: LoopStats | None = None,
                  steady: Callable[[], float] = time.monotonic, warm_up: bool = True) -> None:
         p = dict(params)
-        self.model = ArmModel(ArmParams.from_params(p))  # the controller's nominal model
+        self.model = nominal_model(p)  # the controllers' nominal model (arm.* or an identified overlay)
         self.joints = list(self.model.joint_names)
         self.rate_hz = control_rate_hz(p)
         self.dt = 1.0 / self.rate_hz

@@ -17,8 +17,9 @@ import numpy as np
 from uwarm_core.params import Param
 
 KINDS = ("eq17",)  # what make_reference builds; the planned kind is uwarm_control.planning's
-KIND = Param("reference.kind", "str", "eq17", "the analytic source: eq17 (paper Eq. 17) or planned "
-             "(reference.planned.*)", choices=(*KINDS, "planned"))
+KIND = Param("reference.kind", "str", "eq17", "the analytic source: eq17 (paper Eq. 17), planned "
+             "(reference.planned.*) or fourier (the excitation, reference.fourier.*)",
+             choices=(*KINDS, "planned", "fourier"))
 
 
 class Eq17Reference:

@@ -9,6 +9,7 @@ from uwarm_core.params import LOOP, NodeParams, Param, ParamGroup
 from uwarm_ros.diagnostics import HEALTH
 
 from .engaged_reference import APPROACH
+from .excitation import FOURIER
 from .planning import PLANNER
 from .reference_sources import ANALYTIC, SOURCES
 
@@ -23,4 +24,4 @@ REFERENCE_OWN = ParamGroup("the reference node (uwarm_control.reference_node)", 
 
 REFERENCE_NODE = NodeParams("reference_node", "the joint reference on /reference at the control rate "
                             "(config/arm.yaml, config/reference.yaml, a scenario)",
-                            (LOOP, REFERENCE_OWN, ANALYTIC, APPROACH, PLANNER, ARM, HEALTH))
+                            (LOOP, REFERENCE_OWN, ANALYTIC, FOURIER, APPROACH, PLANNER, ARM, HEALTH))

@@ -1,7 +1,8 @@
 """The reference a run follows, from one of three sources switchable at run time (pure core).
 
-- ``analytic``: the configured reference (``reference.kind``: the paper's Eq. 17, or ``planned``,
-  a plan made once from the params, as the ``paper_rrt`` scenario does);
+- ``analytic``: the configured reference (``reference.kind``: the paper's Eq. 17, ``planned``,
+  a plan made once from the params, as the ``paper_rrt`` scenario does, or ``fourier``, the
+  identification excitation of the ``commissioning`` scenario);
 - ``trajectory``: ``JointTrajectory`` messages, interpolated as ros2_control's joint trajectory
   controller does (``uwarm_control.trajectory``);
 - ``planned``: task-space goals, planned (RRT-Connect + time scaling) from where the reference
@@ -21,6 +22,7 @@ from typing import Any, Literal, Protocol
 import numpy as np
 from uwarm_core.params import ParamGroup
 
+from .excitation import fourier_reference
 from .planning import PlannedReference, planned_reference
 from .reference import KIND, make_reference
 from .trajectory import JointTrajectory, JointTrajectoryFollower, Submission
@@ -36,9 +38,12 @@ class Reference(Protocol):
 
 
 def make_analytic(params: Mapping[str, Any]) -> Reference:
-    """The configured reference: ``reference.kind`` eq17 (default) or planned."""
-    if KIND.read(params) == "planned":
+    """The configured reference: ``reference.kind`` eq17 (default), planned or fourier."""
+    kind = KIND.read(params)
+    if kind == "planned":
         return planned_reference(params)
+    if kind == "fourier":
+        return fourier_reference(params)
     return make_reference(params)
 
 

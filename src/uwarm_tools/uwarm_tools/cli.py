@@ -3,6 +3,7 @@
     uwarm launch PROFILE [--duration S] [--arg KEY=VALUE ...]   start a node graph
     uwarm run PKG EXE [args...]                                 what `ros2 run` does
     uwarm report BAG... [--out DIR]                             tables, figures, report.md from bags
+    uwarm identify BAG... [--out FILE]                          the arm's parameters from excitation runs
     uwarm demo [--scenario NAME] [--controllers a,b]            lockstep runs per controller + one report
     uwarm arm | disarm | hold | start [--source S] | reset-faults   operate a running graph (uwarm_tools.operate)
     uwarm params [--check]                                      docs/parameters.md from the declarations
@@ -142,6 +143,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("experiment", help="offline scenario runs and sweeps, no ROS (uwarm experiment --help)")
     sub.add_parser("replay", help="republish a bag with its recorded timing (uwarm replay --help)")
     sub.add_parser("report", help="tables, figures and report.md from one or more bags (uwarm report --help)")
+    sub.add_parser("identify", help="the arm's base parameters from excitation runs, as a params overlay "
+                   "(uwarm identify --help)")
     sub.add_parser("status", help="health of a running graph, from /diagnostics (uwarm status --help)")
     sub.add_parser("params", help="write docs/parameters.md from the nodes' declarations (uwarm params --help)")
     for name, text in (("arm", "arm the plant (/plant/arm)"), ("disarm", "disarm the plant: zero torque"),
@@ -157,6 +160,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 DELEGATED = {"experiment": "uwarm_control.experiment", "replay": "uwarm_tools.replay", "report": "uwarm_tools.report",
+             "identify": "uwarm_tools.identify",
              "status": "uwarm_tools.status", "params": "uwarm_tools.paramdocs"}
 
 
