@@ -251,4 +251,44 @@ def test_uwarm_identify_on_a_lockstep_bag(ros_workspace, domain, tmp_path: Path,
     assert params["friction.coulomb"] == pytest.approx([expected.theta["fc1"], expected.theta["fc2"]], rel=1e-4)
     bad = subprocess.run([sys.executable, "-m", "uwarm_tools.cli", "identify", str(tmp_path / "missing.mcap")],
                          capture_output=True, text=True, timeout=60, env=env)
-    assert bad.returncode != 0
+    assert bad.returncode == 2 and "missing.mcap" in bad.stderr and "Traceback" not in bad.stderr
+
+
+# ------------------------------------------------------------------ the driver and the composed loop
+def test_the_composed_loop_takes_the_overlay_as_its_model(sim: dict, identified, tmp_path: Path) -> None:
+    """The loop of adrc_node and of the composed driver (ControlLoop) builds its nominal model with
+    nominal_model: the identified one when the overlay is loaded after the files."""
+    from uwarm_control.loop_runner import ControlLoop
+
+    path = write_overlay(identified, tmp_path / "identified.yaml")
+    files = [CFG / "arm.yaml", CFG / "adrc.yaml", CFG / "pd_fl.yaml", CFG / "csmc.yaml"]
+    runner = ControlLoop(load_params([*files, path], "adrc_node"), warm_up=False)
+    assert isinstance(runner.model, IdentifiedModel) and runner.controller.model is runner.model
+    assert isinstance(ControlLoop(load_params(files, "adrc_node"), warm_up=False).model, ArmModel)
+
+
+@pytest.mark.timeout(90)
+def test_driver_node_accepts_the_overlay(ros_workspace, domain, rclpy_context, sim: dict, identified,
+                                         tmp_path: Path) -> None:
+    """driver_node loads the overlay beside arm.yaml and driver.yaml (the rig profile's `model` arg):
+    its unknown keys break nothing, it comes up and publishes joint states. Its limits are arm.*'s."""
+    from sensor_msgs.msg import JointState
+    from support import stop
+    from uwarm_ros.rosutil import spin_until
+
+    path = write_overlay(identified, tmp_path / "identified.yaml")
+    override = tmp_path / "driver_override.yaml"
+    override.write_text("driver_node:\n  ros__parameters:\n    transport: virtual_canopen\n")
+    cmd = [sys.executable, "-m", "uwarm_tools.cli", "run", "uwarm_driver", "driver_node", "--ros-args",
+           *(x for f in (CFG / "arm.yaml", CFG / "driver.yaml", path, override) for x in ("--params-file", str(f)))]
+    node = rclpy_context.create_node("overlay_driver_peer")
+    states: list[JointState] = []
+    node.create_subscription(JointState, "/joint_states", states.append, 10)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert spin_until(node, lambda: len(states) >= 3 or proc.poll() is not None, 40, step_s=0.01)
+        assert proc.poll() is None and len(states) >= 3
+    finally:
+        _code, out = stop(proc)
+        node.destroy_node()
+    assert "Traceback" not in out, out[-3000:]

@@ -9,6 +9,8 @@ args:
   transport: rs232                 # rs232: the virtual box on a pty; canopen: virtual CiA 402 drives; both in virtual_hw_node
   run: hil-run
   run_dir: bags/${run}
+  model: config/arm.yaml             # the controllers' nominal model: an overlay written by `uwarm identify --out`,
+                                     # loaded after the controllers' files (docs/commissioning.md); default: the arm
   engage: false                    # true (or uwarm launch --engage): arm and start once the graph is ready
 nodes:
   - name: recorder_node
@@ -37,11 +39,11 @@ nodes:
   - name: adrc_node
     package: uwarm_control
     executable: adrc_node
-    params: [config/arm.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml, "config/scenarios/${scenario}.yaml"]
+    params: [config/arm.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml, "${model}", "config/scenarios/${scenario}.yaml"]
     parameters: {reference_sync: latest}
   - name: driver_node
     package: uwarm_driver
     executable: driver_node
-    params: [config/arm.yaml, config/driver.yaml]
+    params: [config/arm.yaml, config/driver.yaml, "${model}"]
     parameters: {transport: "${transport}", canopen.interface: udp_multicast,
                  canopen.channel: "uwarm-hil:${config}:${run_dir}"}

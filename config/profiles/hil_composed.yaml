@@ -12,6 +12,8 @@ args:
   transport: rs232                 # rs232: the virtual box on a pty; canopen: virtual CiA 402 drives; both in virtual_hw_node
   run: hil-composed-run
   run_dir: bags/${run}
+  model: config/arm.yaml             # the controllers' nominal model: an overlay written by `uwarm identify --out`,
+                                     # loaded after the controllers' files (docs/commissioning.md); default: the arm
   engage: false                    # true (or uwarm launch --engage): arm and start once the graph is ready
 nodes:
   - name: recorder_node
@@ -40,7 +42,7 @@ nodes:
   - name: driver_node
     package: uwarm_driver
     executable: driver_node
-    params: [config/arm.yaml, config/driver.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml,
+    params: [config/arm.yaml, config/driver.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml, "${model}",
              "config/scenarios/${scenario}.yaml"]
     sections: [adrc_node]
     parameters: {transport: "${transport}", canopen.interface: udp_multicast,

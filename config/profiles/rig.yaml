@@ -11,6 +11,10 @@ args:
   controller: adrc                   # adrc | adrc_paper | pd_fl | csmc
   run: pool-run
   run_dir: bags/${run}
+  model: config/arm.yaml             # the controllers' nominal model: an overlay written by `uwarm identify --out`,
+                                     # loaded after the controllers' files (docs/commissioning.md); default: the arm
+  reference: config/reference.yaml   # reference_node's file after config/reference.yaml: e.g.
+                                     # config/scenarios/commissioning.yaml (the excitation, docs/commissioning.md)
 nodes:
   - name: recorder_node
     package: uwarm_tools
@@ -23,11 +27,11 @@ nodes:
   - name: reference_node
     package: uwarm_control
     executable: reference_node
-    params: [config/arm.yaml, config/reference.yaml]
+    params: [config/arm.yaml, config/reference.yaml, "${reference}"]
   - name: adrc_node
     package: uwarm_control
     executable: adrc_node
-    params: [config/arm.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml]
+    params: [config/arm.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml, "${model}"]
     # The loop's real-time options (bench/results/loop_timing.md): GC only in the slack after each
     # command, SCHED_FIFO 50 where permitted (root, CAP_SYS_NICE or an rtprio limit; otherwise the
     # node logs it, runs SCHED_OTHER and says so on /diagnostics as option.sched).
@@ -36,5 +40,5 @@ nodes:
   - name: driver_node
     package: uwarm_driver
     executable: driver_node
-    params: [config/arm.yaml, config/driver.yaml]
+    params: [config/arm.yaml, config/driver.yaml, "${model}"]
     parameters: {transport: "${transport}", realtime.gc: idle, realtime.fifo_priority: 50}

@@ -15,6 +15,10 @@ args:
   controller: adrc                   # adrc | adrc_paper | pd_fl | csmc
   run: pool-composed-run
   run_dir: bags/${run}
+  model: config/arm.yaml             # the controllers' nominal model: an overlay written by `uwarm identify --out`,
+                                     # loaded after the controllers' files (docs/commissioning.md); default: the arm
+  reference: config/reference.yaml   # reference_node's file after config/reference.yaml: e.g.
+                                     # config/scenarios/commissioning.yaml (the excitation, docs/commissioning.md)
 nodes:
   - name: recorder_node
     package: uwarm_tools
@@ -27,12 +31,12 @@ nodes:
   - name: reference_node
     package: uwarm_control
     executable: reference_node
-    params: [config/arm.yaml, config/reference.yaml]
+    params: [config/arm.yaml, config/reference.yaml, "${reference}"]
   # The loop's real-time options (bench/results/loop_timing.md), as adrc_node's in `rig`.
   - name: driver_node
     package: uwarm_driver
     executable: driver_node
-    params: [config/arm.yaml, config/driver.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml]
+    params: [config/arm.yaml, config/driver.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml, "${model}"]
     sections: [adrc_node]
     parameters: {transport: "${transport}", composed: true, reference_sync: latest, controller: "${controller}",
                  realtime.gc: idle, realtime.fifo_priority: 50}

@@ -10,6 +10,8 @@ args:
   reference_sync: exact              # exact: the reference of the state's instant (deterministic lockstep);
                                      # latest: newest reference, extrapolated (the rig's; for realtime timing)
   run_dir: bags/${run}
+  model: config/arm.yaml             # the controllers' nominal model: an overlay written by `uwarm identify --out`,
+                                     # loaded after the controllers' files (docs/commissioning.md); default: the arm
   engage: false                      # true (or uwarm launch --engage): once the graph is ready, arm the plant and
                                      # start the reference through their services, as `uwarm arm; uwarm start`
   split_s: 0.0                       # recorder split_duration_s: 0 = one <run>.mcap; long sessions: 900
@@ -32,7 +34,7 @@ nodes:
   - name: adrc_node
     package: uwarm_control
     executable: adrc_node
-    params: [config/arm.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml, "config/scenarios/${scenario}.yaml"]
+    params: [config/arm.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml, "${model}", "config/scenarios/${scenario}.yaml"]
     parameters: {use_sim_time: true, reference_sync: "${reference_sync}", controller: "${controller}"}
   # Last: the sim owns /clock in both modes (as Gazebo does), so every other node runs on sim
   # time. It starts disarmed (/plant/arm). In lockstep it waits until every peer listens and it is

@@ -29,7 +29,7 @@ from uwarm_core.identified import BASE, DRAG, NAMES
 from uwarm_core.model import ArmParams
 from uwarm_core.names import JOINT_COMMAND, JOINT_STATES, RUN_CONFIG
 
-from .bag import read_messages
+from .bag import BagError, read_messages
 from .profile import config_root
 
 _MIN_SEGMENT_S = 5.0  # a shorter armed stretch carries too little to fit after the filters' ends are cut
@@ -167,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
             float(_pick(configs, "actuators.command_delay_s", fallback) or 0.0)
         hold = {} if not ns.hold_drag else {n: float(arm.drag_coefficient[i]) for i, n in enumerate(DRAG)}
         result = identify(segments, arm, ws, delay, hold, Filtering(cutoff_hz=ns.cutoff))
-    except ConfigError as exc:
+    except (ConfigError, BagError) as exc:
         print(f"uwarm identify: {exc}", file=sys.stderr)
         return 2
     out = write_overlay(result, ns.out, ", ".join(Path(b).name for b in ns.bags))
