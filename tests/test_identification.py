@@ -150,6 +150,29 @@ class _Eq17Periodic:
         return tuple(np.array([o[k] for o in out]) for k in range(3))
 
 
+def test_the_excitation_starts_at_engagement_from_where_the_arm_is() -> None:
+    """On the rig (and in realtime/HIL) the excitation starts like Eq. 17: armed, started, an approach
+    from the current pose within the approach limits, then the series from its t = 0."""
+    from uwarm_control.engaged_reference import ApproachLimits, EngagedReference
+    from uwarm_control.reference_sources import ReferenceMux
+
+    p_ref = load_params([CFG / "arm.yaml", CFG / "reference.yaml", SCEN], "reference_node")
+    limits = ApproachLimits.from_params(p_ref)
+    gate = EngagedReference(ReferenceMux(p_ref, ("joint1", "joint2")), limits)
+    gate.on_measured([1.2, 0.3])  # somewhere else than q(0)
+    gate.on_engagement(True, 1)
+    out = gate.start(2.0)
+    assert out.accepted and "approach" in out.reason, out.reason
+    ts = np.arange(2.0, gate.offset, 0.01)
+    s = np.array([np.concatenate(gate.sample(t)) for t in ts])
+    np.testing.assert_allclose(s[0, :2], [1.2, 0.3], atol=1e-12)
+    assert np.all(np.abs(s[:, 2:4]) <= limits.velocity + 1e-9)
+    ref = fourier_reference(p_ref)
+    for t in (0.0, 3.7, 10.0):
+        np.testing.assert_allclose(np.concatenate(gate.sample(gate.offset + t)), np.concatenate(ref.sample(t)),
+                                   atol=1e-9)
+
+
 def test_fourier_keys_are_checked() -> None:
     p_ref = load_params([CFG / "arm.yaml", CFG / "reference.yaml", SCEN], "reference_node")
     with pytest.raises(ConfigError, match=r"reference\.fourier\.a1"):
