@@ -98,18 +98,23 @@ def plot(result: Any, path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
     offset = 0.0
     for seg in result.segments:
         pred = result.predict(seg)
-        for j, ax in enumerate(axes):
-            ax.plot(seg.t + offset, seg.tau[:, j], color="k", lw=1.0, label="measured" if offset == 0 else None)
-            ax.plot(seg.t + offset, pred[:, j], color="tab:red", lw=0.8, ls="--",
-                    label="identified model" if offset == 0 else None)
+        first = offset == 0.0
+        for j in range(2):
+            axes[j].plot(seg.t + offset, seg.tau[:, j], color="k", lw=1.0, label="measured" if first else None)
+            axes[j].plot(seg.t + offset, pred[:, j], color="tab:red", lw=0.8, ls="--",
+                         label="identified model" if first else None)
+            axes[2].plot(seg.t + offset, seg.tau[:, j] - pred[:, j], lw=0.8, color=("tab:blue", "tab:orange")[j],
+                         label=f"joint {j + 1}" if first else None)
         offset += float(seg.t[-1]) + 1.0
-    for j, ax in enumerate(axes):
-        ax.set_ylabel(f"joint {j + 1} torque [N m]")
-        ax.set_title(f"joint {j + 1}: RMS residual {result.rms[j]:.4f} N m", fontsize=9)
+    for j in range(2):
+        axes[j].set_ylabel(f"joint {j + 1} torque [N m]")
+        axes[j].set_title(f"joint {j + 1}: RMS residual {result.rms[j]:.4f} N m", fontsize=9)
+    axes[2].set_ylabel("measured - model [N m]")
+    for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("t [s] (runs one after another, low-pass filtered)")
