@@ -19,7 +19,8 @@ Names:
 - ``csmc``: continuous sliding-mode control on the nominal model (``Csmc``), config/csmc.yaml.
 
 The nominal model is the arm of the config (``arm.*`` / ``water.*`` keys, config/arm.yaml's
-``/**`` section, ``ArmParams.from_params``); ``rho`` (Eq. 18) scales its inertia matrix in
+``/**`` section, ``ArmParams.from_params``), or an identified overlay's (``identified.*`` keys,
+``uwarm_core.identified.nominal_model``, docs/commissioning.md); ``rho`` (Eq. 18) scales its inertia matrix in
 every controller that uses it: ``tau = rho M(q) v + ...``. The saturation is the model's
 torque limit for all.
 """
