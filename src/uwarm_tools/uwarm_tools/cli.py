@@ -4,7 +4,11 @@
                  [--only NODE,... | --without NODE,...]         (or this host's part of it)
     uwarm run PKG EXE [args...]                                 what `ros2 run` does
     uwarm report BAG... [--out DIR]                             tables, figures, report.md from bags
+<<<<<<< HEAD
     uwarm bag info BAG | bag recover BAG [--out PATH]           what a bag holds; a crashed bag made whole
+=======
+    uwarm identify BAG... [--out FILE]                          the arm's parameters from excitation runs
+>>>>>>> ident
     uwarm demo [--scenario NAME] [--controllers a,b]            lockstep runs per controller + one report
     uwarm arm | disarm | hold | start [--source S] | reset-faults   operate a running graph (uwarm_tools.operate)
     uwarm params [--check]                                      docs/parameters.md from the declarations
@@ -153,6 +157,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("replay", help="republish a bag with its recorded timing (uwarm replay --help)")
     sub.add_parser("report", help="tables, figures and report.md from one or more bags (uwarm report --help)")
     sub.add_parser("bag", help="bag info, and recovery of a crashed bag (uwarm bag --help)")
+    sub.add_parser("identify", help="the arm's base parameters from excitation runs, as a params overlay "
+                   "(uwarm identify --help)")
     sub.add_parser("status", help="health of a running graph, from /diagnostics (uwarm status --help)")
     sub.add_parser("params", help="write docs/parameters.md from the nodes' declarations (uwarm params --help)")
     for name, text in (("arm", "arm the plant (/plant/arm)"), ("disarm", "disarm the plant: zero torque"),
@@ -168,7 +174,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 DELEGATED = {"experiment": "uwarm_control.experiment", "replay": "uwarm_tools.replay", "report": "uwarm_tools.report",
-             "bag": "uwarm_tools.bag.cli", "status": "uwarm_tools.status", "params": "uwarm_tools.paramdocs"}
+             "bag": "uwarm_tools.bag.cli", "identify": "uwarm_tools.identify",
+             "status": "uwarm_tools.status", "params": "uwarm_tools.paramdocs"}
 
 
 def main(argv: list[str] | None = None) -> int:
