@@ -4,11 +4,8 @@
                  [--only NODE,... | --without NODE,...]         (or this host's part of it)
     uwarm run PKG EXE [args...]                                 what `ros2 run` does
     uwarm report BAG... [--out DIR]                             tables, figures, report.md from bags
-<<<<<<< HEAD
     uwarm bag info BAG | bag recover BAG [--out PATH]           what a bag holds; a crashed bag made whole
-=======
     uwarm identify BAG... [--out FILE]                          the arm's parameters from excitation runs
->>>>>>> ident
     uwarm demo [--scenario NAME] [--controllers a,b]            lockstep runs per controller + one report
     uwarm arm | disarm | hold | start [--source S] | reset-faults   operate a running graph (uwarm_tools.operate)
     uwarm params [--check]                                      docs/parameters.md from the declarations
