@@ -9,6 +9,12 @@ kernel source uncompiled) is timed over 1 s in a subprocess and scaled to 20 s.
     .venv/bin/python bench/plant.py          (or: make bench BENCH=plant)
 
 Prints Markdown. Target (issue 3): a 20 s scenario at 1 kHz in <= 0.2 s wall (>= 100x real time).
+
+The closed-loop rows (issue 14 item 7) time what a sweep spends per core: ``run_one`` (the
+records of ``uwarm experiment sweep``: files read, plant, reference and controller built, the
+loop stepped, metrics) for every controller of CONTROLLERS x paper_nominal, paper_disturbance
+x rho 0.7, 1, 1.3 x 4 seeds (96 runs of 20 s with the encoders on), serially in this one
+process: wall time per core, no pool start-up in it. Target: >= 100x real time per core.
 """
 
 from __future__ import annotations
@@ -21,7 +27,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(ROOT / "src" / "uwarm_core"), str(ROOT / "src" / "uwarm_sim")]
+sys.path[:0] = [str(ROOT / "src" / "uwarm_core"), str(ROOT / "src" / "uwarm_sim"), str(ROOT / "src" / "uwarm_control")]
 
 from uwarm_core.config import load_params  # noqa: E402
 from uwarm_sim.plant import make_plant  # noqa: E402
@@ -67,6 +73,29 @@ def pure_python(scenario: str, seconds: float = 1.0) -> float:
     return float(out.stdout.strip().splitlines()[-1])
 
 
+SWEEP_SCENARIOS = ("paper_nominal", "paper_disturbance")
+SWEEP_RHOS = (0.7, 1.0, 1.3)
+SWEEP_SEEDS = (0, 1, 2, 3)
+SWEEP_SIM = {"sensors.enabled": True}
+
+
+def closed_loop(rate_hz: float, seeds: tuple[int, ...] = SWEEP_SEEDS) -> tuple[int, float, float]:
+    """(runs, simulated s, wall s) of the closed-loop grid at ``rate_hz``, serially, one core."""
+    import logging
+    from itertools import product
+
+    from uwarm_control.controllers import CONTROLLERS
+    from uwarm_control.experiment import run_one
+
+    logging.getLogger("uwarm_sim.plant").setLevel(logging.ERROR)  # the overheating warning, per run
+    run_one("paper_disturbance", "adrc", rate_hz, 1.0, 0, CONFIG, None, SWEEP_SIM)  # warm-up
+    grid = list(product(CONTROLLERS, SWEEP_SCENARIOS, SWEEP_RHOS, seeds))
+    t0 = time.perf_counter()
+    recs = [run_one(sc, c, rate_hz, rho, seed, CONFIG, None, SWEEP_SIM) for c, sc, rho, seed in grid]
+    wall = time.perf_counter() - t0
+    return len(recs), sum(r.get("duration_s", 0.0) for r in recs), wall
+
+
 def main() -> int:
     from uwarm_core import kernel
 
@@ -94,6 +123,15 @@ def main() -> int:
     for name, scenario in (("paper_disturbance", "paper_disturbance"), ("pool_waves", "pool_waves")):
         wall = pure_python(scenario)
         print(f"| {name} | {wall:.2f} | {20 * wall:.1f} | {1 / wall:.2f} |")
+    print("\nClosed loop, as a sweep runs it per core (`uwarm experiment sweep --controllers "
+          "<CONTROLLERS> --scenarios paper_nominal,paper_disturbance --rho 0.7,1,1.3 --seeds 0,1,2,3 "
+          "--rates R --sim-set sensors.enabled=true --scheduler serial`; here `run_one` in this process):\n")
+    print("| rate [Hz] | runs | simulated [s] | wall [s] | x real time per core | target >= 100x |")
+    print("|---:|---:|---:|---:|---:|---|")
+    for rate, seeds in ((20.0, SWEEP_SEEDS), (100.0, SWEEP_SEEDS[:1])):
+        runs, simulated, wall = closed_loop(rate, seeds)
+        print(f"| {rate:g} | {runs} | {simulated:.0f} | {wall:.2f} | {simulated / wall:.0f} | "
+              f"{'yes' if simulated / wall >= 100 else 'NO'} |")
     return 0
 
 

@@ -176,3 +176,24 @@ def test_tuning_is_reproducible() -> None:
     a = tuning.tune("pd_fl", CONFIG, seed=5, workers=2, population=5, generations=1)
     b = tuning.tune("pd_fl", CONFIG, seed=5, workers=2, population=5, generations=1)
     assert a["gains"] == b["gains"] and a["best_cost"] == b["best_cost"] and a["evaluations"] == 10
+
+
+# Computed by the code before the per-core speed work (e9c1942, issue 14 item 7): the closed loop
+# must give the same numbers after it. Gains pinned, so a retune of config/ does not move them;
+# a change of the plant's files (config/arm.yaml, sim.yaml, the scenarios) would, and then these
+# are recomputed on purpose, with the reason in the commit.
+PINNED_PD = {"pd_fl.kp": [120.0, 150.0], "pd_fl.kd": [18.0, 20.0]}
+PINNED_CSMC = {"csmc.lambda": [9.127, 11.73], "csmc.k": [93.05, 111.5], "csmc.phi": [8.406, 8.902]}
+
+
+@pytest.mark.parametrize(("scenario", "controller", "gains", "rmse", "sum_abs_tau"), [
+    ("paper_disturbance", "pd_fl", PINNED_PD, (0.11572697959111901, 0.22563141738000078), 4648.659342758372),
+    ("paper_disturbance_noise", "csmc", PINNED_CSMC, (0.1324272039436022, 0.22577674277118628), 4609.844501736863),
+])
+def test_closed_loop_numbers_are_those_of_before_the_speed_work(scenario: str, controller: str, gains: dict,
+                                                                rmse: tuple[float, float],
+                                                                sum_abs_tau: float) -> None:
+    run = run_scenario(CONFIG, scenario, gains, controller=controller, rate_hz=20.0, seed=3,
+                       sim_overrides={"sensors.enabled": True})
+    np.testing.assert_allclose(run.rmse(), rmse, rtol=1e-12)
+    assert float(np.abs(run.tau).sum()) == pytest.approx(sum_abs_tau, rel=1e-12)

@@ -194,6 +194,10 @@ class Controller:
         for name, x in (("q", q), ("dq", dq), ("qd", qd), ("dqd", dqd), ("ddqd", ddqd)):
             if x.shape != (n,):  # a caller's bug, not a sensor's: no sample to hold over
                 raise ValueError(f"{self.name}: {name} has shape {x.shape}, expected ({n},)")
+        # Every sample of a run passes: one finiteness test of all of them (one numpy call, not
+        # five: the per-period Python is what a closed-loop sweep spends its time on).
+        if np.isfinite(np.concatenate((q, qd, dqd, ddqd, dq) if self.needs_velocity else (q, qd, dqd, ddqd))).all():
+            return None
         for name, x in (("q", q), ("qd", qd), ("dqd", dqd), ("ddqd", ddqd)) + ((("dq", dq),)
                                                                              if self.needs_velocity else ()):
             if not np.isfinite(x).all():

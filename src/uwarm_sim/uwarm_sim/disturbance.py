@@ -87,9 +87,14 @@ class Eq19Disturbance:
 
     def sample(self, times: np.ndarray) -> np.ndarray:
         t = np.asarray(times, dtype=float)
-        on = t >= self.start_s
-        return np.stack((np.where(on, 5.0 + 15.0 * np.sin(0.5 * t - math.pi / 4.0), 0.0),
-                         np.where(on, 5.0 + 2.0 * np.sin(0.5 * t + math.pi / 6.0), 0.0)), axis=1)
+        out = np.zeros((t.size, 2))
+        # A whole control period before the onset (half a paper run) needs no sines; the same
+        # expressions as __call__'s, elementwise, so the values are those of before.
+        if t.size and t[-1] >= self.start_s:
+            on = t >= self.start_s
+            out[:, 0] = np.where(on, 5.0 + 15.0 * np.sin(0.5 * t - math.pi / 4.0), 0.0)
+            out[:, 1] = np.where(on, 5.0 + 2.0 * np.sin(0.5 * t + math.pi / 6.0), 0.0)
+        return out
 
     def __repr__(self) -> str:
         return f"Eq19Disturbance(start_s={self.start_s})"

@@ -169,14 +169,14 @@ class Plant:
         times[0::2] = starts
         times[1::2] = starts[:-1] + 0.5 * dt
         sample = getattr(self.disturbance, "sample", None)
-        with np.errstate(all="ignore"):
+        done = 0
+        # One errstate for both (entering one costs ~1 us, a tenth of the loop's Python per period).
+        with np.errstate(all="ignore"):  # a blow-up is reported as an exception, not warnings
             if sample is not None:
                 W = np.ascontiguousarray(sample(times), dtype=float)
             else:
                 W = np.array([np.asarray(self.disturbance(t), dtype=float) for t in times.tolist()])
-        done = 0
-        try:
-            with np.errstate(all="ignore"):  # a blow-up is reported as an exception, not warnings
+            try:
                 while done < n:
                     while self._pending and self._pending[0][0] <= self._steps:
                         self._active = self._pending.popleft()[1]
@@ -190,10 +190,10 @@ class Plant:
                         raise FloatingPointError(
                             f"plant state became non-finite at t = {self.t + dt:.6f} s (last finite "
                             f"q = {self._x[:2].tolist()}, dq = {self._x[2:].tolist()})")
-        except (ValueError, OverflowError, ZeroDivisionError) as exc:
-            # Pure-Python kernel: math.sin(inf) raises ValueError: a blown-up state, not a bad argument
-            self._advance(int(self._progress[0]), W[2 * (done + int(self._progress[0]))])
-            raise FloatingPointError(f"plant integration failed at t = {self.t:.6f} s: {exc}") from exc
+            except (ValueError, OverflowError, ZeroDivisionError) as exc:
+                # Pure-Python kernel: math.sin(inf) raises ValueError: a blown-up state, not a bad argument
+                self._advance(int(self._progress[0]), W[2 * (done + int(self._progress[0]))])
+                raise FloatingPointError(f"plant integration failed at t = {self.t:.6f} s: {exc}") from exc
 
     def _advance(self, k: int, w_end: np.ndarray) -> None:
         """Book k completed physics steps under the active command."""
