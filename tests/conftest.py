@@ -97,3 +97,14 @@ def rclpy_context():
     init_rclpy()
     yield rclpy
     rclpy.shutdown()
+
+
+@pytest.fixture(scope="session")
+def dask_client():
+    """A dask Client on a LocalCluster of 2 worker processes (1 thread each), as the sweeps' default
+    backend builds it; one per test session (starting one costs seconds)."""
+    from distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        yield client

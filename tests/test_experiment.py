@@ -173,8 +173,8 @@ def test_committed_gains_are_the_tuning_records() -> None:
 
 
 def test_tuning_is_reproducible() -> None:
-    a = tuning.tune("pd_fl", CONFIG, seed=5, workers=2, population=5, generations=1)
-    b = tuning.tune("pd_fl", CONFIG, seed=5, workers=2, population=5, generations=1)
+    a = tuning.tune("pd_fl", CONFIG, seed=5, population=5, generations=1, scheduler="serial")
+    b = tuning.tune("pd_fl", CONFIG, seed=5, population=5, generations=1, scheduler="serial")
     assert a["gains"] == b["gains"] and a["best_cost"] == b["best_cost"] and a["evaluations"] == 10
 
 

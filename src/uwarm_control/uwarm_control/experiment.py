@@ -3,9 +3,15 @@
     uwarm experiment --scenario paper_disturbance --controller adrc --rate 20 [--rho 0.7] [--seed N]
                      [--json out.json] [--config-dir DIR] [--set KEY=VALUE ...] [--sim-set KEY=VALUE ...]
     uwarm experiment sweep --controllers adrc,pd_fl,csmc --scenarios paper_nominal,paper_disturbance
-                     --rho 0.7,1,1.3 --rates 20,100,1000 --seeds 0 [--jobs N] --out DIR/NAME
-                     -> NAME.csv and NAME.md (one row per run)
+                     --rho 0.7,1,1.3 --rates 20,100,1000 --seeds 0 [--jobs N] [--scheduler ADDRESS]
+                     [--resume] --out DIR/NAME
+                     -> NAME.csv and NAME.md (one row per run), NAME.jsonl (every record as it finished)
     uwarm experiment tune [--controllers ...]        (uwarm_control.tuning, see there)
+    uwarm experiment robustness [--n 200] ...        (uwarm_control.robustness, see there)
+
+Sweeps run on dask.distributed (uwarm_control.distributed): a LocalCluster of ``--jobs``
+processes (default: the cores) unless ``--scheduler ADDRESS`` names a running cluster, or
+``--scheduler serial`` (in this process). ``--resume`` skips the runs NAME.jsonl already holds.
 
 Each run is ``offline.run_scenario``: the loop the lockstep graph runs, so the numbers equal a
 lockstep bag's ``uwarm report`` for the same scenario and files. ``--set`` takes only keys a
@@ -23,14 +29,13 @@ e = qd - q at the control instants (k = 0..N, the states the sim publishes):
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import difflib
 import json
-import os
 import sys
 import time
 from collections.abc import Iterable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from itertools import product
 from pathlib import Path
 from typing import Any
@@ -41,6 +46,7 @@ from uwarm_core.config import ConfigError
 from uwarm_sim.scenarios import scenario_path
 
 from .controllers import CONTROLLERS, config_dir, known_keys
+from .distributed import cluster, run_tasks
 from .offline import Run, controller_params, run_scenario
 
 JOINTS = ("joint1", "joint2")
@@ -92,6 +98,8 @@ def run_one(scenario: str, controller: str, rate: float | None = None, rho: floa
         return {**rec, "status": f"refused: {exc}"}
     except FloatingPointError as exc:
         return {**rec, "status": f"diverged: {exc}"}
+    except Exception as exc:  # a sweep records a run's bug as that run's status, never loses it
+        return {**rec, "status": f"error: {type(exc).__name__}: {exc}"}
     rec.update(metrics(run))
     rec["rho"] = run.rho  # what the controller used: the files' value when --rho is not given
     rec["status"] = "ok"
@@ -188,29 +196,40 @@ def write_table(records: Sequence[Mapping[str, Any]], out: Path) -> tuple[Path, 
     return csv_path, md_path
 
 
-def _task(args: tuple[Any, ...]) -> dict[str, Any]:
-    return run_one(*args)
+def run_task(scenario: str, controller: str, rate: float | None, rho: float | None, seed: int | None,
+             cfg: Path | None = None, overrides: Mapping[str, Any] | None = None,
+             sim_overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The task form of :func:`run_one` (keyword arguments: a journal keys a run by them)."""
+    return run_one(scenario, controller, rate, rho, seed, cfg, overrides, sim_overrides)
+
+
+def _describe(task: Mapping[str, Any]) -> dict[str, Any]:
+    return {"scenario": task["scenario"], "controller": task["controller"], "rate_hz": task["rate"],
+            "rho": task["rho"], "seed": task["seed"], "overrides": dict(task.get("overrides") or {}),
+            "sim_overrides": dict(task.get("sim_overrides") or {})}
+
+
+def journal_path(out: Path) -> Path:
+    """Where a sweep's records go as they finish: beside the table, ``NAME.jsonl``."""
+    return out.with_suffix(".jsonl")
 
 
 def sweep(controllers: Sequence[str], scenarios: Sequence[str], rhos: Sequence[float | None],
           rates: Sequence[float | None], seeds: Sequence[int | None], cfg: Path | None = None,
           jobs: int | None = None, overrides: Mapping[str, Any] | None = None,
-          progress: bool = True, sim_overrides: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
-    """Every combination, in parallel over ``jobs`` processes (default: all cores), in a
-    deterministic order (the grid's) whatever the completion order."""
-    tasks = [(s, c, rate, rho, seed, cfg, overrides, sim_overrides)
+          progress: bool = True, sim_overrides: Mapping[str, Any] | None = None, *,
+          scheduler: str | None = None, journal: Path | None = None, resume: bool = False,
+          client: Any = None) -> list[dict[str, Any]]:
+    """Every combination, on dask.distributed (``client``, or the cluster ``scheduler`` names:
+    None a LocalCluster of ``jobs`` processes, ``serial`` this process), in the grid's order
+    whatever the completion order; ``journal``/``resume`` as in uwarm_control.distributed."""
+    tasks = [{"scenario": s, "controller": c, "rate": rate, "rho": rho, "seed": seed,
+              "cfg": None if cfg is None else str(cfg), "overrides": dict(overrides or {}),
+              "sim_overrides": dict(sim_overrides or {})}
              for c, s, rate, rho, seed in product(controllers, scenarios, rates, rhos, seeds)]
-    results: list[dict[str, Any] | None] = [None] * len(tasks)
-    jobs = jobs or os.cpu_count() or 1
-    from tqdm import tqdm
-
-    with ProcessPoolExecutor(max_workers=jobs) as pool, \
-            tqdm(total=len(tasks), desc="runs", unit="run", disable=not progress, file=sys.stderr) as bar:
-        futures = {pool.submit(_task, t): i for i, t in enumerate(tasks)}
-        for fut in as_completed(futures):
-            results[futures[fut]] = fut.result()
-            bar.update(1)
-    return [r for r in results if r is not None]
+    with contextlib.nullcontext(client) if client is not None else cluster(scheduler, jobs) as cl:
+        return run_tasks(run_task, tasks, client=cl, journal=journal, resume=resume, progress=progress,
+                         describe=_describe)
 
 
 def _print_summary(rec: Mapping[str, Any]) -> None:
@@ -252,6 +271,16 @@ def _single(argv: Sequence[str]) -> int:
     return 0 if rec["status"] == "ok" else 1
 
 
+def add_backend_args(p: argparse.ArgumentParser) -> None:
+    """--jobs, --scheduler, --resume: where the runs go (uwarm_control.distributed), shared by the subcommands."""
+    p.add_argument("--jobs", type=int, default=None, help="LocalCluster worker processes (default: all cores)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="a running dask scheduler (tcp://host:8786); 'serial': in this process; "
+                        "default: a LocalCluster on this machine")
+    p.add_argument("--resume", action="store_true",
+                   help="skip the runs already in the journal (OUT.jsonl) and run the rest")
+
+
 def _sweep(argv: Sequence[str]) -> int:
     p = argparse.ArgumentParser(prog="uwarm experiment sweep")
     p.add_argument("--controllers", default="adrc,pd_fl,csmc")
@@ -259,8 +288,8 @@ def _sweep(argv: Sequence[str]) -> int:
     p.add_argument("--rho", default="1")
     p.add_argument("--rates", default="20")
     p.add_argument("--seeds", default="0")
-    p.add_argument("--jobs", type=int, default=None, help="processes (default: all cores)")
-    p.add_argument("--out", type=Path, required=True, help="table path without suffix (.csv and .md)")
+    add_backend_args(p)
+    p.add_argument("--out", type=Path, required=True, help="table path without suffix (.csv, .md; .jsonl: records)")
     p.add_argument("--json", type=Path, default=None, help="also write every record")
     p.add_argument("--config-dir", type=Path, default=None)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
@@ -272,7 +301,8 @@ def _sweep(argv: Sequence[str]) -> int:
     scenarios, overrides = _names(ns.scenarios, "scenarios"), _overrides(ns.set)
     cfg = check_inputs(ns.config_dir, scenarios, overrides)
     records = sweep(controllers, scenarios, _floats(ns.rho, "--rho"), _floats(ns.rates, "--rates"), seeds, cfg,
-                    ns.jobs, overrides, progress=not ns.no_progress, sim_overrides=_overrides(ns.sim_set))
+                    ns.jobs, overrides, progress=not ns.no_progress, sim_overrides=_overrides(ns.sim_set),
+                    scheduler=ns.scheduler, journal=journal_path(ns.out), resume=ns.resume)
     csv_path, md_path = write_table(records, ns.out)
     if ns.json is not None:
         ns.json.write_text(json.dumps(records, indent=2) + "\n")
@@ -286,6 +316,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if argv and argv[0] == "sweep":
             return _sweep(argv[1:])
+        if argv and argv[0] == "robustness":
+            from .robustness import main as robustness_main
+
+            return robustness_main(argv[1:])
         if argv and argv[0] == "tune":
             from .tuning import main as tune_main
 

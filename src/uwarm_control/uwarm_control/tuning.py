@@ -32,8 +32,11 @@ Procedure (identical for each controller, only the gains searched differ):
   generations, no polishing, no early stop (tol = 0): exactly
   ``POPULATION * (GENERATIONS + 1)`` evaluations (each ``len(CASES)`` plant runs) per
   controller, on all cores (the population of a generation is evaluated in parallel,
-  ``updating='deferred'``). 20 x 20 was too few for CSMC's six gains: a minimax search of
-  the same budget found CSMC gains with a lower *mean* than the mean's own search did.
+  ``updating='deferred'``, on dask.distributed: a LocalCluster of ``--workers`` processes,
+  or ``--scheduler ADDRESS``; uwarm_control.distributed). The result does not depend on where
+  the evaluations ran: each is a deterministic function of its gains. 20 x 20 was too few
+  for CSMC's six gains: a minimax search of the same budget found CSMC gains with a lower
+  *mean* than the mean's own search did.
 - **Seed** 1: a re-run reproduces the gains (deterministic simulator, seeded optimizer).
   Written gains are rounded to 4 significant digits; the record in config/tuned/NAME.json
   holds the cost, the run count, the wall time and the unrounded optimum.
@@ -57,7 +60,6 @@ import sys
 import time
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -67,6 +69,7 @@ from scipy.stats import qmc
 from uwarm_core.config import ConfigError, load_params
 
 from .controllers import CONFIG_FILES, config_dir, make_controller
+from .distributed import cluster, mapper
 from .offline import controller_params, run_scenario
 
 SCENARIOS = ("paper_nominal", "paper_disturbance")
@@ -186,8 +189,11 @@ def _quiet_plant() -> Iterator[None]:
 
 
 def tune(controller: str, cfg: Path | None = None, seed: int = SEED, workers: int | None = None,
-         population: int = POPULATION, generations: int = GENERATIONS) -> dict[str, Any]:
-    """Run the procedure for one controller; returns the record (gains rounded)."""
+         population: int = POPULATION, generations: int = GENERATIONS, *, scheduler: str | None = None,
+         client: Any = None) -> dict[str, Any]:
+    """Run the procedure for one controller; returns the record (gains rounded). The population
+    is evaluated on ``client``, else on the cluster ``scheduler`` names (None: a LocalCluster
+    of ``workers`` processes; ``serial``: this process)."""
     cfg = cfg or config_dir()
     space = SPACES[controller]
     lo = np.log10([s[2] for s in space])
@@ -196,10 +202,12 @@ def tune(controller: str, cfg: Path | None = None, seed: int = SEED, workers: in
     objective = Objective(controller, str(cfg))
     workers = workers or os.cpu_count() or 1
     start = time.perf_counter()
-    with _quiet_plant(), get_context("spawn" if sys.platform == "darwin" else "fork").Pool(workers) as pool:
+    with _quiet_plant(), contextlib.nullcontext(client) if client is not None else cluster(scheduler, workers) as cl:
         res = differential_evolution(objective, list(zip(lo, hi, strict=True)), init=init, maxiter=generations,
                                      seed=seed, polish=False, tol=0.0, atol=0.0, updating="deferred",
-                                     workers=pool.map, mutation=(0.5, 1.0), recombination=0.7)
+                                     workers=mapper(cl), mutation=(0.5, 1.0), recombination=0.7)
+        if cl is not None:
+            workers = len(cl.scheduler_info(n_workers=-1)["workers"])
     wall = time.perf_counter() - start
     best = gains_from_x(controller, res.x)
     rounded = {k: [round_sig(v) for v in vals] for k, vals in best.items()}
@@ -299,7 +307,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--controllers", default="adrc,pd_fl,csmc")
     p.add_argument("--seed", type=int, default=SEED)
-    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--workers", type=int, default=None, help="LocalCluster processes (default: all cores)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="a running dask scheduler (tcp://host:8786); 'serial': in this process; "
+                        "default: a LocalCluster")
     p.add_argument("--config-dir", type=Path, default=None)
     p.add_argument("--write", action="store_true", help="write the gains into config/ (and config/tuned/)")
     ns = p.parse_args(list(sys.argv[1:] if argv is None else argv))
@@ -310,7 +321,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"tuning: no search space for {bad}; tunable: {list(SPACES)}", file=sys.stderr)
         return 2
     for name in names:
-        rec = tune(name, cfg, ns.seed, ns.workers)
+        rec = tune(name, cfg, ns.seed, ns.workers, scheduler=ns.scheduler)
         rec["source_version"] = _source_version(cfg)
         print(f"{name}: cost {rec['best_cost']:.5f} (written gains {rec['cost_of_written_gains']:.5f}), "
               f"{rec['evaluations']} runs in {rec['wall_s']} s: {rec['gains']}", flush=True)
