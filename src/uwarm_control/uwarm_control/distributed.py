@@ -22,6 +22,7 @@
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import json
 import logging
@@ -169,3 +170,13 @@ def mapper(client: Any, retries: int = RETRIES) -> Callable[[Callable[[Any], Any
             return [_call_one(fn, x) for x in xs]
         return client.gather(client.map(_call_one, [fn] * len(xs), xs, pure=False, retries=retries))
     return _map
+
+
+def add_backend_args(p: argparse.ArgumentParser) -> None:
+    """--jobs, --scheduler, --resume: where the runs go (uwarm_control.distributed), shared by the subcommands."""
+    p.add_argument("--jobs", type=int, default=None, help="LocalCluster worker processes (default: all cores)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="a running dask scheduler (tcp://host:8786); 'serial': in this process; "
+                        "default: a LocalCluster on this machine")
+    p.add_argument("--resume", action="store_true",
+                   help="skip the runs already in the journal (OUT.jsonl) and run the rest")

@@ -46,10 +46,9 @@ from uwarm_core.config import ConfigError
 from uwarm_sim.scenarios import scenario_path
 
 from .controllers import CONTROLLERS, config_dir, known_keys
-from .distributed import cluster, run_tasks
-from .offline import Run, controller_params, run_scenario
+from .distributed import add_backend_args, cluster, run_tasks
+from .offline import JOINTS, Run, controller_params, run_scenario
 
-JOINTS = ("joint1", "joint2")
 T_SETTLE = 3.0  # s: the paper's "first 3 s" transient
 WINDOWS = ((3.0, 10.0), (13.0, None))
 
@@ -269,16 +268,6 @@ def _single(argv: Sequence[str]) -> int:
         ns.json.write_text(json.dumps(rec, indent=2) + "\n")
     _print_summary(rec)
     return 0 if rec["status"] == "ok" else 1
-
-
-def add_backend_args(p: argparse.ArgumentParser) -> None:
-    """--jobs, --scheduler, --resume: where the runs go (uwarm_control.distributed), shared by the subcommands."""
-    p.add_argument("--jobs", type=int, default=None, help="LocalCluster worker processes (default: all cores)")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="a running dask scheduler (tcp://host:8786); 'serial': in this process; "
-                        "default: a LocalCluster on this machine")
-    p.add_argument("--resume", action="store_true",
-                   help="skip the runs already in the journal (OUT.jsonl) and run the rest")
 
 
 def _sweep(argv: Sequence[str]) -> int:

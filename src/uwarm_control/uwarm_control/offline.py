@@ -21,6 +21,8 @@ from uwarm_sim.scenarios import SCENARIO
 from .controllers import CONFIG_FILES, make_controller
 from .reference_sources import make_analytic
 
+JOINTS = ("joint1", "joint2")  # the columns of a Run's arrays, as the metrics name them
+
 
 @dataclass
 class Run:
@@ -56,6 +58,17 @@ def controller_params(cfg: Path, controller_config: str | Path | None = None,
     return {**load_params(files, "adrc_node"), **(overrides or {})}
 
 
+def sim_params(config_dir: str | Path, scenario: str, extra_sim_files: Sequence[str | Path] = ()) -> dict[str, Any]:
+    """sim_node's parameters for ``scenario`` (arm.yaml, sim.yaml, the scenario, extra files):
+    the plant ``run_scenario`` builds before its ``sim_overrides``."""
+    cfg = Path(config_dir)
+    scen = cfg / "scenarios" / f"{scenario}.yaml"
+    if not scen.is_file():
+        known = sorted(p.stem for p in (cfg / "scenarios").glob("*.yaml"))
+        raise ConfigError(f"unknown scenario {scenario!r}; known scenarios: {known}")
+    return load_params([cfg / "arm.yaml", cfg / "sim.yaml", scen, *extra_sim_files], "sim_node")
+
+
 def run_scenario(config_dir: str | Path, scenario: str, adrc_overrides: Mapping[str, Any] | None = None,
                  extra_sim_files: Sequence[str | Path] = (), *, controller: str = "adrc",
                  controller_config: str | Path | None = None, rate_hz: float | None = None,
@@ -70,10 +83,7 @@ def run_scenario(config_dir: str | Path, scenario: str, adrc_overrides: Mapping[
     """
     cfg = Path(config_dir)
     scen = cfg / "scenarios" / f"{scenario}.yaml"
-    if not scen.is_file():
-        known = sorted(p.stem for p in (cfg / "scenarios").glob("*.yaml"))
-        raise ConfigError(f"unknown scenario {scenario!r}; known scenarios: {known}")
-    p_sim = load_params([cfg / "arm.yaml", cfg / "sim.yaml", scen, *extra_sim_files], "sim_node")
+    p_sim = sim_params(cfg, scenario, extra_sim_files)
     p_sim.update(sim_overrides or {})
     if seed is not None:
         p_sim["seed"] = seed
