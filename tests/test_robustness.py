@@ -127,9 +127,12 @@ def test_the_cli_writes_table_figure_and_records_and_resumes(dask_client: Any, t
     assert "| pd_fl | 2 |" in md and "wall time:" in md and "rb.png" in md
     assert out.with_suffix(".png").stat().st_size > 1000
     assert out.with_suffix(".csv").read_text().startswith("controller,runs,median RMSE j1 [rad]")
+    out.with_suffix(".md").write_text(md + f"\n{robustness.NOTES_MARKER}\nwhy it fails\n")
     lines = out.with_suffix(".jsonl").read_text().splitlines()
     out.with_suffix(".jsonl").write_text(lines[0] + "\n")
     assert experiment.main([*argv, "--resume"]) == 0
     again = out.with_suffix(".jsonl").read_text().splitlines()
     assert len(again) == 2 and json.loads(again[0]) == json.loads(lines[0])
+    rerun = out.with_suffix(".md").read_text()  # new table, the hand-written notes kept
+    assert rerun.count(robustness.NOTES_MARKER) == 1 and rerun.endswith("why it fails\n") and "| pd_fl | 2 |" in rerun
     assert experiment.main(["robustness", "--controllers", "nope", "--out", str(out)]) == 2

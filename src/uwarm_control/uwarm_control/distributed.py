@@ -17,7 +17,8 @@
 - **Resumable**: with ``journal``, every finished record is appended as one JSON line
   ``{"key": ..., "record": ...}`` as it arrives (flushed: a killed sweep keeps what finished);
   with ``resume``, the runs whose key is already there are not run again. The key is the task's
-  parameters (canonical JSON, the config directory left out), so the order does not matter.
+  parameters (canonical JSON, the config directory left out), so the order does not matter; it
+  is not the code's or the files' version: resume a sweep, not a sweep of changed gains.
 """
 
 from __future__ import annotations

@@ -77,6 +77,8 @@ LC_STEP = 0.1                 # of the torque limit
 LC_REVERSALS = 10
 SATURATED_FRACTION = 0.2
 CAUSES = ("diverged", "limit-cycled", "saturated")
+# Notes written by hand below this line in OUT.md survive a rerun (e.g. with more controllers).
+NOTES_MARKER = "<!-- notes written by hand: kept when the study is rerun -->"
 
 
 def payload_link(mass: float, com: float, izz: float, length: float, payload: float) -> tuple[float, float, float]:
@@ -319,7 +321,11 @@ def main(argv: Sequence[str] | None = None) -> int:
           f"- {title}\n\n{table}\n![distribution per controller]({ns.out.with_suffix('.png').name})\n\n"
           f"Variations, failure rules and statistics: uwarm_control/robustness.py (module doc); "
           f"every run: {ns.out.with_suffix('.jsonl').name}.\n")
-    ns.out.with_suffix(".md").write_text(md)
+    md_path = ns.out.with_suffix(".md")
+    old = md_path.read_text() if md_path.is_file() else ""
+    if NOTES_MARKER in old:
+        md += "\n" + old[old.index(NOTES_MARKER):]
+    md_path.write_text(md)
     print(table, end="")
     print(f"wrote {ns.out.with_suffix('.md')}, .csv, .png, .jsonl in {wall:.1f} s")
     lost = [r for r in records if r.get("status") != "ok"]
