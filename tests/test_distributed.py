@@ -56,21 +56,6 @@ def test_an_exception_in_a_run_is_a_record_on_either_backend(dask_client: Any) -
     assert rec["status"].startswith(("error: ", "refused: ")) and rec["controller"] == "pd_fl"
 
 
-def _dies_once(marker: str) -> dict[str, Any]:
-    # The first try kills its worker process outright (as an OOM kill or a lost machine would).
-    path = Path(marker)
-    if not path.exists():
-        path.write_text(str(os.getpid()))
-        os._exit(1)
-    return {"status": "ok", "first_pid": int(path.read_text()), "pid": os.getpid()}
-
-
-def test_a_run_whose_worker_dies_is_retried(dask_client: Any, tmp_path: Path) -> None:
-    (rec,) = distributed.run_tasks(_dies_once, [{"marker": str(tmp_path / "died")}], client=dask_client, retries=2)
-    assert rec["status"] == "ok" and rec["pid"] != rec["first_pid"]
-    dask_client.wait_for_workers(2, timeout=60)  # the nanny restarts the killed one
-
-
 def test_resume_after_a_partial_output_gives_the_same_table(dask_client: Any, tmp_path: Path) -> None:
     address = dask_client.scheduler.address  # --scheduler: the cluster this test session started
     argv = ["sweep", "--controllers", "adrc,csmc", "--scenarios", "paper_nominal", "--rho", "0.7,1,1.3",
@@ -104,3 +89,19 @@ def test_tuning_gives_the_same_optimum_on_a_cluster_as_serially(dask_client: Any
     b = tuning.tune("pd_fl", CONFIG, seed=5, population=5, generations=1, client=dask_client)
     assert a["gains"] == b["gains"] and a["best_cost"] == b["best_cost"] and a["evaluations"] == 10
     assert b["workers"] == 2
+
+
+# Last: it kills a worker, whose restart the tests after it would wait for.
+def _dies_once(marker: str) -> dict[str, Any]:
+    # The first try kills its worker process outright (as an OOM kill or a lost machine would).
+    path = Path(marker)
+    if not path.exists():
+        path.write_text(str(os.getpid()))
+        os._exit(1)
+    return {"status": "ok", "first_pid": int(path.read_text()), "pid": os.getpid()}
+
+
+def test_a_run_whose_worker_dies_is_retried(dask_client: Any, tmp_path: Path) -> None:
+    (rec,) = distributed.run_tasks(_dies_once, [{"marker": str(tmp_path / "died")}], client=dask_client, retries=2)
+    assert rec["status"] == "ok" and rec["pid"] != rec["first_pid"]
+    dask_client.wait_for_workers(2, timeout=60)  # the nanny restarts the killed one
