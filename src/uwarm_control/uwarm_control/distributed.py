@@ -78,10 +78,15 @@ def cluster(scheduler: str | None = None, workers: int | None = None) -> Iterato
     n = workers or os.cpu_count() or 1
     if n < 1:
         raise ConfigError(f"workers = {n}: allowed range [1, inf)")
-    # dashboard_address=None: no web server (nothing reads it here, and its port may be taken).
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, **LOCAL_CLUSTER_OPTIONS,
                       silence_logs=logging.ERROR) as lc, Client(lc) as client:
         yield client
+
+
+# No dashboard (nothing reads it here); the scheduler's own HTTP server (health, metrics) on a free
+# loopback port, not its default 8787, which a second cluster on the machine finds taken.
+LOCAL_CLUSTER_OPTIONS: dict[str, Any] = {"dashboard_address": None,
+                                         "scheduler_kwargs": {"dashboard_address": "127.0.0.1:0"}}
 
 
 def task_key(task: Task) -> str:
