@@ -4,6 +4,7 @@
 # Frame: vertical plane, x horizontal, gravity along -y (arm.gravity_direction); q1 from the base
 # x axis, q2 relative to link 1 (paper Fig. 1, Table 2: alpha = 0, a1 = a2 = 0.32 m).
 # `actuators:` is read by the simulator only (uwarm_sim.actuators); controllers ignore it.
+# `friction:` is the controllers' nominal friction, read by no plant.
 /**:
   ros__parameters:
     loop:
@@ -70,6 +71,15 @@
         stretching: wheeler           # wheeler: kinematics stretched to the instantaneous surface, no flow above it;
                                       # none: linear theory up to the still-water level, no flow above it.
                                       # assumption: Wheeler (Wheeler 1970, the common engineering choice)
+    friction:
+      # The controllers' nominal gear friction (uwarm_core.model.NominalFriction): every model-based
+      # controller adds Fc tanh(dqd / w_s) + b dqd on the reference velocity to its torque. Zero = no
+      # feedforward. Source: none yet; the arm is not commissioned. `uwarm identify` writes these keys
+      # into a config overlay from a commissioning bag. Not the simulator's friction (actuators.* below,
+      # the plant's truth), which no controller reads.
+      coulomb: [0.0, 0.0]             # N m per joint
+      viscous: [0.0, 0.0]             # N m s/rad per joint
+      velocity_scale: [0.02, 0.02]    # rad/s, w_s of the tanh; assumption: the simulator's own scale
     # The drives: Harmonic Drive FHA-C mini series (paper Sect. 6.2). Maximum torque, continuous torque
     # and rotor inertia are the arm.* keys above.
     actuators:

@@ -53,8 +53,8 @@ def test_a_good_duration_is_a_float() -> None:
 
 # ----------------------------------------------------------------------------- profile arguments
 @pytest.mark.parametrize(("prof", "arg", "allowed"), [
-    ("sim", "controller=pid", "adrc, adrc_paper, pd_fl, csmc"),
-    ("rig", "controller=pid", "adrc, adrc_paper, pd_fl, csmc"),
+    ("sim", "controller=lqr", "adrc, adrc_paper, pd_fl, csmc, pid_fl, pid"),
+    ("rig", "controller=lqr", "adrc, adrc_paper, pd_fl, csmc, pid_fl, pid"),
     ("sim", "clock=bogus", "lockstep, realtime"),
     ("hil", "transport=usb", "canopen, rs232"),
     ("rig", "transport=usb", "canopen, rs232"),
@@ -142,10 +142,11 @@ def test_integer_split_reaches_the_recorder_as_a_number(tmp_path: Path, ros: Any
 
 # ----------------------------------------------------------------------------- make_controller's files
 def test_make_controller_without_config_reads_the_controllers_own_file() -> None:
-    for name, prefix in (("pd_fl", "pd_fl."), ("csmc", "csmc.")):
+    for name, prefix in (("pd_fl", "pd_fl."), ("csmc", "csmc."), ("pid_fl", "pid_fl."), ("pid", "pid.")):
         own = load_params(CONFIG / f"{name}.yaml", "adrc_node")
         ctrl = make_controller(name)
-        gains = {"pd_fl.kp": "kp", "pd_fl.kd": "kd", "csmc.lambda": "lam", "csmc.k": "k", "csmc.phi": "phi"}
+        gains = {"pd_fl.kp": "kp", "pd_fl.kd": "kd", "csmc.lambda": "lam", "csmc.k": "k", "csmc.phi": "phi",
+                 **{f"{c}.{g}": g for c in ("pid_fl", "pid") for g in ("kp", "ki", "kd")}}
         for key, attr in gains.items():
             if key.startswith(prefix):
                 np.testing.assert_array_equal(getattr(ctrl, attr), own[key], err_msg=key)
@@ -172,6 +173,10 @@ def test_a_file_without_the_controllers_gains_is_refused() -> None:
         make_controller("csmc", config=CONFIG / "pd_fl.yaml")
     with pytest.raises(ConfigError, match="has no adrc gains"):
         make_controller("adrc", config=CONFIG / "csmc.yaml")
+    with pytest.raises(ConfigError, match=r"pd_fl\.yaml has no pid_fl gains \(keys pid_fl\.\*\).*config/pid_fl\.yaml"):
+        make_controller("pid_fl", config=CONFIG / "pd_fl.yaml")
+    with pytest.raises(ConfigError, match=r"has no pid gains \(keys pid\.\*\).*config/pid\.yaml"):
+        make_controller("pid", config=CONFIG / "pid_fl.yaml")
     make_controller("adrc_paper", config=CONFIG / "adrc.yaml")  # the paper's gains are the code's
 
 
@@ -183,7 +188,7 @@ def _readme_controller_example() -> str:
 
 def test_readme_controller_example_runs_for_every_controller() -> None:
     code = _readme_controller_example()
-    names = re.findall(r'"(adrc|adrc_paper|pd_fl|csmc)"', code)
+    names = re.findall(r'"(adrc|adrc_paper|pd_fl|csmc|pid_fl|pid)"', code)
     assert set(names) == set(CONTROLLERS), code  # the example names every controller it claims
     q = np.array([0.5, -0.2])
     for name in CONTROLLERS:
@@ -195,7 +200,8 @@ def test_readme_controller_example_runs_for_every_controller() -> None:
         assert ctrl.rejected == 0 and set(ctrl.extras()) >= {"tau"}
         # the example's controller is the node's: the same gains as adrc_node's files give
         node_view = make_controller(name, {**load_params([CONFIG / "arm.yaml", CONFIG / "adrc.yaml",
-                                                          CONFIG / "pd_fl.yaml", CONFIG / "csmc.yaml"],
+                                                          CONFIG / "pd_fl.yaml", CONFIG / "csmc.yaml",
+                                                          CONFIG / "pid_fl.yaml", CONFIG / "pid.yaml"],
                                                          "adrc_node")}, 0.05)
         node_view.reset(q)
         np.testing.assert_array_equal(node_view.update(q, np.zeros(2), q + 0.1, np.zeros(2), np.zeros(2)),

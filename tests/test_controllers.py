@@ -17,8 +17,8 @@ from uwarm_control.adrc import (
     linear_loop_matrix,
     linear_loop_radius,
 )
-from uwarm_control.base import sampled_pd_limit
-from uwarm_control.controllers import CONTROLLERS, Csmc, PdFl, make_controller
+from uwarm_control.base import sampled_pd_limit, sampled_pid_limit, sampled_pid_matrix, sampled_pid_radius
+from uwarm_control.controllers import CONTROLLERS, Csmc, PdFl, Pid, PidFl, joint_inertia_range, make_controller
 from uwarm_control.eso import LinearEso, leso_continuous_gains, leso_gains, leso_plant
 from uwarm_core.config import ConfigError
 from uwarm_core.model import ArmModel, ArmParams
@@ -70,8 +70,8 @@ def _file_gains() -> dict[str, Any]:
 
 
 def test_unknown_controller_lists_the_names() -> None:
-    with pytest.raises(ConfigError, match=r"unknown controller 'pid'.*adrc.*pd_fl.*csmc"):
-        make_controller("pid")
+    with pytest.raises(ConfigError, match=r"unknown controller 'lqr'.*adrc.*pd_fl.*csmc.*pid_fl.*pid"):
+        make_controller("lqr")
 
 
 def test_adrc_paper_preset_is_table3_whatever_the_file_says() -> None:
@@ -250,6 +250,8 @@ def test_csmc_is_a_pd_inside_the_layer_and_bounded_outside(model: ArmModel) -> N
     ("pd_fl", {"pd_fl.kp": [1000.0, 100.0], "pd_fl.kd": [10.0, 10.0]}, r"joint 0.*need kp < 400"),
     ("pd_fl", {"pd_fl.kd": [30.0, 10.0], "rho": 1.5}, r"rho = 1\.5.*kd dt = 2\.25"),
     ("csmc", {"csmc.lambda": 10.0, "csmc.k": 20.0, "csmc.phi": 0.5}, r"'csmc\.lambda', 'csmc\.k', 'csmc\.phi'.*k/phi"),
+    ("pid_fl", {"pid_fl.kd": [50.0, 10.0]}, r"'pid_fl\.kp', 'pid_fl\.ki', 'pid_fl\.kd' \(joint 0\).*kd dt = 2\.5 >= 2"),
+    ("pid", {"pid.kd": [40.0, 2.0]}, r"'pid\.kp', 'pid\.ki', 'pid\.kd' \(joint 0\).*1 / \(nominal joint inertia\)"),
 ])
 def test_baseline_gains_unstable_at_the_rate_refused(name: str, params: dict[str, Any], pattern: str,
                                                     model: ArmModel) -> None:
@@ -268,11 +270,19 @@ def test_baseline_gains_unstable_at_the_rate_refused(name: str, params: dict[str
     ("csmc.phi", 0.0, r"'csmc\.phi\[0\]' = 0\.0 is out of range; allowed range \(0, 1e\+06\]"),
     ("csmc.switching", "sign", r"'csmc\.switching' = 'sign' is invalid; allowed: one of \['sat', 'tanh'\]"),
     ("csmc.gamma", 1.0, r"unknown CSMC config key\(s\) \['csmc\.gamma'\]"),
+    ("pid_fl.ki", 0.0, r"'pid_fl\.ki\[0\]' = 0\.0 is out of range; allowed range \(0, 1e\+06\]"),
+    ("pid_fl.kii", 1.0, r"unknown PID-FL config key\(s\) \['pid_fl\.kii'\]"),
+    ("pid.kp", [1.0], r"'pid\.kp' .* must be a list of 2 numbers"),
+    ("pid.i_clamp", 1.0, r"unknown PID config key\(s\) \['pid\.i_clamp'\]"),
+    ("friction.coulomb", [-1.0, 0.0], r"'friction\.coulomb\[0\]' = -1\.0 is out of range; allowed range \[0, 1000\]"),
+    ("friction.velocity_scale", [0.0, 0.02], r"'friction\.velocity_scale\[0\]' = 0\.0 is out of range; allowed "
+                                             r"range \(0, 100\]"),
+    ("friction.stiction", 1.0, r"unknown friction config key\(s\) \['friction\.stiction'\]"),
     ("rho", 0.0, r"'rho' = 0\.0 is out of range; allowed range \(0, 10\]"),
     ("bumpless.tau_s", -1.0, r"'bumpless\.tau_s' = -1\.0 is out of range; allowed range \(0, 10\]"),
 ])
 def test_malformed_gains_name_the_key_and_range(key: str, value: Any, pattern: str, model: ArmModel) -> None:
-    name = key.split(".")[0] if key.startswith(("pd_fl", "csmc")) else "pd_fl"
+    name = key.split(".")[0] if key.startswith(("pd_fl", "csmc", "pid")) else "pd_fl"
     with pytest.raises(ConfigError, match=pattern):
         make_controller(name, {key: value}, 0.05, model=model)
 
@@ -436,8 +446,14 @@ def _closed_loop_switch(model: ArmModel, first: str, second: str, switch_k: int 
 #   z3 from the matched value to the true disturbance within a few periods.
 # ADRC takes over within twice its running steps (observer initialized on the old torque);
 # PD-FL and CSMC with their own transient plus the blend, well below a plain switch.
+# PID-FL and PID match their integral instead (first step after the switch, N m):
+#   pd_fl -> pid_fl 0.281/0.122, pid_fl -> pid 0.185, csmc -> pid 0.185/0.083, adrc -> pid 0.327/0.128
+#   (the blend would give 0.284, 0.197, 0.202, 0.350). adrc -> pid_fl: 0.641/0.264 (blend 0.687): the
+#   default PID-FL gains' own first reaction to ADRC's state, over the 2 % bound whatever the method.
 @pytest.mark.parametrize(("first", "second"), [("pd_fl", "adrc"), ("adrc", "pd_fl"), ("adrc", "csmc"),
-                                               ("csmc", "adrc_paper"), ("csmc", "pd_fl"), ("adrc_paper", "adrc")])
+                                               ("csmc", "adrc_paper"), ("csmc", "pd_fl"), ("adrc_paper", "adrc"),
+                                               ("pd_fl", "pid_fl"), ("pid_fl", "pid"), ("pid", "adrc"),
+                                               ("csmc", "pid"), ("adrc", "pid")])
 def test_bumpless_switch(first: str, second: str, model: ArmModel) -> None:
     taus = _closed_loop_switch(model, first, second)
     steps = np.abs(np.diff(taus, axis=0))
@@ -538,3 +554,232 @@ def test_slew_aware_adrc_rides_out_late_commands_the_unaware_one_does_not() -> N
     aware = rmse(None)
     assert np.all(aware < 0.006), aware  # as without the stall (0.0021 / 0.0057)
     assert np.any(rmse(unaware) > 3 * aware), "the test no longer reproduces the limit cycle"
+
+
+# ----------------------------------------------------------------------------- PID-FL and PID
+def test_sampled_pid_limit_is_the_loops_cubic() -> None:
+    dt = 0.05
+    for kp, ki, kd in ((140.0, 200.0, 22.0), (100.0, 1500.0, 10.0), (30.0, 5.0, 8.0)):
+        a = sampled_pid_matrix(kp, ki, kd, dt)
+        # A direct simulation of the sampled loop: the matrix is its one-period map.
+        e, de, xi = 0.1, -0.2, 0.05
+        acc = -(kp * e + kd * de + ki * xi)
+        step = (e + dt * de + 0.5 * dt * dt * acc, de + dt * acc, xi + dt * e)
+        np.testing.assert_allclose(a @ [0.1, -0.2, 0.05], step, rtol=1e-12)
+        stable = sampled_pid_radius(kp, ki, kd, dt) < 1.0
+        assert (sampled_pid_limit(kp, ki, kd, dt) is None) == stable
+    assert sampled_pid_limit(100.0, 1500.0, 10.0, dt) is not None  # Routh's ki < kp kd = 1000, sampled
+    why = sampled_pid_limit(140.0, 5000.0, 22.0, dt)
+    import re
+
+    ki_max = float(re.search(r"need ki < ([0-9.e+-]+)", why).group(1))
+    assert sampled_pid_radius(140.0, 0.99 * ki_max, 22.0, dt) < 1.0
+    assert sampled_pid_radius(140.0, 1.01 * ki_max, 22.0, dt) >= 1.0
+    assert sampled_pid_limit(140.0, 200.0, 50.0, dt).startswith("kd dt = 2.5")  # the PD part named first
+
+
+def test_pid_fl_is_the_model_inverse_with_the_integral(model: ArmModel) -> None:
+    kp, ki, kd = np.array([30.0, 40.0]), np.array([20.0, 25.0]), np.array([8.0, 9.0])
+    ctrl = PidFl(FREE, 0.05, kp, ki, kd)
+    q, dq, qd, dqd, ddqd = ARGS
+    ctrl.reset(q)
+    v = ddqd + kd * (dqd - dq) + kp * (qd - q)
+    np.testing.assert_allclose(ctrl.update(q, dq, qd, dqd, ddqd), FREE.inverse_dynamics(q, dq, v), rtol=1e-12)
+    np.testing.assert_allclose(ctrl.integral, ki * (qd - q) * 0.05, rtol=1e-12)  # after the command
+    np.testing.assert_allclose(ctrl.update(q, dq, qd, dqd, ddqd),
+                               FREE.inverse_dynamics(q, dq, v + ki * (qd - q) * 0.05), rtol=1e-12)
+    light = PidFl(FREE, 0.05, kp, ki, kd, rho=0.7)  # rho scales M alone (Eq. 18)
+    light.reset(q)
+    np.testing.assert_allclose(light.update(q, dq, qd, dqd, ddqd), 0.7 * FREE.mass_matrix(q) @ v + FREE.bias(q, dq),
+                               rtol=1e-12)
+
+
+def test_pid_is_independent_joint_with_gravity_at_the_reference(model: ArmModel) -> None:
+    kp, ki, kd = np.array([30.0, 8.0]), np.array([20.0, 5.0]), np.array([3.0, 1.0])
+    ctrl = Pid(FREE, 0.05, kp, ki, kd)
+    q, dq, qd, dqd, ddqd = ARGS
+    ctrl.reset(q)
+    tau = ctrl.update(q, dq, qd, dqd, ddqd)
+    np.testing.assert_allclose(tau, kp * (qd - q) + kd * (dqd - dq) + FREE.gravity(qd), rtol=1e-12)
+    # no inertia model: the reference's acceleration and the arm's velocity products do not enter
+    ctrl.reset(q)
+    np.testing.assert_allclose(ctrl.update(q, dq, qd, dqd, 10 * ddqd), tau, rtol=1e-12)
+    assert make_controller("pid", {"rho": 0.5}, 0.05, model=FREE).rho == 1.0  # rho does not apply
+
+
+def test_pid_gains_checked_over_the_inertia_range(model: ArmModel) -> None:
+    (lo1, hi1), (lo2, hi2) = joint_inertia_range(model)
+    assert 0.39 < lo1 < 0.40 and 0.99 < hi1 < 1.0 and 0.10 < lo2 < 0.11 and 0.16 < hi2 < 0.17
+    # kd dt / m < 2 must hold at the smallest inertia: just below passes, just above is refused
+    kd = 2.0 / 0.05 * lo1
+    Pid(model, 0.05, [1.0, 16.0], [0.1, 16.0], [0.98 * kd, 2.0])
+    with pytest.raises(ConfigError, match=r"\(joint 0\).*kd dt"):
+        Pid(model, 0.05, [1.0, 16.0], [0.1, 16.0], [1.02 * kd, 2.0])
+    # the integral's limit (Routh: ki < kp kd / m) binds at the largest inertia: ki = 150 is stable
+    # on joint 2's smallest inertia (radius 0.95) and refused on its largest (1.02)
+    assert sampled_pid_radius(16.0 / lo2, 150.0 / lo2, 2.0 / lo2, 0.05) < 1.0
+    with pytest.raises(ConfigError, match=r"\(joint 1\).*inertia\) = [0-9.]+: spectral radius .*need ki <"):
+        Pid(model, 0.05, [100.0, 16.0], [100.0, 150.0], [12.0, 2.0])
+    # PID-FL: the PD part stable (kp dt / 2 = 3.5 < kd = 22), the integral too fast at any rate
+    with pytest.raises(ConfigError, match=r"'pid_fl\.kp', 'pid_fl\.ki', 'pid_fl\.kd' \(joint 1\).*rho = 1: spectral "
+                                          r"radius .* >= 1 at ki = 5000; need ki < [0-9.]+ for kp = 140"):
+        make_controller("pid_fl", {"pid_fl.ki": [200.0, 5000.0]}, 0.05, model=model)
+
+
+class _Naive:
+    """The same law with its integral always integrating: what the anti-windup prevents."""
+
+    def _applied(self, tau_sat: np.ndarray, tau: np.ndarray) -> None:
+        self.integral = self.integral + self._step
+
+
+class _NaivePidFl(_Naive, PidFl):
+    pass
+
+
+class _NaivePid(_Naive, Pid):
+    pass
+
+
+class _WeakRig(_WeakArm):
+    """_WeakArm with a slew limit, a bias and gravity of zero (the laws' model calls)."""
+
+    torque_rate_limit = np.array([40.0, 15.0])
+
+    def bias(self, q: Any, dq: Any) -> np.ndarray:
+        return np.zeros(2)
+
+    def gravity(self, q: Any) -> np.ndarray:
+        return np.zeros(2)
+
+
+def _blocked_then_released(ctrl: Any, blocked_s: float = 3.0, horizon: float = 10.0) -> dict[str, np.ndarray]:
+    """The arm is held (an obstacle) while the reference is 0.3 rad away, so the torque saturates;
+    then released, with a constant disturbance w. Plant M q'' = tau + w, exact per period."""
+    arm, dt = ctrl.model, ctrl.dt
+    w = np.array([0.5, -0.3])
+    q, v = np.array([0.5, -0.2]), np.zeros(2)
+    qd = q + np.array([0.3, -0.3])
+    ctrl.reset(q)
+    e, integral, clipped = [], [], 0
+    for k in range(round(horizon / dt)):
+        tau = ctrl.update(q, v, qd, np.zeros(2), np.zeros(2))
+        if k * dt < blocked_s:
+            clipped += bool(np.any(np.abs(tau) >= arm.torque_limit))
+        else:
+            acc = np.linalg.solve(arm.M, tau + w)
+            q, v = q + dt * v + 0.5 * dt * dt * acc, v + dt * acc
+        e.append(q - qd)
+        integral.append(ctrl.integral.copy())
+    e_arr, i_arr = np.array(e), np.array(integral)
+    k_rel = round(blocked_s / dt)
+    return {"clipped": np.array(clipped), "integral": np.max(np.abs(i_arr[:k_rel]), axis=0),
+            "overshoot": np.max(np.sign(qd - np.array([0.5, -0.2])) * e_arr[k_rel:], axis=0),
+            "final": np.abs(e_arr[-1])}
+
+
+@pytest.mark.parametrize(("law", "naive", "gains"), [
+    (PidFl, _NaivePidFl, ([30.0, 30.0], [40.0, 40.0], [10.0, 10.0])),
+    (Pid, _NaivePid, ([30.0, 12.0], [40.0, 16.0], [8.0, 3.0])),
+])
+def test_a_saturated_joints_integral_does_not_wind_up(law: Any, naive: Any, gains: Any) -> None:
+    # Measured: with the anti-windup the integral stays at 0 while blocked (every command clipped
+    # from the first, by the slew then the limit) and the released arm overshoots 0.087 / 0.094 rad
+    # (PID-FL), 0.074 / 0.081 (PID) while its integral takes up w; integrating regardless winds the
+    # integral to ki e t_blocked = 36 and overshoots by 4-10 rad.
+    good = _blocked_then_released(law(_WeakRig(), 0.05, *gains))
+    bad = _blocked_then_released(naive(_WeakRig(), 0.05, *gains))
+    assert good["clipped"] >= 50 and bad["clipped"] >= 50  # the joints were saturated while blocked
+    assert np.all(good["integral"] < 0.05), good
+    assert np.all(bad["integral"] > 10.0), bad  # the test's blocked arm does wind a naive integral
+    assert np.all(good["overshoot"] < 0.12), good
+    assert np.all(bad["overshoot"] > 1.0), bad
+    assert np.all(good["final"] < 1e-3), good  # the integral still rejects the constant w
+
+
+def test_pid_bumpless_take_over_matches_the_integral(model: ArmModel) -> None:
+    q, dq, qd, dqd, ddqd = ARGS
+    tau_prev = np.array([3.0, -1.0])
+    for name in ("pid_fl", "pid"):
+        ctrl = make_controller(name, {}, 0.05, model=FREE)
+        ctrl.reset_bumpless(q, dq, tau_prev, qd, dqd, ddqd)
+        np.testing.assert_allclose(ctrl.update(q, dq, qd, dqd, ddqd), tau_prev, rtol=1e-12)
+        assert ctrl._offset is None  # matched by the integral, no blend
+        ctrl.reset(q)
+        assert np.all(ctrl.integral == 0.0)  # a reset starts it from zero
+
+
+# ----------------------------------------------------------------------------- friction feedforward
+FRICTION = {"friction.coulomb": [1.0, 0.6], "friction.viscous": [0.32, 0.17], "friction.velocity_scale": [0.02, 0.02]}
+
+
+def test_friction_feedforward_is_the_sims_friction_law_on_the_reference() -> None:
+    from uwarm_core.model import NominalFriction
+    from uwarm_sim.actuators import Actuators
+
+    from uwarm_core import kernel
+
+    nominal = NominalFriction.from_params(FRICTION)
+    act = Actuators(coulomb_friction=(1.0, 0.6), viscous_friction=(0.32, 0.17),
+                    friction_velocity_scale=(0.02, 0.02)).kernel_params(FREE)
+    # the same values: the same torque, from one function
+    for w in (-1.0, -0.01, 0.0, 0.003, 0.7):
+        np.testing.assert_allclose(nominal.torque([w, w]), [kernel.friction(act, j, w) for j in range(2)], rtol=1e-15)
+    _, dq, qd, dqd, ddqd = ARGS
+    q = qd - 0.01  # near the reference: no controller saturates
+    ff = nominal.torque(dqd)
+    for name in CONTROLLERS:
+        with_ff, without = (make_controller(name, {**LINEAR, **p} if name == "adrc" else p, 0.05, model=FREE)
+                            for p in (FRICTION, {}))
+        for c in (with_ff, without):
+            c.reset(q)
+        # added before the limits, on the reference velocity (the measured one does not enter)
+        np.testing.assert_allclose(with_ff.update(q, dq, qd, dqd, ddqd) - without.update(q, dq, qd, dqd, ddqd), ff,
+                                   rtol=1e-9, err_msg=name)
+        assert with_ff.extras()["tau_ff"] == pytest.approx(ff) if name != "pid" else True
+    assert NominalFriction.from_params({}).zero  # nothing configured: no feedforward
+
+
+class _FrictionArm(_WeakArm):
+    torque_limit = np.array([50.0, 50.0])
+    torque_rate_limit = np.array([1e9, 1e9])
+
+
+def test_adrc_observer_is_told_the_feedforward() -> None:
+    """M q'' = tau - F(q'), F the friction law: with the exact feedforward z3 learns only what it
+    leaves over, and the loop is not compensated twice; without it z3 learns -M^-1 F."""
+    from uwarm_core.model import NominalFriction
+
+    arm, dt = _FrictionArm(), 0.05
+    friction = NominalFriction.from_params(FRICTION)
+    fine = 50  # plant sub-steps per period: the friction is stiff near zero speed
+
+    def run(params: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        ctrl = make_controller("adrc", {**LINEAR, "eso.omega_o": 100.0, **params}, dt, model=arm)
+        q, v = np.array([0.0, 0.0]), np.array([0.3, 0.6])
+        ctrl.reset(q)
+        ctrl.eso.reset(q, v)
+        z3, f, err = [], [], []
+        for k in range(200):
+            t = k * dt
+            qd, dqd, ddqd = (np.array([0.3, 0.3]) * np.sin(t), np.array([0.3, 0.3]) * np.cos(t),
+                             -np.array([0.3, 0.3]) * np.sin(t))
+            qd[1], dqd[1], ddqd[1] = 2 * qd[1], 2 * dqd[1], 2 * ddqd[1]
+            tau = ctrl.update(q, v, qd, dqd, ddqd)
+            if t >= 3.0:
+                z3.append(ctrl.internals.z3.copy())
+                f.append(-np.linalg.solve(arm.M, friction.torque(v)))
+                err.append(qd - q)
+            for _ in range(fine):
+                acc = np.linalg.solve(arm.M, tau - friction.torque(v))
+                q, v = q + dt / fine * v, v + dt / fine * acc
+        return np.array(z3), np.array(f), np.sqrt(np.mean(np.array(err) ** 2, axis=0))
+
+    z3_ff, f, rmse_ff = run(FRICTION)
+    z3_plain, _, rmse_plain = run({})
+    rms = np.sqrt(np.mean(f ** 2, axis=0))
+    # without the feedforward the observer carries the friction; with it, only the residual
+    assert np.all(np.sqrt(np.mean((z3_plain - f) ** 2, axis=0)) < 0.5 * rms)
+    assert np.all(np.sqrt(np.mean(z3_ff ** 2, axis=0)) < 0.25 * rms), (z3_ff, rms)
+    # no double compensation: the feedforward makes tracking better, not worse
+    assert np.all(rmse_ff < rmse_plain), (rmse_ff, rmse_plain)

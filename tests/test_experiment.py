@@ -46,7 +46,7 @@ def test_offline_loop_takes_controller_rate_and_rho() -> None:
     with pytest.raises(ConfigError, match="unknown scenario 'nope'"):
         run_scenario(CONFIG, "nope")
     with pytest.raises(ConfigError, match="unknown controller"):
-        run_scenario(CONFIG, "paper_nominal", controller="pid", sim_overrides={"duration_s": 0.1})
+        run_scenario(CONFIG, "paper_nominal", controller="lqr", sim_overrides={"duration_s": 0.1})
 
 
 def test_single_run_writes_the_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -62,10 +62,10 @@ def test_single_run_writes_the_json(tmp_path: Path, capsys: pytest.CaptureFixtur
 
 
 def test_unknown_names_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
-    assert experiment.main(["--scenario", "paper_nominal", "--controller", "pid"]) == 2
-    assert "unknown controller 'pid'" in capsys.readouterr().err
-    assert experiment.main(["sweep", "--controllers", "adrc,pid", "--out", "/tmp/x"]) == 2
-    assert "unknown controllers ['pid']" in capsys.readouterr().err
+    assert experiment.main(["--scenario", "paper_nominal", "--controller", "lqr"]) == 2
+    assert "unknown controller 'lqr'" in capsys.readouterr().err
+    assert experiment.main(["sweep", "--controllers", "adrc,lqr", "--out", "/tmp/x"]) == 2
+    assert "unknown controllers ['lqr']" in capsys.readouterr().err
 
 
 def test_unknown_set_key_is_refused_with_close_matches(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -142,7 +142,14 @@ def test_search_variables_map_to_gains() -> None:
     assert g == {"pd_fl.kp": pytest.approx([100.0, 400.0]), "pd_fl.kd": pytest.approx([10.0, 40.0])}
     g = tuning.gains_from_x("csmc", np.log10([2.0, 3.0, 10.0, 20.0, 0.5, 0.1]))
     assert g["csmc.k"] == pytest.approx([5.0, 2.0]) and g["csmc.lambda"] == pytest.approx([2.0, 3.0])
-    assert set(tuning.SPACES) == {"adrc", "pd_fl", "csmc"}
+    g = tuning.gains_from_x("pid_fl", np.log10([10.0, 20.0, 1.0, 0.5, 2.0, 4.0]))
+    # (s + wi)(s^2 + 2 zeta w s + w^2): kd = 2 zeta w + wi, kp = w^2 + 2 zeta w wi, ki = w^2 wi
+    assert g == {"pid_fl.kp": pytest.approx([140.0, 480.0]), "pid_fl.ki": pytest.approx([200.0, 1600.0]),
+                 "pid_fl.kd": pytest.approx([22.0, 24.0])}
+    g = tuning.gains_from_x("pid", np.log10([10.0, 20.0, 1.0, 0.5, 2.0, 4.0]))
+    m = tuning.PID_INERTIA
+    assert g["pid.kp"] == pytest.approx([140.0 * m[0], 480.0 * m[1]]) and g["pid.kd"][1] == pytest.approx(24.0 * m[1])
+    assert set(tuning.SPACES) == {"adrc", "pd_fl", "csmc", "pid_fl", "pid"}
 
 
 def test_set_values_changes_only_the_values(tmp_path: Path) -> None:
@@ -161,7 +168,8 @@ def test_set_values_changes_only_the_values(tmp_path: Path) -> None:
 
 
 def test_committed_gains_are_the_tuning_records() -> None:
-    for name, file in (("adrc", "adrc.yaml"), ("pd_fl", "pd_fl.yaml"), ("csmc", "csmc.yaml")):
+    for name, file in (("adrc", "adrc.yaml"), ("pd_fl", "pd_fl.yaml"), ("csmc", "csmc.yaml"),
+                       ("pid_fl", "pid_fl.yaml"), ("pid", "pid.yaml")):
         rec = json.loads((CONFIG / "tuned" / f"{name}.json").read_text())
         params = load_params(CONFIG / file, "adrc_node")
         for key, value in rec["gains"].items():

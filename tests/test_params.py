@@ -109,13 +109,16 @@ def test_every_key_of_the_config_files_is_declared() -> None:
     from uwarm_tools.paramdocs import declared_nodes
 
     files = {"sim_node": ["arm.yaml", "sim.yaml"], "reference_node": ["arm.yaml", "reference.yaml"],
-             "adrc_node": ["arm.yaml", "adrc.yaml", "pd_fl.yaml", "csmc.yaml"], "recorder_node": ["recorder.yaml"],
+             "adrc_node": ["arm.yaml", "adrc.yaml", "pd_fl.yaml", "csmc.yaml", "pid_fl.yaml", "pid.yaml"],
+             "recorder_node": ["recorder.yaml"],
              "driver_node": ["arm.yaml", "driver.yaml"], "virtual_hw_node": ["arm.yaml", "driver.yaml"]}
-    # arm.yaml's /** section is every node's; these parts of it only the plants read.
-    not_theirs = {"reference_node": ("actuators.", "plant."), "adrc_node": ("actuators.", "plant."),
+    # arm.yaml's /** section is every node's; these parts of it only the plants read, and friction.*
+    # (the nominal friction) only the hosts of the controllers.
+    not_theirs = {"reference_node": ("actuators.", "plant.", "friction."), "adrc_node": ("actuators.", "plant."),
+                  "sim_node": ("friction.",),
                   # driver.yaml's /** section is the driver's and the virtual hardware's: each reads its part
                   "driver_node": ("actuators.", "initial_position", "virtual_"),
-                  "virtual_hw_node": ("plant.deadline_periods",)}
+                  "virtual_hw_node": ("plant.deadline_periods", "friction.")}
     scenarios = sorted((ROOT / "config" / "scenarios").glob("*.yaml"))
     for node in declared_nodes():
         names = {p.name for p in node.params}

@@ -37,7 +37,7 @@ nodes:
   - name: adrc_node
     package: uwarm_control
     executable: adrc_node
-    params: [config/arm.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml, "config/scenarios/${scenario}.yaml"]
+    params: [config/arm.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml, config/pid_fl.yaml, config/pid.yaml, "config/scenarios/${scenario}.yaml"]
     parameters: {reference_sync: latest}
   - name: driver_node
     package: uwarm_driver

@@ -40,7 +40,7 @@ nodes:
   - name: driver_node
     package: uwarm_driver
     executable: driver_node
-    params: [config/arm.yaml, config/driver.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml,
+    params: [config/arm.yaml, config/driver.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml, config/pid_fl.yaml, config/pid.yaml,
              "config/scenarios/${scenario}.yaml"]
     sections: [adrc_node]
     parameters: {transport: "${transport}", canopen.interface: udp_multicast,

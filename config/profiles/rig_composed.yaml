@@ -12,7 +12,7 @@
 description: the pool rig with the controller composed into driver_node - real drives + reference + recorder, wall clock, 20 Hz; starts disarmed
 args:
   transport: canopen                 # canopen: SocketCAN (driver.yaml canopen.*); rs232: the 9600 bps box (rs232.*)
-  controller: adrc                   # adrc | adrc_paper | pd_fl | csmc
+  controller: adrc                   # adrc | adrc_paper | pd_fl | csmc | pid_fl | pid
   run: pool-composed-run
   run_dir: bags/${run}
 nodes:
@@ -32,7 +32,7 @@ nodes:
   - name: driver_node
     package: uwarm_driver
     executable: driver_node
-    params: [config/arm.yaml, config/driver.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml]
+    params: [config/arm.yaml, config/driver.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml, config/pid_fl.yaml, config/pid.yaml]
     sections: [adrc_node]
     parameters: {transport: "${transport}", composed: true, reference_sync: latest, controller: "${controller}",
                  realtime.gc: idle, realtime.fifo_priority: 50}

@@ -15,7 +15,19 @@ One period of ``Adrc.update`` at sample k (all per joint, numpy arrays of shape 
    controller bandwidth ``law.omega_c`` (``linear_law_gains``). x2 = z2 (the paper,
    ``nlsef.velocity: eso``) or the measured velocity (``measured``); + feedforward.
 4. Compensation (Eq. 13) ``U = u - z3``; static decoupling (Eq. 16, 18)
-   ``tau = rho M(q) U``; saturation to the actuator limits.
+   ``tau = rho M(q) U``; plus the nominal friction feedforward ``tau_ff`` (below); saturation
+   to the actuator limits.
+
+Friction feedforward (``friction.*``, ``uwarm_core.model.NominalFriction``): ``tau = rho M(q) U
++ tau_ff`` with ``tau_ff = Fc tanh(dqd / w_s) + b dqd`` on the reference velocity. The ESO is
+told it. Its input is the total torque applied ``tau_a`` (after saturation and slew, or the
+plant's report), and its model holds the feedforward as a known part of the total
+disturbance: ``z2' = z3 + (rho M)^-1 tau_a - (rho M)^-1 tau_ff``. Computed as one input, the
+ESO steps with ``U_applied = (rho M)^-1 (tau_a - tau_ff)``: the law's part of the torque.
+z3 then estimates only what the feedforward leaves over (the friction's error, every other
+disturbance), and the law ``U = u - z3`` compensates that alone. Were the ESO fed the whole
+``(rho M)^-1 tau_a`` with no knowledge of ``tau_ff``, z3 would learn the friction too, and
+``u - z3`` plus ``tau_ff`` would compensate it twice. At zero friction it is the plain ADRC.
 
 Discretization of the linear variant, by design: the observer's error poles and the
 nominal tracking poles both sit at the ZOH images ``exp(-w dt)`` of the continuous design's
@@ -36,6 +48,7 @@ from typing import Any
 
 import numpy as np
 from uwarm_core.config import ConfigError
+from uwarm_core.model import NominalFriction
 from uwarm_core.params import Param, ParamGroup
 
 from .base import RHO, Controller
@@ -292,9 +305,11 @@ class Adrc(Controller):
     name = "adrc"
     needs_velocity = False  # a missing/non-finite dq falls back to the observer's z2
 
-    def __init__(self, config: AdrcConfig, model: Any, dt: float) -> None:
+    def __init__(self, config: AdrcConfig, model: Any, dt: float, friction: NominalFriction | None = None) -> None:
         super().__init__(model, dt, config.n)
         self.config = config
+        self.friction = friction or NominalFriction()
+        self._ff = np.zeros(config.n)  # the friction feedforward of the last command [N m]
         n = config.n
         self.td = Td(config.td_r, self.dt)
         if config.eso_kind == "linear":
@@ -331,6 +346,7 @@ class Adrc(Controller):
         self.td.reset(q0)
         self.eso.reset(q0)
         self._U_applied = np.zeros(self.n)
+        self._ff = np.zeros(self.n)
         self._M: np.ndarray | None = None  # rho M(q) of the last command computed
         self._fresh = False
         self.internals = AdrcInternals.zeros(self.n)
@@ -372,21 +388,26 @@ class Adrc(Controller):
         self._M = M
         self.internals = AdrcInternals(v1=np.array(v1), v2=np.array(v2), z1=z1, z2=z2, z3=z3, u=u,
                                        U=U, tau=U, error=qd - q, U_applied=U)
-        return M @ U
+        if self.friction.zero:
+            return M @ U
+        self._ff = self.friction.torque(dqd)
+        return M @ U + self._ff
 
     def _applied(self, tau_sat: np.ndarray, tau: np.ndarray) -> None:
         # The ESO must see the input the plant really got, or z3 absorbs the clipped part
-        # and winds up; without clipping U is exact, so skip the solve.
+        # and winds up; without clipping U is exact, so skip the solve. Its input is the law's
+        # part of the applied torque, the friction feedforward taken out (module doc).
         s = self.internals
-        U_applied = np.linalg.solve(self._M, tau_sat) if np.any(tau_sat != tau) else s.U
+        U_applied = np.linalg.solve(self._M, tau_sat - self._ff) if np.any(tau_sat != tau) else s.U
         self._U_applied = U_applied
         s.tau, s.U_applied = tau_sat, U_applied
 
     def _plant_applied(self, tau: np.ndarray) -> None:
-        # The period's input is what the plant applied, not what was asked: same M as that command.
-        # Before this controller's first command since a reset there is nothing of its own to correct.
+        # The period's input is what the plant applied, not what was asked: same M and the same
+        # feedforward as that command. Before this controller's first command since a reset there
+        # is nothing of its own to correct.
         if self._M is not None and not np.array_equal(tau, self.internals.tau):
-            self._U_applied = np.linalg.solve(self._M, tau)
+            self._U_applied = np.linalg.solve(self._M, tau - self._ff)
 
     def _hold(self) -> None:
         # A refused sample: the plant still gets the held torque over this period, so the
@@ -420,7 +441,10 @@ class Adrc(Controller):
             self.td.reset(qd, dqd)  # the first update steps the TD from here
         x2 = z2 if not self.measured_velocity else np.where(np.isfinite(dq), dq, z2)
         u = self._law(q, x2, v1, v2) + (ff if self.feedforward else 0.0)
-        U_prev = np.linalg.solve(self.config.rho * np.asarray(self.model.mass_matrix(q), dtype=float), tau_prev)
+        # The old torque less this law's friction feedforward at the sample: the law's part (module doc).
+        self._ff = self.friction.torque(dqd)
+        U_prev = np.linalg.solve(self.config.rho * np.asarray(self.model.mass_matrix(q), dtype=float),
+                                 tau_prev - self._ff)
         self.eso.reset(q, z2, u - U_prev)
         self._U_applied = U_prev
         self._tau = tau_prev.copy()
@@ -429,4 +453,4 @@ class Adrc(Controller):
     def extras(self) -> dict[str, np.ndarray]:
         s = self.internals
         return {"v1": s.v1, "v2": s.v2, "z1": s.z1, "z2": s.z2, "z3": s.z3, "u": s.u, "U": s.U,
-                "tau": s.tau, "error": s.error, "U_applied": s.U_applied}
+                "tau": s.tau, "error": s.error, "U_applied": s.U_applied, "tau_ff": self._ff.copy()}

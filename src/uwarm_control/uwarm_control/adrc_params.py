@@ -13,5 +13,6 @@ from .loop_runner import LOOP_RUNNER
 
 LOOP_GROUPS = (LOOP_RUNNER, *CONTROLLER_GROUPS)  # what a host of the loop declares
 ADRC_NODE = NodeParams("adrc_node", "the control loop and every controller, switchable at run time "
-                       "(config/arm.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml)",
+                       "(config/arm.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml, config/pid_fl.yaml, "
+                       "config/pid.yaml)",
                        (*LOOP_GROUPS, REALTIME, HEALTH))

@@ -1,4 +1,4 @@
-"""The one contract every uwarm controller keeps (ADRC, PD-FL, CSMC), no ROS.
+"""The one contract every uwarm controller keeps (ADRC, PD-FL, CSMC, PID-FL, PID), no ROS.
 
     ctrl.reset(q0)                                   # q0: (n,) rad, at rest
     tau = ctrl.update(q, dq, qd, dqd, ddqd[, applied])   # (n,) each -> (n,) N m, saturated, slewed;
@@ -21,7 +21,8 @@ starts with zero slope, so the largest torque step the blend adds is
 ``|offset_0| dt / (e T)`` (at k dt = T), e times less than a first-order blend's first step.
 Called with the switching sample's values and followed by ``update`` with the same values,
 the first command equals ``tau_prev`` (within the limits). ADRC overrides it with an
-observer initialization (see ``Adrc.reset_bumpless``).
+observer initialization (see ``Adrc.reset_bumpless``), the PID laws with an integrator
+initialization (``controllers._Integrating``).
 """
 
 from __future__ import annotations
@@ -70,6 +71,45 @@ def sampled_pd_limit(kp: float, kd: float, dt: float) -> str | None:
     if not kp * dt / 2.0 < kd:
         return f"kp dt / 2 = {kp * dt / 2:.4g} >= kd = {kd:.4g} (Jury); need kp < {2.0 * kd / dt:.6g}"
     return None
+
+
+def sampled_pid_matrix(kp: float, ki: float, kd: float, dt: float) -> np.ndarray:
+    """One joint's sampled PID loop on a double integrator, ZOH, state ``(e, e', xi)``.
+
+    ``e'' = -(kp e + kd e' + ki xi)`` with the command held over the period and the integral
+    advanced after it, ``xi_{k+1} = xi_k + dt e_k`` (the controllers' order: the command of
+    sample k uses the integral of the errors before k). ``ki = 0`` is ``sampled_pd_limit``'s loop
+    plus a pole at 1 (the integral's, uncoupled)."""
+    h2 = 0.5 * dt * dt
+    return np.array([[1.0 - kp * h2, dt - kd * h2, -ki * h2],
+                     [-kp * dt, 1.0 - kd * dt, -ki * dt],
+                     [dt, 0.0, 1.0]])
+
+
+def sampled_pid_radius(kp: float, ki: float, kd: float, dt: float) -> float:
+    """Spectral radius of ``sampled_pid_matrix``: the largest root of the loop's cubic."""
+    return float(np.max(np.abs(np.linalg.eigvals(sampled_pid_matrix(kp, ki, kd, dt)))))
+
+
+def sampled_pid_limit(kp: float, ki: float, kd: float, dt: float) -> str | None:
+    """Why the PID loop ``sampled_pid_matrix`` is unstable, or None if stable (all three roots
+    of its characteristic cubic inside the unit circle). The message says which gain to lower:
+    the PD part's Jury limit if that alone fails, else the largest stable ki (bisection, kp and
+    kd held; the continuous loop's Routh condition is ``ki < kp kd``)."""
+    if not ki > 0.0:
+        return "ki must be > 0"
+    pd = sampled_pd_limit(kp, kd, dt)
+    if pd is not None:
+        return pd
+    r = sampled_pid_radius(kp, ki, kd, dt)
+    if r < 1.0:
+        return None
+    lo, hi = 0.0, ki
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if sampled_pid_radius(kp, mid, kd, dt) < 1.0 else (lo, mid)
+    return (f"spectral radius {r:.6g} >= 1 at ki = {ki:.6g}; need ki < {lo:.6g} for kp = {kp:.6g}, "
+            f"kd = {kd:.6g} at dt = {dt:g} s")
 
 
 class Controller:

@@ -2,7 +2,7 @@
 
     uwarm experiment --scenario paper_disturbance --controller adrc --rate 20 [--rho 0.7] [--seed N]
                      [--json out.json] [--config-dir DIR] [--set KEY=VALUE ...] [--sim-set KEY=VALUE ...]
-    uwarm experiment sweep --controllers adrc,pd_fl,csmc --scenarios paper_nominal,paper_disturbance
+    uwarm experiment sweep --controllers adrc,pd_fl,csmc,pid_fl,pid --scenarios paper_nominal,paper_disturbance
                      --rho 0.7,1,1.3 --rates 20,100,1000 --seeds 0 [--jobs N] --out DIR/NAME
                      -> NAME.csv and NAME.md (one row per run)
     uwarm experiment tune [--controllers ...]        (uwarm_control.tuning, see there)
@@ -125,8 +125,9 @@ def check_inputs(cfg: Path | None, scenarios: Sequence[str], overrides: Mapping[
     for key in overrides:
         if key not in known:
             close = difflib.get_close_matches(key, sorted(known), n=3, cutoff=0.6)
+            files = "adrc.yaml, pd_fl.yaml, csmc.yaml, pid_fl.yaml, pid.yaml and arm.yaml"
             hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else \
-                f"; controller keys are those of {cfg}/adrc.yaml, pd_fl.yaml, csmc.yaml and arm.yaml"
+                f"; controller keys are those of {cfg}/{files}"
             raise ConfigError(f"--set {key!r}: unknown controller key{hint}")
     return cfg
 
@@ -254,7 +255,7 @@ def _single(argv: Sequence[str]) -> int:
 
 def _sweep(argv: Sequence[str]) -> int:
     p = argparse.ArgumentParser(prog="uwarm experiment sweep")
-    p.add_argument("--controllers", default="adrc,pd_fl,csmc")
+    p.add_argument("--controllers", default="adrc,pd_fl,csmc,pid_fl,pid")
     p.add_argument("--scenarios", default="paper_disturbance")
     p.add_argument("--rho", default="1")
     p.add_argument("--rates", default="20")

@@ -1,6 +1,6 @@
 """One tuning procedure for every controller: same cases, cost, budget and seed.
 
-    python -m uwarm_control.tuning [--controllers adrc,pd_fl,csmc] [--seed 1] [--write]
+    python -m uwarm_control.tuning [--controllers adrc,pd_fl,csmc,pid_fl,pid] [--seed 1] [--write]
     uwarm experiment tune ...                       (the same)
 
 Procedure (identical for each controller, only the gains searched differ):
@@ -38,8 +38,8 @@ Procedure (identical for each controller, only the gains searched differ):
   Written gains are rounded to 4 significant digits; the record in config/tuned/NAME.json
   holds the cost, the run count, the wall time and the unrounded optimum.
 
-``--write`` puts the gains into config/adrc.yaml, config/pd_fl.yaml and config/csmc.yaml in
-place (the value of each tuned key's line; comments stay), which adrc_node, the offline
+``--write`` puts the gains into the controller's file (config/adrc.yaml, pd_fl.yaml, csmc.yaml,
+pid_fl.yaml, pid.yaml) in place (the value of each tuned key's line; comments stay), which adrc_node, the offline
 loop and ``make_controller`` all read.
 """
 
@@ -65,6 +65,7 @@ import numpy as np
 from scipy.optimize import differential_evolution
 from scipy.stats import qmc
 from uwarm_core.config import ConfigError, load_params
+from uwarm_core.model import ArmModel, ArmParams
 
 from .controllers import CONFIG_FILES, config_dir, make_controller
 from .offline import controller_params, run_scenario
@@ -102,8 +103,29 @@ SPACES: dict[str, tuple[tuple[str, int, float, float], ...]] = {
     # kp = lambda eta), layer phi [rad/s]; k = eta phi [rad/s^2].
     "csmc": tuple((key, j, lo, hi) for key, lo, hi in (("lambda", 0.5, 60.0), ("eta", 0.5, 60.0),
                                                        ("phi", 0.005, 10.0)) for j in range(2)),
+    # PID-FL: the error's cubic as (s + omega_i)(s^2 + 2 zeta omega s + omega^2), Hurwitz on the
+    # whole box: omega [rad/s], zeta [-], omega_i [rad/s] (the integral's pole);
+    # kd = 2 zeta omega + omega_i, kp = omega^2 + 2 zeta omega omega_i, ki = omega^2 omega_i.
+    "pid_fl": tuple((key, j, lo, hi) for key, lo, hi in (("omega", 0.5, 60.0), ("zeta", 0.2, 5.0),
+                                                         ("omega_i", 0.05, 60.0)) for j in range(2)),
+    # PID: the same poles on the joint's inertia PID_INERTIA (torque gains = inertia x PID-FL's).
+    "pid": tuple((key, j, lo, hi) for key, lo, hi in (("omega", 0.5, 60.0), ("zeta", 0.2, 5.0),
+                                                      ("omega_i", 0.05, 60.0)) for j in range(2)),
 }
 FIXED: dict[str, dict[str, Any]] = {"adrc": {"eso.kind": "linear", "law.kind": "linear"}}
+# The independent-joint PID's search scale only (the law has no inertia model): M's diagonal of the
+# nominal arm at q = 0 (ArmParams' defaults = config/arm.yaml), 0.996 / 0.165 kg m^2.
+PID_INERTIA = tuple(float(m) for m in np.diag(ArmModel(ArmParams()).mass_matrix((0.0, 0.0))))
+
+
+def _pid_gains(v: Mapping[str, list[float]], scale: Sequence[float]) -> tuple[list[float], list[float], list[float]]:
+    """(kp, ki, kd) per joint of the poles (s + omega_i)(s^2 + 2 zeta omega s + omega^2), times ``scale``."""
+    kp, ki, kd = [], [], []
+    for w, z, wi, m in zip(v["omega"], v["zeta"], v["omega_i"], scale, strict=True):
+        kp.append(m * (w * w + 2.0 * z * w * wi))
+        ki.append(m * w * w * wi)
+        kd.append(m * (2.0 * z * w + wi))
+    return kp, ki, kd
 
 
 def _variables(controller: str, x: Sequence[float]) -> dict[str, list[float]]:
@@ -122,6 +144,9 @@ def gains_from_x(controller: str, x: Sequence[float]) -> dict[str, list[float]]:
     if controller == "csmc":
         return {"csmc.lambda": v["lambda"], "csmc.k": [e * f for e, f in zip(v["eta"], v["phi"], strict=True)],
                 "csmc.phi": v["phi"]}
+    if controller in ("pid_fl", "pid"):
+        gains = _pid_gains(v, (1.0, 1.0) if controller == "pid_fl" else PID_INERTIA)
+        return {f"{controller}.{k}": g for k, g in zip(("kp", "ki", "kd"), gains, strict=True)}
     return v
 
 
@@ -297,7 +322,7 @@ def _source_version(cfg: Path) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m uwarm_control.tuning", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--controllers", default="adrc,pd_fl,csmc")
+    p.add_argument("--controllers", default=",".join(SPACES))
     p.add_argument("--seed", type=int, default=SEED)
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument("--config-dir", type=Path, default=None)

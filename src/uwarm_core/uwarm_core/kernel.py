@@ -9,7 +9,8 @@ Everything the arm does per RK4 stage lives here, on flat float64 arrays that ``
   waves, with Wheeler stretching or plain linear theory near the free surface.
 - ``hydro``: strip-theory generalized forces (Morison drag on the relative flow, Froude-Krylov
   plus added-mass inertia of the flow acceleration, the added-mass velocity product).
-- ``motor_torque``, ``friction``: the actuator's torque-speed envelope and gear friction.
+- ``motor_torque``, ``friction``: the actuator's torque-speed envelope and gear friction
+  (``coulomb_viscous``, the friction law the controllers' feedforward shares).
 - ``rk4``: classic RK4 over n physics steps with a held drive command.
 
 ``UWARM_SIM_JIT=0`` (read at import) runs the identical source as plain Python: the reference
@@ -214,9 +215,18 @@ def motor_torque(ACT: np.ndarray, j: int, cmd: float, w: float) -> float:
 
 
 @_kernel
+def coulomb_viscous(fc: float, b: float, ws: float, w: float) -> float:
+    """The one friction law: smooth Coulomb ``Fc tanh(w / w_s)`` plus viscous ``b w`` at speed w.
+
+    The sim's gear friction (``friction``) and the controllers' nominal-friction feedforward
+    (``uwarm_core.model.NominalFriction``) both evaluate it, each with its own parameters."""
+    return fc * math.tanh(w / ws) + b * w
+
+
+@_kernel
 def friction(ACT: np.ndarray, j: int, w: float) -> float:
     """Gear friction opposing motion: smooth Coulomb Fc tanh(w / w_s) plus viscous b w."""
-    return ACT[COULOMB + j] * math.tanh(w / ACT[VSCALE + j]) + ACT[VISCOUS + j] * w
+    return coulomb_viscous(ACT[COULOMB + j], ACT[VISCOUS + j], ACT[VSCALE + j], w)
 
 
 @_kernel

@@ -133,8 +133,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="lockstep simulation of a scenario under ADRC, recorded and reported")
     p.add_argument("--scenario", default="paper_disturbance")
     p.add_argument("--bags", default=str(config_root() / "bags"), help="where runs are written")
-    p.add_argument("--controllers", default="adrc,pd_fl,csmc",
-                   help="comma-separated controllers, one run each (default: the paper's comparison)")
+    p.add_argument("--controllers", default="adrc,pd_fl,csmc,pid_fl,pid",
+                   help="comma-separated controllers, one run each (default: ADRC against every baseline: the "
+                        "paper's PD-FL and CSMC, and PID-FL and PID)")
     p.add_argument("--timeout", type=float, default=600.0, help="wall-clock limit for the run, s")
     p.set_defaults(func=cmd_demo)
 

@@ -1,0 +1,15 @@
+# Independent-joint PID with gravity and buoyancy feedforward, the industrial default (issue 14):
+#   tau = Kp e + Ki int e + Kd e' + G(qd) + tau_ff,   e = qd - q,  per joint, no inertia model
+# (uwarm_control.controllers.Pid): what ros2_control's pid_controller (control_toolbox PID with
+# conditional-integration anti-windup) runs with a feedforward term, here the nominal model's
+# weight minus buoyancy at the reference (config/arm.yaml) plus the nominal friction. Saturated and
+# slewed like every controller. `rho` does not apply. Section: adrc_node hosts all controllers.
+adrc_node:
+  ros__parameters:
+    pid:
+      # Tuned by uwarm_control.tuning (same cases, cost, budget and seed as every controller;
+      # record in config/tuned/pid.json). Must keep each joint's sampled PID loop stable over the
+      # nominal joint inertia's range.
+      kp: [100.0, 16.0]  # N m/rad
+      ki: [100.0, 16.0]  # N m/(rad s)
+      kd: [12.0, 2.0]    # N m s/rad

@@ -1,0 +1,15 @@
+# Computed torque with integral action, the stronger model-based baseline (issue 14):
+#   tau = rho M(q) (ddqd + Kd e' + Kp e + Ki int e) + C q' + D q' + G + tau_ff,   e = qd - q
+# on the nominal model of config/arm.yaml (uwarm_control.controllers.PidFl), saturated and slewed
+# like every controller; the integral is conditionally integrated against both limits (anti-windup)
+# and matched to the old torque on a bumpless take-over. `rho` (Eq. 18) is the shared key in
+# config/adrc.yaml; tau_ff the nominal friction (config/arm.yaml friction:). adrc_node hosts all
+# controllers, hence the section name.
+adrc_node:
+  ros__parameters:
+    pid_fl:
+      # Tuned by uwarm_control.tuning (same cases, cost, budget and seed as every controller;
+      # record in config/tuned/pid_fl.json). Must keep the sampled PID loop stable at rho 0.7-1.3.
+      kp: [140.0, 140.0]  # 1/s^2
+      ki: [200.0, 200.0]  # 1/s^3
+      kd: [22.0, 22.0]    # 1/s
