@@ -6,11 +6,18 @@ Conditions (issue 4 item 6): 20 Hz, actuator limits (saturation, speed limit, fr
 5 ms command delay of config/arm.yaml), 14-bit encoder quantization on (sim key
 sensors.enabled=true; the paper scenarios default to exact states). A benchmark, not a
 test: nothing here asserts; every target gets its measured value, met or not, and why.
+
+Issue 14: ADRC against every baseline (PD-FL, CSMC, PID-FL, PID), the ratio to the best one per
+joint; and ADRC with the friction feedforward. The feedforward's friction comes from
+``$UWARM_FRICTION_OVERLAY`` (a params file with ``friction.*`` keys, e.g. what ``uwarm identify``
+writes) when set; otherwise from the simulator's own configured friction (``actuators.*``), a
+development check only: the claim needs an identified model.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import statistics
 import sys
 import time
@@ -26,11 +33,28 @@ import numpy as np  # noqa: E402
 from uwarm_control.controllers import make_controller  # noqa: E402
 from uwarm_control.experiment import JOINTS, sweep, table_rows  # noqa: E402
 from uwarm_control.offline import run_scenario  # noqa: E402
+from uwarm_core.config import load_params  # noqa: E402
 
 CFG = ROOT / "config"
 SIM = {"sensors.enabled": True}
 SIM_ARG = "--sim-set sensors.enabled=true"
-CONTROLLERS = ("adrc", "adrc_paper", "pd_fl", "csmc")
+CONTROLLERS = ("adrc", "adrc_paper", "pd_fl", "csmc", "pid_fl", "pid")
+BASELINES = ("pd_fl", "csmc", "pid_fl", "pid")
+LABEL = {"pd_fl": "PD-FL", "csmc": "CSMC", "pid_fl": "PID-FL", "pid": "PID"}
+FRICTION_KEYS = ("friction.coulomb", "friction.viscous", "friction.velocity_scale")
+
+
+def friction_overrides() -> tuple[dict[str, Any], str]:
+    """The feedforward's friction keys and where they come from (module doc)."""
+    overlay = os.environ.get("UWARM_FRICTION_OVERLAY")
+    if overlay:
+        p = load_params(Path(overlay), "adrc_node")
+        return {k: p[k] for k in FRICTION_KEYS if k in p}, f"identified ({overlay})"
+    sim = load_params(CFG / "arm.yaml", "sim_node")
+    keys = {"friction.coulomb": "actuators.coulomb_friction", "friction.viscous": "actuators.viscous_friction",
+            "friction.velocity_scale": "actuators.friction_velocity_scale"}
+    return ({k: sim[v] for k, v in keys.items()},
+            "the simulator's own friction (actuators.*), a development check, not an identified model")
 SCENARIOS = [s for s in ("paper_disturbance", "paper_nominal", "pool_waves")
              if (CFG / "scenarios" / f"{s}.yaml").is_file()]
 RHOS = (0.7, 1.0, 1.3)
@@ -75,6 +99,19 @@ def update_times(n: int = 20000) -> dict[str, float]:
     return out
 
 
+def segments(overrides: dict[str, Any]) -> dict[str, np.ndarray]:
+    """ADRC on paper_disturbance: RMS error per joint in the transients and inside the windows."""
+    run = run_scenario(CFG, "paper_disturbance", overrides, controller="adrc", sim_overrides=SIM)
+    t, e = run.t, run.error
+
+    def rms(sel: np.ndarray) -> np.ndarray:
+        return np.sqrt(np.mean(e[sel] ** 2, axis=0))
+
+    return {"start": rms(t <= 3.0), "onset": rms((t >= 10.0) & (t <= 13.0)),
+            "onset_max": np.max(np.abs(e[(t >= 10.0) & (t <= 13.0)]), axis=0),
+            "windows": rms(((t >= 3.0) & (t <= 10.0)) | (t >= 13.0))}
+
+
 def worst_instant(scenario: str, lo: float, hi: float | None) -> tuple[float, float, int]:
     """Time and size of ADRC's largest |error| in [lo, hi] (joint2 or joint1, the larger)."""
     run = run_scenario(CFG, scenario, controller="adrc", sim_overrides=SIM)
@@ -87,8 +124,11 @@ def worst_instant(scenario: str, lo: float, hi: float | None) -> tuple[float, fl
 def main() -> int:
     start = time.perf_counter()
     main_sweep = sweep(CONTROLLERS, SCENARIOS, RHOS, [20.0], [0], CFG, sim_overrides=SIM, progress=False)
-    rate_sweep = sweep(("adrc", "pd_fl", "csmc"), ["paper_disturbance"], [1.0], list(RATES[1:]), [0], CFG,
+    rate_sweep = sweep(("adrc", *BASELINES), ["paper_disturbance"], [1.0], list(RATES[1:]), [0], CFG,
                        sim_overrides=SIM, progress=False)
+    friction, friction_source = friction_overrides()
+    ff_sweep = sweep(("adrc",), ["paper_disturbance"], [1.0], [20.0], [0], CFG, overrides=friction,
+                     sim_overrides=SIM, progress=False)
     # The same rates with the rig's slew limit lifted (the paper's fine-step simulations had none):
     # at high rates the slew, not the rate, binds with gains tuned for 20 Hz.
     free_sweep = sweep(("adrc",), ["paper_disturbance"], [1.0], list(RATES), [0], CFG,
@@ -97,8 +137,6 @@ def main() -> int:
     wall = time.perf_counter() - start
 
     adrc = find(main_sweep, controller="adrc", scenario="paper_disturbance", rho=1.0)
-    pd = find(main_sweep, controller="pd_fl", scenario="paper_disturbance", rho=1.0)
-    sm = find(main_sweep, controller="csmc", scenario="paper_disturbance", rho=1.0)
     rows: list[tuple[str, str, str, bool, str]] = []
 
     r = adrc["rmse_rad"]
@@ -112,22 +150,47 @@ def main() -> int:
             t, e, j = worst_instant("paper_disturbance", lo, hi)
             why = (f"largest at t = {t:.2f} s on {JOINTS[j]} ({e:.4f} rad), just after joint 2's reference "
                    "velocity changes sign (Eq. 17: t = 8.85 s, 12.78 s): the Coulomb friction (0.6 N m, "
-                   "config/arm.yaml assumption, unknown to every controller) flips within ~0.2 s, and a 20 Hz "
-                   "observer needs a few samples to see it; the same peak is there with exact states. Raising "
-                   "the bandwidths makes it worse (quantization and the 5 ms delay get amplified; measured in "
-                   "development: omega_c 25/30 gives 0.029/0.022 in 3-10 s). The plant is not loosened; a "
-                   "friction model in the controller would be the next step.")
+                   "config/arm.yaml assumption) flips within ~0.2 s, and a 20 Hz observer needs a few samples "
+                   "to see it; the same peak is there with exact states. The committed nominal friction is "
+                   "zero (not commissioned), so no feedforward runs here; with it, see the rows below.")
         rows.append((f"paper_disturbance: ADRC max abs error in [{name.replace('-', ', ').replace('end', '20')}] s "
                      "<= 0.01 rad", "<= 0.01", pair(w), ok, why))
-    better = {j: min(pd["rmse_rad"][j], sm["rmse_rad"][j]) for j in JOINTS}
-    ratio = {j: better[j] / adrc["rmse_rad"][j] for j in JOINTS}
-    rows.append(("ADRC RMSE >= 2x lower than the better of PD-FL and CSMC, per joint",
-                 ">= 2", " / ".join(f"{ratio[j]:.1f}x" for j in JOINTS)
-                 + f" (PD-FL {pair(pd['rmse_rad'])}, CSMC {pair(sm['rmse_rad'])})",
-                 all(v >= 2.0 for v in ratio.values()),
-                 "all three tuned by one procedure (uwarm_control.tuning: paper_nominal and paper_disturbance "
-                 "at rho 0.7, 1, 1.3, mean cost). Eq. 19 is outside the baselines' model and neither estimates it: "
-                 "PD-FL has no integral action, CSMC holds it only to within its boundary layer"))
+    ff = ff_sweep[0]
+    w_ff = ff["max_abs_error_windows_rad"]
+    for name in ("3-10", "13-end"):
+        w = w_ff[name]
+        rows.append((f"paper_disturbance: ADRC with friction feedforward, max abs error in "
+                     f"[{name.replace('-', ', ').replace('end', '20')}] s <= 0.01 rad", "<= 0.01", pair(w),
+                     all(v <= 0.01 for v in w.values()),
+                     f"friction: {friction_source}" + ("" if name == "3-10" else
+                     "; the [13, 20] s peaks follow the reversals of joint 1 (14.14 s) and joint 2 (16.71 s): the "
+                     "feedforward is held over the period and reaches the arm 5 ms late, while the friction flips "
+                     "when the arm's own velocity crosses zero (evaluating it at the reference velocity of mid-period "
+                     "+ delay measured 0.0074 / 0.0105, its peak no longer at a reversal); the rest is Eq. 19's "
+                     "slow variation seen by the 20 Hz observer")))
+    seg = {k: dict(zip(JOINTS, v.tolist(), strict=True)) for k, v in segments(friction).items()}
+    for key, what in (("rmse_rad", "over the run"), ("rmse_after_3s_rad", "after 3 s")):
+        r = ff[key]
+        rows.append((f"paper_disturbance: ADRC with friction feedforward, RMSE {what} <= 0.01 rad per joint",
+                     "<= 0.01", pair(r), all(v <= 0.01 for v in r.values()),
+                     (f"not friction: the initial 0.1 rad offset (RMS {pair(seg['start'])} in [0, 3] s) and " if
+                      key == "rmse_rad" else "not friction: ")
+                     + f"Eq. 19's onset at 10 s (an 8 / 3.6 N m step; peak {pair(seg['onset_max'])}, RMS "
+                     f"{pair(seg['onset'])} in [10, 13] s) carry it; inside the two windows the RMSE is "
+                     f"{pair(seg['windows'])}. Its rejection is the observer's bandwidth at 20 Hz; ADRC's gains are "
+                     "not retuned here"))
+    for scen in [s for s in ("paper_disturbance", "paper_nominal") if s in SCENARIOS]:
+        a = find(main_sweep, controller="adrc", scenario=scen, rho=1.0)["rmse_rad"]
+        base = {b: find(main_sweep, controller=b, scenario=scen, rho=1.0)["rmse_rad"] for b in BASELINES}
+        best = {j: min(BASELINES, key=lambda b, j=j: base[b][j]) for j in JOINTS}
+        ratio = {j: base[best[j]][j] / a[j] for j in JOINTS}
+        rows.append((f"{scen}: ADRC RMSE >= 2x lower than the best of all baselines, per joint", ">= 2",
+                     " / ".join(f"{ratio[j]:.1f}x (vs {LABEL[best[j]]})" for j in JOINTS) + "; "
+                     + ", ".join(f"{LABEL[b]} {pair(base[b])}" for b in BASELINES),
+                     all(v >= 2.0 for v in ratio.values()),
+                     "all tuned by one procedure (uwarm_control.tuning: paper_nominal and paper_disturbance at rho "
+                     "0.7, 1, 1.3, mean cost). PD-FL has no integral action, CSMC holds Eq. 19 only to within its "
+                     "boundary layer; PID-FL and PID integrate it out"))
     for scen in [s for s in ("paper_nominal", "paper_disturbance") if s in SCENARIOS]:
         base = find(main_sweep, controller="adrc", scenario=scen, rho=1.0)["rmse_rad"]
         for rho in (0.7, 1.3):
@@ -154,8 +217,8 @@ def main() -> int:
                  + "; ".join(f"{rate:g} Hz {pair(v)}" for rate, v in free.items())))
     rows.append(("ADRC update() median step time, both joints, pure Python", "<= 50 us",
                  f"{times['adrc']:.1f} us", times["adrc"] <= 50.0,
-                 "adrc_paper (nonlinear ESO, 10 sub-steps) " f"{times['adrc_paper']:.1f} us, PD-FL "
-                 f"{times['pd_fl']:.1f} us, CSMC {times['csmc']:.1f} us"))
+                 "adrc_paper (nonlinear ESO, 10 sub-steps) " f"{times['adrc_paper']:.1f} us, "
+                 + ", ".join(f"{LABEL[b]} {times[b]:.1f} us" for b in BASELINES)))
 
     print("## Targets (issue 4 item 6)\n")
     print("| target | required | measured (joint1 / joint2) | met | why / note |")
@@ -167,8 +230,10 @@ def main() -> int:
     print(f"python -m uwarm_control.experiment sweep --controllers {','.join(CONTROLLERS)} "
           f"--scenarios {','.join(SCENARIOS)} --rho {','.join(f'{r:g}' for r in RHOS)} --rates 20 --seeds 0 "
           f"{SIM_ARG} --out OUT")
-    print(f"python -m uwarm_control.experiment sweep --controllers adrc,pd_fl,csmc --scenarios paper_disturbance "
-          f"--rho 1 --rates 100,1000 --seeds 0 {SIM_ARG} --out OUT")
+    print(f"python -m uwarm_control.experiment sweep --controllers adrc,{','.join(BASELINES)} --scenarios "
+          f"paper_disturbance --rho 1 --rates 100,1000 --seeds 0 {SIM_ARG} --out OUT")
+    sets = " ".join(f"--set {k}={json.dumps(v).replace(' ', '')}" for k, v in friction.items())
+    print(f"python -m uwarm_control.experiment --scenario paper_disturbance --controller adrc {sets} {SIM_ARG}")
     print("python -m uwarm_control.tuning --write     # the committed gains (config/tuned/*.json)")
     print("```")
     print("\n## Tuning (uwarm_control.tuning, same procedure for all)\n")
@@ -176,7 +241,7 @@ def main() -> int:
     print("| controller | evaluations | wall [s] | mean cost of the written gains | cost per case (scenario rho) "
           "| gains |")
     print("|---|---|---|---|---|---|")
-    for name in ("adrc", "pd_fl", "csmc"):
+    for name in ("adrc", *BASELINES):
         path = CFG / "tuned" / f"{name}.json"
         if path.is_file():
             rec = json.loads(path.read_text())
@@ -188,6 +253,9 @@ def main() -> int:
     print(md_table(main_sweep))
     print(f"\n## paper_disturbance at 100 Hz and 1 kHz, {len(rate_sweep)} runs\n")
     print(md_table(rate_sweep))
+    print(f"\n## ADRC with the friction feedforward at 20 Hz ({friction_source})\n")
+    print(f"Feedforward keys: `{json.dumps(friction)}`\n")
+    print(md_table(ff_sweep))
     print(f"\nBenchmark wall time: {wall:.1f} s on all cores.")
     return 0
 

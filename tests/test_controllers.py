@@ -783,3 +783,28 @@ def test_adrc_observer_is_told_the_feedforward() -> None:
     assert np.all(np.sqrt(np.mean(z3_ff ** 2, axis=0)) < 0.25 * rms), (z3_ff, rms)
     # no double compensation: the feedforward makes tracking better, not worse
     assert np.all(rmse_ff < rmse_plain), (rmse_ff, rmse_plain)
+
+
+# ----------------------------------------------------------------------------- closed loop
+def test_friction_feedforward_removes_adrcs_reversal_peaks() -> None:
+    """paper_disturbance at 20 Hz, encoder on, as bench/controllers.py: with the simulator's own
+    friction as the nominal one (a development check; the rig's comes from identification) the
+    [3, 10] s peak after joint 2's velocity reversal goes. Measured 0.0067 / 0.0219 rad without,
+    0.0031 / 0.0052 with the feedforward."""
+    from uwarm_control.offline import run_scenario
+    from uwarm_core.config import load_params
+
+    sim = load_params(CONFIG / "arm.yaml", "sim_node")
+    friction = {"friction.coulomb": sim["actuators.coulomb_friction"],
+                "friction.viscous": sim["actuators.viscous_friction"],
+                "friction.velocity_scale": sim["actuators.friction_velocity_scale"]}
+
+    def window_max(overrides: dict[str, Any]) -> np.ndarray:
+        run = run_scenario(CONFIG, "paper_disturbance", overrides, controller="adrc",
+                           sim_overrides={"sensors.enabled": True, "duration_s": 10.0})
+        sel = run.t >= 3.0
+        return np.max(np.abs(run.error[sel]), axis=0)
+
+    plain, compensated = window_max({}), window_max(friction)
+    assert plain[1] > 0.015, plain  # the reversal peak the feedforward is for
+    assert np.all(compensated < 0.007), compensated

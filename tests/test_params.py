@@ -117,7 +117,7 @@ def test_every_key_of_the_config_files_is_declared() -> None:
     not_theirs = {"reference_node": ("actuators.", "plant.", "friction."), "adrc_node": ("actuators.", "plant."),
                   "sim_node": ("friction.",),
                   # driver.yaml's /** section is the driver's and the virtual hardware's: each reads its part
-                  "driver_node": ("actuators.", "initial_position", "virtual_"),
+                  "driver_node": ("actuators.", "initial_position", "virtual_", "friction."),  # composed: declared
                   "virtual_hw_node": ("plant.deadline_periods", "friction.")}
     scenarios = sorted((ROOT / "config" / "scenarios").glob("*.yaml"))
     for node in declared_nodes():
