@@ -16,7 +16,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _start_adrc() -> subprocess.Popen[str]:
     # Wall clock (no sim): the rig's situation; reference_sync latest, as on the rig.
-    files = [a for f in ("arm", "adrc", "pd_fl", "csmc") for a in ("--params-file", str(ROOT / "config" / f"{f}.yaml"))]
+    files = [a for f in ("arm", "adrc", "pd_fl", "csmc", "pid_fl", "pid")
+             for a in ("--params-file", str(ROOT / "config" / f"{f}.yaml"))]
     cmd = [sys.executable, "-m", "uwarm_tools.cli", "run", "uwarm_control", "adrc_node", "--ros-args", *files,
            "-p", "reference_sync:=latest"]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -158,6 +159,24 @@ def test_runtime_switch_is_bumpless_and_bad_gains_are_refused(ros_workspace, dom
         jump = [abs(a - b) for a, b in zip(after[first].effort, last_adrc, strict=True)]
         assert max(jump) < 0.02 * 28.0, f"torque jump at the switch {jump} N m"
         assert all(c.controller == "pd_fl" for c in after[first:])
+        # Gains whose sampled PID loop is unstable are refused by key; then PID-FL and PID take over,
+        # each matching its integral to the last command.
+        ok, reason = set_param("pid.ki", [100.0, 5000.0])
+        assert not ok and "'pid.kp', 'pid.ki', 'pid.kd' (joint 1)" in reason and "need ki <" in reason
+        previous = "pd_fl"
+        for name in ("pid_fl", "pid"):
+            n_switch = len(commands)
+            ok, reason = set_param("controller", name)
+            assert ok, reason
+            run(20)
+            after = commands[n_switch:]
+            first = next(i for i, c in enumerate(after) if c.controller == name)
+            last = commands[n_switch - 1] if first == 0 else after[first - 1]
+            assert last.controller == previous
+            jump = [abs(a - b) for a, b in zip(after[first].effort, last.effort, strict=True)]
+            assert max(jump) < 0.02 * 28.0, f"torque jump at the switch to {name}: {jump} N m"
+            assert all(c.controller == name for c in after[first:])
+            previous = name
     finally:
         proc.terminate()
         out, _ = proc.communicate(timeout=20)
@@ -213,7 +232,8 @@ def test_follows_the_plant_no_torque_no_windup_while_disarmed(ros_workspace, dom
             assert time.monotonic() < t_end, f"only {len(commands)} commands after arming"
             send()
         # The first command is what a controller reset at this state computes: nothing was integrated.
-        p = load_params([ROOT / "config" / f"{f}.yaml" for f in ("arm", "adrc", "pd_fl", "csmc")], "adrc_node")
+        p = load_params([ROOT / "config" / f"{f}.yaml" for f in ("arm", "adrc", "pd_fl", "csmc", "pid_fl", "pid")],
+                        "adrc_node")
         fresh = make_controller("adrc", p, 0.05)
         fresh.reset(q)
         expected = fresh.update(q, [0.0, 0.0], qd, [0.0, 0.0], [0.0, 0.0])

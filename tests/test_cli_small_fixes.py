@@ -163,7 +163,8 @@ def test_make_controller_reads_the_shared_rho_as_adrc_node_does(tmp_path: Path,
     adrc_yaml.write_text(re.sub(r"(?m)^    rho: 1\.0", "    rho: 0.8", adrc_yaml.read_text()))
     monkeypatch.setenv("UWARM_ROOT", str(tmp_path))
     for name in CONTROLLERS:
-        assert make_controller(name).rho == pytest.approx(0.8), name
+        # pid has no inertia model: rho does not apply to it
+        assert make_controller(name).rho == pytest.approx(0.8 if name != "pid" else 1.0), name
 
 
 def test_a_file_without_the_controllers_gains_is_refused() -> None:
