@@ -808,3 +808,19 @@ def test_friction_feedforward_removes_adrcs_reversal_peaks() -> None:
     plain, compensated = window_max({}), window_max(friction)
     assert plain[1] > 0.015, plain  # the reversal peak the feedforward is for
     assert np.all(compensated < 0.007), compensated
+
+
+@pytest.mark.parametrize("name", ["pid_fl", "pid"])
+def test_the_integral_baselines_reject_eq19_where_pd_fl_cannot(name: str) -> None:
+    """paper_disturbance at 20 Hz, encoder on, the committed (tuned) gains: Eq. 19's constant part
+    is what an integral is for. RMSE after 3 s, measured: PD-FL 0.110 / 0.159 rad, PID-FL
+    0.0172 / 0.0247 (ADRC 0.0083 / 0.0167); PID in bench/results/controllers.md."""
+    from uwarm_control.offline import run_scenario
+
+    def late_rmse(controller: str) -> np.ndarray:
+        run = run_scenario(CONFIG, "paper_disturbance", controller=controller, sim_overrides={"sensors.enabled": True})
+        assert run.rejected == 0
+        return run.rmse(3.0)
+
+    pd, ours = late_rmse("pd_fl"), late_rmse(name)
+    assert np.all(ours < 0.4 * pd), (ours, pd)
