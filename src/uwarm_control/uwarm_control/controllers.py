@@ -389,8 +389,8 @@ class Pid(_Integrating):
     quantization and noise cannot enter through it, and the feedback is the PID's alone (the loop
     the check below describes is the loop that runs). The mismatch ``G(q) - G(qd) ~ dG/dq e`` is
     a small position-dependent disturbance that the integral takes up (PD plus desired-gravity
-    compensation needs Kp to dominate dG/dq, Tomei 1991, Kelly 1997; the tuning admits only
-    gains that track).
+    compensation needs Kp to dominate dG/dq: Kelly 1997, "PD control with desired gravity
+    compensation of robotic manipulators: a review"; the tuning admits only gains that track).
 
     Keys ``pid.kp`` [N m/rad], ``pid.ki`` [N m/(rad s)], ``pid.kd`` [N m s/rad] per joint. rho
     does not apply (no inertia model). Sampled stability: each joint as a double integrator with

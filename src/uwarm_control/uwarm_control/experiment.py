@@ -219,9 +219,11 @@ def _print_summary(rec: Mapping[str, Any]) -> None:
         print(f"{rec['controller']} on {rec['scenario']}: {rec['status']}")
         return
     print(f"{rec['controller']} on {rec['scenario']} ({rec['samples']} samples, {rec['wall_s']} s wall)")
+    windows = rec["max_abs_error_windows_rad"]
     for j in JOINTS:
+        in_windows = "".join(f", max|e| in {w} s {windows[w][j]:.4f}" for w in windows)
         print(f"  {j}: RMSE {rec['rmse_rad'][j]:.4f} rad, after 3 s {_cell(rec['rmse_after_3s_rad'][j])}, "
-              f"max|e| after 3 s {_cell(rec['max_abs_error_after_3s_rad'][j])}, "
+              f"max|e| after 3 s {_cell(rec['max_abs_error_after_3s_rad'][j])}{in_windows}, "
               f"TV {rec['torque_total_variation_Nm'][j]:.1f} N m")
 
 
