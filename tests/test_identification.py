@@ -90,6 +90,7 @@ def test_identified_model_of_the_true_parameters_is_the_arm(sim: dict) -> None:
         np.testing.assert_allclose(ident.mass_matrix(q), model.mass_matrix(q), atol=1e-12)
         np.testing.assert_allclose(ident.bias(q, dq), model.bias(q, dq), atol=1e-12)
         np.testing.assert_allclose(ident.inverse_dynamics(q, dq, ddq), model.inverse_dynamics(q, dq, ddq), atol=1e-12)
+        np.testing.assert_allclose(ident.gravity(q), model.gravity(q), atol=1e-12)
     np.testing.assert_array_equal(ident.torque_limit, model.torque_limit)
 
 
@@ -228,9 +229,9 @@ def test_overlay_loads_as_every_controllers_nominal_model(sim: dict, identified,
     loaded = load_params([CFG / "arm.yaml", path], "adrc_node")
     for key, value in overlay_params(identified).items():
         np.testing.assert_allclose(loaded[key], value, rtol=1e-5)
-    for name in ("adrc", "pd_fl", "csmc"):
+    for name in ("adrc", "pd_fl", "csmc", "pid_fl", "pid"):
         params = {**load_params([CFG / "arm.yaml", CFG / "adrc.yaml", CFG / "pd_fl.yaml", CFG / "csmc.yaml",
-                                 path], "adrc_node")}
+                                 CFG / "pid_fl.yaml", CFG / "pid.yaml", path], "adrc_node")}
         ctrl = make_controller(name, params)
         assert isinstance(ctrl.model, IdentifiedModel)
     # The offline loop too: PD-FL on the identified model tracks paper_nominal as on the config's arm.

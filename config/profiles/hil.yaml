@@ -43,7 +43,7 @@ nodes:
   - name: adrc_node
     package: uwarm_control
     executable: adrc_node
-    params: [config/arm.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml, "${model}", "config/scenarios/${scenario}.yaml"]
+    params: [config/arm.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml, config/pid_fl.yaml, config/pid.yaml, "${model}", "config/scenarios/${scenario}.yaml"]
     parameters: {reference_sync: latest}
   - name: driver_node
     package: uwarm_driver

@@ -2,7 +2,7 @@
 
     uwarm experiment --scenario paper_disturbance --controller adrc --rate 20 [--rho 0.7] [--seed N]
                      [--json out.json] [--config-dir DIR] [--set KEY=VALUE ...] [--sim-set KEY=VALUE ...]
-    uwarm experiment sweep --controllers adrc,pd_fl,csmc --scenarios paper_nominal,paper_disturbance
+    uwarm experiment sweep --controllers adrc,pd_fl,csmc,pid_fl,pid --scenarios paper_nominal,paper_disturbance
                      --rho 0.7,1,1.3 --rates 20,100,1000 --seeds 0 [--jobs N] [--scheduler ADDRESS]
                      [--resume] --out DIR/NAME
                      -> NAME.csv and NAME.md (one row per run), NAME.jsonl (every record as it finished)
@@ -132,8 +132,9 @@ def check_inputs(cfg: Path | None, scenarios: Sequence[str], overrides: Mapping[
     for key in overrides:
         if key not in known:
             close = difflib.get_close_matches(key, sorted(known), n=3, cutoff=0.6)
+            files = "adrc.yaml, pd_fl.yaml, csmc.yaml, pid_fl.yaml, pid.yaml and arm.yaml"
             hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else \
-                f"; controller keys are those of {cfg}/adrc.yaml, pd_fl.yaml, csmc.yaml and arm.yaml"
+                f"; controller keys are those of {cfg}/{files}"
             raise ConfigError(f"--set {key!r}: unknown controller key{hint}")
     return cfg
 
@@ -236,9 +237,11 @@ def _print_summary(rec: Mapping[str, Any]) -> None:
         print(f"{rec['controller']} on {rec['scenario']}: {rec['status']}")
         return
     print(f"{rec['controller']} on {rec['scenario']} ({rec['samples']} samples, {rec['wall_s']} s wall)")
+    windows = rec["max_abs_error_windows_rad"]
     for j in JOINTS:
+        in_windows = "".join(f", max|e| in {w} s {windows[w][j]:.4f}" for w in windows)
         print(f"  {j}: RMSE {rec['rmse_rad'][j]:.4f} rad, after 3 s {_cell(rec['rmse_after_3s_rad'][j])}, "
-              f"max|e| after 3 s {_cell(rec['max_abs_error_after_3s_rad'][j])}, "
+              f"max|e| after 3 s {_cell(rec['max_abs_error_after_3s_rad'][j])}{in_windows}, "
               f"TV {rec['torque_total_variation_Nm'][j]:.1f} N m")
 
 
@@ -272,7 +275,7 @@ def _single(argv: Sequence[str]) -> int:
 
 def _sweep(argv: Sequence[str]) -> int:
     p = argparse.ArgumentParser(prog="uwarm experiment sweep")
-    p.add_argument("--controllers", default="adrc,pd_fl,csmc")
+    p.add_argument("--controllers", default="adrc,pd_fl,csmc,pid_fl,pid")
     p.add_argument("--scenarios", default="paper_disturbance")
     p.add_argument("--rho", default="1")
     p.add_argument("--rates", default="20")

@@ -190,6 +190,10 @@ class IdentifiedModel:
     def inverse_dynamics(self, q: Any, dq: Any, ddq: Any, t: float = 0.0) -> np.ndarray:
         return self._y(q, dq, ddq) @ self._rigid
 
+    def gravity(self, q: Any) -> np.ndarray:
+        """G(q): weight minus buoyancy [N m], the bias at rest (what the PID baseline feeds forward)."""
+        return self.bias(q, np.zeros(2))
+
     def __repr__(self) -> str:
         return f"IdentifiedModel({', '.join(f'{n}={v:.4g}' for n, v in self.theta.items())})"
 
