@@ -8,10 +8,10 @@ sensors.enabled=true; the paper scenarios default to exact states). A benchmark,
 test: nothing here asserts; every target gets its measured value, met or not, and why.
 
 Issue 14: ADRC against every baseline (PD-FL, CSMC, PID-FL, PID), the ratio to the best one per
-joint; and ADRC with the friction feedforward. The feedforward's friction comes from
-``$UWARM_FRICTION_OVERLAY`` (a params file with ``friction.*`` keys, e.g. what ``uwarm identify``
-writes) when set; otherwise from the simulator's own configured friction (``actuators.*``), a
-development check only: the claim needs an identified model.
+joint; and ADRC with the friction feedforward on a commissioned model: the nominal model and
+friction identified from the ``commissioning`` scenario's run (``uwarm_control.identification``, as
+``uwarm identify`` does from its bag), or ``$UWARM_FRICTION_OVERLAY`` (an overlay ``uwarm identify``
+wrote) when set. Never the simulator's own friction (``actuators.*``).
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control"):
 
 import numpy as np  # noqa: E402
 from uwarm_control.controllers import make_controller  # noqa: E402
-from uwarm_control.experiment import JOINTS, sweep, table_rows  # noqa: E402
+from uwarm_control.experiment import JOINTS, model_overrides, sweep, table_rows  # noqa: E402
 from uwarm_control.offline import run_scenario  # noqa: E402
 from uwarm_core.config import load_params  # noqa: E402
 
@@ -45,16 +45,23 @@ FRICTION_KEYS = ("friction.coulomb", "friction.viscous", "friction.velocity_scal
 
 
 def friction_overrides() -> tuple[dict[str, Any], str]:
-    """The feedforward's friction keys and where they come from (module doc)."""
+    """The feedforward's nominal model and friction, and where they come from (module doc)."""
     overlay = os.environ.get("UWARM_FRICTION_OVERLAY")
     if overlay:
-        p = load_params(Path(overlay), "adrc_node")
-        return {k: p[k] for k in FRICTION_KEYS if k in p}, f"identified ({overlay})"
-    sim = load_params(CFG / "arm.yaml", "sim_node")
-    keys = {"friction.coulomb": "actuators.coulomb_friction", "friction.viscous": "actuators.viscous_friction",
-            "friction.velocity_scale": "actuators.friction_velocity_scale"}
-    return ({k: sim[v] for k, v in keys.items()},
-            "the simulator's own friction (actuators.*), a development check, not an identified model")
+        return model_overrides(Path(overlay)), f"identified ({overlay})"
+    from uwarm_control.identification import identify, overlay_params, segment_of_run
+    from uwarm_core.model import ArmParams
+
+    # What `uwarm identify` gives from the commissioning run's bag (the offline loop equals a lockstep
+    # bag: tests/test_identification.py): the arm's geometry, w_s and the delay from the run's config.
+    p = load_params([CFG / "arm.yaml", CFG / "sim.yaml", CFG / "scenarios" / "commissioning.yaml"], "sim_node")
+    arm = ArmParams.from_params({k: v for k, v in p.items() if k.startswith(("arm.", "water."))})
+    result = identify([segment_of_run(run_scenario(CFG, "commissioning"), "commissioning")], arm,
+                      p["actuators.friction_velocity_scale"], p["actuators.command_delay_s"])
+    return overlay_params(result), ("the model and friction identified from a commissioning run (offline, sensor "
+                                    "model on; uwarm identify's defaults), not the simulator's config")
+
+
 SCENARIOS = [s for s in ("paper_disturbance", "paper_nominal", "pool_waves")
              if (CFG / "scenarios" / f"{s}.yaml").is_file()]
 RHOS = (0.7, 1.0, 1.3)
@@ -232,8 +239,10 @@ def main() -> int:
           f"{SIM_ARG} --out OUT")
     print(f"python -m uwarm_control.experiment sweep --controllers adrc,{','.join(BASELINES)} --scenarios "
           f"paper_disturbance --rho 1 --rates 100,1000 --seeds 0 {SIM_ARG} --out OUT")
-    sets = " ".join(f"--set {k}={json.dumps(v).replace(' ', '')}" for k, v in friction.items())
-    print(f"python -m uwarm_control.experiment --scenario paper_disturbance --controller adrc {sets} {SIM_ARG}")
+    print("uwarm launch sim --arg scenario=commissioning --arg run=comm --engage    # the excitation run")
+    print("uwarm identify bags/comm --out identified.yaml                         # its model and friction")
+    print(f"python -m uwarm_control.experiment --scenario paper_disturbance --controller adrc --model identified.yaml "
+          f"{SIM_ARG}")
     print("python -m uwarm_control.tuning --write     # the committed gains (config/tuned/*.json)")
     print("```")
     print("\n## Tuning (uwarm_control.tuning, same procedure for all)\n")
@@ -254,7 +263,8 @@ def main() -> int:
     print(f"\n## paper_disturbance at 100 Hz and 1 kHz, {len(rate_sweep)} runs\n")
     print(md_table(rate_sweep))
     print(f"\n## ADRC with the friction feedforward at 20 Hz ({friction_source})\n")
-    print(f"Feedforward keys: `{json.dumps(friction)}`\n")
+    print(f"Feedforward keys: `{json.dumps({k: v for k, v in friction.items() if k.startswith('friction.')})}`; "
+          f"nominal model: {len([k for k in friction if k.startswith('identified.')])} identified base parameters\n")
     print(md_table(ff_sweep))
     print(f"\nBenchmark wall time: {wall:.1f} s on all cores.")
     return 0

@@ -1,7 +1,8 @@
 """``uwarm experiment``: scenarios run offline on the pure cores (no ROS), singly or as sweeps.
 
     uwarm experiment --scenario paper_disturbance --controller adrc --rate 20 [--rho 0.7] [--seed N]
-                     [--json out.json] [--config-dir DIR] [--set KEY=VALUE ...] [--sim-set KEY=VALUE ...]
+                     [--json out.json] [--config-dir DIR] [--model OVERLAY] [--set KEY=VALUE ...]
+                     [--sim-set KEY=VALUE ...]
     uwarm experiment sweep --controllers adrc,pd_fl,csmc,pid_fl,pid --scenarios paper_nominal,paper_disturbance
                      --rho 0.7,1,1.3 --rates 20,100,1000 --seeds 0 [--jobs N] [--scheduler ADDRESS]
                      [--resume] --out DIR/NAME
@@ -42,7 +43,7 @@ from typing import Any
 
 import numpy as np
 import yaml
-from uwarm_core.config import ConfigError
+from uwarm_core.config import ConfigError, load_params
 from uwarm_sim.scenarios import scenario_path
 
 from .controllers import CONTROLLERS, config_dir, known_keys
@@ -108,6 +109,16 @@ def run_one(scenario: str, controller: str, rate: float | None = None, rho: floa
 
 def _value(text: str) -> Any:
     return yaml.safe_load(text)  # KEY=VALUE with YAML values: 0.7, [1, 2], linear, true
+
+
+def model_overrides(path: Path | None) -> dict[str, Any]:
+    """A params overlay's controller keys (``uwarm identify``'s: ``identified.*``, ``friction.*``),
+    as adrc_node would load it after its files; ``--set`` goes on top."""
+    if path is None:
+        return {}
+    if not Path(path).is_file():
+        raise ConfigError(f"--model {path}: no such file (write one with `uwarm identify BAG --out FILE`)")
+    return load_params(Path(path), "adrc_node")
 
 
 def _overrides(pairs: Sequence[str]) -> dict[str, Any]:
@@ -255,6 +266,8 @@ def _single(argv: Sequence[str]) -> int:
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--json", type=Path, default=None, help="write the metrics here")
     p.add_argument("--config-dir", type=Path, default=None)
+    p.add_argument("--model", type=Path, default=None, metavar="FILE",
+                   help="a params overlay for the controllers' nominal model and friction (uwarm identify --out)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="controller key override")
     p.add_argument("--sim-set", action="append", default=[], metavar="KEY=VALUE",
                    help="sim_node key override, e.g. sensors.enabled=true")
@@ -263,7 +276,7 @@ def _single(argv: Sequence[str]) -> int:
         print(f"uwarm experiment: unknown controller {ns.controller!r}; known: {list(CONTROLLERS)}",
               file=sys.stderr)
         return 2
-    overrides = _overrides(ns.set)
+    overrides = {**model_overrides(ns.model), **_overrides(ns.set)}
     cfg = check_inputs(ns.config_dir, [ns.scenario], overrides)
     rec = run_one(ns.scenario, ns.controller, ns.rate, ns.rho, ns.seed, cfg, overrides, _overrides(ns.sim_set))
     if ns.json is not None:
@@ -284,13 +297,15 @@ def _sweep(argv: Sequence[str]) -> int:
     p.add_argument("--out", type=Path, required=True, help="table path without suffix (.csv, .md; .jsonl: records)")
     p.add_argument("--json", type=Path, default=None, help="also write every record")
     p.add_argument("--config-dir", type=Path, default=None)
+    p.add_argument("--model", type=Path, default=None, metavar="FILE",
+                   help="a params overlay for the controllers' nominal model and friction (uwarm identify --out)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--sim-set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--no-progress", action="store_true")
     ns = p.parse_args(argv)
     controllers = _names(ns.controllers, "controllers", CONTROLLERS)
     seeds = [int(x) for x in _floats(ns.seeds, "--seeds")]
-    scenarios, overrides = _names(ns.scenarios, "scenarios"), _overrides(ns.set)
+    scenarios, overrides = _names(ns.scenarios, "scenarios"), {**model_overrides(ns.model), **_overrides(ns.set)}
     cfg = check_inputs(ns.config_dir, scenarios, overrides)
     records = sweep(controllers, scenarios, _floats(ns.rho, "--rho"), _floats(ns.rates, "--rates"), seeds, cfg,
                     ns.jobs, overrides, progress=not ns.no_progress, sim_overrides=_overrides(ns.sim_set),
