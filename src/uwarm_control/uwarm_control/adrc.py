@@ -429,14 +429,10 @@ class Adrc(Controller):
         exactly; from there z3 converges to the true total disturbance at the observer's
         bandwidth, so the torque moves smoothly from the old law to ADRC's.
         """
-        q = np.asarray(q, dtype=float)
-        dq = np.asarray(dq, dtype=float)
-        qd, dqd, ddqd = (np.asarray(x, dtype=float) for x in (qd, dqd, ddqd))
-        tau_prev = np.asarray(tau_prev, dtype=float)
-        self.reset(q)
-        if self._bad_input(q, dq, qd, dqd, ddqd) is not None or not np.all(np.isfinite(tau_prev)):
+        start = self._take_over(q, dq, tau_prev, qd, dqd, ddqd)
+        if start is None:
             return
-        tau_prev = np.minimum(np.maximum(tau_prev, -self.torque_limit), self.torque_limit)
+        (q, dq, qd, dqd, ddqd), tau_prev = start
         z2 = np.where(np.isfinite(dq), dq, 0.0)
         if self.direct:
             v1, v2, ff = qd, dqd, ddqd

@@ -205,16 +205,25 @@ class Controller:
         self._tau = tau_sat
         return tau_sat.copy()
 
-    def reset_bumpless(self, q: Any, dq: Any, tau_prev: Any, qd: Any, dqd: Any, ddqd: Any) -> None:
-        """Take over from a controller whose last command was ``tau_prev`` (see module doc)."""
+    def _take_over(self, q: Any, dq: Any, tau_prev: Any, qd: Any, dqd: Any,
+                   ddqd: Any) -> tuple[tuple[np.ndarray, ...], np.ndarray] | None:
+        """A bumpless take-over's start: reset at q, then the inputs as arrays and the old torque
+        within the limits; None when there is nothing safe to match (the plain reset stands)."""
         q = np.asarray(q, dtype=float)
         tau_prev = np.asarray(tau_prev, dtype=float)
         self.reset(q)
         args = (q, np.asarray(dq, dtype=float), np.asarray(qd, dtype=float), np.asarray(dqd, dtype=float),
                 np.asarray(ddqd, dtype=float))
         if self._bad_input(*args) is not None or not np.all(np.isfinite(tau_prev)):
-            return  # nothing safe to match: a plain reset
-        tau_prev = np.minimum(np.maximum(tau_prev, -self.torque_limit), self.torque_limit)
+            return None
+        return args, np.minimum(np.maximum(tau_prev, -self.torque_limit), self.torque_limit)
+
+    def reset_bumpless(self, q: Any, dq: Any, tau_prev: Any, qd: Any, dqd: Any, ddqd: Any) -> None:
+        """Take over from a controller whose last command was ``tau_prev`` (see module doc)."""
+        start = self._take_over(q, dq, tau_prev, qd, dqd, ddqd)
+        if start is None:
+            return
+        args, tau_prev = start
         self._offset = tau_prev - self._peek(*args)
         self._blend_k = 0
         self._tau = tau_prev.copy()  # the held command, should the first sample be refused

@@ -278,14 +278,10 @@ class _Integrating(_ModelBased):
 
     def reset_bumpless(self, q: Any, dq: Any, tau_prev: Any, qd: Any, dqd: Any, ddqd: Any) -> None:
         """Take over from a controller whose last command was ``tau_prev``: the integral matched."""
-        q = np.asarray(q, dtype=float)
-        tau_prev = np.asarray(tau_prev, dtype=float)
-        self.reset(q)
-        args = (q, np.asarray(dq, dtype=float), np.asarray(qd, dtype=float), np.asarray(dqd, dtype=float),
-                np.asarray(ddqd, dtype=float))
-        if self._bad_input(*args) is not None or not np.all(np.isfinite(tau_prev)):
-            return  # nothing safe to match: a plain reset
-        tau_prev = np.minimum(np.maximum(tau_prev, -self.torque_limit), self.torque_limit)
+        start = self._take_over(q, dq, tau_prev, qd, dqd, ddqd)
+        if start is None:
+            return
+        args, tau_prev = start
         self.integral = self._integral_for(tau_prev, *args)
         self._tau = tau_prev.copy()  # the slew goes on from the old command
 
