@@ -13,6 +13,9 @@ args:
   run: hil-composed-run
   run_dir: bags/${run}
   engage: false                    # true (or uwarm launch --engage): arm and start once the graph is ready
+  live: true                         # the live bridge (live_node, docs/live.md): a Foxglove client at ws://<host>:<live_port>
+  live_port: 8765                    # Foxglove's default port
+  live_host: 127.0.0.1               # this host only; 0.0.0.0: a laptop on the rig's network (docs/live.md)
 nodes:
   - name: recorder_node
     package: uwarm_tools
@@ -20,6 +23,14 @@ nodes:
     params: [config/recorder.yaml]
     parameters: {output_dir: "${run_dir}", run_name: "${run}"}
     stop_timeout_s: 10.0
+  # The live view (docs/live.md): every topic, the loop's gains and the operator's commands for a
+  # Foxglove client. Not required: a bridge that dies (its port taken) leaves the run alone.
+  - name: live_node
+    package: uwarm_tools
+    executable: live_node
+    when: "${live}"
+    required: false
+    parameters: {port: "${live_port}", host: "${live_host}", loop_node: driver_node}
   - name: virtual_hw_node
     package: uwarm_virtual
     executable: virtual_hw_node

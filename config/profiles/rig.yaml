@@ -11,6 +11,9 @@ args:
   controller: adrc                   # adrc | adrc_paper | pd_fl | csmc
   run: pool-run
   run_dir: bags/${run}
+  live: true                         # the live bridge (live_node, docs/live.md): a Foxglove client at ws://<host>:<live_port>
+  live_port: 8765                    # Foxglove's default port
+  live_host: 0.0.0.0                 # every interface: the laptop at the pool (docs/live.md); 127.0.0.1: this host only
 nodes:
   - name: recorder_node
     package: uwarm_tools
@@ -20,6 +23,14 @@ nodes:
     # (config/recorder.yaml, split_duration_s) and a crash costs one file's index, not the day's.
     parameters: {output_dir: "${run_dir}", run_name: "${run}", split_duration_s: 900.0}
     stop_timeout_s: 10.0
+  # The live view (docs/live.md): every topic, the loop's gains and the operator's commands for a
+  # Foxglove client. Not required: a bridge that dies (its port taken) leaves the run alone.
+  - name: live_node
+    package: uwarm_tools
+    executable: live_node
+    when: "${live}"
+    required: false
+    parameters: {port: "${live_port}", host: "${live_host}"}
   - name: reference_node
     package: uwarm_control
     executable: reference_node

@@ -14,6 +14,9 @@ args:
                                      # start the reference through their services, as `uwarm arm; uwarm start`
   split_s: 0.0                       # recorder split_duration_s: 0 = one <run>.mcap; long sessions: 900
                                      # (an unsplit file's MCAP index grows ~6.8 MB/h: config/recorder.yaml)
+  live: false                        # the live bridge (live_node, docs/live.md): a Foxglove client at ws://<host>:<live_port>
+  live_port: 8765                    # Foxglove's default port
+  live_host: 127.0.0.1               # this host only; 0.0.0.0: a laptop on the rig's network (docs/live.md)
 nodes:
   # Started first, stopped last: the recorder sees the whole run.
   - name: recorder_node
@@ -22,6 +25,14 @@ nodes:
     params: [config/recorder.yaml]
     parameters: {output_dir: "${run_dir}", run_name: "${run}", use_sim_time: true, split_duration_s: "${split_s}"}
     stop_timeout_s: 10.0
+  # The live view (docs/live.md): every topic, the loop's gains and the operator's commands for a
+  # Foxglove client. Not required: a bridge that dies (its port taken) leaves the run alone.
+  - name: live_node
+    package: uwarm_tools
+    executable: live_node
+    when: "${live}"
+    required: false
+    parameters: {port: "${live_port}", host: "${live_host}"}
   - name: reference_node
     package: uwarm_control
     executable: reference_node

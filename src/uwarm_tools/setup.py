@@ -30,6 +30,7 @@ setup(
     entry_points={
         "console_scripts": [
             "recorder_node = uwarm_tools.recorder_node:main",
+            "live_node = uwarm_tools.live_node:main",
             "uwarm = uwarm_tools.cli:main",
         ]
     },

@@ -54,7 +54,9 @@ class Operator:
 
         self.rclpy = rclpy
         self.context = Context()
-        init_rclpy(context=self.context, **({} if domain_id is None else {"domain_id": domain_id}))
+        # No command-line arguments: in a node's process (live_node) rclpy would take the node's own
+        # (its name remap, its params files) for this context too.
+        init_rclpy(context=self.context, args=[], **({} if domain_id is None else {"domain_id": domain_id}))
         self.node = rclpy.create_node(name, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -131,23 +133,42 @@ class Operator:
             if time.monotonic() >= t_end:
                 return None, f"{service}: no answer within {timeout_s:g} s"
 
-    def set_parameter(self, node_name: str, name: str, value: str, timeout_s: float) -> tuple[bool | None, str]:
-        from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    def set_parameter(self, node_name: str, name: str, value: Any, timeout_s: float) -> tuple[bool | None, str]:
+        """(accepted, reason) of one ``/<node>/set_parameters`` change: the node checks it as it checks a
+        ``ros2 param set`` (its descriptors, its callback). The type is the value's (rclpy's inference:
+        a str is a string, a list of floats a double array)."""
         from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
 
-        client = self.node.create_client(SetParameters, f"/{node_name}/set_parameters")
-        try:
-            if not self.spin_until(client.service_is_ready, timeout_s):
-                return None, f"/{node_name}/set_parameters: not there within {timeout_s:g} s"
-            req = SetParameters.Request(parameters=[Parameter(name=name, value=ParameterValue(
-                type=ParameterType.PARAMETER_STRING, string_value=value))])
-            future = client.call_async(req)
-            if not self.spin_until(future.done, timeout_s):
-                return None, f"/{node_name}/set_parameters: no answer within {timeout_s:g} s"
-            result = future.result().results[0]
-            return bool(result.successful), str(result.reason)
-        finally:
-            self.node.destroy_client(client)
+        req = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+        res = self._parameter_call(SetParameters, f"/{node_name}/set_parameters", req, timeout_s)
+        if isinstance(res, str):
+            return None, res
+        result = res.results[0]
+        return bool(result.successful), str(result.reason)
+
+    def get_parameters(self, node_name: str, names: Sequence[str], timeout_s: float) -> dict[str, Any] | str:
+        """``names``' values from ``/<node>/get_parameters`` (arrays as lists), or why not (a str)."""
+        from rcl_interfaces.srv import GetParameters
+        from rclpy.parameter import parameter_value_to_python
+
+        res = self._parameter_call(GetParameters, f"/{node_name}/get_parameters",
+                                   GetParameters.Request(names=list(names)), timeout_s)
+        if isinstance(res, str):
+            return res
+        return {n: _plain(parameter_value_to_python(v)) for n, v in zip(names, res.values, strict=True)}
+
+    def _parameter_call(self, srv: Any, service: str, req: Any, timeout_s: float) -> Any:
+        client = self.clients.get(service)
+        if client is None:
+            client = self.clients[service] = self.node.create_client(srv, service)
+        if not self.spin_until(client.service_is_ready, timeout_s):
+            return f"{service}: not there within {timeout_s:g} s"
+        future = client.call_async(req)
+        if not self.spin_until(future.done, timeout_s):
+            client.remove_pending_request(future)
+            return f"{service}: no answer within {timeout_s:g} s"
+        return future.result()
 
     def graph_ready(self, nodes: Sequence[str]) -> list[str]:
         """What is still missing before an arming is safe (after ``listen``): the nodes; a controller
@@ -197,6 +218,10 @@ class Operator:
         if self.spin_until(left, seconds):
             return str(self.engagement.reason)
         return None
+
+
+def _plain(value: Any) -> Any:
+    return value.tolist() if hasattr(value, "tolist") else value
 
 
 def _epoch(text: str) -> int | None:
@@ -286,6 +311,8 @@ def build_parser(command: str) -> argparse.ArgumentParser:
 
 
 COMMANDS = ("arm", "disarm", "hold", "start", "reset-faults", "engage")
+SIMPLE = {"disarm": (DISARM_SERVICE, "disarm"), "hold": (HOLD_SERVICE, "hold"),
+          "reset-faults": (RESET_FAULTS_SERVICE, "reset-faults")}
 
 
 def main(command: str, argv: Sequence[str] | None = None) -> int:
@@ -295,14 +322,23 @@ def main(command: str, argv: Sequence[str] | None = None) -> int:
         return 2
     op = Operator(f"uwarm_{command.replace('-', '_')}")
     try:
-        if command == "arm":
-            return arm(op, ns.wait, now=ns.now)
-        if command == "start":
-            return start(op, ns.wait, ns.source)
-        if command == "engage":
-            return engage(op, [n for n in ns.nodes.split(",") if n], ns.wait)
-        service, label = {"disarm": (DISARM_SERVICE, "disarm"), "hold": (HOLD_SERVICE, "hold"),
-                          "reset-faults": (RESET_FAULTS_SERVICE, "reset-faults")}[command]
-        return simple(op, service, label, ns.wait)
+        return run(op, command, ns.wait, now=getattr(ns, "now", False), source=getattr(ns, "source", None),
+                   nodes=[n for n in getattr(ns, "nodes", "").split(",") if n])
     finally:
         op.close()
+
+
+def run(op: Operator, command: str, wait_s: float, out: Any = sys.stdout, now: bool = False,
+        source: str | None = None, nodes: Sequence[str] = ()) -> int:
+    """One operator command (``COMMANDS``) on ``op``; its exit code, its answer printed to ``out``.
+    The CLI and the live bridge's services (uwarm_tools.live_node) both go through here."""
+    if command == "arm":
+        return arm(op, wait_s, out, now=now)
+    if command == "start":
+        return start(op, wait_s, source, out=out)
+    if command == "engage":
+        return engage(op, nodes, wait_s, out)
+    if command not in SIMPLE:
+        raise ValueError(f"unknown operator command {command!r}; known: {', '.join(COMMANDS)}")
+    service, label = SIMPLE[command]
+    return simple(op, service, label, wait_s, out)

@@ -27,9 +27,11 @@ def declared_nodes() -> tuple[NodeParams, ...]:
     from uwarm_sim.sim_params import SIM_NODE
     from uwarm_virtual.virtual_params import VIRTUAL_HW_NODE
 
+    from .live_params import LIVE_NODE
     from .recorder_params import RECORDER_NODE
 
-    return (SIM_NODE, REFERENCE_NODE, ADRC_NODE, documented_driver_node(), VIRTUAL_HW_NODE, RECORDER_NODE)
+    return (SIM_NODE, REFERENCE_NODE, ADRC_NODE, documented_driver_node(), VIRTUAL_HW_NODE, RECORDER_NODE,
+            LIVE_NODE)
 
 
 def _cell(text: str) -> str:

@@ -2,8 +2,10 @@
 
 A profile (``config/profiles/NAME.yaml``) lists nodes with package, executable, params files,
 inline parameters and remaps; ``${var}`` substitutions come from the profile's ``args``
-defaults and the command line. This module only reads and checks; it starts nothing, so the
-ROS launch file and the uwarm launcher build the same graph from the same code.
+defaults and the command line. A node with ``when: "${arg}"`` is in the graph only if the
+argument is true (``--arg live=true`` adds the live bridge); anything but true or false is
+refused. This module only reads and checks; it starts nothing, so the ROS launch file and the
+uwarm launcher build the same graph from the same code.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from uwarm_driver.transport import BUILTIN
 
 _VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
 _NODE_KEYS = {"name", "package", "executable", "params", "parameters", "remaps", "required",
-              "exit_ends_graph", "start_delay_s", "stop_timeout_s", "args", "sections"}
+              "exit_ends_graph", "start_delay_s", "stop_timeout_s", "args", "sections", "when"}
 
 
 class ProfileError(ValueError):
@@ -167,6 +169,19 @@ def _fed_by(raw: Mapping[str, Any], args: set[str]) -> bool:
         isinstance(v, str) and set(_VAR.findall(v)) & args for v in params.values())
 
 
+def _included(raw: Mapping[str, Any], node: Mapping[str, Any], where: str) -> bool:
+    """A node's ``when`` (true unless given): a boolean, as the profile or an --arg sets it."""
+    when = node.get("when", True)
+    if isinstance(when, str) and when.lower() in ("true", "false"):
+        when = when.lower() == "true"
+    if not isinstance(when, bool):
+        source = raw.get("when")
+        arg = _VAR.fullmatch(source) if isinstance(source, str) else None
+        what = f"--arg {arg.group(1)}={when}" if arg else f"when = {when!r}"
+        raise ProfileError(f"{where} ({node['name']}): {what} must be true or false")
+    return when
+
+
 def load_profile(name: str, overrides: Mapping[str, str] | None = None,
                  root: Path | None = None, strict: bool = False) -> Profile:
     """Read ``config/profiles/<name>.yaml``, substitute variables, check every node and file. The
@@ -218,6 +233,8 @@ def load_profile(name: str, overrides: Mapping[str, str] | None = None,
             if not isinstance(raw.get(key), str) or not raw[key]:
                 raise ProfileError(f"{where}: '{key}' is required and must be a string")
         node = _substitute(raw, variables, where)
+        if not _included(raw, node, where):
+            continue
         if strict or _fed_by(raw, given):
             choices = choices if choices is not None else parameter_choices()
             _check_choices(raw, node, where, choices)

@@ -1,0 +1,280 @@
+"""live_node: the live view. A Foxglove WebSocket server (the Foxglove SDK) on the running graph.
+
+    python -m uwarm_tools.live_node --ros-args -p port:=8765 [-p host:=0.0.0.0] [-p loop_node:=driver_node]
+    uwarm launch hil                      # on by default in rig and hil: ws://<host>:8765
+    uwarm launch sim --arg live=true [--arg live_port=8766]
+
+What a client gets (the tables are uwarm_tools.live's, without ROS):
+
+- every topic of the graph as a channel (cdr, its ros2msg schema as the recorder writes it), found
+  by polling the graph as the recorder does. A topic is read from DDS only while a client is
+  subscribed to it, with a reader that cannot hold a publisher back (``live.relay_qos``:
+  best-effort, keep-last 10; the engagement and run config reliable and latched, depth 1), and its
+  serialized bytes go to the
+  SDK as they came: nothing is decoded on the way;
+- the control loop's gains and controller (``/<loop_node>.<key>``), read and set through the loop
+  node's own parameter services (uwarm_tools.operate), so a value is checked exactly as a
+  ``ros2 param set`` is; a refused value keeps its old value and the reason comes as a status
+  message (warning) to the clients;
+- the operator's commands as services with JSON requests (/plant/arm, /plant/disarm, /reference/hold,
+  /reference/start, /plant/reset_faults), each answered as ``uwarm arm`` etc. answer;
+- the server's time: sim time while /clock has a publisher (a sim graph, ``uwarm replay --clock``),
+  else wall time; messages carry it as their log time.
+
+Isolation: the bridge is its own process; the SDK keeps a bounded queue per client
+(``client_queue`` messages, the oldest dropped) and writes to sockets on its own threads, so a slow or
+vanished client costs the graph nothing beyond the readers above (bench/loop_timing.py, the
+``live client`` row).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import threading
+import time
+from functools import partial
+from typing import Any
+
+import foxglove
+from foxglove import Channel, Schema
+from foxglove.websocket import (
+    Capability,
+    ChannelView,
+    Client,
+    MessageSchema,
+    Parameter,
+    Service,
+    ServiceRequest,
+    ServiceSchema,
+    StatusLevel,
+)
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
+from uwarm_core.config import ConfigError
+from uwarm_core.names import CLOCK
+from uwarm_ros.params import declare_params
+from uwarm_ros.rosutil import make_node_options, run_node
+
+from . import live, operate
+from .bag import msgdefs
+from .live_params import LIVE_NODE
+
+
+class _Topic:
+    __slots__ = ("channel", "clients", "subscription", "type_name")
+
+    def __init__(self, type_name: str, channel: Channel) -> None:
+        self.type_name = type_name
+        self.channel = channel
+        self.clients: set[int] = set()
+        self.subscription: Any = None
+
+
+class LiveNode(Node):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("live_node", **{**make_node_options(), **kwargs})
+        p = declare_params(self, LIVE_NODE)
+        self.port, self.host = int(p["port"]), str(p["host"])
+        self.loop_node = str(p["loop_node"])
+        self.exclude = {t if t.startswith("/") else f"/{t}" for t in p["exclude"]}
+        self.wait_s = float(p["command_wait_s"])
+        self.params = live.loop_parameters()
+        self._lock = threading.Lock()  # the topic table, between the executor and the SDK's threads
+        self._topics: dict[str, _Topic] = {}
+        self._skipped: set[str] = set()
+        self._pending = False
+        self._sim_clock_ns: int | None = None  # the last /clock, while /clock has a publisher
+        self._clock_sub: Any = None
+        # The operator's clients, one per kind (parameters, commands): a command that waits for
+        # the graph (arm: up to command_wait_s) must not hold a parameter read up; each is used by
+        # one call at a time (its executor is spun by the calling thread).
+        self._param_op, self._param_lock = operate.Operator("live_node_parameters"), threading.Lock()
+        self._cmd_op, self._cmd_lock = operate.Operator("live_node_commands"), threading.Lock()
+
+        self.context_fx = foxglove.Context()
+        services = [self._service(s) for s in live.SERVICES]
+        try:
+            self.server = foxglove.start_server(
+                name="uwarm live_node", host=self.host, port=self.port, context=self.context_fx,
+                capabilities=[Capability.Parameters, Capability.Services, Capability.Time],
+                server_listener=self, supported_encodings=["json"], services=services,
+                message_backlog_size=int(p["client_queue"]))
+        except Exception as exc:  # the port taken, an address not of this host
+            raise ConfigError(f"port/host: cannot serve on {self.host}:{self.port}: {exc} "
+                              "(another live_node or Foxglove bridge? --arg live_port=...)") from exc
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._wake = self.create_guard_condition(self._apply_subscriptions)
+        self.create_timer(float(p["discovery_period_s"]), self._discover, clock=steady)
+        self.create_timer(float(p["time_period_s"]), self._broadcast_time, clock=steady)
+        self._discover()
+        self.get_logger().info(
+            f"serving ws://{self.host}:{self.server.port} (Foxglove: open connection, Foxglove WebSocket); "
+            f"parameters of /{self.loop_node}; services {', '.join(s.name for s in live.SERVICES)}")
+
+    # -- time
+
+    def now_ns(self) -> int:
+        sim = self._sim_clock_ns
+        return sim if sim is not None else time.time_ns()
+
+    def _broadcast_time(self) -> None:
+        self.server.broadcast_time(self.now_ns())
+
+    def _on_clock(self, msg: Any) -> None:
+        self._sim_clock_ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+
+    def _follow_clock(self) -> None:
+        """Sim time while /clock has a publisher (its last value), wall time otherwise."""
+        has = self.count_publishers(CLOCK) > 0
+        if has and self._clock_sub is None:
+            from rosgraph_msgs.msg import Clock as ClockMsg
+
+            self._clock_sub = self.create_subscription(ClockMsg, CLOCK, self._on_clock, QoSProfile(
+                history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+            self.get_logger().info("/clock has a publisher: the server's time is sim time")
+        elif not has and self._clock_sub is not None:
+            self.destroy_subscription(self._clock_sub)
+            self._clock_sub, self._sim_clock_ns = None, None
+            self.get_logger().info("/clock has no publisher: the server's time is wall time")
+
+    # -- topics
+
+    def _discover(self) -> None:
+        self._follow_clock()
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._topics or topic in self._skipped:
+                continue
+            if topic in self.exclude or topic_or_service_is_hidden(topic) or len(types) != 1:
+                if len(types) > 1:
+                    self.get_logger().warn(f"{topic} has several types {types}: not offered")
+                self._skipped.add(topic)
+                continue
+            if not self.get_publishers_info_by_topic(topic):
+                continue  # only readers so far: nothing to relay
+            try:
+                spec = live.channel_spec(topic, types[0])
+            except msgdefs.MsgDefError as exc:
+                self._skipped.add(topic)
+                self.get_logger().error(f"{topic}: no definition of {types[0]} ({exc}); not offered")
+                continue
+            channel = Channel(topic, message_encoding=spec.message_encoding, context=self.context_fx,
+                              schema=Schema(name=spec.schema_name, encoding=spec.schema_encoding,
+                                            data=spec.schema.encode()))
+            with self._lock:
+                self._topics[topic] = _Topic(types[0], channel)
+
+    def on_subscribe(self, client: Client, channel: ChannelView) -> None:
+        self._client_change(channel.topic, client.id, True)
+
+    def on_unsubscribe(self, client: Client, channel: ChannelView) -> None:
+        self._client_change(channel.topic, client.id, False)
+
+    def _client_change(self, topic: str, client_id: int, subscribed: bool) -> None:
+        # An SDK thread: note it, and let the executor's thread make or drop the reader.
+        with self._lock:
+            entry = self._topics.get(topic)
+            if entry is None:
+                return
+            (entry.clients.add if subscribed else entry.clients.discard)(client_id)
+            self._pending = True
+        self._wake.trigger()
+
+    def _apply_subscriptions(self) -> None:
+        with self._lock:
+            if not self._pending:
+                return
+            self._pending = False
+            todo = [(t, e) for t, e in self._topics.items() if bool(e.clients) != (e.subscription is not None)]
+        for topic, entry in todo:
+            if entry.subscription is not None:
+                self.destroy_subscription(entry.subscription)
+                entry.subscription = None
+                self.get_logger().info(f"{topic}: no client left, reader dropped")
+                continue
+            offered = [(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE,
+                        p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL)
+                       for p in self.get_publishers_info_by_topic(topic)]
+            rq = live.relay_qos(topic, offered)
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=rq.depth,
+                             reliability=ReliabilityPolicy.RELIABLE if rq.reliable else ReliabilityPolicy.BEST_EFFORT,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL if rq.latched else DurabilityPolicy.VOLATILE)
+            entry.subscription = self.create_subscription(
+                msgdefs.import_message_class(entry.type_name), topic, partial(self._relay, entry.channel), qos,
+                raw=True)
+            self.get_logger().info(f"{topic}: relayed ({'reliable, latched' if rq.latched else 'best-effort'}, "
+                                   f"depth {rq.depth})")
+
+    def _relay(self, channel: Channel, data: bytes) -> None:
+        channel.log(data, log_time=self.now_ns())
+
+    # -- parameters (SDK threads)
+
+    def _values(self, keys: list[str]) -> list[Parameter]:
+        with self._param_lock:
+            got = self._param_op.get_parameters(self.loop_node, keys, self.wait_s)
+        if isinstance(got, str):
+            self.server.publish_status(f"parameters of /{self.loop_node}: {got}", StatusLevel.Error)
+            return []
+        return [Parameter(live.client_name(self.loop_node, k), value=live.client_value(self.params[k], v))
+                for k, v in got.items() if v is not None]
+
+    def on_get_parameters(self, client: Client, param_names: list[str], request_id: str | None = None
+                          ) -> list[Parameter]:
+        keys = [k for k in (live.split_client_name(n, self.loop_node) for n in param_names) if k in self.params]
+        return self._values(keys if param_names else list(self.params))
+
+    def on_set_parameters(self, client: Client, parameters: list[Parameter], request_id: str | None = None
+                          ) -> list[Parameter]:
+        keys = []
+        for p in parameters:
+            key = live.split_client_name(p.name, self.loop_node)
+            if key not in self.params:
+                self.server.publish_status(
+                    f"{p.name}: not a run-time parameter of the loop; these are: "
+                    f"{', '.join(live.client_name(self.loop_node, k) for k in self.params)}", StatusLevel.Warning)
+                continue
+            value = live.ros_value(self.params[key], p.get_value())
+            with self._param_lock:
+                ok, reason = self._param_op.set_parameter(self.loop_node, key, value, self.wait_s)
+            if ok:
+                self.get_logger().info(f"client {client.id}: {p.name} = {value!r}")
+            else:
+                self.server.publish_status(f"{p.name} = {json.dumps(value)} refused: {reason}", StatusLevel.Warning)
+                self.get_logger().warn(f"client {client.id}: {p.name} = {value!r} refused: {reason}")
+            keys.append(key)
+        return self._values(keys)
+
+    # -- services (SDK threads)
+
+    def _service(self, spec: live.LiveService) -> Service:
+        def schema(name: str, body: dict[str, Any]) -> MessageSchema:
+            return MessageSchema(encoding="json", schema=Schema(name=name, encoding="jsonschema",
+                                                                data=json.dumps(body).encode()))
+        return Service(spec.name, handler=partial(self._call, spec), schema=ServiceSchema(
+            name=live.SCHEMA_TYPE, request=schema(f"{spec.command} request", live.request_schema(spec)),
+            response=schema(f"{spec.command} response", live.RESPONSE_SCHEMA)))
+
+    def _call(self, spec: live.LiveService, request: ServiceRequest) -> bytes:
+        req = live.parse_request(spec, request.payload)  # a RequestError: the SDK's call failure, its text
+        out = io.StringIO()
+        with self._cmd_lock:
+            code = operate.run(self._cmd_op, spec.command, self.wait_s, out=out, source=req.get("source"))
+        text = live.operator_text(out.getvalue().splitlines())
+        self.get_logger().info(f"client {request.client_id}: {spec.name}: {text}")
+        return live.response(code == 0, text)
+
+    def on_stop(self) -> None:
+        self.server.stop()
+        for op in (self._param_op, self._cmd_op):
+            op.close()
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(LiveNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

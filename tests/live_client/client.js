@@ -1,0 +1,165 @@
+#!/usr/bin/env node
+// An independent Foxglove WebSocket client for uwarm's live bridge (tests/test_live.py, bench):
+// the published @foxglove/ws-protocol client, schemas parsed by @foxglove/rosmsg and CDR decoded by
+// @foxglove/rosmsg2-serialization, no uwarm code. Driven by JSON lines on stdin, it reports JSON
+// lines on stdout, so the Python test judges what a Foxglove client sees:
+//
+//   node client.js ws://127.0.0.1:8765
+//   stdin:  {"op":"subscribe","topics":["/joint_states"]}   or {"op":"subscribe","all":true,"print":false}
+//           {"op":"getParameters","names":["/adrc_node.rho"],"id":"g1"}
+//           {"op":"setParameters","parameters":[{"name":"/adrc_node.rho","value":1.1}],"id":"s1"}
+//           {"op":"call","service":"/plant/arm","request":{},"callId":1}
+//           {"op":"counts"}    {"op":"close"}
+//   stdout: {"event":"serverInfo"|"advertise"|"services"|"message"|"time"|"parameterValues"|"status"|
+//            "serviceCallResponse"|"serviceCallFailure"|"counts"|"error"|"close", ...}
+"use strict";
+
+const readline = require("node:readline");
+const WebSocket = require("ws");
+const { FoxgloveClient } = require("@foxglove/ws-protocol");
+const { parse } = require("@foxglove/rosmsg");
+const { MessageReader } = require("@foxglove/rosmsg2-serialization");
+
+const url = process.argv[2];
+if (!url) {
+  process.stderr.write("usage: node client.js ws://HOST:PORT\n");
+  process.exit(2);
+}
+
+// BigInt (int64, the server's timestamps) and typed arrays (float64[]) as JSON numbers and lists.
+function plain(_key, value) {
+  if (typeof value === "bigint") return Number(value);
+  if (ArrayBuffer.isView(value) && !(value instanceof DataView)) return Array.from(value);
+  return value;
+}
+function emit(event, body) {
+  process.stdout.write(JSON.stringify({ event, ...body }, plain) + "\n");
+}
+
+// The Foxglove SDK's servers speak "foxglove.sdk.v1", the same protocol as ws-protocol's
+// "foxglove.websocket.v1" under a new name (ros-foxglove-bridge 3.x did the same); the client checks
+// neither, the handshake picks the one the server knows.
+const SUBPROTOCOLS = ["foxglove.sdk.v1", FoxgloveClient.SUPPORTED_SUBPROTOCOL];
+const client = new FoxgloveClient({ ws: new WebSocket(url, SUBPROTOCOLS) });
+const channels = new Map(); // channel id -> {topic, reader}
+const byTopic = new Map(); // topic -> channel id
+const subs = new Map(); // subscription id -> channel id
+const services = new Map(); // name -> service
+const wanted = new Set();
+let wantAll = false;
+let printMessages = true;
+const counts = {};
+const textDecoder = new TextDecoder();
+
+function subscribeWanted() {
+  for (const [id, ch] of channels) {
+    if (ch.subscribed || !(wantAll || wanted.has(ch.topic))) continue;
+    ch.subscribed = true;
+    subs.set(client.subscribe(id), id);
+  }
+}
+
+client.on("open", () => emit("open", {}));
+client.on("error", (err) => emit("error", { message: String(err && err.message ? err.message : err) }));
+client.on("close", () => {
+  emit("close", {});
+  process.exit(0);
+});
+client.on("serverInfo", (info) => emit("serverInfo", { name: info.name, capabilities: info.capabilities,
+  supportedEncodings: info.supportedEncodings }));
+client.on("status", (s) => emit("status", { level: s.level, message: s.message, id: s.id }));
+client.on("time", (t) => emit("time", { timestamp: t.timestamp }));
+client.on("advertise", (list) => {
+  const out = [];
+  for (const ch of list) {
+    let reader = null;
+    let error = null;
+    try {
+      if (ch.encoding !== "cdr" || ch.schemaEncoding !== "ros2msg") throw new Error(`not cdr/ros2msg: ${ch.encoding}/${ch.schemaEncoding}`);
+      reader = new MessageReader(parse(ch.schema, { ros2: true }));
+    } catch (err) {
+      error = String(err.message || err);
+    }
+    channels.set(ch.id, { topic: ch.topic, reader, subscribed: false });
+    byTopic.set(ch.topic, ch.id);
+    out.push({ id: ch.id, topic: ch.topic, encoding: ch.encoding, schemaName: ch.schemaName,
+      schemaEncoding: ch.schemaEncoding, schema: ch.schema, error });
+  }
+  emit("advertise", { channels: out });
+  subscribeWanted();
+});
+client.on("unadvertise", (ids) => {
+  for (const id of ids) channels.delete(id);
+  emit("unadvertise", { ids });
+});
+client.on("advertiseServices", (list) => {
+  for (const s of list) services.set(s.name, s);
+  emit("services", { services: list.map((s) => ({ name: s.name, type: s.type, id: s.id,
+    request: s.request, response: s.response })) });
+});
+client.on("message", ({ subscriptionId, timestamp, data }) => {
+  const ch = channels.get(subs.get(subscriptionId));
+  if (!ch) return;
+  counts[ch.topic] = (counts[ch.topic] || 0) + 1;
+  if (!printMessages) return;
+  let msg = null;
+  let error = null;
+  try {
+    msg = ch.reader.readMessage(new Uint8Array(data.buffer, data.byteOffset, data.byteLength));
+  } catch (err) {
+    error = String(err.message || err);
+  }
+  emit("message", { topic: ch.topic, logTime: timestamp, msg, error });
+});
+client.on("parameterValues", (p) => emit("parameterValues", { id: p.id, parameters: p.parameters }));
+client.on("serviceCallResponse", (r) => {
+  const text = textDecoder.decode(new Uint8Array(r.data.buffer, r.data.byteOffset, r.data.byteLength));
+  let response = null;
+  try {
+    response = JSON.parse(text);
+  } catch {
+    response = { raw: text };
+  }
+  emit("serviceCallResponse", { serviceId: r.serviceId, callId: r.callId, encoding: r.encoding, response });
+});
+client.on("serviceCallFailure", (f) => emit("serviceCallFailure", { serviceId: f.serviceId, callId: f.callId,
+  message: f.message }));
+
+const commands = readline.createInterface({ input: process.stdin });
+commands.on("line", (line) => {
+  if (!line.trim()) return;
+  const cmd = JSON.parse(line);
+  switch (cmd.op) {
+    case "subscribe":
+      for (const t of cmd.topics || []) wanted.add(t);
+      wantAll = wantAll || Boolean(cmd.all);
+      if (cmd.print === false) printMessages = false;
+      subscribeWanted();
+      break;
+    case "getParameters":
+      client.getParameters(cmd.names, cmd.id);
+      break;
+    case "setParameters":
+      client.setParameters(cmd.parameters, cmd.id);
+      break;
+    case "call": {
+      const service = services.get(cmd.service);
+      if (!service) {
+        emit("serviceCallFailure", { callId: cmd.callId, message: `no service ${cmd.service} advertised` });
+        break;
+      }
+      const data = new TextEncoder().encode(JSON.stringify(cmd.request || {}));
+      client.sendServiceCallRequest({ serviceId: service.id, callId: cmd.callId, encoding: "json", data });
+      break;
+    }
+    case "counts":
+      emit("counts", { counts });
+      break;
+    case "close":
+      client.close();
+      break;
+    default:
+      emit("error", { message: `unknown op ${cmd.op}` });
+  }
+});
+commands.on("close", () => client.close());
