@@ -1,0 +1,243 @@
+"""The live view (issue 15): live_node's tables, its place in the profiles, and the bridge judged by an
+independent client, npm's Foxglove WebSocket client run by Node.js (tests/live_client), on a running sim
+graph and on a replayed bag. A machine without Node.js or the client's packages fails here, saying so."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+from live_support import client_missing, connect, free_port
+from support import RT_ENV, start_module, stop
+
+from uwarm_tools import live
+from uwarm_tools.bag import msgdefs, read_messages
+from uwarm_tools.profile import ProfileError, load_profile
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _need_client() -> None:
+    if why := client_missing():
+        pytest.fail(why)
+
+
+def _stamp_ns(msg: dict) -> int:
+    return msg["header"]["stamp"]["sec"] * 1_000_000_000 + msg["header"]["stamp"]["nanosec"]
+
+
+# --------------------------------------------------------------------------- the tables (no ROS)
+
+
+def test_channels_carry_the_recorders_schema_text():
+    spec = live.channel_spec("/adrc/state", "uwarm_msgs/AdrcState")
+    assert (spec.schema_name, spec.message_encoding, spec.schema_encoding) == \
+        ("uwarm_msgs/msg/AdrcState", "cdr", "ros2msg")
+    assert spec.schema == msgdefs.full_text("uwarm_msgs/msg/AdrcState")
+    assert "MSG: std_msgs/Header" in spec.schema and "MSG: builtin_interfaces/Time" in spec.schema
+
+
+def test_relay_qos_never_acknowledges_the_loops_topics():
+    reliable_latched = [(True, True)]
+    data = live.relay_qos("/joint_states", reliable_latched)
+    assert not data.reliable and not data.latched and data.depth == live.RELAY_DEPTH
+    state = live.relay_qos("/plant/engagement", reliable_latched)
+    assert state.reliable and state.latched and state.depth == 1
+    # a best-effort or volatile publisher among them: no latched reader would match it
+    assert not live.relay_qos("/plant/engagement", [(True, True), (False, False)]).reliable
+
+
+def test_parameters_are_the_loops_run_time_keys():
+    params = live.loop_parameters()
+    assert {"controller", "rho", "eso.b1", "pd_fl.kp", "csmc.k"} <= set(params)
+    assert "loop.rate_hz" not in params and "reference_sync" not in params  # read-only
+    assert live.client_name("adrc_node", "eso.b1") == "/adrc_node.eso.b1"
+    assert live.split_client_name("/adrc_node.eso.b1", "adrc_node") == "eso.b1"
+    assert live.split_client_name("/driver_node.rho", "adrc_node") is None
+    # JSON's one number type: whole numbers become floats for a float key, the rest is the node's to judge
+    assert live.ros_value(params["eso.b1"], [2000, 2100]) == [2000.0, 2100.0]
+    assert isinstance(live.ros_value(params["rho"], 1), float)
+    assert live.ros_value(params["rho"], "fast") == "fast"
+    assert live.ros_value(params["eso.substeps"], 10) == 10
+
+
+def test_service_requests_are_checked_against_their_schema():
+    start = next(s for s in live.SERVICES if s.command == "start")
+    arm = next(s for s in live.SERVICES if s.command == "arm")
+    assert {s.command for s in live.SERVICES} == {"arm", "disarm", "hold", "start", "reset-faults"}
+    assert live.parse_request(arm, b"") == {} and live.parse_request(start, b'{"source": "planned"}') == \
+        {"source": "planned"}
+    for service, payload, words in [(arm, b'{"source": "planned"}', "unknown field(s) ['source']"),
+                                    (start, b'{"source": "fast"}', "allowed: analytic, trajectory, planned"),
+                                    (arm, b"[1]", "must be a JSON object"), (arm, b"{", "not JSON")]:
+        with pytest.raises(live.RequestError, match=r".*") as err:
+            live.parse_request(service, payload)
+        assert words in str(err.value)
+    assert live.request_schema(start)["properties"]["source"]["enum"] == list(live.SOURCES)
+
+
+# --------------------------------------------------------------------------- the profiles
+
+
+def test_live_node_is_in_every_profile_behind_live():
+    assert "live_node" not in [n.name for n in load_profile("sim").nodes]
+    sim = {n.name: n for n in load_profile("sim", {"live": "true", "live_port": "9000"}).nodes}
+    assert sim["live_node"].parameters["port"] == 9000 and not sim["live_node"].required
+    for name in ("rig", "hil", "rig_composed", "hil_composed"):
+        nodes = {n.name: n for n in load_profile(name).nodes}
+        assert nodes["live_node"].parameters["port"] == live.DEFAULT_PORT, name
+        assert nodes["live_node"].parameters.get("loop_node", "adrc_node") == \
+            ("driver_node" if "composed" in name else "adrc_node")
+        assert "live_node" not in [n.name for n in load_profile(name, {"live": "false"}).nodes]
+    with pytest.raises(ProfileError, match=r"--arg live=maybe must be true or false"):
+        load_profile("hil", {"live": "maybe"})
+
+
+# --------------------------------------------------------------------------- the bridge, an npm client
+
+
+@pytest.mark.timeout(240)
+def test_npm_client_watches_tunes_and_engages_a_sim_graph(ros_workspace, domain, tmp_path):
+    """The issue's 'Done when' on the realtime sim: values that match the run's own bag, a gain set and
+    an invalid one refused with its reason, arm and start from the client and the engagement seen."""
+    _need_client()
+    root = tmp_path / "ws"
+    shutil.copytree(ROOT / "config", root / "config")
+    scen = yaml.safe_load((root / "config" / "scenarios" / "paper_nominal.yaml").read_text())
+    scen["sim_node"]["ros__parameters"]["duration_s"] = 600.0  # the test stops the run, not the scenario
+    (root / "config" / "scenarios" / "paper_nominal.yaml").write_text(yaml.safe_dump(scen))
+    port, run_dir = free_port(), tmp_path / "run"
+    env = {**os.environ, "UWARM_ROOT": str(root), **RT_ENV}
+    launch = subprocess.Popen(
+        [sys.executable, "-m", "uwarm_tools.cli", "launch", "sim", "--arg", "live=true", "--arg", f"live_port={port}",
+         "--arg", "clock=realtime", "--arg", "reference_sync=latest", "--arg", "scenario=paper_nominal",
+         "--arg", "run=run", "--arg", f"run_dir={run_dir}"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    client = None
+    try:
+        client = connect(f"ws://127.0.0.1:{port}", timeout=60)
+        info = client.of("serverInfo")[0]
+        assert {"parameters", "services", "time"} <= set(info["capabilities"])
+        client.send(op="subscribe", topics=["/joint_states", "/joint_command", "/plant/engagement"])
+        client.wait_for(lambda: client.messages("/joint_states"), 60, "/joint_states message")
+        channels = {c["topic"]: c for e in client.of("advertise") for c in e["channels"]}
+        assert channels["/joint_states"]["schema"] == msgdefs.full_text("sensor_msgs/msg/JointState")
+        assert all(c["error"] is None for c in channels.values()), channels
+
+        # A gain: set, and read back as the node holds it.
+        name = "/adrc_node.eso.b1"
+        client.send(op="setParameters", parameters=[{"name": name, "value": [2100, 2100]}], id="set")
+        got = client.wait_for(lambda: client.of("parameterValues", id="set"), 30, "setParameters answer")
+        assert got[0]["parameters"] == [{"name": name, "type": "float64_array", "value": [2100, 2100]}]
+        client.send(op="getParameters", names=[name, "/adrc_node.rho"], id="get")
+        got = client.wait_for(lambda: client.of("parameterValues", id="get"), 30, "getParameters answer")
+        assert {p["name"]: p["value"] for p in got[0]["parameters"]} == {name: [2100, 2100], "/adrc_node.rho": 1}
+        # An invalid one: the value stays, the reason is ROS's range check, as ros2 param set says it.
+        client.send(op="setParameters", parameters=[{"name": "/adrc_node.rho", "value": 50.0}], id="bad")
+        got = client.wait_for(lambda: client.of("parameterValues", id="bad"), 30, "refused setParameters answer")
+        assert got[0]["parameters"] == [{"name": "/adrc_node.rho", "type": "float64", "value": 1}]
+        status = client.wait_for(lambda: [s for s in client.of("status") if "/adrc_node.rho" in s["message"]],
+                                 10, "status for the refused value")
+        assert "refused" in status[0]["message"] and "out of range" in status[0]["message"], status
+        client.send(op="setParameters", parameters=[{"name": "/adrc_node.controller", "value": "lqr"}], id="bad2")
+        client.wait_for(lambda: client.of("parameterValues", id="bad2"), 30, "refused controller answer")
+        status = client.wait_for(lambda: [s for s in client.of("status") if "controller" in s["message"]],
+                                 10, "status for the refused controller")
+        assert "lqr" in status[0]["message"] and "adrc" in status[0]["message"], status  # the node's choices
+
+        # Arm and start from the client; the plant's engagement follows.
+        client.send(op="call", service="/plant/arm", request={}, callId=1)
+        res = client.wait_for(lambda: client.of("serviceCallResponse", callId=1), 60, "arm answer")[0]
+        assert res["response"]["success"] and "armed" in res["response"]["message"], res
+        client.wait_for(lambda: [m for m in client.messages("/plant/engagement") if m["msg"]["state"] == "ARMED"],
+                        10, "ARMED on /plant/engagement")
+        client.send(op="call", service="/reference/start", request={}, callId=2)
+        res = client.wait_for(lambda: client.of("serviceCallResponse", callId=2), 60, "start answer")[0]
+        assert res["response"]["success"] and "started" in res["response"]["message"], res
+        client.send(op="call", service="/reference/start", request={"source": "fast"}, callId=3)
+        fail = client.wait_for(lambda: client.of("serviceCallFailure", callId=3), 30, "refused request")[0]
+        assert "allowed: analytic, trajectory, planned" in fail["message"]
+        n0 = len(client.messages("/joint_command"))
+        client.wait_for(lambda: len(client.messages("/joint_command")) >= n0 + 40, 30, "40 commands after start")
+    finally:
+        if client is not None:
+            client.close()
+        launch.send_signal(signal.SIGINT)
+        out = launch.communicate(timeout=60)[0]
+    assert launch.returncode == 0, out[-4000:]
+
+    # What the client decoded is what the recorder wrote, matched by header stamp.
+    bag = {}
+    for m in read_messages(run_dir / "run.mcap", topics=["/joint_states", "/joint_command"]):
+        bag[(m.topic, m.message.header.stamp.sec * 1_000_000_000 + m.message.header.stamp.nanosec)] = m.message
+    for topic, fields in (("/joint_states", ("position", "velocity", "effort")), ("/joint_command", ("effort",))):
+        seen = client.messages(topic)
+        matched = [(e["msg"], bag[(topic, _stamp_ns(e["msg"]))]) for e in seen if (topic, _stamp_ns(e["msg"])) in bag]
+        assert len(matched) >= 0.9 * len(seen) and len(matched) >= 40, (topic, len(matched), len(seen))
+        for decoded, recorded in matched:
+            assert decoded["name"] == list(recorded.name)
+            for f in fields:
+                assert decoded[f] == list(getattr(recorded, f)), (topic, f)
+    armed = [e for e in client.messages("/joint_command") if any(e["msg"]["effort"])]
+    assert armed, "no non-zero command reached the client"
+
+
+@pytest.mark.timeout(120)
+def test_replay_shows_a_past_run_on_its_own_clock(ros_workspace, domain, tmp_path):
+    """uwarm replay --clock with the bridge up: the client gets the bag's /joint_states, and the server's
+    time is the bag's (a clock far from today's wall time, so following it cannot be a coincidence)."""
+    _need_client()
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    from uwarm_tools.bag import BagWriter
+
+    t0 = 1_000_000_000_000  # 1000 s: the bag's clock (1970), not today's
+    period = 50_000_000
+    sent = {}
+    bag_path = tmp_path / "past.mcap"
+    with BagWriter(bag_path) as w:
+        w.add_topic("/joint_states", "sensor_msgs/msg/JointState", {"reliability": "reliable",
+                                                                    "durability": "volatile"})
+        for k in range(60):
+            t = t0 + k * period
+            msg = JointState(name=["joint1", "joint2"], position=[0.01 * k, -0.02 * k], velocity=[0.5, k * 0.1],
+                             effort=[1.0 + k, 2.0])
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t, 1_000_000_000)
+            sent[t] = msg
+            w.write("/joint_states", serialize_message(msg), t, t)
+    port = free_port()
+    bridge = start_module(domain, "uwarm_tools.live_node", "--ros-args", "-p", f"port:={port}",
+                          "-p", "time_period_s:=0.05")
+    client = replay = None
+    try:
+        client = connect(f"ws://127.0.0.1:{port}", timeout=60)
+        replay = start_module(domain, "uwarm_tools.cli", "replay", str(bag_path), "--clock",
+                              "--wait-for-subscribers", "30", "--no-progress")
+        # the bridge subscribes once the topic exists and a client asks for it
+        client.send(op="subscribe", topics=["/joint_states"])
+        client.wait_for(lambda: len(client.messages("/joint_states")) >= 20, 60, "20 replayed /joint_states")
+        code, out = stop(replay, timeout=60)
+        replay = None
+        assert code == 0, out
+    finally:
+        if replay is not None:
+            stop(replay)
+        if client is not None:
+            client.close()
+        _, bridge_out = stop(bridge)
+    for i, e in enumerate(client.messages("/joint_states")):
+        t = _stamp_ns(e["msg"])
+        assert t in sent, t
+        assert e["msg"]["position"] == list(sent[t].position) and e["msg"]["effort"] == list(sent[t].effort)
+        if i > 0:  # the first may come before the bridge took the first /clock
+            assert t0 <= e["logTime"] <= t0 + 59 * period  # relayed at the bag's time
+    in_bag = [e["timestamp"] for e in client.of("time") if t0 <= e["timestamp"] <= t0 + 59 * period]
+    assert len(in_bag) >= 10, (client.of("time")[:5], bridge_out[-2000:])
+    assert in_bag == sorted(in_bag)
