@@ -48,11 +48,26 @@ if [ "$(cat install/.uwarm-src 2>/dev/null)" != "$src_hash" ]; then
   echo "$src_hash" > install/.uwarm-src
 fi
 
-# 3. bytecode for our sources: this environment sets PYTHONDONTWRITEBYTECODE, so without it every
+# 3. the live view's test client (tests/live_client: npm's Foxglove WebSocket client, run by Node.js
+# in tests/test_live.py and bench/loop_timing.py), from its committed package-lock.json. Without
+# Node.js the rest of the setup still works; the live tests then fail, saying what is missing.
+npm_hash=$(hash_of tests/live_client/package.json tests/live_client/package-lock.json)
+if [ "$(cat tests/live_client/node_modules/.uwarm-npm 2>/dev/null)" != "$npm_hash" ]; then
+  if command -v npm >/dev/null 2>&1; then
+    echo "setup: npm ci (tests/live_client)"
+    ( cd tests/live_client && npm ci --no-audit --no-fund --loglevel=error )
+    echo "$npm_hash" > tests/live_client/node_modules/.uwarm-npm
+  else
+    echo "setup: WARNING: npm not found: the live view's test client is not installed (Debian: apt-get install" \
+      "nodejs npm, then make setup); tests/test_live.py will fail until it is" >&2
+  fi
+fi
+
+# 4. bytecode for our sources: this environment sets PYTHONDONTWRITEBYTECODE, so without it every
 # node would compile every uwarm module again at each start (bench/startup.py measures start-up).
 "$VENV/bin/python" -m compileall -q src >/dev/null
 
-# 4. the front door: `uwarm` on the venv's PATH, with the overlay sourced
+# 5. the front door: `uwarm` on the venv's PATH, with the overlay sourced
 cat > "$VENV/bin/uwarm" <<SHIM
 #!/usr/bin/env bash
 source "$ROOT/scripts/env.sh"

@@ -70,9 +70,9 @@ class LiveClient:
             if value:
                 return value
             if self.proc.poll() is not None or time.monotonic() > t_end:
-                raise AssertionError(f"live client: no {what} within {timeout:g} s (client "
-                                     f"{'exited ' + str(self.proc.returncode) if self.proc.poll() is not None else 'running'}"
-                                     f"); last events: {self.tail()}; other output: {''.join(self.other)[-2000:]}")
+                state = "running" if self.proc.poll() is None else f"exited {self.proc.returncode}"
+                raise AssertionError(f"live client: no {what} within {timeout:g} s (client {state}); last events: "
+                                     f"{self.tail()}; other output: {''.join(self.other)[-2000:]}")
             time.sleep(0.02)
 
     def tail(self, n: int = 8) -> list[str]:

@@ -15,10 +15,10 @@ import pytest
 import yaml
 from live_support import client_missing, connect, free_port
 from support import RT_ENV, start_module, stop
-
-from uwarm_tools import live
 from uwarm_tools.bag import msgdefs, read_messages
 from uwarm_tools.profile import ProfileError, load_profile
+
+from uwarm_tools import live
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -195,7 +195,6 @@ def test_replay_shows_a_past_run_on_its_own_clock(ros_workspace, domain, tmp_pat
     _need_client()
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
-
     from uwarm_tools.bag import BagWriter
 
     t0 = 1_000_000_000_000  # 1000 s: the bag's clock (1970), not today's
@@ -241,3 +240,85 @@ def test_replay_shows_a_past_run_on_its_own_clock(ros_workspace, domain, tmp_pat
     in_bag = [e["timestamp"] for e in client.of("time") if t0 <= e["timestamp"] <= t0 + 59 * period]
     assert len(in_bag) >= 10, (client.of("time")[:5], bridge_out[-2000:])
     assert in_bag == sorted(in_bag)
+
+
+# --------------------------------------------------------------------------- the pool layout
+
+
+def _msg_fields(type_name: str) -> dict[str, str]:
+    """A .msg's fields, name -> type (constants left out), from the definition ROS installs."""
+    fields = {}
+    for raw in msgdefs.find_msg_file(type_name).read_text().splitlines():
+        line = raw.split("#", 1)[0].strip()
+        if line and "=" not in line:
+            ftype, name = line.split()[:2]
+            fields[name] = ftype
+    return fields
+
+
+def _resolve(type_name: str, path: list[str], where: str) -> None:
+    """Every step of a message path (``position[0]``, ``header.stamp``) is a field of its message."""
+    pkg = msgdefs.split_type_name(type_name)[0]
+    for i, step in enumerate(path):
+        name, _, index = step.partition("[")
+        fields = _msg_fields(type_name)
+        assert name in fields, f"{where}: {type_name} has no field {name!r} (fields: {sorted(fields)})"
+        ftype = fields[name]
+        assert bool(index) == ftype.endswith("]"), f"{where}: {name} is {ftype}: index it if and only if an array"
+        base = ftype.split("[")[0]
+        if i + 1 < len(path):
+            type_name = base if "/" in base else ("std_msgs/Header" if base == "Header" else f"{pkg}/{base}")
+            pkg = msgdefs.split_type_name(type_name)[0]
+
+
+def test_pool_layout_paths_are_real_topics_and_fields():
+    from uwarm_core import engagement, names
+    from uwarm_tools import live_layout
+
+    path = ROOT / "config" / live_layout.LAYOUT
+    assert path.read_text() == live_layout.render(ROOT / "config"), "python -m uwarm_tools.live_layout"
+    layout = yaml.safe_load(path.read_text())
+    types = {names.JOINT_STATES: "sensor_msgs/msg/JointState", names.JOINT_COMMAND: "uwarm_msgs/msg/JointTorqueCommand",
+             names.REFERENCE: "uwarm_msgs/msg/JointReference", names.ADRC_STATE: "uwarm_msgs/msg/AdrcState",
+             names.GROUND_TRUTH: "uwarm_msgs/msg/SimGroundTruth", names.DRIVER_STATUS: "uwarm_msgs/msg/ActuatorStatus",
+             names.DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
+             engagement.ENGAGEMENT_TOPIC: "uwarm_msgs/msg/Engagement"}
+    script = layout["userNodes"]["uwarm-limits"]["sourceCode"]
+    assert f'output = "{live_layout.SCRIPT_TOPIC}"' in script
+    kinds: dict[str, int] = {}
+    topics_shown = set()
+    for pid, cfg in layout["configById"].items():
+        kind = pid.split("!")[0]
+        kinds[kind] = kinds.get(kind, 0) + 1
+        paths = [s["value"] for s in cfg.get("paths", [])]
+        paths += [cfg[k] for k in ("topicPath", "topicToRender") if k in cfg]
+        for p in paths:
+            topic, *steps = p.split(".")
+            topics_shown.add(topic)
+            if topic == live_layout.SCRIPT_TOPIC:
+                assert len(steps) == 1 and steps[0].split("[")[0] in live_layout.SCRIPT_FIELDS, p
+                assert f"{steps[0].split('[')[0]}:" in script, p  # the script returns that field
+                continue
+            assert topic in types, f"{pid}: {topic} is not a topic of the graph"
+            _resolve(types[topic], steps, f"{pid} {p}")
+        if kind == "CallService":
+            assert cfg["serviceName"] in {s.name for s in live.SERVICES}, pid
+    assert kinds["Plot"] == 6 and kinds["CallService"] == 4 and kinds["DiagnosticSummary"] == 1, kinds
+    assert set(types) <= topics_shown
+    # the constants the plots draw are the report's band and the arm's limits
+    from uwarm_core.model import ArmParams
+    from uwarm_tools.report.metrics import SETTLE_BAND_RAD
+
+    limit = ArmParams.from_file(ROOT / "config" / "arm.yaml").torque_limit
+    assert f"BAND = {SETTLE_BAND_RAD:g};" in script and f"TORQUE_LIMIT = [{limit[0]:g}, {limit[1]:g}];" in script
+    # every panel is placed in the mosaic exactly once
+    placed: list[str] = []
+
+    def walk(node):
+        if isinstance(node, str):
+            placed.append(node)
+        else:
+            walk(node["first"])
+            walk(node["second"])
+    walk(layout["layout"])
+    assert sorted(placed) == sorted(layout["configById"])

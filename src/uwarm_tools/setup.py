@@ -9,7 +9,8 @@ package_name = "uwarm_tools"
 config_files = [
     (f"share/{package_name}/{d}", sorted(glob(f"../../{d}/*.yaml")))
     for d in ("config", "config/scenarios", "config/profiles")
-] + [(f"share/{package_name}/config/dds", sorted(glob("../../config/dds/*.xml")))]
+] + [(f"share/{package_name}/config/dds", sorted(glob("../../config/dds/*.xml"))),
+      (f"share/{package_name}/config/foxglove", sorted(glob("../../config/foxglove/*.json")))]
 
 setup(
     name=package_name,
