@@ -25,6 +25,10 @@ adrc_node runs on a thread and wait set of its own (uwarm_ros.control_thread: on
 above the node's other threads, GIL switch interval 0.5 ms); the rest of each node spins in
 rclpy's SingleThreadedExecutor.
 
+Live rows (issue 15): the same tuned sim graph with the live bridge (`--arg live=true`, uwarm_tools.live_node)
+and the tests' npm Foxglove client (bench/_live_client.py) subscribed to every channel; then with that client
+frozen (SIGSTOP) 10 s after it subscribed, a client that stops reading: what the bridge costs the loop.
+
 Composed rows (issue 13): `uwarm launch hil_composed --engage --arg transport=canopen`, the same
 scenario, the loop in driver_node (uwarm_driver.composed): jitter is that of the driver's cycle,
 whose start writes each command to the drives (RPDO, then SYNC), and state→command is the loop's
@@ -62,6 +66,16 @@ def fifo_permitted() -> str:
 
 
 FLOOD = [sys.executable, "bench/_param_flood.py", "--rate", "100", "--start-after", f"{WARMUP_S:g}"]
+LIVE = [sys.executable, "bench/_live_client.py"]  # + --port: the tests' npm Foxglove client, every channel
+FREEZE_AFTER_S = 10.0  # live_frozen: the client stops reading this long after subscribing
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
 STRESS = [sys.executable, "-c", "while True: pass"]
 
 
@@ -78,6 +92,11 @@ def run_graph(seconds: float, env_extra: dict[str, str], load: str, tag: str, co
     cmd = ["uwarm", "launch", *graph, "--engage", "--duration", f"{seconds + WARMUP_S + 8:g}",
            "--arg", "scenario=realtime_endurance", "--arg", f"run=timing-{tag}", "--arg", f"run_dir={work / 'run'}"]
     side = {"stress": STRESS, "flood": FLOOD}.get(load)
+    if load.startswith("live"):  # the live bridge in the graph, a Foxglove client subscribed to all of it
+        port = free_port()
+        cmd += ["--arg", "live=true", "--arg", f"live_port={port}"]
+        freeze = ["--freeze-after", f"{FREEZE_AFTER_S:g}"] if load == "live_frozen" else []
+        side = [*LIVE, "--port", str(port), *freeze]
     helper = subprocess.Popen(side, cwd=ROOT, env=env, stdout=subprocess.PIPE, text=True) if side else None
     probe_out = str(work / "probe.json")
     probe = _probe.start(seconds + WARMUP_S + 60, probe_out, ROOT)
@@ -164,9 +183,13 @@ def main(argv: list[str] | None = None) -> int:
     seconds = 600.0 if ns.full else ns.seconds
     configs = [("default", {"UWARM_RT_GC": "default", "UWARM_RT_FIFO": "0"}),
                ("tuned", {"UWARM_RT_GC": "idle", "UWARM_RT_FIFO": "50"})]
-    loads = {"idle": "idle", "stress": "other core loaded", "flood": "parameter flood 100/s"}
+    loads = {"idle": "idle", "stress": "other core loaded", "flood": "parameter flood 100/s",
+             "live": "live bridge, a client on every channel",
+             "live_frozen": f"live bridge, the client frozen after {FREEZE_AFTER_S:g} s"}
     runs = [(name, env, load) for name, env in configs for load in ("idle", "stress")]
     runs.append(("tuned", configs[1][1], "flood"))  # the flood: with the options that meet the most
+    # issue 15: what the live bridge costs the loop, with a client reading everything and one that stopped
+    runs += [("tuned", configs[1][1], load) for load in ("live", "live_frozen")]
     runs += [("composed", configs[1][1], load) for load in ("idle", "stress")]  # the loop inside driver_node
     if ns.only:
         runs = [r for r in runs if f"{r[0]}-{r[2]}" in ns.only.split(",")]
@@ -176,7 +199,10 @@ def main(argv: list[str] | None = None) -> int:
         composed = name == "composed"
         stats, cmd, note = run_graph(seconds, env, load, tag, composed)
         extra = {"stress": "  (+ `python -c 'while True: pass'`)",
-                 "flood": f"  (+ `python {' '.join(FLOOD[1:])}`: {note})"}.get(load, "")
+                 "flood": f"  (+ `python {' '.join(FLOOD[1:])}`: {note})",
+                 "live": f"  (+ `python {' '.join(LIVE[1:])} --port PORT`: {note})",
+                 "live_frozen": f"  (+ `python {' '.join(LIVE[1:])} --port PORT --freeze-after "
+                                f"{FREEZE_AFTER_S:g}`: {note})"}.get(load, "")
         commands.append(f"{' '.join(f'{k}={v}' for k, v in env.items())} {cmd}{extra}")
         rows.append({"config": name, "load": loads[load], **(analyse_composed(stats) if composed else analyse(stats))})
 
