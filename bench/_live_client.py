@@ -60,24 +60,28 @@ def main(argv: list[str] | None = None) -> int:
         time.sleep(0.1)
     if frozen:
         node.send_signal(signal.SIGCONT)
+    # The client reports its counts when asked, and by itself when the server goes (the graph stopped first).
     counts: dict[str, int] = {}
+    time.sleep(0.5)  # a server that went with the graph: the client's close has come by now
+    closed = node.poll() is not None
     try:
         node.stdin.write(json.dumps({"op": "counts"}) + "\n")
         node.stdin.flush()
-        for line in node.stdout:
+    except OSError:
+        pass  # it has exited: its last words are in its output
+    for line in node.stdout:
+        try:
             event = json.loads(line)
-            if event["event"] == "counts":
-                counts = event["counts"]
-                break
-            if event["event"] == "close":
-                print("live client: the server closed the connection (a client too slow for its queue)")
-                break
-    except (OSError, ValueError):
-        pass
+        except ValueError:
+            continue
+        if event["event"] == "counts":
+            counts = event["counts"]
+            break
     node.kill()
     node.wait()
     total = sum(counts.values())
-    what = f", frozen {ns.freeze_after:g} s after subscribing" if frozen else ""
+    what = (f", frozen {ns.freeze_after:g} s after subscribing" if frozen else "") + \
+        (", until the server closed" if closed else "")
     print(f"live client: {total} messages on {len(counts)} channels{what}")
     return 0
 

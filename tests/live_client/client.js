@@ -62,6 +62,7 @@ function subscribeWanted() {
 client.on("open", () => emit("open", {}));
 client.on("error", (err) => emit("error", { message: String(err && err.message ? err.message : err) }));
 client.on("close", () => {
+  emit("counts", { counts });
   emit("close", {});
   process.exit(0);
 });
