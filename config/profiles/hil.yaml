@@ -1,6 +1,7 @@
 # Profile `hil`: the whole rig minus the metal. driver_node talks to virtual hardware driven by
 # the simulator's plant, ADRC closes the loop, everything is recorded.
 # uwarm launch hil [--arg transport=rs232|canopen] [--arg run=NAME] --duration 25
+# The live view (docs/live.md) serves ws://127.0.0.1:8765 (--arg live=false: without it).
 # Real-time (wall) clock: no lockstep, no /clock. The driver starts disarmed: `uwarm arm` then
 # `uwarm start` (or --engage: the launcher does both once the graph is ready, through the same services).
 description: driver + virtual hardware + ADRC + reference + recorder, wall clock, 20 Hz

@@ -4,6 +4,7 @@
 # of the controllers' files as its own parameters (`sections`), so `ros2 param set /driver_node ...`
 # tunes it. The same topics for the recorder and the live tools, the same services for a person.
 # uwarm launch hil_composed [--arg transport=rs232|canopen] [--arg run=NAME] --duration 25
+# The live view (docs/live.md) serves ws://127.0.0.1:8765 (--arg live=false: without it).
 # Real-time (wall) clock: no lockstep, no /clock. The driver starts disarmed: `uwarm arm` then
 # `uwarm start` (or --engage: the launcher does both once the graph is ready, through the same services).
 description: hil with the controller composed into driver_node (no adrc_node), wall clock, 20 Hz

@@ -1,7 +1,8 @@
 # Profile `rig`: the pool rig. driver_node on the real FHA-C drives (no virtual hardware), ADRC,
 # the reference and the recorder, wall clock, 20 Hz. The driver starts DISARMED and stays so
 # until someone calls /plant/arm (uwarm arm) after the checks of docs/pool.md; it has no `engage`
-# argument, so no launch can arm it by itself.
+# argument, so no launch can arm it by itself. The live view (live_node, ws://<this host>:8765,
+# docs/live.md) arms it only when a person presses its arm button.
 # uwarm launch rig [--arg transport=canopen|rs232] [--arg controller=adrc] [--arg run=NAME]
 # The arm's limits, model and mounting come from config/arm.yaml (commission them per rig);
 # the drive side (CAN interface and channel, node ids, serial port) from config/driver.yaml.
