@@ -249,7 +249,8 @@ def test_rig_profile_is_the_real_rig_and_starts_disarmed():
     from uwarm_tools.profile import ProfileError, load_profile
 
     prof = load_profile("rig")
-    assert [n.name for n in prof.nodes] == ["recorder_node", "reference_node", "adrc_node", "driver_node"]
+    # the live view (live_node) arms only when a person presses its button: a person's call, as uwarm arm
+    assert [n.name for n in prof.nodes] == ["recorder_node", "live_node", "reference_node", "adrc_node", "driver_node"]
     driver = next(n for n in prof.nodes if n.name == "driver_node")
     assert not [k for k in driver.parameters if "virtual" in k]
     assert "engage" not in prof.variables  # arming the rig is a person's `uwarm arm`, never the launcher's

@@ -322,3 +322,10 @@ def test_pool_layout_paths_are_real_topics_and_fields():
             walk(node["second"])
     walk(layout["layout"])
     assert sorted(placed) == sorted(layout["configById"])
+
+
+def test_the_engagement_does_not_wait_for_the_bridge():
+    """The bridge is optional: an engagement (launch --engage) waits for the required nodes only."""
+    prof = load_profile("hil")
+    assert "live_node" in [n.name for n in prof.nodes] and "live_node" not in prof.engage_nodes
+    assert {"driver_node", "adrc_node", "reference_node", "recorder_node"} <= set(prof.engage_nodes)

@@ -110,7 +110,8 @@ def test_every_key_of_the_config_files_is_declared() -> None:
 
     files = {"sim_node": ["arm.yaml", "sim.yaml"], "reference_node": ["arm.yaml", "reference.yaml"],
              "adrc_node": ["arm.yaml", "adrc.yaml", "pd_fl.yaml", "csmc.yaml"], "recorder_node": ["recorder.yaml"],
-             "driver_node": ["arm.yaml", "driver.yaml"], "virtual_hw_node": ["arm.yaml", "driver.yaml"]}
+             "driver_node": ["arm.yaml", "driver.yaml"], "virtual_hw_node": ["arm.yaml", "driver.yaml"],
+             "live_node": []}  # live_node: the profiles' inline parameters only
     # arm.yaml's /** section is every node's; these parts of it only the plants read.
     not_theirs = {"reference_node": ("actuators.", "plant."), "adrc_node": ("actuators.", "plant."),
                   # driver.yaml's /** section is the driver's and the virtual hardware's: each reads its part
@@ -120,7 +121,7 @@ def test_every_key_of_the_config_files_is_declared() -> None:
     for node in declared_nodes():
         names = {p.name for p in node.params}
         patterns = tuple(p.name.split("<")[0] for p in node.params if p.pattern)
-        for scenario in scenarios if node.node != "recorder_node" else [None]:
+        for scenario in scenarios if node.node not in ("recorder_node", "live_node") else [None]:
             paths = [ROOT / "config" / f for f in files[node.node]] + ([scenario] if scenario else [])
             given = [k for k in load_params(paths, node.node) if not k.startswith(not_theirs.get(node.node, ()))]
             unknown = [k for k in given if k not in names and not (patterns and k.startswith(patterns))]

@@ -42,7 +42,7 @@ def _nodes(context, *_args, **_kwargs):
     if str(profile.variables.get("engage", "false")).lower() == "true":
         actions.append(ExecuteProcess(
             cmd=[sys.executable, "-m", "uwarm_tools.cli", "engage", "--wait", "60",
-                 "--nodes", ",".join(spec.name for spec in profile.nodes)], output="screen"))
+                 "--nodes", ",".join(profile.engage_nodes)], output="screen"))
     return actions
 
 

@@ -91,7 +91,7 @@ class Launcher:
 
     def _start_engage(self) -> subprocess.Popen[bytes]:
         cmd = [sys.executable, "-m", "uwarm_tools.cli", "engage", "--wait", str(ENGAGE_WAIT_S),
-               "--nodes", ",".join(spec.name for spec in self.profile.nodes)]
+               "--nodes", ",".join(self.profile.engage_nodes)]
         log = (self.log_dir / "engage.log").open("w") if self.log_dir is not None else None
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                 start_new_session=True, preexec_fn=_die_with_parent)

@@ -108,6 +108,12 @@ class Profile:
     nodes: tuple[NodeSpec, ...]
     variables: Mapping[str, str]
 
+    @property
+    def engage_nodes(self) -> tuple[str, ...]:
+        """The nodes an engagement waits for (``uwarm engage --nodes``): the required ones. A node the
+        graph runs without (the live bridge, its port taken) must not hold the arming up."""
+        return tuple(n.name for n in self.nodes if n.required)
+
 
 def config_root() -> Path:
     """The directory holding ``config/`` (uwarm_core.paths.config_dir: UWARM_ROOT, the sources, the share)."""
