@@ -102,22 +102,32 @@ def test_live_node_is_in_every_profile_behind_live():
 # --------------------------------------------------------------------------- the bridge, an npm client
 
 
+# The realtime sim (adrc_node hosts the loop), and HIL with the loop composed into driver_node over the
+# virtual RS232 box (the issue's `uwarm launch hil --arg live=true`; the gains are driver_node's there).
+GRAPHS = {"sim": (["--arg", "clock=realtime", "--arg", "reference_sync=latest"], "adrc_node"),
+          "hil_composed": ([], "driver_node")}
+
+
 @pytest.mark.timeout(240)
-def test_npm_client_watches_tunes_and_engages_a_sim_graph(ros_workspace, domain, tmp_path):
-    """The issue's 'Done when' on the realtime sim: values that match the run's own bag, a gain set and
-    an invalid one refused with its reason, arm and start from the client and the engagement seen."""
+@pytest.mark.parametrize("profile", sorted(GRAPHS))
+def test_npm_client_watches_tunes_and_engages_a_graph(ros_workspace, domain, tmp_path, profile):
+    """The issue's 'Done when': values that match the run's own bag, a gain set and an invalid one
+    refused with its reason, arm and start from the client and the engagement seen."""
     _need_client()
+    args, loop = GRAPHS[profile]
     root = tmp_path / "ws"
     shutil.copytree(ROOT / "config", root / "config")
     scen = yaml.safe_load((root / "config" / "scenarios" / "paper_nominal.yaml").read_text())
     scen["sim_node"]["ros__parameters"]["duration_s"] = 600.0  # the test stops the run, not the scenario
     (root / "config" / "scenarios" / "paper_nominal.yaml").write_text(yaml.safe_dump(scen))
+    driver = yaml.safe_load((root / "config" / "driver.yaml").read_text())
+    driver["/**"]["ros__parameters"]["rs232"]["port"] = str(tmp_path / "ttyRIG")  # a pty of this run's own
+    (root / "config" / "driver.yaml").write_text(yaml.safe_dump(driver))
     port, run_dir = free_port(), tmp_path / "run"
     env = {**os.environ, "UWARM_ROOT": str(root), **RT_ENV}
     launch = subprocess.Popen(
-        [sys.executable, "-m", "uwarm_tools.cli", "launch", "sim", "--arg", "live=true", "--arg", f"live_port={port}",
-         "--arg", "clock=realtime", "--arg", "reference_sync=latest", "--arg", "scenario=paper_nominal",
-         "--arg", "run=run", "--arg", f"run_dir={run_dir}"],
+        [sys.executable, "-m", "uwarm_tools.cli", "launch", profile, "--arg", "live=true", "--arg", f"live_port={port}",
+         *args, "--arg", "scenario=paper_nominal", "--arg", "run=run", "--arg", f"run_dir={run_dir}"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     client = None
     try:
@@ -131,21 +141,21 @@ def test_npm_client_watches_tunes_and_engages_a_sim_graph(ros_workspace, domain,
         assert all(c["error"] is None for c in channels.values()), channels
 
         # A gain: set, and read back as the node holds it.
-        name = "/adrc_node.eso.b1"
+        name, rho = f"/{loop}.eso.b1", f"/{loop}.rho"
         client.send(op="setParameters", parameters=[{"name": name, "value": [2100, 2100]}], id="set")
         got = client.wait_for(lambda: client.of("parameterValues", id="set"), 30, "setParameters answer")
         assert got[0]["parameters"] == [{"name": name, "type": "float64_array", "value": [2100, 2100]}]
-        client.send(op="getParameters", names=[name, "/adrc_node.rho"], id="get")
+        client.send(op="getParameters", names=[name, rho], id="get")
         got = client.wait_for(lambda: client.of("parameterValues", id="get"), 30, "getParameters answer")
-        assert {p["name"]: p["value"] for p in got[0]["parameters"]} == {name: [2100, 2100], "/adrc_node.rho": 1}
+        assert {p["name"]: p["value"] for p in got[0]["parameters"]} == {name: [2100, 2100], rho: 1}
         # An invalid one: the value stays, the reason is ROS's range check, as ros2 param set says it.
-        client.send(op="setParameters", parameters=[{"name": "/adrc_node.rho", "value": 50.0}], id="bad")
+        client.send(op="setParameters", parameters=[{"name": rho, "value": 50.0}], id="bad")
         got = client.wait_for(lambda: client.of("parameterValues", id="bad"), 30, "refused setParameters answer")
-        assert got[0]["parameters"] == [{"name": "/adrc_node.rho", "type": "float64", "value": 1}]
-        status = client.wait_for(lambda: [s for s in client.of("status") if "/adrc_node.rho" in s["message"]],
+        assert got[0]["parameters"] == [{"name": rho, "type": "float64", "value": 1}]
+        status = client.wait_for(lambda: [s for s in client.of("status") if rho in s["message"]],
                                  10, "status for the refused value")
         assert "refused" in status[0]["message"] and "out of range" in status[0]["message"], status
-        client.send(op="setParameters", parameters=[{"name": "/adrc_node.controller", "value": "lqr"}], id="bad2")
+        client.send(op="setParameters", parameters=[{"name": f"/{loop}.controller", "value": "lqr"}], id="bad2")
         client.wait_for(lambda: client.of("parameterValues", id="bad2"), 30, "refused controller answer")
         status = client.wait_for(lambda: [s for s in client.of("status") if "controller" in s["message"]],
                                  10, "status for the refused controller")
