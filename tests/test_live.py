@@ -76,7 +76,7 @@ def test_service_requests_are_checked_against_their_schema():
     for service, payload, words in [(arm, b'{"source": "planned"}', "unknown field(s) ['source']"),
                                     (start, b'{"source": "fast"}', "allowed: analytic, trajectory, planned"),
                                     (arm, b"[1]", "must be a JSON object"), (arm, b"{", "not JSON")]:
-        with pytest.raises(live.RequestError, match=r".*") as err:
+        with pytest.raises(live.RequestError) as err:
             live.parse_request(service, payload)
         assert words in str(err.value)
     assert live.request_schema(start)["properties"]["source"]["enum"] == list(live.SOURCES)
@@ -165,8 +165,8 @@ def test_npm_client_watches_tunes_and_engages_a_graph(ros_workspace, domain, tmp
         client.send(op="call", service="/plant/arm", request={}, callId=1)
         res = client.wait_for(lambda: client.of("serviceCallResponse", callId=1), 60, "arm answer")[0]
         assert res["response"]["success"] and "armed" in res["response"]["message"], res
-        client.wait_for(lambda: [m for m in client.messages("/plant/engagement") if m["msg"]["state"] == "ARMED"],
-                        10, "ARMED on /plant/engagement")
+        states = lambda: [m["msg"]["state"] for m in client.messages("/plant/engagement")]  # noqa: E731
+        client.wait_for(lambda: "ARMED" in states(), 10, f"ARMED on /plant/engagement (seen: {states()})")
         client.send(op="call", service="/reference/start", request={}, callId=2)
         res = client.wait_for(lambda: client.of("serviceCallResponse", callId=2), 60, "start answer")[0]
         assert res["response"]["success"] and "started" in res["response"]["message"], res
@@ -174,12 +174,14 @@ def test_npm_client_watches_tunes_and_engages_a_graph(ros_workspace, domain, tmp
         fail = client.wait_for(lambda: client.of("serviceCallFailure", callId=3), 30, "refused request")[0]
         assert "allowed: analytic, trajectory, planned" in fail["message"]
         n0 = len(client.messages("/joint_command"))
-        client.wait_for(lambda: len(client.messages("/joint_command")) >= n0 + 40, 30, "40 commands after start")
+        client.wait_for(lambda: len(client.messages("/joint_command")) >= n0 + 40, 30,
+                        f"40 commands after start ({n0} before)")
     finally:
         if client is not None:
             client.close()
         launch.send_signal(signal.SIGINT)
         out = launch.communicate(timeout=60)[0]
+        print(out[-8000:])  # the graph's own words, shown if the test fails
     assert launch.returncode == 0, out[-4000:]
 
     # What the client decoded is what the recorder wrote, matched by header stamp.
@@ -339,3 +341,22 @@ def test_the_engagement_does_not_wait_for_the_bridge():
     prof = load_profile("hil")
     assert "live_node" in [n.name for n in prof.nodes] and "live_node" not in prof.engage_nodes
     assert {"driver_node", "adrc_node", "reference_node", "recorder_node"} <= set(prof.engage_nodes)
+
+
+def test_the_tables_load_neither_ros_nor_the_sdk():
+    """The pure parts of the bridge, in a fresh interpreter: no rclpy, no Foxglove SDK, no messages."""
+    code = ("import sys, uwarm_tools.live, uwarm_tools.live_layout; "
+            "print(sorted(m for m in ('rclpy', 'foxglove', 'uwarm_msgs', 'sensor_msgs') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]", out
+
+
+def test_a_machine_without_node_is_told_what_is_missing(monkeypatch, tmp_path):
+    """No Node.js on PATH: the live tests fail with what to install, they do not skip."""
+    import live_support
+
+    monkeypatch.setenv("PATH", str(tmp_path))
+    why = live_support.client_missing()
+    assert why is not None and "Node.js (node) is not on PATH" in why and "scripts/setup.sh" in why
+    with pytest.raises(pytest.fail.Exception, match=r"Node\.js \(node\) is not on PATH"):
+        _need_client()

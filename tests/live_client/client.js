@@ -51,12 +51,23 @@ let printMessages = true;
 const counts = {};
 const textDecoder = new TextDecoder();
 
+// foxglove-sdk 0.30.3 can drop a subscribe that arrives within moments of the channel's
+// advertisement ("attempted to subscribe to unknown channel" in the server's log, and no data): a
+// channel is subscribed once it has been advertised for SETTLE_MS.
+const SETTLE_MS = 250;
 function subscribeWanted() {
+  const now = Date.now();
+  let later = false;
   for (const [id, ch] of channels) {
     if (ch.subscribed || !(wantAll || wanted.has(ch.topic))) continue;
+    if (now - ch.advertisedAt < SETTLE_MS) {
+      later = true;
+      continue;
+    }
     ch.subscribed = true;
     subs.set(client.subscribe(id), id);
   }
+  if (later) setTimeout(subscribeWanted, SETTLE_MS);
 }
 
 client.on("open", () => emit("open", {}));
@@ -81,7 +92,7 @@ client.on("advertise", (list) => {
     } catch (err) {
       error = String(err.message || err);
     }
-    channels.set(ch.id, { topic: ch.topic, reader, subscribed: false });
+    channels.set(ch.id, { topic: ch.topic, reader, subscribed: false, advertisedAt: Date.now() });
     byTopic.set(ch.topic, ch.id);
     out.push({ id: ch.id, topic: ch.topic, encoding: ch.encoding, schemaName: ch.schemaName,
       schemaEncoding: ch.schemaEncoding, schema: ch.schema, error });
