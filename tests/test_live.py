@@ -295,8 +295,7 @@ def test_pool_layout_paths_are_real_topics_and_fields():
              names.GROUND_TRUTH: "uwarm_msgs/msg/SimGroundTruth", names.DRIVER_STATUS: "uwarm_msgs/msg/ActuatorStatus",
              names.DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
              engagement.ENGAGEMENT_TOPIC: "uwarm_msgs/msg/Engagement"}
-    script = layout["userNodes"]["uwarm-limits"]["sourceCode"]
-    assert f'output = "{live_layout.SCRIPT_TOPIC}"' in script
+    lines: dict[str, list[float]] = {}  # panel -> its reference lines (a series whose path is a number)
     kinds: dict[str, int] = {}
     topics_shown = set()
     for pid, cfg in layout["configById"].items():
@@ -305,12 +304,15 @@ def test_pool_layout_paths_are_real_topics_and_fields():
         paths = [s["value"] for s in cfg.get("paths", [])]
         paths += [cfg[k] for k in ("topicPath", "topicToRender") if k in cfg]
         for p in paths:
+            try:
+                value = float(p)
+            except ValueError:
+                value = None
+            if value is not None:
+                lines.setdefault(pid, []).append(value)
+                continue
             topic, *steps = p.split(".")
             topics_shown.add(topic)
-            if topic == live_layout.SCRIPT_TOPIC:
-                assert len(steps) == 1 and steps[0].split("[")[0] in live_layout.SCRIPT_FIELDS, p
-                assert f"{steps[0].split('[')[0]}:" in script, p  # the script returns that field
-                continue
             assert topic in types, f"{pid}: {topic} is not a topic of the graph"
             _resolve(types[topic], steps, f"{pid} {p}")
         if kind == "CallService":
@@ -322,7 +324,8 @@ def test_pool_layout_paths_are_real_topics_and_fields():
     from uwarm_tools.report.metrics import SETTLE_BAND_RAD
 
     limit = ArmParams.from_file(ROOT / "config" / "arm.yaml").torque_limit
-    assert f"BAND = {SETTLE_BAND_RAD:g};" in script and f"TORQUE_LIMIT = [{limit[0]:g}, {limit[1]:g}];" in script
+    assert lines == {"Plot!error": [SETTLE_BAND_RAD, -SETTLE_BAND_RAD],
+                     "Plot!torque1": [limit[0], -limit[0]], "Plot!torque2": [limit[1], -limit[1]]}
     # every panel is placed in the mosaic exactly once
     placed: list[str] = []
 
