@@ -4,6 +4,7 @@
 # of the controllers' files as its own parameters (`sections`), so `ros2 param set /driver_node ...`
 # tunes it. The same topics for the recorder and the live tools, the same services for a person.
 # uwarm launch hil_composed [--arg transport=rs232|canopen] [--arg run=NAME] --duration 25
+# The live view (docs/live.md) serves ws://127.0.0.1:8765 (--arg live=false: without it).
 # Real-time (wall) clock: no lockstep, no /clock. The driver starts disarmed: `uwarm arm` then
 # `uwarm start` (or --engage: the launcher does both once the graph is ready, through the same services).
 description: hil with the controller composed into driver_node (no adrc_node), wall clock, 20 Hz
@@ -15,6 +16,9 @@ args:
   model: config/arm.yaml             # the controllers' nominal model: an overlay written by `uwarm identify --out`,
                                      # loaded after the controllers' files (docs/commissioning.md); default: the arm
   engage: false                    # true (or uwarm launch --engage): arm and start once the graph is ready
+  live: true                         # the live bridge (live_node, docs/live.md): a Foxglove client at ws://<host>:<live_port>
+  live_port: 8765                    # Foxglove's default port
+  live_host: 127.0.0.1               # this host only; 0.0.0.0: a laptop on the rig's network (docs/live.md)
 nodes:
   - name: recorder_node
     package: uwarm_tools
@@ -22,6 +26,14 @@ nodes:
     params: [config/recorder.yaml]
     parameters: {output_dir: "${run_dir}", run_name: "${run}"}
     stop_timeout_s: 10.0
+  # The live view (docs/live.md): every topic, the loop's gains and the operator's commands for a
+  # Foxglove client. Not required: a bridge that dies (its port taken) leaves the run alone.
+  - name: live_node
+    package: uwarm_tools
+    executable: live_node
+    when: "${live}"
+    required: false
+    parameters: {port: "${live_port}", host: "${live_host}", loop_node: driver_node}
   - name: virtual_hw_node
     package: uwarm_virtual
     executable: virtual_hw_node

@@ -5,7 +5,8 @@
 # the pool rig. driver_node on the real FHA-C drives (no virtual hardware), ADRC,
 # the reference and the recorder, wall clock, 20 Hz. The driver starts DISARMED and stays so
 # until someone calls /plant/arm (uwarm arm) after the checks of docs/pool.md; it has no `engage`
-# argument, so no launch can arm it by itself.
+# argument, so no launch can arm it by itself. The live view (live_node, ws://<this host>:8765,
+# docs/live.md) arms it only when a person presses its arm button.
 # uwarm launch rig_composed [--arg transport=canopen|rs232] [--arg controller=adrc] [--arg run=NAME]
 # The arm's limits, model and mounting come from config/arm.yaml (commission them per rig);
 # the drive side (CAN interface and channel, node ids, serial port) from config/driver.yaml.
@@ -19,6 +20,9 @@ args:
                                      # loaded after the controllers' files (docs/commissioning.md); default: the arm
   reference: config/reference.yaml   # reference_node's file after config/reference.yaml: e.g.
                                      # config/scenarios/commissioning.yaml (the excitation, docs/commissioning.md)
+  live: true                         # the live bridge (live_node, docs/live.md): a Foxglove client at ws://<host>:<live_port>
+  live_port: 8765                    # Foxglove's default port
+  live_host: 0.0.0.0                 # every interface: the laptop at the pool (docs/live.md); 127.0.0.1: this host only
 nodes:
   - name: recorder_node
     package: uwarm_tools
@@ -28,6 +32,14 @@ nodes:
     # (config/recorder.yaml, split_duration_s) and a crash costs one file's index, not the day's.
     parameters: {output_dir: "${run_dir}", run_name: "${run}", split_duration_s: 900.0}
     stop_timeout_s: 10.0
+  # The live view (docs/live.md): every topic, the loop's gains and the operator's commands for a
+  # Foxglove client. Not required: a bridge that dies (its port taken) leaves the run alone.
+  - name: live_node
+    package: uwarm_tools
+    executable: live_node
+    when: "${live}"
+    required: false
+    parameters: {port: "${live_port}", host: "${live_host}", loop_node: driver_node}
   - name: reference_node
     package: uwarm_control
     executable: reference_node

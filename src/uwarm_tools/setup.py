@@ -9,7 +9,8 @@ package_name = "uwarm_tools"
 config_files = [
     (f"share/{package_name}/{d}", sorted(glob(f"../../{d}/*.yaml")))
     for d in ("config", "config/scenarios", "config/profiles")
-] + [(f"share/{package_name}/config/dds", sorted(glob("../../config/dds/*.xml")))]
+] + [(f"share/{package_name}/config/dds", sorted(glob("../../config/dds/*.xml"))),
+      (f"share/{package_name}/config/foxglove", sorted(glob("../../config/foxglove/*.json")))]
 
 setup(
     name=package_name,
@@ -30,6 +31,7 @@ setup(
     entry_points={
         "console_scripts": [
             "recorder_node = uwarm_tools.recorder_node:main",
+            "live_node = uwarm_tools.live_node:main",
             "uwarm = uwarm_tools.cli:main",
         ]
     },
