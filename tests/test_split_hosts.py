@@ -70,7 +70,11 @@ def hosts() -> Iterator[tuple[Host, Host]]:
             _link(h, "up")
         yield top, rig
     finally:
-        for name in made:  # deleting a namespace deletes its end of the veth, and so the pair
+        for name in made:  # nothing of a test may outlive it in its namespace; deleting one deletes the veth pair
+            pids = subprocess.run(["ip", "netns", "pids", name], capture_output=True, text=True).stdout.split()
+            for pid in pids:
+                with contextlib.suppress(ProcessLookupError, ValueError):
+                    os.kill(int(pid), signal.SIGKILL)
             subprocess.run(["ip", "netns", "del", name], capture_output=True)
 
 

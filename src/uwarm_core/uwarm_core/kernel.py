@@ -14,11 +14,15 @@ Everything the arm does per RK4 stage lives here, on flat float64 arrays that ``
 - ``rk4``: classic RK4 over n physics steps with a held drive command.
 
 ``UWARM_SIM_JIT=0`` (read at import) runs the identical source as plain Python: the reference
-path tests compare the compiled kernel with. Compiled code is cached beside the module.
+path tests compare the compiled kernel with. Compiled code is cached beside the module; numba is
+imported at the first kernel call (``_compile``), not with this module. Call kernels as
+``kernel.NAME(...)``: a name imported before that first call would stay the Python wrapper.
 """
 
 from __future__ import annotations
 
+import functools
+import importlib.util
 import math
 import os
 from collections.abc import Callable
@@ -26,17 +30,35 @@ from typing import Any
 
 import numpy as np
 
-JIT = os.environ.get("UWARM_SIM_JIT", "1") != "0"
-if JIT:
-    try:
-        from numba import njit
-    except ImportError:  # numba is pinned in requirements/python.txt; without it, plain Python
-        JIT = False
+# numba is pinned in requirements/python.txt; without it, plain Python.
+JIT = os.environ.get("UWARM_SIM_JIT", "1") != "0" and importlib.util.find_spec("numba") is not None
+_KERNELS: list[str] = []  # the decorated kernels' names, swapped for their dispatchers by _compile
+
+
+def _compile() -> None:
+    """Every kernel becomes its numba dispatcher, at once, so that kernels calling kernels compile
+    against dispatchers. Deferred to the first call: importing numba costs ~0.6 s of a start-up, and
+    a node that never computes with the model (reference_node, driver_node) need not pay it."""
+    from numba import njit
+
+    g = globals()
+    for name in _KERNELS:
+        fn = getattr(g[name], "__wrapped__", None)
+        if fn is not None:
+            # error_model="numpy": x/0 gives inf/nan like the Python floats' blow-up the plant detects
+            g[name] = njit(cache=True, nogil=True, error_model="numpy")(fn)
 
 
 def _kernel(fn: Callable[..., Any]) -> Callable[..., Any]:
-    # error_model="numpy": x/0 gives inf/nan like the Python floats' blow-up the plant detects
-    return njit(cache=True, nogil=True, error_model="numpy")(fn) if JIT else fn
+    if not JIT:
+        return fn
+    _KERNELS.append(fn.__name__)
+
+    @functools.wraps(fn)
+    def first_call(*args: Any) -> Any:
+        _compile()
+        return globals()[fn.__name__](*args)
+    return first_call
 
 
 # ---------------------------------------------------------------- parameter vector layout

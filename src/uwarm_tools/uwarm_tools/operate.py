@@ -288,6 +288,14 @@ def engage(op: Operator, nodes: Sequence[str], wait_s: float, out: Any = sys.std
         print(f"engage: the graph is not ready after {wait_s:g} s: missing {', '.join(missing)}", file=out, flush=True)
         return 2
     print(f"engage: graph ready after {time.monotonic() - t0:.2f} s", file=out, flush=True)
+    if op.engagement is not None and op.engagement.state == FAULT:
+        # A start-up fault the plant clears by itself (the HIL box's pty comes a moment after the
+        # driver: driver.yaml startup_grace_s); armed now, it would be refused for it. A fault
+        # that stays is asked about at the end of the wait, and the refusal says which.
+        print(f"engage: the plant is in FAULT ({op.engagement.reason}): waiting for it to clear", file=out,
+              flush=True)
+        op.spin_until(lambda: op.engagement is None or op.engagement.state != FAULT,
+                      max(0.0, wait_s - (time.monotonic() - t0)))
     code = arm(op, wait_s, out)
     if code != 0:
         return code
