@@ -42,6 +42,7 @@ from uwarm_core.names import (
 )
 from uwarm_core.paths import config_dir
 
+from .generated import write_or_check
 from .report.metrics import SETTLE_BAND_RAD
 
 LAYOUT = Path("foxglove") / "pool_layout.json"  # under config/
@@ -126,17 +127,7 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--check", action="store_true", help="exit 1 if the file differs from what is generated")
     ns = parser.parse_args(argv)
-    path = config_dir() / LAYOUT
-    text = render()
-    if ns.check:
-        if not path.is_file() or path.read_text() != text:
-            print(f"{path} is out of date: python -m uwarm_tools.live_layout", file=sys.stderr)
-            return 1
-        return 0
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(text)
-    print(f"wrote {path}")
-    return 0
+    return write_or_check(config_dir() / LAYOUT, render(), ns.check, "python -m uwarm_tools.live_layout")
 
 
 if __name__ == "__main__":

@@ -15,6 +15,8 @@ from pathlib import Path
 
 from uwarm_core.params import NodeParams, Param
 
+from .generated import write_or_check
+
 COMMAND = "python -m uwarm_tools.paramdocs"
 DOC = Path("docs") / "parameters.md"
 
@@ -85,16 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--check", action="store_true", help="exit 1 if the file differs from the declarations")
     parser.add_argument("--out", type=Path, help=f"the file (default: <source tree>/{DOC})")
     ns = parser.parse_args(argv)
-    path = ns.out or project_root() / DOC
-    text = render()
-    if ns.check:
-        if not path.is_file() or path.read_text() != text:
-            print(f"{path} is out of step with the declarations; run `{COMMAND}`", file=sys.stderr)
-            return 1
-        return 0
-    path.write_text(text)
-    print(f"wrote {path}")
-    return 0
+    return write_or_check(ns.out or project_root() / DOC, render(), ns.check, COMMAND)
 
 
 if __name__ == "__main__":
