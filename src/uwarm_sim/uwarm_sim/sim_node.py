@@ -228,7 +228,8 @@ class SimNode(Node):
         if self.mode == "realtime" and self.published_at is not None and self.command_step == self.published_at[0]:
             self.loop.latency(time.perf_counter() - self.published_at[1])
             self.published_at = None  # a resend's second answer is not a second round trip
-        if self.mode == "realtime" and self.command_step == self.step and not self.stepped_ahead:
+        if self.mode == "realtime" and self.command_step == self.step and not self.stepped_ahead \
+                and not self.simulated_all:
             self.step_plant()  # the coming period's physics now; its state is published on the tick
             self.stepped_ahead = True
             self.prebuilt = (self.step + 1, self._messages(self.step + 1))  # the tick only publishes
@@ -303,6 +304,12 @@ class SimNode(Node):
 
     @property
     def done(self) -> bool:
+        """The scenario's last period is simulated and its state published (realtime steps a period on
+        its command's arrival, ahead of the tick that publishes it)."""
+        return self.simulated_all and not self.stepped_ahead
+
+    @property
+    def simulated_all(self) -> bool:
         return self.physics_steps * self.period_ns >= round(self.duration * 1e9)
 
 
