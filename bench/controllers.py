@@ -44,7 +44,7 @@ LABEL = {"pd_fl": "PD-FL", "csmc": "CSMC", "pid_fl": "PID-FL", "pid": "PID"}
 FRICTION_KEYS = ("friction.coulomb", "friction.viscous", "friction.velocity_scale")
 
 
-def friction_overrides() -> tuple[dict[str, Any], str]:
+def commissioned_overrides() -> tuple[dict[str, Any], str]:
     """The feedforward's nominal model and friction, and where they come from (module doc)."""
     overlay = os.environ.get("UWARM_FRICTION_OVERLAY")
     if overlay:
@@ -133,7 +133,7 @@ def main() -> int:
     main_sweep = sweep(CONTROLLERS, SCENARIOS, RHOS, [20.0], [0], CFG, sim_overrides=SIM, progress=False)
     rate_sweep = sweep(("adrc", *BASELINES), ["paper_disturbance"], [1.0], list(RATES[1:]), [0], CFG,
                        sim_overrides=SIM, progress=False)
-    friction, friction_source = friction_overrides()
+    friction, friction_source = commissioned_overrides()
     ff_sweep = sweep(("adrc",), ["paper_disturbance"], [1.0], [20.0], [0], CFG, overrides=friction,
                      sim_overrides=SIM, progress=False)
     # The same rates with the rig's slew limit lifted (the paper's fine-step simulations had none):
