@@ -29,11 +29,26 @@ CONFIGS = {
     "hil-rs232": ["hil", "--arg", "transport=rs232"],
     "hil-canopen": ["hil", "--arg", "transport=canopen"],
 }
+TOTALS = {"graph": "graph ready", "status": "a new node discovers the ready graph"}
+LATE_JOINER = """
+import sys, time
+from uwarm_ros.rosutil import init_rclpy
+import rclpy
+init_rclpy()
+node = rclpy.create_node("late_joiner")
+t0 = time.monotonic()
+while not set(sys.argv[1:]) <= set(node.get_node_names()):
+    rclpy.spin_once(node, timeout_sec=0.01)
+    if time.monotonic() - t0 > 30:
+        raise SystemExit(f"not discovered in 30 s: {sorted(node.get_node_names())}")
+print(time.monotonic() - t0)
+"""
 NODE_LINE = re.compile(r"^\[(\w+)\] \[(INFO|WARN|ERROR)\]")
 
 
 def one_run(name: str, tmp: Path) -> dict[str, float]:
     from uwarm_tools.operate import Operator
+    from uwarm_tools.profile import load_profile
 
     domain = random.randint(1, 101)
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "PYTHONUNBUFFERED": "1"}
@@ -57,18 +72,26 @@ def one_run(name: str, tmp: Path) -> dict[str, float]:
     thread = threading.Thread(target=pump, daemon=True)
     thread.start()
     os.environ["ROS_DOMAIN_ID"] = str(domain)
+    required = load_profile(CONFIGS[name][0], dict(a.split("=", 1) for a in args[2::2])).engage_nodes
     op = Operator("startup_bench", domain_id=domain)
     try:
         op.listen("/joint_states", "/reference")
-        if not op.spin_until(lambda: len(nodes) >= 4 and not op.graph_ready(nodes), 60.0):
-            raise RuntimeError(f"{name}: graph not ready in 60 s: {op.graph_ready(nodes)}")
+        if not op.spin_until(lambda: set(required) <= set(nodes) and not op.graph_ready(required), 60.0):
+            raise RuntimeError(f"{name}: graph not ready in 60 s: {op.graph_ready(required)}")
         graph = time.monotonic() - t0
+        # A person's first command into the running graph (`uwarm arm`): how long a new process's
+        # node takes to discover the graph's nodes.
+        probe = subprocess.run([sys.executable, "-c", LATE_JOINER, *required], capture_output=True, text=True,
+                               env=env, cwd=ROOT, timeout=60)
+        if probe.returncode != 0:
+            raise RuntimeError(f"{name}: late joiner failed: {probe.stdout[-500:]}{probe.stderr[-500:]}")
+        late = float(probe.stdout.split()[-1])
     finally:
         op.close()
         proc.send_signal(signal.SIGINT)
         proc.wait(timeout=60)
         thread.join(timeout=5)
-    return {**{f"node:{n}": ready.get(n, float("nan")) for n in nodes}, "graph": graph}
+    return {**{f"node:{n}": ready.get(n, float("nan")) for n in nodes}, "graph": graph, "status": late}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -83,15 +106,17 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="uwarm-startup-") as tmp:
         for name in ns.only.split(","):
             runs = [one_run(name, Path(tmp)) for _ in range(ns.runs)]
-            keys = sorted({k for r in runs for k in r}, key=lambda k: (k == "graph", k))
+            keys = sorted({k for r in runs for k in r}, key=lambda k: (k in ("graph", "status"), k))
             for key in keys:
                 values = [r[key] for r in runs if key in r]
                 target = "<= 3 s: " + ("met" if max(values) <= 3.0 else "not met") if key == "graph" else ""
-                what = "graph ready" if key == "graph" else f"{key[5:]} ready"
+                what = TOTALS.get(key, f"{key[5:]} ready")
                 print(f"| {name} | {what} | {statistics.median(values):.2f} | {max(values):.2f} | {target} |",
                       flush=True)
     print(f"\n{ns.runs} launches each; times from `uwarm launch` to the node's first log line, and to "
-          "`uwarm engage`'s readiness (uwarm_tools.operate.Operator.graph_ready).")
+          "`uwarm engage`'s readiness (uwarm_tools.operate.Operator.graph_ready, over the nodes it waits for: "
+          "the required ones); then a new process's node (as `uwarm arm` starts one), from its creation to "
+          "seeing every required node.")
     return 0
 
 

@@ -71,3 +71,49 @@ def test_an_rs232_rig_loads_no_canopen(ros_workspace, tmp_path):
     loaded = _loaded(("uwarm_driver.driver_node",), then)
     assert "uwarm_driver.serial_link" in loaded
     assert not [m for m in loaded if m.split(".")[0] in ("canopen", "can")], "an RS232 rig loads python-can/canopen"
+
+
+def test_the_controller_and_the_reference_start_without_numba_or_scipy(ros_workspace):
+    """Start-up (issue 12 item 7): the processes that evaluate the model a few times per period run
+    its kernels as Python (kernel.interpret(), first thing in their main) and so load neither numba
+    (~0.7 s of CPU) nor scipy (~0.4 s): adrc_node's loop is built with every hosted law warmed up,
+    as the node builds it, and its laws give the compiled kernels' torques."""
+    cfg = ROOT / "config"
+    files = [str(cfg / f"{f}.yaml") for f in ("arm", "adrc", "pd_fl", "csmc", "pid_fl", "pid")]
+    then = ("import numpy as np\n"
+            "from uwarm_core import kernel\n"
+            "from uwarm_core.config import load_params\n"
+            "from uwarm_control.loop_runner import ControlLoop\n"
+            "kernel.interpret()\n"
+            f"loop = ControlLoop(load_params({files!r}, 'adrc_node'))\n"
+            "q, z = np.array([1.0, 0.3]), np.zeros(2)\n"
+            "out = {}\n"
+            "for name in ('adrc', 'pd_fl', 'csmc'):\n"
+            "    law = loop._build(name)\n"
+            "    law.reset(q)\n"
+            "    out[name] = law.update(q, z + 0.1, q + 0.01, z, z, applied=z).tolist()\n"
+            "print(json.dumps(out))\n")
+    code = (f"import json, sys\nfor m in {list(RIG[:2])!r}:\n    __import__(m)\n{then}"
+            "print(json.dumps(sorted(sys.modules)))\n")
+    env = {k: v for k, v in os.environ.items() if k != "UWARM_SIM_JIT"}
+    env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert out.returncode == 0, out.stderr[-3000:]
+    lines = out.stdout.strip().splitlines()
+    torques, loaded = json.loads(lines[-2]), json.loads(lines[-1])
+    heavy = [m for m in loaded if m.split(".")[0] in ("numba", "scipy")]
+    assert heavy == [], f"a controller process loads numba or scipy: {heavy[:5]}"
+    # The same laws in this (compiled) process: the Python kernels are the same equations.
+    import numpy as np
+    from uwarm_control.loop_runner import ControlLoop
+    from uwarm_core.config import load_params
+
+    from uwarm_core import kernel
+
+    assert kernel.JIT
+    loop = ControlLoop(load_params(files, "adrc_node"))
+    q, z = np.array([1.0, 0.3]), np.zeros(2)
+    for name, tau in torques.items():
+        law = loop._build(name)
+        law.reset(q)
+        np.testing.assert_allclose(law.update(q, z + 0.1, q + 0.01, z, z, applied=z), tau, rtol=1e-12, atol=1e-12)

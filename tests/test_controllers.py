@@ -98,6 +98,18 @@ def test_rho_scales_the_nominal_inertia() -> None:
 
 
 # ----------------------------------------------------------------------------- linear ESO
+@pytest.mark.parametrize("dt", [0.05, 0.01, 0.001])
+def test_leso_plant_is_the_matrix_exponential_of_the_chain(dt: float) -> None:
+    from scipy.linalg import expm
+
+    aug = np.zeros((4, 4))
+    aug[0, 1] = aug[1, 2] = aug[1, 3] = 1.0
+    phi = expm(aug * dt)
+    mine, gamma = leso_plant(dt)
+    np.testing.assert_allclose(mine, phi[:3, :3], rtol=1e-13, atol=1e-16)
+    np.testing.assert_allclose(gamma, phi[:3, 3], rtol=1e-13, atol=1e-16)
+
+
 def test_leso_gains_match_closed_form_and_place_the_sampled_poles() -> None:
     for w, dt in ((40.0, 0.05), (300.0, 0.05), (40.0, 0.001)):
         b = math.exp(-w * dt)

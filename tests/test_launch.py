@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ast
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -279,3 +280,37 @@ def test_a_profile_splits_into_one_hosts_part_by_node_names():
         prof.part(only=["driver_node"], without=["adrc_node"])
     with pytest.raises(ProfileError, match="no node left"):
         prof.part(without=[n.name for n in prof.nodes])
+
+
+def test_a_nodes_nice_value_is_checked_and_applied(ros_workspace, tmp_path):
+    """``nice`` (the live bridge's, in the profiles) is refused outside [0, 19] by name, and the
+    launcher starts the node with it: the node's own nice value, read from /proc."""
+    from uwarm_tools.profile import ProfileError, load_profile
+
+    (tmp_path / "checks").mkdir()
+    root = _config_copy(tmp_path / "checks")
+    for bad in (-5, 20, 2.5, "high"):
+        _write_profile(root, "bad_nice", [{"name": "a", "package": "uwarm_sim", "executable": "sim_node", "nice": bad}])
+        with pytest.raises(ProfileError, match=r"'nice' = .*allowed range \[0, 19\]"):
+            load_profile("bad_nice", root=root)
+    assert {n.name: n.nice for n in load_profile("hil", root=root).nodes}["live_node"] == 10
+    env = _idle_profile_env(tmp_path)
+    profiles = Path(env["UWARM_ROOT"]) / "config" / "profiles"
+    doc = yaml.safe_load((profiles / "idle.yaml").read_text())
+    doc["nodes"][0]["nice"] = 7
+    (profiles / "idle.yaml").write_text(yaml.safe_dump(doc))
+    proc = subprocess.Popen([*UWARM, "launch", "idle"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, env=env)
+    try:
+        assert proc.stdout is not None
+        pid = None
+        for line in proc.stdout:
+            if (m := re.search(r"started \w+ \(pid (\d+)\)", line)):
+                pid = int(m.group(1))
+                break
+        assert pid is not None
+        stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        assert int(stat[16]) == 7, stat  # field 19 of proc(5): nice
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=60)

@@ -10,14 +10,16 @@ from scipy.integrate import solve_ivp
 from uwarm_control.td import Td, td_matrices
 
 
-def test_matrices_match_closed_form() -> None:
-    # Critically damped double pole at -r: expm(A t) = e^{-rt} [[1 + rt, t], [-r^2 t, 1 - rt]].
-    r, dt = 10.0, 0.05
+@pytest.mark.parametrize("r, dt", [(10.0, 0.05), (40.0, 0.05), (0.5, 0.01), (300.0, 0.001), (0.0, 0.05)])
+def test_closed_form_matrices_equal_the_matrix_exponential(r: float, dt: float) -> None:
+    # td_matrices is the double pole's closed form; scipy's expm of the augmented system checks it.
+    from scipy.linalg import expm
+
+    aug = np.array([[0.0, 1.0, 0.0], [-r * r, -2.0 * r, r * r], [0.0, 0.0, 0.0]])
+    phi = expm(aug * dt)
     ad, bd = td_matrices(r, dt)
-    e = math.exp(-r * dt)
-    np.testing.assert_allclose(ad, e * np.array([[1 + r * dt, dt], [-r * r * dt, 1 - r * dt]]),
-                               rtol=1e-12, atol=1e-14)
-    np.testing.assert_allclose(bd, [1 - e * (1 + r * dt), r * r * dt * e], rtol=1e-12)
+    np.testing.assert_allclose(ad, phi[:2, :2], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(bd, phi[:2, 2], rtol=1e-12, atol=1e-15)
 
 
 @pytest.mark.parametrize("dt", [0.05, 0.01])

@@ -24,6 +24,14 @@
         <useBuiltinTransports>false</useBuiltinTransports>
         <userTransports><transport_id>uwarm_udp_loopback</transport_id></userTransports>
         <builtin>
+          <!-- the same discovery timing as every uwarm process (uwarm_ros/fastdds_discovery.xml) -->
+          <discovery_config>
+            <initialAnnouncements>
+              <count>10</count>
+              <period><sec>0</sec><nanosec>100000000</nanosec></period>
+            </initialAnnouncements>
+            <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
+          </discovery_config>
           <metatrafficUnicastLocatorList>
             <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
           </metatrafficUnicastLocatorList>

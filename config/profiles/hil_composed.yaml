@@ -33,6 +33,7 @@ nodes:
     executable: live_node
     when: "${live}"
     required: false
+    nice: 10                       # an observer: it yields the CPU to the loop's nodes (start-up included)
     parameters: {port: "${live_port}", host: "${live_host}", loop_node: driver_node}
   - name: virtual_hw_node
     package: uwarm_virtual

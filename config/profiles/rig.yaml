@@ -35,6 +35,7 @@ nodes:
     executable: live_node
     when: "${live}"
     required: false
+    nice: 10                       # an observer: it yields the CPU to the loop's nodes (start-up included)
     parameters: {port: "${live_port}", host: "${live_host}"}
   - name: reference_node
     package: uwarm_control

@@ -41,6 +41,7 @@ from uwarm_ros.rosutil import (
     stamp_to_ns,
 )
 
+from uwarm_core import kernel
 from uwarm_msgs.msg import Engagement, JointReference
 
 from .adrc_params import ADRC_NODE
@@ -98,6 +99,7 @@ class AdrcNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    kernel.interpret()
     return run_node(AdrcNode, args)
 
 

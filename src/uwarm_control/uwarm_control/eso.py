@@ -34,7 +34,6 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import expm
 from uwarm_core.config import ConfigError
 
 FloatArray = NDArray[np.float64]
@@ -182,7 +181,11 @@ def _leso_plant(dt: float) -> tuple[FloatArray, FloatArray]:
     aug = np.zeros((4, 4))
     aug[0, 1] = aug[1, 2] = 1.0
     aug[1, 3] = 1.0
-    phi = expm(aug * dt)
+    # The chain is nilpotent (N^4 = 0), so its exponential is the series' first four terms,
+    # exactly; scipy.linalg.expm (the tests' check) is not imported here: 0.4 s of a start-up.
+    n = aug * dt
+    n2 = n @ n
+    phi = np.eye(4) + n + n2 / 2.0 + (n2 @ n) / 6.0
     return phi[:3, :3].copy(), phi[:3, 3].copy()
 
 
@@ -190,8 +193,9 @@ def leso_plant(dt: float) -> tuple[FloatArray, FloatArray]:
     """ZOH model of the extended plant ``x = (q, q', f)``: ``x+ = Phi x + Gamma U``.
 
     Continuous ``x' = A x + B U`` with ``A`` the chain of three integrators and ``B = e2``
-    (f held constant over the period: the ESO's model). One augmented matrix exponential
-    gives both ``Phi = e^(A dt)`` and ``Gamma = int_0^dt e^(A s) ds B``; computed once per dt.
+    (f held constant over the period: the ESO's model). One augmented matrix exponential (a
+    finite series: the augmented matrix is nilpotent) gives both ``Phi = e^(A dt)`` and
+    ``Gamma = int_0^dt e^(A s) ds B``; computed once per dt.
     """
     phi, gamma = _leso_plant(float(dt))
     return phi.copy(), gamma.copy()
@@ -240,7 +244,7 @@ class LinearEso:
                               f"allowed range (0, inf)")
         self.dt = float(dt)
         phi, gamma = leso_plant(self.dt)
-        # Phi and Gamma are exact polynomials in dt (1, dt, dt^2/2); keep the expm results so
+        # Phi and Gamma are exact polynomials in dt (1, dt, dt^2/2); keep leso_plant's results so
         # the cross-check against the continuous observer tests what runs.
         self._phi = tuple(phi.ravel().tolist())
         self._gamma = tuple(gamma.tolist())

@@ -368,8 +368,8 @@ class ControlLoop:
             return None
 
     def _warm_up(self, laws: Iterable[Controller]) -> None:
-        """Run every hosted law once (fresh instances, thrown away): the first update compiles (or loads)
-        the model's kernels, ~0.5 s here, which must not fall on the first sample after an arming."""
+        """Run every hosted law once (fresh instances, thrown away): a first update's one-time costs
+        (numba's kernels where they are compiled, ~0.5 s) must not fall on the first sample after an arming."""
         q = np.asarray(self.params.get("initial_position", [0.0] * len(self.joints)), dtype=float)
         zero = np.zeros(len(self.joints))
         for law in laws:

@@ -54,6 +54,7 @@ from uwarm_ros.rosutil import (
     stamp_to_ns,
 )
 
+from uwarm_core import kernel
 from uwarm_msgs.msg import Engagement, JointReference
 
 from .engaged_reference import ApproachLimits, EngagedReference
@@ -232,6 +233,7 @@ class ReferenceNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    kernel.interpret()
     return run_node(ReferenceNode, args)
 
 

@@ -4,16 +4,17 @@ Continuous form per joint: ``v1' = v2``, ``v2' = fh = -r^2 (v1 - qd) - 2 r v2`` 
 damped second-order prefilter, double pole at -r). The paper integrates it with explicit
 Euler at h = 0.01 s; at our 20 Hz period Euler would be a different (and for r dt > 1,
 oscillating) filter, so the linear system is discretized exactly with qd held over the
-period (ZOH). The matrix exponential is computed once, at construction.
+period (ZOH), in closed form (the double pole's exponential; tests check it against
+scipy.linalg.expm, which is not imported here: 0.4 s of a node's start-up).
 """
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import expm
 
 FloatArray = NDArray[np.float64]
 
@@ -21,22 +22,20 @@ FloatArray = NDArray[np.float64]
 def td_matrices(r: float, dt: float) -> tuple[FloatArray, FloatArray]:
     """ZOH discretization ``(Ad, Bd)`` of the TD with speed factor r over dt.
 
-    The augmented-matrix exponential ``expm([[A, B], [0, 0]] dt)`` yields both the state
-    transition and the integral of it times B, with no inverse of A needed.
+    With the double pole at -r, ``e^(A t) = e^(-rt) [[1 + rt, t], [-r^2 t, 1 - rt]]`` and
+    ``Bd = int_0^dt e^(A s) B ds = [1 - e^(-r dt) (1 + r dt), r^2 dt e^(-r dt)]``.
     """
-    phi = np.array(_td_phi(float(r), float(dt))).reshape(3, 3)
-    return phi[:2, :2].copy(), phi[:2, 2].copy()
+    phi = np.array(_td_phi(float(r), float(dt))).reshape(2, 3)
+    return phi[:, :2].copy(), phi[:, 2].copy()
 
 
 @lru_cache(maxsize=256)
 def _td_phi(r: float, dt: float) -> tuple[float, ...]:
     # Cached: every run-time gain change rebuilds (and so validates) every hosted controller.
-    aug = np.zeros((3, 3))
-    aug[0, 1] = 1.0
-    aug[1, 0] = -r * r
-    aug[1, 1] = -2.0 * r
-    aug[1, 2] = r * r
-    return tuple(expm(aug * dt).ravel().tolist())
+    rt = r * dt
+    e = math.exp(-rt)
+    return (e * (1.0 + rt), e * dt, 1.0 - e * (1.0 + rt),
+            -e * r * r * dt, e * (1.0 - rt), e * r * r * dt)
 
 
 class Td:

@@ -14,9 +14,10 @@ Everything the arm does per RK4 stage lives here, on flat float64 arrays that ``
 - ``rk4``: classic RK4 over n physics steps with a held drive command.
 
 ``UWARM_SIM_JIT=0`` (read at import) runs the identical source as plain Python: the reference
-path tests compare the compiled kernel with. Compiled code is cached beside the module; numba is
-imported at the first kernel call (``_compile``), not with this module. Call kernels as
-``kernel.NAME(...)``: a name imported before that first call would stay the Python wrapper.
+path tests compare the compiled kernel with; ``interpret()`` does the same for one process.
+Compiled code is cached beside the module; numba is imported at the first kernel call
+(``_compile``), not with this module. Call kernels as ``kernel.NAME(...)``: a name imported
+before that first call would stay the Python wrapper.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import functools
 import importlib.util
 import math
 import os
+import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -33,20 +35,38 @@ import numpy as np
 # numba is pinned in requirements/python.txt; without it, plain Python.
 JIT = os.environ.get("UWARM_SIM_JIT", "1") != "0" and importlib.util.find_spec("numba") is not None
 _KERNELS: list[str] = []  # the decorated kernels' names, swapped for their dispatchers by _compile
+_COMPILE_LOCK = threading.Lock()
 
 
 def _compile() -> None:
     """Every kernel becomes its numba dispatcher, at once, so that kernels calling kernels compile
     against dispatchers. Deferred to the first call: importing numba costs ~0.6 s of a start-up, and
-    a node that never computes with the model (reference_node, driver_node) need not pay it."""
-    from numba import njit
+    a node that never computes with the model (reference_node, driver_node) need not pay it.
+    Thread-safe: a warm-up thread (uwarm_sim.plant.warm_up_in_background) may be doing it."""
+    with _COMPILE_LOCK:
+        if not JIT:
+            return  # interpret() came first
+        from numba import njit
 
+        g = globals()
+        # error_model="numpy": x/0 gives inf/nan like the Python floats' blow-up the plant detects
+        compiled = {name: njit(cache=True, nogil=True, error_model="numpy")(g[name].__wrapped__)
+                    for name in _KERNELS if hasattr(g[name], "__wrapped__")}
+        g.update(compiled)  # one step: no thread sees some kernels compiled and others not
+
+
+def interpret() -> None:
+    """Run every kernel as plain Python in this process, from now on (no numba import).
+
+    For a node that evaluates the model a few times per control period (the controller, the
+    reference, the driver hosting a controller): there numba's start-up, ~0.7 s of CPU, costs
+    more than the ~35 us per period the Python source takes (docs/decisions.md, "Start-up")."""
+    global JIT
     g = globals()
     for name in _KERNELS:
-        fn = getattr(g[name], "__wrapped__", None)
-        if fn is not None:
-            # error_model="numpy": x/0 gives inf/nan like the Python floats' blow-up the plant detects
-            g[name] = njit(cache=True, nogil=True, error_model="numpy")(fn)
+        fn = g[name]
+        g[name] = getattr(fn, "py_func", None) or getattr(fn, "__wrapped__", fn)
+    JIT = False
 
 
 def _kernel(fn: Callable[..., Any]) -> Callable[..., Any]:

@@ -331,7 +331,6 @@ class ArmModel:
         P.setflags(write=False)
         self.kernel_params = P
         self._a1 = a1
-        kn.mass(P, 1.0)  # numba's one-time start-up (~0.3 s, cached code) here, not in a first control step
 
     # ----------------------------------------------------------------- array API
     def forward_kinematics(self, q: Any) -> tuple[np.ndarray, np.ndarray]:

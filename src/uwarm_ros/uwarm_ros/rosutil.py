@@ -12,6 +12,7 @@ import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import rclpy
@@ -34,10 +35,13 @@ PUBLISH_QOS = QoSProfile(depth=1000, reliability=QoSReliabilityPolicy.RELIABLE,
                          durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
 
 
+# Fast DDS participant defaults: discovery that does not wait 3 s for a periodic announcement.
+FASTDDS_PROFILE = Path(__file__).with_name("fastdds_discovery.xml")
 # Asynchronous publishing and UDPv4 only: a control loop's publish() must never wait on a reader
 # being matched or on the shared-memory transport (measurements: docs/decisions.md, "Middleware").
 # Defaults only: a variable set in the environment wins.
-MIDDLEWARE_ENV = {"RMW_FASTRTPS_PUBLICATION_MODE": "ASYNCHRONOUS", "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
+MIDDLEWARE_ENV = {"RMW_FASTRTPS_PUBLICATION_MODE": "ASYNCHRONOUS", "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4",
+                  "FASTRTPS_DEFAULT_PROFILES_FILE": str(FASTDDS_PROFILE)}
 
 
 def middleware_env() -> None:

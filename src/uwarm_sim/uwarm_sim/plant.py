@@ -7,8 +7,10 @@ loop both use it, so they simulate the same plant.
 
 from __future__ import annotations
 
+import copy
 import logging
 import math
+import threading
 from collections import deque
 from collections.abc import Mapping
 from typing import Any
@@ -222,6 +224,18 @@ PLANT = ParamGroup("the plant (uwarm_sim.plant.make_plant)", (
     Param("initial_velocity", "floats", (0.0, 0.0), "joint velocities at t = 0 [rad/s]", lo=-10.0, hi=10.0, n=2),
     Param("seed", "int", 0, "seeds every random stream of the plant (disturbance and sensor noise)", lo=0),
 ))
+def warm_up_in_background(plant: Plant) -> threading.Thread:
+    """Step a copy of ``plant`` (its own state untouched) on a thread, so numba compiles or loads its
+    physics (~1 s of CPU on a process's first step) while the node goes on starting: topics, the
+    pty, the bus. A first step at the arming would stall the loop past the command deadline; one
+    that comes during the warm-up waits in numba for the same code."""
+    clone = copy.deepcopy(plant)
+    thread = threading.Thread(target=clone.step, args=(np.zeros(2), clone.physics_dt), name="uwarm-warm-up",
+                              daemon=True)
+    thread.start()
+    return thread
+
+
 # Everything make_plant reads: the arm and the water, the drives, the sensors, the disturbance.
 PLANT_GROUPS = (PLANT, ARM, ACTUATORS, SENSORS, DISTURBANCE)
 

@@ -33,7 +33,6 @@ publishes nothing and waits. After a disarm the arm moves on under its physics, 
 from __future__ import annotations
 
 import contextlib
-import copy
 import logging
 import time
 
@@ -62,7 +61,7 @@ from uwarm_ros.rosutil import (
 
 from uwarm_msgs.msg import JointTorqueCommand, SimGroundTruth
 
-from .plant import make_plant
+from .plant import make_plant, warm_up_in_background
 from .scenarios import SCENARIO
 from .sim_params import SIM_NODE, SIM_OWN
 
@@ -84,9 +83,7 @@ class SimNode(Node):
         # The plant's warnings reach the log through this node's logger (advance), not twice.
         logging.getLogger("uwarm_sim.plant").addHandler(logging.NullHandler())
         self.plant = make_plant(p)
-        # Compile (or load the cached) physics now: a first step at the arming would stall the loop
-        # past the command deadline (numba's first call costs ~0.5 s here).
-        copy.deepcopy(self.plant).step(np.zeros(2), 0.05)
+        warm_up_in_background(self.plant)
         self.model = self.plant.model
         self.joints = list(self.model.joint_names)
         rate = control_rate_hz(p)

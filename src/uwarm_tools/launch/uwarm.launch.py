@@ -33,6 +33,7 @@ def _nodes(context, *_args, **_kwargs):
             remappings=list(spec.remaps.items()),
             arguments=list(spec.args),
             output="screen",
+            prefix=f"nice -n {spec.nice}" if spec.nice else None,  # as `uwarm launch` runs it
         )
         actions.append(node)
         if spec.exit_ends_graph or spec.required:

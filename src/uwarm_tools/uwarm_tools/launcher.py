@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
+import os
 import signal
 import subprocess
 import sys
@@ -34,6 +36,12 @@ ENGAGE_WAIT_S = 60.0  # s: how long ``uwarm engage`` waits for the graph (a load
 def _die_with_parent() -> None:  # runs in the child between fork and exec
     with contextlib.suppress(OSError):  # not Linux: no PDEATHSIG, orderly stops still work
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+def _child_setup(nice: int) -> None:  # a node's child, between fork and exec
+    _die_with_parent()
+    if nice:
+        os.nice(nice)
 
 
 @dataclass
@@ -83,7 +91,7 @@ class Launcher:
             log = (self.log_dir / f"{spec.name}.log").open("w")
             log.write("$ " + " ".join(cmd) + "\n")
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                start_new_session=True, preexec_fn=_die_with_parent)
+                                start_new_session=True, preexec_fn=functools.partial(_child_setup, spec.nice))
         pump = threading.Thread(target=self._pump, args=(spec.name, proc.stdout, log), daemon=True)
         pump.start()
         self.say(f"started {spec.name} (pid {proc.pid}): {spec.package}/{spec.executable}")

@@ -23,7 +23,7 @@ from uwarm_core.paths import config_dir
 from uwarm_driver.transport import BUILTIN
 
 _VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
-_NODE_KEYS = {"name", "package", "executable", "params", "parameters", "remaps", "required",
+_NODE_KEYS = {"name", "package", "executable", "params", "parameters", "remaps", "required", "nice",
               "exit_ends_graph", "start_delay_s", "stop_timeout_s", "args", "sections", "when"}
 
 
@@ -62,6 +62,9 @@ def _check_choices(raw: Mapping[str, Any], node: Mapping[str, Any], where: str,
                            f"allowed: {', '.join(allowed)}")
 
 
+NICE_MAX = 19  # Linux's lowest priority
+
+
 @dataclass(frozen=True)
 class NodeSpec:
     name: str
@@ -75,6 +78,7 @@ class NodeSpec:
     exit_ends_graph: bool = False
     start_delay_s: float = 0.0
     stop_timeout_s: float = 5.0
+    nice: int = 0  # added to the node's nice value: an observer yields the CPU to the loop's nodes
 
     def ros_args(self, overrides_file: Path | None = None) -> list[str]:
         """The ``--ros-args`` part of the command line, as ``ros2 run`` users would type it.
@@ -202,6 +206,13 @@ def _included(raw: Mapping[str, Any], node: Mapping[str, Any], where: str) -> bo
     return when
 
 
+def _nice(node: Mapping[str, Any], where: str) -> int:
+    value = node.get("nice", 0)
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= NICE_MAX:
+        raise ProfileError(f"{where} ({node['name']}): 'nice' = {value!r}: allowed range [0, {NICE_MAX}] (an integer)")
+    return value
+
+
 def load_profile(name: str, overrides: Mapping[str, str] | None = None,
                  root: Path | None = None, strict: bool = False) -> Profile:
     """Read ``config/profiles/<name>.yaml``, substitute variables, check every node and file. The
@@ -275,7 +286,7 @@ def load_profile(name: str, overrides: Mapping[str, str] | None = None,
             remaps=dict(node.get("remaps") or {}), args=tuple(str(a) for a in node.get("args") or []),
             required=bool(node.get("required", True)), exit_ends_graph=bool(node.get("exit_ends_graph", False)),
             start_delay_s=float(node.get("start_delay_s", 0.0)),
-            stop_timeout_s=float(node.get("stop_timeout_s", 5.0)),
+            stop_timeout_s=float(node.get("stop_timeout_s", 5.0)), nice=_nice(node, where),
         ))
     names = [n.name for n in nodes]
     if len(set(names)) != len(names):

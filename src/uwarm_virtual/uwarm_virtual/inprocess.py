@@ -18,6 +18,7 @@ from typing import Any
 
 from uwarm_driver.canopen_drive import CanopenTransport
 from uwarm_driver.transport import DriveLimits, Service
+from uwarm_sim.plant import warm_up_in_background
 
 from .can_drives import VirtualCanArm
 from .plant_clock import EventSink, log_event, virtual_plant
@@ -35,7 +36,9 @@ class VirtualCanopenTransport(CanopenTransport):
         cfg.channel = f"{cfg.channel}-{id(cfg)}"  # python-can's virtual bus is per process: make it private
         super().__init__(cfg)
         self.fault_code = VIRTUAL["canopen.virtual_fault_code"].read(params)
-        self.arm = VirtualCanArm(virtual_plant(params), limits.period, cfg.node_ids, cfg.rated_torque_nm,
+        plant = virtual_plant(params)
+        warm_up_in_background(plant)
+        self.arm = VirtualCanArm(plant, limits.period, cfg.node_ids, cfg.rated_torque_nm,
                                  interface="virtual", channel=cfg.channel,
                                  hold_until_torque=VIRTUAL["virtual_hold_until_torque"].read(params),
                                  on_event=on_event or log_event)
