@@ -241,11 +241,50 @@ def test_a_uwarm_process_talks_without_fast_dds_shared_memory(discovery, transpo
     if transports:
         env["FASTDDS_BUILTIN_TRANSPORTS"] = transports
     proc = subprocess.Popen([sys.executable, "-c", _SHM_PROBE], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                            text=True, env=env)
+                            stderr=subprocess.PIPE, text=True, env=env)
     try:
         assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
         maps = Path(f"/proc/{proc.pid}/maps").read_text()
     finally:
-        proc.communicate("\n", timeout=20)
+        _, err = proc.communicate("\n", timeout=20)
     segments = {ln.split()[-1] for ln in maps.splitlines() if "/dev/shm/fastrtps_" in ln}
     assert bool(segments) is uses_shm, segments
+    assert "XMLPARSER" not in err, err[-2000:]  # the discovery profile (ours or the suite's) loaded as written
+
+
+def test_every_process_loads_the_discovery_profile_and_the_suites_profile_agrees(monkeypatch):
+    """init_rclpy names uwarm_ros/fastdds_discovery.xml as Fast DDS's default profile (unless the
+    environment names one), and the tests' localhost profile has the same <discovery_config>:
+    announcements every 0.5 s, not Fast DDS's 3 s (docs/decisions.md, "Discovery timing")."""
+    import os
+    import xml.etree.ElementTree as ET
+    from pathlib import Path
+
+    from support import LOCALHOST_DDS
+
+    from uwarm_ros import rosutil
+
+    monkeypatch.delenv("FASTRTPS_DEFAULT_PROFILES_FILE", raising=False)
+    rosutil.middleware_env()
+    ours = Path(os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"])
+    assert ours == rosutil.FASTDDS_PROFILE and ours.is_file()
+    monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", "/elsewhere.xml")
+    rosutil.middleware_env()
+    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == "/elsewhere.xml"  # the user's choice wins
+
+    ns = {"d": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+
+    def discovery(path: Path) -> ET.Element:
+        found = ET.parse(path).getroot().findall(".//d:participant[@is_default_profile='true']//d:discovery_config", ns)
+        assert len(found) == 1, path
+        return found[0]
+
+    def canonical(el: ET.Element) -> list[tuple[str, str]]:
+        return [(e.tag, (e.text or "").strip()) for e in el.iter()]
+
+    mine, suite = discovery(ours), discovery(Path(LOCALHOST_DDS["FASTRTPS_DEFAULT_PROFILES_FILE"]))
+    assert canonical(mine) == canonical(suite)
+    period = mine.find("d:leaseAnnouncement", ns)
+    assert period is not None
+    seconds = int(period.findtext("d:sec", "0", ns)) + int(period.findtext("d:nanosec", "0", ns)) / 1e9
+    assert 0 < seconds < 3.0, seconds
