@@ -29,7 +29,7 @@ CONFIGS = {
     "hil-rs232": ["hil", "--arg", "transport=rs232"],
     "hil-canopen": ["hil", "--arg", "transport=canopen"],
 }
-TOTALS = {"graph": "graph ready", "status": "a new node discovers the ready graph"}
+TOTALS = {"graph": "graph ready", "late": "a new node discovers the ready graph"}
 LATE_JOINER = """
 import sys, time
 from uwarm_ros.rosutil import init_rclpy
@@ -91,7 +91,7 @@ def one_run(name: str, tmp: Path) -> dict[str, float]:
         proc.send_signal(signal.SIGINT)
         proc.wait(timeout=60)
         thread.join(timeout=5)
-    return {**{f"node:{n}": ready.get(n, float("nan")) for n in nodes}, "graph": graph, "status": late}
+    return {**{f"node:{n}": ready.get(n, float("nan")) for n in nodes}, "graph": graph, "late": late}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -106,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="uwarm-startup-") as tmp:
         for name in ns.only.split(","):
             runs = [one_run(name, Path(tmp)) for _ in range(ns.runs)]
-            keys = sorted({k for r in runs for k in r}, key=lambda k: (k in ("graph", "status"), k))
+            keys = sorted({k for r in runs for k in r}, key=lambda k: (k in TOTALS, k))
             for key in keys:
                 values = [r[key] for r in runs if key in r]
                 target = "<= 3 s: " + ("met" if max(values) <= 3.0 else "not met") if key == "graph" else ""

@@ -41,8 +41,8 @@ _COMPILE_LOCK = threading.Lock()
 def _compile() -> None:
     """Every kernel becomes its numba dispatcher, at once, so that kernels calling kernels compile
     against dispatchers. Deferred to the first call: importing numba costs ~0.6 s of a start-up, and
-    a node that never computes with the model (reference_node, driver_node) need not pay it.
-    Thread-safe: a warm-up thread (uwarm_sim.plant.warm_up_in_background) may be doing it."""
+    a node that never computes with the model (driver_node) need not pay it.
+    Thread-safe: a warm-up thread (uwarm_sim.plant.warm_up) may be doing it."""
     with _COMPILE_LOCK:
         if not JIT:
             return  # interpret() came first
@@ -58,8 +58,8 @@ def _compile() -> None:
 def interpret() -> None:
     """Run every kernel as plain Python in this process, from now on (no numba import).
 
-    For a node that evaluates the model a few times per control period (the controller, the
-    reference, the driver hosting a controller): there numba's start-up, ~0.7 s of CPU, costs
+    For a node that evaluates the model at most a few times per control period (the controller,
+    the reference): there numba's start-up, ~0.7 s of CPU, costs
     more than the ~35 us per period the Python source takes (docs/decisions.md, "Start-up")."""
     global JIT
     g = globals()

@@ -224,18 +224,6 @@ PLANT = ParamGroup("the plant (uwarm_sim.plant.make_plant)", (
     Param("initial_velocity", "floats", (0.0, 0.0), "joint velocities at t = 0 [rad/s]", lo=-10.0, hi=10.0, n=2),
     Param("seed", "int", 0, "seeds every random stream of the plant (disturbance and sensor noise)", lo=0),
 ))
-def warm_up_in_background(plant: Plant) -> threading.Thread:
-    """Step a copy of ``plant`` (its own state untouched) on a thread, so numba compiles or loads its
-    physics (~1 s of CPU on a process's first step) while the node goes on starting: topics, the
-    pty, the bus. A first step at the arming would stall the loop past the command deadline; one
-    that comes during the warm-up waits in numba for the same code."""
-    clone = copy.deepcopy(plant)
-    thread = threading.Thread(target=clone.step, args=(np.zeros(2), clone.physics_dt), name="uwarm-warm-up",
-                              daemon=True)
-    thread.start()
-    return thread
-
-
 # Everything make_plant reads: the arm and the water, the drives, the sensors, the disturbance.
 PLANT_GROUPS = (PLANT, ARM, ACTUATORS, SENSORS, DISTURBANCE)
 
@@ -255,3 +243,14 @@ def make_plant(params: Mapping[str, Any]) -> Plant:
                  dq0=PLANT["initial_velocity"].read(params),
                  actuators=Actuators.from_params(params),
                  sensors=Sensors(SensorConfig.from_params(params), np.random.default_rng(sensor_seq)))
+
+
+def warm_up(plant: Plant) -> threading.Thread:
+    """A thread (not yet started) that steps a copy of ``plant``, taken now, so numba compiles or
+    loads its physics (~1 s of CPU on a process's first step) while the node goes on starting:
+    topics, the pty, the bus. Copy before anything else steps the plant; start when the node's
+    hardware is up. A first step at the arming would stall the loop past the command deadline;
+    one that comes during the warm-up waits in numba for the same code."""
+    clone = copy.deepcopy(plant)
+    return threading.Thread(target=clone.step, args=(np.zeros(2), clone.physics_dt), name="uwarm-warm-up",
+                            daemon=True)

@@ -61,7 +61,7 @@ from uwarm_ros.rosutil import (
 
 from uwarm_msgs.msg import JointTorqueCommand, SimGroundTruth
 
-from .plant import make_plant, warm_up_in_background
+from .plant import make_plant, warm_up
 from .scenarios import SCENARIO
 from .sim_params import SIM_NODE, SIM_OWN
 
@@ -83,7 +83,7 @@ class SimNode(Node):
         # The plant's warnings reach the log through this node's logger (advance), not twice.
         logging.getLogger("uwarm_sim.plant").addHandler(logging.NullHandler())
         self.plant = make_plant(p)
-        warm_up_in_background(self.plant)
+        warm_up(self.plant).start()
         self.model = self.plant.model
         self.joints = list(self.model.joint_names)
         rate = control_rate_hz(p)

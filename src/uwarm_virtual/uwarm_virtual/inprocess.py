@@ -18,7 +18,7 @@ from typing import Any
 
 from uwarm_driver.canopen_drive import CanopenTransport
 from uwarm_driver.transport import DriveLimits, Service
-from uwarm_sim.plant import warm_up_in_background
+from uwarm_sim.plant import warm_up
 
 from .can_drives import VirtualCanArm
 from .plant_clock import EventSink, log_event, virtual_plant
@@ -37,7 +37,7 @@ class VirtualCanopenTransport(CanopenTransport):
         super().__init__(cfg)
         self.fault_code = VIRTUAL["canopen.virtual_fault_code"].read(params)
         plant = virtual_plant(params)
-        warm_up_in_background(plant)
+        warm_up(plant).start()
         self.arm = VirtualCanArm(plant, limits.period, cfg.node_ids, cfg.rated_torque_nm,
                                  interface="virtual", channel=cfg.channel,
                                  hold_until_torque=VIRTUAL["virtual_hold_until_torque"].read(params),

@@ -23,7 +23,7 @@ from uwarm_core.config import control_rate_hz
 from uwarm_driver.driver_params import CANOPEN, DRIVER_OWN, RS232
 from uwarm_ros.params import declare_params
 from uwarm_ros.rosutil import event_sink, make_node_options, run_node
-from uwarm_sim.plant import warm_up_in_background
+from uwarm_sim.plant import warm_up
 
 from .plant_clock import virtual_plant
 from .virtual_params import VIRTUAL, VIRTUAL_HW_NODE, VIRTUAL_HW_OWN
@@ -43,6 +43,7 @@ class VirtualHwNode(Node):
                                    "driver_node; nothing here")
             return
         plant = virtual_plant(p)
+        warming = warm_up(plant)  # copied before the hardware's clock may step the plant
         period = 1.0 / control_rate_hz(p)
         rated = DRIVER_OWN["rated_torque"].read(p)
         hold = VIRTUAL["virtual_hold_until_torque"].read(p)
@@ -54,7 +55,7 @@ class VirtualHwNode(Node):
                                    watchdog_s=RS232["rs232.watchdog_s"].read(p),
                                    on_event=event_sink(self.get_logger())).start()
             self.hardware = box
-            warm_up_in_background(plant)  # once the pty is up: the driver opens it meanwhile
+            warming.start()  # once the pty is up: the driver opens it meanwhile
             self.get_logger().info(f"virtual RS232 box on {link} -> {os.ttyname(box._slave)}, "
                                    f"watchdog {box.watchdog_s:g} s")
             return
@@ -67,7 +68,7 @@ class VirtualHwNode(Node):
         arm = VirtualCanArm(plant, period, node_ids, rated, interface=interface, channel=channel,
                             hold_until_torque=hold, on_event=event_sink(self.get_logger())).start()
         self.hardware = arm
-        warm_up_in_background(plant)  # once the drives answer: the driver configures them meanwhile
+        warming.start()  # once the drives answer: the driver configures them meanwhile
         where = f"{interface} {channel!r}"
         if interface == UDP_MULTICAST:
             where += " = [{}]:{}".format(*udp_multicast_endpoint(channel))
