@@ -160,3 +160,41 @@ def test_realtime_sim_arm_hold_start_track_freeze(ros_workspace, domain, tmp_pat
     lock = run_scenario(cfg, SCENARIO, sim_overrides={"duration_s": got.window_s})
     print(f"lockstep over the same {got.window_s:.1f} s of Eq. 17: {lock.rmse().tolist()}")
     assert np.all(got.rmse <= 1.2 * lock.rmse()), (got.rmse, lock.rmse())
+
+
+@pytest.mark.parametrize("after, code, said", [
+    ({"state": "DISARMED", "reason": "command deadline: no command for 3 periods", "deadline_trips": 1}, 1,
+     "did not stay armed"),
+    ({"state": "FAULT", "reason": "joint1: overcurrent", "deadline_trips": 0}, 1, "did not stay armed"),
+    ({"state": "DISARMED", "reason": "sim_node stopping", "deadline_trips": 0}, 0, "then disarmed: sim_node stopping"),
+])
+def test_arm_blames_the_loop_only_for_a_deadline_trip_or_a_fault(after, code, said):
+    """`uwarm arm` (and engage) fails when the plant leaves ARMED by its command deadline or a fault
+    right after the arming; a plant disarmed on purpose (a short lockstep scenario that has already
+    ended, a `uwarm disarm`) is said, not reported as the controller's failure."""
+    from types import SimpleNamespace
+
+    from uwarm_tools import operate
+
+    def state(**kw):
+        return SimpleNamespace(**{"state": "DISARMED", "epoch": 0, "reason": "", "deadline_trips": 0,
+                                  "deadline_s": 0.15, **kw})
+
+    class Op:
+        engagement = state()
+
+        def call(self, service, timeout):
+            self.engagement = state(state="ARMED", epoch=1, reason="armed")
+            return True, "armed (epoch 1)"
+
+        def spin_until(self, condition, timeout):
+            return condition()
+
+        def watch_armed(self, epoch, seconds):
+            assert epoch == 1
+            self.engagement = state(epoch=1, **after)
+            return after["reason"]
+
+    out = io.StringIO()
+    assert operate.arm(Op(), 5.0, out, now=True) == code
+    assert said in out.getvalue()

@@ -240,6 +240,7 @@ def arm(op: Operator, wait_s: float, out: Any = sys.stdout, now: bool = False) -
         print(f"arm: not armed: the loop is not ready after {wait_s:g} s: missing {', '.join(missing)} "
               "(uwarm arm --now arms without waiting)", file=out, flush=True)
         return 1
+    trips = int(op.engagement.deadline_trips) if op.engagement is not None else 0
     ok, msg = op.call(ARM_SERVICE, max(0.5, t_end - time.monotonic()))
     print(f"arm: {msg}", file=out, flush=True)
     if not ok:
@@ -248,10 +249,16 @@ def arm(op: Operator, wait_s: float, out: Any = sys.stdout, now: bool = False) -
     op.spin_until(lambda: op.engagement is not None and op.engagement.epoch == epoch, 2.0)
     deadline_s = float(op.engagement.deadline_s) if op.engagement is not None else 0.15
     why = op.watch_armed(epoch, WATCH_DEADLINES * deadline_s) if epoch is not None else None
-    if why is not None:
-        print(f"arm: the plant did not stay armed: {why} (is a controller commanding?)", file=out, flush=True)
-        return 1
-    return 0
+    if why is None:
+        return 0
+    e = op.engagement
+    if e is not None and e.state != FAULT and int(e.deadline_trips) == trips:
+        # Disarmed on purpose (a lockstep scenario that ended within the watch, a `uwarm disarm`):
+        # the arming held; nothing says the loop failed.
+        print(f"arm: then disarmed: {why}", file=out, flush=True)
+        return 0
+    print(f"arm: the plant did not stay armed: {why} (is a controller commanding?)", file=out, flush=True)
+    return 1
 
 
 def _news_in_flight(op: Operator, refusal: str) -> bool:
