@@ -81,7 +81,10 @@ def test_info_on_a_bag_recorded_by_the_lockstep_graph(
     assert info.files[0].compression and set(info.files[0].compression) == {"zstd"}  # config/recorder.yaml
     read = ours(run_dir)
     counts = Counter(t for t, *_ in read)
-    assert {t: i.count for t, i in info.topics.items()} == dict(counts)
+    # Every channel's count is the messages read on it; a channel the recorder opened may have none
+    # (/parameter_events when every node declared its parameters before the recorder's reader matched).
+    assert set(counts) <= set(info.topics)
+    assert {t: i.count for t, i in info.topics.items()} == {t: counts.get(t, 0) for t in info.topics}
     assert Counter(t for t, *_ in mcap_messages(run_dir / "bt.mcap")) == counts
     times = [log for _, log, *_ in read]
     assert (info.start_ns, info.end_ns, info.message_count) == (min(times), max(times), len(read))
