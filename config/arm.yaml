@@ -12,6 +12,12 @@
       # cycle, the controller, the reference (uwarm_core.config.control_rate_hz). Source: paper
       # Sect. 6.2, a 0.05 s control period.
       rate_hz: 20.0
+      # The controllers' model of the loop's delay, from a state's sampling to its torque at the drives
+      # (ADRC's delay-aware ESO and predictor; every controller's margins, `uwarm margins`). Not the
+      # simulator's delay (actuators.command_delay_s below, the plant's truth). Assumption while the rig's
+      # delay is unknown: 15 ms, the middle of the 0-30 ms the robustness study draws (the paper's RS232 rig:
+      # likely 15-30 ms, issue 21). `uwarm identify` measures it from a commissioning bag into the overlay.
+      command_delay_s: 0.015
     plant:
       # The engagement contract of every plant (sim_node and driver_node alike, uwarm_core.engagement):
       # while armed, no fresh command for more than this many control periods means zero torque and

@@ -32,10 +32,14 @@ disturbance), and the law ``U = u - z3`` compensates that alone. Were the ESO fe
 Discretization of the linear variant, by design: the observer's error poles and the
 nominal tracking poles both sit at the ZOH images ``exp(-w dt)`` of the continuous design's
 poles ``-w`` (w = omega_o, omega_c), so each is stable at any rate for the nominal plant.
-What the rate does limit is the loop with a wrong inertia (rho != 1: the plant's input gain
-is rho, the observer assumes 1): ``check_linear_loop`` computes the exact sampled
-closed loop (ZOH double integrator + current LESO + law) and refuses unstable gains,
-naming the keys and the largest stable omega_c and omega_o.
+``adrc_loop`` builds the exact sampled loop and refuses gains it finds unstable.
+
+Command delay (``loop.command_delay_s``, the controllers' model of the time from a state's
+sampling to its torque at the drives; linear ESO only): the ESO is fed each input as the plant
+received it in time, and the law acts on the state predicted that delay ahead from the commands
+still in flight (``LinearEso.ahead``), against the reference extrapolated as far. For a delay the
+model knows, the loop's poles are the undelayed design's plus zeros (a predictor, Smith-like);
+its margins against a delay it does not know are ``margins``'. Zero: the plain ADRC.
 """
 
 from __future__ import annotations
@@ -47,12 +51,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from uwarm_core.config import ConfigError
 from uwarm_core.model import NominalFriction
 from uwarm_core.params import Param, ParamGroup
 
-from .base import RHO, Controller
-from .eso import Eso, LinearEso, check_eso, leso_gains, leso_plant
+from .adrc_loop import check_linear_loop, leso_map, linear_law_gains, observer_law, paper_eso_map
+from .base import RHO, Controller, JointLoop
+from .eso import Eso, LinearEso, check_eso, linear_gains
 from .nonlinear import fhan
 from .td import Td
 
@@ -194,91 +198,6 @@ class AdrcConfig:
 
 
 
-def linear_law_gains(omega_c: float, dt: float) -> tuple[float, float]:
-    """``(kp, kd)`` of the linear law, matched to the rate.
-
-    The continuous design ``kp = w^2, kd = 2 w`` puts the double integrator's two tracking
-    poles at ``-w``. Sampled with ZOH at dt the loop's characteristic polynomial is
-    ``z^2 - (2 - kd dt - kp dt^2/2) z + (1 - kd dt + kp dt^2/2)``; equating it to
-    ``(z - g)^2`` with ``g = exp(-w dt)`` (the poles' ZOH image) gives
-    ``kp = (1 - g)^2 / dt^2`` and ``kd = (1 - g)(3 + g) / (2 dt)``: exactly ``w^2, 2 w`` as
-    dt -> 0, and stable for every w at every rate (the continuous gains need w dt < 1).
-    """
-    g = math.exp(-omega_c * dt)
-    return (1.0 - g) ** 2 / (dt * dt), (1.0 - g) * (3.0 + g) / (2.0 * dt)
-
-
-def linear_loop_matrix(omega_o: float, omega_c: float, dt: float, gain: float = 1.0,
-                       measured_velocity: bool = True) -> np.ndarray:
-    """One joint's sampled closed loop, linear ESO + linear law, plant ``q'' = gain U``.
-
-    State ``[x1_k, x2_k, z_{k-1} (3), U_{k-1}]``; the ESO corrects with x1_k, the law uses
-    z1, z2 (or the measured x2) and z3, U is held over the period (ZOH). ``gain`` is the
-    plant's true input gain over the assumed one: rho for ``tau = rho M U``.
-    """
-    phi, gam = leso_plant(dt)
-    lc = leso_gains(omega_o, dt)
-    kp, kd = linear_law_gains(omega_c, dt)
-    c = np.array([1.0, 0.0, 0.0])
-    ilc = np.eye(3) - np.outer(lc, c)
-    mz = np.zeros((3, 6))
-    mz[:, 0] = lc
-    mz[:, 2:5] = ilc @ phi
-    mz[:, 5] = ilc @ gam
-    vel = np.eye(6)[1] if measured_velocity else mz[1]
-    ku = -kp * mz[0] - kd * vel - mz[2]
-    a = np.zeros((6, 6))
-    a[0, :2] = (1.0, dt)
-    a[1, :2] = (0.0, 1.0)
-    a[0] += gain * 0.5 * dt * dt * ku
-    a[1] += gain * dt * ku
-    a[2:5] = mz
-    a[5] = ku
-    return a
-
-
-def linear_loop_radius(omega_o: float, omega_c: float, dt: float, gain: float = 1.0,
-                       measured_velocity: bool = True) -> float:
-    return float(np.max(np.abs(np.linalg.eigvals(
-        linear_loop_matrix(omega_o, omega_c, dt, gain, measured_velocity)))))
-
-
-def _largest_stable(f: Any, lo: float, hi: float) -> float:
-    """Largest x in [lo, hi] with f(x) < 1, by bisection from a stable lo (or lo if none)."""
-    if f(hi) < 1.0:
-        return hi
-    if f(lo) >= 1.0:
-        return 0.0
-    for _ in range(50):
-        mid = math.sqrt(lo * hi)
-        lo, hi = (mid, hi) if f(mid) < 1.0 else (lo, mid)
-    return lo
-
-
-def check_linear_loop(omega_o: tuple[float, ...], omega_c: tuple[float, ...], dt: float, rho: float,
-                      measured_velocity: bool, margin: float = 1.0) -> None:
-    """Refuse linear ESO + linear law gains whose sampled loop is unstable at this rho.
-
-    Per joint: spectral radius of ``linear_loop_matrix`` below ``margin`` (1 = stable).
-    The message names the keys and the largest stable omega_c (omega_o held) and omega_o
-    (omega_c held) at this rate and rho.
-    """
-    for j, (wo, wc) in enumerate(zip(omega_o, omega_c, strict=True)):
-        r = linear_loop_radius(wo, wc, dt, rho, measured_velocity)
-        if r < margin:
-            continue
-        wc_max = _largest_stable(lambda w, wo=wo: linear_loop_radius(wo, w, dt, rho, measured_velocity) / margin,
-                                 1e-3, wc)
-        wo_max = _largest_stable(lambda w, wc=wc: linear_loop_radius(w, wc, dt, rho, measured_velocity) / margin,
-                                 1e-3, wo)
-        raise ConfigError(
-            f"config keys 'eso.omega_o', 'law.omega_c', 'rho' (joint {j}): the sampled loop at "
-            f"dt = {dt:g} s with rho = {rho:g} is unstable (spectral radius {r:.6g} >= {margin:g}) "
-            f"for eso.omega_o[{j}] = {wo:g}, law.omega_c[{j}] = {wc:g}; stable limits at this rate: "
-            f"law.omega_c[{j}] < {wc_max:.4g} (this omega_o) or eso.omega_o[{j}] < {wo_max:.4g} "
-            f"(this omega_c)")
-
-
 @dataclass
 class AdrcInternals:
     """Values from the last update, shape (n,) each (see uwarm_msgs/AdrcState)."""
@@ -306,15 +225,20 @@ class Adrc(Controller):
     name = "adrc"
     needs_velocity = False  # a missing/non-finite dq falls back to the observer's z2
 
-    def __init__(self, config: AdrcConfig, model: Any, dt: float, friction: NominalFriction | None = None) -> None:
+    def __init__(self, config: AdrcConfig, model: Any, dt: float, friction: NominalFriction | None = None,
+                 delay: float = 0.0) -> None:
         super().__init__(model, dt, config.n)
         self.config = config
         self.friction = friction or NominalFriction()
         self._ff = np.zeros(config.n)  # the friction feedforward of the last command [N m]
         n = config.n
         self.td = Td(config.td_r, self.dt)
+        # The delay model needs the linear ESO and law (its predictor is linear); the paper's ADRC
+        # stays the paper's.
+        linear = config.eso_kind == "linear" and config.law_kind == "linear"
+        self.delay = float(delay) if linear else 0.0
         if config.eso_kind == "linear":
-            self.eso: Eso | LinearEso = LinearEso(config.eso_omega_o, self.dt)
+            self.eso: Eso | LinearEso = LinearEso(config.eso_omega_o, self.dt, self.delay)
         else:
             self.eso = Eso(config.eso_b1, config.eso_b2, config.eso_b3, config.eso_alpha,
                            config.eso_delta, self.dt, config.eso_substeps)
@@ -326,7 +250,7 @@ class Adrc(Controller):
             self.kd = np.array([g[1] for g in gains])
             if config.eso_kind == "linear":
                 check_linear_loop(config.eso_omega_o, config.law_omega_c, self.dt, config.rho,
-                                  self.measured_velocity)
+                                  self.measured_velocity, delay=self.delay)
         self.r1 = np.asarray(config.nlsef_r1, dtype=float)
         self.c = np.asarray(config.nlsef_c, dtype=float)
         self.h1 = config.effective_h1(self.dt)
@@ -350,6 +274,7 @@ class Adrc(Controller):
         self._U_applied = np.zeros(self.n)
         self._tau_fed = np.zeros(self.n)
         self._ff = np.zeros(self.n)
+        self._sent: list[np.ndarray] = []  # the commands before the last, newest first (a lagging report)
         self._M: np.ndarray | None = None  # rho M(q) of the last command computed
         self._fresh = False
         self.internals = AdrcInternals.zeros(self.n)
@@ -383,9 +308,7 @@ class Adrc(Controller):
             self.rejected += 1
             self.last_rejection = f"dq = {dq.tolist()} is not finite (z2 used)"
         x2 = np.where(np.isfinite(dq), dq, z2) if self.measured_velocity else z2
-        u = self._law(z1, x2, v1, v2)
-        if self.feedforward:
-            u = u + ff
+        u = self._virtual(z1, x2, v1, v2, ff)
         U = u - z3
         M = self.config.rho * np.asarray(self.model.mass_matrix(q), dtype=float)
         self._M = M
@@ -393,8 +316,23 @@ class Adrc(Controller):
                                        U=U, tau=U, error=qd - q, U_applied=U, tau_applied=self._tau_fed.copy())
         if self.friction.zero:
             return M @ U
-        self._ff = self.friction.torque(dqd)
+        self._ff = self._feedforward(dqd, ddqd)
         return M @ U + self._ff
+
+    def _feedforward(self, dqd: np.ndarray, ddqd: np.ndarray) -> np.ndarray:
+        """The nominal friction on the reference velocity when the torque acts (``delay`` ahead)."""
+        return self.friction.torque(dqd + self.delay * ddqd)
+
+    def _virtual(self, z1: np.ndarray, x2: np.ndarray, v1: np.ndarray, v2: np.ndarray,
+                 acc: np.ndarray) -> np.ndarray:
+        """The law's u (before ``- z3``): on the state ``delay`` ahead (``LinearEso.ahead``, from the
+        ESO's present estimate) against the reference extrapolated as far, when a delay is modelled."""
+        if self.delay > 0.0:
+            d = self.delay
+            z1, x2 = self.eso.ahead(x2)  # type: ignore[union-attr]  (linear ESO: see __init__)
+            v1, v2 = v1 + d * v2 + 0.5 * d * d * acc, v2 + d * acc
+        u = self._law(z1, x2, v1, v2)
+        return u + acc if self.feedforward else u
 
     def _applied(self, tau_sat: np.ndarray, tau: np.ndarray) -> None:
         # The ESO must see the input the plant really got, or z3 absorbs the clipped part
@@ -402,17 +340,28 @@ class Adrc(Controller):
         # part of the applied torque, the friction feedforward taken out (module doc).
         s = self.internals
         U_applied = np.linalg.solve(self._M, tau_sat - self._ff) if np.any(tau_sat != tau) else s.U
+        if self._M is not None:
+            self._sent = [self._tau.copy(), *self._sent][: self.eso_lag + 1]  # self._tau: the command before
         self._U_applied = U_applied
         self._tau_fed = tau_sat.copy()
         s.tau, s.U_applied = tau_sat, U_applied
 
+    @property
+    def eso_lag(self) -> int:
+        """Whole periods of the modelled delay: the ESO's input history is this + 2 long."""
+        return getattr(self.eso, "lag", 0)
+
     def _plant_applied(self, tau: np.ndarray) -> None:
         # The period's input is what the plant applied, not what was asked: same M and the same
         # feedforward as that command. Before this controller's first command since a reset there
-        # is nothing of its own to correct.
-        if self._M is not None and not np.array_equal(tau, self.internals.tau):
-            self._U_applied = np.linalg.solve(self._M, tau - self._ff)
-            self._tau_fed = tau.copy()
+        # is nothing of its own to correct. A report equal to an older command is the plant's torque
+        # in effect lagging a period behind (a delay of a period or more): no news of the last one.
+        if self._M is None or np.array_equal(tau, self.internals.tau):
+            return
+        if any(np.array_equal(tau, old) for old in self._sent):
+            return
+        self._U_applied = np.linalg.solve(self._M, tau - self._ff)
+        self._tau_fed = tau.copy()
 
     def _hold(self) -> None:
         # A refused sample: the plant still gets the held torque over this period, so the
@@ -441,16 +390,36 @@ class Adrc(Controller):
             v1, v2, ff = qd, dqd, self.td.accel(qd)
             self.td.reset(qd, dqd)  # the first update steps the TD from here
         x2 = z2 if not self.measured_velocity else np.where(np.isfinite(dq), dq, z2)
-        u = self._law(q, x2, v1, v2) + (ff if self.feedforward else 0.0)
         # The old torque less this law's friction feedforward at the sample: the law's part (module doc).
-        self._ff = self.friction.torque(dqd)
+        self._ff = self._feedforward(dqd, ddqd)
         U_prev = np.linalg.solve(self.config.rho * np.asarray(self.model.mass_matrix(q), dtype=float),
                                  tau_prev - self._ff)
-        self.eso.reset(q, z2, u - U_prev)
+        # Every input in flight is the old command. u is affine in z3 through the prediction ahead
+        # (x1 += d^2/2 z3, x2 += d z3), so U_prev = u(z3) - z3 is solved for z3 in closed form.
+        self.eso.reset(q, z2, 0.0, held=U_prev)
+        u0 = self._virtual(q, x2, v1, v2, ff)
+        d = self.delay
+        slope = 1.0 + (self.kp * d * d / 2.0 + self.kd * d if d > 0.0 else 0.0)
+        self.eso.reset(q, z2, (u0 - U_prev) / slope, held=U_prev)
         self._U_applied = U_prev
         self._tau_fed = tau_prev.copy()
         self._tau = tau_prev.copy()
         self._fresh = True
+
+    def linear_joints(self) -> list[JointLoop]:
+        c = self.config
+        if c.eso_kind == "linear":
+            maps = [leso_map(w, self.dt, self.delay) for w in c.eso_omega_o]
+        else:
+            ls = linear_gains(c.eso_b1, c.eso_b2, c.eso_b3, c.eso_alpha, c.eso_delta)
+            maps = [paper_eso_map((float(ls[0][j]), float(ls[1][j]), float(ls[2][j])), c.eso_substeps, self.dt)
+                    for j in range(self.n)]
+        if self.linear_law:
+            pd = list(zip(self.kp.tolist(), self.kd.tolist(), strict=True))
+        else:  # fhan's linear zone: kp = 1/h1^2, kd = 2 c/h1 (AdrcConfig.effective_h1)
+            pd = [(1.0 / h ** 2, 2.0 * cj / h) for h, cj in zip(self.h1.tolist(), self.c.tolist(), strict=True)]
+        return [JointLoop(observer_law(m, kp, kd, self.measured_velocity), (c.rho,))
+                for m, (kp, kd) in zip(maps, pd, strict=True)]
 
     def extras(self) -> dict[str, np.ndarray]:
         s = self.internals

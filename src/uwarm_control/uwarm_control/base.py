@@ -29,17 +29,24 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from uwarm_core.config import ConfigError
 from uwarm_core.params import Param
 
+from .sampled import LinearLaw, radius
+
 DEFAULT_BUMPLESS_TAU_S = 0.25  # s: 5 periods at 20 Hz; assumption, long next to one period,
 # short next to the reference's ~8 s period, so the blend hides the jump, not the new law.
 # Read by every controller (controllers.SHARED); settable while the node runs.
 RHO = Param("rho", "float", 1.0, "Eq. 18's inertia factor: tau = rho M(q) U, in every controller", lo=0.0,
             hi=10.0, lo_open=True, read_only=False)
+# The controllers' model of the loop's delay: from a state's sampling to its torque at the drives.
+COMMAND_DELAY = Param("loop.command_delay_s", "float", 0.015, "the controllers' model of the delay from a "
+                      "state's sampling to its torque at the drives (ADRC's ESO and predictor; every "
+                      "controller's margins) [s]", lo=0.0, hi=0.5, read_only=False)
 BUMPLESS_TAU = Param("bumpless.tau_s", "float", DEFAULT_BUMPLESS_TAU_S, "time constant of the blend when "
                      "PD-FL or CSMC takes over from another controller [s]", lo=0.0, hi=10.0, lo_open=True,
                      read_only=False)
@@ -73,27 +80,22 @@ def sampled_pd_limit(kp: float, kd: float, dt: float) -> str | None:
     return None
 
 
-def sampled_pid_matrix(kp: float, ki: float, kd: float, dt: float) -> np.ndarray:
-    """One joint's sampled PID loop on a double integrator, ZOH, state ``(e, e', xi)``.
-
-    ``e'' = -(kp e + kd e' + ki xi)`` with the command held over the period and the integral
-    advanced after it, ``xi_{k+1} = xi_k + dt e_k`` (the controllers' order: the command of
-    sample k uses the integral of the errors before k). ``ki = 0`` is ``sampled_pd_limit``'s loop
-    plus a pole at 1 (the integral's, uncoupled)."""
-    h2 = 0.5 * dt * dt
-    return np.array([[1.0 - kp * h2, dt - kd * h2, -ki * h2],
-                     [-kp * dt, 1.0 - kd * dt, -ki * dt],
-                     [dt, 0.0, 1.0]])
+def pid_law(kp: float, ki: float, kd: float, dt: float) -> LinearLaw:
+    """One joint's sampled PID at zero reference, ``v = kp e + kd e' + I`` with ``e = -q``: the
+    integral advances after the command, ``I += ki e dt`` (the controllers' order: the command of
+    sample k uses the integral of the errors before k). ``ki = 0`` is the PD of
+    ``sampled_pd_limit`` plus the integral's pole at 1."""
+    return LinearLaw(np.array([[1.0]]), np.array([[-ki * dt, 0.0]]), np.array([1.0]), np.array([-kp, -kd]))
 
 
 def sampled_pid_radius(kp: float, ki: float, kd: float, dt: float) -> float:
-    """Spectral radius of ``sampled_pid_matrix``: the largest root of the loop's cubic."""
-    return float(np.max(np.abs(np.linalg.eigvals(sampled_pid_matrix(kp, ki, kd, dt)))))
+    """Spectral radius of the PID loop on a double integrator, ZOH: the largest root of its cubic."""
+    return radius(pid_law(kp, ki, kd, dt), dt)
 
 
 def sampled_pid_limit(kp: float, ki: float, kd: float, dt: float) -> str | None:
-    """Why the PID loop ``sampled_pid_matrix`` is unstable, or None if stable (all three roots
-    of its characteristic cubic inside the unit circle). The message says which gain to lower:
+    """Why the PID loop ``pid_law`` is unstable, or None if stable (all three roots
+    of its characteristic cubic inside the unit circle, ``pid_law``). The message says which gain to lower:
     the PD part's Jury limit if that alone fails, else the largest stable ki (bisection, kp and
     kd held; the continuous loop's Routh condition is ``ki < kp kd``)."""
     if not ki > 0.0:
@@ -110,6 +112,14 @@ def sampled_pid_limit(kp: float, ki: float, kd: float, dt: float) -> str | None:
         lo, hi = (mid, hi) if sampled_pid_radius(kp, mid, kd, dt) < 1.0 else (lo, mid)
     return (f"spectral radius {r:.6g} >= 1 at ki = {ki:.6g}; need ki < {lo:.6g} for kp = {kp:.6g}, "
             f"kd = {kd:.6g} at dt = {dt:g} s")
+
+
+@dataclass(frozen=True)
+class JointLoop:
+    """One joint's law in its linear zone and the plant gains it must hold at (``margins``)."""
+
+    law: LinearLaw
+    gains: tuple[float, ...]
 
 
 class Controller:
@@ -150,6 +160,7 @@ class Controller:
         self._blend_rate = self.dt / blend_tau_s
         self._decay = math.exp(-self._blend_rate)
         self._ready = False  # reset() not called yet: no start state to compute from
+        self.command_delay = 0.0  # the loop's delay the controller was configured with (COMMAND_DELAY)
 
     # ------------------------------------------------------------------ contract
     def reset(self, q0: Any) -> None:
@@ -273,3 +284,7 @@ class Controller:
 
     def _hold(self) -> None:
         pass
+
+    def linear_joints(self) -> list[JointLoop]:
+        """Per joint, the law in its linear zone (``sampled.LinearLaw``) and its nominal plant gains."""
+        raise NotImplementedError(f"{self.name}: no linearization")

@@ -49,7 +49,18 @@ from uwarm_core.paths import config_dir
 
 from .adrc import _PREFIXES as ADRC_PREFIXES
 from .adrc import ADRC, Adrc, AdrcConfig
-from .base import BUMPLESS_TAU, RHO, Controller, bumpless_tau, sampled_pd_limit, sampled_pid_limit
+from .base import (
+    BUMPLESS_TAU,
+    COMMAND_DELAY,
+    RHO,
+    Controller,
+    JointLoop,
+    bumpless_tau,
+    pid_law,
+    sampled_pd_limit,
+    sampled_pid_limit,
+)
+from .sampled import LinearLaw
 
 CONTROLLERS = ("adrc", "adrc_paper", "pd_fl", "csmc", "pid_fl", "pid")
 CONFIG_FILES = {"adrc": "adrc.yaml", "adrc_paper": "adrc.yaml", "pd_fl": "pd_fl.yaml", "csmc": "csmc.yaml",
@@ -57,7 +68,7 @@ CONFIG_FILES = {"adrc": "adrc.yaml", "adrc_paper": "adrc.yaml", "pd_fl": "pd_fl.
 # The keys that hold a controller's own gains: a params file without any is not its file.
 OWN_PREFIXES = {"adrc": ADRC_PREFIXES, "pd_fl": ("pd_fl.",), "csmc": ("csmc.",), "pid_fl": ("pid_fl.",),
                 "pid": ("pid.",)}
-SHARED = ParamGroup("every controller (uwarm_control.base)", (RHO, RATE, BUMPLESS_TAU))
+SHARED = ParamGroup("every controller (uwarm_control.base)", (RHO, RATE, BUMPLESS_TAU, COMMAND_DELAY))
 SHARED_KEYS = SHARED.names
 NODE = "adrc_node"  # adrc_node hosts every controller: the files' section
 _GAIN_MAX = 1e6
@@ -153,6 +164,9 @@ class PdFl(_ModelBased):
         self.internals = {"error": e, "derror": de, "v": v}
         return self._torque(q, dq, v, dqd)
 
+    def linear_joints(self) -> list[JointLoop]:
+        return [JointLoop(LinearLaw.static(-kp, -kd), (self.rho,)) for kp, kd in zip(self.kp, self.kd, strict=True)]
+
 
 SWITCHING = ("sat", "tanh")
 
@@ -216,12 +230,18 @@ class Csmc(_ModelBased):
         self.internals = {"error": e, "derror": de, "s": s, "v": v}
         return self._torque(q, dq, v, dqd)
 
+    def linear_joints(self) -> list[JointLoop]:
+        # inside the boundary layer: kd = lambda + k/phi, kp = lambda k/phi
+        slope = self.k / self.phi
+        return [JointLoop(LinearLaw.static(-lam * sl, -(lam + sl)), (self.rho,))
+                for lam, sl in zip(self.lam, slope, strict=True)]
+
 
 class _Integrating(_ModelBased):
     """A law with an integral of the error, ``I`` (per joint), kept within the contract's limits.
 
     The integral advances after each command, ``I += ki e dt`` (the command of sample k uses the
-    errors before k, as ``base.sampled_pid_matrix`` models), by **conditional integration**
+    errors before k, as ``base.pid_law`` models), by **conditional integration**
     against the limits the contract applies (``Controller.update``: saturation at
     ``torque_limit``, then the slew ``torque_rate_limit``): where a joint's command was clipped
     by either, its integral only moves if the move unwinds the clip (``ki e`` opposite to the
@@ -353,6 +373,10 @@ class PidFl(_Integrating):
     def _excess(self, tau_sat: np.ndarray, tau: np.ndarray) -> np.ndarray:
         return np.linalg.solve(self._M, tau - tau_sat)
 
+    def linear_joints(self) -> list[JointLoop]:
+        return [JointLoop(pid_law(kp, ki, kd, self.dt), (self.rho,))
+                for kp, ki, kd in zip(self.kp, self.ki, self.kd, strict=True)]
+
     def _integral_for(self, tau: np.ndarray, q: np.ndarray, dq: np.ndarray, qd: np.ndarray, dqd: np.ndarray,
                       ddqd: np.ndarray) -> np.ndarray:
         rest = tau - self.model.bias(q, dq) - self._friction_ff(dqd)
@@ -414,9 +438,9 @@ class Pid(_Integrating):
                  friction: NominalFriction | None = None) -> None:
         super().__init__(model, dt, 1.0, n, blend_tau_s, friction)
         self.kp, self.ki, self.kd = (np.broadcast_to(np.asarray(x, dtype=float), (n,)).copy() for x in (kp, ki, kd))
-        gains = [tuple(1.0 / m for m in np.geomspace(lo, hi, self._INERTIA_POINTS))
-                 for lo, hi in joint_inertia_range(model, n)]
-        _check_pid(self.kp, self.ki, self.kd, gains, self.dt, "'pid.kp', 'pid.ki', 'pid.kd'",
+        self.plant_gains = [tuple(1.0 / m for m in np.geomspace(lo, hi, self._INERTIA_POINTS))
+                            for lo, hi in joint_inertia_range(model, n)]
+        _check_pid(self.kp, self.ki, self.kd, self.plant_gains, self.dt, "'pid.kp', 'pid.ki', 'pid.kd'",
                    "1 / (nominal joint inertia) =")
         self._reset(np.zeros(n))
 
@@ -426,6 +450,11 @@ class Pid(_Integrating):
         g.check_known(params)
         return cls(model, dt, *(_gains(params, g, f"pid.{k}", n) for k in ("kp", "ki", "kd")), n,
                    bumpless_tau(params), NominalFriction.from_params(params, n))
+
+    def linear_joints(self) -> list[JointLoop]:
+        # torque gains on 1/J, J anywhere in the nominal joint-inertia range (no inertia model)
+        return [JointLoop(pid_law(kp, ki, kd, self.dt), g)
+                for kp, ki, kd, g in zip(self.kp, self.ki, self.kd, self.plant_gains, strict=True)]
 
     def _feedforward(self, qd: np.ndarray, dqd: np.ndarray) -> np.ndarray:
         ff = np.asarray(self.model.gravity(qd), dtype=float)
@@ -494,9 +523,11 @@ def make_controller(name: str, config: str | Path | Mapping[str, Any] | None = N
         # The paper's gains and kinds: drop the file's ADRC keys, keep rho (and the arm).
         params = {k: v for k, v in params.items()
                   if not k.startswith(ADRC_PREFIXES) and not k.startswith("reference.")}
+    delay = COMMAND_DELAY.read(params)
     if name in ("adrc", "adrc_paper"):
-        ctrl: Controller = Adrc(AdrcConfig.from_params(params), model, dt, NominalFriction.from_params(params))
+        ctrl: Controller = Adrc(AdrcConfig.from_params(params), model, dt, NominalFriction.from_params(params), delay)
         ctrl.name = name
-        return ctrl
-    law = {"pd_fl": PdFl, "csmc": Csmc, "pid_fl": PidFl, "pid": Pid}[name]
-    return law.from_params(params, model, dt)
+    else:
+        ctrl = {"pd_fl": PdFl, "csmc": Csmc, "pid_fl": PidFl, "pid": Pid}[name].from_params(params, model, dt)
+    ctrl.command_delay = delay
+    return ctrl

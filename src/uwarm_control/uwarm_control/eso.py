@@ -36,6 +36,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from uwarm_core.config import ConfigError
 
+from .sampled import chain_hold, hold_split, prediction
+
 FloatArray = NDArray[np.float64]
 
 
@@ -123,7 +125,8 @@ class Eso:
         self.z2 = np.zeros(n)
         self.z3 = np.zeros(n)
 
-    def reset(self, q0: ArrayLike, z2: ArrayLike = 0.0, z3: ArrayLike = 0.0) -> None:
+    def reset(self, q0: ArrayLike, z2: ArrayLike = 0.0, z3: ArrayLike = 0.0, held: ArrayLike = 0.0) -> None:
+        """At q0 (z2, z3). ``held``, the input in flight, is LinearEso's: Eq. 11 takes one input a period."""
         self.z1, self.z2, self.z3 = _state(self.b1.shape, q0, z2, z3)
 
     def step(self, q: ArrayLike, U: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -178,24 +181,17 @@ class Eso:
 # ----------------------------------------------------------------------------- linear ESO
 @lru_cache(maxsize=32)
 def _leso_plant(dt: float) -> tuple[FloatArray, FloatArray]:
-    aug = np.zeros((4, 4))
-    aug[0, 1] = aug[1, 2] = 1.0
-    aug[1, 3] = 1.0
-    # The chain is nilpotent (N^4 = 0), so its exponential is the series' first four terms,
-    # exactly; scipy.linalg.expm (the tests' check) is not imported here: 0.4 s of a start-up.
-    n = aug * dt
-    n2 = n @ n
-    phi = np.eye(4) + n + n2 / 2.0 + (n2 @ n) / 6.0
-    return phi[:3, :3].copy(), phi[:3, 3].copy()
+    # The chain is nilpotent, so its exponential is a finite series, exactly (sampled.chain_hold);
+    # scipy.linalg.expm (the tests' check) is not imported here: 0.4 s of a start-up.
+    return chain_hold(3, dt)
 
 
 def leso_plant(dt: float) -> tuple[FloatArray, FloatArray]:
     """ZOH model of the extended plant ``x = (q, q', f)``: ``x+ = Phi x + Gamma U``.
 
     Continuous ``x' = A x + B U`` with ``A`` the chain of three integrators and ``B = e2``
-    (f held constant over the period: the ESO's model). One augmented matrix exponential (a
-    finite series: the augmented matrix is nilpotent) gives both ``Phi = e^(A dt)`` and
-    ``Gamma = int_0^dt e^(A s) ds B``; computed once per dt.
+    (f held constant over the period: the ESO's model): ``Phi = e^(A dt)`` and
+    ``Gamma = int_0^dt e^(A s) ds B``, computed once per dt.
     """
     phi, gamma = _leso_plant(float(dt))
     return phi.copy(), gamma.copy()
@@ -211,7 +207,8 @@ def leso_gains(omega_o: float, dt: float) -> FloatArray:
     ``(I - Lc C) Phi`` gets the ZOH image ``exp(-w dt)`` of each continuous pole (Ackermann
     on the pair (Phi, C Phi)). Stable for every w > 0 at every dt, and ``Lc / dt -> L`` as
     dt -> 0. Closed form (Herbst): ``l1 = 1 - b^3, l2 = 3 (1-b)^2 (1+b) / (2 dt),
-    l3 = (1-b)^3 / dt^2`` with ``b = exp(-w dt)``; tests check both agree.
+    l3 = (1-b)^3 / dt^2`` with ``b = exp(-w dt)``; tests check both agree. The error map does
+    not depend on how the input is timed, so a delay-aware observer keeps these gains.
     """
     return np.array(_leso_gains(float(omega_o), float(dt)))
 
@@ -233,46 +230,63 @@ class LinearEso:
     """Linear ESO by observer bandwidth (Gao 2003), discretized exactly; same API as ``Eso``.
 
     Timing as ``Eso.step``: ``step(q_k, U_prev)`` predicts over the period that just ended
-    with the input actually applied over it, then corrects with ``q_k`` (no one-period
-    observer delay: the estimate is at the sample time of q_k).
+    with the input the plant actually received over it, then corrects with ``q_k`` (no
+    one-period observer delay: the estimate is at the sample time of q_k).
+
+    Input delay (``delay`` [s], the controllers' ``loop.command_delay_s``): a command reaches the
+    plant that long after it was issued, so over the period that just ended the plant got the
+    command of ``m + 1`` periods ago for its first ``delay - m dt`` seconds and the one of m
+    periods ago for the rest (``sampled.hold_split``); the prediction uses exactly those (a
+    delay-designed ESO, Zhao & Gao 2014). ``ahead()`` is the state ``delay`` after the sample
+    from the commands still in flight (``sampled.prediction``): what the next command will act
+    on. With ``delay = 0`` both are the plain current-estimator ESO.
     """
 
-    def __init__(self, omega_o: ArrayLike, dt: float) -> None:
+    def __init__(self, omega_o: ArrayLike, dt: float, delay: float = 0.0) -> None:
         self.omega_o = np.atleast_1d(np.asarray(omega_o, dtype=float))
         if not np.all(np.isfinite(self.omega_o) & (self.omega_o > 0.0)):
             raise ConfigError(f"config key 'eso.omega_o' = {self.omega_o.tolist()} is out of range; "
                               f"allowed range (0, inf)")
         self.dt = float(dt)
-        phi, gamma = leso_plant(self.dt)
-        # Phi and Gamma are exact polynomials in dt (1, dt, dt^2/2); keep leso_plant's results so
-        # the cross-check against the continuous observer tests what runs.
+        self.delay = float(delay)
+        phi, _ = leso_plant(self.dt)
+        self.lag, g1, g0 = hold_split(3, self.dt, self.delay)
+        e, g = prediction(3, self.dt, self.delay)
         self._phi = tuple(phi.ravel().tolist())
-        self._gamma = tuple(gamma.tolist())
+        self._g0, self._g1 = tuple(g0.tolist()), tuple(g1.tolist())
+        self._ahead_e = tuple(e.ravel().tolist())
+        self._ahead_g = [tuple(g[:, i].tolist()) for i in range(g.shape[1])]
         self.gains = np.array([leso_gains(float(w), self.dt) for w in self.omega_o])  # (n, 3)
         self._gains = [tuple(g) for g in self.gains.tolist()]
         n = self.omega_o.size
         self.z1 = np.zeros(n)
         self.z2 = np.zeros(n)
         self.z3 = np.zeros(n)
+        # history[i]: the input issued i + 1 periods before the last step's sample, per joint
+        self.history: list[list[float]] = [[0.0] * n for _ in range(self.lag + 2)]
 
-    def reset(self, q0: ArrayLike, z2: ArrayLike = 0.0, z3: ArrayLike = 0.0) -> None:
+    def reset(self, q0: ArrayLike, z2: ArrayLike = 0.0, z3: ArrayLike = 0.0, held: ArrayLike = 0.0) -> None:
+        """At q0 (z2, z3); every input in flight is ``held`` (zero: at rest, nothing commanded)."""
         self.z1, self.z2, self.z3 = _state(self.omega_o.shape, q0, z2, z3)
+        u = np.broadcast_to(np.asarray(held, dtype=float), self.omega_o.shape).tolist()
+        self.history = [list(u) for _ in range(self.lag + 2)]
 
     def _predict(self, U: ArrayLike) -> tuple[list[float], list[float], list[float]]:
-        p = self._phi
-        g = self._gamma
-        U_l = np.broadcast_to(np.asarray(U, dtype=float), self.omega_o.shape).tolist()
+        p, g0, g1 = self._phi, self._g0, self._g1
+        self.history = [np.broadcast_to(np.asarray(U, dtype=float), self.omega_o.shape).tolist(), *self.history[:-1]]
+        new, old = self.history[self.lag], self.history[self.lag + 1]
         z1, z2, z3 = self.z1.tolist(), self.z2.tolist(), self.z3.tolist()
         a, b, c = [], [], []
         for j in range(len(z1)):
-            x1, x2, x3, u = z1[j], z2[j], z3[j], U_l[j]
-            a.append(p[0] * x1 + p[1] * x2 + p[2] * x3 + g[0] * u)
-            b.append(p[3] * x1 + p[4] * x2 + p[5] * x3 + g[1] * u)
-            c.append(p[6] * x1 + p[7] * x2 + p[8] * x3 + g[2] * u)
+            x1, x2, x3, u, w = z1[j], z2[j], z3[j], new[j], old[j]
+            a.append(p[0] * x1 + p[1] * x2 + p[2] * x3 + g0[0] * u + g1[0] * w)
+            b.append(p[3] * x1 + p[4] * x2 + p[5] * x3 + g0[1] * u + g1[1] * w)
+            c.append(p[6] * x1 + p[7] * x2 + p[8] * x3 + g0[2] * u + g1[2] * w)
         return a, b, c
 
     def step(self, q: ArrayLike, U: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Predict over the period with U held, correct with q; returns ``(z1, z2, z3)``."""
+        """Take U as the input issued at the last sample, predict over the period, correct with q;
+        returns ``(z1, z2, z3)``."""
         a, b, c = self._predict(U)
         q_l = np.asarray(q, dtype=float).tolist()
         for j, (l1, l2, l3) in enumerate(self._gains):
@@ -287,6 +301,24 @@ class LinearEso:
         """Open-loop step (a refused sample): the prediction without correction."""
         a, b, c = self._predict(U)
         self.z1, self.z2, self.z3 = np.array(a), np.array(b), np.array(c)
+
+    def ahead(self, z2: ArrayLike | None = None) -> tuple[FloatArray, FloatArray]:
+        """``(q, q')`` predicted ``delay`` after the last sample, from the estimate (its velocity
+        ``z2`` replaced by a measured one where given) and the inputs still in flight."""
+        e, gs = self._ahead_e, self._ahead_g
+        v = self.z2 if z2 is None else np.asarray(z2, dtype=float)
+        x1, x2, x3 = self.z1.tolist(), v.tolist(), self.z3.tolist()
+        p1, p2 = [], []
+        for j in range(len(x1)):
+            s1 = e[0] * x1[j] + e[1] * x2[j] + e[2] * x3[j]
+            s2 = e[4] * x2[j] + e[5] * x3[j]
+            for i, g in enumerate(gs):
+                u = self.history[i][j]
+                s1 += g[0] * u
+                s2 += g[1] * u
+            p1.append(s1)
+            p2.append(s2)
+        return np.array(p1), np.array(p2)
 
 
 def leso_continuous_gains(omega_o: float) -> tuple[float, float, float]:

@@ -15,7 +15,8 @@ files' (it knows none of this):
 - friction: ``actuators.coulomb_friction`` and ``.viscous_friction`` of both joints times one
   factor, log-uniform on [0.5, 2] (as likely halved as doubled; config/arm.yaml's values are
   themselves assumptions);
-- command delay: ``actuators.command_delay_s`` = k physics steps, k uniform on 0..20 ms / physics_dt;
+- command delay: ``actuators.command_delay_s`` = k physics steps, k uniform on 0..30 ms / physics_dt (the
+  paper's RS232 rig will likely have 15-30 ms; the controllers assume ``loop.command_delay_s``);
 - encoders: ``sensors.enabled`` (14-bit quantization, config/sim.yaml) with
   ``position_noise_std`` ~ U(0, 5e-4) rad (up to 1.3 counts of the 16384-count encoder:
   assumption, electrical noise and backlash jitter; the FHA-C catalog gives no noise figure) and
@@ -66,7 +67,7 @@ SCENARIO = "paper_disturbance"
 RATE_HZ = 20.0
 RHO = (0.7, 1.3)
 FRICTION = (0.5, 2.0)        # factor, log-uniform
-DELAY_MAX_S = 0.020
+DELAY_MAX_S = 0.030
 POSITION_NOISE = (0.0, 5e-4)  # rad
 VELOCITY_NOISE = (0.0, 0.02)  # rad/s
 CURRENT = (0.0, 0.3)          # m/s

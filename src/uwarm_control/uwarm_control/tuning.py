@@ -69,9 +69,11 @@ from scipy.stats import qmc
 from uwarm_core.config import ConfigError, load_params
 from uwarm_core.model import ArmModel, ArmParams
 
+from . import robustness
 from .controllers import CONFIG_FILES, config_dir, make_controller
 from .distributed import cluster, mapper
-from .offline import controller_params, run_scenario
+from .margins import controller_margins, holds, summary
+from .offline import controller_params, run_scenario, sim_params
 
 SCENARIOS = ("paper_nominal", "paper_disturbance")
 RATE_HZ = 20.0
@@ -87,8 +89,16 @@ CASES: tuple[tuple[str, float], ...] = tuple((sc, rho) for sc in SCENARIOS for r
 # Checked during the search: the set widened by ~2.5 %, so that rounding the written gains to
 # SIG_DIGITS cannot push an optimum on the stability edge out of RHO_SET.
 RHO_ADMISSIBLE = (0.68, 1.0, 1.333)
-POPULATION = 30
-GENERATIONS = 39  # -> 1200 evaluations (7200 plant runs) per controller
+# The training set: plant variations drawn as the robustness study draws them (rho, friction, delay
+# 0-30 ms, encoders, current, payload), from a seed the study's validations never use.
+TRAIN_SEED = 101
+N_TRAIN = 24
+VALIDATION_SEEDS = (0, 7)  # `uwarm experiment robustness --seed S`: held out
+FAIL_PENALTY = 2.0  # a run the study counts as failed (limit cycle, saturation): ~50x a good run's cost
+# The minimum delay margin: the linearized loop holds every delay on this grid at the nominal plant.
+DELAY_GRID_S = tuple(float(d) for d in np.arange(0.0, 0.0301, 0.0025))
+POPULATION = 20
+GENERATIONS = 14  # -> 300 evaluations (9000 plant runs) per controller
 SEED = 1
 SIG_DIGITS = 4
 
@@ -97,7 +107,8 @@ SIG_DIGITS = 4
 # (stability couples kp and kd; a bandwidth and a damping do not fight each other).
 SPACES: dict[str, tuple[tuple[str, int, float, float], ...]] = {
     # Linear ADRC: observer and controller bandwidths [rad/s]; kinds fixed by config/adrc.yaml.
-    "adrc": tuple((key, j, lo, hi) for key, lo, hi in (("eso.omega_o", 5.0, 1000.0), ("law.omega_c", 1.0, 100.0))
+    # (The delay grid's admissibility leaves little above ~20 rad/s of omega_c, ~500 of omega_o.)
+    "adrc": tuple((key, j, lo, hi) for key, lo, hi in (("eso.omega_o", 5.0, 500.0), ("law.omega_c", 1.0, 30.0))
                   for j in range(2)),
     # PD-FL: kp = omega^2, kd = 2 zeta omega; omega [rad/s], zeta [-].
     "pd_fl": tuple((key, j, lo, hi) for key, lo, hi in (("omega", 0.5, 60.0), ("zeta", 0.2, 5.0))
@@ -163,21 +174,33 @@ class Objective:
 
     controller: str
     cfg: str
+    n_train: int = N_TRAIN
+    train_seed: int = TRAIN_SEED
 
     def overrides(self, x: Sequence[float]) -> dict[str, Any]:
         return {**FIXED.get(self.controller, {}), **gains_from_x(self.controller, x)}
 
     def admissible(self, ov: Mapping[str, Any], rho_set: Sequence[float] = RHO_ADMISSIBLE) -> bool:
+        """Accepted at every rho of the set, and its loop holds every delay of ``DELAY_GRID_S``."""
         params = controller_params(Path(self.cfg), None, ov)
         try:
-            for rho in rho_set:
-                make_controller(self.controller, {**params, "rho": rho}, 1.0 / RATE_HZ)
+            ctrls = [make_controller(self.controller, {**params, "rho": rho}, 1.0 / RATE_HZ) for rho in rho_set]
         except ConfigError:
             return False
-        return True
+        return holds(ctrls[rho_set.index(1.0)] if 1.0 in rho_set else ctrls[0], DELAY_GRID_S)
+
+    def variations(self) -> list[dict[str, float]]:
+        nominal = sim_params(Path(self.cfg), robustness.SCENARIO)
+        return robustness.sample_variations(self.n_train, self.train_seed, float(nominal.get("physics_dt", 1e-3)))
+
+    def _cost(self, run: Any) -> float:
+        tv = np.sum(np.abs(np.diff(run.tau, axis=0)), axis=0)
+        j = float(np.sum(run.rmse(T_SETTLE)) + W_TV * np.sum(tv))
+        return min(j, PENALTY) if math.isfinite(j) else PENALTY
 
     def case_costs(self, ov: Mapping[str, Any]) -> list[float]:
-        """The cost of each of ``CASES`` (PENALTY where the plant blew up or refused the gains)."""
+        """The cost of each of ``CASES``, then of each training variation (PENALTY where the plant
+        blew up or refused the gains; FAIL_PENALTY more where the study's rules call a run failed)."""
         out = []
         for scenario, rho in CASES:
             try:
@@ -186,9 +209,18 @@ class Objective:
             except (FloatingPointError, ConfigError):
                 out.append(PENALTY)
                 continue
-            tv = np.sum(np.abs(np.diff(run.tau, axis=0)), axis=0)
-            j = float(np.sum(run.rmse(T_SETTLE)) + W_TV * np.sum(tv))
-            out.append(min(j, PENALTY) if math.isfinite(j) else PENALTY)
+            out.append(self._cost(run))
+        nominal = sim_params(Path(self.cfg), robustness.SCENARIO)
+        limit = [float(x) for x in nominal["arm.torque_limit"]]
+        for i, v in enumerate(self.variations()):
+            try:
+                run = run_scenario(self.cfg, robustness.SCENARIO, ov, controller=self.controller, rate_hz=RATE_HZ,
+                                   rho=v["rho"], seed=i, sim_overrides=robustness.sim_overrides(v, nominal))
+            except (FloatingPointError, ConfigError):
+                out.append(PENALTY)
+                continue
+            failure, _ = robustness.classify(run, limit)
+            out.append(self._cost(run) + (FAIL_PENALTY if failure else 0.0))
         return out
 
     def cost_of(self, ov: Mapping[str, Any]) -> float:
@@ -239,15 +271,28 @@ def tune(controller: str, cfg: Path | None = None, seed: int = SEED, workers: in
     written = {**FIXED.get(controller, {}), **rounded}
     ok = objective.admissible(written, RHO_SET)
     with _quiet_plant():
-        per_case = objective.case_costs(written) if ok else [PENALTY] * len(CASES)
+        per_case = objective.case_costs(written) if ok else [PENALTY] * (len(CASES) + objective.n_train)
+    params = controller_params(Path(cfg), None, written)
+    margins = summary(controller_margins(make_controller(controller, params, 1.0 / RATE_HZ))) if ok else \
+        {"stable": False}
+    nominal_cases = per_case[:len(CASES)]
     return {
         "controller": controller,
-        "cases": [{"scenario": sc, "rho": rho, "cost": round(c, 6)} for (sc, rho), c in zip(CASES, per_case,
+        "cases": [{"scenario": sc, "rho": rho, "cost": round(c, 6)} for (sc, rho), c in zip(CASES, nominal_cases,
                                                                                             strict=True)],
+        "training": {"distribution": "uwarm_control.robustness.sample_variations (the study's, delay 0-"
+                                     f"{1e3 * robustness.DELAY_MAX_S:g} ms)", "seed": objective.train_seed,
+                     "n": objective.n_train, "failed_run_penalty": FAIL_PENALTY,
+                     "costs": [round(c, 6) for c in per_case[len(CASES):]],
+                     "penalized": sum(c >= FAIL_PENALTY for c in per_case[len(CASES):])},
+        "held_out": [f"uwarm experiment robustness --n 200 --seed {s}" for s in VALIDATION_SEEDS],
+        "margins": margins,
         "rate_hz": RATE_HZ,
         "sim_overrides": SIM_OVERRIDES,
-        "cost": f"mean over cases of sum_j RMSE_j(t >= {T_SETTLE:g} s) + {W_TV:g} * sum_j TV_j",
-        "admissible": f"accepted at rho in {list(RHO_SET)}, else cost {PENALTY:g}",
+        "cost": f"mean over the cases and the training variations of sum_j RMSE_j(t >= {T_SETTLE:g} s) + "
+                f"{W_TV:g} * sum_j TV_j, + {FAIL_PENALTY:g} for a run the robustness study counts as failed",
+        "admissible": f"accepted at rho in {list(RHO_SET)} and its linearized loop stable at every delay of "
+                      f"0-{1e3 * DELAY_GRID_S[-1]:g} ms, else cost {PENALTY:g}",
         "optimizer": {"method": "scipy.optimize.differential_evolution", "init": "LatinHypercube",
                       "population": population, "generations": generations, "seed": seed,
                       "mutation": [0.5, 1.0], "recombination": 0.7, "polish": False, "tol": 0.0},

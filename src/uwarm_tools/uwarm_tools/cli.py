@@ -157,6 +157,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("bag", help="bag info, and recovery of a crashed bag (uwarm bag --help)")
     sub.add_parser("identify", help="the arm's base parameters from excitation runs, as a params overlay "
                    "(uwarm identify --help)")
+    sub.add_parser("margins", help="each controller's delay, gain and phase margins and rho interval, from its "
+                   "sampled loop (uwarm margins --help)")
     sub.add_parser("status", help="health of a running graph, from /diagnostics (uwarm status --help)")
     sub.add_parser("params", help="write docs/parameters.md from the nodes' declarations (uwarm params --help)")
     for name, text in (("arm", "arm the plant (/plant/arm)"), ("disarm", "disarm the plant: zero torque"),
@@ -173,7 +175,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 DELEGATED = {"experiment": "uwarm_control.experiment", "replay": "uwarm_tools.replay", "report": "uwarm_tools.report",
              "bag": "uwarm_tools.bag.cli", "identify": "uwarm_tools.identify",
-             "status": "uwarm_tools.status", "params": "uwarm_tools.paramdocs"}
+             "status": "uwarm_tools.status", "params": "uwarm_tools.paramdocs",
+             "margins": "uwarm_control.margins"}
 
 
 def main(argv: list[str] | None = None) -> int:
