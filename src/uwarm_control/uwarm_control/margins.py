@@ -41,10 +41,10 @@ from uwarm_core.config import ConfigError
 from .base import COMMAND_DELAY, Controller, JointLoop
 from .sampled import boundary, loop_response, radius
 
-DELAY_STEP_S = 2.5e-4
+DELAY_STEP_S = 1e-3
 DELAY_SPAN_S = 0.5      # the scan's end: 10 periods at 20 Hz
 GAIN_SPAN = (1e-3, 1e3)
-FREQUENCIES = 4000      # log-spaced up to Nyquist, for the crossings
+FREQUENCIES = 800       # log-spaced up to Nyquist, for the crossings (each then bisected)
 
 
 @dataclass(frozen=True)
@@ -79,8 +79,8 @@ def _edge(stable: Callable[[float], bool], start: float, step: float, end: float
 
 
 def _gain_edge(stable: Callable[[float], bool], up: bool) -> float:
-    """Geometric walk (x1.05) from 1, then bisection: the last stable gain scale."""
-    x, f = 1.0, (1.05 if up else 1 / 1.05)
+    """Geometric walk (x1.2) from 1, then bisection: the last stable gain scale."""
+    x, f = 1.0, (1.2 if up else 1 / 1.2)
     end = GAIN_SPAN[1] if up else GAIN_SPAN[0]
     while (x * f <= end) if up else (x * f >= end):
         if not stable(x * f):
@@ -157,8 +157,9 @@ def _fmt(r: JointMargins) -> list[str]:
     rl, rh = r.rho_range or (0.0, 0.0)
     gd, gu = r.gain_margin_db or (0.0, 0.0)
     pm = "-" if r.phase_margin_deg is None else f"{r.phase_margin_deg:.1f} @ {r.crossover_hz:.2f} Hz"
+    floor = rl <= GAIN_SPAN[0]  # stable down to the scan's end: any smaller gain holds too
     return [str(r.joint + 1), f"{1e3 * (r.delay_margin_s or 0.0):.1f}", f"{1e3 * lo:.1f}-{1e3 * hi:.1f}",
-            f"{rl:.3g}-{rh:.3g}", f"{gd:.1f} / +{gu:.1f}", pm]
+            f"{'0' if floor else f'{rl:.3g}'}-{rh:.3g}", f"{'-inf' if floor else f'{gd:.1f}'} / +{gu:.1f}", pm]
 
 
 HEADER = ["joint", "delay margin [ms]", "holds delays [ms]", "rho interval", "gain margins [dB]",

@@ -10,7 +10,7 @@ v_(k-m-1) for its first d seconds, then v_(k-m): ``x+ = Phi x + G1 v_(k-m-1) + G
 ``hold_split`` gives both halves; the controllers' delay-aware observer uses the same split.
 
 The controller (``LinearLaw``) is ``xc+ = a xc + b y``, ``v = c xc + d y`` with ``y = (q, q')``
-sampled at t_k. ``closed_loop`` stacks plant, delay line and controller; the loop is stable iff
+sampled at t_k (a law reading ``y = (q,)`` closes a single integrator, the tests' analytic case). ``closed_loop`` stacks plant, delay line and controller; the loop is stable iff
 its spectral radius is below 1.
 """
 
@@ -26,21 +26,21 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 
 
-def chain_hold(n: int, tau: float) -> tuple[FloatArray, FloatArray]:
-    """``(e^(N tau), int_0^tau e^(N s) ds e_(n-1))`` of the n-integrator chain with its input on
-    the second state (``x1' = x2, x2' = x3 + u, ...``): the nilpotent series, exactly."""
+def chain_hold(n: int, tau: float, inp: int = 1) -> tuple[FloatArray, FloatArray]:
+    """``(e^(N tau), int_0^tau e^(N s) ds e_inp)`` of the n-integrator chain ``x_i' = x_(i+1)`` with
+    the input on state ``inp`` (the ESO's chain and the double integrator: the second, x2' = x3 + u):
+    the nilpotent series, exactly."""
     e = np.zeros((n, n))
     g = np.zeros(n)
     for i in range(n):
         for j in range(i, n):
             e[i, j] = tau ** (j - i) / math.factorial(j - i)
-    # The input enters x2 (index 1): the integral of column 1 of e^(N s).
-    for i in range(min(2, n)):
-        g[i] = tau ** (2 - i) / math.factorial(2 - i)
+    for i in range(inp + 1):  # the integral of column inp of e^(N s)
+        g[i] = tau ** (inp + 1 - i) / math.factorial(inp + 1 - i)
     return e, g
 
 
-def hold_split(n: int, dt: float, delay: float) -> tuple[int, FloatArray, FloatArray]:
+def hold_split(n: int, dt: float, delay: float, inp: int = 1) -> tuple[int, FloatArray, FloatArray]:
     """``(m, G1, G0)``: over one period, the command issued ``m + 1`` periods ago acts for the first
     ``d = delay - m dt`` seconds (``G1``) and the one issued m periods ago for the rest (``G0``), on
     the n-state chain of ``chain_hold``. ``G0 + G1`` is the undelayed ZOH input matrix."""
@@ -48,8 +48,8 @@ def hold_split(n: int, dt: float, delay: float) -> tuple[int, FloatArray, FloatA
         raise ValueError(f"delay = {delay!r} s must be finite and >= 0")
     m = math.floor(delay / dt + 1e-9)
     d = min(max(delay - m * dt, 0.0), dt)
-    e_rest, g0 = chain_hold(n, dt - d)
-    _, g_first = chain_hold(n, d)
+    e_rest, g0 = chain_hold(n, dt - d, inp)
+    _, g_first = chain_hold(n, d, inp)
     return m, e_rest @ g_first, g0
 
 
@@ -82,9 +82,9 @@ class LinearLaw:
     d: FloatArray  # (2,)
 
     @classmethod
-    def static(cls, kq: float, kdq: float) -> LinearLaw:
-        """``v = kq q + kdq q'`` (no state)."""
-        return cls(np.zeros((0, 0)), np.zeros((0, 2)), np.zeros(0), np.array([kq, kdq], dtype=float))
+    def static(cls, *k: float) -> LinearLaw:
+        """``v = k0 q + k1 q' ...`` (no state)."""
+        return cls(np.zeros((0, 0)), np.zeros((0, len(k))), np.zeros(0), np.array(k, dtype=float))
 
     def response(self, z: complex) -> NDArray[np.complex128]:
         """``K(z)``: the (1, 2) transfer from y to v."""
@@ -94,30 +94,37 @@ class LinearLaw:
         return self.c @ np.linalg.solve(z * np.eye(nc) - self.a, self.b) + self.d
 
 
+def _plant(order: int, dt: float, delay: float) -> tuple[int, FloatArray, FloatArray, FloatArray]:
+    """``(m, Phi, G1, G0)`` of the plant ``q^(order) = v`` (the joints: order 2) with its delay."""
+    m, g1, g0 = hold_split(order, dt, delay, order - 1)
+    return m, chain_hold(order, dt, order - 1)[0], g1, g0
+
+
 def closed_loop(law: LinearLaw, dt: float, gain: float = 1.0, delay: float = 0.0) -> FloatArray:
-    """The closed loop's matrix, state ``(q, q', v_(k-1) .. v_(k-m-1), xc)``."""
-    m, g1, g0 = hold_split(2, dt, delay)
-    phi, _ = chain_hold(2, dt)
+    """The closed loop's matrix, state ``(q, q', v_(k-1) .. v_(k-m-1), xc)``; the plant's order is the
+    length of ``y`` the law reads (2 for every controller here)."""
+    p = law.d.size
+    m, phi, g1, g0 = _plant(p, dt, delay)
     g1, g0 = gain * g1, gain * g0
     nc = law.a.shape[0]
     nw = m + 1
-    n = 2 + nw + nc
+    n = p + nw + nc
     a = np.zeros((n, n))
-    iw, ic = 2, 2 + nw
+    iw, ic = p, p + nw
     # v_k = c xc + d y
     v = np.zeros(n)
-    v[:2] = law.d
+    v[:p] = law.d
     v[ic:] = law.c
-    a[:2, :2] = phi
-    a[:2, iw + m] += g1  # v_(k-m-1), the oldest in the line
+    a[:p, :p] = phi
+    a[:p, iw + m] += g1  # v_(k-m-1), the oldest in the line
     if m == 0:
-        a[:2] += np.outer(g0, v)
+        a[:p] += np.outer(g0, v)
     else:
-        a[:2, iw + m - 1] += g0
+        a[:p, iw + m - 1] += g0
     a[iw] = v  # the line shifts: v_k becomes v_(k-1)
     for i in range(1, nw):
         a[iw + i, iw + i - 1] = 1.0
-    a[ic:, :2] = law.b
+    a[ic:, :p] = law.b
     a[ic:, ic:] = law.a
     return a
 
@@ -127,17 +134,17 @@ def radius(law: LinearLaw, dt: float, gain: float = 1.0, delay: float = 0.0) -> 
     return float(np.max(np.abs(np.linalg.eigvals(closed_loop(law, dt, gain, delay)))))
 
 
-def plant_response(z: complex, dt: float, gain: float = 1.0, delay: float = 0.0) -> NDArray[np.complex128]:
-    """``P(z)``: the (2,) transfer from v to y = (q, q') of the delayed ZOH double integrator."""
-    m, g1, g0 = hold_split(2, dt, delay)
-    phi, _ = chain_hold(2, dt)
+def plant_response(z: complex, dt: float, gain: float = 1.0, delay: float = 0.0,
+                   order: int = 2) -> NDArray[np.complex128]:
+    """``P(z)``: the transfer from v to y = (q, .., q^(order-1)) of the delayed ZOH chain."""
+    m, phi, g1, g0 = _plant(order, dt, delay)
     inp = gain * (g0 * z ** (-m) + g1 * z ** (-m - 1))
-    return np.linalg.solve(z * np.eye(2) - phi, inp.astype(complex))
+    return np.linalg.solve(z * np.eye(order) - phi, inp.astype(complex))
 
 
 def loop_response(law: LinearLaw, z: complex, dt: float, gain: float = 1.0, delay: float = 0.0) -> complex:
     """The return ratio broken at the plant's input, ``L = -K P`` (the loop is ``v = K P v``)."""
-    return complex(-(law.response(z) @ plant_response(z, dt, gain, delay)))
+    return complex(-(law.response(z) @ plant_response(z, dt, gain, delay, law.d.size)))
 
 
 def boundary(stable: Callable[[float], bool], inside: float, outside: float, tol: float) -> float:
