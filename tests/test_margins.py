@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
-from uwarm_control import margins
 from uwarm_control.controllers import make_controller
 from uwarm_control.eso import LinearEso
 from uwarm_control.sampled import LinearLaw, closed_loop, hold_split, prediction, radius
+
+from uwarm_control import margins
 
 DT = 0.05
 

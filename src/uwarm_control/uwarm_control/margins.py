@@ -12,7 +12,7 @@ linearization leaves out: saturation, the slew limit, friction and drag (which d
 coupling the nominal model does not cancel.
 
 - **delay margin**: the largest input delay added to ``--delay`` (default: the controllers' own
-  ``loop.command_delay_s``) at which the loop stays stable, scanned in 0.25 ms steps from the
+  ``loop.command_delay_s``) at which the loop stays stable, scanned in 1 ms steps from the
   plant's delay and bisected; also the whole interval of total delays that holds around it.
 - **rho interval**: the plant gains g (per unit of the nominal) that keep it stable at that delay.
 - **gain margins**: the same interval in dB (downward, upward).
@@ -94,9 +94,9 @@ def _phase_margin(loop: JointLoop, dt: float, delay: float) -> tuple[float | Non
     worst: tuple[float | None, float | None] = (None, None)
     for g in loop.gains:
         def ret(x: float, g: float = g) -> complex:
-            return loop_response(loop.law, complex(np.exp(1j * x * dt)), dt, g, delay)
+            return complex(loop_response(loop.law, np.exp(1j * x * dt), dt, g, delay))
 
-        above = np.array([abs(ret(x)) > 1.0 for x in w])
+        above = np.abs(loop_response(loop.law, np.exp(1j * w * dt), dt, g, delay)) > 1.0
         for i in np.nonzero(above[1:] != above[:-1])[0]:
             wc = boundary(lambda x, side=bool(above[i]): (abs(ret(x)) > 1.0) == side, w[i], w[i + 1], 1e-9 * w[i])
             # the smallest phase shift, either way, that puts L on -1 at this crossing

@@ -10,8 +10,9 @@ v_(k-m-1) for its first d seconds, then v_(k-m): ``x+ = Phi x + G1 v_(k-m-1) + G
 ``hold_split`` gives both halves; the controllers' delay-aware observer uses the same split.
 
 The controller (``LinearLaw``) is ``xc+ = a xc + b y``, ``v = c xc + d y`` with ``y = (q, q')``
-sampled at t_k (a law reading ``y = (q,)`` closes a single integrator, the tests' analytic case). ``closed_loop`` stacks plant, delay line and controller; the loop is stable iff
-its spectral radius is below 1.
+sampled at t_k (a law reading ``y = (q,)`` closes a single integrator, the tests' analytic case).
+``closed_loop`` stacks plant, delay line and controller; the loop is stable iff its spectral
+radius is below 1.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
 
@@ -86,13 +87,6 @@ class LinearLaw:
         """``v = k0 q + k1 q' ...`` (no state)."""
         return cls(np.zeros((0, 0)), np.zeros((0, len(k))), np.zeros(0), np.array(k, dtype=float))
 
-    def response(self, z: complex) -> NDArray[np.complex128]:
-        """``K(z)``: the (1, 2) transfer from y to v."""
-        nc = self.a.shape[0]
-        if nc == 0:
-            return self.d.astype(complex)
-        return self.c @ np.linalg.solve(z * np.eye(nc) - self.a, self.b) + self.d
-
 
 def _plant(order: int, dt: float, delay: float) -> tuple[int, FloatArray, FloatArray, FloatArray]:
     """``(m, Phi, G1, G0)`` of the plant ``q^(order) = v`` (the joints: order 2) with its delay."""
@@ -134,17 +128,29 @@ def radius(law: LinearLaw, dt: float, gain: float = 1.0, delay: float = 0.0) -> 
     return float(np.max(np.abs(np.linalg.eigvals(closed_loop(law, dt, gain, delay)))))
 
 
-def plant_response(z: complex, dt: float, gain: float = 1.0, delay: float = 0.0,
+def plant_response(z: ArrayLike, dt: float, gain: float = 1.0, delay: float = 0.0,
                    order: int = 2) -> NDArray[np.complex128]:
-    """``P(z)``: the transfer from v to y = (q, .., q^(order-1)) of the delayed ZOH chain."""
+    """``P(z)``: the transfer from v to y = (q, .., q^(order-1)) of the delayed ZOH chain, at each
+    z given: shape ``z.shape + (order,)``."""
     m, phi, g1, g0 = _plant(order, dt, delay)
-    inp = gain * (g0 * z ** (-m) + g1 * z ** (-m - 1))
-    return np.linalg.solve(z * np.eye(order) - phi, inp.astype(complex))
+    zz = np.asarray(z, dtype=complex)[..., None]
+    inp = gain * (g0 * zz ** (-m) + g1 * zz ** (-m - 1))
+    lhs = zz[..., None] * np.eye(order) - phi
+    return np.linalg.solve(lhs, inp[..., None])[..., 0]
 
 
-def loop_response(law: LinearLaw, z: complex, dt: float, gain: float = 1.0, delay: float = 0.0) -> complex:
-    """The return ratio broken at the plant's input, ``L = -K P`` (the loop is ``v = K P v``)."""
-    return complex(-(law.response(z) @ plant_response(z, dt, gain, delay, law.d.size)))
+def loop_response(law: LinearLaw, z: ArrayLike, dt: float, gain: float = 1.0,
+                  delay: float = 0.0) -> NDArray[np.complex128]:
+    """The return ratio broken at the plant's input, ``L = -K P`` (the loop is ``v = K P v``), at
+    each z given."""
+    zz = np.asarray(z, dtype=complex)
+    p = plant_response(zz, dt, gain, delay, law.d.size)
+    k = np.broadcast_to(law.d.astype(complex), p.shape).copy()
+    nc = law.a.shape[0]
+    if nc:
+        lhs = zz[..., None, None] * np.eye(nc) - law.a
+        k += np.einsum("i,...ij->...j", law.c, np.linalg.solve(lhs, np.broadcast_to(law.b, (*zz.shape, *law.b.shape))))
+    return -np.sum(k * p, axis=-1)
 
 
 def boundary(stable: Callable[[float], bool], inside: float, outside: float, tol: float) -> float:
