@@ -9,15 +9,10 @@ from typing import Any
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
-from uwarm_control.adrc import (
-    Adrc,
-    AdrcConfig,
-    check_linear_loop,
-    linear_law_gains,
-    linear_loop_matrix,
-    linear_loop_radius,
-)
-from uwarm_control.base import sampled_pd_limit, sampled_pid_limit, sampled_pid_matrix, sampled_pid_radius
+from uwarm_control.adrc import Adrc, AdrcConfig
+from uwarm_control.adrc_loop import adrc_linear_law, check_linear_loop, linear_law_gains, linear_loop_radius
+from uwarm_control.base import pid_law, sampled_pd_limit, sampled_pid_limit, sampled_pid_radius
+from uwarm_control.sampled import closed_loop
 from uwarm_control.controllers import CONTROLLERS, Csmc, PdFl, Pid, PidFl, joint_inertia_range, make_controller
 from uwarm_control.eso import LinearEso, leso_continuous_gains, leso_gains, leso_plant
 from uwarm_core.config import ConfigError
@@ -25,7 +20,8 @@ from uwarm_core.model import ArmModel, ArmParams
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
-LINEAR = {"eso.kind": "linear", "law.kind": "linear", "eso.omega_o": 40.0, "law.omega_c": 8.0}
+LINEAR = {"eso.kind": "linear", "law.kind": "linear", "eso.omega_o": 40.0, "law.omega_c": 8.0,
+          "loop.command_delay_s": 0.0}  # the delay-free design; a modelled delay: tests/test_margins.py
 ARGS = (np.array([0.5, -0.2]), np.array([0.1, 0.0]), np.array([0.6, -0.1]), np.array([0.3, 0.2]),
         np.array([0.7, -0.4]))
 
@@ -207,10 +203,11 @@ def test_linear_law_follows_the_continuous_loop(dt: float, tol: float) -> None:
 
 
 def test_linear_loop_separates_at_the_nominal_gain() -> None:
-    # rho = 1: eigenvalues are the law's two and the observer's three poles (and a zero).
-    ev = np.linalg.eigvals(linear_loop_matrix(40.0, 10.0, 0.05, 1.0))
-    expected = np.poly([math.exp(-0.5)] * 2 + [math.exp(-2.0)] * 3 + [0.0])
-    np.testing.assert_allclose(np.poly(ev).real, expected, atol=1e-9)
+    # rho = 1: eigenvalues are the law's two and the observer's three poles (and zeros: the input
+    # history the loop carries twice, in the plant's delay line and the observer's).
+    a = closed_loop(adrc_linear_law(40.0, 10.0, 0.05), 0.05, 1.0)
+    expected = np.poly([math.exp(-0.5)] * 2 + [math.exp(-2.0)] * 3 + [0.0] * (a.shape[0] - 5))
+    np.testing.assert_allclose(np.poly(a), expected, atol=1e-9)
     assert linear_loop_radius(40.0, 10.0, 0.05, 1.3) < 1.0
 
 
@@ -572,12 +569,12 @@ def test_slew_aware_adrc_rides_out_late_commands_the_unaware_one_does_not() -> N
 def test_sampled_pid_limit_is_the_loops_cubic() -> None:
     dt = 0.05
     for kp, ki, kd in ((140.0, 200.0, 22.0), (100.0, 1500.0, 10.0), (30.0, 5.0, 8.0)):
-        a = sampled_pid_matrix(kp, ki, kd, dt)
-        # A direct simulation of the sampled loop: the matrix is its one-period map.
-        e, de, xi = 0.1, -0.2, 0.05
-        acc = -(kp * e + kd * de + ki * xi)
-        step = (e + dt * de + 0.5 * dt * dt * acc, de + dt * acc, xi + dt * e)
-        np.testing.assert_allclose(a @ [0.1, -0.2, 0.05], step, rtol=1e-12)
+        a = closed_loop(pid_law(kp, ki, kd, dt), dt)  # state (q, q', v_(k-1), I)
+        # A direct simulation of the sampled loop: the matrix is its one-period map (e = -q).
+        q, dq, integral = 0.1, -0.2, 0.05
+        acc = -kp * q - kd * dq + integral
+        step = (q + dt * dq + 0.5 * dt * dt * acc, dq + dt * acc, acc, integral - ki * dt * q)
+        np.testing.assert_allclose(a @ [q, dq, 0.0, integral], step, rtol=1e-12)
         stable = sampled_pid_radius(kp, ki, kd, dt) < 1.0
         assert (sampled_pid_limit(kp, ki, kd, dt) is None) == stable
     assert sampled_pid_limit(100.0, 1500.0, 10.0, dt) is not None  # Routh's ki < kp kd = 1000, sampled

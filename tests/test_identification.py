@@ -19,7 +19,17 @@ import numpy as np
 import pytest
 from uwarm_control.controllers import make_controller
 from uwarm_control.excitation import FOURIER, FourierReference, Limits, condition, fourier_reference
-from uwarm_control.identification import Segment, identify, overlay_params, prepare, segment_of_run, write_overlay
+from uwarm_control.identification import (
+    Segment,
+    estimate_delay,
+    identify,
+    overlay_params,
+    overlay_text,
+    prepare,
+    segment_of_run,
+    whole_periods,
+    write_overlay,
+)
 from uwarm_control.offline import controller_params, run_scenario
 from uwarm_control.reference_sources import make_analytic
 from uwarm_core.config import ConfigError, load_params
@@ -43,6 +53,7 @@ REL_TOL = {"m11": 0.01,      # [0.3 %]
            "fc1": 0.03, "fc2": 0.03,  # [1.3 %, 0.9 %]
            "fv1": 0.12, "fv2": 0.05}  # [7.5 %, 2.4 %]
 ABS_TOL = {"g1_sin": 0.03, "g2_sin": 0.01}  # N m [0.019, 0.006]
+DELAY_TOL_S = 0.006  # the closed loop biases the estimate (bench/results/identification.md)
 
 
 def _sim_params() -> dict:
@@ -222,6 +233,31 @@ def test_holding_drag_and_unexcited_directions(sim: dict) -> None:
     still.q = np.tile(still.q[:1], (len(still.q), 1))
     with pytest.raises(ConfigError, match=r"no excitation|do not separate"):
         identify([still], sim["arm"], sim["ws"])
+
+
+def test_whole_periods_of_delay_are_the_commands_lag() -> None:
+    rng = np.random.default_rng(3)
+    cmd = rng.normal(0.0, 2.0, (200, 2))
+    for m in (0, 1, 2):
+        effort = np.vstack((np.zeros((1 + m, 2)), cmd[:len(cmd) - 1 - m]))  # effort_k = cmd_(k-1-m)
+        effort = np.clip(effort, -3.0, 3.0)  # a stricter drive clips some: the match is by the median
+        assert whole_periods(effort, cmd) == m
+    assert whole_periods(cmd, np.full_like(cmd, np.nan)) is None
+
+
+@pytest.mark.parametrize("delay", [0.005, 0.03])
+def test_the_command_delay_is_estimated_from_a_commissioning_run(sim: dict, delay: float) -> None:
+    # The plant's delay changed, the controller's model of it too; the estimate comes from the data.
+    run = run_scenario(CFG, "commissioning", {"loop.command_delay_s": delay},
+                       sim_overrides={"actuators.command_delay_s": delay, "sensors.enabled": True})
+    result = estimate_delay([segment_of_run(run, "commissioning")], sim["arm"], sim["ws"])
+    est = result.delay
+    assert abs(est.delay_s - delay) <= DELAY_TOL_S, est
+    assert est.low_s <= est.delay_s <= est.high_s
+    assert len(est.grid_s) == len(est.cost) == 50  # 1 ms over the period
+    text = overlay_text(result)
+    assert f"command_delay_s: {est.delay_s:.4g}" in text
+    assert overlay_params(result)["loop.command_delay_s"] == pytest.approx(est.delay_s, rel=1e-3)
 
 
 def test_overlay_loads_as_every_controllers_nominal_model(sim: dict, identified, tmp_path: Path) -> None:

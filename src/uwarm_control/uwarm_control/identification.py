@@ -20,6 +20,17 @@ sampled joint states):
    the column-scaled regressor (SVD): a direction the data do not excite is refused with its name,
    or can be held at a given value (``hold``), as drag is when it is too small to see.
 
+5. The command delay (``estimate_delay``), when not given: the torque samples are in effect at
+   their instants, so the fit sees only where in the period the torque switches. The fit above is
+   repeated for every switch time of a 1 ms grid over the period, and the one whose weighted
+   residual sum of squares S is least is taken (profile least squares). The whole periods come from
+   the commands: the torque in effect lags the command issued by ``whole_periods``. The interval is
+   where ``S - S_min <= s2 N / N_eff`` (s2 the weighted residual variance at the best): the 1-sigma
+   profile interval of N_eff white samples, as the residuals are low-passed at ``cutoff_hz`` and of N
+   samples only about ``N_eff = 2 cutoff dt N`` are independent. In closed loop the torque's fast part
+   answers the measurement noise, and model errors shift the optimum: the interval is statistical
+   only; bench/results/identification.md measures the estimate's real error on the simulator.
+
 The standard deviations assume white residuals; filtered residuals are correlated, so they are a
 lower bound (bench/results/identification.md compares them with the actual errors on the sim).
 """
@@ -58,6 +69,7 @@ class Segment:
     q: np.ndarray
     tau: np.ndarray
     name: str = ""
+    commanded: np.ndarray | None = None  # (N, 2): the command answering each sample, where recorded
 
 
 @dataclass
@@ -68,6 +80,17 @@ class Prepared:
     t: np.ndarray
     Y: np.ndarray
     tau: np.ndarray
+
+
+@dataclass(frozen=True)
+class DelayEstimate:
+    """The command delay that fits the runs best, with its interval (module doc, step 5)."""
+
+    delay_s: float
+    low_s: float
+    high_s: float
+    grid_s: tuple[float, ...]
+    cost: tuple[float, ...]  # the weighted residual sum of squares at each grid delay
 
 
 @dataclass
@@ -82,6 +105,7 @@ class Result:
     samples: int
     segments: list[Prepared] = field(default_factory=list)
     velocity_scale: tuple[float, float] = (0.02, 0.02)
+    delay: DelayEstimate | None = None  # the command delay, when estimated (``estimate_delay``)
 
     def predict(self, seg: Prepared) -> np.ndarray:
         return seg.Y @ np.array([self.theta[n] for n in NAMES])
@@ -125,7 +149,10 @@ def prepare(seg: Segment, arm: ArmParams, velocity_scale: Sequence[float], delay
     q = np.unwrap(seg.q, axis=0)
     qs, dq, ddq = (savgol_filter(q, window, f.savgol_order, deriv=k, delta=dt, axis=0) for k in range(3))
     Y = regressor(qs, dq, ddq, arm, velocity_scale)
-    d = min(max(delay_s / dt, 0.0), 1.0)
+    # The samples are the torque in effect at each instant, so whole periods of delay are in them
+    # already: only the switch within the period, delay mod dt, is modelled here.
+    r = max(delay_s, 0.0) / dt
+    d = max(r - math.floor(r + 1e-9), 0.0)
     Y_mean = 0.5 * (Y[1:] + Y[:-1])                       # over (t_{k-1}, t_k]
     tau_mean = d * seg.tau[:-1] + (1.0 - d) * seg.tau[1:]  # the held torques' mean over it
     b, a = butter(f.butter_order, f.cutoff_hz * 2.0 * dt)
@@ -192,6 +219,36 @@ def identify(segments: Sequence[Segment], arm: ArmParams, velocity_scale: Sequen
     return result
 
 
+def estimate_delay(segments: Sequence[Segment], arm: ArmParams, velocity_scale: Sequence[float] = (0.02, 0.02),
+                   hold: Mapping[str, float] | None = None, filtering: Filtering = Filtering(), periods: int = 0,
+                   step_s: float = 1e-3) -> Result:
+    """The identification at the command delay that fits best (module doc, step 5), with that delay and
+    its interval in ``Result.delay``: ``periods`` whole periods (``whole_periods``) plus the switch
+    within the period, which the fit sees."""
+    if not segments:
+        raise ConfigError("nothing to identify from: no run")
+    dt = float(np.median(np.diff(uniform(segments[0]).t)))
+    grid = np.arange(0.0, dt - 0.5 * step_s, step_s)
+    sigma = identify(segments, arm, velocity_scale, 0.0, hold, filtering).sigma  # one weighting for all
+
+    def cost(d: float) -> tuple[float, Result]:
+        res = identify(segments, arm, velocity_scale, d, hold, filtering)
+        r = np.concatenate([s.tau - res.predict(s) for s in res.segments])
+        return float(np.sum((r / sigma) ** 2)), res
+
+    costs = [cost(float(d))[0] for d in grid]
+    i = int(np.argmin(costs))
+    best_cost, best = cost(float(grid[i]))
+    n = best.samples * 2
+    s2 = best_cost / max(1, n - len(NAMES))
+    allowed = best_cost + s2 / (2.0 * filtering.cutoff_hz * dt)  # S - S_min <= s2 N / N_eff
+    inside = [float(grid[j]) for j, c in enumerate(costs) if c <= allowed]
+    whole = periods * dt
+    best.delay = DelayEstimate(whole + float(grid[i]), whole + min(inside), whole + max(inside),
+                               tuple(whole + float(x) for x in grid), tuple(costs))
+    return best
+
+
 def overlay_text(result: Result, source: str = "") -> str:
     """The identified model as a ROS 2 params file (``/**``: every node may load it)."""
     lines = ["# The arm identified by `uwarm identify` (uwarm_control.identification)" +
@@ -206,6 +263,11 @@ def overlay_text(result: Result, source: str = "") -> str:
         note = "held, not identified" if n in result.held else f"std {result.std[n]:.3g}"
         lines.append(f"      {n}: {result.theta[n]:.6g}    # {unit}, {note}: {text}")
     t = result.theta
+    if result.delay is not None:
+        e = result.delay
+        lines += ["    loop:",
+                  f"      command_delay_s: {e.delay_s:.4g}    # s, estimated (profile least squares), 1-sigma interval "
+                  f"[{e.low_s:.4g}, {e.high_s:.4g}] s: the controllers' model of the loop's delay"]
     lines += ["    friction:",
               f"      coulomb: [{t['fc1']:.6g}, {t['fc2']:.6g}]          # N m per joint, Fc of Fc tanh(w / w_s)",
               f"      viscous: [{t['fv1']:.6g}, {t['fv2']:.6g}]          # N m s/rad per joint",
@@ -224,8 +286,11 @@ def write_overlay(result: Result, path: str | Path, source: str = "") -> Path:
 def overlay_params(result: Result) -> dict[str, Any]:
     """The overlay's keys as flat params (what load_params gives from the written file)."""
     t = result.theta
-    return {**{PREFIX + n: t[n] for n in NAMES}, "friction.coulomb": [t["fc1"], t["fc2"]],
-            "friction.viscous": [t["fv1"], t["fv2"]], "friction.velocity_scale": list(result.velocity_scale)}
+    out = {**{PREFIX + n: t[n] for n in NAMES}, "friction.coulomb": [t["fc1"], t["fc2"]],
+           "friction.viscous": [t["fv1"], t["fv2"]], "friction.velocity_scale": list(result.velocity_scale)}
+    if result.delay is not None:
+        out["loop.command_delay_s"] = float(f"{result.delay.delay_s:.4g}")
+    return out
 
 
 def segment_of_run(run: Any, name: str = "") -> Segment:

@@ -7,39 +7,38 @@ Procedure (identical for each controller, only the gains searched differ):
 
 - **Cases**: ``paper_nominal`` (Eq. 17, no external disturbance) and ``paper_disturbance``
   (Eq. 17 with Eq. 19's torques on both joints), each at the paper's model-error set
-  rho = 0.7, 1.0, 1.3 (Eq. 18): six runs per evaluation (``CASES``), at 20 Hz, the plant as
-  config/ describes it (friction, speed limit, 5 ms command delay) with the 14-bit encoder
-  quantization on (``SIM_OVERRIDES``), through ``offline.run_scenario`` (the loop the
-  lockstep graph runs). Tuning on the nominal case alone (until 2026-12-12) gave baselines
-  on the edge of stability: PD-FL underdamped (zeta 0.34 / 0.49), which fell into a slew
-  limit cycle at rho = 1.3 and at Eq. 19's onset, and a CSMC switching gain too small for
-  Eq. 19's 20 N m. A gain set is judged by what it does over the conditions it is meant
-  for, for every controller alike. ``pool_waves`` stays out of the tuning: it is the
-  held-out check.
-- **Cost**: the mean over the cases of ``sum_j RMSE_j(t >= 3 s) + W_TV sum_j TV_j``, with TV
-  the torque total variation (N m) and ``W_TV = 1e-5`` rad per N m: a chattering loop
-  (TV ~ 1e4 N m) pays ~0.1 rad, a smooth one (~100 N m) ~1e-3, so smoothness breaks ties
-  without hiding error. The mean, not the worst case (tried: minimax, same budget): the
-  mean still rewards being good where the loop is well modelled, and a case that loses the
-  loop (~1 rad) dominates it anyway; each case's cost is in the record.
-- **Admissible gains**: the controller must accept them (stable at the rate, base.py /
-  adrc.py checks) at rho = 0.7, 1.0 and 1.3, the paper's model-error set (Eq. 18), with a
-  2.5 % margin (``RHO_ADMISSIBLE``); otherwise, or if the plant blows up, ``J = 10``.
-  Gains that only work at rho = 1 are not a result.
-- **Search**: in log10 of the gains, within ``SPACES`` (bounds are physical: bandwidths from
-  ~1 rad/s to well past the rate's Nyquist limit). scipy's differential evolution,
-  population = a seeded Latin hypercube of ``POPULATION`` points, ``GENERATIONS``
-  generations, no polishing, no early stop (tol = 0): exactly
-  ``POPULATION * (GENERATIONS + 1)`` evaluations (each ``len(CASES)`` plant runs) per
-  controller, on all cores (the population of a generation is evaluated in parallel,
-  ``updating='deferred'``, on dask.distributed: a LocalCluster of ``--workers`` processes,
-  or ``--scheduler ADDRESS``; uwarm_control.distributed). The result does not depend on where
-  the evaluations ran: each is a deterministic function of its gains. 20 x 20 was too few
-  for CSMC's six gains: a minimax search of the same budget found CSMC gains with a lower
-  *mean* than the mean's own search did.
+  rho = 0.7, 1.0, 1.3 (Eq. 18), at 20 Hz, the plant as config/ describes it (friction, speed
+  limit, 5 ms command delay) with the 14-bit encoder quantization on (``SIM_OVERRIDES``); and a
+  **training set** of ``N_TRAIN`` plant variations drawn as the robustness study draws them
+  (``robustness.sample_variations``: rho, friction x0.5-2, command delay 0-30 ms, encoder noise,
+  current, payload) with seed ``TRAIN_SEED``, which the study's validations never use
+  (``VALIDATION_SEEDS``: held out). Every run goes through ``offline.run_scenario`` (the loop the
+  lockstep graph runs). ``pool_waves`` stays out: a held-out scenario.
+- **Cost**: the mean over all runs of ``sum_j RMSE_j(t >= 3 s) + W_TV sum_j TV_j``, with TV
+  the torque total variation (N m) and ``W_TV = 1e-5`` rad per N m (a chattering loop pays
+  ~0.1 rad, a smooth one ~1e-3: smoothness breaks ties without hiding error), plus
+  ``FAIL_PENALTY`` for every training run the robustness study's rules call failed (a limit
+  cycle, saturation: ``robustness.classify``), some 50 times a good run's cost. Each run's cost is
+  in the record.
+- **Admissible gains**: the controller must accept them (stable at the rate, base.py / adrc.py
+  checks) at rho = 0.7, 1.0 and 1.3 with a 2.5 % margin (``RHO_ADMISSIBLE``), and at each of
+  these its linearized loop must hold every command delay of ``DELAY_GRID_S`` (0-30 ms:
+  ``margins.holds``, the minimum delay margin); otherwise, or if the plant blows up, ``J = 10``.
+  Gains that only work on the nominal plant are not a result: tuned on it alone, the ADRC
+  limit-cycled in one variation in five (bench/results/robustness.md's history).
+- **Search**: in log10 of the gains, within ``SPACES`` (bounds are physical). scipy's
+  differential evolution, population = a seeded Latin hypercube of ``POPULATION`` points,
+  ``GENERATIONS`` generations, no polishing, no early stop (tol = 0): exactly
+  ``POPULATION * (GENERATIONS + 1)`` evaluations per controller, on all cores (the population of a
+  generation is evaluated in parallel, ``updating='deferred'``, on dask.distributed: a
+  LocalCluster of ``--workers`` processes, or ``--scheduler ADDRESS``; uwarm_control.distributed).
+  The result does not depend on where the evaluations ran: each is a deterministic function of
+  its gains.
 - **Seed** 1: a re-run reproduces the gains (deterministic simulator, seeded optimizer).
-  Written gains are rounded to 4 significant digits; the record in config/tuned/NAME.json
-  holds the cost, the run count, the wall time and the unrounded optimum.
+  Written gains are rounded to 4 significant digits; the record in config/tuned/NAME.json holds
+  the cost of every run, the training and held-out sets, the margins of the written gains
+  (``margins.summary``), the run count, the wall time and the unrounded optimum.
+- ``adrc_paper`` is not tuned: it is the paper's Table 3.
 
 ``--write`` puts the gains into the controller's file (config/adrc.yaml, pd_fl.yaml, csmc.yaml,
 pid_fl.yaml, pid.yaml) in place (the value of each tuned key's line; comments stay), which adrc_node, the offline
@@ -92,13 +91,13 @@ RHO_ADMISSIBLE = (0.68, 1.0, 1.333)
 # The training set: plant variations drawn as the robustness study draws them (rho, friction, delay
 # 0-30 ms, encoders, current, payload), from a seed the study's validations never use.
 TRAIN_SEED = 101
-N_TRAIN = 24
+N_TRAIN = 20
 VALIDATION_SEEDS = (0, 7)  # `uwarm experiment robustness --seed S`: held out
 FAIL_PENALTY = 2.0  # a run the study counts as failed (limit cycle, saturation): ~50x a good run's cost
 # The minimum delay margin: the linearized loop holds every delay on this grid at the nominal plant.
 DELAY_GRID_S = tuple(float(d) for d in np.arange(0.0, 0.0301, 0.0025))
-POPULATION = 20
-GENERATIONS = 14  # -> 300 evaluations (9000 plant runs) per controller
+POPULATION = 16
+GENERATIONS = 12  # -> 208 evaluations (5408 plant runs) per controller
 SEED = 1
 SIG_DIGITS = 4
 
@@ -181,13 +180,14 @@ class Objective:
         return {**FIXED.get(self.controller, {}), **gains_from_x(self.controller, x)}
 
     def admissible(self, ov: Mapping[str, Any], rho_set: Sequence[float] = RHO_ADMISSIBLE) -> bool:
-        """Accepted at every rho of the set, and its loop holds every delay of ``DELAY_GRID_S``."""
+        """Accepted at every rho of the set, and at each its linearized loop holds every delay of
+        ``DELAY_GRID_S``: the minimum delay margin, over the model errors the study draws."""
         params = controller_params(Path(self.cfg), None, ov)
         try:
             ctrls = [make_controller(self.controller, {**params, "rho": rho}, 1.0 / RATE_HZ) for rho in rho_set]
         except ConfigError:
             return False
-        return holds(ctrls[rho_set.index(1.0)] if 1.0 in rho_set else ctrls[0], DELAY_GRID_S)
+        return all(holds(c, DELAY_GRID_S) for c in ctrls)
 
     def variations(self) -> list[dict[str, float]]:
         nominal = sim_params(Path(self.cfg), robustness.SCENARIO)
@@ -291,8 +291,8 @@ def tune(controller: str, cfg: Path | None = None, seed: int = SEED, workers: in
         "sim_overrides": SIM_OVERRIDES,
         "cost": f"mean over the cases and the training variations of sum_j RMSE_j(t >= {T_SETTLE:g} s) + "
                 f"{W_TV:g} * sum_j TV_j, + {FAIL_PENALTY:g} for a run the robustness study counts as failed",
-        "admissible": f"accepted at rho in {list(RHO_SET)} and its linearized loop stable at every delay of "
-                      f"0-{1e3 * DELAY_GRID_S[-1]:g} ms, else cost {PENALTY:g}",
+        "admissible": f"accepted at rho in {list(RHO_SET)}, and there its linearized loop stable at every delay "
+                      f"of 0-{1e3 * DELAY_GRID_S[-1]:g} ms, else cost {PENALTY:g}",
         "optimizer": {"method": "scipy.optimize.differential_evolution", "init": "LatinHypercube",
                       "population": population, "generations": generations, "seed": seed,
                       "mutation": [0.5, 1.0], "recombination": 0.7, "polish": False, "tol": 0.0},

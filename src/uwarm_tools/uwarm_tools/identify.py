@@ -10,8 +10,11 @@ Samples while the plant reports zero torque on every joint (disarmed) split a ru
 Writes ``--out`` (a params file, ``/**`` section: load it after config/arm.yaml and every
 model-based controller takes the identified model as its nominal one), a PNG beside it (measured
 vs predicted torque per joint) and prints the parameters with their standard deviations.
-The arm's geometry (the drag strips) and the friction's w_s and the command delay come from the
-bag's run configuration (the sim's or a controller's), else from config/arm.yaml.
+The arm's geometry (the drag strips) and the friction's w_s come from the bag's run configuration
+(the sim's or a controller's), else from config/arm.yaml. The command delay is estimated
+(uwarm_control.identification, step 5: whole periods from the commands against the torque in
+effect, the rest by profile least squares) and written as ``loop.command_delay_s``, the
+controllers' model of it; ``--delay S`` holds it instead.
 """
 
 from __future__ import annotations
@@ -74,12 +77,13 @@ def read_bag(path: Path, joints: Sequence[str]) -> tuple[list[Any], dict[str, di
         source = f"{JOINT_COMMAND} (the command; no effort in the joint states)"
     else:
         raise ConfigError(f"{path}: no torque: neither JointState.effort nor {JOINT_COMMAND}")
+    cmd = np.array([commands.get(s, np.full(2, np.nan)) for s in t])  # the command answering each state
     live = np.all(np.isfinite(tau), axis=1) & np.any(tau != 0.0, axis=1)
     segments = []
     edges = np.flatnonzero(np.diff(np.concatenate(([0], live.astype(int), [0]))))
     for k, (a, b) in enumerate(zip(edges[::2], edges[1::2], strict=True)):
         if t[b - 1] - t[a] >= _MIN_SEGMENT_S:
-            segments.append(Segment(t[a:b] - t[a], q[a:b], tau[a:b], f"{path.stem}#{k}"))
+            segments.append(Segment(t[a:b] - t[a], q[a:b], tau[a:b], f"{path.stem}#{k}", cmd[a:b]))
     if not segments:
         raise ConfigError(f"{path}: no stretch of at least {_MIN_SEGMENT_S:g} s with torque applied")
     return segments, configs, source
@@ -138,7 +142,7 @@ def table(result: Any, true: dict[str, float] | None = None) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from uwarm_control.identification import Filtering, identify, write_overlay
+    from uwarm_control.identification import Filtering, estimate_delay, identify, whole_periods, write_overlay
 
     ap = argparse.ArgumentParser(prog="uwarm identify", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -148,7 +152,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="hold the drag coefficients at water.drag_coefficient instead of estimating them "
                          "(for runs too slow to see drag; docs/commissioning.md)")
     ap.add_argument("--delay", type=float, default=None,
-                    help="command delay [s] (default: the bag's actuators.command_delay_s, else config/arm.yaml's)")
+                    help="hold the command delay at this [s] (default: estimated from the runs, and written into "
+                         "the overlay as loop.command_delay_s)")
     ap.add_argument("--cutoff", type=float, default=Filtering.cutoff_hz, help="low-pass cutoff [Hz]")
     ns = ap.parse_args(argv)
     try:
@@ -168,16 +173,28 @@ def main(argv: list[str] | None = None) -> int:
                                                               if k.startswith(("arm.", "water."))}
         arm = ArmParams.from_params(arm_keys)
         ws = _pick(configs, "actuators.friction_velocity_scale", fallback) or (0.02, 0.02)
-        delay = ns.delay if ns.delay is not None else \
-            float(_pick(configs, "actuators.command_delay_s", fallback) or 0.0)
         hold = {} if not ns.hold_drag else {n: float(arm.drag_coefficient[i]) for i, n in enumerate(DRAG)}
-        result = identify(segments, arm, ws, delay, hold, Filtering(cutoff_hz=ns.cutoff))
+        filtering = Filtering(cutoff_hz=ns.cutoff)
+        if ns.delay is not None:
+            if not 0.0 <= ns.delay <= 0.5:
+                raise ConfigError(f"--delay {ns.delay!r}: allowed range [0, 0.5] s")
+            result, delay_text = identify(segments, arm, ws, ns.delay, hold, filtering), f"{ns.delay:g} s (given)"
+        else:
+            lags = [m for m in (whole_periods(s.tau, s.commanded) for s in segments if s.commanded is not None)
+                    if m is not None]
+            periods = max(set(lags), key=lags.count) if lags else 0
+            result = estimate_delay(segments, arm, ws, hold, filtering, periods)
+            e = result.delay
+            delay_text = (f"{1e3 * e.delay_s:.0f} ms (estimated; 1-sigma profile interval [{1e3 * e.low_s:.0f}, "
+                          f"{1e3 * e.high_s:.0f}] ms, {periods} whole period(s) "
+                          f"{'from the commands' if lags else 'assumed: no commands recorded'}; "
+                          "the closed loop biases it: bench/results/identification.md)")
     except (ConfigError, BagError) as exc:
         print(f"uwarm identify: {exc}", file=sys.stderr)
         return 2
     out = write_overlay(result, ns.out, ", ".join(Path(b).name for b in ns.bags))
     png = plot(result, out.with_suffix(".png"))
-    print(f"torque: {'; '.join(sorted(sources))}; command delay {delay:g} s; {len(segments)} segment(s), "
+    print(f"torque: {'; '.join(sorted(sources))}; command delay {delay_text}; {len(segments)} segment(s), "
           f"{result.samples} samples; regressor condition {result.condition:.1f}")
     print(table(result))
     print(f"RMS residual: joint 1 {result.rms[0]:.4f} N m, joint 2 {result.rms[1]:.4f} N m")
