@@ -34,7 +34,8 @@ Failure of a run, first cause that applies (``classify``):
 - **limit-cycled**: in the last ``LC_WINDOW_S`` s, some joint's torque increments reverse sign
   with both increments at least ``LC_STEP`` of its torque limit at least ``LC_REVERSALS`` times
   (>= 5 full swings of >= 20 % of the limit peak to peak: a slew/limit cycle or chattering,
-  not tracking, which moves the torque smoothly at 0.5-0.8 rad/s);
+  not tracking, which moves the torque smoothly at 0.5-0.8 rad/s; the rule and its constants:
+  ``uwarm_control.limit_cycle``, which the loop's online guard runs too);
 - **saturated**: |tau| at its limit (within 1e-9) on some joint in more than 20 % of the periods.
 
 Statistics per controller: median and 95th percentile of each joint's RMSE over the runs that
@@ -59,6 +60,7 @@ from uwarm_core.config import ConfigError
 
 from .controllers import CONTROLLERS, config_dir
 from .distributed import SERIAL, add_backend_args, cluster, run_tasks
+from .limit_cycle import LC_REVERSALS, limit_cycle_reversals
 from .offline import JOINTS, Run, run_scenario, sim_params
 
 N_DEFAULT = 200
@@ -72,9 +74,6 @@ VELOCITY_NOISE = (0.0, 0.02)  # rad/s
 CURRENT = (0.0, 0.3)          # m/s
 PAYLOAD = (0.0, 1.0)          # kg
 DIVERGED_ERROR = math.pi      # rad
-LC_WINDOW_S = 5.0
-LC_STEP = 0.1                 # of the torque limit
-LC_REVERSALS = 10
 SATURATED_FRACTION = 0.2
 CAUSES = ("diverged", "limit-cycled", "saturated")
 # Notes written by hand below this line in OUT.md survive a rerun (e.g. with more controllers).
@@ -126,18 +125,6 @@ def sim_overrides(variation: Mapping[str, float], nominal: Mapping[str, Any]) ->
         "water.current_velocity": [v * math.cos(h), v * math.sin(h)],
         "arm.link_mass": mass, "arm.link_com": com, "arm.link_izz": izz,
     }
-
-
-def limit_cycle_reversals(t: np.ndarray, tau: np.ndarray, limit: Sequence[float]) -> list[int]:
-    """Per joint: large torque-increment reversals in the last LC_WINDOW_S s (module doc)."""
-    late = t[: tau.shape[0]] >= t[-1] - LC_WINDOW_S - 1e-12  # tau[k] acts from t[k]
-    out = []
-    for j, lim in enumerate(limit):
-        d = np.diff(tau[late, j])
-        big = np.abs(d) >= LC_STEP * lim
-        flips = big[:-1] & big[1:] & (np.sign(d[:-1]) != np.sign(d[1:]))
-        out.append(int(np.count_nonzero(flips)))
-    return out
 
 
 def saturated_fraction(tau: np.ndarray, limit: Sequence[float]) -> float:
