@@ -9,9 +9,10 @@ from uwarm_core.params import NodeParams
 from uwarm_ros.diagnostics import HEALTH, REALTIME
 
 from .controllers import CONTROLLER_GROUPS
+from .guard import GUARD
 from .loop_runner import LOOP_RUNNER
 
-LOOP_GROUPS = (LOOP_RUNNER, *CONTROLLER_GROUPS)  # what a host of the loop declares
+LOOP_GROUPS = (LOOP_RUNNER, GUARD, *CONTROLLER_GROUPS)  # what a host of the loop declares
 ADRC_NODE = NodeParams("adrc_node", "the control loop and every controller, switchable at run time "
                        "(config/arm.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml, config/pid_fl.yaml, "
                        "config/pid.yaml)",

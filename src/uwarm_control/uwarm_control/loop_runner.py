@@ -18,6 +18,11 @@ time on sim graphs), a steady time in s for the loop's own liveness.
 - **Bumpless changes:** :meth:`ControlLoop.propose` builds every hosted controller from the
   parameters plus the change, refuses it with the reason on any ConfigError (the running one
   untouched), else the new one takes over at the next sample through ``reset_bumpless``.
+- **The guard** (``uwarm_control.guard``): every torque the law commands goes through the
+  robustness study's limit-cycle rule, online; on a detection the loop takes the configured
+  reaction (``guard.reaction``: the fallback gains through the same ``reset_bumpless`` path, the
+  reference held, or zero torque and silence for the plant's deadline), until the next arming
+  or an accepted parameter change.
 - A stamp already commanded (a lockstep resend) gets the same command, the law stepped once;
   a stamp that goes back is a new run (references dropped, controller re-initialized);
   non-finite states are refused and counted, the last command held.
@@ -38,13 +43,14 @@ from uwarm_core.config import RATE_KEY, ConfigError, control_rate_hz, get_str
 from uwarm_core.engagement import ARMED
 from uwarm_core.events import EventSink, python_logging
 from uwarm_core.identified import nominal_model
-from uwarm_core.loop_stats import ERROR, OK, LoopStats
+from uwarm_core.loop_stats import ERROR, OK, WARN, LoopStats
 from uwarm_core.names import joint_order
 from uwarm_core.params import Param, ParamGroup
 
 from .adrc import AdrcInternals
 from .base import RHO, Controller
 from .controllers import CONTROLLERS, make_controller
+from .guard import GUARD, Detection, Guard, GuardConfig, fallback_params
 
 Reference = tuple[np.ndarray, np.ndarray, np.ndarray]
 FIXED_KEYS = frozenset({RATE_KEY, "reference_sync", "arm.joint_names"})  # cannot change at run time
@@ -57,6 +63,7 @@ LOOP_RUNNER = ParamGroup("the control loop (uwarm_control.loop_runner, hosted by
           "until states return", lo=1.0, hi=100.0),
 ))
 MAX_REFERENCES = 64  # references kept for matching (3 s at 20 Hz)
+ARMED_AGAIN = "armed again"  # the release that ends every guard reaction, a disarm too
 
 log_event = python_logging("uwarm_control.loop")  # the default sink (a node gives its ROS logger)
 
@@ -117,8 +124,13 @@ class ControlLoop:
         self.controller: Controller = make_controller(LOOP_RUNNER["controller"].read(p), p, self.dt, self.model)
         hosted = {n: law for n in CONTROLLERS if (law := self._build(n)) is not None}  # params files given
         self.available = list(hosted)
+        self.guard = Guard(GuardConfig.read(p, self.dt), self.joints, self.model.torque_limit)
+        fallback = self._fallback_law(p)  # refused at start-up, not at the detection
         if warm_up:
-            self._warm_up(hosted.values())
+            self._warm_up([*hosted.values(), fallback])
+        self.fallback_active = False  # the guard's fallback law is running
+        self.held: Reference | None = None  # the guard's hold: the reference at the detection, at rest
+        self.halted = False  # the guard's disarm: not commanding until the next arming
         self.next_controller: Controller | None = None  # takes over, bumpless, at the next sample
         self.refs: OrderedDict[int, Reference] = OrderedDict()
         self.pending: _State | None = None
@@ -137,8 +149,11 @@ class ControlLoop:
         self.param_changes = 0
         self._change_logged = (-math.inf, 0)  # (steady time, param_changes) of the last "accepted" line
         self._logged: dict[str, float] = {}  # steady time of each throttled line's last showing
+        g = self.guard.config
         self.on_event("info", f"controller '{self.controller.name}' at {self.rate_hz:g} Hz, reference sync "
-                              f"'{self.sync}', rho {RHO.read(p)}; switchable to {', '.join(self.available)}")
+                              f"'{self.sync}', rho {RHO.read(p)}; switchable to {', '.join(self.available)}; guard "
+                              + (f"on: {g.reversals} reversals in {g.window_s:g} s -> {g.reaction}" if g.enabled
+                                 else "off"))
 
     # ------------------------------------------------------------------ what a host reads
     @property
@@ -149,6 +164,8 @@ class ControlLoop:
         """A diagnostic level and message that override the loop's timing, or None."""
         if self.stale:
             return ERROR, "no joint state: not commanding"
+        if self.guard.reaction is not None and self.guard.last is not None:
+            return (ERROR if self.halted else WARN), self.guard.last.text
         if not self.plant_armed:
             return OK, f"plant {self.plant_state}: not commanding"
         return None
@@ -157,7 +174,7 @@ class ControlLoop:
         """The loop's state for /diagnostics."""
         return {"controller": self.controller.name, "stale": self.stale, "plant": self.plant_state,
                 "plant_epoch": self.plant_epoch, "ready": self.ready, "refused_states": self.refused,
-                "parameter_changes": self.param_changes}
+                "parameter_changes": self.param_changes, **self.guard.status()}
 
     def internals(self) -> AdrcInternals | None:
         """The running ADRC's TD, ESO and law values of its last update (None for the baselines)."""
@@ -173,6 +190,7 @@ class ControlLoop:
         if new_epoch:
             self.started, self.stale = False, False
             self.last_command = None
+            self._release(ARMED_AGAIN)
             self.on_event("info", f"plant armed (epoch {epoch}): taking over from zero torque where the arm is")
             if self.pending is None and self.last_seen is not None:
                 self.pending = self.last_seen  # answer the newest state now, not a period later
@@ -289,6 +307,8 @@ class ControlLoop:
             # Every hosted controller must stay valid, not only the active one: a later switch
             # must never meet gains that were accepted without a check.
             built = {n: make_controller(n, candidate, self.dt, self.model) for n in self.available}
+            GuardConfig.read(candidate, self.dt)
+            self._fallback_law(candidate)
         except ConfigError as exc:
             self.on_event("warning", f"parameter change {changes} refused: {exc}")
             return False, str(exc)
@@ -296,6 +316,7 @@ class ControlLoop:
             self.params = candidate
             self.next_controller = built[name]
             self.param_changes += 1
+            self._release("a parameter change was accepted")
         # One line per second at most: a tuning script at 100 changes/s must not turn the log (and
         # /rosout, recorded) into the host's main load. Every change is on /parameter_events.
         now = self.steady()
@@ -321,8 +342,11 @@ class ControlLoop:
     def _try_compute(self) -> Command | None:
         if self.pending is None:
             return None
+        if self.halted:
+            self.pending = None
+            return None  # the guard disarmed: silence, until the next arming
         stamp, q, dq, applied, received_s = self.pending
-        ref = self._reference_for(stamp)
+        ref = self.held if self.held is not None else self._reference_for(stamp)
         if ref is None:
             return None  # wait for the reference of this instant
         self.pending = None
@@ -340,11 +364,65 @@ class ControlLoop:
             # before it is not this controller's to correct (Controller.update).
             self.controller.reset(q)
             self.started = True
+            self.guard.restart()  # the torque starts from zero here: that step is no increment
         tau = self.controller.update(q, dq, qd, dqd, ddqd, applied=applied)
         self.seq += 1
         cmd = Command(stamp, tuple(float(x) for x in tau), self.controller.name, self.seq, "law", received_s)
+        if (detection := self.guard.observe(tau, stamp)) is not None:
+            cmd = self._react(detection, cmd, qd)
         self.last_stamp, self.last_command = stamp, cmd
         return cmd
+
+    # ------------------------------------------------------------------ the guard's reactions
+    def _react(self, d: Detection, cmd: Command, qd: np.ndarray) -> Command:
+        """Take the guard's reaction from the next sample (disarm: from this one)."""
+        if d.reaction == "disarm":
+            self.halted = True
+            self.next_controller = None
+            self.on_event("error", f"{d.text}: commanded zero torque and stopped commanding; the plant's "
+                                   "command deadline disarms it (arm again to move)")
+            return replace(cmd, effort=(0.0,) * len(self.joints), kind="zero")
+        if not self.fallback_active:
+            # The loop's own switch path: the next sample takes over bumpless from this torque.
+            self.next_controller = self._fallback_law(self.params)
+            self.fallback_active = True
+        if d.reaction == "hold" and self.held is None:
+            self.held = (qd.copy(), np.zeros_like(qd), np.zeros_like(qd))
+        where = f", the reference held at {np.round(qd, 3).tolist()} rad" if d.reaction == "hold" else ""
+        self.on_event("error", f"{d.text}: the fallback gains take over (bumpless){where}, until the next arming "
+                               "or a parameter change")
+        return cmd
+
+    def _release(self, why: str) -> None:
+        """A person acted (an arming, a parameter change): the reaction ends, the guard watches again.
+        A disarm stays until the next arming (a parameter change does not bring the torque back). The
+        guard's own settings, changed with the parameters, apply from here."""
+        if self.halted and why != ARMED_AGAIN:
+            return
+        reacting = self.guard.reaction is not None
+        if reacting:
+            self.on_event("info", f"guard: {why}: the reaction '{self.guard.reaction}' ends; watching again")
+        if self.fallback_active and self.next_controller is None:
+            self.next_controller = make_controller(self.controller_name, self.params, self.dt, self.model)
+        self.fallback_active, self.held, self.halted = False, None, False
+        config = GuardConfig.read(self.params, self.dt)
+        if config != self.guard.config:
+            self.guard.configure(config)
+        elif reacting:
+            self.guard.reset()  # else the window goes on: a tuning script's changes must not blind it
+
+    @property
+    def controller_name(self) -> str:
+        """The controller the parameters name (the guard's fallback runs in its place)."""
+        return LOOP_RUNNER["controller"].read(self.params)
+
+    def _fallback_law(self, params: Mapping[str, Any]) -> Controller:
+        """The guard's fallback: the linear ADRC with the fallback bandwidths (a ConfigError names them)."""
+        try:
+            return make_controller("adrc", fallback_params(params), self.dt, self.model)
+        except ConfigError as exc:
+            keys = ", ".join(k for k in GUARD.names if k.startswith("guard.fallback."))
+            raise ConfigError(f"the guard's fallback ({keys}): {exc}") from exc
 
     def _check_ready(self) -> None:
         if not self.ready and self.last_seen is not None and self.refs:

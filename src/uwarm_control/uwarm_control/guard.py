@@ -1,0 +1,167 @@
+"""The loop's runtime guard: the robustness study's limit-cycle rule, online, and what to do about it.
+
+Pure (no ROS). ``ControlLoop`` feeds every torque it commands to :meth:`Guard.observe`; the rule
+is ``uwarm_control.limit_cycle``'s (the study's classifier runs the same code), over the last
+``guard.window_s`` s. On a detection the guard answers the reaction to take, and the loop takes it:
+
+- ``fallback``: ADRC (linear ESO, linear law) with the fallback bandwidths
+  ``guard.fallback.eso.omega_o`` / ``guard.fallback.law.omega_c`` takes over at the next sample,
+  bumpless (the loop's ``reset_bumpless`` path), on the same reference;
+- ``hold``: the same fallback law, and the loop's reference holds where it was at the detection,
+  at rest (the incoming references are not followed): the arm is kept up against gravity and
+  buoyancy by a law with a large delay margin, and nothing moves it on;
+- ``disarm``: one zero-torque command, then none: the plant's command deadline
+  (``plant.deadline_periods``) disarms it with zero torque. Under gravity that lets the arm sink.
+
+A detection while a reaction is in force (its window counted afresh from the reaction) escalates
+to the next, fallback -> hold -> disarm: a safety net that did not catch gives way to the last
+resort. The reaction stays in force until a person acts: the next arming, or an accepted
+run-time parameter change (the gains are a person's again); the guard then watches afresh.
+
+Default reaction ``hold``: at the pool a limit cycle means the plant is not the one the gains
+were tuned for. Holding stops the motion the operator asked for (the least the loop can be asked
+to do) without dropping the arm, which ``disarm`` would; ``fallback`` goes on moving the arm
+along the trajectory on gains that track 5-10x worse (docs/pool.md).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from uwarm_core.config import ConfigError
+from uwarm_core.params import Param, ParamGroup
+
+from .limit_cycle import LC_REVERSALS, LC_STEP, ReversalCounter, window_samples
+
+REACTIONS = ("fallback", "hold", "disarm")  # in escalation order
+WATCHING, OFF = "watching", "off"
+# The fallback set (measured offline, docs/pool.md "The guard"): on paper_disturbance, command
+# delay 0-250 ms, rho 0.7-1.3, friction x0.5-1.8, at most 2 of the rule's reversals in the last 5 s.
+FALLBACK_OMEGA_O = (80.0, 80.0)  # rad/s
+FALLBACK_OMEGA_C = (5.0, 5.0)    # rad/s
+# The fallback law is the linear ADRC with these keys replaced (uwarm_control.adrc).
+FALLBACK_KEYS = {"guard.fallback.eso.omega_o": "eso.omega_o", "guard.fallback.law.omega_c": "law.omega_c"}
+FALLBACK_KINDS = {"eso.kind": "linear", "law.kind": "linear"}
+
+GUARD = ParamGroup("the loop's runtime guard (uwarm_control.guard)", (
+    Param("guard.enabled", "bool", True, "detect a torque limit cycle on the commanded torque and react",
+          read_only=False),
+    Param("guard.reaction", "str", "hold", "on a detection: fallback (the fallback gains take over, bumpless), "
+          "hold (the same, the reference held where it is) or disarm (zero torque; the plant's deadline "
+          "disarms it); a further detection escalates in that order", choices=REACTIONS, read_only=False),
+    Param("guard.window_s", "float", 2.0, "the online rule's window: a detection comes within it of a cycle's "
+          "onset [s] (the study's: 5 s)", lo=0.2, hi=30.0, read_only=False),
+    Param("guard.step", "float", LC_STEP, "a torque increment that counts, as a fraction of the joint's torque "
+          "limit (the study's rule)", lo=0.0, hi=2.0, lo_open=True, read_only=False),
+    Param("guard.reversals", "int", LC_REVERSALS, "reversals of such increments within the window that make a "
+          "limit cycle (the study's rule)", lo=2, hi=10000, read_only=False),
+    Param("guard.fallback.eso.omega_o", "floats", FALLBACK_OMEGA_O, "the fallback ADRC's observer bandwidth "
+          "[rad/s]", lo=0.0, hi=1e5, lo_open=True, n=2, read_only=False),
+    Param("guard.fallback.law.omega_c", "floats", FALLBACK_OMEGA_C, "the fallback ADRC's controller bandwidth "
+          "[rad/s]", lo=0.0, hi=1e5, lo_open=True, n=2, read_only=False),
+), "guard", ("guard.",))
+
+
+@dataclass(frozen=True)
+class GuardConfig:
+    enabled: bool
+    reaction: str
+    window_s: float
+    step: float
+    reversals: int
+    window: int  # torque samples in the window at the loop's period
+
+    @classmethod
+    def read(cls, params: Mapping[str, Any], dt: float) -> GuardConfig:
+        """The guard's keys, validated (a ConfigError names the key and its allowed range)."""
+        v = GUARD.read(params)
+        n = window_samples(v["guard.window_s"], dt)
+        most = n - 2  # reversals a window of n samples can hold
+        if v["guard.reversals"] > most:
+            raise ConfigError(f"config key 'guard.reversals' = {v['guard.reversals']} is out of range; allowed "
+                              f"range [2, {most}] (guard.window_s {v['guard.window_s']:g} s is {n} periods)")
+        return cls(v["guard.enabled"], v["guard.reaction"], v["guard.window_s"], v["guard.step"],
+                   v["guard.reversals"], n)
+
+
+def fallback_params(params: Mapping[str, Any]) -> dict[str, Any]:
+    """The loop's parameters with the fallback's gains in place of the running ones (the linear ADRC)."""
+    return {**params, **FALLBACK_KINDS,
+            **{key: list(GUARD[g].read(params)) for g, key in FALLBACK_KEYS.items()}}
+
+
+@dataclass(frozen=True)
+class Detection:
+    """A detection: the reaction to take now, why, and at which state stamp."""
+
+    reaction: str
+    stamp_ns: int
+    joint: str
+    reversals: int
+    text: str
+
+
+class Guard:
+    """The rule online over the commanded torque, and the reaction's state (module doc)."""
+
+    def __init__(self, config: GuardConfig, joints: Sequence[str], limit: Sequence[float]) -> None:
+        self.joints = list(joints)
+        self.limit = [float(x) for x in limit]
+        self.detections = 0
+        self.last: Detection | None = None
+        self.configure(config)
+
+    def configure(self, config: GuardConfig) -> None:
+        """New settings (a run-time change): counted afresh, watching again."""
+        self.config = config
+        self.counter = ReversalCounter(self.limit, config.step, config.window)
+        self.reset()
+
+    @property
+    def state(self) -> str:
+        """off, watching, or the reaction in force."""
+        if not self.config.enabled:
+            return OFF
+        return self.reaction or WATCHING
+
+    def reset(self) -> None:
+        """Watching again (an arming, a person's gains): no reaction in force, the window empty."""
+        self.reaction: str | None = None
+        self.counter.clear()
+
+    def restart(self) -> None:
+        """The torque starts afresh (the controller reset from zero): its step is no increment."""
+        self.counter.clear()
+
+    def observe(self, tau: Sequence[float], stamp_ns: int) -> Detection | None:
+        """A commanded torque; a :class:`Detection` when the rule holds now (the reaction to take)."""
+        if not self.config.enabled or self.reaction == "disarm":
+            return None
+        counts = self.counter.push(tau)
+        j = int(np.argmax(counts))
+        if counts[j] < self.config.reversals:
+            return None
+        nxt = self.config.reaction if self.reaction is None else \
+            REACTIONS[min(REACTIONS.index(self.reaction) + 1, len(REACTIONS) - 1)]
+        again = "" if self.reaction is None else f" again under '{self.reaction}'"
+        self.reaction = nxt
+        self.detections += 1
+        self.counter.clear()  # the reaction's own window starts now
+        text = (f"guard: torque limit cycle on {self.joints[j]}{again}: {int(counts[j])} reversals of >= "
+                f"{self.config.step:g} x its {self.limit[j]:g} N m limit within {self.config.window_s:g} s "
+                f"(at {stamp_ns / 1e9:.3f} s): {nxt}")
+        self.last = Detection(nxt, int(stamp_ns), self.joints[j], int(counts[j]), text)
+        return self.last
+
+    def status(self) -> dict[str, Any]:
+        """For /diagnostics (``guard.*`` keys): state, detections, the last one, the live counts."""
+        last = self.last
+        return {"guard": self.state, "guard.reaction": self.config.reaction, "guard.detections": self.detections,
+                "guard.reversals": [int(c) for c in self.counter.counts], "guard.threshold": self.config.reversals,
+                "guard.window_s": self.config.window_s,
+                "guard.last": "" if last is None else last.text,
+                "guard.last_stamp_s": math.nan if last is None else last.stamp_ns / 1e9}
