@@ -135,7 +135,7 @@ def test_a_cycle_is_detected_within_the_window_and_the_fallback_takes_over_bumpl
     cmds += [lp.step([1.2, 0.3])]
     st = lp.r.status()
     assert st["guard"] == "fallback" and st["guard.detections"] == 1
-    k = round(st["guard.last_stamp_s"] / DT)
+    k = round(float(st["guard.last_stamp_s"]) / DT)
     assert k + 1 <= window_samples(2.0, DT)  # within guard.window_s (2 s) of the first reversal (sample 1)
     assert any("torque limit cycle on joint1" in t and "fallback gains take over (bumpless)" in t
                for t in lp.texts("error"))
@@ -228,3 +228,19 @@ def test_invalid_guard_settings_are_refused_with_the_key(params, key, value, mat
     lp = Loop(params)
     ok, why = lp.r.propose({key: value})
     assert not ok and key in why
+
+
+def test_uwarm_status_says_the_guard_in_one_line(params):
+    from uwarm_core.loop_stats import render_values
+    from uwarm_tools.status import guard_line
+
+    lp = Loop(params)
+    seen = {"adrc_node": {"values": dict(render_values(lp.r.status()))}, "sim_node": {"values": {"rate_hz": "20"}}}
+    assert guard_line(seen) == ("guard (adrc_node): watching, 0 detection(s); rule 8 reversals in 2 s, now [0, 0]; "
+                                "reaction hold")
+    lp.bang_until_detected()
+    seen["adrc_node"]["values"] = dict(render_values(lp.r.status()))
+    line = guard_line(seen)
+    assert line.startswith("guard (adrc_node): hold, 1 detection(s)") and "; last: guard: torque limit cycle" in line
+    assert "\n" not in line
+    assert guard_line({"sim_node": {"values": {}}}) is None

@@ -26,7 +26,6 @@ along the trajectory on gains that track 5-10x worse (docs/pool.md).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -35,7 +34,7 @@ import numpy as np
 from uwarm_core.config import ConfigError
 from uwarm_core.params import Param, ParamGroup
 
-from .limit_cycle import LC_REVERSALS, LC_STEP, ReversalCounter, window_samples
+from .limit_cycle import LC_STEP, ReversalCounter, window_samples
 
 REACTIONS = ("fallback", "hold", "disarm")  # in escalation order
 WATCHING, OFF = "watching", "off"
@@ -44,6 +43,12 @@ WATCHING, OFF = "watching", "off"
 FALLBACK_OMEGA_O = (80.0, 80.0)  # rad/s
 FALLBACK_OMEGA_C = (5.0, 5.0)    # rad/s
 # The fallback law is the linear ADRC with these keys replaced (uwarm_control.adrc).
+# The online threshold: 8 reversals in 2 s (docs/decisions.md "The guard's rule"): on the study's
+# 200 variations (seed 0) it fires on 29 of the 31 runs the study calls limit-cycled and on 12 of the
+# 160 it passes, all at command delays >= 10 ms; 10 in 2 s misses 6, 4 in 2 s (the study's rate)
+# fires on 42 passing runs (transients: the start, Eq. 19's onset).
+ONLINE_WINDOW_S = 2.0
+ONLINE_REVERSALS = 8
 FALLBACK_KEYS = {"guard.fallback.eso.omega_o": "eso.omega_o", "guard.fallback.law.omega_c": "law.omega_c"}
 FALLBACK_KINDS = {"eso.kind": "linear", "law.kind": "linear"}
 
@@ -53,12 +58,12 @@ GUARD = ParamGroup("the loop's runtime guard (uwarm_control.guard)", (
     Param("guard.reaction", "str", "hold", "on a detection: fallback (the fallback gains take over, bumpless), "
           "hold (the same, the reference held where it is) or disarm (zero torque; the plant's deadline "
           "disarms it); a further detection escalates in that order", choices=REACTIONS, read_only=False),
-    Param("guard.window_s", "float", 2.0, "the online rule's window: a detection comes within it of a cycle's "
-          "onset [s] (the study's: 5 s)", lo=0.2, hi=30.0, read_only=False),
+    Param("guard.window_s", "float", ONLINE_WINDOW_S, "the online rule's window [s] (the study's: the last 5 s "
+          "of a run)", lo=0.2, hi=30.0, read_only=False),
     Param("guard.step", "float", LC_STEP, "a torque increment that counts, as a fraction of the joint's torque "
           "limit (the study's rule)", lo=0.0, hi=2.0, lo_open=True, read_only=False),
-    Param("guard.reversals", "int", LC_REVERSALS, "reversals of such increments within the window that make a "
-          "limit cycle (the study's rule)", lo=2, hi=10000, read_only=False),
+    Param("guard.reversals", "int", ONLINE_REVERSALS, "reversals of such increments within the window that make "
+          "a limit cycle (the study's: 10 in 5 s)", lo=2, hi=10000, read_only=False),
     Param("guard.fallback.eso.omega_o", "floats", FALLBACK_OMEGA_O, "the fallback ADRC's observer bandwidth "
           "[rad/s]", lo=0.0, hi=1e5, lo_open=True, n=2, read_only=False),
     Param("guard.fallback.law.omega_c", "floats", FALLBACK_OMEGA_C, "the fallback ADRC's controller bandwidth "
@@ -164,4 +169,5 @@ class Guard:
                 "guard.reversals": [int(c) for c in self.counter.counts], "guard.threshold": self.config.reversals,
                 "guard.window_s": self.config.window_s,
                 "guard.last": "" if last is None else last.text,
-                "guard.last_stamp_s": math.nan if last is None else last.stamp_ns / 1e9}
+                # As text to the ms: a stamp in wall-clock seconds loses its fraction in a float's 6 digits.
+                "guard.last_stamp_s": "" if last is None else f"{last.stamp_ns / 1e9:.3f}"}

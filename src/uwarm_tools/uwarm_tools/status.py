@@ -4,7 +4,9 @@
 
 Listens to /diagnostics for ``--wait`` seconds (default 2.5: every node reports at 1 Hz), keeps
 each node's newest status and prints node, level, rate, deadline misses, latency and last error.
-The first line is the plant's engagement (``/plant/engagement``, latched): state, epoch, reason.
+The first line is the plant's engagement (``/plant/engagement``, latched): state, epoch, reason;
+then the control loop's guard (``guard.*`` on the loop's /diagnostics: adrc_node, or driver_node
+composed): watching or the reaction in force, and why.
 Exit 0 if any node was heard, 2 if none (nothing running on this ROS_DOMAIN_ID).
 """
 
@@ -81,6 +83,20 @@ def engagement_line(e: dict[str, Any]) -> str:
             f": {e['reason']}{faults}")
 
 
+def guard_line(seen: dict[str, dict[str, Any]]) -> str | None:
+    """The loop's guard in one line (None: no loop reports one)."""
+    for name in sorted(seen):
+        v = seen[name]["values"]
+        if "guard" not in v:
+            continue
+        head = (f"guard ({name}): {v['guard']}, {v.get('guard.detections', '0')} detection(s); rule "
+                f"{v.get('guard.threshold', '-')} reversals in {_num(v, 'guard.window_s', '{:g}')} s, now "
+                f"{v.get('guard.reversals', '-')}; reaction {v.get('guard.reaction', '-')}")
+        last = v.get("guard.last", "")
+        return head + (f"; last: {last}" if last else "")
+    return None
+
+
 def render(seen: dict[str, dict[str, Any]]) -> str:
     rows = [("node", "level", "rate Hz", "misses", "lat p99 ms", "jit p99 ms", "message / last error")]
     for name in sorted(seen):
@@ -114,6 +130,8 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({"engagement": engagement, "nodes": seen}, indent=1, sort_keys=True))
     else:
         print(engagement_line(engagement))
+        if (line := guard_line(seen)) is not None:
+            print(line)
         print(render(seen))
     return 0
 
