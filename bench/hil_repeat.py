@@ -2,8 +2,9 @@
 
     python bench/hil_repeat.py [--runs 20] [--no-load] [-k EXPR]
 
-Each round runs `pytest tests/test_hil.py tests/test_hil_driver_kill.py` (both transports: the
-engaged tracking test, the driver-kill tests, the rig without hardware) in a fresh pytest process.
+Each round runs `pytest tests/test_hil.py tests/test_hil_driver_kill.py tests/test_hil_guard.py` (both
+transports: the engaged tracking test, the driver-kill tests, the rig without hardware; the guard on a
+delay limit cycle) in a fresh pytest process.
 With load (the default), a busy loop pinned to the last core runs throughout, at normal priority,
 as another job on a shared 2-core CI machine would. Prints one row per round and the count.
 """
@@ -35,7 +36,7 @@ def main(argv: list[str] | None = None) -> int:
         for k in range(1, ns.runs + 1):
             t0 = time.monotonic()
             cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_hil.py",
-                   "tests/test_hil_driver_kill.py"] + (["-k", ns.k] if ns.k else [])
+                   "tests/test_hil_driver_kill.py", "tests/test_hil_guard.py"] + (["-k", ns.k] if ns.k else [])
             out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=os.environ)
             last = (out.stdout.strip().splitlines() or ["(no output)"])[-1]
             ok = out.returncode == 0

@@ -189,6 +189,9 @@ def test_a_detection_under_the_reaction_escalates(params):
     lp = Loop(params, **{"guard.reaction": "fallback"})
     lp.bang_until_detected()
     assert lp.r.status()["guard"] == "fallback"
+    # The take-over's transient is the new law's: a window of grace, not counted.
+    lp.bang(window_samples(2.0, DT) - 1, amp=0.6)
+    assert lp.r.status()["guard"] == "fallback" and lp.r.status()["guard.reversals"] == [0, 0]
     lp.bang(200, amp=0.6)  # the constructed cycle goes on under the fallback too
     assert lp.r.status()["guard"] in ("hold", "disarm")
     assert lp.r.status()["guard.detections"] >= 2

@@ -13,10 +13,13 @@ is ``uwarm_control.limit_cycle``'s (the study's classifier runs the same code), 
 - ``disarm``: one zero-torque command, then none: the plant's command deadline
   (``plant.deadline_periods``) disarms it with zero torque. Under gravity that lets the arm sink.
 
-A detection while a reaction is in force (its window counted afresh from the reaction) escalates
-to the next, fallback -> hold -> disarm: a safety net that did not catch gives way to the last
-resort. The reaction stays in force until a person acts: the next arming, or an accepted
-run-time parameter change (the gains are a person's again); the guard then watches afresh.
+A detection while a reaction is in force escalates to the next, fallback -> hold -> disarm: a
+safety net that did not catch gives way to the last resort. It is counted from one window after
+the reaction: the take-over from a cycling arm rings down for about a second (in HIL, 30 ms of
+delay: 5-8 reversals in 1.2 s), and that is the new law's transient, not its cycle.
+
+The reaction stays in force until a person acts: the next arming, or an accepted run-time
+parameter change (the gains are a person's again); the guard then watches afresh.
 
 Default reaction ``hold``: at the pool a limit cycle means the plant is not the one the gains
 were tuned for. Holding stops the motion the operator asked for (the least the loop can be asked
@@ -136,6 +139,7 @@ class Guard:
     def reset(self) -> None:
         """Watching again (an arming, a person's gains): no reaction in force, the window empty."""
         self.reaction: str | None = None
+        self.grace = 0  # samples not counted after a reaction (module doc)
         self.counter.clear()
 
     def restart(self) -> None:
@@ -146,6 +150,9 @@ class Guard:
         """A commanded torque; a :class:`Detection` when the rule holds now (the reaction to take)."""
         if not self.config.enabled or self.reaction == "disarm":
             return None
+        if self.grace > 0:
+            self.grace -= 1
+            return None
         counts = self.counter.push(tau)
         j = int(np.argmax(counts))
         if counts[j] < self.config.reversals:
@@ -155,7 +162,8 @@ class Guard:
         again = "" if self.reaction is None else f" again under '{self.reaction}'"
         self.reaction = nxt
         self.detections += 1
-        self.counter.clear()  # the reaction's own window starts now
+        self.counter.clear()  # the reaction's own window starts after its grace
+        self.grace = self.config.window
         text = (f"guard: torque limit cycle on {self.joints[j]}{again}: {int(counts[j])} reversals of >= "
                 f"{self.config.step:g} x its {self.limit[j]:g} N m limit within {self.config.window_s:g} s "
                 f"(at {stamp_ns / 1e9:.3f} s): {nxt}")
