@@ -1,15 +1,16 @@
-"""Issue 21 item 5 "Tested in HIL": the `hil` graph on a plant nobody tuned for (the virtual
-hardware's command delay 30 ms, 6x config/arm.yaml's 5 ms, and a controller whose model is 30 %
-heavy, rho 1.3) limit-cycles; the loop's guard detects it
+"""Issue 21 item 5 "Tested in HIL": the `hil` graph (and `hil_composed`, the loop in driver_node)
+on a plant nobody tuned for (the virtual hardware's command delay 30 ms, 6x config/arm.yaml's 5 ms,
+and a controller whose model is 30 % heavy, rho 1.3) limit-cycles; the loop's guard detects it
 within 2 s of the cycle's onset and reacts (the default, hold: the fallback gains, the reference
 held), and the arm settles. Measured on the bag's stamps (the driver's clock), not on wall sleeps.
 
 The gains are given to the test (config/adrc.yaml's tuned set of 2026-12-12 and rho 1.3, written
 into the copy), so that a retuned ADRC in config/ cannot take the limit cycle away: offline
 (``uwarm_control.offline`` with ``actuators.command_delay_s: 0.03``) this set limit-cycles on
-paper_nominal from the first seconds; in HIL the guard held 1.2-1.4 s after the first reversal
-(20 and 30 ms), 1.5-1.85 s at rho 1 (a thinner margin, hence 1.3). A delay-aware ADRC that reads
-the delay it assumes from its own key must be told less than the plant's 30 ms for this to hold."""
+paper_nominal from the first seconds; in HIL the guard held 1.2-1.5 s after the first reversal
+(10 of 10 runs, the other core busy), 1.5-1.85 s at rho 1 (a thinner margin, hence 1.3). A
+delay-aware ADRC that reads the delay it assumes from its own key must be told less than the
+plant's 30 ms for this to hold."""
 
 from __future__ import annotations
 
@@ -48,11 +49,13 @@ def _setup(root: Path) -> None:
 
 
 @pytest.mark.timeout(150)
-def test_hil_guard_catches_a_delay_limit_cycle_and_the_arm_settles(ros_workspace, domain, tmp_path):
+@pytest.mark.parametrize(("profile", "loop_node"), [("hil", "adrc_node"), ("hil_composed", "driver_node")])
+def test_hil_guard_catches_a_delay_limit_cycle_and_the_arm_settles(ros_workspace, domain, tmp_path, profile,
+                                                                     loop_node):
     root, env = _workspace(tmp_path)
     _setup(root)
     run_dir = tmp_path / "guard"
-    out = subprocess.run(_launch_cmd("rs232", run_dir), capture_output=True, text=True, timeout=130,
+    out = subprocess.run(_launch_cmd("rs232", run_dir, profile), capture_output=True, text=True, timeout=130,
                          env={**env, **RT_ENV})
     assert out.returncode == 0 and "engaged: plant armed, reference started" in out.stdout, out.stdout[-4000:]
     m = re.search(r"guard: torque limit cycle on (joint\d)[^\n]* \(at ([0-9.]+) s\): hold: the fallback gains take "
@@ -76,7 +79,7 @@ def test_hil_guard_catches_a_delay_limit_cycle_and_the_arm_settles(ros_workspace
     assert t[0] <= onset <= detected_s <= onset + REACT_S, (onset, detected_s, t[flips[:12]].round(2).tolist())
     # The guard's state on /diagnostics: hold, one detection, at that stamp.
     diag = [{kv.key: kv.value for kv in st.values} for msg in _messages(bag, "/diagnostics") for st in msg.status
-            if st.name == "adrc_node"]
+            if st.name == loop_node and "guard" in {kv.key for kv in st.values}]
     assert diag and diag[-1]["guard"] == "hold" and diag[-1]["guard.detections"] == "1", diag[-1:]
     assert float(diag[-1]["guard.last_stamp_s"]) == pytest.approx(detected_s, abs=1e-3)
     # Settled: in the last seconds no reversal on either joint, and the arm at rest at the held pose.
@@ -89,5 +92,5 @@ def test_hil_guard_catches_a_delay_limit_cycle_and_the_arm_settles(ros_workspace
     ts = np.array([_stamp(s) for s in states])
     q = np.array([list(s.position) for s in states])[ts >= t[-1] - SETTLED_S]
     assert np.all(np.abs(q - held).max(axis=0) < 0.05), (np.abs(q - held).max(axis=0), held)
-    print(f"\nguard: onset {onset:.2f} s, detected {detected_s:.2f} s ({detected_s - onset:.2f} s later) on {joint}; "
-          f"last {SETTLED_S:g} s: max |q - held| {np.abs(q - held).max(axis=0).round(4).tolist()} rad")
+    print(f"\n{profile} guard: onset {onset:.2f} s, detected {detected_s:.2f} s ({detected_s - onset:.2f} s later) "
+          f"on {joint}; last {SETTLED_S:g} s: max |q - held| {np.abs(q - held).max(axis=0).round(4).tolist()} rad")

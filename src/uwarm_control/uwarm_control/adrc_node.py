@@ -17,7 +17,7 @@ same loop; this node only adapts it to ROS:
   diagnostics; staleness is judged on the node's clock (sim time on sim graphs, so a lockstep
   sim waiting for us is never stale);
 - /diagnostics carries the loop's timing (latency: state receipt to command out) and the
-  runner's status.
+  runner's status, its guard's (``guard.*``: the limit-cycle rule online, uwarm_control.guard) included.
 """
 
 from __future__ import annotations

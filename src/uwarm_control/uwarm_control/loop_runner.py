@@ -74,8 +74,9 @@ class Command:
 
     ``kind``: ``law`` (the controller's answer to the state stamped ``stamp_ns``), ``resend``
     (that same answer again, for a state whose stamp was already answered) or ``zero`` (the
-    stale stop, stamped with the host's now). ``received_s``: the host's receipt time of the
-    state answered, as given to :meth:`ControlLoop.on_state` (for its latency measurement).
+    stale stop, stamped with the host's now; or the guard's disarm, stamped as the state it
+    answers). ``received_s``: the host's receipt time of the state answered, as given to
+    :meth:`ControlLoop.on_state` (for its latency measurement).
     """
 
     stamp_ns: int
