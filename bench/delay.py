@@ -20,9 +20,10 @@ for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control"):
     sys.path.insert(0, str(ROOT / "src" / pkg))
 
 import numpy as np  # noqa: E402
-from uwarm_control import robustness  # noqa: E402
 from uwarm_control.offline import run_scenario, sim_params  # noqa: E402
 from uwarm_core.config import ConfigError, load_params  # noqa: E402
+
+from uwarm_control import robustness  # noqa: E402
 
 CFG = ROOT / "config"
 SCENARIO = "paper_disturbance"

@@ -1,7 +1,8 @@
 """The margins' prediction against simulation: the (delay, rho) plane of every controller, the
 linearized loop's stability boundary (uwarm_control.margins) and the robustness study's runs over it.
 
-    bash -c 'source scripts/env.sh && python bench/margins_boundary.py [STUDY.jsonl]'   (make bench BENCH=margins_boundary)
+    bash -c 'source scripts/env.sh && python bench/margins_boundary.py [STUDY.jsonl]'
+    (make bench BENCH=margins_boundary)
 
 STUDY.jsonl: every run of `uwarm experiment robustness` (default bench/results/robustness.jsonl). A run
 is predicted to hold when the controller, built with the run's rho, has a stable sampled loop on

@@ -8,5 +8,5 @@ adrc_node:
     pd_fl:
       # Tuned by uwarm_control.tuning (same cases, cost, budget and seed as ADRC and CSMC;
       # record in config/tuned/pd_fl.json). Must satisfy the sampled-PD limits at rho 0.7-1.3.
-      kp: [137.1, 230.8]  # 1/s^2, tuned
-      kd: [6.537, 8.568]  # 1/s, tuned
+      kp: [60.29, 108.7]  # 1/s^2, tuned
+      kd: [9.384, 9.62]  # 1/s, tuned

@@ -37,7 +37,8 @@ def test_variations_are_seeded_in_range_and_in_whole_physics_steps() -> None:
     assert col["rho"].min() >= 0.7 and col["rho"].max() <= 1.3
     assert col["friction_factor"].min() >= 0.5 and col["friction_factor"].max() <= 2.0
     assert np.allclose(col["command_delay_s"] / 1e-3, np.round(col["command_delay_s"] / 1e-3))
-    assert col["command_delay_s"].max() <= 0.020 + 1e-12 and col["command_delay_s"].min() >= 0.0
+    assert col["command_delay_s"].max() <= robustness.DELAY_MAX_S + 1e-12 and col["command_delay_s"].min() >= 0.0
+    assert robustness.DELAY_MAX_S == 0.030  # the issue 21 range: the RS232 rig will likely have 15-30 ms
     assert col["current_speed"].max() <= 0.3 and col["payload_kg"].max() <= 1.0
     with pytest.raises(Exception, match="--n 0"):
         robustness.sample_variations(0, 0, 1e-3)

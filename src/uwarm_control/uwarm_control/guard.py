@@ -52,7 +52,8 @@ FALLBACK_OMEGA_C = (5.0, 5.0)    # rad/s
 # fires on 42 passing runs (transients: the start, Eq. 19's onset).
 ONLINE_WINDOW_S = 2.0
 ONLINE_REVERSALS = 8
-FALLBACK_KEYS = {"guard.fallback.eso.omega_o": "eso.omega_o", "guard.fallback.law.omega_c": "law.omega_c"}
+FALLBACK_KEYS = {"guard.fallback.eso.omega_o": "eso.omega_o", "guard.fallback.law.omega_c": "law.omega_c",
+                 "guard.fallback.command_delay_s": "loop.command_delay_s"}
 FALLBACK_KINDS = {"eso.kind": "linear", "law.kind": "linear"}
 
 GUARD = ParamGroup("the loop's runtime guard (uwarm_control.guard)", (
@@ -71,6 +72,9 @@ GUARD = ParamGroup("the loop's runtime guard (uwarm_control.guard)", (
           "[rad/s]", lo=0.0, hi=1e5, lo_open=True, n=2, read_only=False),
     Param("guard.fallback.law.omega_c", "floats", FALLBACK_OMEGA_C, "the fallback ADRC's controller bandwidth "
           "[rad/s]", lo=0.0, hi=1e5, lo_open=True, n=2, read_only=False),
+    Param("guard.fallback.command_delay_s", "float", 0.0, "the delay the fallback ADRC models (0: no prediction, "
+          "what the fallback set was measured with over 0-250 ms; a predictor on a delay that proved wrong "
+          "costs the fallback its margin) [s]", lo=0.0, hi=0.5, read_only=False),
 ), "guard", ("guard.",))
 
 
@@ -98,8 +102,11 @@ class GuardConfig:
 
 def fallback_params(params: Mapping[str, Any]) -> dict[str, Any]:
     """The loop's parameters with the fallback's gains in place of the running ones (the linear ADRC)."""
-    return {**params, **FALLBACK_KINDS,
-            **{key: list(GUARD[g].read(params)) for g, key in FALLBACK_KEYS.items()}}
+    def value(g: str) -> Any:
+        v = GUARD[g].read(params)
+        return list(v) if isinstance(v, (list, tuple)) else v
+
+    return {**params, **FALLBACK_KINDS, **{key: value(g) for g, key in FALLBACK_KEYS.items()}}
 
 
 @dataclass(frozen=True)
