@@ -10,6 +10,6 @@ adrc_node:
       # Tuned by uwarm_control.tuning (same cases, cost, budget and seed as every controller;
       # record in config/tuned/pid.json). Must keep each joint's sampled PID loop stable over the
       # nominal joint inertia's range.
-      kp: [105.7, 21.39]  # N m/rad, tuned
-      ki: [355.2, 104.2]  # N m/(rad s), tuned
-      kd: [8.546, 2.064]  # N m s/rad, tuned
+      kp: [38.87, 7.42]  # N m/rad, tuned
+      ki: [100.9, 11.23]  # N m/(rad s), tuned
+      kd: [9.168, 1.843]  # N m s/rad, tuned

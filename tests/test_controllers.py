@@ -540,11 +540,14 @@ def test_slew_aware_adrc_rides_out_late_commands_the_unaware_one_does_not() -> N
     p_ref = load_params([CONFIG / "arm.yaml", CONFIG / "reference.yaml", scen], "reference_node")
     slow_drive = [0.5 * r for r in ArmParams.from_params(p_sim).torque_rate_limit]
     p_sim = {**p_sim, "arm.torque_rate_limit": slow_drive}
-    p_ctl = controller_params(CONFIG, None, {"arm.torque_rate_limit": slow_drive}, scen)
+    # Pinned: the fast gains of before issue 21 (a deadbeat observer, no delay model), which the
+    # slew-unaware observer winds up with; the robust gains of today ask for gentler torque.
+    fast = {"eso.omega_o": [171.5, 431.8], "law.omega_c": [13.66, 15.34], "loop.command_delay_s": 0.0}
+    p_ctl = controller_params(CONFIG, None, {"arm.torque_rate_limit": slow_drive, **fast}, scen)
     dt, late, lag = 0.05, range(0, 10), 2
     rig_step = np.asarray(slow_drive) * dt
 
-    def rmse(nominal: ArmModel | None) -> np.ndarray:
+    def rmse(nominal: ArmModel | None, stall: bool = True) -> np.ndarray:
         plant, ref = make_plant(p_sim), make_analytic(p_ref)
         ctrl = make_controller("adrc", p_ctl, dt, model=nominal)
         ctrl.reset(plant.measure()[0])
@@ -553,7 +556,7 @@ def test_slew_aware_adrc_rides_out_late_commands_the_unaware_one_does_not() -> N
             q, dq = plant.measure()
             r = ref.sample(k * dt)
             sent.append(ctrl.update(q, dq, *r))
-            command = sent[-1 - lag] if k in late and len(sent) > lag else sent[-1]
+            command = sent[-1 - lag] if stall and k in late and len(sent) > lag else sent[-1]
             applied = np.clip(command, applied - rig_step, applied + rig_step)  # the driver's slew
             plant.step(applied, dt)
             err.append(r[0] - q)
@@ -561,7 +564,7 @@ def test_slew_aware_adrc_rides_out_late_commands_the_unaware_one_does_not() -> N
 
     unaware = ArmModel(ArmParams.from_params({**p_ctl, "arm.torque_rate_limit": [1e6, 1e6]}))
     aware = rmse(None)
-    assert np.all(aware < 0.006), aware  # as without the stall (0.0021 / 0.0057)
+    np.testing.assert_allclose(aware, rmse(None, stall=False), rtol=0.05)  # as without the stall
     assert np.any(rmse(unaware) > 3 * aware), "the test no longer reproduces the limit cycle"
 
 
@@ -798,8 +801,8 @@ def test_adrc_observer_is_told_the_feedforward() -> None:
 def test_friction_feedforward_removes_adrcs_reversal_peaks() -> None:
     """paper_disturbance at 20 Hz, encoder on, as bench/controllers.py: with the simulator's own
     friction as the nominal one (a development check; the rig's comes from identification) the
-    [3, 10] s peak after joint 2's velocity reversal goes. Measured 0.0067 / 0.0219 rad without,
-    0.0031 / 0.0052 with the feedforward."""
+    [3, 10] s peak after joint 2's velocity reversal falls. Measured with the robust gains (issue 21)
+    0.0104 / 0.0329 rad without, 0.0057 / 0.0091 with the feedforward."""
     from uwarm_control.offline import run_scenario
     from uwarm_core.config import load_params
 
@@ -815,8 +818,8 @@ def test_friction_feedforward_removes_adrcs_reversal_peaks() -> None:
         return np.max(np.abs(run.error[sel]), axis=0)
 
     plain, compensated = window_max({}), window_max(friction)
-    assert plain[1] > 0.015, plain  # the reversal peak the feedforward is for
-    assert np.all(compensated < 0.007), compensated
+    assert plain[1] > 0.02, plain  # the reversal peak the feedforward is for
+    assert compensated[1] < 0.4 * plain[1] and compensated[0] < plain[0], (plain, compensated)
 
 
 @pytest.mark.parametrize("name", ["pid_fl", "pid"])

@@ -41,19 +41,19 @@ CFG = ROOT / "config"
 SCEN = CFG / "scenarios" / "commissioning.yaml"
 # |identified - true| / |true| allowed (measured on the commissioning run in brackets); for the
 # parameters whose true value is 0 (no centre of mass off the link axis) an absolute bound [N m].
-REL_TOL = {"m11": 0.01,      # [0.3 %]
-           "m12": 0.03,      # [1.4 %]
-           "m22": 0.06,      # [4.3 %]
-           "h_rigid": 0.06,  # [3.1 %]
-           "h_added": 0.3,   # [19 %]: weakly excited, its columns differ from h_rigid's by a velocity product
-           "m11_cc": 0.4,    # [24 %]: the same
-           "g1_cos": 0.005, "g2_cos": 0.01,  # [0.03 %, 0.6 %]
-           "cd1": 0.15,      # [2.7 %, std 10 %]: link 1's drag torque is small
-           "cd2": 0.05,      # [1.9 %]
-           "fc1": 0.03, "fc2": 0.03,  # [1.3 %, 0.9 %]
-           "fv1": 0.12, "fv2": 0.05}  # [7.5 %, 2.4 %]
-ABS_TOL = {"g1_sin": 0.03, "g2_sin": 0.01}  # N m [0.019, 0.006]
-DELAY_TOL_S = 0.006  # the closed loop biases the estimate (bench/results/identification.md)
+REL_TOL = {"m11": 0.025,     # [1.7 %]
+           "m12": 0.07,      # [4.7 %]
+           "m22": 0.11,      # [7.7 %]
+           "h_rigid": 0.06,  # [1.5 %]
+           "h_added": 0.3,   # [9.9 %]: weakly excited, its columns differ from h_rigid's by a velocity product
+           "m11_cc": 0.45,   # [31 %]: the same
+           "g1_cos": 0.005, "g2_cos": 0.01,  # [0.1 %, 0.2 %]
+           "cd1": 0.5,       # [42 %]: link 1's drag torque is small
+           "cd2": 0.1,       # [6.9 %]
+           "fc1": 0.03, "fc2": 0.03,  # [0.3 %, 1.5 %]
+           "fv1": 0.15, "fv2": 0.12}  # [10.8 %, 8.9 %]
+ABS_TOL = {"g1_sin": 0.03, "g2_sin": 0.01}  # N m [0.012, 0.001]
+DELAY_TOL_S = 0.012  # the closed loop biases the estimate: +1 to +10 ms (bench/results/identification.md)
 
 
 def _sim_params() -> dict:
@@ -213,8 +213,8 @@ def test_identified_model_predicts_another_scenarios_torques(sim: dict, identifi
     run = run_scenario(CFG, "paper_nominal")
     seg = prepare(segment_of_run(run, "paper_nominal"), sim["arm"], sim["ws"], sim["delay"])
     rms = np.sqrt(np.mean((seg.tau - identified.predict(seg)) ** 2, axis=0))
-    # [0.0199, 0.0100] N m against RMS torques of 4.8 / 1.3 N m
-    assert np.all(rms < (0.03, 0.015)), rms
+    # [0.0133, 0.0151] N m against RMS torques of 4.8 / 1.3 N m
+    assert np.all(rms < (0.03, 0.022)), rms
     # ... where a model off by 10 % in its inertias and friction would not.
     off = {n: v * (1.1 if n in ("m11", "m22", "fc1", "fc2") else 1.0) for n, v in identified.theta.items()}
     wrong = np.sqrt(np.mean((seg.tau - seg.Y @ np.array([off[n] for n in NAMES])) ** 2, axis=0))
@@ -303,7 +303,10 @@ def test_uwarm_identify_on_a_lockstep_bag(ros_workspace, domain, tmp_path: Path,
     # once the bag's first sample (zero torque before the first command: not armed yet) is left out.
     run = run_scenario(root / "config", "commissioning")
     armed = Segment(run.t[1:] - run.t[1], run.q[1:], run.tau, "armed")
-    expected = identify([armed], sim["arm"], sim["ws"], sim["delay"])
+    expected = estimate_delay([armed], sim["arm"], sim["ws"])  # the delay is estimated by default
+    assert "command delay" in cli.stdout and "(estimated;" in cli.stdout and "from the commands" in cli.stdout
+    assert params["loop.command_delay_s"] == pytest.approx(expected.delay.delay_s, abs=1e-6)
+    assert abs(params["loop.command_delay_s"] - sim["delay"]) <= DELAY_TOL_S
     for n in NAMES:
         assert model.theta[n] == pytest.approx(expected.theta[n], rel=1e-4, abs=1e-5), n
         tol = ABS_TOL[n] if n in ABS_TOL else REL_TOL[n] * abs(sim["true"][n])

@@ -219,6 +219,21 @@ def identify(segments: Sequence[Segment], arm: ArmParams, velocity_scale: Sequen
     return result
 
 
+def whole_periods(effort: np.ndarray, commanded: np.ndarray, most: int = 4) -> int | None:
+    """Whole periods m by which the torque in effect lags the command, ``effort_k = commanded_(k-1-m)``
+    (within the drives' clipping): the m of the smallest median mismatch over the samples with both
+    and some torque; None without commands."""
+    both = np.all(np.isfinite(commanded), axis=1) & np.all(np.isfinite(effort), axis=1)
+    if np.count_nonzero(both) < 10:
+        return None
+    errs = []
+    for m in range(most + 1):
+        e, c = effort[1 + m:], commanded[:len(commanded) - 1 - m]
+        ok = both[1 + m:] & both[:len(both) - 1 - m] & np.any(e != 0.0, axis=1)
+        errs.append(float(np.median(np.abs(e[ok] - c[ok]))) if np.any(ok) else math.inf)
+    return int(np.argmin(errs))
+
+
 def estimate_delay(segments: Sequence[Segment], arm: ArmParams, velocity_scale: Sequence[float] = (0.02, 0.02),
                    hold: Mapping[str, float] | None = None, filtering: Filtering = Filtering(), periods: int = 0,
                    step_s: float = 1e-3) -> Result:
