@@ -10,6 +10,6 @@ adrc_node:
     pid_fl:
       # Tuned by uwarm_control.tuning (same cases, cost, budget and seed as every controller;
       # record in config/tuned/pid_fl.json). Must keep the sampled PID loop stable at rho 0.7-1.3.
-      kp: [135.3, 173.3]   # 1/s^2, tuned
-      ki: [736.6, 1357.0]  # 1/s^3, tuned
-      kd: [15.85, 19.99]   # 1/s, tuned
+      kp: [29.82, 112.0]   # 1/s^2, tuned
+      ki: [101.5, 199.6]  # 1/s^3, tuned
+      kd: [11.77, 17.2]   # 1/s, tuned
