@@ -11,8 +11,16 @@
                                       # initial_position (on its stand) until the drives first apply torque, so a
                                       # controller that comes up after the driver starts from the scenario's
                                       # pose, as in the lockstep sim
+    virtual_wire_time: true           # virtual hardware only: it models its link's delay (uwarm_virtual.link_timing),
+                                      # so HIL shows the rig's: RS232, each frame's wire time at rs232.baudrate (at
+                                      # 9600 bps a 12 B command 12.5 ms, a 32 B feedback 33.3 ms: the torque acts
+                                      # 46 ms of plant time after the state it answers); CANopen, canopen.
+                                      # virtual_latency_s each way. It replaces the plant's actuators.command_delay_s
+                                      # (config/arm.yaml's estimate of the same link). false: that delay alone, the sim's
     rs232:
       port: /tmp/uwarm-ttyRIG      # assumption: a udev symlink on the rig; the hil profile's pty link here
+      baudrate: 9600               # bit/s, paper Sect. 6.2 (8N1: rs232.py); the driver opens the port at it and the
+                                   # virtual box times its wire with it (one value for both nodes)
       watchdog_s: 0.35             # s, the box's own watchdog: no valid command frame for this long and it zeroes
                                    # the torque by itself, flags it in its feedback and needs enable low, then a
                                    # fresh enable. Assumption (the paper gives no box firmware; the frame format is
@@ -22,6 +30,11 @@
     canopen:
       node_ids: [1, 2]             # assumption: joint 1 node 1, joint 2 node 2 (commissioning sets them); the
                                    # virtual drives (virtual_hw_node) take the same
+      virtual_latency_s: 0.001     # s, virtual drives only, each way (virtual_wire_time): at 1 Mbit/s a PDO of 8 data
+                                   # bytes is at most 135 bit times with worst-case stuffing (ISO 11898-1), so the two
+                                   # drives' TPDOs take <= 0.54 ms of bus and the SYNC + RPDOs less; assumption: the
+                                   # FHA-C's own sampling and RPDO handling <= 0.5 ms (no figure in its manual we
+                                   # have). One physics step (1 ms) each way: 2 ms from sample to torque
 driver_node:
   ros__parameters:
     transport: canopen             # canopen | rs232 (paper: host -> RS232 9600 bps -> box -> CAN) | virtual_canopen
@@ -56,6 +69,5 @@ driver_node:
       virtual_fault_code: 0x2310   # transport virtual_canopen only: EMCY code /virtual_hw/inject_fault makes the last virtual drive send
                                    # (CiA 301: 0x2310 continuous over-current)
     rs232:
-      baudrate: 9600               # paper Sect. 6.2
       backoff_min_s: 0.1           # reconnect backoff, doubling up to
       backoff_max_s: 2.0

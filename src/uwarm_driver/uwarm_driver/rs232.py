@@ -256,9 +256,24 @@ class StreamDecoder:
         return True
 
 
+COMMAND_FRAME_BYTES = OVERHEAD + PAYLOAD_SIZE[TYPE_COMMAND]    # 12
+FEEDBACK_FRAME_BYTES = OVERHEAD + PAYLOAD_SIZE[TYPE_FEEDBACK]  # 32
+
+
+def bits_per_byte(data_bits: int = 8, parity: bool = False, stop_bits: int = 1) -> int:
+    """Bit times one byte takes on an asynchronous serial line: start bit + data + parity + stop (8N1: 10)."""
+    return 1 + data_bits + (1 if parity else 0) + stop_bits
+
+
 def line_bytes_per_second(baud: int, data_bits: int = 8, parity: bool = False, stop_bits: int = 1) -> float:
     """Payload bytes per second of an asynchronous serial line (start bit + data + parity + stop)."""
-    return baud / (1 + data_bits + (1 if parity else 0) + stop_bits)
+    return baud / bits_per_byte(data_bits, parity, stop_bits)
+
+
+def wire_time(n_bytes: int, baud: int) -> float:
+    """Seconds ``n_bytes`` take on the line at ``baud``, 8N1, back to back: from the first start bit to
+    the last stop bit (a 12-byte command frame at 9600 bps: 12.5 ms; a 32-byte feedback frame: 33.3 ms)."""
+    return n_bytes * bits_per_byte() / baud
 
 
 @dataclass(frozen=True)
@@ -278,5 +293,4 @@ class Budget:
 
 def cycle_budget(baud: int = 9600, rate_hz: float = 20.0) -> Budget:
     """One control cycle's traffic per direction against what the line can carry (8N1)."""
-    return Budget(line_bytes_per_second(baud) / rate_hz, OVERHEAD + PAYLOAD_SIZE[TYPE_COMMAND],
-                  OVERHEAD + PAYLOAD_SIZE[TYPE_FEEDBACK])
+    return Budget(line_bytes_per_second(baud) / rate_hz, COMMAND_FRAME_BYTES, FEEDBACK_FRAME_BYTES)

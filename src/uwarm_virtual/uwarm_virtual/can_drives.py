@@ -14,7 +14,9 @@ virtual_hw_node's process). What each node does, as an FHA-C integrated drive wo
   steps the period it opens with the torque the drives hold (per-mille of 0x6076 received
   before it, only in OPERATION ENABLED), then position, velocity and torque are sampled into
   the TPDOs: the command computed from SYNC k's state acts over the next period, the sim's
-  timing. Without SYNCs the clock steps the plant on with the torque held.
+  timing. Without SYNCs the clock steps the plant on with the torque held. The link's latency
+  (``sample_lead_s``, link_timing.canopen_timing): the torque acts that long into the period (the
+  plant's command delay) and the TPDOs carry the state that long before the period's end.
 - Losing the master: each drive consumes the master's heartbeat as the master configured it
   (0x1016: producer id and consumer time). A heartbeat older than that time, the drive does
   on its own what 0x6007 says (CiA 402 abort connection option: 1 fault, 2 disable voltage,
@@ -266,7 +268,7 @@ class VirtualCanArm:
                  bus: can.BusABC | None = None, interface: str = "virtual", channel: str = "uwarm",
                  eds: str | None = None, on_step: Callable[[VirtualCanArm], None] | None = None,
                  hold_until_torque: bool = False, on_event: EventSink | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, sample_lead_s: float = 0.0) -> None:
         self.plant = plant
         self.period = period
         self.eds = eds or default_eds()
@@ -281,7 +283,8 @@ class VirtualCanArm:
         self.last_sample: tuple[list[float], list[float], list[float]] | None = None  # q, dq, torque of the last SYNC
         # HIL: the arm rests on its stand at the scenario's start pose until the drives first apply
         # torque, as the lockstep sim waits for its graph; else it falls while the controller comes up.
-        self.plant_clock = PlantClock(plant, period, self.held_torque, hold_until_torque, self.on_event, clock)
+        self.plant_clock = PlantClock(plant, period, self.held_torque, hold_until_torque, self.on_event, clock,
+                                      sample_lead_s=sample_lead_s)
         self.lock = self.plant_clock.lock
         self._producers: set[int] = set()
         for d in self.drives:
@@ -351,8 +354,7 @@ class VirtualCanArm:
     def _on_sync(self, can_id: int, data: bytes, timestamp: float) -> None:
         with self.lock:
             self.plant_clock.command(self.held_torque())
-            applied = self.plant.applied_torque.tolist()
-            q, dq = self.plant.q.tolist(), self.plant.dq.tolist()
+            q, dq, applied = self.plant_clock.sampled
             for i, d in enumerate(self.drives):
                 if d.node.nmt.state == "OPERATIONAL":
                     d.sample(q[i], dq[i], applied[i] if d.state == OPERATION_ENABLED else 0.0)

@@ -36,12 +36,13 @@ class VirtualCanopenTransport(CanopenTransport):
         cfg.channel = f"{cfg.channel}-{id(cfg)}"  # python-can's virtual bus is per process: make it private
         super().__init__(cfg)
         self.fault_code = VIRTUAL["canopen.virtual_fault_code"].read(params)
-        plant = virtual_plant(params)
+        plant, self.timing = virtual_plant(params, "canopen")
         warm_up(plant).start()
         self.arm = VirtualCanArm(plant, limits.period, cfg.node_ids, cfg.rated_torque_nm,
                                  interface="virtual", channel=cfg.channel,
                                  hold_until_torque=VIRTUAL["virtual_hold_until_torque"].read(params),
-                                 on_event=on_event or log_event)
+                                 on_event=on_event or log_event,
+                                 sample_lead_s=self.timing.sample_lead_s if self.timing else 0.0)
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], limits: DriveLimits) -> VirtualCanopenTransport:

@@ -15,16 +15,18 @@ import copy
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 from uwarm_core.config import ConfigError, load_params
 from uwarm_core.events import EventSink, python_logging
 from uwarm_sim.plant import Plant, make_plant
 
+from .link_timing import LinkTiming, link_timing, with_link_delay
 from .virtual_params import VIRTUAL
 
 
-def virtual_plant(p: Mapping[str, Any]) -> Plant:
+def virtual_plant_params(p: Mapping[str, Any]) -> dict[str, Any]:
+    """The node's params with the ``sim_node`` sections of ``virtual_plant_files`` on top."""
     files = [str(f) for f in VIRTUAL["virtual_plant_files"].read(p) if str(f)]
     params = dict(p)
     if files:
@@ -32,7 +34,15 @@ def virtual_plant(p: Mapping[str, Any]) -> Plant:
             params.update(load_params(files, "sim_node"))
         except (OSError, ConfigError) as exc:
             raise ConfigError(f"config key 'virtual_plant_files' = {files}: {exc}") from exc
-    return make_plant(params)
+    return params
+
+
+def virtual_plant(p: Mapping[str, Any], transport: str) -> tuple[Plant, LinkTiming | None]:
+    """The virtual arm, and the link timing its hardware models (``link_timing``; None: wire time off,
+    the plant's own command delay as in the sim)."""
+    params = virtual_plant_params(p)
+    timing = link_timing(params, transport)
+    return make_plant(with_link_delay(params, timing)), timing
 
 
 # ---- the plant's own clock ---------------------------------------------------------------------
@@ -43,6 +53,19 @@ MAX_CATCH_UP = 100  # periods stepped per wake-up at most, so a long stall canno
 PAUSE_PERIODS = 0.5  # the clock's thread woke this much later than it asked: this process was paused
 
 log_event = python_logging(__name__)  # the default sink (the nodes give their ROS logger)
+
+
+class Sample(NamedTuple):
+    """What the hardware reports of a period: the state at its sampling instant, and the torque the
+    drives applied then."""
+
+    q: list[float]
+    dq: list[float]
+    applied: list[float]
+
+
+def sample_of(plant: Plant) -> Sample:
+    return Sample(plant.q.tolist(), plant.dq.tolist(), plant.applied_torque.tolist())
 
 
 class PlantClock:
@@ -64,17 +87,23 @@ class PlantClock:
     waits with it, as sim_node's does, instead of stepping the held torque over the lost time
     on resuming. A dead or late master is still time for the arm (``paused_s`` counts the rest).
 
-    ``hold_until_torque``: the arm rests at its start pose (the plant is not stepped, its time
-    stands) until torque is first applied, so a graph that comes up slowly starts there.
+    ``sample_lead_s`` (whole physics steps, below the period): the hardware's sample of each period
+    (``sampled``) is the state that long before its end, the link's age of a reply (link_timing); 0:
+    the state at the end. ``hold_until_torque``: the arm rests at its start pose (the plant is not
+    stepped, its time stands) until torque is first applied, so a graph that comes up slowly starts there.
     ``watchdogs`` are called on the thread with the time; each returns when it next wants
     to be called (or None), so a watchdog trips on time, not at the next period.
     """
 
     def __init__(self, plant: Plant, period: float, held_torque: Callable[[], Sequence[float]],
                  hold_until_torque: bool = False, on_event: EventSink | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, sample_lead_s: float = 0.0) -> None:
+        if not 0.0 <= sample_lead_s < period:
+            raise ValueError(f"sample_lead_s must be in [0, {period:g}) s (the period), got {sample_lead_s!r}")
         self.plant = plant
         self.period = period
+        self.sample_lead_s = sample_lead_s
+        self.sampled = sample_of(plant)  # the last period's sample (before any: the start pose)
         self.held_torque = held_torque
         self.on_event = on_event or log_event
         self.clock = clock
@@ -119,8 +148,15 @@ class PlantClock:
     def _step(self, tau: Sequence[float]) -> None:
         tau = [float(t) for t in tau]
         self.holding = self.holding and not any(tau)
-        if not self.holding:
+        if self.holding:
+            self.sampled = sample_of(self.plant)
+        elif self.sample_lead_s:  # sampled within the period, then the period stepped whole
+            self.plant.step(tau, self.period - self.sample_lead_s)
+            self.sampled = sample_of(self.plant)
+            self.plant.step(tau, self.sample_lead_s)  # the same command: its delay is not restarted
+        else:
             self.plant.step(tau, self.period)
+            self.sampled = sample_of(self.plant)
         self.steps += 1
         self._watch(tau)
 

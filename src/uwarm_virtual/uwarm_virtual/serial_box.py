@@ -15,6 +15,14 @@ box trips by itself: zero torque, ``watchdog`` set in every feedback frame, and 
 ignored until a frame comes without it (the host has seen the trip and withdrawn enable);
 the next enable then drives again. A frame after a silence that long starts a new session: the
 host's sequence counter is taken afresh (a restarted driver counts from 0 again).
+
+Wire time (``timing``, link_timing.LinkTiming with a byte time; None: frames at once): the pty hands
+the host's bytes over at once, so the box puts them on its own model of the line (``Line``, host to
+box) from the instant it reads them, and handles a command frame only when its last byte is through;
+its reply goes on the other line from its sampling instant and is written to the pty when its last
+byte would be through. In plant time the command's torque acts the command frame's wire time into
+the period it opens (the plant's command delay) and the reply's state is the feedback frame's wire
+time old (the plant clock's sample lead). ``timings`` keeps each frame's schedule for tests and logs.
 """
 
 from __future__ import annotations
@@ -25,7 +33,9 @@ import select
 import threading
 import time
 import tty
+from collections import deque
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 from uwarm_driver.cia402 import statusword_of
@@ -33,7 +43,39 @@ from uwarm_sim.plant import Plant
 
 from uwarm_driver import rs232, units
 
+from .link_timing import Line, LinkTiming
 from .plant_clock import EventSink, PlantClock, log_event
+
+IDLE_WAIT_S = 0.02  # s: the box's thread looks at its stop flag at least this often
+TIMINGS_KEPT = 2000  # frames whose schedule the box keeps (100 s at 20 Hz)
+
+
+@dataclass(frozen=True)
+class FrameTiming:
+    """One command frame and its reply, on the box's clock (s): read off the pty, through the wire
+    (``arrived``: scheduled), handled (its sample taken), the reply's last byte through (``due``:
+    scheduled) and written to the pty (``written``: ``due`` or later)."""
+
+    seq: int
+    read: float
+    arrived: float
+    handled: float
+    due: float
+    written: float
+
+
+@dataclass
+class _Pending:
+    """A command frame on the wire to the box (``at``: its last byte through), or, with ``reply``, the
+    box's answer on the wire to the host (``at``: its last byte through)."""
+
+    at: float
+    read: float
+    frame: rs232.Frame | None = None
+    arrived: float = 0.0
+    handled: float = 0.0
+    reply: bytes = b""
+
 
 SW_ENABLED, SW_SWITCHED_ON, SW_FAULT = (statusword_of(s) for s in ("OPERATION ENABLED", "SWITCHED ON", "FAULT"))
 
@@ -41,7 +83,7 @@ SW_ENABLED, SW_SWITCHED_ON, SW_FAULT = (statusword_of(s) for s in ("OPERATION EN
 class VirtualSerialBox:
     def __init__(self, plant: Plant, period: float, rated_nm: Sequence[float], link: str | Path,
                  hold_until_torque: bool = False, watchdog_s: float = 0.35, on_event: EventSink | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, timing: LinkTiming | None = None) -> None:
         self.rs232 = rs232  # the driver's documented frame format, pure
         self.plant = plant
         self.period = period
@@ -66,8 +108,16 @@ class VirtualSerialBox:
         self._slave: int | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self.timing = timing
+        wired = timing is not None and timing.byte_s > 0.0
+        self._to_box = Line(timing.byte_s) if wired else None
+        self._to_host = Line(timing.byte_s) if wired else None
+        self._arriving: deque[_Pending] = deque()  # command frames on the wire, in order
+        self._leaving: deque[_Pending] = deque()   # replies on the wire, in order
+        self.timings: deque[FrameTiming] = deque(maxlen=TIMINGS_KEPT)
         # HIL: at rest on the stand until torque is first applied (can_drives)
-        self.plant_clock = PlantClock(plant, period, self.held_torque, hold_until_torque, self.on_event, clock)
+        self.plant_clock = PlantClock(plant, period, self.held_torque, hold_until_torque, self.on_event, clock,
+                                      sample_lead_s=timing.sample_lead_s if timing is not None else 0.0)
         self.plant_clock.watchdogs.append(self._check_watchdog)
         self.lock = self.plant_clock.lock
 
@@ -82,6 +132,7 @@ class VirtualSerialBox:
 
     # ---- the cable ------------------------------------------------------------------------------
     def plug(self) -> None:
+        self._clear_wire()
         master, slave = os.openpty()
         tty.setraw(slave)  # binary frames: no echo, no line discipline
         self._master, self._slave = master, slave
@@ -92,6 +143,15 @@ class VirtualSerialBox:
         tmp.replace(self.link)
         self.decoder = self.rs232.StreamDecoder(expect=(self.rs232.TYPE_COMMAND,))
 
+    def _clear_wire(self) -> None:
+        """A new cable: nothing on it, either way."""
+        with self.lock:
+            self._arriving.clear()
+            self._leaving.clear()
+            for line in (self._to_box, self._to_host):
+                if line is not None:
+                    line.clear()
+
     def unplug(self) -> None:
         with contextlib.suppress(FileNotFoundError):
             self.link.unlink()
@@ -100,6 +160,7 @@ class VirtualSerialBox:
                 with contextlib.suppress(OSError):
                     os.close(fd)
         self._master = self._slave = None
+        self._clear_wire()
 
     @property
     def plugged(self) -> bool:
@@ -127,22 +188,59 @@ class VirtualSerialBox:
                 self._stop.wait(0.01)
                 continue
             try:
-                ready, _, _ = select.select([fd], [], [], 0.02)
-                if not ready:
-                    continue
-                data = os.read(fd, 4096)
+                ready, _, _ = select.select([fd], [], [], self._wait_s())
+                data = os.read(fd, 4096) if ready else b""
             except OSError:
                 # the slave side closed (driver gone) or we were unplugged: wait and go on
                 self._stop.wait(0.01)
                 continue
-            with self.lock:  # silence longer than the watchdog: a new host (restarted), a new sequence count
-                if self.last_frame is not None and self.plant_clock.clock() - self.last_frame > self.watchdog_s:
-                    self.decoder.reset_sequence()
-            for frame in self.decoder.feed(data):
-                reply = self.handle(self.rs232.decode_command(frame.payload))
-                with contextlib.suppress(OSError, TypeError):
-                    os.write(fd, self.garbage_out + reply)
-                    self.garbage_out = b""
+            now = self.plant_clock.clock()
+            if data:
+                self._receive(data, now)
+            self._deliver(fd, self.plant_clock.clock())
+
+    def _wait_s(self) -> float:
+        """How long the thread may wait for bytes: until the next frame or reply on the wire is due."""
+        with self.lock:
+            due = [q[0].at for q in (self._arriving, self._leaving) if q]
+        if not due:
+            return IDLE_WAIT_S
+        return min(IDLE_WAIT_S, max(0.0, min(due) - self.plant_clock.clock()))
+
+    def _receive(self, data: bytes, now: float) -> None:
+        """Bytes the host wrote, read at ``now``: each command frame to the wire (or handled at once)."""
+        with self.lock:  # silence longer than the watchdog: a new host (restarted), a new sequence count
+            if self.last_frame is not None and now - self.last_frame > self.watchdog_s:
+                self.decoder.reset_sequence()
+            if self._to_box is None:
+                self._arriving.extend(_Pending(now, now, f) for f in self.decoder.feed(data))
+                return
+            # byte by byte: a frame is through the wire with its last byte (a dozen bytes a period)
+            for i in range(len(data)):
+                through = self._to_box.send(1, now)
+                self._arriving.extend(_Pending(through, now, f) for f in self.decoder.feed(data[i:i + 1]))
+
+    def _deliver(self, fd: int, now: float) -> None:
+        """Command frames whose last byte is through are handled; replies whose is are written."""
+        while True:
+            with self.lock:
+                if not self._arriving or self._arriving[0].at > now:
+                    break
+                cmd = self._arriving.popleft()
+                reply = self.handle(self.rs232.decode_command(cmd.frame.payload))
+                out = self.garbage_out + reply
+                self.garbage_out = b""
+                due = self._to_host.send(len(out), now) if self._to_host is not None else now
+                self._leaving.append(_Pending(due, cmd.read, cmd.frame, arrived=cmd.at, handled=now, reply=out))
+        while True:
+            with self.lock:
+                if not self._leaving or self._leaving[0].at > now:
+                    return
+                rep = self._leaving.popleft()
+            with contextlib.suppress(OSError, TypeError):
+                os.write(fd, rep.reply)
+            self.timings.append(FrameTiming(rep.frame.seq, rep.read, rep.arrived, rep.handled, rep.at,
+                                            self.plant_clock.clock()))
 
     def handle(self, cmd: object) -> bytes:
         rs = self.rs232
@@ -159,9 +257,9 @@ class VirtualSerialBox:
             self.target = list(cmd.torque_permille)
             self.plant_clock.command(self.held_torque())
             held = self.held_torque()
+            q, dq, applied = self.plant_clock.sampled
             # a joint the box does not drive (disabled, faulted, tripped) reports no torque at once
-            applied = [a if h else 0.0 for a, h in zip(self.plant.applied_torque.tolist(), held, strict=True)]
-            q, dq = self.plant.q.tolist(), self.plant.dq.tolist()
+            applied = [a if h else 0.0 for a, h in zip(applied, held, strict=True)]
             self.reported = (q, dq, applied)
             joints = []
             for i, r in enumerate(self.rated):
@@ -174,9 +272,12 @@ class VirtualSerialBox:
             return out
 
     def _line_pending(self) -> bool:
+        """Bytes the box's UART would have had by now: unread on the pty, or a frame through the wire."""
         fd = self._master
         if fd is None:
             return False
+        if self._arriving and self._arriving[0].at <= self.plant_clock.clock():
+            return True
         try:
             return bool(select.select([fd], [], [], 0)[0])
         except (OSError, ValueError):

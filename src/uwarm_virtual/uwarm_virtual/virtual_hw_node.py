@@ -1,7 +1,8 @@
 """virtual_hw_node: the rig's hardware, minus the metal, as a process of its own (no topics).
 
 - ``transport: rs232``: the electronics box on a pty (``serial_box.VirtualSerialBox``),
-  its link at ``rs232.port``, its watchdog ``rs232.watchdog_s``.
+  its link at ``rs232.port``, its watchdog ``rs232.watchdog_s``, the wire time of its frames at
+  ``rs232.baudrate`` (the driver's; ``virtual_wire_time``, link_timing).
 - ``transport: canopen`` with ``canopen.interface: udp_multicast``: the CiA 402 drives
   (``can_drives.VirtualCanArm``, ``canopen.node_ids``) on the bus ``canopen.channel`` names
   (``canbus``: a private, host-only bus per key), which driver_node joins from its process.
@@ -9,7 +10,8 @@
   real ones would. With ``canopen.interface: virtual`` (python-can's in-process bus) the
   drives can only live in driver_node (``transport: virtual_canopen``, inprocess.py): this node idles.
 
-Both run the scenario's plant (``plant_clock.virtual_plant``) on its own clock and say in the log what a
+Both model their link's delay (``link_timing``: the log's first line says how much), run the
+scenario's plant (``plant_clock.virtual_plant``) on its own clock and say in the log what a
 test or an operator watches the hardware for: torque on / off, a watchdog's trip (with the
 time since the master was last heard and the torque it took away), the arm at rest.
 """
@@ -42,7 +44,9 @@ class VirtualHwNode(Node):
             self.get_logger().info("transport canopen on the in-process virtual bus: the virtual drives run in "
                                    "driver_node; nothing here")
             return
-        plant = virtual_plant(p)
+        plant, timing = virtual_plant(p, transport)
+        self.get_logger().info(timing.describe() if timing is not None else
+                               "virtual_wire_time false: no link timing, the plant's actuators.command_delay_s alone")
         warming = warm_up(plant)  # copied before the hardware's clock may step the plant
         period = 1.0 / control_rate_hz(p)
         rated = DRIVER_OWN["rated_torque"].read(p)
@@ -53,7 +57,7 @@ class VirtualHwNode(Node):
             link = own["rs232.port"]
             box = VirtualSerialBox(plant, period, rated, link, hold_until_torque=hold,
                                    watchdog_s=RS232["rs232.watchdog_s"].read(p),
-                                   on_event=event_sink(self.get_logger())).start()
+                                   on_event=event_sink(self.get_logger()), timing=timing).start()
             self.hardware = box
             warming.start()  # once the pty is up: the driver opens it meanwhile
             self.get_logger().info(f"virtual RS232 box on {link} -> {os.ttyname(box._slave)}, "
@@ -66,7 +70,8 @@ class VirtualHwNode(Node):
         channel = own["canopen.channel"]
         node_ids = tuple(int(v) for v in CANOPEN["canopen.node_ids"].read(p))
         arm = VirtualCanArm(plant, period, node_ids, rated, interface=interface, channel=channel,
-                            hold_until_torque=hold, on_event=event_sink(self.get_logger())).start()
+                            hold_until_torque=hold, on_event=event_sink(self.get_logger()),
+                            sample_lead_s=timing.sample_lead_s if timing is not None else 0.0).start()
         self.hardware = arm
         warming.start()  # once the drives answer: the driver configures them meanwhile
         where = f"{interface} {channel!r}"

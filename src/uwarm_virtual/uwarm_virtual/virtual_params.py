@@ -18,6 +18,12 @@ VIRTUAL = ParamGroup("the virtual hardware (uwarm_virtual)", (
           "scenario's water, disturbances, sensors, start pose)"),
     Param("canopen.virtual_fault_code", "int", 0x2310, "the EMCY code /virtual_hw/inject_fault makes the last "
           "drive send (transport virtual_canopen)", lo=0x1000, hi=0xFFFF),
+    Param("virtual_wire_time", "bool", True, "the virtual hardware models its link's delay (uwarm_virtual."
+          "link_timing): RS232 frames' wire time at rs232.baudrate, CAN canopen.virtual_latency_s each way, in "
+          "place of the plant's actuators.command_delay_s; false: the plant's delay alone, as in the sim"),
+    Param("canopen.virtual_latency_s", "float", 0.001, "the virtual drives' link, each way: an RPDO's torque "
+          "acts this long after the SYNC, a TPDO's sample is this old when sent; whole physics steps [s]",
+          lo=0.0, hi=0.02),
 ))
 
 VIRTUAL_HW_OWN = ParamGroup("the virtual hardware node (uwarm_virtual.virtual_hw_node)", (
@@ -29,7 +35,7 @@ VIRTUAL_HW_OWN = ParamGroup("the virtual hardware node (uwarm_virtual.virtual_hw
     Param("rs232.port", "str", "/tmp/uwarm-ttyRIG", "where the box's pty link is made (the driver's rs232.port)"),
 ))
 SHARED_WITH_DRIVER = ParamGroup("what the driver reads too (uwarm_driver.driver_params)", (
-    DRIVER_OWN["rated_torque"], RS232["rs232.watchdog_s"], CANOPEN["canopen.node_ids"]))
+    DRIVER_OWN["rated_torque"], RS232["rs232.watchdog_s"], RS232["rs232.baudrate"], CANOPEN["canopen.node_ids"]))
 
 VIRTUAL_HW_NODE = NodeParams("virtual_hw_node", "the rig's hardware minus the metal, on the simulator's plant "
                              "(config/arm.yaml, config/driver.yaml, the scenario)",
