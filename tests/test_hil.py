@@ -18,6 +18,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -34,6 +35,13 @@ JUDGED_MIN_S = 8.0  # s of Eq. 17 after its start that must be in the bag
 # again, so at RMSEs of ~3e-3 rad a bare 1.2x would judge the encoder, not the rig.
 ENCODER_COUNT_RAD = 2 * math.pi / 16384
 START = (1.19, 0.24)  # rad: hil_test's start, 0.05 / 0.03 rad from paper_nominal's (and driver.yaml's)
+# The line the HIL tests' virtual box times its wire at (driver.yaml rs232.baudrate: the driver's and the
+# box's). At the paper's 9600 bps the 12 B command and 32 B feedback need 45.8 ms of wire, more than the
+# driver's half-period wait for the answer, so each state is published a cycle late: 96 ms from sample to
+# torque, where the ADRC tuned for 5 ms limit-cycles, as the lockstep sim at 96 ms does
+# (bench/results/hil_delay.md). At 38400 bps it is 11 ms, which the tuned ADRC holds: the tests judge
+# tracking under the modelled delay, against the lockstep sim given the same.
+HIL_BAUD = 38400
 
 
 def _workspace(tmp_path: Path) -> tuple[Path, dict[str, str]]:
@@ -47,8 +55,21 @@ def _workspace(tmp_path: Path) -> tuple[Path, dict[str, str]]:
     (root / "config" / "scenarios" / f"{SCENARIO}.yaml").write_text(yaml.safe_dump(scen))
     driver = yaml.safe_load((root / "config" / "driver.yaml").read_text())
     driver["/**"]["ros__parameters"]["rs232"]["port"] = str(tmp_path / "ttyRIG")
+    driver["/**"]["ros__parameters"]["rs232"]["baudrate"] = HIL_BAUD
     (root / "config" / "driver.yaml").write_text(yaml.safe_dump(driver))
     return root, {**os.environ, "UWARM_ROOT": str(root)}
+
+
+def link_timing_of(root: Path, transport: str) -> Any:
+    """What the workspace's virtual_hw_node models (uwarm_virtual.link_timing.LinkTiming), as the hil
+    profile gives it its files."""
+    from uwarm_virtual.plant_clock import timing_from_files
+
+    cfg = root / "config"
+    scen = cfg / "scenarios" / f"{SCENARIO}.yaml"
+    timing = timing_from_files([cfg / "arm.yaml", cfg / "driver.yaml", scen], [cfg / "sim.yaml", scen], transport)
+    assert timing is not None, "the HIL tests run with the virtual wire time on (driver.yaml virtual_wire_time)"
+    return timing
 
 
 def _launch_cmd(transport: str, run_dir: Path, profile: str = "hil", duration: float | None = LAUNCH_S) -> list[str]:
@@ -108,11 +129,27 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, prof
     judged = (run.t >= t0 - 1e-9)
     err = run.qd[judged] - run.q[judged]
 
+    # The delay is there. Plant time: virtual_hw_node says what it models (the lockstep sim below gets
+    # the same). Wall time (RS232): the box's answer is on the wire after the command's, so the driver's
+    # cycle (command written -> its feedback published: its latency on /diagnostics) is never shorter
+    # than the two frames' wire time; the median is judged (its first cycles come before the pty is up).
+    timing = link_timing_of(root, transport)
+    assert f"{transport} link timing: sample to torque {timing.sample_to_torque_s * 1e3:.0f} ms" in out.stdout
+    from uwarm_tools.report.runs import node_diagnostics
+
+    from uwarm_driver import rs232
+
+    p50 = [float(v["latency_p50_ms"]) for v in node_diagnostics(bag, "driver_node") if "latency_p50_ms" in v]
+    wire_ms = timing.wire_s(rs232.COMMAND_FRAME_BYTES + rs232.FEEDBACK_FRAME_BYTES) * 1e3
+    assert p50 and p50[-1] >= wire_ms, (p50[-3:], wire_ms)  # canopen: no wire, 0 ms
+
     # The pure-sim run of the same scenario (offline: the lockstep graph's loop) over the same
-    # stretch of Eq. 17, from its t = 0 (lockstep starts there, 0.1 rad off; the HIL approached it).
+    # stretch of Eq. 17, from its t = 0 (lockstep starts there, 0.1 rad off; the HIL approached it),
+    # given the link's delay from sample to torque.
     from uwarm_control.offline import run_scenario
 
-    sim = run_scenario(root / "config", SCENARIO, sim_overrides={"duration_s": window})
+    sim = run_scenario(root / "config", SCENARIO, sim_overrides={
+        "duration_s": window, "actuators.command_delay_s": round(timing.sample_to_torque_s, 6)})
     rmse_sim = sim.rmse()
     for j, joint in enumerate(("joint1", "joint2")):
         if rmse_hil[j] > 1.2 * rmse_sim[j] + ENCODER_COUNT_RAD:  # say where and what the graph logged
@@ -126,7 +163,7 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, prof
         assert rmse_hil[j] < 0.02  # and it is tracking (zero torque lets the arm fall by radians)
     print(f"\n{profile} {transport}: Eq. 17 from {t0:.3f} s, controller from {run.command_t[0]:.2f} s, "
           f"window {window:.2f} s; "
-          f"RMSE hil {rmse_hil.tolist()}, sim {rmse_sim.tolist()}")
+          f"RMSE hil {rmse_hil.tolist()}, sim {rmse_sim.tolist()} ({timing.describe()})")
 
 
 HOLD_S = 3.0  # the person's pause between `uwarm arm` and `uwarm start`: the hold that is judged

@@ -15,6 +15,7 @@ import copy
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
 from typing import Any, NamedTuple
 
 from uwarm_core.config import ConfigError, load_params
@@ -35,6 +36,15 @@ def virtual_plant_params(p: Mapping[str, Any]) -> dict[str, Any]:
         except (OSError, ConfigError) as exc:
             raise ConfigError(f"config key 'virtual_plant_files' = {files}: {exc}") from exc
     return params
+
+
+def timing_from_files(files: Sequence[str | Path], plant_files: Sequence[str | Path], transport: str
+                      ) -> LinkTiming | None:
+    """The link timing virtual_hw_node models given its params ``files`` and ``virtual_plant_files``
+    (the hil profile: arm.yaml, driver.yaml, the scenario; sim.yaml and the scenario): for a test or a
+    benchmark to give the lockstep sim the same delay."""
+    node = load_params([str(f) for f in files], "virtual_hw_node")
+    return link_timing(virtual_plant_params({**node, "virtual_plant_files": [str(f) for f in plant_files]}), transport)
 
 
 def virtual_plant(p: Mapping[str, Any], transport: str) -> tuple[Plant, LinkTiming | None]:

@@ -359,3 +359,12 @@ def arm_model(run: Run) -> tuple[Any, str]:
         if arm:
             return ArmModel(ArmParams.from_params(arm)), f"arm parameters of {source} from the bag"
     return ArmModel(ArmParams.from_params({})), "the paper's arm (no arm parameters in the bag)"
+
+
+def node_diagnostics(bag: str | os.PathLike[str], node: str) -> list[dict[str, str]]:
+    """Every /diagnostics status ``node`` published in the bag, oldest first, as its key/values
+    (``uwarm_core.loop_stats.stats_values``: rate, misses, jitter and latency percentiles, ...)."""
+    from ..bag import read_messages
+
+    return [{kv.key: kv.value for kv in st.values}
+            for m in read_messages(bag, topics=["/diagnostics"]) for st in m.message.status if st.name == node]
