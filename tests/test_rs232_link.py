@@ -14,6 +14,7 @@ import itertools
 
 from support import make_test_plant, wait_until
 from uwarm_driver.serial_link import SerialConfig, SerialLink
+from uwarm_virtual.link_timing import rs232_timing
 from uwarm_virtual.serial_box import VirtualSerialBox
 
 from uwarm_driver import cia402
@@ -35,9 +36,11 @@ def _exchange(link: SerialLink, tau, enable=True, n=1, timeout=2.0) -> None:
             time.sleep(0.002)
 
 
-@pytest.fixture()
-def box(tmp_path):
-    b = VirtualSerialBox(make_test_plant(), 0.05, RATED, tmp_path / "ttyUWARM").start()
+@pytest.fixture(params=[None, 9600], ids=["instant", "wire-9600"])
+def box(tmp_path, request):
+    """The box with frames at once, and with the wire time of the paper's 9600 bps (link_timing)."""
+    timing = rs232_timing(request.param, 0.05, 1e-3) if request.param else None
+    b = VirtualSerialBox(make_test_plant(), 0.05, RATED, tmp_path / "ttyUWARM", timing=timing).start()
     yield b
     b.stop()
 

@@ -110,13 +110,16 @@ def canopen_timing(latency_s: float, period: float, physics_dt: float) -> LinkTi
 def link_timing(params: Mapping[str, Any], transport: str) -> LinkTiming | None:
     """The timing the virtual hardware of ``transport`` models from its params (the plant's merged:
     ``physics_dt`` is the scenario's), or None with ``virtual_wire_time: false``."""
-    if not VIRTUAL["virtual_wire_time"].read(params):
+    wired = VIRTUAL["virtual_wire_time"].read(params)
+    baud = RS232["rs232.baudrate"].read(params)  # both read whatever the transport: a bad value is refused
+    latency = VIRTUAL["canopen.virtual_latency_s"].read(params)
+    if not wired:
         return None
     period = 1.0 / control_rate_hz(params)
     dt = PLANT["physics_dt"].read(params)
     if transport == "rs232":
-        return rs232_timing(RS232["rs232.baudrate"].read(params), period, dt)
-    return canopen_timing(VIRTUAL["canopen.virtual_latency_s"].read(params), period, dt)
+        return rs232_timing(baud, period, dt)
+    return canopen_timing(latency, period, dt)
 
 
 def with_link_delay(params: Mapping[str, Any], timing: LinkTiming | None) -> dict[str, Any]:
