@@ -14,6 +14,11 @@ scenario over the same span, started where the engaged run starts: at rest on Eq
 when the driver's cycle did not get the box's answer within its wait (driver_node's latency p50 at
 the wait, from /diagnostics in the bag), that plus one period: the driver then publishes each
 state one cycle late. Ratio = HIL / lockstep; the issue's target is 1.2 or less.
+
+"Repeated states" counts /joint_states that repeat the one before to the bit while the arm moves:
+driver_node publishes its last feedback again when the box's answer misses its wait (a stall of the
+host longer than the wait minus the wire's round trip), and the controller takes that for an arm
+that stopped for a period. ``--runs`` repeats each case; the summary gives the median ratio.
 """
 
 from __future__ import annotations
@@ -59,6 +64,18 @@ def _driver_latency_p50_ms(bag: Path) -> float:
 
     said = [float(v["latency_p50_ms"]) for v in node_diagnostics(bag, "driver_node") if "latency_p50_ms" in v]
     return said[-1] if said else float("nan")
+
+
+def repeated_states(bag: Path) -> int:
+    """/joint_states equal to the previous one in position and velocity, the arm moving (see the doc)."""
+    from uwarm_tools.bag import read_messages
+
+    prev, n = None, 0
+    for m in read_messages(bag, topics=["/joint_states"]):
+        now = (tuple(m.message.position), tuple(m.message.velocity))
+        n += prev is not None and now == prev and any(abs(v) > 1e-3 for v in now[1])
+        prev = now
+    return n
 
 
 def one_case(name: str, tmp: Path, track_s: float) -> dict[str, Any]:
@@ -114,31 +131,41 @@ def one_case(name: str, tmp: Path, track_s: float) -> dict[str, Any]:
     if late:
         sims[round(effective, 4)] = lockstep(round(effective, 3))
     return {"name": name, "got": got, "timing": timing, "delay": delay, "effective": effective, "late": late,
-            "latency_ms": latency_ms, "sims": sims}
+            "latency_ms": latency_ms, "sims": sims, "repeated": repeated_states(bag)}
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--only", default=",".join(CASES))
+    parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--track", type=float, default=20.0)
     ns = parser.parse_args(argv)
-    print("| case | link (plant time) | driver latency p50 [ms] | driver got the answer in its cycle | "
-          "window [s] | HIL RMSE [rad] | lockstep delay [ms] | lockstep RMSE [rad] | ratio | within 1.2x |\n"
-          "|---|---|---:|---|---:|---|---:|---|---|---|")
+    print("| case | run | link (plant time) | driver latency p50 [ms] | driver got the answer in its cycle | "
+          "repeated states | window [s] | HIL RMSE [rad] | lockstep delay [ms] | lockstep RMSE [rad] | ratio | "
+          "within 1.2x |\n|---|---:|---|---:|---|---:|---:|---|---:|---|---|---|")
+    ratios: dict[tuple[str, str], list[np.ndarray]] = {}
     with tempfile.TemporaryDirectory(prefix="uwarm-hil-delay-") as tmp:
         for name in ns.only.split(","):
-            t0 = time.monotonic()
-            r = one_case(name, Path(tmp), ns.track)
-            got, timing = r["got"], r["timing"]
-            link = timing.describe().split(": ", 1)[1].split(";")[0] if timing is not None else \
-                f"wire time off: the plant's command delay {r['delay'] * 1e3:.0f} ms"
-            for d, rmse in r["sims"].items():
-                ratio = got.rmse / rmse
-                what = "the link's" if abs(d - r["delay"]) < 1e-9 else "the link's + 1 period (driver late)"
-                print(f"| {name} | {link} | {r['latency_ms']:.1f} | {'no' if r['late'] else 'yes'} | "
-                      f"{got.window_s:.1f} | {np.round(got.rmse, 4).tolist()} | {d * 1e3:.0f} ({what}) | "
-                      f"{np.round(rmse, 4).tolist()} | {np.round(ratio, 2).tolist()} | "
-                      f"{'yes' if np.all(ratio <= 1.2) else 'NO'} ({time.monotonic() - t0:.0f} s) |", flush=True)
+            for k in range(1, ns.runs + 1):
+                t0 = time.monotonic()
+                r = one_case(name, Path(tmp), ns.track)
+                got, timing = r["got"], r["timing"]
+                link = timing.describe().split(": ", 1)[1].split(";")[0] if timing is not None else \
+                    f"wire time off: the plant's command delay {r['delay'] * 1e3:.0f} ms"
+                for d, rmse in r["sims"].items():
+                    ratio = got.rmse / rmse
+                    what = "the link's" if abs(d - r["delay"]) < 1e-9 else "the link's + 1 period (driver late)"
+                    ratios.setdefault((name, what), []).append(ratio)
+                    print(f"| {name} | {k} | {link} | {r['latency_ms']:.1f} | {'no' if r['late'] else 'yes'} | "
+                          f"{r['repeated']} | {got.window_s:.1f} | {np.round(got.rmse, 4).tolist()} | "
+                          f"{d * 1e3:.0f} ({what}) | {np.round(rmse, 4).tolist()} | {np.round(ratio, 2).tolist()} | "
+                          f"{'yes' if np.all(ratio <= 1.2) else 'NO'} ({time.monotonic() - t0:.0f} s) |", flush=True)
+    print("\n| case | lockstep given | runs | median ratio (joint1, joint2) | runs within 1.2x |\n"
+          "|---|---|---:|---|---:|")
+    for (name, what), rs in ratios.items():
+        med = np.median(np.array(rs), axis=0)
+        print(f"| {name} | {what} | {len(rs)} | {np.round(med, 2).tolist()} | "
+              f"{sum(bool(np.all(x <= 1.2)) for x in rs)} of {len(rs)} |")
     print(f"\nScenario {SCENARIO} under adrc at 20 Hz; RMSE over up to {ns.track:g} s from Eq. 17's t = 0. Lockstep: "
           "uwarm_control.offline.run_scenario from Eq. 17's first point at rest, actuators.command_delay_s as in "
           "the column. One graph at a time on a 2-core machine shared with two other engineers' jobs.")
