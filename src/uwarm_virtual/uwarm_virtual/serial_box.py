@@ -237,10 +237,11 @@ class VirtualSerialBox:
                 if not self._leaving or self._leaving[0].at > now:
                     return
                 rep = self._leaving.popleft()
-            with contextlib.suppress(OSError, TypeError):
-                os.write(fd, rep.reply)
+            # kept before the write: whoever reads the reply finds its schedule already there
             self.timings.append(FrameTiming(rep.frame.seq, rep.read, rep.arrived, rep.handled, rep.at,
                                             self.plant_clock.clock()))
+            with contextlib.suppress(OSError, TypeError):
+                os.write(fd, rep.reply)
 
     def handle(self, cmd: object) -> bytes:
         rs = self.rs232
