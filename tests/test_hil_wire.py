@@ -117,13 +117,15 @@ def test_a_period_is_sampled_the_feedbacks_time_before_its_end_with_the_torque_m
     the command's time, the new one after it; the sample the feedback's time before the period's end."""
     t = rs232_timing(9600, PERIOD, DT)
     plant = _plant(t.command_s)
-    clock = PlantClock(plant, PERIOD, lambda: [0.0, 0.0], sample_lead_s=t.sample_lead_s)
+    now = [0.0]  # the box's clock, set by the test: commands at chosen instants
+    clock = PlantClock(plant, PERIOD, lambda: [0.0, 0.0], clock=lambda: now[0], sample_lead_s=t.sample_lead_s)
     by_hand = _plant(0.0)  # no delay of its own: the switch is stepped explicitly
     prev, tau = [0.0, 0.0], [3.0, -1.5]
     assert clock.command(prev)
     by_hand.step(prev, PERIOD)
+    now[0] = 0.001
     assert clock.command(tau) is False  # within the period: not a second step
-    clock._next_due = None  # the next period is due (as a command one period later would find it)
+    now[0] = PERIOD  # the next period's command
     assert clock.command(tau)
     by_hand.step(prev, t.command_s)
     by_hand.step(tau, PERIOD - t.command_s - t.sample_lead_s)
@@ -212,8 +214,9 @@ def test_back_to_back_frames_queue_on_the_wire_both_ways(wired_box):
         os.close(fd)
     a, b = box.timings
     wire = box.timing.wire_s
-    assert a.read == b.read  # read in one go
-    assert b.arrived == pytest.approx(a.arrived + wire(rs232.COMMAND_FRAME_BYTES), abs=1e-9)
+    # the second frame's bytes wait for the first's (written together, they are read together: then
+    # b.read < a.arrived and it lands one frame time after the first)
+    assert b.arrived == pytest.approx(max(a.arrived, b.read) + wire(rs232.COMMAND_FRAME_BYTES), abs=1e-9)
     assert b.due == pytest.approx(max(b.handled, a.due) + wire(rs232.FEEDBACK_FRAME_BYTES), abs=1e-9)
     assert a.due <= b.due - wire(rs232.FEEDBACK_FRAME_BYTES) + 1e-9 and a.written <= b.written
     assert box.commands == 2 and box.last_command.torque_permille == (200, -200)
