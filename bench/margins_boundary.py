@@ -39,7 +39,8 @@ def predicted(name: str, params: dict, rho: float, delay: float) -> bool:
 
 def main(argv: list[str]) -> int:
     study = Path(argv[0]) if argv else ROOT / "bench" / "results" / "robustness.jsonl"
-    runs = [json.loads(line) for line in study.read_text().splitlines() if line.strip()]
+    # the study's journal: one {"key", "record"} line per finished run (uwarm_control.distributed)
+    runs = [json.loads(line)["record"] for line in study.read_text().splitlines() if line.strip()]
     names = list(dict.fromkeys(r["controller"] for r in runs))
     params = controller_params(CFG)
     import matplotlib
