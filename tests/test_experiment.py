@@ -167,6 +167,11 @@ def test_set_values_changes_only_the_values(tmp_path: Path) -> None:
         tuning.set_values(path, "adrc_node", {"csmc.gamma": 1.0})
 
 
+# CSMC keeps the nominal procedure's gains: the robust box admits no CSMC that holds Eq. 19
+# (docs/decisions.md, README's Tuning); its record is that procedure's.
+NOMINAL_PROCEDURE = {"csmc"}
+
+
 def test_committed_gains_are_the_tuning_records() -> None:
     for name, file in (("adrc", "adrc.yaml"), ("pd_fl", "pd_fl.yaml"), ("csmc", "csmc.yaml"),
                        ("pid_fl", "pid_fl.yaml"), ("pid", "pid.yaml")):
@@ -174,10 +179,17 @@ def test_committed_gains_are_the_tuning_records() -> None:
         params = load_params(CONFIG / file, "adrc_node")
         for key, value in rec["gains"].items():
             assert params[key] == value, (name, key)
-        assert rec["evaluations"] == tuning.POPULATION * (tuning.GENERATIONS + 1)
         assert rec["optimizer"]["seed"] == tuning.SEED
-        # written by the current procedure: its cases, each reported
         assert [(c["scenario"], c["rho"]) for c in rec["cases"]] == list(tuning.CASES)
+        if name in NOMINAL_PROCEDURE:
+            assert "training" not in rec
+            continue
+        # written by the current procedure: its budget, training set, held-out seeds and margins
+        assert rec["evaluations"] == tuning.POPULATION * (tuning.GENERATIONS + 1)
+        assert rec["training"]["seed"] == tuning.TRAIN_SEED and rec["training"]["n"] == tuning.N_TRAIN
+        assert len(rec["training"]["costs"]) == tuning.N_TRAIN
+        assert tuning.TRAIN_SEED not in tuning.VALIDATION_SEEDS
+        assert rec["margins"]["stable"] and rec["margins"]["delay_range_ms"][1] >= 30.0
 
 
 def test_tuning_is_reproducible() -> None:
