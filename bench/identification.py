@@ -20,7 +20,7 @@ for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control"):
 
 import numpy as np  # noqa: E402
 from uwarm_control.excitation import condition, fourier_reference  # noqa: E402
-from uwarm_control.identification import identify, prepare, segment_of_run  # noqa: E402
+from uwarm_control.identification import estimate_delay, identify, prepare, segment_of_run  # noqa: E402
 from uwarm_control.offline import run_scenario  # noqa: E402
 from uwarm_core.config import load_params  # noqa: E402
 from uwarm_core.identified import BASE, DRAG, NAMES, true_parameters  # noqa: E402
@@ -73,7 +73,30 @@ def main() -> int:
               f"filtering): RMS error {pred[0]:.4f} / {pred[1]:.4f} N m against RMS torques {size[0]:.3f} / "
               f"{size[1]:.3f} N m ({pred[0] / size[0]:.1%} / {pred[1] / size[1]:.1%}); the true parameters "
               f"give {floor[0]:.4f} / {floor[1]:.4f} N m (the filtering's own floor).\n")
+    delay_estimates(cfg, arm, ws)
     return 0
+
+
+def delay_estimates(cfg: Path, arm: ArmParams, ws: list[float]) -> None:
+    """uwarm identify's delay estimate against the plant's true command delay: the commissioning run with
+    the plant's delay D, the controllers' model at D too (a commissioned rig) and at the default."""
+    default = load_params(cfg / "arm.yaml", "adrc_node")["loop.command_delay_s"]
+    print("## The command delay (estimated: `uwarm identify`'s default)\n")
+    print(f"Commissioning run, encoder on, the plant's delay D; the controllers' model of it D, or the default "
+          f"{1e3 * default:g} ms. The interval is the estimate's 1-sigma profile interval (statistical only).\n")
+    print("| D [ms] | model D: estimate [ms] (interval) | error [ms] | model default: estimate [ms] | error [ms] |")
+    print("|---:|---|---:|---|---:|")
+    for d_ms in (0, 5, 15, 30, 45):
+        d = d_ms / 1e3
+        cells = []
+        for over in ({"loop.command_delay_s": d}, {}):
+            run = run_scenario(cfg, "commissioning", over,
+                               sim_overrides={"actuators.command_delay_s": d, "sensors.enabled": True})
+            e = estimate_delay([segment_of_run(run, "commissioning")], arm, ws).delay
+            cells.append((e, 1e3 * (e.delay_s - d)))
+        (a, ea), (b, eb) = cells
+        print(f"| {d_ms} | {1e3 * a.delay_s:.0f} ({1e3 * a.low_s:.0f}-{1e3 * a.high_s:.0f}) | {ea:+.0f} | "
+              f"{1e3 * b.delay_s:.0f} ({1e3 * b.low_s:.0f}-{1e3 * b.high_s:.0f}) | {eb:+.0f} |", flush=True)
 
 
 if __name__ == "__main__":

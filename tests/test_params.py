@@ -115,11 +115,13 @@ def test_every_key_of_the_config_files_is_declared() -> None:
              "live_node": []}  # live_node: the profiles' inline parameters only
     # arm.yaml's /** section is every node's; these parts of it only the plants read, and friction.*
     # (the nominal friction) only the hosts of the controllers.
-    not_theirs = {"reference_node": ("actuators.", "plant.", "friction."), "adrc_node": ("actuators.", "plant."),
-                  "sim_node": ("friction.",),
+    # loop.command_delay_s, the controllers' model of the delay, likewise.
+    mine = ("friction.", "loop.command_delay_s")
+    not_theirs = {"reference_node": ("actuators.", "plant.", *mine), "adrc_node": ("actuators.", "plant."),
+                  "sim_node": mine,
                   # driver.yaml's /** section is the driver's and the virtual hardware's: each reads its part
-                  "driver_node": ("actuators.", "initial_position", "virtual_", "friction."),  # composed: declared
-                  "virtual_hw_node": ("plant.deadline_periods", "friction.")}
+                  "driver_node": ("actuators.", "initial_position", "virtual_", *mine),  # composed: declared
+                  "virtual_hw_node": ("plant.deadline_periods", *mine)}
     scenarios = sorted((ROOT / "config" / "scenarios").glob("*.yaml"))
     for node in declared_nodes():
         names = {p.name for p in node.params}
