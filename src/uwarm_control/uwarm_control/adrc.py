@@ -354,11 +354,11 @@ class Adrc(Controller):
     def _plant_applied(self, tau: np.ndarray) -> None:
         # The period's input is what the plant applied, not what was asked: same M and the same
         # feedforward as that command. Before this controller's first command since a reset there
-        # is nothing of its own to correct. A report equal to an older command is the plant's torque
-        # in effect lagging a period behind (a delay of a period or more): no news of the last one.
+        # is nothing of its own to correct. With a modelled delay of a period or more, a report equal to
+        # an older command is the plant's torque in effect lagging behind: no news of the last one.
         if self._M is None or np.array_equal(tau, self.internals.tau):
             return
-        if any(np.array_equal(tau, old) for old in self._sent):
+        if self.eso_lag > 0 and any(np.array_equal(tau, old) for old in self._sent):
             return
         self._U_applied = np.linalg.solve(self._M, tau - self._ff)
         self._tau_fed = tau.copy()
