@@ -340,7 +340,7 @@ class Adrc(Controller):
         # part of the applied torque, the friction feedforward taken out (module doc).
         s = self.internals
         U_applied = np.linalg.solve(self._M, tau_sat - self._ff) if np.any(tau_sat != tau) else s.U
-        if self._M is not None:
+        if self._M is not None and self.eso_lag > 0:  # read by _plant_applied only then
             self._sent = [self._tau.copy(), *self._sent][: self.eso_lag + 1]  # self._tau: the command before
         self._U_applied = U_applied
         self._tau_fed = tau_sat.copy()

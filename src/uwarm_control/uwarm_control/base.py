@@ -95,7 +95,7 @@ def sampled_pid_radius(kp: float, ki: float, kd: float, dt: float) -> float:
 
 def sampled_pid_limit(kp: float, ki: float, kd: float, dt: float) -> str | None:
     """Why the PID loop ``pid_law`` is unstable, or None if stable (all three roots
-    of its characteristic cubic inside the unit circle, ``pid_law``). The message says which gain to lower:
+    of its characteristic cubic inside the unit circle). The message says which gain to lower:
     the PD part's Jury limit if that alone fails, else the largest stable ki (bisection, kp and
     kd held; the continuous loop's Routh condition is ``ki < kp kd``)."""
     if not ki > 0.0:

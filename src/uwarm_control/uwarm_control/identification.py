@@ -244,16 +244,16 @@ def estimate_delay(segments: Sequence[Segment], arm: ArmParams, velocity_scale: 
         raise ConfigError("nothing to identify from: no run")
     dt = float(np.median(np.diff(uniform(segments[0]).t)))
     grid = np.arange(0.0, dt - 0.5 * step_s, step_s)
-    sigma = identify(segments, arm, velocity_scale, 0.0, hold, filtering).sigma  # one weighting for all
+    fits = [identify(segments, arm, velocity_scale, float(d), hold, filtering) for d in grid]
+    sigma = fits[0].sigma  # one weighting for every delay, so their sums compare
 
-    def cost(d: float) -> tuple[float, Result]:
-        res = identify(segments, arm, velocity_scale, d, hold, filtering)
+    def cost(res: Result) -> float:
         r = np.concatenate([s.tau - res.predict(s) for s in res.segments])
-        return float(np.sum((r / sigma) ** 2)), res
+        return float(np.sum((r / sigma) ** 2))
 
-    costs = [cost(float(d))[0] for d in grid]
+    costs = [cost(f) for f in fits]
     i = int(np.argmin(costs))
-    best_cost, best = cost(float(grid[i]))
+    best_cost, best = costs[i], fits[i]
     n = best.samples * 2
     s2 = best_cost / max(1, n - len(NAMES))
     allowed = best_cost + s2 / (2.0 * filtering.cutoff_hz * dt)  # S - S_min <= s2 N / N_eff

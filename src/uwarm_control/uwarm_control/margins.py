@@ -132,7 +132,7 @@ def holds(ctrl: Controller, delays: Sequence[float]) -> bool:
 
 def controller_margins(ctrl: Controller, delay: float | None = None) -> list[JointMargins]:
     """Every joint of ``ctrl``; ``delay`` None: the delay the controller assumes."""
-    d = getattr(ctrl, "command_delay", 0.0) if delay is None else delay
+    d = ctrl.command_delay if delay is None else delay
     return [joint_margins(loop, ctrl.dt, d, j) for j, loop in enumerate(ctrl.linear_joints())]
 
 

@@ -150,6 +150,19 @@ def classify(run: Run, limit: Sequence[float]) -> tuple[str | None, dict[str, An
     return None, facts
 
 
+def variation_run(cfg: Path, scenario: str, controller: str, index: int, variation: Mapping[str, float],
+                  rate: float, nominal: Mapping[str, Any], overrides: Mapping[str, Any] | None = None) -> Run:
+    """Variation ``index`` of the study run under ``controller`` (``overrides``: its keys, as the tuning
+    tries them); ``nominal``: the scenario's plant parameters (``sim_params``). Raises as run_scenario."""
+    return run_scenario(cfg, scenario, overrides, controller=controller, rate_hz=rate, rho=variation["rho"],
+                        seed=index, sim_overrides=sim_overrides(variation, nominal))
+
+
+def torque_limit(nominal: Mapping[str, Any]) -> list[float]:
+    """The arm's torque limit per joint, the failure rules' scale."""
+    return [float(x) for x in nominal["arm.torque_limit"]]
+
+
 def run_variation(controller: str, index: int, variation: Mapping[str, float], scenario: str, rate: float,
                   cfg: str | None = None) -> dict[str, Any]:
     """One run of the study as a record (a worker's task)."""
@@ -158,16 +171,14 @@ def run_variation(controller: str, index: int, variation: Mapping[str, float], s
                            "variation": dict(variation)}
     nominal = sim_params(cfg_path, scenario)
     try:
-        run = run_scenario(cfg_path, scenario, controller=controller, rate_hz=rate, rho=variation["rho"],
-                           seed=index, sim_overrides=sim_overrides(variation, nominal))
+        run = variation_run(cfg_path, scenario, controller, index, variation, rate, nominal)
     except ConfigError as exc:
         return {**rec, "status": "ok", "failure": "diverged", "cause": f"refused: {exc}"[:300]}
     except FloatingPointError as exc:
         return {**rec, "status": "ok", "failure": "diverged", "cause": f"non-finite: {exc}"[:300]}
     except Exception as exc:  # a bug in one run is that run's record, the study goes on
         return {**rec, "status": "ok", "failure": "diverged", "cause": f"error: {type(exc).__name__}: {exc}"[:300]}
-    limit = [float(x) for x in nominal["arm.torque_limit"]]
-    failure, facts = classify(run, limit)
+    failure, facts = classify(run, torque_limit(nominal))
     rmse = run.rmse()
     return {**rec, "status": "ok", "failure": failure, **facts,
             "rmse_rad": {j: float(v) for j, v in zip(JOINTS, rmse, strict=True)}}

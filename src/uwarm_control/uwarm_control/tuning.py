@@ -94,7 +94,7 @@ TRAIN_SEED = 101
 N_TRAIN = 20
 VALIDATION_SEEDS = (0, 7)  # `uwarm experiment robustness --seed S`: held out
 FAIL_PENALTY = 2.0  # a run the study counts as failed (limit cycle, saturation): ~50x a good run's cost
-# The minimum delay margin: the linearized loop holds every delay on this grid at the nominal plant.
+# The minimum delay margin: the linearized loop holds every delay on this grid, at each rho of the set.
 DELAY_GRID_S = tuple(float(d) for d in np.arange(0.0, 0.0301, 0.0025))
 POPULATION = 16
 GENERATIONS = 12  # -> 208 evaluations (5408 plant runs) per controller
@@ -189,8 +189,7 @@ class Objective:
             return False
         return all(holds(c, DELAY_GRID_S) for c in ctrls)
 
-    def variations(self) -> list[dict[str, float]]:
-        nominal = sim_params(Path(self.cfg), robustness.SCENARIO)
+    def variations(self, nominal: Mapping[str, Any]) -> list[dict[str, float]]:
         return robustness.sample_variations(self.n_train, self.train_seed, float(nominal.get("physics_dt", 1e-3)))
 
     def _cost(self, run: Any) -> float:
@@ -211,11 +210,11 @@ class Objective:
                 continue
             out.append(self._cost(run))
         nominal = sim_params(Path(self.cfg), robustness.SCENARIO)
-        limit = [float(x) for x in nominal["arm.torque_limit"]]
-        for i, v in enumerate(self.variations()):
+        limit = robustness.torque_limit(nominal)
+        for i, v in enumerate(self.variations(nominal)):
             try:
-                run = run_scenario(self.cfg, robustness.SCENARIO, ov, controller=self.controller, rate_hz=RATE_HZ,
-                                   rho=v["rho"], seed=i, sim_overrides=robustness.sim_overrides(v, nominal))
+                run = robustness.variation_run(Path(self.cfg), robustness.SCENARIO, self.controller, i, v, RATE_HZ,
+                                               nominal, ov)
             except (FloatingPointError, ConfigError):
                 out.append(PENALTY)
                 continue
