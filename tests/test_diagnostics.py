@@ -41,6 +41,11 @@ def test_rate_and_last_error() -> None:
     assert math.isclose(s.rate(1.0), 20.0)
     s.error("joint state refused (#1)")
     assert s.summary()["last_error"] == "joint state refused (#1)" and s.errors == 1
+    assert not s.last_error_cleared and s.last_error_time is not None
+    s.clear_error()  # its cause gone: kept and counted, but no longer the node's state
+    assert s.last_error_cleared and s.last_error_time is None and s.summary()["last_error"]
+    s.error("again")
+    assert not s.last_error_cleared
 
 
 def test_status_render_one_line_per_node() -> None:
@@ -53,3 +58,6 @@ def test_status_render_one_line_per_node() -> None:
     assert len(lines) == 3
     assert "adrc_node" in lines[1] and "WARN" in lines[1] and "19.9" in lines[1] and "no joint state" in lines[1]
     assert "recorder_node" in lines[2] and "120/s" in lines[2]
+    assert "(last error: no joint state)" in lines[1]
+    seen["adrc_node"]["values"]["last_error_cleared"] = "True"
+    assert "(last error, cleared: no joint state)" in render(seen).splitlines()[1]

@@ -116,25 +116,52 @@ def test_canopen_virtual_arm_command_and_stale_zero(ros_workspace, domain, rclpy
     assert "command ignored" in out
 
 
-@pytest.mark.timeout(60)
-def test_arm_refused_while_fault_active(ros_workspace, domain, rclpy_context, tmp_path):
+@pytest.mark.timeout(90)
+def test_arm_refused_while_fault_active_until_the_box_comes_up(ros_workspace, domain, rclpy_context, tmp_path):
+    """The driver's port not there yet (the HIL box's pty a moment after the driver): FAULT, arming
+    refused naming it, and the engagement says the plant is still coming up; the box appears: the
+    fault clears by itself, /diagnostics keeps the error as cleared, and the arming is accepted."""
     from diagnostic_msgs.msg import DiagnosticArray
     from std_srvs.srv import Trigger
+    from support import make_test_plant
+    from uwarm_core.engagement import ENGAGEMENT_TOPIC
+    from uwarm_ros.engagement_ros import ENGAGEMENT_QOS
+    from uwarm_virtual.serial_box import VirtualSerialBox
+
+    from uwarm_msgs.msg import Engagement
 
     node = rclpy_context.create_node("driver_test_peer2")
     diags: list[DiagnosticArray] = []
+    engagement: list[Engagement] = []
     node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
+    node.create_subscription(Engagement, ENGAGEMENT_TOPIC, engagement.append, ENGAGEMENT_QOS)
     arm = node.create_client(Trigger, ARM_SERVICE)
-    proc = _start(tmp_path, {"transport": "rs232", "rs232": {"port": str(tmp_path / "no-such-tty")}})
+    port = tmp_path / "tty-later"
+    proc = _start(tmp_path, {"transport": "rs232", "rs232": {"port": str(port)}, "startup_grace_s": 60.0})
+    box = None
     try:
         assert _spin(rclpy_context, node, lambda: any(d.status[0].level == d.status[0].ERROR for d in diags), 30)
         res = _call(rclpy_context, node, arm)
         assert not res.success and "fault active" in res.message and "serial" in res.message
         err = [d for d in diags if d.status[0].level == d.status[0].ERROR][-1]
         assert "cannot open" in err.status[0].message
+        assert _spin(rclpy_context, node, lambda: bool(engagement), 10)
+        assert engagement[-1].state == "FAULT" and engagement[-1].starting, engagement[-1]
+        box = VirtualSerialBox(make_test_plant(), 0.05, (6.8, 4.2), port).start()
+        assert _spin(rclpy_context, node, lambda: engagement[-1].state == "DISARMED", 30), engagement[-1]
+
+        def cleared() -> bool:
+            values = {kv.key: kv.value for kv in diags[-1].status[0].values}
+            return diags[-1].status[0].level == diags[-1].status[0].OK and values.get("last_error_cleared") == "True"
+        assert _spin(rclpy_context, node, cleared, 10), diags[-1].status[0]
+        assert "cannot open" in {kv.key: kv.value for kv in diags[-1].status[0].values}["last_error"]
+        res = _call(rclpy_context, node, arm)
+        assert res.success, res.message
     finally:
         proc.terminate()
         proc.communicate(timeout=20)
+        if box is not None:
+            box.stop()
         node.destroy_node()
 
 

@@ -198,3 +198,55 @@ def test_arm_blames_the_loop_only_for_a_deadline_trip_or_a_fault(after, code, sa
     out = io.StringIO()
     assert operate.arm(Op(), 5.0, out, now=True) == code
     assert said in out.getvalue()
+
+
+@pytest.mark.parametrize("starting, clears, code, asked_first", [
+    (True, True, 0, False),    # the HIL box's pty comes late: waited out, then armed
+    (True, False, 1, False),   # still faulted when the plant is up: asked, refused with the reason
+    (False, True, 1, True),    # a fault of a plant that is up: asked at once, no wait would change it
+])
+def test_arm_waits_out_only_a_fault_of_a_plant_still_coming_up(starting, clears, code, asked_first):
+    """`uwarm arm` typed right after the launch: a FAULT while the plant says it is still coming up is
+    waited out (engage arms through the same function); any other fault is asked about at once."""
+    from types import SimpleNamespace
+
+    from uwarm_tools import operate
+
+    def state(**kw):
+        return SimpleNamespace(**{"state": "FAULT", "epoch": 0, "reason": "fault: serial: cannot open",
+                                  "deadline_trips": 0, "deadline_s": 0.15, "starting": starting, **kw})
+
+    class Op:
+        def __init__(self) -> None:
+            self.engagement = state()
+            self.calls: list[str] = []
+            self.waited = False
+
+        def wait_ready(self, nodes, wait_s, fault_ok=False):
+            assert fault_ok
+            return []
+
+        def spin_until(self, condition, timeout):
+            if not self.waited and not condition():  # the wait for the fault: the plant comes up, or not
+                self.waited = True
+                self.calls.append("came up")
+                self.engagement = state(state="DISARMED", reason="fault cleared") if clears else state(starting=False)
+            return condition()
+
+        def call(self, service, timeout):
+            self.calls.append(service)
+            if self.engagement.state == "FAULT":
+                return False, f"arm refused: fault active: {self.engagement.reason}"
+            self.engagement = state(state="ARMED", epoch=1, reason="armed (epoch 1)", starting=False)
+            return True, "armed (epoch 1)"
+
+        def watch_armed(self, epoch, seconds):
+            return None
+
+    op = Op()
+    out = io.StringIO()
+    assert operate.arm(op, 5.0, out) == code, out.getvalue()
+    assert (op.calls[0] == "/plant/arm") == asked_first, op.calls
+    assert ("waiting up to" in out.getvalue()) == starting, out.getvalue()
+    if code:
+        assert "arm refused: fault active: fault: serial: cannot open" in out.getvalue()

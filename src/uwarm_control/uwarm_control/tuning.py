@@ -91,13 +91,13 @@ RHO_ADMISSIBLE = (0.68, 1.0, 1.333)
 # The training set: plant variations drawn as the robustness study draws them (rho, friction, delay
 # 0-30 ms, encoders, current, payload), from a seed the study's validations never use.
 TRAIN_SEED = 101
-N_TRAIN = 20
+N_TRAIN = 40
 VALIDATION_SEEDS = (0, 7)  # `uwarm experiment robustness --seed S`: held out
 FAIL_PENALTY = 2.0  # a run the study counts as failed (limit cycle, saturation): ~50x a good run's cost
 # The minimum delay margin: the linearized loop holds every delay on this grid, at each rho of the set.
 DELAY_GRID_S = tuple(float(d) for d in np.arange(0.0, 0.0301, 0.0025))
 POPULATION = 16
-GENERATIONS = 12  # -> 208 evaluations (5408 plant runs) per controller
+GENERATIONS = 12  # -> 208 evaluations (9568 plant runs) per controller
 SEED = 1
 SIG_DIGITS = 4
 

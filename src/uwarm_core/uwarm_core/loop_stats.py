@@ -66,6 +66,7 @@ class LoopStats:
         self.errors = 0
         self.last_error = ""
         self.last_error_time: float | None = None
+        self.last_error_cleared = False  # its cause is gone (a fault cleared): history, not news
         self.max_jitter = 0.0
         self.max_latency = 0.0
         self.last_tick: float | None = None
@@ -105,6 +106,13 @@ class LoopStats:
         self.errors += 1
         self.last_error = text
         self.last_error_time = time.monotonic() if t is None else t
+        self.last_error_cleared = False
+
+    def clear_error(self) -> None:
+        """The last error's cause is gone (kept, and counted, but no longer the node's state)."""
+        if self.last_error:
+            self.last_error_cleared = True
+            self.last_error_time = None
 
     def jitter(self) -> tuple[float, float, float]:
         """p50, p99, max of |period - nominal| over the ring (max: over the whole run)."""
@@ -142,7 +150,7 @@ def stats_values(s: LoopStats) -> dict[str, Any]:
     return {"rate_hz": s.rate(time.perf_counter()), "expected_hz": 1.0 / s.period, "cycles": s.cycles,
             "misses": s.misses, "jitter_p50_ms": j[0] * 1e3, "jitter_p99_ms": j[1] * 1e3, "jitter_max_ms": j[2] * 1e3,
             "latency_p50_ms": lat[0] * 1e3, "latency_p99_ms": lat[1] * 1e3, "latency_max_ms": lat[2] * 1e3,
-            "errors": s.errors, "last_error": s.last_error}
+            "errors": s.errors, "last_error": s.last_error, "last_error_cleared": s.last_error_cleared}
 
 
 def _fmt(x: Any) -> str:

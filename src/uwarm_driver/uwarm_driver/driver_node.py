@@ -87,10 +87,12 @@ class DriverNode(Node):
                                          on_ready=lambda: self.diag.publish())  # uwarm arm waits for it
         else:
             self.control.subscribe(JointTorqueCommand, JOINT_COMMAND, STATE_QOS, self.on_command)
+        self.grace_s = DRIVER_OWN["startup_grace_s"].read(p)
+        self.grace_end: float | None = time.monotonic() + self.grace_s if self.grace_s > 0 else None
         self.plant_if = EngagementServer(self, self.engagement, self.control.lock, self.transport.name,
                                          self.cycle_clock,
                                          ready=lambda: (self.ready, self.start_error or "transport not up"),
-                                         reset_faults=self.reset_faults)
+                                         reset_faults=self.reset_faults, starting=self.starting)
         for name, service in self.transport.services().items():  # virtual hardware's fault injection
             self.create_service(Trigger, name, self._locked(self._trigger(name, service)))
         publish_run_config(self, "uwarm_driver")
@@ -102,8 +104,6 @@ class DriverNode(Node):
             self.engagement.fault("driver", 0, f"start-up failed: {exc}")
             self.plant_if.publish()
             self.get_logger().error(f"transport start-up failed: {exc}")
-        self.grace_s = DRIVER_OWN["startup_grace_s"].read(p)
-        self.grace_end: float | None = time.monotonic() + self.grace_s if self.grace_s > 0 else None
         self.loop = LoopStats(self.period)  # latency: the cycle, start -> feedback published
         self.rt = apply_realtime_options(p)
         runner = self.composed.runner if self.composed is not None else None
@@ -156,6 +156,16 @@ class DriverNode(Node):
         elif note := self.engagement.ignored_note(self.cycle_clock()):
             self.get_logger().warning(note, throttle_duration_sec=2.0)
 
+    def starting(self) -> bool:
+        """In the start-up grace with the transport up: a fault now may clear by itself (a failed
+        start-up does not: nothing retries it)."""
+        return self.grace_end is not None and self.ready
+
+    def _cleared(self) -> None:
+        """Every fault is gone: /diagnostics says the last error is history, not news."""
+        if not self.engagement.faults:
+            self.loop.clear_error()
+
     def _say_fault(self, text: str) -> None:
         """A fault in the start-up grace (the hardware, or the virtual hardware, still coming up) is a
         WARN: a clean start logs no ERROR. It is a fault all the same: arming is refused meanwhile."""
@@ -175,6 +185,7 @@ class DriverNode(Node):
         for f in list(self.engagement.faults):
             if f.source != "driver" and self.transport.faults_gone(f.source):
                 self.engagement.clear_fault(f.source)
+        self._cleared()
         if self.engagement.faults:
             return False, "still active: " + "; ".join(str(f) for f in self.engagement.faults)
         return True, "faults cleared (still disarmed)"
@@ -194,6 +205,7 @@ class DriverNode(Node):
                     self.warnings[ev.source] = ev.text
                 elif ev.kind == "clear":  # the cause is gone: clear it, but stay disarmed
                     self.engagement.clear_fault(ev.source)
+                    self._cleared()
                     self.get_logger().info(f"{ev.source}: {ev.text}: fault cleared, still disarmed")
         if self.grace_end is not None and time.monotonic() >= self.grace_end:
             self.grace_end = None

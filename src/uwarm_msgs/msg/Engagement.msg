@@ -10,3 +10,4 @@ uint32 deadline_trips    # times the command deadline disarmed the plant
 float64 deadline_s       # the command deadline: no fresh command for longer means zero torque, disarmed
 string plant             # sim | canopen | rs232
 string clock             # steady (cycles paced by the wall clock) | lockstep (sim time: nothing runs until armed)
+bool starting            # the plant is still coming up (driver.yaml startup_grace_s): a fault now may clear by itself

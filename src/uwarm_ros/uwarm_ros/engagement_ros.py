@@ -31,24 +31,27 @@ class EngagementServer:
     are paced by the controller's answers, not by the wall clock (the message's ``clock``);
     ``ready()`` says whether the plant can be armed now, and why not; ``reset_faults()`` asks
     the plant to clear what it can and returns (success, message); ``on_change()`` is called
-    after every arm/disarm/reset, so the plant can act on it (zero its held command, ...).
+    after every arm/disarm/reset, so the plant can act on it (zero its held command, ...);
+    ``starting()`` says the plant is still coming up, so a fault now may clear by itself (the
+    message's ``starting``: an operator's arming waits it out).
     """
 
     def __init__(self, node: Node, engagement: Engagement, lock: Any, plant: str, clock: Callable[[], float],
                  lockstep: bool = False, ready: Callable[[], tuple[bool, str]] | None = None,
                  reset_faults: Callable[[], tuple[bool, str]] | None = None,
-                 on_change: Callable[[], None] | None = None) -> None:
+                 on_change: Callable[[], None] | None = None, starting: Callable[[], bool] | None = None) -> None:
         self.node, self.engagement, self.lock, self.plant = node, engagement, lock, plant
         self.clock_kind = "lockstep" if lockstep else "steady"
         self.clock = clock
         self.ready = ready or (lambda: (True, ""))
         self.reset_fn = reset_faults
         self.on_change = on_change
+        self.starting = starting or (lambda: False)
         self.pub = node.create_publisher(EngagementMsg, ENGAGEMENT_TOPIC, ENGAGEMENT_QOS)
         node.create_service(Trigger, ARM_SERVICE, self._locked(self._on_arm))
         node.create_service(Trigger, DISARM_SERVICE, self._locked(self._on_disarm))
         node.create_service(Trigger, RESET_FAULTS_SERVICE, self._locked(self._on_reset))
-        self._last: tuple[str, str, int] | None = None
+        self._last: tuple[str, str, int, bool] | None = None
         # Steady clock: a lockstep sim's frozen time must not silence the state.
         node.create_timer(1.0, self._heartbeat, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.publish()
@@ -90,7 +93,8 @@ class EngagementServer:
     def publish(self, force: bool = False) -> bool:
         """Publish the state if it changed since the last time (or ``force``); True if published."""
         e = self.engagement
-        key = (e.state, e.reason, e.epoch)
+        starting = bool(self.starting())
+        key = (e.state, e.reason, e.epoch, starting)
         if key == self._last and not force:
             return False
         self._last = key
@@ -100,7 +104,7 @@ class EngagementServer:
         msg.active_faults = [str(f) for f in e.faults]
         msg.deadline_trips = e.deadline_trips
         msg.deadline_s = e.deadline_s
-        msg.plant, msg.clock = self.plant, self.clock_kind
+        msg.plant, msg.clock, msg.starting = self.plant, self.clock_kind, starting
         self.pub.publish(msg)
         return True
 

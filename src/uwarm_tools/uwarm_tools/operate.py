@@ -232,14 +232,29 @@ def _epoch(text: str) -> int | None:
     return int(digits) if digits.isdigit() else None
 
 
+def _starting_fault(op: Operator) -> bool:
+    """The plant is in FAULT while it says it is still coming up: the fault may clear by itself."""
+    e = op.engagement
+    return e is not None and e.state == FAULT and bool(getattr(e, "starting", False))
+
+
 def arm(op: Operator, wait_s: float, out: Any = sys.stdout, now: bool = False) -> int:
-    """Arm once the loop can answer the arming (``graph_ready``; ``now``: at once). A plant in
-    FAULT is asked at once: its refusal says why, which no wait would change."""
+    """Arm once the loop can answer the arming (``graph_ready``; ``now``: at once). A fault of a
+    plant still coming up (the HIL box's pty a moment after the driver: driver.yaml
+    startup_grace_s) is waited out, then the loop again; any other fault is asked at once: its
+    refusal says why, which no wait would change."""
     t_end = time.monotonic() + wait_s
-    if not now and (missing := op.wait_ready([], wait_s, fault_ok=True)):
-        print(f"arm: not armed: the loop is not ready after {wait_s:g} s: missing {', '.join(missing)} "
-              "(uwarm arm --now arms without waiting)", file=out, flush=True)
-        return 1
+    if not now:
+        missing = op.wait_ready([], wait_s, fault_ok=True)
+        if not missing and _starting_fault(op):
+            print(f"arm: the plant is in FAULT while it comes up ({op.engagement.reason}): waiting up to "
+                  f"{max(0.0, t_end - time.monotonic()):.0f} s for it to clear", file=out, flush=True)
+            op.spin_until(lambda: not _starting_fault(op), max(0.0, t_end - time.monotonic()))
+            missing = op.wait_ready([], max(0.0, t_end - time.monotonic()), fault_ok=True)
+        if missing:
+            print(f"arm: not armed: the loop is not ready after {wait_s:g} s: missing {', '.join(missing)} "
+                  "(uwarm arm --now arms without waiting)", file=out, flush=True)
+            return 1
     trips = int(op.engagement.deadline_trips) if op.engagement is not None else 0
     ok, msg = op.call(ARM_SERVICE, max(0.5, t_end - time.monotonic()))
     print(f"arm: {msg}", file=out, flush=True)
@@ -295,14 +310,6 @@ def engage(op: Operator, nodes: Sequence[str], wait_s: float, out: Any = sys.std
         print(f"engage: the graph is not ready after {wait_s:g} s: missing {', '.join(missing)}", file=out, flush=True)
         return 2
     print(f"engage: graph ready after {time.monotonic() - t0:.2f} s", file=out, flush=True)
-    if op.engagement is not None and op.engagement.state == FAULT:
-        # A start-up fault the plant clears by itself (the HIL box's pty comes a moment after the
-        # driver: driver.yaml startup_grace_s); armed now, it would be refused for it. A fault
-        # that stays is asked about at the end of the wait, and the refusal says which.
-        print(f"engage: the plant is in FAULT ({op.engagement.reason}): waiting for it to clear", file=out,
-              flush=True)
-        op.spin_until(lambda: op.engagement is None or op.engagement.state != FAULT,
-                      max(0.0, wait_s - (time.monotonic() - t0)))
     code = arm(op, wait_s, out)
     if code != 0:
         return code

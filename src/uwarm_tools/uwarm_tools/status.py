@@ -106,7 +106,8 @@ def render(seen: dict[str, dict[str, Any]]) -> str:
         misses = v.get("misses", v.get("dropped", "-"))
         note = s["message"]
         if v.get("last_error") and v["last_error"] != note:
-            note = f"{note} (last error: {v['last_error']})"
+            said = "last error, cleared" if v.get("last_error_cleared") == "True" else "last error"
+            note = f"{note} ({said}: {v['last_error']})"
         rows.append((name, s["level"], rate, misses, _num(v, "latency_p99_ms", "{:.2f}"),
                      _num(v, "jitter_p99_ms", "{:.2f}"), note[:70]))
     widths = [max(len(str(r[i])) for r in rows) for i in range(len(rows[0]) - 1)]
