@@ -11,7 +11,8 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "uwarm_driver"))
 
 from uwarm_core.engagement import ARMED, DISARMED, FAULT, CycleClock, Engagement
-from uwarm_driver.limits import CommandFilter, Limits, limits_from_params
+from uwarm_core.events import Throttle
+from uwarm_driver.limits import CommandFilter, Limits, inside_pose, limits_from_params, outside
 
 from uwarm_driver import units
 
@@ -74,6 +75,40 @@ def test_nan_and_wrong_length_refused_and_output_held():
     assert f.check([float("inf"), 1.0])[1] is not None
     assert f.step(armed=True).torque == held
     assert f.refused == 3
+
+
+def test_outside_the_position_limits_names_the_joint_and_recovers_a_margin_inside():
+    lim = _limits(recover_margin=0.05)
+    assert outside(lim, [0.0, 1.0], ("joint1", "joint2")) == []
+    assert outside(lim, [-1.712, 2.3], ("joint1", "joint2")) == [
+        "joint1 at -1.712 rad is below limits.position_min -1 rad",
+        "joint2 at 2.300 rad is above limits.position_max 2 rad"]
+    assert inside_pose(lim, [-1.712, 2.3]) == pytest.approx((-0.95, 1.95))
+    assert inside_pose(lim, [-1.712, 0.3]) == pytest.approx((-0.95, 0.3))  # a joint inside stays
+    narrow = _limits(position_min=(0.0, -2.0), position_max=(0.06, 2.0))
+    assert inside_pose(narrow, [1.0, 0.0])[0] == pytest.approx(0.03)  # a narrow range: its middle
+
+
+def test_a_repeating_warning_is_said_once_a_second_with_what_was_held_back():
+    t = Throttle(1.0)
+    assert t.say("joint 1: at position limit (-0.612 rad): outward torque removed", 0.0) is not None
+    held = [t.say(f"joint 1: at position limit (-0.{600 + k} rad): outward torque removed", 0.05 * k)
+            for k in range(1, 20)]
+    assert held == [None] * 19  # the same message at other positions: held back
+    assert t.say("joint 2: 5.000 N m clipped to 3.000 N m", 0.5) is not None  # another message: said
+    again = t.say("joint 1: at position limit (-0.620 rad): outward torque removed", 1.0)
+    assert again is not None and "and 19 more like it in the last 1.0 s" in again
+
+
+def test_an_arming_to_recover_carries_its_pose_until_the_arming_ends():
+    e = Engagement.for_period(PERIOD)
+    ok, msg = e.arm(1.0, recover_to=(-0.55, 0.1))
+    assert ok and e.recover_to == (-0.55, 0.1) and "returning inside the limits to [-0.55, 0.1]" in msg
+    e.disarm()
+    assert e.recover_to == ()
+    assert e.arm(2.0)[0] and e.recover_to == ()
+    e.arm(2.0, recover_to=(0.0, 0.0))  # already armed: this arming stands
+    assert e.recover_to == ()
 
 
 def test_command_deadline_disarms_once_and_needs_a_fresh_arming():

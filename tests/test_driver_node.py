@@ -137,7 +137,9 @@ def test_arm_refused_while_fault_active_until_the_box_comes_up(ros_workspace, do
     node.create_subscription(Engagement, ENGAGEMENT_TOPIC, engagement.append, ENGAGEMENT_QOS)
     arm = node.create_client(Trigger, ARM_SERVICE)
     port = tmp_path / "tty-later"
-    proc = _start(tmp_path, {"transport": "rs232", "rs232": {"port": str(port)}, "startup_grace_s": 60.0})
+    # Wide limits: the box's arm falls freely while disarmed, and this arming is not about where it is.
+    proc = _start(tmp_path, {"transport": "rs232", "rs232": {"port": str(port)}, "startup_grace_s": 60.0,
+                             "limits": {"position_min": [-50.0, -50.0], "position_max": [50.0, 50.0]}})
     box = None
     try:
         assert _spin(rclpy_context, node, lambda: any(d.status[0].level == d.status[0].ERROR for d in diags), 30)

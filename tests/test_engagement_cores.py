@@ -169,3 +169,22 @@ def test_the_analytic_time_counts_from_the_first_point_after_the_approach():
     assert gate.analytic_time(gate.offset + 2.5) == pytest.approx(2.5)
     gate.hold(gate.offset + 3.0)
     assert gate.analytic_time(gate.offset + 3.0) is None  # stopping: not the scenario's time any more
+
+
+def test_an_arming_to_recover_returns_inside_as_a_stop_does_then_holds():
+    """The plant armed outside its limits with a pose to recover to: the reference goes there from the
+    arm's pose at rest, within the approach limits, then holds there; an ordinary arming holds."""
+    gate = _gate()
+    gate.on_measured([-0.8, 0.1])
+    assert "returning to [-0.55, 0.1]" in gate.on_engagement(True, 1, (-0.55, 0.1))
+    s = _samples(gate, 2.0, 4.0)
+    np.testing.assert_allclose(s[0, :2], [-0.8, 0.1], atol=1e-12)  # from where it was, at rest
+    assert np.abs(s[:, 2:4]).max() <= 0.5 + 1e-9 and np.abs(s[:, 4:6]).max() <= 1.0 + 1e-9
+    assert np.all(np.diff(s[:, 0]) >= -1e-12)  # straight back in, never further out
+    assert gate.phase == "holding"
+    np.testing.assert_allclose(gate.sample(9.0)[0], [-0.55, 0.1], atol=1e-12)
+    assert gate.start(10.0).accepted  # and from there, as from any hold
+    gate.on_engagement(False, 1)
+    gate.on_measured([-0.8, 0.1])
+    assert "holding the arm's pose" in gate.on_engagement(True, 2)
+    assert gate.sample(12.0)[0].tolist() == [-0.8, 0.1]

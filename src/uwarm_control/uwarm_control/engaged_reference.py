@@ -4,7 +4,9 @@ Phases, driven by the plant's engagement and the operator's start / hold:
 
 - ``disengaged``: the plant is not armed; the reference is the measured pose at rest, so the
   controller (which sends nothing now) will find no error when the plant is armed.
-- ``holding``: armed, not started; the pose at the arming (or where a hold stopped) at rest.
+- ``holding``: armed, not started; the pose at the arming (or where a hold stopped) at rest. An
+  arming with a pose to recover to (the plant's ``recover_to``: the arm was outside its position
+  limits) goes there first, as a stop does, then holds there.
 - ``approach``: after a start, a quintic from the current reference (position, velocity,
   acceleration) to the source's first point (its position, velocity and acceleration at t = 0),
   as slow as the joint velocity and acceleration limits need; then the source from its t = 0.
@@ -159,13 +161,15 @@ class EngagedReference:
         self.measured: np.ndarray | None = None
         self.hold_q: np.ndarray | None = None
         self.segments: list[Segment] = []  # the approach or the stop under way
+        self.recover_to: np.ndarray | None = None  # where this arming's hold must first go (planned at a sample)
 
     # ------------------------------------------------------------------ inputs
     def on_measured(self, q: Sequence[float]) -> None:
         self.measured = np.asarray(q, dtype=float).copy()
 
-    def on_engagement(self, armed: bool, epoch: int) -> str | None:
-        """The plant's state; returns what changed, for the log (None: nothing)."""
+    def on_engagement(self, armed: bool, epoch: int, recover_to: Sequence[float] = ()) -> str | None:
+        """The plant's state; returns what changed, for the log (None: nothing). ``recover_to``: the
+        arming's pose inside the limits, to bring the arm to before holding."""
         new = armed and (not self.armed or epoch != self.epoch)
         lost = self.armed and not armed
         self.armed, self.epoch = armed, epoch
@@ -173,13 +177,18 @@ class EngagedReference:
             return None
         if new:
             self.segments = []
+            self.recover_to = np.asarray(recover_to, dtype=float) if len(recover_to) else None
+            if self.recover_to is not None:
+                self.phase, self.hold_q = "holding", None if self.measured is None else self.measured.copy()
+                return (f"plant armed outside its limits: returning to {np.round(self.recover_to, 4).tolist()} "
+                        "rad, then holding there until started")
             if self.measured is None:  # hold where the arm is first seen (sample)
                 self.phase, self.hold_q = "holding", None
                 return "plant armed before any joint state: holding the arm's pose once it is known"
             self.phase, self.hold_q = "holding", self.measured.copy()
             return f"plant armed: holding the arm's pose {np.round(self.hold_q, 4).tolist()} rad until started"
         if lost:
-            self.phase, self.segments, self.hold_q = "disengaged", [], None
+            self.phase, self.segments, self.hold_q, self.recover_to = "disengaged", [], None, None
             return "plant not armed: following the measured pose until armed and started"
         return None
 
@@ -194,7 +203,11 @@ class EngagedReference:
                 if self.measured is None:
                     return None
                 self.hold_q = self.measured.copy()
-            return _at_rest(self.hold_q)
+            if self.recover_to is None:
+                return _at_rest(self.hold_q)
+            goal, self.recover_to = self.recover_to, None  # a stop's move, from here at rest to the pose inside
+            self.phase, self.segments = "stopping", [quintic_within(_at_rest(self.hold_q), _at_rest(goal),
+                                                                    self.limits, now)]
         if self.phase in ("approach", "stopping"):
             last = self.segments[-1]
             if now < last.end:

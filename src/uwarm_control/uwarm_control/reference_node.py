@@ -129,7 +129,7 @@ class ReferenceNode(Node):
         return SetParametersResult(successful=True)
 
     def on_engagement(self, msg: Engagement) -> None:
-        said = self.gate.on_engagement(msg.state == ARMED, int(msg.epoch))
+        said = self.gate.on_engagement(msg.state == ARMED, int(msg.epoch), tuple(msg.recover_to))
         if said:
             self.get_logger().info(said)
 

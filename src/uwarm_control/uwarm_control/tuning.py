@@ -394,7 +394,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         rec["source_version"] = _source_version(cfg)
         print(f"{name}: cost {rec['best_cost']:.5f} (written gains {rec['cost_of_written_gains']:.5f}), "
               f"{rec['evaluations']} runs in {rec['wall_s']} s: {rec['gains']}", flush=True)
-        if ns.write:
+        if ns.write and rec["best_cost"] >= PENALTY:
+            print(f"  not written: no admissible gains in the box (every evaluation cost {PENALTY:g})")
+        elif ns.write:
             print(f"  wrote {CONFIG_FILES[name]} and {write(rec, cfg)}")
     return 0
 

@@ -35,6 +35,7 @@ FAULT = "FAULT"
 # The contract's names, one home: the plant's latched state and services, the reference's services.
 ENGAGEMENT_TOPIC = "/plant/engagement"
 ARM_SERVICE = "/plant/arm"
+ARM_RECOVER_SERVICE = "/plant/arm_recover"  # arm outside the position limits: the reference returns inside first
 DISARM_SERVICE = "/plant/disarm"
 RESET_FAULTS_SERVICE = "/plant/reset_faults"
 START_SERVICE = "/reference/start"
@@ -92,6 +93,7 @@ class Engagement:
     ignored: int = 0                # commands that came while not armed
     faults: list[Fault] = field(default_factory=list)   # active
     history: list[str] = field(default_factory=list)    # every transition, for diagnostics
+    recover_to: tuple[float, ...] = ()  # this arming's first pose (inside the limits), or () to hold where armed
     _fresh_at: float = -math.inf    # time of the last fresh command (or of the arming)
 
     def __post_init__(self) -> None:
@@ -116,8 +118,10 @@ class Engagement:
         self.history.append(text)
         del self.history[:-50]
 
-    def arm(self, now: float, ready: bool = True, why_not_ready: str = "transport not ready") -> tuple[bool, str]:
-        """Arm (a new epoch), or refuse with the reason. Arming an armed plant changes nothing."""
+    def arm(self, now: float, ready: bool = True, why_not_ready: str = "transport not ready",
+            recover_to: tuple[float, ...] = ()) -> tuple[bool, str]:
+        """Arm (a new epoch), or refuse with the reason. Arming an armed plant changes nothing.
+        ``recover_to``: the pose inside the limits the reference must bring the arm to first."""
         if self.faults:
             msg = "arm refused: fault active: " + "; ".join(str(f) for f in self.faults)
             self.history.append(msg)
@@ -130,13 +134,16 @@ class Engagement:
             return True, f"already armed (epoch {self.epoch})"
         self.state = ARMED
         self.epoch += 1
+        self.recover_to = tuple(float(x) for x in recover_to)
         self._fresh_at = now  # the first command is due within the deadline of the arming
-        self._say(f"armed (epoch {self.epoch})")
+        back = f": returning inside the limits to {[round(x, 4) for x in self.recover_to]} rad" if recover_to else ""
+        self._say(f"armed (epoch {self.epoch}){back}")
         return True, self.reason
 
     def disarm(self, reason: str = "requested") -> tuple[bool, str]:
         if self.state == ARMED:
             self.state = DISARMED
+        self.recover_to = ()
         self._say(f"disarmed: {reason}")
         return True, self.reason
 
@@ -175,6 +182,7 @@ class Engagement:
         f = Fault(source, code, text)
         self.faults.append(f)
         self.state = FAULT
+        self.recover_to = ()
         self._say(f"fault: {f}")
         return True
 

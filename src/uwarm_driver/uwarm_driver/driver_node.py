@@ -29,6 +29,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from uwarm_core.config import ConfigError, control_rate_hz, refuse_retired
 from uwarm_core.engagement import CycleClock, Engagement, deadline_periods
+from uwarm_core.events import Throttle
 from uwarm_core.loop_stats import ERROR, OK, WARN, LoopStats
 from uwarm_core.model import ARM
 from uwarm_core.names import DRIVER_STATUS, JOINT_COMMAND, JOINT_STATES, joint_order
@@ -48,9 +49,10 @@ from uwarm_ros.rosutil import (
 from uwarm_msgs.msg import ActuatorStatus, JointTorqueCommand
 
 from .driver_params import DRIVER_OWN, driver_node_params
-from .limits import CommandFilter, limits_from_params
+from .limits import CommandFilter, inside_pose, limits_from_params, outside
 from .transport import DriveLimits, make_transport
 
+LIMIT_LOG_S = 1.0  # a limit the filter applies every period is logged at most once a second
 RETIRED = {"canopen.virtual_hardware": "was replaced by transport: virtual_canopen (package uwarm_virtual)"}
 
 
@@ -70,6 +72,8 @@ class DriverNode(Node):
         for w in warnings:
             self.get_logger().warning(w)
         self.filter = CommandFilter(self.limits)
+        self.last_q: list[float] | None = None  # the last positions read (the arming checks the limits on them)
+        self.limit_log = Throttle(LIMIT_LOG_S)
         self.engagement = Engagement.for_period(self.period, deadline_periods(p))
         self.cycle_clock = CycleClock(self.period)
         self.transport = make_transport(p, DriveLimits(self.period, rated, tuple(self.limits.torque)))
@@ -92,7 +96,8 @@ class DriverNode(Node):
         self.plant_if = EngagementServer(self, self.engagement, self.control.lock, self.transport.name,
                                          self.cycle_clock,
                                          ready=lambda: (self.ready, self.start_error or "transport not up"),
-                                         reset_faults=self.reset_faults, starting=self.starting)
+                                         reset_faults=self.reset_faults, starting=self.starting,
+                                         outside=self.outside_limits)
         for name, service in self.transport.services().items():  # virtual hardware's fault injection
             self.create_service(Trigger, name, self._locked(self._trigger(name, service)))
         publish_run_config(self, "uwarm_driver")
@@ -155,6 +160,12 @@ class DriverNode(Node):
             self.filter.submit(values)
         elif note := self.engagement.ignored_note(self.cycle_clock()):
             self.get_logger().warning(note, throttle_duration_sec=2.0)
+
+    def outside_limits(self) -> tuple[list[str], tuple[float, ...]]:
+        """The joints outside the position limits at the last reading, and the pose inside to return to."""
+        if self.last_q is None:
+            return [], ()
+        return outside(self.limits, self.last_q, self.joints), inside_pose(self.limits, self.last_q)
 
     def starting(self) -> bool:
         """In the start-up grace with the transport up: a fault now may clear by itself (a failed
@@ -220,9 +231,11 @@ class DriverNode(Node):
         self.plant_if.publish()  # only when the engagement changed
         readings = self.transport.readings() if self.ready else []
         q = [r.position for r in readings] if readings else None
+        self.last_q = q if q is not None else self.last_q
         res = self.filter.step(self.engagement.armed, q)
         for e in res.events:
-            self.get_logger().warning(e)
+            if (text := self.limit_log.say(e, time.monotonic())) is not None:
+                self.get_logger().warning(text)
         if self.ready:
             self.transport.cycle(res.torque, enable=self.engagement.armed)
             self.transport.await_feedback(0.5 * self.period)

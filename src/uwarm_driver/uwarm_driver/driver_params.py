@@ -35,6 +35,8 @@ LIMITS = ParamGroup("the command filter (uwarm_driver.limits)", (
           lo=-100.0, hi=100.0, n=2),
     Param("limits.position_max", "floats", (math.pi, math.pi), "above it, torque pushing further is cut [rad]",
           lo=-100.0, hi=100.0, n=2),
+    Param("limits.recover_margin", "float", 0.05, "how far inside its limit uwarm arm --recover brings a joint "
+          "back [rad]", lo=0.0, hi=1.0),
 ))
 
 RS232 = ParamGroup("the RS232 transport (uwarm_driver.serial_link)", (

@@ -14,7 +14,8 @@ Rules (each reported in ``CommandResult.events``):
 - Changes faster than the rate limit: slewed at the limit, so a step from the controller
   becomes a ramp (gear and structure see no torque step).
 - Joint beyond a position limit: torque pushing further out is removed, torque back in
-  passes.
+  passes. Arming there is refused (``outside``); the recovery arming brings the arm back to
+  ``inside_pose`` first.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ class Limits:
     position_min: tuple[float, ...]    # rad
     position_max: tuple[float, ...]    # rad
     period: float                      # s, the control period
+    recover_margin: float = 0.05       # rad inside a limit that a recovery returns a joint to
 
     def __post_init__(self) -> None:
         n = len(self.torque)
@@ -76,8 +78,29 @@ def limits_from_params(p: Mapping[str, Any], n: int, period: float) -> tuple[Lim
         torque=torque, rate=rate,
         position_min=tuple(LIMITS["limits.position_min"].read(p, n=n)),
         position_max=tuple(LIMITS["limits.position_max"].read(p, n=n)),
-        period=period)
+        period=period, recover_margin=LIMITS["limits.recover_margin"].read(p))
     return limits, warnings
+
+
+def outside(limits: Limits, q: Sequence[float], names: Sequence[str]) -> list[str]:
+    """Each joint of ``q`` outside ``limits.position_min/max``, named with its position and the limit."""
+    out = []
+    for name, x, lo, hi in zip(names, q, limits.position_min, limits.position_max, strict=True):
+        if x < lo:
+            out.append(f"{name} at {x:.3f} rad is below limits.position_min {lo:g} rad")
+        elif x > hi:
+            out.append(f"{name} at {x:.3f} rad is above limits.position_max {hi:g} rad")
+    return out
+
+
+def inside_pose(limits: Limits, q: Sequence[float]) -> tuple[float, ...]:
+    """``q`` with every joint outside its limits brought ``recover_margin`` inside (the others kept);
+    a range narrower than two margins gives its middle."""
+    pose = []
+    for x, lo, hi in zip(q, limits.position_min, limits.position_max, strict=True):
+        m = min(limits.recover_margin, 0.5 * (hi - lo))
+        pose.append(lo + m if x < lo else hi - m if x > hi else float(x))
+    return tuple(pose)
 
 
 @dataclass

@@ -11,3 +11,4 @@ float64 deadline_s       # the command deadline: no fresh command for longer mea
 string plant             # sim | canopen | rs232
 string clock             # steady (cycles paced by the wall clock) | lockstep (sim time: nothing runs until armed)
 bool starting            # the plant is still coming up (driver.yaml startup_grace_s): a fault now may clear by itself
+float64[] recover_to      # this arming's first pose, inside the position limits (uwarm arm --recover); empty: hold where armed

@@ -1,6 +1,7 @@
 """The engagement contract on ROS: one adapter for every plant node (sim_node, driver_node).
 
-Offers ``/plant/arm``, ``/plant/disarm`` and ``/plant/reset_faults`` (std_srvs/Trigger) and
+Offers ``/plant/arm``, ``/plant/arm_recover``, ``/plant/disarm`` and ``/plant/reset_faults``
+(std_srvs/Trigger) and
 publishes ``/plant/engagement`` (uwarm_msgs/Engagement), latched (transient local, depth 1),
 at every change and once a second. The rule itself is :class:`uwarm_core.engagement.Engagement`;
 this only adapts it, so the sim and the driver cannot differ.
@@ -15,7 +16,14 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from std_srvs.srv import Trigger
-from uwarm_core.engagement import ARM_SERVICE, DISARM_SERVICE, ENGAGEMENT_TOPIC, RESET_FAULTS_SERVICE, Engagement
+from uwarm_core.engagement import (
+    ARM_RECOVER_SERVICE,
+    ARM_SERVICE,
+    DISARM_SERVICE,
+    ENGAGEMENT_TOPIC,
+    RESET_FAULTS_SERVICE,
+    Engagement,
+)
 
 from uwarm_msgs.msg import Engagement as EngagementMsg
 
@@ -33,13 +41,17 @@ class EngagementServer:
     the plant to clear what it can and returns (success, message); ``on_change()`` is called
     after every arm/disarm/reset, so the plant can act on it (zero its held command, ...);
     ``starting()`` says the plant is still coming up, so a fault now may clear by itself (the
-    message's ``starting``: an operator's arming waits it out).
+    message's ``starting``: an operator's arming waits it out). ``outside()`` gives the joints
+    outside the plant's position limits (each named with its position and limit) and the pose
+    inside them to return to: an arming is then refused, and ``/plant/arm_recover`` arms with that
+    pose as the arming's first (the reference brings the arm there, at its approach speed).
     """
 
     def __init__(self, node: Node, engagement: Engagement, lock: Any, plant: str, clock: Callable[[], float],
                  lockstep: bool = False, ready: Callable[[], tuple[bool, str]] | None = None,
                  reset_faults: Callable[[], tuple[bool, str]] | None = None,
-                 on_change: Callable[[], None] | None = None, starting: Callable[[], bool] | None = None) -> None:
+                 on_change: Callable[[], None] | None = None, starting: Callable[[], bool] | None = None,
+                 outside: Callable[[], tuple[list[str], tuple[float, ...]]] | None = None) -> None:
         self.node, self.engagement, self.lock, self.plant = node, engagement, lock, plant
         self.clock_kind = "lockstep" if lockstep else "steady"
         self.clock = clock
@@ -47,8 +59,10 @@ class EngagementServer:
         self.reset_fn = reset_faults
         self.on_change = on_change
         self.starting = starting or (lambda: False)
+        self.outside = outside or (lambda: ([], ()))
         self.pub = node.create_publisher(EngagementMsg, ENGAGEMENT_TOPIC, ENGAGEMENT_QOS)
         node.create_service(Trigger, ARM_SERVICE, self._locked(self._on_arm))
+        node.create_service(Trigger, ARM_RECOVER_SERVICE, self._locked(self._on_arm_recover))
         node.create_service(Trigger, DISARM_SERVICE, self._locked(self._on_disarm))
         node.create_service(Trigger, RESET_FAULTS_SERVICE, self._locked(self._on_reset))
         self._last: tuple[str, str, int, bool] | None = None
@@ -74,7 +88,14 @@ class EngagementServer:
 
     def _on_arm(self) -> tuple[bool, str]:
         ok, why = self.ready()
+        if ok and not self.engagement.armed and (out := self.outside()[0]):
+            ok, why = False, "; ".join(out) + " (uwarm arm --recover arms and brings it back inside first)"
         return self.engagement.arm(self.clock(), ok, why or "not ready")
+
+    def _on_arm_recover(self) -> tuple[bool, str]:
+        ok, why = self.ready()
+        out, inside = self.outside()
+        return self.engagement.arm(self.clock(), ok, why or "not ready", recover_to=inside if out else ())
 
     def _on_disarm(self) -> tuple[bool, str]:
         return self.engagement.disarm("requested")
@@ -105,6 +126,7 @@ class EngagementServer:
         msg.deadline_trips = e.deadline_trips
         msg.deadline_s = e.deadline_s
         msg.plant, msg.clock, msg.starting = self.plant, self.clock_kind, starting
+        msg.recover_to = list(e.recover_to)
         self.pub.publish(msg)
         return True
 

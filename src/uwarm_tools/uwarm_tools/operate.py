@@ -1,18 +1,21 @@
 """Operator commands: arm, disarm, hold, start, reset faults, and engage (arm + start) for demos.
 
-    uwarm arm | disarm | hold | reset-faults [--wait S]
+    uwarm arm [--now] [--recover] | disarm | hold | reset-faults [--wait S]
     uwarm start [--source analytic|trajectory|planned] [--wait S]
     uwarm engage [--nodes a,b,...] [--wait S]        # launch --engage: graph ready, arm, start
 
 Each waits (up to ``--wait``) for the service it calls, prints the answer and exits 0 only if
 it was accepted. ``arm`` first waits for the loop to be able to answer the arming: a controller
 that reads the plant's state, engagement and reference and says on /diagnostics it is ready,
-and live states (``--now`` skips that; a plant in FAULT is asked at once, for its reason). A
-refusal exits 1 with the reason (``arm refused: fault active: ...``), a service that never
-appeared exits 2. ``arm`` also watches the plant a few periods after an
-accepted arming: a plant that the command deadline disarms at once (no controller is
-commanding) is reported as a failure, with the plant's reason. Everything goes through the
-plant's and the reference's own services (uwarm_core.engagement's names), never a shortcut.
+and live states (``--now`` skips that); a FAULT of a plant still coming up is waited out, any other
+FAULT is asked at once, for its reason. A joint outside the driver's position limits refuses the
+arming, naming it; ``--recover`` arms anyway and the reference first brings the arm back inside
+(``/plant/arm_recover``), at the approach speed, then holds there. A refusal exits 1 with the
+reason (``arm refused: fault active: ...``), a service that never appeared exits 2. ``arm`` also
+watches the plant a few periods after an accepted arming: a plant that the command deadline
+disarms at once (no controller is commanding) is reported as a failure, with the plant's reason.
+Everything goes through the plant's and the reference's own services (uwarm_core.engagement's
+names), never a shortcut.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from uwarm_core.engagement import (
+    ARM_RECOVER_SERVICE,
     ARM_SERVICE,
     ARMED,
     DISARM_SERVICE,
@@ -238,7 +242,7 @@ def _starting_fault(op: Operator) -> bool:
     return e is not None and e.state == FAULT and bool(getattr(e, "starting", False))
 
 
-def arm(op: Operator, wait_s: float, out: Any = sys.stdout, now: bool = False) -> int:
+def arm(op: Operator, wait_s: float, out: Any = sys.stdout, now: bool = False, recover: bool = False) -> int:
     """Arm once the loop can answer the arming (``graph_ready``; ``now``: at once). A fault of a
     plant still coming up (the HIL box's pty a moment after the driver: driver.yaml
     startup_grace_s) is waited out, then the loop again; any other fault is asked at once: its
@@ -256,7 +260,7 @@ def arm(op: Operator, wait_s: float, out: Any = sys.stdout, now: bool = False) -
                   "(uwarm arm --now arms without waiting)", file=out, flush=True)
             return 1
     trips = int(op.engagement.deadline_trips) if op.engagement is not None else 0
-    ok, msg = op.call(ARM_SERVICE, max(0.5, t_end - time.monotonic()))
+    ok, msg = op.call(ARM_RECOVER_SERVICE if recover else ARM_SERVICE, max(0.5, t_end - time.monotonic()))
     print(f"arm: {msg}", file=out, flush=True)
     if not ok:
         return 2 if ok is None else 1
@@ -329,6 +333,9 @@ def build_parser(command: str) -> argparse.ArgumentParser:
         parser.add_argument("--now", action="store_true",
                             help="arm at once, without waiting for a controller that follows the plant and says "
                                  "it is ready (a controller of your own)")
+        parser.add_argument("--recover", action="store_true",
+                            help="arm a plant with a joint outside its position limits: the reference first "
+                                 "brings it back inside at the approach speed, then holds there")
     return parser
 
 
@@ -345,17 +352,17 @@ def main(command: str, argv: Sequence[str] | None = None) -> int:
     op = Operator(f"uwarm_{command.replace('-', '_')}")
     try:
         return run(op, command, ns.wait, now=getattr(ns, "now", False), source=getattr(ns, "source", None),
-                   nodes=[n for n in getattr(ns, "nodes", "").split(",") if n])
+                   nodes=[n for n in getattr(ns, "nodes", "").split(",") if n], recover=getattr(ns, "recover", False))
     finally:
         op.close()
 
 
 def run(op: Operator, command: str, wait_s: float, out: Any = sys.stdout, now: bool = False,
-        source: str | None = None, nodes: Sequence[str] = ()) -> int:
+        source: str | None = None, nodes: Sequence[str] = (), recover: bool = False) -> int:
     """One operator command (``COMMANDS``) on ``op``; its exit code, its answer printed to ``out``.
     The CLI and the live bridge's services (uwarm_tools.live_node) both go through here."""
     if command == "arm":
-        return arm(op, wait_s, out, now=now)
+        return arm(op, wait_s, out, now=now, recover=recover)
     if command == "start":
         return start(op, wait_s, source, out=out)
     if command == "engage":

@@ -1,0 +1,74 @@
+"""Arming inside the position limits, through the launcher and DDS: the `hil` graph with the virtual
+arm resting outside the driver's ``limits.position_min`` of joint 1. A person's `uwarm arm` is
+refused naming the joint, its position and the limit; `uwarm arm --recover` arms, and the
+reference brings the arm back inside at the approach speed (never further out) and holds it there.
+(The limit warnings' throttle, at most one a second: tests/test_driver_cores.py.)"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+
+import pytest
+import yaml
+from support import RT_ENV, wait_until
+from test_hil import SCENARIO, _launch_cmd, _Output, _workspace
+from uwarm_ros.rosutil import STATE_QOS
+
+OUTSIDE = (-0.8, 0.24)  # rad: joint 1 0.2 rad below driver.yaml's position_min of -0.6
+POSITION_MIN = -0.6
+MARGIN = 0.05  # driver_params limits.recover_margin's default
+
+
+@pytest.mark.timeout(150)
+def test_arming_outside_the_limits_is_refused_and_recover_brings_the_arm_back(ros_workspace, domain, rclpy_context,
+                                                                             tmp_path):
+    from sensor_msgs.msg import JointState
+
+    root, env = _workspace(tmp_path)
+    scen = root / "config" / "scenarios" / f"{SCENARIO}.yaml"
+    doc = yaml.safe_load(scen.read_text())
+    doc["sim_node"]["ros__parameters"]["initial_position"] = list(OUTSIDE)
+    scen.write_text(yaml.safe_dump(doc))
+    run_dir = tmp_path / "limits"
+    cmd = [c for c in _launch_cmd("canopen", run_dir, duration=90.0) if c != "--engage"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env={**env, **RT_ENV})
+    out = _Output(proc)
+    node = rclpy_context.create_node("limits_test_peer")
+    states: list[list[float]] = []
+    node.create_subscription(JointState, "/joint_states", lambda m: states.append(list(m.position)), STATE_QOS)
+
+    def uwarm(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-m", "uwarm_tools.cli", *args, "--wait", "40"], capture_output=True,
+                              text=True, timeout=90, env=env)
+
+    def spin(cond, timeout: float) -> bool:
+        return wait_until(lambda: (rclpy_context.spin_once(node, timeout_sec=0.02), cond())[1], timeout)
+
+    try:
+        refused = uwarm("arm")
+        assert refused.returncode == 1, refused.stdout + refused.stderr + "".join(out.lines[-30:])
+        assert f"joint1 at -0.800 rad is below limits.position_min {POSITION_MIN:g} rad" in refused.stdout, \
+            refused.stdout
+        assert "--recover" in refused.stdout
+        armed = uwarm("arm", "--recover")
+        assert armed.returncode == 0 and "returning inside the limits" in armed.stdout, \
+            armed.stdout + armed.stderr + "".join(out.lines[-30:])
+        # Back inside, and held there: the reference's return is ~0.25 rad at 0.5 rad/s.
+        assert spin(lambda: bool(states) and states[-1][0] > POSITION_MIN + 0.5 * MARGIN, 30), \
+            (states[-3:], "".join(out.lines[-30:]))
+        n = len(states)
+        assert spin(lambda: len(states) > n + 40, 10)  # two more seconds of states, held inside
+        assert all(s[0] > POSITION_MIN for s in states[n:]), states[n:][:5]
+        assert min(s[0] for s in states) > OUTSIDE[0] - 0.02, min(states)  # never pushed further out
+        assert uwarm("disarm").returncode == 0
+    finally:
+        node.destroy_node()
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=60)
+    log = out.text()
+    # The return asks for inward torque only; any outward torque the filter removed is said at most once a second.
+    warned = [ln for ln in log.splitlines() if "at position limit" in ln]
+    assert len(warned) <= 10, warned
