@@ -24,7 +24,7 @@ from pathlib import Path
 import pytest
 import yaml
 from support import call_trigger, dds_env
-from uwarm_core.engagement import ARM_SERVICE
+from uwarm_core.engagement import ARM_RECOVER_SERVICE, ARM_SERVICE
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = "paper_nominal"
@@ -109,9 +109,10 @@ class _Rig:
         self.until(lambda: proc.find(pattern, after) is not None, timeout, f"line /{pattern}/ from {proc.name}")
         return proc.find(pattern, after)
 
-    def arm(self) -> None:
-        ok, msg = call_trigger(self.node, ARM_SERVICE, timeout=30.0, executor=self.executor)
+    def arm(self, service: str = ARM_SERVICE) -> str:
+        ok, msg = call_trigger(self.node, service, timeout=30.0, executor=self.executor)
         assert ok, msg
+        return msg
 
     def logs(self) -> str:
         return "\n".join(f"--- {p.name} (pid {p.proc.pid})\n" + "".join(p.lines[-60:]) for p in self.procs)
@@ -210,8 +211,9 @@ def test_driver_killed_the_hardware_stops_by_itself(ros_workspace, ros, tmp_path
         rig.until(lambda: len(rig.states) >= n0 + 20, 30, "20 joint states from the new driver")
         assert all(e == 0.0 for s in rig.states[n0:] for e in s.effort), [list(s.effort) for s in rig.states[n0:]]
         assert not hw.find(r"torque on: \[", restart), rig.logs()
-        # ... until it is armed.
-        rig.arm()
+        # ... until it is armed: the arm fell past limits.position_min, so with the recovery arming
+        # (a plain one is refused there: tests/test_hil_limits.py).
+        assert "returning inside the limits" in rig.arm(ARM_RECOVER_SERVICE)
         rig.line(hw, r"torque on: \[", 30, restart)
         assert hw.proc.poll() is None
         print(f"\n{transport}: tripped {ages} s after the last heartbeat/frame (timeout {timeout:g} s), "
