@@ -41,8 +41,10 @@ nodes:
     executable: reference_node
     params: [config/arm.yaml, config/reference.yaml, "config/scenarios/${scenario}.yaml"]
     # lockstep: the source runs from sim time 0 (the sim holds time until armed); realtime: it holds
-    # the arm's pose until armed and started, then approaches the first point.
-    parameters: {use_sim_time: true, clock_mode: "${clock}"}
+    # the arm's pose until armed and started, then approaches the first point, and, as in hil, ends
+    # the run the scenario's duration_s after the trajectory's own t = 0 (lockstep: the sim ends it).
+    parameters: {use_sim_time: true, clock_mode: "${clock}", end_after_s: "${scenario_duration_s}"}
+    exit_ends_graph: true
   - name: adrc_node
     package: uwarm_control
     executable: adrc_node
@@ -50,7 +52,8 @@ nodes:
     parameters: {use_sim_time: true, reference_sync: "${reference_sync}", controller: "${controller}"}
   # Last: the sim owns /clock in both modes (as Gazebo does), so every other node runs on sim
   # time. It starts disarmed (/plant/arm). In lockstep it waits until every peer listens and it is
-  # armed, then runs the scenario and exits 0; in realtime the arm rests at its start pose until armed.
+  # armed, then runs the scenario and exits 0; in realtime the arm rests at its start pose until armed,
+  # and the disturbance runs on the reference's clock (from the trajectory's t = 0).
   - name: sim_node
     package: uwarm_sim
     executable: sim_node

@@ -3,6 +3,7 @@ project(uwarm_msgs)
 
 find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
+find_package(builtin_interfaces REQUIRED)
 find_package(std_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
@@ -12,7 +13,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/SimGroundTruth.msg"
   "msg/ActuatorStatus.msg"
   "msg/Engagement.msg"
-  DEPENDENCIES std_msgs
+  "msg/ReferenceState.msg"
+  DEPENDENCIES builtin_interfaces std_msgs
 )
 
 ament_export_dependencies(rosidl_default_runtime)

@@ -205,12 +205,20 @@ class EngagedReference:
             self.phase, self.segments = "running", []
         return self.mux.sample(now - self.offset)
 
+    @property
+    def scenario_zero(self) -> float | None:
+        """When the started analytic source's t = 0 is (the approach's end), on the node's time: the
+        scenario clock's origin; None when the analytic source is not what runs (not started, held,
+        disengaged, another source)."""
+        if self.phase in ("approach", "running") and self.source == "analytic" and self.mux.source == "analytic":
+            return self.offset
+        return None
+
     def analytic_time(self, now: float) -> float | None:
         """The started analytic source's own time (negative during its approach), or None when the
         analytic source is not what runs."""
-        if self.phase in ("approach", "running") and self.source == "analytic" and self.mux.source == "analytic":
-            return now - self.offset
-        return None
+        zero = self.scenario_zero
+        return None if zero is None else now - zero
 
     def _refusal(self, what: str) -> str | None:
         if not self.armed:

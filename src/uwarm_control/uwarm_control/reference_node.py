@@ -22,6 +22,11 @@ armed, it holds the pose of the arming until ``/reference/start`` (std_srvs/Trig
 where it is. Trajectories, goals and starts while the plant is not armed are refused with the
 reason. With ``clock_mode: lockstep`` (the lockstep sim holds sim time until armed) the source
 runs from sim time 0, as the run starts.
+
+``/reference/state`` (uwarm_msgs/ReferenceState, latched) says the phase at every change, with the
+started analytic source's t = 0: the scenario clock, on which the realtime sim runs its disturbance
+and a report measures the run. Off lockstep, ``end_after_s`` ends the run that long after that t = 0
+(the reference of that instant is published first); a hold, a disarm or another source stops the count.
 """
 
 from __future__ import annotations
@@ -38,7 +43,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 from uwarm_core.config import control_rate_hz
-from uwarm_core.engagement import ARMED, ENGAGEMENT_TOPIC, HOLD_SERVICE, START_SERVICE
+from uwarm_core.engagement import ARMED, ENGAGEMENT_TOPIC, HOLD_SERVICE, REFERENCE_STATE_TOPIC, START_SERVICE
 from uwarm_core.loop_stats import LoopStats
 from uwarm_core.names import CLOCK, JOINT_STATES, REFERENCE, joint_order
 from uwarm_ros.diagnostics import DiagnosticsPublisher
@@ -55,7 +60,7 @@ from uwarm_ros.rosutil import (
 )
 
 from uwarm_core import kernel
-from uwarm_msgs.msg import Engagement, JointReference
+from uwarm_msgs.msg import Engagement, JointReference, ReferenceState
 
 from .engaged_reference import ApproachLimits, EngagedReference
 from .reference_params import REFERENCE_NODE, REFERENCE_OWN
@@ -84,6 +89,8 @@ class ReferenceNode(Node):
         self.sim_time = bool(self.get_parameter("use_sim_time").value)
         self.t0 = 0 if self.sim_time else self.get_clock().now().nanoseconds
         self.pub = self.create_publisher(JointReference, REFERENCE, PUBLISH_QOS)
+        self.pub_state = self.create_publisher(ReferenceState, REFERENCE_STATE_TOPIC, ENGAGEMENT_QOS)
+        self._said: tuple[object, ...] | None = None
         # Engagement and states before /clock: in lockstep the arming is known before t = 0 comes.
         self.create_subscription(Engagement, ENGAGEMENT_TOPIC, self.on_engagement, ENGAGEMENT_QOS)
         self.create_subscription(JointState, JOINT_STATES, self.on_state, STATE_QOS)
@@ -107,6 +114,7 @@ class ReferenceNode(Node):
                                f"source '{self.source0}', "
                                + ("lockstep: runs from sim time 0" if self.immediate else
                                   f"holds the arm's pose until armed and started ({START_SERVICE})"))
+        self.publish_state()
 
     def _new_gate(self) -> EngagedReference:
         return EngagedReference(ReferenceMux(self.params, self.joints), self.limits, self.source0, self.immediate)
@@ -119,6 +127,32 @@ class ReferenceNode(Node):
         """The reference's own time: sim time, or wall time since the node started."""
         return (self.get_clock().now().nanoseconds - self.t0) / 1e9
 
+    def publish_state(self) -> None:
+        """/reference/state, when the phase, source, epoch or scenario zero changed since the last one."""
+        g = self.gate
+        zero = g.scenario_zero
+        key = (g.phase, g.source, g.epoch, zero)
+        if key == self._said:
+            return
+        self._said = key
+        msg = ReferenceState()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.phase, msg.source, msg.epoch = g.phase, g.source, int(g.epoch)
+        msg.scenario_started = zero is not None
+        if zero is not None:
+            msg.scenario_zero = ns_to_stamp(self.t0 + round(zero * 1e9))
+        self.pub_state.publish(msg)
+
+    def run_over(self, now_s: float) -> bool:
+        """Off lockstep: the started analytic source has run ``end_after_s`` from its t = 0."""
+        ran = self.gate.analytic_time(now_s)
+        return not self.immediate and self.end_after_s > 0 and ran is not None and ran >= self.end_after_s
+
+    def end_run(self) -> None:
+        self.get_logger().info(f"run complete: '{KIND.read(self.params)}' ran {self.end_after_s:g} s from its "
+                               "start (end_after_s)")
+        raise SystemExit(0)  # run_node's cleanup runs on the way out; the launcher ends the graph
+
     def on_parameters(self, params) -> SetParametersResult:
         for param in params:
             if param.name == "source":
@@ -126,12 +160,14 @@ class ReferenceNode(Node):
                 if not outcome.accepted:
                     return SetParametersResult(successful=False, reason=outcome.reason)
                 self.get_logger().info(f"reference source '{param.value}': {outcome.reason or 'selected'}")
+                self.publish_state()
         return SetParametersResult(successful=True)
 
     def on_engagement(self, msg: Engagement) -> None:
         said = self.gate.on_engagement(msg.state == ARMED, int(msg.epoch))
         if said:
             self.get_logger().info(said)
+        self.publish_state()
 
     def on_state(self, msg: JointState) -> None:
         order = joint_order(list(msg.name), self.joints)
@@ -142,6 +178,7 @@ class ReferenceNode(Node):
             self.gate.on_measured(q)
 
     def _answer(self, res: Trigger.Response, accepted: bool, reason: str) -> Trigger.Response:
+        self.publish_state()
         res.success, res.message = accepted, reason
         if accepted:
             self.get_logger().info(reason)
@@ -165,6 +202,7 @@ class ReferenceNode(Node):
                                     _duration_s(pt.time_from_start)) for pt in msg.points],
             stamp=0.0 if stamp == 0 else (stamp - self.t0) / 1e9)
         result = self.gate.submit_trajectory(traj, self.now_s())
+        self.publish_state()
         if result.accepted:
             self.get_logger().info(f"trajectory accepted ({result.mode}, {len(msg.points)} points, "
                                    f"until t = {result.end_time:.3f} s)")
@@ -174,6 +212,7 @@ class ReferenceNode(Node):
 
     def on_goal(self, msg: PointStamped) -> None:
         outcome = self.gate.plan_to((msg.point.x, msg.point.y), self.now_s())
+        self.publish_state()
         if outcome.accepted:
             plan = self.mux.plan
             self.get_logger().info(f"goal ({msg.point.x:.3f}, {msg.point.y:.3f}) m planned: {plan}")
@@ -192,6 +231,7 @@ class ReferenceNode(Node):
         msg.name = self.joints
         msg.position, msg.velocity, msg.acceleration = qd.tolist(), dqd.tolist(), ddqd.tolist()
         self.pub.publish(msg)
+        self.publish_state()  # sampling ends an approach or a stop
 
     def on_clock(self, msg: Clock) -> None:
         t0 = time.perf_counter()
@@ -217,19 +257,18 @@ class ReferenceNode(Node):
                 t1 = time.perf_counter()
                 self.loop.latency(t1 - t0)
                 self.loop.tick(t1)
+            if self.run_over(k * self.period_ns / 1e9):
+                self.end_run()
 
     def on_timer(self) -> None:
         t0 = time.perf_counter()
         now = self.get_clock().now().nanoseconds
-        ran = self.gate.analytic_time((now - self.t0) / 1e9)
-        if self.end_after_s > 0 and ran is not None and ran >= self.end_after_s:
-            self.get_logger().info(f"run complete: '{KIND.read(self.params)}' ran {self.end_after_s:g} s from its "
-                                   "start (end_after_s)")
-            raise SystemExit(0)  # run_node's cleanup runs on the way out; the launcher ends the graph
         self.publish_at(now - self.t0, now)
         t1 = time.perf_counter()
         self.loop.latency(t1 - t0)
         self.loop.tick(t1)
+        if self.run_over((now - self.t0) / 1e9):
+            self.end_run()
 
 
 def main(args: list[str] | None = None) -> int:

@@ -39,6 +39,8 @@ DISARM_SERVICE = "/plant/disarm"
 RESET_FAULTS_SERVICE = "/plant/reset_faults"
 START_SERVICE = "/reference/start"
 HOLD_SERVICE = "/reference/hold"
+# The reference's phase, latched: its scenario_zero (the started reference's t = 0) is the scenario clock.
+REFERENCE_STATE_TOPIC = "/reference/state"
 NO_POSE = "no joint state yet"  # the reference's refusal that passes once it has seen the arm: retry
 
 DEFAULT_DEADLINE_PERIODS = 3.0

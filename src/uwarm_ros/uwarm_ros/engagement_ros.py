@@ -32,18 +32,22 @@ class EngagementServer:
     ``ready()`` says whether the plant can be armed now, and why not; ``reset_faults()`` asks
     the plant to clear what it can and returns (success, message); ``on_change()`` is called
     after every arm/disarm/reset, so the plant can act on it (zero its held command, ...).
+    ``stamp_ns()`` stamps the state on the clock of the plant's joint states (default: the node's),
+    so a report can place an arming among the samples.
     """
 
     def __init__(self, node: Node, engagement: Engagement, lock: Any, plant: str, clock: Callable[[], float],
                  lockstep: bool = False, ready: Callable[[], tuple[bool, str]] | None = None,
                  reset_faults: Callable[[], tuple[bool, str]] | None = None,
-                 on_change: Callable[[], None] | None = None) -> None:
+                 on_change: Callable[[], None] | None = None,
+                 stamp_ns: Callable[[], int] | None = None) -> None:
         self.node, self.engagement, self.lock, self.plant = node, engagement, lock, plant
         self.clock_kind = "lockstep" if lockstep else "steady"
         self.clock = clock
         self.ready = ready or (lambda: (True, ""))
         self.reset_fn = reset_faults
         self.on_change = on_change
+        self.stamp_ns = stamp_ns or (lambda: node.get_clock().now().nanoseconds)
         self.pub = node.create_publisher(EngagementMsg, ENGAGEMENT_TOPIC, ENGAGEMENT_QOS)
         node.create_service(Trigger, ARM_SERVICE, self._locked(self._on_arm))
         node.create_service(Trigger, DISARM_SERVICE, self._locked(self._on_disarm))
@@ -95,7 +99,8 @@ class EngagementServer:
             return False
         self._last = key
         msg = EngagementMsg()
-        msg.header.stamp = self.node.get_clock().now().to_msg()
+        sec, nanosec = divmod(int(self.stamp_ns()), 1_000_000_000)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
         msg.state, msg.reason, msg.epoch = e.state, e.reason, e.epoch
         msg.active_faults = [str(f) for f in e.faults]
         msg.deadline_trips = e.deadline_trips

@@ -171,6 +171,38 @@ class NoisyDisturbance:
                 f"sample_time_s={self.sample_time_s}, start_s={self.start_s})")
 
 
+class ScenarioClockDisturbance:
+    """``base`` on the scenario's clock, whose origin in plant time is set when the scenario starts
+    (``start_at``): zero before, ``base(t - origin)`` after. The realtime sim's scenario starts at the
+    reference's t = 0, which the operator's start sets, not the plant's first step."""
+
+    def __init__(self, base: Disturbance) -> None:
+        self.base = base
+        self.origin: float | None = None
+        self._zero = _zeros()
+
+    def start_at(self, origin: float) -> None:
+        if not math.isfinite(origin):
+            raise ValueError(f"origin must be finite, got {origin!r}")
+        self.origin = float(origin)
+
+    def __call__(self, t: float) -> np.ndarray:
+        if self.origin is None:
+            return self._zero
+        return np.asarray(self.base(t - self.origin), dtype=float)
+
+    def sample(self, times: np.ndarray) -> np.ndarray:
+        t = np.asarray(times, dtype=float)
+        if self.origin is None:
+            return np.zeros((t.size, 2))
+        base = getattr(self.base, "sample", None)
+        shifted = t - self.origin
+        return base(shifted) if base is not None else np.array([self.base(x) for x in shifted.tolist()], dtype=float)
+
+    def __repr__(self) -> str:
+        return f"ScenarioClockDisturbance({self.base!r}, origin={self.origin})"
+
+
 def make_disturbance(params: Mapping[str, Any], rng: np.random.Generator | None = None) -> Disturbance:
     """From flat keys ``disturbance.kind`` (none|eq19|constant, default none),
     ``disturbance.start_s`` (default 10 s for eq19, as in the paper; 0 s for constant),

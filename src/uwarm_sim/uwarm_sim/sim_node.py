@@ -7,7 +7,9 @@ rate and ``/clock``; applies the latest ``/joint_command``. Two clocks:
   period is stepped the moment the answer to the last state arrives, and the new state goes
   out on the next tick, so the sample instant is the timer's, as on a sampled rig, not the
   timer's plus the physics' compute time; without an answer by the tick, the tick steps with
-  the held command (a deadline miss).
+  the held command (a deadline miss). The scenario's clock is the reference's, as in HIL: the
+  disturbance runs from the started reference's t = 0 (``/reference/state``'s scenario_zero; a
+  new start moves it), and the run ends when reference_node ends it (``end_after_s``), not here.
 - ``lockstep``: the sim advances one control period only when the command computed from the
   state it published arrives (matched by stamp), so a run is as fast as the graph allows and
   gives the same result every time. It starts once every expected peer listens, resends its
@@ -41,12 +43,12 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from uwarm_core.config import ConfigError, control_rate_hz
-from uwarm_core.engagement import ARM_SERVICE, CycleClock, Engagement, deadline_periods
+from uwarm_core.engagement import ARM_SERVICE, REFERENCE_STATE_TOPIC, CycleClock, Engagement, deadline_periods
 from uwarm_core.loop_stats import WARN, LoopStats
 from uwarm_core.names import CLOCK, GROUND_TRUTH, JOINT_COMMAND, JOINT_STATES, joint_order
 from uwarm_ros.control_thread import ControlThread
 from uwarm_ros.diagnostics import DiagnosticsPublisher, apply_realtime_options
-from uwarm_ros.engagement_ros import EngagementServer
+from uwarm_ros.engagement_ros import ENGAGEMENT_QOS, EngagementServer
 from uwarm_ros.params import declare_params
 from uwarm_ros.rosutil import (
     PUBLISH_QOS,
@@ -59,8 +61,9 @@ from uwarm_ros.rosutil import (
     stamp_to_ns,
 )
 
-from uwarm_msgs.msg import JointTorqueCommand, SimGroundTruth
+from uwarm_msgs.msg import JointTorqueCommand, ReferenceState, SimGroundTruth
 
+from .disturbance import ScenarioClockDisturbance
 from .plant import make_plant, warm_up
 from .scenarios import SCENARIO
 from .sim_params import SIM_NODE, SIM_OWN
@@ -104,7 +107,13 @@ class SimNode(Node):
         self.command_timeout = SIM_OWN["lockstep.command_timeout_s"].read(p)
 
         self.step = 0
-        self.physics_steps = 0  # scenario time, in periods: none before the first arming
+        self.physics_steps = 0  # plant time, in periods: none before the first arming
+        self.plant_lag: int | None = None  # sim steps minus plant steps, from the first arming on
+        self.scenario_zero_ns: int | None = None  # realtime: sim time of the started reference's t = 0
+        self.scenario_w: ScenarioClockDisturbance | None = None
+        if self.mode == "realtime":
+            self.scenario_w = ScenarioClockDisturbance(self.plant.disturbance)
+            self.plant.disturbance = self.scenario_w
         self.holding = True  # on the stand at the start pose until the first arming
         self.command = np.zeros(2)
         self.command_step: int | None = None  # the step the held command answers
@@ -127,7 +136,10 @@ class SimNode(Node):
         self.cycle_clock = CycleClock(self.period)  # one period per step: in lockstep, sim time
         lock = self.control.lock if self.control is not None else contextlib.nullcontext()
         self.plant_if = EngagementServer(self, self.engagement, lock, "sim", self.cycle_clock,
-                                         lockstep=self.mode == "lockstep", on_change=self.on_engagement)
+                                         lockstep=self.mode == "lockstep", on_change=self.on_engagement,
+                                         stamp_ns=lambda: self.now_ns)
+        if self.mode == "realtime":
+            self.create_subscription(ReferenceState, REFERENCE_STATE_TOPIC, self.on_reference_state, ENGAGEMENT_QOS)
         publish_run_config(self, "uwarm_sim")
         # Health: period = the step timer's (realtime); latency = the round trip the rig's drives
         # see, state published -> the command answering it received (both DDS hops and the
@@ -140,7 +152,7 @@ class SimNode(Node):
         self.rt = apply_realtime_options(p)
         self.diag = DiagnosticsPublisher(self, self.loop, hardware_id="sim", options=self.rt.applied,
                                          extra=lambda: {"mode": self.mode, "sim_time_s": self.now_ns / 1e9,
-                                                        "scenario_time_s": self.scenario_s,
+                                                        "scenario_time_s": self.scenario_time_text(),
                                                         "rejected_commands": self.rejected,
                                                         "latency_meaning": "state published -> its command received",
                                                         "step_compute_p99_ms": self.compute.latency_pct()[1] * 1e3,
@@ -171,15 +183,37 @@ class SimNode(Node):
         return self.step * self.period_ns
 
     @property
-    def scenario_s(self) -> float:
-        """Scenario time: the physics' own, which starts at the first arming."""
-        return self.physics_steps * self.period_ns / 1e9
+    def scenario_s(self) -> float | None:
+        """Scenario time: lockstep, the physics' own, which starts at the first arming; realtime, from
+        the started reference's t = 0 (None before a start)."""
+        if self.mode == "lockstep":
+            return self.physics_steps * self.period_ns / 1e9
+        return None if self.scenario_zero_ns is None else (self.now_ns - self.scenario_zero_ns) / 1e9
+
+    def scenario_time_text(self) -> float | str:
+        scen = self.scenario_s
+        return "not started" if scen is None else scen
+
+    def on_reference_state(self, msg: ReferenceState) -> None:
+        """Realtime: the scenario clock follows the started reference's t = 0; a hold or a disarm
+        leaves it running (the world goes on), a new start moves it."""
+        if not msg.scenario_started:
+            return
+        zero = stamp_to_ns(msg.scenario_zero)
+        assert self.control is not None and self.scenario_w is not None
+        with self.control.lock:
+            if zero == self.scenario_zero_ns or self.plant_lag is None:
+                return
+            self.scenario_zero_ns = zero
+            self.scenario_w.start_at(zero / 1e9 - self.plant_lag * self.period)
+        self.get_logger().info(f"scenario clock: t = 0 at sim time {zero / 1e9:.3f} s (the reference's start); "
+                               "the disturbance runs from there")
 
     def say_holding(self) -> None:
         q0 = self.plant.q
         hold = self.model.gravity(q0)
         text = (f"disarmed: the arm rests on its stand at the scenario's start pose {np.round(q0, 4).tolist()} rad, "
-                f"scenario time {self.scenario_s:g} s, until {ARM_SERVICE} (uwarm arm); holding it there "
+                f"scenario time {self.scenario_s or 0.0:g} s, until {ARM_SERVICE} (uwarm arm); holding it there "
                 f"takes {np.round(hold, 2).tolist()} N m against gravity and buoyancy")
         over = np.abs(hold) > self.model.torque_limit
         if np.any(over):
@@ -195,7 +229,10 @@ class SimNode(Node):
             self.commanded = False
         elif self.holding:
             self.holding = False
-            self.get_logger().info(f"armed: the arm leaves its stand, scenario time runs from {self.scenario_s:g} s")
+            self.plant_lag = self.step - self.physics_steps
+            self.get_logger().info("armed: the arm leaves its stand, " + (
+                f"scenario time runs from {self.scenario_s:g} s" if self.mode == "lockstep" else
+                "the scenario's time starts with the reference's (uwarm start)"))
 
     def engagement_level(self) -> tuple[int, str] | None:
         e = self.engagement
@@ -307,7 +344,8 @@ class SimNode(Node):
 
     @property
     def simulated_all(self) -> bool:
-        return self.physics_steps * self.period_ns >= round(self.duration * 1e9)
+        """Lockstep: the scenario's duration is simulated. Realtime never: reference_node ends the run."""
+        return self.mode == "lockstep" and self.physics_steps * self.period_ns >= round(self.duration * 1e9)
 
 
 def run_lockstep(node: SimNode) -> int:
@@ -395,8 +433,10 @@ def run_realtime(node: SimNode) -> int:
             executor.spin_once(timeout_sec=0.1)
         node.control.raise_failure()
     finally:  # also on Ctrl-C: the count of rejected commands is part of the run's record
-        node.get_logger().info(f"realtime: {'scenario complete' if node.done else 'stopped'} at "
-                               f"t = {node.now_ns / 1e9:.2f} s, {node.rejected} command(s) rejected")
+        scen = node.scenario_s
+        node.get_logger().info(f"realtime: stopped at t = {node.now_ns / 1e9:.2f} s ("
+                               + ("scenario not started" if scen is None else f"scenario time {scen:.2f} s")
+                               + f"), {node.rejected} command(s) rejected")
     return 0
 
 

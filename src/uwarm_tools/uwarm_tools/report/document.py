@@ -129,12 +129,35 @@ def _config_section(run: Run) -> list[str]:
 
 
 def cut_short(report: dict[str, Any]) -> str | None:
-    """Why a run's recording is shorter than its scenario, or None if it is not."""
+    """Why a run is not complete (cut short, never armed or started, recovered), or None if it is."""
     if report.get("run_complete", True):
         return None
-    return (f"{report['label']}: {report['duration_s']:.2f} s of the scenario's {report['scenario_duration_s']:g} s "
-            f"recorded (t = {report['first_stamp_s']:.2f} .. {report['last_stamp_s']:.2f} s): the run was "
-            "stopped before the scenario's end (e.g. by --duration)")
+    return (f"{report['label']}: {report['incomplete_reason']} (stamps {report['first_stamp_s']:.2f} .. "
+            f"{report['last_stamp_s']:.2f} s)")
+
+
+def _headline(report: dict[str, Any]) -> str:
+    return {"cut short": "run cut short"}.get(str(report.get("incomplete")), f"run {report.get('incomplete')}")
+
+
+def events_markdown(reports: Sequence[dict[str, Any]]) -> list[str]:
+    """The events table of the runs that have one (the plant's engagement and the reference's state)."""
+    lines: list[str] = []
+    for r in reports:
+        if not r.get("events"):
+            continue
+        origin = "the scenario's t = 0" if r["engagement"].get("scenario_zero_stamp_s") is not None and \
+            r.get("wall_clock") else "the first sample"
+        lines += [f"### {r['label']}", "", f"| t [s] from {origin} | stamp [s] | event | detail |",
+                  "|---:|---:|---|---|"]
+        lines += [f"| {e['t_s']:.3f} | {e['stamp_s']:.3f} | {e['event']} | {e['detail']} |" for e in r["events"]]
+        eng = r.get("engagement") or {}
+        if "hold_max_rad" in eng:
+            lines += ["", f"- Armed {eng['armed_to_start_s']:.2f} s before the reference moved; held within "
+                      f"{eng['hold_max_rad']:.4f} rad meanwhile; largest command step after the arming "
+                      f"{eng['step_max_nm']} N m."]
+        lines.append("")
+    return lines
 
 
 def report_markdown(runs: Sequence[Run], reports: Sequence[dict[str, Any]], joints: Sequence[str],
@@ -143,8 +166,13 @@ def report_markdown(runs: Sequence[Run], reports: Sequence[dict[str, Any]], join
     lines = [f"# Run report: {names}", ""]
     for w in warnings:
         lines += [f"> **Warning: incomplete bag.** {w}. The report covers only the data before the damage.", ""]
-    for text in filter(None, map(cut_short, reports)):
-        lines += [f"> **Warning: run cut short.** {text}. The metrics cover only the recorded part.", ""]
+    for r in reports:
+        if text := cut_short(r):
+            lines += [f"> **Warning: {_headline(r)}.** {text}. The metrics cover only what was judged.", ""]
+    if any(r.get("wall_clock") for r in reports):
+        lines += ["A wall-clock run (realtime sim, HIL, rig) is judged over its armed, started part, with t from the "
+                  "scenario's t = 0 (the started reference's own t = 0, after its approach), up to the scenario's "
+                  "duration; the events table lists the whole run.", ""]
     lines += [f"Computed from the bag{'s' if len(runs) > 1 else ''} alone by `uwarm report` on "
               f"{time.strftime('%Y-%m-%d %H:%M:%S')}.", "", "## Runs", "",
               "| controller | scenario | samples | duration [s] | source | bag |", "|---|---|---:|---:|---|---|"]
@@ -169,7 +197,8 @@ def report_markdown(runs: Sequence[Run], reports: Sequence[dict[str, Any]], join
               *(["- End-effector path error (planned references): |FK(q_ref) - FK(q)|, the tip's distance "
                  "from where the reference puts it, over every matched sample; FK from the arm parameters "
                  "in the bag's run_config."] if any(r.get("ee_path_error") for r in reports) else []),
-              "", "## Figures", ""]
+              "", *(["## Events", "", *events_markdown(reports)] if any(r.get("events") for r in reports) else []),
+              "## Figures", ""]
     titles = {
         "joint_angle": "Joint angle vs reference (paper Fig. 5/12)",
         "tracking_error": "Tracking error (paper Fig. 4/7)",
@@ -305,8 +334,10 @@ def write_report(
         if figures:
             bar.stage("figures")
             from .figures import draw_all
+            from .judged import judge
 
-            made, fig_notes = draw_all(runs, tmp / "figures", settle_band=settle_band, ee_path=ee_path)
+            judged = [judge(r).run or r for r in runs]  # a wall-clock run's figures: the part judged
+            made, fig_notes = draw_all(judged, tmp / "figures", settle_band=settle_band, ee_path=ee_path)
             made = {k: f"figures/{v}" for k, v in made.items()}
             notes += fig_notes
         bar.stage("writing")
@@ -342,6 +373,7 @@ def write_report(
         print(f"\nreport: {out / 'report.md'}")
     for w in warnings:
         print(f"uwarm report: warning: incomplete bag: {w}; reported up to the damage", file=sys.stderr)
-    for text in filter(None, map(cut_short, reports)):
-        print(f"uwarm report: warning: run cut short: {text}", file=sys.stderr)
+    for r in reports:
+        if text := cut_short(r):
+            print(f"uwarm report: warning: {_headline(r)}: {text}", file=sys.stderr)
     return doc

@@ -53,15 +53,23 @@ class EngagedRun:
 
 
 def analyse(t: np.ndarray, q: np.ndarray, qd: np.ndarray, command_t: np.ndarray, command: np.ndarray,
-            reference: Sampler, window_s: float | None = None, until_s: float | None = None) -> EngagedRun:
+            reference: Sampler | None = None, window_s: float | None = None, until_s: float | None = None,
+            t0: float | None = None) -> EngagedRun:
     """Measure one engaged run: matched samples ``t, q, qd`` and the commands, all in s from the
-    run's start; ``window_s`` (default: to the end, or ``until_s``) of tracking from the reference's t = 0."""
+    run's start; ``window_s`` (default: to the end, or ``until_s``) of tracking from the reference's t = 0:
+    ``t0`` where the bag says it (/reference/state), else found by fitting ``reference`` (fit NaN when given)."""
+    if t0 is None and reference is None:
+        raise ValueError("analyse needs the reference's t0 or the reference to find it")
     armed = float(command_t[0])
     still = np.all(np.abs(np.diff(qd, axis=0)) < 1e-12, axis=1)
     after = np.nonzero((t[1:] > armed) & ~still)[0]
     moving = float(t[after[0] + 1]) if len(after) else float(t[-1])
     end = float(t[-1]) if until_s is None else until_s
-    t0, fit = reference_start(reference, t[t <= end], qd[t <= end])
+    if t0 is None:
+        assert reference is not None
+        t0, fit = reference_start(reference, t[t <= end], qd[t <= end])
+    else:
+        fit = float("nan")
     held = (t >= armed) & (t < moving)
     q_arm = q[np.searchsorted(t, armed)]
     hold = float(np.abs(q[held] - q_arm).max()) if held.any() else 0.0

@@ -4,14 +4,15 @@ transient, max |e|, settling time, torque total variation, and the end-effector 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
 import numpy as np
 
+from .judged import events, judge
 from .runs import (
     JOINT_SPACE_REFERENCES,
-    RUN_END_TOL_S,
     Run,
     arm_model,
 )
@@ -65,8 +66,12 @@ def ee_path_error(run: Run) -> dict[str, Any] | None:
             "arm": source}
 
 
-def run_metrics(run: Run, transient_s: float = TRANSIENT_S, band: float = SETTLE_BAND_RAD) -> dict[str, Any]:
-    """The report dict of one run (JSON-ready: NaN/inf become None)."""
+def run_metrics(whole: Run, transient_s: float = TRANSIENT_S, band: float = SETTLE_BAND_RAD) -> dict[str, Any]:
+    """The report dict of one run (JSON-ready: NaN/inf become None), over the part of it judged
+    (``report.judged``: a wall-clock run's armed, started part from the scenario's t = 0)."""
+    judged = judge(whole)
+    run = judged.run if judged.run is not None else dataclasses.replace(whole, t=whole.t[:0], q=whole.q[:0],
+                                                                         qd=whole.qd[:0], command=None)
     err = run.error
     per: dict[str, dict[str, float | None]] = {k: {} for k in (
         "rmse_rad", "rmse_after_transient_rad", "max_abs_error_rad", "settling_time_s",
@@ -92,8 +97,6 @@ def run_metrics(run: Run, transient_s: float = TRANSIENT_S, band: float = SETTLE
         else:
             per["torque_total_variation_nm"][joint] = None
     warnings = [f"{d.path}: {d.detail}" for d in run.damage]
-    duration = float(run.t[-1] - run.t[0]) if len(run.t) else 0.0
-    scenario_s = run.scenario_duration_s()
     return {
         "bag": str(run.bag),
         "run": run.name,
@@ -105,11 +108,16 @@ def run_metrics(run: Run, transient_s: float = TRANSIENT_S, band: float = SETTLE
         "settling_band_rad": band,
         "settling_window_end_s": window,
         "samples": len(run.t),
-        "duration_s": duration,
-        # False: the recording covers less than the scenario (stopped early, e.g. by --duration).
-        "run_complete": scenario_s is None or duration + RUN_END_TOL_S >= scenario_s,
-        "scenario_duration_s": scenario_s,
-        "first_stamp_s": run.t0_ns / 1e9,
+        "duration_s": judged.duration_s,
+        # False: cut short (stopped early), never armed or started, or recovered after a crash.
+        "run_complete": judged.incomplete is None,
+        "incomplete": None if judged.incomplete is None else judged.incomplete[0],
+        "incomplete_reason": None if judged.incomplete is None else judged.incomplete[1],
+        "scenario_duration_s": judged.planned_s,
+        "wall_clock": whole.timeline.wall_clock,
+        "engagement": judged.engaged,
+        "events": events(whole, judged.origin_ns),
+        "first_stamp_s": run.t0_ns / 1e9 + (float(run.t[0]) if len(run.t) else 0.0),
         "last_stamp_s": run.t0_ns / 1e9 + (float(run.t[-1]) if len(run.t) else 0.0),
         "matching": run.matching,
         "topics": run.topics,

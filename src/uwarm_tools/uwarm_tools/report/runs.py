@@ -6,6 +6,7 @@ Matching and bad-input rules: see ``uwarm_tools.report``'s module doc.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from collections import Counter
@@ -17,10 +18,14 @@ from typing import Any
 import numpy as np
 import yaml
 from uwarm_core.config import RATE_KEY
+from uwarm_core.engagement import ENGAGEMENT_TOPIC, REFERENCE_STATE_TOPIC
 from uwarm_core.names import ADRC_STATE, GROUND_TRUTH, JOINT_COMMAND, JOINT_STATES, REFERENCE, RUN_CONFIG
 
 from ..bag import BagDamageError, BagError, MessageDecoder, RawMessage, bag_files, cdr, iter_raw
+from . import timeline as tl
+from .timeline import Timeline
 
+DIAGNOSTICS = "/diagnostics"
 EXPECTED_TYPES = {
     JOINT_STATES: "sensor_msgs/msg/JointState",
     REFERENCE: "uwarm_msgs/msg/JointReference",
@@ -28,6 +33,9 @@ EXPECTED_TYPES = {
     ADRC_STATE: "uwarm_msgs/msg/AdrcState",
     GROUND_TRUTH: "uwarm_msgs/msg/SimGroundTruth",
     RUN_CONFIG: "std_msgs/msg/String",
+    ENGAGEMENT_TOPIC: "uwarm_msgs/msg/Engagement",
+    REFERENCE_STATE_TOPIC: "uwarm_msgs/msg/ReferenceState",
+    DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
 }
 RUN_END_TOL_S = 1e-6  # a whole run's samples span the scenario's duration_s to rounding
 # References that are joint-space curves; any other reference.kind is a planned path (Fig. 8).
@@ -173,6 +181,8 @@ class Run:
     total_disturbance: np.ndarray | None = None
     total_disturbance_doc: str | None = None  # the field's comment in the bag's schema
     label: str = ""
+    timeline: Timeline = field(default_factory=Timeline)
+    scenario_zero_ns: int = 0  # the scenario's t = 0 on the stamps' clock (lockstep: sim time 0)
 
     @property
     def error(self) -> np.ndarray:
@@ -204,7 +214,41 @@ class Run:
         kind = str(p.get("disturbance.kind", "none")).lower()
         if kind in ("none", "") or "disturbance.start_s" not in p:
             return None
-        return float(p["disturbance.start_s"]) - self.t0_ns / 1e9
+        return float(p["disturbance.start_s"]) + (self.scenario_zero_ns - self.t0_ns) / 1e9
+
+    def planned_s(self) -> float | None:
+        """How long a wall-clock run is to run from its t = 0: reference_node's ``end_after_s``, which the
+        sim and hil profiles set to the scenario's duration_s (None: until stopped)."""
+        value = self.node_config("reference_node").get("end_after_s")
+        ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value) and value > 0
+        return float(value) if ok else None
+
+    def period_s(self) -> float:
+        """The control period, from the joint states' stamps (median step)."""
+        return float(np.median(np.diff(self.t))) if len(self.t) > 1 else 0.0
+
+    def part(self, start_ns: int, end_ns: int, keep: np.ndarray | None = None) -> Run:
+        """The samples with stamps in [start_ns, end_ns] (and ``keep``), t from ``start_ns``, which becomes
+        the scenario's t = 0; commands, ESO and ground truth over the same span."""
+        stamps = self.t0_ns + np.round(self.t * 1e9).astype(np.int64)
+        inside = (stamps >= start_ns) & (stamps <= end_ns)
+        if keep is not None:
+            inside &= keep
+        shift = (self.t0_ns - start_ns) / 1e9
+
+        def span(t: np.ndarray | None, values: np.ndarray | None) -> tuple[np.ndarray | None, np.ndarray | None]:
+            if t is None or values is None:
+                return t, values
+            tt = t + shift
+            ok = (tt >= -1e-9) & (tt <= (end_ns - start_ns) / 1e9 + 1e-9)
+            return tt[ok], values[ok]
+
+        command_t, command = span(self.command_t, self.command)
+        adrc_t, z3 = span(self.adrc_t, self.z3)
+        truth_t, total = span(self.truth_t, self.total_disturbance)
+        return dataclasses.replace(self, t0_ns=start_ns, t=self.t[inside] + shift, q=self.q[inside],
+                                   qd=self.qd[inside], command_t=command_t, command=command, adrc_t=adrc_t, z3=z3,
+                                   truth_t=truth_t, total_disturbance=total, scenario_zero_ns=start_ns)
 
     def scenario_duration_s(self) -> float | None:
         """sim_node's ``duration_s`` (the scenario's length), None without a sim in the bag."""
@@ -342,7 +386,40 @@ def load_run(bag: str | os.PathLike[str], progress: Callable[[int], None] | None
         if "total_disturbance" in truth.values:
             run.total_disturbance = _joint_matrix(truth, "total_disturbance", joints)
             run.total_disturbance_doc = _schema_comment(raws[GROUND_TRUTH][0], "total_disturbance")
+    run.timeline = _timeline(raws, path)
     return run
+
+
+def _timeline(raws: dict[str, list[RawMessage]], bag: Path) -> Timeline:
+    """The run's events from /plant/engagement, /reference/state and the guard's /diagnostics."""
+    plant: list[tl.PlantState] = []
+    if raws[ENGAGEMENT_TOPIC]:
+        v = _decode_topic(raws[ENGAGEMENT_TOPIC], bag)
+        plant = [tl.PlantState(int(v["header.stamp"][i]), str(v["state"][i]), str(v["reason"][i]), int(v["epoch"][i]),
+                               tuple(v["active_faults"][i] or ()), int(v["deadline_trips"][i]), str(v["clock"][i]))
+                 for i in range(len(v["state"]))]
+    phases: list[tl.ReferencePhase] = []
+    if raws[REFERENCE_STATE_TOPIC]:
+        v = _decode_topic(raws[REFERENCE_STATE_TOPIC], bag)
+        phases = [tl.ReferencePhase(int(v["header.stamp"][i]), str(v["phase"][i]), str(v["source"][i]),
+                                    int(v["epoch"][i]),
+                                    int(v["scenario_zero"][i]) if v["scenario_started"][i] else None)
+                  for i in range(len(v["phase"]))]
+    guard: list[tl.GuardStatus] = []
+    decode = MessageDecoder()
+    for raw in raws[DIAGNOSTICS]:
+        if b"guard.detections" not in raw.data:  # most statuses are not a loop's: skip their decoding
+            continue
+        msg = decode(raw, bag)
+        stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+        for st in msg.status:
+            kv = {x.key: x.value for x in st.values}
+            if "guard.detections" not in kv:
+                continue
+            last = kv.get("guard.last_stamp_s", "")
+            guard.append(tl.GuardStatus(stamp, str(st.name), int(kv["guard.detections"] or 0), kv.get("guard", ""),
+                                        kv.get("guard.last", ""), round(float(last) * 1e9) if last else None))
+    return tl.build(plant, phases, guard)
 
 
 # --------------------------------------------------------------------------- metrics
