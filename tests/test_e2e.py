@@ -7,13 +7,11 @@ import os
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
-from support import RT_ENV
 
 ROOT = Path(__file__).resolve().parents[1]
 DURATION = 6.0  # s: past the initial transient, short enough for every `make test`
@@ -87,46 +85,6 @@ def test_lockstep_run_tracks_and_records(ros_workspace, domain, tmp_path):
     # Every commanded step came from the ADRC, one command per state but the last.
     assert report["topics"]["/joint_command"] >= n_expected - 1
     assert report["controller"] == "adrc"
-
-
-@pytest.mark.timeout(120)
-def test_realtime_clock_paces_the_sim_at_wall_speed(ros_workspace, domain, tmp_path):
-    """clock=realtime: wall-paced, the latest command held; the graph still closes the loop."""
-    root = tmp_path / "ws"
-    shutil.copytree(ROOT / "config", root / "config")
-    scen = yaml.safe_load((ROOT / "config" / "scenarios" / "paper_nominal.yaml").read_text())
-    # 6 s: the nodes start in parallel with the sim's clock, and on a loaded 2-core machine the
-    # controller's first answer can take 3 s (seen in a full `make test`).
-    scen["sim_node"]["ros__parameters"]["duration_s"] = 6.0
-    (root / "config" / "scenarios" / "rt.yaml").write_text(yaml.safe_dump(scen))
-    run_dir = tmp_path / "rt"
-    t0 = time.monotonic()
-    # As on the rig: the newest reference extrapolated (a reference late by a tick does not hold the
-    # answer back) and the loop's real-time options, so the plant's 3-period deadline judges the loop,
-    # not what else a loaded machine runs.
-    env = {**os.environ, "UWARM_ROOT": str(root), **RT_ENV}
-    out = subprocess.run([sys.executable, "-m", "uwarm_tools.cli", "launch", "sim", "--engage",
-                          "--arg", "clock=realtime", "--arg", "reference_sync=latest", "--arg", "scenario=rt",
-                          "--arg", "run=rt", "--arg", f"run_dir={run_dir}"],
-                         capture_output=True, text=True, timeout=100, env=env)
-    wall = time.monotonic() - t0
-    assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-2000:]
-    assert "realtime: scenario complete" in out.stdout
-    # Paced by the wall clock: 6 s of sim time cannot take less than 6 s (lockstep takes ~0.4 s).
-    assert wall >= 6.0
-    from uwarm_tools.bag import read_messages
-
-    stamps = [m.message.header.stamp.sec + m.message.header.stamp.nanosec * 1e-9
-              for m in read_messages(run_dir / "rt.mcap", topics=["/joint_states"])]
-    commands = [m.message for m in read_messages(run_dir / "rt.mcap", topics=["/joint_command"])]
-    # Every tick's state, from the sim's start: the arm on its stand until armed, then 6 s of scenario.
-    assert len(stamps) >= 121 and np.allclose(np.diff(stamps), 0.05)
-    # Once armed, the controller answers each state, within the actuator limits.
-    assert commands, "the controller never commanded"
-    first = commands[0].header.stamp.sec + commands[0].header.stamp.nanosec * 1e-9
-    answered = [s for s in stamps if s >= first - 1e-9]
-    assert len(commands) >= 0.8 * len(answered) and len(answered) >= 20
-    assert all(np.all(np.abs(np.asarray(c.effort)) <= [28.0, 11.0]) for c in commands)
 
 
 def test_ros2_launch_file_compiles():

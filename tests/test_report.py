@@ -29,6 +29,9 @@ CMD = "uwarm_msgs/msg/JointTorqueCommand"
 ADRC = "uwarm_msgs/msg/AdrcState"
 GT = "uwarm_msgs/msg/SimGroundTruth"
 STR = "std_msgs/msg/String"
+ENG = "uwarm_msgs/msg/Engagement"
+RST = "uwarm_msgs/msg/ReferenceState"
+DIAG = "diagnostic_msgs/msg/DiagnosticArray"
 BASE_NS = 10_000_000_000  # stamps start at 10 s
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -66,7 +69,7 @@ class Bag:
         self.prefixes = prefixes
         self.writer = BagWriter(path, prefixes=prefixes, chunk_size=chunk_size)
         self.encoders = {t: serialize_dynamic(t, msgdefs.full_text(t, prefixes))[t]
-                         for t in (JS, REF, CMD, ADRC, GT, STR)}
+                         for t in (JS, REF, CMD, ADRC, GT, STR, ENG, RST, DIAG)}
         self.log_ns = 1
 
     def _put(self, topic: str, type_name: str, msg: dict[str, Any]) -> None:
@@ -108,6 +111,24 @@ class Bag:
         doc = {"node": node, "package": package, "version": "0.1.0", "source": "abc1234-test",
                "parameters": parameters}
         self._put("/uwarm/run_config", STR, {"data": yaml.safe_dump(doc, sort_keys=False)})
+
+    def engagement(self, stamp_ns: int, state: str, epoch: int, reason: str, trips: int = 0,
+                   faults: tuple[str, ...] = ()) -> None:
+        self._put("/plant/engagement", ENG, {"header": self._header(stamp_ns), "state": state, "reason": reason,
+                                             "epoch": epoch, "active_faults": list(faults), "deadline_trips": trips,
+                                             "deadline_s": 0.15, "plant": "sim", "clock": "steady"})
+
+    def reference_state(self, stamp_ns: int, phase: str, epoch: int, zero_ns: int | None = None) -> None:
+        self._put("/reference/state", RST, {"header": self._header(stamp_ns), "phase": phase, "source": "analytic",
+                                            "epoch": epoch, "scenario_started": zero_ns is not None,
+                                            "scenario_zero": self._header(zero_ns or 0)["stamp"]})
+
+    def guard(self, stamp_ns: int, detections: int, last: str, last_ns: int) -> None:
+        values = {"guard": "hold" if detections else "watching", "guard.detections": str(detections),
+                  "guard.last": last, "guard.last_stamp_s": f"{last_ns / 1e9:.3f}" if detections else ""}
+        self._put("/diagnostics", DIAG, {"header": self._header(stamp_ns), "status": [
+            {"level": 0, "name": "adrc_node", "message": "", "hardware_id": "controller",
+             "values": [{"key": k, "value": v} for k, v in values.items()]}]})
 
     def close(self) -> None:
         self.writer.close()
@@ -545,3 +566,84 @@ def test_report_into_a_closed_pipe_exits_quietly(tmp_path: Path) -> None:
     assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr, proc.stderr
     assert proc.returncode == 141, (proc.returncode, proc.stderr)
     assert json.loads((bag.parent / "report.json").read_text())["complete"] is True  # written before printing
+
+
+S = 1_000_000_000
+
+
+def wall_clock_run(path: Path, *, armed: bool = True, seconds: float = 10.0, planned_s: float = 5.0,
+                   recovered: bool = False) -> None:
+    """A HIL-like bag at 20 Hz on wall-clock stamps from BASE_NS: armed at +1 s, started at +2 s with the
+    scenario's t = 0 at +3 s; the deadline disarms the plant at +6 s, the reference follows at +6.2 s;
+    the error is 0.1 / 0.05 rad while armed, 1 rad while not (what a report must not average in)."""
+    bag = Bag(path)
+    bag.run_config("/reference_node", "uwarm_control", {"reference.kind": "eq17", "end_after_s": planned_s})
+    bag.engagement(BASE_NS, "DISARMED", 0, "start-up: disarmed until armed")
+    bag.reference_state(BASE_NS, "disengaged", 0)
+    if armed:
+        bag.engagement(BASE_NS + 1 * S, "ARMED", 1, "armed (epoch 1)")
+        bag.engagement(BASE_NS + 2 * S, "ARMED", 1, "armed (epoch 1)")  # the heartbeat
+        bag.reference_state(BASE_NS + 1 * S, "holding", 1)
+        bag.reference_state(BASE_NS + 2 * S, "approach", 1, BASE_NS + 3 * S)
+        bag.reference_state(BASE_NS + 3 * S, "running", 1, BASE_NS + 3 * S)
+        bag.guard(BASE_NS + 5 * S, 1, "joint2 limit-cycles: hold", BASE_NS + 4_500_000_000)
+        bag.engagement(BASE_NS + 6 * S, "DISARMED", 1, "disarmed: command deadline: no fresh command", trips=1)
+        bag.reference_state(BASE_NS + 6_200_000_000, "disengaged", 1)
+    for k in range(round(seconds * 20) + 1):
+        stamp = BASE_NS + k * 50_000_000
+        on = armed and BASE_NS + 1 * S <= stamp < BASE_NS + 6 * S
+        bag.reference(stamp, {"joint1": 1.0, "joint2": 0.5})
+        bag.state(stamp, {"joint1": 0.9 if on else 0.0, "joint2": 0.45 if on else -0.5})
+        if on:
+            bag.command(stamp + 1_000_000, "adrc", [0.1 * (stamp >= BASE_NS + 1_100_000_000), 0.0])
+    if recovered:
+        bag.writer.set_custom_data("recovered_by", "uwarm bag recover")
+        bag.writer.set_custom_data("recovered_damage", "truncated at byte 1234")
+    bag.close()
+
+
+def test_wall_clock_run_is_judged_from_its_t0_while_armed(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A wall-clock bag: metrics over [t = 0, the disarm) only, t from t = 0; the events at their stamps;
+    complete when that part reached the planned end_after_s, else cut short (exit 1)."""
+    bag = tmp_path / "whole" / "run.mcap"
+    wall_clock_run(bag, planned_s=2.5)
+    r = compute_report(bag)
+    assert r["wall_clock"] is True and r["run_complete"] is True and r["scenario_duration_s"] == 2.5, r
+    # [t = 0, t = 2.5 s]: 51 samples, all armed, error 0.1 / 0.05 rad exactly; t counts from t = 0.
+    assert r["samples"] == 51 and r["duration_s"] == pytest.approx(2.5)
+    assert r["rmse_rad"]["joint1"] == pytest.approx(0.1) and r["rmse_rad"]["joint2"] == pytest.approx(0.05)
+    assert r["first_stamp_s"] == pytest.approx((BASE_NS + 3 * S) / 1e9)
+    ev = [(e["event"], e["t_s"]) for e in r["events"]]
+    assert ev == [("arm", -2.0), ("start", -1.0), ("t = 0", 0.0), ("guard", 1.5), ("deadline trip", 3.0)], ev
+    assert "limit-cycles" in r["events"][3]["detail"]
+    assert main([str(bag), "--no-progress", "--no-figures"]) == 0
+    md = (bag.parent / "report.md").read_text()
+    assert "## Events" in md and "| -2.000 |" in md and "| deadline trip |" in md
+
+    # Planned 5 s, but the deadline disarmed it at 3 s: cut short; the disarmed 1 rad never averaged in.
+    cut = tmp_path / "cut" / "run.mcap"
+    wall_clock_run(cut, planned_s=5.0)
+    r = compute_report(cut)
+    assert r["run_complete"] is False and r["incomplete"] == "cut short", r
+    assert r["duration_s"] == pytest.approx(2.95) and r["rmse_rad"]["joint1"] == pytest.approx(0.1)
+    capsys.readouterr()
+    assert main([str(cut), "--no-progress", "--no-figures"]) == 1
+    assert "run cut short" in capsys.readouterr().err
+
+    # Recovered after a crash: not complete, whatever it covers.
+    rec = tmp_path / "rec" / "run.mcap"
+    wall_clock_run(rec, planned_s=2.5, recovered=True)
+    r = compute_report(rec)
+    assert r["run_complete"] is False and r["incomplete"] == "recovered" and "truncated" in r["incomplete_reason"]
+
+
+def test_a_bag_never_armed_says_so_with_no_tracking_metrics(tmp_path: Path,
+                                                           capsys: pytest.CaptureFixture[str]) -> None:
+    bag = tmp_path / "never" / "run.mcap"
+    wall_clock_run(bag, armed=False)
+    assert main([str(bag), "--no-progress", "--no-figures"]) == 1
+    assert "never armed" in capsys.readouterr().err
+    doc = json.loads((bag.parent / "report.json").read_text())
+    assert doc["run_complete"] is False and doc["incomplete"] == "never armed"
+    assert doc["rmse_rad"] == {} and doc["samples"] == 0 and doc["events"] == []
+    assert "never armed" in (bag.parent / "report.md").read_text()
