@@ -242,6 +242,7 @@ def load_profile(name: str, overrides: Mapping[str, str] | None = None,
         # with it; an unknown scenario is reported below, where its params file is looked for.
         from uwarm_sim.scenarios import scenario_duration_s
 
+        variables["scenario_duration_s"] = "0"
         with contextlib.suppress(ConfigError):
             variables["scenario_duration_s"] = str(scenario_duration_s(root / "config", variables["scenario"]))
 
