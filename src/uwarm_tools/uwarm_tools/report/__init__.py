@@ -3,6 +3,8 @@
 - ``runs``: a bag's topics as arrays, matched by stamp (``load_run``, ``Run``, ``ReportError``);
 - ``metrics``: the per-joint metrics; ``tables``: Table 4 and the metric tables (Markdown, CSV);
 - ``figures``: the plots; ``engagement``: an engaged run's hold, arming and tracking from Eq. 17's start;
+- ``timeline``: a run's events; ``judged``: the part of a run judged (a wall-clock run's armed, started
+  part from the scenario's t = 0) and whether the run is whole;
 - ``document``: the report's files (report.md, report.json, tables, figures; written atomically);
 - ``cli``: ``uwarm report`` (``python -m uwarm_tools.report``).
 

@@ -42,7 +42,10 @@ file and byte offset in report.md, report.json (``complete: false``) and on stde
 A run recorded for less than its scenario's ``duration_s`` (sim_node's, from run_config; stopped
 by ``--duration`` or Ctrl-C) is cut short: ``run_complete: false`` with ``duration_s`` against
 ``scenario_duration_s``, a warning in report.md and on stderr, and exit 1 (``uwarm demo`` refuses
-it). A reader that closes the output early (``| head``) ends the command quietly, exit 141.
+it). A wall-clock run (realtime sim, HIL, rig) is judged over its armed, started part from the
+scenario's t = 0, and is not complete when cut short of reference_node's ``end_after_s``, never
+armed (no tracking metrics), never started or recovered (``report.timeline``); every bag with the
+plant's engagement gets an events table (``events``). A reader that closes the output early (``| head``) ends the command quietly, exit 141.
 A bag without joint states or reference, an unreadable bag, or an output directory that cannot
 be written is an error: exit 2, and nothing is written. Everything is built in a temporary
 directory next to the output and moved in at the end, ``report.json`` last (and removed first),
