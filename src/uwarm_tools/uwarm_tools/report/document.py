@@ -45,7 +45,8 @@ by ``--duration`` or Ctrl-C) is cut short: ``run_complete: false`` with ``durati
 it). A wall-clock run (realtime sim, HIL, rig) is judged over its armed, started part from the
 scenario's t = 0, and is not complete when cut short of reference_node's ``end_after_s``, never
 armed (no tracking metrics), never started or recovered (``report.timeline``); every bag with the
-plant's engagement gets an events table (``events``). A reader that closes the output early (``| head``) ends the command quietly, exit 141.
+plant's engagement gets an events table (``events``). A reader that closes the output early
+(``| head``) ends the command quietly, exit 141.
 A bag without joint states or reference, an unreadable bag, or an output directory that cannot
 be written is an error: exit 2, and nothing is written. Everything is built in a temporary
 directory next to the output and moved in at the end, ``report.json`` last (and removed first),
