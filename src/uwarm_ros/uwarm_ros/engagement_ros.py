@@ -45,13 +45,16 @@ class EngagementServer:
     outside the plant's position limits (each named with its position and limit) and the pose
     inside them to return to: an arming is then refused, and ``/plant/arm_recover`` arms with that
     pose as the arming's first (the reference brings the arm there, at its approach speed).
+    ``stamp_ns()`` stamps the state on the clock of the plant's joint states (default: the node's),
+    so a report can place an arming among the samples.
     """
 
     def __init__(self, node: Node, engagement: Engagement, lock: Any, plant: str, clock: Callable[[], float],
                  lockstep: bool = False, ready: Callable[[], tuple[bool, str]] | None = None,
                  reset_faults: Callable[[], tuple[bool, str]] | None = None,
                  on_change: Callable[[], None] | None = None, starting: Callable[[], bool] | None = None,
-                 outside: Callable[[], tuple[list[str], tuple[float, ...]]] | None = None) -> None:
+                 outside: Callable[[], tuple[list[str], tuple[float, ...]]] | None = None,
+                 stamp_ns: Callable[[], int] | None = None) -> None:
         self.node, self.engagement, self.lock, self.plant = node, engagement, lock, plant
         self.clock_kind = "lockstep" if lockstep else "steady"
         self.clock = clock
@@ -60,6 +63,7 @@ class EngagementServer:
         self.on_change = on_change
         self.starting = starting or (lambda: False)
         self.outside = outside or (lambda: ([], ()))
+        self.stamp_ns = stamp_ns or (lambda: node.get_clock().now().nanoseconds)
         self.pub = node.create_publisher(EngagementMsg, ENGAGEMENT_TOPIC, ENGAGEMENT_QOS)
         node.create_service(Trigger, ARM_SERVICE, self._locked(self._on_arm))
         node.create_service(Trigger, ARM_RECOVER_SERVICE, self._locked(self._on_arm_recover))
@@ -120,7 +124,8 @@ class EngagementServer:
             return False
         self._last = key
         msg = EngagementMsg()
-        msg.header.stamp = self.node.get_clock().now().to_msg()
+        sec, nanosec = divmod(int(self.stamp_ns()), 1_000_000_000)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
         msg.state, msg.reason, msg.epoch = e.state, e.reason, e.epoch
         msg.active_faults = [str(f) for f in e.faults]
         msg.deadline_trips = e.deadline_trips
