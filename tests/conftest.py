@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 import random
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -55,15 +56,16 @@ def src_msg_prefix(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest
 
 
 @pytest.fixture
-def domain(monkeypatch: pytest.MonkeyPatch) -> int:
+def domain(monkeypatch: pytest.MonkeyPatch) -> Iterator[int]:
     """A ROS_DOMAIN_ID of the test's own (support.pick_domain), set for the nodes it starts."""
-    from support import pick_domain
+    from support import pick_domain, release_domain
 
     domain_id = pick_domain()
     monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))
     for key, value in LOCALHOST_DDS.items():
         monkeypatch.setenv(key, value)
-    return domain_id
+    yield domain_id
+    release_domain(domain_id)
 
 
 @pytest.fixture

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import array
+import fcntl
 import os
 import random
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -81,11 +83,37 @@ PACKAGES = tuple(sorted(p.parent.name for p in (ROOT / "src").glob("*/package.xm
 PYTHON_PACKAGES = tuple(p for p in PACKAGES if (ROOT / "src" / p / "setup.py").is_file())
 
 
+# Domains held by this process (a lock file each): another test process on the host, another
+# suite, a bench, picks around them, so two graphs never share a domain.
+_DOMAIN_LOCKS: dict[int, Any] = {}
+DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / "uwarm-test-domains"
+
+
 def pick_domain() -> int:
     """A ROS_DOMAIN_ID of a test's own (not even the session's: a straggler from another test
-    stays unheard), within Fast DDS's safe port range 1..101 (see conftest)."""
+    stays unheard), within Fast DDS's safe port range 1..101 (see conftest), held host-wide
+    (an flock) until ``release_domain``, or until this process ends."""
     session = int(os.environ.get("ROS_DOMAIN_ID", "0"))
-    return random.choice([d for d in range(1, 102) if d != session])
+    DOMAIN_LOCK_DIR.mkdir(exist_ok=True)
+    candidates = [d for d in range(1, 102) if d != session and d not in _DOMAIN_LOCKS]
+    random.shuffle(candidates)
+    for d in candidates:
+        f = open(DOMAIN_LOCK_DIR / f"{d}.lock", "a")  # noqa: SIM115 (held open: the lock is the file's)
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.close()
+            continue
+        _DOMAIN_LOCKS[d] = f
+        return d
+    raise RuntimeError(f"every ROS domain 1..101 is held by a test process on this host ({DOMAIN_LOCK_DIR})")
+
+
+def release_domain(domain_id: int) -> None:
+    """Give ``domain_id`` back (its graph is gone)."""
+    f = _DOMAIN_LOCKS.pop(domain_id, None)
+    if f is not None:
+        f.close()
 
 
 # The suite's DDS: one host, off the network, no shared memory (config/dds/localhost_udp.xml says

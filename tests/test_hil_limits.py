@@ -54,14 +54,15 @@ def test_arming_outside_the_limits_is_refused_and_recover_brings_the_arm_back(ro
         assert "--recover" in refused.stdout
         armed = uwarm("arm", "--recover")
         assert armed.returncode == 0 and "returning inside the limits" in armed.stdout, \
-            armed.stdout + armed.stderr + "".join(out.lines[-30:])
+            armed.stdout + armed.stderr + "".join(ln for ln in out.lines if "driver_node" in ln or "reference" in ln)
         # Back inside, and held there: the reference's return is ~0.25 rad at 0.5 rad/s.
         assert spin(lambda: bool(states) and states[-1][0] > POSITION_MIN + 0.5 * MARGIN, 30), \
             (states[-3:], "".join(out.lines[-30:]))
         n = len(states)
         assert spin(lambda: len(states) > n + 40, 10)  # two more seconds of states, held inside
         assert all(s[0] > POSITION_MIN for s in states[n:]), states[n:][:5]
-        assert min(s[0] for s in states) > OUTSIDE[0] - 0.02, min(states)  # never pushed further out
+        # Never pushed further out (beyond the take-over's sag while the first torque ramps up at the slew limit).
+        assert min(s[0] for s in states) > OUTSIDE[0] - 0.05, min(states)
         assert uwarm("disarm").returncode == 0
     finally:
         node.destroy_node()

@@ -72,7 +72,7 @@ class DriverNode(Node):
         for w in warnings:
             self.get_logger().warning(w)
         self.filter = CommandFilter(self.limits)
-        self.last_q: list[float] | None = None  # the last positions read (the arming checks the limits on them)
+        self.last_q: list[float] | None = None  # the last positions published (the arming checks the limits on them)
         self.limit_log = Throttle(LIMIT_LOG_S)
         self.engagement = Engagement.for_period(self.period, deadline_periods(p))
         self.cycle_clock = CycleClock(self.period)
@@ -161,10 +161,11 @@ class DriverNode(Node):
         elif note := self.engagement.ignored_note(self.cycle_clock()):
             self.get_logger().warning(note, throttle_duration_sec=2.0)
 
-    def outside_limits(self) -> tuple[list[str], tuple[float, ...]]:
-        """The joints outside the position limits at the last reading, and the pose inside to return to."""
+    def outside_limits(self) -> tuple[list[str], tuple[float, ...] | None]:
+        """The joints outside the position limits at the last joint state, and the pose inside to return
+        to; None before any joint state (where the arm is, nobody knows yet: no arming)."""
         if self.last_q is None:
-            return [], ()
+            return ["no joint position read yet: the position limits cannot be checked"], None
         return outside(self.limits, self.last_q, self.joints), inside_pose(self.limits, self.last_q)
 
     def starting(self) -> bool:
@@ -231,7 +232,6 @@ class DriverNode(Node):
         self.plant_if.publish()  # only when the engagement changed
         readings = self.transport.readings() if self.ready else []
         q = [r.position for r in readings] if readings else None
-        self.last_q = q if q is not None else self.last_q
         res = self.filter.step(self.engagement.armed, q)
         for e in res.events:
             if (text := self.limit_log.say(e, time.monotonic())) is not None:
@@ -259,6 +259,7 @@ class DriverNode(Node):
             js.header.stamp = stamp
             js.name = self.joints
             js.position = [r.position for r in readings]
+            self.last_q = list(js.position)
             js.velocity = [r.velocity for r in readings]
             js.effort = [r.torque for r in readings]
             self.pub_state.publish(js)

@@ -44,7 +44,8 @@ class EngagementServer:
     message's ``starting``: an operator's arming waits it out). ``outside()`` gives the joints
     outside the plant's position limits (each named with its position and limit) and the pose
     inside them to return to: an arming is then refused, and ``/plant/arm_recover`` arms with that
-    pose as the arming's first (the reference brings the arm there, at its approach speed).
+    pose as the arming's first (the reference brings the arm there, at its approach speed); no pose
+    (None: the plant has not read where the arm is) refuses both.
     ``stamp_ns()`` stamps the state on the clock of the plant's joint states (default: the node's),
     so a report can place an arming among the samples.
     """
@@ -53,7 +54,7 @@ class EngagementServer:
                  lockstep: bool = False, ready: Callable[[], tuple[bool, str]] | None = None,
                  reset_faults: Callable[[], tuple[bool, str]] | None = None,
                  on_change: Callable[[], None] | None = None, starting: Callable[[], bool] | None = None,
-                 outside: Callable[[], tuple[list[str], tuple[float, ...]]] | None = None,
+                 outside: Callable[[], tuple[list[str], tuple[float, ...] | None]] | None = None,
                  stamp_ns: Callable[[], int] | None = None) -> None:
         self.node, self.engagement, self.lock, self.plant = node, engagement, lock, plant
         self.clock_kind = "lockstep" if lockstep else "steady"
@@ -92,14 +93,18 @@ class EngagementServer:
 
     def _on_arm(self) -> tuple[bool, str]:
         ok, why = self.ready()
-        if ok and not self.engagement.armed and (out := self.outside()[0]):
-            ok, why = False, "; ".join(out) + " (uwarm arm --recover arms and brings it back inside first)"
+        out, inside = self.outside()
+        if ok and not self.engagement.armed and out:
+            ok, why = False, "; ".join(out) + ("" if inside is None else
+                                              " (uwarm arm --recover arms and brings it back inside first)")
         return self.engagement.arm(self.clock(), ok, why or "not ready")
 
     def _on_arm_recover(self) -> tuple[bool, str]:
         ok, why = self.ready()
         out, inside = self.outside()
-        return self.engagement.arm(self.clock(), ok, why or "not ready", recover_to=inside if out else ())
+        if ok and inside is None:
+            ok, why = False, "; ".join(out)
+        return self.engagement.arm(self.clock(), ok, why or "not ready", recover_to=inside if out and inside else ())
 
     def _on_disarm(self) -> tuple[bool, str]:
         return self.engagement.disarm("requested")
