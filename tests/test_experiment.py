@@ -167,11 +167,6 @@ def test_set_values_changes_only_the_values(tmp_path: Path) -> None:
         tuning.set_values(path, "adrc_node", {"csmc.gamma": 1.0})
 
 
-# CSMC keeps the nominal procedure's gains: the robust box admits no CSMC that holds Eq. 19
-# (docs/decisions.md, README's Tuning); its record is that procedure's.
-NOMINAL_PROCEDURE = {"csmc"}
-
-
 def test_committed_gains_are_the_tuning_records() -> None:
     for name, file in (("adrc", "adrc.yaml"), ("pd_fl", "pd_fl.yaml"), ("csmc", "csmc.yaml"),
                        ("pid_fl", "pid_fl.yaml"), ("pid", "pid.yaml")):
@@ -181,9 +176,6 @@ def test_committed_gains_are_the_tuning_records() -> None:
             assert params[key] == value, (name, key)
         assert rec["optimizer"]["seed"] == tuning.SEED
         assert [(c["scenario"], c["rho"]) for c in rec["cases"]] == list(tuning.CASES)
-        if name in NOMINAL_PROCEDURE:
-            assert "training" not in rec
-            continue
         # written by the current procedure: its budget, training set, held-out seeds and margins
         assert rec["evaluations"] == tuning.POPULATION * (tuning.GENERATIONS + 1)
         assert rec["training"]["seed"] == tuning.TRAIN_SEED and rec["training"]["n"] == tuning.N_TRAIN

@@ -384,4 +384,5 @@ def test_a_hil_run_without_duration_ends_with_its_scenario(ros_workspace, domain
     cfg = root / "config"
     eq17 = make_analytic(load_params([cfg / "arm.yaml", cfg / "reference.yaml", scen], "reference_node"))
     got = analyse(run.t, run.q, run.qd, run.command_t, run.command, eq17.sample)
-    assert 3.0 - 0.1 <= got.window_s <= 3.0 + 1e-9, got.summary()  # the scenario's 3 s, to a period or two
+    # The scenario's 3 s, to a period: the reference's end instant is published, and the fit of t0 is to the ms.
+    assert 3.0 - 0.1 <= got.window_s <= 3.0 + 0.05, got.summary()

@@ -167,7 +167,9 @@ def test_driver_killed_the_hardware_stops_by_itself(ros_workspace, ros, tmp_path
         rig.line(drv, rf"{transport} driver at 20 Hz", 90)
         assert not drv.find("start-up failed"), rig.logs()
 
-        # Armed and driving: the hardware applies the test's torque.
+        # Armed and driving: the hardware applies the test's torque. The driver arms only once it has
+        # read where the arm is (its first joint state), as `uwarm arm` waits for live states.
+        rig.until(lambda: len(rig.states) > 0, 30, "a first joint state from the driver")
         rig.arm()
         on, _ = rig.line(hw, r"torque on: \[", 30)
 
