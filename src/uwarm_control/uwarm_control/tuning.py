@@ -23,7 +23,9 @@ Procedure (identical for each controller, only the gains searched differ):
 - **Admissible gains**: the controller must accept them (stable at the rate, base.py / adrc.py
   checks) at rho = 0.7, 1.0 and 1.3 with a 2.5 % margin (``RHO_ADMISSIBLE``), and at each of
   these its linearized loop must hold every command delay of ``DELAY_GRID_S`` (0-30 ms:
-  ``margins.holds``, the minimum delay margin); otherwise, or if the plant blows up, ``J = 10``.
+  ``margins.holds``, the minimum delay margin); otherwise ``J = INADMISSIBLE`` (24: above any
+  admissible gains' cost, so poor gains still beat refused ones). A run whose plant blows up
+  costs ``PENALTY`` (10).
   Gains that only work on the nominal plant are not a result: tuned on it alone, the ADRC
   limit-cycled in one variation in five (bench/results/robustness.md's history).
 - **Search**: in log10 of the gains, within ``SPACES`` (bounds are physical). scipy's
@@ -94,6 +96,9 @@ TRAIN_SEED = 101
 N_TRAIN = 40
 VALIDATION_SEEDS = (0, 7)  # `uwarm experiment robustness --seed S`: held out
 FAIL_PENALTY = 2.0  # a run the study counts as failed (limit cycle, saturation): ~50x a good run's cost
+# Gains refused, or whose loop does not hold the delays: worse than any admissible gains, whose runs
+# cost at most PENALTY + FAIL_PENALTY each (else a search prefers refused gains to poor ones).
+INADMISSIBLE = 2.0 * (PENALTY + FAIL_PENALTY)
 # The minimum delay margin: the linearized loop holds every delay on this grid, at each rho of the set.
 DELAY_GRID_S = tuple(float(d) for d in np.arange(0.0, 0.0301, 0.0025))
 POPULATION = 16
@@ -224,7 +229,7 @@ class Objective:
 
     def cost_of(self, ov: Mapping[str, Any]) -> float:
         if not self.admissible(ov):
-            return PENALTY
+            return INADMISSIBLE
         return float(np.mean(self.case_costs(ov)))
 
     def __call__(self, x: np.ndarray) -> float:
@@ -291,7 +296,7 @@ def tune(controller: str, cfg: Path | None = None, seed: int = SEED, workers: in
         "cost": f"mean over the cases and the training variations of sum_j RMSE_j(t >= {T_SETTLE:g} s) + "
                 f"{W_TV:g} * sum_j TV_j, + {FAIL_PENALTY:g} for a run the robustness study counts as failed",
         "admissible": f"accepted at rho in {list(RHO_SET)}, and there its linearized loop stable at every delay "
-                      f"of 0-{1e3 * DELAY_GRID_S[-1]:g} ms, else cost {PENALTY:g}",
+                      f"of 0-{1e3 * DELAY_GRID_S[-1]:g} ms, else cost {INADMISSIBLE:g}",
         "optimizer": {"method": "scipy.optimize.differential_evolution", "init": "LatinHypercube",
                       "population": population, "generations": generations, "seed": seed,
                       "mutation": [0.5, 1.0], "recombination": 0.7, "polish": False, "tol": 0.0},
@@ -394,8 +399,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         rec["source_version"] = _source_version(cfg)
         print(f"{name}: cost {rec['best_cost']:.5f} (written gains {rec['cost_of_written_gains']:.5f}), "
               f"{rec['evaluations']} runs in {rec['wall_s']} s: {rec['gains']}", flush=True)
-        if ns.write and rec["best_cost"] >= PENALTY:
-            print(f"  not written: no admissible gains in the box (every evaluation cost {PENALTY:g})")
+        if ns.write and rec["best_cost"] >= INADMISSIBLE:
+            print(f"  not written: no admissible gains in the box (every evaluation cost {INADMISSIBLE:g})")
         elif ns.write:
             print(f"  wrote {CONFIG_FILES[name]} and {write(rec, cfg)}")
     return 0
