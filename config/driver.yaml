@@ -18,7 +18,6 @@
                                       # virtual_latency_s each way. It replaces the plant's actuators.command_delay_s
                                       # (config/arm.yaml's estimate of the same link). false: that delay alone, the sim's
     rs232:
-      port: /tmp/uwarm-ttyRIG      # assumption: a udev symlink on the rig; the hil profile's pty link here
       baudrate: 9600               # bit/s, paper Sect. 6.2 (8N1: rs232.py); the driver opens the port at it and the
                                    # virtual box times its wire with it (one value for both nodes)
       watchdog_s: 0.35             # s, the box's own watchdog: no valid command frame for this long and it zeroes
@@ -64,10 +63,16 @@ driver_node:
       master_node_id: 127          # our heartbeat's node id (COB 0x77F), assumption: free on the rig's bus
       master_heartbeat_ms: 100     # our heartbeat producer time, sent from the control cycle: it stops when the
                                    # driver dies, hangs or loses the cable (2 periods; < heartbeat_timeout_s)
+      bus_check_s: 0.25            # s: start-up listens this long for another master (a SYNC each 50 ms at 20 Hz, its
+                                   # heartbeat each 100 ms) and refuses a bus in use. Assumption: the other master is
+                                   # one of ours or cycles at least as fast
       abort_connection_option: 3   # written to each drive's 0x6007: what it does on its own when our heartbeat is
                                    # lost (CiA 402: 1 fault, 2 disable voltage, 3 quick stop; 0 no action refused)
       virtual_fault_code: 0x2310   # transport virtual_canopen only: EMCY code /virtual_hw/inject_fault makes the last virtual drive send
                                    # (CiA 301: 0x2310 continuous over-current)
     rs232:
+      port: /dev/uwarm-box         # the rig's box: assumption, the udev symlink of docs/pool.md's rule for its USB-serial
+                                   # adapter (--arg rs232_port=... at launch). Opened exclusively: one driver per port.
+                                   # Not virtual_hw_node's: the hil profiles give both nodes a pty link of the graph's own
       backoff_min_s: 0.1           # reconnect backoff, doubling up to
       backoff_max_s: 2.0

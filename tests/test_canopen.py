@@ -37,7 +37,7 @@ def rig():
     arm = VirtualCanArm(make_test_plant(), PERIOD, (1, 2), RATED,
                         bus=can.Bus(interface="virtual", channel=channel)).start()
     cfg = CanopenConfig(node_ids=(1, 2), rated_torque_nm=RATED, max_torque_nm=(28.0, 11.0), channel=channel,
-                        period=PERIOD, heartbeat_ms=50, heartbeat_timeout=0.2)
+                        period=PERIOD, heartbeat_ms=50, heartbeat_timeout=0.2, bus_check_s=0.1)
     bus = can.Bus(interface="virtual", channel=channel)
     t = CanopenTransport(cfg, bus=bus)
     yield arm, t, channel
@@ -212,6 +212,48 @@ def test_after_a_lost_master_the_drive_needs_a_fresh_start(rig):
     assert [d.state for d in arm.drives] == ["OPERATION ENABLED"] * 2 and arm.held_torque() == [0.0, 0.0]
     _cycle(t, arm, (2.0, -1.0))
     assert arm.held_torque()[0] == pytest.approx(2.0, abs=0.01) and t.faults_gone("joint1") and t.faults_gone("joint2")
+
+
+def test_a_second_master_is_refused_and_a_dead_masters_drives_are_taken_over(rig):
+    """One master per bus: while the first cycles (SYNC, RPDOs, its heartbeat), a second one's start is
+    refused naming the bus and what it heard, and leaves the drives alone; once the first is gone (its
+    drives quick-stopped by themselves, still NMT OPERATIONAL), a new master takes them over."""
+    import dataclasses
+    import threading
+
+    arm, first, channel = rig
+    first.start()
+    stop = threading.Event()
+
+    def master() -> None:
+        while not stop.is_set():
+            first.cycle([2.0, -1.0], enable=True)
+            stop.wait(PERIOD)
+
+    cycling = threading.Thread(target=master, daemon=True)
+    cycling.start()
+    try:
+        assert _wait(lambda: arm.held_torque()[0] == pytest.approx(2.0, abs=0.01))
+        second = CanopenTransport(dataclasses.replace(first.cfg), bus=can.Bus(interface="virtual", channel=channel))
+        with pytest.raises(CanopenError, match=rf"CAN bus virtual '{channel}' is in use by another master: heard "
+                                               r".*SYNC \(0x080\).*refusing to start") as refused:
+            second.start()
+        assert "RPDO to node 1" in str(refused.value) and "master node 127" in str(refused.value)
+        second.network.disconnect()
+        assert [d.state for d in arm.drives] == ["OPERATION ENABLED"] * 2  # untouched: no reset, no SDO
+        assert arm.held_torque()[0] == pytest.approx(2.0, abs=0.01)
+    finally:
+        stop.set()
+        cycling.join(timeout=2.0)
+    # The first master dies without a word: the drives stop on their own, and stay OPERATIONAL.
+    assert _wait(lambda: all(d.heartbeat_trips == 1 for d in arm.drives), 5.0)
+    assert all(d.node.nmt.state == "OPERATIONAL" for d in arm.drives)
+    third = CanopenTransport(dataclasses.replace(first.cfg), bus=can.Bus(interface="virtual", channel=channel))
+    try:
+        third.start()
+        assert [d.state for d in arm.drives] == ["OPERATION ENABLED"] * 2 and arm.held_torque() == [0.0, 0.0]
+    finally:
+        third.close()
 
 
 def test_virtual_plant_keeps_its_own_time_without_a_master():

@@ -45,7 +45,8 @@ HIL_BAUD = 38400
 
 
 def _workspace(tmp_path: Path) -> tuple[Path, dict[str, str]]:
-    """A copied config/ with a short paper_nominal and a private pty link (runs never share /tmp/uwarm-ttyRIG)."""
+    """A copied config/ with a short paper_nominal, the box's line at HIL_BAUD. (Each graph's pty link and CAN bus
+    are its own: the hil profiles derive them from the test's ROS domain.)"""
     root = tmp_path / "ws"
     shutil.copytree(ROOT / "config", root / "config")
     scen = yaml.safe_load((ROOT / "config" / "scenarios" / "paper_nominal.yaml").read_text())
@@ -54,7 +55,6 @@ def _workspace(tmp_path: Path) -> tuple[Path, dict[str, str]]:
     scen["sim_node"]["ros__parameters"]["initial_position"] = list(START)
     (root / "config" / "scenarios" / f"{SCENARIO}.yaml").write_text(yaml.safe_dump(scen))
     driver = yaml.safe_load((root / "config" / "driver.yaml").read_text())
-    driver["/**"]["ros__parameters"]["rs232"]["port"] = str(tmp_path / "ttyRIG")
     driver["/**"]["ros__parameters"]["rs232"]["baudrate"] = HIL_BAUD
     (root / "config" / "driver.yaml").write_text(yaml.safe_dump(driver))
     return root, {**os.environ, "UWARM_ROOT": str(root)}

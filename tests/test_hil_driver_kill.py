@@ -122,18 +122,16 @@ class _Rig:
 
 
 def _workspace(tmp_path: Path) -> tuple[Path, dict[str, str]]:
-    """A copied config/ with a private pty link: parallel runs never share /tmp/uwarm-ttyRIG."""
+    """A copied config/ (the pty link and the CAN bus are the graph's own: the hil profile derives them from
+    the test's ROS domain)."""
     root = tmp_path / "ws"
     shutil.copytree(ROOT / "config", root / "config")
-    driver = yaml.safe_load((root / "config" / "driver.yaml").read_text())
-    driver["/**"]["ros__parameters"]["rs232"]["port"] = str(tmp_path / "ttyRIG")
-    (root / "config" / "driver.yaml").write_text(yaml.safe_dump(driver))
     # the `ros` fixture put the test's own domain in the environment
     return root, {**dds_env(int(os.environ["ROS_DOMAIN_ID"])), "UWARM_ROOT": str(root)}
 
 
 def _specs(ws: Path, tmp_path: Path, transport: str) -> dict:
-    """virtual_hw_node and driver_node exactly as the hil profile starts them (a private bus per run_dir)."""
+    """virtual_hw_node and driver_node exactly as the hil profile starts them (a pty link and a bus of the domain's)."""
     from uwarm_tools.profile import load_profile
 
     prof = load_profile("hil", {"transport": transport, "scenario": SCENARIO, "run": "kill",

@@ -120,9 +120,6 @@ def test_npm_client_watches_tunes_and_engages_a_graph(ros_workspace, domain, tmp
     scen = yaml.safe_load((root / "config" / "scenarios" / "paper_nominal.yaml").read_text())
     scen["sim_node"]["ros__parameters"]["duration_s"] = 600.0  # the test stops the run, not the scenario
     (root / "config" / "scenarios" / "paper_nominal.yaml").write_text(yaml.safe_dump(scen))
-    driver = yaml.safe_load((root / "config" / "driver.yaml").read_text())
-    driver["/**"]["ros__parameters"]["rs232"]["port"] = str(tmp_path / "ttyRIG")  # a pty of this run's own
-    (root / "config" / "driver.yaml").write_text(yaml.safe_dump(driver))
     port, run_dir = free_port(), tmp_path / "run"
     env = {**os.environ, "UWARM_ROOT": str(root), **RT_ENV}
     launch = subprocess.Popen(

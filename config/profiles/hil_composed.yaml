@@ -19,6 +19,11 @@ args:
   live: true                         # the live bridge (live_node, docs/live.md): a Foxglove client at ws://<host>:<live_port>
   live_port: 8765                    # Foxglove's default port
   live_host: 127.0.0.1               # this host only; 0.0.0.0: a laptop on the rig's network (docs/live.md)
+  # The virtual hardware's endpoints are this graph's own, from its ROS domain (uwarm_tools.profile
+  # graph_names): any number of HIL graphs run side by side on one host, each on a domain of its own.
+  rs232_port: ${graph_dir}/ttyRIG    # the virtual box's pty link, which the driver opens (exclusively)
+  can_channel: uwarm-hil:${graph}    # the key naming this graph's private CAN bus (uwarm_driver.canbus)
+  node_ids: "[1, 2]"                 # the drives' node ids, joint 1 then joint 2 (driver.yaml canopen.node_ids)
 nodes:
   - name: recorder_node
     package: uwarm_tools
@@ -41,12 +46,13 @@ nodes:
     params: [config/arm.yaml, config/driver.yaml, "config/scenarios/${scenario}.yaml"]
     # rs232: the box on the pty; canopen: the CiA 402 drives, on a CAN bus between this process and
     # driver_node's (python-can udp_multicast, on this host only; the channel, the same in driver_node's
-    # entry, is a key naming this run's private bus: uwarm_driver.canbus), so the driver can die alone.
+    # entry, is a key naming this graph's private bus: uwarm_driver.canbus), so the driver can die alone.
     # Both keep their own time and watchdogs (driver.yaml). Hold: the arm waits at the start pose for the
     # controller's first torque, however long DDS discovery takes (driver.yaml). The plant: the
     # scenario's, as sim_node builds it (uwarm_virtual.plant_clock), start pose included.
     parameters: {transport: "${transport}", virtual_hold_until_torque: true,
-                 canopen.interface: udp_multicast, canopen.channel: "uwarm-hil:${config}:${run_dir}",
+                 canopen.interface: udp_multicast, canopen.channel: "${can_channel}",
+                 rs232.port: "${rs232_port}", canopen.node_ids: "${node_ids}",
                  virtual_plant_files: ["${config}/sim.yaml", "${config}/scenarios/${scenario}.yaml"]}
   - name: reference_node
     package: uwarm_control
@@ -63,4 +69,4 @@ nodes:
              "config/scenarios/${scenario}.yaml"]
     sections: [adrc_node]
     parameters: {transport: "${transport}", canopen.interface: udp_multicast,
-                 canopen.channel: "uwarm-hil:${config}:${run_dir}", composed: true, reference_sync: latest}
+                 canopen.channel: "${can_channel}", rs232.port: "${rs232_port}", canopen.node_ids: "${node_ids}", composed: true, reference_sync: latest}

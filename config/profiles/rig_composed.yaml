@@ -9,7 +9,8 @@
 # docs/live.md) arms it only when a person presses its arm button.
 # uwarm launch rig_composed [--arg transport=canopen|rs232] [--arg controller=adrc] [--arg run=NAME]
 # The arm's limits, model and mounting come from config/arm.yaml (commission them per rig);
-# the drive side (CAN interface and channel, node ids, serial port) from config/driver.yaml.
+# the drive side (CAN interface and channel, node ids, serial port) from config/driver.yaml, unless
+# given at launch: --arg rs232_port=/dev/... --arg can_interface=... --arg can_channel=can1 --arg node_ids=[3,4].
 description: the pool rig with the controller composed into driver_node - real drives + reference + recorder, wall clock, 20 Hz; starts disarmed
 args:
   transport: canopen                 # canopen: SocketCAN (driver.yaml canopen.*); rs232: the 9600 bps box (rs232.*)
@@ -23,6 +24,11 @@ args:
   live: true                         # the live bridge (live_node, docs/live.md): a Foxglove client at ws://<host>:<live_port>
   live_port: 8765                    # Foxglove's default port
   live_host: 0.0.0.0                 # every interface: the laptop at the pool (docs/live.md); 127.0.0.1: this host only
+  # The drive side; null: config/driver.yaml's (rs232.port, canopen.interface, canopen.channel, canopen.node_ids)
+  rs232_port: null                   # the box's serial port (a udev symlink)
+  can_interface: null                # python-can interface: socketcan, pcan, ...
+  can_channel: null                  # its channel: can0, ...
+  node_ids: null                     # the drives' node ids, joint 1 then joint 2: [1, 2]
 nodes:
   - name: recorder_node
     package: uwarm_tools
@@ -52,4 +58,5 @@ nodes:
     params: [config/arm.yaml, config/driver.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml, config/pid_fl.yaml, config/pid.yaml, "${model}"]
     sections: [adrc_node]
     parameters: {transport: "${transport}", composed: true, reference_sync: latest, controller: "${controller}",
-                 realtime.gc: idle, realtime.fifo_priority: 50}
+                 realtime.gc: idle, realtime.fifo_priority: 50, rs232.port: "${rs232_port}",
+                 canopen.interface: "${can_interface}", canopen.channel: "${can_channel}", canopen.node_ids: "${node_ids}"}

@@ -5,11 +5,14 @@
   else the copy uwarm_tools installs under its share (a deployed rig without sources).
 - ``package_file(package, path)``: a data file a package installs under share/ (the driver's EDS),
   else the same path in the source tree.
+- ``runtime_dir()``: this user's directory for a running graph's host-side endpoints (the virtual
+  box's pty link, the virtual hardware's locks): under the temporary directory, one per user.
 """
 
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 from .config import ConfigError
@@ -52,3 +55,8 @@ def package_file(package: str, relative: str) -> Path:
     if not path.is_file():
         raise ConfigError(f"{package} file {relative} not found (installed share or {path})")
     return path
+
+
+def runtime_dir() -> Path:
+    """``$TMPDIR/uwarm-<uid>`` (not created here): per user, so one user's links and locks are not another's."""
+    return Path(tempfile.gettempdir()) / f"uwarm-{os.getuid()}"

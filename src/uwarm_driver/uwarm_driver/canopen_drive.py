@@ -1,6 +1,10 @@
 """CiA 402 drives over CANopen (python-can + the ``canopen`` library): the rig's CAN transport.
 
-Start-up, per drive (``CanopenTransport.start``):
+Start-up (``CanopenTransport.start``) first looks at the bus for ``bus_check_s``: a SYNC, an NMT
+command, an RPDO to one of our drives or a heartbeat of our master node id means another master
+runs these drives, and the start is refused, naming what was heard (one master per bus). Drives
+that report OPERATIONAL with no master heard are a master that died (they quick-stopped on losing
+its heartbeat): they are taken over by the reset below. Then, per drive:
 
 1. NMT reset communication, wait for the boot-up message (the drive is PRE-OPERATIONAL).
 2. SDO: check 0x1000 is a CiA 402 device and 0x6076 (rated torque) equals the config; write
@@ -60,6 +64,8 @@ COMMAND_OBJECTS = (cia.CONTROLWORD, cia.TARGET_TORQUE)  # what the driver writes
 # what it reads, in any TPDO, into which field of a drive's record
 FEEDBACK_FIELDS = {cia.STATUSWORD: "statusword", cia.TORQUE_ACTUAL: "torque_permille",
                    cia.POSITION_ACTUAL: "position", cia.VELOCITY_ACTUAL: "velocity"}
+SYNC_COB = 0x080
+RPDO_COBS = (0x200, 0x300, 0x400, 0x500)  # + node id: RPDO1-4, CiA 301's predefined connection set
 VIRTUAL_BOOT_TIMEOUT_S = 30.0  # s: a virtual_hw_node coming up on a loaded 2-core machine (imports, plant compile)
 # python-can / SocketCAN error frame bits (linux/can/error.h): id CAN_ERR_BUSOFF, data[1] controller
 CAN_ERR_BUSOFF = 0x40
@@ -106,6 +112,7 @@ class CanopenConfig:
     master_heartbeat_ms: int = 100       # our heartbeat producer time
     abort_connection: int = cia.ABORT_QUICK_STOP  # 0x6007: the drives' own reaction to losing us
     feedback_timeout_periods: float = 3.0
+    bus_check_s: float = 0.25            # s: how long start-up listens for another master before taking the bus
     boot_timeout: float = 2.0
     state_timeout: float = 1.0
 
@@ -153,7 +160,7 @@ class CanopenTransport(Transport):
             mode=c["mode"], period=limits.period, heartbeat_ms=c["heartbeat_ms"],
             heartbeat_timeout=c["heartbeat_timeout_s"], master_node_id=c["master_node_id"],
             master_heartbeat_ms=c["master_heartbeat_ms"], abort_connection=c["abort_connection_option"],
-            feedback_timeout_periods=deadline_periods(p))
+            feedback_timeout_periods=deadline_periods(p), bus_check_s=c["bus_check_s"])
         if cfg.interface == UDP_MULTICAST:
             # The virtual drives are another process (virtual_hw_node), which may come up after us: wait
             # for their boot-up as long as a loaded machine may take to start a node, not a drive's 2 s.
@@ -199,10 +206,17 @@ class CanopenTransport(Transport):
     # ---- bring-up ------------------------------------------------------------------------------
     def start(self) -> None:
         cfg = self.cfg
-        self.network.listeners.append(_ErrorFrameListener(self))
+        watch = _MasterWatch(cfg.master_node_id, cfg.node_ids)
+        self.network.listeners += [_ErrorFrameListener(self), watch]
         if self._bus is None:
             self.network.bus = open_bus(cfg.interface, cfg.channel, cfg.bitrate)
         self.network.connect()
+        time.sleep(cfg.bus_check_s)  # listening: the notifier thread fills ``watch``
+        watch.active = False
+        if watch.heard:
+            raise CanopenError(f"CAN bus {cfg.interface} {cfg.channel!r} is in use by another master: heard "
+                               + ", ".join(watch.heard) + f" within {cfg.bus_check_s:g} s; refusing to start (one "
+                               "master per bus: stop the other driver first)")
         for node_id, rated in zip(cfg.node_ids, cfg.rated_torque_nm, strict=True):
             node = canopen.RemoteNode(node_id, cfg.eds)
             self.network.add_node(node)
@@ -429,6 +443,26 @@ class CanopenTransport(Transport):
                     d.node.sdo[cia.CONSUMER_HEARTBEAT][1].raw = 0
         finally:
             self.network.disconnect()
+
+
+class _MasterWatch(can.Listener):
+    """What start-up hears on the bus that only a master sends (to our drives, or as our node id)."""
+
+    def __init__(self, master_node_id: int, node_ids: Sequence[int]) -> None:
+        self.active = True
+        self.heard: list[str] = []
+        self._names = {SYNC_COB: "SYNC (0x080)", cia.HEARTBEAT_COB + master_node_id:
+                       f"the heartbeat of master node {master_node_id} (0x{cia.HEARTBEAT_COB + master_node_id:03X})"}
+        self._names.update({base + n: f"an RPDO to node {n} (0x{base + n:03X})" for base in RPDO_COBS
+                            for n in node_ids})
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if not self.active or msg.is_error_frame:
+            return
+        cid = msg.arbitration_id
+        name = "an NMT command (0x000)" if cid == 0 else self._names.get(cid)
+        if name is not None and name not in self.heard:
+            self.heard.append(name)
 
 
 class _ErrorFrameListener(can.Listener):

@@ -59,6 +59,8 @@ CANOPEN = ParamGroup("the CANopen transport (uwarm_driver.canopen_drive)", (
     Param("canopen.master_node_id", "int", 127, "our heartbeat's node id", lo=1, hi=127),
     Param("canopen.master_heartbeat_ms", "int", 100, "our heartbeat producer time, sent from the cycle [ms]",
           lo=10, hi=10_000),
+    Param("canopen.bus_check_s", "float", 0.25, "start-up listens this long for another master (SYNC, NMT, RPDOs "
+          "to our drives, our master id's heartbeat) and refuses a bus in use [s]", lo=0.05, hi=5.0),
     Param("canopen.abort_connection_option", "int", 3, "each drive's 0x6007 on losing us: 1 fault, 2 disable "
           "voltage, 3 quick stop", lo=1, hi=3),
 ))

@@ -1,9 +1,12 @@
 """The RS232 transport: frames of rs232.py over pyserial, with reconnect and backoff.
 
-The port disappearing (USB adapter unplugged, cable pulled on a pty) shows as an
-exception from pyserial or an open that fails: the link closes, reports it, and retries
-the open with exponential backoff (``backoff_min`` doubling to ``backoff_max``). The
-clock is injected so tests can check the retry schedule without sleeping.
+The port is opened exclusively (``serial_port.open_port``): one held by another process at
+start-up is refused (``start`` raises, naming the port and its holder), so two drivers never share
+a box. The port disappearing (USB adapter unplugged, cable pulled on a pty) shows as an
+exception from pyserial or an open that fails: the link closes, reports it (what to check, in
+``serial_port.explain``'s words), and retries the open with exponential backoff (``backoff_min``
+doubling to ``backoff_max``). The clock is injected so tests can check the retry schedule without
+sleeping.
 
 The box has a watchdog of its own (``watchdog_s``, config/driver.yaml ``rs232.watchdog_s``):
 no valid command frame for that long and it zeroes the torque by itself, says so in every
@@ -27,6 +30,7 @@ from . import cia402 as cia
 from . import rs232, units
 from .cia402 import state_of
 from .driver_params import RS232
+from .serial_port import PortBusyError, explain, open_port
 from .transport import DriveLimits, Event, JointReading, Transport
 
 
@@ -58,7 +62,7 @@ class SerialLink(Transport):
                  opener: Callable[..., Any] | None = None) -> None:
         self.cfg = config
         self.clock = clock
-        self._open = opener or (lambda port, baud: serial.Serial(port, baud, timeout=0, write_timeout=0.2))
+        self._open = opener or open_port
         self.port: Any = None
         self.decoder = rs232.StreamDecoder(expect=(rs232.TYPE_FEEDBACK,))
         self.seq = 0
@@ -79,9 +83,11 @@ class SerialLink(Transport):
         return self.port is not None
 
     def start(self) -> None:
-        self._try_open()
+        """Open the port; one that another process holds is refused (raises). A port not there yet
+        (the adapter, or HIL's virtual box, still coming) is a fault, and is retried."""
+        self._try_open(refuse_busy=True)
 
-    def _try_open(self) -> bool:
+    def _try_open(self, refuse_busy: bool = False) -> bool:
         now = self.clock()
         if now < self.next_attempt:
             return False
@@ -89,11 +95,14 @@ class SerialLink(Transport):
         try:
             self.port = self._open(self.cfg.port, self.cfg.baudrate)
         except (serial.SerialException, OSError) as exc:
+            err = explain(self.cfg.port, exc)
+            if refuse_busy and isinstance(err, PortBusyError):
+                raise err from None
             self.port = None
             self.next_attempt = now + self.backoff
             self.backoff = min(self.backoff * 2.0, self.cfg.backoff_max)
             if not self._down_reported:
-                self._events.append(Event("fault", "serial", 0, f"cannot open {self.cfg.port}: {exc}"))
+                self._events.append(Event("fault", "serial", 0, str(err)))
                 self._down_reported = True
             return False
         if self._down_reported:

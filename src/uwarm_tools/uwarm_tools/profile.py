@@ -6,11 +6,20 @@ defaults and the command line. A node with ``when: "${arg}"`` is in the graph on
 argument is true (``--arg live=true`` adds the live bridge); anything but true or false is
 refused. This module only reads and checks; it starts nothing, so the ROS launch file and the
 uwarm launcher build the same graph from the same code.
+
+An argument whose default is ``null`` is unset unless given: an inline parameter that is exactly
+that argument is then left out, so the node's params files decide (the rig's port comes from
+config/driver.yaml unless ``--arg rs232_port=...``). Beside the arguments a profile may use
+``${config}`` (its config/ directory), ``${scenario_duration_s}``, and this graph's own names on
+the host, from the ROS domain (``graph_names``): ``${graph}`` and ``${graph_dir}``. Two graphs on
+two domains never share them; two on one domain would cross-talk over DDS anyway, and are then
+refused by the hardware they would share.
 """
 
 from __future__ import annotations
 
 import contextlib
+import os
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -19,7 +28,7 @@ from typing import Any
 
 import yaml
 from uwarm_core.config import ConfigError, load_params, load_yaml
-from uwarm_core.paths import config_dir
+from uwarm_core.paths import config_dir, runtime_dir
 from uwarm_driver.transport import BUILTIN
 
 _VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
@@ -49,17 +58,31 @@ def parameter_choices() -> dict[tuple[str, str], tuple[str, ...]]:
             ("driver_node", "transport"): TRANSPORTS}
 
 
+def declared_params() -> dict[tuple[str, str], Any]:
+    """(executable, parameter) -> its declaration (uwarm_core.params.Param), for the declared nodes."""
+    from .paramdocs import declared_nodes
+
+    return {(node.node, p.name): p for node in declared_nodes() for p in node.params if not p.pattern}
+
+
 def _check_choices(raw: Mapping[str, Any], node: Mapping[str, Any], where: str,
-                   choices: Mapping[tuple[str, str], tuple[str, ...]]) -> None:
+                   choices: Mapping[tuple[str, str], tuple[str, ...]],
+                   declared: Mapping[tuple[str, str], Any] | None = None) -> None:
+    """Each inline parameter against its closed choices and, where declared, its type and range."""
     for key, value in (node.get("parameters") or {}).items():
-        allowed = choices.get((node["executable"], key))
-        if allowed is None or value in allowed:
-            continue
         source = (raw.get("parameters") or {}).get(key)
         arg = _VAR.fullmatch(source) if isinstance(source, str) else None
         what = f"--arg {arg.group(1)}={value}" if arg else f"parameter {key} = {value!r}"
-        raise ProfileError(f"{where} ({node['name']}): {what} is not a valid {node['executable']} {key}; "
-                           f"allowed: {', '.join(allowed)}")
+        allowed = choices.get((node["executable"], key))
+        if allowed is not None and value not in allowed:
+            raise ProfileError(f"{where} ({node['name']}): {what} is not a valid {node['executable']} {key}; "
+                               f"allowed: {', '.join(allowed)}")
+        param = (declared or {}).get((node["executable"], key))
+        if param is not None and arg is not None:
+            try:
+                param.read({key: value})
+            except ConfigError as exc:
+                raise ProfileError(f"{where} ({node['name']}): {what}: {exc}") from exc
 
 
 NICE_MAX = 19  # Linux's lowest priority
@@ -110,7 +133,7 @@ class Profile:
     name: str
     description: str
     nodes: tuple[NodeSpec, ...]
-    variables: Mapping[str, str]
+    variables: Mapping[str, str | None]
 
     def part(self, only: Sequence[str] = (), without: Sequence[str] = ()) -> Profile:
         """The nodes of this graph that run on one host (``only`` these, or all ``without`` those):
@@ -141,31 +164,65 @@ def config_root() -> Path:
         raise ProfileError(str(exc)) from exc
 
 
+def graph_names(environ: Mapping[str, str] = os.environ) -> dict[str, str]:
+    """``graph`` (``d<ROS_DOMAIN_ID>``) and ``graph_dir`` (this user's runtime directory for it): the
+    keys of a graph's host-side endpoints, the virtual box's pty link and the virtual CAN bus."""
+    graph = f"d{int(environ.get('ROS_DOMAIN_ID') or 0)}"
+    return {"graph": graph, "graph_dir": str(runtime_dir() / graph)}
+
+
+class _Unset:
+    """An inline parameter fed by an unset argument: left out of the node's parameters."""
+
+
+UNSET = _Unset()
+
+
 def available_profiles(root: Path | None = None) -> list[str]:
     root = root or config_root()
     return sorted(p.stem for p in (root / "config" / "profiles").glob("*.yaml"))
 
 
-def _substitute(value: Any, variables: Mapping[str, str], where: str) -> Any:
+def _typed(text: str) -> Any:
+    """A bool, a number or a list of numbers if ``text`` reads as one (``--arg node_ids=[3,4]``), else ``text``."""
+    try:
+        typed = yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+    if isinstance(typed, (bool, int, float)):
+        return typed
+    if isinstance(typed, list) and typed and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                 for v in typed):
+        return typed
+    return text
+
+
+def _substitute(value: Any, variables: Mapping[str, str | None], where: str) -> Any:
     if isinstance(value, str):
+        whole = _VAR.fullmatch(value)
+        if whole and whole.group(1) in variables and variables[whole.group(1)] is None:
+            return UNSET
+
         def repl(m: re.Match[str]) -> str:
             key = m.group(1)
             if key not in variables:
                 raise ProfileError(f"{where}: unknown substitution ${{{key}}}; "
                                    f"known: {sorted(variables)}")
+            if variables[key] is None:
+                raise ProfileError(f"{where}: ${{{key}}} has no value (its default is null): give --arg {key}=...")
             return str(variables[key])
         text = _VAR.sub(repl, value)
-        # A value that was exactly one substitution becomes a bool or number if it reads as one
-        # (use_sim_time: ${sim_time}); anything else stays text (dates, paths, names).
-        if _VAR.fullmatch(value) and text:
-            typed = yaml.safe_load(text)
-            if isinstance(typed, (bool, int, float)):
-                return typed
-        return text
+        # A value that was exactly one substitution becomes a bool, number or list of numbers if it
+        # reads as one (use_sim_time: ${sim_time}); anything else stays text (dates, paths, names).
+        return _typed(text) if whole and text else text
     if isinstance(value, list):
-        return [_substitute(v, variables, where) for v in value]
+        items = [_substitute(v, variables, where) for v in value]
+        if any(v is UNSET for v in items):
+            raise ProfileError(f"{where}: an argument with no value (default null) in a list: give it with --arg")
+        return items
     if isinstance(value, dict):
-        return {k: _substitute(v, variables, f"{where}.{k}") for k, v in value.items()}
+        out = {k: _substitute(v, variables, f"{where}.{k}") for k, v in value.items()}
+        return {k: v for k, v in out.items() if v is not UNSET}
     return value
 
 
@@ -231,12 +288,14 @@ def load_profile(name: str, overrides: Mapping[str, str] | None = None,
     unknown = sorted(set(overrides or {}) - set(defaults))
     if unknown:
         raise ProfileError(f"profile '{name}' has no argument(s) {unknown}; its arguments: {sorted(defaults)}")
-    variables = {k: str(v) for k, v in defaults.items()}
+    variables: dict[str, str | None] = {k: None if v is None else str(v) for k, v in defaults.items()}
     variables.update({k: str(v) for k, v in (overrides or {}).items()})
     variables["config"] = str(root / "config")
+    variables.update(graph_names())
     # Arguments may refer to each other (run_dir: bags/${run}); resolve in order.
     for key in list(defaults):
-        variables[key] = str(_substitute(variables[key], variables, f"profile '{name}' args.{key}"))
+        if variables[key] is not None:
+            variables[key] = str(_substitute(variables[key], variables, f"profile '{name}' args.{key}"))
     if "scenario" in variables:
         # ${scenario_duration_s}: the scenario's own length, for the nodes that end a wall-clock run
         # with it; an unknown scenario is reported below, where its params file is looked for.
@@ -253,6 +312,7 @@ def load_profile(name: str, overrides: Mapping[str, str] | None = None,
     # before the first node starts), so it is built only when an --arg feeds a parameter, or ``strict``.
     given = set(overrides or {})
     choices: dict[tuple[str, str], tuple[str, ...]] | None = None
+    declared: dict[tuple[str, str], Any] | None = None
     for i, raw in enumerate(raw_nodes):
         where = f"profile '{name}' nodes[{i}]"
         if not isinstance(raw, dict):
@@ -268,7 +328,8 @@ def load_profile(name: str, overrides: Mapping[str, str] | None = None,
             continue
         if strict or _fed_by(raw, given):
             choices = choices if choices is not None else parameter_choices()
-            _check_choices(raw, node, where, choices)
+            declared = declared if declared is not None else declared_params()
+            _check_choices(raw, node, where, choices, declared)
         params_files = []
         for p in node.get("params") or []:
             fp = Path(p) if Path(p).is_absolute() else root / p

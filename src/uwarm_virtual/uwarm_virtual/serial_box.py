@@ -136,6 +136,7 @@ class VirtualSerialBox:
         master, slave = os.openpty()
         tty.setraw(slave)  # binary frames: no echo, no line discipline
         self._master, self._slave = master, slave
+        self.link.parent.mkdir(mode=0o700, parents=True, exist_ok=True)  # a graph's own directory (hil profiles)
         tmp = self.link.with_name(self.link.name + ".tmp")
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()

@@ -10,6 +10,11 @@
   real ones would. With ``canopen.interface: virtual`` (python-can's in-process bus) the
   drives can only live in driver_node (``transport: virtual_canopen``, inprocess.py): this node idles.
 
+One graph's hardware: before it starts, the node claims its endpoint on this host (the pty link, or
+the bus key) with a lock of its own (``uwarm_core.host_locks``): a second virtual_hw_node given the
+same one (another graph on this ROS domain, where the hil profiles derive both) is refused with
+the holder named, and never re-points a link or joins a bus another graph's driver is using.
+
 Both model their link's delay (``link_timing``: the log's first line says how much), run the
 scenario's plant (``plant_clock.virtual_plant``) on its own clock and say in the log what a
 test or an operator watches the hardware for: torque on / off, a watchdog's trip (with the
@@ -18,10 +23,14 @@ time since the master was last heard and the torque it took away), the arm at re
 
 from __future__ import annotations
 
+import hashlib
 import os
+from pathlib import Path
 
 from rclpy.node import Node
-from uwarm_core.config import control_rate_hz
+from uwarm_core.config import ConfigError, control_rate_hz
+from uwarm_core.host_locks import Claim, ResourceBusyError
+from uwarm_core.paths import runtime_dir
 from uwarm_driver.driver_params import CANOPEN, DRIVER_OWN, RS232
 from uwarm_ros.params import declare_params
 from uwarm_ros.rosutil import event_sink, make_node_options, run_node
@@ -29,6 +38,14 @@ from uwarm_sim.plant import warm_up
 
 from .plant_clock import virtual_plant
 from .virtual_params import VIRTUAL, VIRTUAL_HW_NODE, VIRTUAL_HW_OWN
+
+
+def claim_endpoint(transport: str, link: str, channel: str) -> Claim:
+    """This process's exclusive claim on the box's pty link or the virtual bus's key."""
+    if transport == "rs232":
+        return Claim(Path(link + ".lock"), f"the virtual RS232 box's link {link}")
+    key = hashlib.sha256(channel.encode()).hexdigest()[:16]
+    return Claim(runtime_dir() / f"can-{key}.lock", f"the virtual CAN bus {channel!r}")
 
 
 class VirtualHwNode(Node):
@@ -44,6 +61,10 @@ class VirtualHwNode(Node):
             self.get_logger().info("transport canopen on the in-process virtual bus: the virtual drives run in "
                                    "driver_node; nothing here")
             return
+        if transport == "rs232" and not own["rs232.port"]:
+            raise ConfigError("config key 'rs232.port' is empty: give the box's pty link, one of this graph's own "
+                              "(the hil profiles derive it from the ROS domain)")
+        self.claim = claim_endpoint(transport, own["rs232.port"], own["canopen.channel"])
         plant, timing = virtual_plant(p, transport)
         self.get_logger().info(timing.describe() if timing is not None else
                                "virtual_wire_time false: no link timing, the plant's actuators.command_delay_s alone")
@@ -82,11 +103,18 @@ class VirtualHwNode(Node):
     def destroy_node(self) -> None:
         if self.hardware is not None:
             self.hardware.stop()
+        if getattr(self, "claim", None) is not None:
+            self.claim.release()
         super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(VirtualHwNode, args)
+    try:
+        return run_node(VirtualHwNode, args)
+    except ResourceBusyError as exc:
+        print(f"virtual_hw_node refused: {exc}: another graph on this host uses it (the hil profiles derive it "
+              "from the ROS domain: give this graph a ROS_DOMAIN_ID of its own)", flush=True)
+        return 2
 
 
 if __name__ == "__main__":

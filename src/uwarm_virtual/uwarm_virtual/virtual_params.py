@@ -32,7 +32,8 @@ VIRTUAL_HW_OWN = ParamGroup("the virtual hardware node (uwarm_virtual.virtual_hw
     Param("canopen.interface", "str", "virtual", "the drives' python-can bus (udp_multicast in the hil profile; "
           "virtual: in driver_node's process only, so nothing here)"),
     Param("canopen.channel", "str", "uwarm", "the bus's channel (udp_multicast: the key the driver is given too)"),
-    Param("rs232.port", "str", "/tmp/uwarm-ttyRIG", "where the box's pty link is made (the driver's rs232.port)"),
+    Param("rs232.port", "str", "", "where the box's pty link is made (the driver's rs232.port): the hil profiles "
+          "derive one per graph; required for transport rs232"),
 ))
 SHARED_WITH_DRIVER = ParamGroup("what the driver reads too (uwarm_driver.driver_params)", (
     DRIVER_OWN["rated_torque"], RS232["rs232.watchdog_s"], RS232["rs232.baudrate"], CANOPEN["canopen.node_ids"]))
