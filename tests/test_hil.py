@@ -103,22 +103,13 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, prof
     # controller at the clean stop (the driver disarms first, and says so).
     assert "[ERROR]" not in out.stdout, [ln for ln in out.stdout.splitlines() if "[ERROR]" in ln]
 
-    from uwarm_tools.report.runs import load_run
-
     bag = run_dir / f"{run_dir.name}.mcap"
-    run = load_run(bag)
+    run, got = eq17_analysis(root, bag)
     assert run.command_t is not None and len(run.command_t) > 50
     np.testing.assert_allclose(run.q[0], START, atol=ENCODER_COUNT_RAD)  # the scenario's pose, held until torque
-    # Until the start the reference is the arm's pose at rest, and the arm holds it; the reference
-    # is then Eq. 17 from its own t = 0 (its approach apart), judged from there.
-    from uwarm_control.reference_sources import make_analytic
     from uwarm_core.config import load_params
-    from uwarm_tools.report.engagement import analyse
 
     cfg = root / "config"
-    eq17 = make_analytic(load_params([cfg / "arm.yaml", cfg / "reference.yaml", cfg / "scenarios" / f"{SCENARIO}.yaml"],
-                                     "reference_node"))
-    got = analyse(run.t, run.q, run.qd, run.command_t, run.command, eq17.sample)
     # The recorded reference is Eq. 17 from t0 (matched to the driver's stamps on another wall clock,
     # so the reference timer's jitter shows: 1.1 mrad RMS once on a loaded machine; Eq. 17 spans 0.5 rad).
     assert got.hold_max_rad < 0.02 and got.reference_fit < 5e-3, got.summary()
@@ -143,16 +134,9 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, prof
     wire_ms = timing.wire_s(rs232.COMMAND_FRAME_BYTES + rs232.FEEDBACK_FRAME_BYTES) * 1e3
     assert p50 and p50[-1] >= wire_ms, (p50[-3:], wire_ms)  # canopen: no wire, 0 ms
 
-    # The pure-sim run of the same scenario (offline: the lockstep graph's loop) over the same
-    # stretch of Eq. 17, from its t = 0 (lockstep starts there, 0.1 rad off; the HIL approached it),
-    # given the link's delay from sample to torque.
-    from uwarm_control.offline import run_scenario
-
-    sim = run_scenario(root / "config", SCENARIO, sim_overrides={
-        "duration_s": window, "actuators.command_delay_s": round(timing.sample_to_torque_s, 6)})
-    rmse_sim = sim.rmse()
+    rmse_sim = lone_sim_rmse(root, window, timing)
     for j, joint in enumerate(("joint1", "joint2")):
-        if rmse_hil[j] > 1.2 * rmse_sim[j] + ENCODER_COUNT_RAD:  # say where and what the graph logged
+        if rmse_hil[j] > band_of(rmse_sim)[j]:  # say where and what the graph logged
             e = np.abs(err[:, j])
             tj = run.t[judged]
             worst = [(round(float(tj[k]), 2), round(float(e[k]), 4)) for k in np.argsort(e)[-5:]]
@@ -164,6 +148,37 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, prof
     print(f"\n{profile} {transport}: Eq. 17 from {t0:.3f} s, controller from {run.command_t[0]:.2f} s, "
           f"window {window:.2f} s; "
           f"RMSE hil {rmse_hil.tolist()}, sim {rmse_sim.tolist()} ({timing.describe()})")
+
+
+def eq17_analysis(root: Path, bag: Path) -> tuple[Any, Any]:
+    """(the run, its engagement analysis): until the start the reference is the arm's pose at rest, and the
+    arm holds it; the reference is then Eq. 17 from its own t = 0 (its approach apart), judged from there."""
+    from uwarm_control.reference_sources import make_analytic
+    from uwarm_core.config import load_params
+    from uwarm_tools.report.engagement import analyse
+    from uwarm_tools.report.runs import load_run
+
+    run = load_run(bag)
+    cfg = root / "config"
+    eq17 = make_analytic(load_params([cfg / "arm.yaml", cfg / "reference.yaml", cfg / "scenarios" / f"{SCENARIO}.yaml"],
+                                     "reference_node"))
+    return run, analyse(run.t, run.q, run.qd, run.command_t, run.command, eq17.sample)
+
+
+def lone_sim_rmse(root: Path, window_s: float, timing: Any) -> np.ndarray:
+    """The pure-sim run of the same scenario (offline: the lockstep graph's loop) over the same stretch of
+    Eq. 17, from its t = 0 (lockstep starts there, 0.1 rad off; the HIL approached it), given the link's
+    delay from sample to torque: the RMSE per joint a HIL run is judged against."""
+    from uwarm_control.offline import run_scenario
+
+    sim = run_scenario(root / "config", SCENARIO, sim_overrides={
+        "duration_s": window_s, "actuators.command_delay_s": round(timing.sample_to_torque_s, 6)})
+    return sim.rmse()
+
+
+def band_of(rmse_sim: np.ndarray) -> np.ndarray:
+    """The most a HIL run's RMSE may be per joint: 1.2x the pure sim's, plus an encoder count (see above)."""
+    return 1.2 * np.asarray(rmse_sim) + ENCODER_COUNT_RAD
 
 
 HOLD_S = 3.0  # the person's pause between `uwarm arm` and `uwarm start`: the hold that is judged
