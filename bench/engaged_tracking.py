@@ -45,16 +45,13 @@ def one_run(name: str, tmp: Path, hold_s: float, track_s: float) -> dict[str, ob
     domain = random.randint(1, 101)
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "UWARM_RT_GC": "idle", "UWARM_RT_FIFO": "50"}
     run_dir = tmp / f"{name}-{domain}"
-    port = tmp / f"tty-{domain}"
     args = [*CONFIGS[name], "--arg", f"scenario={SCENARIO}", "--arg", f"run={run_dir.name}", "--arg",
             f"run_dir={run_dir}"]
-    # A config copy: a private pty link per run (driver.yaml rs232.port), and a scenario that runs
-    # until the person stops it (the sim's scenario time starts at the arming, the hold eats into it).
+    # A config copy (the pty link is the graph's own: the hil profiles derive it from the domain), and a
+    # scenario that runs until the person stops it (the sim's scenario time starts at the arming, the hold
+    # eats into it).
     shutil.copytree(ROOT / "config", tmp / f"cfg-{domain}" / "config")
     cfg = tmp / f"cfg-{domain}" / "config"
-    drv = yaml.safe_load((cfg / "driver.yaml").read_text())
-    drv["/**"]["ros__parameters"]["rs232"]["port"] = str(port)
-    (cfg / "driver.yaml").write_text(yaml.safe_dump(drv))
     scen = cfg / "scenarios" / f"{SCENARIO}.yaml"
     doc = yaml.safe_load(scen.read_text())
     doc["sim_node"]["ros__parameters"]["duration_s"] = 600.0

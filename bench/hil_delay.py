@@ -94,7 +94,6 @@ def one_case(name: str, tmp: Path, track_s: float) -> dict[str, Any]:
     shutil.copytree(ROOT / "config", cfg)
     drv = yaml.safe_load((cfg / "driver.yaml").read_text())
     shared = drv["/**"]["ros__parameters"]
-    shared["rs232"]["port"] = str(ws / "ttyRIG")  # a pty link of this run's own
     for key, value in overrides.items():
         _set(shared, key, value)
     (cfg / "driver.yaml").write_text(yaml.safe_dump(drv))

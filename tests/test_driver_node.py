@@ -131,7 +131,9 @@ def test_arm_refused_while_fault_active(ros_workspace, domain, rclpy_context, tm
         res = _call(rclpy_context, node, arm)
         assert not res.success and "fault active" in res.message and "serial" in res.message
         err = [d for d in diags if d.status[0].level == d.status[0].ERROR][-1]
-        assert "cannot open" in err.status[0].message
+        missing = tmp_path / "no-such-tty"  # the port by name, and what to check
+        assert f"cannot open serial port {missing}: no such device: is the USB-serial adapter plugged in" in \
+            err.status[0].message
     finally:
         proc.terminate()
         proc.communicate(timeout=20)

@@ -300,15 +300,14 @@ def test_driver_killed_controller_stops_commanding(ros_workspace, domain, rclpy_
 @pytest.mark.timeout(150)
 def test_rig_profile_without_hardware_stays_disarmed_and_says_why(ros_workspace, domain, tmp_path):
     """`uwarm launch rig` on a machine with no CAN interface: the driver reports the start-up
-    failure (log and /diagnostics at ERROR), publishes no joint state, so nothing commands; a
-    person's `uwarm arm` is refused with that reason (exit 1), `uwarm status` leads with the
-    plant's FAULT, and `uwarm start` is refused (the plant is not armed)."""
-    root, env = _workspace(tmp_path)
-    driver = yaml.safe_load((root / "config" / "driver.yaml").read_text())
-    driver["driver_node"]["ros__parameters"]["canopen"]["channel"] = "uwarm-no-such-can"  # never present
-    (root / "config" / "driver.yaml").write_text(yaml.safe_dump(driver))
+    failure (log and /diagnostics at ERROR) naming the interface and what to check, publishes no
+    joint state, so nothing commands; a person's `uwarm arm` is refused with that reason (exit 1),
+    `uwarm status` leads with the plant's FAULT, and `uwarm start` is refused (the plant is not armed).
+    The channel is a launch argument (no file edit)."""
+    _, env = _workspace(tmp_path)
     run_dir = tmp_path / "rig"
-    cmd = [sys.executable, "-m", "uwarm_tools.cli", "launch", "rig", "--arg", "run=rig", "--arg", f"run_dir={run_dir}"]
+    cmd = [sys.executable, "-m", "uwarm_tools.cli", "launch", "rig", "--arg", "run=rig", "--arg", f"run_dir={run_dir}",
+           "--arg", "can_channel=uwarm-no-such-can"]  # never present
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     out = _Output(proc)
 
@@ -321,6 +320,9 @@ def test_rig_profile_without_hardware_stays_disarmed_and_says_why(ros_workspace,
         arm = uwarm("arm", "--wait", "30")
         assert arm.returncode == 1, arm.stdout + arm.stderr
         assert "arm refused: fault active" in arm.stdout and "start-up failed" in arm.stdout, arm.stdout
+        # What to check, not a bare errno: the interface by name, and where to look.
+        assert "cannot open CAN bus socketcan 'uwarm-no-such-can': no CAN interface 'uwarm-no-such-can'" in arm.stdout
+        assert "`ip link`" in arm.stdout and "--arg can_channel" in arm.stdout, arm.stdout
         status = uwarm("status", "--wait", "3")
         assert status.stdout.splitlines()[0].startswith("plant: FAULT (canopen"), status.stdout
         start = uwarm("start", "--wait", "30")

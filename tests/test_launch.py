@@ -265,6 +265,42 @@ def test_rig_profile_is_the_real_rig_and_starts_disarmed():
     assert load_profile("rig", {"transport": "rs232"}).nodes[-1].parameters["transport"] == "rs232"
 
 
+def test_the_drive_side_is_set_at_launch_and_each_hil_graph_has_its_own_endpoints(monkeypatch):
+    """Port, CAN interface and channel, node ids: launch arguments. Not given, the rig keeps driver.yaml's
+    (an argument defaulting to null leaves its parameter out); a bad one is refused before anything starts.
+    The hil profiles derive the box's pty link and the CAN bus key from the ROS domain, for both nodes."""
+    from uwarm_core.paths import runtime_dir
+    from uwarm_tools.profile import ProfileError, load_profile
+
+    keys = ("rs232.port", "canopen.interface", "canopen.channel", "canopen.node_ids")
+
+    def drive_side(name: str, args: dict[str, str]) -> dict[str, dict]:
+        return {n.name: {k: n.parameters[k] for k in keys if k in n.parameters}
+                for n in load_profile(name, args).nodes if n.name in ("driver_node", "virtual_hw_node")}
+
+    for rig in ("rig", "rig_composed"):
+        assert drive_side(rig, {}) == {"driver_node": {}}  # config/driver.yaml decides
+        given = {"rs232_port": "/dev/ttyUSB1", "can_interface": "pcan", "can_channel": "PCAN_USBBUS1",
+                 "node_ids": "[3,4]"}
+        assert drive_side(rig, given)["driver_node"] == dict(zip(keys, ["/dev/ttyUSB1", "pcan", "PCAN_USBBUS1", [3, 4]],
+                                                                 strict=True))
+        with pytest.raises(ProfileError, match=r"--arg node_ids=\[3, 200\]: config key 'canopen.node_ids\[1\]' = "
+                                               r"200 is out of range; allowed range \[1, 127\]"):
+            load_profile(rig, {"node_ids": "[3,200]"})
+    graphs = {}
+    for d in (5, 6):
+        monkeypatch.setenv("ROS_DOMAIN_ID", str(d))
+        for hil in ("hil", "hil_composed"):
+            side = drive_side(hil, {})
+            assert side["driver_node"] == side["virtual_hw_node"], side  # one link, one bus, one set of ids
+            graphs[(d, hil)] = side["driver_node"]
+        assert graphs[(d, "hil")] == graphs[(d, "hil_composed")] == {
+            "rs232.port": str(runtime_dir() / f"d{d}" / "ttyRIG"), "canopen.interface": "udp_multicast",
+            "canopen.channel": f"uwarm-hil:d{d}", "canopen.node_ids": [1, 2]}
+    assert drive_side("hil", {"rs232_port": "/tmp/x/tty", "can_channel": "k"})["virtual_hw_node"]["rs232.port"] == \
+        "/tmp/x/tty"
+
+
 def test_a_profile_splits_into_one_hosts_part_by_node_names():
     from uwarm_tools.profile import ProfileError, load_profile
 
