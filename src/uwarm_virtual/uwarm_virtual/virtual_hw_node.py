@@ -53,6 +53,7 @@ class VirtualHwNode(Node):
         super().__init__("virtual_hw_node", **make_node_options())
         p = declare_params(self, VIRTUAL_HW_NODE)
         self.hardware: object | None = None
+        self.claim: Claim | None = None
         own = {q.name: q.read(p) for q in VIRTUAL_HW_OWN}
         transport, interface = own["transport"], own["canopen.interface"]
         if transport == "canopen" and interface == "virtual":
@@ -103,7 +104,7 @@ class VirtualHwNode(Node):
     def destroy_node(self) -> None:
         if self.hardware is not None:
             self.hardware.stop()
-        if getattr(self, "claim", None) is not None:
+        if self.claim is not None:
             self.claim.release()
         super().destroy_node()
 
