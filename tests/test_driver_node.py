@@ -141,6 +141,45 @@ def test_arm_refused_while_fault_active(ros_workspace, domain, rclpy_context, tm
 
 
 @pytest.mark.timeout(60)
+def test_a_second_driver_on_a_held_port_is_refused_naming_the_port_and_holder(ros_workspace, domain, rclpy_context,
+                                                                              tmp_path):
+    """The box's port held by a first driver (this test's process): driver_node's start is refused, on its
+    log and /diagnostics, with the port and the holder named, and it stays disarmed (no retry)."""
+    import os
+
+    from diagnostic_msgs.msg import DiagnosticArray
+    from uwarm_driver.serial_link import SerialConfig, SerialLink
+
+    master, slave = os.openpty()
+    link = tmp_path / "ttyBOX"
+    link.symlink_to(os.ttyname(slave))
+    first = SerialLink(SerialConfig(str(link), (6.8, 4.2)))
+    first.start()
+    node = rclpy_context.create_node("driver_test_peer_busy")
+    diags: list[DiagnosticArray] = []
+    node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
+    proc = _start(tmp_path, {"transport": "rs232", "rs232": {"port": str(link)}})
+    try:
+        assert first.connected
+
+        def refusals() -> list[str]:  # this driver's (its port is the test's own), whatever else is on the domain
+            return [st.message for d in diags for st in d.status if st.level == st.ERROR and str(link) in st.message]
+
+        assert _spin(rclpy_context, node, refusals, 30), [st.message for d in diags for st in d.status][-5:]
+        err = refusals()[-1]
+        assert f"start-up failed: serial port {link} is in use (held by pid {os.getpid()}" in err, err
+        assert "one driver per port" in err
+    finally:
+        proc.terminate()
+        out, _ = proc.communicate(timeout=20)
+        node.destroy_node()
+        first.close()
+        os.close(master)
+        os.close(slave)
+    assert f"transport start-up failed: serial port {link} is in use" in out, out[-3000:]
+
+
+@pytest.mark.timeout(60)
 def test_emcy_mid_run_disarms_zero_torque_cause_on_diagnostics(ros_workspace, domain, rclpy_context, tmp_path):
     """Armed and commanded, a drive sends an EMCY (the in-process virtual drive, via the HIL hook):
     disarmed, zero torque, the code and its text in /driver/status and /diagnostics (ERROR)."""
