@@ -62,6 +62,9 @@ class Claim:
     def __init__(self, lock: Path, what: str) -> None:
         self.lock, self.what = lock, what
         lock.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+        owner = lock.parent.stat().st_uid
+        if owner != os.getuid():  # a directory another user made in a shared /tmp: not a place for our endpoints
+            raise ResourceBusyError(f"{what}: its directory {lock.parent} belongs to uid {owner}, not to this user")
         self._fd: int | None = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o600)
         try:
             fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
