@@ -14,7 +14,7 @@ import subprocess
 import numpy as np
 import pytest
 import yaml
-from support import RT_ENV, pick_domain
+from support import RT_ENV, pick_domain, release_domain
 from test_hil import (
     JUDGED_MIN_S,
     SCENARIO,
@@ -58,9 +58,14 @@ def test_two_rs232_hil_graphs_on_two_domains_run_side_by_side(ros_workspace, dom
     doc = yaml.safe_load(scen.read_text())
     doc["sim_node"]["ros__parameters"]["duration_s"] = SCENARIO_S
     scen.write_text(yaml.safe_dump(doc))
-    other = domain
-    while other == domain:
-        other = pick_domain()
+    other = pick_domain()  # held host-wide, as the fixture's: no other test's graph on it
+    try:
+        _run_side_by_side(root, env, tmp_path, domain, other)
+    finally:
+        release_domain(other)
+
+
+def _run_side_by_side(root, env: dict[str, str], tmp_path, domain: int, other: int) -> None:
     graphs = {}
     for name, d in (("a", domain), ("b", other)):
         run_dir = tmp_path / f"hil-{name}"

@@ -29,6 +29,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from uwarm_core.config import ConfigError, control_rate_hz, refuse_retired
 from uwarm_core.engagement import CycleClock, Engagement, deadline_periods
+from uwarm_core.events import Throttle
 from uwarm_core.loop_stats import ERROR, OK, WARN, LoopStats
 from uwarm_core.model import ARM
 from uwarm_core.names import DRIVER_STATUS, JOINT_COMMAND, JOINT_STATES, joint_order
@@ -48,9 +49,10 @@ from uwarm_ros.rosutil import (
 from uwarm_msgs.msg import ActuatorStatus, JointTorqueCommand
 
 from .driver_params import DRIVER_OWN, driver_node_params
-from .limits import CommandFilter, limits_from_params
+from .limits import CommandFilter, inside_pose, limits_from_params, outside
 from .transport import DriveLimits, make_transport
 
+LIMIT_LOG_S = 1.0  # a limit the filter applies every period is logged at most once a second
 RETIRED = {"canopen.virtual_hardware": "was replaced by transport: virtual_canopen (package uwarm_virtual)"}
 
 
@@ -70,6 +72,8 @@ class DriverNode(Node):
         for w in warnings:
             self.get_logger().warning(w)
         self.filter = CommandFilter(self.limits)
+        self.last_q: list[float] | None = None  # the last positions published (the arming checks the limits on them)
+        self.limit_log = Throttle(LIMIT_LOG_S)
         self.engagement = Engagement.for_period(self.period, deadline_periods(p))
         self.cycle_clock = CycleClock(self.period)
         self.transport = make_transport(p, DriveLimits(self.period, rated, tuple(self.limits.torque)))
@@ -87,10 +91,13 @@ class DriverNode(Node):
                                          on_ready=lambda: self.diag.publish())  # uwarm arm waits for it
         else:
             self.control.subscribe(JointTorqueCommand, JOINT_COMMAND, STATE_QOS, self.on_command)
+        self.grace_s = DRIVER_OWN["startup_grace_s"].read(p)
+        self.grace_end: float | None = time.monotonic() + self.grace_s if self.grace_s > 0 else None
         self.plant_if = EngagementServer(self, self.engagement, self.control.lock, self.transport.name,
                                          self.cycle_clock,
                                          ready=lambda: (self.ready, self.start_error or "transport not up"),
-                                         reset_faults=self.reset_faults)
+                                         reset_faults=self.reset_faults, starting=self.starting,
+                                         outside=self.outside_limits)
         for name, service in self.transport.services().items():  # virtual hardware's fault injection
             self.create_service(Trigger, name, self._locked(self._trigger(name, service)))
         publish_run_config(self, "uwarm_driver")
@@ -102,8 +109,6 @@ class DriverNode(Node):
             self.engagement.fault("driver", 0, f"start-up failed: {exc}")
             self.plant_if.publish()
             self.get_logger().error(f"transport start-up failed: {exc}")
-        self.grace_s = DRIVER_OWN["startup_grace_s"].read(p)
-        self.grace_end: float | None = time.monotonic() + self.grace_s if self.grace_s > 0 else None
         self.loop = LoopStats(self.period)  # latency: the cycle, start -> feedback published
         self.rt = apply_realtime_options(p)
         runner = self.composed.runner if self.composed is not None else None
@@ -156,6 +161,23 @@ class DriverNode(Node):
         elif note := self.engagement.ignored_note(self.cycle_clock()):
             self.get_logger().warning(note, throttle_duration_sec=2.0)
 
+    def outside_limits(self) -> tuple[list[str], tuple[float, ...] | None]:
+        """The joints outside the position limits at the last joint state, and the pose inside to return
+        to; None before any joint state (where the arm is, nobody knows yet: no arming)."""
+        if self.last_q is None:
+            return ["no joint position read yet: the position limits cannot be checked"], None
+        return outside(self.limits, self.last_q, self.joints), inside_pose(self.limits, self.last_q)
+
+    def starting(self) -> bool:
+        """In the start-up grace with the transport up: a fault now may clear by itself (a failed
+        start-up does not: nothing retries it)."""
+        return self.grace_end is not None and self.ready
+
+    def _cleared(self) -> None:
+        """Every fault is gone: /diagnostics says the last error is history, not news."""
+        if not self.engagement.faults:
+            self.loop.clear_error()
+
     def _say_fault(self, text: str) -> None:
         """A fault in the start-up grace (the hardware, or the virtual hardware, still coming up) is a
         WARN: a clean start logs no ERROR. It is a fault all the same: arming is refused meanwhile."""
@@ -175,6 +197,7 @@ class DriverNode(Node):
         for f in list(self.engagement.faults):
             if f.source != "driver" and self.transport.faults_gone(f.source):
                 self.engagement.clear_fault(f.source)
+        self._cleared()
         if self.engagement.faults:
             return False, "still active: " + "; ".join(str(f) for f in self.engagement.faults)
         return True, "faults cleared (still disarmed)"
@@ -194,6 +217,7 @@ class DriverNode(Node):
                     self.warnings[ev.source] = ev.text
                 elif ev.kind == "clear":  # the cause is gone: clear it, but stay disarmed
                     self.engagement.clear_fault(ev.source)
+                    self._cleared()
                     self.get_logger().info(f"{ev.source}: {ev.text}: fault cleared, still disarmed")
         if self.grace_end is not None and time.monotonic() >= self.grace_end:
             self.grace_end = None
@@ -210,7 +234,8 @@ class DriverNode(Node):
         q = [r.position for r in readings] if readings else None
         res = self.filter.step(self.engagement.armed, q)
         for e in res.events:
-            self.get_logger().warning(e)
+            if (text := self.limit_log.say(e, time.monotonic())) is not None:
+                self.get_logger().warning(text)
         if self.ready:
             self.transport.cycle(res.torque, enable=self.engagement.armed)
             self.transport.await_feedback(0.5 * self.period)
@@ -234,6 +259,7 @@ class DriverNode(Node):
             js.header.stamp = stamp
             js.name = self.joints
             js.position = [r.position for r in readings]
+            self.last_q = list(js.position)
             js.velocity = [r.velocity for r in readings]
             js.effort = [r.torque for r in readings]
             self.pub_state.publish(js)

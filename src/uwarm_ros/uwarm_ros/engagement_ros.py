@@ -1,6 +1,7 @@
 """The engagement contract on ROS: one adapter for every plant node (sim_node, driver_node).
 
-Offers ``/plant/arm``, ``/plant/disarm`` and ``/plant/reset_faults`` (std_srvs/Trigger) and
+Offers ``/plant/arm``, ``/plant/arm_recover``, ``/plant/disarm`` and ``/plant/reset_faults``
+(std_srvs/Trigger) and
 publishes ``/plant/engagement`` (uwarm_msgs/Engagement), latched (transient local, depth 1),
 at every change and once a second. The rule itself is :class:`uwarm_core.engagement.Engagement`;
 this only adapts it, so the sim and the driver cannot differ.
@@ -15,7 +16,14 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from std_srvs.srv import Trigger
-from uwarm_core.engagement import ARM_SERVICE, DISARM_SERVICE, ENGAGEMENT_TOPIC, RESET_FAULTS_SERVICE, Engagement
+from uwarm_core.engagement import (
+    ARM_RECOVER_SERVICE,
+    ARM_SERVICE,
+    DISARM_SERVICE,
+    ENGAGEMENT_TOPIC,
+    RESET_FAULTS_SERVICE,
+    Engagement,
+)
 
 from uwarm_msgs.msg import Engagement as EngagementMsg
 
@@ -31,24 +39,38 @@ class EngagementServer:
     are paced by the controller's answers, not by the wall clock (the message's ``clock``);
     ``ready()`` says whether the plant can be armed now, and why not; ``reset_faults()`` asks
     the plant to clear what it can and returns (success, message); ``on_change()`` is called
-    after every arm/disarm/reset, so the plant can act on it (zero its held command, ...).
+    after every arm/disarm/reset, so the plant can act on it (zero its held command, ...);
+    ``starting()`` says the plant is still coming up, so a fault now may clear by itself (the
+    message's ``starting``: an operator's arming waits it out). ``outside()`` gives the joints
+    outside the plant's position limits (each named with its position and limit) and the pose
+    inside them to return to: an arming is then refused, and ``/plant/arm_recover`` arms with that
+    pose as the arming's first (the reference brings the arm there, at its approach speed); no pose
+    (None: the plant has not read where the arm is) refuses both.
+    ``stamp_ns()`` stamps the state on the clock of the plant's joint states (default: the node's),
+    so a report can place an arming among the samples.
     """
 
     def __init__(self, node: Node, engagement: Engagement, lock: Any, plant: str, clock: Callable[[], float],
                  lockstep: bool = False, ready: Callable[[], tuple[bool, str]] | None = None,
                  reset_faults: Callable[[], tuple[bool, str]] | None = None,
-                 on_change: Callable[[], None] | None = None) -> None:
+                 on_change: Callable[[], None] | None = None, starting: Callable[[], bool] | None = None,
+                 outside: Callable[[], tuple[list[str], tuple[float, ...] | None]] | None = None,
+                 stamp_ns: Callable[[], int] | None = None) -> None:
         self.node, self.engagement, self.lock, self.plant = node, engagement, lock, plant
         self.clock_kind = "lockstep" if lockstep else "steady"
         self.clock = clock
         self.ready = ready or (lambda: (True, ""))
         self.reset_fn = reset_faults
         self.on_change = on_change
+        self.starting = starting or (lambda: False)
+        self.outside = outside or (lambda: ([], ()))
+        self.stamp_ns = stamp_ns or (lambda: node.get_clock().now().nanoseconds)
         self.pub = node.create_publisher(EngagementMsg, ENGAGEMENT_TOPIC, ENGAGEMENT_QOS)
         node.create_service(Trigger, ARM_SERVICE, self._locked(self._on_arm))
+        node.create_service(Trigger, ARM_RECOVER_SERVICE, self._locked(self._on_arm_recover))
         node.create_service(Trigger, DISARM_SERVICE, self._locked(self._on_disarm))
         node.create_service(Trigger, RESET_FAULTS_SERVICE, self._locked(self._on_reset))
-        self._last: tuple[str, str, int] | None = None
+        self._last: tuple[str, str, int, bool] | None = None
         # Steady clock: a lockstep sim's frozen time must not silence the state.
         node.create_timer(1.0, self._heartbeat, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.publish()
@@ -71,7 +93,18 @@ class EngagementServer:
 
     def _on_arm(self) -> tuple[bool, str]:
         ok, why = self.ready()
+        out, inside = self.outside()
+        if ok and not self.engagement.armed and out:
+            ok, why = False, "; ".join(out) + ("" if inside is None else
+                                              " (uwarm arm --recover arms and brings it back inside first)")
         return self.engagement.arm(self.clock(), ok, why or "not ready")
+
+    def _on_arm_recover(self) -> tuple[bool, str]:
+        ok, why = self.ready()
+        out, inside = self.outside()
+        if ok and inside is None:
+            ok, why = False, "; ".join(out)
+        return self.engagement.arm(self.clock(), ok, why or "not ready", recover_to=inside if out and inside else ())
 
     def _on_disarm(self) -> tuple[bool, str]:
         return self.engagement.disarm("requested")
@@ -90,17 +123,20 @@ class EngagementServer:
     def publish(self, force: bool = False) -> bool:
         """Publish the state if it changed since the last time (or ``force``); True if published."""
         e = self.engagement
-        key = (e.state, e.reason, e.epoch)
+        starting = bool(self.starting())
+        key = (e.state, e.reason, e.epoch, starting)
         if key == self._last and not force:
             return False
         self._last = key
         msg = EngagementMsg()
-        msg.header.stamp = self.node.get_clock().now().to_msg()
+        sec, nanosec = divmod(int(self.stamp_ns()), 1_000_000_000)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
         msg.state, msg.reason, msg.epoch = e.state, e.reason, e.epoch
         msg.active_faults = [str(f) for f in e.faults]
         msg.deadline_trips = e.deadline_trips
         msg.deadline_s = e.deadline_s
-        msg.plant, msg.clock = self.plant, self.clock_kind
+        msg.plant, msg.clock, msg.starting = self.plant, self.clock_kind, starting
+        msg.recover_to = list(e.recover_to)
         self.pub.publish(msg)
         return True
 
