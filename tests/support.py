@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import array
+import collections
 import fcntl
 import os
 import random
@@ -84,15 +85,18 @@ PYTHON_PACKAGES = tuple(p for p in PACKAGES if (ROOT / "src" / p / "setup.py").i
 
 
 # Domains held by this process (a lock file each): another test process on the host, another
-# suite, a bench, picks around them, so two graphs never share a domain.
+# suite, a bench, picks around them, so two graphs never share a domain. A released domain stays
+# held for the next RECENT_DOMAINS picks: a straggler of its graph must not meet the next test.
 _DOMAIN_LOCKS: dict[int, Any] = {}
+_RECENT: collections.deque[int] = collections.deque()
+RECENT_DOMAINS = 30
 DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / "uwarm-test-domains"
 
 
 def pick_domain() -> int:
     """A ROS_DOMAIN_ID of a test's own (not even the session's: a straggler from another test
     stays unheard), within Fast DDS's safe port range 1..101 (see conftest), held host-wide
-    (an flock) until ``release_domain``, or until this process ends."""
+    (an flock) until ``release_domain`` and RECENT_DOMAINS picks more, or until this process ends."""
     session = int(os.environ.get("ROS_DOMAIN_ID", "0"))
     DOMAIN_LOCK_DIR.mkdir(exist_ok=True)
     candidates = [d for d in range(1, 102) if d != session and d not in _DOMAIN_LOCKS]
@@ -110,10 +114,12 @@ def pick_domain() -> int:
 
 
 def release_domain(domain_id: int) -> None:
-    """Give ``domain_id`` back (its graph is gone)."""
-    f = _DOMAIN_LOCKS.pop(domain_id, None)
-    if f is not None:
-        f.close()
+    """``domain_id``'s graph is gone: its lock goes back after RECENT_DOMAINS more picks."""
+    if domain_id not in _DOMAIN_LOCKS or domain_id in _RECENT:
+        return
+    _RECENT.append(domain_id)
+    while len(_RECENT) > RECENT_DOMAINS:
+        _DOMAIN_LOCKS.pop(_RECENT.popleft()).close()
 
 
 # The suite's DDS: one host, off the network, no shared memory (config/dds/localhost_udp.xml says
