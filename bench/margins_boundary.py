@@ -26,6 +26,7 @@ import numpy as np  # noqa: E402
 from uwarm_control.controllers import make_controller  # noqa: E402
 from uwarm_control.margins import holds  # noqa: E402
 from uwarm_control.offline import controller_params  # noqa: E402
+from uwarm_core.config import ConfigError  # noqa: E402
 
 CFG = ROOT / "config"
 OUT = ROOT / "bench" / "results" / "margins_boundary.png"
@@ -34,7 +35,12 @@ RHOS = np.linspace(0.5, 1.5, 41)
 
 
 def predicted(name: str, params: dict, rho: float, delay: float) -> bool:
-    return holds(make_controller(name, {**params, "rho": rho}), (delay,))
+    """The linearized loop holds ``delay`` at ``rho``; a law that refuses this rho (its own check: the
+    loop unstable even without added delay) is predicted to fail."""
+    try:
+        return holds(make_controller(name, {**params, "rho": rho}), (delay,))
+    except ConfigError:
+        return False
 
 
 def main(argv: list[str]) -> int:

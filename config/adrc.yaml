@@ -38,7 +38,7 @@ adrc_node:
       # linear: LESO by bandwidth (Gao 2003), exact current-estimator form at the rate
       # (error poles at exp(-omega_o dt)); nonlinear: the paper's Eq. 11 with the b/alpha/delta below.
       kind: linear
-      omega_o: [40.25, 19.1]  # rad/s, tuned (uwarm_control.tuning, config/tuned/adrc.json)
+      omega_o: [32.44, 34.07]  # rad/s, tuned (uwarm_control.tuning, config/tuned/adrc.json)
       b1: [2000.0, 2000.0]  # Table 3
       b2: [1290.0, 1936.0]  # Table 3
       b3: [1200.0, 780.0]  # Table 3
@@ -55,7 +55,7 @@ adrc_node:
       # rate so the nominal tracking poles sit at exp(-omega_c dt) (adrc.linear_law_gains);
       # fhan: the paper's NLSEF with the nlsef.* gains below.
       kind: linear
-      omega_c: [10.65, 14.94]  # rad/s, tuned (uwarm_control.tuning, config/tuned/adrc.json)
+      omega_c: [8.843, 11.64]  # rad/s, tuned (uwarm_control.tuning, config/tuned/adrc.json)
     nlsef:
       r1: [100.0, 100.0]  # Table 3
       # Table 3. Used as is where the rate allows (1 kHz); raised by kd_dt_max below at 20 Hz.

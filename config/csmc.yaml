@@ -8,7 +8,7 @@ adrc_node:
     csmc:
       # Tuned by uwarm_control.tuning (same cases, cost, budget and seed as ADRC and PD-FL;
       # record in config/tuned/csmc.json). Inside the layer: a PD with kd = lambda + k/phi.
-      lambda: [9.127, 11.73]  # 1/s, tuned
-      k: [93.05, 111.5]       # rad/s^2, tuned
-      phi: [8.406, 8.902]     # rad/s, tuned
+      lambda: [4.948, 4.082]  # 1/s, tuned
+      k: [104.3, 82.33]       # rad/s^2, tuned
+      phi: [8.378, 4.915]     # rad/s, tuned
       switching: sat      # sat (linear inside the layer) or tanh

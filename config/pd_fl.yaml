@@ -8,5 +8,5 @@ adrc_node:
     pd_fl:
       # Tuned by uwarm_control.tuning (same cases, cost, budget and seed as ADRC and CSMC;
       # record in config/tuned/pd_fl.json). Must satisfy the sampled-PD limits at rho 0.7-1.3.
-      kp: [60.29, 108.7]  # 1/s^2, tuned
-      kd: [9.384, 9.62]  # 1/s, tuned
+      kp: [81.69, 102.9]  # 1/s^2, tuned
+      kd: [16.27, 11.69]  # 1/s, tuned

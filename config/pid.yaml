@@ -10,6 +10,6 @@ adrc_node:
       # Tuned by uwarm_control.tuning (same cases, cost, budget and seed as every controller;
       # record in config/tuned/pid.json). Must keep each joint's sampled PID loop stable over the
       # nominal joint inertia's range.
-      kp: [38.87, 7.42]  # N m/rad, tuned
-      ki: [100.9, 11.23]  # N m/(rad s), tuned
-      kd: [9.168, 1.843]  # N m s/rad, tuned
+      kp: [26.36, 6.192]  # N m/rad, tuned
+      ki: [60.01, 8.726]  # N m/(rad s), tuned
+      kd: [4.927, 1.766]  # N m s/rad, tuned

@@ -10,6 +10,6 @@ adrc_node:
     pid_fl:
       # Tuned by uwarm_control.tuning (same cases, cost, budget and seed as every controller;
       # record in config/tuned/pid_fl.json). Must keep the sampled PID loop stable at rho 0.7-1.3.
-      kp: [29.82, 112.0]   # 1/s^2, tuned
-      ki: [101.5, 199.6]  # 1/s^3, tuned
-      kd: [11.77, 17.2]   # 1/s, tuned
+      kp: [47.47, 73.32]   # 1/s^2, tuned
+      ki: [219.8, 117.3]  # 1/s^3, tuned
+      kd: [10.62, 14.82]   # 1/s, tuned

@@ -825,8 +825,8 @@ def test_friction_feedforward_removes_adrcs_reversal_peaks() -> None:
 @pytest.mark.parametrize("name", ["pid_fl", "pid"])
 def test_the_integral_baselines_reject_eq19_where_pd_fl_cannot(name: str) -> None:
     """paper_disturbance at 20 Hz, encoder on, the committed (tuned) gains: Eq. 19's constant part
-    is what an integral is for. RMSE after 3 s with the robust gains (issue 21), measured: PD-FL
-    0.247 / 0.335 rad, PID-FL 0.102 / 0.086; PID in bench/results/controllers.md."""
+    is what an integral is for. RMSE after 3 s with the robust gains, measured: PD-FL 0.182 / 0.352
+    rad, PID-FL 0.052 / 0.141, PID 0.084 / 0.136."""
     from uwarm_control.offline import run_scenario
 
     def late_rmse(controller: str) -> np.ndarray:

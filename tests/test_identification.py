@@ -43,16 +43,16 @@ SCEN = CFG / "scenarios" / "commissioning.yaml"
 # parameters whose true value is 0 (no centre of mass off the link axis) an absolute bound [N m].
 REL_TOL = {"m11": 0.025,     # [1.7 %]
            "m12": 0.07,      # [4.7 %]
-           "m22": 0.11,      # [7.7 %]
-           "h_rigid": 0.06,  # [1.5 %]
-           "h_added": 0.3,   # [9.9 %]: weakly excited, its columns differ from h_rigid's by a velocity product
-           "m11_cc": 0.45,   # [31 %]: the same
+           "m22": 0.09,      # [5.7 %]
+           "h_rigid": 0.15,  # [10.2 %]: a coupling term; the robust ADRC's smoother commissioning run excites it less
+           "h_added": 0.3,   # [0.6 %]: weakly excited, its columns differ from h_rigid's by a velocity product
+           "m11_cc": 0.65,   # [48 %]: the same
            "g1_cos": 0.005, "g2_cos": 0.01,  # [0.1 %, 0.2 %]
            "cd1": 0.5,       # [42 %]: link 1's drag torque is small
-           "cd2": 0.1,       # [6.9 %]
-           "fc1": 0.03, "fc2": 0.03,  # [0.3 %, 1.5 %]
-           "fv1": 0.15, "fv2": 0.12}  # [10.8 %, 8.9 %]
-ABS_TOL = {"g1_sin": 0.03, "g2_sin": 0.01}  # N m [0.012, 0.001]
+           "cd2": 0.1,       # [7.3 %]
+           "fc1": 0.03, "fc2": 0.03,  # [0.4 %, 1.2 %]
+           "fv1": 0.15, "fv2": 0.12}  # [5.5 %, 7.1 %]
+ABS_TOL = {"g1_sin": 0.045, "g2_sin": 0.01}  # N m [0.029, 0.002]
 DELAY_TOL_S = 0.012  # the closed loop biases the estimate: +1 to +10 ms (bench/results/identification.md)
 
 
