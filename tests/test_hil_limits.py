@@ -12,9 +12,9 @@ import sys
 
 import pytest
 import yaml
-from support import RT_ENV, wait_until
+from support import RT_ENV
 from test_hil import SCENARIO, _launch_cmd, _Output, _workspace
-from uwarm_ros.rosutil import STATE_QOS
+from uwarm_ros.rosutil import STATE_QOS, spin_until
 
 OUTSIDE = (-0.8, 0.24)  # rad: joint 1 0.2 rad below driver.yaml's position_min of -0.6
 POSITION_MIN = -0.6
@@ -43,9 +43,6 @@ def test_arming_outside_the_limits_is_refused_and_recover_brings_the_arm_back(ro
         return subprocess.run([sys.executable, "-m", "uwarm_tools.cli", *args, "--wait", "40"], capture_output=True,
                               text=True, timeout=90, env=env)
 
-    def spin(cond, timeout: float) -> bool:
-        return wait_until(lambda: (rclpy_context.spin_once(node, timeout_sec=0.02), cond())[1], timeout)
-
     try:
         refused = uwarm("arm")
         assert refused.returncode == 1, refused.stdout + refused.stderr + "".join(out.lines[-30:])
@@ -56,10 +53,10 @@ def test_arming_outside_the_limits_is_refused_and_recover_brings_the_arm_back(ro
         assert armed.returncode == 0 and "returning inside the limits" in armed.stdout, \
             armed.stdout + armed.stderr + "".join(ln for ln in out.lines if "driver_node" in ln or "reference" in ln)
         # Back inside, and held there: the reference's return is ~0.25 rad at 0.5 rad/s.
-        assert spin(lambda: bool(states) and states[-1][0] > POSITION_MIN + 0.5 * MARGIN, 30), \
+        assert spin_until(node, lambda: bool(states) and states[-1][0] > POSITION_MIN + 0.5 * MARGIN, 30), \
             (states[-3:], "".join(out.lines[-30:]))
         n = len(states)
-        assert spin(lambda: len(states) > n + 40, 10)  # two more seconds of states, held inside
+        assert spin_until(node, lambda: len(states) > n + 40, 10)  # two more seconds of states, held inside
         assert all(s[0] > POSITION_MIN for s in states[n:]), states[n:][:5]
         # Never pushed further out (beyond the take-over's sag while the first torque ramps up at the slew limit).
         assert min(s[0] for s in states) > OUTSIDE[0] - 0.05, min(states)

@@ -27,6 +27,8 @@ from uwarm_core.engagement import (
 
 from uwarm_msgs.msg import Engagement as EngagementMsg
 
+from .rosutil import ns_to_stamp
+
 # Latched: a node that starts (or restarts) later learns the plant's state at once.
 ENGAGEMENT_QOS = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
                             durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
@@ -104,7 +106,7 @@ class EngagementServer:
         out, inside = self.outside()
         if ok and inside is None:
             ok, why = False, "; ".join(out)
-        return self.engagement.arm(self.clock(), ok, why or "not ready", recover_to=inside if out and inside else ())
+        return self.engagement.arm(self.clock(), ok, why or "not ready", recover_to=inside if out else ())
 
     def _on_disarm(self) -> tuple[bool, str]:
         return self.engagement.disarm("requested")
@@ -129,8 +131,7 @@ class EngagementServer:
             return False
         self._last = key
         msg = EngagementMsg()
-        sec, nanosec = divmod(int(self.stamp_ns()), 1_000_000_000)
-        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+        msg.header.stamp = ns_to_stamp(int(self.stamp_ns()))
         msg.state, msg.reason, msg.epoch = e.state, e.reason, e.epoch
         msg.active_faults = [str(f) for f in e.faults]
         msg.deadline_trips = e.deadline_trips
