@@ -20,9 +20,13 @@
       command_delay_s: 0.015
     plant:
       # The engagement contract of every plant (sim_node and driver_node alike, uwarm_core.engagement):
-      # while armed, no fresh command for more than this many control periods means zero torque and
-      # disarmed until armed again. Source: issue 6 / issue 12 (3 periods = 0.15 s at 20 Hz).
+      # while armed, no fresh command for more than this many control periods stops the plant (a hold,
+      # below) until armed again. Source: issue 6 / issue 12 (3 periods = 0.15 s at 20 Hz).
       deadline_periods: 3.0
+      # A stop (the deadline, `uwarm disarm`, a plant that stops) holds the arm where it is on the drives'
+      # own loop, then, this long after with nobody arming, torque off. Assumption: 30 s, time for the person
+      # at the pool to restart a controller and arm again; 0 gives torque off at every stop (docs/pool.md, stops).
+      hold_timeout_s: 30.0
     arm:
       joint_names: [joint1, joint2]   # source: project convention (JointState names)
       link_mass: [2.38, 1.96]         # kg, source: paper Table 1

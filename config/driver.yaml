@@ -68,6 +68,11 @@ driver_node:
                                    # one of ours or cycles at least as fast
       abort_connection_option: 3   # written to each drive's 0x6007: what it does on its own when our heartbeat is
                                    # lost (CiA 402: 1 fault, 2 disable voltage, 3 quick stop; 0 no action refused)
+      quick_stop_option: 6         # written to each drive's 0x605A and read back: a quick stop (every stop of an armed
+                                   # arm, and the heartbeat loss above) stops on the quick stop ramp and stays in QUICK
+                                   # STOP ACTIVE, the drive holding the arm (CiA 402; 1-4 would drop it: refused)
+      fault_reaction_option: 2     # written to each drive's 0x605E and read back: a fault stops on the quick stop ramp,
+                                   # then FAULT (torque off). Assumption: a decelerated fall beats a free one
       virtual_fault_code: 0x2310   # transport virtual_canopen only: EMCY code /virtual_hw/inject_fault makes the last virtual drive send
                                    # (CiA 301: 0x2310 continuous over-current)
     rs232:

@@ -10,7 +10,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "uwarm_driver"))
 
-from uwarm_core.engagement import ARMED, DISARMED, FAULT, CycleClock, Engagement
+from uwarm_core.engagement import ARMED, DISARMED, FAULT, HOLD_TIMEOUT_REASON, HOLDING, CycleClock, Engagement
 from uwarm_core.events import Throttle
 from uwarm_driver.limits import CommandFilter, Limits, inside_pose, limits_from_params, outside
 
@@ -111,19 +111,42 @@ def test_an_arming_to_recover_carries_its_pose_until_the_arming_ends():
     assert e.recover_to == ()
 
 
-def test_command_deadline_disarms_once_and_needs_a_fresh_arming():
-    e = Engagement.for_period(PERIOD)
+def test_command_deadline_stops_once_and_needs_a_fresh_arming():
+    e = Engagement.for_period(PERIOD, hold_timeout=10.0)
     assert e.state == DISARMED and not e.command(0.0) and e.ignored == 1  # disarmed: ignored
     assert e.arm(1.0)[0] and e.epoch == 1
     assert e.check(1.0 + 3 * PERIOD) is None  # exactly at the deadline, counted from the arming: still fresh
     assert e.command(1.1) and e.check(1.1 + 3 * PERIOD) is None
     why = e.check(1.1 + 3 * PERIOD + 1e-6)
-    assert why is not None and "command deadline" in why and "3 periods" in why
-    assert e.state == DISARMED and e.deadline_trips == 1 and e.reason == why
+    assert why is not None and why.startswith("holding: command deadline") and "3 periods" in why
+    assert e.state == HOLDING and e.deadline_trips == 1 and e.reason == why and e.disarmed_by_deadline
     assert e.check(5.0) is None and e.deadline_trips == 1  # reported once
     assert not e.command(5.0)  # a returning controller does not drive the arm
-    assert e.arm(5.0)[0] and e.epoch == 2  # a fresh arming does
-    assert e.arm(5.01) == (True, "already armed (epoch 2)") and e.epoch == 2
+    assert e.arm(5.0)[0] and e.epoch == 2 and "taking over from the hold" in e.reason  # a fresh arming does
+    assert e.arm(5.01) == (True, "already armed (epoch 2)") and e.epoch == 2 and not e.disarmed_by_deadline
+
+
+def test_a_stop_holds_then_torque_goes_off_after_the_hold_timeout_unless_armed():
+    e = Engagement.for_period(PERIOD, hold_timeout=10.0)
+    assert e.disarm("requested", 0.0) and e.state == DISARMED and e.holds == 0  # never armed: nothing to hold
+    e.arm(1.0)
+    ok, why = e.disarm("requested", 2.0)
+    assert ok and e.holding and e.holds == 1 and "torque off in 10 s" in why and e.hold_left(5.0) == 7.0
+    assert e.disarm("again", 3.0)[1].endswith("(already holding: again)") and e.hold_left(5.0) == 7.0
+    assert e.check(11.99) is None and e.holding
+    assert e.check(12.0).startswith(HOLD_TIMEOUT_REASON) and e.state == DISARMED and e.hold_left(12.0) == 0.0
+    e.arm(20.0)
+    assert e.disarm("requested", 21.0) and e.holding
+    assert e.disarm("torque off requested", 22.0, off=True)[1].endswith(": torque off") and e.state == DISARMED
+    e.arm(30.0)
+    e.fault("joint1", 0x2310, "over-current")
+    assert e.state == FAULT and e.hold_left(31.0) == 0.0  # a fault is torque off, never a hold
+    no_hold = Engagement.for_period(PERIOD, hold_timeout=0.0)
+    no_hold.arm(0.0)
+    assert no_hold.check(1.0).startswith("disarmed: command deadline") and no_hold.state == DISARMED
+    assert no_hold.disarmed_by_deadline
+    with pytest.raises(ValueError, match="hold_timeout_s"):
+        Engagement.for_period(PERIOD, hold_timeout=math.nan)
 
 
 def test_the_deadline_counts_the_plants_own_cycles_so_a_stalled_plant_blames_no_one():
@@ -147,7 +170,7 @@ def test_the_deadline_counts_the_plants_own_cycles_so_a_stalled_plant_blames_no_
     why = e.check(clock())
     assert why is not None and "4 periods" in why and e.deadline_trips == 1
     # The controller returns: ignored, and said (it is not an answer in flight).
-    assert not e.command(clock()) and e.ignored_note(clock()) == f"command ignored: the plant is DISARMED ({why})"
+    assert not e.command(clock()) and e.ignored_note(clock()) == f"command ignored: the plant is HOLDING ({why})"
 
 
 def test_commands_in_flight_at_a_disarm_are_ignored_without_a_word():
@@ -201,7 +224,7 @@ def test_arming_state_machine():
     assert a.clear_fault("can") and a.state == DISARMED  # cleared, but not re-armed by itself
     assert a.arm(0.0)[0]
     a.disarm("requested")
-    assert a.state == DISARMED
+    assert a.state == HOLDING  # a stop holds first (test_a_stop_holds_then_torque_goes_off_...)
 
 
 def test_driver_limits_default_to_the_arms_and_stricter_ones_are_reported():

@@ -64,7 +64,7 @@ def test_canopen_virtual_arm_command_and_stale_zero(ros_workspace, domain, rclpy
     from uwarm_msgs.msg import JointTorqueCommand
 
     node, states, status, diags, pub, arm = _peer(rclpy_context, "driver_test_peer")
-    proc = _start(tmp_path, {"transport": "virtual_canopen"})
+    proc = _start(tmp_path, {"transport": "virtual_canopen", "plant": {"hold_timeout_s": 1.0}})
     try:
         assert _spin(rclpy_context, node, lambda: len(status) >= 5, 30), "driver did not come up"
         assert not status[-1].armed and status[-1].arming_state == "DISARMED"
@@ -88,15 +88,21 @@ def test_canopen_virtual_arm_command_and_stale_zero(ros_workspace, domain, rclpy
         assert status[-1].armed
         assert any(abs(s.effort[0] - 3.4) < 0.01 and abs(s.effort[1] + 2.1) < 0.01 for s in states[n0:])
         send([float("nan"), 0.0])  # refused, output held
-        # the controller goes silent: zero torque after the deadline, disarmed, reported
+        # The controller goes silent: after the deadline the drives hold (CiA 402 quick stop, staying in
+        # QUICK STOP ACTIVE), reported; plant.hold_timeout_s (1 s here) later, torque off.
         n1 = len(states)
-        assert _spin(rclpy_context, node, lambda: not status[-1].armed, 10), "still armed without commands"
-        _spin(rclpy_context, node, lambda: len(states) > n1 + 10, 10)
-        assert all(e == 0.0 for e in states[-1].effort)
-        assert next(s.effort[0] for s in states[n1:]) != 0.0  # held first, then zero: ordering, not timing
+        assert _spin(rclpy_context, node, lambda: status[-1].arming_state == "HOLDING", 10), "no hold"
+        assert _spin(rclpy_context, node, lambda: list(status[-1].state) == ["QUICK STOP ACTIVE"] * 2, 5)
+        assert next(s.effort[0] for s in states[n1:]) != 0.0  # the last command held until the deadline
         assert _spin(rclpy_context, node, lambda: any(
             d.status[0].level == d.status[0].WARN and "command deadline" in d.status[0].message for d in diags), 10)
-        # A returning controller does not drive the arm: disarmed until armed again.
+        # A returning controller does not drive the arm: held, then off, until armed again.
+        for _ in range(5):
+            send([3.4, -2.1])
+            _spin(rclpy_context, node, lambda: False, 0.05)
+        assert not any(abs(s.effort[0] - 3.4) < 0.01 for s in states[-3:])
+        assert _spin(rclpy_context, node, lambda: status[-1].arming_state == "DISARMED", 10), "hold never timed out"
+        assert _spin(rclpy_context, node, lambda: list(status[-1].state) == ["OPERATION ENABLED"] * 2, 5)
         n2 = len(states)
         for _ in range(10):
             send([3.4, -2.1])
@@ -112,7 +118,7 @@ def test_canopen_virtual_arm_command_and_stale_zero(ros_workspace, domain, rclpy
         proc.terminate()
         out, _ = proc.communicate(timeout=20)
         node.destroy_node()
-    assert "command refused" in out and "command deadline" in out and "zero torque" in out
+    assert "command refused" in out and "command deadline" in out and "hold timeout" in out and "torque off" in out
     assert "command ignored" in out
 
 

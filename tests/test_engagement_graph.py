@@ -105,23 +105,22 @@ def test_realtime_sim_arm_hold_start_track_freeze(ros_workspace, domain, tmp_pat
         more_states(20 * 14)  # the approach (~1 s) and 13 s of Eq. 17
         assert op.engagement.state == ARMED, op.engagement.reason + "\n" + "".join(out.lines[-40:])  # stayed armed
 
-        # Freeze the controller: the plant's deadline zeroes the torque and disarms it.
+        # Freeze the controller: the plant's deadline stops it, the drives holding the arm.
         pid = int(out.find(r"started adrc_node \(pid (\d+)\)").group(1))
         frozen_at, t_freeze = len(states), _stamp(states[-1])
         os.kill(pid, signal.SIGSTOP)
         try:
-            wait(lambda: op.engagement.state != ARMED, "the deadline to disarm the plant", 10)
-            assert "command deadline" in op.engagement.reason
+            wait(lambda: op.engagement.state != ARMED, "the deadline to stop the plant", 10)
+            assert op.engagement.state == "HOLDING" and "command deadline" in op.engagement.reason
+            held_at = len(states)
             more_states(5)
         finally:
             os.kill(pid, signal.SIGCONT)
-        thawed_at = len(states)
-        more_states(20)  # 1 s after SIGCONT: the controller is back, the plant stays disarmed
-        assert op.engagement.state == "DISARMED"
-        after_freeze = states[frozen_at:]
-        zero_from = next(i for i, m in enumerate(after_freeze) if list(m.effort) == [0.0, 0.0])
-        assert zero_from <= 4, f"torque still on {zero_from} periods after the freeze"  # deadline: 3 periods
-        assert all(list(m.effort) == [0.0, 0.0] for m in states[thawed_at:])
+        more_states(20)  # 1 s after SIGCONT: the controller is back, the plant stays stopped, holding
+        assert op.engagement.state == "HOLDING"
+        assert held_at - frozen_at <= 6, f"the stop came {held_at - frozen_at} periods after the freeze"
+        moved = np.ptp([m.position for m in states[held_at:]], axis=0)
+        assert moved.max() < 0.05, f"the held arm moved {moved} rad"
         said = io.StringIO()
         assert operate.arm(op, 30.0, said) == 0 and "epoch 2" in said.getvalue(), said.getvalue()
         more_states(20)

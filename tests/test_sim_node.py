@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from support import call_trigger
-from uwarm_core.engagement import ARM_SERVICE, ENGAGEMENT_TOPIC
+from uwarm_core.engagement import ARM_SERVICE, DISARM_SERVICE, ENGAGEMENT_TOPIC, TORQUE_OFF_SERVICE
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 
@@ -111,19 +111,29 @@ def test_engagement_nan_command_and_deadline(ros_workspace, domain, rclpy_contex
             np.testing.assert_allclose(m.effort, hold, atol=1e-12)
         assert engagement[-1].state == "ARMED"
 
-        # The controller goes silent: disarmed by the deadline, with the reason, zero torque.
+        # The controller goes silent: the deadline stops the plant, with the reason, and the simulated
+        # drives hold the arm where it was (their own loop: not the last command).
         answer[0] = None
-        spin_until(lambda: engagement[-1].state == "DISARMED")
+        spin_until(lambda: engagement[-1].state == "HOLDING")
         assert "command deadline" in engagement[-1].reason and engagement[-1].deadline_trips == 1
-        zero = more_states(4)[1:]
-        assert all(list(m.effort) == [0.0, 0.0] for m in zero)
-        # It comes back: ignored until armed again.
+        assert 29.0 < engagement[-1].hold_left_s <= 30.0 and engagement[-1].hold_timeout_s == 30.0
+        held = more_states(20)
+        assert np.ptp([m.position for m in held], axis=0).max() < 0.01, [m.position for m in held]
+        # It comes back: ignored while holding, until armed again, which takes over from the hold.
+        answer[0] = [3.0, -2.0]
+        assert not any(np.allclose(m.effort, answer[0]) for m in more_states(10))
         answer[0] = hold
-        assert all(list(m.effort) == [0.0, 0.0] for m in more_states(10))
         ok, msg = call_trigger(node, ARM_SERVICE)
-        assert ok and "epoch 2" in msg, msg
+        assert ok and "epoch 2" in msg and "taking over from the hold" in msg, msg
         for m in more_states(10)[3:]:
             np.testing.assert_allclose(m.effort, hold, atol=1e-12)
+        # A person's disarm holds too; torque off drops the hold at once: zero torque.
+        ok, msg = call_trigger(node, DISARM_SERVICE)
+        assert ok and msg.startswith("holding: requested"), msg
+        ok, msg = call_trigger(node, TORQUE_OFF_SERVICE)
+        assert ok and msg.endswith("torque off"), msg
+        spin_until(lambda: engagement[-1].state == "DISARMED")
+        assert all(list(m.effort) == [0.0, 0.0] for m in more_states(4)[1:])
     finally:
         answer[0] = None
         node.destroy_node()

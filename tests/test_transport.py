@@ -43,7 +43,7 @@ def test_every_transport_has_the_one_cycle_signature():
     want = inspect.signature(Transport.cycle).parameters
     for name in transport.available():
         got = inspect.signature(transport.transport_class(name).cycle).parameters
-        assert list(got)[:3] == list(want), (name, list(got))
+        assert list(got) == list(want), (name, list(got))
 
 
 def test_transports_are_built_from_the_drivers_params_with_their_checks():

@@ -1,10 +1,15 @@
 """The engagement contract every plant keeps (sim_node, driver_node): pure, no ROS.
 
 A plant starts DISARMED (zero torque). Only an arm request arms it; every fault and every
-missed command deadline disarms it; re-arming is always a fresh, explicit request. States:
+missed command deadline stops it; re-arming is always a fresh, explicit request. States:
 
 - ``DISARMED``: zero torque; commands are ignored.
 - ``ARMED``: fresh commands pass (through the plant's own limits).
+- ``HOLDING``: a stop of an armed plant (a disarm request, the command deadline, the plant's own
+  stop): the drives hold their position on their own loop (CiA 402 quick stop that stays in
+  QUICK STOP ACTIVE; the RS232 box's quick stop), commands are ignored; after ``hold_timeout_s``
+  with nobody arming, torque off (DISARMED). An arming takes over from the hold. A torque-off
+  request (or ``hold_timeout_s`` = 0) goes to DISARMED at once.
 - ``FAULT``: zero torque; arming refused until every fault is cleared, which leaves DISARMED.
 
 The command deadline (``deadline_periods`` control periods, 3 by default as the driver had):
@@ -30,13 +35,15 @@ from .params import Param, ParamGroup
 
 DISARMED = "DISARMED"
 ARMED = "ARMED"
+HOLDING = "HOLDING"
 FAULT = "FAULT"
 
 # The contract's names, one home: the plant's latched state and services, the reference's services.
 ENGAGEMENT_TOPIC = "/plant/engagement"
 ARM_SERVICE = "/plant/arm"
 ARM_RECOVER_SERVICE = "/plant/arm_recover"  # arm outside the position limits: the reference returns inside first
-DISARM_SERVICE = "/plant/disarm"
+DISARM_SERVICE = "/plant/disarm"  # a stop that holds: HOLDING, then torque off after the hold timeout
+TORQUE_OFF_SERVICE = "/plant/torque_off"  # zero torque now: the arm sinks under its own weight
 RESET_FAULTS_SERVICE = "/plant/reset_faults"
 START_SERVICE = "/reference/start"
 HOLD_SERVICE = "/reference/hold"
@@ -45,10 +52,15 @@ REFERENCE_STATE_TOPIC = "/reference/state"
 NO_POSE = "no joint state yet"  # the reference's refusal that passes once it has seen the arm: retry
 
 DEFAULT_DEADLINE_PERIODS = 3.0
+DEFAULT_HOLD_TIMEOUT_S = 30.0
 DEADLINE = Param("plant.deadline_periods", "float", DEFAULT_DEADLINE_PERIODS, "while armed, no fresh command for "
-                 "this many control periods disarms the plant", lo=1.0, hi=100.0)
-ENGAGEMENT = ParamGroup("the engagement (uwarm_core.engagement; the old deadline_periods is refused)", (DEADLINE,))
-DEADLINE_REASON = "disarmed: command deadline"  # how a deadline disarm's reason begins
+                 "this many control periods stops the plant (a hold)", lo=1.0, hi=100.0)
+HOLD_TIMEOUT = Param("plant.hold_timeout_s", "float", DEFAULT_HOLD_TIMEOUT_S, "a stop holds the arm where it is "
+                     "this long, then torque off unless armed again; 0: torque off at once [s]", lo=0.0, hi=3600.0)
+ENGAGEMENT = ParamGroup("the engagement (uwarm_core.engagement; the old deadline_periods is refused)",
+                        (DEADLINE, HOLD_TIMEOUT))
+DEADLINE_CAUSE = "command deadline"  # a deadline stop's reason: "holding: command deadline: ..." (or "disarmed: ...")
+HOLD_TIMEOUT_REASON = "disarmed: hold timeout"  # how the end of an unattended hold begins
 
 
 def deadline_periods(params: Mapping[str, Any]) -> float:
@@ -56,6 +68,11 @@ def deadline_periods(params: Mapping[str, Any]) -> float:
     refuse_retired(params, {"deadline_periods": "was renamed 'plant.deadline_periods' (config/arm.yaml): the sim "
                                                  "and the driver share it"})
     return DEADLINE.read(params)
+
+
+def hold_timeout_s(params: Mapping[str, Any]) -> float:
+    """``plant.hold_timeout_s`` (config/arm.yaml): how long a stop holds before torque off."""
+    return HOLD_TIMEOUT.read(params)
 
 
 class CycleClock:
@@ -88,6 +105,7 @@ class Engagement:
 
     deadline_s: float
     deadline_periods: float = DEFAULT_DEADLINE_PERIODS
+    hold_timeout_s: float = DEFAULT_HOLD_TIMEOUT_S
     state: str = DISARMED
     reason: str = "start-up: disarmed until armed"
     epoch: int = 0                  # +1 at every arming
@@ -96,24 +114,45 @@ class Engagement:
     faults: list[Fault] = field(default_factory=list)   # active
     history: list[str] = field(default_factory=list)    # every transition, for diagnostics
     recover_to: tuple[float, ...] = ()  # this arming's first pose (inside the limits), or () to hold where armed
+    holds: int = 0                  # stops that held the arm
+    _deadline_stop: bool = False    # the last stop was the command deadline's (until the next arming)
     _fresh_at: float = -math.inf    # time of the last fresh command (or of the arming)
+    _hold_end: float = math.inf     # when the hold under way ends in torque off
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.deadline_s) and self.deadline_s > 0):
             raise ValueError(f"deadline_s = {self.deadline_s!r} must be > 0 and finite")
+        if not (math.isfinite(self.hold_timeout_s) and self.hold_timeout_s >= 0):
+            raise ValueError(f"hold_timeout_s = {self.hold_timeout_s!r} must be >= 0 and finite")
 
     @classmethod
-    def for_period(cls, period_s: float, deadline_periods: float = DEFAULT_DEADLINE_PERIODS) -> Engagement:
-        return cls(deadline_s=deadline_periods * period_s, deadline_periods=deadline_periods)
+    def for_period(cls, period_s: float, deadline_periods: float = DEFAULT_DEADLINE_PERIODS,
+                   hold_timeout: float = DEFAULT_HOLD_TIMEOUT_S) -> Engagement:
+        return cls(deadline_s=deadline_periods * period_s, deadline_periods=deadline_periods,
+                   hold_timeout_s=hold_timeout)
+
+    @classmethod
+    def from_params(cls, period_s: float, params: Mapping[str, Any]) -> Engagement:
+        """The plant's engagement from its params (``plant.deadline_periods``, ``plant.hold_timeout_s``)."""
+        return cls.for_period(period_s, deadline_periods(params), hold_timeout_s(params))
 
     @property
     def armed(self) -> bool:
         return self.state == ARMED
 
     @property
+    def holding(self) -> bool:
+        """Stopped, the drives holding the arm where it was (until armed, or the hold timeout)."""
+        return self.state == HOLDING
+
+    def hold_left(self, now: float) -> float:
+        """Seconds of the hold under way still to go (0 when not holding)."""
+        return max(0.0, self._hold_end - now) if self.holding else 0.0
+
+    @property
     def disarmed_by_deadline(self) -> bool:
-        """Disarmed, and the last word was the command deadline (a WARN until someone arms again)."""
-        return not self.armed and self.reason.startswith(DEADLINE_REASON)
+        """Stopped by the command deadline, through its hold and after (a WARN until someone arms again)."""
+        return not self.armed and self._deadline_stop
 
     def _say(self, text: str) -> None:
         self.reason = text
@@ -134,19 +173,34 @@ class Engagement:
             return False, msg
         if self.armed:
             return True, f"already armed (epoch {self.epoch})"
+        held = self.holding
         self.state = ARMED
+        self._hold_end = math.inf
+        self._deadline_stop = False
         self.epoch += 1
         self.recover_to = tuple(float(x) for x in recover_to)
         self._fresh_at = now  # the first command is due within the deadline of the arming
         back = f": returning inside the limits to {[round(x, 4) for x in self.recover_to]} rad" if recover_to else ""
-        self._say(f"armed (epoch {self.epoch}){back}")
+        self._say(f"armed (epoch {self.epoch}){back}" + (": taking over from the hold" if held else ""))
         return True, self.reason
 
-    def disarm(self, reason: str = "requested") -> tuple[bool, str]:
-        if self.state == ARMED:
-            self.state = DISARMED
+    def disarm(self, reason: str = "requested", now: float = 0.0, off: bool = False) -> tuple[bool, str]:
+        """Stop: an armed plant holds (HOLDING, torque off ``hold_timeout_s`` after ``now``), unless
+        ``off`` or no hold is configured; a holding plant with ``off`` goes to torque off now."""
         self.recover_to = ()
-        self._say(f"disarmed: {reason}")
+        if self.state == ARMED and not off and self.hold_timeout_s > 0:
+            self.state = HOLDING
+            self.holds += 1
+            self._hold_end = now + self.hold_timeout_s
+            self._say(f"holding: {reason}: the drives hold the arm where it is; torque off in "
+                      f"{self.hold_timeout_s:g} s unless armed again")
+            return True, self.reason
+        if self.state == HOLDING and not off:
+            return True, f"{self.reason} (already holding: {reason})"
+        if self.state in (ARMED, HOLDING):
+            self.state = DISARMED
+            self._hold_end = math.inf
+        self._say(f"disarmed: {reason}" + (": torque off" if off else ""))
         return True, self.reason
 
     def command(self, now: float) -> bool:
@@ -165,16 +219,23 @@ class Engagement:
         return f"command ignored: the plant is {self.state} ({self.reason})"
 
     def check(self, now: float) -> str | None:
-        """Once per period: the deadline's verdict. Returns the reason if it disarmed the plant now."""
+        """Once per period: the deadline's and the hold's verdicts. Returns the reason if either stopped
+        the plant (or ended its hold) now."""
+        if self.holding and now >= self._hold_end - 1e-9:
+            self.state = DISARMED
+            self._hold_end = math.inf
+            self._say(f"{HOLD_TIMEOUT_REASON}: nobody armed within {self.hold_timeout_s:g} s of the stop: torque off")
+            return self.reason
         if not self.armed:
             return None
         age = now - self._fresh_at
         if age <= self.deadline_s * (1 + 1e-9):  # cycles x period: exactly 3 periods must not trip on rounding
             return None
         self.deadline_trips += 1
+        self._deadline_stop = True
         periods = age * self.deadline_periods / self.deadline_s
-        self.disarm(f"command deadline: no fresh command for {periods:.0f} periods ({age:.3f} s of the plant's "
-                    f"cycles; the deadline is {self.deadline_periods:g} periods): zero torque; arm again to move")
+        self.disarm(f"{DEADLINE_CAUSE}: no fresh command for {periods:.0f} periods ({age:.3f} s of the plant's "
+                    f"cycles; the deadline is {self.deadline_periods:g} periods)", now)
         return self.reason
 
     def fault(self, source: str, code: int, text: str) -> bool:
@@ -184,6 +245,7 @@ class Engagement:
         f = Fault(source, code, text)
         self.faults.append(f)
         self.state = FAULT
+        self._hold_end = math.inf
         self.recover_to = ()
         self._say(f"fault: {f}")
         return True

@@ -7,11 +7,14 @@ that report OPERATIONAL with no master heard are a master that died (they quick-
 its heartbeat): they are taken over by the reset below. Then, per drive:
 
 1. NMT reset communication, wait for the boot-up message (the drive is PRE-OPERATIONAL).
-2. SDO: check 0x1000 is a CiA 402 device and 0x6076 (rated torque) equals the config; write
-   0x6072 (max torque, per-mille), 0x6060 (mode: 10 cyclic synchronous torque or 4 profile
-   torque), 0x1017 (heartbeat producer time), and what the drive does without us: 0x6007
-   (abort connection option, 3 = quick stop) and 0x1016 sub 1 (consume the master's
-   heartbeat: our node id, ``heartbeat_timeout`` in ms).
+2. SDO: check 0x1000 is a CiA 402 device, 0x6076 (rated torque) equals the config and 0x608F
+   (encoder resolution) gives the counts per turn the driver converts with; write 0x6072 (max
+   torque, per-mille), 0x6060 (mode: 10 cyclic synchronous torque or 4 profile torque, confirmed
+   through 0x6061), 0x1017 (heartbeat producer time), how the drive stops: 0x605A (quick stop
+   option, 6: stop, then hold in QUICK STOP ACTIVE) and 0x605E (fault reaction, 2: quick stop
+   ramp), each read back, and what it does without us: 0x6007 (abort connection option, 3 =
+   quick stop, so a hold) and 0x1016 sub 1 (consume the master's heartbeat: our node id,
+   ``heartbeat_timeout`` in ms).
 3. PDO mapping over SDO (``canopen`` PdoMap.save) as the EDS (or a DCF) lays it out: the
    package's config/fha_c.eds maps RPDO1 = controlword + target torque, TPDO1 = statusword +
    torque actual, TPDO2 = position + velocity actual, all synchronous (transmission type 1:
@@ -23,7 +26,10 @@ its heartbeat): they are taken over by the reset below. Then, per drive:
    using the library's transition table (canopen.profiles.p402.State402).
 
 Every period (``cycle``): RPDO1 per drive (controlword + per-mille torque), then SYNC, and
-the master's heartbeat when due (every ``master_heartbeat_ms``, state OPERATIONAL). It is sent
+the master's heartbeat when due. Armed or disarmed, the controlword is enable operation (the
+target torque zero unless armed); a hold is the quick stop command, target zero, and the drives
+hold on their own loop until enable operation takes them back (CiA 402 transition 16). The
+heartbeat goes every ``master_heartbeat_ms``, state OPERATIONAL. It is sent
 from the cycle, not from a timer thread of its own, so it stops when the control loop stops,
 not only when the process dies: a driver that is killed, crashes, hangs or loses its cable
 goes silent, and each drive quick-stops on its own after its consumer time. The drives
@@ -111,6 +117,8 @@ class CanopenConfig:
     master_node_id: int = 127            # our heartbeat's node id (0x700 + id)
     master_heartbeat_ms: int = 100       # our heartbeat producer time
     abort_connection: int = cia.ABORT_QUICK_STOP  # 0x6007: the drives' own reaction to losing us
+    quick_stop_option: int = cia.QUICK_STOP_HOLD  # 0x605A: a quick stop holds (QUICK STOP ACTIVE)
+    fault_reaction: int = cia.FAULT_REACTION_QUICK_STOP  # 0x605E
     feedback_timeout_periods: float = 3.0
     bus_check_s: float = 0.25            # s: how long start-up listens for another master before taking the bus
     boot_timeout: float = 2.0
@@ -160,6 +168,7 @@ class CanopenTransport(Transport):
             mode=c["mode"], period=limits.period, heartbeat_ms=c["heartbeat_ms"],
             heartbeat_timeout=c["heartbeat_timeout_s"], master_node_id=c["master_node_id"],
             master_heartbeat_ms=c["master_heartbeat_ms"], abort_connection=c["abort_connection_option"],
+            quick_stop_option=c["quick_stop_option"], fault_reaction=c["fault_reaction_option"],
             feedback_timeout_periods=deadline_periods(p), bus_check_s=c["bus_check_s"])
         if cfg.interface == UDP_MULTICAST:
             # The virtual drives are another process (virtual_hw_node), which may come up after us: wait
@@ -182,6 +191,11 @@ class CanopenTransport(Transport):
         if config.abort_connection not in cia.ABORT_ACTIONS or config.abort_connection == cia.ABORT_NO_ACTION:
             raise ValueError(f"abort connection option {config.abort_connection}: the drives must stop without us "
                              f"(1 fault, 2 disable voltage, 3 quick stop)")
+        if config.quick_stop_option not in cia.HOLDING_QUICK_STOPS:
+            raise ValueError(f"quick stop option {config.quick_stop_option}: a stop must hold the arm (0x605A "
+                             f"{cia.HOLDING_QUICK_STOPS[0]}-{cia.HOLDING_QUICK_STOPS[-1]}: stay in QUICK STOP ACTIVE)")
+        if config.fault_reaction not in cia.FAULT_REACTIONS:
+            raise ValueError(f"fault reaction option {config.fault_reaction}: 0x605E is one of {cia.FAULT_REACTIONS}")
         self.cfg = config
         self.clock = clock
         self._bus = bus
@@ -196,7 +210,8 @@ class CanopenTransport(Transport):
         self.cycles = 0
         self.sync_times: collections.deque[float] = collections.deque(maxlen=64)  # recent SYNCs sent
         self.heartbeat_sent = -1e9  # when our last heartbeat went out
-        self._quick_stop = False     # whether the last cycle asked the drives for a quick stop
+        self._quick_stop = False     # whether the last cycle asked the drives for a quick stop (a hold)
+        self._hold_cycle = -1000     # the last cycle that did: a TPDO may show its QUICK STOP ACTIVE a cycle later
         self._cycle_start = 0.0      # when the last cycle began
 
     @property
@@ -242,8 +257,17 @@ class CanopenTransport(Transport):
         if rated != units.rated_mnm(d.rated):
             raise CanopenError(f"node {node.id}: rated torque 0x6076 = {rated} mN m, config says "
                                f"{units.rated_mnm(d.rated)} mN m: commission the drive (docs/pool.md)")
+        increments, turns = (int(node.sdo[cia.ENCODER_RESOLUTION][k].raw) for k in (1, 2))
+        if turns <= 0 or increments != units.COUNTS_PER_REV * turns:
+            raise CanopenError(f"node {node.id}: position encoder resolution 0x608F = {increments} increments per "
+                               f"{turns} revolution(s), the driver converts with {units.COUNTS_PER_REV} counts per "
+                               "output turn (uwarm_driver.units): commission the drive (docs/pool.md)")
         node.sdo[cia.MAX_TORQUE].raw = units.nm_to_permille(cfg.max_torque_nm[i], d.rated)
-        node.sdo[cia.MODES_OF_OPERATION].raw = cia.TORQUE_MODES[cfg.mode]
+        self._write_checked(d, cia.MODES_OF_OPERATION, cia.TORQUE_MODES[cfg.mode], "mode of operation",
+                            readback=cia.MODES_DISPLAY)
+        # How it stops, read back: a drive that keeps its own value would drop the arm at a stop.
+        self._write_checked(d, cia.QUICK_STOP_OPTION, cfg.quick_stop_option, "quick stop option code")
+        self._write_checked(d, cia.FAULT_REACTION, cfg.fault_reaction, "fault reaction option code")
         node.sdo[cia.PRODUCER_HEARTBEAT].raw = cfg.heartbeat_ms
         # Without us the drive stops by itself: the action first, then the watch that triggers it
         # (it starts with our first heartbeat, sent by the first cycle).
@@ -276,6 +300,15 @@ class CanopenTransport(Transport):
         d.command, d.tpdos = commands[0], tuple(tpdos)
         for n, m in tpdos.items():
             m.add_callback(lambda m, d=d, n=n: self._on_tpdo(d, n, m))
+
+    def _write_checked(self, d: _Drive, index: int, value: int, name: str, readback: int | None = None) -> None:
+        """Write ``index`` over SDO and read it back (or ``readback``, its display object): refused unless equal."""
+        d.node.sdo[index].raw = value
+        got = int(d.node.sdo[readback if readback is not None else index].raw)
+        if got != value:
+            where = f"0x{readback:04X}" if readback is not None else "read back"
+            raise CanopenError(f"node {d.node.id}: {name} 0x{index:04X} written {value}, {where} says {got}: the "
+                               "drive does not take it; refusing to run it")
 
     def enable(self, i: int) -> str:
         """Step drive i to OPERATION ENABLED over SDO (fault reset first if faulted)."""
@@ -334,17 +367,19 @@ class CanopenTransport(Transport):
                 self._error_passive = True
 
     # ---- cyclic -------------------------------------------------------------------------------
-    def cycle(self, torque_nm: Sequence[float], enable: bool, quick_stop: bool = False) -> None:
+    def cycle(self, torque_nm: Sequence[float], enable: bool, hold: bool = False) -> None:
         """The command RPDO to every drive (controlword + torque), SYNC, our heartbeat when due. The
-        drives stay OPERATION ENABLED: without ``enable`` their target is zero. Send failures become
-        bus faults."""
-        self._quick_stop = quick_stop
+        drives stay OPERATION ENABLED: without ``enable`` their target is zero; ``hold``: the quick
+        stop command, target zero, the drives holding. Send failures become bus faults."""
+        self._quick_stop = hold
+        if hold:
+            self._hold_cycle = self.cycles
         self._cycle_start = self.clock()  # the answers to this SYNC come after it (await_feedback)
         try:
             for d, tau in zip(self.drives, torque_nm, strict=True):
                 r = d.command
-                r[cia.CONTROLWORD].raw = State402.CW_QUICK_STOP if quick_stop else State402.CW_OPERATION_ENABLED
-                r[cia.TARGET_TORQUE].raw = units.nm_to_permille(tau if enable else 0.0, d.rated)
+                r[cia.CONTROLWORD].raw = State402.CW_QUICK_STOP if hold else State402.CW_OPERATION_ENABLED
+                r[cia.TARGET_TORQUE].raw = units.nm_to_permille(tau if enable and not hold else 0.0, d.rated)
                 r.transmit()
             self.network.sync.transmit()
             now = self.clock()
@@ -407,7 +442,7 @@ class CanopenTransport(Transport):
                 state = state_of(d.statusword)
                 if state in ("FAULT", "FAULT REACTION ACTIVE"):
                     events.append(Event("fault", src, d.error_code, f"drive in FAULT: {d.error_text or 'no EMCY'}"))
-                elif state == "QUICK STOP ACTIVE" and not self._quick_stop:  # it stopped by itself: it lost us
+                elif state == "QUICK STOP ACTIVE" and self.cycles - self._hold_cycle > 2:  # by itself: it lost us
                     events.append(Event("fault", src, d.error_code or cia.EMCY_HEARTBEAT,
                                         f"drive quick-stopped by itself: {d.error_text or 'no EMCY'}"))
                 if self.cycles > self.cfg.feedback_timeout_periods:
@@ -435,14 +470,26 @@ class CanopenTransport(Transport):
                 self.enable(i)
 
     def close(self) -> None:
+        """Leave the drives in a defined state. Holding: as they are, in QUICK STOP ACTIVE holding the arm,
+        still watching our heartbeat (they see us gone, and stay stopped). Else: a zero-torque frame,
+        then disable voltage, our heartbeat no longer watched, and NMT PRE-OPERATIONAL (no PDO can
+        enable them): disabled until a master starts them again."""
         try:
-            for d in self.drives:
+            if self.started and not self._quick_stop:
                 with contextlib.suppress(Exception):  # best effort on the way out: the bus may be gone
-                    self._write_controlword(d, State402.CW_DISABLE_VOLTAGE)
-                    # an orderly goodbye: stop watching us (a lost heartbeat is for a master that died)
-                    d.node.sdo[cia.CONSUMER_HEARTBEAT][1].raw = 0
+                    self.cycle([0.0] * len(self.drives), enable=False)
+                for d in self.drives:
+                    with contextlib.suppress(Exception):
+                        self._write_controlword(d, State402.CW_DISABLE_VOLTAGE)
+                        d.node.sdo[cia.CONSUMER_HEARTBEAT][1].raw = 0
+                        d.node.nmt.state = "PRE-OPERATIONAL"
         finally:
             self.network.disconnect()
+
+    @property
+    def holding(self) -> bool:
+        """The last cycle asked the drives to hold."""
+        return self._quick_stop
 
 
 class _MasterWatch(can.Listener):

@@ -11,6 +11,14 @@ dictionaries from. Values and their meaning:
 - ``ABORT_CONNECTION`` (0x6007, INTEGER16): what a CiA 402 drive does on a communication
   loss (heartbeat or node-guarding event, bus-off) while operating: 0 no action,
   1 fault signal (-> FAULT), 2 disable voltage, 3 quick stop (``ABORT_*`` below).
+- ``QUICK_STOP_OPTION`` (0x605A, INTEGER16): how a quick stop stops: 0 disable drive function,
+  1-4 stop (slow down ramp, quick stop ramp, current limit, voltage limit) then SWITCH ON
+  DISABLED, 5-8 the same stops but staying in QUICK STOP ACTIVE (``HOLDING_QUICK_STOPS``): the
+  drive holds at standstill, and enable operation takes it back to OPERATION ENABLED.
+- ``FAULT_REACTION`` (0x605E, INTEGER16): how a fault stops before FAULT: 0 disable drive
+  function, 1 slow down ramp, 2 quick stop ramp, 3 current limit, 4 voltage limit.
+- ``ENCODER_RESOLUTION`` (0x608F, ARRAY of UNSIGNED32): sub 1 encoder increments per sub 2
+  revolutions: the position's counts per turn.
 """
 
 from __future__ import annotations
@@ -28,6 +36,9 @@ ERR_REG_COMMUNICATION = 0x10     # 0x1001 bit 4: communication error (heartbeat,
 # ---- CiA 402 drive profile ----------------------------------------------------------------------
 ABORT_CONNECTION = 0x6007
 ERROR_CODE = 0x603F
+QUICK_STOP_OPTION = 0x605A
+FAULT_REACTION = 0x605E
+ENCODER_RESOLUTION = 0x608F
 CONTROLWORD = 0x6040
 STATUSWORD = 0x6041
 MODES_OF_OPERATION = 0x6060
@@ -68,6 +79,12 @@ ABORT_DISABLE_VOLTAGE = 2
 ABORT_QUICK_STOP = 3
 ABORT_ACTIONS = {ABORT_NO_ACTION: "no action", ABORT_FAULT: "fault", ABORT_DISABLE_VOLTAGE: "disable voltage",
                  ABORT_QUICK_STOP: "quick stop"}
+
+# 0x605A values that stay in QUICK STOP ACTIVE (the drive holds), and 0x605E's range
+HOLDING_QUICK_STOPS = (5, 6, 7, 8)
+QUICK_STOP_HOLD = 6              # stop on the quick stop ramp, then hold in QUICK STOP ACTIVE
+FAULT_REACTIONS = (0, 1, 2, 3, 4)
+FAULT_REACTION_QUICK_STOP = 2    # stop on the quick stop ramp, then FAULT (torque off)
 
 # 0x6041 statusword -> CiA 402 state: (mask, value), in the order canopen's p402 (State402.SW_MASK)
 # tests them; tests/test_architecture.py checks the table is canopen's. Here so that the RS232 box,

@@ -9,8 +9,9 @@ control thread (uwarm_driver.composed): ``/reference`` in, ``/joint_command`` an
 The transport is the one ``transport`` names (uwarm_driver.transport's registry: canopen, rs232,
 or one another package declares, such as uwarm_virtual's in-process drives); the node never asks
 which. Each period (absolute deadlines on the steady clock): faults from the transport -> engagement;
-the command deadline (no fresh command for 3 periods: zero torque, disarmed); the command
-filter's torque (zero unless armed) -> the transport (RPDO + SYNC, or one RS232 frame); the
+the command deadline (no fresh command for 3 periods: a stop, the drives holding); the command
+filter's torque (zero unless armed) -> the transport (RPDO + SYNC, or one RS232 frame; a hold
+while the plant holds); the
 feedback of that cycle -> ``/joint_states``. Wall clock always: the rig has no
 sim time. The cycle and the commands run on a thread of their own (uwarm_ros.control_thread);
 the services run on the executor, under the thread's lock. Health on ``/diagnostics``: the
@@ -28,7 +29,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from uwarm_core.config import ConfigError, control_rate_hz, refuse_retired
-from uwarm_core.engagement import CycleClock, Engagement, deadline_periods
+from uwarm_core.engagement import CycleClock, Engagement
 from uwarm_core.events import Throttle
 from uwarm_core.loop_stats import ERROR, OK, WARN, LoopStats
 from uwarm_core.model import ARM
@@ -74,7 +75,7 @@ class DriverNode(Node):
         self.filter = CommandFilter(self.limits)
         self.last_q: list[float] | None = None  # the last positions published (the arming checks the limits on them)
         self.limit_log = Throttle(LIMIT_LOG_S)
-        self.engagement = Engagement.for_period(self.period, deadline_periods(p))
+        self.engagement = Engagement.from_params(self.period, p)
         self.cycle_clock = CycleClock(self.period)
         self.transport = make_transport(p, DriveLimits(self.period, rated, tuple(self.limits.torque)))
         self.ready = False
@@ -237,7 +238,7 @@ class DriverNode(Node):
             if (text := self.limit_log.say(e, time.monotonic())) is not None:
                 self.get_logger().warning(text)
         if self.ready:
-            self.transport.cycle(res.torque, enable=self.engagement.armed)
+            self.transport.cycle(res.torque, enable=self.engagement.armed, hold=self.engagement.holding)
             self.transport.await_feedback(0.5 * self.period)
             received = time.perf_counter()
             readings, fresh = self.transport.readings(), self.transport.has_feedback
@@ -291,9 +292,12 @@ class DriverNode(Node):
         return None
 
     def on_stop(self) -> None:
-        """A clean stop disarms (zero torque from here) and says so before the transport stops."""
+        """A clean stop of an armed plant holds (the transport leaves the drives holding under their own
+        watch) and says so before the transport stops."""
         with self.control.lock:
-            self.engagement.disarm(f"{self.get_name()} stopping")
+            self.engagement.disarm(f"{self.get_name()} stopping", self.cycle_clock())
+            if self.ready and self.engagement.holding:
+                self.transport.cycle([0.0] * len(self.joints), enable=False, hold=True)
             self.plant_if.publish()
 
     def destroy_node(self) -> None:

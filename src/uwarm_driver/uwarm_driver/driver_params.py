@@ -13,7 +13,7 @@ from uwarm_core.model import ARM
 from uwarm_core.params import LOOP, NodeParams, Param, ParamGroup
 from uwarm_ros.diagnostics import HEALTH, REALTIME
 
-from .cia402 import TORQUE_MODES
+from .cia402 import FAULT_REACTION_QUICK_STOP, QUICK_STOP_HOLD, TORQUE_MODES
 from .transport import DEFAULT as DEFAULT_TRANSPORT
 
 DRIVER_OWN = ParamGroup("the driver node (uwarm_driver.driver_node)", (
@@ -65,6 +65,11 @@ CANOPEN = ParamGroup("the CANopen transport (uwarm_driver.canopen_drive)", (
           "to our drives, our master id's heartbeat) and refuses a bus in use [s]", lo=0.05, hi=5.0),
     Param("canopen.abort_connection_option", "int", 3, "each drive's 0x6007 on losing us: 1 fault, 2 disable "
           "voltage, 3 quick stop", lo=1, hi=3),
+    Param("canopen.quick_stop_option", "int", QUICK_STOP_HOLD, "each drive's 0x605A: how a quick stop (a hold) "
+          "stops; 5-8 stay in QUICK STOP ACTIVE, holding (6: on the quick stop ramp)", lo=5, hi=8),
+    Param("canopen.fault_reaction_option", "int", FAULT_REACTION_QUICK_STOP, "each drive's 0x605E: how a fault "
+          "stops before torque off: 0 free, 1 slow down ramp, 2 quick stop ramp, 3 current limit, 4 voltage limit",
+          lo=0, hi=4),
 ))
 
 DRIVER_NODE = NodeParams("driver_node", "the rig's drives behind the plant's topics (config/arm.yaml, "

@@ -8,9 +8,12 @@ exception from pyserial or an open that fails: the link closes, reports it (what
 doubling to ``backoff_max``). The clock is injected so tests can check the retry schedule without
 sleeping.
 
+A hold (the plant's stop) is the command frame's quick-stop flag with zero torque: the box's
+drives hold the arm on their own loop for as long as such frames come.
 The box has a watchdog of its own (``watchdog_s``, config/driver.yaml ``rs232.watchdog_s``):
-no valid command frame for that long and it zeroes the torque by itself, says so in every
-feedback frame (flag ``FB_WATCHDOG``) and ignores enable until a frame without it. The link
+no valid command frame for that long and it stops by itself: its drives hold the arm for the box's
+hold time (``plant.hold_timeout_s``), then torque off. It says so in every feedback frame (flag
+``FB_WATCHDOG``) and ignores enable until a frame without it. The link
 reports that as a fault of source ``box`` for as long as the flag is up; the driver, disarmed
 by it, sends enable low, which clears the flag, and a fresh arming enables the box again.
 """
@@ -66,6 +69,7 @@ class SerialLink(Transport):
         self.port: Any = None
         self.decoder = rs232.StreamDecoder(expect=(rs232.TYPE_FEEDBACK,))
         self.seq = 0
+        self.holding = False  # the last frame asked the box to hold (its quick-stop flag)
         self.feedback: rs232.Feedback | None = None
         self.feedback_time: float | None = None
         self.awaiting_since: float | None = None  # when the oldest unanswered command was sent
@@ -142,14 +146,16 @@ class SerialLink(Transport):
             self.feedback_time = self.clock()
             self.awaiting_since = None
 
-    def cycle(self, torque_nm: Sequence[float], enable: bool, quick_stop: bool = False) -> None:
+    def cycle(self, torque_nm: Sequence[float], enable: bool, hold: bool = False) -> None:
+        """One command frame; ``hold``: the quick-stop flag, zero torque, the box's drives holding."""
+        self.holding = hold
         if self.port is None:
             self._try_open()
             if self.port is None:
                 return
-        permille = tuple(units.nm_to_permille(t if math.isfinite(t) else 0.0, r)
+        permille = tuple(units.nm_to_permille(t if math.isfinite(t) and enable and not hold else 0.0, r)
                          for t, r in zip(torque_nm, self.cfg.rated_torque_nm, strict=True))
-        frame = rs232.encode_command(rs232.Command(permille, enable=enable, quick_stop=quick_stop,
+        frame = rs232.encode_command(rs232.Command(permille, enable=enable and not hold, quick_stop=hold,
                                                    fault_reset=self._reset_request), self.seq)
         self._reset_request = False
         self.seq = (self.seq + 1) & 0xFF
@@ -242,7 +248,8 @@ class SerialLink(Transport):
     def close(self) -> None:
         if self.port is not None:
             try:
-                self.cycle([0.0] * len(self.cfg.rated_torque_nm), enable=False)
+                # holding: the box goes on holding, then its watchdog's hold time, then torque off
+                self.cycle([0.0] * len(self.cfg.rated_torque_nm), enable=False, hold=self.holding)
                 self.port.close()
             except Exception:  # best effort on the way out
                 pass

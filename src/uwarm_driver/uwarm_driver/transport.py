@@ -81,8 +81,10 @@ class Transport(ABC):
         """Bring the hardware up (raise with the reason if it does not come)."""
 
     @abstractmethod
-    def cycle(self, torque_nm: Sequence[float], enable: bool) -> None:
-        """One command: torque per joint (N m); without ``enable`` the drives apply none."""
+    def cycle(self, torque_nm: Sequence[float], enable: bool, hold: bool = False) -> None:
+        """One command: torque per joint (N m); without ``enable`` the drives apply none; ``hold``: the
+        drives hold the arm where it is on their own loop (a quick stop that stays stopped), whatever
+        the torque, until a cycle without it."""
 
     @abstractmethod
     def await_feedback(self, timeout_s: float) -> None:
@@ -119,7 +121,8 @@ class Transport(ABC):
 
     @abstractmethod
     def close(self) -> None:
-        """Leave the drives safe (disabled, or stopped watching us) and release the wire."""
+        """Leave the drives safe and release the wire: after a hold, holding under their own watch (the
+        drives' heartbeat consumer, the box's watchdog); else zero torque, disabled."""
 
 
 BUILTIN = {"canopen": "uwarm_driver.canopen_drive:CanopenTransport",

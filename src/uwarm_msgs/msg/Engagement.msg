@@ -1,14 +1,16 @@
 # A plant's engagement (sim_node or driver_node: the same for both), latched on /plant/engagement.
 # Published at every change and once a second. Services beside it (std_srvs/Trigger):
-# /plant/arm, /plant/disarm, /plant/reset_faults.
+# /plant/arm, /plant/arm_recover, /plant/disarm (a stop that holds), /plant/torque_off, /plant/reset_faults.
 std_msgs/Header header
-string state             # DISARMED | ARMED | FAULT
+string state             # DISARMED | ARMED | HOLDING | FAULT
 string reason            # why: the last transition's cause ("armed", "command deadline: ...", a fault)
 uint32 epoch             # +1 at every arming; 0 before the first
 string[] active_faults   # every active fault with its cause; arming is refused while non-empty
-uint32 deadline_trips    # times the command deadline disarmed the plant
-float64 deadline_s       # the command deadline: no fresh command for longer means zero torque, disarmed
+uint32 deadline_trips    # times the command deadline stopped the plant
+float64 deadline_s       # the command deadline: no fresh command for longer means a stop (a hold)
 string plant             # sim | canopen | rs232
 string clock             # steady (cycles paced by the wall clock) | lockstep (sim time: nothing runs until armed)
 bool starting            # the plant is still coming up (driver.yaml startup_grace_s): a fault now may clear by itself
 float64[] recover_to      # this arming's first pose, inside the position limits (uwarm arm --recover); empty: hold where armed
+float64 hold_timeout_s    # a stop holds the arm this long, then torque off (0: torque off at once)
+float64 hold_left_s       # HOLDING: seconds until torque off unless armed again; else 0

@@ -1,7 +1,7 @@
 """The engagement contract on ROS: one adapter for every plant node (sim_node, driver_node).
 
-Offers ``/plant/arm``, ``/plant/arm_recover``, ``/plant/disarm`` and ``/plant/reset_faults``
-(std_srvs/Trigger) and
+Offers ``/plant/arm``, ``/plant/arm_recover``, ``/plant/disarm`` (a stop that holds),
+``/plant/torque_off`` and ``/plant/reset_faults`` (std_srvs/Trigger) and
 publishes ``/plant/engagement`` (uwarm_msgs/Engagement), latched (transient local, depth 1),
 at every change and once a second. The rule itself is :class:`uwarm_core.engagement.Engagement`;
 this only adapts it, so the sim and the driver cannot differ.
@@ -22,6 +22,7 @@ from uwarm_core.engagement import (
     DISARM_SERVICE,
     ENGAGEMENT_TOPIC,
     RESET_FAULTS_SERVICE,
+    TORQUE_OFF_SERVICE,
     Engagement,
 )
 
@@ -71,6 +72,7 @@ class EngagementServer:
         node.create_service(Trigger, ARM_SERVICE, self._locked(self._on_arm))
         node.create_service(Trigger, ARM_RECOVER_SERVICE, self._locked(self._on_arm_recover))
         node.create_service(Trigger, DISARM_SERVICE, self._locked(self._on_disarm))
+        node.create_service(Trigger, TORQUE_OFF_SERVICE, self._locked(self._on_torque_off))
         node.create_service(Trigger, RESET_FAULTS_SERVICE, self._locked(self._on_reset))
         self._last: tuple[str, str, int, bool] | None = None
         # Steady clock: a lockstep sim's frozen time must not silence the state.
@@ -109,7 +111,10 @@ class EngagementServer:
         return self.engagement.arm(self.clock(), ok, why or "not ready", recover_to=inside if out else ())
 
     def _on_disarm(self) -> tuple[bool, str]:
-        return self.engagement.disarm("requested")
+        return self.engagement.disarm("requested", self.clock())
+
+    def _on_torque_off(self) -> tuple[bool, str]:
+        return self.engagement.disarm("torque off requested", self.clock(), off=True)
 
     def _on_reset(self) -> tuple[bool, str]:
         if self.reset_fn is not None:
@@ -138,6 +143,8 @@ class EngagementServer:
         msg.deadline_s = e.deadline_s
         msg.plant, msg.clock, msg.starting = self.plant, self.clock_kind, starting
         msg.recover_to = list(e.recover_to)
+        msg.hold_timeout_s = e.hold_timeout_s
+        msg.hold_left_s = e.hold_left(self.clock())
         self.pub.publish(msg)
         return True
 
@@ -146,4 +153,5 @@ class EngagementServer:
         e = self.engagement
         return {"engagement": e.state, "engagement_reason": e.reason, "arm_epoch": e.epoch,
                 "deadline_trips": e.deadline_trips, "commands_ignored_disarmed": e.ignored,
+                "holds": e.holds, "hold_left_s": round(e.hold_left(self.clock()), 2),
                 "history": " | ".join(e.history[-5:])}

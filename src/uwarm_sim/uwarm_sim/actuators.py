@@ -54,6 +54,11 @@ ACTUATORS = ParamGroup("actuators (uwarm_sim.actuators)", (
           "steps [s]", lo=0.0, hi=1.0),
     Param("actuators.continuous_warn_s", "float", math.inf, "log once above the continuous torque this long [s]",
           lo=0.0, lo_open=True),
+    _pair("actuators.hold_stiffness", (400.0, 66.0), False, "the drives' own position hold (uwarm_sim.drive_hold): "
+          "proportional gain [N m/rad]"),
+    _pair("actuators.hold_damping", (40.0, 6.6), False, "the drives' own position hold: velocity gain [N m s/rad]"),
+    Param("actuators.hold_integral_s", "float", 0.5, "the drives' own position hold: integral time (0: none) [s]",
+          lo=0.0, hi=100.0),
 ), "actuator", ("actuators.",))
 KEYS = ACTUATORS.names
 _DEFAULT = {p.name.removeprefix("actuators."): p.default for p in ACTUATORS}
@@ -75,6 +80,9 @@ class Actuators:
     friction_velocity_scale: tuple[float, float] = _DEFAULT["friction_velocity_scale"]  # rad/s
     command_delay_s: float = _DEFAULT["command_delay_s"]
     continuous_warn_s: float = _DEFAULT["continuous_warn_s"]
+    hold_stiffness: tuple[float, float] = _DEFAULT["hold_stiffness"]                    # N m/rad
+    hold_damping: tuple[float, float] = _DEFAULT["hold_damping"]                        # N m s/rad
+    hold_integral_s: float = _DEFAULT["hold_integral_s"]                                # s
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any]) -> Actuators:

@@ -22,6 +22,7 @@ from uwarm_core.params import Param, ParamGroup
 from uwarm_core import kernel as kn
 from uwarm_sim.actuators import ACTUATORS, Actuators
 from uwarm_sim.disturbance import DISTURBANCE, Disturbance, NoDisturbance, make_disturbance
+from uwarm_sim.drive_hold import DriveHold
 from uwarm_sim.sensors import SENSORS, SensorConfig, Sensors
 
 log = logging.getLogger(__name__)
@@ -47,7 +48,9 @@ class Plant:
     A command is saturated to the torque limits and reaches the drives after the actuators'
     command delay (the previous command acts until then; zero torque before the first). At every
     RK4 stage the drive torque is derated by the speed limit, gear friction opposes the motion
-    and the disturbance w(t) is added (Eq. 1: tau + w). The true state is ``q``/``dq``;
+    and the disturbance w(t) is added (Eq. 1: tau + w). A joint in ``drive_hold`` (its drive's own
+    position hold: a quick stop) takes that loop's torque at every physics step instead of the
+    command. The true state is ``q``/``dq``;
     ``measure()`` is what the rig's sensors report. Without ``actuators``/``sensors``: ideal
     drives (saturation only, no delay) and exact measurements.
     """
@@ -68,6 +71,8 @@ class Plant:
         self._limit = tuple(model.torque_limit.tolist())
         self._continuous = tuple(model.continuous_torque.tolist())
         self._k = (model.kernel_params, model.strip_r, model.strip_drag, model.strip_inertia)
+        act = self.actuators
+        self.drive_hold = DriveHold(act.hold_stiffness, act.hold_damping, act.hold_integral_s, self._limit)
         self.overload_warnings: list[str] = []
         self.reset(q0, dq0, t0)
 
@@ -85,6 +90,8 @@ class Plant:
         self._over_s = [0.0, 0.0]
         self._warned = [False, False]
         self._progress = np.zeros(1, dtype=np.int64)
+        for j in range(2):
+            self.drive_hold.release(j)
         self.sensors.reset()
         self._external = tuple(np.asarray(self.disturbance(self._t0), dtype=float).tolist())
 
@@ -183,6 +190,9 @@ class Plant:
                     while self._pending and self._pending[0][0] <= self._steps:
                         self._active = self._pending.popleft()[1]
                     seg = min(n - done, self._pending[0][0] - self._steps) if self._pending else n - done
+                    if self.drive_hold.any:  # the drives' own loop: its torque anew at every physics step
+                        self._active = self._held(self._active, dt)
+                        seg = 1
                     self._progress[0] = 0
                     k = kn.rk4(*self._k, self._act, self._x, self._active[0], self._active[1], W, 2 * done,
                               self._t0, dt, self._steps, seg, self._progress)
@@ -196,6 +206,12 @@ class Plant:
                 # Pure-Python kernel: math.sin(inf) raises ValueError: a blown-up state, not a bad argument
                 self._advance(int(self._progress[0]), W[2 * (done + int(self._progress[0]))])
                 raise FloatingPointError(f"plant integration failed at t = {self.t:.6f} s: {exc}") from exc
+
+    def _held(self, active: tuple[float, float], dt: float) -> tuple[float, float]:
+        """``active`` with each held joint's torque replaced by its drive's hold loop's, now."""
+        h, x = self.drive_hold, self._x
+        a0, a1 = (h.torque(j, float(x[j]), float(x[2 + j]), dt) if h.engaged(j) else active[j] for j in range(2))
+        return a0, a1
 
     def _advance(self, k: int, w_end: np.ndarray) -> None:
         """Book k completed physics steps under the active command."""

@@ -24,12 +24,14 @@ missing joint or mismatched lengths is rejected, counted and logged, and the las
 held.
 
 Engagement, as on the rig (uwarm_core.engagement, the same rule and adapter as driver_node):
-the sim starts DISARMED, offers ``/plant/arm``, ``/plant/disarm``, ``/plant/reset_faults`` and
-publishes ``/plant/engagement`` latched. Commands drive the arm only while armed; no fresh
-command for ``plant.deadline_periods`` periods means zero torque and disarmed until armed again.
+the sim starts DISARMED, offers the plant's services and publishes ``/plant/engagement`` latched.
+Commands drive the arm only while armed; no fresh command for ``plant.deadline_periods`` periods,
+a disarm or the node's own stop holds it (the simulated drives' own position hold,
+uwarm_sim.drive_hold), and ``plant.hold_timeout_s`` later, nobody arming, torque is off.
 Until the first arming the arm rests on its stand at the scenario's start pose and scenario
 time does not advance: realtime publishes that pose on every tick (the clock runs); lockstep
-publishes nothing and waits. After a disarm the arm moves on under its physics, zero torque.
+publishes nothing and waits. With torque off the arm moves on under its physics. Lockstep time
+stands still whenever the plant is not armed, so there a hold never times out.
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from uwarm_core.config import ConfigError, control_rate_hz
-from uwarm_core.engagement import ARM_SERVICE, REFERENCE_STATE_TOPIC, CycleClock, Engagement, deadline_periods
+from uwarm_core.engagement import ARM_SERVICE, REFERENCE_STATE_TOPIC, CycleClock, Engagement
 from uwarm_core.loop_stats import WARN, LoopStats
 from uwarm_core.names import CLOCK, GROUND_TRUTH, JOINT_COMMAND, JOINT_STATES, joint_order
 from uwarm_ros.control_thread import ControlThread
@@ -132,7 +134,7 @@ class SimNode(Node):
             self.control.every(self.period, lambda: None if self.done else self.advance())
         else:
             self.create_subscription(JointTorqueCommand, JOINT_COMMAND, self.on_command, STATE_QOS)
-        self.engagement = Engagement.for_period(self.period, deadline_periods(p))
+        self.engagement = Engagement.from_params(self.period, p)
         self.cycle_clock = CycleClock(self.period)  # one period per step: in lockstep, sim time
         lock = self.control.lock if self.control is not None else contextlib.nullcontext()
         self.plant_if = EngagementServer(self, self.engagement, lock, "sim", self.cycle_clock,
@@ -224,6 +226,12 @@ class SimNode(Node):
 
     def on_engagement(self) -> None:
         """After an arm/disarm/reset request (under the control lock): act on the new state."""
+        hold = self.plant.drive_hold
+        for j, q in enumerate(self.plant.q.tolist()):  # a stop: the drives hold where the arm is now
+            if self.engagement.holding and not self.holding:
+                hold.engage(j, q)
+            else:
+                hold.release(j)
         if not self.engagement.armed:
             self.command = np.zeros(2)  # zero torque now; a later arming starts from a fresh command
             self.commanded = False

@@ -17,12 +17,16 @@ virtual_hw_node's process). What each node does, as an FHA-C integrated drive wo
   timing. Without SYNCs the clock steps the plant on with the torque held. The link's latency
   (``sample_lead_s``, link_timing.canopen_timing): the torque acts that long into the period (the
   plant's command delay) and the TPDOs carry the state that long before the period's end.
+- Quick stop: how it stops is 0x605A (the quick stop option code). 5-8: QUICK STOP ACTIVE
+  holds the joint on the drive's own position loop (the plant's ``drive_hold``) until enable
+  operation (transition 16); 0-4: the drive stops and goes to SWITCH ON DISABLED, torque off
+  (the ramp itself is not modelled: the torque goes at once).
 - Losing the master: each drive consumes the master's heartbeat as the master configured it
   (0x1016: producer id and consumer time). A heartbeat older than that time, the drive does
   on its own what 0x6007 says (CiA 402 abort connection option: 1 fault, 2 disable voltage,
-  3 quick stop; the driver writes 3): zero torque, QUICK STOP ACTIVE (or FAULT / SWITCH ON
-  DISABLED), EMCY 0x8130. To move again it needs the master's fresh start: after a quick
-  stop for a lost master, enable operation is refused until the drive has been through
+  3 quick stop; the driver writes 3): QUICK STOP ACTIVE as above (or FAULT / SWITCH ON
+  DISABLED, torque off), EMCY 0x8130. To move again it needs the master's fresh start: after a
+  quick stop for a lost master, enable operation is refused until the drive has been through
   SWITCH ON DISABLED (the driver's bring-up and fault reset do that).
 - Faults on request (``inject_fault``): FAULT state, 0x603F, EMCY; ``stop_heartbeat``.
 """
@@ -149,7 +153,7 @@ class VirtualDrive:
         new = next_state(self.state, cw, self.controlword)
         if self._fresh_start_needed and self.state == "QUICK STOP ACTIVE" and new == OPERATION_ENABLED:
             new = self.state  # CiA 402 transition 16 refused: the lost master's quick stop needs a fresh start
-        self.state = new
+        self.state = self._after_quick_stop(new)
         if self.state == "SWITCH ON DISABLED":
             self._fresh_start_needed = False
         if self.state != "FAULT" and self.error_code:
@@ -157,6 +161,18 @@ class VirtualDrive:
             self.node.emcy.reset()
         self.controlword = cw
         self._publish_state()
+
+    def _after_quick_stop(self, state: str) -> str:
+        """QUICK STOP ACTIVE stays (the drive holds) only with a holding 0x605A; else the stop ends disabled."""
+        option = int(self.node.sdo[cia.QUICK_STOP_OPTION].raw)
+        if state == "QUICK STOP ACTIVE" and option not in cia.HOLDING_QUICK_STOPS:
+            return "SWITCH ON DISABLED"
+        return state
+
+    @property
+    def holding(self) -> bool:
+        """The drive holds its joint on its own loop (QUICK STOP ACTIVE)."""
+        return self.state == "QUICK STOP ACTIVE"
 
     def reset_communication(self) -> None:
         """NMT reset (communication): the communication objects the master set are back to power-on."""
@@ -200,8 +216,8 @@ class VirtualDrive:
             elif option == cia.ABORT_DISABLE_VOLTAGE:
                 self.state = "SWITCH ON DISABLED"
             elif option == cia.ABORT_QUICK_STOP:
-                self.state = "QUICK STOP ACTIVE"
-                self._fresh_start_needed = True
+                self.state = self._after_quick_stop("QUICK STOP ACTIVE")
+                self._fresh_start_needed = self.state == "QUICK STOP ACTIVE"
         self.heartbeat_trips += 1
         self.last_trip_age = age
         self.error_code = cia.EMCY_HEARTBEAT
@@ -209,6 +225,8 @@ class VirtualDrive:
         self.node.emcy.send(cia.EMCY_HEARTBEAT, register=cia.ERR_REG_GENERIC | cia.ERR_REG_COMMUNICATION)
         action = cia.ABORT_ACTIONS.get(option, f"unknown option {option}") if was == OPERATION_ENABLED \
             else f"not operating ({was}): no action"
+        if self.holding:
+            action += ", holding its position"
         self.on_event("warning", f"node {self.node.id}: master heartbeat lost: none for {age:.3f} s (consumer time "
                                  f"{self.consumer[1] if self.consumer else 0} ms, 0x1016): {action} (0x6007 = "
                                  f"{option}), {was} -> {self.state}, torque {held:.2f} -> {self.torque_nm:.2f} N m, "
@@ -284,7 +302,7 @@ class VirtualCanArm:
         # HIL: the arm rests on its stand at the scenario's start pose until the drives first apply
         # torque, as the lockstep sim waits for its graph; else it falls while the controller comes up.
         self.plant_clock = PlantClock(plant, period, self.held_torque, hold_until_torque, self.on_event, clock,
-                                      sample_lead_s=sample_lead_s)
+                                      sample_lead_s=sample_lead_s, held=lambda: [d.holding for d in self.drives])
         self.lock = self.plant_clock.lock
         self._producers: set[int] = set()
         for d in self.drives:
@@ -357,7 +375,7 @@ class VirtualCanArm:
             q, dq, applied = self.plant_clock.sampled
             for i, d in enumerate(self.drives):
                 if d.node.nmt.state == "OPERATIONAL":
-                    d.sample(q[i], dq[i], applied[i] if d.state == OPERATION_ENABLED else 0.0)
+                    d.sample(q[i], dq[i], applied[i] if d.state == OPERATION_ENABLED or d.holding else 0.0)
             self.last_sample = (q, dq, applied)
             self.syncs += 1
         if self.on_step is not None:

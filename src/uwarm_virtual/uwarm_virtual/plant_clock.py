@@ -102,12 +102,15 @@ class PlantClock:
     the state at the end. ``hold_until_torque``: the arm rests at its start pose (the plant is not
     stepped, its time stands) until torque is first applied, so a graph that comes up slowly starts there.
     ``watchdogs`` are called on the thread with the time; each returns when it next wants
-    to be called (or None), so a watchdog trips on time, not at the next period.
+    to be called (or None), so a watchdog trips on time, not at the next period. ``held()`` says
+    which joints the hardware holds on its own loop now (a quick stop: the plant's ``drive_hold``),
+    looked at before every period stepped.
     """
 
     def __init__(self, plant: Plant, period: float, held_torque: Callable[[], Sequence[float]],
                  hold_until_torque: bool = False, on_event: EventSink | None = None,
-                 clock: Callable[[], float] = time.monotonic, sample_lead_s: float = 0.0) -> None:
+                 clock: Callable[[], float] = time.monotonic, sample_lead_s: float = 0.0,
+                 held: Callable[[], Sequence[bool]] | None = None) -> None:
         if not 0.0 <= sample_lead_s < period:
             raise ValueError(f"sample_lead_s must be in [0, {period:g}) s (the period), got {sample_lead_s!r}")
         self.plant = plant
@@ -115,6 +118,8 @@ class PlantClock:
         self.sample_lead_s = sample_lead_s
         self.sampled = sample_of(plant)  # the last period's sample (before any: the start pose)
         self.held_torque = held_torque
+        self.held = held or (lambda: [False] * len(plant.q))
+        self._held_now = False
         self.on_event = on_event or log_event
         self.clock = clock
         self.lock = threading.RLock()
@@ -157,6 +162,13 @@ class PlantClock:
 
     def _step(self, tau: Sequence[float]) -> None:
         tau = [float(t) for t in tau]
+        hold = self.plant.drive_hold
+        q = self.plant.q.tolist()
+        for j, held in enumerate(self.held()):
+            if held:
+                hold.engage(j, q[j])
+            else:
+                hold.release(j)
         self.holding = self.holding and not any(tau)
         if self.holding:
             self.sampled = sample_of(self.plant)
@@ -172,12 +184,18 @@ class PlantClock:
 
     def _watch(self, tau: list[float]) -> None:
         """Torque on/off and "at rest" events, for the logs a test or an operator reads."""
-        on = any(tau)
+        held = self.plant.drive_hold.any
+        if held != self._held_now:
+            self._held_now = held
+            if held:
+                q = ", ".join(f"{v:.3f}" for v in self.plant.q.tolist())
+                self.on_event("info", f"drives holding: the arm held at q = [{q}] rad on the drives' own loop")
+        on = any(tau) or held
         if on != self._torque_on:
             self._torque_on = on
-            if on:
+            if on and not held:
                 self.on_event("info", f"torque on: [{', '.join(f'{t:.2f}' for t in tau)}] N m")
-            else:
+            elif not on:
                 self.on_event("info", "torque off: zero on every joint")
         if on or self.holding:
             self._moving, self._rest_since = False, None

@@ -10,11 +10,15 @@ drives and the joint is not faulted); the frame steps the period it opens on the
 clock (``plant_clock.PlantClock``, as the CAN drives' SYNC does), and a feedback frame goes
 back from the state after it. Without frames the clock steps the plant on with the torque held.
 
-Watchdog (``watchdog_s``): enabled, and no valid (CRC-good) command frame for that long, the
-box trips by itself: zero torque, ``watchdog`` set in every feedback frame, and enable is
-ignored until a frame comes without it (the host has seen the trip and withdrawn enable);
-the next enable then drives again. A frame after a silence that long starts a new session: the
-host's sequence counter is taken afresh (a restarted driver counts from 0 again).
+Hold: a frame with the quick-stop flag makes the box quick-stop its drives, which hold the arm
+on their own loop (the plant's ``drive_hold``) for as long as such frames come; a frame without
+it ends the hold (enable: torque again; neither: torque off).
+Watchdog (``watchdog_s``): driving or holding, and no valid (CRC-good) command frame for that
+long, the box trips by itself: its drives hold the arm for ``hold_s`` (then torque off),
+``watchdog`` set in every feedback frame, and enable is ignored until a frame comes without it
+(the host has seen the trip and withdrawn enable); the next enable then drives again. A frame
+after a silence that long starts a new session: the host's sequence counter is taken afresh (a
+restarted driver counts from 0 again).
 
 Wire time (``timing``, link_timing.LinkTiming with a byte time; None: frames at once): the pty hands
 the host's bytes over at once, so the box puts them on its own model of the line (``Line``, host to
@@ -77,13 +81,15 @@ class _Pending:
     reply: bytes = b""
 
 
-SW_ENABLED, SW_SWITCHED_ON, SW_FAULT = (statusword_of(s) for s in ("OPERATION ENABLED", "SWITCHED ON", "FAULT"))
+SW_ENABLED, SW_SWITCHED_ON, SW_FAULT, SW_QUICK_STOP = (
+    statusword_of(s) for s in ("OPERATION ENABLED", "SWITCHED ON", "FAULT", "QUICK STOP ACTIVE"))
 
 
 class VirtualSerialBox:
     def __init__(self, plant: Plant, period: float, rated_nm: Sequence[float], link: str | Path,
                  hold_until_torque: bool = False, watchdog_s: float = 0.35, on_event: EventSink | None = None,
-                 clock: Callable[[], float] = time.monotonic, timing: LinkTiming | None = None) -> None:
+                 clock: Callable[[], float] = time.monotonic, timing: LinkTiming | None = None,
+                 hold_s: float = 30.0) -> None:
         self.rs232 = rs232  # the driver's documented frame format, pure
         self.plant = plant
         self.period = period
@@ -98,6 +104,9 @@ class VirtualSerialBox:
         self.last_command: object = None
         self.last_frame: float | None = None  # steady time of the last valid command frame
         self.watchdog_s = watchdog_s
+        self.hold_s = hold_s
+        self.drives_hold = False  # the box's drives hold the arm (a quick stop: the host's, or its watchdog's)
+        self.hold_end: float | None = None  # the watchdog's hold: torque off then
         self.tripped = False
         self.watchdog_trips = 0
         self.last_trip_age: float | None = None  # s since the last valid frame, at the last trip
@@ -117,7 +126,8 @@ class VirtualSerialBox:
         self.timings: deque[FrameTiming] = deque(maxlen=TIMINGS_KEPT)
         # HIL: at rest on the stand until torque is first applied (can_drives)
         self.plant_clock = PlantClock(plant, period, self.held_torque, hold_until_torque, self.on_event, clock,
-                                      sample_lead_s=timing.sample_lead_s if timing is not None else 0.0)
+                                      sample_lead_s=timing.sample_lead_s if timing is not None else 0.0,
+                                      held=lambda: [self.drives_hold and not e for e in self.errors])
         self.plant_clock.watchdogs.append(self._check_watchdog)
         self.lock = self.plant_clock.lock
 
@@ -256,6 +266,10 @@ class VirtualSerialBox:
                 self.tripped = False
                 self.on_event("info", "box watchdog reset by a frame without enable: the next enable drives again")
             self.enabled = cmd.enable and not cmd.quick_stop and not self.tripped  # tripped: a fresh enable only
+            # the host's hold, or the watchdog's kept until the host says otherwise: enable, or torque off
+            self.drives_hold = cmd.quick_stop or (self.drives_hold and self.tripped)
+            if cmd.quick_stop or not self.drives_hold:
+                self.hold_end = None
             self.target = list(cmd.torque_permille)
             self.plant_clock.command(self.held_torque())
             held = self.held_torque()
@@ -265,7 +279,8 @@ class VirtualSerialBox:
             self.reported = (q, dq, applied)
             joints = []
             for i, r in enumerate(self.rated):
-                sw = SW_FAULT if self.errors[i] else (SW_ENABLED if self.enabled else SW_SWITCHED_ON)
+                sw = SW_FAULT if self.errors[i] else (SW_ENABLED if self.enabled else
+                                                      SW_QUICK_STOP if self.drives_hold else SW_SWITCHED_ON)
                 joints.append(rs.JointFeedback(units.rad_to_counts(q[i]), units.rad_s_to_velocity(dq[i]),
                                                units.nm_to_permille(applied[i], r), sw, self.errors[i]))
             fb = rs.Feedback(tuple(joints), enabled=self.enabled, can_ok=True, watchdog=self.tripped)
@@ -287,8 +302,14 @@ class VirtualSerialBox:
 
     def _check_watchdog(self, now: float) -> float | None:
         """The box's watchdog, on its own clock (PlantClock's thread); returns when it next expires."""
-        if not self.enabled or self.last_frame is None:
-            return None  # nothing to stop: it runs while the box drives
+        if self.hold_end is not None:  # the watchdog's hold: torque off at its end
+            if now < self.hold_end:
+                return self.hold_end
+            self.drives_hold, self.hold_end = False, None
+            self.on_event("warning", f"box hold ended: no command frame for {self.hold_s:g} s of holding: torque off")
+            return None
+        if not (self.enabled or self.drives_hold) or self.last_frame is None:
+            return None  # nothing to stop: it runs while the box drives or holds
         deadline = self.last_frame + self.watchdog_s
         if now < deadline:
             return deadline
@@ -298,12 +319,15 @@ class VirtualSerialBox:
             return now + 0.005
         held = ", ".join(f"{t:.2f}" for t in self.held_torque())
         self.tripped, self.enabled = True, False
+        self.drives_hold = self.hold_s > 0
+        self.hold_end = now + self.hold_s if self.drives_hold else None
         self.watchdog_trips += 1
         self.last_trip_age = now - self.last_frame
+        then = f"its drives hold the arm for {self.hold_s:g} s, then torque off" if self.drives_hold else "torque off"
         self.on_event("warning", f"box watchdog tripped: no valid command frame for {now - self.last_frame:.3f} s "
-                                 f"(watchdog {self.watchdog_s:g} s): torque [{held}] -> 0 N m; enable ignored until a "
-                                 "frame without it")
-        return None
+                                 f"(watchdog {self.watchdog_s:g} s): torque [{held}] N m -> {then}; enable ignored "
+                                 "until a frame without it")
+        return self.hold_end
 
     def inject_fault(self, joint: int, code: int) -> None:
         with self.lock:

@@ -29,6 +29,7 @@ from pathlib import Path
 
 from rclpy.node import Node
 from uwarm_core.config import ConfigError, control_rate_hz
+from uwarm_core.engagement import hold_timeout_s
 from uwarm_core.host_locks import Claim, ResourceBusyError
 from uwarm_core.paths import runtime_dir
 from uwarm_driver.driver_params import CANOPEN, DRIVER_OWN, RS232
@@ -78,12 +79,12 @@ class VirtualHwNode(Node):
 
             link = own["rs232.port"]
             box = VirtualSerialBox(plant, period, rated, link, hold_until_torque=hold,
-                                   watchdog_s=RS232["rs232.watchdog_s"].read(p),
+                                   watchdog_s=RS232["rs232.watchdog_s"].read(p), hold_s=hold_timeout_s(p),
                                    on_event=event_sink(self.get_logger()), timing=timing).start()
             self.hardware = box
             warming.start()  # once the pty is up: the driver opens it meanwhile
             self.get_logger().info(f"virtual RS232 box on {link} -> {os.ttyname(box._slave)}, "
-                                   f"watchdog {box.watchdog_s:g} s")
+                                   f"watchdog {box.watchdog_s:g} s, then its drives hold {box.hold_s:g} s")
             return
         from uwarm_driver.canbus import UDP_MULTICAST, udp_multicast_endpoint
 

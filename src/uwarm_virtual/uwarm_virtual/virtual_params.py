@@ -5,6 +5,7 @@ profile; the plant's are the simulator's own (uwarm_sim.plant.PLANT_GROUPS).
 
 from __future__ import annotations
 
+from uwarm_core.engagement import HOLD_TIMEOUT
 from uwarm_core.params import LOOP, NodeParams, Param, ParamGroup
 from uwarm_driver.driver_params import CANOPEN, DRIVER_OWN, RS232
 from uwarm_driver.transport import BUILTIN
@@ -36,7 +37,8 @@ VIRTUAL_HW_OWN = ParamGroup("the virtual hardware node (uwarm_virtual.virtual_hw
           "derive one per graph; required for transport rs232"),
 ))
 SHARED_WITH_DRIVER = ParamGroup("what the driver reads too (uwarm_driver.driver_params)", (
-    DRIVER_OWN["rated_torque"], RS232["rs232.watchdog_s"], RS232["rs232.baudrate"], CANOPEN["canopen.node_ids"]))
+    DRIVER_OWN["rated_torque"], RS232["rs232.watchdog_s"], RS232["rs232.baudrate"], CANOPEN["canopen.node_ids"],
+    HOLD_TIMEOUT))
 
 VIRTUAL_HW_NODE = NodeParams("virtual_hw_node", "the rig's hardware minus the metal, on the simulator's plant "
                              "(config/arm.yaml, config/driver.yaml, the scenario)",

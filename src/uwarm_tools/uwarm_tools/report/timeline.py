@@ -16,8 +16,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 ARMED = "ARMED"  # uwarm_core.engagement's state names; tools read them from the bag, as any reader does
+HOLDING = "HOLDING"
 FAULT = "FAULT"
-DEADLINE_REASON = "disarmed: command deadline"
+DEADLINE_REASONS = ("holding: command deadline", "disarmed: command deadline")  # a deadline stop's reason
 STEADY = "steady"  # Engagement.clock of a plant paced by the wall clock
 
 
@@ -60,7 +61,7 @@ class GuardStatus:
 @dataclass(frozen=True)
 class Event:
     stamp_ns: int
-    kind: str    # arm | disarm | deadline trip | fault | fault cleared | start | t = 0 | hold | held | guard
+    kind: str  # arm | disarm | deadline trip | torque off | fault | fault cleared | start | t = 0 | hold | held | guard
     detail: str
 
 
@@ -93,8 +94,10 @@ def _plant_events(states: list[PlantState]) -> tuple[list[Event], list[tuple[int
             events.append(Event(s.stamp_ns, "fault cleared", s.reason))
         elif s.state != ARMED and was == ARMED:
             tripped = last is not None and s.deadline_trips > last.deadline_trips
-            deadline = tripped or s.reason.startswith(DEADLINE_REASON)
+            deadline = tripped or s.reason.startswith(DEADLINE_REASONS)
             events.append(Event(s.stamp_ns, "deadline trip" if deadline else "disarm", s.reason))
+        elif was == HOLDING and s.state != HOLDING and s.state != ARMED:  # the stop's hold ended
+            events.append(Event(s.stamp_ns, "torque off", s.reason))
         last = s
     return events, armed
 
