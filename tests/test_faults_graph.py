@@ -7,9 +7,9 @@ test's own, sim in realtime, the others on sim time, adrc_node with ``reference_
 The graph starts disarmed; the test arms the plant and starts the reference through their
 services (/plant/arm, /reference/start), as an operator would.
 
-- adrc_node killed -9: the sim keeps stepping, and its command deadline (as the driver's) zeroes
-  the torque and disarms it within 3 periods, saying so on /diagnostics (WARN, "command
-  deadline"). Restarted, the controller does not drive the arm (the plant stays disarmed) until it
+- adrc_node killed -9: the sim keeps stepping, and its command deadline (as the driver's) stops
+  it within 3 periods, the simulated drives holding the arm, saying so on /diagnostics (WARN,
+  "command deadline"). Restarted, the controller does not drive the arm (the plant stays stopped) until it
   is armed again; then every state is answered.
 - reference_node killed: adrc_node keeps answering every state, extrapolating the newest
   reference (latest sync). Restarted, it holds where the arm is (the plant is armed) and
@@ -266,24 +266,24 @@ def test_kill_restart_each_node_others_notice_stay_safe_recover(ros_workspace, t
                         30, "every node on /diagnostics")
 
         for _ in range(REPEATS):
-            # adrc_node -9: the sim's deadline disarms it and says so; restarted, the controller does
-            # not command until the plant is armed again, then it answers every state.
+            # adrc_node -9: the sim's deadline stops it (a hold) and says so; restarted, the controller
+            # does not command until the plant is armed again, then it answers every state.
             graph.kill("adrc_node")
-            peer.fresh_diag("sim_node", lambda lvl, v: lvl == 1 and v.get("engagement") == "DISARMED"
+            peer.fresh_diag("sim_node", lambda lvl, v: lvl == 1 and v.get("engagement") == "HOLDING"
                             and "command deadline" in v.get("engagement_reason", ""), 20,
-                            "sim_node WARN: disarmed by the command deadline while adrc_node is dead")
+                            "sim_node WARN: stopped by the command deadline while adrc_node is dead")
             n_states = len(peer.states)
             peer.spin(0.5)
             assert len(peer.states) > n_states, "the sim must keep stepping"
             graph.start("adrc_node")
-            peer.fresh_diag("adrc_node", lambda lvl, v: v.get("plant") == "DISARMED", 60,
-                            "the restarted adrc_node following the disarmed plant")
-            peer.fresh_diag("adrc_node", lambda lvl, v: v.get("plant") == "DISARMED", 60,
+            peer.fresh_diag("adrc_node", lambda lvl, v: v.get("plant") == "HOLDING", 60,
+                            "the restarted adrc_node following the held plant")
+            peer.fresh_diag("adrc_node", lambda lvl, v: v.get("plant") == "HOLDING", 60,
                             "the restarted adrc_node reporting again (its subscriptions are up)")
             n_cmd = len(peer.commands)
             n_states = len(peer.states)
             peer.spin_until(lambda n=n_states: len(peer.states) > n + 10, 30, "states")
-            assert len(peer.commands) == n_cmd, "the restarted controller commanded a disarmed plant"
+            assert len(peer.commands) == n_cmd, "the restarted controller commanded a held plant"
             peer.call(ARM_SERVICE)
             _commands_flowing(peer, 20)
             mark = len(peer.states)

@@ -1,9 +1,10 @@
 """Issue 12, item 2, "when the driver itself dies": virtual_hw_node and driver_node as the hil profile
 starts them, in separate processes; armed and driving, driver_node is killed with SIGKILL. The virtual
-hardware, on its own clock, must take the torque away by itself within its configured timeout (the
-CiA 402 drives' consumer heartbeat and 0x6007 quick stop; the RS232 box's watchdog), the arm must then
-fall and come to rest under gravity and buoyancy, and a restarted driver_node must come up disarmed:
-zero torque while commands flow, until it is armed.
+hardware, on its own clock, must stop by itself within its configured timeout: the CiA 402 drives'
+consumer heartbeat and 0x6007 quick stop, which with 0x605A = 6 holds the arm (QUICK STOP ACTIVE); the
+RS232 box's watchdog, whose drives hold the arm for the box's hold time (plant.hold_timeout_s, short
+here), then torque off, the arm falling to rest under gravity and buoyancy. A restarted driver_node
+comes up disarmed (it ends the drives' hold): zero torque while commands flow, until it is armed.
 
 Everything is judged from the hardware's side, from the lines virtual_hw_node logs, and every wait is
 for a line or a state, never a guessed sleep.
@@ -32,6 +33,7 @@ COMMAND = [1.5, -1.0]          # N m: what the test commands; any torque that mo
 # The driver's command deadline for this test: 1 s, not 3 periods, so a stall of this (loaded) test
 # process cannot disarm the driver before the kill; the deadline is not what is tested here.
 DEADLINE_PERIODS = 20.0
+BOX_HOLD_S = 2.0  # the box's hold after its watchdog (plant.hold_timeout_s of virtual_hw_node): short, to see it end
 SLACK_S = 0.5  # beyond the configured timeout: a loaded machine's late wake-up, never a broken watchdog
 
 
@@ -142,6 +144,8 @@ def _specs(ws: Path, tmp_path: Path, transport: str) -> dict:
     params = dict(driver.parameters)
     params["plant.deadline_periods"] = DEADLINE_PERIODS
     specs["driver_node"] = dataclasses.replace(driver, parameters=params)
+    hw = specs["virtual_hw_node"]
+    specs["virtual_hw_node"] = dataclasses.replace(hw, parameters={**hw.parameters, "plant.hold_timeout_s": BOX_HOLD_S})
     return specs
 
 
@@ -180,23 +184,26 @@ def test_driver_killed_the_hardware_stops_by_itself(ros_workspace, ros, tmp_path
             for node_id in (1, 2):
                 trips.append(rig.line(hw, rf"node {node_id}: master heartbeat lost: none for ([0-9.]+) s \(consumer "
                                           rf"time (\d+) ms, 0x1016\): quick stop \(0x6007 = 3\), OPERATION ENABLED -> "
-                                          r"QUICK STOP ACTIVE, torque (-?[0-9.]+) -> 0.00 N m", 30, on))
+                                          r"QUICK STOP ACTIVE, torque (-?[0-9.]+) N m -> the drive's own position "
+                                          r"hold", 30, on))
             assert all(int(m.group(2)) == round(timeout * 1000) for _, m in trips)  # the configured time, via SDO
             ages = [float(m.group(1)) for _, m in trips]
             taken = [float(m.group(3)) for _, m in trips]
-            trip_at = max(i for i, _ in trips)
         else:
-            trip_at, m = rig.line(hw, r"box watchdog tripped: no valid command frame for ([0-9.]+) s \(watchdog "
-                                      r"([0-9.]+) s\): torque \[([^\]]*)\] -> 0 N m", 30, on)
+            _, m = rig.line(hw, r"box watchdog tripped: no valid command frame for ([0-9.]+) s \(watchdog "
+                                      r"([0-9.]+) s\): torque \[([^\]]*)\] N m -> its drives hold the arm for "
+                                      rf"{BOX_HOLD_S:g} s, then torque off", 30, on)
             assert float(m.group(2)) == timeout
             ages, taken = [float(m.group(1))], [float(v) for v in m.group(3).split(",")]
         assert all(timeout <= a <= timeout + SLACK_S for a in ages), (ages, timeout)
         assert any(abs(t) > 0.1 for t in taken), taken  # it was driving when the driver died
-        # Zero torque from the trip on (not before the kill), then the arm falls and comes to rest ("at
-        # rest" is said only after it moved), all on the hardware's clock with no driver.
-        off, _ = rig.line(hw, r"torque off: zero on every joint", 10, on)
-        assert off >= killed_at and not hw.find(r"torque on: \[", on + 1), rig.logs()
-        rig.line(hw, r"at rest with zero torque: q = \[", 60, trip_at)
+        # The drives hold from the trip on (not before the kill), all on the hardware's clock with no driver.
+        held, _ = rig.line(hw, r"drives holding: the arm held at q = \[", 10, on)
+        assert held >= killed_at and not hw.find(r"torque on: \[", on + 1), rig.logs()
+        if transport == "rs232":  # the box's hold ends: torque off, the arm falls and comes to rest
+            rig.line(hw, rf"box hold ended: no command frame for {BOX_HOLD_S:g} s of holding: torque off", 10, held)
+            off, _ = rig.line(hw, r"torque off: zero on every joint", 10, held)
+            rig.line(hw, r"at rest with zero torque: q = \[", 60, off)
 
         # A restarted driver comes up disarmed: the hardware stays at zero torque while commands flow ...
         restart = len(hw.lines)
@@ -211,9 +218,9 @@ def test_driver_killed_the_hardware_stops_by_itself(ros_workspace, ros, tmp_path
         rig.until(lambda: len(rig.states) >= n0 + 20, 30, "20 joint states from the new driver")
         assert all(e == 0.0 for s in rig.states[n0:] for e in s.effort), [list(s.effort) for s in rig.states[n0:]]
         assert not hw.find(r"torque on: \[", restart), rig.logs()
-        # ... until it is armed: the arm fell past limits.position_min, so with the recovery arming
+        # ... until it is armed: with the recovery arming, as the arm may have fallen past limits.position_min
         # (a plain one is refused there: tests/test_hil_limits.py).
-        assert "returning inside the limits" in rig.arm(ARM_RECOVER_SERVICE)
+        assert "armed (epoch 1)" in rig.arm(ARM_RECOVER_SERVICE)
         rig.line(hw, r"torque on: \[", 30, restart)
         assert hw.proc.poll() is None
         print(f"\n{transport}: tripped {ages} s after the last heartbeat/frame (timeout {timeout:g} s), "

@@ -165,7 +165,7 @@ def test_split_graph_tracks_like_single_host_hil(ros_workspace, domain, tmp_path
     assert top_proc.returncode == 0 and "run complete" in text, text[-4000:]
     # Armed throughout: the rig's deadline trips only once the topside has stopped its controller at the
     # run's end (on one host the launcher stops the driver first; across hosts the deadline is the stop).
-    trips = _log_times(rig_out, "disarmed: command deadline")
+    trips = _log_times(rig_out, "holding: command deadline")
     assert all(t > _log_times(top_out, "run complete")[0] for t in trips), "".join(rig_out.lines)[-4000:]
 
     rmse_one, window_one = _rmse(root, one / f"{one.name}.mcap")
@@ -189,27 +189,28 @@ def test_a_cut_tether_stops_the_arm_and_relinking_moves_nothing_until_armed(ros_
         time.sleep(2.0)  # the scenario: cut mid-run, 2 s into the controlled motion (not a synchronisation)
         t_cut = time.time()  # both "hosts" share this machine's clock, which stamps the states
         _link(top, "down")
-        # The rig side: its deadline trips, zero torque, disarmed; and the hardware's torque goes off.
-        _wait(rig_out, r"disarmed: command deadline", 10, top_proc, "rig computer")
-        _wait(rig_out, r"torque off", 10, top_proc, "rig computer")
+        # The rig side: its deadline trips, a stop; and the hardware's drives hold the arm.
+        _wait(rig_out, r"holding: command deadline", 10, top_proc, "rig computer")
+        _wait(rig_out, r"drives holding: the arm held", 10, top_proc, "rig computer")
         # The topside: its controller hears no more states and stops commanding.
         _wait(top_out, r"no joint state", 10, top_proc, "topside")
         n_rig = len(rig_out.lines)
         t_relink = time.time()
         _link(top, "up")
-        # Relinked: the topside hears the rig again, and the plant it hears is disarmed by the deadline.
+        # Relinked: the topside hears the rig again, and the plant it hears is held after the deadline.
         status = subprocess.run(top.cmd(sys.executable, "-m", "uwarm_tools.cli", "status", "--wait", "6"),
                                 capture_output=True, text=True, timeout=60, env=_env(env, rig))
-        assert "disarmed: command deadline" in status.stdout.splitlines()[0], status.stdout + status.stderr
+        assert "holding: command deadline" in status.stdout.splitlines()[0], status.stdout + status.stderr
         assert "driver_node" in status.stdout, status.stdout
     rig_text = "".join(rig_out.lines[n_rig:])
     assert "torque on" not in rig_text and "armed (epoch 2)" not in rig_text, rig_text
-    # The recorder (topside) saw the states again after the relink, all at zero torque; so were those of
-    # the cut that reliable delivery brought over late. Before the cut the arm was under control.
+    # The recorder (topside) saw the states again after the relink, the arm held where it stopped; so were
+    # those of the cut that reliable delivery brought over late. Before the cut the arm was under control.
     states = _messages(run_dir / f"{run_dir.name}.mcap", "/joint_states")
     stamp = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in states])
     effort = np.array([list(m.effort) for m in states])
     assert np.any(np.abs(effort[stamp < t_cut]) > 0.1)
-    off = stamp > t_cut + 0.5  # the deadline (3 periods) and the drive's ramp are long over
+    held = stamp > t_cut + 0.5  # the deadline (3 periods) and the drives' stop are long over
     assert np.any(stamp > t_relink + 1.0), stamp.max() - t_relink
-    assert np.all(effort[off] == 0.0), effort[off][np.any(effort[off] != 0.0, axis=1)][:5]
+    q = np.array([list(m.position) for m in states])[held]
+    assert np.ptp(q, axis=0).max() < 0.05, np.ptp(q, axis=0)

@@ -21,6 +21,8 @@ args:
   rs232_port: ${graph_dir}/ttyRIG    # the virtual box's pty link, which the driver opens (exclusively)
   can_channel: uwarm-hil:${graph}    # the key naming this graph's private CAN bus (uwarm_driver.canbus)
   node_ids: "[1, 2]"                 # the drives' node ids, joint 1 then joint 2 (driver.yaml canopen.node_ids)
+  hold_timeout_s: null               # a stop holds the arm this long, then torque off; null: config/arm.yaml's
+                                     # plant.hold_timeout_s (30 s); 0: torque off at every stop (docs/pool.md)
 nodes:
   - name: recorder_node
     package: uwarm_tools
@@ -47,7 +49,7 @@ nodes:
     # Both keep their own time and watchdogs (driver.yaml). Hold: the arm waits at the start pose for the
     # controller's first torque, however long DDS discovery takes (driver.yaml). The plant: the
     # scenario's, as sim_node builds it (uwarm_virtual.plant_clock), start pose included.
-    parameters: {transport: "${transport}", virtual_hold_until_torque: true,
+    parameters: {plant.hold_timeout_s: "${hold_timeout_s}", transport: "${transport}", virtual_hold_until_torque: true,
                  canopen.interface: udp_multicast, canopen.channel: "${can_channel}",
                  rs232.port: "${rs232_port}", canopen.node_ids: "${node_ids}",
                  virtual_plant_files: ["${config}/sim.yaml", "${config}/scenarios/${scenario}.yaml"]}
@@ -68,5 +70,5 @@ nodes:
     package: uwarm_driver
     executable: driver_node
     params: [config/arm.yaml, config/driver.yaml, "${model}"]
-    parameters: {transport: "${transport}", canopen.interface: udp_multicast,
+    parameters: {plant.hold_timeout_s: "${hold_timeout_s}", transport: "${transport}", canopen.interface: udp_multicast,
                  canopen.channel: "${can_channel}", rs232.port: "${rs232_port}", canopen.node_ids: "${node_ids}"}

@@ -25,6 +25,8 @@ args:
   can_interface: null                # python-can interface: socketcan, pcan, ...
   can_channel: null                  # its channel: can0, ...
   node_ids: null                     # the drives' node ids, joint 1 then joint 2: [1, 2]
+  hold_timeout_s: null               # a stop holds the arm this long, then torque off; null: config/arm.yaml's
+                                     # plant.hold_timeout_s (30 s); 0: torque off at every stop (docs/pool.md)
 nodes:
   - name: recorder_node
     package: uwarm_tools
@@ -60,6 +62,6 @@ nodes:
     package: uwarm_driver
     executable: driver_node
     params: [config/arm.yaml, config/driver.yaml, "${model}"]
-    parameters: {transport: "${transport}", realtime.gc: idle, realtime.fifo_priority: 50,
+    parameters: {plant.hold_timeout_s: "${hold_timeout_s}", transport: "${transport}", realtime.gc: idle, realtime.fifo_priority: 50,
                  rs232.port: "${rs232_port}", canopen.interface: "${can_interface}", canopen.channel: "${can_channel}",
                  canopen.node_ids: "${node_ids}"}

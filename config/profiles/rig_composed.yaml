@@ -29,6 +29,8 @@ args:
   can_interface: null                # python-can interface: socketcan, pcan, ...
   can_channel: null                  # its channel: can0, ...
   node_ids: null                     # the drives' node ids, joint 1 then joint 2: [1, 2]
+  hold_timeout_s: null               # a stop holds the arm this long, then torque off; null: config/arm.yaml's
+                                     # plant.hold_timeout_s (30 s); 0: torque off at every stop (docs/pool.md)
 nodes:
   - name: recorder_node
     package: uwarm_tools
@@ -57,6 +59,6 @@ nodes:
     executable: driver_node
     params: [config/arm.yaml, config/driver.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml, config/pid_fl.yaml, config/pid.yaml, "${model}"]
     sections: [adrc_node]
-    parameters: {transport: "${transport}", composed: true, reference_sync: latest, controller: "${controller}",
+    parameters: {plant.hold_timeout_s: "${hold_timeout_s}", transport: "${transport}", composed: true, reference_sync: latest, controller: "${controller}",
                  realtime.gc: idle, realtime.fifo_priority: 50, rs232.port: "${rs232_port}",
                  canopen.interface: "${can_interface}", canopen.channel: "${can_channel}", canopen.node_ids: "${node_ids}"}

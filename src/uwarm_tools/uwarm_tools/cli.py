@@ -7,7 +7,7 @@
     uwarm bag info BAG | bag recover BAG [--out PATH]           what a bag holds; a crashed bag made whole
     uwarm identify BAG... [--out FILE]                          the arm's parameters from excitation runs
     uwarm demo [--scenario NAME] [--controllers a,b]            lockstep runs per controller + one report
-    uwarm arm | disarm | hold | start [--source S] | reset-faults   operate a running graph (uwarm_tools.operate)
+    uwarm arm | disarm [--off] | hold | start | reset-faults    operate a running graph (uwarm_tools.operate)
     uwarm params [--check]                                      docs/parameters.md from the declarations
 """
 
@@ -161,7 +161,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "sampled loop (uwarm margins --help)")
     sub.add_parser("status", help="health of a running graph, from /diagnostics (uwarm status --help)")
     sub.add_parser("params", help="write docs/parameters.md from the nodes' declarations (uwarm params --help)")
-    for name, text in (("arm", "arm the plant (/plant/arm)"), ("disarm", "disarm the plant: zero torque"),
+    for name, text in (("arm", "arm the plant (/plant/arm)"),
+                       ("disarm", "stop: the drives hold, then torque off (--off: now)"),
                        ("hold", "bring the reference to rest where it is"),
                        ("start", "start the reference from where the arm is (--source S)"),
                        ("reset-faults", "clear the plant's faults (stays disarmed)"),

@@ -37,6 +37,7 @@ from uwarm_core.engagement import (
     NO_POSE,
     RESET_FAULTS_SERVICE,
     START_SERVICE,
+    TORQUE_OFF_SERVICE,
 )
 from uwarm_core.names import DIAGNOSTICS, JOINT_COMMAND, JOINT_STATES, REFERENCE
 
@@ -329,6 +330,10 @@ def build_parser(command: str) -> argparse.ArgumentParser:
                             help="the reference source to start (default: reference_node's configured one)")
     if command == "engage":
         parser.add_argument("--nodes", default="", help="comma-separated node names that must be up first")
+    if command == "disarm":
+        parser.add_argument("--off", action="store_true",
+                            help="torque off now (/plant/torque_off), not a hold: the arm sinks under its own "
+                                 "weight")
     if command == "arm":
         parser.add_argument("--now", action="store_true",
                             help="arm at once, without waiting for a controller that follows the plant and says "
@@ -352,13 +357,14 @@ def main(command: str, argv: Sequence[str] | None = None) -> int:
     op = Operator(f"uwarm_{command.replace('-', '_')}")
     try:
         return run(op, command, ns.wait, now=getattr(ns, "now", False), source=getattr(ns, "source", None),
-                   nodes=[n for n in getattr(ns, "nodes", "").split(",") if n], recover=getattr(ns, "recover", False))
+                   nodes=[n for n in getattr(ns, "nodes", "").split(",") if n], recover=getattr(ns, "recover", False),
+                   off=getattr(ns, "off", False))
     finally:
         op.close()
 
 
 def run(op: Operator, command: str, wait_s: float, out: Any = sys.stdout, now: bool = False,
-        source: str | None = None, nodes: Sequence[str] = (), recover: bool = False) -> int:
+        source: str | None = None, nodes: Sequence[str] = (), recover: bool = False, off: bool = False) -> int:
     """One operator command (``COMMANDS``) on ``op``; its exit code, its answer printed to ``out``.
     The CLI and the live bridge's services (uwarm_tools.live_node) both go through here."""
     if command == "arm":
@@ -369,5 +375,5 @@ def run(op: Operator, command: str, wait_s: float, out: Any = sys.stdout, now: b
         return engage(op, nodes, wait_s, out)
     if command not in SIMPLE:
         raise ValueError(f"unknown operator command {command!r}; known: {', '.join(COMMANDS)}")
-    service, label = SIMPLE[command]
+    service, label = (TORQUE_OFF_SERVICE, "torque off") if command == "disarm" and off else SIMPLE[command]
     return simple(op, service, label, wait_s, out)

@@ -40,7 +40,8 @@ def collect(wait_s: float, engagement: dict[str, Any] | None = None) -> dict[str
     def on_engagement(msg: Engagement) -> None:
         if engagement is not None:
             engagement.update(state=msg.state, epoch=int(msg.epoch), reason=msg.reason, plant=msg.plant,
-                              faults=list(msg.active_faults), deadline_trips=int(msg.deadline_trips))
+                              faults=list(msg.active_faults), deadline_trips=int(msg.deadline_trips),
+                              hold_left_s=float(msg.hold_left_s))
 
     def on_diag(msg: DiagnosticArray) -> None:
         for st in msg.status:
@@ -79,8 +80,9 @@ def engagement_line(e: dict[str, Any]) -> str:
     if not e:
         return "plant: no engagement state heard (no sim_node or driver_node on this ROS_DOMAIN_ID?)"
     faults = f"; faults: {'; '.join(e['faults'])}" if e.get("faults") else ""
-    return (f"plant: {e['state']} ({e['plant']}, arming epoch {e['epoch']}, deadline trips {e['deadline_trips']})"
-            f": {e['reason']}{faults}")
+    left = f", torque off in {e.get('hold_left_s', 0.0):.0f} s unless armed" if e["state"] == "HOLDING" else ""
+    return (f"plant: {e['state']} ({e['plant']}, arming epoch {e['epoch']}, deadline trips {e['deadline_trips']}"
+            f"{left}): {e['reason']}{faults}")
 
 
 def guard_line(seen: dict[str, dict[str, Any]]) -> str | None:

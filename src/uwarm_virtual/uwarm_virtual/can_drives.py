@@ -225,11 +225,10 @@ class VirtualDrive:
         self.node.emcy.send(cia.EMCY_HEARTBEAT, register=cia.ERR_REG_GENERIC | cia.ERR_REG_COMMUNICATION)
         action = cia.ABORT_ACTIONS.get(option, f"unknown option {option}") if was == OPERATION_ENABLED \
             else f"not operating ({was}): no action"
-        if self.holding:
-            action += ", holding its position"
+        after = "the drive's own position hold" if self.holding else f"{self.torque_nm:.2f} N m"
         self.on_event("warning", f"node {self.node.id}: master heartbeat lost: none for {age:.3f} s (consumer time "
                                  f"{self.consumer[1] if self.consumer else 0} ms, 0x1016): {action} (0x6007 = "
-                                 f"{option}), {was} -> {self.state}, torque {held:.2f} -> {self.torque_nm:.2f} N m, "
+                                 f"{option}), {was} -> {self.state}, torque {held:.2f} N m -> {after}, "
                                  f"EMCY 0x{cia.EMCY_HEARTBEAT:04X}")
 
     def on_nmt_start(self) -> None:

@@ -274,8 +274,9 @@ class VirtualSerialBox:
             self.plant_clock.command(self.held_torque())
             held = self.held_torque()
             q, dq, applied = self.plant_clock.sampled
-            # a joint the box does not drive (disabled, faulted, tripped) reports no torque at once
-            applied = [a if h else 0.0 for a, h in zip(applied, held, strict=True)]
+            # a joint the box neither drives nor holds (disabled, faulted, tripped) reports no torque at once
+            applied = [a if h or (self.drives_hold and not e) else 0.0
+                       for a, h, e in zip(applied, held, self.errors, strict=True)]
             self.reported = (q, dq, applied)
             joints = []
             for i, r in enumerate(self.rated):
