@@ -37,6 +37,7 @@ ENGAGEMENT_TOPIC = "/plant/engagement"
 ARM_SERVICE = "/plant/arm"
 ARM_RECOVER_SERVICE = "/plant/arm_recover"  # arm outside the position limits: the reference returns inside first
 DISARM_SERVICE = "/plant/disarm"
+ARM_TAKE_OVER_SERVICE = "/plant/arm_take_over"  # armed: the next command from another publisher is the writer
 RESET_FAULTS_SERVICE = "/plant/reset_faults"
 START_SERVICE = "/reference/start"
 HOLD_SERVICE = "/reference/hold"

@@ -90,14 +90,15 @@ class DriverNode(Node):
             self.composed = ComposedLoop(self, p, self.control, self.engagement, self.accept,
                                          on_ready=lambda: self.diag.publish())  # uwarm arm waits for it
         else:
-            self.control.subscribe(JointTorqueCommand, JOINT_COMMAND, STATE_QOS, self.on_command)
+            self.control.subscribe(JointTorqueCommand, JOINT_COMMAND, STATE_QOS, self.on_command, publisher_gid=True)
         self.grace_s = DRIVER_OWN["startup_grace_s"].read(p)
         self.grace_end: float | None = time.monotonic() + self.grace_s if self.grace_s > 0 else None
         self.plant_if = EngagementServer(self, self.engagement, self.control.lock, self.transport.name,
                                          self.cycle_clock,
                                          ready=lambda: (self.ready, self.start_error or "transport not up"),
                                          reset_faults=self.reset_faults, starting=self.starting,
-                                         outside=self.outside_limits)
+                                         outside=self.outside_limits,
+                                         commands=None if composed else JOINT_COMMAND)  # one writer (uwarm_core.writer)
         for name, service in self.transport.services().items():  # virtual hardware's fault injection
             self.create_service(Trigger, name, self._locked(self._trigger(name, service)))
         publish_run_config(self, "uwarm_driver")
@@ -141,12 +142,14 @@ class DriverNode(Node):
         return run
 
     # ---- inputs -----------------------------------------------------------------------------------
-    def on_command(self, msg: JointTorqueCommand) -> None:
+    def on_command(self, msg: JointTorqueCommand, gid: bytes) -> None:
         order = joint_order(list(msg.name), self.joints)
         effort = list(msg.effort)
         why = "joint names do not match" if order is None or len(effort) != len(msg.name) else None
         if why is not None:
             self.get_logger().warning(f"command refused: {why}", throttle_duration_sec=1.0)
+            return
+        if not self.plant_if.admit(gid):  # another publisher than this arming's writer
             return
         self.accept([effort[i] for i in order])
 

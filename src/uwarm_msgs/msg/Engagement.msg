@@ -1,6 +1,6 @@
 # A plant's engagement (sim_node or driver_node: the same for both), latched on /plant/engagement.
 # Published at every change and once a second. Services beside it (std_srvs/Trigger):
-# /plant/arm, /plant/disarm, /plant/reset_faults.
+# /plant/arm, /plant/arm_recover, /plant/arm_take_over, /plant/disarm, /plant/reset_faults.
 std_msgs/Header header
 string state             # DISARMED | ARMED | FAULT
 string reason            # why: the last transition's cause ("armed", "command deadline: ...", a fault)
@@ -12,3 +12,6 @@ string plant             # sim | canopen | rs232
 string clock             # steady (cycles paced by the wall clock) | lockstep (sim time: nothing runs until armed)
 bool starting            # the plant is still coming up (driver.yaml startup_grace_s): a fault now may clear by itself
 float64[] recover_to      # this arming's first pose, inside the position limits (uwarm arm --recover); empty: hold where armed
+string writer            # the node whose /joint_command drives the arm in this arming ("" until its first command binds it)
+uint32 writer_refused    # commands from other publishers, not applied (uwarm_core.writer), over the plant's life
+string[] refused_writers # every other publisher refused, in the order first refused (its node, or its GID until named)

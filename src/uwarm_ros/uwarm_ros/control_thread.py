@@ -41,6 +41,8 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from uwarm_core.names import CLOCK
 
+from .publisher_gid import GidTaker
+
 SWITCH_INTERVAL_S = 0.0005
 IDLE_WAKE_NS = 100_000_000  # without a deadline, wake this often to notice a shutdown
 STALL_DUMP_ENV = "UWARM_STALL_DUMP_S"
@@ -79,7 +81,8 @@ class ControlThread:
         self.name = name
         self.lock = threading.RLock()
         self._group = _NotInExecutor()
-        self._subs: list[tuple[Any, Callable[[Any], None]]] = []
+        self._subs: list[tuple[Any, Callable[..., None]]] = []
+        self._takers: dict[int, GidTaker] = {}  # by subscription: those taken with the publisher's GID
         self._period_ns = 0
         self._on_deadline: Callable[[], None] | None = None
         self._next_ns = 0
@@ -92,12 +95,16 @@ class ControlThread:
         self._stall_s = 0.0
         self.stall_dump_file: Any = sys.__stderr__  # where a stall dump goes: the node's log
 
-    def subscribe(self, msg_type: Any, topic: str, qos: Any, callback: Callable[[Any], None]) -> Any:
-        """Like ``node.create_subscription``, but ``callback`` runs on this thread, under ``lock``."""
+    def subscribe(self, msg_type: Any, topic: str, qos: Any, callback: Callable[..., None],
+                  publisher_gid: bool = False) -> Any:
+        """Like ``node.create_subscription``, but ``callback`` runs on this thread, under ``lock``;
+        with ``publisher_gid``, as ``callback(msg, gid)``: the GID of the publisher that sent it."""
         if self._thread is not None:
             raise RuntimeError("ControlThread.subscribe after start()")
         sub = self.node.create_subscription(msg_type, topic, lambda _msg: None, qos, callback_group=self._group)
         self._subs.append((sub, callback))
+        if publisher_gid:
+            self._takers[id(sub)] = GidTaker(sub)
         return sub
 
     def take_clock(self) -> None:
@@ -206,14 +213,21 @@ class ControlThread:
             wait_set.wait(timeout_ns)
             return list(wait_set.get_ready_entities("subscription"))
 
-    def _take_all(self, sub: Any, callback: Callable[[Any], None]) -> None:
+    def _take_all(self, sub: Any, callback: Callable[..., None]) -> None:
+        taker = self._takers.get(id(sub))
         while True:
-            with sub.handle:
-                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            if taker is not None:
+                taken = taker.take()
+            else:
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
             if taken is None:
                 return
             with self.lock:
-                callback(taken[0])
+                if taker is not None:
+                    callback(*taken)
+                else:
+                    callback(taken[0])
 
     def raise_failure(self) -> None:
         """Re-raise, on the caller's thread, what stopped this thread (nothing if it did not fail)."""

@@ -1,7 +1,7 @@
 """The engagement contract on ROS: one adapter for every plant node (sim_node, driver_node).
 
-Offers ``/plant/arm``, ``/plant/arm_recover``, ``/plant/disarm`` and ``/plant/reset_faults``
-(std_srvs/Trigger) and
+Offers ``/plant/arm``, ``/plant/arm_recover``, ``/plant/arm_take_over``, ``/plant/disarm`` and
+``/plant/reset_faults`` (std_srvs/Trigger) and
 publishes ``/plant/engagement`` (uwarm_msgs/Engagement), latched (transient local, depth 1),
 at every change and once a second. The rule itself is :class:`uwarm_core.engagement.Engagement`;
 this only adapts it, so the sim and the driver cannot differ.
@@ -19,6 +19,7 @@ from std_srvs.srv import Trigger
 from uwarm_core.engagement import (
     ARM_RECOVER_SERVICE,
     ARM_SERVICE,
+    ARM_TAKE_OVER_SERVICE,
     DISARM_SERVICE,
     ENGAGEMENT_TOPIC,
     RESET_FAULTS_SERVICE,
@@ -28,6 +29,7 @@ from uwarm_core.engagement import (
 from uwarm_msgs.msg import Engagement as EngagementMsg
 
 from .rosutil import ns_to_stamp
+from .writer_ros import WriterGuard
 
 # Latched: a node that starts (or restarts) later learns the plant's state at once.
 ENGAGEMENT_QOS = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
@@ -49,7 +51,9 @@ class EngagementServer:
     pose as the arming's first (the reference brings the arm there, at its approach speed); no pose
     (None: the plant has not read where the arm is) refuses both.
     ``stamp_ns()`` stamps the state on the clock of the plant's joint states (default: the node's),
-    so a report can place an arming among the samples.
+    so a report can place an arming among the samples. ``commands``: the command topic the plant
+    takes with its publishers' GIDs, under the one-writer rule (``admit``; None: the controller is
+    the plant's own, composed).
     """
 
     def __init__(self, node: Node, engagement: Engagement, lock: Any, plant: str, clock: Callable[[], float],
@@ -57,7 +61,7 @@ class EngagementServer:
                  reset_faults: Callable[[], tuple[bool, str]] | None = None,
                  on_change: Callable[[], None] | None = None, starting: Callable[[], bool] | None = None,
                  outside: Callable[[], tuple[list[str], tuple[float, ...] | None]] | None = None,
-                 stamp_ns: Callable[[], int] | None = None) -> None:
+                 stamp_ns: Callable[[], int] | None = None, commands: str | None = None) -> None:
         self.node, self.engagement, self.lock, self.plant = node, engagement, lock, plant
         self.clock_kind = "lockstep" if lockstep else "steady"
         self.clock = clock
@@ -68,11 +72,13 @@ class EngagementServer:
         self.outside = outside or (lambda: ([], ()))
         self.stamp_ns = stamp_ns or (lambda: node.get_clock().now().nanoseconds)
         self.pub = node.create_publisher(EngagementMsg, ENGAGEMENT_TOPIC, ENGAGEMENT_QOS)
+        self.writer = WriterGuard(node, commands) if commands is not None else None
+        node.create_service(Trigger, ARM_TAKE_OVER_SERVICE, self._locked(self._on_take_over))
         node.create_service(Trigger, ARM_SERVICE, self._locked(self._on_arm))
         node.create_service(Trigger, ARM_RECOVER_SERVICE, self._locked(self._on_arm_recover))
         node.create_service(Trigger, DISARM_SERVICE, self._locked(self._on_disarm))
         node.create_service(Trigger, RESET_FAULTS_SERVICE, self._locked(self._on_reset))
-        self._last: tuple[str, str, int, bool] | None = None
+        self._last: tuple[Any, ...] | None = None
         # Steady clock: a lockstep sim's frozen time must not silence the state.
         node.create_timer(1.0, self._heartbeat, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.publish()
@@ -108,6 +114,21 @@ class EngagementServer:
             ok, why = False, "; ".join(out)
         return self.engagement.arm(self.clock(), ok, why or "not ready", recover_to=inside if out else ())
 
+    def _on_take_over(self) -> tuple[bool, str]:
+        """Armed: hand the command input over (the next command from another publisher binds);
+        disarmed: arm, as ``/plant/arm`` does (a new arming binds afresh anyway)."""
+        if self.writer is None:
+            return False, ("take-over refused: this plant does not gate its writers (a composed controller, a "
+                           "lockstep sim)")
+        if not self.engagement.armed:
+            return self._on_arm()
+        return True, f"take-over (epoch {self.engagement.epoch}): " + self.writer.release(self.engagement.epoch)
+
+    def admit(self, gid: bytes) -> bool:
+        """A valid command from publisher ``gid``: False if the one-writer rule refuses it (not applied,
+        not fresh). While not armed, the engagement itself ignores commands: nothing binds."""
+        return self.writer is None or not self.engagement.armed or self.writer.admit(gid, self.engagement.epoch)
+
     def _on_disarm(self) -> tuple[bool, str]:
         return self.engagement.disarm("requested")
 
@@ -120,13 +141,17 @@ class EngagementServer:
 
     def _heartbeat(self) -> None:
         with self.lock:
+            if self.writer is not None:
+                self.writer.heartbeat()
             self.publish(force=True)
 
     def publish(self, force: bool = False) -> bool:
         """Publish the state if it changed since the last time (or ``force``); True if published."""
         e = self.engagement
         starting = bool(self.starting())
-        key = (e.state, e.reason, e.epoch, starting)
+        gate = self.writer.gate if self.writer is not None else None
+        writers = (gate.writer_label, tuple(gate.refused_names())) if gate is not None else ()
+        key = (e.state, e.reason, e.epoch, starting, writers)
         if key == self._last and not force:
             return False
         self._last = key
@@ -138,6 +163,9 @@ class EngagementServer:
         msg.deadline_s = e.deadline_s
         msg.plant, msg.clock, msg.starting = self.plant, self.clock_kind, starting
         msg.recover_to = list(e.recover_to)
+        if gate is not None:
+            msg.writer, msg.writer_refused, msg.refused_writers = gate.writer_label, gate.total_refused, \
+                gate.refused_names()
         self.pub.publish(msg)
         return True
 
@@ -146,4 +174,4 @@ class EngagementServer:
         e = self.engagement
         return {"engagement": e.state, "engagement_reason": e.reason, "arm_epoch": e.epoch,
                 "deadline_trips": e.deadline_trips, "commands_ignored_disarmed": e.ignored,
-                "history": " | ".join(e.history[-5:])}
+                "history": " | ".join(e.history[-5:]), **(self.writer.values() if self.writer is not None else {})}

@@ -128,7 +128,7 @@ class SimNode(Node):
         self.control: ControlThread | None = None
         if self.mode == "realtime":
             self.control = ControlThread(self)
-            self.control.subscribe(JointTorqueCommand, JOINT_COMMAND, STATE_QOS, self.on_command)
+            self.control.subscribe(JointTorqueCommand, JOINT_COMMAND, STATE_QOS, self.on_command, publisher_gid=True)
             self.control.every(self.period, lambda: None if self.done else self.advance())
         else:
             self.create_subscription(JointTorqueCommand, JOINT_COMMAND, self.on_command, STATE_QOS)
@@ -137,7 +137,8 @@ class SimNode(Node):
         lock = self.control.lock if self.control is not None else contextlib.nullcontext()
         self.plant_if = EngagementServer(self, self.engagement, lock, "sim", self.cycle_clock,
                                          lockstep=self.mode == "lockstep", on_change=self.on_engagement,
-                                         stamp_ns=lambda: self.now_ns)
+                                         stamp_ns=lambda: self.now_ns,
+                                         commands=JOINT_COMMAND if self.mode == "realtime" else None)
         if self.mode == "realtime":
             self.create_subscription(ReferenceState, REFERENCE_STATE_TOPIC, self.on_reference_state, ENGAGEMENT_QOS)
         publish_run_config(self, "uwarm_sim")
@@ -240,7 +241,7 @@ class SimNode(Node):
             return WARN, e.reason
         return None
 
-    def on_command(self, msg: JointTorqueCommand) -> None:
+    def on_command(self, msg: JointTorqueCommand, gid: bytes | None = None) -> None:
         order = joint_order(list(msg.name), self.joints)
         effort = np.asarray(msg.effort, dtype=float)
         if order is None or len(effort) != len(msg.name) or not np.all(np.isfinite(effort)):
@@ -249,6 +250,8 @@ class SimNode(Node):
             self.get_logger().warning(
                 f"rejected command #{self.rejected} (names {list(msg.name)}, effort {list(msg.effort)}): "
                 f"holding the last valid command {self.command.tolist()}", throttle_duration_sec=1.0)
+            return
+        if gid is not None and not self.plant_if.admit(gid):  # realtime: another publisher than the writer
             return
         if not self.engagement.command(self.cycle_clock()):
             if note := self.engagement.ignored_note(self.cycle_clock()):

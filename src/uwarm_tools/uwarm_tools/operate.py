@@ -1,6 +1,6 @@
 """Operator commands: arm, disarm, hold, start, reset faults, and engage (arm + start) for demos.
 
-    uwarm arm [--now] [--recover] | disarm | hold | reset-faults [--wait S]
+    uwarm arm [--now] [--recover | --take-over] | disarm | hold | reset-faults [--wait S]
     uwarm start [--source analytic|trajectory|planned] [--wait S]
     uwarm engage [--nodes a,b,...] [--wait S]        # launch --engage: graph ready, arm, start
 
@@ -10,7 +10,11 @@ that reads the plant's state, engagement and reference and says on /diagnostics 
 and live states (``--now`` skips that); a FAULT of a plant still coming up is waited out, any other
 FAULT is asked at once, for its reason. A joint outside the driver's position limits refuses the
 arming, naming it; ``--recover`` arms anyway and the reference first brings the arm back inside
-(``/plant/arm_recover``), at the approach speed, then holds there. A refusal exits 1 with the
+(``/plant/arm_recover``), at the approach speed, then holds there. The plant applies the commands
+of one publisher per arming, the first to command after it (uwarm_core.writer); with two
+controllers up ``arm`` says so, and names the writer. ``--take-over`` hands an armed plant over
+(``/plant/arm_take_over``): the next command from another publisher binds, which ``arm`` waits for
+and names (a disarmed plant is armed, as ``arm`` does). A refusal exits 1 with the
 reason (``arm refused: fault active: ...``), a service that never appeared exits 2. ``arm`` also
 watches the plant a few periods after an accepted arming: a plant that the command deadline
 disarms at once (no controller is commanding) is reported as a failure, with the plant's reason.
@@ -29,6 +33,7 @@ from typing import Any
 from uwarm_core.engagement import (
     ARM_RECOVER_SERVICE,
     ARM_SERVICE,
+    ARM_TAKE_OVER_SERVICE,
     ARMED,
     DISARM_SERVICE,
     ENGAGEMENT_TOPIC,
@@ -242,7 +247,25 @@ def _starting_fault(op: Operator) -> bool:
     return e is not None and e.state == FAULT and bool(getattr(e, "starting", False))
 
 
-def arm(op: Operator, wait_s: float, out: Any = sys.stdout, now: bool = False, recover: bool = False) -> int:
+def _commanders(op: Operator) -> list[str]:
+    return sorted({i.node_name for i in op.node.get_publishers_info_by_topic(JOINT_COMMAND)})
+
+
+def _writer(op: Operator) -> str:
+    return str(getattr(op.engagement, "writer", "")) if op.engagement is not None else ""
+
+
+def _taken_over(op: Operator, was: str, seconds: float) -> str | None:
+    """After a hand-over: the new writer's name once the plant binds one (None: it did not within ``seconds``)."""
+    def bound() -> bool:
+        e = op.engagement
+        return e is not None and (e.state != ARMED or _writer(op) not in ("", was))
+    op.spin_until(bound, seconds)
+    return _writer(op) if op.engagement is not None and op.engagement.state == ARMED and _writer(op) != was else None
+
+
+def arm(op: Operator, wait_s: float, out: Any = sys.stdout, now: bool = False, recover: bool = False,
+        take_over: bool = False) -> int:
     """Arm once the loop can answer the arming (``graph_ready``; ``now``: at once). A fault of a
     plant still coming up (the HIL box's pty a moment after the driver: driver.yaml
     startup_grace_s) is waited out, then the loop again; any other fault is asked at once: its
@@ -260,15 +283,32 @@ def arm(op: Operator, wait_s: float, out: Any = sys.stdout, now: bool = False, r
                   "(uwarm arm --now arms without waiting)", file=out, flush=True)
             return 1
     trips = int(op.engagement.deadline_trips) if op.engagement is not None else 0
-    ok, msg = op.call(ARM_RECOVER_SERVICE if recover else ARM_SERVICE, max(0.5, t_end - time.monotonic()))
+    if len(commanders := _commanders(op)) > 1 and not take_over:
+        print(f"arm: {len(commanders)} controllers publish {JOINT_COMMAND} ({', '.join(commanders)}): the first to "
+              "command after the arming is the plant's writer, the others' commands are refused (uwarm arm "
+              "--take-over hands over)", file=out, flush=True)
+    was = _writer(op)
+    service = ARM_RECOVER_SERVICE if recover else ARM_TAKE_OVER_SERVICE if take_over else ARM_SERVICE
+    ok, msg = op.call(service, max(0.5, t_end - time.monotonic()))
     print(f"arm: {msg}", file=out, flush=True)
     if not ok:
         return 2 if ok is None else 1
+    if msg.startswith("take-over"):
+        deadline_s = float(op.engagement.deadline_s) if op.engagement is not None else 0.15
+        new = _taken_over(op, was, 1.0 + WATCH_DEADLINES * deadline_s)
+        if new is not None:
+            print(f"arm: writer: {new} (was {was or 'none'})", file=out, flush=True)
+            return 0
+        why = op.engagement.reason if op.engagement is not None else "no engagement state"
+        print(f"arm: no other controller took over: {why} (is another controller commanding?)", file=out, flush=True)
+        return 1
     epoch = _epoch(msg)
     op.spin_until(lambda: op.engagement is not None and op.engagement.epoch == epoch, 2.0)
     deadline_s = float(op.engagement.deadline_s) if op.engagement is not None else 0.15
     why = op.watch_armed(epoch, WATCH_DEADLINES * deadline_s) if epoch is not None else None
     if why is None:
+        if _writer(op):
+            print(f"arm: writer: {_writer(op)}", file=out, flush=True)
         return 0
     e = op.engagement
     if e is not None and e.state != FAULT and int(e.deadline_trips) == trips:
@@ -333,9 +373,13 @@ def build_parser(command: str) -> argparse.ArgumentParser:
         parser.add_argument("--now", action="store_true",
                             help="arm at once, without waiting for a controller that follows the plant and says "
                                  "it is ready (a controller of your own)")
-        parser.add_argument("--recover", action="store_true",
-                            help="arm a plant with a joint outside its position limits: the reference first "
-                                 "brings it back inside at the approach speed, then holds there")
+        how = parser.add_mutually_exclusive_group()
+        how.add_argument("--recover", action="store_true",
+                         help="arm a plant with a joint outside its position limits: the reference first "
+                              "brings it back inside at the approach speed, then holds there")
+        how.add_argument("--take-over", action="store_true",
+                         help="armed: hand the plant over to another controller (the next command from another "
+                              "publisher is the writer); disarmed: arm")
     return parser
 
 
@@ -352,17 +396,18 @@ def main(command: str, argv: Sequence[str] | None = None) -> int:
     op = Operator(f"uwarm_{command.replace('-', '_')}")
     try:
         return run(op, command, ns.wait, now=getattr(ns, "now", False), source=getattr(ns, "source", None),
-                   nodes=[n for n in getattr(ns, "nodes", "").split(",") if n], recover=getattr(ns, "recover", False))
+                   nodes=[n for n in getattr(ns, "nodes", "").split(",") if n], recover=getattr(ns, "recover", False),
+                   take_over=getattr(ns, "take_over", False))
     finally:
         op.close()
 
 
 def run(op: Operator, command: str, wait_s: float, out: Any = sys.stdout, now: bool = False,
-        source: str | None = None, nodes: Sequence[str] = (), recover: bool = False) -> int:
+        source: str | None = None, nodes: Sequence[str] = (), recover: bool = False, take_over: bool = False) -> int:
     """One operator command (``COMMANDS``) on ``op``; its exit code, its answer printed to ``out``.
     The CLI and the live bridge's services (uwarm_tools.live_node) both go through here."""
     if command == "arm":
-        return arm(op, wait_s, out, now=now, recover=recover)
+        return arm(op, wait_s, out, now=now, recover=recover, take_over=take_over)
     if command == "start":
         return start(op, wait_s, source, out=out)
     if command == "engage":

@@ -5,8 +5,9 @@
 Listens to /diagnostics for ``--wait`` seconds (default 2.5: every node reports at 1 Hz), keeps
 each node's newest status and prints node, level, rate, deadline misses, latency and last error.
 The first line is the plant's engagement (``/plant/engagement``, latched): state, epoch, reason;
-then the control loop's guard (``guard.*`` on the loop's /diagnostics: adrc_node, or driver_node
-composed): watching or the reaction in force, and why.
+then its writer (the one publisher whose commands drive the arm, uwarm_core.writer) and any other
+publisher whose commands it refused; then the control loop's guard (``guard.*`` on the loop's
+/diagnostics: adrc_node, or driver_node composed): watching or the reaction in force, and why.
 Exit 0 if any node was heard, 2 if none (nothing running on this ROS_DOMAIN_ID).
 """
 
@@ -40,7 +41,9 @@ def collect(wait_s: float, engagement: dict[str, Any] | None = None) -> dict[str
     def on_engagement(msg: Engagement) -> None:
         if engagement is not None:
             engagement.update(state=msg.state, epoch=int(msg.epoch), reason=msg.reason, plant=msg.plant,
-                              faults=list(msg.active_faults), deadline_trips=int(msg.deadline_trips))
+                              faults=list(msg.active_faults), deadline_trips=int(msg.deadline_trips),
+                              writer=msg.writer, writer_refused=int(msg.writer_refused),
+                              refused_writers=list(msg.refused_writers))
 
     def on_diag(msg: DiagnosticArray) -> None:
         for st in msg.status:
@@ -81,6 +84,22 @@ def engagement_line(e: dict[str, Any]) -> str:
     faults = f"; faults: {'; '.join(e['faults'])}" if e.get("faults") else ""
     return (f"plant: {e['state']} ({e['plant']}, arming epoch {e['epoch']}, deadline trips {e['deadline_trips']})"
             f": {e['reason']}{faults}")
+
+
+def writer_line(e: dict[str, Any], seen: dict[str, dict[str, Any]]) -> str | None:
+    """The plant's writer and the publishers it refused (None: a plant that gates none: composed, lockstep)."""
+    plant = next((v["values"] for v in seen.values() if "writer" in v["values"]), {})
+    if not plant and not e.get("writer") and not e.get("refused_writers"):
+        return None
+    line = f"writer: {e.get('writer') or plant.get('writer') or 'none'}"
+    refused = int(plant.get("writer.refused", e.get("writer_refused", 0)))
+    others = plant.get("writer.others", "none")
+    if others == "none" and e.get("refused_writers"):  # the plant's /diagnostics not heard: its latched word
+        others = ", ".join(e["refused_writers"])
+    if refused:
+        line += (f"; REFUSED {refused} command(s) from other publishers, not applied: {others} "
+                 "(uwarm arm --take-over hands over)")
+    return line
 
 
 def guard_line(seen: dict[str, dict[str, Any]]) -> str | None:
@@ -131,6 +150,8 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({"engagement": engagement, "nodes": seen}, indent=1, sort_keys=True))
     else:
         print(engagement_line(engagement))
+        if (line := writer_line(engagement, seen)) is not None:
+            print(line)
         if (line := guard_line(seen)) is not None:
             print(line)
         print(render(seen))

@@ -395,9 +395,12 @@ def _timeline(raws: dict[str, list[RawMessage]], bag: Path) -> Timeline:
     plant: list[tl.PlantState] = []
     if raws[ENGAGEMENT_TOPIC]:
         v = _decode_topic(raws[ENGAGEMENT_TOPIC], bag)
+        n = len(v["state"])
+        writer, refused = v.get("writer", [""] * n), v.get("refused_writers", [()] * n)  # older bags: none
         plant = [tl.PlantState(int(v["header.stamp"][i]), str(v["state"][i]), str(v["reason"][i]), int(v["epoch"][i]),
-                               tuple(v["active_faults"][i] or ()), int(v["deadline_trips"][i]), str(v["clock"][i]))
-                 for i in range(len(v["state"]))]
+                               tuple(v["active_faults"][i] or ()), int(v["deadline_trips"][i]), str(v["clock"][i]),
+                               str(writer[i]), tuple(refused[i] or ()))
+                 for i in range(n)]
     phases: list[tl.ReferencePhase] = []
     if raws[REFERENCE_STATE_TOPIC]:
         v = _decode_topic(raws[REFERENCE_STATE_TOPIC], bag)

@@ -1,5 +1,6 @@
 """What happened in a run, from its bag: the events (arming, start, hold, disarm, deadline trips,
-faults, guard actions) and the part of a wall-clock run that a report judges. Pure: plain records in.
+faults, the writer bound and the other writers refused, guard actions) and the part of a wall-clock
+run that a report judges. Pure: plain records in.
 
 A wall-clock run (realtime sim, HIL, rig: the plant's engagement clock is ``steady``) is judged
 over its armed, started part from the scenario's t = 0: the ``scenario_zero`` of the last start on
@@ -32,6 +33,8 @@ class PlantState:
     faults: tuple[str, ...]
     deadline_trips: int
     clock: str
+    writer: str = ""  # the publisher whose commands drive the arm (uwarm_core.writer); "" : none bound, or an older bag
+    refused_writers: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -60,7 +63,8 @@ class GuardStatus:
 @dataclass(frozen=True)
 class Event:
     stamp_ns: int
-    kind: str    # arm | disarm | deadline trip | fault | fault cleared | start | t = 0 | hold | held | guard
+    kind: str    # arm | disarm | deadline trip | fault | fault cleared | writer | refused writer | start | t = 0
+    # | hold | held | guard
     detail: str
 
 
@@ -97,6 +101,22 @@ def _plant_events(states: list[PlantState]) -> tuple[list[Event], list[tuple[int
             events.append(Event(s.stamp_ns, "deadline trip" if deadline else "disarm", s.reason))
         last = s
     return events, armed
+
+
+def _writer_events(states: list[PlantState]) -> list[Event]:
+    """The writer each time one binds, and each other publisher the first time the plant refused it."""
+    events: list[Event] = []
+    writer, refused = "", set()
+    for s in sorted(states, key=lambda s: s.stamp_ns):
+        if s.writer and s.writer != writer:
+            events.append(Event(s.stamp_ns, "writer", f"{s.writer}: its commands drive the arm (epoch {s.epoch})"))
+        writer = s.writer or writer
+        for name in s.refused_writers:
+            if name not in refused:
+                refused.add(name)
+                events.append(Event(s.stamp_ns, "refused writer", f"{name}: its commands refused, not applied (the "
+                                                                  f"writer is {s.writer or 'being handed over'})"))
+    return events
 
 
 def _reference_events(phases: list[ReferencePhase]) -> tuple[list[Event], int | None, int | None]:
@@ -141,7 +161,7 @@ def _guard_events(statuses: list[GuardStatus]) -> list[Event]:
 def build(plant: list[PlantState], reference: list[ReferencePhase], guard: list[GuardStatus]) -> Timeline:
     plant_events, armed = _plant_events(plant)
     ref_events, zero, until = _reference_events(reference)
-    events = sorted(plant_events + ref_events + _guard_events(guard), key=lambda e: e.stamp_ns)
+    events = sorted(plant_events + _writer_events(plant) + ref_events + _guard_events(guard), key=lambda e: e.stamp_ns)
     return Timeline(events, armed, wall_clock=any(s.clock == STEADY for s in plant), ever_armed=bool(armed),
                     zero_ns=zero, started_until_ns=until)
 
