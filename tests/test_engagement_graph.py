@@ -226,6 +226,9 @@ def test_arm_waits_out_only_a_fault_of_a_plant_still_coming_up(starting, clears,
             assert fault_ok
             return []
 
+        def commanders(self):
+            return ["adrc_node"]
+
         def spin_until(self, condition, timeout):
             if not self.waited and not condition():  # the wait for the fault: the plant comes up, or not
                 self.waited = True

@@ -203,10 +203,13 @@ class Operator:
             return missing  # nothing runs before the arming, and sim time cannot pass the deadline
         missing += [f"live {t}" for t in (JOINT_STATES, REFERENCE) if t not in self.heard]
         # The controller's own word that it has a state and a reference to answer an arming with.
-        commanders = {i.node_name for i in self.node.get_publishers_info_by_topic(JOINT_COMMAND)}
-        missing += [f"{c} ready (its /diagnostics)" for c in sorted(commanders)
+        missing += [f"{c} ready (its /diagnostics)" for c in self.commanders()
                     if self.diag.get(c, {}).get("ready") != "True"]
         return missing
+
+    def commanders(self) -> list[str]:
+        """The nodes publishing /joint_command."""
+        return sorted({i.node_name for i in self.node.get_publishers_info_by_topic(JOINT_COMMAND)})
 
     def wait_ready(self, nodes: Sequence[str], wait_s: float, fault_ok: bool = False) -> list[str]:
         """Spin (up to ``wait_s``) until ``graph_ready(nodes)`` has nothing missing, or, with
@@ -247,10 +250,6 @@ def _starting_fault(op: Operator) -> bool:
     return e is not None and e.state == FAULT and bool(getattr(e, "starting", False))
 
 
-def _commanders(op: Operator) -> list[str]:
-    return sorted({i.node_name for i in op.node.get_publishers_info_by_topic(JOINT_COMMAND)})
-
-
 def _writer(op: Operator) -> str:
     return str(getattr(op.engagement, "writer", "")) if op.engagement is not None else ""
 
@@ -282,11 +281,11 @@ def arm(op: Operator, wait_s: float, out: Any = sys.stdout, now: bool = False, r
             print(f"arm: not armed: the loop is not ready after {wait_s:g} s: missing {', '.join(missing)} "
                   "(uwarm arm --now arms without waiting)", file=out, flush=True)
             return 1
+        if len(commanders := op.commanders()) > 1 and not take_over:
+            print(f"arm: {len(commanders)} controllers publish {JOINT_COMMAND} ({', '.join(commanders)}): the first "
+                  "to command after the arming is the plant's writer, the others' commands are refused (uwarm arm "
+                  "--take-over hands over)", file=out, flush=True)
     trips = int(op.engagement.deadline_trips) if op.engagement is not None else 0
-    if len(commanders := _commanders(op)) > 1 and not take_over:
-        print(f"arm: {len(commanders)} controllers publish {JOINT_COMMAND} ({', '.join(commanders)}): the first to "
-              "command after the arming is the plant's writer, the others' commands are refused (uwarm arm "
-              "--take-over hands over)", file=out, flush=True)
     was = _writer(op)
     service = ARM_RECOVER_SERVICE if recover else ARM_TAKE_OVER_SERVICE if take_over else ARM_SERVICE
     ok, msg = op.call(service, max(0.5, t_end - time.monotonic()))
