@@ -44,6 +44,7 @@ ARM_SERVICE = "/plant/arm"
 ARM_RECOVER_SERVICE = "/plant/arm_recover"  # arm outside the position limits: the reference returns inside first
 DISARM_SERVICE = "/plant/disarm"  # a stop that holds: HOLDING, then torque off after the hold timeout
 TORQUE_OFF_SERVICE = "/plant/torque_off"  # zero torque now: the arm sinks under its own weight
+ARM_TAKE_OVER_SERVICE = "/plant/arm_take_over"  # armed: the next command from another publisher is the writer
 RESET_FAULTS_SERVICE = "/plant/reset_faults"
 START_SERVICE = "/reference/start"
 HOLD_SERVICE = "/reference/hold"

@@ -1,6 +1,7 @@
 # A plant's engagement (sim_node or driver_node: the same for both), latched on /plant/engagement.
 # Published at every change and once a second. Services beside it (std_srvs/Trigger):
-# /plant/arm, /plant/arm_recover, /plant/disarm (a stop that holds), /plant/torque_off, /plant/reset_faults.
+# /plant/arm, /plant/arm_recover, /plant/arm_take_over, /plant/disarm (a stop that holds), /plant/torque_off,
+# /plant/reset_faults.
 std_msgs/Header header
 string state             # DISARMED | ARMED | HOLDING | FAULT
 string reason            # why: the last transition's cause ("armed", "command deadline: ...", a fault)
@@ -14,3 +15,6 @@ bool starting            # the plant is still coming up (driver.yaml startup_gra
 float64[] recover_to      # this arming's first pose, inside the position limits (uwarm arm --recover); empty: hold where armed
 float64 hold_timeout_s    # a stop holds the arm this long, then torque off (0: torque off at once)
 float64 hold_left_s       # HOLDING: seconds until torque off unless armed again; else 0
+string writer            # the node whose /joint_command drives the arm in this arming ("" until its first command binds it)
+uint32 writer_refused    # commands from other publishers, not applied (uwarm_core.writer), over the plant's life
+string[] refused_writers # every other publisher refused, in the order first refused (its node, or its GID until named)
