@@ -85,8 +85,9 @@ def test_an_address_with_no_scheduler_is_a_clear_error(tmp_path: Path, capsys: p
 
 
 def test_tuning_gives_the_same_optimum_on_a_cluster_as_serially(dask_client: Any) -> None:
-    a = tuning.tune("pd_fl", CONFIG, seed=5, population=5, generations=1, scheduler=distributed.SERIAL)
-    b = tuning.tune("pd_fl", CONFIG, seed=5, population=5, generations=1, client=dask_client)
+    # a training set of 4 (the procedure's is 40): the same machinery, a tenth of the runs
+    a = tuning.tune("pd_fl", CONFIG, seed=5, population=5, generations=1, scheduler=distributed.SERIAL, n_train=4)
+    b = tuning.tune("pd_fl", CONFIG, seed=5, population=5, generations=1, client=dask_client, n_train=4)
     assert a["gains"] == b["gains"] and a["best_cost"] == b["best_cost"] and a["evaluations"] == 10
     assert b["workers"] == 2
 

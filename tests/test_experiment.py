@@ -185,9 +185,11 @@ def test_committed_gains_are_the_tuning_records() -> None:
 
 
 def test_tuning_is_reproducible() -> None:
-    a = tuning.tune("pd_fl", CONFIG, seed=5, population=5, generations=1, scheduler="serial")
-    b = tuning.tune("pd_fl", CONFIG, seed=5, population=5, generations=1, scheduler="serial")
+    # a training set of 4 (the procedure's is 40): the same machinery, a tenth of the runs
+    a = tuning.tune("pd_fl", CONFIG, seed=5, population=5, generations=1, scheduler="serial", n_train=4)
+    b = tuning.tune("pd_fl", CONFIG, seed=5, population=5, generations=1, scheduler="serial", n_train=4)
     assert a["gains"] == b["gains"] and a["best_cost"] == b["best_cost"] and a["evaluations"] == 10
+    assert a["training"]["n"] == 4 and len(a["training"]["costs"]) == 4
 
 
 # Computed by the code before the per-core speed work (e9c1942, issue 14 item 7): the closed loop

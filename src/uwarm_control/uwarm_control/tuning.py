@@ -251,16 +251,17 @@ def _quiet_plant() -> Iterator[None]:
 
 def tune(controller: str, cfg: Path | None = None, seed: int = SEED, workers: int | None = None,
          population: int = POPULATION, generations: int = GENERATIONS, *, scheduler: str | None = None,
-         client: Any = None) -> dict[str, Any]:
+         client: Any = None, n_train: int = N_TRAIN) -> dict[str, Any]:
     """Run the procedure for one controller; returns the record (gains rounded). The population
     is evaluated on ``client``, else on the cluster ``scheduler`` names (None: a LocalCluster
-    of ``workers`` processes; ``serial``: this process)."""
+    of ``workers`` processes; ``serial``: this process). ``n_train``: the training set's size
+    (the procedure's is ``N_TRAIN``; a smaller one only for a quick check of the machinery)."""
     cfg = cfg or config_dir()
     space = SPACES[controller]
     lo = np.log10([s[2] for s in space])
     hi = np.log10([s[3] for s in space])
     init = qmc.scale(qmc.LatinHypercube(d=len(space), seed=seed).random(population), lo, hi)
-    objective = Objective(controller, str(cfg))
+    objective = Objective(controller, str(cfg), n_train=n_train)
     workers = workers or os.cpu_count() or 1
     start = time.perf_counter()
     with _quiet_plant(), contextlib.nullcontext(client) if client is not None else cluster(scheduler, workers) as cl:
