@@ -120,6 +120,16 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, prof
     judged = (run.t >= t0 - 1e-9)
     err = run.qd[judged] - run.q[judged]
 
+    # The scenario's clock is the trajectory's (its t = 0 on /reference/state), in the virtual plant too:
+    # virtual_hw_node places that t = 0 in plant time, which runs from the arm's first torque.
+    if not composed:
+        said = re.search(r"scenario clock: the trajectory's t = 0 is plant time ([0-9.]+) s", out.stdout)
+        assert said, out.stdout[-4000:]
+        zero = next(m.scenario_zero for m in _messages(bag, "/reference/state") if m.scenario_started)
+        first = next(m.header.stamp for m in _messages(bag, "/joint_states") if any(abs(e) > 0 for e in m.effort))
+        expected = (zero.sec - first.sec) + (zero.nanosec - first.nanosec) * 1e-9
+        assert abs(float(said.group(1)) - expected) <= 0.15, (said.group(0), expected)
+
     # The delay is there. Plant time: virtual_hw_node says what it models (the lockstep sim below gets
     # the same). Wall time (RS232): the box's answer is on the wire after the command's, so the driver's
     # cycle (command written -> its feedback published: its latency on /diagnostics) is never shorter

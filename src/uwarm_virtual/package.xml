@@ -12,6 +12,7 @@
   <exec_depend>uwarm_ros</exec_depend>
   <exec_depend>uwarm_sim</exec_depend>
   <exec_depend>uwarm_driver</exec_depend>
+  <exec_depend>uwarm_msgs</exec_depend>
   <exec_depend>python3-can</exec_depend>
   <exec_depend>python3-canopen</exec_depend>
   <test_depend>python3-pytest</test_depend>

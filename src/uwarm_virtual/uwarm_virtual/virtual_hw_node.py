@@ -1,4 +1,5 @@
-"""virtual_hw_node: the rig's hardware, minus the metal, as a process of its own (no topics).
+"""virtual_hw_node: the rig's hardware, minus the metal, as a process of its own (no topics of its own;
+it reads ``/reference/state``: the scenario's disturbance runs from the trajectory's t = 0).
 
 - ``transport: rs232``: the electronics box on a pty (``serial_box.VirtualSerialBox``),
   its link at ``rs232.port``, its watchdog ``rs232.watchdog_s``, the wire time of its frames at
@@ -29,13 +30,17 @@ from pathlib import Path
 
 from rclpy.node import Node
 from uwarm_core.config import ConfigError, control_rate_hz
-from uwarm_core.engagement import hold_timeout_s
+from uwarm_core.engagement import REFERENCE_STATE_TOPIC, hold_timeout_s
 from uwarm_core.host_locks import Claim, ResourceBusyError
 from uwarm_core.paths import runtime_dir
 from uwarm_driver.driver_params import CANOPEN, DRIVER_OWN, RS232
+from uwarm_ros.engagement_ros import ENGAGEMENT_QOS
 from uwarm_ros.params import declare_params
-from uwarm_ros.rosutil import event_sink, make_node_options, run_node
+from uwarm_ros.rosutil import event_sink, make_node_options, run_node, stamp_to_ns
+from uwarm_sim.disturbance import ScenarioClockDisturbance
 from uwarm_sim.plant import warm_up
+
+from uwarm_msgs.msg import ReferenceState
 
 from .plant_clock import virtual_plant
 from .virtual_params import VIRTUAL, VIRTUAL_HW_NODE, VIRTUAL_HW_OWN
@@ -68,6 +73,13 @@ class VirtualHwNode(Node):
                               "(the hil profiles derive it from the ROS domain)")
         self.claim = claim_endpoint(transport, own["rs232.port"], own["canopen.channel"])
         plant, timing = virtual_plant(p, transport)
+        # The scenario's disturbance runs on the trajectory's clock (its t = 0 on /reference/state), as
+        # the realtime sim's does, not from the arm's first torque.
+        self.plant = plant
+        self.scenario_w = ScenarioClockDisturbance(plant.disturbance)
+        plant.disturbance = self.scenario_w
+        self.scenario_zero_ns: int | None = None
+        self.create_subscription(ReferenceState, REFERENCE_STATE_TOPIC, self.on_reference_state, ENGAGEMENT_QOS)
         self.get_logger().info(timing.describe() if timing is not None else
                                "virtual_wire_time false: no link timing, the plant's actuators.command_delay_s alone")
         warming = warm_up(plant)  # copied before the hardware's clock may step the plant
@@ -101,6 +113,21 @@ class VirtualHwNode(Node):
         if interface == UDP_MULTICAST:
             where += " = [{}]:{}".format(*udp_multicast_endpoint(channel))
         self.get_logger().info(f"virtual CiA 402 drives, nodes {list(node_ids)}, on {where}")
+
+    def on_reference_state(self, msg: ReferenceState) -> None:
+        """The started trajectory's t = 0 (ROS time, this host's clock) placed on the plant's own time, where
+        the plant is now less the time since (within a control period: the plant steps whole periods)."""
+        if not msg.scenario_started or self.hardware is None:
+            return
+        zero = stamp_to_ns(msg.scenario_zero)
+        if zero == self.scenario_zero_ns:
+            return
+        with self.hardware.lock:
+            self.scenario_zero_ns = zero
+            origin = self.plant.t - (self.get_clock().now().nanoseconds - zero) / 1e9
+            self.scenario_w.start_at(origin)
+        self.get_logger().info(f"scenario clock: the trajectory's t = 0 is plant time {origin:.3f} s; the scenario's "
+                               "disturbance runs from there")
 
     def destroy_node(self) -> None:
         if self.hardware is not None:
