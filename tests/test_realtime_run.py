@@ -165,4 +165,5 @@ def test_a_realtime_run_stopped_early_is_reported_cut_short(ros_workspace, domai
     code, r = _report(run_dir / "rt.mcap")
     assert code == 1 and r["run_complete"] is False and r["incomplete"] == "cut short", r
     assert 0.5 < r["duration_s"] < DURATION - 1.0 and "run cut short" in r["stderr"], r["stderr"]
-    assert [e["event"] for e in r["events"]][:3] == ["arm", "start", "t = 0"], r["events"]
+    # (the writer's binding, tests/test_hil_writer.py, comes in between: not this test's)
+    assert [e["event"] for e in r["events"] if e["event"] != "writer"][:3] == ["arm", "start", "t = 0"], r["events"]
