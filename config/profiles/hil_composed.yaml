@@ -18,7 +18,10 @@ args:
   engage: false                    # true (or uwarm launch --engage): arm and start once the graph is ready
   live: true                         # the live bridge (live_node, docs/live.md): a Foxglove client at ws://<host>:<live_port>
   live_port: 8765                    # Foxglove's default port
-  live_host: 127.0.0.1               # this host only; 0.0.0.0: a laptop on the rig's network (docs/live.md)
+  live_host: 127.0.0.1               # this host only; another machine: an address of this host on its network (docs/live.md)
+  live_operate: false                # read-only (no services, no parameter writes); true: operate with the token (docs/live.md)
+  live_tls_cert: null                # a PEM certificate file: wss:// only (with live_tls_key); null: ws://
+  live_tls_key: null                 # its PEM PKCS#8 private key (owner-only file)
   # The virtual hardware's endpoints are this graph's own, from its ROS domain (uwarm_tools.profile
   # graph_names): any number of HIL graphs run side by side on one host, each on a domain of its own.
   rs232_port: ${graph_dir}/ttyRIG    # the virtual box's pty link, which the driver opens (exclusively)
@@ -39,7 +42,8 @@ nodes:
     when: "${live}"
     required: false
     nice: 10                       # an observer: it yields the CPU to the loop's nodes (start-up included)
-    parameters: {port: "${live_port}", host: "${live_host}", loop_node: driver_node}
+    parameters: {port: "${live_port}", host: "${live_host}", operate: "${live_operate}",
+                 tls_cert: "${live_tls_cert}", tls_key: "${live_tls_key}", loop_node: driver_node}
   - name: virtual_hw_node
     package: uwarm_virtual
     executable: virtual_hw_node

@@ -5,8 +5,9 @@
 # the pool rig. driver_node on the real FHA-C drives (no virtual hardware), ADRC,
 # the reference and the recorder, wall clock, 20 Hz. The driver starts DISARMED and stays so
 # until someone calls /plant/arm (uwarm arm) after the checks of docs/pool.md; it has no `engage`
-# argument, so no launch can arm it by itself. The live view (live_node, ws://<this host>:8765,
-# docs/live.md) arms it only when a person presses its arm button.
+# argument, so no launch can arm it by itself. The live view (live_node, ws://127.0.0.1:8765 unless
+# --arg live_host=<the tether's address>, docs/live.md) is read-only unless --arg live_operate=true,
+# and then arms it only when a person presses its arm button with the host's token (uwarm live-token).
 # uwarm launch rig_composed [--arg transport=canopen|rs232] [--arg controller=adrc] [--arg run=NAME]
 # The arm's limits, model and mounting come from config/arm.yaml (commission them per rig);
 # the drive side (CAN interface and channel, node ids, serial port) from config/driver.yaml, unless
@@ -23,7 +24,11 @@ args:
                                      # config/scenarios/commissioning.yaml (the excitation, docs/commissioning.md)
   live: true                         # the live bridge (live_node, docs/live.md): a Foxglove client at ws://<host>:<live_port>
   live_port: 8765                    # Foxglove's default port
-  live_host: 0.0.0.0                 # every interface: the laptop at the pool (docs/live.md); 127.0.0.1: this host only
+  live_host: 127.0.0.1               # this host only (the topside laptop's own live view); a rig computer's bridge
+                                     # for the laptop: the tether's address, e.g. 10.0.0.2 (docs/live.md), not 0.0.0.0
+  live_operate: false                # read-only (no services, no parameter writes); true: operate with the token (docs/live.md)
+  live_tls_cert: null                # a PEM certificate file: wss:// only (with live_tls_key); null: ws://
+  live_tls_key: null                 # its PEM PKCS#8 private key (owner-only file)
   # The drive side; null: config/driver.yaml's (rs232.port, canopen.interface, canopen.channel, canopen.node_ids)
   rs232_port: null                   # the box's serial port (a udev symlink)
   can_interface: null                # python-can interface: socketcan, pcan, ...
@@ -46,7 +51,8 @@ nodes:
     when: "${live}"
     required: false
     nice: 10                       # an observer: it yields the CPU to the loop's nodes (start-up included)
-    parameters: {port: "${live_port}", host: "${live_host}", loop_node: driver_node}
+    parameters: {port: "${live_port}", host: "${live_host}", operate: "${live_operate}",
+                 tls_cert: "${live_tls_cert}", tls_key: "${live_tls_key}", loop_node: driver_node}
   - name: reference_node
     package: uwarm_control
     executable: reference_node

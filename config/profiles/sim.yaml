@@ -18,7 +18,10 @@ args:
                                      # (an unsplit file's MCAP index grows ~6.8 MB/h: config/recorder.yaml)
   live: false                        # the live bridge (live_node, docs/live.md): a Foxglove client at ws://<host>:<live_port>
   live_port: 8765                    # Foxglove's default port
-  live_host: 127.0.0.1               # this host only; 0.0.0.0: a laptop on the rig's network (docs/live.md)
+  live_host: 127.0.0.1               # this host only; another machine: an address of this host on its network (docs/live.md)
+  live_operate: false                # read-only (no services, no parameter writes); true: operate with the token (docs/live.md)
+  live_tls_cert: null                # a PEM certificate file: wss:// only (with live_tls_key); null: ws://
+  live_tls_key: null                 # its PEM PKCS#8 private key (owner-only file)
 nodes:
   # Started first, stopped last: the recorder sees the whole run.
   - name: recorder_node
@@ -35,7 +38,8 @@ nodes:
     when: "${live}"
     required: false
     nice: 10                       # an observer: it yields the CPU to the loop's nodes (start-up included)
-    parameters: {port: "${live_port}", host: "${live_host}"}
+    parameters: {port: "${live_port}", host: "${live_host}", operate: "${live_operate}",
+                 tls_cert: "${live_tls_cert}", tls_key: "${live_tls_key}"}
   - name: reference_node
     package: uwarm_control
     executable: reference_node

@@ -9,6 +9,7 @@
     uwarm demo [--scenario NAME] [--controllers a,b]            lockstep runs per controller + one report
     uwarm arm | disarm | hold | start [--source S] | reset-faults   operate a running graph (uwarm_tools.operate)
     uwarm params [--check]                                      docs/parameters.md from the declarations
+    uwarm live-token [--rotate | --path]                        the live bridge's operator token on this host
 """
 
 from __future__ import annotations
@@ -161,6 +162,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "sampled loop (uwarm margins --help)")
     sub.add_parser("status", help="health of a running graph, from /diagnostics (uwarm status --help)")
     sub.add_parser("params", help="write docs/parameters.md from the nodes' declarations (uwarm params --help)")
+    sub.add_parser("live-token", help="print or rotate the live bridge's operator token on this host "
+                   "(uwarm live-token --help)")
     for name, text in (("arm", "arm the plant (/plant/arm)"), ("disarm", "disarm the plant: zero torque"),
                        ("hold", "bring the reference to rest where it is"),
                        ("start", "start the reference from where the arm is (--source S)"),
@@ -176,7 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
 DELEGATED = {"experiment": "uwarm_control.experiment", "replay": "uwarm_tools.replay", "report": "uwarm_tools.report",
              "bag": "uwarm_tools.bag.cli", "identify": "uwarm_tools.identify",
              "status": "uwarm_tools.status", "params": "uwarm_tools.paramdocs",
-             "margins": "uwarm_control.margins"}
+             "margins": "uwarm_control.margins", "live-token": "uwarm_tools.live_token"}
 
 
 def main(argv: list[str] | None = None) -> int:

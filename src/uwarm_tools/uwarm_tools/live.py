@@ -16,13 +16,15 @@
   from the client goes to the node's own ``set_parameters`` service, so the node validates it as
   it does a ``ros2 param set``; the bridge only restores the float type JSON loses (``2000``).
 - **Services:** the operator's commands (uwarm_tools.operate) under the services' own ROS names,
-  JSON request and response described by JSON schemas.
+  JSON request and response described by JSON schemas. Offered only when the bridge is operating
+  (live_node's ``operate``); then every command but disarm carries the host's token (uwarm_tools.live_token)
+  in its request's ``token`` field (``token_refusal``). Disarm is a stop: it never waits for a secret.
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,12 +40,14 @@ from uwarm_core.engagement import (
 from uwarm_core.names import RUN_CONFIG
 from uwarm_core.params import Param
 
+from . import live_token
 from .bag import msgdefs
 
 MESSAGE_ENCODING = "cdr"
 SCHEMA_ENCODING = "ros2msg"
 RELAY_DEPTH = 10  # keep-last depth of a relayed (best-effort) topic: a burst, not a history
 DEFAULT_PORT = 8765  # Foxglove's default WebSocket port (its app connects there unless told otherwise)
+EVERY_INTERFACE = ("0.0.0.0", "::", "")  # a host that binds every interface
 
 
 # --------------------------------------------------------------------------- channels
@@ -128,11 +132,12 @@ class LiveService:
     name: str  # the ROS service's name, also the client's
     command: str  # uwarm_tools.operate's command behind it
     description: str
+    needs_token: bool = True  # an operator command: only with the host's token (disarm, a stop: never)
 
 
 SERVICES: tuple[LiveService, ...] = (
     LiveService(ARM_SERVICE, "arm", "arm the plant once the loop is ready (uwarm arm)"),
-    LiveService(DISARM_SERVICE, "disarm", "zero torque, disarmed (uwarm disarm)"),
+    LiveService(DISARM_SERVICE, "disarm", "stop: the plant's disarm (uwarm disarm); needs no token", False),
     LiveService(HOLD_SERVICE, "hold", "the reference holds the arm where it is (uwarm hold)"),
     LiveService(START_SERVICE, "start", "start the reference's trajectory (uwarm start [--source])"),
     LiveService(RESET_FAULTS_SERVICE, "reset-faults", "clear the plant's latched faults (uwarm reset-faults)"),
@@ -140,16 +145,19 @@ SERVICES: tuple[LiveService, ...] = (
 SOURCES = ("analytic", "trajectory", "planned")  # uwarm start --source
 
 SCHEMA_TYPE = "uwarm/Trigger"  # std_srvs/Trigger's answer; start takes an optional source
+TOKEN_FIELD = "token"  # the request's field carrying the host's operator token
+TOKEN_KEY = "token"  # live_node's own parameter a client sets to the token to write the loop's parameters
+TOKEN_HELP = "the host's operator token: uwarm live-token, on the host running live_node"
 
 
 def request_schema(service: LiveService) -> dict[str, Any]:
-    props: dict[str, Any] = {}
+    props: dict[str, Any] = {TOKEN_FIELD: {"type": "string", "description": TOKEN_HELP}}
     if service.command == "start":
         props["source"] = {"type": "string", "enum": list(SOURCES),
                            "description": "the reference source to start (default: reference_node's own)"}
     return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": f"{service.name} request",
             "description": service.description, "type": "object", "properties": props,
-            "additionalProperties": False}
+            "required": [TOKEN_FIELD] if service.needs_token else [], "additionalProperties": False}
 
 
 RESPONSE_SCHEMA: dict[str, Any] = {
@@ -161,6 +169,10 @@ RESPONSE_SCHEMA: dict[str, Any] = {
 
 class RequestError(ValueError):
     """A client's request that its schema refuses."""
+
+
+class RefusedError(RequestError):
+    """A request without the host's token, or with a wrong one."""
 
 
 def parse_request(service: LiveService, payload: bytes) -> dict[str, Any]:
@@ -178,6 +190,19 @@ def parse_request(service: LiveService, payload: bytes) -> dict[str, Any]:
     if "source" in req and req["source"] not in SOURCES:
         raise RequestError(f"{service.name}: source = {req['source']!r}; allowed: {', '.join(SOURCES)}")
     return req
+
+
+def token_refusal(service: LiveService, req: Mapping[str, Any], expected: str) -> str | None:
+    """Why ``req`` may not run ``service`` (None: it may): an operator command needs ``expected``."""
+    if not service.needs_token:
+        return None
+    given = req.get(TOKEN_FIELD)
+    if given is None or given == "":
+        return (f"{service.name} refused: the request has no {TOKEN_FIELD!r}; send "
+                f'{{"{TOKEN_FIELD}": "..."}} with {TOKEN_HELP}')
+    if not live_token.matches(given, expected):
+        return f"{service.name} refused: wrong {TOKEN_FIELD!r} ({TOKEN_HELP})"
+    return None
 
 
 def response(success: bool, message: str) -> bytes:

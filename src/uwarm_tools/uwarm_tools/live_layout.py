@@ -13,7 +13,8 @@ tests/test_live.py against the topic names and the .msg fields. Panels:
   /joint_states effort (the plant's report), /adrc/state tau_applied (what the observer took);
 - the ESO's z3 beside the simulator's true total disturbance (/sim/ground_truth, a sim graph only);
 - the engagement and the driver's state (Raw Messages), the diagnostics (Diagnostics summary);
-- the loop's parameters; buttons for arm, hold, start and disarm (Call Service, live_node's services).
+- the loop's parameters; buttons for arm, hold, start and disarm (Call Service, live_node's services: the
+  operator commands' requests open, with an empty ``token`` to paste the host's token into).
 
 The band and the limits are reference lines: a Plot series whose path is a number is drawn as a
 horizontal line at that value (Foxglove's and Lichtblick's Plot). Joints are indexed as the plant
@@ -43,6 +44,7 @@ from uwarm_core.names import (
 from uwarm_core.paths import config_dir
 
 from .generated import write_or_check
+from .live import SERVICES, TOKEN_FIELD
 from .report.metrics import SETTLE_BAND_RAD
 
 LAYOUT = Path("foxglove") / "pool_layout.json"  # under config/
@@ -97,9 +99,13 @@ def build(torque_limit: list[float]) -> dict[str, Any]:
     panels["Parameters!loop"] = {"foxglovePanelTitle": "loop parameters (adrc_node)"}
     buttons = (("arm", ARM_SERVICE, "#2e7d32"), ("hold", HOLD_SERVICE, "#f9a825"),
                ("start", START_SERVICE, "#1565c0"), ("disarm", DISARM_SERVICE, "#c62828"))
+    needs_token = {s.name: s.needs_token for s in SERVICES}
     for label, service, color in buttons:
-        panels[f"CallService!{label}"] = {"foxglovePanelTitle": label, "serviceName": service, "requestPayload": "{}",
-                                          "layout": "vertical", "editingMode": False, "buttonText": label,
+        # An operator command carries the host's token (docs/live.md): its request opens for the paste.
+        token = needs_token[service]
+        panels[f"CallService!{label}"] = {"foxglovePanelTitle": label, "serviceName": service,
+                                          "requestPayload": json.dumps({TOKEN_FIELD: ""}) if token else "{}",
+                                          "layout": "vertical", "editingMode": token, "buttonText": label,
                                           "buttonTooltip": f"{service} (uwarm {label})", "buttonColor": color,
                                           "timeoutSeconds": 15}
 

@@ -1,8 +1,9 @@
 """live_node: the live view. A Foxglove WebSocket server (the Foxglove SDK) on the running graph.
 
-    python -m uwarm_tools.live_node --ros-args -p port:=8765 [-p host:=0.0.0.0] [-p loop_node:=driver_node]
-    uwarm launch hil                      # on by default in rig and hil: ws://<host>:8765
-    uwarm launch sim --arg live=true [--arg live_port=8766]
+    python -m uwarm_tools.live_node --ros-args -p port:=8765 [-p host:=10.0.0.2] [-p loop_node:=driver_node]
+                                          [-p operate:=true] [-p tls_cert:=cert.pem -p tls_key:=key.pem]
+    uwarm launch hil                      # on by default in rig and hil, read-only: ws://127.0.0.1:8765
+    uwarm launch sim --arg live=true [--arg live_port=8766] [--arg live_operate=true]
 
 What a client gets (the tables are uwarm_tools.live's, without ROS):
 
@@ -18,6 +19,11 @@ What a client gets (the tables are uwarm_tools.live's, without ROS):
   message (warning) to the clients;
 - the operator's commands as services with JSON requests (/plant/arm, /plant/disarm, /reference/hold,
   /reference/start, /plant/reset_faults), each answered as ``uwarm arm`` etc. answer;
+- who may operate: read-only unless ``operate`` (no services; parameter writes refused, said to the
+  client as a status and logged). Operating, every command but disarm carries the host's token
+  (uwarm_tools.live_token) in its request, and a client writes parameters after it set
+  ``/live_node.token`` to it; anything else is refused and logged at WARN. TLS (wss://) when
+  ``tls_cert`` and ``tls_key`` are given;
 - the server's time: sim time while /clock has a publisher (a sim graph, ``uwarm replay --clock``),
   else wall time; messages carry it as their log time.
 
@@ -34,6 +40,7 @@ import json
 import threading
 import time
 from functools import partial
+from pathlib import Path
 from typing import Any
 
 import foxglove
@@ -58,7 +65,7 @@ from uwarm_core.names import CLOCK
 from uwarm_ros.params import declare_params
 from uwarm_ros.rosutil import make_node_options, run_node
 
-from . import live, operate
+from . import live, live_token, operate
 from .bag import msgdefs
 from .live_params import LIVE_NODE
 
@@ -94,15 +101,23 @@ class LiveNode(Node):
         self._param_op, self._param_lock = operate.Operator("live_node_parameters"), threading.Lock()
         self._cmd_op, self._cmd_lock = operate.Operator("live_node_commands"), threading.Lock()
 
+        self.operate = bool(p["operate"])
+        self._token_path = live_token.token_path(str(p["token_file"]))
+        self._authorized: set[int] = set()  # clients that gave the token for parameter writes (ids are never reused)
+        self._token_name = live.client_name(self.get_name(), live.TOKEN_KEY)
+        if self.operate:
+            self._make_token()
+        tls = self._tls(str(p["tls_cert"]), str(p["tls_key"]))
+
         self.context_fx = foxglove.Context()
-        services = [self._service(s) for s in live.SERVICES]
+        services = [self._service(s) for s in live.SERVICES] if self.operate else []
+        capabilities = [Capability.Parameters, Capability.Time] + ([Capability.Services] if self.operate else [])
         try:
             self.server = foxglove.start_server(
                 name="uwarm live_node", host=self.host, port=self.port, context=self.context_fx,
-                capabilities=[Capability.Parameters, Capability.Services, Capability.Time],
-                server_listener=self, supported_encodings=["json"], services=services,
-                message_backlog_size=int(p["client_queue"]))
-        except Exception as exc:  # the port taken, an address not of this host
+                capabilities=capabilities, server_listener=self, supported_encodings=["json"], services=services,
+                message_backlog_size=int(p["client_queue"]), **tls)
+        except Exception as exc:  # the port taken, an address not of this host, a certificate the SDK refuses
             raise ConfigError(f"port/host: cannot serve on {self.host}:{self.port}: {exc} "
                               "(another live_node or Foxglove bridge? --arg live_port=...)") from exc
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -110,9 +125,35 @@ class LiveNode(Node):
         self.create_timer(float(p["discovery_period_s"]), self._discover, clock=steady)
         self.create_timer(float(p["time_period_s"]), self._broadcast_time, clock=steady)
         self._discover()
+        scheme = "wss" if tls else "ws"
         self.get_logger().info(
-            f"serving ws://{self.host}:{self.server.port} (Foxglove: open connection, Foxglove WebSocket); "
-            f"parameters of /{self.loop_node}; services {', '.join(s.name for s in live.SERVICES)}")
+            f"serving {scheme}://{self.host}:{self.server.port} (Foxglove: open connection, Foxglove WebSocket); "
+            f"parameters of /{self.loop_node}; " + (
+                f"operating: services {', '.join(s.name for s in live.SERVICES)}, each but disarm with the token "
+                f"of {self._token_path}" if self.operate else
+                "read-only: no services, parameter writes refused (--arg live_operate=true to operate)"))
+        if self.operate and self.host in live.EVERY_INTERFACE:
+            self.get_logger().warn(f"operating on every interface ({self.host}): anyone who reaches port "
+                                   f"{self.server.port} may try the token; give the tether's address (docs/live.md)")
+
+    def _make_token(self) -> None:
+        """The host's operator token, made on first use (uwarm_tools.live_token); a bad file stops the node."""
+        _, made = live_token.load_or_create(self._token_path)
+        if made:
+            self.get_logger().info(f"made the operator token in {self._token_path} (0600): `uwarm live-token` "
+                                   "prints it for the client")
+
+    def _tls(self, cert: str, key: str) -> dict[str, bytes]:
+        """The SDK's tls_cert/tls_key (PEM bytes), or nothing for a plain ws:// server."""
+        if not cert and not key:
+            return {}
+        if not (cert and key):
+            raise ConfigError("tls_cert/tls_key: give both (a PEM certificate and its PKCS#8 key), or neither")
+        try:
+            return {"tls_cert": Path(cert).read_bytes(),
+                    "tls_key": live_token.read_private(Path(key), "the TLS key")}
+        except FileNotFoundError as exc:
+            raise ConfigError(f"tls_cert/tls_key: no such file {exc.filename}") from exc
 
     # -- time
 
@@ -224,28 +265,58 @@ class LiveNode(Node):
     def on_get_parameters(self, client: Client, param_names: list[str], request_id: str | None = None
                           ) -> list[Parameter]:
         keys = [k for k in (live.split_client_name(n, self.loop_node) for n in param_names) if k in self.params]
-        return self._values(keys if param_names else list(self.params))
+        token = [Parameter(self._token_name, value="")] if self.operate and (
+            not param_names or self._token_name in param_names) else []  # a field to paste into, never the token
+        return self._values(keys if param_names else list(self.params)) + token
+
+    def _refuse(self, client: Client, text: str) -> None:
+        self.server.publish_status(text, StatusLevel.Warning)
+        self.get_logger().warn(f"client {client.id}: {text}")
+
+    def _give_token(self, client: Client, value: Any) -> None:
+        """A client's ``/live_node.token``: the right one allows its parameter writes for this connection."""
+        try:
+            expected = live_token.read_token(self._token_path)
+        except (OSError, live_token.TokenError) as exc:
+            self._refuse(client, f"{self._token_name}: cannot check it: {exc}")
+            return
+        if live_token.matches(value, expected):
+            self._authorized.add(client.id)
+            self.get_logger().info(f"client {client.id}: token accepted: parameter writes allowed")
+        else:
+            self._refuse(client, f"{self._token_name}: wrong token ({live.TOKEN_HELP})")
 
     def on_set_parameters(self, client: Client, parameters: list[Parameter], request_id: str | None = None
                           ) -> list[Parameter]:
-        keys = []
+        keys, token = [], []
         for p in parameters:
+            if self.operate and p.name == self._token_name:
+                self._give_token(client, p.get_value())
+                token = [Parameter(self._token_name, value="")]
+                continue
             key = live.split_client_name(p.name, self.loop_node)
             if key not in self.params:
                 self.server.publish_status(
                     f"{p.name}: not a run-time parameter of the loop; these are: "
                     f"{', '.join(live.client_name(self.loop_node, k) for k in self.params)}", StatusLevel.Warning)
                 continue
+            keys.append(key)
             value = live.ros_value(self.params[key], p.get_value())
+            if not self.operate:
+                self._refuse(client, f"{p.name} = {json.dumps(value)} refused: the bridge is read-only "
+                                     "(launch with --arg live_operate=true to operate)")
+                continue
+            if client.id not in self._authorized:
+                self._refuse(client, f"{p.name} = {json.dumps(value)} refused: set {self._token_name} to "
+                                     f"{live.TOKEN_HELP} first")
+                continue
             with self._param_lock:
                 ok, reason = self._param_op.set_parameter(self.loop_node, key, value, self.wait_s)
             if ok:
                 self.get_logger().info(f"client {client.id}: {p.name} = {value!r}")
             else:
-                self.server.publish_status(f"{p.name} = {json.dumps(value)} refused: {reason}", StatusLevel.Warning)
-                self.get_logger().warn(f"client {client.id}: {p.name} = {value!r} refused: {reason}")
-            keys.append(key)
-        return self._values(keys)
+                self._refuse(client, f"{p.name} = {json.dumps(value)} refused: {reason}")
+        return self._values(keys) + token
 
     # -- services (SDK threads)
 
@@ -259,6 +330,14 @@ class LiveNode(Node):
 
     def _call(self, spec: live.LiveService, request: ServiceRequest) -> bytes:
         req = live.parse_request(spec, request.payload)  # a RequestError: the SDK's call failure, its text
+        try:
+            why = live.token_refusal(spec, req, live_token.read_token(self._token_path)) if spec.needs_token else None
+        except (OSError, live_token.TokenError) as exc:
+            why = f"{spec.name} refused: cannot check the token: {exc}"
+        if why is not None:
+            # The SDK gives a client's id, not its address (foxglove-sdk 0.30.3: Client.id only).
+            self.get_logger().warn(f"client {request.client_id}: {why}")
+            raise live.RefusedError(why)
         out = io.StringIO()
         with self._cmd_lock:
             code = operate.run(self._cmd_op, spec.command, self.wait_s, out=out, source=req.get("source"))

@@ -9,8 +9,15 @@ from .live import DEFAULT_PORT
 LIVE = ParamGroup("the live bridge (uwarm_tools.live_node)", (
     Param("port", "int", DEFAULT_PORT, "the Foxglove WebSocket server's TCP port (Foxglove's default: 8765)",
           lo=1, hi=65535),
-    Param("host", "str", "127.0.0.1", "the address to serve on: 127.0.0.1 this host only; 0.0.0.0 every "
-          "interface (a laptop at the pool: docs/live.md)"),
+    Param("host", "str", "127.0.0.1", "the address to serve on: 127.0.0.1 this host only; on a rig computer the "
+          "tether's own address (docs/live.md); 0.0.0.0 every interface (warned when operating)"),
+    Param("operate", "bool", False, "offer the operator's commands (services) and parameter writes, each with the "
+          "host's token; false: read-only, no services, parameter writes refused (docs/live.md)"),
+    Param("token_file", "str", "", "the operator token's file; empty: $UWARM_LIVE_TOKEN_FILE, else "
+          "$XDG_CONFIG_HOME/uwarm/live_token, else ~/.config/uwarm/live_token (made 0600 on first use)"),
+    Param("tls_cert", "str", "", "a PEM certificate file: serve wss:// (TLS) only; empty: ws://, no TLS. "
+          "Give tls_key with it"),
+    Param("tls_key", "str", "", "the PEM PKCS#8 private key of tls_cert (an owner-only file)"),
     Param("loop_node", "str", "adrc_node", "the node hosting the control loop, whose gains and controller the "
           "client reads and sets (a composed graph: driver_node)"),
     Param("exclude", "strs", (), "topics never offered to a client"),
