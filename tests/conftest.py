@@ -111,3 +111,24 @@ def dask_client():
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, **LOCAL_CLUSTER_OPTIONS) as cluster, \
             Client(cluster) as client:
         yield client
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _no_real_live_token(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    """No test reads or makes this user's live operator token (~/.config/uwarm/live_token): the
+    session's nodes find theirs in a temporary directory (uwarm_tools.live_token.ENV_FILE)."""
+    from uwarm_tools.live_token import ENV_FILE
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv(ENV_FILE, str(tmp_path_factory.mktemp("live-token") / "live_token"))
+        yield
+
+
+@pytest.fixture
+def live_token_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """The test's own live token file (not made yet), for the live_node it starts."""
+    from uwarm_tools.live_token import ENV_FILE
+
+    path = tmp_path / "uwarm-config" / "live_token"
+    monkeypatch.setenv(ENV_FILE, str(path))
+    return path

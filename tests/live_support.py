@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import socket
 import subprocess
@@ -35,9 +36,11 @@ def free_port() -> int:
 class LiveClient:
     """``node client.js URL``: commands in, events collected (a reader thread; ``wait_for`` polls them)."""
 
-    def __init__(self, url: str) -> None:
+    def __init__(self, url: str, ca: Path | None = None) -> None:
+        env = {**os.environ, **({"LIVE_CA": str(ca)} if ca else {})}  # wss://: the server's certificate to trust
         self.proc = subprocess.Popen(["node", str(CLIENT_DIR / "client.js"), url], stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=CLIENT_DIR)
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=CLIENT_DIR,
+                                     env=env)
         self.events: list[dict[str, Any]] = []
         self.other: list[str] = []  # lines that are not events (a Node error's stack)
         self._lock = threading.Lock()
@@ -93,11 +96,11 @@ class LiveClient:
         self._reader.join(timeout=5)
 
 
-def connect(url: str, timeout: float = 30.0) -> LiveClient:
+def connect(url: str, timeout: float = 30.0, ca: Path | None = None) -> LiveClient:
     """A client that got the server's info (a bridge still starting refuses the first tries)."""
     t_end = time.monotonic() + timeout
     while True:
-        client = LiveClient(url)
+        client = LiveClient(url, ca)
         try:
             client.wait_for(lambda c=client: c.of("serverInfo"), min(10.0, max(0.5, t_end - time.monotonic())),
                             "serverInfo")

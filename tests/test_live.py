@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import shutil
 import signal
+import stat
 import subprocess
 import sys
 from pathlib import Path
@@ -99,6 +100,22 @@ def test_live_node_is_in_every_profile_behind_live():
         load_profile("hil", {"live": "maybe"})
 
 
+@pytest.mark.parametrize("name", ["sim", "hil", "hil_composed", "rig", "rig_composed"])
+def test_every_profile_serves_read_only_on_this_host_unless_told(name):
+    """Read-only and 127.0.0.1 by default, the rig's too (the tether's address is given, never every
+    interface by default); operating, another address and TLS are launch arguments."""
+    live_node = lambda args: {n.name: n for n in load_profile(name, {"live": "true", **args}).nodes}["live_node"]  # noqa: E731
+    params = live_node({}).parameters
+    assert params["operate"] is False and params["host"] == "127.0.0.1"
+    assert "tls_cert" not in params and "tls_key" not in params  # unset: the node's default, no TLS
+    given = live_node({"live_operate": "true", "live_host": "10.0.0.2", "live_tls_cert": "/c.pem",
+                       "live_tls_key": "/k.pem"}).parameters
+    assert (given["operate"], given["host"], given["tls_cert"], given["tls_key"]) == \
+        (True, "10.0.0.2", "/c.pem", "/k.pem")
+    with pytest.raises(ProfileError, match=r"--arg live_operate=maybe: .*allowed: true or false"):
+        load_profile(name, {"live": "true", "live_operate": "maybe"})
+
+
 # --------------------------------------------------------------------------- the bridge, an npm client
 
 
@@ -108,11 +125,20 @@ GRAPHS = {"sim": (["--arg", "clock=realtime", "--arg", "reference_sync=latest"],
           "hil_composed": ([], "driver_node")}
 
 
+def _refused_call(client, service: str, request: dict, call_id: int, words: str) -> None:
+    """A call the bridge refuses (the SDK's call failure), saying ``words`` and where the token is."""
+    client.send(op="call", service=service, request=request, callId=call_id)
+    fail = client.wait_for(lambda: client.of("serviceCallFailure", callId=call_id), 30, f"refused {service}")[0]
+    assert words in fail["message"] and "uwarm live-token" in fail["message"], fail
+
+
 @pytest.mark.timeout(240)
 @pytest.mark.parametrize("profile", sorted(GRAPHS))
-def test_npm_client_watches_tunes_and_engages_a_graph(ros_workspace, domain, tmp_path, profile):
+def test_npm_client_watches_tunes_and_engages_a_graph(ros_workspace, domain, tmp_path, live_token_file, profile):
     """The issue's 'Done when': values that match the run's own bag, a gain set and an invalid one
-    refused with its reason, arm and start from the client and the engagement seen."""
+    refused with its reason, arm and start from the client and the engagement seen. Operating on
+    (issue 22 item 12): without the host's token, or with a wrong one, a command and a gain are
+    refused and logged at WARN; with it they work; the token was made 0600 outside the repository."""
     _need_client()
     args, loop = GRAPHS[profile]
     root = tmp_path / "ws"
@@ -124,7 +150,8 @@ def test_npm_client_watches_tunes_and_engages_a_graph(ros_workspace, domain, tmp
     env = {**os.environ, "UWARM_ROOT": str(root), **RT_ENV}
     launch = subprocess.Popen(
         [sys.executable, "-m", "uwarm_tools.cli", "launch", profile, "--arg", "live=true", "--arg", f"live_port={port}",
-         *args, "--arg", "scenario=paper_nominal", "--arg", "run=run", "--arg", f"run_dir={run_dir}"],
+         "--arg", "live_operate=true", *args, "--arg", "scenario=paper_nominal", "--arg", "run=run",
+         "--arg", f"run_dir={run_dir}"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     client = None
     try:
@@ -137,8 +164,27 @@ def test_npm_client_watches_tunes_and_engages_a_graph(ros_workspace, domain, tmp
         assert channels["/joint_states"]["schema"] == msgdefs.full_text("sensor_msgs/msg/JointState")
         assert all(c["error"] is None for c in channels.values()), channels
 
-        # A gain: set, and read back as the node holds it.
+        # The host's token: made by the bridge at its first start, owner-only, outside the repository.
+        assert stat.S_IMODE(live_token_file.stat().st_mode) == 0o600, oct(live_token_file.stat().st_mode)
+        assert stat.S_IMODE(live_token_file.parent.stat().st_mode) == 0o700
+        assert not live_token_file.is_relative_to(ROOT)
+        token = live_token_file.read_text().strip()
+
+        # A gain without the token, then with a wrong one: refused, the value stays.
         name, rho = f"/{loop}.eso.b1", f"/{loop}.rho"
+        client.send(op="setParameters", parameters=[{"name": name, "value": [2100, 2100]}], id="untold")
+        client.wait_for(lambda: client.of("parameterValues", id="untold"), 30, "refused setParameters answer")
+        client.wait_for(lambda: [s for s in client.of("status") if "live_node.token" in s["message"]
+                                 and "refused" in s["message"]], 10, "status: set the token first")
+        client.send(op="setParameters", parameters=[{"name": "/live_node.token", "value": "guess"}], id="guess")
+        client.wait_for(lambda: [s for s in client.of("status") if "wrong token" in s["message"]], 30,
+                        "status: wrong token")
+        _refused_call(client, "/plant/arm", {}, 10, "has no 'token'")
+        _refused_call(client, "/plant/arm", {"token": "guess"}, 11, "wrong 'token'")
+        client.send(op="setParameters", parameters=[{"name": "/live_node.token", "value": token}], id="token")
+        client.wait_for(lambda: client.of("parameterValues", id="token"), 30, "the token's answer")
+
+        # A gain: set, and read back as the node holds it.
         client.send(op="setParameters", parameters=[{"name": name, "value": [2100, 2100]}], id="set")
         got = client.wait_for(lambda: client.of("parameterValues", id="set"), 30, "setParameters answer")
         assert got[0]["parameters"] == [{"name": name, "type": "float64_array", "value": [2100, 2100]}]
@@ -159,15 +205,15 @@ def test_npm_client_watches_tunes_and_engages_a_graph(ros_workspace, domain, tmp
         assert "lqr" in status[0]["message"] and "adrc" in status[0]["message"], status  # the node's choices
 
         # Arm and start from the client; the plant's engagement follows.
-        client.send(op="call", service="/plant/arm", request={}, callId=1)
+        client.send(op="call", service="/plant/arm", request={"token": token}, callId=1)
         res = client.wait_for(lambda: client.of("serviceCallResponse", callId=1), 60, "arm answer")[0]
         assert res["response"]["success"] and "armed" in res["response"]["message"], res
         states = lambda: [m["msg"]["state"] for m in client.messages("/plant/engagement")]  # noqa: E731
         client.wait_for(lambda: "ARMED" in states(), 10, f"ARMED on /plant/engagement (seen: {states()})")
-        client.send(op="call", service="/reference/start", request={}, callId=2)
+        client.send(op="call", service="/reference/start", request={"token": token}, callId=2)
         res = client.wait_for(lambda: client.of("serviceCallResponse", callId=2), 60, "start answer")[0]
         assert res["response"]["success"] and "started" in res["response"]["message"], res
-        client.send(op="call", service="/reference/start", request={"source": "fast"}, callId=3)
+        client.send(op="call", service="/reference/start", request={"source": "fast", "token": token}, callId=3)
         fail = client.wait_for(lambda: client.of("serviceCallFailure", callId=3), 30, "refused request")[0]
         assert "allowed: analytic, trajectory, planned" in fail["message"]
         n0 = len(client.messages("/joint_command"))
@@ -180,6 +226,10 @@ def test_npm_client_watches_tunes_and_engages_a_graph(ros_workspace, domain, tmp
         out = launch.communicate(timeout=60)[0]
         print(out[-8000:])  # the graph's own words, shown if the test fails
     assert launch.returncode == 0, out[-4000:]
+    warned = [line for line in out.splitlines() if "[WARN]" in line and "[live_node]" in line and "refused" in line]
+    assert len([w for w in warned if "/plant/arm refused" in w]) == 2, warned
+    assert any("live_node.token" in w for w in warned) and any("wrong token" in w for w in warned), warned
+    assert token not in out  # never logged
 
     # What the client decoded is what the recorder wrote, matched by header stamp.
     bag = {}
@@ -249,6 +299,84 @@ def test_replay_shows_a_past_run_on_its_own_clock(ros_workspace, domain, tmp_pat
     in_bag = [e["timestamp"] for e in client.of("time") if t0 <= e["timestamp"] <= t0 + 59 * period]
     assert len(in_bag) >= 10, (client.of("time")[:5], bridge_out[-2000:])
     assert in_bag == sorted(in_bag)
+
+
+# --------------------------------------------------------------------------- who may operate (issue 22, item 12)
+
+
+@pytest.mark.timeout(90)
+def test_the_bridge_is_read_only_unless_operating(ros_workspace, domain, live_token_file):
+    """By default no service is advertised and a parameter write is refused, told to the client as a
+    status and logged at WARN; no token is made."""
+    _need_client()
+    port = free_port()
+    bridge = start_module(domain, "uwarm_tools.live_node", "--ros-args", "-p", f"port:={port}",
+                          "-p", "command_wait_s:=0.5")
+    client = None
+    try:
+        client = connect(f"ws://127.0.0.1:{port}", timeout=60)
+        assert "services" not in client.of("serverInfo")[0]["capabilities"]
+        client.send(op="setParameters", parameters=[{"name": "/adrc_node.rho", "value": 1.1}], id="set")
+        client.wait_for(lambda: client.of("parameterValues", id="set"), 30, "refused setParameters answer")
+        status = client.wait_for(lambda: [s for s in client.of("status") if "read-only" in s["message"]], 10,
+                                 "status: read-only")
+        assert "/adrc_node.rho" in status[0]["message"] and "--arg live_operate=true" in status[0]["message"]
+        assert not client.of("services")  # a server's advertisements come before its answers
+    finally:
+        if client is not None:
+            client.close()
+        _, out = stop(bridge)
+    assert any("[WARN]" in line and "read-only" in line and "/adrc_node.rho" in line for line in out.splitlines()), out
+    assert not live_token_file.exists()
+
+
+def _self_signed(tmp_path: Path) -> tuple[Path, Path]:
+    """A certificate for 127.0.0.1 and its PKCS#8 key (openssl), the key owner-only."""
+    if shutil.which("openssl") is None:
+        pytest.fail("openssl is not on PATH: the TLS test makes its certificate with it (apt-get install openssl)")
+    cert, key = tmp_path / "cert.pem", tmp_path / "key.pem"
+    subprocess.run(["openssl", "req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes",
+                    "-keyout", str(key), "-out", str(cert), "-days", "1", "-subj", "/CN=127.0.0.1",
+                    "-addext", "subjectAltName=IP:127.0.0.1"], check=True, capture_output=True)
+    key.chmod(0o600)
+    return cert, key
+
+
+@pytest.mark.timeout(90)
+def test_operating_over_tls_the_token_reaches_the_command(ros_workspace, domain, tmp_path, live_token_file):
+    """Operating with a certificate: wss:// only (a plain ws:// client gets no server), the operator's
+    services advertised; a command with the token reaches the graph's service (none on this domain),
+    disarm (a stop) goes through without one."""
+    _need_client()
+    from live_support import LiveClient
+
+    cert, key = _self_signed(tmp_path)
+    port = free_port()
+    bridge = start_module(domain, "uwarm_tools.live_node", "--ros-args", "-p", f"port:={port}", "-p", "operate:=true",
+                          "-p", f"tls_cert:={cert}", "-p", f"tls_key:={key}", "-p", "command_wait_s:=0.5")
+    client = plain = None
+    try:
+        client = connect(f"wss://127.0.0.1:{port}", timeout=60, ca=cert)
+        assert "services" in client.of("serverInfo")[0]["capabilities"]
+        ads = client.wait_for(lambda: client.of("services"), 10, "advertised services")
+        assert {s["name"] for e in ads for s in e["services"]} == {s.name for s in live.SERVICES}
+        token = live_token_file.read_text().strip()
+        client.send(op="call", service="/reference/hold", request={"token": token}, callId=1)
+        res = client.wait_for(lambda: client.of("serviceCallResponse", callId=1), 30, "hold answer")[0]["response"]
+        assert not res["success"] and "/reference/hold: no such service" in res["message"], res
+        client.send(op="call", service="/plant/disarm", request={}, callId=2)
+        res = client.wait_for(lambda: client.of("serviceCallResponse", callId=2), 30, "disarm answer")[0]["response"]
+        assert "/plant/disarm: no such service" in res["message"], res
+        plain = LiveClient(f"ws://127.0.0.1:{port}")
+        plain.proc.wait(timeout=30)  # the TLS server drops a plain handshake: the client closes
+    finally:
+        for c in (client, plain):
+            if c is not None:
+                c.close()
+        _, out = stop(bridge)
+    assert plain.of("close") and not plain.of("serverInfo"), plain.tail()
+    assert f"serving wss://127.0.0.1:{port}" in out, out
+    assert token not in out
 
 
 # --------------------------------------------------------------------------- the pool layout

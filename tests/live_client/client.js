@@ -5,6 +5,7 @@
 // lines on stdout, so the Python test judges what a Foxglove client sees:
 //
 //   node client.js ws://127.0.0.1:8765
+//   LIVE_CA=cert.pem node client.js wss://127.0.0.1:8765   (TLS: the server's certificate checked against LIVE_CA)
 //   stdin:  {"op":"subscribe","topics":["/joint_states"]}   or {"op":"subscribe","all":true,"print":false}
 //           {"op":"getParameters","names":["/adrc_node.rho"],"id":"g1"}
 //           {"op":"setParameters","parameters":[{"name":"/adrc_node.rho","value":1.1}],"id":"s1"}
@@ -14,6 +15,7 @@
 //            "serviceCallResponse"|"serviceCallFailure"|"counts"|"error"|"close", ...}
 "use strict";
 
+const fs = require("node:fs");
 const readline = require("node:readline");
 const WebSocket = require("ws");
 const { FoxgloveClient } = require("@foxglove/ws-protocol");
@@ -40,7 +42,8 @@ function emit(event, body) {
 // "foxglove.websocket.v1" under a new name (ros-foxglove-bridge 3.x did the same); the client checks
 // neither, the handshake picks the one the server knows.
 const SUBPROTOCOLS = ["foxglove.sdk.v1", FoxgloveClient.SUPPORTED_SUBPROTOCOL];
-const client = new FoxgloveClient({ ws: new WebSocket(url, SUBPROTOCOLS) });
+const tls = process.env.LIVE_CA ? { ca: fs.readFileSync(process.env.LIVE_CA) } : {};
+const client = new FoxgloveClient({ ws: new WebSocket(url, SUBPROTOCOLS, tls) });
 const channels = new Map(); // channel id -> {topic, reader}
 const byTopic = new Map(); // topic -> channel id
 const subs = new Map(); // subscription id -> channel id

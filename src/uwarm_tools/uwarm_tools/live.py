@@ -147,7 +147,7 @@ SOURCES = ("analytic", "trajectory", "planned")  # uwarm start --source
 SCHEMA_TYPE = "uwarm/Trigger"  # std_srvs/Trigger's answer; start takes an optional source
 TOKEN_FIELD = "token"  # the request's field carrying the host's operator token
 TOKEN_KEY = "token"  # live_node's own parameter a client sets to the token to write the loop's parameters
-TOKEN_HELP = "the host's operator token: uwarm live-token, on the host running live_node"
+TOKEN_HELP = "the host's operator token (uwarm live-token, on the host running live_node)"
 
 
 def request_schema(service: LiveService) -> dict[str, Any]:
@@ -198,10 +198,10 @@ def token_refusal(service: LiveService, req: Mapping[str, Any], expected: str) -
         return None
     given = req.get(TOKEN_FIELD)
     if given is None or given == "":
-        return (f"{service.name} refused: the request has no {TOKEN_FIELD!r}; send "
-                f'{{"{TOKEN_FIELD}": "..."}} with {TOKEN_HELP}')
+        return (f"{service.name} refused: the request has no {TOKEN_FIELD!r}: send "
+                f'{{"{TOKEN_FIELD}": "..."}}, {TOKEN_HELP}')
     if not live_token.matches(given, expected):
-        return f"{service.name} refused: wrong {TOKEN_FIELD!r} ({TOKEN_HELP})"
+        return f"{service.name} refused: wrong {TOKEN_FIELD!r}: the right one is {TOKEN_HELP}"
     return None
 
 

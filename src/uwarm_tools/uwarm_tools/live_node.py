@@ -284,7 +284,7 @@ class LiveNode(Node):
             self._authorized.add(client.id)
             self.get_logger().info(f"client {client.id}: token accepted: parameter writes allowed")
         else:
-            self._refuse(client, f"{self._token_name}: wrong token ({live.TOKEN_HELP})")
+            self._refuse(client, f"{self._token_name} refused: wrong token: the right one is {live.TOKEN_HELP}")
 
     def on_set_parameters(self, client: Client, parameters: list[Parameter], request_id: str | None = None
                           ) -> list[Parameter]:
