@@ -330,6 +330,20 @@ def test_the_bridge_is_read_only_unless_operating(ros_workspace, domain, live_to
     assert not live_token_file.exists()
 
 
+@pytest.mark.timeout(60)
+def test_an_operating_bridge_with_a_token_open_to_others_does_not_start(ros_workspace, domain, live_token_file):
+    """The token file made wider than 0600 by hand: the bridge stops at start-up naming the file and the
+    chmod, and serves nothing (the rest of a graph runs on: it is not a required node)."""
+    from uwarm_tools.live_token import load_or_create
+
+    load_or_create(live_token_file)
+    live_token_file.chmod(0o644)
+    bridge = start_module(domain, "uwarm_tools.live_node", "--ros-args", "-p", f"port:={free_port()}",
+                          "-p", "operate:=true")
+    out = bridge.communicate(timeout=50)[0]
+    assert bridge.returncode != 0 and f"chmod 600 {live_token_file}" in out and "serving" not in out, out
+
+
 def _self_signed(tmp_path: Path) -> tuple[Path, Path]:
     """A certificate for 127.0.0.1 and its PKCS#8 key (openssl), the key owner-only."""
     if shutil.which("openssl") is None:
