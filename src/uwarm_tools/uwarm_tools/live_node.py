@@ -118,7 +118,8 @@ class LiveNode(Node):
                 capabilities=capabilities, server_listener=self, supported_encodings=["json"], services=services,
                 message_backlog_size=int(p["client_queue"]), **tls)
         except Exception as exc:  # the port taken, an address not of this host, a certificate the SDK refuses
-            raise ConfigError(f"port/host: cannot serve on {self.host}:{self.port}: {exc} "
+            keys = "port/host/tls_cert/tls_key" if tls else "port/host"
+            raise ConfigError(f"{keys}: cannot serve on {self.host}:{self.port}: {exc} "
                               "(another live_node or Foxglove bridge? --arg live_port=...)") from exc
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._wake = self.create_guard_condition(self._apply_subscriptions)
@@ -152,8 +153,10 @@ class LiveNode(Node):
         try:
             return {"tls_cert": Path(cert).read_bytes(),
                     "tls_key": live_token.read_private(Path(key), "the TLS key")}
-        except FileNotFoundError as exc:
-            raise ConfigError(f"tls_cert/tls_key: no such file {exc.filename}") from exc
+        except live_token.TokenError:
+            raise
+        except OSError as exc:  # not there, not readable
+            raise ConfigError(f"tls_cert/tls_key: {exc.filename}: {exc.strerror}") from exc
 
     # -- time
 
