@@ -28,6 +28,11 @@ nodes:
     params: [config/recorder.yaml]
     parameters: {output_dir: "${run_dir}", run_name: "${run}"}
     stop_timeout_s: 10.0
+    # Not required: its death does not stop the arm. The launcher starts it again into the same run
+    # (the next file, <run>_<i>.mcap, its metadata stating the gap); after 3 restarts it stays down,
+    # the loop goes on unrecorded and the launch exits 1 (docs/pool.md, "Stopping and restarts").
+    required: false
+    restart: {max: 3, backoff_s: 1.0}
   # The live view (docs/live.md): every topic, the loop's gains and the operator's commands for a
   # Foxglove client. Not required: a bridge that dies (its port taken) leaves the run alone.
   - name: live_node
@@ -67,6 +72,10 @@ nodes:
   - name: driver_node
     package: uwarm_driver
     executable: driver_node
+    # The plant: disarmed through /plant/disarm before any node stops (it holds), then stopped after
+    # the nodes that command it.
+    plant: true
+    stop_after: [reference_node, adrc_node]
     params: [config/arm.yaml, config/driver.yaml, "${model}"]
     parameters: {transport: "${transport}", canopen.interface: udp_multicast,
                  canopen.channel: "${can_channel}", rs232.port: "${rs232_port}", canopen.node_ids: "${node_ids}"}

@@ -34,6 +34,11 @@ nodes:
     # (config/recorder.yaml, split_duration_s) and a crash costs one file's index, not the day's.
     parameters: {output_dir: "${run_dir}", run_name: "${run}", split_duration_s: 900.0}
     stop_timeout_s: 10.0
+    # Not required: its death does not stop the arm. The launcher starts it again into the same run
+    # (the next file, <run>_<i>.mcap, its metadata stating the gap); after 3 restarts it stays down,
+    # the loop goes on unrecorded and the launch exits 1 (docs/pool.md, "Stopping and restarts").
+    required: false
+    restart: {max: 3, backoff_s: 1.0}
   # The live view (docs/live.md): every topic, the loop's gains and the operator's commands for a
   # Foxglove client. Not required: a bridge that dies (its port taken) leaves the run alone.
   - name: live_node
@@ -55,10 +60,13 @@ nodes:
     # command, SCHED_FIFO 50 where permitted (root, CAP_SYS_NICE or an rtprio limit; otherwise the
     # node logs it, runs SCHED_OTHER and says so on /diagnostics as option.sched).
     parameters: {reference_sync: latest, controller: "${controller}", realtime.gc: idle, realtime.fifo_priority: 50}
-  # Stopped first (reverse order): on a stop the drives go to zero torque before the controller goes.
   - name: driver_node
     package: uwarm_driver
     executable: driver_node
+    # The plant: disarmed through /plant/disarm before any node stops (it holds), then stopped after
+    # the nodes that command it.
+    plant: true
+    stop_after: [reference_node, adrc_node]
     params: [config/arm.yaml, config/driver.yaml, "${model}"]
     parameters: {transport: "${transport}", realtime.gc: idle, realtime.fifo_priority: 50,
                  rs232.port: "${rs232_port}", canopen.interface: "${can_interface}", canopen.channel: "${can_channel}",

@@ -27,6 +27,11 @@ nodes:
     params: [config/recorder.yaml]
     parameters: {output_dir: "${run_dir}", run_name: "${run}", use_sim_time: true, split_duration_s: "${split_s}"}
     stop_timeout_s: 10.0
+    # Not required: its death does not stop the arm. The launcher starts it again into the same run
+    # (the next file, <run>_<i>.mcap, its metadata stating the gap); after 3 restarts it stays down,
+    # the loop goes on unrecorded and the launch exits 1 (docs/pool.md, "Stopping and restarts").
+    required: false
+    restart: {max: 3, backoff_s: 1.0}
   # The live view (docs/live.md): every topic, the loop's gains and the operator's commands for a
   # Foxglove client. Not required: a bridge that dies (its port taken) leaves the run alone.
   - name: live_node
@@ -57,6 +62,10 @@ nodes:
   - name: sim_node
     package: uwarm_sim
     executable: sim_node
+    # The plant: disarmed through /plant/disarm before any node stops (it holds), then stopped after
+    # the nodes that command it.
+    plant: true
+    stop_after: [reference_node, adrc_node]
     params: [config/arm.yaml, config/sim.yaml, "config/scenarios/${scenario}.yaml"]
     parameters: {clock_mode: "${clock}"}
     exit_ends_graph: true

@@ -5,9 +5,19 @@ started the launcher runs ``uwarm engage`` as a process of the graph: it waits u
 is ready, then arms the plant and starts the reference through their services, exactly as an
 operator would. If the engagement fails, the graph stops and the launch exits 1.
 
-Shutdown is orderly: nodes stop in reverse start order (the recorder, started first, stops
-last and so sees every message), each with SIGINT, then SIGKILL after its timeout. Children
-get PR_SET_PDEATHSIG so that even a SIGKILLed launcher leaves no orphans.
+A node's death: a finished ``exit_ends_graph`` node, or a dead ``required`` one, stops the graph
+(exit 1 for the latter); a node with a ``restart`` policy (the recorder) is started again after its
+backoff, told why (``resume_after``), while the loop goes on; once its budget is spent it stays
+down, the graph goes on without it, and the launch exits 1. Others are reported and left down.
+
+Shutdown is orderly (Ctrl-C, SIGTERM, ``--duration``, a scenario's end, a required node's death):
+first the plant is disarmed through its own service, ``/plant/disarm``, by the stop helper
+(``uwarm_tools.stopper``, started with the graph so that it already knows the plant's engagement and
+has matched its service), bounded by ``stopper.DISARM_WAIT_S``; a failed or late disarm is said and
+the stop goes on. Then the nodes stop in reverse start order, except that the plant stops after the
+nodes in its ``stop_after`` (those commanding it): the recorder, started first, stops last and so sees
+every message. Each gets SIGINT, then SIGKILL after its timeout. Children get PR_SET_PDEATHSIG so
+that even a SIGKILLed launcher leaves no orphans.
 """
 
 from __future__ import annotations
@@ -22,12 +32,13 @@ import sys
 import tempfile
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TextIO
 
+from . import stopper
 from .ament import resolve_executable
-from .profile import NodeSpec, Profile
+from .profile import RESUME_PARAMETER, NodeSpec, Profile
 
 _PR_SET_PDEATHSIG = 1
 ENGAGE_WAIT_S = 60.0  # s: how long ``uwarm engage`` waits for the graph (a loaded CI machine's start-up)
@@ -50,6 +61,15 @@ class Child:
     proc: subprocess.Popen[bytes]
     pump: threading.Thread
     reported: bool = False
+    restarts: int = 0  # how many times this node was started again before this process
+
+
+def _ended(code: int) -> str:
+    """A child's end, as a person reads it: ``exit code 2``, ``killed by SIGKILL``."""
+    if code < 0:
+        with contextlib.suppress(ValueError):
+            return f"killed by {signal.Signals(-code).name}"
+    return f"exit code {code}"
 
 
 class Launcher:
@@ -64,6 +84,11 @@ class Launcher:
         self._lock = threading.Lock()
         self._tmp = tempfile.TemporaryDirectory(prefix="uwarm-launch-")
         self.engage = str(profile.variables.get("engage", "false")).lower() == "true"
+        self._restarts_due: list[tuple[float, Child, str]] = []  # (when, the dead child, why it ended)
+        self._gave_up: list[str] = []  # nodes whose restart budget is spent
+        self._stopper: subprocess.Popen[bytes] | None = None
+        self._stopper_said: dict[str, object] | None = None
+        self._stopper_answered = threading.Event()
 
     def say(self, text: str) -> None:
         with self._lock:
@@ -81,21 +106,89 @@ class Launcher:
         if log is not None:
             log.close()
 
-    def _start(self, spec: NodeSpec) -> Child:
+    def _start(self, spec: NodeSpec, restarts: int = 0) -> Child:
         exe = resolve_executable(spec.package, spec.executable)
-        overrides = spec.write_overrides(Path(self._tmp.name) / f"{spec.name}.params.yaml") if spec.parameters else None
+        overrides = spec.write_overrides(Path(self._tmp.name) / f"{spec.name}.{restarts}.params.yaml") \
+            if spec.parameters else None
         cmd = [str(exe), *spec.args, *spec.ros_args(overrides)]
         log = None
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
-            log = (self.log_dir / f"{spec.name}.log").open("w")
+            log = (self.log_dir / f"{spec.name}.log").open("a" if restarts else "w")  # a restart adds to its log
             log.write("$ " + " ".join(cmd) + "\n")
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                 start_new_session=True, preexec_fn=functools.partial(_child_setup, spec.nice))
         pump = threading.Thread(target=self._pump, args=(spec.name, proc.stdout, log), daemon=True)
         pump.start()
-        self.say(f"started {spec.name} (pid {proc.pid}): {spec.package}/{spec.executable}")
-        return Child(spec, proc, pump)
+        again = f" (restart {restarts} of {spec.restart.max})" if restarts and spec.restart is not None else ""
+        self.say(f"started {spec.name} (pid {proc.pid}): {spec.package}/{spec.executable}{again}")
+        return Child(spec, proc, pump, restarts=restarts)
+
+    def _restart(self, dead: Child, why: str) -> None:
+        """Start ``dead``'s node again in its place, told why the one before ended (RESUME_PARAMETER)."""
+        spec = replace(dead.spec, parameters={**dead.spec.parameters, RESUME_PARAMETER: why})
+        index = self.children.index(dead)
+        dead.pump.join(timeout=2.0)
+        self.children[index] = self._start(spec, dead.restarts + 1)
+
+    def _start_stopper(self) -> None:
+        """The stop helper (uwarm_tools.stopper): up with the graph, so the stop's disarm is one call."""
+        cmd = [sys.executable, "-m", "uwarm_tools.stopper", "--wait", str(stopper.DISARM_WAIT_S)]
+        self._stopper = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.PIPE,
+                                         start_new_session=True, preexec_fn=_die_with_parent)
+        threading.Thread(target=self._pump_stopper, args=(self._stopper.stdout,), daemon=True).start()
+
+    def _pump_stopper(self, stream: TextIO | None) -> None:
+        assert stream is not None
+        for raw in iter(stream.readline, b""):
+            line = raw.decode(errors="replace").rstrip("\n")
+            said = stopper.parse_result(line)
+            if said is not None:
+                self._stopper_said = said
+                self._stopper_answered.set()
+                continue
+            with self._lock:
+                print(f"[stopper] {line}", file=self.out, flush=True)
+        self._stopper_answered.set()  # it ended: nothing more will come
+
+    def _disarm_first(self) -> None:
+        """Before any node stops: the plant disarmed through its service (it holds), bounded; said either way."""
+        plant, helper = self.profile.plant, self._stopper
+        if plant is None or helper is None:
+            return
+        local = next((c for c in self.children if c.spec.name == plant), None)
+        if local is not None and local.proc.poll() is not None:
+            self.say(f"stopping: {plant} has already ended: nothing to disarm; then the nodes")
+            return
+        t0 = time.monotonic()
+        try:
+            assert helper.stdin is not None
+            helper.stdin.write(b"disarm\n")
+            helper.stdin.flush()
+        except OSError:
+            pass  # it is gone: said below
+        # Its own bound, plus its start-up if the stop comes while it is still importing rclpy.
+        self._stopper_answered.wait(stopper.DISARM_WAIT_S + stopper.STARTUP_MARGIN_S)
+        said, dt = self._stopper_said, time.monotonic() - t0
+        if said is None:
+            code = helper.poll()
+            why = f"the stop helper ended ({_ended(code)})" if code is not None else \
+                f"no answer within {dt:.1f} s"
+            self.say(f"stopping: the plant was NOT disarmed ({why}): stopping the nodes anyway")
+        elif said["outcome"] == stopper.DISARMED:
+            self.say(f"stopping: disarmed the plant ({str(said['state']).lower()}) in {said['seconds']:.2f} s, "
+                     "then the nodes")
+        elif said["outcome"] == stopper.NOT_ARMED:
+            self.say(f"stopping: the plant is not armed ({said['state']}): the nodes")
+        else:
+            self.say(f"stopping: the plant's disarm failed ({said['detail']}): stopping the nodes anyway")
+        self._end_stopper()
+
+    def _end_stopper(self) -> None:
+        if self._stopper is not None and self._stopper.poll() is None:
+            self._stopper.kill()
+        if self._stopper is not None:
+            self._stopper.wait()
 
     def _start_engage(self) -> subprocess.Popen[bytes]:
         cmd = [sys.executable, "-m", "uwarm_tools.cli", "engage", "--wait", str(ENGAGE_WAIT_S),
@@ -111,8 +204,20 @@ class Launcher:
     def request_stop(self, *_: object) -> None:
         self._stop_requested = True
 
+    def _stop_order(self) -> list[Child]:
+        """Reverse start order, but a node after the nodes in its ``stop_after`` (the plant after its commanders)."""
+        pending, order = list(reversed(self.children)), []
+        while pending:
+            left = {c.spec.name for c in pending}
+            child = next((c for c in pending if not set(c.spec.stop_after) & left), pending[0])
+            pending.remove(child)
+            order.append(child)
+        return order
+
     def _stop_all(self) -> None:
-        for child in reversed(self.children):
+        self._restarts_due.clear()
+        self._disarm_first()
+        for child in self._stop_order():
             if child.proc.poll() is None:
                 child.proc.send_signal(signal.SIGINT)
                 try:
@@ -139,6 +244,8 @@ class Launcher:
                 self.children.append(self._start(spec))
             t_end = None if duration_s is None else time.monotonic() + duration_s
             reason = "interrupted"
+            if self.profile.plant is not None and not self._stop_requested:
+                self._start_stopper()
             engaging = self._start_engage() if self.engage and not self._stop_requested else None
             while not self._stop_requested:
                 if t_end is not None and time.monotonic() >= t_end:
@@ -155,6 +262,7 @@ class Launcher:
                         reason = f"engagement failed (exit code {code})"
                         break
                     self.say("engaged: plant armed, reference started")
+                self._restart_due()
                 time.sleep(0.05)
             if engaging is not None and engaging.poll() is None:
                 engaging.kill()
@@ -162,10 +270,14 @@ class Launcher:
             self.say(f"stopping ({reason})")
         finally:
             self._stop_all()
+            self._end_stopper()
             signal.signal(signal.SIGINT, old_int)
             signal.signal(signal.SIGTERM, old_term)
             self._tmp.cleanup()
         self._check_children(failed, stopping=True)
+        for name in self._gave_up:
+            self.say(f"{name} stayed down after its last restart: the launch fails")
+            failed.append(name)
         if failed:
             self.say(f"required node(s) failed: {', '.join(failed)}")
             return 1
@@ -182,16 +294,39 @@ class Launcher:
             name = child.spec.name
             if stopping:
                 # Stopped by us: SIGINT-ed nodes exit 0 (or -2/130 if they did not catch it).
-                if code not in (0, -signal.SIGINT, 128 + signal.SIGINT) and child.spec.required:
+                if code not in (0, -signal.SIGINT, 128 + signal.SIGINT) and (
+                        child.spec.required or child.spec.restart is not None):
                     self.say(f"{name} exited with code {code} while stopping")
                     failed.append(name)
                 continue
             if code == 0 and child.spec.exit_ends_graph:
                 self.say(f"{name} finished: stopping the graph")
                 verdict = verdict or f"{name} finished"
+            elif child.spec.restart is not None:
+                self._restart_or_give_up(child, code)
             else:
                 self.say(f"{name} died (exit code {code})" + (" - required node" if child.spec.required else ""))
                 if child.spec.required:
                     failed.append(name)
                     verdict = verdict or f"required node {name} died"
         return verdict
+
+    def _restart_or_give_up(self, child: Child, code: int) -> None:
+        policy, name = child.spec.restart, child.spec.name
+        assert policy is not None
+        why = f"the previous {name} died ({_ended(code)})"
+        if child.restarts >= policy.max:
+            self._gave_up.append(name)
+            self.say(f"{name} died ({_ended(code)}) and was restarted {policy.max} time(s) already: NOT RESTARTED; "
+                     f"the graph goes on without {name}; the launch will exit 1")
+            return
+        delay = policy.delay_s(child.restarts + 1)
+        self.say(f"{name} died ({_ended(code)}): restarting it in {delay:g} s (restart {child.restarts + 1} of "
+                 f"{policy.max}); the loop goes on")
+        self._restarts_due.append((time.monotonic() + delay, child, why))
+
+    def _restart_due(self) -> None:
+        now = time.monotonic()
+        for due in [d for d in self._restarts_due if d[0] <= now]:
+            self._restarts_due.remove(due)
+            self._restart(due[1], due[2])

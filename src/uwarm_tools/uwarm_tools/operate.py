@@ -111,6 +111,16 @@ class Operator:
             self.executor.spin_once(timeout_sec=0.02)
         return True
 
+    def trigger_client(self, service: str) -> Any:
+        """The one std_srvs/Trigger client of ``service`` for the operator's life (made now: it matches
+        the server while the caller waits for something else)."""
+        from std_srvs.srv import Trigger
+
+        client = self.clients.get(service)
+        if client is None:
+            client = self.clients[service] = self.node.create_client(Trigger, service)
+        return client
+
     def call(self, service: str, timeout_s: float) -> tuple[bool | None, str]:
         """(accepted, message) of a std_srvs/Trigger call; (None, why) if there was no answer.
 
@@ -118,17 +128,13 @@ class Operator:
         ``RESEND_S`` is sent again: a server that has just (re)started may not have matched this
         client's response reader yet, and DDS then drops the answer (the requests here are safe
         to repeat: arming an armed plant, starting from where the reference is)."""
-        from std_srvs.srv import Trigger
-
-        client = self.clients.get(service)
-        if client is None:
-            client = self.clients[service] = self.node.create_client(Trigger, service)
+        client = self.trigger_client(service)
         t_end = time.monotonic() + timeout_s
         if not self.spin_until(client.service_is_ready, timeout_s):
             return None, f"{service}: no such service within {timeout_s:g} s (is the graph running on this " \
                          "ROS_DOMAIN_ID?)"
         while True:
-            future = client.call_async(Trigger.Request())
+            future = client.call_async(client.srv_type.Request())
             left = t_end - time.monotonic()
             if self.spin_until(future.done, max(0.1, min(RESEND_S, left))):
                 res = future.result()

@@ -4,8 +4,16 @@ A profile (``config/profiles/NAME.yaml``) lists nodes with package, executable, 
 inline parameters and remaps; ``${var}`` substitutions come from the profile's ``args``
 defaults and the command line. A node with ``when: "${arg}"`` is in the graph only if the
 argument is true (``--arg live=true`` adds the live bridge); anything but true or false is
-refused. This module only reads and checks; it starts nothing, so the ROS launch file and the
-uwarm launcher build the same graph from the same code.
+refused.
+
+What a node's death does and how a graph stops: ``required`` (default true) nodes keep the arm
+engaged, and the death of one stops the graph; ``restart: {max: N, backoff_s: S}`` (the recorder)
+is started again instead, and is not required; the ``plant: true`` node (sim_node, driver_node) is
+disarmed through ``/plant/disarm`` before anything stops, and stops after the nodes in its
+``stop_after`` (those that command it). The rest stop in reverse start order.
+
+This module only reads and checks; it starts nothing, so the ROS launch file and the uwarm
+launcher build the same graph from the same code.
 
 An argument whose default is ``null`` is unset unless given: an inline parameter that is exactly
 that argument is then left out, so the node's params files decide (the rig's port comes from
@@ -33,7 +41,9 @@ from uwarm_driver.transport import BUILTIN
 
 _VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
 _NODE_KEYS = {"name", "package", "executable", "params", "parameters", "remaps", "required", "nice",
-              "exit_ends_graph", "start_delay_s", "stop_timeout_s", "args", "sections", "when"}
+              "exit_ends_graph", "start_delay_s", "stop_timeout_s", "args", "sections", "when", "plant", "restart",
+              "stop_after"}
+_RESTART_KEYS = {"max", "backoff_s"}
 
 
 class ProfileError(ValueError):
@@ -86,6 +96,21 @@ def _check_choices(raw: Mapping[str, Any], node: Mapping[str, Any], where: str,
 
 
 NICE_MAX = 19  # Linux's lowest priority
+RESTART_BACKOFF_S = 1.0  # s before a restart, doubled at each further one: a node dying at once is not hammered
+RESUME_PARAMETER = "resume_after"  # what a restarted node is told: why the one before it ended
+
+
+@dataclass(frozen=True)
+class Restart:
+    """A node the launcher starts again when it dies: up to ``max`` times in one launch, the n-th after
+    ``backoff_s * 2**(n-1)`` s. The new process gets the inline parameter ``resume_after`` (why the
+    previous one ended), so it continues the run instead of starting one."""
+
+    max: int
+    backoff_s: float = RESTART_BACKOFF_S
+
+    def delay_s(self, n: int) -> float:
+        return self.backoff_s * 2 ** (n - 1)
 
 
 @dataclass(frozen=True)
@@ -102,6 +127,9 @@ class NodeSpec:
     start_delay_s: float = 0.0
     stop_timeout_s: float = 5.0
     nice: int = 0  # added to the node's nice value: an observer yields the CPU to the loop's nodes
+    plant: bool = False  # the node owns /plant/* (sim_node, driver_node): disarmed before a stop
+    restart: Restart | None = None
+    stop_after: tuple[str, ...] = ()  # stopped only once these are (the plant after the nodes that command it)
 
     def ros_args(self, overrides_file: Path | None = None) -> list[str]:
         """The ``--ros-args`` part of the command line, as ``ros2 run`` users would type it.
@@ -134,6 +162,7 @@ class Profile:
     description: str
     nodes: tuple[NodeSpec, ...]
     variables: Mapping[str, str | None]
+    plant: str | None = None  # the graph's plant node, whichever host runs it (``part`` keeps it)
 
     def part(self, only: Sequence[str] = (), without: Sequence[str] = ()) -> Profile:
         """The nodes of this graph that run on one host (``only`` these, or all ``without`` those):
@@ -151,9 +180,10 @@ class Profile:
 
     @property
     def engage_nodes(self) -> tuple[str, ...]:
-        """The nodes an engagement waits for (``uwarm engage --nodes``): the required ones. A node the
-        graph runs without (the live bridge, its port taken) must not hold the arming up."""
-        return tuple(n.name for n in self.nodes if n.required)
+        """The nodes an engagement waits for (``uwarm engage --nodes``): the required ones and those the
+        launcher restarts (the recorder: a run is armed only once it is recorded). A node the graph runs
+        without (the live bridge, its port taken) must not hold the arming up."""
+        return tuple(n.name for n in self.nodes if n.required or n.restart is not None)
 
 
 def config_root() -> Path:
@@ -270,6 +300,31 @@ def _nice(node: Mapping[str, Any], where: str) -> int:
     return value
 
 
+def _restart(node: Mapping[str, Any], where: str) -> Restart | None:
+    """A node's ``restart``: ``{max: N, backoff_s: S}`` (``true``: 3 times, the default backoff)."""
+    value = node.get("restart", False)
+    if value is False or value is None:
+        return None
+    if value is True:
+        value = {"max": 3}
+    if not isinstance(value, Mapping) or set(value) - _RESTART_KEYS or "max" not in value:
+        raise ProfileError(f"{where} ({node['name']}): 'restart' must be true, false or {{max: N, backoff_s: S}}, "
+                           f"got {value!r}")
+    count, backoff = value["max"], value.get("backoff_s", RESTART_BACKOFF_S)
+    if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+        raise ProfileError(f"{where} ({node['name']}): restart.max = {count!r}: an integer >= 1")
+    if isinstance(backoff, bool) or not isinstance(backoff, int | float) or backoff < 0:
+        raise ProfileError(f"{where} ({node['name']}): restart.backoff_s = {backoff!r}: a number >= 0")
+    return Restart(count, float(backoff))
+
+
+def _stop_after(node: Mapping[str, Any], where: str) -> tuple[str, ...]:
+    value = node.get("stop_after") or []
+    if not isinstance(value, list) or not all(isinstance(n, str) for n in value):
+        raise ProfileError(f"{where} ({node['name']}): 'stop_after' must be a list of node names")
+    return tuple(value)
+
+
 def load_profile(name: str, overrides: Mapping[str, str] | None = None,
                  root: Path | None = None, strict: bool = False) -> Profile:
     """Read ``config/profiles/<name>.yaml``, substitute variables, check every node and file. The
@@ -349,9 +404,19 @@ def load_profile(name: str, overrides: Mapping[str, str] | None = None,
             required=bool(node.get("required", True)), exit_ends_graph=bool(node.get("exit_ends_graph", False)),
             start_delay_s=float(node.get("start_delay_s", 0.0)),
             stop_timeout_s=float(node.get("stop_timeout_s", 5.0)), nice=_nice(node, where),
+            plant=node.get("plant", False) is True, restart=_restart(node, where), stop_after=_stop_after(node, where),
         ))
     names = [n.name for n in nodes]
     if len(set(names)) != len(names):
         raise ProfileError(f"profile '{name}': node names must be unique, got {names}")
+    for n in nodes:
+        if n.restart is not None and n.required:
+            raise ProfileError(f"profile '{name}' ({n.name}): a restarted node is not required (required: false): "
+                               "its death must not stop the graph")
+        if unknown := sorted(set(n.stop_after) - set(names)):
+            raise ProfileError(f"profile '{name}' ({n.name}): stop_after names no node of the graph: {unknown}")
+    plants = [n.name for n in nodes if n.plant]
+    if len(plants) > 1:
+        raise ProfileError(f"profile '{name}': one plant per graph, got {plants}")
     return Profile(name=name, description=str(doc.get("description", "")), nodes=tuple(nodes),
-                   variables=variables)
+                   variables=variables, plant=plants[0] if plants else None)
