@@ -9,7 +9,9 @@
 The bag is ``<output_dir>/<run_name>.mcap`` plus ``metadata.yaml`` (so the directory is a
 rosbag2 bag); split (``split_size_mb`` / ``split_duration_s`` > 0) it is ``<run_name>_0.mcap``,
 ``<run_name>_1.mcap``, ..., as rosbag2 names split files. Files of an earlier run with the same
-name are removed first (with a warning), so the directory holds one run. Topics are found by
+name are removed first (with a warning), so the directory holds one run. With ``resume_after``
+(the launcher's restart of a recorder that died) the run's files are kept and this recorder writes
+its next ones, ``<run_name>_<n>.mcap``, the gap stated in their metadata (uwarm_tools.bag.parts). Topics are found by
 polling the graph and recorded with raw (CDR) subscriptions, so no message is deserialized. A
 topic is subscribed once it has a publisher, with a QoS that matches all of them (rosbag2's
 rule); the offered profiles go into the channel metadata.
@@ -65,7 +67,8 @@ from uwarm_ros.diagnostics import DiagnosticsPublisher
 from uwarm_ros.params import declare_params
 from uwarm_ros.rosutil import init_rclpy, make_node_options
 
-from .bag import COMPRESSIONS, BagError, BagWriter, cdr, msgdefs, split_file_name
+from .bag import COMPRESSIONS, BagError, BagWriter, cdr, msgdefs
+from .bag.parts import earlier_parts, run_files
 from .recorder_params import RECORDER_NODE
 from .recording import QueuedBagWriter
 
@@ -121,11 +124,8 @@ class _Recorded:
 
 def _stale_files(base: Path) -> list[Path]:
     """Files of an earlier run with this name: ``<run>.mcap``, ``<run>_<i>.mcap``, metadata.yaml."""
-    if not base.parent.is_dir():
-        return []
-    out = [p for p in base.parent.glob(f"{base.stem}_*.mcap")
-           if p.name[len(base.stem) + 1:-len(".mcap")].isdigit()]
-    return sorted([*(p for p in (base, base.parent / "metadata.yaml") if p.exists()), *out])
+    meta = base.parent / "metadata.yaml"
+    return [*run_files(base), *([meta] if meta.exists() else [])]
 
 
 class RecorderNode(Node):
@@ -152,13 +152,22 @@ class RecorderNode(Node):
         chunk_kb = int(self._number("chunk_size_kb"))
 
         self.bag_path = out / f"{run_name}.mcap"
-        for stale in _stale_files(self.bag_path):
-            self.get_logger().warn(f"overwriting {stale} (an earlier run named {run_name})")
-            stale.unlink()
+        resume_after = str(self.params["resume_after"] or "")
+        earlier = None
+        if resume_after:
+            # Read before anything is subscribed: a scan of the killed file (zstd chunks, ~1 s per 100 MB).
+            earlier = earlier_parts(self.bag_path)
+            end = "no message" if earlier.end_ns is None else f"its last message at {earlier.end_ns / 1e9:.3f} s"
+            self.get_logger().warn(f"resuming run {run_name} after {resume_after}: its files so far "
+                                   f"{earlier.names or 'none'}, {end}; the gap is stated in the next file")
+        else:
+            for stale in _stale_files(self.bag_path):
+                self.get_logger().warn(f"overwriting {stale} (an earlier run named {run_name})")
+                stale.unlink()
         try:
             bag = BagWriter(self.bag_path, compression=compression, chunk_size=chunk_kb * 1024,
                             metadata_yaml=True, split_size_bytes=int(split_mb * 1024 * 1024),
-                            split_duration_ns=int(split_s * 1e9))
+                            split_duration_ns=int(split_s * 1e9), continues=earlier, gap_reason=resume_after)
         except (OSError, BagError) as exc:
             raise RecorderConfigError(f"cannot create {self.bag_path}: {exc}") from exc
         self.writer = QueuedBagWriter(bag, max_queue=queue_size, flush_period_s=flush_s,
@@ -173,7 +182,7 @@ class RecorderNode(Node):
         # Steady clock: under use_sim_time a ROS-time timer would not fire before /clock moves,
         # and a lockstep sim only starts /clock once every peer (this one too) has subscribed.
         self._timer = self.create_timer(period, self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        first = split_file_name(self.bag_path, 0) if bag.splitting else self.bag_path
+        first = bag.current_path
         split = (f"; split at {split_mb:g} MiB" if split_mb else "") \
             + (f"; split every {split_s:g} s" if split_s else "")
         self.get_logger().info(

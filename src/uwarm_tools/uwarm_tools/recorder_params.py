@@ -15,6 +15,9 @@ from .bag.writer import CHUNK_SIZE
 RECORDER = ParamGroup("the recorder (uwarm_tools.recorder_node)", (
     Param("output_dir", "str", "", "the run's directory, bags/<run>; required"),
     Param("run_name", "str", "", "the bag's name, <run>.mcap (empty: the output directory's name)"),
+    Param("resume_after", "str", "", "non-empty: continue the run in output_dir after a recorder that ended so "
+          "(its next file; the gap in the file's metadata: uwarm_tools.bag.parts); the launcher sets it on a "
+          "restart. Empty: a new run, earlier files of the name removed"),
     Param("compression", "str", "zstd", "per chunk", choices=tuple(COMPRESSIONS)),
     Param("topics", "strs", (), "record only these topics (empty: every topic)"),
     Param("exclude", "strs", (), "never record these topics"),

@@ -278,12 +278,14 @@ def iter_raw(
     recover: bool = False,
     damage: list[BagDamageError] | None = None,
     progress: Progress | None = None,
+    metadata: list[tuple[Path, Metadata]] | None = None,
 ) -> Iterator[RawMessage]:
     """Undecoded messages in file order (the recorder writes them in arrival order).
 
     ``path`` is a .mcap file or a bag directory (split files are read in order). Damage raises
     :class:`BagDamageError` after every message before it was yielded; ``recover=True`` goes on
-    (see :func:`_scan`) and appends the errors to ``damage`` instead.
+    (see :func:`_scan`) and appends the errors to ``damage`` instead. ``metadata`` receives each
+    file's Metadata records as they come (a recording gap's, the rosbag2 one), read in the same pass.
     """
     wanted = set(topics) if topics is not None else None
     for file in bag_files(path):
@@ -309,6 +311,8 @@ def iter_raw(
                 schema = schemas.get(rec.schema_id)
                 keep = wanted is None or rec.topic in wanted
                 channels[rec.id] = (rec, schema, schema.name if schema is not None else "", keep)
+            elif metadata is not None and isinstance(rec, Metadata):
+                metadata.append((file, rec))
 
 
 class MessageDecoder:

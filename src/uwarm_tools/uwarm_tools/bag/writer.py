@@ -15,6 +15,7 @@ from mcap.writer import Writer
 
 from . import msgdefs
 from .common import COMPRESSIONS, LIBRARY, METADATA_VERSION, ROS_DISTRO, BagError
+from .parts import GAP_CUSTOM_DATA, GAP_RECORD, Earlier, gap_json, gap_record
 from .qos import _dump, normalize_qos, qos_yaml
 
 
@@ -141,6 +142,11 @@ class BagWriter:
     ``<stem>_1.mcap``, ... next to ``path``; a new file starts before a message that would go
     into a file already that large (bytes on disk, so up to one chunk over) or that long (log
     time since its first message).
+
+    ``continues`` (a restarted recorder, :mod:`uwarm_tools.bag.parts`): the run's earlier files, left
+    as they are; this writer's files take the run's next indices (``<stem>_<n>.mcap``, split or not),
+    its first message is preceded by the gap's record (why: ``gap_reason``), and its metadata lists
+    the earlier files first.
     """
 
     def __init__(
@@ -154,6 +160,8 @@ class BagWriter:
         custom_data: Mapping[str, str] | None = None,
         split_size_bytes: int = 0,
         split_duration_ns: int = 0,
+        continues: Earlier | None = None,
+        gap_reason: str = "",
     ) -> None:
         if compression not in COMPRESSIONS:
             raise BagError(f"compression must be one of {sorted(COMPRESSIONS)}, got {compression!r}")
@@ -169,7 +177,10 @@ class BagWriter:
         self._metadata_yaml = metadata_yaml
         self._custom_data = dict(custom_data or {})
         self._topics: dict[str, _Topic] = {}
-        self._done: list[dict[str, Any]] = []  # stats of the files already closed
+        self._earlier = continues
+        self._gap_reason = gap_reason
+        self._first_index = continues.next_index if continues is not None else 0
+        self._done: list[dict[str, Any]] = list(continues.files) if continues else []  # files already closed
         self._start_ns: int | None = None
         self._end_ns: int | None = None
         self._closed = False
@@ -177,7 +188,7 @@ class BagWriter:
         if metadata_yaml:
             # A stale metadata.yaml would describe another run if this one is killed.
             (self.path.parent / "metadata.yaml").unlink(missing_ok=True)
-        self._file = self._open(0)
+        self._file = self._open(self._first_index)
 
     @property
     def splitting(self) -> bool:
@@ -193,7 +204,7 @@ class BagWriter:
         return self._file.path
 
     def _open(self, index: int) -> _File:
-        path = split_file_name(self.path, index) if self.splitting else self.path
+        path = split_file_name(self.path, index) if self.splitting or self._earlier is not None else self.path
         fh = open(path, "wb")  # noqa: SIM115 - lives until the file is rolled or closed
         writer = open_mcap_writer(fh, self.compression, self.chunk_size)
         fh.flush()  # a file killed before its first chunk still starts like an MCAP file
@@ -267,6 +278,8 @@ class BagWriter:
         if f.count and self.splitting and self._should_split(f, log_time_ns):
             f = self._roll()
         publish = log_time_ns if publish_time_ns is None else max(0, int(publish_time_ns))
+        if self._earlier is not None and self._start_ns is None:
+            self._note_gap(f, log_time_ns)
         f.writer.add_message(f.channels[topic], log_time_ns, bytes(cdr_bytes), publish)
         entry.count += 1
         f.count += 1
@@ -275,6 +288,13 @@ class BagWriter:
         self._start_ns = log_time_ns if self._start_ns is None else min(self._start_ns, log_time_ns)
         self._end_ns = log_time_ns if self._end_ns is None else max(self._end_ns, log_time_ns)
 
+    def _note_gap(self, f: _File, resumed_ns: int) -> None:
+        """Before this part's first message: the gap since the earlier files' last (bag.parts)."""
+        assert self._earlier is not None
+        record = gap_record(self._earlier, self._gap_reason, resumed_ns)
+        f.writer.add_metadata(GAP_RECORD, record)
+        self._custom_data[GAP_CUSTOM_DATA] = gap_json(record)
+
     def _should_split(self, f: _File, log_time_ns: int) -> bool:
         if self.split_duration_ns and f.start_ns is not None and log_time_ns - f.start_ns >= self.split_duration_ns:
             return True
@@ -282,11 +302,15 @@ class BagWriter:
 
     def _roll(self) -> _File:
         """Close the current file (complete, with its own rosbag2 record) and open the next."""
-        index = len(self._done) + 1
+        index = self._file_index + 1
         self._finish_file(self._file)
         self._done.append(self._file.stats())
         self._file = self._open(index)
         return self._file
+
+    @property
+    def _file_index(self) -> int:
+        return self._first_index + len(self._done) - (len(self._earlier.files) if self._earlier else 0)
 
     @property
     def counts(self) -> dict[str, int]:
@@ -316,9 +340,17 @@ class BagWriter:
 
     def bag_metadata(self) -> dict[str, Any]:
         """``rosbag2_storage::BagMetadata`` (v9) of the bag so far (:func:`rosbag2_metadata`)."""
-        return rosbag2_metadata(
-            [(topic, e.type_name, e.qos, e.type_hash, e.count) for topic, e in self._topics.items()],
-            [*self._done, self._file.stats()], self._start_ns, self._end_ns, self._custom_data, self.ros_distro)
+        topics = {topic: (e.type_name, e.qos, e.type_hash, e.count) for topic, e in self._topics.items()}
+        start, end = self._start_ns, self._end_ns
+        if self._earlier is not None:  # the whole run: the earlier files' topics and span too
+            for topic, (type_name, qos, type_hash, count) in self._earlier.topics.items():
+                mine = topics.get(topic)
+                topics[topic] = (type_name, qos, type_hash, count) if mine is None else (*mine[:3], mine[3] + count)
+            if self._earlier.start_ns is not None:
+                start = self._earlier.start_ns if start is None else min(start, self._earlier.start_ns)
+                end = self._earlier.end_ns if end is None else end
+        return rosbag2_metadata([(t, *v) for t, v in topics.items()], [*self._done, self._file.stats()], start, end,
+                                self._custom_data, self.ros_distro)
 
     def _finish_file(self, f: _File) -> None:
         try:

@@ -49,5 +49,5 @@ def _main(argv: list[str] | None) -> int:
     except ReportError as exc:
         print(f"uwarm report: error: {exc}", file=sys.stderr)
         return EXIT_ERROR
-    return EXIT_OK if doc["complete"] and doc["run_complete"] else EXIT_PARTIAL
+    return EXIT_OK if doc["complete"] and doc["run_complete"] and doc["recorded_whole"] else EXIT_PARTIAL
 

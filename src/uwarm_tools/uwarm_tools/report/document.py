@@ -47,6 +47,12 @@ scenario's t = 0, and is not complete when cut short of reference_node's ``end_a
 armed (no tracking metrics), never started or recovered (``report.timeline``); every bag with the
 plant's engagement gets an events table (``events``). A reader that closes the output early
 (``| head``) ends the command quietly, exit 141.
+A run whose recorder was restarted (``uwarm launch`` restarts a recorder that died, into the same run
+directory: ``uwarm_tools.bag.parts``) is read whole from its directory, every part in order; each gap
+is listed (``recording_gaps``: the files either side, the log times, its length, why), in report.md,
+on stderr and in the events, and ``recorded_whole`` is false. The run itself went on, so it is judged
+as any other (``run_complete``), over the recorded samples, and the truncated end of the file before
+a gap is not damage (``complete`` stays true); the exit code is 1: the metrics miss the gap.
 A bag without joint states or reference, an unreadable bag, or an output directory that cannot
 be written is an error: exit 2, and nothing is written. Everything is built in a temporary
 directory next to the output and moved in at the end, ``report.json`` last (and removed first),
@@ -140,6 +146,17 @@ def cut_short(report: dict[str, Any]) -> str | None:
             f"{report['last_stamp_s']:.2f} s)")
 
 
+def gap_lines(report: dict[str, Any]) -> list[str]:
+    """One line per gap in a run's recording (a restarted recorder: uwarm_tools.bag.parts)."""
+    out = []
+    for g in report.get("recording_gaps") or []:
+        span = f"{g['gap_s']:.2f} s unrecorded ({g['from_s']:.3f} .. {g['to_s']:.3f} s, log time)" \
+            if g["gap_s"] is not None else f"nothing recorded before {g['to_s']:.3f} s (log time)"
+        out.append(f"{report['label']}: recording gap: {span} between {', '.join(g['previous_files']) or 'no file'} "
+                   f"and {g['file']}: {g['reason']}; the metrics cover the recorded parts only")
+    return out
+
+
 def _headline(report: dict[str, Any]) -> str:
     return {"cut short": "run cut short"}.get(str(report.get("incomplete")), f"run {report.get('incomplete')}")
 
@@ -173,6 +190,7 @@ def report_markdown(runs: Sequence[Run], reports: Sequence[dict[str, Any]], join
     for r in reports:
         if text := cut_short(r):
             lines += [f"> **Warning: {_headline(r)}.** {text}. The metrics cover only what was judged.", ""]
+        lines += [line for text in gap_lines(r) for line in (f"> **Warning: recording gap.** {text}.", "")]
     if any(r.get("wall_clock") for r in reports):
         lines += ["A wall-clock run (realtime sim, HIL, rig) is judged over its armed, started part, with t from the "
                   "scenario's t = 0 (the started reference's own t = 0, after its approach), up to the scenario's "
@@ -347,6 +365,7 @@ def write_report(
         bar.stage("writing")
         doc: dict[str, Any] = {"runs": reports, "complete": not warnings, "warnings": warnings,
                                "run_complete": all(r["run_complete"] for r in reports),
+                               "recorded_whole": all(r["recorded_whole"] for r in reports),
                                "figures": made, "notes": notes}
         if len(reports) == 1:
             doc = {**reports[0], **doc}
@@ -380,4 +399,6 @@ def write_report(
     for r in reports:
         if text := cut_short(r):
             print(f"uwarm report: warning: {_headline(r)}: {text}", file=sys.stderr)
+        for text in gap_lines(r):
+            print(f"uwarm report: warning: {text}", file=sys.stderr)
     return doc

@@ -96,7 +96,7 @@ def run_metrics(whole: Run, transient_s: float = TRANSIENT_S, band: float = SETT
             per["torque_total_variation_nm"][joint] = float(np.sum(np.abs(np.diff(tau)))) if len(tau) > 1 else None
         else:
             per["torque_total_variation_nm"][joint] = None
-    warnings = [f"{d.path}: {d.detail}" for d in run.damage]
+    warnings = [f"{d.path}: {d.detail}" for d in run.unexplained_damage]
     return {
         "bag": str(run.bag),
         "run": run.name,
@@ -121,7 +121,10 @@ def run_metrics(whole: Run, transient_s: float = TRANSIENT_S, band: float = SETT
         "last_stamp_s": run.t0_ns / 1e9 + (float(run.t[-1]) if len(run.t) else 0.0),
         "matching": run.matching,
         "topics": run.topics,
-        "complete": not run.damage,
+        "complete": not run.unexplained_damage,
+        # False: the recorder was restarted mid-run; the metrics are over the recorded parts (gaps: bag.parts)
+        "recorded_whole": not whole.gaps,
+        "recording_gaps": [g.as_dict() for g in whole.gaps],
         "damage": [{"file": str(d.path), "byte_offset": d.offset, "kind": d.kind, "detail": d.detail}
                    for d in run.damage],
         "warnings": warnings,

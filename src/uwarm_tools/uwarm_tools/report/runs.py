@@ -22,6 +22,7 @@ from uwarm_core.engagement import ENGAGEMENT_TOPIC, REFERENCE_STATE_TOPIC
 from uwarm_core.names import ADRC_STATE, GROUND_TRUTH, JOINT_COMMAND, JOINT_STATES, REFERENCE, RUN_CONFIG
 
 from ..bag import BagDamageError, BagError, MessageDecoder, RawMessage, bag_files, cdr, iter_raw
+from ..bag.parts import GAP_RECORD, Gap, parse_gap
 from . import timeline as tl
 from .timeline import Timeline
 
@@ -183,6 +184,14 @@ class Run:
     label: str = ""
     timeline: Timeline = field(default_factory=Timeline)
     scenario_zero_ns: int = 0  # the scenario's t = 0 on the stamps' clock (lockstep: sim time 0)
+    gaps: list[Gap] = field(default_factory=list)  # the recording's gaps (a recorder restarted: bag.parts)
+
+    @property
+    def unexplained_damage(self) -> list[BagDamageError]:
+        """Damage no gap explains: the truncated end of a file a restarted recorder's part names is how a
+        killed recorder leaves it (read up to its last flush), and that part states the gap."""
+        ended = {name for g in self.gaps for name in g.previous_files}
+        return [d for d in self.damage if not (d.kind == "truncated" and Path(d.path).name in ended)]
 
     @property
     def error(self) -> np.ndarray:
@@ -303,8 +312,9 @@ def load_run(bag: str | os.PathLike[str], progress: Callable[[int], None] | None
     wanted = set(EXPECTED_TYPES)
     raws: dict[str, list[RawMessage]] = {t: [] for t in wanted}
     topics: Counter[str] = Counter()
+    records: list[tuple[Path, Any]] = []
     try:
-        for raw in iter_raw(path, recover=True, damage=damage, progress=progress):
+        for raw in iter_raw(path, recover=True, damage=damage, progress=progress, metadata=records):
             topics[raw.topic] += 1
             if raw.topic in wanted:
                 raws[raw.topic].append(raw)
@@ -387,6 +397,14 @@ def load_run(bag: str | os.PathLike[str], progress: Callable[[int], None] | None
             run.total_disturbance = _joint_matrix(truth, "total_disturbance", joints)
             run.total_disturbance_doc = _schema_comment(raws[GROUND_TRUTH][0], "total_disturbance")
     run.timeline = _timeline(raws, path)
+    run.gaps = [g for file, rec in records if rec.name == GAP_RECORD
+                if (g := parse_gap(file.name, rec.metadata)) is not None]
+    if run.gaps:
+        run.timeline.events = sorted([*run.timeline.events, *(
+            tl.Event(g.from_ns if g.from_ns is not None else g.to_ns, "recording gap",
+                     f"{g.seconds:.2f} s unrecorded until {g.file} ({g.reason})" if g.seconds is not None
+                     else f"nothing recorded before {g.file} ({g.reason})") for g in run.gaps)],
+            key=lambda e: e.stamp_ns)
     return run
 
 
