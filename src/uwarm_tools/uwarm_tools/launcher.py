@@ -219,6 +219,7 @@ class Launcher:
         self._disarm_first()
         for child in self._stop_order():
             if child.proc.poll() is None:
+                self.say(f"stopping {child.spec.name}")
                 child.proc.send_signal(signal.SIGINT)
                 try:
                     child.proc.wait(timeout=child.spec.stop_timeout_s)

@@ -68,7 +68,8 @@ from uwarm_ros.params import declare_params
 from uwarm_ros.rosutil import init_rclpy, make_node_options
 
 from .bag import COMPRESSIONS, BagError, BagWriter, cdr, msgdefs
-from .bag.parts import earlier_parts, run_files
+from .bag.parts import run_files
+from .bag.summary import earlier_parts
 from .recorder_params import RECORDER_NODE
 from .recording import QueuedBagWriter
 

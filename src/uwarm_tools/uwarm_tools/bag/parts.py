@@ -6,7 +6,8 @@ and never touches the earlier files. The first message of the new part is preced
 record named ``GAP_RECORD``: the earlier files, the log time of their last message, this part's first,
 the gap between them and why (the previous recorder's end, as the launcher saw it). The same goes into
 the part's rosbag2 ``custom_data`` (``recording_gap``, JSON), and its metadata.yaml lists every file of
-the run, the earlier ones first, so the directory still reads as one bag, in order.
+the run, the earlier ones first, so the directory still reads as one bag, in order. What the earlier
+files hold is read by ``summary.earlier_parts``; this module is names and records only.
 """
 
 from __future__ import annotations
@@ -18,7 +19,6 @@ from pathlib import Path
 from typing import Any
 
 from .common import _SPLIT_NAME
-from .qos import parse_qos_yaml
 
 GAP_RECORD = "uwarm_recording_gap"  # the MCAP Metadata record's name
 GAP_CUSTOM_DATA = "recording_gap"  # the rosbag2 custom_data key (the same, as JSON)
@@ -54,28 +54,6 @@ class Earlier:
     @property
     def names(self) -> list[str]:
         return [f["path"] for f in self.files]
-
-
-def earlier_parts(base: Path) -> Earlier:
-    """The run's files so far (read up to any damage: the last is a killed recorder's) and the next index."""
-    from .summary import bag_summary
-    from .writer import file_stats
-
-    files, topics, start, end = [], {}, None, None
-    paths = run_files(base)
-    for path in paths:
-        scan = bag_summary(path, recover=True)
-        count = sum(t["count"] for t in scan["topics"].values())
-        files.append(file_stats(path.name, scan["start_ns"], scan["end_ns"], count))
-        for name, t in scan["topics"].items():
-            known = topics.get(name)
-            topics[name] = (t["type"], parse_qos_yaml(t["metadata"].get("offered_qos_profiles", "")),
-                            t["metadata"].get("topic_type_hash", ""), t["count"] + (known[3] if known else 0))
-        if scan["start_ns"] is not None:
-            start = scan["start_ns"] if start is None else min(start, scan["start_ns"])
-            end = scan["end_ns"] if end is None else max(end, scan["end_ns"])
-    next_index = (part_index(base, paths[-1]) or 0) + 1 if paths else 0
-    return Earlier(tuple(files), topics, start, end, next_index)
 
 
 def gap_record(earlier: Earlier, reason: str, resumed_ns: int) -> dict[str, str]:

@@ -12,8 +12,10 @@ import yaml
 from mcap.records import Channel, Header, Metadata, Schema
 
 from .common import BagDamageError
+from .parts import Earlier, part_index, run_files
 from .qos import parse_qos_yaml
 from .reader import _MSG_OP, _scan, bag_files
+from .writer import file_stats
 
 
 @dataclass
@@ -124,3 +126,22 @@ def bag_summary(
         "end_ns": end,
         "rosbag2": rosbag2,
     }
+
+
+def earlier_parts(base: Path) -> Earlier:
+    """The run's files so far (read up to any damage: the last is a killed recorder's) and the next index."""
+    files, topics, start, end = [], {}, None, None
+    paths = run_files(base)
+    for path in paths:
+        scan = bag_summary(path, recover=True)
+        count = sum(t["count"] for t in scan["topics"].values())
+        files.append(file_stats(path.name, scan["start_ns"], scan["end_ns"], count))
+        for name, t in scan["topics"].items():
+            known = topics.get(name)
+            topics[name] = (t["type"], parse_qos_yaml(t["metadata"].get("offered_qos_profiles", "")),
+                            t["metadata"].get("topic_type_hash", ""), t["count"] + (known[3] if known else 0))
+        if scan["start_ns"] is not None:
+            start = scan["start_ns"] if start is None else min(start, scan["start_ns"])
+            end = scan["end_ns"] if end is None else max(end, scan["end_ns"])
+    next_index = (part_index(base, paths[-1]) or 0) + 1 if paths else 0
+    return Earlier(tuple(files), topics, start, end, next_index)
