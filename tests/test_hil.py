@@ -162,7 +162,14 @@ def eq17_analysis(root: Path, bag: Path) -> tuple[Any, Any]:
     cfg = root / "config"
     eq17 = make_analytic(load_params([cfg / "arm.yaml", cfg / "reference.yaml", cfg / "scenarios" / f"{SCENARIO}.yaml"],
                                      "reference_node"))
-    return run, analyse(run.t, run.q, run.qd, run.command_t, run.command, eq17.sample)
+    return run, analyse(run.t, run.q, run.qd, run.command_t, run.command, eq17.sample, until_s=armed_until_s(run))
+
+
+def armed_until_s(run: Any) -> float | None:
+    """When the run's last arming ended (the launcher's stop disarms before the nodes stop, and the bag holds
+    the plant after it), in the run's t; None if it was still armed at the end."""
+    armed = run.timeline.armed
+    return None if not armed or armed[-1][1] is None else (armed[-1][1] - run.t0_ns) / 1e9
 
 
 def lone_sim_rmse(root: Path, window_s: float, timing: Any) -> np.ndarray:
@@ -400,6 +407,6 @@ def test_a_hil_run_without_duration_ends_with_its_scenario(ros_workspace, domain
     run = load_run(run_dir / f"{run_dir.name}.mcap")
     cfg = root / "config"
     eq17 = make_analytic(load_params([cfg / "arm.yaml", cfg / "reference.yaml", scen], "reference_node"))
-    got = analyse(run.t, run.q, run.qd, run.command_t, run.command, eq17.sample)
+    got = analyse(run.t, run.q, run.qd, run.command_t, run.command, eq17.sample, until_s=armed_until_s(run))
     # The scenario's 3 s, to a period: the reference's end instant is published, and the fit of t0 is to the ms.
     assert 3.0 - 0.1 <= got.window_s <= 3.0 + 0.05, got.summary()

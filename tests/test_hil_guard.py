@@ -105,7 +105,8 @@ def test_hil_guard_catches_a_delay_limit_cycle_and_the_arm_settles(ros_workspace
     assert counter.counts.tolist() == [0, 0], counter.counts
     states = _messages(bag, "/joint_states")
     ts = np.array([_stamp(s) for s in states])
-    q = np.array([list(s.position) for s in states])[ts >= t[-1] - SETTLED_S]
+    # Up to the loop's last command: the launcher's stop disarms first, and the bag holds the plant after it.
+    q = np.array([list(s.position) for s in states])[(ts >= t[-1] - SETTLED_S) & (ts <= t[-1])]
     assert np.all(np.abs(q - held).max(axis=0) < 0.05), (np.abs(q - held).max(axis=0), held)
     print(f"\n{profile} guard: onset {onset:.2f} s, detected {detected_s:.2f} s ({detected_s - onset:.2f} s later) "
           f"on {joint}; last {SETTLED_S:g} s: max |q - held| {np.abs(q - held).max(axis=0).round(4).tolist()} rad")

@@ -350,3 +350,66 @@ def test_a_nodes_nice_value_is_checked_and_applied(ros_workspace, tmp_path):
     finally:
         proc.send_signal(signal.SIGINT)
         proc.communicate(timeout=60)
+
+
+def test_restart_and_stop_order_are_read_and_checked(tmp_path):
+    """``restart`` (not with ``required``), ``plant`` and ``stop_after``: the profiles' graph roles, checked by
+    name; the launcher's stop order puts the plant after its commanders and the recorder last."""
+    from uwarm_tools.launcher import Child, Launcher
+    from uwarm_tools.profile import ProfileError, Restart, load_profile
+
+    root = _config_copy(tmp_path)
+    node = {"name": "rec", "package": "uwarm_tools", "executable": "recorder_node"}
+    for bad, match in (({"restart": {"max": 0}}, r"restart\.max = 0"), ({"restart": {"tries": 2}}, "'restart' must"),
+                       ({"restart": True}, "a restarted node is not required"),
+                       ({"stop_after": ["nope"]}, r"stop_after names no node of the graph: \['nope'\]")):
+        _write_profile(root, "bad_roles", [{**node, **bad}])
+        with pytest.raises(ProfileError, match=match):
+            load_profile("bad_roles", root=root)
+    _write_profile(root, "two_plants", [{**node, "plant": True}, {**node, "name": "rec2", "plant": True}])
+    with pytest.raises(ProfileError, match="one plant per graph"):
+        load_profile("two_plants", root=root)
+    prof = load_profile("hil", root=root)
+    rec = next(n for n in prof.nodes if n.name == "recorder_node")
+    assert rec.restart == Restart(3, 1.0) and not rec.required and rec.restart.delay_s(3) == 4.0
+    assert prof.plant == "driver_node" and prof.part(without=["driver_node", "virtual_hw_node"]).plant == "driver_node"
+    assert "recorder_node" in prof.engage_nodes  # an engagement waits for the recording
+    launcher = Launcher(prof)
+    launcher.children = [Child(spec, None, None) for spec in prof.nodes]  # type: ignore[arg-type]
+    assert [c.spec.name for c in launcher._stop_order()] == [
+        "adrc_node", "reference_node", "driver_node", "virtual_hw_node", "live_node", "recorder_node"]
+
+
+@pytest.mark.timeout(120)
+def test_a_restarted_node_whose_restarts_are_spent_stays_down_and_the_graph_goes_on(ros_workspace, tmp_path):
+    """A restartable node that keeps dying: restarted max times (told why), then left down while the graph
+    runs on to its --duration; the launch exits 1."""
+    root = _config_copy(tmp_path)
+    _write_profile(root, "flaky", [
+        {"name": "recorder_node", "package": "uwarm_tools", "executable": "recorder_node", "required": False,
+         "restart": {"max": 2, "backoff_s": 0.0}, "parameters": {"output_dir": str(tmp_path / "run"),
+                                                                   "split_duration_s": -1.0}},  # exits 2 at start
+        {"name": "reference_node", "package": "uwarm_control", "executable": "reference_node",
+         "params": ["config/reference.yaml"], "start_delay_s": 0.2},
+    ])
+    env = {**os.environ, "UWARM_ROOT": str(root)}
+    proc = subprocess.Popen([*UWARM, "launch", "flaky"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=env)
+    lines = []
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            lines.append(line)
+            if "NOT RESTARTED" in line:
+                break
+        time.sleep(0.5)  # ten of the launcher's 0.05 s supervision rounds: a wrong one would be stopping by now
+        assert proc.poll() is None, "".join(lines)  # the graph goes on without it
+    finally:
+        proc.send_signal(signal.SIGINT)
+        rest, _ = proc.communicate(timeout=60)
+    text = "".join(lines) + rest
+    assert proc.returncode == 1, text
+    assert "recorder_node died (exit code 2): restarting it in 0 s (restart 1 of 2); the loop goes on" in text
+    assert "(restart 2 of 2)" in text
+    assert "recorder_node died (exit code 2) and was restarted 2 time(s) already: NOT RESTARTED" in text
+    assert "stopping (interrupted)" in text and "recorder_node stayed down after its last restart" in text, text

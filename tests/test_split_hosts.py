@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from support import RT_ENV
-from test_hil import ENCODER_COUNT_RAD, SCENARIO, _launch_cmd, _messages, _Output, _workspace
+from test_hil import ENCODER_COUNT_RAD, SCENARIO, _launch_cmd, _messages, _Output, _workspace, armed_until_s
 
 RIG_NODES = "driver_node,virtual_hw_node"  # the rig computer's part of the hil profile; the rest is topside
 
@@ -144,7 +144,7 @@ def _rmse(root: Path, bag: Path) -> tuple[np.ndarray, float]:
     cfg = root / "config"
     eq17 = make_analytic(load_params([cfg / "arm.yaml", cfg / "reference.yaml", cfg / "scenarios" / f"{SCENARIO}.yaml"],
                                      "reference_node"))
-    got = analyse(run.t, run.q, run.qd, run.command_t, run.command, eq17.sample)
+    got = analyse(run.t, run.q, run.qd, run.command_t, run.command, eq17.sample, until_s=armed_until_s(run))
     return np.asarray(got.rmse), got.window_s
 
 
@@ -163,8 +163,8 @@ def test_split_graph_tracks_like_single_host_hil(ros_workspace, domain, tmp_path
         top_proc.wait(timeout=120)  # the run ends with its scenario (reference_node, end_after_s)
     text = "".join(top_out.lines)
     assert top_proc.returncode == 0 and "run complete" in text, text[-4000:]
-    # Armed throughout: the rig's deadline trips only once the topside has stopped its controller at the
-    # run's end (on one host the launcher stops the driver first; across hosts the deadline is the stop).
+    # Armed throughout: no deadline trip before the run's end (the topside's stop disarms the plant over DDS
+    # first; the deadline would trip only if that call failed).
     trips = _log_times(rig_out, "disarmed: command deadline")
     assert all(t > _log_times(top_out, "run complete")[0] for t in trips), "".join(rig_out.lines)[-4000:]
 
