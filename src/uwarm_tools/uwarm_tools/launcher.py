@@ -134,8 +134,10 @@ class Launcher:
     def _start_stopper(self) -> None:
         """The stop helper (uwarm_tools.stopper): up with the graph, so the stop's disarm is one call."""
         cmd = [sys.executable, "-m", "uwarm_tools.stopper", "--wait", str(stopper.DISARM_WAIT_S)]
+        # Niced: it starts while the nodes bring their hardware up, and must not take the CPU from them.
         self._stopper = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.PIPE,
-                                         start_new_session=True, preexec_fn=_die_with_parent)
+                                         start_new_session=True,
+                                         preexec_fn=functools.partial(_child_setup, stopper.NICE))
         threading.Thread(target=self._pump_stopper, args=(self._stopper.stdout,), daemon=True).start()
 
     def _pump_stopper(self, stream: TextIO | None) -> None:
@@ -182,13 +184,20 @@ class Launcher:
             self.say(f"stopping: the plant is not armed ({said['state']}): the nodes")
         else:
             self.say(f"stopping: the plant's disarm failed ({said['detail']}): stopping the nodes anyway")
-        self._end_stopper()
+        self._end_stopper(grace_s=stopper.EXIT_WAIT_S)
 
-    def _end_stopper(self) -> None:
-        if self._stopper is not None and self._stopper.poll() is None:
-            self._stopper.kill()
-        if self._stopper is not None:
-            self._stopper.wait()
+    def _end_stopper(self, grace_s: float = 0.0) -> None:
+        """``grace_s``: let it leave the graph itself. A killed helper leaves its reliable reader of the
+        engagement matched at the plant, whose clean stop then waits for that reader's acknowledgements
+        (rosutil.flush_publishers, up to 1 s), long enough for CANopen drives to miss the master's heartbeat."""
+        helper = self._stopper
+        if helper is None:
+            return
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            helper.wait(timeout=grace_s)
+        if helper.poll() is None:
+            helper.kill()
+        helper.wait()
 
     def _start_engage(self) -> subprocess.Popen[bytes]:
         cmd = [sys.executable, "-m", "uwarm_tools.cli", "engage", "--wait", str(ENGAGE_WAIT_S),

@@ -8,7 +8,8 @@ has matched ``/plant/disarm``: the disarm is one call, not a process start and a
 for one line on stdin (the launcher's stop); then, if the plant is ARMED, it calls ``/plant/disarm``
 and waits until the engagement says the plant left ARMED, all within ``--wait``. It prints one line,
 ``RESULT_PREFIX`` and a JSON object (``outcome``: disarmed, not armed or failed; ``state``,
-``seconds``, ``detail``), and exits 0. The ros2 launch file runs it with ``--now``: no line to wait for.
+``seconds``, ``detail``), then leaves the graph (its node destroyed, which the plant hears) and
+exits 0. The ros2 launch file runs it with ``--now``: no line to wait for.
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ from typing import Any
 
 DISARM_WAIT_S = 1.5  # s: the disarm's call and the engagement's answer; the stop goes on after it regardless
 STARTUP_MARGIN_S = 5.0  # s: a stop that comes while the helper is still starting (rclpy's import, under load)
+EXIT_WAIT_S = 2.0  # s: after its answer, for it to leave the graph (its node destroyed, announced) before a kill
+NICE = 10  # the helper's nice value: an observer until the stop, as the live bridge (profiles' live_node)
 RESULT_PREFIX = "uwarm-stopper-result "
 DISARMED, NOT_ARMED, FAILED = "disarmed", "not armed", "failed"
 
