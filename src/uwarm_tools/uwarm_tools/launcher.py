@@ -275,7 +275,12 @@ class Launcher:
                 self._restart_due()
                 time.sleep(0.05)
             if engaging is not None and engaging.poll() is None:
-                engaging.kill()
+                # SIGINT first, so it leaves the graph itself (see _end_stopper): then SIGKILL.
+                engaging.send_signal(signal.SIGINT)
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    engaging.wait(timeout=stopper.EXIT_WAIT_S)
+                if engaging.poll() is None:
+                    engaging.kill()
                 engaging.wait()
             self.say(f"stopping ({reason})")
         finally:
@@ -289,7 +294,7 @@ class Launcher:
             self.say(f"{name} stayed down after its last restart: the launch fails")
             failed.append(name)
         if failed:
-            self.say(f"required node(s) failed: {', '.join(failed)}")
+            self.say(f"failed: {', '.join(failed)}")
             return 1
         return 0
 
