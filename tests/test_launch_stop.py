@@ -108,7 +108,8 @@ def test_a_killed_recorder_restarts_into_the_run_and_a_stop_disarms_first(ros_wo
     assert in_part[0].state == "ARMED" and in_part[0].epoch == armed[0].epoch
     # The stop's disarm is in the bag, and the plant's states go on after it: the plant stopped later.
     disarm = next(e for e in in_part if e.state != "ARMED")
-    assert "disarm" in disarm.reason.lower() and disarm.epoch == armed[0].epoch, disarm.reason
+    assert disarm.state == "HOLDING" and disarm.reason.startswith("holding: requested") \
+        and disarm.epoch == armed[0].epoch, disarm.reason
     states = _messages(part, "/joint_states")
     assert _stamp(states[-1]) > _stamp(disarm), (_stamp(states[-1]), _stamp(disarm))
 
