@@ -60,6 +60,29 @@ def _workspace(tmp_path: Path) -> tuple[Path, dict[str, str]]:
     return root, {**os.environ, "UWARM_ROOT": str(root)}
 
 
+def armed_spans(bag: Path) -> list[tuple[float, float]]:
+    """[from, to) s (the plant's stamps) of each stretch the plant was ARMED, from /plant/engagement; the last
+    runs to inf if the bag ends armed. Outside them the drives hold or apply nothing: no controller's torque."""
+    spans: list[tuple[float, float]] = []
+    start = None
+    for m in _messages(bag, "/plant/engagement"):
+        t = _stamp(m)
+        if m.state == "ARMED" and start is None:
+            start = t
+        elif m.state != "ARMED" and start is not None:
+            spans.append((start, t))
+            start = None
+    return spans + ([(start, math.inf)] if start is not None else [])
+
+
+def set_scenario(root: Path, **params: Any) -> None:
+    """The workspace's scenario with ``params`` in its sim_node section (the virtual plant takes it too)."""
+    scen = root / "config" / "scenarios" / f"{SCENARIO}.yaml"
+    doc = yaml.safe_load(scen.read_text())
+    doc["sim_node"]["ros__parameters"].update(params)
+    scen.write_text(yaml.safe_dump(doc))
+
+
 def link_timing_of(root: Path, transport: str) -> Any:
     """What the workspace's virtual_hw_node models (uwarm_virtual.link_timing.LinkTiming), as the hil
     profile gives it its files."""
@@ -128,7 +151,9 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, prof
         zero = next(m.scenario_zero for m in _messages(bag, "/reference/state") if m.scenario_started)
         first = next(m.header.stamp for m in _messages(bag, "/joint_states") if any(abs(e) > 0 for e in m.effort))
         expected = (zero.sec - first.sec) + (zero.nanosec - first.nanosec) * 1e-9
-        assert abs(float(said.group(1)) - expected) <= 0.15, (said.group(0), expected)
+        # within a few periods: plant time advances in whole periods, by commands or by the clock's catch-up
+        # (a late driver), and the recorded first torque is the driver's stamp of its feedback
+        assert abs(float(said.group(1)) - expected) <= 0.25, (said.group(0), expected)
 
     # The delay is there. Plant time: virtual_hw_node says what it models (the lockstep sim below gets
     # the same). Wall time (RS232): the box's answer is on the wire after the command's, so the driver's
@@ -397,10 +422,7 @@ def test_a_hil_run_without_duration_ends_with_its_scenario(ros_workspace, domain
     """No --duration: the run is the scenario's, duration_s of Eq. 17 from its own t = 0 (after
     `uwarm start` and the approach); reference_node then ends the graph, cleanly."""
     root, env = _workspace(tmp_path)
-    scen = root / "config" / "scenarios" / f"{SCENARIO}.yaml"
-    doc = yaml.safe_load(scen.read_text())
-    doc["sim_node"]["ros__parameters"]["duration_s"] = 3.0
-    scen.write_text(yaml.safe_dump(doc))
+    set_scenario(root, duration_s=3.0)
     run_dir = tmp_path / "whole"
     out = subprocess.run(_launch_cmd("rs232", run_dir, duration=None), capture_output=True, text=True, timeout=130,
                          env={**env, **RT_ENV})
@@ -416,6 +438,7 @@ def test_a_hil_run_without_duration_ends_with_its_scenario(ros_workspace, domain
 
     run = load_run(run_dir / f"{run_dir.name}.mcap")
     cfg = root / "config"
+    scen = cfg / "scenarios" / f"{SCENARIO}.yaml"
     eq17 = make_analytic(load_params([cfg / "arm.yaml", cfg / "reference.yaml", scen], "reference_node"))
     got = analyse(run.t, run.q, run.qd, run.command_t, run.command, eq17.sample, until_s=armed_until_s(run))
     # The scenario's 3 s, to a period: the reference's end instant is published, and the fit of t0 is to the ms.

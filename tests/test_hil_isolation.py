@@ -13,20 +13,20 @@ import subprocess
 
 import numpy as np
 import pytest
-import yaml
 from support import RT_ENV, pick_domain, release_domain
 from test_hil import (
     JUDGED_MIN_S,
-    SCENARIO,
     _launch_cmd,
     _messages,
     _Output,
     _stamp,
     _workspace,
+    armed_spans,
     band_of,
     eq17_analysis,
     link_timing_of,
     lone_sim_rmse,
+    set_scenario,
 )
 
 SCENARIO_S = 10.0  # s of Eq. 17 per graph, from its own t = 0 (>= JUDGED_MIN_S): the run ends with it
@@ -34,16 +34,17 @@ RATED = (6.8, 4.2)  # N m, driver.yaml rated_torque: one per-mille of it is the 
 
 
 def _own_torques(bag) -> tuple[int, list[tuple[float, list[float]]]]:
-    """(torques the plant applied while driving, those that are none of this graph's commands of the last
-    0.3 s, to within the box's per-mille resolution)."""
+    """(torques the plant applied while armed and driving, those that are none of this graph's commands of the
+    last 0.3 s, to within the box's per-mille resolution)."""
     cmd = [(_stamp(m), np.array(m.effort)) for m in _messages(bag, "/joint_command")]
     ct, cv = np.array([t for t, _ in cmd]), np.array([e for _, e in cmd])
     resolution = np.array(RATED) / 1000.0 + 1e-9
     driven, foreign = 0, []
+    armed = armed_spans(bag)
     for m in _messages(bag, "/joint_states"):
         t, e = _stamp(m), np.array(m.effort)
-        if not np.any(e):
-            continue  # disarmed, or before the first command: zero torque
+        if not np.any(e) or not any(a <= t < b for a, b in armed):
+            continue  # before the first command (zero torque), or the stop's hold: the drives' own torque
         driven += 1
         recent = cv[(ct <= t + 1e-9) & (ct >= t - 0.3)]
         if not np.any(np.all(np.abs(recent - e) <= resolution, axis=1)):
@@ -54,10 +55,7 @@ def _own_torques(bag) -> tuple[int, list[tuple[float, list[float]]]]:
 @pytest.mark.timeout(200)
 def test_two_rs232_hil_graphs_on_two_domains_run_side_by_side(ros_workspace, domain, tmp_path):
     root, env = _workspace(tmp_path)
-    scen = root / "config" / "scenarios" / f"{SCENARIO}.yaml"
-    doc = yaml.safe_load(scen.read_text())
-    doc["sim_node"]["ros__parameters"]["duration_s"] = SCENARIO_S
-    scen.write_text(yaml.safe_dump(doc))
+    set_scenario(root, duration_s=SCENARIO_S)
     other = pick_domain()  # held host-wide, as the fixture's: no other test's graph on it
     try:
         _run_side_by_side(root, env, tmp_path, domain, other)

@@ -11,9 +11,8 @@ import subprocess
 import sys
 
 import pytest
-import yaml
 from support import RT_ENV
-from test_hil import SCENARIO, _launch_cmd, _Output, _workspace
+from test_hil import _launch_cmd, _Output, _workspace, set_scenario
 from uwarm_ros.rosutil import STATE_QOS, spin_until
 
 OUTSIDE = (-0.8, 0.24)  # rad: joint 1 0.2 rad below driver.yaml's position_min of -0.6
@@ -27,10 +26,7 @@ def test_arming_outside_the_limits_is_refused_and_recover_brings_the_arm_back(ro
     from sensor_msgs.msg import JointState
 
     root, env = _workspace(tmp_path)
-    scen = root / "config" / "scenarios" / f"{SCENARIO}.yaml"
-    doc = yaml.safe_load(scen.read_text())
-    doc["sim_node"]["ros__parameters"]["initial_position"] = list(OUTSIDE)
-    scen.write_text(yaml.safe_dump(doc))
+    set_scenario(root, initial_position=list(OUTSIDE))
     run_dir = tmp_path / "limits"
     cmd = [c for c in _launch_cmd("canopen", run_dir, duration=90.0) if c != "--engage"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env={**env, **RT_ENV})

@@ -70,7 +70,10 @@ def test_controller_killed_the_drives_hold_then_torque_goes_off(ros_workspace, d
 
         assert spin_until(node, lambda: first("HOLDING") is not None, 10), logs()
         hold = first("HOLDING")
-        assert "command deadline" in hold.reason and hold.hold_timeout_s == HOLD_S, hold.reason
+        # The stop: the plant's deadline, or the topside launcher's disarm when its required controller died,
+        # whichever comes first (both are the stop that holds).
+        assert ("command deadline" in hold.reason or hold.reason.startswith("holding: requested")) \
+            and hold.hold_timeout_s == HOLD_S, hold.reason
         t_hold = _stamp(hold)
         assert spin_until(node, lambda: bool(states) and _stamp(states[-1]) >= t_hold + WATCH_S, WATCH_S + 10), logs()
         q_hold = next(np.array(s.position) for s in states if _stamp(s) >= t_hold)

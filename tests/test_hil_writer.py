@@ -22,10 +22,12 @@ from test_hil import (
     _Output,
     _stamp,
     _workspace,
+    armed_spans,
     band_of,
     eq17_analysis,
     link_timing_of,
     lone_sim_rmse,
+    set_scenario,
 )
 from test_hil_isolation import RATED
 
@@ -51,7 +53,7 @@ def _second_params(root, tmp_path) -> list[str]:
 
 
 def _applied_by(bag, controllers: dict[str, tuple[float, float]]) -> dict[str, list]:
-    """Per controller and stretch [from, to) s: the applied torques (nonzero /joint_states effort) that are none
+    """Per controller and stretch [from, to) s, while armed: the applied torques (nonzero effort) that are none
     of that controller's commands of the last 0.3 s, to within the box's per-mille resolution; and how many
     were judged ('n:<name>')."""
     cmds: dict[str, list] = {}
@@ -59,13 +61,14 @@ def _applied_by(bag, controllers: dict[str, tuple[float, float]]) -> dict[str, l
         cmds.setdefault(m.controller, []).append((_stamp(m), np.array(m.effort)))
     resolution = np.array(RATED) / 1000.0 + 1e-9
     out: dict[str, list] = {}
+    armed = armed_spans(bag)  # the stop's hold after the run applies the drives' own torque, nobody's command
     for name, (t0, t1) in controllers.items():
         ct = np.array([t for t, _ in cmds[name]])
         cv = np.array([e for _, e in cmds[name]])
         bad, n = [], 0
         for m in _messages(bag, "/joint_states"):
             t, e = _stamp(m), np.array(m.effort)
-            if not (t0 <= t < t1) or not np.any(e):
+            if not (t0 <= t < t1) or not np.any(e) or not any(a <= t < b for a, b in armed):
                 continue
             n += 1
             recent = cv[(ct <= t + 1e-9) & (ct >= t - 0.3)]
@@ -93,10 +96,7 @@ def test_a_second_controller_on_an_armed_hil_graph_is_refused_named_and_can_take
     from uwarm_msgs.msg import Engagement, ReferenceState
 
     root, env = _workspace(tmp_path)
-    scen = root / "config" / "scenarios" / f"{SCENARIO}.yaml"
-    doc = yaml.safe_load(scen.read_text())
-    doc["sim_node"]["ros__parameters"]["duration_s"] = SCENARIO_S
-    scen.write_text(yaml.safe_dump(doc))
+    set_scenario(root, duration_s=SCENARIO_S)
     node, executor = ros
     plant: list[Engagement] = []
     zero: list[int] = []
