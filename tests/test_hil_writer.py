@@ -179,7 +179,8 @@ def test_a_second_controller_on_an_armed_hil_graph_is_refused_named_and_can_take
     # Every torque applied is the writer's: ADRC's until the hand-over (one period's slack at it), PD-FL's after.
     applied = _applied_by(bag, {"adrc": (0.0, handed - 0.06), "pd_fl": (handed + 0.06, float("inf"))})
     assert not applied["adrc"] and not applied["pd_fl"], (applied["adrc"][:5], applied["pd_fl"][:5])
-    assert applied["n:adrc"][0] > 150 and applied["n:pd_fl"][0] > 5, applied
+    # judged: ADRC's stretch (>= 5 s; the hand-over comes when the take-over process is up) and PD-FL's
+    assert applied["n:adrc"][0] > 100 and applied["n:pd_fl"][0] > 5, applied
     assert _apart(bag) > 20  # the two differed: applying both would have shown (the issue: 218 of 253 periods)
     print(f"\nwriter: RMSE {np.round(rmse, 5).tolist()} <= {np.round(band, 5).tolist()} over {window:.2f} s; "
           f"applied {applied['n:adrc'][0]} ADRC then {applied['n:pd_fl'][0]} PD-FL torques, all the writer's; "

@@ -28,15 +28,22 @@ from test_hil import SCENARIO, _launch_cmd, _Output, _stamp, _workspace
 PART_COMMANDS = 20  # /joint_command messages the restarted recorder's file must hold before the stop (1 s)
 
 
-def _part_commands(part: Path) -> int:
+def _part_count(part: Path, topic: str) -> int:
+    """Messages of ``topic`` flushed to ``part`` so far."""
     from uwarm_tools.bag import BagError, iter_raw
 
     if not part.is_file():
         return 0
     try:
-        return sum(1 for _ in iter_raw(part, topics=["/joint_command"], recover=True, damage=[]))
+        return sum(1 for _ in iter_raw(part, topics=[topic], recover=True, damage=[]))
     except BagError:  # not even the magic flushed yet
         return 0
+
+
+def _part_ready(part: Path) -> bool:
+    """The restarted recorder's file holds commands, and the plant's engagement (latched, or its once-a-second
+    state when the recorder matched the publisher late) from before the stop."""
+    return _part_count(part, "/joint_command") >= PART_COMMANDS and _part_count(part, "/plant/engagement") >= 1
 
 
 @pytest.mark.timeout(150)
@@ -62,9 +69,9 @@ def test_a_killed_recorder_restarts_into_the_run_and_a_stop_disarms_first(ros_wo
         assert out.wait(r"started recorder_node \(pid \d+\): .* \(restart 1 of 3\)", 30), "".join(out.lines)
         part = run_dir / "hil_1.mcap"
         t_end = time.monotonic() + 40
-        while _part_commands(part) < PART_COMMANDS and time.monotonic() < t_end and proc.poll() is None:
+        while not _part_ready(part) and time.monotonic() < t_end and proc.poll() is None:
             time.sleep(0.1)
-        assert _part_commands(part) >= PART_COMMANDS, "".join(out.lines)
+        assert _part_ready(part), "".join(out.lines)
         assert proc.poll() is None, "".join(out.lines)  # the graph went on
     finally:
         if proc.poll() is None:
