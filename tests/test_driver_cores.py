@@ -132,6 +132,7 @@ def test_a_stop_holds_then_torque_goes_off_after_the_hold_timeout_unless_armed()
     e.arm(1.0)
     ok, why = e.disarm("requested", 2.0)
     assert ok and e.holding and e.holds == 1 and "torque off in 10 s" in why and e.hold_left(5.0) == 7.0
+    assert e.hold_left(2.0) == 10.0 and e.hold_left(0.0) == 10.0  # never more than the timeout
     assert e.disarm("again", 3.0)[1].endswith("(already holding: again)") and e.hold_left(5.0) == 7.0
     assert e.check(11.99) is None and e.holding
     assert e.check(12.0).startswith(HOLD_TIMEOUT_REASON) and e.state == DISARMED and e.hold_left(12.0) == 0.0

@@ -148,7 +148,8 @@ class Engagement:
 
     def hold_left(self, now: float) -> float:
         """Seconds of the hold under way still to go (0 when not holding)."""
-        return max(0.0, self._hold_end - now) if self.holding else 0.0
+        # clamped: a hold's end is the stop's time plus the timeout, which a float sum can overshoot
+        return min(self.hold_timeout_s, max(0.0, self._hold_end - now)) if self.holding else 0.0
 
     @property
     def disarmed_by_deadline(self) -> bool:
