@@ -31,6 +31,8 @@ from test_hil import (
 )
 from test_hil_isolation import RATED
 
+from uwarm_ros import rosutil
+
 SCENARIO_S = 9.5  # s of Eq. 17: JUDGED_S under the first writer, then the hand-over
 JUDGED_S = 6.0  # judged against the lone sim over the same stretch (test_hil judges 8 s of a run of its own)
 # Scenario time `uwarm arm --take-over` is started at: its process start, its wait for the loop (the
@@ -105,12 +107,7 @@ def test_a_second_controller_on_an_armed_hil_graph_is_refused_named_and_can_take
         m.scenario_zero.sec * 1_000_000_000 + m.scenario_zero.nanosec) if m.scenario_started else None, ENGAGEMENT_QOS)
 
     def spin_until(cond, timeout: float) -> bool:
-        t_end = time.monotonic() + timeout
-        while not cond():
-            if time.monotonic() > t_end:
-                return False
-            executor.spin_once(timeout_sec=0.02)
-        return True
+        return rosutil.spin_until(node, cond, timeout, executor=executor)
 
     def uwarm(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
         return subprocess.run([sys.executable, "-m", "uwarm_tools.cli", *args], capture_output=True, text=True,

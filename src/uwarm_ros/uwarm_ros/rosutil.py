@@ -71,13 +71,18 @@ def ns_to_stamp(ns: int) -> Time:
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
-def spin_until(node: Node, condition: Callable[[], bool], timeout_s: float, step_s: float = 0.02) -> bool:
-    """Spin ``node`` until ``condition()`` holds (True) or ``timeout_s`` of wall time passes (False)."""
+def spin_until(node: Node, condition: Callable[[], bool], timeout_s: float, step_s: float = 0.02,
+               executor: Executor | None = None) -> bool:
+    """Spin ``node`` (or ``executor``, the node's own) until ``condition()`` holds (True) or ``timeout_s`` of
+    wall time passes (False)."""
     t_end = time.monotonic() + timeout_s
     while not condition():
         if time.monotonic() > t_end:
             return False
-        rclpy.spin_once(node, timeout_sec=step_s)
+        if executor is not None:
+            executor.spin_once(timeout_sec=step_s)
+        else:
+            rclpy.spin_once(node, timeout_sec=step_s)
     return True
 
 

@@ -44,6 +44,15 @@ class DriveHold:
     def release(self, j: int) -> None:
         self.target[j] = None
 
+    def follow(self, held: Sequence[bool], q: Sequence[float]) -> None:
+        """Each joint held (from ``q``, where it is now, unless its hold is under way) or released, as
+        ``held`` says."""
+        for j, (h, x) in enumerate(zip(held, q, strict=True)):
+            if h:
+                self.engage(j, x)
+            else:
+                self.release(j)
+
     def torque(self, j: int, q: float, dq: float, dt: float) -> float:
         """The drive's torque on joint j at this physics step (its integral advanced by ``dt``)."""
         target = self.target[j]

@@ -227,12 +227,8 @@ class SimNode(Node):
 
     def on_engagement(self) -> None:
         """After an arm/disarm/reset request (under the control lock): act on the new state."""
-        hold = self.plant.drive_hold
-        for j, q in enumerate(self.plant.q.tolist()):  # a stop: the drives hold where the arm is now
-            if self.engagement.holding and not self.holding:
-                hold.engage(j, q)
-            else:
-                hold.release(j)
+        q = self.plant.q.tolist()  # a stop: the drives hold where the arm is now
+        self.plant.drive_hold.follow([self.engagement.holding and not self.holding] * len(q), q)
         if not self.engagement.armed:
             self.command = np.zeros(2)  # zero torque now; a later arming starts from a fresh command
             self.commanded = False

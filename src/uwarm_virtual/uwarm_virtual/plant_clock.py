@@ -162,13 +162,7 @@ class PlantClock:
 
     def _step(self, tau: Sequence[float]) -> None:
         tau = [float(t) for t in tau]
-        hold = self.plant.drive_hold
-        q = self.plant.q.tolist()
-        for j, held in enumerate(self.held()):
-            if held:
-                hold.engage(j, q[j])
-            else:
-                hold.release(j)
+        self.plant.drive_hold.follow(self.held(), self.plant.q.tolist())
         self.holding = self.holding and not any(tau)
         if self.holding:
             self.sampled = sample_of(self.plant)

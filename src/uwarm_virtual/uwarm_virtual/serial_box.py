@@ -42,6 +42,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from uwarm_core.engagement import DEFAULT_HOLD_TIMEOUT_S
 from uwarm_driver.cia402 import statusword_of
 from uwarm_sim.plant import Plant
 
@@ -89,7 +90,7 @@ class VirtualSerialBox:
     def __init__(self, plant: Plant, period: float, rated_nm: Sequence[float], link: str | Path,
                  hold_until_torque: bool = False, watchdog_s: float = 0.35, on_event: EventSink | None = None,
                  clock: Callable[[], float] = time.monotonic, timing: LinkTiming | None = None,
-                 hold_s: float = 30.0) -> None:
+                 hold_s: float = DEFAULT_HOLD_TIMEOUT_S) -> None:
         self.rs232 = rs232  # the driver's documented frame format, pure
         self.plant = plant
         self.period = period
