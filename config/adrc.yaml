@@ -39,6 +39,11 @@ adrc_node:
       # (error poles at exp(-omega_o dt)); nonlinear: the paper's Eq. 11 with the b/alpha/delta below.
       kind: linear
       omega_o: [32.44, 34.07]  # rad/s, tuned (uwarm_control.tuning, config/tuned/adrc.json)
+      # 3: states (q, q', f); 4: also f', the disturbance's rate (no lag on a ramp, where order 3
+      # lags by 3 f'/omega_o). Order 4 tuned by the same procedure tracks better (demo 0.0172 /
+      # 0.0317 rad) but fails 3.5 % of a held-out study (a heavy payload with rho 0.7: too little
+      # loop gain for its four poles): bench/results/eso_order.md. Order 3 fails none.
+      order: 3
       b1: [2000.0, 2000.0]  # Table 3
       b2: [1290.0, 1936.0]  # Table 3
       b3: [1200.0, 780.0]  # Table 3

@@ -52,7 +52,7 @@ def test_defaults_are_table3_and_match_the_params_file() -> None:
     from_file = AdrcConfig.from_params(load_params(ADRC_YAML, "adrc_node"))
     assert (from_file.eso_kind, from_file.law_kind) == ("linear", "linear")
     assert dataclasses.replace(from_file, eso_kind="nonlinear", law_kind="fhan",
-                               eso_omega_o=cfg.eso_omega_o, law_omega_c=cfg.law_omega_c) == cfg
+                               eso_omega_o=cfg.eso_omega_o, eso_order=cfg.eso_order, law_omega_c=cfg.law_omega_c) == cfg
     assert (cfg.eso_kind, cfg.law_kind) == ("nonlinear", "fhan")
 
 

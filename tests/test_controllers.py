@@ -121,6 +121,40 @@ def test_leso_gains_match_closed_form_and_place_the_sampled_poles() -> None:
     np.testing.assert_allclose(leso_gains(40.0, 1e-5) / 1e-5, leso_continuous_gains(40.0), rtol=1e-3)
 
 
+def test_fourth_order_leso_places_four_poles_and_tends_to_the_continuous_gains() -> None:
+    for w, dt in ((12.0, 0.05), (40.0, 0.05), (40.0, 0.001)):
+        b = math.exp(-w * dt)
+        lc = leso_gains(w, dt, 4)
+        phi, gamma = leso_plant(dt, 4)
+        np.testing.assert_allclose(phi[:3, :3], leso_plant(dt)[0], rtol=1e-15)  # the chain, one state longer
+        assert phi[2, 3] == pytest.approx(dt) and gamma[3] == 0.0  # f ramps at f'; the input acts on q''
+        err_map = (np.eye(4) - np.outer(lc, [1.0, 0.0, 0.0, 0.0])) @ phi
+        np.testing.assert_allclose(np.poly(err_map), np.poly([b] * 4), atol=1e-9)
+    # (s + w)^4: 4 w, 6 w^2, 4 w^3, w^4
+    np.testing.assert_allclose(leso_gains(40.0, 1e-5, 4) / 1e-5, [160.0, 9600.0, 256000.0, 2560000.0], rtol=2e-3)
+    with pytest.raises(ConfigError, match=r"'eso.order' = 5: allowed values \[3, 4\]"):
+        LinearEso([30.0, 30.0], 0.05, 0.0, 5)
+
+
+def test_fourth_order_leso_follows_a_ramp_disturbance_that_the_third_order_lags() -> None:
+    # Open loop on the exact sampled double integrator q'' = f + U with f = a t: order 3's steady
+    # lag is 3 a / omega_o (continuous theory, nearly so sampled); order 4 models the ramp: none.
+    dt, w, a = 0.05, 20.0, 4.0
+    lag = {}
+    for order in (3, 4):
+        eso = LinearEso([w], dt, 0.0, order)
+        eso.reset([0.0])
+        x = np.zeros(2)
+        for k in range(200):  # 10 s
+            f0 = a * k * dt  # f over the period: f0 + a s, so q gains a s^3 / 6
+            x = np.array([x[0] + dt * x[1] + 0.5 * dt * dt * f0 + a * dt ** 3 / 6.0,
+                          x[1] + dt * f0 + 0.5 * a * dt * dt])
+            eso.step([x[0]], [0.0])
+        lag[order] = a * 200 * dt - float(eso.z3[0])
+    assert lag[3] == pytest.approx(3.0 * a / w, rel=0.15)
+    assert abs(lag[4]) < 1e-6
+
+
 def _disturbance(t: float) -> float:
     return (3.0 if t >= 0.5 else 0.0) + 2.0 * math.sin(1.5 * t)
 
@@ -836,3 +870,20 @@ def test_the_integral_baselines_reject_eq19_where_pd_fl_cannot(name: str) -> Non
 
     pd, ours = late_rmse("pd_fl"), late_rmse(name)
     assert np.all(ours < 0.5 * pd), (ours, pd)
+
+
+@pytest.mark.parametrize("model_ms", [45.0, 50.0, 55.0])
+def test_adrc_holds_one_period_of_delay_known_to_5_ms(model_ms: float) -> None:
+    """A plant delay of exactly one period (50 ms, RS232 at 9600 bps is about 45), the controller's
+    model 5 ms short, right or 5 ms long. The plant's torque report then lags a whole period behind
+    the last command; a model under one period once took that lag for a saturation and fed the ESO
+    the older command: limit-cycled at 0.12 / 0.27 rad (rho 1). Measured now: 0.046 / 0.066 at most."""
+    from uwarm_control.offline import run_scenario
+    from uwarm_control.robustness import classify
+    from uwarm_core.config import load_params
+
+    limit = load_params(CONFIG / "arm.yaml", "sim_node")["arm.torque_limit"]
+    run = run_scenario(CONFIG, "paper_disturbance", {"loop.command_delay_s": model_ms / 1e3}, controller="adrc",
+                       sim_overrides={"sensors.enabled": True, "actuators.command_delay_s": 0.05})
+    assert classify(run, limit)[0] is None
+    assert np.all(run.rmse() < [0.06, 0.08]), run.rmse()

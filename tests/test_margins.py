@@ -133,6 +133,10 @@ def _code_vs_linear(name: str, overrides: dict[str, Any], delay: float, steps: i
     ("adrc", {"loop.command_delay_s": 0.06, "eso.omega_o": [40.0, 60.0], "law.omega_c": [8.0, 10.0]}, 0.06),
     ("adrc", {"loop.command_delay_s": 0.045, "eso.omega_o": [40.0, 60.0], "law.omega_c": [8.0, 10.0]}, 0.05),
     ("adrc", {"loop.command_delay_s": 0.01, "nlsef.velocity": "eso"}, 0.01),
+    ("adrc", {"eso.order": 4, "loop.command_delay_s": 0.0, "eso.omega_o": [12.0, 20.0]}, 0.0),
+    ("adrc", {"eso.order": 4, "loop.command_delay_s": 0.03, "eso.omega_o": [12.0, 20.0]}, 0.02),
+    ("adrc", {"eso.order": 4, "loop.command_delay_s": 0.06, "eso.omega_o": [12.0, 20.0],
+              "nlsef.velocity": "eso"}, 0.06),
     ("adrc_paper", {}, 0.0),
     ("pd_fl", {}, 0.01),
     ("csmc", {}, 0.0),
@@ -142,29 +146,33 @@ def test_the_linearization_is_the_code(name: str, overrides: dict[str, Any], del
     assert _code_vs_linear(name, overrides, delay) < 1e-9
 
 
-def test_a_known_delay_keeps_the_design_poles() -> None:
+@pytest.mark.parametrize("order", [3, 4])
+def test_a_known_delay_keeps_the_design_poles(order: int) -> None:
     # The delay-aware ESO and predictor on the delay they model: the loop's poles are the undelayed
     # design's (exp(-w dt)) plus zeros, however long the delay.
     wo, wc = 40.0, 10.0
     from uwarm_control.adrc_loop import adrc_linear_law
 
-    expected = sorted([math.exp(-wc * DT)] * 2 + [math.exp(-wo * DT)] * 3)
+    expected = sorted([math.exp(-wc * DT)] * 2 + [math.exp(-wo * DT)] * order)
     for delay in (0.0, 0.02, 0.05, 0.08):
-        a = closed_loop(adrc_linear_law(wo, wc, DT, True, delay), DT, 1.0, delay)
+        a = closed_loop(adrc_linear_law(wo, wc, DT, True, delay, order), DT, 1.0, delay)
         want = np.poly(expected + [0.0] * (a.shape[0] - len(expected)))
         np.testing.assert_allclose(np.poly(a), want, atol=1e-9)  # a triple root's eigenvalues split by ~1e-5
 
 
-def test_leso_ahead_is_the_prediction() -> None:
-    eso = LinearEso([30.0, 30.0], DT, 0.07)
+@pytest.mark.parametrize("order", [3, 4])
+def test_leso_ahead_is_the_prediction(order: int) -> None:
+    eso = LinearEso([30.0, 30.0], DT, 0.07, order)
     eso.reset([0.1, 0.2], [0.3, -0.1], [0.5, 0.2], held=[1.0, -1.0])
     eso.step([0.11, 0.19], [2.0, 0.5])
-    q1, dq1 = eso.ahead()
-    e, g = prediction(3, DT, 0.07)
+    eso.step([0.12, 0.185], [1.0, 0.7])  # z4 (order 4) away from zero
+    q1, dq1, f1 = eso.ahead()
+    e, g = prediction(order, DT, 0.07)
     for j in range(2):
         h = np.array([eso.history[i][j] for i in range(g.shape[1])])
-        x = e @ np.array([eso.z1[j], eso.z2[j], eso.z3[j]]) + g @ h
-        assert (q1[j], dq1[j]) == pytest.approx((x[0], x[1]), abs=1e-12)
+        x = e @ eso.z[:, j] + g @ h
+        assert (q1[j], dq1[j], f1[j]) == pytest.approx((x[0], x[1], x[2]), abs=1e-12)
+    assert (order == 4) == bool(np.any(eso.z4 != 0.0))
 
 
 def test_margins_of_every_controller_and_the_cli(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:

@@ -56,7 +56,7 @@ from uwarm_core.params import Param, ParamGroup
 
 from .adrc_loop import check_linear_loop, leso_map, linear_law_gains, observer_law, paper_eso_map
 from .base import RHO, Controller, JointLoop
-from .eso import Eso, LinearEso, check_eso, linear_gains
+from .eso import ORDERS, Eso, LinearEso, check_eso, linear_gains
 from .nonlinear import fhan
 from .td import Td
 
@@ -88,6 +88,7 @@ DEFAULT_VELOCITY = "measured"
 DEFAULT_ESO_KIND = "nonlinear"
 DEFAULT_LAW_KIND = "fhan"
 DEFAULT_OMEGA_O = (40.0, 40.0)
+DEFAULT_ESO_ORDER = 3
 DEFAULT_OMEGA_C = (8.0, 8.0)
 
 _MAX_SUBSTEPS = 1000
@@ -127,6 +128,8 @@ ADRC = ParamGroup("ADRC (uwarm_control.adrc.AdrcConfig)", (
           read_only=False),
     _choice("eso.kind", DEFAULT_ESO_KIND, ESO_KINDS, "nonlinear: Eq. 11; linear: the bandwidth LESO"),
     _gain("eso.omega_o", "linear ESO bandwidth [rad/s]", DEFAULT_OMEGA_O, 1e5),
+    Param("eso.order", "int", DEFAULT_ESO_ORDER, "linear ESO states: 3 (q, q', f) or 4 (+ the disturbance's rate)",
+          lo=min(ORDERS), hi=max(ORDERS), read_only=False),
     _choice("law.kind", DEFAULT_LAW_KIND, LAW_KINDS, "fhan: the paper's NLSEF; linear: PD by bandwidth"),
     _gain("law.omega_c", "linear law's bandwidth [rad/s]", DEFAULT_OMEGA_C, 1e5),
 ), "ADRC", ("td.", "eso.", "nlsef.", "law."))
@@ -156,6 +159,7 @@ class AdrcConfig:
     reference_feedforward: bool = DEFAULT_FEEDFORWARD
     eso_kind: str = DEFAULT_ESO_KIND
     eso_omega_o: tuple[float, ...] = DEFAULT_OMEGA_O
+    eso_order: int = DEFAULT_ESO_ORDER
     law_kind: str = DEFAULT_LAW_KIND
     law_omega_c: tuple[float, ...] = DEFAULT_OMEGA_C
     n: int = field(default=2, repr=False)
@@ -238,7 +242,7 @@ class Adrc(Controller):
         linear = config.eso_kind == "linear" and config.law_kind == "linear"
         self.delay = float(delay) if linear else 0.0
         if config.eso_kind == "linear":
-            self.eso: Eso | LinearEso = LinearEso(config.eso_omega_o, self.dt, self.delay)
+            self.eso: Eso | LinearEso = LinearEso(config.eso_omega_o, self.dt, self.delay, config.eso_order)
         else:
             self.eso = Eso(config.eso_b1, config.eso_b2, config.eso_b3, config.eso_alpha,
                            config.eso_delta, self.dt, config.eso_substeps)
@@ -250,7 +254,7 @@ class Adrc(Controller):
             self.kd = np.array([g[1] for g in gains])
             if config.eso_kind == "linear":
                 check_linear_loop(config.eso_omega_o, config.law_omega_c, self.dt, config.rho,
-                                  self.measured_velocity, delay=self.delay)
+                                  self.measured_velocity, delay=self.delay, order=config.eso_order)
         self.r1 = np.asarray(config.nlsef_r1, dtype=float)
         self.c = np.asarray(config.nlsef_c, dtype=float)
         self.h1 = config.effective_h1(self.dt)
@@ -308,8 +312,8 @@ class Adrc(Controller):
             self.rejected += 1
             self.last_rejection = f"dq = {dq.tolist()} is not finite (z2 used)"
         x2 = np.where(np.isfinite(dq), dq, z2) if self.measured_velocity else z2
-        u = self._virtual(z1, x2, v1, v2, ff)
-        U = u - z3
+        u, f = self._virtual(z1, x2, v1, v2, ff, z3)
+        U = u - f
         M = self.config.rho * np.asarray(self.model.mass_matrix(q), dtype=float)
         self._M = M
         self.internals = AdrcInternals(v1=np.array(v1), v2=np.array(v2), z1=z1, z2=z2, z3=z3, u=u,
@@ -324,15 +328,16 @@ class Adrc(Controller):
         return self.friction.torque(dqd + self.delay * ddqd)
 
     def _virtual(self, z1: np.ndarray, x2: np.ndarray, v1: np.ndarray, v2: np.ndarray,
-                 acc: np.ndarray) -> np.ndarray:
-        """The law's u (before ``- z3``): on the state ``delay`` ahead (``LinearEso.ahead``, from the
-        ESO's present estimate) against the reference extrapolated as far, when a delay is modelled."""
+                 acc: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The law's u and the disturbance ``f`` it compensates (``U = u - f``): on the state ``delay``
+        ahead (``LinearEso.ahead``, from the ESO's present estimate; f there too when the ESO models
+        its rate) against the reference extrapolated as far, when a delay is modelled."""
         if self.delay > 0.0:
             d = self.delay
-            z1, x2 = self.eso.ahead(x2)  # type: ignore[union-attr]  (linear ESO: see __init__)
+            z1, x2, f = self.eso.ahead(x2)  # type: ignore[union-attr]  (linear ESO: see __init__)
             v1, v2 = v1 + d * v2 + 0.5 * d * d * acc, v2 + d * acc
         u = self._law(z1, x2, v1, v2)
-        return u + acc if self.feedforward else u
+        return (u + acc if self.feedforward else u), f
 
     def _applied(self, tau_sat: np.ndarray, tau: np.ndarray) -> None:
         # The ESO must see the input the plant really got, or z3 absorbs the clipped part
@@ -340,8 +345,8 @@ class Adrc(Controller):
         # part of the applied torque, the friction feedforward taken out (module doc).
         s = self.internals
         U_applied = np.linalg.solve(self._M, tau_sat - self._ff) if np.any(tau_sat != tau) else s.U
-        if self._M is not None and self.eso_lag > 0:  # read by _plant_applied only then
-            self._sent = [self._tau.copy(), *self._sent][: self.eso_lag + 1]  # self._tau: the command before
+        if self._M is not None:  # read by _plant_applied
+            self._sent = [self._tau.copy(), *self._sent][: self.eso_lag + 2]  # self._tau: the command before
         self._U_applied = U_applied
         self._tau_fed = tau_sat.copy()
         s.tau, s.U_applied = tau_sat, U_applied
@@ -354,11 +359,11 @@ class Adrc(Controller):
     def _plant_applied(self, tau: np.ndarray) -> None:
         # The period's input is what the plant applied, not what was asked: same M and the same
         # feedforward as that command. Before this controller's first command since a reset there
-        # is nothing of its own to correct. With a modelled delay of a period or more, a report equal to
-        # an older command is the plant's torque in effect lagging behind: no news of the last one.
+        # is nothing of its own to correct. A report equal to an older command is the plant's torque
+        # in effect lagging behind (a delay of a period or more, modelled or not): no news of the last.
         if self._M is None or np.array_equal(tau, self.internals.tau):
             return
-        if self.eso_lag > 0 and any(np.array_equal(tau, old) for old in self._sent):
+        if any(np.array_equal(tau, old) for old in self._sent):
             return
         self._U_applied = np.linalg.solve(self._M, tau - self._ff)
         self._tau_fed = tau.copy()
@@ -397,7 +402,7 @@ class Adrc(Controller):
         # Every input in flight is the old command. u is affine in z3 through the prediction ahead
         # (x1 += d^2/2 z3, x2 += d z3), so U_prev = u(z3) - z3 is solved for z3 in closed form.
         self.eso.reset(q, z2, 0.0, held=U_prev)
-        u0 = self._virtual(q, x2, v1, v2, ff)
+        u0, _ = self._virtual(q, x2, v1, v2, ff, np.zeros(self.n))
         d = self.delay
         slope = 1.0 + (self.kp * d * d / 2.0 + self.kd * d if d > 0.0 else 0.0)
         self.eso.reset(q, z2, (u0 - U_prev) / slope, held=U_prev)
@@ -409,7 +414,7 @@ class Adrc(Controller):
     def linear_joints(self) -> list[JointLoop]:
         c = self.config
         if c.eso_kind == "linear":
-            maps = [leso_map(w, self.dt, self.delay) for w in c.eso_omega_o]
+            maps = [leso_map(w, self.dt, self.delay, c.eso_order) for w in c.eso_omega_o]
         else:
             ls = linear_gains(c.eso_b1, c.eso_b2, c.eso_b3, c.eso_alpha, c.eso_delta)
             maps = [paper_eso_map((float(ls[0][j]), float(ls[1][j]), float(ls[2][j])), c.eso_substeps, self.dt)

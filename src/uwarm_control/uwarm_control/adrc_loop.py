@@ -38,8 +38,8 @@ def linear_law_gains(omega_c: float, dt: float) -> tuple[float, float]:
 @dataclass(frozen=True)
 class ObserverMap:
     """One period of an ESO as a linear map: ``z_k = s_map s + q_map q_k`` on the law's state
-    ``s = (z_(k-1) (3), U_(k-1) .. U_(k-lag-2))``, and the prediction ``delay`` ahead,
-    ``x = ahead (z1, v, z3) + flight h`` (``sampled.prediction``; identity and zero without one)."""
+    ``s = (z_(k-1) (order), U_(k-1) .. U_(k-lag-2))``, and the prediction ``delay`` ahead,
+    ``x = ahead (z1, v, z3, ..) + flight h`` (``sampled.prediction``; identity and zero without one)."""
 
     s_map: np.ndarray
     q_map: np.ndarray
@@ -48,24 +48,30 @@ class ObserverMap:
     flight: np.ndarray
 
     @property
+    def order(self) -> int:
+        return self.s_map.shape[0]
+
+    @property
     def states(self) -> int:
-        return 3 + self.lag + 2
+        return self.order + self.lag + 2
 
 
-def leso_map(omega_o: float, dt: float, delay: float = 0.0) -> ObserverMap:
+def leso_map(omega_o: float, dt: float, delay: float = 0.0, order: int = 3) -> ObserverMap:
     """``LinearEso``: predict with the inputs as the plant received them, correct with q_k."""
-    phi, _ = leso_plant(dt)
-    lag, g1, g0 = hold_split(3, dt, delay)
-    e, g = prediction(3, dt, delay)
-    lc = leso_gains(omega_o, dt)
-    ns = 3 + lag + 2
-    prior = np.zeros((3, ns))
-    prior[:, :3] = phi
-    prior[:, 3 + lag] += g0
-    prior[:, 3 + lag + 1] += g1
-    flight = np.zeros((3, ns))
-    flight[:, 3:3 + lag + 1] = g
-    return ObserverMap((np.eye(3) - np.outer(lc, [1.0, 0.0, 0.0])) @ prior, lc, lag, e, flight)
+    phi, _ = leso_plant(dt, order)
+    lag, g1, g0 = hold_split(order, dt, delay)
+    e, g = prediction(order, dt, delay)
+    lc = leso_gains(omega_o, dt, order)
+    ns = order + lag + 2
+    prior = np.zeros((order, ns))
+    prior[:, :order] = phi
+    prior[:, order + lag] += g0
+    prior[:, order + lag + 1] += g1
+    flight = np.zeros((order, ns))
+    flight[:, order:order + lag + 1] = g
+    c = np.zeros(order)
+    c[0] = 1.0
+    return ObserverMap((np.eye(order) - np.outer(lc, c)) @ prior, lc, lag, e, flight)
 
 
 def paper_eso_map(gains: tuple[float, float, float], substeps: int, dt: float) -> ObserverMap:
@@ -89,37 +95,41 @@ def paper_eso_map(gains: tuple[float, float, float], substeps: int, dt: float) -
 
 def observer_law(obs: ObserverMap, kp: float, kd: float, measured_velocity: bool) -> LinearLaw:
     """One joint of ``Adrc`` at zero reference, for a plant input U, exactly as ``Adrc._compute``
-    computes: the ESO's step, then ``U = kp (0 - x1) + kd (0 - x2) - z3`` on the state ahead, whose
-    velocity base is the measured one (or z2); the input history shifts."""
-    ns = obs.states
-    w = np.array([-kp, -kd, 0.0])
-    base = np.diag([1.0, 0.0 if measured_velocity else 1.0, 1.0])
-    k = w @ obs.ahead @ base + np.array([0.0, 0.0, -1.0])
+    computes: the ESO's step, then ``U = kp (0 - x1) + kd (0 - x2) - f`` on the state ahead (x1, x2,
+    f), whose velocity base is the measured one (or z2); the input history shifts."""
+    ns, no = obs.states, obs.order
+    w = np.zeros(no)
+    w[:2] = (-kp, -kd)
+    w[2] = -1.0  # the compensation of the disturbance ahead
+    base = np.eye(no)
+    if measured_velocity:
+        base[1, 1] = 0.0
+    k = w @ obs.ahead @ base
     out_s = k @ obs.s_map + w @ obs.flight
     out_y = np.array([k @ obs.q_map, float(w @ obs.ahead[:, 1]) if measured_velocity else 0.0])
     a = np.zeros((ns, ns))
     b = np.zeros((ns, 2))
-    a[:3] = obs.s_map
-    b[:3, 0] = obs.q_map
-    a[3] = out_s
-    b[3] = out_y
+    a[:no] = obs.s_map
+    b[:no, 0] = obs.q_map
+    a[no] = out_s
+    b[no] = out_y
     for i in range(1, obs.lag + 2):
-        a[3 + i, 3 + i - 1] = 1.0
+        a[no + i, no + i - 1] = 1.0
     return LinearLaw(a, b, out_s, out_y)
 
 
 def adrc_linear_law(omega_o: float, omega_c: float, dt: float, measured_velocity: bool = True,
-                    delay: float = 0.0) -> LinearLaw:
+                    delay: float = 0.0, order: int = 3) -> LinearLaw:
     """The linear ESO and law of one joint (``leso_map``, ``linear_law_gains``)."""
-    return observer_law(leso_map(omega_o, dt, delay), *linear_law_gains(omega_c, dt), measured_velocity)
+    return observer_law(leso_map(omega_o, dt, delay, order), *linear_law_gains(omega_c, dt), measured_velocity)
 
 
 def linear_loop_radius(omega_o: float, omega_c: float, dt: float, gain: float = 1.0,
                        measured_velocity: bool = True, delay: float = 0.0,
-                       plant_delay: float | None = None) -> float:
+                       plant_delay: float | None = None, order: int = 3) -> float:
     """Spectral radius of the linear ADRC's sampled loop on ``q'' = gain U``, the controller
     assuming ``delay`` and the plant's being ``plant_delay`` (default: the same)."""
-    law = adrc_linear_law(omega_o, omega_c, dt, measured_velocity, delay)
+    law = adrc_linear_law(omega_o, omega_c, dt, measured_velocity, delay, order)
     return radius(law, dt, gain, delay if plant_delay is None else plant_delay)
 
 
@@ -136,7 +146,7 @@ def _largest_stable(f: Callable[[float], float], lo: float, hi: float) -> float:
 
 
 def check_linear_loop(omega_o: tuple[float, ...], omega_c: tuple[float, ...], dt: float, rho: float,
-                      measured_velocity: bool, margin: float = 1.0, delay: float = 0.0) -> None:
+                      measured_velocity: bool, margin: float = 1.0, delay: float = 0.0, order: int = 3) -> None:
     """Refuse linear ESO + linear law gains whose sampled loop is unstable at this rho, on a
     plant with the delay the controller assumes.
 
@@ -145,7 +155,7 @@ def check_linear_loop(omega_o: tuple[float, ...], omega_c: tuple[float, ...], dt
     rho and delay.
     """
     def r(wo: float, wc: float) -> float:
-        return linear_loop_radius(wo, wc, dt, rho, measured_velocity, delay)
+        return linear_loop_radius(wo, wc, dt, rho, measured_velocity, delay, order=order)
 
     for j, (wo, wc) in enumerate(zip(omega_o, omega_c, strict=True)):
         rj = r(wo, wc)

@@ -179,55 +179,67 @@ class Eso:
 
 
 # ----------------------------------------------------------------------------- linear ESO
+ORDERS = (3, 4)  # the linear ESO's states: (q, q', f), or (q, q', f, f') with the disturbance's rate
+
+
 @lru_cache(maxsize=32)
-def _leso_plant(dt: float) -> tuple[FloatArray, FloatArray]:
+def _leso_plant(dt: float, order: int) -> tuple[FloatArray, FloatArray]:
     # The chain is nilpotent, so its exponential is a finite series, exactly (sampled.chain_hold);
     # scipy.linalg.expm (the tests' check) is not imported here: 0.4 s of a start-up.
-    return chain_hold(3, dt)
+    return chain_hold(order, dt)
 
 
-def leso_plant(dt: float) -> tuple[FloatArray, FloatArray]:
-    """ZOH model of the extended plant ``x = (q, q', f)``: ``x+ = Phi x + Gamma U``.
+def leso_plant(dt: float, order: int = 3) -> tuple[FloatArray, FloatArray]:
+    """ZOH model of the extended plant ``x = (q, q', f)`` (order 3) or ``(q, q', f, f')`` (order 4):
+    ``x+ = Phi x + Gamma U``.
 
-    Continuous ``x' = A x + B U`` with ``A`` the chain of three integrators and ``B = e2``
-    (f held constant over the period: the ESO's model): ``Phi = e^(A dt)`` and
-    ``Gamma = int_0^dt e^(A s) ds B``, computed once per dt.
+    Continuous ``x' = A x + B U`` with ``A`` the chain of integrators and ``B = e2`` (the last
+    state held constant over the period: the ESO's model; order 4 models f as a ramp):
+    ``Phi = e^(A dt)`` and ``Gamma = int_0^dt e^(A s) ds B``, computed once per dt.
     """
-    phi, gamma = _leso_plant(float(dt))
+    phi, gamma = _leso_plant(float(dt), int(order))
     return phi.copy(), gamma.copy()
 
 
-def leso_gains(omega_o: float, dt: float) -> FloatArray:
-    """Current-estimator gains ``Lc`` placing the observer's error poles at ``exp(-omega_o dt)``.
+def leso_gains(omega_o: float, dt: float, order: int = 3) -> FloatArray:
+    """Current-estimator gains ``Lc`` placing all the observer's error poles at ``exp(-omega_o dt)``.
 
-    The continuous LESO ``z' = A z + B U + L (q - z1)``, ``L = (3 w, 3 w^2, w^3)``, has its
-    three error poles at ``-w``. Its discrete counterpart here is the current (predictor-
-    corrector) form (Miklosovic & Gao 2005; Herbst 2013, Sect. 3):
-    ``z- = Phi z + Gamma U_prev``, ``z = z- + Lc (q_k - z1-)``, whose error map
+    The continuous LESO ``z' = A z + B U + L (q - z1)`` of order 3, ``L = (3 w, 3 w^2, w^3)``, has
+    its three error poles at ``-w`` (order 4: ``L = (4 w, 6 w^2, 4 w^3, w^4)``, four). Its discrete
+    counterpart here is the current (predictor-corrector) form (Miklosovic & Gao 2005; Herbst 2013,
+    Sect. 3): ``z- = Phi z + Gamma U_prev``, ``z = z- + Lc (q_k - z1-)``, whose error map
     ``(I - Lc C) Phi`` gets the ZOH image ``exp(-w dt)`` of each continuous pole (Ackermann
     on the pair (Phi, C Phi)). Stable for every w > 0 at every dt, and ``Lc / dt -> L`` as
-    dt -> 0. Closed form (Herbst): ``l1 = 1 - b^3, l2 = 3 (1-b)^2 (1+b) / (2 dt),
+    dt -> 0. Order 3 in closed form (Herbst): ``l1 = 1 - b^3, l2 = 3 (1-b)^2 (1+b) / (2 dt),
     l3 = (1-b)^3 / dt^2`` with ``b = exp(-w dt)``; tests check both agree. The error map does
     not depend on how the input is timed, so a delay-aware observer keeps these gains.
     """
-    return np.array(_leso_gains(float(omega_o), float(dt)))
+    return np.array(_leso_gains(float(omega_o), float(dt), int(order)))
 
 
 @lru_cache(maxsize=256)
-def _leso_gains(omega_o: float, dt: float) -> tuple[float, float, float]:
+def _leso_gains(omega_o: float, dt: float, order: int) -> tuple[float, ...]:
     # Cached: every run-time gain change rebuilds (and so validates) every hosted controller.
-    phi, _ = leso_plant(dt)
-    c = np.array([1.0, 0.0, 0.0])
-    h = c @ phi
-    obs = np.vstack([h, h @ phi, h @ phi @ phi])
+    if order not in ORDERS:
+        raise ConfigError(f"config key 'eso.order' = {order!r}: allowed values {list(ORDERS)}")
+    phi, _ = leso_plant(dt, order)
+    h = phi[0]
+    rows = [h]
+    for _ in range(order - 1):
+        rows.append(rows[-1] @ phi)
     beta = math.exp(-omega_o * dt)
-    p = phi - beta * np.eye(3)
-    g = (p @ p @ p) @ np.linalg.solve(obs, np.array([0.0, 0.0, 1.0]))
-    return float(g[0]), float(g[1]), float(g[2])
+    p = np.linalg.matrix_power(phi - beta * np.eye(order), order)
+    unit = np.zeros(order)
+    unit[-1] = 1.0
+    return tuple(float(x) for x in p @ np.linalg.solve(np.vstack(rows), unit))
 
 
 class LinearEso:
     """Linear ESO by observer bandwidth (Gao 2003), discretized exactly; same API as ``Eso``.
+
+    ``order`` 3 estimates ``(q, q', f)``; 4 adds the disturbance's rate ``f'`` (a generalized
+    proportional-integral observer: a ramp in f is followed without lag, where order 3 lags it by
+    ``3 f' / omega_o``). ``z3`` is f at the sample either way; ``z4`` is f' (zero at order 3).
 
     Timing as ``Eso.step``: ``step(q_k, U_prev)`` predicts over the period that just ended
     with the input the plant actually received over it, then corrects with ``q_k`` (no
@@ -242,83 +254,81 @@ class LinearEso:
     on. With ``delay = 0`` both are the plain current-estimator ESO.
     """
 
-    def __init__(self, omega_o: ArrayLike, dt: float, delay: float = 0.0) -> None:
+    def __init__(self, omega_o: ArrayLike, dt: float, delay: float = 0.0, order: int = 3) -> None:
         self.omega_o = np.atleast_1d(np.asarray(omega_o, dtype=float))
         if not np.all(np.isfinite(self.omega_o) & (self.omega_o > 0.0)):
             raise ConfigError(f"config key 'eso.omega_o' = {self.omega_o.tolist()} is out of range; "
                               f"allowed range (0, inf)")
+        if order not in ORDERS:
+            raise ConfigError(f"config key 'eso.order' = {order!r}: allowed values {list(ORDERS)}")
+        self.order = int(order)
         self.dt = float(dt)
         self.delay = float(delay)
-        phi, _ = leso_plant(self.dt)
-        self.lag, g1, g0 = hold_split(3, self.dt, self.delay)
-        e, g = prediction(3, self.dt, self.delay)
-        self._phi = tuple(phi.ravel().tolist())
-        self._g0, self._g1 = tuple(g0.tolist()), tuple(g1.tolist())
-        self._ahead_e = tuple(e.ravel().tolist())
-        self._ahead_g = [tuple(g[:, i].tolist()) for i in range(g.shape[1])]
-        self.gains = np.array([leso_gains(float(w), self.dt) for w in self.omega_o])  # (n, 3)
-        self._gains = [tuple(g) for g in self.gains.tolist()]
+        phi, _ = leso_plant(self.dt, self.order)
+        self.lag, g1, g0 = hold_split(self.order, self.dt, self.delay)
+        e, g = prediction(self.order, self.dt, self.delay)
+        # Both joints at once as small matrix products on z (order, n): fewer numpy calls than a
+        # Python loop over joints and states.
+        self._phi, self._g0, self._g1 = phi, g0[:, None], g1[:, None]
+        self._ahead_e, self._ahead_g = e, g  # g[:, i]: the command issued i + 1 periods ago
+        self.gains = np.array([leso_gains(float(w), self.dt, self.order) for w in self.omega_o])  # (n, order)
+        self._lc = self.gains.T.copy()  # (order, n)
         n = self.omega_o.size
-        self.z1 = np.zeros(n)
-        self.z2 = np.zeros(n)
-        self.z3 = np.zeros(n)
+        self.z = np.zeros((self.order, n))  # z[i]: state i + 1 per joint
         # history[i]: the input issued i + 1 periods before the last step's sample, per joint
         self.history: list[list[float]] = [[0.0] * n for _ in range(self.lag + 2)]
 
+    @property
+    def z1(self) -> FloatArray:
+        return self.z[0]
+
+    @property
+    def z2(self) -> FloatArray:
+        return self.z[1]
+
+    @property
+    def z3(self) -> FloatArray:
+        return self.z[2]
+
+    @property
+    def z4(self) -> FloatArray:
+        """The disturbance's rate (order 4; zeros at order 3)."""
+        return self.z[3] if self.order > 3 else np.zeros_like(self.z[2])
+
     def reset(self, q0: ArrayLike, z2: ArrayLike = 0.0, z3: ArrayLike = 0.0, held: ArrayLike = 0.0) -> None:
-        """At q0 (z2, z3); every input in flight is ``held`` (zero: at rest, nothing commanded)."""
-        self.z1, self.z2, self.z3 = _state(self.omega_o.shape, q0, z2, z3)
-        u = np.broadcast_to(np.asarray(held, dtype=float), self.omega_o.shape).tolist()
+        """At q0 (z2, z3; f' = 0); every input in flight is ``held`` (zero: at rest, nothing commanded)."""
+        shape = self.omega_o.shape
+        self.z = np.array(_state(shape, q0, z2, z3, *([0.0] * (self.order - 3))))
+        u = np.broadcast_to(np.asarray(held, dtype=float), shape).tolist()
         self.history = [list(u) for _ in range(self.lag + 2)]
 
-    def _predict(self, U: ArrayLike) -> tuple[list[float], list[float], list[float]]:
-        p, g0, g1 = self._phi, self._g0, self._g1
+    def _predict(self, U: ArrayLike) -> FloatArray:
+        """The prior ``Phi z + G0 u_new + G1 u_old`` (order, n)."""
         self.history = [np.broadcast_to(np.asarray(U, dtype=float), self.omega_o.shape).tolist(), *self.history[:-1]]
         new, old = self.history[self.lag], self.history[self.lag + 1]
-        z1, z2, z3 = self.z1.tolist(), self.z2.tolist(), self.z3.tolist()
-        a, b, c = [], [], []
-        for j in range(len(z1)):
-            x1, x2, x3, u, w = z1[j], z2[j], z3[j], new[j], old[j]
-            a.append(p[0] * x1 + p[1] * x2 + p[2] * x3 + g0[0] * u + g1[0] * w)
-            b.append(p[3] * x1 + p[4] * x2 + p[5] * x3 + g0[1] * u + g1[1] * w)
-            c.append(p[6] * x1 + p[7] * x2 + p[8] * x3 + g0[2] * u + g1[2] * w)
-        return a, b, c
+        return self._phi @ self.z + self._g0 * new + self._g1 * old
 
     def step(self, q: ArrayLike, U: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Take U as the input issued at the last sample, predict over the period, correct with q;
         returns ``(z1, z2, z3)``."""
-        a, b, c = self._predict(U)
-        q_l = np.asarray(q, dtype=float).tolist()
-        for j, (l1, l2, l3) in enumerate(self._gains):
-            e = q_l[j] - a[j]
-            a[j] += l1 * e
-            b[j] += l2 * e
-            c[j] += l3 * e
-        self.z1, self.z2, self.z3 = np.array(a), np.array(b), np.array(c)
+        prior = self._predict(U)
+        self.z = prior + self._lc * (np.asarray(q, dtype=float) - prior[0])
         return self.z1, self.z2, self.z3
 
     def predict(self, U: ArrayLike) -> None:
         """Open-loop step (a refused sample): the prediction without correction."""
-        a, b, c = self._predict(U)
-        self.z1, self.z2, self.z3 = np.array(a), np.array(b), np.array(c)
+        self.z = self._predict(U)
 
-    def ahead(self, z2: ArrayLike | None = None) -> tuple[FloatArray, FloatArray]:
-        """``(q, q')`` predicted ``delay`` after the last sample, from the estimate (its velocity
+    def ahead(self, z2: ArrayLike | None = None) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(q, q', f)`` predicted ``delay`` after the last sample, from the estimate (its velocity
         ``z2`` replaced by a measured one where given) and the inputs still in flight."""
-        e, gs = self._ahead_e, self._ahead_g
-        v = self.z2 if z2 is None else np.asarray(z2, dtype=float)
-        x1, x2, x3 = self.z1.tolist(), v.tolist(), self.z3.tolist()
-        p1, p2 = [], []
-        for j in range(len(x1)):
-            s1 = e[0] * x1[j] + e[1] * x2[j] + e[2] * x3[j]
-            s2 = e[4] * x2[j] + e[5] * x3[j]
-            for i, g in enumerate(gs):
-                u = self.history[i][j]
-                s1 += g[0] * u
-                s2 += g[1] * u
-            p1.append(s1)
-            p2.append(s2)
-        return np.array(p1), np.array(p2)
+        x = self.z
+        if z2 is not None:
+            x = x.copy()
+            x[1] = z2
+        flight = np.array(self.history[: self._ahead_g.shape[1]])  # (m + 1, n)
+        p = self._ahead_e[:3] @ x + self._ahead_g[:3] @ flight
+        return p[0], p[1], p[2]
 
 
 def leso_continuous_gains(omega_o: float) -> tuple[float, float, float]:
