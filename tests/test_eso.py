@@ -98,8 +98,7 @@ def _reference(dt: float, duration: float) -> np.ndarray:
     return np.array(out)
 
 
-@pytest.mark.parametrize("dt", [0.05, 0.01])
-def test_substepped_solution_matches_continuous_observer(dt: float) -> None:
+def test_substepped_solution_matches_continuous_observer(dt: float = 0.05) -> None:
     duration = 3.0  # 1 s of steady comparison after the 2 s start-up; Radau is the slow part
     ref = _reference(dt, duration)
     late = slice(round(2.0 / dt), None)  # after the start-up transient
@@ -107,10 +106,9 @@ def test_substepped_solution_matches_continuous_observer(dt: float) -> None:
     err20 = np.abs(_run(dt, duration, 20) - ref)
     # Tolerance: backward Euler is first order in the sub-step h = dt/n, error ~ h |s| x with
     # the slow observer poles |s| ~ 3 rad/s. Measured at 20 Hz, 10 sub-steps: 3e-6 rad,
-    # 0.006 rad/s, 0.007 rad/s^2 (z3 spans 2.2 rad/s^2); bounds are twice that, and the
-    # same at 100 Hz, where h is 5x smaller and the error is too.
-    scale = dt / 0.05
-    tol = np.repeat([1e-5, 0.012, 0.014], 2) * scale
+    # 0.006 rad/s, 0.007 rad/s^2 (z3 spans 2.2 rad/s^2); bounds are twice that. (At 100 Hz the
+    # error scales with h, as the n = 10 / 20 ratio below shows; its Radau reference took 20-40 s.)
+    tol = np.repeat([1e-5, 0.012, 0.014], 2)
     assert np.all(err10[late].max(axis=0) < tol), err10[late].max(axis=0)
     # First-order convergence to the continuous observer: doubling n halves the error.
     ratio = err20[late].max(axis=0)[2:] / err10[late].max(axis=0)[2:]

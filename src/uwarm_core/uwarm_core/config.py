@@ -8,6 +8,8 @@ name the key and the allowed range.
 
 from __future__ import annotations
 
+import copy
+import functools
 import math
 import numbers
 from collections.abc import Iterable, Mapping
@@ -23,6 +25,13 @@ _YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's, where
 def load_yaml(text: str) -> Any:
     """``yaml.safe_load`` through the C loader when there is one (the same documents, faster)."""
     return yaml.load(text, Loader=_YAML_LOADER)  # a safe loader, C or Python
+
+
+@functools.lru_cache(maxsize=64)
+def _parsed(text: str) -> Any:
+    # A sweep builds thousands of runs from the same few files: parse each text once. Callers
+    # get deep copies (load_params), never the cached document.
+    return load_yaml(text)
 
 
 class ConfigError(ValueError):
@@ -55,7 +64,7 @@ def load_params(paths: str | Path | Iterable[str | Path], node: str) -> dict[str
         if not path.is_file():
             raise ConfigError(f"params file not found: {path}")
         try:
-            doc = load_yaml(path.read_text()) or {}
+            doc = _parsed(path.read_text()) or {}
         except yaml.YAMLError as exc:
             raise ConfigError(f"params file {path} is not valid YAML: {exc}") from exc
         if not isinstance(doc, Mapping):
@@ -67,7 +76,7 @@ def load_params(paths: str | Path | Iterable[str | Path], node: str) -> dict[str
             if not isinstance(body, Mapping) or "ros__parameters" not in body:
                 raise ConfigError(f"params file {path}: section '{section}' needs 'ros__parameters'")
             merged.update(flatten(body["ros__parameters"] or {}))
-    return merged
+    return copy.deepcopy(merged)
 
 
 def range_text(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False) -> str:
