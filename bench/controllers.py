@@ -30,6 +30,7 @@ for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control"):
     sys.path.insert(0, str(ROOT / "src" / pkg))
 
 import numpy as np  # noqa: E402
+from eso_order import ORDER4  # noqa: E402  (bench/, the script's own folder)
 from uwarm_control.controllers import make_controller  # noqa: E402
 from uwarm_control.experiment import JOINTS, model_overrides, sweep, table_rows  # noqa: E402
 from uwarm_control.offline import run_scenario  # noqa: E402
@@ -136,6 +137,8 @@ def main() -> int:
     friction, friction_source = commissioned_overrides()
     ff_sweep = sweep(("adrc",), ["paper_disturbance"], [1.0], [20.0], [0], CFG, overrides=friction,
                      sim_overrides=SIM, progress=False)
+    ff4_sweep = sweep(("adrc",), ["paper_disturbance"], [1.0], [20.0], [0], CFG, overrides={**friction, **ORDER4},
+                      sim_overrides=SIM, progress=False)
     # The same rates with the rig's slew limit lifted (the paper's fine-step simulations had none):
     # at high rates the slew, not the rate, binds with gains tuned for 20 Hz.
     free_sweep = sweep(("adrc",), ["paper_disturbance"], [1.0], list(RATES), [0], CFG,
@@ -175,6 +178,12 @@ def main() -> int:
                      "when the arm's own velocity crosses zero (evaluating it at the reference velocity of mid-period "
                      "+ delay measured 0.0074 / 0.0105, its peak no longer at a reversal); the rest is Eq. 19's "
                      "slow variation seen by the 20 Hz observer")))
+    for name, w in ff4_sweep[0]["max_abs_error_windows_rad"].items():
+        rows.append((f"paper_disturbance: ADRC with friction feedforward and eso.order 4, max abs error in "
+                     f"[{name.replace('-', ', ').replace('end', '20')}] s <= 0.01 rad", "<= 0.01", pair(w),
+                     all(v <= 0.01 for v in w.values()),
+                     "a commissioned arm: the same friction, the order-4 ESO with its tuned gains "
+                     "(bench/eso_order.py); it follows Eq. 19's slow variation without lag"))
     seg = {k: dict(zip(JOINTS, v.tolist(), strict=True)) for k, v in segments(friction).items()}
     for key, what in (("rmse_rad", "over the run"), ("rmse_after_3s_rad", "after 3 s")):
         r = ff[key]
