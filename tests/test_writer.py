@@ -4,9 +4,13 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
+from typing import Any
 
 import pytest
 from uwarm_core.writer import BOUND, FIRST_REFUSED, REFUSED, WRITER, WriterGate
+
+ROOT = Path(__file__).resolve().parents[1]
 
 A, B, C = b"\x01" * 16, b"\x02" * 16, b"\x03" * 16
 
@@ -102,3 +106,69 @@ def test_the_taken_gid_is_the_publishers_endpoint_gid_in_the_graph(ros):
     finally:
         for n in others:
             n.destroy_node()
+
+
+@pytest.mark.timeout(240)
+def test_a_second_writer_in_a_lockstep_run_is_refused_and_the_run_stays_the_offline_one(ros_workspace, domain, ros,
+                                                                                         tmp_path):
+    """The lockstep sim gates its writers as the realtime plants do. Once adrc_node is bound, this test's own
+    node answers every state with 10 N m (stamped as a controller would): refused, named, counted, and the
+    recorded run is the pure-core loop's to rounding (one such command applied would show at once)."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    import yaml
+    from sensor_msgs.msg import JointState
+    from uwarm_control.offline import run_scenario
+    from uwarm_core.engagement import ENGAGEMENT_TOPIC
+    from uwarm_core.names import JOINT_COMMAND, JOINT_STATES
+    from uwarm_ros.engagement_ros import ENGAGEMENT_QOS
+    from uwarm_ros.rosutil import STATE_QOS, spin_until
+    from uwarm_tools.report import write_report
+
+    from uwarm_msgs.msg import Engagement, JointTorqueCommand
+
+    root = tmp_path / "ws"
+    shutil.copytree(ROOT / "config", root / "config")
+    scen = yaml.safe_load((ROOT / "config" / "scenarios" / "paper_nominal.yaml").read_text())
+    scen["sim_node"]["ros__parameters"]["duration_s"] = 8.0
+    (root / "config" / "scenarios" / "writer.yaml").write_text(yaml.safe_dump(scen))
+    run_dir = tmp_path / "bags" / "writer"
+    node, executor = ros
+    plant: list[Engagement] = []
+    sent: list[int] = []
+    intruder: list[Any] = []  # made once adrc_node is bound: before, `--engage` would wait for it as a controller
+
+    def answer(state: JointState) -> None:
+        intruder[0].publish(JointTorqueCommand(header=state.header, name=list(state.name), effort=[10.0, 10.0],
+                                               controller="intruder"))
+        sent.append(1)
+
+    def on_engagement(msg: Engagement) -> None:
+        plant.append(msg)
+        if msg.writer == "/adrc_node" and not intruder:
+            intruder.append(node.create_publisher(JointTorqueCommand, JOINT_COMMAND, STATE_QOS))
+            node.create_subscription(JointState, JOINT_STATES, answer, STATE_QOS)
+
+    node.create_subscription(Engagement, ENGAGEMENT_TOPIC, on_engagement, ENGAGEMENT_QOS)
+    graph = subprocess.Popen([sys.executable, "-m", "uwarm_tools.cli", "launch", "sim", "--engage",
+                              "--arg", "scenario=writer", "--arg", "run=writer", "--arg", f"run_dir={run_dir}"],
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                             env={**os.environ, "UWARM_ROOT": str(root)})
+    try:
+        assert spin_until(node, lambda: graph.poll() is not None, 200, executor=executor)
+    finally:
+        if graph.poll() is None:
+            graph.kill()
+    log = graph.stdout.read() if graph.stdout else ""
+    assert graph.returncode == 0, log[-4000:]
+    assert len(sent) > 20, (len(sent), log[-2000:])  # it answered most of the run
+    last = plant[-1]
+    assert last.writer == "/adrc_node" and last.writer_refused >= 10, (last, len(sent))
+    assert node.get_fully_qualified_name() in last.refused_writers, last.refused_writers
+    report = write_report(run_dir / "writer.mcap", run_dir)
+    offline = run_scenario(root / "config", "writer")
+    for i, j in enumerate(("joint1", "joint2")):
+        assert report["rmse_rad"][j] == pytest.approx(offline.rmse()[i], rel=1e-9, abs=1e-12), report["rmse_rad"]

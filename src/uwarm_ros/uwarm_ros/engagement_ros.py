@@ -120,8 +120,8 @@ class EngagementServer:
         """Armed: hand the command input over (the next command from another publisher binds);
         disarmed: arm, as ``/plant/arm`` does (a new arming binds afresh anyway)."""
         if self.writer is None:
-            return False, ("take-over refused: this plant does not gate its writers (a composed controller, a "
-                           "lockstep sim)")
+            return False, ("take-over refused: this plant does not gate its writers (its controller is composed "
+                           "into it)")
         if not self.engagement.armed:
             return self._on_arm()
         return True, f"take-over (epoch {self.engagement.epoch}): " + self.writer.release(self.engagement.epoch)

@@ -36,7 +36,6 @@ stands still whenever the plant is not armed, so there a hold never times out.
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import time
 
@@ -125,22 +124,19 @@ class SimNode(Node):
         self.pub_state = self.create_publisher(JointState, JOINT_STATES, PUBLISH_QOS)
         self.pub_truth = self.create_publisher(SimGroundTruth, GROUND_TRUTH, PUBLISH_QOS)
         self.pub_clock = self.create_publisher(Clock, CLOCK, PUBLISH_QOS)
-        # Realtime: the tick and the commands run on a thread of their own (ControlThread), away
-        # from the executor's latency; lockstep spins them in run_lockstep, in this thread.
-        self.control: ControlThread | None = None
+        # The commands come on a thread of their own (ControlThread), taken with their publishers' GIDs
+        # for the one-writer rule. Realtime: the tick runs there too, away from the executor's latency;
+        # lockstep: run_lockstep steps in this thread, woken by an applied command (``answered``).
+        self.control = ControlThread(self)
+        self.control.subscribe(JointTorqueCommand, JOINT_COMMAND, STATE_QOS, self.on_command, publisher_gid=True)
         if self.mode == "realtime":
-            self.control = ControlThread(self)
-            self.control.subscribe(JointTorqueCommand, JOINT_COMMAND, STATE_QOS, self.on_command, publisher_gid=True)
             self.control.every(self.period, lambda: None if self.done else self.advance())
-        else:
-            self.create_subscription(JointTorqueCommand, JOINT_COMMAND, self.on_command, STATE_QOS)
+        self.answered = self.create_guard_condition(lambda: None)
         self.engagement = Engagement.from_params(self.period, p)
         self.cycle_clock = CycleClock(self.period)  # one period per step: in lockstep, sim time
-        lock = self.control.lock if self.control is not None else contextlib.nullcontext()
-        self.plant_if = EngagementServer(self, self.engagement, lock, "sim", self.cycle_clock,
+        self.plant_if = EngagementServer(self, self.engagement, self.control.lock, "sim", self.cycle_clock,
                                          lockstep=self.mode == "lockstep", on_change=self.on_engagement,
-                                         stamp_ns=lambda: self.now_ns,
-                                         commands=JOINT_COMMAND if self.mode == "realtime" else None)
+                                         stamp_ns=lambda: self.now_ns, commands=JOINT_COMMAND)
         if self.mode == "realtime":
             self.create_subscription(ReferenceState, REFERENCE_STATE_TOPIC, self.on_reference_state, ENGAGEMENT_QOS)
         publish_run_config(self, "uwarm_sim")
@@ -170,13 +166,12 @@ class SimNode(Node):
         self.say_holding()
 
     def destroy_node(self) -> None:
-        if self.control is not None:
-            self.control.stop()
+        self.control.stop()
         super().destroy_node()
 
     def on_stop(self) -> None:
         """A clean stop disarms and says so: the controller knows the plant went on purpose."""
-        with self.control.lock if self.control is not None else contextlib.nullcontext():
+        with self.control.lock:
             self.engagement.disarm(f"{self.get_name()} stopping")
             self.on_engagement()
             self.plant_if.publish()
@@ -203,7 +198,7 @@ class SimNode(Node):
         if not msg.scenario_started:
             return
         zero = stamp_to_ns(msg.scenario_zero)
-        assert self.control is not None and self.scenario_w is not None
+        assert self.scenario_w is not None
         with self.control.lock:
             if zero == self.scenario_zero_ns or self.plant_lag is None:
                 return
@@ -255,7 +250,7 @@ class SimNode(Node):
                 f"rejected command #{self.rejected} (names {list(msg.name)}, effort {list(msg.effort)}): "
                 f"holding the last valid command {self.command.tolist()}", throttle_duration_sec=1.0)
             return
-        if gid is not None and not self.plant_if.admit(gid):  # realtime: another publisher than the writer
+        if gid is not None and not self.plant_if.admit(gid):  # another publisher than the writer
             return
         if not self.engagement.command(self.cycle_clock()):
             if note := self.engagement.ignored_note(self.cycle_clock()):
@@ -265,6 +260,8 @@ class SimNode(Node):
         self.commanded = True
         step, rest = divmod(stamp_to_ns(msg.header.stamp), self.period_ns)
         self.command_step = step if rest == 0 else None
+        if self.mode == "lockstep":
+            self.answered.trigger()  # run_lockstep's wait, on the executor, looks again
         # Realtime only: in lockstep the sim waits for every answer, a slow one is no missed deadline.
         if self.mode == "realtime" and self.published_at is not None and self.command_step == self.published_at[0]:
             self.loop.latency(time.perf_counter() - self.published_at[1])
@@ -373,12 +370,15 @@ def run_lockstep(node: SimNode) -> int:
         log.error(f"lockstep: peers not there after {node.wait_timeout:g} s: {', '.join(missing)}")
         return 1
     log.info("lockstep: all peers listening")
+    node.control.start()  # takes the commands; this thread steps when the one it waits for is applied
+    lock = node.control.lock
     wall0 = time.monotonic()
     first = True
     while True:
         if first or not node.engagement.armed:
             wall0 += wait_armed(node)
-            node.publish()
+            with lock:
+                node.publish()
             first = False
         t_wait = time.monotonic()
         while node.command_step != node.step and node.engagement.armed:
@@ -388,14 +388,16 @@ def run_lockstep(node: SimNode) -> int:
                     log.error(f"lockstep: no command for t = {node.now_ns / 1e9:.3f} s "
                               f"within {node.command_timeout:g} s; stopping")
                     return 1
-                node.publish()  # resend: consumers are idempotent by stamp
+                with lock:
+                    node.publish()  # resend: consumers are idempotent by stamp
         if not node.engagement.armed:
             continue  # disarmed mid-run: time stands still until armed again
         if node.done:
             # The last state's command is not applied, but waiting for it proves the whole graph
             # (reference, controller, their topics) got the final instant before the graph stops.
             break
-        node.advance()
+        with lock:
+            node.advance()
     wall = time.monotonic() - wall0
     log.info(f"lockstep: scenario complete, {node.duration:g} s simulated in {wall:.2f} s wall "
              f"({node.duration / max(wall, 1e-9):.1f}x real time), {node.rejected} command(s) rejected")
@@ -419,7 +421,8 @@ def wait_armed(node: SimNode) -> float:
     while not spin_until(node, lambda: node.engagement.armed, 10.0):
         log.info(f"lockstep: still disarmed after {time.monotonic() - t0:.0f} s ({node.engagement.reason}); "
                  f"waiting for {ARM_SERVICE}")
-    node.plant_if.publish()
+    with node.control.lock:
+        node.plant_if.publish()
     if not node.plant_if.pub.wait_for_all_acked(Duration(seconds=node.wait_timeout)):
         log.warning("lockstep: not every reader acknowledged the arming; starting anyway")
     log.info(f"lockstep: armed, running from t = {node.now_ns / 1e9:g} s")
@@ -430,7 +433,6 @@ def run_realtime(node: SimNode) -> int:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    assert node.control is not None
     node.publish()
     node.control.start()  # steps and publishes on the tick; the executor keeps diagnostics
     executor = SingleThreadedExecutor()
