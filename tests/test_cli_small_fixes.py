@@ -1,5 +1,5 @@
 """Issue 12's small fixes: launch arguments refused before anything starts, ints for float
-parameters, make_controller's files, the README's controller example, config roots that are missing."""
+parameters, make_controller's files, the controller example of docs/controllers.md, config roots that are missing."""
 
 from __future__ import annotations
 
@@ -181,14 +181,14 @@ def test_a_file_without_the_controllers_gains_is_refused() -> None:
     make_controller("adrc_paper", config=CONFIG / "adrc.yaml")  # the paper's gains are the code's
 
 
-def _readme_controller_example() -> str:
-    text = (ROOT / "README.md").read_text()
-    section = text.split("## Controllers", 1)[1]
+def _docs_controller_example() -> str:
+    text = (ROOT / "docs" / "controllers.md").read_text()
+    section = text.split("## The one contract", 1)[1]
     return re.search(r"```python\n(.*?)```", section, re.S).group(1)
 
 
-def test_readme_controller_example_runs_for_every_controller() -> None:
-    code = _readme_controller_example()
+def test_docs_controller_example_runs_for_every_controller() -> None:
+    code = _docs_controller_example()
     names = re.findall(r'"(adrc|adrc_paper|pd_fl|csmc|pid_fl|pid)"', code)
     assert set(names) == set(CONTROLLERS), code  # the example names every controller it claims
     q = np.array([0.5, -0.2])
