@@ -12,9 +12,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "uwarm_driv
 
 from uwarm_core.engagement import ARMED, DISARMED, FAULT, HOLD_TIMEOUT_REASON, HOLDING, CycleClock, Engagement
 from uwarm_core.events import Throttle
+from uwarm_driver.adoption import FREE, UNCONFIRMED, DriveLook, canopen_found, rs232_found
+from uwarm_driver.cia402 import statusword_of
 from uwarm_driver.limits import CommandFilter, Limits, inside_pose, limits_from_params, outside
 
-from uwarm_driver import units
+from uwarm_driver import rs232, units
 
 PERIOD = 0.05
 
@@ -148,6 +150,80 @@ def test_a_stop_holds_then_torque_goes_off_after_the_hold_timeout_unless_armed()
     assert no_hold.disarmed_by_deadline
     with pytest.raises(ValueError, match="hold_timeout_s"):
         Engagement.for_period(PERIOD, hold_timeout=math.nan)
+
+
+def test_a_hold_found_at_start_up_is_adopted_with_a_fresh_timeout_and_ends_as_any_hold():
+    """A plant just started that finds the drives holding: HOLDING from now, the reason naming the adoption,
+    its own hold timeout; then torque off at the timeout, or at once on request, or an arming takes over."""
+    e = Engagement.for_period(PERIOD, hold_timeout=10.0)
+    ok, why = e.adopt(100.0, "node 1 QUICK STOP ACTIVE with 0x605A = 6")
+    assert ok and e.holding and e.holds == 1 and e.epoch == 0 and e.hold_left(100.0) == 10.0
+    assert why == e.reason == ("holding: adopted from the drives at start-up (node 1 QUICK STOP ACTIVE with 0x605A = 6)"
+                               ": the drives hold the arm where it is; torque off in 10 s unless armed again")
+    assert e.command(100.5) is False  # commands are ignored while holding
+    assert e.check(109.99) is None and e.check(110.0).startswith(HOLD_TIMEOUT_REASON) and e.state == DISARMED
+    taken = Engagement.for_period(PERIOD, hold_timeout=10.0)
+    taken.adopt(0.0, "found")
+    assert taken.arm(3.0) == (True, "armed (epoch 1): taking over from the hold") and taken.armed
+    off = Engagement.for_period(PERIOD, hold_timeout=10.0)
+    off.adopt(0.0, "found")
+    assert off.disarm("torque off requested", 1.0, off=True)[1].endswith(": torque off") and off.state == DISARMED
+    # only a plant just started adopts; a plant with no hold configured lets go (torque off)
+    assert taken.adopt(4.0, "found")[0] is False and taken.armed
+    faulted = Engagement.for_period(PERIOD)
+    faulted.fault("serial", 0, "port lost")
+    ok, why = faulted.adopt(0.0, "found")
+    assert not ok and "fault active: serial: port lost" in why and faulted.reason == "fault: serial: port lost"
+    no_hold = Engagement.for_period(PERIOD, hold_timeout=0.0)
+    ok, why = no_hold.adopt(0.0, "found")
+    assert not ok and no_hold.state == DISARMED and "plant.hold_timeout_s is 0" in why and why.endswith("torque off")
+    unsure = Engagement.for_period(PERIOD)
+    assert unsure.not_adopted("node 2 would not be holding") == \
+        "start-up: disarmed: the drives' hold not adopted: node 2 would not be holding: torque off"
+    assert unsure.state == DISARMED and unsure.arm(0.0)[0]
+
+
+QSA, OE = statusword_of("QUICK STOP ACTIVE"), statusword_of("OPERATION ENABLED")
+
+
+def test_the_adoption_rule_over_canopen():
+    """HOLDING only if every drive is in QUICK STOP ACTIVE with a 0x605A of 5-8 (CiA 402: stays there); none
+    in QUICK STOP ACTIVE: nothing to adopt; anything between: not confirmed, with the reason."""
+    held = canopen_found([DriveLook(1, QSA, 6), DriveLook(2, QSA, 5)])
+    assert held.adopt
+    assert held.text == "node 1 QUICK STOP ACTIVE with 0x605A = 6; node 2 QUICK STOP ACTIVE with 0x605A = 5"
+    free = canopen_found([DriveLook(1, statusword_of("SWITCH ON DISABLED"), 6), DriveLook(2, None, heard=False)])
+    assert free.verdict == FREE and not free.adopt
+    assert free.text == "node 1 SWITCH ON DISABLED; node 2 not heard (no heartbeat)"
+    for drives, says in [
+        ([DriveLook(1, QSA, 6), DriveLook(2, QSA, 2)], "node 2 would not be holding (0x605A must be 5-8"),
+        ([DriveLook(1, QSA, 6), DriveLook(2, QSA, None)], "node 2 QUICK STOP ACTIVE with 0x605A = unread"),
+        ([DriveLook(1, QSA, 6), DriveLook(2, OE, 6)], "node 2 OPERATION ENABLED: not every drive holds the arm"),
+        ([DriveLook(1, QSA, 6), DriveLook(2, None)], "node 2 did not answer 0x6041: not every drive holds the arm"),
+    ]:
+        found = canopen_found(drives)
+        assert found.verdict == UNCONFIRMED and not found.adopt and says in found.text, (found, says)
+
+
+def _box(holding: bool, *states: str, enabled: bool = False, can_ok: bool = True) -> rs232.Feedback:
+    return rs232.Feedback(tuple(rs232.JointFeedback(0, 0, 0, statusword_of(s)) for s in states), enabled=enabled,
+                          can_ok=can_ok, holding=holding)
+
+
+def test_the_adoption_rule_over_rs232():
+    """HOLDING only if the box says it holds, every drive says QUICK STOP ACTIVE, CAN is up and nothing is
+    enabled; the flag without the statuswords (or these without the flag) is a hold not confirmed."""
+    held = rs232_found(_box(True, "QUICK STOP ACTIVE", "QUICK STOP ACTIVE"))
+    assert held.adopt and held.text == "box holding; joint1 QUICK STOP ACTIVE; joint2 QUICK STOP ACTIVE"
+    assert rs232_found(_box(False, "SWITCHED ON", "FAULT")).verdict == FREE
+    for fb, says in [
+        (_box(True, "QUICK STOP ACTIVE", "SWITCHED ON"), "not every drive is in QUICK STOP ACTIVE"),
+        (_box(False, "QUICK STOP ACTIVE", "QUICK STOP ACTIVE"), "the box does not say it holds"),
+        (_box(True, "QUICK STOP ACTIVE", "QUICK STOP ACTIVE", can_ok=False), "the box reports CAN down"),
+        (_box(True, "QUICK STOP ACTIVE", "QUICK STOP ACTIVE", enabled=True), "the box says its drives are enabled"),
+    ]:
+        found = rs232_found(fb)
+        assert found.verdict == UNCONFIRMED and says in found.text, (found, says)
 
 
 def test_the_deadline_counts_the_plants_own_cycles_so_a_stalled_plant_blames_no_one():

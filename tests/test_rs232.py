@@ -72,6 +72,26 @@ def test_round_trip_both_types():
     assert _accounted(dec)
 
 
+def test_the_hold_flags_round_trip_each_on_a_bit_of_its_own():
+    """The release (torque off: leave a hold) command flag and the holding feedback flag, bit 3 each, beside
+    the others; a command with none of enable, quick stop, release changes nothing at the box (rs232.py)."""
+    cmd_flags = (rs232.CMD_ENABLE, rs232.CMD_QUICK_STOP, rs232.CMD_FAULT_RESET, rs232.CMD_RELEASE)
+    fb_flags = (rs232.FB_ENABLED, rs232.FB_CAN_OK, rs232.FB_WATCHDOG, rs232.FB_HOLDING)
+    for flags in (cmd_flags, fb_flags):
+        assert sorted(flags) == [1, 2, 4, 8]
+    dec = StreamDecoder(expect=(rs232.TYPE_COMMAND,))
+    for k, cmd in enumerate([Command((0, 0), release=True), Command((0, 0), quick_stop=True, fault_reset=True),
+                             Command((0, 0)), Command((5, -5), enable=True)]):
+        (got,) = dec.feed(encode_command(cmd, k))
+        assert decode_command(got.payload) == cmd
+        assert got.payload[0] == (rs232.CMD_RELEASE, rs232.CMD_QUICK_STOP | rs232.CMD_FAULT_RESET, 0,
+                                  rs232.CMD_ENABLE)[k]
+    held = Feedback(_fb().joints, can_ok=True, holding=True)
+    payload = encode_feedback(held, 0)[rs232.HEADER_SIZE:-rs232.CRC_SIZE]
+    assert payload[0] == rs232.FB_CAN_OK | rs232.FB_HOLDING and decode_feedback(payload) == held
+    assert len(payload) == rs232.PAYLOAD_SIZE[rs232.TYPE_FEEDBACK]  # no new bytes: the 9600 bps budget stands
+
+
 def test_byte_by_byte_and_split_reads():
     frames, fbs = _stream(20)
     data = b"".join(frames)

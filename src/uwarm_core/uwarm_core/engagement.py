@@ -9,7 +9,9 @@ missed command deadline stops it; re-arming is always a fresh, explicit request.
   stop): the drives hold their position on their own loop (CiA 402 quick stop that stays in
   QUICK STOP ACTIVE; the RS232 box's quick stop), commands are ignored; after ``hold_timeout_s``
   with nobody arming, torque off (DISARMED). An arming takes over from the hold. A torque-off
-  request (or ``hold_timeout_s`` = 0) goes to DISARMED at once.
+  request (or ``hold_timeout_s`` = 0) goes to DISARMED at once. A plant that starts up and finds
+  its drives already holding the arm (a driver killed, or stopped, while they held) adopts that
+  hold (``adopt``): HOLDING from its start, with a fresh ``hold_timeout_s``.
 - ``FAULT``: zero torque; arming refused until every fault is cleared, which leaves DISARMED.
 
 The command deadline (``deadline_periods`` control periods, 3 by default as the driver had):
@@ -62,6 +64,8 @@ ENGAGEMENT = ParamGroup("the engagement (uwarm_core.engagement; the old deadline
                         (DEADLINE, HOLD_TIMEOUT))
 DEADLINE_CAUSE = "command deadline"  # a deadline stop's reason: "holding: command deadline: ..." (or "disarmed: ...")
 HOLD_TIMEOUT_REASON = "disarmed: hold timeout"  # how the end of an unattended hold begins
+ADOPTED_CAUSE = "adopted from the drives at start-up"  # an adopted hold's reason: "holding: adopted ...: ..."
+NOT_ADOPTED_CAUSE = "the drives' hold not adopted"  # "start-up: disarmed: the drives' hold not adopted: ..."
 
 
 def deadline_periods(params: Mapping[str, Any]) -> float:
@@ -191,11 +195,7 @@ class Engagement:
         ``off`` or no hold is configured; a holding plant with ``off`` goes to torque off now."""
         self.recover_to = ()
         if self.state == ARMED and not off and self.hold_timeout_s > 0:
-            self.state = HOLDING
-            self.holds += 1
-            self._hold_end = now + self.hold_timeout_s
-            self._say(f"holding: {reason}: the drives hold the arm where it is; torque off in "
-                      f"{self.hold_timeout_s:g} s unless armed again")
+            self._hold(reason, now)
             return True, self.reason
         if self.state == HOLDING and not off:
             return True, f"{self.reason} (already holding: {reason})"
@@ -204,6 +204,41 @@ class Engagement:
             self._hold_end = math.inf
         self._say(f"disarmed: {reason}" + (": torque off" if off else ""))
         return True, self.reason
+
+    def _hold(self, reason: str, now: float) -> None:
+        """HOLDING from ``now``: torque off ``hold_timeout_s`` later unless armed."""
+        self.state = HOLDING
+        self.holds += 1
+        self._hold_end = now + self.hold_timeout_s
+        self._say(f"holding: {reason}: the drives hold the arm where it is; torque off in "
+                  f"{self.hold_timeout_s:g} s unless armed again")
+
+    def adopt(self, now: float, found: str) -> tuple[bool, str]:
+        """The plant's start-up found the drives holding the arm (``found`` says how: a driver killed or
+        stopped while they held): HOLDING from ``now``, as if this plant had stopped then, with a fresh
+        ``hold_timeout_s``. Only a plant just started (never armed, no fault) adopts; with no hold
+        configured (``hold_timeout_s`` 0: torque off at every stop) it does not. False: not adopted
+        (the reason says why): the drives must be let go, torque off."""
+        if self.epoch or self.state != DISARMED or self.faults:
+            why = "fault active: " + "; ".join(str(f) for f in self.faults) if self.faults else \
+                f"the plant is {self.state} (epoch {self.epoch}), not just started"
+            msg = f"{NOT_ADOPTED_CAUSE} ({found}): {why}"
+            self.history.append(msg)  # the state's own reason (the fault) stays what it says
+            return False, msg
+        if self.hold_timeout_s <= 0:
+            self._say(f"start-up: disarmed: {NOT_ADOPTED_CAUSE} ({found}): plant.hold_timeout_s is 0 (no hold): "
+                      "torque off")
+            return False, self.reason
+        self._hold(f"{ADOPTED_CAUSE} ({found})", now)
+        return True, self.reason
+
+    def not_adopted(self, why: str) -> str:
+        """The start-up saw a hold it could not confirm (``why``): not adopted, disarmed, torque off."""
+        if self.state == DISARMED:
+            self._say(f"start-up: disarmed: {NOT_ADOPTED_CAUSE}: {why}: torque off")
+        else:
+            self.history.append(f"{NOT_ADOPTED_CAUSE}: {why}")
+        return self.reason
 
     def command(self, now: float) -> bool:
         """A valid command arrived at ``now``: True if it may drive the arm (armed), else it is ignored."""

@@ -18,13 +18,20 @@ detects every error burst up to 16 bits, so any single corrupted byte.
 
 Payloads (units are the drives' own: counts, per-mille of rated torque, see units.py):
 
-- command (5 bytes): flags u8 (bit0 enable: drives may apply torque; bit1 quick stop;
-  bit2 fault reset: the box resets faulted drives), then target torque per joint, i16
-  per-mille of rated torque.
+- command (5 bytes): flags u8 (bit0 enable: drives may apply torque; bit1 quick stop: the
+  drives hold the arm where it is; bit2 fault reset: the box resets faulted drives; bit3
+  release: torque off, the drives leave a hold), then target torque per joint, i16 per-mille
+  of rated torque.
 - feedback (25 bytes): flags u8 (bit0 drives enabled, bit1 CAN ok, bit2 box watchdog
-  tripped), then per joint: position i32 counts (14-bit output encoder, multi-turn),
+  tripped, bit3 holding: the drives hold the arm, a quick stop, the host's or the box
+  watchdog's), then per joint: position i32 counts (14-bit output encoder, multi-turn),
   velocity i16 counts/s (60 r/min = 16384 counts/s fits with 2x headroom), torque i16
   per-mille, statusword u16 (CiA 402 0x6041), error code u16 (CiA 402 0x603F / EMCY).
+
+A hold lasts until a frame asks to leave it: enable (driving again: an arming takes over) or
+release (torque off). A frame with none of enable, quick stop and release keeps a hold under way
+(and withdraws enable from drives that were driving): a driver starting up sends such frames
+until the box's first answer says whether its drives hold (uwarm_driver.adoption).
 
 Budget at 9600 bps 8N1 (10 bit times per byte): 960 B/s, 48 B per 50 ms cycle and
 direction. Command frame 7 + 5 = 12 B (25 %), feedback frame 7 + 25 = 32 B (67 %):
@@ -56,9 +63,11 @@ PAYLOAD_SIZE = {TYPE_COMMAND: _COMMAND.size,
 CMD_ENABLE = 0x01
 CMD_QUICK_STOP = 0x02
 CMD_FAULT_RESET = 0x04
+CMD_RELEASE = 0x08
 FB_ENABLED = 0x01
 FB_CAN_OK = 0x02
 FB_WATCHDOG = 0x04
+FB_HOLDING = 0x08
 
 
 def crc16(data: bytes | bytearray | memoryview) -> int:
@@ -72,6 +81,7 @@ class Command:
     enable: bool = False
     quick_stop: bool = False
     fault_reset: bool = False
+    release: bool = False  # torque off: the drives leave a hold (without it, a frame keeps one)
 
 
 @dataclass(frozen=True)
@@ -89,6 +99,7 @@ class Feedback:
     enabled: bool = False
     can_ok: bool = True
     watchdog: bool = False
+    holding: bool = False  # the box's drives hold the arm (a quick stop)
 
 
 @dataclass(frozen=True)
@@ -113,20 +124,21 @@ def encode_command(cmd: Command, seq: int) -> bytes:
     if len(cmd.torque_permille) != N_JOINTS:
         raise ValueError(f"command needs {N_JOINTS} torques, got {len(cmd.torque_permille)}")
     flags = (CMD_ENABLE if cmd.enable else 0) | (CMD_QUICK_STOP if cmd.quick_stop else 0) \
-        | (CMD_FAULT_RESET if cmd.fault_reset else 0)
+        | (CMD_FAULT_RESET if cmd.fault_reset else 0) | (CMD_RELEASE if cmd.release else 0)
     return encode_frame(TYPE_COMMAND, seq, _COMMAND.pack(flags, *(_clamp_i16(t) for t in cmd.torque_permille)))
 
 
 def decode_command(payload: bytes) -> Command:
     flags, *tau = _COMMAND.unpack(payload)
     return Command(tuple(tau), enable=bool(flags & CMD_ENABLE), quick_stop=bool(flags & CMD_QUICK_STOP),
-                   fault_reset=bool(flags & CMD_FAULT_RESET))
+                   fault_reset=bool(flags & CMD_FAULT_RESET), release=bool(flags & CMD_RELEASE))
 
 
 def encode_feedback(fb: Feedback, seq: int) -> bytes:
     if len(fb.joints) != N_JOINTS:
         raise ValueError(f"feedback needs {N_JOINTS} joints, got {len(fb.joints)}")
-    flags = (FB_ENABLED if fb.enabled else 0) | (FB_CAN_OK if fb.can_ok else 0) | (FB_WATCHDOG if fb.watchdog else 0)
+    flags = (FB_ENABLED if fb.enabled else 0) | (FB_CAN_OK if fb.can_ok else 0) | (FB_WATCHDOG if fb.watchdog else 0) \
+        | (FB_HOLDING if fb.holding else 0)
     body = _FEEDBACK_FLAGS.pack(flags) + b"".join(
         _JOINT_FEEDBACK.pack(max(-2**31, min(2**31 - 1, j.position_counts)), _clamp_i16(j.velocity_counts_s),
                              _clamp_i16(j.torque_permille), j.statusword & 0xFFFF, j.error_code & 0xFFFF)
@@ -139,7 +151,7 @@ def decode_feedback(payload: bytes) -> Feedback:
     joints = tuple(JointFeedback(*_JOINT_FEEDBACK.unpack_from(payload, _FEEDBACK_FLAGS.size + i * _JOINT_FEEDBACK.size))
                    for i in range(N_JOINTS))
     return Feedback(joints, enabled=bool(flags & FB_ENABLED), can_ok=bool(flags & FB_CAN_OK),
-                    watchdog=bool(flags & FB_WATCHDOG))
+                    watchdog=bool(flags & FB_WATCHDOG), holding=bool(flags & FB_HOLDING))
 
 
 @dataclass
