@@ -13,11 +13,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "uwarm_driv
 import itertools
 
 from support import make_test_plant, wait_until
+from uwarm_driver.adoption import FREE, HOLDING, UNCONFIRMED
 from uwarm_driver.serial_link import SerialConfig, SerialLink
 from uwarm_virtual.link_timing import rs232_timing
 from uwarm_virtual.serial_box import VirtualSerialBox
 
-from uwarm_driver import cia402
+from uwarm_driver import cia402, rs232
 
 ROOT = Path(__file__).resolve().parents[1]
 RATED = (6.8, 4.2)
@@ -45,10 +46,21 @@ def box(tmp_path, request):
     b.stop()
 
 
+def _look(link: SerialLink, box: VirtualSerialBox) -> None:
+    """A new link's first exchange: its frame changes nothing (no enable, quick stop or release); the box's
+    answer is what it found. Then the next period (the box steps its plant once a period)."""
+    _exchange(link, (3.4, -2.1))
+    cmd = box.last_command
+    assert link.found is not None and not (cmd.enable or cmd.quick_stop or cmd.release), cmd
+    time.sleep(box.period)
+
+
 def test_torque_and_feedback_over_the_pty(box):
     link = SerialLink(SerialConfig(str(box.link), RATED))
     link.start()
-    assert link.connected
+    assert link.connected and link.found is None  # not looked yet
+    _look(link, box)
+    assert link.found.verdict == FREE and link.found.text == "box not holding; joint1 SWITCHED ON; joint2 SWITCHED ON"
     _exchange(link, (3.4, -2.1), n=3)
     assert box.last_command.torque_permille == (500, -500) and box.last_command.enable
     r = link.readings()
@@ -128,34 +140,105 @@ def _wait(cond, timeout: float = 5.0) -> bool:
     return wait_until(cond, timeout)
 
 
-def test_box_watchdog_zeroes_torque_and_needs_a_fresh_enable(tmp_path):
-    """No valid command frame for the box's watchdog time: it zeroes the torque by itself, flags the trip
-    in every feedback frame (a fault for the driver), ignores enable until a frame without it, and the
+def _send(link: SerialLink, cmd: rs232.Command) -> rs232.Feedback:
+    """One command frame as a host writes it (whatever the link itself would send), and the box's answer."""
+    before = link.decoder.stats.frames_ok
+    link.port.write(rs232.encode_command(cmd, link.seq))
+    link.seq = (link.seq + 1) & 0xFF
+    assert _wait(lambda: (link.read(), link.decoder.stats.frames_ok > before)[1]), "no feedback from the box"
+    return link.feedback
+
+
+def _driving_then_killed(b: VirtualSerialBox, watchdog_s: float) -> SerialLink:
+    """A host drives the box, then dies without a last frame: the box's watchdog trips and its drives hold.
+    Returns the next host's link, started (its port open, nothing sent)."""
+    link = SerialLink(SerialConfig(str(b.link), RATED, watchdog_s=watchdog_s))
+    link.start()
+    _look(link, b)
+    _exchange(link, (1.0, 1.0), n=2)
+    assert b.held_torque() == pytest.approx([1.0, 1.0], abs=0.01) and not b.tripped
+    assert _wait(lambda: b.tripped)  # the host goes silent: the box's own clock trips it
+    assert b.held_torque() == [0.0, 0.0] and b.drives_hold and b.last_trip_age >= watchdog_s - 1e-9
+    link.port.close()  # killed: no last frame
+    nxt = SerialLink(SerialConfig(str(b.link), RATED, watchdog_s=watchdog_s))
+    nxt.start()
+    return nxt
+
+
+def test_box_watchdog_holds_and_needs_a_fresh_enable(tmp_path):
+    """No valid command frame for the box's watchdog time: it stops by itself (its drives hold), flags the
+    trip in every feedback frame (a fault for the driver), ignores enable until a frame without it, and the
     next enable drives again."""
     b = VirtualSerialBox(make_test_plant(), 0.05, RATED, tmp_path / "ttyUWARM", watchdog_s=0.2).start()
-    link = SerialLink(SerialConfig(str(b.link), RATED, watchdog_s=0.2))
+    link = _driving_then_killed(b, 0.2)
     try:
-        link.start()
-        _exchange(link, (1.0, 1.0), n=2)
-        assert b.held_torque() == pytest.approx([1.0, 1.0], abs=0.01) and not b.tripped
-        # the host goes silent: the box's own clock trips it
-        assert _wait(lambda: b.tripped)
-        assert b.held_torque() == [0.0, 0.0] and b.watchdog_trips == 1 and b.last_trip_age >= 0.2 - 1e-9
-        # the host was killed (its port closed, no last frame); a new one counts its frames from 0 again, and
-        # it enables at once: refused, and the flag says why
-        link.port.close()
-        link = SerialLink(SerialConfig(str(b.link), RATED, watchdog_s=0.2))
-        link.start()
-        _exchange(link, (1.0, 1.0))
-        assert b.held_torque() == [0.0, 0.0] and link.feedback.watchdog and not link.feedback.enabled
+        assert b.watchdog_trips == 1
+        # a new host counts its frames from 0 again, and (unlike the driver's link, which looks first) it
+        # enables at once: refused, and the flag says why; the drives hold on
+        fb = _send(link, rs232.Command((147, 238), enable=True))
+        assert b.held_torque() == [0.0, 0.0] and fb.watchdog and not fb.enabled and fb.holding
         ev = link.poll()
         assert any(e.kind == "fault" and e.source == "box" and e.code == cia402.EMCY_HEARTBEAT for e in ev), ev
         assert not link.faults_gone("box")
-        # a frame without enable (the disarmed driver's) clears it; the next enable drives
+        # a frame without enable clears it (the hold goes on: that frame does not release); the next enable drives
+        fb = _send(link, rs232.Command((0, 0)))
+        assert not b.tripped and not fb.watchdog and fb.holding and link.faults_gone("box")
+        time.sleep(b.period)
+        fb = _send(link, rs232.Command((147, 238), enable=True))
+        assert b.held_torque() == pytest.approx([1.0, 1.0], abs=0.01) and fb.enabled and not fb.holding
+    finally:
+        link.close()
+        b.stop()
+
+
+def test_a_restarted_link_finds_the_box_holding_and_adopts_its_hold(tmp_path):
+    """The box holds after its watchdog (the driver killed): a new link's first frames change nothing, so the
+    hold goes on (the box's own hold time still counting) and its answer says holding: adopted. The link's
+    hold frames make it the host's hold (no end of the box's own); an enable takes over (torque again); a
+    disarmed link's frame releases it: torque off."""
+    b = VirtualSerialBox(make_test_plant(), 0.05, RATED, tmp_path / "ttyUWARM", watchdog_s=0.2, hold_s=30.0).start()
+    link = _driving_then_killed(b, 0.2)
+    try:
+        link.cycle([1.0, 1.0], enable=True)  # whatever the driver asks before the first answer: nothing ends a hold
+        link.await_feedback(1.0)
+        assert not (b.last_command.enable or b.last_command.release or b.last_command.quick_stop)
+        assert link.found.verdict == HOLDING, link.found
+        assert link.found.text == ("box holding; joint1 QUICK STOP ACTIVE; joint2 QUICK STOP ACTIVE")
+        assert b.drives_hold and b.hold_end is not None and not b.tripped  # the box's hold, its clock running
+        assert [e for e in link.poll() if e.kind == "fault"] == []  # the looking frame reset the watchdog's flag
+        link.cycle([1.0, 1.0], enable=False, hold=True)
+        link.await_feedback(1.0)
+        assert b.last_command.quick_stop and b.drives_hold and b.hold_end is None  # the host's hold now
+        assert b.held_torque() == [0.0, 0.0] and link.feedback.holding
+        time.sleep(b.period)
+        _exchange(link, (1.0, 1.0))  # an arming: enable ends the hold, the torque is the host's
+        assert b.held_torque() == pytest.approx([1.0, 1.0], abs=0.01) and not b.drives_hold
+        _exchange(link, (1.0, 1.0), enable=False)  # disarmed: the release flag
+        assert b.last_command.release and not b.drives_hold and b.held_torque() == [0.0, 0.0]
+        link.cycle([0.0, 0.0], enable=False, hold=True)  # a hold, then torque off (a hold timeout, disarm --off)
+        link.await_feedback(1.0)
+        assert b.drives_hold
         _exchange(link, (0.0, 0.0), enable=False)
-        assert not b.tripped and not link.feedback.watchdog and link.faults_gone("box")
-        _exchange(link, (1.0, 1.0))
-        assert b.held_torque() == pytest.approx([1.0, 1.0], abs=0.01) and link.feedback.enabled
+        assert not b.drives_hold and not link.feedback.holding
+    finally:
+        link.close()
+        b.stop()
+
+
+def test_a_box_hold_the_link_cannot_confirm_is_not_adopted(tmp_path):
+    """The box says its drives hold, but one of them is faulted (its statusword FAULT): no hold of the arm the
+    driver can adopt; the link says why, and its next (disarmed) frame releases the box: torque off."""
+    b = VirtualSerialBox(make_test_plant(), 0.05, RATED, tmp_path / "ttyUWARM", watchdog_s=0.2).start()
+    link = _driving_then_killed(b, 0.2)
+    try:
+        b.inject_fault(1, 0x2310)
+        link.cycle([0.0, 0.0], enable=False)
+        link.await_feedback(1.0)
+        assert link.found.verdict == UNCONFIRMED and b.drives_hold
+        assert link.found.text == ("box holding; joint1 QUICK STOP ACTIVE; joint2 FAULT: not every drive is in "
+                                   "QUICK STOP ACTIVE")
+        _exchange(link, (0.0, 0.0), enable=False)
+        assert b.last_command.release and not b.drives_hold
     finally:
         link.close()
         b.stop()

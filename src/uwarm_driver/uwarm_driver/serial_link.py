@@ -9,7 +9,12 @@ doubling to ``backoff_max``). The clock is injected so tests can check the retry
 sleeping.
 
 A hold (the plant's stop) is the command frame's quick-stop flag with zero torque: the box's
-drives hold the arm on their own loop for as long as such frames come.
+drives hold the arm on their own loop until a frame asks them to leave it, enable (an arming) or
+release (torque off, every frame of a disarmed or faulted driver).
+At start-up the link looks before it commands: until the box's first answer, its frames carry
+none of enable, quick stop and release, which leave a hold under way as it is (a previous driver
+killed while the box held, its watchdog's hold); that answer's holding flag and statuswords are
+what it found (``found``, uwarm_driver.adoption's verdict): adopted, its next frames hold.
 The box has a watchdog of its own (``watchdog_s``, config/driver.yaml ``rs232.watchdog_s``):
 no valid command frame for that long and it stops by itself: its drives hold the arm for the box's
 hold time (``plant.hold_timeout_s``), then torque off. It says so in every feedback frame (flag
@@ -31,6 +36,7 @@ from uwarm_core.engagement import deadline_periods
 
 from . import cia402 as cia
 from . import rs232, units
+from .adoption import Found, rs232_found
 from .cia402 import state_of
 from .driver_params import RS232
 from .serial_port import PortBusyError, explain, open_port
@@ -70,6 +76,7 @@ class SerialLink(Transport):
         self.decoder = rs232.StreamDecoder(expect=(rs232.TYPE_FEEDBACK,))
         self.seq = 0
         self.holding = False  # the last frame asked the box to hold (its quick-stop flag)
+        self._found: Found | None = None  # what the box's first answer said (None: none yet, still looking)
         self.feedback: rs232.Feedback | None = None
         self.feedback_time: float | None = None
         self.awaiting_since: float | None = None  # when the oldest unanswered command was sent
@@ -145,18 +152,29 @@ class SerialLink(Transport):
             self.feedback = rs232.decode_feedback(frame.payload)
             self.feedback_time = self.clock()
             self.awaiting_since = None
+            if self._found is None:  # the first answer, to a frame that changed nothing: what the box was doing
+                self._found = rs232_found(self.feedback)
+
+    @property
+    def found(self) -> Found | None:
+        return self._found
 
     def cycle(self, torque_nm: Sequence[float], enable: bool, hold: bool = False) -> None:
-        """One command frame; ``hold``: the quick-stop flag, zero torque, the box's drives holding."""
-        self.holding = hold
+        """One command frame; ``hold``: the quick-stop flag, zero torque, the box's drives holding; neither
+        ``enable`` nor ``hold``: the release flag, torque off. Until the box's first answer (``found``), a
+        frame that changes nothing (none of the three flags): a hold under way is not ended unseen."""
         if self.port is None:
             self._try_open()
             if self.port is None:
                 return
+        looking = self._found is None
+        enable, hold = enable and not looking, hold and not looking
+        self.holding = hold
         permille = tuple(units.nm_to_permille(t if math.isfinite(t) and enable and not hold else 0.0, r)
                          for t, r in zip(torque_nm, self.cfg.rated_torque_nm, strict=True))
         frame = rs232.encode_command(rs232.Command(permille, enable=enable and not hold, quick_stop=hold,
-                                                   fault_reset=self._reset_request), self.seq)
+                                                   fault_reset=self._reset_request,
+                                                   release=not (enable or hold or looking)), self.seq)
         self._reset_request = False
         self.seq = (self.seq + 1) & 0xFF
         try:

@@ -9,8 +9,10 @@ python-can or canopen.
 
 The driver's cycle, whatever the wire: ``poll()`` (faults, warnings, clears since the last call),
 ``cycle(torque, enable)`` (one command to every joint), ``await_feedback(timeout)`` (this cycle's
-answer), ``readings()``. Around it: ``start``, ``reset_faults`` / ``faults_gone``, ``health``
-(counters for /diagnostics), ``services`` (extra Trigger services, e.g. a virtual fault), ``close``.
+answer), ``readings()``. Around it: ``start``, ``found`` (whether the drives were found holding the
+arm at start-up, before anything was commanded that would end a hold: uwarm_driver.adoption) and
+``release`` (let such a hold go), ``reset_faults`` / ``faults_gone``, ``health`` (counters for
+/diagnostics), ``services`` (extra Trigger services, e.g. a virtual fault), ``close``.
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ from typing import Any, ClassVar
 
 from uwarm_core.config import ConfigError, get_str
 from uwarm_core.params import ParamGroup
+
+from .adoption import NOT_LOOKED, Found
 
 
 @dataclass
@@ -79,6 +83,18 @@ class Transport(ABC):
     @abstractmethod
     def start(self) -> None:
         """Bring the hardware up (raise with the reason if it does not come)."""
+
+    @property
+    def found(self) -> Found | None:
+        """What start-up found the drives doing (uwarm_driver.adoption), once known (None: not yet, e.g. the RS232
+        box's first answer still to come). Until then the transport commands nothing that would end a hold.
+        With ``found.adopt``, the transport holds the drives (its cycles with ``hold``) until told otherwise."""
+        return NOT_LOOKED
+
+    def release(self) -> None:
+        """A hold found at start-up is not adopted (the plant's engagement refused it): let the drives go, torque
+        off, as the usual start-up leaves them. (A transport that finds none has none to let go.)"""
+        return
 
     @abstractmethod
     def cycle(self, torque_nm: Sequence[float], enable: bool, hold: bool = False) -> None:

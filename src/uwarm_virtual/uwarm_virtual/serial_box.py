@@ -11,10 +11,13 @@ clock (``plant_clock.PlantClock``, as the CAN drives' SYNC does), and a feedback
 back from the state after it. Without frames the clock steps the plant on with the torque held.
 
 Hold: a frame with the quick-stop flag makes the box quick-stop its drives, which hold the arm
-on their own loop (the plant's ``drive_hold``) for as long as such frames come; a frame without
-it ends the hold (enable: torque again; neither: torque off).
+on their own loop (the plant's ``drive_hold``) until a frame asks them to leave it: enable (torque
+again) or release (torque off). A frame with none of the three keeps the hold (a driver starting
+up looks before it commands: rs232.py), and every feedback frame says whether the drives hold
+(``holding``, their statuswords QUICK STOP ACTIVE).
 Watchdog (``watchdog_s``): driving or holding, and no valid (CRC-good) command frame for that
-long, the box trips by itself: its drives hold the arm for ``hold_s`` (then torque off),
+long, the box trips by itself: its drives hold the arm for ``hold_s`` (then torque off; a host's
+quick-stop frame makes it the host's hold again, with no end of the box's own),
 ``watchdog`` set in every feedback frame, and enable is ignored until a frame comes without it
 (the host has seen the trip and withdrawn enable); the next enable then drives again. A frame
 after a silence that long starts a new session: the host's sequence counter is taken afresh (a
@@ -267,8 +270,8 @@ class VirtualSerialBox:
                 self.tripped = False
                 self.on_event("info", "box watchdog reset by a frame without enable: the next enable drives again")
             self.enabled = cmd.enable and not cmd.quick_stop and not self.tripped  # tripped: a fresh enable only
-            # the host's hold, or the watchdog's kept until the host says otherwise: enable, or torque off
-            self.drives_hold = cmd.quick_stop or (self.drives_hold and self.tripped)
+            # the host's hold, or the watchdog's, kept until a frame asks to leave it: enable, or release
+            self.drives_hold = cmd.quick_stop or (self.drives_hold and not self.enabled and not cmd.release)
             if cmd.quick_stop or not self.drives_hold:
                 self.hold_end = None
             self.target = list(cmd.torque_permille)
@@ -285,7 +288,8 @@ class VirtualSerialBox:
                                                       SW_QUICK_STOP if self.drives_hold else SW_SWITCHED_ON)
                 joints.append(rs.JointFeedback(units.rad_to_counts(q[i]), units.rad_s_to_velocity(dq[i]),
                                                units.nm_to_permille(applied[i], r), sw, self.errors[i]))
-            fb = rs.Feedback(tuple(joints), enabled=self.enabled, can_ok=True, watchdog=self.tripped)
+            fb = rs.Feedback(tuple(joints), enabled=self.enabled, can_ok=True, watchdog=self.tripped,
+                             holding=self.drives_hold)
             out = rs.encode_feedback(fb, self.seq)
             self.seq = (self.seq + 1) & 0xFF
             return out
