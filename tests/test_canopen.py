@@ -13,6 +13,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "uwarm_driver"))
 
 from support import make_test_plant, wait_until
+from uwarm_driver.adoption import FREE, HOLDING, UNCONFIRMED
 from uwarm_driver.canopen_drive import CanopenConfig, CanopenError, CanopenTransport, next_controlword
 from uwarm_driver.cia402 import STATUSWORD_STATES, state_of
 from uwarm_virtual.can_drives import VirtualCanArm, next_state
@@ -79,6 +80,8 @@ def test_bring_up_to_operation_enabled_with_pdo_mapping(rig):
     arm, t, _ = rig
     t.start()
     assert [d.state for d in arm.drives] == ["OPERATION ENABLED"] * 2
+    # freshly powered drives send no heartbeat (0x1017 = 0): no master configured them, none holds
+    assert t.found.verdict == FREE and "node 1 not heard" in t.found.text
     for d in arm.drives:
         assert d.node.nmt.state == "OPERATIONAL"
         # the mapping was written over SDO into the device's own OD
@@ -195,15 +198,18 @@ def test_master_heartbeat_lost_the_drives_stop_on_their_own(rig, option, state):
     assert {e.source for e in ev if e.code == cia402.EMCY_HEARTBEAT} == {"joint1", "joint2"}, ev
 
 
-def test_after_a_lost_master_the_drive_needs_a_fresh_start(rig):
-    """Quick-stopped for a lost master, a drive does not go back to torque when the heartbeat and the
-    cyclic 'enable operation' resume; the master's fresh start (fault reset / bring-up through SWITCH ON
-    DISABLED) enables it again."""
+def test_after_a_lost_master_the_drive_holds_until_a_fault_reset(rig):
+    """Quick-stopped for a lost master, a drive would take enable operation back to torque (CiA 402
+    transition 16): the master, back with its heartbeat and cyclic commands, sends such a drive the
+    quick stop command instead (it knows from the EMCY), armed or not, so it holds; the fault reset
+    (through SWITCH ON DISABLED) enables it again, with target 0."""
     arm, t, _ = rig
     t.start()
     _alive_until(t, arm, 2)
     assert _wait(lambda: all(d.heartbeat_trips == 1 for d in arm.drives), 5.0)
-    _alive_until(t, arm, arm.drives[0].heartbeats_seen + 2)  # the master is back, RPDO says enable operation
+    assert _wait(lambda: all(d.stopped_itself for d in t.drives))  # their EMCY 0x8130, heard
+    _alive_until(t, arm, arm.drives[0].heartbeats_seen + 2)  # the master is back, cycling armed
+    assert all(d.controlword == 0x0002 for d in arm.drives)  # its RPDO: quick stop
     assert [d.state for d in arm.drives] == ["QUICK STOP ACTIVE"] * 2 and arm.held_torque() == [0.0, 0.0]
     assert any(e.source == "joint1" and e.kind == "fault" for e in t.poll())
     assert not t.faults_gone("joint1")
@@ -245,15 +251,97 @@ def test_a_second_master_is_refused_and_a_dead_masters_drives_are_taken_over(rig
     finally:
         stop.set()
         cycling.join(timeout=2.0)
-    # The first master dies without a word: the drives stop on their own, and stay OPERATIONAL.
+    # The first master dies without a word: the drives stop on their own, holding, and stay OPERATIONAL.
     assert _wait(lambda: all(d.heartbeat_trips == 1 for d in arm.drives), 5.0)
     assert all(d.node.nmt.state == "OPERATIONAL" for d in arm.drives)
     third = CanopenTransport(dataclasses.replace(first.cfg), bus=can.Bus(interface="virtual", channel=channel))
     try:
-        third.start()
-        assert [d.state for d in arm.drives] == ["OPERATION ENABLED"] * 2 and arm.held_torque() == [0.0, 0.0]
+        third.start()  # takes them over: configured afresh (it watches the drives, they watch it), still holding
+        assert third.found.verdict == HOLDING, third.found
+        assert third.found.text == "node 1 QUICK STOP ACTIVE with 0x605A = 6; node 2 QUICK STOP ACTIVE with 0x605A = 6"
+        assert all(d.holding for d in arm.drives) and all(d.consumer == (127, 200) for d in arm.drives)
+        for _ in range(4):  # its cycles hold (the quick stop command): no fault, nothing applied but the hold
+            _cycle_as(third, arm, (2.0, -1.0), enable=False, hold=True)
+        assert all(d.holding for d in arm.drives) and arm.held_torque() == [0.0, 0.0]
+        with arm.lock:
+            assert arm.plant.drive_hold.any  # the plant's joints held on the drives' loop
+        assert [e for e in third.poll() if e.kind == "fault"] == []
+        # an arming takes over: enable operation, CiA 402 transition 16, with the new master's torque only
+        _cycle_as(third, arm, (1.0, -0.5), enable=True)
+        assert [d.state for d in arm.drives] == ["OPERATION ENABLED"] * 2
+        assert arm.held_torque() == pytest.approx([1.0, -0.5], abs=0.01)
     finally:
         third.close()
+
+
+def _cycle_as(t: CanopenTransport, arm: VirtualCanArm, tau, enable: bool, hold: bool = False) -> None:
+    k = arm.syncs
+    t.cycle(list(tau), enable=enable, hold=hold)
+    assert _wait(lambda: arm.syncs > k), "virtual drive did not see the SYNC"
+    t.await_feedback(0.5)
+
+
+def _killed_while_holding(arm: VirtualCanArm, t: CanopenTransport) -> None:
+    """``t`` drives the arm, then dies without a word: the drives quick-stop by themselves and hold."""
+    trips = [d.heartbeat_trips for d in arm.drives]
+    t.start()
+    _alive_until(t, arm, max(d.heartbeats_seen for d in arm.drives) + 2)
+    t.network.disconnect()
+    assert _wait(lambda: all(d.heartbeat_trips > n for d, n in zip(arm.drives, trips, strict=True)), 5.0)
+    assert [d.state for d in arm.drives] == ["QUICK STOP ACTIVE"] * 2
+
+
+def _restart(t: CanopenTransport, channel: str) -> CanopenTransport:
+    import dataclasses
+
+    return CanopenTransport(dataclasses.replace(t.cfg), bus=can.Bus(interface="virtual", channel=channel))
+
+
+def test_a_hold_the_master_cannot_confirm_is_not_adopted_and_the_drives_are_let_go(rig):
+    """A drive in QUICK STOP ACTIVE whose 0x605A is not 5-8 would not be holding (CiA 402: the stop ends in
+    SWITCH ON DISABLED), and one drive holding beside one that does not is no hold of the arm: the new
+    master says so and brings the drives up as usual (torque off, target 0)."""
+    arm, first, channel = rig
+    _killed_while_holding(arm, first)
+    arm.drives[1].node.sdo[cia402.QUICK_STOP_OPTION].raw = 2  # bad input: QUICK STOP ACTIVE, not a holding code
+    second = _restart(first, channel)
+    try:
+        second.start()
+        assert second.found.verdict == UNCONFIRMED and "node 2 QUICK STOP ACTIVE with 0x605A = 2" in second.found.text
+        assert "node 2 would not be holding (0x605A must be 5-8" in second.found.text, second.found.text
+        assert [d.state for d in arm.drives] == ["OPERATION ENABLED"] * 2 and arm.held_torque() == [0.0, 0.0]
+    finally:
+        second.close()
+    # one drive holding, the other disabled (its power stage off): not a hold of the arm either
+    arm.drives[1].node.sdo[cia402.QUICK_STOP_OPTION].raw = 6
+    third = _restart(first, channel)
+    _killed_while_holding(arm, third)
+    arm.drives[1].apply_controlword(0x0000)  # disable voltage: SWITCH ON DISABLED
+    fourth = _restart(first, channel)
+    try:
+        fourth.start()
+        assert fourth.found.verdict == UNCONFIRMED and "not every drive holds" in fourth.found.text, fourth.found
+        assert "node 2 SWITCH ON DISABLED" in fourth.found.text
+        assert [d.state for d in arm.drives] == ["OPERATION ENABLED"] * 2 and arm.held_torque() == [0.0, 0.0]
+    finally:
+        fourth.close()
+
+
+def test_an_adopted_hold_the_plant_refuses_is_released(rig):
+    """Adopted by the transport but refused by the plant (no hold configured): ``release`` brings the
+    drives up through SWITCH ON DISABLED, target 0: torque off, and the next cycles no longer hold."""
+    arm, first, channel = rig
+    _killed_while_holding(arm, first)
+    second = _restart(first, channel)
+    try:
+        second.start()
+        assert second.found.adopt
+        second.release()
+        assert [d.state for d in arm.drives] == ["OPERATION ENABLED"] * 2 and not second.holding
+        _cycle_as(second, arm, (2.0, -1.0), enable=False)
+        assert arm.held_torque() == [0.0, 0.0] and not any(d.holding for d in arm.drives)
+    finally:
+        second.close()
 
 
 def test_virtual_plant_keeps_its_own_time_without_a_master():

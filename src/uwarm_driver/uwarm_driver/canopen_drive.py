@@ -4,7 +4,16 @@ Start-up (``CanopenTransport.start``) first looks at the bus for ``bus_check_s``
 command, an RPDO to one of our drives or a heartbeat of our master node id means another master
 runs these drives, and the start is refused, naming what was heard (one master per bus). Drives
 that report OPERATIONAL with no master heard are a master that died (they quick-stopped on losing
-its heartbeat): they are taken over by the reset below. Then, per drive:
+its heartbeat): they are taken over by the reset below.
+
+Before anything is sent that could end a hold, each drive heard in that time (its heartbeat) is
+asked over SDO for its statusword (0x6041) and quick stop option (0x605A): drives that all hold the
+arm (QUICK STOP ACTIVE, 0x605A 5-8) are adopted (``found``, uwarm_driver.adoption): the start-up
+below runs but for step 4's enabling, the quick stop command (controlword 0x0002, target torque 0)
+goes instead, over SDO and in the cyclic RPDO, and the drives hold on until an arming enables them
+(CiA 402 transition 16) or ``release`` brings them up as usual. An NMT reset of communication does
+not end a hold: CiA 402's state machine is the application's, and 0x6007's quick stop on a reset
+leaves a drive in QUICK STOP ACTIVE there. Then, per drive:
 
 1. NMT reset communication, wait for the boot-up message (the drive is PRE-OPERATIONAL).
 2. SDO: check 0x1000 is a CiA 402 device, 0x6076 (rated torque) equals the config and 0x608F
@@ -23,13 +32,17 @@ its heartbeat): they are taken over by the reset below. Then, per drive:
    object's data type in the EDS.
 4. NMT start (OPERATIONAL), then the CiA 402 state machine over SDO to OPERATION ENABLED
    (shutdown, switch on, enable operation; fault reset first if the drive is in FAULT),
-   using the library's transition table (canopen.profiles.p402.State402).
+   using the library's transition table (canopen.profiles.p402.State402); adopting a hold, the
+   quick stop command instead.
 
 Every period (``cycle``): RPDO1 per drive (controlword + per-mille torque), then SYNC, and
 the master's heartbeat when due. Armed or disarmed, the controlword is enable operation (the
 target torque zero unless armed); a hold is the quick stop command, target zero, and the drives
 hold on their own loop until enable operation takes them back (CiA 402 transition 16). The
-heartbeat goes every ``master_heartbeat_ms``, state OPERATIONAL. It is sent
+heartbeat goes every ``master_heartbeat_ms``, state OPERATIONAL. A drive that quick-stopped by
+itself (it lost our heartbeat: its EMCY 0x8130, or QUICK STOP ACTIVE we did not ask for) is sent the
+quick stop command, whatever the cycle asks, until a fault reset brings it up again: CiA 402 lets
+enable operation end its hold (transition 16), and only an arming may. The heartbeat is sent
 from the cycle, not from a timer thread of its own, so it stops when the control loop stops,
 not only when the process dies: a driver that is killed, crashes, hangs or loses its cable
 goes silent, and each drive quick-stops on its own after its consumer time. The drives
@@ -55,11 +68,13 @@ import can
 import canopen
 from canopen.emcy import EmcyError
 from canopen.profiles.p402 import State402
+from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 from uwarm_core.engagement import deadline_periods
 from uwarm_core.paths import package_file
 
 from . import cia402 as cia
 from . import units
+from .adoption import UNCONFIRMED, DriveLook, Found, canopen_found
 from .canbus import UDP_MULTICAST, open_bus
 from .cia402 import OPERATION_ENABLED, state_of
 from .driver_params import CANOPEN
@@ -146,6 +161,7 @@ class _Drive:
     emcy: list[tuple[int, str]] = field(default_factory=list)
     error_code: int = 0
     error_text: str = ""
+    stopped_itself: bool = False         # quick-stopped on losing us: held until a fault reset (see cycle)
     booted: threading.Event = field(default_factory=threading.Event)
 
 
@@ -213,6 +229,7 @@ class CanopenTransport(Transport):
         self._quick_stop = False     # whether the last cycle asked the drives for a quick stop (a hold)
         self._hold_cycle = -1000     # the last cycle that did: a TPDO may show its QUICK STOP ACTIVE a cycle later
         self._cycle_start = 0.0      # when the last cycle began
+        self._found: Found | None = None  # what start-up found the drives doing (uwarm_driver.adoption)
 
     @property
     def mode(self) -> str:
@@ -236,11 +253,45 @@ class CanopenTransport(Transport):
             node = canopen.RemoteNode(node_id, cfg.eds)
             self.network.add_node(node)
             self.drives.append(_Drive(node, rated))
+        found = canopen_found([self._look(d, d.node.id in watch.drives) for d in self.drives])
         for i, d in enumerate(self.drives):
-            self._bring_up(i, d)
+            self._bring_up(i, d, hold=found.adopt)
+        if found.adopt:
+            left = [f"node {d.node.id} {state_of(d.statusword)}" for d in self.drives
+                    if state_of(d.statusword) != "QUICK STOP ACTIVE"]
+            if left:  # it let go while being configured: not a hold to adopt any more
+                found = Found(UNCONFIRMED, f"{found.text}; then, configured: " + "; ".join(left))
+                self.release()
+        self._found = found
         self.started = True
 
-    def _bring_up(self, i: int, d: _Drive) -> None:
+    def _look(self, d: _Drive, heard: bool) -> DriveLook:
+        """Drive ``d`` as it is, before we send it anything: its statusword and quick stop option (SDO), if
+        its heartbeat was heard (a drive that sends none is not under a master's configuration)."""
+        if not heard:
+            return DriveLook(d.node.id, None, heard=False)
+        try:
+            sw = int(d.node.sdo[cia.STATUSWORD].raw)
+        except (SdoCommunicationError, SdoAbortedError):
+            return DriveLook(d.node.id, None)
+        try:
+            option = int(d.node.sdo[cia.QUICK_STOP_OPTION].raw)
+        except (SdoCommunicationError, SdoAbortedError):
+            option = None
+        return DriveLook(d.node.id, sw, option)
+
+    @property
+    def found(self) -> Found | None:
+        return self._found
+
+    def release(self) -> None:
+        """Let go of the drives' hold found at start-up: each through SWITCH ON DISABLED to OPERATION ENABLED,
+        target torque 0 (torque off), as the usual start-up leaves them."""
+        self._quick_stop = False
+        for i in range(len(self.drives)):
+            self.enable(i)
+
+    def _bring_up(self, i: int, d: _Drive, hold: bool = False) -> None:
         cfg, node = self.cfg, d.node
         # callbacks first: the boot-up may come back before a wait would start (a race in
         # NmtMaster.wait_for_bootup on a fast bus)
@@ -278,7 +329,19 @@ class CanopenTransport(Transport):
         node.nmt.state = "OPERATIONAL"
         with self._lock:  # grace: the first heartbeat in OPERATIONAL is one heartbeat time away
             d.heartbeat_time, d.heartbeat_state = self.clock(), None
-        self.enable(i)
+        if hold:
+            self._keep_hold(d)
+        else:
+            self.enable(i)
+
+    def _keep_hold(self, d: _Drive) -> None:
+        """Adopting a hold: drive ``d`` told to go on holding (the quick stop command, over SDO and in the cyclic
+        RPDO, target torque 0: an arming's enable operation must not find a dead master's last target)."""
+        d.command[cia.TARGET_TORQUE].raw = 0
+        d.node.sdo[cia.TARGET_TORQUE].raw = 0
+        self._write_controlword(d, State402.CW_QUICK_STOP)
+        d.statusword = d.node.sdo[cia.STATUSWORD].raw
+        self._quick_stop, self._hold_cycle = True, self.cycles  # our hold now: not a drive stopped by itself
 
     def _map_pdos(self, d: _Drive) -> None:
         """The EDS's PDO layout, written to the drive over SDO (the library's PdoMap.save); the
@@ -330,6 +393,7 @@ class CanopenTransport(Transport):
             state = state_of(node.sdo[cia.STATUSWORD].raw)
         d.statusword = node.sdo[cia.STATUSWORD].raw
         d.error_code, d.error_text = 0, ""
+        d.stopped_itself = False
         return state
 
     def _write_controlword(self, d: _Drive, cw: int) -> None:
@@ -350,6 +414,7 @@ class CanopenTransport(Transport):
                 return  # error reset
             text = emcy_text(e.code)
             d.error_code, d.error_text = e.code, text
+            d.stopped_itself = d.stopped_itself or e.code == cia.EMCY_HEARTBEAT  # its 0x6007 reaction to losing us
             self._events.append(Event("fault", f"joint{self.drives.index(d) + 1}", e.code, f"EMCY: {text}"))
 
     def _on_heartbeat(self, d: _Drive, state: int) -> None:
@@ -378,8 +443,9 @@ class CanopenTransport(Transport):
         try:
             for d, tau in zip(self.drives, torque_nm, strict=True):
                 r = d.command
-                r[cia.CONTROLWORD].raw = State402.CW_QUICK_STOP if hold else State402.CW_OPERATION_ENABLED
-                r[cia.TARGET_TORQUE].raw = units.nm_to_permille(tau if enable and not hold else 0.0, d.rated)
+                stop = hold or d.stopped_itself
+                r[cia.CONTROLWORD].raw = State402.CW_QUICK_STOP if stop else State402.CW_OPERATION_ENABLED
+                r[cia.TARGET_TORQUE].raw = units.nm_to_permille(tau if enable and not stop else 0.0, d.rated)
                 r.transmit()
             self.network.sync.transmit()
             now = self.clock()
@@ -443,6 +509,7 @@ class CanopenTransport(Transport):
                 if state in ("FAULT", "FAULT REACTION ACTIVE"):
                     events.append(Event("fault", src, d.error_code, f"drive in FAULT: {d.error_text or 'no EMCY'}"))
                 elif state == "QUICK STOP ACTIVE" and self.cycles - self._hold_cycle > 2:  # by itself: it lost us
+                    d.stopped_itself = True
                     events.append(Event("fault", src, d.error_code or cia.EMCY_HEARTBEAT,
                                         f"drive quick-stopped by itself: {d.error_text or 'no EMCY'}"))
                 if self.cycles > self.cfg.feedback_timeout_periods:
@@ -464,9 +531,12 @@ class CanopenTransport(Transport):
             return state_of(self.drives[i].statusword) == OPERATION_ENABLED
 
     def reset_faults(self) -> None:
-        """Fault reset + re-enable every faulted drive (the arm stays disarmed)."""
+        """Fault reset + re-enable every faulted drive (the arm stays disarmed); a drive holding the arm for us
+        (our quick stop) holds on."""
         for i, d in enumerate(self.drives):
-            if state_of(d.statusword) != OPERATION_ENABLED:
+            state = state_of(d.statusword)
+            if state != OPERATION_ENABLED and not (self._quick_stop and state == "QUICK STOP ACTIVE"
+                                                   and not d.stopped_itself):
                 self.enable(i)
 
     def close(self) -> None:
@@ -493,11 +563,14 @@ class CanopenTransport(Transport):
 
 
 class _MasterWatch(can.Listener):
-    """What start-up hears on the bus that only a master sends (to our drives, or as our node id)."""
+    """What start-up hears on the bus that only a master sends (to our drives, or as our node id), and which
+    of our drives it hears (their heartbeats: node id -> NMT state)."""
 
     def __init__(self, master_node_id: int, node_ids: Sequence[int]) -> None:
         self.active = True
         self.heard: list[str] = []
+        self.drives: dict[int, int] = {}
+        self._drive_cobs = {cia.HEARTBEAT_COB + n: n for n in node_ids}
         self._names = {SYNC_COB: "SYNC (0x080)", cia.HEARTBEAT_COB + master_node_id:
                        f"the heartbeat of master node {master_node_id} (0x{cia.HEARTBEAT_COB + master_node_id:03X})"}
         self._names.update({base + n: f"an RPDO to node {n} (0x{base + n:03X})" for base in RPDO_COBS
@@ -507,6 +580,8 @@ class _MasterWatch(can.Listener):
         if not self.active or msg.is_error_frame:
             return
         cid = msg.arbitration_id
+        if cid in self._drive_cobs and msg.data:
+            self.drives[self._drive_cobs[cid]] = msg.data[0]
         name = "an NMT command (0x000)" if cid == 0 else self._names.get(cid)
         if name is not None and name not in self.heard:
             self.heard.append(name)

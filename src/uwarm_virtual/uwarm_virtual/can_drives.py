@@ -19,15 +19,20 @@ virtual_hw_node's process). What each node does, as an FHA-C integrated drive wo
   plant's command delay) and the TPDOs carry the state that long before the period's end.
 - Quick stop: how it stops is 0x605A (the quick stop option code). 5-8: QUICK STOP ACTIVE
   holds the joint on the drive's own position loop (the plant's ``drive_hold``) until enable
-  operation (transition 16); 0-4: the drive stops and goes to SWITCH ON DISABLED, torque off
-  (the ramp itself is not modelled: the torque goes at once).
+  operation (CiA 402 transition 16, QUICK STOP ACTIVE -> OPERATION ENABLED, which the profile
+  allows exactly for these codes) or disable voltage (transition 12, SWITCH ON DISABLED); 0-4:
+  the drive stops and goes to SWITCH ON DISABLED, torque off (the ramp itself is not modelled:
+  the torque goes at once). An NMT reset of communication leaves the hold as it is (the state
+  machine is the application's).
 - Losing the master: each drive consumes the master's heartbeat as the master configured it
   (0x1016: producer id and consumer time). A heartbeat older than that time, the drive does
   on its own what 0x6007 says (CiA 402 abort connection option: 1 fault, 2 disable voltage,
   3 quick stop; the driver writes 3): QUICK STOP ACTIVE as above (or FAULT / SWITCH ON
-  DISABLED, torque off), EMCY 0x8130. To move again it needs the master's fresh start: after a
-  quick stop for a lost master, enable operation is refused until the drive has been through
-  SWITCH ON DISABLED (the driver's bring-up and fault reset do that).
+  DISABLED, torque off), EMCY 0x8130. Held so, it has no timeout of its own (CiA 402 has none):
+  it holds until a master commands it, and, as CiA 402 has it, enable operation from any master
+  ends the hold (transition 16). So the driver never sends enable operation to a drive that
+  stopped by itself unless an arming asks for it (uwarm_driver.canopen_drive), and a restarted
+  driver that finds the drives so adopts their hold (uwarm_driver.adoption).
 - Faults on request (``inject_fault``): FAULT state, 0x603F, EMCY; ``stop_heartbeat``.
 """
 
@@ -104,7 +109,6 @@ class VirtualDrive:
         self.heartbeats_seen = 0
         self.heartbeat_trips = 0
         self.last_trip_age: float | None = None  # s since the master's last heartbeat, at the last trip
-        self._fresh_start_needed = False  # quick-stopped for a lost master: no way back but SWITCH ON DISABLED
         self.on_consumer: Callable[[int], None] = lambda _producer: None  # the arm subscribes to the producer
         self.backlog: Callable[[], bool] = lambda: False  # frames received but not yet handled (the arm's bus)
         self.lock = threading.RLock()  # the arm's (its plant clock's): SDO / RPDO callbacks vs the watchdog
@@ -151,21 +155,23 @@ class VirtualDrive:
 
     def apply_controlword(self, cw: int) -> None:
         new = next_state(self.state, cw, self.controlword)
-        if self._fresh_start_needed and self.state == "QUICK STOP ACTIVE" and new == OPERATION_ENABLED:
-            new = self.state  # CiA 402 transition 16 refused: the lost master's quick stop needs a fresh start
+        if self.state == "QUICK STOP ACTIVE" and new == OPERATION_ENABLED and not self._holding_option:
+            new = "SWITCH ON DISABLED"  # CiA 402: transition 16 only with 0x605A 5-8; else the stop ends disabled
         self.state = self._after_quick_stop(new)
-        if self.state == "SWITCH ON DISABLED":
-            self._fresh_start_needed = False
         if self.state != "FAULT" and self.error_code:
             self.error_code = 0
             self.node.emcy.reset()
         self.controlword = cw
         self._publish_state()
 
+    @property
+    def _holding_option(self) -> bool:
+        """0x605A is one of the codes that stay in QUICK STOP ACTIVE (5-8)."""
+        return int(self.node.sdo[cia.QUICK_STOP_OPTION].raw) in cia.HOLDING_QUICK_STOPS
+
     def _after_quick_stop(self, state: str) -> str:
         """QUICK STOP ACTIVE stays (the drive holds) only with a holding 0x605A; else the stop ends disabled."""
-        option = int(self.node.sdo[cia.QUICK_STOP_OPTION].raw)
-        if state == "QUICK STOP ACTIVE" and option not in cia.HOLDING_QUICK_STOPS:
+        if state == "QUICK STOP ACTIVE" and not self._holding_option:
             return "SWITCH ON DISABLED"
         return state
 
@@ -217,7 +223,6 @@ class VirtualDrive:
                 self.state = "SWITCH ON DISABLED"
             elif option == cia.ABORT_QUICK_STOP:
                 self.state = self._after_quick_stop("QUICK STOP ACTIVE")
-                self._fresh_start_needed = self.state == "QUICK STOP ACTIVE"
         self.heartbeat_trips += 1
         self.last_trip_age = age
         self.error_code = cia.EMCY_HEARTBEAT
