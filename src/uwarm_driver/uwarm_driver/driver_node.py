@@ -12,7 +12,11 @@ which. Each period (absolute deadlines on the steady clock): faults from the tra
 the command deadline (no fresh command for 3 periods: a stop, the drives holding); the command
 filter's torque (zero unless armed) -> the transport (RPDO + SYNC, or one RS232 frame; a hold
 while the plant holds); the
-feedback of that cycle -> ``/joint_states``. Wall clock always: the rig has no
+feedback of that cycle -> ``/joint_states``. At start-up, drives the transport finds holding the arm
+(a driver killed or stopped while they held: uwarm_driver.adoption) are adopted: the plant starts in
+HOLDING (``Engagement.adopt``, its own hold timeout) and goes on commanding the hold; a hold it
+cannot confirm is not adopted, and says why (the engagement's reason, ``adoption`` on /diagnostics).
+Wall clock always: the rig has no
 sim time. The cycle and the commands run on a thread of their own (uwarm_ros.control_thread);
 the services run on the executor, under the thread's lock. Health on ``/diagnostics``: the
 cycle's rate, jitter, deadline misses (a cycle longer than a period, or a late one) and its
@@ -49,6 +53,7 @@ from uwarm_ros.rosutil import (
 
 from uwarm_msgs.msg import ActuatorStatus, JointTorqueCommand
 
+from .adoption import UNCONFIRMED, Found
 from .driver_params import DRIVER_OWN, driver_node_params
 from .limits import CommandFilter, inside_pose, limits_from_params, outside
 from .transport import DriveLimits, make_transport
@@ -80,6 +85,7 @@ class DriverNode(Node):
         self.transport = make_transport(p, DriveLimits(self.period, rated, tuple(self.limits.torque)))
         self.ready = False
         self.start_error = ""
+        self.found: Found | None = None  # what the transport found the drives doing at start-up, once known
         self.warnings: dict[str, str] = {}
         self.pub_state = self.create_publisher(JointState, JOINT_STATES, PUBLISH_QOS)
         self.pub_status = self.create_publisher(ActuatorStatus, DRIVER_STATUS, PUBLISH_QOS)
@@ -106,6 +112,7 @@ class DriverNode(Node):
         try:
             self.transport.start()
             self.ready = True
+            self.adopt()  # known at once over CAN; RS232: at the box's first answer (tick)
         except Exception as exc:  # a rig that does not come up is a fault, not a crash
             self.start_error = str(exc)
             self.engagement.fault("driver", 0, f"start-up failed: {exc}")
@@ -116,6 +123,7 @@ class DriverNode(Node):
         runner = self.composed.runner if self.composed is not None else None
         self.diag = DiagnosticsPublisher(self, self.loop, hardware_id=self.transport.name, options=self.rt.applied,
                                          extra=lambda: {"commands_refused": self.filter.refused,
+                                                        "adoption": str(self.found) if self.found else "looking",
                                                         **self.plant_if.values(), **self.transport.health(),
                                                         **(runner.status() if runner is not None else {})},
                                          level=self.diagnostic_level,
@@ -164,6 +172,28 @@ class DriverNode(Node):
             self.filter.submit(values)
         elif note := self.engagement.ignored_note(self.cycle_clock()):
             self.get_logger().warning(note, throttle_duration_sec=2.0)
+
+    def adopt(self) -> None:
+        """Once the transport knows what the drives were doing at start-up: a hold it confirmed is adopted
+        (HOLDING, the transport holding on; refused by the engagement, the transport lets go); one it could
+        not confirm is said, and not adopted (the transport's usual start already let it go)."""
+        found = self.transport.found
+        if self.found is not None or found is None:
+            return
+        self.found = found
+        log = self.get_logger()
+        if found.adopt:
+            ok, why = self.engagement.adopt(self.cycle_clock(), found.text)
+            if ok:
+                log.warning(why)
+            else:
+                self.transport.release()
+                log.warning(f"{why}: the drives let go")
+        elif found.verdict == UNCONFIRMED:
+            log.warning(self.engagement.not_adopted(found.text))
+        else:
+            log.info(f"start-up: the drives were not holding ({found.text})")
+        self.plant_if.publish()
 
     def outside_limits(self) -> tuple[list[str], tuple[float, ...] | None]:
         """The joints outside the position limits at the last joint state, and the pose inside to return
@@ -244,6 +274,7 @@ class DriverNode(Node):
             self.transport.cycle(res.torque, enable=self.engagement.armed, hold=self.engagement.holding)
             self.transport.await_feedback(0.5 * self.period)
             received = time.perf_counter()
+            self.adopt()  # before the state goes out: an arming needs one, and must find the hold adopted
             readings, fresh = self.transport.readings(), self.transport.has_feedback
             now = self.get_clock().now()
             if self.composed is not None and fresh:  # read, update, write: the answer first, the topics after
@@ -290,6 +321,8 @@ class DriverNode(Node):
             return WARN, "; ".join(self.warnings.values())
         if e.disarmed_by_deadline:
             return WARN, e.reason
+        if self.found is not None and self.found.verdict == UNCONFIRMED and not e.epoch:
+            return WARN, f"start-up: the drives' hold not adopted: {self.found.text}"
         if self.composed is not None and (said := self.composed.runner.health()) is not None and said[0] > OK:
             return said
         return None
