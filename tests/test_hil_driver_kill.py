@@ -1,10 +1,13 @@
-"""Issue 12, item 2, "when the driver itself dies": virtual_hw_node and driver_node as the hil profile
-starts them, in separate processes; armed and driving, driver_node is killed with SIGKILL. The virtual
-hardware, on its own clock, must stop by itself within its configured timeout: the CiA 402 drives'
-consumer heartbeat and 0x6007 quick stop, which with 0x605A = 6 holds the arm (QUICK STOP ACTIVE); the
-RS232 box's watchdog, whose drives hold the arm for the box's hold time (plant.hold_timeout_s, short
-here), then torque off, the arm falling to rest under gravity and buoyancy. A restarted driver_node
-comes up disarmed (it ends the drives' hold): zero torque while commands flow, until it is armed.
+"""Issue 12, item 2, "when the driver itself dies", over RS232: virtual_hw_node and driver_node as the hil
+profile starts them, in separate processes; armed and driving, driver_node is killed with SIGKILL. The
+virtual box, on its own clock, must stop by itself within its configured timeout: its watchdog, whose
+drives hold the arm for the box's hold time (plant.hold_timeout_s, short here), then torque off, the arm
+falling to rest under gravity and buoyancy. A driver_node restarted then finds the drives not holding:
+it comes up disarmed (the usual start): zero torque while commands flow, until it is armed.
+
+The CiA 402 drives hold without a timeout of their own, so a driver restarted after their trip always
+finds them holding and adopts the hold: tests/test_hil_adopt.py kills the driver over both transports
+while the drives can still hold, and checks the trip (consumer time, 0x6007) there.
 
 Everything is judged from the hardware's side, from the lines virtual_hw_node logs, and every wait is
 for a line or a state, never a guessed sleep.
@@ -158,8 +161,8 @@ def _timeout_s(ws: Path, transport: str) -> float:
 
 
 @pytest.mark.timeout(240)
-@pytest.mark.parametrize("transport", ["canopen", "rs232"])
-def test_driver_killed_the_hardware_stops_by_itself(ros_workspace, ros, tmp_path, transport):
+def test_driver_killed_the_hardware_stops_by_itself(ros_workspace, ros, tmp_path):
+    transport = "rs232"
     rig = _Rig(ros, tmp_path, transport)
     timeout = _timeout_s(rig.ws, transport)
     try:
@@ -179,40 +182,27 @@ def test_driver_killed_the_hardware_stops_by_itself(ros_workspace, ros, tmp_path
         killed_at = len(hw.lines)
         drv.proc.send_signal(signal.SIGKILL)
         drv.proc.wait(timeout=10)
-        if transport == "canopen":
-            trips = []
-            for node_id in (1, 2):
-                trips.append(rig.line(hw, rf"node {node_id}: master heartbeat lost: none for ([0-9.]+) s \(consumer "
-                                          rf"time (\d+) ms, 0x1016\): quick stop \(0x6007 = 3\), OPERATION ENABLED -> "
-                                          r"QUICK STOP ACTIVE, torque (-?[0-9.]+) N m -> the drive's own position "
-                                          r"hold", 30, on))
-            assert all(int(m.group(2)) == round(timeout * 1000) for _, m in trips)  # the configured time, via SDO
-            ages = [float(m.group(1)) for _, m in trips]
-            taken = [float(m.group(3)) for _, m in trips]
-        else:
-            _, m = rig.line(hw, r"box watchdog tripped: no valid command frame for ([0-9.]+) s \(watchdog "
-                                      r"([0-9.]+) s\): torque \[([^\]]*)\] N m -> its drives hold the arm for "
-                                      rf"{BOX_HOLD_S:g} s, then torque off", 30, on)
-            assert float(m.group(2)) == timeout
-            ages, taken = [float(m.group(1))], [float(v) for v in m.group(3).split(",")]
+        _, m = rig.line(hw, r"box watchdog tripped: no valid command frame for ([0-9.]+) s \(watchdog "
+                                  r"([0-9.]+) s\): torque \[([^\]]*)\] N m -> its drives hold the arm for "
+                                  rf"{BOX_HOLD_S:g} s, then torque off", 30, on)
+        assert float(m.group(2)) == timeout
+        ages, taken = [float(m.group(1))], [float(v) for v in m.group(3).split(",")]
         assert all(timeout <= a <= timeout + SLACK_S for a in ages), (ages, timeout)
         assert any(abs(t) > 0.1 for t in taken), taken  # it was driving when the driver died
         # The drives hold from the trip on (not before the kill), all on the hardware's clock with no driver.
         held, _ = rig.line(hw, r"drives holding: the arm held at q = \[", 10, on)
         assert held >= killed_at and not hw.find(r"torque on: \[", on + 1), rig.logs()
-        if transport == "rs232":  # the box's hold ends: torque off, the arm falls and comes to rest
-            rig.line(hw, rf"box hold ended: no command frame for {BOX_HOLD_S:g} s of holding: torque off", 10, held)
-            off, _ = rig.line(hw, r"torque off: zero on every joint", 10, held)
-            rig.line(hw, r"at rest with zero torque: q = \[", 60, off)
+        # the box's hold ends: torque off, the arm falls and comes to rest
+        rig.line(hw, rf"box hold ended: no command frame for {BOX_HOLD_S:g} s of holding: torque off", 10, held)
+        off, _ = rig.line(hw, r"torque off: zero on every joint", 10, held)
+        rig.line(hw, r"at rest with zero torque: q = \[", 60, off)
 
-        # A restarted driver comes up disarmed: the hardware stays at zero torque while commands flow ...
+        # A restarted driver finds no hold: it comes up disarmed, the hardware at zero torque while commands flow ...
         restart = len(hw.lines)
         drv2 = rig.start("driver_node")
         rig.line(drv2, rf"{transport} driver at 20 Hz", 90)
-        if transport == "canopen":  # the drives took the new master's configuration and hear its heartbeat
-            rig.line(hw, r"node 2: watching node 127's heartbeat", 30, restart)
-        else:  # the disarmed driver's frames carry no enable: that resets the box's watchdog
-            rig.line(hw, r"box watchdog reset by a frame without enable", 30, restart)
+        rig.line(drv2, r"start-up: the drives were not holding \(box not holding; joint1 SWITCHED ON", 30)
+        rig.line(hw, r"box watchdog reset by a frame without enable", 30, restart)  # its first frame, a look
         rig.line(drv2, r"command ignored", 30)  # our commands reach it, and it will not pass them on
         n0 = len(rig.states)
         rig.until(lambda: len(rig.states) >= n0 + 20, 30, "20 joint states from the new driver")
