@@ -12,8 +12,9 @@ arm (QUICK STOP ACTIVE, 0x605A 5-8) are adopted (``found``, uwarm_driver.adoptio
 below runs but for step 4's enabling, the quick stop command (controlword 0x0002, target torque 0)
 goes instead, over SDO and in the cyclic RPDO, and the drives hold on until an arming enables them
 (CiA 402 transition 16) or ``release`` brings them up as usual. An NMT reset of communication does
-not end a hold: CiA 402's state machine is the application's, and 0x6007's quick stop on a reset
-leaves a drive in QUICK STOP ACTIVE there. Then, per drive:
+not end a hold: it resets the communication objects (CiA 301), not the drive's power state machine
+(CiA 402's, the application's); a drive whose 0x6007 reacts to it quick-stops (3), which keeps QUICK
+STOP ACTIVE. Then, per drive:
 
 1. NMT reset communication, wait for the boot-up message (the drive is PRE-OPERATIONAL).
 2. SDO: check 0x1000 is a CiA 402 device, 0x6076 (rated torque) equals the config and 0x608F
