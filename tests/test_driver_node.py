@@ -259,6 +259,59 @@ def test_emcy_mid_run_disarms_zero_torque_cause_on_diagnostics(ros_workspace, do
     assert "EMCY 0x2310 injected" in out and "disarmed, zero torque" in out
 
 
+@pytest.mark.timeout(90)
+def test_a_box_hold_the_driver_cannot_confirm_is_not_adopted_and_it_says_why(ros_workspace, domain, rclpy_context,
+                                                                             tmp_path, monkeypatch):
+    """The box holds (its watchdog's hold: its host died while holding), but its drives' statuswords do not say
+    QUICK STOP ACTIVE, a box the driver does not understand: driver_node does not adopt the hold; its
+    engagement's reason and /diagnostics (WARN, ``adoption``) say why, and its frames release the box."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from support import make_test_plant, wait_until
+    from uwarm_core.engagement import ENGAGEMENT_TOPIC, NOT_ADOPTED_CAUSE
+    from uwarm_driver.serial_link import SerialConfig, SerialLink
+    from uwarm_ros.engagement_ros import ENGAGEMENT_QOS
+
+    from uwarm_msgs.msg import Engagement
+    from uwarm_virtual import serial_box
+
+    port, rated = tmp_path / "tty-held", (6.8, 4.2)
+    box = serial_box.VirtualSerialBox(make_test_plant(), 0.05, rated, port, watchdog_s=0.2).start()
+    host = SerialLink(SerialConfig(str(port), rated))
+    host.start()
+    for hold in (False, True):  # its look, then a hold
+        host.cycle([0.0, 0.0], enable=False, hold=hold)
+        host.await_feedback(2.0)
+    assert box.drives_hold and host.found.verdict == "not holding"
+    host.port.close()  # the host dies holding: the box's watchdog hold
+    assert wait_until(lambda: box.tripped and box.drives_hold, 5.0)
+    monkeypatch.setattr(serial_box, "SW_QUICK_STOP", serial_box.SW_SWITCHED_ON)  # from now, a box misreporting
+    node = rclpy_context.create_node("driver_test_peer_unconfirmed")
+    diags: list[DiagnosticArray] = []
+    engagement: list[Engagement] = []
+    node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
+    node.create_subscription(Engagement, ENGAGEMENT_TOPIC, engagement.append, ENGAGEMENT_QOS)
+    proc = _start(tmp_path, {"transport": "rs232", "rs232": {"port": str(port)}})
+    said = "box holding; joint1 SWITCHED ON; joint2 SWITCHED ON: not every drive is in QUICK STOP ACTIVE"
+    try:
+        assert _spin(rclpy_context, node, lambda: any(NOT_ADOPTED_CAUSE in m.reason for m in engagement), 30), \
+            [m.reason for m in engagement]
+        last = engagement[-1]
+        assert last.state == "DISARMED", last
+        assert last.reason == f"start-up: disarmed: {NOT_ADOPTED_CAUSE}: {said}: torque off"
+
+        def warned() -> bool:
+            st = diags[-1].status[0] if diags else None
+            return st is not None and st.level == st.WARN and {kv.key: kv.value for kv in st.values}.get(
+                "adoption") == f"unconfirmed: {said}" and NOT_ADOPTED_CAUSE in st.message
+        assert _spin(rclpy_context, node, warned, 10), diags[-1].status[0] if diags else "no /diagnostics"
+        assert wait_until(lambda: not box.drives_hold and box.last_command.release, 5.0)  # let go: torque off
+    finally:
+        proc.terminate()
+        proc.communicate(timeout=20)
+        box.stop()
+        node.destroy_node()
+
+
 def test_the_old_in_process_switch_is_refused_naming_its_replacement(ros_workspace, domain, tmp_path):
     """``canopen.virtual_hardware`` became a transport of its own (uwarm_virtual): said, not ignored."""
     proc = _start(tmp_path, {"transport": "canopen", "canopen": {"interface": "virtual", "virtual_hardware": True}})

@@ -13,6 +13,7 @@ Every wait is for a line of a node or a state on DDS; the times are the drivers'
 
 from __future__ import annotations
 
+import os
 import re
 import signal
 import subprocess
@@ -100,7 +101,7 @@ class _Graph:
     def kill(self, pid: int) -> float:
         """kill -9 of a driver: its last joint state's stamp (where the arm was when it died)."""
         last = _stamp(self.states[-1])
-        subprocess.run(["kill", "-9", str(pid)], check=True)
+        os.kill(pid, signal.SIGKILL)
         return last
 
     def logs(self) -> str:

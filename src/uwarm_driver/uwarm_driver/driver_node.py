@@ -123,7 +123,8 @@ class DriverNode(Node):
         runner = self.composed.runner if self.composed is not None else None
         self.diag = DiagnosticsPublisher(self, self.loop, hardware_id=self.transport.name, options=self.rt.applied,
                                          extra=lambda: {"commands_refused": self.filter.refused,
-                                                        "adoption": str(self.found) if self.found else "looking",
+                                                        "adoption": str(self.found) if self.found else
+                                                        "looking" if self.ready else "none: the transport is not up",
                                                         **self.plant_if.values(), **self.transport.health(),
                                                         **(runner.status() if runner is not None else {})},
                                          level=self.diagnostic_level,
