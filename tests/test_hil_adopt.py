@@ -171,9 +171,11 @@ def test_a_restarted_driver_adopts_the_drives_hold(ros_workspace, domain, rclpy_
         # ... until `uwarm arm` takes over from it
         arm = g.uwarm("arm", "--wait", "40")
         assert arm.returncode == 0 and "taking over from the hold" in arm.stdout, arm.stdout + arm.stderr + g.logs()
-        g.until(lambda: g.engagement("ARMED", killed) is not None, 10, "the re-arming's engagement")
-        rearmed = g.engagement("ARMED", killed)
-        assert rearmed.epoch == 1 and "taking over from the hold" in rearmed.reason, rearmed.reason
+        # (the dead driver's last heartbeat of its engagement may be stamped after its last joint state)
+        took = "taking over from the hold"
+        g.until(lambda: g.engagement("ARMED", _stamp(adopted), took) is not None, 10, "the re-arming's engagement")
+        rearmed = g.engagement("ARMED", _stamp(adopted), took)
+        assert rearmed.epoch == 1 and rearmed.reason == f"armed (epoch 1): {took}", rearmed.reason
         q_kill = next(np.array(s.position) for s in g.states if _stamp(s) >= killed)
         held = np.array([s.position for s in g.states if killed <= _stamp(s) <= _stamp(rearmed)] + [held_at])
         moved = np.abs(held - q_kill).max(axis=0)
