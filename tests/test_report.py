@@ -637,6 +637,26 @@ def test_wall_clock_run_is_judged_from_its_t0_while_armed(tmp_path: Path, capsys
     assert r["run_complete"] is False and r["incomplete"] == "recovered" and "truncated" in r["incomplete_reason"]
 
 
+def test_a_restarted_driver_s_adopted_hold_is_an_event_and_its_end_torque_off():
+    """The plant's engagement across a driver restart: armed, the driver gone, a new one that starts up,
+    adopts the drives' hold, and (here) is armed from it; then, another time, the adopted hold times out."""
+    from uwarm_tools.report.timeline import PlantState, build
+
+    def st(t: float, state: str, epoch: int, reason: str) -> PlantState:
+        return PlantState(int(t * S), state, reason, epoch, (), 0, "steady")
+
+    adopted = "holding: adopted from the drives at start-up (...): the drives hold the arm where it is"
+    tl = build([st(1, "ARMED", 1, "armed (epoch 1)"), st(5, "DISARMED", 0, "start-up: disarmed until armed"),
+                st(6, "HOLDING", 0, adopted), st(8, "ARMED", 1, "armed (epoch 1): taking over from the hold"),
+                st(20, "DISARMED", 0, "start-up: disarmed until armed"), st(21, "HOLDING", 0, adopted),
+                st(24, "DISARMED", 0, "disarmed: hold timeout: nobody armed within 3 s of the stop: torque off")],
+               [], [])
+    assert [(e.kind, e.stamp_ns // S) for e in tl.events] == [
+        ("arm", 1), ("disarm", 5), ("hold adopted", 6), ("arm", 8), ("disarm", 20), ("hold adopted", 21),
+        ("torque off", 24)]
+    assert tl.armed == [(1 * S, 5 * S), (8 * S, 20 * S)]
+
+
 def test_a_bag_never_armed_says_so_with_no_tracking_metrics(tmp_path: Path,
                                                            capsys: pytest.CaptureFixture[str]) -> None:
     bag = tmp_path / "never" / "run.mcap"

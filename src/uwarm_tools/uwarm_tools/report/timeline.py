@@ -1,6 +1,6 @@
-"""What happened in a run, from its bag: the events (arming, start, hold, disarm, deadline trips,
-faults, the writer bound and the other writers refused, guard actions) and the part of a wall-clock
-run that a report judges. Pure: plain records in.
+"""What happened in a run, from its bag: the events (arming, start, hold, disarm, deadline trips, a hold
+a restarted plant adopted, faults, the writer bound and the other writers refused, guard actions) and
+the part of a wall-clock run that a report judges. Pure: plain records in.
 
 A wall-clock run (realtime sim, HIL, rig: the plant's engagement clock is ``steady``) is judged
 over its armed, started part from the scenario's t = 0: the ``scenario_zero`` of the last start on
@@ -64,8 +64,8 @@ class GuardStatus:
 @dataclass(frozen=True)
 class Event:
     stamp_ns: int
-    kind: str  # arm | disarm | deadline trip | torque off | fault | fault cleared | writer | refused writer | start
-    # | t = 0 | hold | held | guard
+    kind: str  # arm | disarm | deadline trip | hold adopted | torque off | fault | fault cleared | writer
+    # | refused writer | start | t = 0 | hold | held | guard
     detail: str
 
 
@@ -102,6 +102,8 @@ def _plant_events(states: list[PlantState]) -> tuple[list[Event], list[tuple[int
             events.append(Event(s.stamp_ns, "deadline trip" if deadline else "disarm", s.reason))
         elif was == HOLDING and s.state != HOLDING and s.state != ARMED:  # the stop's hold ended
             events.append(Event(s.stamp_ns, "torque off", s.reason))
+        elif s.state == HOLDING and was not in (HOLDING, ARMED):  # a plant that started up and found the drives holding
+            events.append(Event(s.stamp_ns, "hold adopted", s.reason))
         last = s
     return events, armed
 
