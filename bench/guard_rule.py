@@ -23,6 +23,7 @@ import numpy as np  # noqa: E402
 from uwarm_control.guard import FALLBACK_KEYS, fallback_params  # noqa: E402
 from uwarm_control.limit_cycle import LC_STEP, ReversalCounter, limit_cycle_reversals, window_samples  # noqa: E402
 from uwarm_control.offline import run_scenario, sim_params  # noqa: E402
+from uwarm_core.config import period_s  # noqa: E402
 
 from uwarm_control import robustness  # noqa: E402
 
@@ -63,7 +64,7 @@ def main() -> int:
     cfg = ROOT / "config"
     nominal = sim_params(cfg, robustness.SCENARIO)
     limit = [float(x) for x in nominal["arm.torque_limit"]]
-    dt = 1.0 / robustness.RATE_HZ
+    dt = period_s(robustness.RATE_HZ)
     t0 = time.perf_counter()
     runs = []  # (verdict, delay, {window: the largest online count over the run})
     for i, v in enumerate(robustness.sample_variations(ns.n, ns.seed, float(nominal.get("physics_dt", 1e-3)))):

@@ -81,7 +81,7 @@ def repeated_states(bag: Path) -> int:
 def one_case(name: str, tmp: Path, track_s: float) -> dict[str, Any]:
     from uwarm_control.offline import run_scenario
     from uwarm_control.reference_sources import make_analytic
-    from uwarm_core.config import control_rate_hz, load_params
+    from uwarm_core.config import control_rate_hz, load_params, period_s
     from uwarm_sim.actuators import ACTUATORS
     from uwarm_tools.report.engagement import analyse
     from uwarm_tools.report.runs import load_run
@@ -114,7 +114,7 @@ def one_case(name: str, tmp: Path, track_s: float) -> dict[str, Any]:
     # What virtual_hw_node modelled, from the same files it read (the hil profile's)
     timing = timing_from_files([cfg / "arm.yaml", cfg / "driver.yaml", scen], [cfg / "sim.yaml", scen], transport)
     p_sim = load_params([cfg / "arm.yaml", cfg / "sim.yaml", scen], "sim_node")
-    period = 1.0 / control_rate_hz(p_sim)
+    period = period_s(control_rate_hz(p_sim))
     delay = timing.sample_to_torque_s if timing is not None else ACTUATORS["actuators.command_delay_s"].read(p_sim)
     latency_ms = _driver_latency_p50_ms(bag)
     late = latency_ms >= WAIT_FRACTION * period * 1e3 - 0.5  # the driver's wait ran out: the answer came later

@@ -99,6 +99,20 @@ def test_every_node_reads_the_one_rate_key_and_the_old_ones_are_refused_by_name(
             control_rate_hz({old: 20.0, RATE_KEY: 20.0})
 
 
+def test_the_period_of_a_rate_is_one_rounding_for_the_plant_and_the_controllers():
+    """At a rate that does not divide 1e9 ns the stamps' period and a controller's dt are the same
+    number (1 / 30 would put the law on another clock than the sim's k * period_ns stamps)."""
+    from uwarm_control.controllers import make_controller
+    from uwarm_control.loop_runner import ControlLoop
+    from uwarm_core.config import RATE_KEY, load_params, period_ns, period_s
+
+    assert (period_ns(20.0), period_s(20.0)) == (50_000_000, 0.05)
+    assert period_ns(30.0) == 33_333_333 and period_s(30.0) == 0.033333333 != 1.0 / 30.0
+    cfg = ROOT / "config"
+    p = {**load_params([cfg / "arm.yaml", cfg / "adrc.yaml"], "adrc_node"), RATE_KEY: 30.0}
+    assert make_controller("adrc", p).dt == ControlLoop(p, warm_up=False).dt == period_s(30.0)
+
+
 def test_unknown_package_and_executable_are_clear_errors(ros_workspace):
     out = subprocess.run([*UWARM, "run", "no_such_pkg", "x"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "package 'no_such_pkg' not found" in out.stderr

@@ -41,7 +41,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from uwarm_core.config import ConfigError, control_rate_hz, load_params
+from uwarm_core.config import ConfigError, control_rate_hz, load_params, period_s
 from uwarm_core.identified import IDENTIFIED, nominal_model
 from uwarm_core.model import ARM, FRICTION, NominalFriction
 from uwarm_core.params import RATE, Param, ParamGroup
@@ -514,7 +514,7 @@ def make_controller(name: str, config: str | Path | Mapping[str, Any] | None = N
         raise ConfigError(f"unknown controller {name!r}; known controllers: {list(CONTROLLERS)}")
     params = {**_load(config, name), **(overrides or {})}
     if dt is None:
-        dt = 1.0 / control_rate_hz(params)
+        dt = period_s(control_rate_hz(params))
     elif isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (math.isfinite(dt) and dt > 0):
         raise ConfigError(f"control period dt = {dt!r} is out of range; allowed range (0, inf)")
     if model is None:

@@ -39,7 +39,7 @@ from dataclasses import dataclass, replace
 from typing import Any, Literal, NamedTuple
 
 import numpy as np
-from uwarm_core.config import RATE_KEY, ConfigError, control_rate_hz, get_str
+from uwarm_core.config import RATE_KEY, ConfigError, control_rate_hz, get_str, period_s
 from uwarm_core.engagement import ARMED
 from uwarm_core.events import EventSink, python_logging
 from uwarm_core.identified import nominal_model
@@ -114,7 +114,7 @@ class ControlLoop:
         self.model = nominal_model(p)  # the controllers' nominal model (arm.* or an identified overlay)
         self.joints = list(self.model.joint_names)
         self.rate_hz = control_rate_hz(p)
-        self.dt = 1.0 / self.rate_hz
+        self.dt = period_s(self.rate_hz)
         self.sync = LOOP_RUNNER["reference_sync"].read(p)
         self.stale_periods = LOOP_RUNNER["stale_periods"].read(p)
         self.params = p

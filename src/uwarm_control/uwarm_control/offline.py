@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from uwarm_core.config import RATE_KEY, ConfigError, control_rate_hz, load_params
+from uwarm_core.config import RATE_KEY, ConfigError, control_rate_hz, load_params, period_ns, period_s
 from uwarm_sim.plant import make_plant
 from uwarm_sim.scenarios import SCENARIO
 
@@ -96,16 +96,16 @@ def run_scenario(config_dir: str | Path, scenario: str, adrc_overrides: Mapping[
     p_ctl = controller_params(cfg, controller_config, overrides, scen)
 
     # The plant, as sim_node builds it.
-    period_ns = round(1e9 / control_rate_hz(p_sim))
-    period = period_ns / 1e9
+    step_ns = period_ns(control_rate_hz(p_sim))
+    period = step_ns / 1e9
     duration_ns = round(SCENARIO["duration_s"].read(p_sim) * 1e9)
     plant = make_plant(p_sim)
     # The reference and the controller, as reference_node and adrc_node build them.
     reference = make_analytic(p_ref)
-    ctrl = make_controller(controller, p_ctl, 1.0 / control_rate_hz(p_ctl))
+    ctrl = make_controller(controller, p_ctl, period_s(control_rate_hz(p_ctl)))
 
-    steps = -(-duration_ns // period_ns)  # states at k = 0..steps, as the lockstep sim publishes
-    t = np.arange(steps + 1) * period_ns / 1e9
+    steps = -(-duration_ns // step_ns)  # states at k = 0..steps, as the lockstep sim publishes
+    t = np.arange(steps + 1) * step_ns / 1e9
     q = np.zeros((steps + 1, 2))
     qd = np.zeros((steps + 1, 2))
     tau = np.zeros((steps, 2))
@@ -113,7 +113,7 @@ def run_scenario(config_dir: str | Path, scenario: str, adrc_overrides: Mapping[
     for k in range(steps + 1):
         q_meas, dq_meas = plant.measure()  # what sim_node publishes on /joint_states
         q[k] = q_meas
-        ref = reference.sample(k * period_ns / 1e9)
+        ref = reference.sample(k * step_ns / 1e9)
         qd[k] = ref[0]
         if k == steps:
             break

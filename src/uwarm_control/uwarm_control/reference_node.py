@@ -42,7 +42,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
-from uwarm_core.config import control_rate_hz
+from uwarm_core.config import control_rate_hz, period_ns
 from uwarm_core.engagement import ARMED, ENGAGEMENT_TOPIC, HOLD_SERVICE, REFERENCE_STATE_TOPIC, START_SERVICE
 from uwarm_core.loop_stats import LoopStats
 from uwarm_core.names import CLOCK, JOINT_STATES, REFERENCE, joint_order
@@ -77,7 +77,7 @@ class ReferenceNode(Node):
         super().__init__("reference_node", **make_node_options())
         p = declare_params(self, REFERENCE_NODE)
         rate = control_rate_hz(p)
-        self.period_ns = round(1e9 / rate)
+        self.period_ns = period_ns(rate)
         self.joints = REFERENCE_OWN["joints"].read(p)
         self.params = p
         self.immediate = REFERENCE_OWN["clock_mode"].read(p) == "lockstep"

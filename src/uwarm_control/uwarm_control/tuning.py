@@ -67,7 +67,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import differential_evolution
 from scipy.stats import qmc
-from uwarm_core.config import ConfigError, load_params
+from uwarm_core.config import ConfigError, load_params, period_s
 from uwarm_core.model import ArmModel, ArmParams
 
 from . import robustness
@@ -189,7 +189,7 @@ class Objective:
         ``DELAY_GRID_S``: the minimum delay margin, over the model errors the study draws."""
         params = controller_params(Path(self.cfg), None, ov)
         try:
-            ctrls = [make_controller(self.controller, {**params, "rho": rho}, 1.0 / RATE_HZ) for rho in rho_set]
+            ctrls = [make_controller(self.controller, {**params, "rho": rho}, period_s(RATE_HZ)) for rho in rho_set]
         except ConfigError:
             return False
         return all(holds(c, DELAY_GRID_S) for c in ctrls)
@@ -278,7 +278,7 @@ def tune(controller: str, cfg: Path | None = None, seed: int = SEED, workers: in
     with _quiet_plant():
         per_case = objective.case_costs(written) if ok else [PENALTY] * (len(CASES) + objective.n_train)
     params = controller_params(Path(cfg), None, written)
-    margins = summary(controller_margins(make_controller(controller, params, 1.0 / RATE_HZ))) if ok else \
+    margins = summary(controller_margins(make_controller(controller, params, period_s(RATE_HZ)))) if ok else \
         {"stable": False}
     nominal_cases = per_case[:len(CASES)]
     return {

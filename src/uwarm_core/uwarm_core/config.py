@@ -248,3 +248,16 @@ def control_rate_hz(params: Params) -> float:
     refuse_retired(params, {k: f"was renamed '{RATE_KEY}' (config/arm.yaml): every node runs at that one rate"
                             for k in _OLD_RATE_KEYS})
     return get_float(params, RATE_KEY, *RATE_RANGE_HZ, DEFAULT_RATE_HZ)
+
+
+def period_ns(rate_hz: float) -> int:
+    """The control period of ``rate_hz`` in whole nanoseconds: the one rounding of the period. Stamps
+    are k periods on a nanosecond clock (sim_node, reference_node), so a controller's dt must be this
+    same period, not 1 / rate, or a rate that does not divide 1e9 ns puts the law and the plant on two
+    clocks (``period_s``)."""
+    return round(1e9 / rate_hz)
+
+
+def period_s(rate_hz: float) -> float:
+    """``period_ns`` in seconds: a controller's dt, a host's timer period."""
+    return period_ns(rate_hz) / 1e9

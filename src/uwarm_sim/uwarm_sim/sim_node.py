@@ -43,7 +43,7 @@ import numpy as np
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from uwarm_core.config import ConfigError, control_rate_hz
+from uwarm_core.config import ConfigError, control_rate_hz, period_ns
 from uwarm_core.engagement import ARM_SERVICE, REFERENCE_STATE_TOPIC, CycleClock, Engagement
 from uwarm_core.loop_stats import WARN, LoopStats
 from uwarm_core.names import CLOCK, GROUND_TRUTH, JOINT_COMMAND, JOINT_STATES, joint_order
@@ -91,7 +91,7 @@ class SimNode(Node):
         self.model = self.plant.model
         self.joints = list(self.model.joint_names)
         rate = control_rate_hz(p)
-        self.period_ns = round(1e9 / rate)
+        self.period_ns = period_ns(rate)
         self.period = self.period_ns / 1e9
         physics_dt = self.plant.physics_dt
         if abs(self.period / physics_dt - round(self.period / physics_dt)) > 1e-6:
