@@ -34,12 +34,13 @@ from eso_order import ORDER4  # noqa: E402  (bench/, the script's own folder)
 from uwarm_control.controllers import make_controller  # noqa: E402
 from uwarm_control.experiment import JOINTS, model_overrides, sweep, table_rows  # noqa: E402
 from uwarm_control.offline import run_scenario  # noqa: E402
+from uwarm_control.registry import BUILTIN_NAMES  # noqa: E402
 from uwarm_core.config import load_params  # noqa: E402
 
 CFG = ROOT / "config"
 SIM = {"sensors.enabled": True}
 SIM_ARG = "--sim-set sensors.enabled=true"
-CONTROLLERS = ("adrc", "adrc_paper", "pd_fl", "csmc", "pid_fl", "pid")
+CONTROLLERS = BUILTIN_NAMES  # uwarm's own: the recorded table is theirs, whatever else is installed
 BASELINES = ("pd_fl", "csmc", "pid_fl", "pid")
 LABEL = {"pd_fl": "PD-FL", "csmc": "CSMC", "pid_fl": "PID-FL", "pid": "PID"}
 FRICTION_KEYS = ("friction.coulomb", "friction.viscous", "friction.velocity_scale")

@@ -12,9 +12,9 @@ Prints Markdown. Target (issue 3): a 20 s scenario at 1 kHz in <= 0.2 s wall (>=
 
 The closed-loop rows (issue 14 item 7) time what a sweep spends per core: ``run_one`` (the
 records of ``uwarm experiment sweep``: files read, plant, reference and controller built, the
-loop stepped, metrics) for every controller of CONTROLLERS x paper_nominal, paper_disturbance
-x rho 0.7, 1, 1.3 x 4 seeds (96 runs of 20 s with the encoders on), serially in this one
-process: wall time per core, no pool start-up in it. Target: >= 100x real time per core.
+loop stepped, metrics) for every built-in controller (uwarm_control.registry.BUILTIN_NAMES) x
+paper_nominal, paper_disturbance x rho 0.7, 1, 1.3 x 4 seeds (96 runs of 20 s with the encoders on),
+serially in this one process: wall time per core, no pool start-up in it. Target: >= 100x real time per core.
 """
 
 from __future__ import annotations
@@ -84,8 +84,8 @@ def closed_loop(rate_hz: float, seeds: tuple[int, ...] = SWEEP_SEEDS) -> tuple[i
     import logging
     from itertools import product
 
-    from uwarm_control.controllers import CONTROLLERS
     from uwarm_control.experiment import run_one
+    from uwarm_control.registry import BUILTIN_NAMES as CONTROLLERS
 
     logging.getLogger("uwarm_sim.plant").setLevel(logging.ERROR)  # the overheating warning, per run
     run_one("paper_disturbance", "adrc", rate_hz, 1.0, 0, CONFIG, None, SWEEP_SIM)  # warm-up

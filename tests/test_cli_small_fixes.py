@@ -12,7 +12,8 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
-from uwarm_control.controllers import CONTROLLERS, PdFl, config_dir, make_controller
+from uwarm_control.controllers import PdFl, config_dir, make_controller
+from uwarm_control.registry import BUILTIN_NAMES as CONTROLLERS
 from uwarm_core.config import ConfigError, load_params
 
 from uwarm_driver import transport
@@ -111,7 +112,13 @@ def test_choice_table_matches_the_nodes() -> None:
     # the profiles' transports are the driver's built-in ones, every one of them registered
     assert set(profile.TRANSPORTS) == set(transport.BUILTIN) <= set(transport.available())
     table = profile.parameter_choices()
-    assert table[("adrc_node", "controller")] is CONTROLLERS  # uwarm_control's own tuple, not a copy
+    # the registry's names, as the node's declaration has them
+    from uwarm_control.adrc_params import ADRC_NODE
+
+    from uwarm_control import registry
+
+    assert table[("adrc_node", "controller")] == registry.names() == ADRC_NODE["controller"].choices
+    assert table[("driver_node", "controller")] == registry.names()
     # The declared nodes' choices are their declarations', not copies.
     from uwarm_sim.sim_params import SIM_NODE
 

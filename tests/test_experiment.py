@@ -8,10 +8,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from uwarm_control.builtin_laws import pid_inertia
 from uwarm_control.offline import Run, run_scenario
 from uwarm_core.config import ConfigError, load_params
 
-from uwarm_control import experiment, tuning
+from uwarm_control import experiment, registry, tuning
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
@@ -147,9 +148,11 @@ def test_search_variables_map_to_gains() -> None:
     assert g == {"pid_fl.kp": pytest.approx([140.0, 480.0]), "pid_fl.ki": pytest.approx([200.0, 1600.0]),
                  "pid_fl.kd": pytest.approx([22.0, 24.0])}
     g = tuning.gains_from_x("pid", np.log10([10.0, 20.0, 1.0, 0.5, 2.0, 4.0]))
-    m = tuning.PID_INERTIA
+    m = pid_inertia()
     assert g["pid.kp"] == pytest.approx([140.0 * m[0], 480.0 * m[1]]) and g["pid.kd"][1] == pytest.approx(24.0 * m[1])
-    assert set(tuning.SPACES) == {"adrc", "pd_fl", "csmc", "pid_fl", "pid"}
+    assert registry.tuned() == ("adrc", "pd_fl", "csmc", "pid_fl", "pid")  # adrc_paper is the paper's
+    with pytest.raises(ConfigError, match="'adrc_paper' is not tuned"):
+        tuning.gains_from_x("adrc_paper", [])
 
 
 def test_set_values_changes_only_the_values(tmp_path: Path) -> None:
@@ -168,10 +171,9 @@ def test_set_values_changes_only_the_values(tmp_path: Path) -> None:
 
 
 def test_committed_gains_are_the_tuning_records() -> None:
-    for name, file in (("adrc", "adrc.yaml"), ("pd_fl", "pd_fl.yaml"), ("csmc", "csmc.yaml"),
-                       ("pid_fl", "pid_fl.yaml"), ("pid", "pid.yaml")):
+    for name in registry.tuned():
         rec = json.loads((CONFIG / "tuned" / f"{name}.json").read_text())
-        params = load_params(CONFIG / file, "adrc_node")
+        params = load_params(registry.descriptor(name).config_path(CONFIG), "adrc_node")
         for key, value in rec["gains"].items():
             assert params[key] == value, (name, key)
         assert rec["optimizer"]["seed"] == tuning.SEED

@@ -10,8 +10,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-from uwarm_control.controllers import CONTROLLERS
 from uwarm_control.offline import Run, sim_params
+from uwarm_control.registry import BUILTIN_NAMES as CONTROLLERS
 
 from uwarm_control import experiment, robustness
 

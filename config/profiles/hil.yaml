@@ -73,7 +73,7 @@ nodes:
   - name: adrc_node
     package: uwarm_control
     executable: adrc_node
-    params: [config/arm.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml, config/pid_fl.yaml, config/pid.yaml, "${model}", "config/scenarios/${scenario}.yaml"]
+    params: [config/arm.yaml, "${controller_files}", "${model}", "config/scenarios/${scenario}.yaml"]
     parameters: {reference_sync: latest}
   - name: driver_node
     package: uwarm_driver

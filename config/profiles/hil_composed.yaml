@@ -80,7 +80,7 @@ nodes:
     # the nodes that command it.
     plant: true
     stop_after: [reference_node]
-    params: [config/arm.yaml, config/driver.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml, config/pid_fl.yaml, config/pid.yaml, "${model}",
+    params: [config/arm.yaml, config/driver.yaml, "${controller_files}", "${model}",
              "config/scenarios/${scenario}.yaml"]
     sections: [adrc_node]
     parameters: {plant.hold_timeout_s: "${hold_timeout_s}", transport: "${transport}", canopen.interface: udp_multicast,

@@ -11,7 +11,7 @@
 description: the pool rig - driver on the real drives + ADRC + reference + recorder, wall clock, 20 Hz; starts disarmed
 args:
   transport: canopen                 # canopen: SocketCAN (driver.yaml canopen.*); rs232: the 9600 bps box (rs232.*)
-  controller: adrc                   # adrc | adrc_paper | pd_fl | csmc | pid_fl | pid
+  controller: adrc                   # any registered controller: uwarm controllers
   run: pool-run
   run_dir: bags/${run}
   model: config/arm.yaml             # the controllers' nominal model: an overlay written by `uwarm identify --out`,
@@ -63,7 +63,7 @@ nodes:
   - name: adrc_node
     package: uwarm_control
     executable: adrc_node
-    params: [config/arm.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml, config/pid_fl.yaml, config/pid.yaml, "${model}"]
+    params: [config/arm.yaml, "${controller_files}", "${model}"]
     # The loop's real-time options (bench/results/loop_timing.md): GC only in the slack after each
     # command, SCHED_FIFO 50 where permitted (root, CAP_SYS_NICE or an rtprio limit; otherwise the
     # node logs it, runs SCHED_OTHER and says so on /diagnostics as option.sched).

@@ -15,7 +15,7 @@
 description: the pool rig with the controller composed into driver_node - real drives + reference + recorder, wall clock, 20 Hz; starts disarmed
 args:
   transport: canopen                 # canopen: SocketCAN (driver.yaml canopen.*); rs232: the 9600 bps box (rs232.*)
-  controller: adrc                   # adrc | adrc_paper | pd_fl | csmc | pid_fl | pid
+  controller: adrc                   # any registered controller: uwarm controllers
   run: pool-composed-run
   run_dir: bags/${run}
   model: config/arm.yaml             # the controllers' nominal model: an overlay written by `uwarm identify --out`,
@@ -72,7 +72,7 @@ nodes:
     # the nodes that command it.
     plant: true
     stop_after: [reference_node]
-    params: [config/arm.yaml, config/driver.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml, config/pid_fl.yaml, config/pid.yaml, "${model}"]
+    params: [config/arm.yaml, config/driver.yaml, "${controller_files}", "${model}"]
     sections: [adrc_node]
     parameters: {plant.hold_timeout_s: "${hold_timeout_s}", transport: "${transport}", composed: true, reference_sync: latest, controller: "${controller}",
                  realtime.gc: idle, realtime.fifo_priority: 50, rs232.port: "${rs232_port}",

@@ -6,7 +6,7 @@ args:
   scenario: paper_disturbance        # config/scenarios/<scenario>.yaml
   clock: lockstep                    # lockstep: sim publishes /clock, one period per command; realtime: wall-paced
   run: sim-run                       # run name: the bag is <run_dir>/<run>.mcap
-  controller: adrc                   # adrc | adrc_paper | pd_fl | csmc | pid_fl | pid (adrc_node hosts them all)
+  controller: adrc                   # any registered controller: uwarm controllers (adrc_node hosts them all)
   reference_sync: exact              # exact: the reference of the state's instant (deterministic lockstep);
                                      # latest: newest reference, extrapolated (the rig's; for realtime timing)
   run_dir: bags/${run}
@@ -57,7 +57,7 @@ nodes:
   - name: adrc_node
     package: uwarm_control
     executable: adrc_node
-    params: [config/arm.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml, config/pid_fl.yaml, config/pid.yaml, "${model}", "config/scenarios/${scenario}.yaml"]
+    params: [config/arm.yaml, "${controller_files}", "${model}", "config/scenarios/${scenario}.yaml"]
     parameters: {use_sim_time: true, reference_sync: "${reference_sync}", controller: "${controller}"}
   # Last: the sim owns /clock in both modes (as Gazebo does), so every other node runs on sim
   # time. It starts disarmed (/plant/arm). In lockstep it waits until every peer listens and it is

@@ -48,14 +48,14 @@ import array
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 from uwarm_core.model import NominalFriction
 from uwarm_core.params import Param, ParamGroup
 
 from .adrc_loop import check_linear_loop, leso_map, linear_law_gains, observer_law, paper_eso_map
-from .base import RHO, Controller, JointLoop
+from .base import COMMAND_DELAY, RHO, Controller, JointLoop
 from .eso import ORDERS, Eso, LinearEso, check_eso, linear_gains
 from .nonlinear import fhan
 from .td import Td
@@ -228,6 +228,7 @@ class Adrc(Controller):
 
     name = "adrc"
     needs_velocity = False  # a missing/non-finite dq falls back to the observer's z2
+    PARAMS = ADRC
 
     def __init__(self, config: AdrcConfig, model: Any, dt: float, friction: NominalFriction | None = None,
                  delay: float = 0.0) -> None:
@@ -265,6 +266,12 @@ class Adrc(Controller):
         self._tau_fed = np.zeros(n)  # the torque behind _U_applied (published as tau_applied)
         self._fresh = False  # observer initialized at this sample: skip its first step
         self._reset(np.zeros(n))  # state allocated; update() still needs reset(q0) from where the arm is
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any], model: Any, dt: float, n: int = 2) -> Self:
+        """From adrc_node's flat keys: the ADRC's, the nominal friction and the loop's delay."""
+        return cls(AdrcConfig.from_params(params, n), model, dt, NominalFriction.from_params(params, n),
+                   COMMAND_DELAY.read(params))
 
     @property
     def rho(self) -> float:

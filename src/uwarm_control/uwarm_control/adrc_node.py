@@ -7,9 +7,10 @@ same loop; this node only adapts it to ROS:
 - messages in, plain values out: states, references and the plant's latched engagement
   (``/plant/engagement``) go to the runner; its commands go out on /joint_command, the ADRC's
   internals on /adrc/state;
-- it hosts every controller (``controller``: adrc, adrc_paper, pd_fl, csmc; the name stays
-  adrc_node because users know it); a ROS parameter change is validated by the runner (which
-  builds every hosted controller from it) and refused with the runner's reason;
+- it hosts every registered controller (``controller``: uwarm_control.registry, uwarm's six and
+  those other packages declare; the name stays adrc_node because users know it); a ROS parameter
+  change is validated by the runner (which builds every hosted controller from it) and refused
+  with the runner's reason;
 - event-driven rather than timer-driven: the command is computed the moment a joint state
   arrives, the lowest state-to-command latency and what makes lockstep simulation possible;
 - states, references, the engagement, /clock and the stale check run on the node's control

@@ -8,12 +8,12 @@ from __future__ import annotations
 from uwarm_core.params import NodeParams
 from uwarm_ros.diagnostics import HEALTH, REALTIME
 
-from .controllers import CONTROLLER_GROUPS
+from . import registry
+from .controllers import controller_groups
 from .guard import GUARD
 from .loop_runner import LOOP_RUNNER
 
-LOOP_GROUPS = (LOOP_RUNNER, GUARD, *CONTROLLER_GROUPS)  # what a host of the loop declares
-ADRC_NODE = NodeParams("adrc_node", "the control loop and every controller, switchable at run time "
-                       "(config/arm.yaml, config/adrc.yaml, config/pd_fl.yaml, config/csmc.yaml, config/pid_fl.yaml, "
-                       "config/pid.yaml)",
-                       (*LOOP_GROUPS, REALTIME, HEALTH))
+LOOP_GROUPS = (LOOP_RUNNER, GUARD, *controller_groups())  # what a host of the loop declares
+_FILES = ", ".join(dict.fromkeys(d.config_text for d in registry.descriptors()))
+ADRC_NODE = NodeParams("adrc_node", f"the control loop and every controller, switchable at run time "
+                       f"(config/arm.yaml, {_FILES})", (*LOOP_GROUPS, REALTIME, HEALTH))

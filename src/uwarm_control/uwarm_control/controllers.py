@@ -1,4 +1,4 @@
-"""Every uwarm controller behind one contract (base.py), built by name, no ROS.
+"""Every uwarm controller behind one contract (base.py), built by name, no ROS; the baselines' laws.
 
     from uwarm_control.controllers import make_controller
     ctrl = make_controller("adrc", dt=0.05)   # or "pd_fl", "csmc", "adrc_paper": the project's files
@@ -9,17 +9,11 @@ From a plain shell: ``source scripts/env.sh`` (after ``make setup``) puts the pa
 sys.path through the colcon overlay; or add ``src/uwarm_core`` and ``src/uwarm_control`` to
 PYTHONPATH.
 
-Names:
-
-- ``adrc``: the ADRC of config/adrc.yaml (tuned linear ESO + linear law at 20 Hz).
-- ``adrc_paper``: the paper's ADRC, Table 3 gains, nonlinear ESO, fhan (the code defaults of
-  ``AdrcConfig`` with the 20 Hz choices documented there); only ``rho`` and the arm are taken
-  from the config.
-- ``pd_fl``: feedback-linearized PD on the nominal model (``PdFl``), config/pd_fl.yaml.
-- ``csmc``: continuous sliding-mode control on the nominal model (``Csmc``), config/csmc.yaml.
-- ``pid_fl``: computed torque with integral action and anti-windup (``PidFl``), config/pid_fl.yaml.
-- ``pid``: independent-joint PID with gravity and buoyancy feedforward, no inertia model
-  (``Pid``), config/pid.yaml: the industrial default.
+Names: ``uwarm_control.registry.names()``. The six built-ins (uwarm_control.builtin_laws) are
+``adrc`` (config/adrc.yaml's tuned linear ADRC), ``adrc_paper`` (the paper's Table 3,
+uwarm_control.adrc_paper), and the baselines here: ``pd_fl`` (``PdFl``), ``csmc`` (``Csmc``),
+``pid_fl`` (``PidFl``) and ``pid`` (``Pid``, the industrial default), each with its file
+config/NAME.yaml; other packages add theirs (docs/adding_a_controller.md).
 
 The nominal model is the arm of the config (``arm.*`` / ``water.*`` keys, config/arm.yaml's
 ``/**`` section, ``ArmParams.from_params``), or an identified overlay's (``identified.*`` keys,
@@ -47,8 +41,7 @@ from uwarm_core.model import ARM, FRICTION, NominalFriction
 from uwarm_core.params import RATE, Param, ParamGroup
 from uwarm_core.paths import config_dir
 
-from .adrc import _PREFIXES as ADRC_PREFIXES
-from .adrc import ADRC, Adrc, AdrcConfig
+from . import registry
 from .base import (
     BUMPLESS_TAU,
     COMMAND_DELAY,
@@ -60,14 +53,9 @@ from .base import (
     sampled_pd_limit,
     sampled_pid_limit,
 )
+from .descriptor import ControllerDescriptor
 from .sampled import LinearLaw
 
-CONTROLLERS = ("adrc", "adrc_paper", "pd_fl", "csmc", "pid_fl", "pid")
-CONFIG_FILES = {"adrc": "adrc.yaml", "adrc_paper": "adrc.yaml", "pd_fl": "pd_fl.yaml", "csmc": "csmc.yaml",
-                "pid_fl": "pid_fl.yaml", "pid": "pid.yaml"}
-# The keys that hold a controller's own gains: a params file without any is not its file.
-OWN_PREFIXES = {"adrc": ADRC_PREFIXES, "pd_fl": ("pd_fl.",), "csmc": ("csmc.",), "pid_fl": ("pid_fl.",),
-                "pid": ("pid.",)}
 SHARED = ParamGroup("every controller (uwarm_control.base)", (RHO, RATE, BUMPLESS_TAU, COMMAND_DELAY))
 SHARED_KEYS = SHARED.names
 NODE = "adrc_node"  # adrc_node hosts every controller: the files' section
@@ -79,9 +67,16 @@ def _gain(key: str, default: tuple[float, ...], text: str) -> Param:
     return Param(key, "floats", default, text, lo=0.0, hi=_GAIN_MAX, lo_open=True, n=2, read_only=False)
 
 
+def controller_groups() -> tuple[ParamGroup, ...]:
+    """What make_controller reads: the shared keys, every registered law's own (each group once), the
+    nominal friction and arm (adrc_node hosts them all)."""
+    laws = dict.fromkeys(d.params for d in registry.descriptors())
+    return (SHARED, *laws, FRICTION, ARM, IDENTIFIED)
+
+
 def known_keys() -> frozenset[str]:
     """Every key the controllers read, but the nominal arm's (``arm.*``, ``water.*``: config/arm.yaml)."""
-    return frozenset(name for group in CONTROLLER_GROUPS if group is not ARM for name in group.names)
+    return frozenset(name for group in controller_groups() if group is not ARM for name in group.names)
 
 
 def _gains(params: Mapping[str, Any], group: ParamGroup, key: str, n: int) -> np.ndarray:
@@ -473,27 +468,23 @@ class Pid(_Integrating):
         return tau - (self.kp * (qd - q) + self.kd * (dqd - dq) + self._feedforward(qd, dqd))
 
 
-# What make_controller reads, every controller's and the nominal arm (adrc_node hosts them all).
-CONTROLLER_GROUPS = (SHARED, ADRC, PdFl.PARAMS, Csmc.PARAMS, PidFl.PARAMS, Pid.PARAMS, FRICTION, ARM, IDENTIFIED)
-
-
-def _load(config: str | Path | Mapping[str, Any] | None, name: str) -> dict[str, Any]:
+def _load(config: str | Path | Mapping[str, Any] | None, law: ControllerDescriptor) -> dict[str, Any]:
     if config is None:
         # adrc_node's view of the project: arm.yaml and every controller file (the shared rho is
         # in adrc.yaml), so make_controller(name) is the node's controller `name`.
         cfg = config_dir()
-        return load_params([cfg / "arm.yaml", *(cfg / f for f in dict.fromkeys(CONFIG_FILES.values()))], NODE)
+        return load_params([cfg / "arm.yaml", *registry.config_files(cfg)], NODE)
     if isinstance(config, Mapping):
         return dict(config)
     path = Path(config)
     arm = path.parent / "arm.yaml"  # the nominal model: the arm file beside the controller's
     files = [arm, path] if arm.is_file() and arm.resolve() != path.resolve() else [path]
     params = load_params(files, NODE)
-    own = OWN_PREFIXES.get(name)
+    own = law.params.prefixes  # the keys of its own gains: a params file without any is not its file
     if own and not any(k.startswith(own) for k in params):
         # e.g. make_controller("pd_fl", config="config/adrc.yaml") ran on default gains, unnoticed.
-        raise ConfigError(f"{path} has no {name} gains (keys {', '.join(p + '*' for p in own)}); its file is "
-                          f"config/{CONFIG_FILES[name]}, or omit config= for the project's files")
+        raise ConfigError(f"{path} has no {law.name} gains (keys {', '.join(p + '*' for p in own)}); its file is "
+                          f"{law.config_text}, or omit config= for the project's files")
     return params
 
 
@@ -510,24 +501,15 @@ def make_controller(name: str, config: str | Path | Mapping[str, Any] | None = N
     or the identified model of an overlay's ``identified.*`` keys. ``overrides``: keys applied last
     (e.g. ``{"rho": 0.7}``).
     """
-    if name not in CONTROLLERS:
-        raise ConfigError(f"unknown controller {name!r}; known controllers: {list(CONTROLLERS)}")
-    params = {**_load(config, name), **(overrides or {})}
+    law = registry.descriptor(name)
+    params = {**_load(config, law), **(overrides or {})}
     if dt is None:
         dt = period_s(control_rate_hz(params))
     elif isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (math.isfinite(dt) and dt > 0):
         raise ConfigError(f"control period dt = {dt!r} is out of range; allowed range (0, inf)")
     if model is None:
         model = nominal_model(params)
-    if name == "adrc_paper":
-        # The paper's gains and kinds: drop the file's ADRC keys, keep rho (and the arm).
-        params = {k: v for k, v in params.items()
-                  if not k.startswith(ADRC_PREFIXES) and not k.startswith("reference.")}
-    delay = COMMAND_DELAY.read(params)
-    if name in ("adrc", "adrc_paper"):
-        ctrl: Controller = Adrc(AdrcConfig.from_params(params), model, dt, NominalFriction.from_params(params), delay)
-        ctrl.name = name
-    else:
-        ctrl = {"pd_fl": PdFl, "csmc": Csmc, "pid_fl": PidFl, "pid": Pid}[name].from_params(params, model, dt)
-    ctrl.command_delay = delay
+    ctrl = law.build(params, model, dt)
+    ctrl.name = law.name
+    ctrl.command_delay = COMMAND_DELAY.read(params)
     return ctrl

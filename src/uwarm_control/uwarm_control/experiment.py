@@ -3,7 +3,7 @@
     uwarm experiment --scenario paper_disturbance --controller adrc --rate 20 [--rho 0.7] [--seed N]
                      [--json out.json] [--config-dir DIR] [--model OVERLAY] [--set KEY=VALUE ...]
                      [--sim-set KEY=VALUE ...]
-    uwarm experiment sweep --controllers adrc,pd_fl,csmc,pid_fl,pid --scenarios paper_nominal,paper_disturbance
+    uwarm experiment sweep [--controllers adrc,pd_fl] --scenarios paper_nominal,paper_disturbance
                      --rho 0.7,1,1.3 --rates 20,100,1000 --seeds 0 [--jobs N] [--scheduler ADDRESS]
                      [--resume] --out DIR/NAME
                      -> NAME.csv and NAME.md (one row per run), NAME.jsonl (every record as it finished)
@@ -46,7 +46,8 @@ import yaml
 from uwarm_core.config import ConfigError, load_params
 from uwarm_sim.scenarios import scenario_path
 
-from .controllers import CONTROLLERS, config_dir, known_keys
+from . import registry
+from .controllers import config_dir, known_keys
 from .distributed import add_backend_args, cluster, run_tasks
 from .offline import JOINTS, Run, controller_params, run_scenario
 
@@ -143,9 +144,9 @@ def check_inputs(cfg: Path | None, scenarios: Sequence[str], overrides: Mapping[
     for key in overrides:
         if key not in known:
             close = difflib.get_close_matches(key, sorted(known), n=3, cutoff=0.6)
-            files = "adrc.yaml, pd_fl.yaml, csmc.yaml, pid_fl.yaml, pid.yaml and arm.yaml"
+            files = ", ".join(str(f) for f in registry.config_files(cfg))
             hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else \
-                f"; controller keys are those of {cfg}/{files}"
+                f"; controller keys are those of {files} and {cfg / 'arm.yaml'}"
             raise ConfigError(f"--set {key!r}: unknown controller key{hint}")
     return cfg
 
@@ -157,13 +158,8 @@ def _floats(text: str, what: str) -> list[float]:
         raise ConfigError(f"{what} {text!r}: expected comma-separated numbers") from exc
 
 
-def _names(text: str, what: str, known: Sequence[str] | None = None) -> list[str]:
-    names = [x.strip() for x in text.split(",") if x.strip()]
-    if known is not None:
-        bad = [x for x in names if x not in known]
-        if bad:
-            raise ConfigError(f"unknown {what} {bad}; known: {list(known)}")
-    return names
+def _names(text: str) -> list[str]:
+    return [x.strip() for x in text.split(",") if x.strip()]
 
 
 def _cell(x: Any) -> str:
@@ -260,7 +256,7 @@ def _single(argv: Sequence[str]) -> int:
     p = argparse.ArgumentParser(prog="uwarm experiment", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--scenario", required=True)
-    p.add_argument("--controller", default="adrc", help=f"one of {', '.join(CONTROLLERS)}")
+    p.add_argument("--controller", default=registry.DEFAULT, help=f"one of {', '.join(registry.names())}")
     p.add_argument("--rate", type=float, default=None, help="control rate, Hz (default: the files', 20)")
     p.add_argument("--rho", type=float, default=None, help="Eq. 18 inertia factor of the nominal model")
     p.add_argument("--seed", type=int, default=None)
@@ -272,8 +268,8 @@ def _single(argv: Sequence[str]) -> int:
     p.add_argument("--sim-set", action="append", default=[], metavar="KEY=VALUE",
                    help="sim_node key override, e.g. sensors.enabled=true")
     ns = p.parse_args(argv)
-    if ns.controller not in CONTROLLERS:
-        print(f"uwarm experiment: unknown controller {ns.controller!r}; known: {list(CONTROLLERS)}",
+    if ns.controller not in registry.names():
+        print(f"uwarm experiment: unknown controller {ns.controller!r}; known: {list(registry.names())}",
               file=sys.stderr)
         return 2
     overrides = {**model_overrides(ns.model), **_overrides(ns.set)}
@@ -288,7 +284,8 @@ def _single(argv: Sequence[str]) -> int:
 
 def _sweep(argv: Sequence[str]) -> int:
     p = argparse.ArgumentParser(prog="uwarm experiment sweep")
-    p.add_argument("--controllers", default="adrc,pd_fl,csmc,pid_fl,pid")
+    p.add_argument("--controllers", default=",".join(registry.tuned()),
+                   help="comma-separated (default: the tuned ones, compared by the one procedure)")
     p.add_argument("--scenarios", default="paper_disturbance")
     p.add_argument("--rho", default="1")
     p.add_argument("--rates", default="20")
@@ -303,9 +300,9 @@ def _sweep(argv: Sequence[str]) -> int:
     p.add_argument("--sim-set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--no-progress", action="store_true")
     ns = p.parse_args(argv)
-    controllers = _names(ns.controllers, "controllers", CONTROLLERS)
+    controllers = registry.parse(ns.controllers)
     seeds = [int(x) for x in _floats(ns.seeds, "--seeds")]
-    scenarios, overrides = _names(ns.scenarios, "scenarios"), {**model_overrides(ns.model), **_overrides(ns.set)}
+    scenarios, overrides = _names(ns.scenarios), {**model_overrides(ns.model), **_overrides(ns.set)}
     cfg = check_inputs(ns.config_dir, scenarios, overrides)
     records = sweep(controllers, scenarios, _floats(ns.rho, "--rho"), _floats(ns.rates, "--rates"), seeds, cfg,
                     ns.jobs, overrides, progress=not ns.no_progress, sim_overrides=_overrides(ns.sim_set),

@@ -47,16 +47,17 @@ from uwarm_core.loop_stats import ERROR, OK, WARN, LoopStats
 from uwarm_core.names import joint_order
 from uwarm_core.params import Param, ParamGroup
 
+from . import registry
 from .adrc import AdrcInternals
 from .base import RHO, Controller
-from .controllers import CONTROLLERS, make_controller
+from .controllers import make_controller
 from .guard import GUARD, Detection, Guard, GuardConfig, fallback_params
 
 Reference = tuple[np.ndarray, np.ndarray, np.ndarray]
 FIXED_KEYS = frozenset({RATE_KEY, "reference_sync", "arm.joint_names"})  # cannot change at run time
 LOOP_RUNNER = ParamGroup("the control loop (uwarm_control.loop_runner, hosted by adrc_node or driver_node)", (
-    Param("controller", "str", "adrc", "the running controller; switchable while running (bumpless)",
-          choices=CONTROLLERS, read_only=False),
+    Param("controller", "str", registry.DEFAULT, "the running controller; switchable while running (bumpless)",
+          choices=registry.names(), read_only=False),
     Param("reference_sync", "str", "latest", "exact: the reference of the state's stamp (one clock, sim graphs); "
           "latest: the newest one, extrapolated to the state's stamp (the rig)", choices=("exact", "latest")),
     Param("stale_periods", "float", 3.0, "no joint state for this many periods: one zero command, then none "
@@ -123,7 +124,7 @@ class ControlLoop:
         self.stats = stats if stats is not None else LoopStats(self.dt)
         self.steady = steady
         self.controller: Controller = make_controller(LOOP_RUNNER["controller"].read(p), p, self.dt, self.model)
-        hosted = {n: law for n in CONTROLLERS if (law := self._build(n)) is not None}  # params files given
+        hosted = {n: law for n in registry.names() if (law := self._build(n)) is not None}  # params files given
         self.available = list(hosted)
         self.guard = Guard(GuardConfig.read(p, self.dt), self.joints, self.model.torque_limit)
         fallback = self._fallback_law(p)  # refused at start-up, not at the detection

@@ -182,12 +182,13 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _main(argv: Sequence[str] | None) -> int:
-    from .controllers import CONTROLLERS, make_controller
+    from . import registry
+    from .controllers import make_controller
     from .offline import controller_params
 
     p = argparse.ArgumentParser(prog="uwarm margins", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--controller", default=",".join(CONTROLLERS), help="comma-separated names (default: all)")
+    p.add_argument("--controller", default=",".join(registry.names()), help="comma-separated names (default: all)")
     p.add_argument("--model", type=Path, default=None, help="a params overlay (uwarm identify's output): the "
                    "controllers' model and their loop.command_delay_s")
     p.add_argument("--delay", type=float, default=None, help="the plant's command delay [s] the margins are "
@@ -195,10 +196,7 @@ def _main(argv: Sequence[str] | None) -> int:
     p.add_argument("--config-dir", type=Path, default=None)
     p.add_argument("--json", type=Path, default=None, help="also write every figure as JSON")
     ns = p.parse_args(list(sys.argv[1:] if argv is None else argv))
-    names = [x.strip() for x in ns.controller.split(",") if x.strip()]
-    bad = [x for x in names if x not in CONTROLLERS]
-    if bad:
-        raise ConfigError(f"unknown controllers {bad}; known: {list(CONTROLLERS)}")
+    names = registry.parse(ns.controller)
     if ns.delay is not None and not (COMMAND_DELAY.lo <= ns.delay <= COMMAND_DELAY.hi):
         raise ConfigError(f"--delay {ns.delay!r}: allowed range [{COMMAND_DELAY.lo:g}, {COMMAND_DELAY.hi:g}] s")
     from uwarm_core.paths import config_dir

@@ -18,7 +18,8 @@ from uwarm_core.config import RATE_KEY, ConfigError, control_rate_hz, load_param
 from uwarm_sim.plant import make_plant
 from uwarm_sim.scenarios import SCENARIO
 
-from .controllers import CONFIG_FILES, make_controller
+from . import registry
+from .controllers import make_controller
 from .reference_sources import make_analytic
 
 JOINTS = ("joint1", "joint2")  # the columns of a Run's arrays, as the metrics name them
@@ -52,7 +53,7 @@ def controller_params(cfg: Path, controller_config: str | Path | None = None,
     if controller_config is not None:
         files.append(Path(controller_config))
     else:
-        files += [cfg / f for f in dict.fromkeys(CONFIG_FILES.values()) if (cfg / f).is_file()]
+        files += [f for f in registry.config_files(cfg) if f.is_file()]
     if scenario_file is not None:
         files.append(scenario_file)
     return {**load_params(files, "adrc_node"), **(overrides or {})}

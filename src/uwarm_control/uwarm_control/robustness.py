@@ -5,7 +5,7 @@
                                 [--out bench/results/robustness]
     -> OUT.md (table, ranges, rules), OUT.csv (the table), OUT.png (figure), OUT.jsonl (every run)
 
-Run i applies variation i to every controller (``--controllers``, default: all of CONTROLLERS):
+Run i applies variation i to every controller (``--controllers``, default: every registered one):
 the N variations are drawn once from ``numpy.random.default_rng(--seed)``, factor by factor, so
 they do not depend on the controllers listed; the plant's own seed (sensor noise) is i. Each
 variation goes through ``run_scenario``'s existing paths, the controller's nominal model is the
@@ -59,7 +59,8 @@ from typing import Any
 import numpy as np
 from uwarm_core.config import ConfigError
 
-from .controllers import CONTROLLERS, config_dir
+from . import registry
+from .controllers import config_dir
 from .distributed import SERIAL, add_backend_args, cluster, run_tasks
 from .limit_cycle import LC_REVERSALS, limit_cycle_reversals
 from .offline import JOINTS, Run, run_scenario, sim_params
@@ -287,7 +288,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="uwarm experiment robustness", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--n", type=int, default=N_DEFAULT, help="runs per controller")
-    p.add_argument("--controllers", default=",".join(CONTROLLERS))
+    p.add_argument("--controllers", default=",".join(registry.names()))
     p.add_argument("--scenario", default=SCENARIO)
     p.add_argument("--rate", type=float, default=RATE_HZ, help="control rate [Hz]")
     p.add_argument("--seed", type=int, default=0, help="seeds the variations")
@@ -296,10 +297,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--no-progress", action="store_true")
     add_backend_args(p)
     ns = p.parse_args(list(sys.argv[1:] if argv is None else argv))
-    names = [x.strip() for x in ns.controllers.split(",") if x.strip()]
-    bad = [x for x in names if x not in CONTROLLERS]
-    if bad:
-        raise ConfigError(f"unknown controllers {bad}; known: {list(CONTROLLERS)}")
+    names = registry.parse(ns.controllers)
     if not (math.isfinite(ns.rate) and ns.rate > 0):
         raise ConfigError(f"--rate {ns.rate}: allowed range (0, inf)")
     start = time.perf_counter()

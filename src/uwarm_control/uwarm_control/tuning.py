@@ -28,7 +28,8 @@ Procedure (identical for each controller, only the gains searched differ):
   costs ``PENALTY`` (10).
   Gains that only work on the nominal plant are not a result: tuned on it alone, the ADRC
   limit-cycled in one variation in five (bench/results/robustness.md's history).
-- **Search**: in log10 of the gains, within ``SPACES`` (bounds are physical). scipy's
+- **Search**: in log10 of the gains, within the controller's tuning space (its descriptor's ``tuning``,
+  uwarm_control.builtin_laws for uwarm's own: bounds are physical). scipy's
   differential evolution, population = a seeded Latin hypercube of ``POPULATION`` points,
   ``GENERATIONS`` generations, no polishing, no early stop (tol = 0): exactly
   ``POPULATION * (GENERATIONS + 1)`` evaluations per controller, on all cores (the population of a
@@ -42,9 +43,9 @@ Procedure (identical for each controller, only the gains searched differ):
   (``margins.summary``), the run count, the wall time and the unrounded optimum.
 - ``adrc_paper`` is not tuned: it is the paper's Table 3.
 
-``--write`` puts the gains into the controller's file (config/adrc.yaml, pd_fl.yaml, csmc.yaml,
-pid_fl.yaml, pid.yaml) in place (the value of each tuned key's line; comments stay), which adrc_node, the offline
-loop and ``make_controller`` all read.
+``--write`` puts the gains into the controller's file (its descriptor's: config/adrc.yaml, pd_fl.yaml,
+csmc.yaml, pid_fl.yaml, pid.yaml for uwarm's own) in place (the value of each tuned key's line;
+comments stay), which adrc_node, the offline loop and ``make_controller`` all read.
 """
 
 from __future__ import annotations
@@ -68,10 +69,10 @@ import numpy as np
 from scipy.optimize import differential_evolution
 from scipy.stats import qmc
 from uwarm_core.config import ConfigError, load_params, period_s
-from uwarm_core.model import ArmModel, ArmParams
 
-from . import robustness
-from .controllers import CONFIG_FILES, config_dir, make_controller
+from . import registry, robustness
+from .controllers import config_dir, make_controller
+from .descriptor import TuningSpace
 from .distributed import cluster, mapper
 from .margins import controller_margins, holds, summary
 from .offline import controller_params, run_scenario, sim_params
@@ -106,66 +107,28 @@ GENERATIONS = 12  # -> 208 evaluations (9568 plant runs) per controller
 SEED = 1
 SIG_DIGITS = 4
 
-# Per controller: the searched variables (name, joint index, lower, upper), one dimension each,
-# and how they map to config keys. Variables are chosen so that the box is mostly admissible
-# (stability couples kp and kd; a bandwidth and a damping do not fight each other).
-SPACES: dict[str, tuple[tuple[str, int, float, float], ...]] = {
-    # Linear ADRC: observer and controller bandwidths [rad/s]; kinds fixed by config/adrc.yaml.
-    # (The delay grid's admissibility leaves little above ~20 rad/s of omega_c, ~500 of omega_o.)
-    "adrc": tuple((key, j, lo, hi) for key, lo, hi in (("eso.omega_o", 5.0, 500.0), ("law.omega_c", 1.0, 30.0))
-                  for j in range(2)),
-    # PD-FL: kp = omega^2, kd = 2 zeta omega; omega [rad/s], zeta [-].
-    "pd_fl": tuple((key, j, lo, hi) for key, lo, hi in (("omega", 0.5, 60.0), ("zeta", 0.2, 5.0))
-                   for j in range(2)),
-    # CSMC: lambda [1/s], layer slope eta = k/phi [1/s] (inside the layer kd = lambda + eta,
-    # kp = lambda eta), layer phi [rad/s]; k = eta phi [rad/s^2].
-    "csmc": tuple((key, j, lo, hi) for key, lo, hi in (("lambda", 0.5, 60.0), ("eta", 0.5, 60.0),
-                                                       ("phi", 0.005, 10.0)) for j in range(2)),
-    # PID-FL: the error's cubic as (s + omega_i)(s^2 + 2 zeta omega s + omega^2), Hurwitz on the
-    # whole box: omega [rad/s], zeta [-], omega_i [rad/s] (the integral's pole);
-    # kd = 2 zeta omega + omega_i, kp = omega^2 + 2 zeta omega omega_i, ki = omega^2 omega_i.
-    "pid_fl": tuple((key, j, lo, hi) for key, lo, hi in (("omega", 0.5, 60.0), ("zeta", 0.2, 5.0),
-                                                         ("omega_i", 0.05, 60.0)) for j in range(2)),
-    # PID: the same poles on the joint's inertia PID_INERTIA (torque gains = inertia x PID-FL's).
-    "pid": tuple((key, j, lo, hi) for key, lo, hi in (("omega", 0.5, 60.0), ("zeta", 0.2, 5.0),
-                                                      ("omega_i", 0.05, 60.0)) for j in range(2)),
-}
-FIXED: dict[str, dict[str, Any]] = {"adrc": {"eso.kind": "linear", "law.kind": "linear"}}
-# The independent-joint PID's search scale only (the law has no inertia model): M's diagonal of the
-# nominal arm at q = 0 (ArmParams' defaults = config/arm.yaml), 0.996 / 0.165 kg m^2.
-PID_INERTIA = tuple(float(m) for m in np.diag(ArmModel(ArmParams()).mass_matrix((0.0, 0.0))))
+def space_of(controller: str) -> TuningSpace:
+    """The controller's tuning space (its descriptor's); refused for a law that is not tuned."""
+    space = registry.descriptor(controller).tuning
+    if space is None:
+        raise ConfigError(f"controller {controller!r} is not tuned (no tuning space); "
+                          f"tunable: {list(registry.tuned())}")
+    return space
 
 
-def _pid_gains(v: Mapping[str, list[float]], scale: Sequence[float]) -> tuple[list[float], list[float], list[float]]:
-    """(kp, ki, kd) per joint of the poles (s + omega_i)(s^2 + 2 zeta omega s + omega^2), times ``scale``."""
-    kp, ki, kd = [], [], []
-    for w, z, wi, m in zip(v["omega"], v["zeta"], v["omega_i"], scale, strict=True):
-        kp.append(m * (w * w + 2.0 * z * w * wi))
-        ki.append(m * w * w * wi)
-        kd.append(m * (2.0 * z * w + wi))
-    return kp, ki, kd
-
-
-def _variables(controller: str, x: Sequence[float]) -> dict[str, list[float]]:
+def variables_at(controller: str, x: Sequence[float]) -> dict[str, list[float]]:
+    """Log10 search vector -> the space's variables {name: [joint1, joint2]}."""
     out: dict[str, list[float]] = {}
-    for (key, j, _lo, _hi), xi in zip(SPACES[controller], x, strict=True):
-        out.setdefault(key, [0.0, 0.0])[j] = float(10.0 ** xi)
+    for (name, j, _lo, _hi), xi in zip(space_of(controller).variables, x, strict=True):
+        out.setdefault(name, [0.0, 0.0])[j] = float(10.0 ** xi)
     return out
 
 
 def gains_from_x(controller: str, x: Sequence[float]) -> dict[str, list[float]]:
-    """Log10 search vector -> config keys {key: [joint1, joint2]}."""
-    v = _variables(controller, x)
-    if controller == "pd_fl":
-        return {"pd_fl.kp": [w * w for w in v["omega"]],
-                "pd_fl.kd": [2.0 * z * w for z, w in zip(v["zeta"], v["omega"], strict=True)]}
-    if controller == "csmc":
-        return {"csmc.lambda": v["lambda"], "csmc.k": [e * f for e, f in zip(v["eta"], v["phi"], strict=True)],
-                "csmc.phi": v["phi"]}
-    if controller in ("pid_fl", "pid"):
-        gains = _pid_gains(v, (1.0, 1.0) if controller == "pid_fl" else PID_INERTIA)
-        return {f"{controller}.{k}": g for k, g in zip(("kp", "ki", "kd"), gains, strict=True)}
-    return v
+    """Log10 search vector -> config keys {key: [joint1, joint2]} (the fixed keys left out)."""
+    space = space_of(controller)
+    v = variables_at(controller, x)
+    return space.gains(v) if space.gains is not None else v
 
 
 def round_sig(v: float, digits: int = SIG_DIGITS) -> float:
@@ -182,7 +145,7 @@ class Objective:
     train_seed: int = TRAIN_SEED
 
     def overrides(self, x: Sequence[float]) -> dict[str, Any]:
-        return {**FIXED.get(self.controller, {}), **gains_from_x(self.controller, x)}
+        return {**space_of(self.controller).fixed, **gains_from_x(self.controller, x)}
 
     def admissible(self, ov: Mapping[str, Any], rho_set: Sequence[float] = RHO_ADMISSIBLE) -> bool:
         """Accepted at every rho of the set, and at each its linearized loop holds every delay of
@@ -257,10 +220,10 @@ def tune(controller: str, cfg: Path | None = None, seed: int = SEED, workers: in
     of ``workers`` processes; ``serial``: this process). ``n_train``: the training set's size
     (the procedure's is ``N_TRAIN``; a smaller one only for a quick check of the machinery)."""
     cfg = cfg or config_dir()
-    space = SPACES[controller]
-    lo = np.log10([s[2] for s in space])
-    hi = np.log10([s[3] for s in space])
-    init = qmc.scale(qmc.LatinHypercube(d=len(space), seed=seed).random(population), lo, hi)
+    space = space_of(controller)
+    lo = np.log10([v.lo for v in space.variables])
+    hi = np.log10([v.hi for v in space.variables])
+    init = qmc.scale(qmc.LatinHypercube(d=len(space.variables), seed=seed).random(population), lo, hi)
     objective = Objective(controller, str(cfg), n_train=n_train)
     workers = workers or os.cpu_count() or 1
     start = time.perf_counter()
@@ -273,7 +236,7 @@ def tune(controller: str, cfg: Path | None = None, seed: int = SEED, workers: in
     wall = time.perf_counter() - start
     best = gains_from_x(controller, res.x)
     rounded = {k: [round_sig(v) for v in vals] for k, vals in best.items()}
-    written = {**FIXED.get(controller, {}), **rounded}
+    written = {**space.fixed, **rounded}
     ok = objective.admissible(written, RHO_SET)
     with _quiet_plant():
         per_case = objective.case_costs(written) if ok else [PENALTY] * (len(CASES) + objective.n_train)
@@ -301,9 +264,9 @@ def tune(controller: str, cfg: Path | None = None, seed: int = SEED, workers: in
         "optimizer": {"method": "scipy.optimize.differential_evolution", "init": "LatinHypercube",
                       "population": population, "generations": generations, "seed": seed,
                       "mutation": [0.5, 1.0], "recombination": 0.7, "polish": False, "tol": 0.0},
-        "bounds": {f"{k}[{j}]": [a, b] for k, j, a, b in space},
-        "variables": {k: [round_sig(x) for x in v] for k, v in _variables(controller, res.x).items()},
-        "fixed": FIXED.get(controller, {}),
+        "bounds": {f"{k}[{j}]": [a, b] for k, j, a, b in space.variables},
+        "variables": {k: [round_sig(x) for x in v] for k, v in variables_at(controller, res.x).items()},
+        "fixed": dict(space.fixed),
         "evaluations": int(res.nfev),
         "wall_s": round(wall, 1),
         "workers": workers,
@@ -362,7 +325,7 @@ def set_values(path: Path, section: str, values: Mapping[str, Any]) -> None:
 def write(record: Mapping[str, Any], cfg: Path) -> Path:
     """The gains into the controller's config file; the record into config/tuned/NAME.json."""
     name = record["controller"]
-    set_values(cfg / CONFIG_FILES[name], "adrc_node", record["gains"])
+    set_values(registry.descriptor(name).config_path(cfg), "adrc_node", record["gains"])
     out = cfg / "tuned" / f"{name}.json"
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(record, indent=2) + "\n")
@@ -380,7 +343,7 @@ def _source_version(cfg: Path) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m uwarm_control.tuning", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--controllers", default=",".join(SPACES))
+    p.add_argument("--controllers", default=",".join(registry.tuned()))
     p.add_argument("--seed", type=int, default=SEED)
     p.add_argument("--workers", type=int, default=None, help="LocalCluster processes (default: all cores)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
@@ -391,9 +354,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ns = p.parse_args(list(sys.argv[1:] if argv is None else argv))
     cfg = ns.config_dir or config_dir()
     names = [x.strip() for x in ns.controllers.split(",") if x.strip()]
-    bad = [x for x in names if x not in SPACES]
+    bad = [x for x in names if x not in registry.tuned()]
     if bad:
-        print(f"tuning: no search space for {bad}; tunable: {list(SPACES)}", file=sys.stderr)
+        print(f"tuning: no search space for {bad}; tunable: {list(registry.tuned())}", file=sys.stderr)
         return 2
     for name in names:
         rec = tune(name, cfg, ns.seed, ns.workers, scheduler=ns.scheduler)
@@ -403,7 +366,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if ns.write and rec["best_cost"] >= INADMISSIBLE:
             print(f"  not written: no admissible gains in the box (every evaluation cost {INADMISSIBLE:g})")
         elif ns.write:
-            print(f"  wrote {CONFIG_FILES[name]} and {write(rec, cfg)}")
+            print(f"  wrote {registry.descriptor(name).config_text} and {write(rec, cfg)}")
     return 0
 
 

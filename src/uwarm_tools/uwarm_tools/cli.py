@@ -7,6 +7,7 @@
     uwarm bag info BAG | bag recover BAG [--out PATH]           what a bag holds; a crashed bag made whole
     uwarm identify BAG... [--out FILE]                          the arm's parameters from excitation runs
     uwarm demo [--scenario NAME] [--controllers a,b]            lockstep runs per controller + one report
+    uwarm controllers                                           every registered controller: file, tuning, what
     uwarm arm | disarm [--off] | hold | start | reset-faults    operate a running graph (uwarm_tools.operate)
     uwarm params [--check]                                      docs/parameters.md from the declarations
     uwarm live-token [--rotate | --path]                        the live bridge's operator token on this host
@@ -106,7 +107,10 @@ def cmd_demo(ns: argparse.Namespace) -> int:
     scenario_path(config_root() / "config", ns.scenario)  # an unknown scenario fails before any run
     stamp = time.strftime("%Y%m%dT%H%M%S")
     bags: list[Path] = []
-    for controller in [c.strip() for c in ns.controllers.split(",") if c.strip()]:
+    from uwarm_control import registry
+
+    names = registry.parse(ns.controllers) if ns.controllers is not None else list(registry.tuned())
+    for controller in names:
         bag = _demo_run(ns.scenario, controller, Path(ns.bags), stamp, ns.timeout)
         if bag is None:
             return 1
@@ -114,6 +118,15 @@ def cmd_demo(ns: argparse.Namespace) -> int:
     out = (Path(ns.bags) / f"{ns.scenario}-compare-{stamp}").resolve()
     write_report(bags, out)  # prints the Table 4-style RMSE table
     print(f"[uwarm demo] report: {out / 'report.md'}")
+    return 0
+
+
+def cmd_controllers(ns: argparse.Namespace) -> int:
+    """Every registered controller: its name, params file, whether the tuning procedure searches it, what it is."""
+    from uwarm_control import registry
+
+    for d in registry.descriptors():
+        print(f"{d.name:<12} {d.config_text:<22} {'tuned' if d.tuning else 'fixed':<6} {d.description}")
     return 0
 
 
@@ -145,9 +158,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="lockstep simulation of a scenario under ADRC, recorded and reported")
     p.add_argument("--scenario", default="paper_disturbance")
     p.add_argument("--bags", default=str(config_root() / "bags"), help="where runs are written")
-    p.add_argument("--controllers", default="adrc,pd_fl,csmc,pid_fl,pid",
-                   help="comma-separated controllers, one run each (default: ADRC against every baseline: the "
-                        "paper's PD-FL and CSMC, and PID-FL and PID)")
+    p.add_argument("--controllers", default=None,
+                   help="comma-separated controllers, one run each (default: every tuned one, ADRC against the "
+                        "baselines tuned by the same procedure: the paper's PD-FL and CSMC, and PID-FL and PID)")
     p.add_argument("--timeout", type=float, default=600.0, help="wall-clock limit for the run, s")
     p.set_defaults(func=cmd_demo)
 
@@ -172,6 +185,8 @@ def build_parser() -> argparse.ArgumentParser:
                        ("engage", "wait for the graph, then arm and start (what launch --engage runs)")):
         sub.add_parser(name, help=f"{text} (uwarm {name} --help)")
 
+    sub.add_parser("controllers", help="list the registered controllers (uwarm's and other packages')").set_defaults(
+        func=cmd_controllers)
     sub.add_parser("profiles", help="list launch profiles").set_defaults(
         func=lambda ns: print("\n".join(available_profiles())) or 0)
     return parser

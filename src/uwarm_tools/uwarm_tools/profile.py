@@ -21,7 +21,9 @@ config/driver.yaml unless ``--arg rs232_port=...``). Beside the arguments a prof
 ``${config}`` (its config/ directory), ``${scenario_duration_s}``, and this graph's own names on
 the host, from the ROS domain (``graph_names``): ``${graph}`` and ``${graph_dir}``. Two graphs on
 two domains never share them; two on one domain would cross-talk over DDS anyway, and are then
-refused by the hardware they would share.
+refused by the hardware they would share. An entry ``${controller_files}`` of a node's ``params``
+stands for every registered controller's params file (uwarm_control.registry), in its place: the
+node that hosts the controllers gets the files of those other packages add too.
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ _NODE_KEYS = {"name", "package", "executable", "params", "parameters", "remaps",
               "exit_ends_graph", "start_delay_s", "stop_timeout_s", "args", "sections", "when", "plant", "restart",
               "stop_after"}
 _RESTART_KEYS = {"max", "backoff_s"}
+CONTROLLER_FILES = "${controller_files}"
 
 
 class ProfileError(ValueError):
@@ -58,13 +61,13 @@ TRANSPORTS = tuple(BUILTIN)
 
 
 def parameter_choices() -> dict[tuple[str, str], tuple[str, ...]]:
-    """(executable, parameter) -> its allowed values; controllers from uwarm_control's own tuple."""
-    from uwarm_control.controllers import CONTROLLERS
+    """(executable, parameter) -> its allowed values; the controllers from uwarm_control's registry."""
+    from uwarm_control import registry
 
     from .paramdocs import declared_nodes
 
     table = {(node.node, p.name): p.choices for node in declared_nodes() for p in node.params if p.choices}
-    return {**table, ("adrc_node", "controller"): CONTROLLERS, ("driver_node", "controller"): CONTROLLERS,
+    return {**table, ("adrc_node", "controller"): registry.names(), ("driver_node", "controller"): registry.names(),
             ("driver_node", "transport"): TRANSPORTS}
 
 
@@ -256,6 +259,20 @@ def _substitute(value: Any, variables: Mapping[str, str | None], where: str) -> 
     return value
 
 
+def _with_controller_files(raw: Mapping[str, Any], root: Path, where: str) -> Mapping[str, Any]:
+    """``raw`` with a ``${controller_files}`` entry of its params replaced by the controllers' files."""
+    params = raw.get("params")
+    if not isinstance(params, list) or CONTROLLER_FILES not in params:
+        return raw
+    from uwarm_control import registry
+
+    try:
+        files = [str(f) for f in registry.config_files(root / "config")]
+    except ConfigError as exc:
+        raise ProfileError(f"{where}: {exc}") from exc
+    return {**raw, "params": [f for p in params for f in (files if p == CONTROLLER_FILES else [p])]}
+
+
 def _parameters(node: Mapping[str, Any], files: list[Path], where: str) -> dict[str, Any]:
     """A node's inline parameters, after what ``sections`` takes from its params files: the sections
     of the nodes it stands in for (a composed driver_node hosts adrc_node's loop and takes its gains
@@ -379,6 +396,7 @@ def load_profile(name: str, overrides: Mapping[str, str] | None = None,
         for key in ("name", "package", "executable"):
             if not isinstance(raw.get(key), str) or not raw[key]:
                 raise ProfileError(f"{where}: '{key}' is required and must be a string")
+        raw = _with_controller_files(raw, root, where)
         node = _substitute(raw, variables, where)
         if not _included(raw, node, where):
             continue
