@@ -68,8 +68,9 @@ def test_lockstep_run_tracks_and_records(ros_workspace, domain, tmp_path):
     # The report's numbers are the bag's: an independent reader gets the same RMSE.
     ind = _independent_rmse(bag)
     assert ind["n"] == n_expected
-    # The graph runs exactly the pure-core loop: same plant, reference and controller from
-    # the same files, stepped in the same order, so the RMSE agrees to rounding.
+    # The graph runs exactly the offline run's loop (uwarm_control.loop_runner.ControlLoop, fed by
+    # messages in adrc_node): same plant, reference and loop from the same files, stepped in the
+    # same order, so the RMSE agrees to rounding.
     from uwarm_control.offline import run_scenario
 
     offline = run_scenario(root / "config", "e2e")

@@ -336,3 +336,35 @@ def test_internals_only_for_adrc(params):
     lp.r.propose({"controller": "csmc"})
     _run(lp, 2, 1, [1.1, 0.2], [1.2, 0.3])
     assert lp.r.controller.name == "csmc" and lp.r.internals() is None
+
+
+def test_the_offline_run_is_the_loop_a_node_feeds_with_messages():
+    """run_scenario drives ControlLoop with the plant's values in the loop's joint order
+    (take_state / take_reference); adrc_node feeds it messages (on_state / on_reference: joints by
+    name, here listed backwards, every controller hosted). The same plant under the message-fed
+    loop gets the offline run's torques to the bit, the encoders and PID-FL's integral included."""
+    from uwarm_control.offline import controller_params, run_scenario, sim_params
+    from uwarm_control.reference_sources import make_analytic
+    from uwarm_sim.plant import make_plant
+
+    cfg = ROOT / "config"
+    scen = cfg / "scenarios" / "paper_disturbance.yaml"
+    sim = {"sensors.enabled": True, "duration_s": 3.0}
+    run = run_scenario(cfg, "paper_disturbance", controller="pid_fl", sim_overrides=sim)
+    plant = make_plant({**sim_params(cfg, "paper_disturbance"), **sim})
+    reference = make_analytic(load_params([cfg / "arm.yaml", cfg / "reference.yaml", scen], "reference_node"))
+    loop = ControlLoop({**controller_params(cfg, scenario_file=scen), "controller": "pid_fl",
+                        "reference_sync": "exact", "guard.enabled": False}, warm_up=False, on_event=lambda *a: None)
+    assert len(loop.available) > 1  # the node's set, not the offline run's one law
+    loop.on_engagement(ARMED, 1, "test")
+    back = J[::-1]
+    tau = []
+    for k in range(run.tau.shape[0]):
+        q, dq = plant.measure()
+        ref = reference.sample(k * P_NS / NS)
+        loop.on_reference(k * P_NS, back, *(v[::-1].tolist() for v in ref))
+        cmd = loop.on_state(k * P_NS, back, q[::-1].tolist(), dq[::-1].tolist(), plant.applied_torque[::-1].tolist(),
+                            k * P_NS)
+        tau.append(cmd.effort)
+        plant.step(np.array(cmd.effort), P_NS / NS)
+    np.testing.assert_array_equal(np.array(tau), run.tau)

@@ -351,7 +351,7 @@ class Adrc(Controller):
         # and winds up; without clipping U is exact, so skip the solve. Its input is the law's
         # part of the applied torque, the friction feedforward taken out (module doc).
         s = self.internals
-        U_applied = np.linalg.solve(self._M, tau_sat - self._ff) if np.any(tau_sat != tau) else s.U
+        U_applied = np.linalg.solve(self._M, tau_sat - self._ff) if (tau_sat != tau).any() else s.U
         if self._M is not None:  # read by _plant_applied
             self._sent = [self._tau.copy(), *self._sent][: self.eso_lag + 2]  # self._tau: the command before
         self._U_applied = U_applied

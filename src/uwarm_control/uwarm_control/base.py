@@ -146,6 +146,7 @@ class Controller:
         if not np.all(limit > 0.0):
             raise ConfigError(f"model torque_limit = {limit.tolist()} must be positive")
         self.torque_limit = limit
+        self._floor = -limit  # the saturation's lower bound, not negated again each period
         # The rig's slew limit (arm.torque_rate_limit, enforced again by uwarm_driver): applied
         # here so the torque a law's state sees (ADRC's observer) is the torque the arm gets.
         rate = np.broadcast_to(np.asarray(getattr(model, "torque_rate_limit", np.inf), dtype=float), (n,))
@@ -189,7 +190,8 @@ class Controller:
                                "with the arm's position first")
         if applied is not None:
             applied = np.asarray(applied, dtype=float)
-            if applied.shape == (self.n,) and np.all(np.isfinite(applied)):
+            # ndarray methods, not np.all / np.any: a third of the cost, once a period in every sweep's run
+            if applied.shape == (self.n,) and np.isfinite(applied).all():
                 self._plant_applied(applied)
         q = np.asarray(q, dtype=float)
         dq = np.asarray(dq, dtype=float)
@@ -210,7 +212,7 @@ class Controller:
             self._blend_k = k + 1
             if weight * float(np.max(np.abs(self._offset))) < _OFFSET_EPS:
                 self._offset = None
-        tau_sat = np.minimum(np.maximum(tau, -self.torque_limit), self.torque_limit)
+        tau_sat = np.minimum(np.maximum(tau, self._floor), self.torque_limit)
         tau_sat = np.minimum(np.maximum(tau_sat, self._tau - self.torque_step), self._tau + self.torque_step)
         self._applied(tau_sat, tau)
         self._tau = tau_sat
@@ -251,9 +253,12 @@ class Controller:
     def _bad_input(self, q: np.ndarray, dq: np.ndarray, qd: np.ndarray, dqd: np.ndarray,
                    ddqd: np.ndarray) -> str | None:
         n = self.n
-        for name, x in (("q", q), ("dq", dq), ("qd", qd), ("dqd", dqd), ("ddqd", ddqd)):
-            if x.shape != (n,):  # a caller's bug, not a sensor's: no sample to hold over
-                raise ValueError(f"{self.name}: {name} has shape {x.shape}, expected ({n},)")
+        shape = (n,)
+        if not (q.shape == shape and dq.shape == shape and qd.shape == shape and dqd.shape == shape
+                and ddqd.shape == shape):  # (one test in the usual case)
+            for name, x in (("q", q), ("dq", dq), ("qd", qd), ("dqd", dqd), ("ddqd", ddqd)):
+                if x.shape != shape:  # a caller's bug, not a sensor's: no sample to hold over
+                    raise ValueError(f"{self.name}: {name} has shape {x.shape}, expected ({n},)")
         # Every sample of a run passes: one finiteness test of all of them (one numpy call, not
         # five: the per-period Python is what a closed-loop sweep spends its time on).
         if np.isfinite(np.concatenate((q, qd, dqd, ddqd, dq) if self.needs_velocity else (q, qd, dqd, ddqd))).all():

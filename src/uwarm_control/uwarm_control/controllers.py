@@ -285,7 +285,7 @@ class _Integrating(_ModelBased):
         return tau - tau_sat
 
     def _applied(self, tau_sat: np.ndarray, tau: np.ndarray) -> None:
-        excess = self._excess(tau_sat, tau) if np.any(tau_sat != tau) else np.zeros(self.n)
+        excess = self._excess(tau_sat, tau) if (tau_sat != tau).any() else np.zeros(self.n)
         free = (excess == 0.0) | (self._step * excess < 0.0)
         self.integral = self.integral + np.where(free, self._step, 0.0)
         self.internals["integral"] = self.integral.copy()

@@ -1,8 +1,10 @@
 """The control loop's logic as one pure object (no ROS): what a host feeds it, what it answers.
 
-A host (adrc_node today; driver_node, composed, later) converts its inputs to plain values and
-calls :class:`ControlLoop`; every call that can produce a torque returns a :class:`Command` (or
-None) for the host to send. Times are passed in: stamps and the host clock's now in ns (sim
+A host (adrc_node; driver_node, composed; the offline runs of uwarm_control.offline) converts its
+inputs to plain values and calls :class:`ControlLoop`: messages through ``on_state`` /
+``on_reference`` (joints by name, checked), values already in the loop's joint order through
+``take_state`` / ``take_reference``. Every call that can produce a torque returns a
+:class:`Command` (or None) for the host to send. Times are passed in: stamps and the host clock's now in ns (sim
 time on sim graphs), a steady time in s for the loop's own liveness.
 
 - **Reference matching by stamp** (``reference_sync``): ``exact`` waits for the reference with
@@ -35,7 +37,6 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from contextlib import AbstractContextManager, nullcontext
-from dataclasses import dataclass, replace
 from typing import Any, Literal, NamedTuple
 
 import numpy as np
@@ -69,9 +70,9 @@ ARMED_AGAIN = "armed again"  # the release that ends every guard reaction, a dis
 log_event = python_logging("uwarm_control.loop")  # the default sink (a node gives its ROS logger)
 
 
-@dataclass(frozen=True)
-class Command:
-    """A torque command for the host to send.
+class Command(NamedTuple):
+    """A torque command for the host to send (immutable; a tuple, not a frozen dataclass: one is made
+    every period, and a sweep's offline runs make millions).
 
     ``kind``: ``law`` (the controller's answer to the state stamped ``stamp_ns``), ``resend``
     (that same answer again, for a state whose stamp was already answered) or ``zero`` (the
@@ -104,13 +105,16 @@ class ControlLoop:
     text)`` receives what to log; ``on_ready()`` is called once, when a state and a reference
     have both been seen (an arming can then be answered). ``stats``: the loop's timing (the
     runner records its errors there; the host its latency and ticks). ``steady()``: seconds on a
-    steady clock, for throttling log lines only. Not thread-safe: the host serializes calls
-    (``propose`` takes the host's lock for its commit).
+    steady clock, for throttling log lines only. ``hosted``: the controllers it may switch to (None:
+    every registered one the parameters build; an offline run hosts its one). ``warm_up``: run each
+    hosted law once first (a node's first armed sample must not pay a kernel's first call). Not
+    thread-safe: the host serializes calls (``propose`` takes the host's lock for its commit).
     """
 
     def __init__(self, params: Mapping[str, Any], *, on_event: EventSink | None = None,
                  on_ready: Callable[[], None] | None = None, stats: LoopStats | None = None,
-                 steady: Callable[[], float] = time.monotonic, warm_up: bool = True) -> None:
+                 steady: Callable[[], float] = time.monotonic, warm_up: bool = True,
+                 hosted: Sequence[str] | None = None) -> None:
         p = dict(params)
         self.model = nominal_model(p)  # the controllers' nominal model (arm.* or an identified overlay)
         self.joints = list(self.model.joint_names)
@@ -123,13 +127,22 @@ class ControlLoop:
         self.on_ready = on_ready
         self.stats = stats if stats is not None else LoopStats(self.dt)
         self.steady = steady
-        self.controller: Controller = make_controller(LOOP_RUNNER["controller"].read(p), p, self.dt, self.model)
-        hosted = {n: law for n in registry.names() if (law := self._build(n)) is not None}  # params files given
-        self.available = list(hosted)
+        active = LOOP_RUNNER["controller"].read(p)
+        self.controller: Controller = make_controller(active, p, self.dt, self.model)
+        laws: dict[str, Controller] = {}  # every hosted law its parameters build: the switchable set
+        for name in registry.names() if hosted is None else hosted:
+            # The running law, just built, stands for its own name unless the warm-up needs a fresh one.
+            law = self.controller if name == active and not warm_up else self._build(name)
+            if law is not None:
+                laws[name] = law
+        self.available = list(laws)
         self.guard = Guard(GuardConfig.read(p, self.dt), self.joints, self.model.torque_limit)
-        fallback = self._fallback_law(p)  # refused at start-up, not at the detection
+        # The guard's fallback is refused at start-up, not at the detection. With the guard off it never
+        # runs (an offline study's loop spares its build); a change that turns the guard on is checked
+        # with it by propose().
+        fallback = [self._fallback_law(p)] if self.guard.config.enabled else []
         if warm_up:
-            self._warm_up([*hosted.values(), fallback])
+            self._warm_up([*laws.values(), *fallback])
         self.fallback_active = False  # the guard's fallback law is running
         self.held: Reference | None = None  # the guard's hold: the reference at the detection, at rest
         self.halted = False  # the guard's disarm: not commanding until the next arming
@@ -145,6 +158,7 @@ class ControlLoop:
         self.started = False
         self.seq = 0
         self.refused = 0
+        self._order_of: tuple[tuple[str, ...], np.ndarray | None] = ((), None)  # _order's last names
         self.last_state_ns: int | None = None  # host clock at the last armed state, for staleness
         self._last_check: float | None = None  # steady time of the last stale check (our own liveness)
         self.stale = False
@@ -205,21 +219,28 @@ class ControlLoop:
 
     def on_reference(self, stamp_ns: int, names: Sequence[str], qd: Sequence[float], dqd: Sequence[float],
                      ddqd: Sequence[float]) -> Command | None:
-        """A reference sample; it may complete a pending state (the answer is returned)."""
-        order = joint_order(list(names), self.joints)
+        """A reference message; it may complete a pending state (the answer is returned)."""
+        order = self._order(names)
         if order is None:
             self._throttled("ref-joints", 2.0, "warning",
                             f"reference for joints {list(names)} ignored; expected {self.joints}")
             return None
-        ref = tuple(np.asarray(v, dtype=float)[order] for v in (qd, dqd, ddqd))
-        if not all(np.all(np.isfinite(v)) for v in ref):
+        ref = (np.asarray(qd, dtype=float)[order], np.asarray(dqd, dtype=float)[order],
+               np.asarray(ddqd, dtype=float)[order])
+        if not np.isfinite(np.concatenate(ref)).all():
             self._throttled("ref-finite", 2.0, "warning", "non-finite reference ignored")
             return None
-        self.refs[int(stamp_ns)] = ref  # type: ignore[assignment]
+        return self.take_reference(int(stamp_ns), ref)
+
+    def take_reference(self, stamp_ns: int, ref: Reference) -> Command | None:
+        """A reference sample in the loop's joint order, finite (``on_reference`` makes one of a message;
+        a host whose values are already so, the offline loop, gives it here)."""
+        self.refs[stamp_ns] = ref
         while len(self.refs) > MAX_REFERENCES:
             self.refs.popitem(last=False)
-        self._check_ready()
-        return self._try_compute()
+        if not self.ready:
+            self._check_ready()
+        return self._try_compute() if self.pending is not None else None  # (a call less per period)
 
     def on_state(self, stamp_ns: int, names: Sequence[str], q: Sequence[float], dq: Sequence[float],
                  effort: Sequence[float], now_ns: int, received_s: float = math.nan) -> Command | None:
@@ -230,34 +251,45 @@ class ControlLoop:
         """
         stamp = int(stamp_ns)
         if stamp == self.last_stamp and self.last_command is not None:
-            return replace(self.last_command, kind="resend")  # lockstep resend: same answer, no second step
+            return self.last_command._replace(kind="resend")  # lockstep resend: same answer, no second step
         names = list(names)
-        order = joint_order(names, self.joints)
+        order = self._order(names)
         qa = np.asarray(q, dtype=float)
-        dqa = np.asarray(dq, dtype=float) if len(dq) == len(names) else np.full(len(qa), np.nan)
-        if order is None or len(qa) != len(names) or not np.all(np.isfinite(qa[order])):
+        if order is None or len(qa) != len(names) or not np.isfinite(qa := qa[order]).all():
             self.refused += 1
             self.stats.error(f"joint state refused (#{self.refused})")
             self._throttled("state-refused", 1.0, "warning",
                             f"joint state refused (#{self.refused}): names {names}, position {list(q)}; "
                             "holding the last command")
             return None
-        if self.last_stamp is not None and stamp < self.last_stamp:
-            # Time went back: a new run (the sim restarted at t = 0; on the rig, a clock step).
-            # Nothing of the old one applies: its references, its observer state.
-            self.on_event("warning", f"joint state stamp went back from {self.last_stamp / 1e9:.3f} s to "
-                                     f"{stamp / 1e9:.3f} s: a new run; controller re-initialized from "
-                                     "where the arm is, old references dropped")
-            self.stats.error("state stamp went back: controller re-initialized")
-            self.stats.restart()
-            self.refs.clear()
-            self.started = False
-            self.last_stamp, self.last_command = None, None
-        ea = np.asarray(effort, dtype=float)
-        applied = ea[order] if len(ea) == len(names) and np.all(np.isfinite(ea[order])) else None
-        state = _State(stamp, qa[order], dqa[order], applied, received_s)
+        dqa = np.asarray(dq, dtype=float)[order] if len(dq) == len(names) else np.full(len(qa), np.nan)
+        ea = np.asarray(effort, dtype=float)[order] if len(effort) == len(names) else None
+        applied = ea if ea is not None and np.isfinite(ea).all() else None
+        return self.take_state(stamp, qa, dqa, applied, now_ns, received_s)
+
+    def take_state(self, stamp_ns: int, q: np.ndarray, dq: np.ndarray, applied: np.ndarray | None, now_ns: int,
+                   received_s: float = math.nan) -> Command | None:
+        """A joint state in the loop's joint order, ``q`` finite (``on_state`` makes one of a message; a
+        host whose values are already so, the offline loop, gives it here); ``applied``: the plant's
+        report of the torque it applied, or None."""
+        last = self.last_stamp
+        if last is not None and stamp_ns <= last:  # (one test in the usual case: a later stamp)
+            if stamp_ns == last and self.last_command is not None:
+                return self.last_command._replace(kind="resend")
+            if stamp_ns < last:
+                # Time went back: a new run (the sim restarted at t = 0; on the rig, a clock step).
+                # Nothing of the old one applies: its references, its observer state.
+                self.on_event("warning", f"joint state stamp went back from {last / 1e9:.3f} s to "
+                                         f"{stamp_ns / 1e9:.3f} s: a new run; controller re-initialized from "
+                                         "where the arm is, old references dropped")
+                self.stats.error("state stamp went back: controller re-initialized")
+                self.stats.restart()
+                self.refs.clear()
+                self.started = False
+                self.last_stamp, self.last_command = None, None
+        state = _State(stamp_ns, q, dq, applied, received_s)
         self.last_seen = state
-        if not self.plant_armed:
+        if self.plant_state != ARMED:
             # No torque reaches the arm: nothing may integrate. Start from here when it is armed.
             self.controller.reset(state.q)
             self.started, self.pending, self.last_state_ns = False, None, None
@@ -270,6 +302,15 @@ class ControlLoop:
             self.on_event("info", "joint states are back: resuming control")
         self.pending = state
         return self._try_compute()
+
+    def _order(self, names: Sequence[str]) -> np.ndarray | None:
+        """The indices that put ``names`` into the loop's joint order (None: a joint missing), kept
+        for the names last seen: every message of a run names its joints alike."""
+        key = tuple(names)
+        if key != self._order_of[0]:
+            order = joint_order(list(key), self.joints)
+            self._order_of = (key, None if order is None else np.array(order, dtype=np.intp))
+        return self._order_of[1]
 
     def check_stale(self, now_ns: int, steady_s: float) -> Command | None:
         """Call every period: no joint state for more than ``stale_periods`` periods of the host
@@ -348,7 +389,10 @@ class ControlLoop:
             self.pending = None
             return None  # the guard disarmed: silence, until the next arming
         stamp, q, dq, applied, received_s = self.pending
-        ref = self.held if self.held is not None else self._reference_for(stamp)
+        if self.held is not None:
+            ref: Reference | None = self.held
+        else:  # the exact match inline: the offline studies run this once a period, millions of times
+            ref = self.refs.get(stamp) if self.sync == "exact" else self._reference_for(stamp)
         if ref is None:
             return None  # wait for the reference of this instant
         self.pending = None
@@ -369,7 +413,7 @@ class ControlLoop:
             self.guard.restart()  # the torque starts from zero here: that step is no increment
         tau = self.controller.update(q, dq, qd, dqd, ddqd, applied=applied)
         self.seq += 1
-        cmd = Command(stamp, tuple(float(x) for x in tau), self.controller.name, self.seq, "law", received_s)
+        cmd = Command(stamp, tuple(tau.tolist()), self.controller.name, self.seq, "law", received_s)
         if (detection := self.guard.observe(tau, stamp)) is not None:
             cmd = self._react(detection, cmd, qd)
         self.last_stamp, self.last_command = stamp, cmd
@@ -383,7 +427,7 @@ class ControlLoop:
             self.next_controller = None
             self.on_event("error", f"{d.text}: commanded zero torque and stopped commanding; the plant's "
                                    "command deadline disarms it (arm again to move)")
-            return replace(cmd, effort=(0.0,) * len(self.joints), kind="zero")
+            return cmd._replace(effort=(0.0,) * len(self.joints), kind="zero")
         if not self.fallback_active:
             # The loop's own switch path: the next sample takes over bumpless from this torque.
             self.next_controller = self._fallback_law(self.params)

@@ -1,9 +1,15 @@
-"""Closed-loop runs on the pure cores, no ROS: the same loop the lockstep node graph runs.
+"""Closed-loop runs on the pure cores, no ROS: the lockstep node graph's loop, in one process.
 
 sim_node, reference_node and adrc_node each read their params files and build the plant,
-the reference and the controller from them; ``run_scenario`` builds the same objects from
-the same files and steps them in the same order, so a lockstep bag and an offline run of
-one scenario agree to rounding. Tests use that to check the graph; sweeps use it for speed.
+the reference and the control loop from them; ``run_scenario`` builds the same objects from
+the same files and feeds them in the same order: each period the plant's measured state and the
+reference of its instant go to ``uwarm_control.loop_runner.ControlLoop`` (adrc_node's loop,
+and the composed driver's), as the nodes' messages would, and its command steps the plant. So a
+lockstep bag and an offline run of one scenario agree to rounding. Tests use that to check the
+graph; sweeps use it for speed.
+
+The loop's guard (uwarm_control.guard) is off unless ``adrc_overrides`` turns it on
+(``guard.enabled``): the studies and the tuner judge the law itself, not its runtime reaction.
 """
 
 from __future__ import annotations
@@ -14,12 +20,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from uwarm_core.config import RATE_KEY, ConfigError, control_rate_hz, load_params, period_ns, period_s
+from uwarm_core.config import RATE_KEY, ConfigError, control_rate_hz, load_params, period_ns
+from uwarm_core.engagement import ARMED
 from uwarm_sim.plant import make_plant
 from uwarm_sim.scenarios import SCENARIO
 
 from . import registry
-from .controllers import make_controller
+from .loop_runner import ControlLoop
 from .reference_sources import make_analytic
 
 JOINTS = ("joint1", "joint2")  # the columns of a Run's arrays, as the metrics name them
@@ -82,6 +89,7 @@ def run_scenario(config_dir: str | Path, scenario: str, adrc_overrides: Mapping[
     files', 20 Hz); ``rho``: Eq. 18's inertia factor of the controller's nominal model;
     ``seed``: the simulator's random seed (sim key ``seed``); ``sim_overrides``: sim keys.
     """
+    registry.descriptor(controller)  # an unknown name is refused as make_controller words it
     cfg = Path(config_dir)
     scen = cfg / "scenarios" / f"{scenario}.yaml"
     p_sim = sim_params(cfg, scenario, extra_sim_files)
@@ -101,24 +109,39 @@ def run_scenario(config_dir: str | Path, scenario: str, adrc_overrides: Mapping[
     period = step_ns / 1e9
     duration_ns = round(SCENARIO["duration_s"].read(p_sim) * 1e9)
     plant = make_plant(p_sim)
-    # The reference and the controller, as reference_node and adrc_node build them.
+    # The reference and the loop, as reference_node and adrc_node build them (the sim profile's
+    # exact matching: one clock stamps states and references); the plant armed from the start.
     reference = make_analytic(p_ref)
-    ctrl = make_controller(controller, p_ctl, period_s(control_rate_hz(p_ctl)))
+    loop = ControlLoop({**p_ctl, "controller": controller, "reference_sync": "exact",
+                        "guard.enabled": overrides.get("guard.enabled", False)},
+                       on_event=_quiet, warm_up=False, hosted=(controller,))
+    loop.on_engagement(ARMED, 1, "offline run")
 
     steps = -(-duration_ns // step_ns)  # states at k = 0..steps, as the lockstep sim publishes
     t = np.arange(steps + 1) * step_ns / 1e9
     q = np.zeros((steps + 1, 2))
     qd = np.zeros((steps + 1, 2))
     tau = np.zeros((steps, 2))
-    ctrl.reset(plant.measure()[0])
     for k in range(steps + 1):
         q_meas, dq_meas = plant.measure()  # what sim_node publishes on /joint_states
         q[k] = q_meas
-        ref = reference.sample(k * step_ns / 1e9)
+        stamp = k * step_ns
+        ref = reference.sample(stamp / 1e9)
         qd[k] = ref[0]
         if k == steps:
             break
-        tau[k] = ctrl.update(q_meas, dq_meas, *ref, applied=plant.applied_torque)  # as /joint_states' effort
+        # The plant's and the reference's values are in the loop's joint order, and finite (the plant
+        # raises before a state is not): no message to match by name.
+        loop.take_reference(stamp, ref)
+        cmd = loop.take_state(stamp, q_meas, dq_meas, plant.applied_torque, stamp)  # effort: the applied torque
+        # No answer only after the guard's disarm (guard.reaction: disarm): no torque from then on.
+        tau[k] = cmd.effort if cmd is not None else 0.0
         plant.step(tau[k], period)
+    ctrl = loop.controller
     return Run(t=t, q=q, qd=qd, tau=tau, controller=controller, rejected=ctrl.rejected,
                rho=getattr(ctrl, "rho", None))
+
+
+def _quiet(level: str, text: str) -> None:
+    """The loop's log lines are a node's (arming, the controller chosen): a sweep's thousands of runs
+    have nothing to say in them."""
