@@ -4,8 +4,8 @@ A host (adrc_node; driver_node, composed; the offline runs of uwarm_control.offl
 inputs to plain values and calls :class:`ControlLoop`: messages through ``on_state`` /
 ``on_reference`` (joints by name, checked), values already in the loop's joint order through
 ``take_state`` / ``take_reference``. Every call that can produce a torque returns a
-:class:`Command` (or None) for the host to send. Times are passed in: stamps and the host clock's now in ns (sim
-time on sim graphs), a steady time in s for the loop's own liveness.
+:class:`Command` (or None) for the host to send. Times are passed in: stamps and the host
+clock's now in ns (sim time on sim graphs), a steady time in s for the loop's own liveness.
 
 - **Reference matching by stamp** (``reference_sync``): ``exact`` waits for the reference with
   the state's stamp (sim graphs, one clock stamps both); ``latest`` takes the newest reference
@@ -240,7 +240,7 @@ class ControlLoop:
             self.refs.popitem(last=False)
         if not self.ready:
             self._check_ready()
-        return self._try_compute() if self.pending is not None else None  # (a call less per period)
+        return self._try_compute() if self.pending is not None else None  # usually nothing is pending
 
     def on_state(self, stamp_ns: int, names: Sequence[str], q: Sequence[float], dq: Sequence[float],
                  effort: Sequence[float], now_ns: int, received_s: float = math.nan) -> Command | None:
@@ -389,10 +389,7 @@ class ControlLoop:
             self.pending = None
             return None  # the guard disarmed: silence, until the next arming
         stamp, q, dq, applied, received_s = self.pending
-        if self.held is not None:
-            ref: Reference | None = self.held
-        else:  # the exact match inline: the offline studies run this once a period, millions of times
-            ref = self.refs.get(stamp) if self.sync == "exact" else self._reference_for(stamp)
+        ref = self.held if self.held is not None else self._reference_for(stamp)
         if ref is None:
             return None  # wait for the reference of this instant
         self.pending = None
