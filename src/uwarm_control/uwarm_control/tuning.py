@@ -341,7 +341,7 @@ def _source_version(cfg: Path) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m uwarm_control.tuning", description=__doc__,
+    p = argparse.ArgumentParser(prog="uwarm experiment tune", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--controllers", default=",".join(registry.tuned()))
     p.add_argument("--seed", type=int, default=SEED)
