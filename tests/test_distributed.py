@@ -88,8 +88,10 @@ def test_tuning_gives_the_same_optimum_on_a_cluster_as_serially(dask_client: Any
     # a training set of 4 (the procedure's is 40): the same machinery, a tenth of the runs
     a = tuning.tune("pd_fl", CONFIG, seed=5, population=5, generations=1, scheduler=distributed.SERIAL, n_train=4)
     b = tuning.tune("pd_fl", CONFIG, seed=5, population=5, generations=1, client=dask_client, n_train=4)
+    # The same seed gives the same optimum on any backend: the tuning is reproducible.
     assert a["gains"] == b["gains"] and a["best_cost"] == b["best_cost"] and a["evaluations"] == 10
     assert b["workers"] == 2
+    assert a["training"]["n"] == 4 and len(a["training"]["costs"]) == 4
 
 
 # Last: it kills a worker, whose restart the tests after it would wait for.

@@ -186,14 +186,6 @@ def test_committed_gains_are_the_tuning_records() -> None:
         assert rec["margins"]["stable"] and rec["margins"]["delay_range_ms"][1] >= 30.0
 
 
-def test_tuning_is_reproducible() -> None:
-    # a training set of 4 (the procedure's is 40): the same machinery, a tenth of the runs
-    a = tuning.tune("pd_fl", CONFIG, seed=5, population=5, generations=1, scheduler="serial", n_train=4)
-    b = tuning.tune("pd_fl", CONFIG, seed=5, population=5, generations=1, scheduler="serial", n_train=4)
-    assert a["gains"] == b["gains"] and a["best_cost"] == b["best_cost"] and a["evaluations"] == 10
-    assert a["training"]["n"] == 4 and len(a["training"]["costs"]) == 4
-
-
 # Computed by the code before the per-core speed work (e9c1942, issue 14 item 7): the closed loop
 # must give the same numbers after it. Gains pinned, so a retune of config/ does not move them;
 # a change of the plant's files (config/arm.yaml, sim.yaml, the scenarios) would, and then these
