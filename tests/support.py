@@ -251,3 +251,18 @@ def call_trigger(node: Any, service: str, timeout: float = 30.0, executor: Any =
         return bool(res.success), str(res.message)
     finally:
         node.destroy_client(client)
+
+
+def short_scenario_workspace(tmp_path: Path, name: str, duration_s: float, base: str = "paper_nominal") -> Path:
+    """A copy of config/ under ``tmp_path/ws`` with scenario ``name``: ``base`` cut to ``duration_s``
+    (the workspace root, for ``UWARM_ROOT``)."""
+    import shutil
+
+    import yaml
+
+    root = tmp_path / "ws"
+    shutil.copytree(ROOT / "config", root / "config")
+    scen = yaml.safe_load((ROOT / "config" / "scenarios" / f"{base}.yaml").read_text())
+    scen["sim_node"]["ros__parameters"]["duration_s"] = duration_s
+    (root / "config" / "scenarios" / f"{name}.yaml").write_text(yaml.safe_dump(scen))
+    return root

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -24,7 +23,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader as Rosbag2Reader
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
-from support import assert_same, start_recorder, stop, wait_for_subscribers
+from support import assert_same, short_scenario_workspace, start_recorder, stop, wait_for_subscribers
 from uwarm_tools.bag import BagDamageError, BagWriter, iter_raw
 from uwarm_tools.bag.info import bag_info, format_qos, format_rate
 from uwarm_tools.bag.reader import chunk_compressions
@@ -62,11 +61,7 @@ def run_cli(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, s
 def test_info_on_a_bag_recorded_by_the_lockstep_graph(
         ros_workspace: Path, domain: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """Counts equal what mcap's reader and ours read; rates are (count - 1) / duration; QoS as offered."""
-    root = tmp_path / "ws"
-    shutil.copytree(ROOT / "config", root / "config")
-    scen = yaml.safe_load((ROOT / "config" / "scenarios" / "paper_nominal.yaml").read_text())
-    scen["sim_node"]["ros__parameters"]["duration_s"] = 3.0
-    (root / "config" / "scenarios" / "bagtools.yaml").write_text(yaml.safe_dump(scen))
+    root = short_scenario_workspace(tmp_path, "bagtools", 3.0)
     run_dir = tmp_path / "bags" / "bt"
     # The launcher returns when sim_node ends the scenario and the recorder has closed the bag.
     out = subprocess.run([sys.executable, "-m", "uwarm_tools.cli", "launch", "sim", "--engage",

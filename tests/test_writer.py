@@ -115,12 +115,11 @@ def test_a_second_writer_in_a_lockstep_run_is_refused_and_the_run_stays_the_offl
     node answers every state with 10 N m (stamped as a controller would): refused, named, counted, and the
     recorded run is the pure-core loop's to rounding (one such command applied would show at once)."""
     import os
-    import shutil
     import subprocess
     import sys
 
-    import yaml
     from sensor_msgs.msg import JointState
+    from support import short_scenario_workspace
     from uwarm_control.offline import run_scenario
     from uwarm_core.engagement import ENGAGEMENT_TOPIC
     from uwarm_core.names import JOINT_COMMAND, JOINT_STATES
@@ -130,11 +129,7 @@ def test_a_second_writer_in_a_lockstep_run_is_refused_and_the_run_stays_the_offl
 
     from uwarm_msgs.msg import Engagement, JointTorqueCommand
 
-    root = tmp_path / "ws"
-    shutil.copytree(ROOT / "config", root / "config")
-    scen = yaml.safe_load((ROOT / "config" / "scenarios" / "paper_nominal.yaml").read_text())
-    scen["sim_node"]["ros__parameters"]["duration_s"] = 8.0
-    (root / "config" / "scenarios" / "writer.yaml").write_text(yaml.safe_dump(scen))
+    root = short_scenario_workspace(tmp_path, "writer", 8.0)
     run_dir = tmp_path / "bags" / "writer"
     node, executor = ros
     plant: list[Engagement] = []
