@@ -32,7 +32,7 @@ from typing import Any
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
-from uwarm_core.config import ConfigError, control_rate_hz, refuse_retired
+from uwarm_core.config import ConfigError, control_rate_hz, period_s, refuse_retired
 from uwarm_core.engagement import CycleClock, Engagement
 from uwarm_core.events import Throttle
 from uwarm_core.loop_stats import ERROR, OK, WARN, LoopStats
@@ -71,7 +71,7 @@ class DriverNode(Node):
         self.joints = list(ARM["arm.joint_names"].read(p))
         n = len(self.joints)
         rate = control_rate_hz(p)
-        self.period = 1.0 / rate
+        self.period = period_s(rate)
         refuse_retired(p, RETIRED)
         rated = tuple(DRIVER_OWN["rated_torque"].read(p, n=n))
         self.limits, warnings = limits_from_params(p, n, self.period)

@@ -31,7 +31,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from uwarm_core.config import ConfigError, control_rate_hz
+from uwarm_core.config import ConfigError, control_rate_hz, period_s
 from uwarm_driver.driver_params import RS232
 from uwarm_sim.plant import PLANT
 
@@ -115,7 +115,7 @@ def link_timing(params: Mapping[str, Any], transport: str) -> LinkTiming | None:
     latency = VIRTUAL["canopen.virtual_latency_s"].read(params)
     if not wired:
         return None
-    period = 1.0 / control_rate_hz(params)
+    period = period_s(control_rate_hz(params))
     dt = PLANT["physics_dt"].read(params)
     if transport == "rs232":
         return rs232_timing(baud, period, dt)

@@ -29,7 +29,7 @@ import os
 from pathlib import Path
 
 from rclpy.node import Node
-from uwarm_core.config import ConfigError, control_rate_hz
+from uwarm_core.config import ConfigError, control_rate_hz, period_s
 from uwarm_core.engagement import REFERENCE_STATE_TOPIC, hold_timeout_s
 from uwarm_core.host_locks import Claim, ResourceBusyError
 from uwarm_core.paths import runtime_dir
@@ -83,7 +83,7 @@ class VirtualHwNode(Node):
         self.get_logger().info(timing.describe() if timing is not None else
                                "virtual_wire_time false: no link timing, the plant's actuators.command_delay_s alone")
         warming = warm_up(plant)  # copied before the hardware's clock may step the plant
-        period = 1.0 / control_rate_hz(p)
+        period = period_s(control_rate_hz(p))
         rated = DRIVER_OWN["rated_torque"].read(p)
         hold = VIRTUAL["virtual_hold_until_torque"].read(p)
         if transport == "rs232":
