@@ -22,7 +22,7 @@ for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control"):
 
 import numpy as np  # noqa: E402
 from uwarm_control.adrc_loop import adrc_linear_law  # noqa: E402
-from uwarm_control.offline import run_scenario, sim_params  # noqa: E402
+from uwarm_control.offline import JOINTS, run_scenario, sim_params  # noqa: E402
 from uwarm_control.sampled import radius  # noqa: E402
 from uwarm_core.config import load_params  # noqa: E402
 
@@ -47,20 +47,15 @@ def nominal(overrides: dict) -> str:
 
 def study(overrides: dict, seed: int) -> str:
     nom = sim_params(CFG, SCENARIO)
-    limit = robustness.torque_limit(nom)
-    rmse, failed, corner = [], 0, []
-    for i, v in enumerate(robustness.sample_variations(robustness.N_DEFAULT, seed, float(nom["physics_dt"]))):
-        run = robustness.variation_run(CFG, SCENARIO, "adrc", i, v, robustness.RATE_HZ, nom, overrides)
-        cause, _ = robustness.classify(run, limit)
-        rmse.append(run.rmse())
-        if cause:
-            failed += 1
-            corner.append((v["rho"], v["payload_kg"]))
-    r = np.array(rmse)
+    recs = [robustness.run_variation("adrc", i, v, SCENARIO, robustness.RATE_HZ, str(CFG), overrides)
+            for i, v in enumerate(robustness.sample_variations(robustness.N_DEFAULT, seed, float(nom["physics_dt"])))]
+    r = np.array([[rec["rmse_rad"][j] for j in JOINTS] for rec in recs if "rmse_rad" in rec])
+    corner = [(rec["variation"]["rho"], rec["variation"]["payload_kg"]) for rec in recs if rec["failure"]]
     where = (f"rho {min(c[0] for c in corner):.2f}-{max(c[0] for c in corner):.2f}, payload "
              f"{min(c[1] for c in corner):.2f}-{max(c[1] for c in corner):.2f} kg" if corner else "-")
     med, p95 = np.median(r, axis=0), np.percentile(r, 95, axis=0)
-    return (f"{100 * failed / len(r):.1f} % | {med[0]:.4f} / {med[1]:.4f} | {p95[0]:.4f} / {p95[1]:.4f} | {where}")
+    return (f"{100 * len(corner) / len(recs):.1f} % | {med[0]:.4f} / {med[1]:.4f} | {p95[0]:.4f} / {p95[1]:.4f} "
+            f"| {where}")
 
 
 def main() -> int:

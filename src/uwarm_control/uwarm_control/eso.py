@@ -217,11 +217,17 @@ def leso_gains(omega_o: float, dt: float, order: int = 3) -> FloatArray:
     return np.array(_leso_gains(float(omega_o), float(dt), int(order)))
 
 
+def checked_order(order: int) -> int:
+    """``order`` if it is one of ``ORDERS``, else a ConfigError naming the key."""
+    if order not in ORDERS:
+        raise ConfigError(f"config key 'eso.order' = {order!r}: allowed values {list(ORDERS)}")
+    return int(order)
+
+
 @lru_cache(maxsize=256)
 def _leso_gains(omega_o: float, dt: float, order: int) -> tuple[float, ...]:
     # Cached: every run-time gain change rebuilds (and so validates) every hosted controller.
-    if order not in ORDERS:
-        raise ConfigError(f"config key 'eso.order' = {order!r}: allowed values {list(ORDERS)}")
+    checked_order(order)
     phi, _ = leso_plant(dt, order)
     h = phi[0]
     rows = [h]
@@ -259,9 +265,7 @@ class LinearEso:
         if not np.all(np.isfinite(self.omega_o) & (self.omega_o > 0.0)):
             raise ConfigError(f"config key 'eso.omega_o' = {self.omega_o.tolist()} is out of range; "
                               f"allowed range (0, inf)")
-        if order not in ORDERS:
-            raise ConfigError(f"config key 'eso.order' = {order!r}: allowed values {list(ORDERS)}")
-        self.order = int(order)
+        self.order = checked_order(order)
         self.dt = float(dt)
         self.delay = float(delay)
         phi, _ = leso_plant(self.dt, self.order)

@@ -165,14 +165,15 @@ def torque_limit(nominal: Mapping[str, Any]) -> list[float]:
 
 
 def run_variation(controller: str, index: int, variation: Mapping[str, float], scenario: str, rate: float,
-                  cfg: str | None = None) -> dict[str, Any]:
-    """One run of the study as a record (a worker's task)."""
+                  cfg: str | None = None, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """One run of the study as a record (a worker's task); ``overrides``: controller keys, as
+    ``variation_run`` takes them."""
     cfg_path = Path(cfg) if cfg is not None else config_dir()
     rec: dict[str, Any] = {"controller": controller, "index": index, "scenario": scenario, "rate_hz": rate,
                            "variation": dict(variation)}
     nominal = sim_params(cfg_path, scenario)
     try:
-        run = variation_run(cfg_path, scenario, controller, index, variation, rate, nominal)
+        run = variation_run(cfg_path, scenario, controller, index, variation, rate, nominal, overrides)
     except ConfigError as exc:
         return {**rec, "status": "ok", "failure": "diverged", "cause": f"refused: {exc}"[:300]}
     except FloatingPointError as exc:
