@@ -20,12 +20,13 @@ from uwarm_virtual.can_drives import VirtualCanArm, next_state
 
 from uwarm_driver import cia402, units
 
-ROOT = Path(__file__).resolve().parents[1]
 PERIOD = 0.05
-ROOT = Path(__file__).resolve().parents[1]
 RATED = (6.8, 4.2)
-
-
+# The drives' consumer time for the master's heartbeat (which comes from the test thread's cycles):
+# long enough that a loaded 2-core CI machine's stall of the test thread never trips it.
+HB_TIMEOUT_S = 0.6
+HB_TIMEOUT_MS = round(HB_TIMEOUT_S * 1000)
+HB_ALIVE = round(HB_TIMEOUT_S / 0.05) + 2  # master heartbeats (50 ms) that outlast the consumer time
 
 
 def _wait(cond, timeout: float = 2.0) -> bool:
@@ -38,7 +39,7 @@ def rig():
     arm = VirtualCanArm(make_test_plant(), PERIOD, (1, 2), RATED,
                         bus=can.Bus(interface="virtual", channel=channel)).start()
     cfg = CanopenConfig(node_ids=(1, 2), rated_torque_nm=RATED, max_torque_nm=(28.0, 11.0), channel=channel,
-                        period=PERIOD, heartbeat_ms=50, heartbeat_timeout=0.2, bus_check_s=0.1)
+                        period=PERIOD, heartbeat_ms=50, heartbeat_timeout=HB_TIMEOUT_S, bus_check_s=0.1)
     bus = can.Bus(interface="virtual", channel=channel)
     t = CanopenTransport(cfg, bus=bus)
     yield arm, t, channel
@@ -90,8 +91,8 @@ def test_bring_up_to_operation_enabled_with_pdo_mapping(rig):
         assert d.node.data_store[0x1a01][1] == (0x60640020).to_bytes(4, "little")
         assert d.node.data_store[0x6060][0] == bytes([10])  # cyclic synchronous torque
         assert int.from_bytes(d.node.data_store[0x1017][0], "little") == 50
-        # and what to do without the master: consume its heartbeat (node 127, the 0.2 s timeout), quick stop
-        assert int.from_bytes(d.node.data_store[0x1016][1], "little") == (127 << 16) | 200
+        # and what to do without the master: consume its heartbeat (node 127, the consumer time), quick stop
+        assert int.from_bytes(d.node.data_store[0x1016][1], "little") == (127 << 16) | HB_TIMEOUT_MS
         assert int.from_bytes(d.node.data_store[0x6007][0], "little", signed=True) == cia402.ABORT_QUICK_STOP
     assert int.from_bytes(arm.drives[0].node.data_store[0x6072][0], "little") == 4118
 
@@ -182,7 +183,7 @@ def test_master_heartbeat_lost_the_drives_stop_on_their_own(rig, option, state):
     arm, t, _ = rig
     t.cfg.abort_connection = option
     t.start()
-    _alive_until(t, arm, 4)  # 4 heartbeats ~ 0.3 s > the 0.2 s consumer time: alive means no trip
+    _alive_until(t, arm, HB_ALIVE)  # heartbeats for longer than the consumer time: alive means no trip
     assert [d.heartbeat_trips for d in arm.drives] == [0, 0]
     assert [d.state for d in arm.drives] == ["OPERATION ENABLED"] * 2
     assert arm.held_torque()[0] == pytest.approx(2.0, abs=0.01)
@@ -190,7 +191,7 @@ def test_master_heartbeat_lost_the_drives_stop_on_their_own(rig, option, state):
     assert _wait(lambda: all(d.heartbeat_trips == 1 for d in arm.drives), 5.0)
     for d in arm.drives:
         assert d.state == state and d.torque_nm == 0.0 and d.error_code == cia402.EMCY_HEARTBEAT
-        assert d.last_trip_age >= 0.2 - 1e-9  # never before the consumer time (it is measured on the drive's clock)
+        assert d.last_trip_age >= HB_TIMEOUT_S - 1e-9  # never early, on the drive's clock
     assert arm.held_torque() == [0.0, 0.0]
     # the master, still listening, got the EMCY: a fault of each joint with its code and text
     assert _wait(lambda: all(d.error_code == cia402.EMCY_HEARTBEAT for d in t.drives))
@@ -259,7 +260,7 @@ def test_a_second_master_is_refused_and_a_dead_masters_drives_are_taken_over(rig
         third.start()  # takes them over: configured afresh (it watches the drives, they watch it), still holding
         assert third.found.verdict == HOLDING, third.found
         assert third.found.text == "node 1 QUICK STOP ACTIVE with 0x605A = 6; node 2 QUICK STOP ACTIVE with 0x605A = 6"
-        assert all(d.holding for d in arm.drives) and all(d.consumer == (127, 200) for d in arm.drives)
+        assert all(d.holding for d in arm.drives) and all(d.consumer == (127, HB_TIMEOUT_MS) for d in arm.drives)
         for _ in range(4):  # its cycles hold (the quick stop command): no fault, nothing applied but the hold
             _cycle_as(third, arm, (2.0, -1.0), enable=False, hold=True)
         assert all(d.holding for d in arm.drives) and arm.held_torque() == [0.0, 0.0]

@@ -250,7 +250,38 @@ def test_a_stalled_loop_dumps_every_threads_stack_and_a_smooth_one_does_not(host
     control.stop()
     control.stall_dump_file.close()
     text = dump.read_text()
-    assert "Timeout" in text and "in blocked_publish" in text and "in tick" in text, text
+    assert text.startswith("Stall: the control loop") and text.count("Stall:") == 1, text
+    assert "in blocked_publish" in text and "in tick" in text, text
+    assert "Timeout" not in text, "faulthandler's walk is only the fallback for a loop that holds the GIL"
+
+
+def test_a_loop_stuck_in_c_holding_the_gil_is_dumped_by_the_fallback(host, monkeypatch, tmp_path) -> None:
+    """A callback stuck in a C call that keeps the GIL (ctypes.PyDLL does not release it): no Python
+    thread can dump, so faulthandler's C watchdog does, at twice the allowance."""
+    import ctypes
+
+    from uwarm_ros.control_thread import ControlThread
+
+    monkeypatch.setenv("UWARM_STALL_DUMP_S", "0.3")
+    _, executor, make = host
+    control = ControlThread(make())
+    dump = tmp_path / "dump.txt"
+    control.stall_dump_file = dump.open("w")
+    ticks: list[float] = []
+    libc = ctypes.PyDLL(None)
+
+    def tick() -> None:
+        ticks.append(time.monotonic())
+        if len(ticks) == 5:
+            libc.sleep(2)  # 2 s in C with the GIL held
+
+    control.every(0.01, tick)
+    control.start()
+    assert _spin_until(executor, lambda: len(ticks) >= 10)
+    control.stop()
+    control.stall_dump_file.close()
+    text = dump.read_text()
+    assert "Timeout (0:00:00.6" in text and "in tick" in text, text
 
 
 @pytest.mark.parametrize("value", ["soon", "-1", "nan"])

@@ -19,15 +19,13 @@ condition), so the node fails as it would in an executor callback.
 
 Stall dumps: with ``UWARM_STALL_DUMP_S`` set (seconds), every thread's Python stack is written to
 the node's stderr (its log) whenever the loop has not come round that long after its wait was
-due to end: a blocked publish, a long callback, or a wake-up the thread never got. The dump comes
-from faulthandler's own C watchdog, which needs no GIL, so it works when Python itself is stuck.
-That watchdog is one per process: a node has one ControlThread.
+due to end: a blocked publish, a long callback, or a wake-up the thread never got
+(:mod:`.stall_watch`: it works when Python itself is stuck too). A node has one ControlThread.
 """
 
 from __future__ import annotations
 
 import contextlib
-import faulthandler
 import math
 import os
 import sys
@@ -42,6 +40,7 @@ from rclpy.node import Node
 from uwarm_core.names import CLOCK
 
 from .publisher_gid import GidTaker
+from .stall_watch import StallWatch
 
 SWITCH_INTERVAL_S = 0.0005
 IDLE_WAKE_NS = 100_000_000  # without a deadline, wake this often to notice a shutdown
@@ -92,7 +91,7 @@ class ControlThread:
         self._wake = node.create_guard_condition(lambda: None, callback_group=self._group)
         # On the executor: raises this thread's failure, or wakes it to notice a shutdown.
         self._fail_gc = node.create_guard_condition(self.raise_failure)
-        self._stall_s = 0.0
+        self._stall: StallWatch | None = None
         self.stall_dump_file: Any = sys.__stderr__  # where a stall dump goes: the node's log
 
     def subscribe(self, msg_type: Any, topic: str, qos: Any, callback: Callable[..., None],
@@ -136,10 +135,11 @@ class ControlThread:
         self._on_deadline = callback
 
     def start(self) -> None:
-        self._stall_s = stall_dump_s()
-        if self._stall_s:
-            self.node.get_logger().info(f"{STALL_DUMP_ENV}={self._stall_s:g}: every thread's stack goes to "
+        stall_s = stall_dump_s()
+        if stall_s:
+            self.node.get_logger().info(f"{STALL_DUMP_ENV}={stall_s:g}: every thread's stack goes to "
                                         f"stderr when the {self.name} loop stalls that long")
+            self._stall = StallWatch(stall_s, self.stall_dump_file, self.name).start()
         sys.setswitchinterval(min(sys.getswitchinterval(), SWITCH_INTERVAL_S))
         self._next_ns = time.monotonic_ns() + self._period_ns
         self._thread = threading.Thread(target=self._run, name=f"{self.node.get_name()}-{self.name}", daemon=True)
@@ -171,8 +171,8 @@ class ControlThread:
             while not self._stop.is_set() and context.ok():
                 deadline = self._on_deadline is not None
                 timeout = max(0, self._next_ns - time.monotonic_ns()) if deadline else IDLE_WAKE_NS
-                if self._stall_s:  # re-armed each time round: fires only if this round overruns
-                    faulthandler.dump_traceback_later(timeout / 1e9 + self._stall_s, file=self.stall_dump_file)
+                if self._stall is not None:  # re-armed each time round: fires only if this round overruns
+                    self._stall.arm(timeout / 1e9)
                 ready = self._wait(wait_set, timeout)
                 if self._stop.is_set() or not context.ok():
                     break
@@ -190,8 +190,8 @@ class ControlThread:
             if not (self._stop.is_set() or not context.ok()):  # else: torn down under us by the shutdown
                 self._failure = exc
         finally:
-            if self._stall_s:
-                faulthandler.cancel_dump_traceback_later()
+            if self._stall is not None:
+                self._stall.stop()
             # Wake the executor on the way out. On SIGINT/SIGTERM rclpy triggers the executors'
             # signal guard condition *before* it shuts the context down (in C, so the Python
             # on_shutdown wake never runs): an executor that woke in between saw the context still
