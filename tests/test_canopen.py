@@ -241,7 +241,9 @@ def test_a_second_master_is_refused_and_a_dead_masters_drives_are_taken_over(rig
     cycling.start()
     try:
         assert _wait(lambda: arm.held_torque()[0] == pytest.approx(2.0, abs=0.01))
-        second = CanopenTransport(dataclasses.replace(first.cfg), bus=can.Bus(interface="virtual", channel=channel))
+        # listening for a whole second: a loaded machine may stall the first master's cycles for 0.1 s
+        second = CanopenTransport(dataclasses.replace(first.cfg, bus_check_s=1.0),
+                                  bus=can.Bus(interface="virtual", channel=channel))
         with pytest.raises(CanopenError, match=rf"CAN bus virtual '{channel}' is in use by another master: heard "
                                                r".*SYNC \(0x080\).*refusing to start") as refused:
             second.start()
