@@ -124,9 +124,10 @@ def joint_margins(loop: JointLoop, dt: float, delay: float, joint: int = 0) -> J
                         (20 * math.log10(g_lo), 20 * math.log10(g_hi)), pm, fc)
 
 
-def holds(ctrl: Controller, delays: Sequence[float]) -> bool:
-    """Every joint's loop stable at its nominal plant gains for every plant delay of ``delays``."""
-    return all(radius(loop.law, ctrl.dt, g, d) < 1.0 for loop in ctrl.linear_joints() for g in loop.gains
+def holds(ctrl: Controller, delays: Sequence[float], radius_max: float = 1.0) -> bool:
+    """Every joint's loop stable at its nominal plant gains for every plant delay of ``delays``;
+    with ``radius_max`` < 1, also damped: every pole inside that radius."""
+    return all(radius(loop.law, ctrl.dt, g, d) < radius_max for loop in ctrl.linear_joints() for g in loop.gains
                for d in delays)
 
 

@@ -100,8 +100,12 @@ FAIL_PENALTY = 2.0  # a run the study counts as failed (limit cycle, saturation)
 # Gains refused, or whose loop does not hold the delays: worse than any admissible gains, whose runs
 # cost at most PENALTY + FAIL_PENALTY each (else a search prefers refused gains to poor ones).
 INADMISSIBLE = 2.0 * (PENALTY + FAIL_PENALTY)
-# The minimum delay margin: the linearized loop holds every delay on this grid, at each rho of the set.
+# The minimum delay margin: the linearized loop holds every delay on this grid, at each rho of the set,
+# with every pole inside RADIUS_MAX: an oscillation there dies by 1/e in ~33 periods (1.6 s). A loop
+# merely stable at the grid's edge (radius 0.994 at rho 1.333, 30 ms) rang on in the plant until the
+# study's classifier called it a limit cycle (bench/results/delay.md).
 DELAY_GRID_S = tuple(float(d) for d in np.arange(0.0, 0.0301, 0.0025))
+RADIUS_MAX = 0.97
 POPULATION = 16
 GENERATIONS = 12  # -> 208 evaluations (9568 plant runs) per controller
 SEED = 1
@@ -147,15 +151,16 @@ class Objective:
     def overrides(self, x: Sequence[float]) -> dict[str, Any]:
         return {**space_of(self.controller).fixed, **gains_from_x(self.controller, x)}
 
-    def admissible(self, ov: Mapping[str, Any], rho_set: Sequence[float] = RHO_ADMISSIBLE) -> bool:
-        """Accepted at every rho of the set, and at each its linearized loop holds every delay of
-        ``DELAY_GRID_S``: the minimum delay margin, over the model errors the study draws."""
+    def admissible(self, ov: Mapping[str, Any], rho_set: Sequence[float] = RHO_ADMISSIBLE,
+                   delays: Sequence[float] = DELAY_GRID_S) -> bool:
+        """Accepted at every rho of the set, and at each its linearized loop holds every plant delay
+        of ``delays``: the minimum delay margin, over the model errors the study draws."""
         params = controller_params(Path(self.cfg), None, ov)
         try:
             ctrls = [make_controller(self.controller, {**params, "rho": rho}, period_s(RATE_HZ)) for rho in rho_set]
         except ConfigError:
             return False
-        return all(holds(c, DELAY_GRID_S) for c in ctrls)
+        return all(holds(c, delays, RADIUS_MAX) for c in ctrls)
 
     def variations(self, nominal: Mapping[str, Any]) -> list[dict[str, float]]:
         return robustness.sample_variations(self.n_train, self.train_seed, float(nominal.get("physics_dt", 1e-3)))
@@ -259,8 +264,8 @@ def tune(controller: str, cfg: Path | None = None, seed: int = SEED, workers: in
         "sim_overrides": SIM_OVERRIDES,
         "cost": f"mean over the cases and the training variations of sum_j RMSE_j(t >= {T_SETTLE:g} s) + "
                 f"{W_TV:g} * sum_j TV_j, + {FAIL_PENALTY:g} for a run the robustness study counts as failed",
-        "admissible": f"accepted at rho in {list(RHO_SET)}, and there its linearized loop stable at every delay "
-                      f"of 0-{1e3 * DELAY_GRID_S[-1]:g} ms, else cost {INADMISSIBLE:g}",
+        "admissible": f"accepted at rho in {list(RHO_SET)}, and there its linearized loop's poles inside radius "
+                      f"{RADIUS_MAX:g} at every delay of 0-{1e3 * DELAY_GRID_S[-1]:g} ms, else cost {INADMISSIBLE:g}",
         "optimizer": {"method": "scipy.optimize.differential_evolution", "init": "LatinHypercube",
                       "population": population, "generations": generations, "seed": seed,
                       "mutation": [0.5, 1.0], "recombination": 0.7, "polish": False, "tol": 0.0},
