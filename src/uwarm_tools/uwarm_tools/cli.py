@@ -9,6 +9,7 @@
     uwarm demo [--scenario NAME] [--controllers a,b]            lockstep runs per controller + one report
     uwarm controllers                                           every registered controller: file, tuning, what
     uwarm arm | disarm [--off] | hold | start | reset-faults    operate a running graph (uwarm_tools.operate)
+    uwarm param list|get|set|describe NODE [KEY [VALUE]]        a running node's parameters (its services)
     uwarm params [--check]                                      docs/parameters.md from the declarations
     uwarm live-token [--rotate | --path]                        the live bridge's operator token on this host
 """
@@ -174,6 +175,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("margins", help="each controller's delay, gain and phase margins and rho interval, from its "
                    "sampled loop (uwarm margins --help)")
     sub.add_parser("status", help="health of a running graph, from /diagnostics (uwarm status --help)")
+    sub.add_parser("param", help="list, get, set or describe a running node's parameters, through its own "
+                   "parameter services (uwarm param --help)")
     sub.add_parser("params", help="write docs/parameters.md from the nodes' declarations (uwarm params --help)")
     sub.add_parser("live-token", help="print or rotate the live bridge's operator token on this host "
                    "(uwarm live-token --help)")
@@ -194,7 +197,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 DELEGATED = {"experiment": "uwarm_control.experiment", "replay": "uwarm_tools.replay", "report": "uwarm_tools.report",
              "bag": "uwarm_tools.bag.cli", "identify": "uwarm_tools.identify",
-             "status": "uwarm_tools.status", "params": "uwarm_tools.paramdocs",
+             "status": "uwarm_tools.status", "params": "uwarm_tools.paramdocs", "param": "uwarm_tools.param_cli",
              "margins": "uwarm_control.margins", "live-token": "uwarm_tools.live_token"}
 
 

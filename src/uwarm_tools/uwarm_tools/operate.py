@@ -149,14 +149,17 @@ class Operator:
             if time.monotonic() >= t_end:
                 return None, f"{service}: no answer within {timeout_s:g} s"
 
-    def set_parameter(self, node_name: str, name: str, value: Any, timeout_s: float) -> tuple[bool | None, str]:
+    def set_parameter(self, node_name: str, name: str, value: Any, timeout_s: float,
+                      kind: int | None = None) -> tuple[bool | None, str]:
         """(accepted, reason) of one ``/<node>/set_parameters`` change: the node checks it as it checks a
-        ``ros2 param set`` (its descriptors, its callback). The type is the value's (rclpy's inference:
-        a str is a string, a list of floats a double array)."""
+        ``ros2 param set`` (its descriptors, its callback). The type is ``kind`` (an rcl_interfaces
+        ParameterType), else the value's (rclpy's inference: a str is a string, a list of floats a
+        double array)."""
         from rcl_interfaces.srv import SetParameters
         from rclpy.parameter import Parameter
 
-        req = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+        type_ = None if kind is None else Parameter.Type(kind)
+        req = SetParameters.Request(parameters=[Parameter(name, type_, value).to_parameter_msg()])
         res = self._parameter_call(SetParameters, f"/{node_name}/set_parameters", req, timeout_s)
         if isinstance(res, str):
             return None, res
@@ -173,6 +176,22 @@ class Operator:
         if isinstance(res, str):
             return res
         return {n: _plain(parameter_value_to_python(v)) for n, v in zip(names, res.values, strict=True)}
+
+    def list_parameters(self, node_name: str, timeout_s: float) -> list[str] | str:
+        """Every parameter name of ``/<node>`` (``/<node>/list_parameters``), or why not (a str)."""
+        from rcl_interfaces.srv import ListParameters
+
+        res = self._parameter_call(ListParameters, f"/{node_name}/list_parameters", ListParameters.Request(),
+                                   timeout_s)
+        return res if isinstance(res, str) else sorted(res.result.names)
+
+    def describe_parameters(self, node_name: str, names: Sequence[str], timeout_s: float) -> list[Any] | str:
+        """``names``' rcl_interfaces ParameterDescriptors (``/<node>/describe_parameters``), or why not."""
+        from rcl_interfaces.srv import DescribeParameters
+
+        res = self._parameter_call(DescribeParameters, f"/{node_name}/describe_parameters",
+                                   DescribeParameters.Request(names=list(names)), timeout_s)
+        return res if isinstance(res, str) else list(res.descriptors)
 
     def _parameter_call(self, srv: Any, service: str, req: Any, timeout_s: float) -> Any:
         client = self.clients.get(service)
