@@ -1,6 +1,7 @@
 """``uwarm``: the front door for users without the ``ros2`` command line.
 
     uwarm launch PROFILE [--duration S] [--arg KEY=VALUE ...]   start a node graph
+                 [--set NODE.KEY=VALUE ...]                     any declared parameter of a node
                  [--only NODE,... | --without NODE,...]         (or this host's part of it)
     uwarm run PKG EXE [args...]                                 what `ros2 run` does
     uwarm report BAG... [--out DIR]                             tables, figures, report.md from bags
@@ -62,9 +63,13 @@ def cmd_launch(ns: argparse.Namespace) -> int:
     args = _parse_kv(ns.arg)
     if ns.engage:
         args["engage"] = "true"
-    profile = load_profile(ns.profile, args).part(_names(ns.only), _names(ns.without))
+    from .launch_set import apply_settings, describe
+
+    profile = apply_settings(load_profile(ns.profile, args), ns.set).part(_names(ns.only), _names(ns.without))
     log_dir = Path(profile.variables["run_dir"]) / "logs" if "run_dir" in profile.variables else None
     print(f"[uwarm launch] profile '{profile.name}': {profile.description}", flush=True)
+    if ns.set:
+        print(f"[uwarm launch] set: {describe(ns.set)}", flush=True)
     return Launcher(profile, log_dir=log_dir).run(duration_s=ns.duration)
 
 
@@ -140,6 +145,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("profile", help="profile name (config/profiles/NAME.yaml)")
     p.add_argument("--duration", type=_seconds, default=None, help="stop after S seconds (wall clock)")
     p.add_argument("--arg", action="append", default=[], metavar="KEY=VALUE", help="profile argument")
+    p.add_argument("--set", action="append", default=[], metavar="NODE.KEY=VALUE",
+                   help="any declared parameter of a node of the graph (driver_node.limits.torque=[8,3]), checked "
+                        "against its declaration before anything starts; wins over the params files")
     p.add_argument("--engage", action="store_true",
                    help="once the graph is ready, arm the plant and start the reference (demos, tests); "
                         "the same as --arg engage=true")
