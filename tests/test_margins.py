@@ -197,3 +197,34 @@ def test_margins_refuses_bad_arguments(capsys: pytest.CaptureFixture[str]) -> No
     assert "unknown controllers ['lqr']" in capsys.readouterr().err
     assert margins.main(["--delay", "-0.01"]) == 2
     assert "--delay -0.01: allowed range [0, 0.5] s" in capsys.readouterr().err
+
+
+def test_ringing_counts_oscillatory_poles_only() -> None:
+    from uwarm_control.sampled import ringing_radius
+
+    z = [0.995, 0.9 * np.exp(0.5j), 0.9 * np.exp(-0.5j), 0.99 * np.exp(0.01j)]
+    assert ringing_radius(z) == pytest.approx(0.9)  # the real pole and the near-real one are slow returns
+    assert ringing_radius([0.5, 0.99]) == 0.0
+
+
+def test_the_tuning_refuses_a_loop_that_only_just_holds_the_delays() -> None:
+    """Stable over 0-30 ms at rho 0.68-1.333, but ringing at 0.994 at rho 1.333 / 30 ms: the ADRC
+    gains that limit-cycled in the plant there (bench/results/delay.md) are no longer admissible."""
+    from uwarm_control import tuning
+
+    edge = {"eso.omega_o": [32.44, 34.07], "law.omega_c": [8.843, 11.64]}
+    objective = tuning.Objective("adrc", str(Path(__file__).resolve().parents[1] / "config"))
+    assert not objective.admissible(edge)
+    assert all(margins.holds(c, tuning.DELAY_GRID_S) for c in _adrcs(edge))  # merely stable: yes
+    slower = {"eso.omega_o": [32.44, 34.07], "law.omega_c": [7.5, 9.5]}
+    assert objective.admissible(slower)
+
+
+def _adrcs(overrides: dict[str, Any]) -> list[Any]:
+    from uwarm_control.offline import controller_params
+    from uwarm_core.config import period_s
+
+    from uwarm_control import tuning
+
+    params = controller_params(Path(__file__).resolve().parents[1] / "config", None, overrides)
+    return [make_controller("adrc", {**params, "rho": r}, period_s(tuning.RATE_HZ)) for r in tuning.RHO_ADMISSIBLE]

@@ -39,7 +39,7 @@ import numpy as np
 from uwarm_core.config import ConfigError
 
 from .base import COMMAND_DELAY, Controller, JointLoop
-from .sampled import boundary, loop_response, radius
+from .sampled import boundary, loop_response, poles, radius, ringing_radius
 
 DELAY_STEP_S = 1e-3
 DELAY_SPAN_S = 0.5      # the scan's end: 10 periods at 20 Hz
@@ -124,11 +124,17 @@ def joint_margins(loop: JointLoop, dt: float, delay: float, joint: int = 0) -> J
                         (20 * math.log10(g_lo), 20 * math.log10(g_hi)), pm, fc)
 
 
-def holds(ctrl: Controller, delays: Sequence[float], radius_max: float = 1.0) -> bool:
+def holds(ctrl: Controller, delays: Sequence[float], ringing_max: float = 1.0) -> bool:
     """Every joint's loop stable at its nominal plant gains for every plant delay of ``delays``;
-    with ``radius_max`` < 1, also damped: every pole inside that radius."""
-    return all(radius(loop.law, ctrl.dt, g, d) < radius_max for loop in ctrl.linear_joints() for g in loop.gains
-               for d in delays)
+    with ``ringing_max`` < 1, also damped: every oscillatory pole (``sampled.ringing_radius``)
+    inside that radius."""
+    for loop in ctrl.linear_joints():
+        for g in loop.gains:
+            for d in delays:
+                z = poles(loop.law, ctrl.dt, g, d)
+                if np.max(np.abs(z)) >= 1.0 or ringing_radius(z) >= ringing_max:
+                    return False
+    return True
 
 
 def controller_margins(ctrl: Controller, delay: float | None = None) -> list[JointMargins]:

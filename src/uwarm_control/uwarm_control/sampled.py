@@ -123,9 +123,26 @@ def closed_loop(law: LinearLaw, dt: float, gain: float = 1.0, delay: float = 0.0
     return a
 
 
+def poles(law: LinearLaw, dt: float, gain: float = 1.0, delay: float = 0.0) -> NDArray[np.complex128]:
+    """The eigenvalues of ``closed_loop``."""
+    return np.linalg.eigvals(closed_loop(law, dt, gain, delay))
+
+
 def radius(law: LinearLaw, dt: float, gain: float = 1.0, delay: float = 0.0) -> float:
     """Spectral radius of ``closed_loop``: < 1 is stable."""
-    return float(np.max(np.abs(np.linalg.eigvals(closed_loop(law, dt, gain, delay)))))
+    return float(np.max(np.abs(poles(law, dt, gain, delay))))
+
+
+RINGING_ANGLE = 0.1  # rad of arg z: 0.32 Hz at 20 Hz; below it a mode is a slow return, not an oscillation
+
+
+def ringing_radius(z: ArrayLike, min_angle: float = RINGING_ANGLE) -> float:
+    """The largest |z| among the oscillatory poles ``z`` (|arg z| >= ``min_angle``), 0 if none: how
+    slowly the loop's most persistent oscillation dies. A real pole near 1 (an integrator's slow
+    return) is not one."""
+    zz = np.asarray(z, dtype=complex)
+    ringing = np.abs(zz[np.abs(np.angle(zz)) >= min_angle])
+    return float(ringing.max()) if ringing.size else 0.0
 
 
 def plant_response(z: ArrayLike, dt: float, gain: float = 1.0, delay: float = 0.0,

@@ -101,11 +101,12 @@ FAIL_PENALTY = 2.0  # a run the study counts as failed (limit cycle, saturation)
 # cost at most PENALTY + FAIL_PENALTY each (else a search prefers refused gains to poor ones).
 INADMISSIBLE = 2.0 * (PENALTY + FAIL_PENALTY)
 # The minimum delay margin: the linearized loop holds every delay on this grid, at each rho of the set,
-# with every pole inside RADIUS_MAX: an oscillation there dies by 1/e in ~33 periods (1.6 s). A loop
-# merely stable at the grid's edge (radius 0.994 at rho 1.333, 30 ms) rang on in the plant until the
-# study's classifier called it a limit cycle (bench/results/delay.md).
+# with every oscillatory pole inside RINGING_MAX (sampled.ringing_radius): a ringing there dies by 1/e
+# in ~33 periods (1.6 s). A loop merely stable at the grid's edge (a pole at 0.994 at rho 1.333, 30 ms)
+# rang on in the plant until the study's classifier called it a limit cycle (bench/results/delay.md).
+# Real poles near 1 (an integrator's slow return) stay allowed.
 DELAY_GRID_S = tuple(float(d) for d in np.arange(0.0, 0.0301, 0.0025))
-RADIUS_MAX = 0.97
+RINGING_MAX = 0.97
 POPULATION = 16
 GENERATIONS = 12  # -> 208 evaluations (9568 plant runs) per controller
 SEED = 1
@@ -160,7 +161,7 @@ class Objective:
             ctrls = [make_controller(self.controller, {**params, "rho": rho}, period_s(RATE_HZ)) for rho in rho_set]
         except ConfigError:
             return False
-        return all(holds(c, delays, RADIUS_MAX) for c in ctrls)
+        return all(holds(c, delays, RINGING_MAX) for c in ctrls)
 
     def variations(self, nominal: Mapping[str, Any]) -> list[dict[str, float]]:
         return robustness.sample_variations(self.n_train, self.train_seed, float(nominal.get("physics_dt", 1e-3)))
@@ -264,8 +265,9 @@ def tune(controller: str, cfg: Path | None = None, seed: int = SEED, workers: in
         "sim_overrides": SIM_OVERRIDES,
         "cost": f"mean over the cases and the training variations of sum_j RMSE_j(t >= {T_SETTLE:g} s) + "
                 f"{W_TV:g} * sum_j TV_j, + {FAIL_PENALTY:g} for a run the robustness study counts as failed",
-        "admissible": f"accepted at rho in {list(RHO_SET)}, and there its linearized loop's poles inside radius "
-                      f"{RADIUS_MAX:g} at every delay of 0-{1e3 * DELAY_GRID_S[-1]:g} ms, else cost {INADMISSIBLE:g}",
+        "admissible": f"accepted at rho in {list(RHO_SET)}, and there its linearized loop stable, its oscillatory "
+                      f"poles inside radius {RINGING_MAX:g}, at every delay of 0-{1e3 * DELAY_GRID_S[-1]:g} ms, "
+                      f"else cost {INADMISSIBLE:g}",
         "optimizer": {"method": "scipy.optimize.differential_evolution", "init": "LatinHypercube",
                       "population": population, "generations": generations, "seed": seed,
                       "mutation": [0.5, 1.0], "recombination": 0.7, "polish": False, "tol": 0.0},
