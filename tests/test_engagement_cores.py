@@ -188,3 +188,21 @@ def test_an_arming_to_recover_returns_inside_as_a_stop_does_then_holds():
     gate.on_measured([-0.8, 0.1])
     assert "holding the arm's pose" in gate.on_engagement(True, 2)
     assert gate.sample(12.0)[0].tolist() == [-0.8, 0.1]
+
+
+def test_a_plant_that_applies_nothing_yet_is_what_the_observer_is_fed():
+    """Around the arming the plant may still hold (it reports zero torque) while the controller,
+    whose first command from rest was exactly zero, already asks for torque: the observer takes
+    the zero report every period, not its own command (an old zero command is no excuse)."""
+    from uwarm_control.controllers import make_controller
+    from uwarm_control.offline import controller_params
+
+    ctrl = make_controller("adrc", controller_params(CONFIG), 0.05)
+    q0 = np.array([1.2, 0.3])
+    ctrl.reset(q0)
+    first = ctrl.update(q0, np.zeros(2), q0, np.zeros(2), np.zeros(2), applied=np.zeros(2))
+    for k in range(1, 8):  # the reference moves off; the plant holds, reporting zero
+        qd = q0 + 0.01 * k
+        ctrl.update(q0, np.zeros(2), qd, np.full(2, 0.2), np.zeros(2), applied=np.zeros(2))
+        np.testing.assert_array_equal(ctrl.internals.tau_applied, np.zeros(2), err_msg=f"period {k}")
+    assert np.any(ctrl.internals.tau != 0.0) and np.allclose(first, 0.0)

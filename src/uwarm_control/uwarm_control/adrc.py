@@ -368,9 +368,11 @@ class Adrc(Controller):
         # feedforward as that command. Before this controller's first command since a reset there
         # is nothing of its own to correct. A report equal to an older command is the plant's torque
         # in effect lagging behind (a delay of a period or more, modelled or not): no news of the last.
+        # Zero is always news: a plant that applies nothing (holding, before the arming takes) reports
+        # it, and an old command of exactly zero (the first, from rest) must not hide that.
         if self._M is None or np.array_equal(tau, self.internals.tau):
             return
-        if any(np.array_equal(tau, old) for old in self._sent):
+        if tau.any() and any(np.array_equal(tau, old) for old in self._sent):
             return
         self._U_applied = np.linalg.solve(self._M, tau - self._ff)
         self._tau_fed = tau.copy()
