@@ -22,7 +22,8 @@ from support import PYTHON_PACKAGES
 ROOT = Path(__file__).resolve().parents[1]
 
 CORE = ("uwarm_core.config", "uwarm_core.params", "uwarm_core.kernel", "uwarm_core.model", "uwarm_core.engagement",
-        "uwarm_core.loop_stats", "uwarm_core.catalog", "uwarm_core.paths", "uwarm_core.names")
+        "uwarm_core.loop_stats", "uwarm_core.catalog", "uwarm_core.paths", "uwarm_core.names",
+        "uwarm_core.urdf")
 RIG = ("uwarm_control.adrc_node", "uwarm_control.reference_node", "uwarm_driver.driver_node")
 
 

@@ -1,4 +1,4 @@
-"""ArmModel: rigid terms against Pinocchio, hydrodynamics against brute-force strip sums."""
+"""ArmModel: rigid terms against Pinocchio reading the generated URDF, hydrodynamics against brute-force strip sums."""
 
 from __future__ import annotations
 
@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 from uwarm_core.config import ConfigError, load_params
 from uwarm_core.model import ArmModel, ArmParams
+
+from uwarm_core import urdf
 
 ROOT = Path(__file__).resolve().parents[1]
 RNG = np.random.default_rng(20230711)
@@ -78,39 +80,40 @@ def test_params_scalar_broadcast_prefix_and_replace_validation() -> None:
     assert ArmParams.from_params(sim).water_enabled  # the node's other keys are not the arm's business
 
 
-# ---------------------------------------------------------------- rigid body vs Pinocchio
+# ---------------------------------------------------------------- rigid body vs Pinocchio, from the URDF
 def pinocchio_model(p: ArmParams) -> tuple:
+    """The arm as Pinocchio reads its generated URDF (what a ROS user loads from /robot_description)."""
     import pinocchio as pin
 
-    model = pin.Model()
-    parent = 0
-    placement = pin.SE3.Identity()
-    for i in range(2):
-        joint = model.addJoint(parent, pin.JointModelRZ(), placement, p.joint_names[i])
-        inertia = pin.Inertia(float(p.link_mass[i]), np.array([p.link_com[i], 0.0, 0.0]),
-                              np.diag([1e-3, 1e-3, p.link_izz[i]]))  # about the COM
-        model.appendBodyToJoint(joint, inertia, pin.SE3.Identity())
-        parent = joint
-        placement = pin.SE3(np.eye(3), np.array([p.link_length[0], 0.0, 0.0]))
-    gx, gy = np.asarray(p.gravity_direction) / np.linalg.norm(p.gravity_direction)
-    model.gravity.linear = np.array([p.gravity * gx, p.gravity * gy, 0.0])
-    model.armature = np.array(p.rotor_inertia, dtype=float)
+    # Revolute joints (a driver's, with position limits): one configuration entry per joint (a
+    # continuous joint is cos/sin in Pinocchio).
+    limits = urdf.JointLimits(effort=tuple(p.torque_limit.tolist()), lower=(-math.pi,) * 2, upper=(math.pi,) * 2)
+    xml = urdf.to_xml(urdf.describe(p, limits))
+    model = pin.buildModelFromXML(xml)
+    # The URDF's world is z-up: its base_mount turns gravity_direction onto -z, so gravity of
+    # magnitude arm.gravity along -z checks that mounting (the tilted case most).
+    model.gravity.linear = np.array([0.0, 0.0, -p.gravity])
     return pin, model, model.createData()
 
 
 @pytest.mark.parametrize("params", [VACUUM, VACUUM_OFFSET, VACUUM_TILTED],
                          ids=["mid-link", "offset-com", "tilted-gravity"])
-def test_rigid_terms_match_pinocchio(params: ArmParams) -> None:
+def test_the_urdf_in_pinocchio_is_the_models_rigid_arm(params: ArmParams) -> None:
     pin, model, data = pinocchio_model(params)
+    assert list(model.names)[1:] == list(params.joint_names)
     arm = ArmModel(params)
     zero = np.zeros(2)
+    rotors = np.diag(params.rotor_inertia)  # no URDF field: the model adds it to M's diagonal
+    for q, _ in random_states():
+        M_urdf = pin.crba(model, data, q)
+        M_urdf = np.triu(M_urdf) + np.triu(M_urdf, 1).T
+        np.testing.assert_allclose(arm.mass_matrix(q), M_urdf + rotors, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(arm.gravity(q), pin.rnea(model, data, q, zero, zero), rtol=0, atol=1e-9)
+    # The rest of the rigid dynamics with the rotors as Pinocchio's armature (on M's diagonal there too).
+    model.armature = np.array(params.rotor_inertia, dtype=float)
     for q, dq in random_states():
-        M_pin = pin.crba(model, data, q)
-        M_pin = np.triu(M_pin) + np.triu(M_pin, 1).T
         g_pin = pin.rnea(model, data, q, zero, zero)
         cdq_pin = pin.rnea(model, data, q, dq, zero) - g_pin
-        np.testing.assert_allclose(arm.mass_matrix(q), M_pin, rtol=0, atol=1e-9)
-        np.testing.assert_allclose(arm.gravity(q), g_pin, rtol=0, atol=1e-9)
         np.testing.assert_allclose(arm.coriolis_matrix(q, dq) @ dq, cdq_pin, rtol=0, atol=1e-9)
         np.testing.assert_allclose(arm.bias(q, dq), g_pin + cdq_pin, rtol=0, atol=1e-9)
         ddq = RNG.normal(size=2)
