@@ -6,13 +6,15 @@ reference brings the arm back inside at the approach speed (never further out) a
 
 The limits are the launcher's ``--set`` (issue 24 item 2), stricter than config/driver.yaml's: the
 driver refuses by them, `uwarm param get` reads them on the running graph, and the bag's run config
-records them. `uwarm param set` changes the running ADRC's gains, and refuses a value out of range."""
+and URDF (/robot_description) record them. `uwarm param set` changes the running ADRC's gains, and
+refuses a value out of range."""
 
 from __future__ import annotations
 
 import signal
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
 
 import pytest
 import yaml
@@ -87,6 +89,11 @@ def test_arming_outside_the_limits_is_refused_and_recover_brings_the_arm_back(ro
         run_dir / f"{run_dir.name}.mcap", "/uwarm/run_config")))}
     assert configs["/driver_node"]["limits.torque"] == TORQUE
     assert configs["/driver_node"]["limits.position_min"] == [POSITION_MIN, -3.1]
+    # The bag's URDF (the driver's /robot_description): the same limits, as the joints' own.
+    [description] = _messages(run_dir / f"{run_dir.name}.mcap", "/robot_description")
+    joints = [j.find("limit").attrib for j in ET.fromstring(description.data).findall("joint")
+              if j.get("type") == "revolute"]
+    assert [(float(a["lower"]), float(a["effort"])) for a in joints] == [(POSITION_MIN, TORQUE[0]), (-3.1, TORQUE[1])]
     # The return asks for inward torque only; any outward torque the filter removed is said at most once a second.
     warned = [ln for ln in log.splitlines() if "at position limit" in ln]
     assert len(warned) <= 10, warned

@@ -18,6 +18,9 @@ DRIVER_STATUS = "/driver/status"        # uwarm_msgs/ActuatorStatus: per-drive s
 CLOCK = "/clock"                        # rosgraph_msgs/Clock: sim time, the sim's (lockstep) or a replay's
 DIAGNOSTICS = "/diagnostics"            # diagnostic_msgs/DiagnosticArray: every node's loop health at 1 Hz
 RUN_CONFIG = "/uwarm/run_config"        # std_msgs/String: each node's parameters and version, latched
+ROBOT_DESCRIPTION = "/robot_description"  # std_msgs/String: the plant's URDF (uwarm_core.urdf), latched
+TF = "/tf"                              # tf2_msgs/TFMessage: the links' moving transforms (live_node, with tf2_msgs)
+TF_STATIC = "/tf_static"                # tf2_msgs/TFMessage: the fixed ones, latched
 
 
 def joint_order(names: Sequence[str], expected: Sequence[str]) -> list[int] | None:

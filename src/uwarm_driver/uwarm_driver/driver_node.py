@@ -2,8 +2,9 @@
 
 Out: ``/joint_states`` (rad, rad/s, N m), ``/driver/status`` (uwarm_msgs/ActuatorStatus),
 ``/diagnostics``, and the plant's engagement, as sim_node offers it (uwarm_ros.engagement_ros):
-``/plant/engagement`` latched, services ``/plant/arm``, ``/plant/disarm``, ``/plant/reset_faults``.
-In: ``/joint_command``; or, with ``composed: true``, the control loop runs in this node, on its
+``/plant/engagement`` latched, services ``/plant/arm``, ``/plant/disarm``, ``/plant/reset_faults``;
+``/robot_description`` once, latched: the arm's URDF with this driver's position and torque limits
+(uwarm_core.urdf). In: ``/joint_command``; or, with ``composed: true``, the control loop runs in this node, on its
 control thread (uwarm_driver.composed): ``/reference`` in, ``/joint_command`` and ``/adrc/state`` out.
 
 The transport is the one ``transport`` names (uwarm_driver.transport's registry: canopen, rs232,
@@ -36,8 +37,9 @@ from uwarm_core.config import ConfigError, control_rate_hz, period_s, refuse_ret
 from uwarm_core.engagement import CycleClock, Engagement
 from uwarm_core.events import Throttle
 from uwarm_core.loop_stats import ERROR, OK, WARN, LoopStats
-from uwarm_core.model import ARM
+from uwarm_core.model import ARM, ArmParams
 from uwarm_core.names import DRIVER_STATUS, JOINT_COMMAND, JOINT_STATES, joint_order
+from uwarm_core.urdf import JointLimits
 from uwarm_ros.control_thread import ControlThread
 from uwarm_ros.diagnostics import DiagnosticsPublisher, apply_realtime_options
 from uwarm_ros.engagement_ros import EngagementServer
@@ -47,6 +49,7 @@ from uwarm_ros.rosutil import (
     STATE_QOS,
     make_node_options,
     node_params,
+    publish_robot_description,
     publish_run_config,
     run_node,
 )
@@ -109,6 +112,8 @@ class DriverNode(Node):
         for name, service in self.transport.services().items():  # virtual hardware's fault injection
             self.create_service(Trigger, name, self._locked(self._trigger(name, service)))
         publish_run_config(self, "uwarm_driver")
+        publish_robot_description(self, ArmParams.from_params(p), JointLimits(
+            effort=self.limits.torque, lower=self.limits.position_min, upper=self.limits.position_max))
         try:
             self.transport.start()
             self.ready = True

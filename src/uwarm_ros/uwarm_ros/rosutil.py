@@ -13,7 +13,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import rclpy
 from builtin_interfaces.msg import Time
@@ -22,7 +22,11 @@ from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from uwarm_core.config import ConfigError
 from uwarm_core.events import EventSink
-from uwarm_core.names import RUN_CONFIG
+from uwarm_core.names import ROBOT_DESCRIPTION, RUN_CONFIG
+
+if TYPE_CHECKING:
+    from uwarm_core.model import ArmParams
+    from uwarm_core.urdf import JointLimits
 
 # The control loop's topics. Subscribers: reliable (a lockstep sim must not lose a step) and
 # volatile (a controller must never act on replayed history).
@@ -206,6 +210,20 @@ def flush_publishers(node: Node, timeout_s: float = 1.0) -> bool:
 
 
 RUN_CONFIG_TOPIC = RUN_CONFIG
+# A state published once: reliable, transient-local, depth 1 (robot_state_publisher's
+# /robot_description), so every reader, a late one or a recorder, gets the last sample.
+LATCHED_QOS = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
+                         durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def publish_latched(node: Node, topic: str, text: str) -> None:
+    """One std_msgs/String on ``topic``, latched (``LATCHED_QOS``), its publisher kept with the node."""
+    from std_msgs.msg import String
+
+    pub = node.create_publisher(String, topic, LATCHED_QOS)
+    pub.publish(String(data=text))
+    # keep it alive: latched data lives with the publisher
+    node.__dict__.setdefault("_uwarm_latched", []).append(pub)
 
 
 def publish_run_config(node: Node, package: str, extra: dict[str, Any] | None = None) -> None:
@@ -218,7 +236,6 @@ def publish_run_config(node: Node, package: str, extra: dict[str, Any] | None = 
     from importlib.metadata import PackageNotFoundError, version
 
     import yaml
-    from std_msgs.msg import String
 
     try:
         pkg_version = version(package.replace("_", "-"))
@@ -229,10 +246,14 @@ def publish_run_config(node: Node, package: str, extra: dict[str, Any] | None = 
            "parameters": {k: (list(v) if isinstance(v, (list, tuple)) or hasattr(v, "tolist") else v)
                           for k, v in sorted(node_params(node).items())}}
     doc.update(extra or {})
-    pub = node.create_publisher(String, RUN_CONFIG_TOPIC, QoSProfile(
-        depth=1, reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.TRANSIENT_LOCAL))
-    pub.publish(String(data=yaml.safe_dump(doc, sort_keys=False)))
-    node._uwarm_run_config_pub = pub  # keep it alive: latched data lives with the publisher
+    publish_latched(node, RUN_CONFIG_TOPIC, yaml.safe_dump(doc, sort_keys=False))
+
+
+def publish_robot_description(node: Node, arm: ArmParams, limits: JointLimits) -> None:
+    """The plant's URDF (uwarm_core.urdf) on ``/robot_description``, once, latched."""
+    from uwarm_core import urdf
+
+    publish_latched(node, ROBOT_DESCRIPTION, urdf.to_xml(urdf.describe(arm, limits)))
 
 
 def make_node_options() -> dict[str, Any]:

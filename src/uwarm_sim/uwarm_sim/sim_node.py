@@ -1,7 +1,8 @@
 """sim_node: the simulated arm behind the same topics as the rig's driver.
 
 Publishes ``/joint_states`` (sensor_msgs/JointState) and ``/sim/ground_truth`` at the control
-rate and ``/clock``; applies the latest ``/joint_command``. Two clocks:
+rate and ``/clock``, ``/robot_description`` once, latched (the arm's URDF, uwarm_core.urdf: continuous
+joints, the sim limiting no position); applies the latest ``/joint_command``. Two clocks:
 
 - ``realtime``: a wall timer paces the simulation; the latest command is held (ZOH). The
   period is stepped the moment the answer to the last state arrives, and the new state goes
@@ -47,6 +48,7 @@ from uwarm_core.config import ConfigError, control_rate_hz, period_ns
 from uwarm_core.engagement import ARM_SERVICE, REFERENCE_STATE_TOPIC, CycleClock, Engagement
 from uwarm_core.loop_stats import WARN, LoopStats
 from uwarm_core.names import CLOCK, GROUND_TRUTH, JOINT_COMMAND, JOINT_STATES, joint_order
+from uwarm_core.urdf import JointLimits
 from uwarm_ros.control_thread import ControlThread
 from uwarm_ros.diagnostics import DiagnosticsPublisher, apply_realtime_options
 from uwarm_ros.engagement_ros import ENGAGEMENT_QOS, EngagementServer
@@ -56,6 +58,7 @@ from uwarm_ros.rosutil import (
     STATE_QOS,
     make_node_options,
     ns_to_stamp,
+    publish_robot_description,
     publish_run_config,
     run_node,
     spin_until,
@@ -140,6 +143,8 @@ class SimNode(Node):
         if self.mode == "realtime":
             self.create_subscription(ReferenceState, REFERENCE_STATE_TOPIC, self.on_reference_state, ENGAGEMENT_QOS)
         publish_run_config(self, "uwarm_sim")
+        # The sim limits no joint's position: continuous joints, its torque limits.
+        publish_robot_description(self, self.model.params, JointLimits(effort=tuple(self.model.torque_limit.tolist())))
         # Health: period = the step timer's (realtime); latency = the round trip the rig's drives
         # see, state published -> the command answering it received (both DDS hops and the
         # controller); a miss = a step taken while that command had not arrived (after the first).
