@@ -10,15 +10,20 @@ import signal
 import stat
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from live_support import client_missing, connect, free_port
 from support import RT_ENV, start_module, stop
+from uwarm_core.model import ArmModel, ArmParams
 from uwarm_tools.bag import msgdefs, read_messages
+from uwarm_tools.live_frames import GHOST, MEASURED
 from uwarm_tools.profile import ProfileError, load_profile
 
+from uwarm_core import urdf
 from uwarm_tools import live
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,6 +36,31 @@ def _need_client() -> None:
 
 def _stamp_ns(msg: dict) -> int:
     return msg["header"]["stamp"]["sec"] * 1_000_000_000 + msg["header"]["stamp"]["nanosec"]
+
+
+def _frames(msg: dict) -> tuple[int, list[urdf.Transform]]:
+    """A decoded foxglove.FrameTransforms: its one stamp (every transform's) and its transforms."""
+    stamps = {t["timestamp"]["seconds"] * 1_000_000_000 + t["timestamp"]["nanos"] for t in msg["transforms"]}
+    assert len(stamps) == 1, stamps
+    return stamps.pop(), [urdf.Transform(t["parent_frame_id"], t["child_frame_id"],
+                                         tuple(t["translation"][k] for k in "xyz"),
+                                         tuple(t["rotation"][k] for k in "xyzw")) for t in msg["transforms"]]
+
+
+def _check_tips(decoded: list[dict], positions: dict[int, list[float]], prefix: str, arm: ArmParams) -> int:
+    """Each decoded tree whose stamp is in ``positions``: its tip, in its base_link, is the model's forward
+    kinematics of those positions (1e-9 m), and the tree hangs from the measured root. How many matched."""
+    model = ArmModel(arm)
+    matched = 0
+    for e in decoded:
+        stamp, transforms = _frames(e["msg"])
+        if stamp not in positions:
+            continue
+        tip, _ = urdf.pose_in(transforms, prefix + urdf.TIP, prefix + urdf.BASE)
+        np.testing.assert_allclose(tip, [*model.forward_kinematics(positions[stamp])[1], 0.0], rtol=0, atol=1e-9)
+        urdf.pose_in(transforms, prefix + urdf.TIP, urdf.WORLD)  # raises if the tree is cut from the root
+        matched += 1
+    return matched
 
 
 # --------------------------------------------------------------------------- the tables (no ROS)
@@ -52,6 +82,25 @@ def test_relay_qos_never_acknowledges_the_loops_topics():
     assert state.reliable and state.latched and state.depth == 1
     # a best-effort or volatile publisher among them: no latched reader would match it
     assert not live.relay_qos("/plant/engagement", [(True, True), (False, False)]).reliable
+
+
+def test_the_trees_are_robot_state_publishers_split_and_the_ghost_hangs_from_the_root():
+    """A message's positions by joint name (any order); the fixed joints apart (/tf_static), the moving ones at
+    the message (/tf); the ghost's frames prefixed, its root tied to the measured root; foreign joints: none."""
+    from uwarm_tools import live_frames
+
+    chain = urdf.from_xml(urdf.to_xml(urdf.describe(ArmParams(), urdf.JointLimits(effort=(28.0, 11.0)))))
+    assert live_frames.positions(chain, ["joint2", "joint1"], [0.2, 0.1]) == {"joint1": 0.1, "joint2": 0.2}
+    assert [(t.parent, t.child) for t in live_frames.static_frames(chain)] == \
+        [(urdf.WORLD, urdf.BASE), ("link2", urdf.TIP)]
+    moving = live_frames.moving_frames(chain, ["joint1", "joint2"], [0.1, 0.2])
+    assert [(t.parent, t.child) for t in moving] == [(urdf.BASE, "link1"), ("link1", "link2")]
+    ghost = live_frames.frames(chain, ["joint1", "joint2"], [0.1, 0.2], GHOST.prefix)
+    assert (ghost[0].parent, ghost[0].child) == (urdf.WORLD, GHOST.prefix + urdf.WORLD)
+    assert {t.child for t in ghost} == {GHOST.prefix + f for f in (urdf.WORLD, urdf.BASE, *urdf.LINKS, urdf.TIP)}
+    for names, values in ((["joint1", "elbow"], [0.1, 0.2]), (["joint1", "joint2"], [0.1])):
+        assert live_frames.frames(chain, names, values) is None
+        assert live_frames.moving_frames(chain, names, values) is None
 
 
 def test_parameters_are_the_loops_run_time_keys():
@@ -158,7 +207,8 @@ def test_npm_client_watches_tunes_and_engages_a_graph(ros_workspace, domain, tmp
         client = connect(f"ws://127.0.0.1:{port}", timeout=60)
         info = client.of("serverInfo")[0]
         assert {"parameters", "services", "time"} <= set(info["capabilities"])
-        client.send(op="subscribe", topics=["/joint_states", "/joint_command", "/plant/engagement"])
+        client.send(op="subscribe", topics=["/joint_states", "/joint_command", "/plant/engagement",
+                                            "/robot_description", MEASURED.channel, GHOST.channel])
         client.wait_for(lambda: client.messages("/joint_states"), 60, "/joint_states message")
         channels = {c["topic"]: c for e in client.of("advertise") for c in e["channels"]}
         assert channels["/joint_states"]["schema"] == msgdefs.full_text("sensor_msgs/msg/JointState")
@@ -219,6 +269,8 @@ def test_npm_client_watches_tunes_and_engages_a_graph(ros_workspace, domain, tmp
         n0 = len(client.messages("/joint_command"))
         client.wait_for(lambda: len(client.messages("/joint_command")) >= n0 + 40, 30,
                         f"40 commands after start ({n0} before)")
+        for tree in (MEASURED, GHOST):
+            client.wait_for(lambda t=tree: len(client.messages(t.channel)) >= 40, 10, f"40 on {tree.channel}")
     finally:
         if client is not None:
             client.close()
@@ -246,21 +298,51 @@ def test_npm_client_watches_tunes_and_engages_a_graph(ros_workspace, domain, tmp
     armed = [e for e in client.messages("/joint_command") if any(e["msg"]["effort"])]
     assert armed, "no non-zero command reached the client"
 
+    # The arm in 3D: the plant's URDF recorded and served; both trees at their states' stamps, their tips the
+    # model's forward kinematics of the recorded positions.
+    recorded = {}
+    for m in read_messages(run_dir / "run.mcap", topics=["/robot_description", "/joint_states", "/reference"]):
+        recorded.setdefault(m.topic, []).append(m.message)
+    [description] = recorded["/robot_description"]
+    assert [e["msg"]["data"] for e in client.messages("/robot_description")] == [description.data]
+    joints = {j.get("name"): j for j in ET.fromstring(description.data).findall("joint")}
+    if profile == "sim":  # the sim limits no position
+        assert [joints[n].get("type") for n in ("joint1", "joint2")] == ["continuous", "continuous"]
+    else:  # the driver's limits, config/driver.yaml's
+        driver = yaml.safe_load((root / "config" / "driver.yaml").read_text())["driver_node"]["ros__parameters"]
+        lower = [float(joints[n].find("limit").get("lower")) for n in ("joint1", "joint2")]
+        assert lower == driver["limits"]["position_min"], lower
+    arm = ArmParams.from_file(root / "config" / "arm.yaml")
+    for tree, topic in ((MEASURED, "/joint_states"), (GHOST, "/reference")):
+        stamped = {m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec: list(m.position)
+                   for m in recorded[topic]}
+        seen = client.messages(tree.channel)
+        assert all(e["error"] is None for e in seen), seen[:1]
+        assert _check_tips(seen, stamped, tree.prefix, arm) >= max(40, 0.9 * len(seen)), (tree.channel, len(seen))
+
 
 @pytest.mark.timeout(120)
 def test_replay_shows_a_past_run_on_its_own_clock(ros_workspace, domain, tmp_path):
     """uwarm replay --clock with the bridge up: the client gets the bag's /joint_states, and the server's
-    time is the bag's (a clock far from today's wall time, so following it cannot be a coincidence)."""
+    time is the bag's (a clock far from today's wall time, so following it cannot be a coincidence). The
+    arm moves in 3D: the links' transforms computed from the replayed states and the bag's own
+    /robot_description (an arm of other lengths than config/arm.yaml's), at the states' stamps."""
     _need_client()
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
     from uwarm_tools.bag import BagWriter
 
     t0 = 1_000_000_000_000  # 1000 s: the bag's clock (1970), not today's
     period = 50_000_000
     sent = {}
     bag_path = tmp_path / "past.mcap"
+    arm = ArmParams(link_length=(0.41, 0.23))
+    description = urdf.to_xml(urdf.describe(arm, urdf.JointLimits(effort=(28.0, 11.0))))
     with BagWriter(bag_path) as w:
+        w.add_topic("/robot_description", "std_msgs/msg/String", {"reliability": "reliable",
+                                                                  "durability": "transient_local"})
+        w.write("/robot_description", serialize_message(String(data=description)), t0, t0)
         w.add_topic("/joint_states", "sensor_msgs/msg/JointState", {"reliability": "reliable",
                                                                     "durability": "volatile"})
         for k in range(60):
@@ -279,8 +361,9 @@ def test_replay_shows_a_past_run_on_its_own_clock(ros_workspace, domain, tmp_pat
         replay = start_module(domain, "uwarm_tools.cli", "replay", str(bag_path), "--clock",
                               "--wait-for-subscribers", "30", "--no-progress")
         # the bridge subscribes once the topic exists and a client asks for it
-        client.send(op="subscribe", topics=["/joint_states"])
+        client.send(op="subscribe", topics=["/joint_states", "/robot_description", MEASURED.channel])
         client.wait_for(lambda: len(client.messages("/joint_states")) >= 20, 60, "20 replayed /joint_states")
+        client.wait_for(lambda: len(client.messages(MEASURED.channel)) >= 20, 30, "20 replayed states' transforms")
         code, out = stop(replay, timeout=60)
         replay = None
         assert code == 0, out
@@ -299,6 +382,9 @@ def test_replay_shows_a_past_run_on_its_own_clock(ros_workspace, domain, tmp_pat
     in_bag = [e["timestamp"] for e in client.of("time") if t0 <= e["timestamp"] <= t0 + 59 * period]
     assert len(in_bag) >= 10, (client.of("time")[:5], bridge_out[-2000:])
     assert in_bag == sorted(in_bag)
+    assert [e["msg"]["data"] for e in client.messages("/robot_description")] == [description]
+    decoded = client.messages(MEASURED.channel)
+    assert _check_tips(decoded, {t: list(m.position) for t, m in sent.items()}, "", arm) == len(decoded) >= 20
 
 
 # --------------------------------------------------------------------------- who may operate (issue 22, item 12)
@@ -433,7 +519,7 @@ def test_pool_layout_paths_are_real_topics_and_fields():
              names.REFERENCE: "uwarm_msgs/msg/JointReference", names.ADRC_STATE: "uwarm_msgs/msg/AdrcState",
              names.GROUND_TRUTH: "uwarm_msgs/msg/SimGroundTruth", names.DRIVER_STATUS: "uwarm_msgs/msg/ActuatorStatus",
              names.DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
-             engagement.ENGAGEMENT_TOPIC: "uwarm_msgs/msg/Engagement"}
+             engagement.ENGAGEMENT_TOPIC: "uwarm_msgs/msg/Engagement", names.ROBOT_DESCRIPTION: "std_msgs/msg/String"}
     lines: dict[str, list[float]] = {}  # panel -> its reference lines (a series whose path is a number)
     kinds: dict[str, int] = {}
     topics_shown = set()
@@ -442,6 +528,7 @@ def test_pool_layout_paths_are_real_topics_and_fields():
         kinds[kind] = kinds.get(kind, 0) + 1
         paths = [s["value"] for s in cfg.get("paths", [])]
         paths += [cfg[k] for k in ("topicPath", "topicToRender") if k in cfg]
+        paths += [layer["topic"] for layer in cfg.get("layers", {}).values() if "topic" in layer]
         for p in paths:
             try:
                 value = float(p)
@@ -457,6 +544,12 @@ def test_pool_layout_paths_are_real_topics_and_fields():
         if kind == "CallService":
             assert cfg["serviceName"] in {s.name for s in live.SERVICES}, pid
     assert kinds["Plot"] == 6 and kinds["CallService"] == 4 and kinds["DiagnosticSummary"] == 1, kinds
+    # The 3D panel: the plant's URDF twice, at the measured frames and at the ghost's (live_node's trees).
+    [arm] = [cfg for pid, cfg in layout["configById"].items() if pid.startswith("3D!")]
+    robots = {layer["framePrefix"]: layer for layer in arm["layers"].values() if layer["layerId"] == "foxglove.Urdf"}
+    assert set(robots) == {MEASURED.prefix, GHOST.prefix} and robots[GHOST.prefix]["opacity"] < 1
+    assert all(r["sourceType"] == "topic" and r["controlMode"] == "transforms" for r in robots.values())
+    assert arm["followTf"] == urdf.WORLD
     assert set(types) <= topics_shown
     # the constants the plots draw are the report's band and the arm's limits
     from uwarm_core.model import ArmParams
@@ -487,7 +580,7 @@ def test_the_engagement_does_not_wait_for_the_bridge():
 
 def test_the_tables_load_neither_ros_nor_the_sdk():
     """The pure parts of the bridge, in a fresh interpreter: no rclpy, no Foxglove SDK, no messages."""
-    code = ("import sys, uwarm_tools.live, uwarm_tools.live_layout; "
+    code = ("import sys, uwarm_tools.live, uwarm_tools.live_frames, uwarm_tools.live_layout; "
             "print(sorted(m for m in ('rclpy', 'foxglove', 'uwarm_msgs', 'sensor_msgs') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]", out

@@ -1,7 +1,8 @@
 #!/usr/bin/env node
 // An independent Foxglove WebSocket client for uwarm's live bridge (tests/test_live.py, bench):
 // the published @foxglove/ws-protocol client, schemas parsed by @foxglove/rosmsg and CDR decoded by
-// @foxglove/rosmsg2-serialization, no uwarm code. Driven by JSON lines on stdin, it reports JSON
+// @foxglove/rosmsg2-serialization; protobuf channels (the SDK's own schemas, FrameTransforms) decoded
+// by protobufjs from the FileDescriptorSet the server advertises; no uwarm code. Driven by JSON lines on stdin, it reports JSON
 // lines on stdout, so the Python test judges what a Foxglove client sees:
 //
 //   node client.js ws://127.0.0.1:8765
@@ -21,6 +22,8 @@ const WebSocket = require("ws");
 const { FoxgloveClient } = require("@foxglove/ws-protocol");
 const { parse } = require("@foxglove/rosmsg");
 const { MessageReader } = require("@foxglove/rosmsg2-serialization");
+const protobuf = require("protobufjs");
+const { FileDescriptorSet } = require("protobufjs/ext/descriptor");
 
 const url = process.argv[2];
 if (!url) {
@@ -84,14 +87,25 @@ client.on("serverInfo", (info) => emit("serverInfo", { name: info.name, capabili
   supportedEncodings: info.supportedEncodings }));
 client.on("status", (s) => emit("status", { level: s.level, message: s.message, id: s.id }));
 client.on("time", (t) => emit("time", { timestamp: t.timestamp }));
+// A channel's decoder: ros2msg schemas read CDR; protobuf ones (base64 FileDescriptorSet, as the protocol
+// sends binary schemas) read protobuf, int64 as numbers and every field present.
+function readerOf(ch) {
+  if (ch.encoding === "cdr" && ch.schemaEncoding === "ros2msg") return new MessageReader(parse(ch.schema, { ros2: true }));
+  if (ch.encoding === "protobuf" && ch.schemaEncoding === "protobuf") {
+    const root = protobuf.Root.fromDescriptor(FileDescriptorSet.decode(Buffer.from(ch.schema, "base64")));
+    const type = root.lookupType(ch.schemaName);
+    return { readMessage: (bytes) => type.toObject(type.decode(bytes), { longs: Number, defaults: true }) };
+  }
+  throw new Error(`not cdr/ros2msg nor protobuf: ${ch.encoding}/${ch.schemaEncoding}`);
+}
+
 client.on("advertise", (list) => {
   const out = [];
   for (const ch of list) {
     let reader = null;
     let error = null;
     try {
-      if (ch.encoding !== "cdr" || ch.schemaEncoding !== "ros2msg") throw new Error(`not cdr/ros2msg: ${ch.encoding}/${ch.schemaEncoding}`);
-      reader = new MessageReader(parse(ch.schema, { ros2: true }));
+      reader = readerOf(ch);
     } catch (err) {
       error = String(err.message || err);
     }

@@ -19,7 +19,8 @@ alpha = 0), each link along its own x; ``tip`` is fixed at the end of link 2. So
 
 What a URDF has no field for is said in XML comments: the rotors' reflected inertia (the model adds
 it to M's diagonal) and the water (buoyancy, drag and added mass are uwarm_core.model's; the URDF's
-dynamics are the arm in air). Links have visuals only (cylinders of ``water.link_diameter``), no
+dynamics are the arm in air). Links have visuals only (cylinders of ``water.link_diameter``, no
+material: a viewer's layer colours them, the live view's ghost apart from the measured arm), no
 collision geometry. The transverse inertias, which a planar arm never feels, are a solid cylinder's:
 axial m D^2 / 8, the other equal to ``link_izz``.
 """
@@ -261,7 +262,6 @@ def to_xml(robot: Robot) -> str:
     root = ET.Element("robot", name=robot.name)
     for note in robot.notes:
         root.append(ET.Comment(f" {note} "))
-    ET.SubElement(root, "material", name="link").append(ET.Element("color", rgba="0.85 0.55 0.1 1"))
     for link in robot.links:
         el = ET.SubElement(root, "link", name=link.name)
         if link.inertial is not None:
@@ -276,7 +276,6 @@ def to_xml(robot: Robot) -> str:
             _origin(visual, (link.visual.length / 2, 0.0, 0.0), (0.0, math.pi / 2, 0.0))
             ET.SubElement(ET.SubElement(visual, "geometry"), "cylinder", radius=_num(link.visual.radius),
                           length=_num(link.visual.length))
-            ET.SubElement(visual, "material", name="link")
     for j in robot.chain.joints:
         if j.note:
             root.append(ET.Comment(f" {j.name}: {j.note} "))

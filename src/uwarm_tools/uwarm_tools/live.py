@@ -5,11 +5,13 @@
   writes it into a bag (``bag.msgdefs.full_text``), so a client decodes live data and a recorded
   bag with the same schema and no uwarm code. The bytes are relayed as DDS delivered them.
 - **Relay QoS** (``relay_qos``): a state topic published on change (``STATE_TOPICS``: the
-  engagement, the run's config) is read reliable and transient-local, depth 1, where every
-  publisher offers that, so a client that connects sees its last sample; every other topic (the
-  loop's data too, transient-local as it is) best-effort with a small keep-last depth, so a DDS
-  writer never waits on the bridge's reader nor resends to it (a best-effort reader sends no
-  acknowledgements).
+  engagement, the run's config, the URDF, the fixed transforms) is read reliable and
+  transient-local, depth 1, where every publisher offers that, so a client that connects sees its
+  last sample; every other topic (the loop's data too, transient-local as it is) best-effort with
+  a small keep-last depth, so a DDS writer never waits on the bridge's reader nor resends to it (a
+  best-effort reader sends no acknowledgements).
+- **Transforms:** the links' poses, measured and the reference's ghost, as Foxglove FrameTransforms
+  channels (uwarm_tools.live_frames, live_tf).
 - **Parameters:** the control loop's run-time keys (``LOOP_GROUPS``' parameters that are not
   read-only: the gains and the controller choice) of the node hosting the loop (adrc_node, or a
   composed driver_node), named ``/<node>.<key>`` as foxglove_bridge names ROS parameters. A value
@@ -37,7 +39,7 @@ from uwarm_core.engagement import (
     RESET_FAULTS_SERVICE,
     START_SERVICE,
 )
-from uwarm_core.names import RUN_CONFIG
+from uwarm_core.names import ROBOT_DESCRIPTION, RUN_CONFIG, TF_STATIC
 from uwarm_core.params import Param
 
 from . import live_token
@@ -74,7 +76,7 @@ class RelayQos:
     depth: int
 
 
-STATE_TOPICS = (ENGAGEMENT_TOPIC, RUN_CONFIG)
+STATE_TOPICS = (ENGAGEMENT_TOPIC, RUN_CONFIG, ROBOT_DESCRIPTION, TF_STATIC)
 
 
 def relay_qos(topic: str, offered: Sequence[tuple[bool, bool]]) -> RelayQos:

@@ -14,7 +14,10 @@ tests/test_live.py against the topic names and the .msg fields. Panels:
 - the ESO's z3 beside the simulator's true total disturbance (/sim/ground_truth, a sim graph only);
 - the engagement and the driver's state (Raw Messages), the diagnostics (Diagnostics summary);
 - the loop's parameters; buttons for arm, hold, start and disarm (Call Service, live_node's services: the
-  operator commands' requests open, with an empty ``token`` to paste the host's token into).
+  operator commands' requests open, with an empty ``token`` to paste the host's token into);
+- the arm in 3D: two URDF layers of the plant's /robot_description, the measured tree (solid) and the
+  reference's ghost (translucent, the frame prefix of uwarm_tools.live_frames.GHOST), moved by live_node's
+  FrameTransforms channels.
 
 The band and the limits are reference lines: a Plot series whose path is a number is drawn as a
 horizontal line at that value (Foxglove's and Lichtblick's Plot). Joints are indexed as the plant
@@ -40,11 +43,14 @@ from uwarm_core.names import (
     JOINT_COMMAND,
     JOINT_STATES,
     REFERENCE,
+    ROBOT_DESCRIPTION,
 )
 from uwarm_core.paths import config_dir
+from uwarm_core.urdf import WORLD
 
 from .generated import write_or_check
 from .live import SERVICES, TOKEN_FIELD
+from .live_frames import GHOST, MEASURED
 from .report.metrics import SETTLE_BAND_RAD
 
 LAYOUT = Path("foxglove") / "pool_layout.json"  # under config/
@@ -66,6 +72,30 @@ def _plot(title: str, series: list[dict[str, Any]]) -> dict[str, Any]:
     return {"foxglovePanelTitle": title, "paths": series, "showXAxisLabels": True, "showYAxisLabels": True,
             "showLegend": True, "legendDisplay": "floating", "showPlotValuesInLegend": True, "isSynced": True,
             "xAxisVal": "timestamp", "followingViewWidth": 30, "sidebarDimension": 240}
+
+
+def _urdf_layer(label: str, prefix: str, color: str, opacity: float, order: int) -> dict[str, Any]:
+    """The plant's /robot_description drawn at the frames ``prefix + link`` (Foxglove's URDF layer)."""
+    return {"layerId": "foxglove.Urdf", "instanceId": f"urdf-{prefix or 'measured'}", "label": label, "visible": True,
+            "order": order, "sourceType": "topic", "topic": ROBOT_DESCRIPTION, "framePrefix": prefix,
+            "controlMode": "transforms", "displayMode": "visual", "fallbackColor": color, "opacity": opacity,
+            "showAxis": False, "showOutlines": True}
+
+
+def _arm_3d() -> dict[str, Any]:
+    """The arm seen across its plane (world's x-z, z up): measured solid, the reference's ghost translucent."""
+    return {"foxglovePanelTitle": "the arm: measured, and the reference's ghost",
+            "followTf": WORLD, "followMode": "follow-none",
+            "cameraState": {"perspective": True, "distance": 1.5, "phi": 80.0, "thetaOffset": 0.0,
+                            "targetOffset": [0.25, 0.0, 0.0], "fovy": 45.0, "near": 0.01, "far": 100.0},
+            "scene": {"transforms": {"showLabel": False, "axisSize": 0.05}},
+            "transforms": {}, "topics": {},
+            "layers": {
+                "grid": {"layerId": "foxglove.Grid", "instanceId": "grid", "visible": True, "order": 1,
+                         "frameId": WORLD, "size": 2.0, "divisions": 20, "lineWidth": 1.0, "color": "#248eff66"},
+                "urdf-measured": _urdf_layer(f"measured ({JOINT_STATES})", MEASURED.prefix, "#e69a28", 1.0, 2),
+                "urdf-ghost": _urdf_layer(f"reference ({REFERENCE})", GHOST.prefix, "#1565c0", 0.35, 3),
+            }}
 
 
 def build(torque_limit: list[float]) -> dict[str, Any]:
@@ -97,6 +127,7 @@ def build(torque_limit: list[float]) -> dict[str, Any]:
     panels["DiagnosticSummary!diag"] = {"foxglovePanelTitle": "diagnostics", "topicToRender": DIAGNOSTICS,
                                         "minLevel": 0, "pinnedIds": [], "hardwareIdFilter": "", "sortByLevel": True}
     panels["Parameters!loop"] = {"foxglovePanelTitle": "loop parameters (adrc_node)"}
+    panels["3D!arm"] = _arm_3d()
     buttons = (("arm", ARM_SERVICE, "#2e7d32"), ("hold", HOLD_SERVICE, "#f9a825"),
                ("start", START_SERVICE, "#1565c0"), ("disarm", DISARM_SERVICE, "#c62828"))
     needs_token = {s.name: s.needs_token for s in SERVICES}
@@ -116,8 +147,9 @@ def build(torque_limit: list[float]) -> dict[str, Any]:
                   split(split("Plot!torque1", "Plot!torque2", "column"), "Plot!z3", "column", 66), "row")
     side = split(split(split("CallService!arm", "CallService!hold", "row"),
                        split("CallService!start", "CallService!disarm", "row"), "row"),
-                 split(split("RawMessages!engagement", "RawMessages!driver", "column"),
-                       split("DiagnosticSummary!diag", "Parameters!loop", "column"), "column", 60), "column", 12)
+                 split("3D!arm", split(split("RawMessages!engagement", "RawMessages!driver", "column"),
+                                       split("DiagnosticSummary!diag", "Parameters!loop", "column"), "column", 60),
+                       "column", 45), "column", 12)
     return {"configById": panels, "globalVariables": {}, "userNodes": {}, "playbackConfig": {"speed": 1},
             "layout": split(plots, side, "row", 68)}
 

@@ -10,9 +10,13 @@ What a client gets (the tables are uwarm_tools.live's, without ROS):
 - every topic of the graph as a channel (cdr, its ros2msg schema as the recorder writes it), found
   by polling the graph as the recorder does. A topic is read from DDS only while a client is
   subscribed to it, with a reader that cannot hold a publisher back (``live.relay_qos``:
-  best-effort, keep-last 10; the engagement and run config reliable and latched, depth 1), and its
+  best-effort, keep-last 10; the engagement, run config and URDF reliable and latched, depth 1), and its
   serialized bytes go to the
   SDK as they came: nothing is decoded on the way;
+- the links' transforms (uwarm_tools.live_tf, live_frames): the measured tree from /joint_states and
+  the reference's ghost from /reference, each at its messages' stamps, on the SDK's FrameTransforms
+  channels, from the plant's /robot_description (relayed like every topic, latched); with tf2_msgs
+  importable, also /tf and /tf_static as robot_state_publisher publishes them;
 - the control loop's gains and controller (``/<loop_node>.<key>``), read and set through the loop
   node's own parameter services (uwarm_tools.operate), so a value is checked exactly as a
   ``ros2 param set`` is; a refused value keeps its old value and the reason comes as a status
@@ -61,11 +65,11 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 from uwarm_core.config import ConfigError
-from uwarm_core.names import CLOCK
+from uwarm_core.names import CLOCK, TF, TF_STATIC
 from uwarm_ros.params import declare_params
 from uwarm_ros.rosutil import make_node_options, run_node
 
-from . import live, live_token, operate
+from . import live, live_tf, live_token, operate
 from .bag import msgdefs
 from .live_params import LIVE_NODE
 
@@ -110,6 +114,9 @@ class LiveNode(Node):
         tls = self._tls(str(p["tls_cert"]), str(p["tls_key"]))
 
         self.context_fx = foxglove.Context()
+        self.frames = live_tf.LiveFrames(self, self.context_fx, self.now_ns)
+        if self.frames.ros_tf is not None:
+            self.exclude |= {TF, TF_STATIC}  # published here: not relayed back as well
         services = [self._service(s) for s in live.SERVICES] if self.operate else []
         capabilities = [Capability.Parameters, Capability.Time] + ([Capability.Services] if self.operate else [])
         try:
@@ -188,6 +195,7 @@ class LiveNode(Node):
 
     def _discover(self) -> None:
         self._follow_clock()
+        self.frames.apply()  # a tree whose positions had no publisher yet
         for topic, types in self.get_topic_names_and_types():
             if topic in self._topics or topic in self._skipped:
                 continue
@@ -218,6 +226,12 @@ class LiveNode(Node):
 
     def _client_change(self, topic: str, client_id: int, subscribed: bool) -> None:
         # An SDK thread: note it, and let the executor's thread make or drop the reader.
+        if self.frames.owns(topic):
+            self.frames.client_change(topic, client_id, subscribed)
+            with self._lock:
+                self._pending = True
+            self._wake.trigger()
+            return
         with self._lock:
             entry = self._topics.get(topic)
             if entry is None:
@@ -232,6 +246,7 @@ class LiveNode(Node):
                 return
             self._pending = False
             todo = [(t, e) for t, e in self._topics.items() if bool(e.clients) != (e.subscription is not None)]
+        self.frames.apply()
         for topic, entry in todo:
             if entry.subscription is not None:
                 self.destroy_subscription(entry.subscription)
@@ -242,12 +257,9 @@ class LiveNode(Node):
                         p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL)
                        for p in self.get_publishers_info_by_topic(topic)]
             rq = live.relay_qos(topic, offered)
-            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=rq.depth,
-                             reliability=ReliabilityPolicy.RELIABLE if rq.reliable else ReliabilityPolicy.BEST_EFFORT,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL if rq.latched else DurabilityPolicy.VOLATILE)
             entry.subscription = self.create_subscription(
-                msgdefs.import_message_class(entry.type_name), topic, partial(self._relay, entry.channel), qos,
-                raw=True)
+                msgdefs.import_message_class(entry.type_name), topic, partial(self._relay, entry.channel),
+                live_tf.reader_qos(rq), raw=True)
             self.get_logger().info(f"{topic}: relayed ({'reliable, latched' if rq.latched else 'best-effort'}, "
                                    f"depth {rq.depth})")
 
