@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from . import catalog
 from .model import ArmParams
@@ -155,7 +155,7 @@ class Robot:
     name: str
     links: tuple[Link, ...]
     chain: Chain
-    notes: tuple[str, ...] = field(default=())
+    notes: tuple[str, ...] = ()
 
 
 # ----------------------------------------------------------------------------- rotations
@@ -198,7 +198,8 @@ def pose_in(transforms: Sequence[Transform], frame: str, root: str) -> tuple[Vec
         if frame not in by_child:
             raise KeyError(f"no transform to {frame!r} on the way to {root!r}")
         t = by_child[frame]
-        p = tuple(a + b for a, b in zip(rotate(t.rotation, p), t.translation, strict=True))  # type: ignore[assignment]
+        turned = rotate(t.rotation, p)
+        p = (turned[0] + t.translation[0], turned[1] + t.translation[1], turned[2] + t.translation[2])
         q = quat_mul(t.rotation, q)
         frame = t.parent
     return p, q
@@ -297,10 +298,10 @@ def _floats(el: ET.Element | None, attr: str, default: Vec3) -> Vec3:
     text = el.get(attr) if el is not None else None
     if text is None:
         return default
-    values = tuple(float(v) for v in text.split())
+    values = [float(v) for v in text.split()]
     if len(values) != 3:
         raise ValueError(f"URDF: {attr}={text!r} needs 3 numbers")
-    return values  # type: ignore[return-value]
+    return values[0], values[1], values[2]
 
 
 def from_xml(text: str) -> Chain:
