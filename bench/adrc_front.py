@@ -4,9 +4,10 @@
 
 Scans the bandwidths around config/adrc.yaml's (omega_o and omega_c, both joints scaled alike)
 and, for each pair, asks the tuning's own admissibility test (``tuning.Objective.admissible``:
-the linearized loop stable for every plant delay 0-30 ms at rho 0.68, 1, 1.333, with the 15 ms
-delay model) and runs paper_disturbance as ``make demo`` does (RMSE from t = 0). Then the same
-test with the nominal envelope only (rho 1, plant delay 5 ms: what the pre-robust tuning saw).
+the linearized loop stable, its oscillatory poles inside ADRC's ringing_max, for every plant
+delay 0-30 ms at rho 0.68, 1, 1.333, with the 15 ms delay model) and runs paper_disturbance
+as ``make demo`` does (RMSE from t = 0). Then the same test with the nominal envelope only
+(rho 1, plant delay 5 ms: what the pre-robust tuning saw).
 Prints Markdown: the most accurate admissible pair under each envelope.
 """
 
@@ -44,7 +45,7 @@ def main() -> int:
     robust = (tuning.RHO_ADMISSIBLE, tuning.DELAY_GRID_S)
     best: dict[str, tuple[float, str]] = {}
     print(f"paper_disturbance as `make demo` runs it: RMSE j1 / j2 [rad] from t = 0; omega_o = s_o x {wo0}, "
-          f"omega_c = s_c x {wc0}; R: the tuning's envelope holds (rho 0.68-1.333, 0-30 ms), "
+          f"omega_c = s_c x {wc0}; R: the tuning's envelope holds (damped, rho 0.68-1.333, 0-30 ms), "
           "N: only the nominal one (rho 1, 5 ms), -: neither\n")
     print("| s_o \\ s_c | " + " | ".join(f"{s:g}" for s in SCALE_C) + " |")
     print("|---|" + "---|" * len(SCALE_C))

@@ -38,7 +38,7 @@ adrc_node:
       # linear: LESO by bandwidth (Gao 2003), exact current-estimator form at the rate
       # (error poles at exp(-omega_o dt)); nonlinear: the paper's Eq. 11 with the b/alpha/delta below.
       kind: linear
-      omega_o: [32.44, 34.07]  # rad/s, tuned (uwarm_control.tuning, config/tuned/adrc.json)
+      omega_o: [27.73, 40.55]  # rad/s, tuned (uwarm_control.tuning, config/tuned/adrc.json)
       # 3: states (q, q', f); 4: also f', the disturbance's rate (no lag on a ramp, where order 3
       # lags by 3 f'/omega_o). Order 4 tuned by the same procedure tracks better (demo 0.0172 /
       # 0.0317 rad) but fails 3.5 % of a held-out study (a heavy payload with rho 0.7: too little
@@ -60,7 +60,7 @@ adrc_node:
       # rate so the nominal tracking poles sit at exp(-omega_c dt) (adrc.linear_law_gains);
       # fhan: the paper's NLSEF with the nlsef.* gains below.
       kind: linear
-      omega_c: [8.843, 11.64]  # rad/s, tuned (uwarm_control.tuning, config/tuned/adrc.json)
+      omega_c: [9.879, 8.491]  # rad/s, tuned (uwarm_control.tuning, config/tuned/adrc.json)
     nlsef:
       r1: [100.0, 100.0]  # Table 3
       # Table 3. Used as is where the rate allows (1 kHz); raised by kd_dt_max below at 20 Hz.

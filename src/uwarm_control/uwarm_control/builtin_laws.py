@@ -63,8 +63,10 @@ BUILTIN = (
         "ADRC of config/adrc.yaml: tuned linear ESO and linear law, delay-aware",
         # observer and controller bandwidths [rad/s], the kinds fixed (the delay grid's admissibility
         # leaves little above ~20 rad/s of omega_c, ~500 of omega_o)
+        # Damped, not only stable, over 0-30 ms: a loop just stable at the grid's edge (a pole at
+        # 0.994, rho 1.333, 30 ms) rang on in the plant as a limit cycle (bench/results/delay.md).
         TuningSpace(per_joint((("eso.omega_o", 5.0, 500.0), ("law.omega_c", 1.0, 30.0))),
-                    fixed={"eso.kind": "linear", "law.kind": "linear"})),
+                    fixed={"eso.kind": "linear", "law.kind": "linear"}, ringing_max=0.97)),
     # not tuned: its gains are the paper's; its file is adrc.yaml for the shared rho
     ControllerDescriptor(
         "adrc_paper", "uwarm_control.adrc_paper:PaperAdrc", "adrc.yaml",

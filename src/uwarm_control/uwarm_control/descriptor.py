@@ -51,12 +51,15 @@ class TuningSpace:
     ``variables``: the searched dimensions, chosen so that the box is mostly admissible (a
     bandwidth and a damping rather than two coupled gains); ``gains``: their values per joint
     ({name: [joint1, joint2]}) to the law's config keys (None: the variables are the keys);
-    ``fixed``: keys set with every point (the ADRC's kinds).
+    ``fixed``: keys set with every point (the ADRC's kinds); ``ringing_max``: the radius the
+    linearized loop's oscillatory poles must stay inside over the tuning's delays
+    (``sampled.ringing_radius``; 1: stable only).
     """
 
     variables: tuple[Variable, ...]
     gains: Gains | None = None
     fixed: Mapping[str, Any] = field(default_factory=dict)
+    ringing_max: float = 1.0
 
     def overrides(self, values: Mapping[str, list[float]]) -> dict[str, Any]:
         """The config keys of one point of the space (``fixed`` first)."""

@@ -23,7 +23,9 @@ Procedure (identical for each controller, only the gains searched differ):
 - **Admissible gains**: the controller must accept them (stable at the rate, base.py / adrc.py
   checks) at rho = 0.7, 1.0 and 1.3 with a 2.5 % margin (``RHO_ADMISSIBLE``), and at each of
   these its linearized loop must hold every command delay of ``DELAY_GRID_S`` (0-30 ms:
-  ``margins.holds``, the minimum delay margin); otherwise ``J = INADMISSIBLE`` (24: above any
+  ``margins.holds``, the minimum delay margin) with its oscillatory poles inside the tuning
+  space's ``ringing_max`` (ADRC: 0.97, as a loop merely stable there rang on in the plant; the
+  baselines: stable only, bench/results/tuning_damping.md says why); otherwise ``J = INADMISSIBLE`` (24: above any
   admissible gains' cost, so poor gains still beat refused ones). A run whose plant blows up
   costs ``PENALTY`` (10).
   Gains that only work on the nominal plant are not a result: tuned on it alone, the ADRC
@@ -101,12 +103,9 @@ FAIL_PENALTY = 2.0  # a run the study counts as failed (limit cycle, saturation)
 # cost at most PENALTY + FAIL_PENALTY each (else a search prefers refused gains to poor ones).
 INADMISSIBLE = 2.0 * (PENALTY + FAIL_PENALTY)
 # The minimum delay margin: the linearized loop holds every delay on this grid, at each rho of the set,
-# with every oscillatory pole inside RINGING_MAX (sampled.ringing_radius): a ringing there dies by 1/e
-# in ~33 periods (1.6 s). A loop merely stable at the grid's edge (a pole at 0.994 at rho 1.333, 30 ms)
-# rang on in the plant until the study's classifier called it a limit cycle (bench/results/delay.md).
-# Real poles near 1 (an integrator's slow return) stay allowed.
+# with every oscillatory pole inside the tuning space's ringing_max (sampled.ringing_radius; ADRC's
+# 0.97: a ringing dies by 1/e in ~33 periods, 1.6 s).
 DELAY_GRID_S = tuple(float(d) for d in np.arange(0.0, 0.0301, 0.0025))
-RINGING_MAX = 0.97
 POPULATION = 16
 GENERATIONS = 12  # -> 208 evaluations (9568 plant runs) per controller
 SEED = 1
@@ -161,7 +160,7 @@ class Objective:
             ctrls = [make_controller(self.controller, {**params, "rho": rho}, period_s(RATE_HZ)) for rho in rho_set]
         except ConfigError:
             return False
-        return all(holds(c, delays, RINGING_MAX) for c in ctrls)
+        return all(holds(c, delays, space_of(self.controller).ringing_max) for c in ctrls)
 
     def variations(self, nominal: Mapping[str, Any]) -> list[dict[str, float]]:
         return robustness.sample_variations(self.n_train, self.train_seed, float(nominal.get("physics_dt", 1e-3)))
@@ -266,7 +265,7 @@ def tune(controller: str, cfg: Path | None = None, seed: int = SEED, workers: in
         "cost": f"mean over the cases and the training variations of sum_j RMSE_j(t >= {T_SETTLE:g} s) + "
                 f"{W_TV:g} * sum_j TV_j, + {FAIL_PENALTY:g} for a run the robustness study counts as failed",
         "admissible": f"accepted at rho in {list(RHO_SET)}, and there its linearized loop stable, its oscillatory "
-                      f"poles inside radius {RINGING_MAX:g}, at every delay of 0-{1e3 * DELAY_GRID_S[-1]:g} ms, "
+                      f"poles inside radius {space.ringing_max:g}, at every delay of 0-{1e3 * DELAY_GRID_S[-1]:g} ms, "
                       f"else cost {INADMISSIBLE:g}",
         "optimizer": {"method": "scipy.optimize.differential_evolution", "init": "LatinHypercube",
                       "population": population, "generations": generations, "seed": seed,
