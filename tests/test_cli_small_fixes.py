@@ -12,7 +12,8 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
-from uwarm_control.controllers import PdFl, config_dir, make_controller
+from uwarm_control.controllers import config_dir, make_controller
+from uwarm_control.model_based import PdFl
 from uwarm_control.registry import BUILTIN_NAMES as CONTROLLERS
 from uwarm_core.config import ConfigError, load_params
 

@@ -12,8 +12,10 @@ from scipy.integrate import solve_ivp
 from uwarm_control.adrc import Adrc, AdrcConfig
 from uwarm_control.adrc_loop import adrc_linear_law, check_linear_loop, linear_law_gains, linear_loop_radius
 from uwarm_control.base import pid_law, sampled_pd_limit, sampled_pid_limit, sampled_pid_radius
-from uwarm_control.controllers import Csmc, PdFl, Pid, PidFl, joint_inertia_range, make_controller
+from uwarm_control.controllers import make_controller
 from uwarm_control.eso import LinearEso, leso_continuous_gains, leso_gains, leso_plant
+from uwarm_control.integral_laws import Pid, PidFl, joint_inertia_range
+from uwarm_control.model_based import Csmc, PdFl
 from uwarm_control.registry import BUILTIN_NAMES as CONTROLLERS
 from uwarm_control.sampled import closed_loop
 from uwarm_core.config import ConfigError

@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 from uwarm_control.base import Controller, JointLoop, bumpless_tau, sampled_pd_limit
-from uwarm_control.controllers import joint_inertia_range
 from uwarm_control.descriptor import ControllerDescriptor, TuningSpace, per_joint
+from uwarm_control.integral_laws import joint_inertia_range
 from uwarm_control.sampled import LinearLaw
 from uwarm_core.config import ConfigError
 from uwarm_core.params import Param, ParamGroup

@@ -22,7 +22,7 @@ starts with zero slope, so the largest torque step the blend adds is
 Called with the switching sample's values and followed by ``update`` with the same values,
 the first command equals ``tau_prev`` (within the limits). ADRC overrides it with an
 observer initialization (see ``Adrc.reset_bumpless``), the PID laws with an integrator
-initialization (``controllers._Integrating``).
+initialization (``integral_laws.Integrating``).
 """
 
 from __future__ import annotations

@@ -70,19 +70,19 @@ BUILTIN = (
         "adrc_paper", "uwarm_control.adrc_paper:PaperAdrc", "adrc.yaml",
         "the paper's ADRC: Table 3's gains, nonlinear ESO, fhan; only rho and the arm from the files"),
     ControllerDescriptor(
-        "pd_fl", "uwarm_control.controllers:PdFl", "pd_fl.yaml", "feedback-linearized PD on the nominal model",
+        "pd_fl", "uwarm_control.model_based:PdFl", "pd_fl.yaml", "feedback-linearized PD on the nominal model",
         TuningSpace(per_joint((("omega", 0.5, 60.0), ("zeta", 0.2, 5.0))), _pd_fl_gains)),
     ControllerDescriptor(
-        "csmc", "uwarm_control.controllers:Csmc", "csmc.yaml",
+        "csmc", "uwarm_control.model_based:Csmc", "csmc.yaml",
         "continuous sliding-mode control on the nominal model, boundary layer",
         # lambda [1/s], layer slope eta [1/s], layer phi [rad/s]
         TuningSpace(per_joint((("lambda", 0.5, 60.0), ("eta", 0.5, 60.0), ("phi", 0.005, 10.0))), _csmc_gains)),
     ControllerDescriptor(
-        "pid_fl", "uwarm_control.controllers:PidFl", "pid_fl.yaml",
+        "pid_fl", "uwarm_control.integral_laws:PidFl", "pid_fl.yaml",
         "computed torque with integral action and anti-windup",
         TuningSpace(_PID_POLES, _pid_fl_gains)),
     ControllerDescriptor(
-        "pid", "uwarm_control.controllers:Pid", "pid.yaml",
+        "pid", "uwarm_control.integral_laws:Pid", "pid.yaml",
         "independent-joint PID with gravity and buoyancy feedforward, no inertia model",
         TuningSpace(_PID_POLES, _pid_joint_gains)),
 )
