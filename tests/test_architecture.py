@@ -89,7 +89,7 @@ def test_the_controller_and_the_reference_start_without_numba_or_scipy(ros_works
             "q, z = np.array([1.0, 0.3]), np.zeros(2)\n"
             "out = {}\n"
             "for name in ('adrc', 'pd_fl', 'csmc'):\n"
-            "    law = loop._build(name)\n"
+            "    law = loop.laws.build(name, loop.params)\n"
             "    law.reset(q)\n"
             "    out[name] = law.update(q, z + 0.1, q + 0.01, z, z, applied=z).tolist()\n"
             "print(json.dumps(out))\n")
@@ -114,6 +114,6 @@ def test_the_controller_and_the_reference_start_without_numba_or_scipy(ros_works
     loop = ControlLoop(load_params(files, "adrc_node"))
     q, z = np.array([1.0, 0.3]), np.zeros(2)
     for name, tau in torques.items():
-        law = loop._build(name)
+        law = loop.laws.build(name, loop.params)
         law.reset(q)
         np.testing.assert_allclose(law.update(q, z + 0.1, q + 0.01, z, z, applied=z), tau, rtol=1e-12, atol=1e-12)

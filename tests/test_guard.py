@@ -153,7 +153,7 @@ def test_hold_keeps_the_reference_where_it_was_and_releases_at_the_next_arming(p
     lp.bang_until_detected()
     st = lp.r.status()
     assert st["guard"] == "hold"
-    held = lp.r.held
+    held = lp.r.reactions.held
     assert held is not None and held[0].tolist() == [1.2, 0.3] and not held[1].any() and not held[2].any()
     # References that move on are not followed while holding: the command is the held one's.
     a = lp.step([1.2, 0.3], qd=(2.0, 1.0))
@@ -164,7 +164,7 @@ def test_hold_keeps_the_reference_where_it_was_and_releases_at_the_next_arming(p
     # A new arming: the tuned gains again, the guard watching.
     lp.r.on_engagement(DISARMED, 1, "test")
     lp.r.on_engagement(ARMED, 2, "test")
-    assert lp.r.status()["guard"] == "watching" and lp.r.held is None
+    assert lp.r.status()["guard"] == "watching" and lp.r.reactions.held is None
     cmd = lp.step([1.2, 0.3])
     assert cmd is not None and list(lp.r.controller.config.law_omega_c) == params["law.omega_c"]
     assert any("armed again: the reaction 'hold' ends" in t for t in lp.texts("info"))
@@ -204,7 +204,7 @@ def test_a_parameter_change_releases_fallback_and_hold(params):
     assert lp.r.status()["guard"] == "hold"
     ok, why = lp.r.propose({"law.omega_c": [10.0, 10.0]})
     assert ok, why
-    assert lp.r.status()["guard"] == "watching" and lp.r.held is None
+    assert lp.r.status()["guard"] == "watching" and lp.r.reactions.held is None
     lp.step([1.2, 0.3])
     assert list(lp.r.controller.config.law_omega_c) == [10.0, 10.0]  # the person's gains, not the fallback
 

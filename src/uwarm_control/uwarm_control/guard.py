@@ -29,18 +29,21 @@ along the trajectory on gains that track 5-10x worse (docs/pool.md).
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from uwarm_core.config import ConfigError
+from uwarm_core.events import EventSink
 from uwarm_core.params import Param, ParamGroup
 
 from .limit_cycle import LC_STEP, ReversalCounter, window_samples
+from .reference_match import Reference
 
 REACTIONS = ("fallback", "hold", "disarm")  # in escalation order
 WATCHING, OFF = "watching", "off"
+ARMED_AGAIN = "armed again"  # the release that ends every reaction, a disarm too
 # The fallback set (measured offline, docs/pool.md "The guard"): on paper_disturbance, command
 # delay 0-250 ms, rho 0.7-1.3, friction x0.5-1.8, at most 2 of the rule's reversals in the last 5 s.
 FALLBACK_OMEGA_O = (80.0, 80.0)  # rad/s
@@ -186,3 +189,55 @@ class Guard:
                 "guard.last": "" if last is None else last.text,
                 # As text to the ms: a stamp in wall-clock seconds loses its fraction in a float's 6 digits.
                 "guard.last_stamp_s": "" if last is None else f"{last.stamp_ns / 1e9:.3f}"}
+
+
+class Reactions:
+    """What the loop does about its guard's detections, until a person acts (module doc): the fallback
+    law's take-over, the held reference, the disarm's silence. ``fallback(params)`` builds the fallback law."""
+
+    def __init__(self, guard: Guard, fallback: Callable[[Mapping[str, Any]], Any], on_event: EventSink) -> None:
+        self.guard = guard
+        self.fallback = fallback
+        self.on_event = on_event
+        self.fallback_active = False  # the guard's fallback law is running
+        self.held: Reference | None = None  # the hold: the reference at the detection, at rest
+        self.halted = False  # the disarm: not commanding until the next arming
+
+    def react(self, d: Detection, qd: np.ndarray, params: Mapping[str, Any]) -> Any:
+        """Take ``d``'s reaction from the next sample (disarm: from this one, ``halted``). Returns the law
+        to take over at the next sample (the fallback, when it is not running yet), else None."""
+        if d.reaction == "disarm":
+            self.halted = True
+            self.on_event("error", f"{d.text}: commanded zero torque and stopped commanding; the plant's "
+                                   "command deadline disarms it (arm again to move)")
+            return None
+        law = None
+        if not self.fallback_active:
+            # The loop's own switch path: the next sample takes over bumpless from this torque.
+            law = self.fallback(params)
+            self.fallback_active = True
+        if d.reaction == "hold" and self.held is None:
+            self.held = (qd.copy(), np.zeros_like(qd), np.zeros_like(qd))
+        where = f", the reference held at {np.round(qd, 3).tolist()} rad" if d.reaction == "hold" else ""
+        self.on_event("error", f"{d.text}: the fallback gains take over (bumpless){where}, until the next arming "
+                               "or a parameter change")
+        return law
+
+    def release(self, why: str, params: Mapping[str, Any], dt: float) -> bool:
+        """A person acted (an arming, a parameter change): the reaction ends, the guard watches again.
+        A disarm stays until the next arming (a parameter change does not bring the torque back). The
+        guard's own settings, changed with the parameters, apply from here. True: the fallback law was
+        running, so the parameters' controller is to take over again."""
+        if self.halted and why != ARMED_AGAIN:
+            return False
+        reacting = self.guard.reaction is not None
+        if reacting:
+            self.on_event("info", f"guard: {why}: the reaction '{self.guard.reaction}' ends; watching again")
+        was_fallback = self.fallback_active
+        self.fallback_active, self.held, self.halted = False, None, False
+        config = GuardConfig.read(params, dt)
+        if config != self.guard.config:
+            self.guard.configure(config)
+        elif reacting:
+            self.guard.reset()  # else the window goes on: a tuning script's changes must not blind it
+        return was_fallback

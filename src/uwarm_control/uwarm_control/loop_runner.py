@@ -7,10 +7,8 @@ inputs to plain values and calls :class:`ControlLoop`: messages through ``on_sta
 :class:`Command` (or None) for the host to send. Times are passed in: stamps and the host
 clock's now in ns (sim time on sim graphs), a steady time in s for the loop's own liveness.
 
-- **Reference matching by stamp** (``reference_sync``): ``exact`` waits for the reference with
-  the state's stamp (sim graphs, one clock stamps both); ``latest`` takes the newest reference
-  not after the state and extrapolates it to the state's stamp with its velocity and
-  acceleration (the rig, separate clocks). A state without its reference waits, pending.
+- **Reference matching by stamp** (``reference_sync``: ``exact`` on sim graphs, ``latest`` on
+  the rig; uwarm_control.reference_match). A state without its reference waits, pending.
 - **Engagement:** while the plant is not armed no torque is commanded and the controller is
   re-initialized from each measured state, so nothing winds up while the drives are off; at an
   arming (a new epoch) it takes over from zero torque where the arm is and answers the latest
@@ -34,8 +32,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections import OrderedDict
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from contextlib import AbstractContextManager, nullcontext
 from typing import Any, Literal, NamedTuple
 
@@ -51,21 +48,19 @@ from uwarm_core.params import Param, ParamGroup
 from . import registry
 from .adrc import AdrcInternals
 from .base import RHO, Controller
-from .controllers import make_controller
-from .guard import GUARD, Detection, Guard, GuardConfig, fallback_params
+from .guard import ARMED_AGAIN, Detection, Guard, GuardConfig, Reactions
+from .loop_laws import LoopLaws
+from .reference_match import SYNCS, Reference, References
 
-Reference = tuple[np.ndarray, np.ndarray, np.ndarray]
 FIXED_KEYS = frozenset({RATE_KEY, "reference_sync", "arm.joint_names"})  # cannot change at run time
 LOOP_RUNNER = ParamGroup("the control loop (uwarm_control.loop_runner, hosted by adrc_node or driver_node)", (
     Param("controller", "str", registry.DEFAULT, "the running controller; switchable while running (bumpless)",
           choices=registry.names(), read_only=False),
     Param("reference_sync", "str", "latest", "exact: the reference of the state's stamp (one clock, sim graphs); "
-          "latest: the newest one, extrapolated to the state's stamp (the rig)", choices=("exact", "latest")),
+          "latest: the newest one, extrapolated to the state's stamp (the rig)", choices=SYNCS),
     Param("stale_periods", "float", 3.0, "no joint state for this many periods: one zero command, then none "
           "until states return", lo=1.0, hi=100.0),
 ))
-MAX_REFERENCES = 64  # references kept for matching (3 s at 20 Hz)
-ARMED_AGAIN = "armed again"  # the release that ends every guard reaction, a disarm too
 
 log_event = python_logging("uwarm_control.loop")  # the default sink (a node gives its ROS logger)
 
@@ -128,11 +123,12 @@ class ControlLoop:
         self.stats = stats if stats is not None else LoopStats(self.dt)
         self.steady = steady
         active = LOOP_RUNNER["controller"].read(p)
-        self.controller: Controller = make_controller(active, p, self.dt, self.model)
+        self.laws = LoopLaws(self.model, self.dt)
+        self.controller: Controller = self.laws.make(active, p)
         laws: dict[str, Controller] = {}  # every hosted law its parameters build: the switchable set
         for name in registry.names() if hosted is None else hosted:
             # The running law, just built, stands for its own name unless the warm-up needs a fresh one.
-            law = self.controller if name == active and not warm_up else self._build(name)
+            law = self.controller if name == active and not warm_up else self.laws.build(name, p)
             if law is not None:
                 laws[name] = law
         self.available = list(laws)
@@ -140,14 +136,12 @@ class ControlLoop:
         # The guard's fallback is refused at start-up, not at the detection. With the guard off it never
         # runs (an offline study's loop spares its build); a change that turns the guard on is checked
         # with it by propose().
-        fallback = [self._fallback_law(p)] if self.guard.config.enabled else []
+        fallback = [self.laws.fallback(p)] if self.guard.config.enabled else []
         if warm_up:
-            self._warm_up([*laws.values(), *fallback])
-        self.fallback_active = False  # the guard's fallback law is running
-        self.held: Reference | None = None  # the guard's hold: the reference at the detection, at rest
-        self.halted = False  # the guard's disarm: not commanding until the next arming
+            self.laws.warm_up([*laws.values(), *fallback], p, len(self.joints))
+        self.reactions = Reactions(self.guard, self.laws.fallback, self.on_event)  # the held reference, the halt
         self.next_controller: Controller | None = None  # takes over, bumpless, at the next sample
-        self.refs: OrderedDict[int, Reference] = OrderedDict()
+        self.refs = References(self.sync)
         self.pending: _State | None = None
         self.last_seen: _State | None = None  # the newest accepted state
         self.plant_state = "unknown"  # the plant's engagement, until its latched state arrives
@@ -181,7 +175,7 @@ class ControlLoop:
         if self.stale:
             return ERROR, "no joint state: not commanding"
         if self.guard.reaction is not None and self.guard.last is not None:
-            return (ERROR if self.halted else WARN), self.guard.last.text
+            return (ERROR if self.reactions.halted else WARN), self.guard.last.text
         if not self.plant_armed:
             return OK, f"plant {self.plant_state}: not commanding"
         return None
@@ -235,9 +229,7 @@ class ControlLoop:
     def take_reference(self, stamp_ns: int, ref: Reference) -> Command | None:
         """A reference sample in the loop's joint order, finite (``on_reference`` makes one of a message;
         a host whose values are already so, the offline loop, gives it here)."""
-        self.refs[stamp_ns] = ref
-        while len(self.refs) > MAX_REFERENCES:
-            self.refs.popitem(last=False)
+        self.refs.add(stamp_ns, ref)
         if not self.ready:
             self._check_ready()
         return self._try_compute() if self.pending is not None else None  # usually nothing is pending
@@ -349,9 +341,9 @@ class ControlLoop:
             name = get_str(candidate, "controller", self.available, LOOP_RUNNER["controller"].default)
             # Every hosted controller must stay valid, not only the active one: a later switch
             # must never meet gains that were accepted without a check.
-            built = {n: make_controller(n, candidate, self.dt, self.model) for n in self.available}
+            built = {n: self.laws.make(n, candidate) for n in self.available}
             GuardConfig.read(candidate, self.dt)
-            self._fallback_law(candidate)
+            self.laws.fallback(candidate)
         except ConfigError as exc:
             self.on_event("warning", f"parameter change {changes} refused: {exc}")
             return False, str(exc)
@@ -371,25 +363,15 @@ class ControlLoop:
         return True, ""
 
     # ------------------------------------------------------------------ the loop
-    def _reference_for(self, stamp: int) -> Reference | None:
-        if self.sync == "exact":
-            return self.refs.get(stamp)
-        older = [s for s in self.refs if s <= stamp]
-        if not older:
-            return None
-        s = max(older)
-        qd, dqd, ddqd = self.refs[s]
-        h = (stamp - s) / 1e9
-        return qd + dqd * h + 0.5 * ddqd * h * h, dqd + ddqd * h, ddqd
-
     def _try_compute(self) -> Command | None:
         if self.pending is None:
             return None
-        if self.halted:
+        if self.reactions.halted:
             self.pending = None
             return None  # the guard disarmed: silence, until the next arming
         stamp, q, dq, applied, received_s = self.pending
-        ref = self.held if self.held is not None else self._reference_for(stamp)
+        held = self.reactions.held
+        ref = held if held is not None else self.refs.match(stamp)
         if ref is None:
             return None  # wait for the reference of this instant
         self.pending = None
@@ -419,53 +401,24 @@ class ControlLoop:
     # ------------------------------------------------------------------ the guard's reactions
     def _react(self, d: Detection, cmd: Command, qd: np.ndarray) -> Command:
         """Take the guard's reaction from the next sample (disarm: from this one)."""
-        if d.reaction == "disarm":
-            self.halted = True
+        law = self.reactions.react(d, qd, self.params)
+        if self.reactions.halted:
             self.next_controller = None
-            self.on_event("error", f"{d.text}: commanded zero torque and stopped commanding; the plant's "
-                                   "command deadline disarms it (arm again to move)")
             return cmd._replace(effort=(0.0,) * len(self.joints), kind="zero")
-        if not self.fallback_active:
-            # The loop's own switch path: the next sample takes over bumpless from this torque.
-            self.next_controller = self._fallback_law(self.params)
-            self.fallback_active = True
-        if d.reaction == "hold" and self.held is None:
-            self.held = (qd.copy(), np.zeros_like(qd), np.zeros_like(qd))
-        where = f", the reference held at {np.round(qd, 3).tolist()} rad" if d.reaction == "hold" else ""
-        self.on_event("error", f"{d.text}: the fallback gains take over (bumpless){where}, until the next arming "
-                               "or a parameter change")
+        if law is not None:
+            self.next_controller = law
         return cmd
 
     def _release(self, why: str) -> None:
-        """A person acted (an arming, a parameter change): the reaction ends, the guard watches again.
-        A disarm stays until the next arming (a parameter change does not bring the torque back). The
-        guard's own settings, changed with the parameters, apply from here."""
-        if self.halted and why != ARMED_AGAIN:
-            return
-        reacting = self.guard.reaction is not None
-        if reacting:
-            self.on_event("info", f"guard: {why}: the reaction '{self.guard.reaction}' ends; watching again")
-        if self.fallback_active and self.next_controller is None:
-            self.next_controller = make_controller(self.controller_name, self.params, self.dt, self.model)
-        self.fallback_active, self.held, self.halted = False, None, False
-        config = GuardConfig.read(self.params, self.dt)
-        if config != self.guard.config:
-            self.guard.configure(config)
-        elif reacting:
-            self.guard.reset()  # else the window goes on: a tuning script's changes must not blind it
+        """The guard's reaction ends (guard.Reactions.release); the parameters' controller takes over
+        from the fallback, unless a change already brings one."""
+        if self.reactions.release(why, self.params, self.dt) and self.next_controller is None:
+            self.next_controller = self.laws.make(self.controller_name, self.params)
 
     @property
     def controller_name(self) -> str:
         """The controller the parameters name (the guard's fallback runs in its place)."""
         return LOOP_RUNNER["controller"].read(self.params)
-
-    def _fallback_law(self, params: Mapping[str, Any]) -> Controller:
-        """The guard's fallback: the linear ADRC with the fallback bandwidths (a ConfigError names them)."""
-        try:
-            return make_controller("adrc", fallback_params(params), self.dt, self.model)
-        except ConfigError as exc:
-            keys = ", ".join(k for k in GUARD.names if k.startswith("guard.fallback."))
-            raise ConfigError(f"the guard's fallback ({keys}): {exc}") from exc
 
     def _check_ready(self) -> None:
         if not self.ready and self.last_seen is not None and self.refs:
@@ -480,19 +433,3 @@ class ControlLoop:
             return
         self._logged[key] = now
         self.on_event(level, text)
-
-    def _build(self, name: str) -> Controller | None:
-        """The controller ``name`` from the parameters, or None if its params were not given."""
-        try:
-            return make_controller(name, self.params, self.dt, self.model)
-        except ConfigError:
-            return None
-
-    def _warm_up(self, laws: Iterable[Controller]) -> None:
-        """Run every hosted law once (fresh instances, thrown away): a first update's one-time costs
-        (numba's kernels where they are compiled, ~0.5 s) must not fall on the first sample after an arming."""
-        q = np.asarray(self.params.get("initial_position", [0.0] * len(self.joints)), dtype=float)
-        zero = np.zeros(len(self.joints))
-        for law in laws:
-            law.reset(q)
-            law.update(q, zero, q, zero, zero, applied=zero)

@@ -1,0 +1,56 @@
+"""The controllers one control loop runs (uwarm_control.loop_runner), on its nominal model and period.
+
+Pure (no ROS). The loop builds every law it hosts here: the running one and the switchable set
+from its parameters, each accepted change's candidates (every hosted law must stay valid, not
+only the active one), and the guard's fallback (uwarm_control.guard: the linear ADRC with the
+fallback bandwidths), which is refused at start-up rather than at the detection.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+import numpy as np
+from uwarm_core.config import ConfigError
+
+from .base import Controller
+from .controllers import make_controller
+from .guard import GUARD, fallback_params
+
+
+class LoopLaws:
+    """``make_controller`` with the loop's ``model`` (the controllers' nominal model) and period ``dt`` [s]."""
+
+    def __init__(self, model: Any, dt: float) -> None:
+        self.model = model
+        self.dt = dt
+
+    def make(self, name: str, params: Mapping[str, Any]) -> Controller:
+        """Controller ``name`` from the loop's flat parameters (a ConfigError names a bad key)."""
+        return make_controller(name, params, self.dt, self.model)
+
+    def build(self, name: str, params: Mapping[str, Any]) -> Controller | None:
+        """The controller ``name`` from the parameters, or None if its params were not given."""
+        try:
+            return self.make(name, params)
+        except ConfigError:
+            return None
+
+    def fallback(self, params: Mapping[str, Any]) -> Controller:
+        """The guard's fallback: the linear ADRC with the fallback bandwidths (a ConfigError names them)."""
+        try:
+            return self.make("adrc", fallback_params(params))
+        except ConfigError as exc:
+            keys = ", ".join(k for k in GUARD.names if k.startswith("guard.fallback."))
+            raise ConfigError(f"the guard's fallback ({keys}): {exc}") from exc
+
+    @staticmethod
+    def warm_up(laws: Iterable[Controller], params: Mapping[str, Any], n: int) -> None:
+        """Run every law once (fresh instances, thrown away): a first update's one-time costs
+        (numba's kernels where they are compiled, ~0.5 s) must not fall on the first sample after an arming."""
+        q = np.asarray(params.get("initial_position", [0.0] * n), dtype=float)
+        zero = np.zeros(n)
+        for law in laws:
+            law.reset(q)
+            law.update(q, zero, q, zero, zero, applied=zero)
