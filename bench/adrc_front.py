@@ -17,13 +17,13 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control"):
+for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control", "uwarm_lab"):
     sys.path.insert(0, str(ROOT / "src" / pkg))
 
-from uwarm_control.offline import run_scenario  # noqa: E402
 from uwarm_core.config import load_params  # noqa: E402
+from uwarm_lab.offline import run_scenario  # noqa: E402
 
-from uwarm_control import tuning  # noqa: E402
+from uwarm_lab import tuning  # noqa: E402
 
 CFG = ROOT / "config"
 SCENARIO = "paper_disturbance"

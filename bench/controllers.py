@@ -26,16 +26,16 @@ from typing import Any
 
 NO_SLEW = {"arm.torque_rate_limit": [1e6, 1e6]}  # N m/s: no slew to speak of, for the rate comparison
 ROOT = Path(__file__).resolve().parents[1]
-for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control"):
+for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control", "uwarm_lab"):
     sys.path.insert(0, str(ROOT / "src" / pkg))
 
 import numpy as np  # noqa: E402
 from eso_order import ORDER4  # noqa: E402  (bench/, the script's own folder)
 from uwarm_control.controllers import make_controller  # noqa: E402
-from uwarm_control.experiment import JOINTS, model_overrides, sweep, table_rows  # noqa: E402
-from uwarm_control.offline import run_scenario  # noqa: E402
 from uwarm_control.registry import BUILTIN_NAMES  # noqa: E402
 from uwarm_core.config import load_params  # noqa: E402
+from uwarm_lab.experiment import JOINTS, model_overrides, sweep, table_rows  # noqa: E402
+from uwarm_lab.offline import run_scenario  # noqa: E402
 
 CFG = ROOT / "config"
 SIM = {"sensors.enabled": True}

@@ -35,9 +35,9 @@ NODES = ["recorder_node", "reference_node", "adrc_node"]
 
 
 def one_run(name: str, tmp: Path, hold_s: float, track_s: float) -> dict[str, object]:
-    from uwarm_control.offline import run_scenario
     from uwarm_control.reference_sources import make_analytic
     from uwarm_core.config import load_params
+    from uwarm_lab.offline import run_scenario
     from uwarm_tools.operate import Operator
     from uwarm_tools.report.engagement import analyse
     from uwarm_tools.report.runs import load_run

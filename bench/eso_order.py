@@ -17,16 +17,16 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control"):
+for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control", "uwarm_lab"):
     sys.path.insert(0, str(ROOT / "src" / pkg))
 
 import numpy as np  # noqa: E402
 from uwarm_control.adrc_loop import adrc_linear_law  # noqa: E402
-from uwarm_control.offline import JOINTS, run_scenario, sim_params  # noqa: E402
 from uwarm_control.sampled import radius  # noqa: E402
 from uwarm_core.config import load_params  # noqa: E402
+from uwarm_lab.offline import JOINTS, run_scenario, sim_params  # noqa: E402
 
-from uwarm_control import robustness  # noqa: E402
+from uwarm_lab import robustness  # noqa: E402
 
 CFG = ROOT / "config"
 SCENARIO = "paper_disturbance"

@@ -16,16 +16,16 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
-for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control"):
+for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control", "uwarm_lab"):
     sys.path.insert(0, str(ROOT / "src" / pkg))
 
 import numpy as np  # noqa: E402
 from uwarm_control.guard import FALLBACK_KEYS, fallback_params  # noqa: E402
 from uwarm_control.limit_cycle import LC_STEP, ReversalCounter, limit_cycle_reversals, window_samples  # noqa: E402
-from uwarm_control.offline import run_scenario, sim_params  # noqa: E402
 from uwarm_core.config import period_s  # noqa: E402
+from uwarm_lab.offline import run_scenario, sim_params  # noqa: E402
 
-from uwarm_control import robustness  # noqa: E402
+from uwarm_lab import robustness  # noqa: E402
 
 WINDOWS_S = (2.0,)
 THRESHOLDS = tuple(range(4, 13))

@@ -79,9 +79,9 @@ def repeated_states(bag: Path) -> int:
 
 
 def one_case(name: str, tmp: Path, track_s: float) -> dict[str, Any]:
-    from uwarm_control.offline import run_scenario
     from uwarm_control.reference_sources import make_analytic
     from uwarm_core.config import control_rate_hz, load_params, period_s
+    from uwarm_lab.offline import run_scenario
     from uwarm_sim.actuators import ACTUATORS
     from uwarm_tools.report.engagement import analyse
     from uwarm_tools.report.runs import load_run

@@ -15,16 +15,16 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control"):
+for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control", "uwarm_lab"):
     sys.path.insert(0, str(ROOT / "src" / pkg))
 
 import numpy as np  # noqa: E402
 from uwarm_control.excitation import condition, fourier_reference  # noqa: E402
 from uwarm_control.identification import estimate_delay, identify, prepare, segment_of_run  # noqa: E402
-from uwarm_control.offline import run_scenario  # noqa: E402
 from uwarm_core.config import load_params  # noqa: E402
 from uwarm_core.identified import BASE, DRAG, NAMES, true_parameters  # noqa: E402
 from uwarm_core.model import ArmParams  # noqa: E402
+from uwarm_lab.offline import run_scenario  # noqa: E402
 
 
 def main() -> int:

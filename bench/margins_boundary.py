@@ -23,9 +23,8 @@ for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control"):
     sys.path.insert(0, str(ROOT / "src" / pkg))
 
 import numpy as np  # noqa: E402
-from uwarm_control.controllers import make_controller  # noqa: E402
+from uwarm_control.controllers import controller_params, make_controller  # noqa: E402
 from uwarm_control.margins import holds  # noqa: E402
-from uwarm_control.offline import controller_params  # noqa: E402
 from uwarm_core.config import ConfigError  # noqa: E402
 
 CFG = ROOT / "config"

@@ -27,7 +27,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(ROOT / "src" / "uwarm_core"), str(ROOT / "src" / "uwarm_sim"), str(ROOT / "src" / "uwarm_control")]
+sys.path[:0] = [str(ROOT / "src" / "uwarm_core"), str(ROOT / "src" / "uwarm_sim"), str(ROOT / "src" / "uwarm_control"),
+               str(ROOT / "src" / "uwarm_lab")]
 
 from uwarm_core.config import load_params  # noqa: E402
 from uwarm_sim.plant import make_plant  # noqa: E402
@@ -84,8 +85,8 @@ def closed_loop(rate_hz: float, seeds: tuple[int, ...] = SWEEP_SEEDS) -> tuple[i
     import logging
     from itertools import product
 
-    from uwarm_control.experiment import run_one
     from uwarm_control.registry import BUILTIN_NAMES as CONTROLLERS
+    from uwarm_lab.experiment import run_one
 
     logging.getLogger("uwarm_sim.plant").setLevel(logging.ERROR)  # the overheating warning, per run
     run_one("paper_disturbance", "adrc", rate_hz, 1.0, 0, CONFIG, None, SWEEP_SIM)  # warm-up

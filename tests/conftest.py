@@ -106,7 +106,7 @@ def dask_client():
     """A dask Client on a LocalCluster of 2 worker processes (1 thread each), as the sweeps' default
     backend builds it; one per test session (starting one costs seconds)."""
     from distributed import Client, LocalCluster
-    from uwarm_control.distributed import LOCAL_CLUSTER_OPTIONS
+    from uwarm_lab.distributed import LOCAL_CLUSTER_OPTIONS
 
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, **LOCAL_CLUSTER_OPTIONS) as cluster, \
             Client(cluster) as client:

@@ -35,6 +35,16 @@ def _loaded(modules: tuple[str, ...], then: str = "") -> list[str]:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def _package_modules(package: str) -> tuple[str, ...]:
+    """Every module of one of our packages, by its source files."""
+    top = ROOT / "src" / package
+    names = []
+    for path in sorted((top / package).rglob("*.py")):
+        parts = path.relative_to(top).with_suffix("").parts
+        names.append(".".join(parts[:-1] if parts[-1] == "__init__" else parts))
+    return tuple(names)
+
+
 def test_the_core_imports_no_ros_and_nothing_of_ours():
     loaded = _loaded(CORE)
     ours = sorted({m.split(".")[0] for m in loaded if m.startswith("uwarm_")} - {"uwarm_core"})
@@ -50,6 +60,19 @@ def test_the_rigs_nodes_import_nothing_of_the_simulator(ros_workspace, module):
     assert [m for m in loaded if m.split(".")[0] in ("uwarm_sim", "uwarm_virtual")] == [], \
         f"{module} loads the simulator or the virtual hardware"
     assert "canopen" not in loaded, f"{module} loads python-canopen at import (an RS232 rig needs none)"
+
+
+def test_control_loads_neither_the_simulator_nor_dask(ros_workspace):
+    """Control and the simulator side by side, the lab above both: a fresh interpreter that imports
+    uwarm_control and every module of it (the nodes, the loop, the laws, margins, identification)
+    has nothing of uwarm_sim, uwarm_lab or dask in sys.modules."""
+    modules = _package_modules("uwarm_control")
+    assert {"uwarm_control", "uwarm_control.adrc_node", "uwarm_control.loop_runner",
+            "uwarm_control.margins"} <= set(modules)
+    loaded = _loaded(modules)
+    assert set(modules) <= set(loaded)
+    found = [m for m in loaded if m.split(".")[0] in ("uwarm_sim", "uwarm_lab", "dask", "distributed")]
+    assert found == [], f"uwarm_control loads the simulator, the lab or dask: {found[:5]}"
 
 
 def test_the_import_rules_hold():

@@ -567,7 +567,7 @@ def test_slew_aware_adrc_rides_out_late_commands_the_unaware_one_does_not() -> N
     twice the speed): with the disturbance-aware gains the rig's own limit no longer binds on
     Eq. 17 (aware and unaware agree to 1e-4 rad), while at half of it the unaware ADRC fails
     with or without the stall (0.26 / 0.40 rad) and the aware one still tracks."""
-    from uwarm_control.offline import controller_params
+    from uwarm_control.controllers import controller_params
     from uwarm_control.reference_sources import make_analytic
     from uwarm_core.config import load_params
     from uwarm_sim.plant import make_plant
@@ -840,8 +840,8 @@ def test_friction_feedforward_removes_adrcs_reversal_peaks() -> None:
     friction as the nominal one (a development check; the rig's comes from identification) the
     [3, 10] s peak after joint 2's velocity reversal falls. Measured with the robust gains (issue 21)
     0.0104 / 0.0329 rad without, 0.0057 / 0.0091 with the feedforward."""
-    from uwarm_control.offline import run_scenario
     from uwarm_core.config import load_params
+    from uwarm_lab.offline import run_scenario
 
     sim = load_params(CONFIG / "arm.yaml", "sim_node")
     friction = {"friction.coulomb": sim["actuators.coulomb_friction"],
@@ -864,7 +864,7 @@ def test_the_integral_baselines_reject_eq19_where_pd_fl_cannot(name: str) -> Non
     """paper_disturbance at 20 Hz, encoder on, the committed (tuned) gains: Eq. 19's constant part
     is what an integral is for. RMSE after 3 s with the robust gains, measured: PD-FL 0.182 / 0.352
     rad, PID-FL 0.052 / 0.141, PID 0.084 / 0.136."""
-    from uwarm_control.offline import run_scenario
+    from uwarm_lab.offline import run_scenario
 
     def late_rmse(controller: str) -> np.ndarray:
         run = run_scenario(CONFIG, "paper_disturbance", controller=controller, sim_overrides={"sensors.enabled": True})
@@ -881,9 +881,9 @@ def test_adrc_holds_one_period_of_delay_known_to_5_ms(model_ms: float) -> None:
     model 5 ms short, right or 5 ms long. The plant's torque report then lags a whole period behind
     the last command; a model under one period once took that lag for a saturation and fed the ESO
     the older command: limit-cycled at 0.12 / 0.27 rad (rho 1). Measured now: 0.046 / 0.066 at most."""
-    from uwarm_control.offline import run_scenario
-    from uwarm_control.robustness import classify
     from uwarm_core.config import load_params
+    from uwarm_lab.offline import run_scenario
+    from uwarm_lab.robustness import classify
 
     limit = load_params(CONFIG / "arm.yaml", "sim_node")["arm.torque_limit"]
     run = run_scenario(CONFIG, "paper_disturbance", {"loop.command_delay_s": model_ms / 1e3}, controller="adrc",

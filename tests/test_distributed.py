@@ -1,4 +1,4 @@
-"""Sweeps and tuning on dask.distributed (uwarm_control.distributed), with a LocalCluster of 2 workers:
+"""Sweeps and tuning on dask.distributed (uwarm_lab.distributed), with a LocalCluster of 2 workers:
 the same records as the serial path, failed runs recorded, worker loss retried, resume from the
 journal, --scheduler ADDRESS."""
 
@@ -13,7 +13,7 @@ from typing import Any
 import cloudpickle
 import pytest
 
-from uwarm_control import distributed, experiment, tuning
+from uwarm_lab import distributed, experiment, tuning
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"

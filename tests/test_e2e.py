@@ -71,7 +71,7 @@ def test_lockstep_run_tracks_and_records(ros_workspace, domain, tmp_path):
     # The graph runs exactly the offline run's loop (uwarm_control.loop_runner.ControlLoop, fed by
     # messages in adrc_node): same plant, reference and loop from the same files, stepped in the
     # same order, so the RMSE agrees to rounding.
-    from uwarm_control.offline import run_scenario
+    from uwarm_lab.offline import run_scenario
 
     offline = run_scenario(root / "config", "e2e")
     for i, j in enumerate(("joint1", "joint2")):

@@ -114,8 +114,7 @@ def test_observer_fed_the_applied_torque_does_not_wind_up_under_a_stricter_drive
     """A drive clamping harder than the controller knows (driver.yaml limits.torque, stricter while
     commissioning): fed the torque the plant reports, the observer's total disturbance stays the
     plant's; fed its own command, it absorbs the clamped part (winds up)."""
-    from uwarm_control.controllers import make_controller
-    from uwarm_control.offline import controller_params
+    from uwarm_control.controllers import controller_params, make_controller
     from uwarm_control.reference_sources import make_analytic
     from uwarm_sim.plant import make_plant
 

@@ -134,9 +134,9 @@ def test_realtime_sim_arm_hold_start_track_freeze(ros_workspace, domain, tmp_pat
     assert launch.returncode == 0, log[-4000:]
     assert "ERROR" not in log, [ln for ln in log.splitlines() if "ERROR" in ln]  # a clean run logs no ERROR
 
-    from uwarm_control.offline import run_scenario
     from uwarm_control.reference_sources import make_analytic
     from uwarm_core.config import load_params
+    from uwarm_lab.offline import run_scenario
     from uwarm_tools.report.engagement import analyse
     from uwarm_tools.report.runs import load_run
 

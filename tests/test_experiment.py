@@ -9,10 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from uwarm_control.builtin_laws import pid_inertia
-from uwarm_control.offline import Run, run_scenario
 from uwarm_core.config import ConfigError, load_params
+from uwarm_lab.offline import Run, run_scenario
 
-from uwarm_control import experiment, registry, tuning
+from uwarm_control import registry
+from uwarm_lab import experiment, tuning
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"

@@ -13,11 +13,11 @@ import pytest
 from uwarm_control.guard import FALLBACK_OMEGA_C, FALLBACK_OMEGA_O
 from uwarm_control.limit_cycle import LC_REVERSALS, LC_STEP, LC_WINDOW_S, ReversalCounter, window_samples
 from uwarm_control.loop_runner import ControlLoop
-from uwarm_control.offline import Run
 from uwarm_core.config import ConfigError, load_params
 from uwarm_core.engagement import ARMED, DISARMED
+from uwarm_lab.offline import Run
 
-from uwarm_control import robustness
+from uwarm_lab import robustness
 
 ROOT = Path(__file__).resolve().parents[1]
 LIMIT = (28.0, 11.0)

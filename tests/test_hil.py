@@ -211,7 +211,7 @@ def lone_sim_rmse(root: Path, window_s: float, timing: Any) -> np.ndarray:
     """The pure-sim run of the same scenario (offline: the lockstep graph's loop) over the same stretch of
     Eq. 17, from its t = 0 (lockstep starts there, 0.1 rad off; the HIL approached it), given the link's
     delay from sample to torque: the RMSE per joint a HIL run is judged against."""
-    from uwarm_control.offline import run_scenario
+    from uwarm_lab.offline import run_scenario
 
     sim = run_scenario(root / "config", SCENARIO, sim_overrides={
         "duration_s": window_s, "actuators.command_delay_s": round(timing.sample_to_torque_s, 6)})

@@ -6,7 +6,7 @@ held), and the arm settles. Measured on the bag's stamps (the driver's clock), n
 
 The gains are given to the test (config/adrc.yaml's tuned set of 2026-12-12 and rho 1.3, written
 into the copy), so that a retuned ADRC in config/ cannot take the limit cycle away: offline
-(``uwarm_control.offline`` with ``actuators.command_delay_s: 0.03``) this set limit-cycles on
+(``uwarm_lab.offline`` with ``actuators.command_delay_s: 0.03``) this set limit-cycles on
 paper_nominal from the first seconds; in HIL the guard held 1.2-1.5 s after the first reversal
 (10 of 10 runs, the other core busy), 1.5-1.85 s at rho 1 (a thinner margin, hence 1.3). A
 delay-aware ADRC that reads the delay it assumes from its own key must be told less than the

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from uwarm_control.controllers import make_controller
+from uwarm_control.controllers import controller_params, make_controller
 from uwarm_control.excitation import FOURIER, FourierReference, Limits, condition, fourier_reference
 from uwarm_control.identification import (
     Segment,
@@ -30,11 +30,11 @@ from uwarm_control.identification import (
     whole_periods,
     write_overlay,
 )
-from uwarm_control.offline import controller_params, run_scenario
 from uwarm_control.reference_sources import make_analytic
 from uwarm_core.config import ConfigError, load_params
 from uwarm_core.identified import DRAG, NAMES, IdentifiedModel, nominal_model, regressor, true_parameters
 from uwarm_core.model import ArmModel, ArmParams
+from uwarm_lab.offline import run_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 CFG = ROOT / "config"

@@ -343,8 +343,9 @@ def test_the_offline_run_is_the_loop_a_node_feeds_with_messages():
     (take_state / take_reference); adrc_node feeds it messages (on_state / on_reference: joints by
     name, here listed backwards, every controller hosted). The same plant under the message-fed
     loop gets the offline run's torques to the bit, the encoders and PID-FL's integral included."""
-    from uwarm_control.offline import controller_params, run_scenario, sim_params
+    from uwarm_control.controllers import controller_params
     from uwarm_control.reference_sources import make_analytic
+    from uwarm_lab.offline import run_scenario, sim_params
     from uwarm_sim.plant import make_plant
 
     cfg = ROOT / "config"

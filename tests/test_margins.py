@@ -210,7 +210,7 @@ def test_ringing_counts_oscillatory_poles_only() -> None:
 def test_the_tuning_refuses_a_loop_that_only_just_holds_the_delays() -> None:
     """Stable over 0-30 ms at rho 0.68-1.333, but ringing at 0.994 at rho 1.333 / 30 ms: the ADRC
     gains that limit-cycled in the plant there (bench/results/delay.md) are no longer admissible."""
-    from uwarm_control import tuning
+    from uwarm_lab import tuning
 
     edge = {"eso.omega_o": [32.44, 34.07], "law.omega_c": [8.843, 11.64]}
     objective = tuning.Objective("adrc", str(Path(__file__).resolve().parents[1] / "config"))
@@ -221,10 +221,10 @@ def test_the_tuning_refuses_a_loop_that_only_just_holds_the_delays() -> None:
 
 
 def _adrcs(overrides: dict[str, Any]) -> list[Any]:
-    from uwarm_control.offline import controller_params
+    from uwarm_control.controllers import controller_params
     from uwarm_core.config import period_s
 
-    from uwarm_control import tuning
+    from uwarm_lab import tuning
 
     params = controller_params(Path(__file__).resolve().parents[1] / "config", None, overrides)
     return [make_controller("adrc", {**params, "rho": r}, period_s(tuning.RATE_HZ)) for r in tuning.RHO_ADMISSIBLE]

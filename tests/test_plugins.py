@@ -21,12 +21,12 @@ import contextlib, io, json, logging, sys
 from pathlib import Path
 
 import numpy as np
-from uwarm_control import experiment, registry, robustness, tuning
+from uwarm_control import registry
 from uwarm_control.adrc_params import ADRC_NODE
-from uwarm_control.controllers import make_controller
+from uwarm_control.controllers import controller_params, make_controller
 from uwarm_control.loop_runner import ControlLoop
-from uwarm_control.offline import controller_params
 from uwarm_core.config import ConfigError
+from uwarm_lab import experiment, robustness, tuning
 from uwarm_tools import cli, paramdocs, profile
 
 import uwarm_pd_gravity

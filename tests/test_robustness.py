@@ -1,4 +1,4 @@
-"""The robustness study (uwarm_control.robustness): the variations, the payload helper, the failure
+"""The robustness study (uwarm_lab.robustness): the variations, the payload helper, the failure
 rules on constructed runs, and a small study on a LocalCluster of 2 workers."""
 
 from __future__ import annotations
@@ -10,10 +10,10 @@ from typing import Any
 
 import numpy as np
 import pytest
-from uwarm_control.offline import Run, sim_params
 from uwarm_control.registry import BUILTIN_NAMES as CONTROLLERS
+from uwarm_lab.offline import Run, sim_params
 
-from uwarm_control import experiment, robustness
+from uwarm_lab import experiment, robustness
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"

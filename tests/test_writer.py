@@ -120,9 +120,9 @@ def test_a_second_writer_in_a_lockstep_run_is_refused_and_the_run_stays_the_offl
 
     from sensor_msgs.msg import JointState
     from support import short_scenario_workspace
-    from uwarm_control.offline import run_scenario
     from uwarm_core.engagement import ENGAGEMENT_TOPIC
     from uwarm_core.names import JOINT_COMMAND, JOINT_STATES
+    from uwarm_lab.offline import run_scenario
     from uwarm_ros.engagement_ros import ENGAGEMENT_QOS
     from uwarm_ros.rosutil import STATE_QOS, spin_until
     from uwarm_tools.report import write_report

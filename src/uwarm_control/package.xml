@@ -17,7 +17,6 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>uwarm_core</exec_depend>
   <exec_depend>uwarm_ros</exec_depend>
-  <exec_depend>uwarm_sim</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

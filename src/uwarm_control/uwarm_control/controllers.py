@@ -63,6 +63,21 @@ def known_keys() -> frozenset[str]:
     return frozenset(name for group in controller_groups() if group is not ARM for name in group.names)
 
 
+def controller_params(cfg: Path, controller_config: str | Path | None = None,
+                      overrides: Mapping[str, Any] | None = None, scenario_file: Path | None = None) -> dict[str, Any]:
+    """adrc_node's parameters, as the sim profile gives them: arm.yaml + every controller file
+    (adrc_node hosts them all), or arm.yaml + ``controller_config``; then the scenario (its
+    ``/**`` section: the arm's mounting); ``overrides`` last."""
+    files = [cfg / "arm.yaml"]
+    if controller_config is not None:
+        files.append(Path(controller_config))
+    else:
+        files += [f for f in registry.config_files(cfg) if f.is_file()]
+    if scenario_file is not None:
+        files.append(scenario_file)
+    return {**load_params(files, "adrc_node"), **(overrides or {})}
+
+
 def _load(config: str | Path | Mapping[str, Any] | None, law: ControllerDescriptor) -> dict[str, Any]:
     if config is None:
         # adrc_node's view of the project: arm.yaml and every controller file (the shared rho is

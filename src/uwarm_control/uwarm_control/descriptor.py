@@ -46,7 +46,7 @@ def per_joint(bounds: Sequence[tuple[str, float, float]], joints: int = 2) -> tu
 
 @dataclass(frozen=True)
 class TuningSpace:
-    """What the one tuning procedure (``uwarm_control.tuning``) searches for a law.
+    """What the one tuning procedure (``uwarm_lab.tuning``) searches for a law.
 
     ``variables``: the searched dimensions, chosen so that the box is mostly admissible (a
     bandwidth and a damping rather than two coupled gains); ``gains``: their values per joint

@@ -309,6 +309,6 @@ def overlay_params(result: Result) -> dict[str, Any]:
 
 
 def segment_of_run(run: Any, name: str = "") -> Segment:
-    """An offline run (uwarm_control.offline.Run) as the bag would hold it: the torque in effect at t_k is
+    """An offline run (uwarm_lab.offline.Run) as the bag would hold it: the torque in effect at t_k is
     the command issued at t_(k-1) (zero before the first), the joint states the measured positions."""
     return Segment(run.t, run.q, np.vstack((np.zeros((1, 2)), run.tau)), name)

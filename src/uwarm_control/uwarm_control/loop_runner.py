@@ -1,6 +1,6 @@
 """The control loop's logic as one pure object (no ROS): what a host feeds it, what it answers.
 
-A host (adrc_node; driver_node, composed; the offline runs of uwarm_control.offline) converts its
+A host (adrc_node; driver_node, composed; the offline runs of uwarm_lab.offline) converts its
 inputs to plain values and calls :class:`ControlLoop`: messages through ``on_state`` /
 ``on_reference`` (joints by name, checked), values already in the loop's joint order through
 ``take_state`` / ``take_reference``. Every call that can produce a torque returns a

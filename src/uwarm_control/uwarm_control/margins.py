@@ -190,8 +190,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _main(argv: Sequence[str] | None) -> int:
     from . import registry
-    from .controllers import make_controller
-    from .offline import controller_params
+    from .controllers import controller_params, make_controller
 
     p = argparse.ArgumentParser(prog="uwarm margins", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)

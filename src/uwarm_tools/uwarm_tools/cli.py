@@ -203,7 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-DELEGATED = {"experiment": "uwarm_control.experiment", "replay": "uwarm_tools.replay", "report": "uwarm_tools.report",
+DELEGATED = {"experiment": "uwarm_lab.experiment", "replay": "uwarm_tools.replay", "report": "uwarm_tools.report",
              "bag": "uwarm_tools.bag.cli", "identify": "uwarm_tools.identify",
              "status": "uwarm_tools.status", "params": "uwarm_tools.paramdocs", "param": "uwarm_tools.param_cli",
              "margins": "uwarm_control.margins", "live-token": "uwarm_tools.live_token"}

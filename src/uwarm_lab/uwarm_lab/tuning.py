@@ -1,6 +1,6 @@
 """One tuning procedure for every controller: same cases, cost, budget and seed.
 
-    python -m uwarm_control.tuning [--controllers adrc,pd_fl,csmc,pid_fl,pid] [--seed 1] [--write]
+    python -m uwarm_lab.tuning [--controllers adrc,pd_fl,csmc,pid_fl,pid] [--seed 1] [--write]
     uwarm experiment tune ...                       (the same)
 
 Procedure (identical for each controller, only the gains searched differ):
@@ -34,7 +34,7 @@ Procedure (identical for each controller, only the gains searched differ):
   ``GENERATIONS`` generations, no polishing, no early stop (tol = 0): exactly
   ``POPULATION * (GENERATIONS + 1)`` evaluations per controller, on all cores (the population of a
   generation is evaluated in parallel, ``updating='deferred'``, on dask.distributed: a
-  LocalCluster of ``--workers`` processes, or ``--scheduler ADDRESS``; uwarm_control.distributed).
+  LocalCluster of ``--workers`` processes, or ``--scheduler ADDRESS``; uwarm_lab.distributed).
   The result does not depend on where the evaluations ran: each is a deterministic function of
   its gains.
 - **Seed** 1: a re-run reproduces the gains (deterministic simulator, seeded optimizer).
@@ -68,14 +68,17 @@ from typing import Any
 import numpy as np
 from scipy.optimize import differential_evolution
 from scipy.stats import qmc
+from uwarm_control.controllers import controller_params, make_controller
+from uwarm_control.descriptor import TuningSpace
+from uwarm_control.margins import controller_margins, holds, summary
 from uwarm_core.config import ConfigError, load_params, period_s
+from uwarm_core.paths import config_dir
 
-from . import registry, robustness
-from .controllers import config_dir, make_controller
-from .descriptor import TuningSpace
+from uwarm_control import registry
+
+from . import robustness
 from .distributed import cluster, mapper
-from .margins import controller_margins, holds, summary
-from .offline import controller_params, run_scenario, sim_params
+from .offline import run_scenario, sim_params
 
 SCENARIOS = ("paper_nominal", "paper_disturbance")
 RATE_HZ = 20.0
@@ -254,7 +257,7 @@ def tune(controller: str, cfg: Path | None = None, seed: int = SEED, workers: in
         "controller": controller,
         "cases": [{"scenario": sc, "rho": rho, "cost": round(c, 6)} for (sc, rho), c in zip(CASES, nominal_cases,
                                                                                             strict=True)],
-        "training": {"distribution": "uwarm_control.robustness.sample_variations (the study's, delay 0-"
+        "training": {"distribution": "uwarm_lab.robustness.sample_variations (the study's, delay 0-"
                                      f"{1e3 * robustness.DELAY_MAX_S:g} ms)", "seed": objective.train_seed,
                      "n": objective.n_train, "failed_run_penalty": FAIL_PENALTY,
                      "costs": [round(c, 6) for c in per_case[len(CASES):]],

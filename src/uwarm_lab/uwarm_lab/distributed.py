@@ -179,7 +179,7 @@ def mapper(client: Any, retries: int = RETRIES) -> Callable[[Callable[[Any], Any
 
 
 def add_backend_args(p: argparse.ArgumentParser) -> None:
-    """--jobs, --scheduler, --resume: where the runs go (uwarm_control.distributed), shared by the subcommands."""
+    """--jobs, --scheduler, --resume: where the runs go (uwarm_lab.distributed), shared by the subcommands."""
     p.add_argument("--jobs", type=int, default=None, help="LocalCluster worker processes (default: all cores)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="a running dask scheduler (tcp://host:8786); 'serial': in this process; "

@@ -7,10 +7,10 @@
                      --rho 0.7,1,1.3 --rates 20,100,1000 --seeds 0 [--jobs N] [--scheduler ADDRESS]
                      [--resume] --out DIR/NAME
                      -> NAME.csv and NAME.md (one row per run), NAME.jsonl (every record as it finished)
-    uwarm experiment tune [--controllers ...]        (uwarm_control.tuning, see there)
-    uwarm experiment robustness [--n 200] ...        (uwarm_control.robustness, see there)
+    uwarm experiment tune [--controllers ...]        (uwarm_lab.tuning, see there)
+    uwarm experiment robustness [--n 200] ...        (uwarm_lab.robustness, see there)
 
-Sweeps run on dask.distributed (uwarm_control.distributed): a LocalCluster of ``--jobs``
+Sweeps run on dask.distributed (uwarm_lab.distributed): a LocalCluster of ``--jobs``
 processes (default: the cores) unless ``--scheduler ADDRESS`` names a running cluster, or
 ``--scheduler serial`` (in this process). ``--resume`` skips the runs NAME.jsonl already holds.
 
@@ -43,13 +43,15 @@ from typing import Any
 
 import numpy as np
 import yaml
+from uwarm_control.controllers import controller_params, known_keys
 from uwarm_core.config import ConfigError, load_params
+from uwarm_core.paths import config_dir
 from uwarm_sim.scenarios import scenario_path
 
-from . import registry
-from .controllers import config_dir, known_keys
+from uwarm_control import registry
+
 from .distributed import add_backend_args, cluster, run_tasks
-from .offline import JOINTS, Run, controller_params, run_scenario
+from .offline import JOINTS, Run, run_scenario
 
 T_SETTLE = 3.0  # s: the paper's "first 3 s" transient
 WINDOWS = ((3.0, 10.0), (13.0, None))
@@ -229,7 +231,7 @@ def sweep(controllers: Sequence[str], scenarios: Sequence[str], rhos: Sequence[f
           client: Any = None) -> list[dict[str, Any]]:
     """Every combination, on dask.distributed (``client``, or the cluster ``scheduler`` names:
     None a LocalCluster of ``jobs`` processes, ``serial`` this process), in the grid's order
-    whatever the completion order; ``journal``/``resume`` as in uwarm_control.distributed."""
+    whatever the completion order; ``journal``/``resume`` as in uwarm_lab.distributed."""
     tasks = [{"scenario": s, "controller": c, "rate": rate, "rho": rho, "seed": seed,
               "cfg": None if cfg is None else str(cfg), "overrides": dict(overrides or {}),
               "sim_overrides": dict(sim_overrides or {})}

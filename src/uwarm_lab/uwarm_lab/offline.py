@@ -20,14 +20,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from uwarm_control.controllers import controller_params
+from uwarm_control.loop_runner import ControlLoop
+from uwarm_control.reference_sources import make_analytic
 from uwarm_core.config import RATE_KEY, ConfigError, control_rate_hz, load_params, period_ns
 from uwarm_core.engagement import ARMED
 from uwarm_sim.plant import make_plant
 from uwarm_sim.scenarios import SCENARIO
 
-from . import registry
-from .loop_runner import ControlLoop
-from .reference_sources import make_analytic
+from uwarm_control import registry
 
 JOINTS = ("joint1", "joint2")  # the columns of a Run's arrays, as the metrics name them
 
@@ -49,21 +50,6 @@ class Run:
     def rmse(self, t_from: float = 0.0) -> np.ndarray:
         e = self.error[self.t >= t_from - 1e-12]
         return np.sqrt(np.mean(e * e, axis=0))
-
-
-def controller_params(cfg: Path, controller_config: str | Path | None = None,
-                      overrides: Mapping[str, Any] | None = None, scenario_file: Path | None = None) -> dict[str, Any]:
-    """adrc_node's parameters, as the sim profile gives them: arm.yaml + every controller file
-    (adrc_node hosts them all), or arm.yaml + ``controller_config``; then the scenario (its
-    ``/**`` section: the arm's mounting); ``overrides`` last."""
-    files = [cfg / "arm.yaml"]
-    if controller_config is not None:
-        files.append(Path(controller_config))
-    else:
-        files += [f for f in registry.config_files(cfg) if f.is_file()]
-    if scenario_file is not None:
-        files.append(scenario_file)
-    return {**load_params(files, "adrc_node"), **(overrides or {})}
 
 
 def sim_params(config_dir: str | Path, scenario: str, extra_sim_files: Sequence[str | Path] = ()) -> dict[str, Any]:

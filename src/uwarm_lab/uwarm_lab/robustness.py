@@ -57,12 +57,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from uwarm_control.limit_cycle import LC_REVERSALS, limit_cycle_reversals
 from uwarm_core.config import ConfigError
+from uwarm_core.paths import config_dir
 
-from . import registry
-from .controllers import config_dir
+from uwarm_control import registry
+
 from .distributed import SERIAL, add_backend_args, cluster, run_tasks
-from .limit_cycle import LC_REVERSALS, limit_cycle_reversals
 from .offline import JOINTS, Run, run_scenario, sim_params
 
 N_DEFAULT = 200
@@ -317,7 +318,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     md = (f"# Robustness study\n\n- command: `{command.strip()}`\n- date: {time.strftime('%Y-%m-%d %H:%M:%S %Z')}\n"
           f"- wall time: {wall:.1f} s for {len(records)} runs ({where}, {os.cpu_count()} cores here)\n"
           f"- {title}\n\n{table}\n![distribution per controller]({ns.out.with_suffix('.png').name})\n\n"
-          f"Variations, failure rules and statistics: uwarm_control/robustness.py (module doc); "
+          f"Variations, failure rules and statistics: uwarm_lab/robustness.py (module doc); "
           f"every run: {ns.out.with_suffix('.jsonl').name}.\n")
     md_path = ns.out.with_suffix(".md")
     old = md_path.read_text() if md_path.is_file() else ""
