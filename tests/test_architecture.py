@@ -1,10 +1,12 @@
-"""Issue 13 items 1 and 7: where imports may go.
+"""Where imports may go.
 
 - The written rules (.importlinter, drawn in docs/architecture.md), checked statically by
-  import-linter: packages import downwards only, the core and the control laws import no ROS,
-  the rig's nodes never reach the simulator, and no package has an import cycle.
+  import-linter: packages import downwards only (control and the simulator side by side under the
+  lab, driver and control side by side under the host), the core and the control laws import no
+  ROS, the rig's nodes never reach the simulator, and no package has an import cycle.
 - What a process really loads: the pure core loads no ROS and nothing of ours; the rig's nodes
-  (controller, reference, driver) load nothing of the simulator, nor canopen. Each check imports
+  (controller, reference, driver, the composed driver) load nothing of the simulator, nor canopen;
+  uwarm_control loads neither the simulator nor dask; uwarm_driver loads no controller. Each check imports
   in a fresh interpreter and looks at sys.modules, so a lazy import inside a function (the
   virtual hardware, canopen for a CAN rig) does not count, and a top-level one anywhere does."""
 
@@ -23,7 +25,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 CORE = ("uwarm_core.config", "uwarm_core.params", "uwarm_core.kernel", "uwarm_core.model", "uwarm_core.engagement",
         "uwarm_core.loop_stats", "uwarm_core.catalog", "uwarm_core.paths", "uwarm_core.names")
-RIG = ("uwarm_control.adrc_node", "uwarm_control.reference_node", "uwarm_driver.driver_node")
+RIG = ("uwarm_control.adrc_node", "uwarm_control.reference_node", "uwarm_driver.driver_node",
+       "uwarm_host.driver_node")
 
 
 def _loaded(modules: tuple[str, ...], then: str = "") -> list[str]:
@@ -73,6 +76,19 @@ def test_control_loads_neither_the_simulator_nor_dask(ros_workspace):
     assert set(modules) <= set(loaded)
     found = [m for m in loaded if m.split(".")[0] in ("uwarm_sim", "uwarm_lab", "dask", "distributed")]
     assert found == [], f"uwarm_control loads the simulator, the lab or dask: {found[:5]}"
+
+
+def test_the_driver_loads_no_controller(ros_workspace):
+    """Driver and control side by side under the host: a fresh interpreter that imports uwarm_driver and
+    every module of it (driver_node, the transports, the hosted loop's interface) has nothing of
+    uwarm_control (nor of the host or the lab) in sys.modules; the host's driver_node does load the loop."""
+    modules = _package_modules("uwarm_driver")
+    assert {"uwarm_driver", "uwarm_driver.driver_node", "uwarm_driver.hosted"} <= set(modules)
+    loaded = _loaded(modules)
+    assert set(modules) <= set(loaded)
+    found = [m for m in loaded if m.split(".")[0] in ("uwarm_control", "uwarm_host", "uwarm_lab")]
+    assert found == [], f"uwarm_driver loads controller code: {found[:5]}"
+    assert "uwarm_control.loop_runner" in _loaded(("uwarm_host.driver_node",))
 
 
 def test_the_import_rules_hold():

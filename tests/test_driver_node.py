@@ -320,6 +320,15 @@ def test_the_old_in_process_switch_is_refused_naming_its_replacement(ros_workspa
     assert "'canopen.virtual_hardware' was replaced by transport: virtual_canopen" in out, out
 
 
+def test_the_drivers_own_executable_refuses_composed_naming_the_host(ros_workspace, domain, tmp_path):
+    """uwarm_driver hosts no controller: ``composed: true`` on its driver_node stops at start-up and
+    names the executable that hosts the loop (uwarm_host's), before any transport comes up."""
+    proc = _start(tmp_path, {"transport": "virtual_canopen", "composed": True})
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 2, out
+    assert "the composed driver is package uwarm_host's (uwarm run uwarm_host driver_node)" in out, out
+
+
 @pytest.mark.timeout(120)
 def test_composed_driver_hosts_the_loop_with_adrc_nodes_parameters(ros_workspace, domain, rclpy_context, tmp_path):
     """``composed: true`` (the hil_composed / rig_composed profiles' driver): the driver answers its own
@@ -338,7 +347,8 @@ def test_composed_driver_hosts_the_loop_with_adrc_nodes_parameters(ros_workspace
     params["transport"] = "virtual_canopen"
     override = tmp_path / "composed.yaml"
     override.write_text(yaml.safe_dump({"driver_node": {"ros__parameters": params}}))
-    cmd = [sys.executable, "-m", "uwarm_tools.cli", "run", "uwarm_driver", "driver_node", "--ros-args"]
+    assert (spec.package, spec.executable) == ("uwarm_host", "driver_node")  # the host above driver and control
+    cmd = [sys.executable, "-m", "uwarm_tools.cli", "run", spec.package, spec.executable, "--ros-args"]
     for f in [p for p in spec.params_files if "scenarios" not in str(p)] + [override]:
         cmd += ["--params-file", str(f)]
     node, states, status, diags, pub, arm = _peer(rclpy_context, "composed_test_peer")

@@ -74,7 +74,7 @@ nodes:
     parameters: {end_after_s: "${scenario_duration_s}"}
     exit_ends_graph: true
   - name: driver_node
-    package: uwarm_driver
+    package: uwarm_host
     executable: driver_node
     # The plant: disarmed through /plant/disarm before any node stops (it holds), then stopped after
     # the nodes that command it.

@@ -66,7 +66,7 @@ nodes:
     params: [config/arm.yaml, config/reference.yaml, "${reference}"]
   # The loop's real-time options (bench/results/loop_timing.md), as adrc_node's in `rig`.
   - name: driver_node
-    package: uwarm_driver
+    package: uwarm_host
     executable: driver_node
     # The plant: disarmed through /plant/disarm before any node stops (it holds), then stopped after
     # the nodes that command it.

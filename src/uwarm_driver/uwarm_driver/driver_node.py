@@ -4,7 +4,8 @@ Out: ``/joint_states`` (rad, rad/s, N m), ``/driver/status`` (uwarm_msgs/Actuato
 ``/diagnostics``, and the plant's engagement, as sim_node offers it (uwarm_ros.engagement_ros):
 ``/plant/engagement`` latched, services ``/plant/arm``, ``/plant/disarm``, ``/plant/reset_faults``.
 In: ``/joint_command``; or, with ``composed: true``, the control loop runs in this node, on its
-control thread (uwarm_driver.composed): ``/reference`` in, ``/joint_command`` and ``/adrc/state`` out.
+control thread (the loop a host hands it: uwarm_driver.hosted, uwarm_host): ``/reference`` in,
+``/joint_command`` and ``/adrc/state`` out.
 
 The transport is the one ``transport`` names (uwarm_driver.transport's registry: canopen, rs232,
 or one another package declares, such as uwarm_virtual's in-process drives); the node never asks
@@ -55,6 +56,7 @@ from uwarm_msgs.msg import ActuatorStatus, JointTorqueCommand
 
 from .adoption import UNCONFIRMED, Found
 from .driver_params import DRIVER_OWN, driver_node_params
+from .hosted import HostedLoop, hosted_loop
 from .limits import CommandFilter, inside_pose, limits_from_params, outside
 from .transport import DriveLimits, make_transport
 
@@ -63,11 +65,13 @@ RETIRED = {"canopen.virtual_hardware": "was replaced by transport: virtual_canop
 
 
 class DriverNode(Node):
-    def __init__(self) -> None:
+    def __init__(self, hosted: HostedLoop | None = None) -> None:
         super().__init__("driver_node", **make_node_options())
         given = node_params(self)
         composed = DRIVER_OWN["composed"].read(given)
-        p = declare_params(self, driver_node_params(DRIVER_OWN["transport"].read(given), composed))
+        loop = hosted_loop(composed, hosted)
+        p = declare_params(self, driver_node_params(DRIVER_OWN["transport"].read(given),
+                                                    loop.PARAM_GROUPS if loop is not None else ()))
         self.joints = list(ARM["arm.joint_names"].read(p))
         n = len(self.joints)
         rate = control_rate_hz(p)
@@ -91,11 +95,9 @@ class DriverNode(Node):
         self.pub_status = self.create_publisher(ActuatorStatus, DRIVER_STATUS, PUBLISH_QOS)
         self.control = ControlThread(self)
         self.composed = None
-        if composed:  # the controller in this process: no /joint_command from outside
-            from .composed import ComposedLoop
-
-            self.composed = ComposedLoop(self, p, self.control, self.engagement, self.accept,
-                                         on_ready=lambda: self.diag.publish())  # uwarm arm waits for it
+        if loop is not None:  # the controller in this process: no /joint_command from outside
+            self.composed = loop(self, p, self.control, self.engagement, self.accept,
+                                 on_ready=lambda: self.diag.publish())  # uwarm arm waits for it
         else:
             self.control.subscribe(JointTorqueCommand, JOINT_COMMAND, STATE_QOS, self.on_command, publisher_gid=True)
         self.grace_s = DRIVER_OWN["startup_grace_s"].read(p)
@@ -346,9 +348,10 @@ class DriverNode(Node):
             super().destroy_node()
 
 
-def main(args: list[str] | None = None) -> int:
+def main(args: list[str] | None = None, hosted: HostedLoop | None = None) -> int:
+    """``hosted``: the control loop to run in the cycle when composed (a host's executable gives it)."""
     try:
-        return run_node(DriverNode, args)
+        return run_node(lambda: DriverNode(hosted), args)
     except ConfigError as exc:
         print(f"configuration error: {exc}")
         return 2

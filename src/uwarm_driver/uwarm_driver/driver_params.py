@@ -1,11 +1,13 @@
 """driver_node's parameters, declared once (uwarm_core.params), without ROS and without python-can:
 its own keys, each transport's (read by the transport's ``from_params``), the limits, and, composed,
-the control loop's (uwarm_control.adrc_params.LOOP_GROUPS). Sources of the values: config/driver.yaml.
+the hosted control loop's (uwarm_driver.hosted: the host names them). Sources of the values:
+config/driver.yaml.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 from uwarm_core.catalog import CONTINUOUS_TORQUE_NM
 from uwarm_core.engagement import ENGAGEMENT
@@ -23,7 +25,8 @@ DRIVER_OWN = ParamGroup("the driver node (uwarm_driver.driver_node)", (
           "per-mille base [N m]", lo=0.01, hi=1000.0, n=2),
     Param("startup_grace_s", "float", 10.0, "transport faults this soon after start are logged at WARN [s]",
           lo=0.0, hi=600.0),
-    Param("composed", "bool", False, "run the control loop in this node (uwarm_driver.composed), without adrc_node"),
+    Param("composed", "bool", False, "run the control loop in this node, without adrc_node (the driver_node "
+          "executable of package uwarm_host hosts it)"),
 ))
 
 LIMITS = ParamGroup("the command filter (uwarm_driver.limits)", (
@@ -77,16 +80,12 @@ DRIVER_NODE = NodeParams("driver_node", "the rig's drives behind the plant's top
                          (LOOP, ENGAGEMENT, DRIVER_OWN, LIMITS, RS232, CANOPEN, ARM, REALTIME, HEALTH))
 
 
-def driver_node_params(transport: str, composed: bool) -> NodeParams:
-    """What driver_node declares: the transport's own extra keys, and with ``composed`` adrc_node's loop
-    and controllers too (imported only then: a driver that is not composed loads no controller)."""
+def driver_node_params(transport: str, loop_groups: Sequence[ParamGroup] = ()) -> NodeParams:
+    """What driver_node declares: the transport's own extra keys, and ``loop_groups``, the hosted
+    loop's (composed: adrc_node's loop and controllers, as its host names them)."""
     from .transport import transport_class
 
-    groups = (*DRIVER_NODE.groups, *transport_class(transport).extra_params)
-    if composed:
-        from uwarm_control.adrc_params import LOOP_GROUPS
-
-        groups = (*groups, *LOOP_GROUPS)
+    groups = (*DRIVER_NODE.groups, *transport_class(transport).extra_params, *loop_groups)
     return NodeParams(DRIVER_NODE.node, DRIVER_NODE.summary, groups)
 
 
@@ -96,4 +95,5 @@ def documented_driver_node() -> NodeParams:
 
     extra = [g for name in available() for g in transport_class(name).extra_params]
     return NodeParams(DRIVER_NODE.node, DRIVER_NODE.summary, (*DRIVER_NODE.groups, *extra),
-                      note="Composed (composed: true), driver_node also takes adrc_node's loop and controller keys.")
+                      note="Composed (composed: true; package uwarm_host's driver_node), driver_node also takes "
+                      "adrc_node's loop and controller keys.")

@@ -1,7 +1,8 @@
 """driver_node composed (``composed: true``): the control loop on the driver's own control thread.
 
 As ros2_control's controller manager runs read, update and write in one cycle, the driver then
-hosts ``uwarm_control.loop_runner.ControlLoop`` (adrc_node's loop, the same object): each cycle's
+hosts ``uwarm_control.loop_runner.ControlLoop`` (adrc_node's loop, the same object), handed to it
+through its injection point (uwarm_driver.hosted's ``HostedLoop``: this class): each cycle's
 feedback goes to the runner the moment it is read, and its answer takes the driver's own command
 path (the limits, the engagement's deadline) for the next cycle, with no DDS hop between
 state and command. Everything else stays as in the two-node graph: /joint_command and
@@ -10,7 +11,8 @@ node's parameters (validated by the runner, refused with its reason), the engage
 plant's own (followed in-process), references come from reference_node, and /diagnostics carries
 the runner's state (``ready``: what ``uwarm arm`` waits for) beside the driver's.
 
-Imported only when composed: a driver that is not loads no controller.
+The driver imports no controller code: this host, above both, builds the node with the loop
+(uwarm_host.driver_node, the composed profiles' executable).
 """
 
 from __future__ import annotations
@@ -19,18 +21,23 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from uwarm_control.adrc_params import LOOP_GROUPS
 from uwarm_control.loop_ros import LoopOutput, on_reference, parameter_callback
 from uwarm_control.loop_runner import Command, ControlLoop
 from uwarm_core.engagement import Engagement
 from uwarm_core.names import REFERENCE
+from uwarm_driver.transport import JointReading
 from uwarm_ros.rosutil import STATE_QOS, event_sink
 
 from uwarm_msgs.msg import JointReference
 
-from .transport import JointReading
-
 
 class ComposedLoop:
+    """The loop in driver_node's cycle (uwarm_driver.hosted's ``CycleLoop``); the class is the driver's
+    ``HostedLoop``: it declares adrc_node's loop and controller keys with the driver's."""
+
+    PARAM_GROUPS = LOOP_GROUPS
+
     def __init__(self, node: Any, params: Any, control: Any, engagement: Engagement,
                  accept: Callable[[list[float]], None], on_ready: Callable[[], None]) -> None:
         self.runner = ControlLoop(params, on_event=event_sink(node.get_logger()), on_ready=on_ready)
