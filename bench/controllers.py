@@ -26,16 +26,16 @@ from typing import Any
 
 NO_SLEW = {"arm.torque_rate_limit": [1e6, 1e6]}  # N m/s: no slew to speak of, for the rate comparison
 ROOT = Path(__file__).resolve().parents[1]
-for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control"):
+for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control", "uwarm_lab"):
     sys.path.insert(0, str(ROOT / "src" / pkg))
 
 import numpy as np  # noqa: E402
 from eso_order import ORDER4  # noqa: E402  (bench/, the script's own folder)
 from uwarm_control.controllers import make_controller  # noqa: E402
-from uwarm_control.experiment import JOINTS, model_overrides, sweep, table_rows  # noqa: E402
-from uwarm_control.offline import run_scenario  # noqa: E402
 from uwarm_control.registry import BUILTIN_NAMES  # noqa: E402
 from uwarm_core.config import load_params  # noqa: E402
+from uwarm_lab.experiment import JOINTS, model_overrides, sweep, table_rows  # noqa: E402
+from uwarm_lab.offline import run_scenario  # noqa: E402
 
 CFG = ROOT / "config"
 SIM = {"sensors.enabled": True}
@@ -205,7 +205,7 @@ def main() -> int:
                      " / ".join(f"{ratio[j]:.1f}x (vs {LABEL[best[j]]})" for j in JOINTS) + "; "
                      + ", ".join(f"{LABEL[b]} {pair(base[b])}" for b in BASELINES),
                      all(v >= 2.0 for v in ratio.values()),
-                     "all tuned by one procedure (uwarm_control.tuning: paper_nominal and paper_disturbance at rho "
+                     "all tuned by one procedure (uwarm_lab.tuning: paper_nominal and paper_disturbance at rho "
                      "0.7, 1, 1.3, mean cost). PD-FL has no integral action, CSMC holds Eq. 19 only to within its "
                      "boundary layer; PID-FL and PID integrate it out"))
     for scen in [s for s in ("paper_nominal", "paper_disturbance") if s in SCENARIOS]:
@@ -244,18 +244,18 @@ def main() -> int:
         print(f"| {name} | {req} | {got} | {'yes' if ok else '**no**'} | {why} |")
     print("\n## Commands\n")
     print("```")
-    print(f"python -m uwarm_control.experiment sweep --controllers {','.join(CONTROLLERS)} "
+    print(f"python -m uwarm_lab.experiment sweep --controllers {','.join(CONTROLLERS)} "
           f"--scenarios {','.join(SCENARIOS)} --rho {','.join(f'{r:g}' for r in RHOS)} --rates 20 --seeds 0 "
           f"{SIM_ARG} --out OUT")
-    print(f"python -m uwarm_control.experiment sweep --controllers adrc,{','.join(BASELINES)} --scenarios "
+    print(f"python -m uwarm_lab.experiment sweep --controllers adrc,{','.join(BASELINES)} --scenarios "
           f"paper_disturbance --rho 1 --rates 100,1000 --seeds 0 {SIM_ARG} --out OUT")
     print("uwarm launch sim --arg scenario=commissioning --arg run=comm --engage    # the excitation run")
     print("uwarm identify bags/comm --out identified.yaml                         # its model and friction")
-    print(f"python -m uwarm_control.experiment --scenario paper_disturbance --controller adrc --model identified.yaml "
+    print(f"python -m uwarm_lab.experiment --scenario paper_disturbance --controller adrc --model identified.yaml "
           f"{SIM_ARG}")
-    print("python -m uwarm_control.tuning --write     # the committed gains (config/tuned/*.json)")
+    print("python -m uwarm_lab.tuning --write     # the committed gains (config/tuned/*.json)")
     print("```")
-    print("\n## Tuning (uwarm_control.tuning, same procedure for all)\n")
+    print("\n## Tuning (uwarm_lab.tuning, same procedure for all)\n")
     print("Cost of a case: sum_j RMSE_j(t >= 3 s) + 1e-5 sum_j TV_j; the tuning minimizes their mean.\n")
     print("| controller | evaluations | wall [s] | mean cost of the written gains | cost per case (scenario rho) "
           "| gains |")

@@ -6,7 +6,7 @@ Offline runs (`uwarm experiment`'s loop) of paper_disturbance at 20 Hz with the 
 plant's command delay ``actuators.command_delay_s`` = D. Known: the controllers' model
 ``loop.command_delay_s`` = D - 5 ms, D and D + 5 ms (the worst of the three is shown; a model
 below 0 is taken as 0); unknown: the model is config/arm.yaml's. Each at rho = 0.7, 1.0 and 1.3.
-A run fails as the robustness study says (uwarm_control.robustness.classify). Prints Markdown.
+A run fails as the robustness study says (uwarm_lab.robustness.classify). Prints Markdown.
 """
 
 from __future__ import annotations
@@ -16,14 +16,14 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control"):
+for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control", "uwarm_lab"):
     sys.path.insert(0, str(ROOT / "src" / pkg))
 
 import numpy as np  # noqa: E402
-from uwarm_control.offline import run_scenario, sim_params  # noqa: E402
 from uwarm_core.config import ConfigError, load_params  # noqa: E402
+from uwarm_lab.offline import run_scenario, sim_params  # noqa: E402
 
-from uwarm_control import robustness  # noqa: E402
+from uwarm_lab import robustness  # noqa: E402
 
 CFG = ROOT / "config"
 SCENARIO = "paper_disturbance"

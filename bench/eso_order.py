@@ -2,7 +2,7 @@
 
     bash -c 'source scripts/env.sh && python bench/eso_order.py'      (make bench BENCH=eso_order)
 
-Order 4's gains are the ones the tuning procedure chose for it (``python -m uwarm_control.tuning
+Order 4's gains are the ones the tuning procedure chose for it (``python -m uwarm_lab.tuning
 --controllers adrc`` with ``eso.order: 4`` in config/adrc.yaml; ``ORDER4`` below); order 3's are
 config/adrc.yaml's. Measured: paper_disturbance as ``make demo`` runs it (RMSE from t = 0 and per
 window), the robustness study's held-out variations (seeds 0 and 7, 200 each, its failure rules),
@@ -17,16 +17,16 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control"):
+for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control", "uwarm_lab"):
     sys.path.insert(0, str(ROOT / "src" / pkg))
 
 import numpy as np  # noqa: E402
 from uwarm_control.adrc_loop import adrc_linear_law  # noqa: E402
-from uwarm_control.offline import JOINTS, run_scenario, sim_params  # noqa: E402
 from uwarm_control.sampled import radius  # noqa: E402
 from uwarm_core.config import load_params  # noqa: E402
+from uwarm_lab.offline import JOINTS, run_scenario, sim_params  # noqa: E402
 
-from uwarm_control import robustness  # noqa: E402
+from uwarm_lab import robustness  # noqa: E402
 
 CFG = ROOT / "config"
 SCENARIO = "paper_disturbance"

@@ -16,16 +16,16 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
-for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control"):
+for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control", "uwarm_lab"):
     sys.path.insert(0, str(ROOT / "src" / pkg))
 
 import numpy as np  # noqa: E402
 from uwarm_control.guard import FALLBACK_KEYS, fallback_params  # noqa: E402
 from uwarm_control.limit_cycle import LC_STEP, ReversalCounter, limit_cycle_reversals, window_samples  # noqa: E402
-from uwarm_control.offline import run_scenario, sim_params  # noqa: E402
 from uwarm_core.config import period_s  # noqa: E402
+from uwarm_lab.offline import run_scenario, sim_params  # noqa: E402
 
-from uwarm_control import robustness  # noqa: E402
+from uwarm_lab import robustness  # noqa: E402
 
 WINDOWS_S = (2.0,)
 THRESHOLDS = tuple(range(4, 13))
@@ -82,7 +82,7 @@ def main() -> int:
     lines = [f"# The guard's online rule against the study's verdicts (tuned ADRC, {ns.n} variations, seed {ns.seed})",
              "", f"Command: `python bench/guard_rule.py --n {ns.n} --seed {ns.seed}` ({wall:.0f} s, one process, "
              f"{time.strftime('%Y-%m-%d')}). "
-             "Each run: the study's variation (uwarm_control.robustness), the study's verdict on it, and the "
+             "Each run: the study's variation (uwarm_lab.robustness), the study's verdict on it, and the "
              "online rule (uwarm_control.limit_cycle, the study's increment of "
              f"{LC_STEP:g} x the torque limit) over every window of the run: does it reach the threshold anywhere?",
              "", "| window [s] | reversals | " + " | ".join(f"fires on {c} ({total[c]})" for c in verdicts)

@@ -79,9 +79,9 @@ def repeated_states(bag: Path) -> int:
 
 
 def one_case(name: str, tmp: Path, track_s: float) -> dict[str, Any]:
-    from uwarm_control.offline import run_scenario
     from uwarm_control.reference_sources import make_analytic
     from uwarm_core.config import control_rate_hz, load_params, period_s
+    from uwarm_lab.offline import run_scenario
     from uwarm_sim.actuators import ACTUATORS
     from uwarm_tools.report.engagement import analyse
     from uwarm_tools.report.runs import load_run
@@ -166,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {name} | {what} | {len(rs)} | {np.round(med, 2).tolist()} | "
               f"{sum(bool(np.all(x <= 1.2)) for x in rs)} of {len(rs)} |")
     print(f"\nScenario {SCENARIO} under adrc at 20 Hz; RMSE over up to {ns.track:g} s from Eq. 17's t = 0. Lockstep: "
-          "uwarm_control.offline.run_scenario from Eq. 17's first point at rest, actuators.command_delay_s as in "
+          "uwarm_lab.offline.run_scenario from Eq. 17's first point at rest, actuators.command_delay_s as in "
           "the column. One graph at a time on a 2-core machine shared with two other engineers' jobs.")
     return 0
 

@@ -23,9 +23,8 @@ for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control"):
     sys.path.insert(0, str(ROOT / "src" / pkg))
 
 import numpy as np  # noqa: E402
-from uwarm_control.controllers import make_controller  # noqa: E402
+from uwarm_control.controllers import controller_params, make_controller  # noqa: E402
 from uwarm_control.margins import holds  # noqa: E402
-from uwarm_control.offline import controller_params  # noqa: E402
 from uwarm_core.config import ConfigError  # noqa: E402
 
 CFG = ROOT / "config"
@@ -45,7 +44,7 @@ def predicted(name: str, params: dict, rho: float, delay: float) -> bool:
 
 def main(argv: list[str]) -> int:
     study = Path(argv[0]) if argv else ROOT / "bench" / "results" / "robustness.jsonl"
-    # the study's journal: one {"key", "record"} line per finished run (uwarm_control.distributed)
+    # the study's journal: one {"key", "record"} line per finished run (uwarm_lab.distributed)
     runs = [json.loads(line)["record"] for line in study.read_text().splitlines() if line.strip()]
     names = list(dict.fromkeys(r["controller"] for r in runs))
     params = controller_params(CFG)

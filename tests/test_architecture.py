@@ -1,10 +1,12 @@
-"""Issue 13 items 1 and 7: where imports may go.
+"""Where imports may go.
 
 - The written rules (.importlinter, drawn in docs/architecture.md), checked statically by
-  import-linter: packages import downwards only, the core and the control laws import no ROS,
-  the rig's nodes never reach the simulator, and no package has an import cycle.
+  import-linter: packages import downwards only (control and the simulator side by side under the
+  lab, driver and control side by side under the host), the core and the control laws import no
+  ROS, the rig's nodes never reach the simulator, and no package has an import cycle.
 - What a process really loads: the pure core loads no ROS and nothing of ours; the rig's nodes
-  (controller, reference, driver) load nothing of the simulator, nor canopen. Each check imports
+  (controller, reference, driver, the composed driver) load nothing of the simulator, nor canopen;
+  uwarm_control loads neither the simulator nor dask; uwarm_driver loads no controller. Each check imports
   in a fresh interpreter and looks at sys.modules, so a lazy import inside a function (the
   virtual hardware, canopen for a CAN rig) does not count, and a top-level one anywhere does."""
 
@@ -24,7 +26,8 @@ ROOT = Path(__file__).resolve().parents[1]
 CORE = ("uwarm_core.config", "uwarm_core.params", "uwarm_core.kernel", "uwarm_core.model", "uwarm_core.engagement",
         "uwarm_core.loop_stats", "uwarm_core.catalog", "uwarm_core.paths", "uwarm_core.names",
         "uwarm_core.urdf")
-RIG = ("uwarm_control.adrc_node", "uwarm_control.reference_node", "uwarm_driver.driver_node")
+RIG = ("uwarm_control.adrc_node", "uwarm_control.reference_node", "uwarm_driver.driver_node",
+       "uwarm_host.driver_node")
 
 
 def _loaded(modules: tuple[str, ...], then: str = "") -> list[str]:
@@ -34,6 +37,16 @@ def _loaded(modules: tuple[str, ...], then: str = "") -> list[str]:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
     assert out.returncode == 0, out.stderr[-3000:]
     return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _package_modules(package: str) -> tuple[str, ...]:
+    """Every module of one of our packages, by its source files."""
+    top = ROOT / "src" / package
+    names = []
+    for path in sorted((top / package).rglob("*.py")):
+        parts = path.relative_to(top).with_suffix("").parts
+        names.append(".".join(parts[:-1] if parts[-1] == "__init__" else parts))
+    return tuple(names)
 
 
 def test_the_core_imports_no_ros_and_nothing_of_ours():
@@ -51,6 +64,32 @@ def test_the_rigs_nodes_import_nothing_of_the_simulator(ros_workspace, module):
     assert [m for m in loaded if m.split(".")[0] in ("uwarm_sim", "uwarm_virtual")] == [], \
         f"{module} loads the simulator or the virtual hardware"
     assert "canopen" not in loaded, f"{module} loads python-canopen at import (an RS232 rig needs none)"
+
+
+def test_control_loads_neither_the_simulator_nor_dask(ros_workspace):
+    """Control and the simulator side by side, the lab above both: a fresh interpreter that imports
+    uwarm_control and every module of it (the nodes, the loop, the laws, margins, identification)
+    has nothing of uwarm_sim, uwarm_lab or dask in sys.modules."""
+    modules = _package_modules("uwarm_control")
+    assert {"uwarm_control", "uwarm_control.adrc_node", "uwarm_control.loop_runner",
+            "uwarm_control.margins"} <= set(modules)
+    loaded = _loaded(modules)
+    assert set(modules) <= set(loaded)
+    found = [m for m in loaded if m.split(".")[0] in ("uwarm_sim", "uwarm_lab", "dask", "distributed")]
+    assert found == [], f"uwarm_control loads the simulator, the lab or dask: {found[:5]}"
+
+
+def test_the_driver_loads_no_controller(ros_workspace):
+    """Driver and control side by side under the host: a fresh interpreter that imports uwarm_driver and
+    every module of it (driver_node, the transports, the hosted loop's interface) has nothing of
+    uwarm_control (nor of the host or the lab) in sys.modules; the host's driver_node does load the loop."""
+    modules = _package_modules("uwarm_driver")
+    assert {"uwarm_driver", "uwarm_driver.driver_node", "uwarm_driver.hosted"} <= set(modules)
+    loaded = _loaded(modules)
+    assert set(modules) <= set(loaded)
+    found = [m for m in loaded if m.split(".")[0] in ("uwarm_control", "uwarm_host", "uwarm_lab")]
+    assert found == [], f"uwarm_driver loads controller code: {found[:5]}"
+    assert "uwarm_control.loop_runner" in _loaded(("uwarm_host.driver_node",))
 
 
 def test_the_import_rules_hold():
@@ -90,7 +129,7 @@ def test_the_controller_and_the_reference_start_without_numba_or_scipy(ros_works
             "q, z = np.array([1.0, 0.3]), np.zeros(2)\n"
             "out = {}\n"
             "for name in ('adrc', 'pd_fl', 'csmc'):\n"
-            "    law = loop._build(name)\n"
+            "    law = loop.laws.build(name, loop.params)\n"
             "    law.reset(q)\n"
             "    out[name] = law.update(q, z + 0.1, q + 0.01, z, z, applied=z).tolist()\n"
             "print(json.dumps(out))\n")
@@ -115,6 +154,6 @@ def test_the_controller_and_the_reference_start_without_numba_or_scipy(ros_works
     loop = ControlLoop(load_params(files, "adrc_node"))
     q, z = np.array([1.0, 0.3]), np.zeros(2)
     for name, tau in torques.items():
-        law = loop._build(name)
+        law = loop.laws.build(name, loop.params)
         law.reset(q)
         np.testing.assert_allclose(law.update(q, z + 0.1, q + 0.01, z, z, applied=z), tau, rtol=1e-12, atol=1e-12)

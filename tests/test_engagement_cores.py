@@ -114,8 +114,7 @@ def test_observer_fed_the_applied_torque_does_not_wind_up_under_a_stricter_drive
     """A drive clamping harder than the controller knows (driver.yaml limits.torque, stricter while
     commissioning): fed the torque the plant reports, the observer's total disturbance stays the
     plant's; fed its own command, it absorbs the clamped part (winds up)."""
-    from uwarm_control.controllers import make_controller
-    from uwarm_control.offline import controller_params
+    from uwarm_control.controllers import controller_params, make_controller
     from uwarm_control.reference_sources import make_analytic
     from uwarm_sim.plant import make_plant
 
@@ -195,7 +194,7 @@ def test_a_plant_that_applies_nothing_yet_is_what_the_observer_is_fed():
     whose first command from rest was exactly zero, already asks for torque: the observer takes
     the zero report every period, not its own command (an old zero command is no excuse)."""
     from uwarm_control.controllers import make_controller
-    from uwarm_control.offline import controller_params
+    from uwarm_control.controllers import controller_params
 
     ctrl = make_controller("adrc", controller_params(CONFIG), 0.05)
     q0 = np.array([1.2, 0.3])
