@@ -193,8 +193,7 @@ def test_a_plant_that_applies_nothing_yet_is_what_the_observer_is_fed():
     """Around the arming the plant may still hold (it reports zero torque) while the controller,
     whose first command from rest was exactly zero, already asks for torque: the observer takes
     the zero report every period, not its own command (an old zero command is no excuse)."""
-    from uwarm_control.controllers import make_controller
-    from uwarm_control.controllers import controller_params
+    from uwarm_control.controllers import controller_params, make_controller
 
     ctrl = make_controller("adrc", controller_params(CONFIG), 0.05)
     q0 = np.array([1.2, 0.3])
