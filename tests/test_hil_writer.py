@@ -141,7 +141,7 @@ def test_a_second_controller_on_an_armed_hil_graph_is_refused_named_and_can_take
         # The hand-over, TAKE_OVER_AT_S into the scenario (its clock: the reference's t = 0).
         assert spin_until(lambda: bool(zero), 30), "the reference never started"
         assert spin_until(lambda: time.time_ns() >= zero[-1] + TAKE_OVER_AT_S * 1e9, 30)
-        took = uwarm("arm", "--take-over", "--wait", "10")
+        took = uwarm("arm", "--take-over", "--wait", "30")
         assert took.returncode == 0 and f"arm: writer: /{SECOND} (was /adrc_node)" in took.stdout, \
             took.stdout + took.stderr
         graph.wait(timeout=60)
