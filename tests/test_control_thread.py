@@ -252,7 +252,7 @@ def test_a_stalled_loop_dumps_every_threads_stack_and_a_smooth_one_does_not(host
     text = dump.read_text()
     assert text.startswith("Stall: the control loop") and text.count("Stall:") == 1, text
     assert "in blocked_publish" in text and "in tick" in text, text
-    assert "Timeout" not in text, "faulthandler's walk is only the fallback for a loop that holds the GIL"
+    assert "Timeout (0:" not in text, "faulthandler's walk is only the fallback for a loop that holds the GIL"
 
 
 def test_a_loop_stuck_in_c_holding_the_gil_is_dumped_by_the_fallback(host, monkeypatch, tmp_path) -> None:

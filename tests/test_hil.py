@@ -389,22 +389,22 @@ DRIVE_LIMIT = (8.0, 3.0)  # N m: below what Eq. 17's approach and swing ask at t
 
 @pytest.mark.timeout(150)
 def test_a_stricter_drive_is_what_the_observer_is_fed(ros_workspace, domain, tmp_path):
-    """driver.yaml limits.torque stricter than the arm's (as while commissioning): the driver clips,
-    reports the clipped torque in /joint_states' effort, and adrc_node's observer is fed exactly that
-    (/adrc/state tau_applied), not its own larger command, so it does not wind up (the observer's
-    side: tests/test_engagement_cores.py)."""
-    root, env = _workspace(tmp_path)
-    path = root / "config" / "driver.yaml"
-    driver = yaml.safe_load(path.read_text())
-    driver["driver_node"]["ros__parameters"]["limits"]["torque"] = list(DRIVE_LIMIT)
-    path.write_text(yaml.safe_dump(driver))
+    """`uwarm launch hil --set driver_node.limits.torque=[8,3]`, stricter than the arm's (as while
+    commissioning): the driver clips, reports the clipped torque in /joint_states' effort, and
+    adrc_node's observer is fed exactly that (/adrc/state tau_applied), not its own larger command, so
+    it does not wind up (the observer's side: tests/test_engagement_cores.py). The bag's run config
+    has the limit set."""
+    _, env = _workspace(tmp_path)
     run_dir = tmp_path / "strict"
-    out = subprocess.run(_launch_cmd("rs232", run_dir, duration=20.0), capture_output=True, text=True, timeout=130,
-                         env={**env, **RT_ENV})
+    cmd = [*_launch_cmd("rs232", run_dir, duration=20.0), "--set", "driver_node.limits.torque=[8,3]"]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=130, env={**env, **RT_ENV})
     assert out.returncode == 0 and "engaged: plant armed, reference started" in out.stdout, out.stdout[-4000:]
     assert "limits.torque [8.0, 3.0] is stricter than the arm's" in out.stdout, out.stdout[-4000:]
 
     bag = run_dir / f"{run_dir.name}.mcap"
+    configs = {c["node"]: c["parameters"]
+               for c in (yaml.safe_load(m.data) for m in _messages(bag, "/uwarm/run_config"))}
+    assert configs["/driver_node"]["limits.torque"] == list(DRIVE_LIMIT)
     effort = {_stamp(m): np.array(m.effort) for m in _messages(bag, "/joint_states")}
     states = [m for m in _messages(bag, "/adrc/state") if _stamp(m) in effort]
     assert len(states) > 100, len(states)
