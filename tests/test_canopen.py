@@ -26,7 +26,8 @@ RATED = (6.8, 4.2)
 # long enough that a loaded 2-core CI machine's stall of the test thread never trips it.
 HB_TIMEOUT_S = 0.6
 HB_TIMEOUT_MS = round(HB_TIMEOUT_S * 1000)
-HB_ALIVE = round(HB_TIMEOUT_S / 0.05) + 2  # master heartbeats (50 ms) that outlast the consumer time
+HB_MS = 50  # the master's heartbeat period
+HB_ALIVE = round(HB_TIMEOUT_MS / HB_MS) + 2  # master heartbeats that outlast the consumer time
 
 
 def _wait(cond, timeout: float = 2.0) -> bool:
@@ -39,7 +40,7 @@ def rig():
     arm = VirtualCanArm(make_test_plant(), PERIOD, (1, 2), RATED,
                         bus=can.Bus(interface="virtual", channel=channel)).start()
     cfg = CanopenConfig(node_ids=(1, 2), rated_torque_nm=RATED, max_torque_nm=(28.0, 11.0), channel=channel,
-                        period=PERIOD, heartbeat_ms=50, heartbeat_timeout=HB_TIMEOUT_S, bus_check_s=0.1)
+                        period=PERIOD, heartbeat_ms=HB_MS, heartbeat_timeout=HB_TIMEOUT_S, bus_check_s=0.1)
     bus = can.Bus(interface="virtual", channel=channel)
     t = CanopenTransport(cfg, bus=bus)
     yield arm, t, channel

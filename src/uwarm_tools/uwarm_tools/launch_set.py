@@ -18,6 +18,7 @@ from typing import Any
 import yaml
 from uwarm_core.config import ConfigError
 
+from .live import ros_value
 from .profile import NodeSpec, Profile, ProfileError, declared_params, parameter_choices
 
 FLAG = "--set"
@@ -43,17 +44,6 @@ def _declared_for(spec: NodeSpec, table: Mapping[tuple[str, str], Any]) -> dict[
     return keys
 
 
-def _typed(p: Any, value: Any) -> Any:
-    """A whole number for a float key sent as a float (ROS types a parameter by its value)."""
-    number = isinstance(value, int | float) and not isinstance(value, bool)
-    if p.type == "float" and number:
-        return float(value)
-    if p.type == "floats" and isinstance(value, list) and all(
-            isinstance(v, int | float) and not isinstance(v, bool) for v in value):
-        return [float(v) for v in value]
-    return value
-
-
 def check_setting(profile: Profile, node: str, key: str, value: Any,
                   table: Mapping[tuple[str, str], Any], choices: Mapping[tuple[str, str], tuple[str, ...]]) -> Any:
     """``value`` as the node will be given it, or a ProfileError naming what is wrong and what is allowed."""
@@ -73,7 +63,7 @@ def check_setting(profile: Profile, node: str, key: str, value: Any,
                            + (f"; close: {', '.join(close)}" if close else "")
                            + f" (every key: docs/parameters.md, or `uwarm param list /{node}` on a running graph)")
     p = declared[key]
-    value = _typed(p, value)
+    value = ros_value(p, value)  # a whole number for a float key as a float, as the live bridge sends it
     allowed = choices.get((specs[node].executable, key))
     if allowed is not None and value not in allowed:
         raise ProfileError(f"{where}: {value!r} is not a valid {specs[node].executable} {key}; "
