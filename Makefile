@@ -3,6 +3,8 @@ SHELL := /bin/bash
 ENV := source scripts/env.sh &&
 SCENARIO ?= paper_disturbance
 PYTEST_ARGS ?=
+# Two workers: the graphs one at a time on one, the pure tests beside them (tests/conftest.py); 0: serial.
+TEST_WORKERS ?= 2
 
 .PHONY: setup demo test bench lint lock clean
 
@@ -14,7 +16,7 @@ demo: setup
 
 test: setup
 	@$(ENV) ruff check src tests bench
-	@$(ENV) python -m pytest tests $(PYTEST_ARGS)
+	@$(ENV) python -m pytest tests -n $(TEST_WORKERS) --dist loadgroup $(PYTEST_ARGS)
 
 # Benchmarks (speed, timing, tracking error): each bench/<name>.py, recorded in bench/results/.
 bench: setup

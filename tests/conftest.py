@@ -6,18 +6,23 @@
   before anything imports rclpy, and inherited by every node a test starts.
 - Tests that start nodes need the built workspace (`make test` builds it first) and fail,
   not skip, when it is missing.
+- Under pytest-xdist (`make test` runs two workers) every test that starts a graph (it asks for
+  ``ros_workspace``, ``domain`` or ``ros``: marked ``graph``) or judges the wall clock (a module's
+  ``wallclock`` mark) runs in one xdist group, so they still run one at a time, as their timing
+  checks were measured; the pure tests run beside them on the other worker at a lower CPU
+  priority, so they take only what a graph leaves.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
-import random
 import sys
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from support import LOCALHOST_DDS, PACKAGES, PYTHON_PACKAGES
+from support import LOCALHOST_DDS, PACKAGES, PYTHON_PACKAGES, pick_domain
 
 ROOT = Path(__file__).resolve().parents[1]
 for pkg in PYTHON_PACKAGES:
@@ -25,12 +30,43 @@ for pkg in PYTHON_PACKAGES:
     if path not in sys.path:
         sys.path.insert(0, path)
 
-# Domain IDs 0..101 and 215..232 are the safe range for Fast DDS's port mapping; pick one
-# per session so parallel runs on one machine never see each other.
-os.environ["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 101))
+# Domain IDs 0..101 and 215..232 are the safe range for Fast DDS's port mapping; the session's own
+# is held host-wide as a test's is (support.pick_domain), so parallel runs and xdist workers on one
+# machine never see each other.
+os.environ.pop("ROS_DOMAIN_ID", None)
+os.environ["ROS_DOMAIN_ID"] = str(pick_domain())
 os.environ.update(LOCALHOST_DDS)  # one host, off the network, no shared memory
 os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
 os.environ["UWARM_ROOT"] = str(ROOT)
+
+
+GRAPH_FIXTURES = frozenset({"ros_workspace", "domain", "ros"})
+PURE_NICE = 10  # the pure tests' CPU niceness beside a graph (a graph's nodes keep 0)
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", "graph: starts ROS nodes (a DDS graph); one at a time under xdist")
+    config.addinivalue_line("markers", "wallclock: judges timing on the wall clock (heartbeats, wire times); "
+                            "runs with the graphs, one at a time")
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        if GRAPH_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.graph)
+        if item.get_closest_marker("graph") or item.get_closest_marker("wallclock"):
+            item.add_marker(pytest.mark.xdist_group("graph"))
+
+
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    """Beside a graph on the other worker, a pure test yields the CPU to it (only under xdist; a
+    worker that may not raise its priority back keeps the one it has)."""
+    if "PYTEST_XDIST_WORKER" not in os.environ:
+        return
+    timed = item.get_closest_marker("graph") or item.get_closest_marker("wallclock")
+    want = 0 if timed else PURE_NICE
+    with contextlib.suppress(PermissionError):
+        os.setpriority(os.PRIO_PROCESS, 0, want)
 
 
 @pytest.fixture(scope="session")

@@ -20,6 +20,9 @@ from uwarm_virtual.can_drives import VirtualCanArm, next_state
 
 from uwarm_driver import cia402, units
 
+# Heartbeats and wire times on the wall clock: run with the graphs, one at a time (conftest).
+pytestmark = pytest.mark.wallclock
+
 PERIOD = 0.05
 RATED = (6.8, 4.2)
 # The drives' consumer time for the master's heartbeat (which comes from the test thread's cycles):

@@ -209,12 +209,19 @@ def armed_until_s(run: Any) -> float | None:
 
 def lone_sim_rmse(root: Path, window_s: float, timing: Any) -> np.ndarray:
     """The pure-sim run of the same scenario (offline: the lockstep graph's loop) over the same stretch of
-    Eq. 17, from its t = 0 (lockstep starts there, 0.1 rad off; the HIL approached it), given the link's
-    delay from sample to torque: the RMSE per joint a HIL run is judged against."""
+    Eq. 17 from its t = 0, started as the HIL run starts it (the approach ends at rest on the trajectory's
+    first point), given the link's delay from sample to torque: the RMSE per joint a HIL run is judged against."""
+    from uwarm_control.reference_sources import make_analytic
+    from uwarm_core.config import load_params
     from uwarm_lab.offline import run_scenario
 
-    sim = run_scenario(root / "config", SCENARIO, sim_overrides={
-        "duration_s": window_s, "actuators.command_delay_s": round(timing.sample_to_torque_s, 6)})
+    cfg = root / "config"
+    eq17 = make_analytic(load_params([cfg / "arm.yaml", cfg / "reference.yaml", cfg / "scenarios" / f"{SCENARIO}.yaml"],
+                                     "reference_node"))
+    first = [float(x) for x in eq17.sample(0.0)[0]]
+    sim = run_scenario(cfg, SCENARIO, sim_overrides={
+        "duration_s": window_s, "actuators.command_delay_s": round(timing.sample_to_torque_s, 6),
+        "initial_position": first, "initial_velocity": [0.0, 0.0]})
     return sim.rmse()
 
 

@@ -35,6 +35,9 @@ from uwarm_virtual.virtual_params import VIRTUAL
 
 from uwarm_driver import rs232
 
+# Heartbeats and wire times on the wall clock: run with the graphs, one at a time (conftest).
+pytestmark = pytest.mark.wallclock
+
 ROOT = Path(__file__).resolve().parents[1]
 RATED = (6.8, 4.2)
 PERIOD, DT = 0.05, 1e-3

@@ -20,6 +20,9 @@ from uwarm_virtual.serial_box import VirtualSerialBox
 
 from uwarm_driver import cia402, rs232
 
+# Heartbeats and wire times on the wall clock: run with the graphs, one at a time (conftest).
+pytestmark = pytest.mark.wallclock
+
 ROOT = Path(__file__).resolve().parents[1]
 RATED = (6.8, 4.2)
 

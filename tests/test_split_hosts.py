@@ -24,9 +24,23 @@ from pathlib import Path
 import numpy as np
 import pytest
 from support import RT_ENV
-from test_hil import ENCODER_COUNT_RAD, SCENARIO, _launch_cmd, _messages, _Output, _workspace, armed_until_s
+from test_hil import (
+    JUDGED_MIN_S,
+    SCENARIO,
+    _launch_cmd,
+    _messages,
+    _Output,
+    _workspace,
+    armed_until_s,
+    band_of,
+    link_timing_of,
+    lone_sim_rmse,
+    set_scenario,
+)
 
 RIG_NODES = "driver_node,virtual_hw_node"  # the rig computer's part of the hil profile; the rest is topside
+# s of Eq. 17: the judged window (>= JUDGED_MIN_S) with room for a slow start-up on a loaded machine
+SPLIT_SCENARIO_S = 12.0
 
 
 @dataclass(frozen=True)
@@ -150,13 +164,11 @@ def _rmse(root: Path, bag: Path) -> tuple[np.ndarray, float]:
 
 @pytest.mark.timeout(240)
 def test_split_graph_tracks_like_single_host_hil(ros_workspace, domain, tmp_path, hosts):
+    """Judged by single-host HIL's own bar (tests/test_hil.py, which holds a lone RS232 HIL run to it): 1.2x the
+    lockstep sim of the same stretch of Eq. 17, given the same link delay, plus an encoder count."""
     top, rig = hosts
     root, env = _workspace(tmp_path)
-    one = tmp_path / "one-host"
-    single = subprocess.run(_launch_cmd("rs232", one, duration=None), capture_output=True, text=True, timeout=150,
-                            env={**env, **RT_ENV})
-    assert single.returncode == 0 and "run complete" in single.stdout, single.stdout[-4000:]
-
+    set_scenario(root, duration_s=SPLIT_SCENARIO_S)
     split = tmp_path / "split"
     with _split_run(top, rig, env, split, duration=None) as (top_proc, top_out, rig_out):
         _wait(top_out, r"engaged: plant armed, reference started", 90, top_proc, "topside")
@@ -168,12 +180,11 @@ def test_split_graph_tracks_like_single_host_hil(ros_workspace, domain, tmp_path
     trips = _log_times(rig_out, "holding: command deadline")
     assert all(t > _log_times(top_out, "run complete")[0] for t in trips), "".join(rig_out.lines)[-4000:]
 
-    rmse_one, window_one = _rmse(root, one / f"{one.name}.mcap")
-    rmse_split, window_split = _rmse(root, split / f"{split.name}.mcap")
-    assert min(window_one, window_split) >= 8.0, (window_one, window_split)
-    print(f"\nRMSE single host {rmse_one.tolist()}, split {rmse_split.tolist()}")
-    # 1.2x, and one encoder count for the quantized feedback's share (as tests/test_hil.py judges HIL).
-    assert np.all(rmse_split <= 1.2 * rmse_one + ENCODER_COUNT_RAD), (rmse_split, rmse_one)
+    rmse_split, window = _rmse(root, split / f"{split.name}.mcap")
+    assert window >= JUDGED_MIN_S, window
+    rmse_sim = lone_sim_rmse(root, window, link_timing_of(root, "rs232"))
+    print(f"\nRMSE split {rmse_split.tolist()}, lockstep sim {rmse_sim.tolist()} over {window:.2f} s")
+    assert np.all(rmse_split <= band_of(rmse_sim)), (rmse_split, rmse_sim)
 
 
 @pytest.mark.timeout(240)
