@@ -2,9 +2,10 @@
 
     python bench/hil_repeat.py [--runs 20] [--no-load] [-k EXPR]
 
-Each round runs `pytest tests/test_hil.py tests/test_hil_driver_kill.py tests/test_hil_guard.py` (both
-transports: the engaged tracking test, the driver-kill tests, the rig without hardware; the guard on a
-delay limit cycle) in a fresh pytest process.
+Each round runs every HIL test, `pytest tests/test_hil*.py tests/test_split_hosts.py` (both transports:
+engaged tracking, the driver-kill tests, the rig without hardware, the guard on a delay limit cycle,
+stops that hold, adoption, one writer, arming inside the limits, two graphs side by side, the split
+graph and its cut tether), serially in a fresh pytest process.
 With load (the default), a busy loop pinned to the last core runs throughout, at normal priority,
 as another job on a shared 2-core CI machine would. Prints one row per round and the count.
 """
@@ -19,6 +20,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+HIL_TESTS = [*sorted(str(p.relative_to(ROOT)) for p in (ROOT / "tests").glob("test_hil*.py")),
+             "tests/test_split_hosts.py"]
 HOG = "import os\nos.sched_setaffinity(0, {max(os.sched_getaffinity(0))})\nwhile True:\n    pass\n"
 
 
@@ -35,8 +38,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for k in range(1, ns.runs + 1):
             t0 = time.monotonic()
-            cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_hil.py",
-                   "tests/test_hil_driver_kill.py", "tests/test_hil_guard.py"] + (["-k", ns.k] if ns.k else [])
+            cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *HIL_TESTS] + (
+                ["-k", ns.k] if ns.k else [])
             out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=os.environ)
             last = (out.stdout.strip().splitlines() or ["(no output)"])[-1]
             ok = out.returncode == 0
