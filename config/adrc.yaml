@@ -6,7 +6,7 @@
 # Running variant: linear ESO + linear law (eso.kind, law.kind), bandwidths tuned by
 # uwarm_lab.tuning (the one procedure used for every controller; record in
 # config/tuned/adrc.json). Why not Table 3 at 20 Hz: its observer's slow poles sit near
-# 3 rad/s and cannot follow Eq. 19: RMSE 0.129/0.137 rad on paper_disturbance (below).
+# 3 rad/s and cannot follow Eq. 19: RMSE 0.200/0.222 rad on paper_disturbance (`make demo`'s run).
 # The paper's ADRC stays available, unchanged, as controller `adrc_paper`: the code's
 # defaults (AdrcConfig()), which are Table 3 plus the 20 Hz choices below; the Table 3 keys
 # in this file equal them and are used when eso.kind / law.kind are set back to
@@ -52,7 +52,7 @@ adrc_node:
       # assumption (measured): backward-Euler sub-steps per control period. Open loop at
       # 20 Hz the steady z3 error vs a Radau solution of Eq. 11 is 0.065 (1 sub-step),
       # 0.0068 (10), 0.0014 (50) rad/s^2 on a 2.2 rad/s^2 signal (first order in the
-      # sub-step); in closed loop 1/3/10/50 sub-steps give 0.143/0.139/0.138/0.138 rad on
+      # sub-step); in closed loop 1/3/10/50 sub-steps give 0.196/0.190/0.188/0.187 rad on
       # joint 1. 10 costs ~1 us per sub-step (both joints).
       substeps: 10
     law:
@@ -68,25 +68,29 @@ adrc_node:
       c: [2.7, 1.3]  # Table 3
       # assumption (measured): fhan's linear zone is a PD with kd = 2 c / h1; sampled at dt it
       # is unstable for kd dt >= 2 (Jury), so h1 = max(h1, 2 c dt / kd_dt_max). At 20 Hz this
-      # gives h1 = 0.225 / 0.108 s; at 1 kHz Table 3's 0.01 is kept. .inf restores Table 3:
-      # at 20 Hz that chatters bang-bang (RMS torque step 41/12 N m, RMSE 0.098/0.930). 1.6
-      # tracks better at rho = 1 (0.084/0.085) but chatters at rho = 1.3 (rho scales the loop
-      # gain); 1.2 leaves margin to rho = 1.3 (Jury limit at rho = 2/1.2 for exact states):
-      # 0.138/0.148 (rho 1), 0.104/0.114 (1.3), 0.203/0.211 (0.7), all without chatter.
-      kd_dt_max: 1.2
+      # gives h1 = 0.27 / 0.13 s; at 1 kHz Table 3's 0.01 is kept. .inf restores Table 3:
+      # at 20 Hz that chatters bang-bang (RMS torque step 9.9/3.5 N m, RMSE 0.70/1.58). 1.6
+      # tracks better at rho = 1 (0.085/0.086) but chatters at rho = 1.3 (rho scales the loop
+      # gain). 1.0, not 1.2, for the delays of the pool: with 0-30 ms of command delay the
+      # paper's ADRC limit-cycles on 14.5 % of the robustness study's variations (seed 101, the
+      # tuning's training seed) at 1.2, 4 % at 1.1, 1 % at 1.0, 0 % at 0.9; 1.0 is the largest
+      # that meets ADRC's own bar (<= 1 %): bench/results/adrc_paper_rate.md. Its price, on the
+      # ideal plant: 0.188/0.210 (rho 1), 0.142/0.162 (1.3), 0.279/0.297 (0.7); 1.2 gave
+      # 0.138/0.148 at rho 1.
+      kd_dt_max: 1.0
       # assumption (measured), deviates from the paper: the paper feeds the ESO's z2 to fhan.
       # With Table 3's observer z2 lags (l1/l3 = 0.12 s^2: a velocity bias of 0.12 s^2 times
       # the rate of change of the total disturbance), and the tracking error grows as
-      # 2 c h1 times that bias: 1.64/0.67 rad at 20 Hz (0.23/0.92 with chatter at Table 3's
+      # 2 c h1 times that bias: 1.87/0.80 rad at 20 Hz (0.84/1.32 with chatter at Table 3's
       # h1), 0.118/0.149 at 1 kHz. "measured" uses the joint-state velocity (z2 where it is
-      # missing/non-finite): 0.138/0.148 at 20 Hz, 0.0009/0.0023 at 1 kHz. "eso" restores
+      # missing/non-finite): 0.188/0.210 at 20 Hz, 0.0009/0.0023 at 1 kHz. "eso" restores
       # the paper.
       velocity: measured
     reference:
       # assumption (measured): "direct" takes v1 = qd, v2 = dqd from the analytic reference;
-      # "td" runs the paper's TD on qd (lag ~ 2/r = 0.2 s). direct 0.138/0.148 vs td
-      # 0.181/0.181 at 20 Hz; 0.0009/0.0023 vs 0.058/0.061 at 1 kHz.
+      # "td" runs the paper's TD on qd (lag ~ 2/r = 0.2 s). direct 0.188/0.210 vs td
+      # 0.234/0.242 at 20 Hz; 0.0009/0.0023 vs 0.058/0.061 at 1 kHz.
       mode: direct
       # assumption (measured): u += ddqd (td mode: the TD's own acceleration). Small gain:
-      # 0.138/0.148 with vs 0.142/0.148 without (direct, 20 Hz).
+      # 0.188/0.210 with vs 0.194/0.209 without (direct, 20 Hz).
       feedforward: true

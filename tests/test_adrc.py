@@ -92,7 +92,7 @@ def test_unstable_observer_refused_with_gains_and_limit() -> None:
 
 def test_effective_h1_rule() -> None:
     cfg = AdrcConfig()
-    np.testing.assert_allclose(cfg.effective_h1(0.05), [2 * 2.7 * 0.05 / 1.2, 2 * 1.3 * 0.05 / 1.2])
+    np.testing.assert_allclose(cfg.effective_h1(0.05), [2 * 2.7 * 0.05 / 1.0, 2 * 1.3 * 0.05 / 1.0])
     np.testing.assert_allclose(cfg.effective_h1(0.001), [0.01, 0.01])  # Table 3 where it fits
     table3 = AdrcConfig.from_params({"nlsef.kd_dt_max": math.inf})
     np.testing.assert_allclose(table3.effective_h1(0.05), [0.01, 0.01])
@@ -188,7 +188,8 @@ def test_no_observer_windup_under_saturation() -> None:
     # with the commanded U (what a naive implementation does) winds up.
     dt = 0.05
     arm = WeakArm()
-    ctrl = Adrc(AdrcConfig(), arm, dt)
+    # The paper's ADRC with a stiffer linear zone than the default's, so the step saturates long enough.
+    ctrl = Adrc(AdrcConfig(nlsef_kd_dt_max=1.2), arm, dt)
     M = arm.mass_matrix([0.0, 0.0])
     w = np.array([1.0, -0.5])
     f = np.linalg.solve(M, w)

@@ -68,13 +68,13 @@ def test_adrc_tracks_at_20hz_with_eq19_disturbance() -> None:
     assert np.all(np.isfinite(err)) and np.all(np.isfinite(tau))
     assert np.all(np.abs(tau) <= run["limit"] + 1e-12)
     late = rmse(err[t >= 3.0])
-    # Measured 0.138 / 0.148 rad (defaults, 20 Hz); ~40 % margin for model/arm.yaml drift.
-    assert np.all(late < 0.2), f"RMSE after 3 s {late} rad"
-    # Before the disturbance the error is small: measured 0.033 / 0.020 rad over 3-10 s.
+    # Measured 0.188 / 0.210 rad (defaults, 20 Hz); ~40 % margin for model/arm.yaml drift.
+    assert np.all(late < 0.3), f"RMSE after 3 s {late} rad"
+    # Before the disturbance the error is small: measured 0.046 / 0.030 rad over 3-10 s.
     calm = rmse(err[(t >= 3.0) & (t < 10.0)])
-    assert np.all(calm < 0.05), f"RMSE over 3-10 s {calm} rad"
+    assert np.all(calm < 0.065), f"RMSE over 3-10 s {calm} rad"
     # No bang-bang limit cycle: the torque moves smoothly between periods (measured
-    # RMS increment 0.8 / 0.4 N m; a chattering loop gives ~40 / 13 N m).
+    # RMS increment 0.6 / 0.3 N m; Table 3's h1, which chatters, gives 9.9 / 3.5 N m).
     assert np.all(rmse(np.diff(tau, axis=0)) < 3.0)
 
 
@@ -88,6 +88,8 @@ def _study() -> None:
         ("td mode, no ff", {"reference.mode": "td", "reference.feedforward": False}),
         ("direct, no ff", {"reference.feedforward": False}),
         ("h1 = Table 3 (kd_dt_max inf)", {"nlsef.kd_dt_max": math.inf}),
+        ("kd_dt_max 1.2", {"nlsef.kd_dt_max": 1.2}),
+        ("kd_dt_max 1.2, rho 1.3", {"nlsef.kd_dt_max": 1.2, "rho": 1.3}),
         ("kd_dt_max 1.6", {"nlsef.kd_dt_max": 1.6}),
         ("kd_dt_max 1.6, rho 1.3", {"nlsef.kd_dt_max": 1.6, "rho": 1.3}),
         ("rho 0.7", {"rho": 0.7}),
@@ -99,10 +101,10 @@ def _study() -> None:
         ("ESO poles at -20 (retuned)", {"eso.b1": 60.0, "eso.b2": 1200.0 * 0.03 ** 0.5,
                                         "eso.b3": 8000.0 * 0.03 ** 0.75}),
     ]
-    for dt in (0.05, 0.001):
+    for dt in ((0.05,) if "--20hz" in sys.argv else (0.05, 0.001)):
         print(f"\ncontrol at {1 / dt:g} Hz; RMSE of qd - q [rad] joint1/joint2; RMS torque step [N m]")
         for name, params in cases:
-            if dt < 0.01 and name.startswith(("substeps", "kd_dt_max 1.6,")):
+            if dt < 0.01 and name.startswith(("substeps", "kd_dt_max 1.6,", "kd_dt_max 1.2")):
                 continue
             if dt < 0.01:
                 params = {**params, "eso.substeps": 1}

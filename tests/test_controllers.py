@@ -541,7 +541,7 @@ def test_every_command_respects_the_rigs_slew_limit(model: ArmModel, name: str) 
     ctrl.reset(np.zeros(2))
     step = model.torque_rate_limit * 0.05
     prev = np.zeros(2)
-    for k in range(40):
+    for k in range(80):
         tau = ctrl.update(np.zeros(2), np.zeros(2), np.array([1.0, -1.0]) * (k > 3), np.zeros(2), np.zeros(2))
         assert np.all(np.abs(tau - prev) <= step + 1e-12), (k, tau, prev)
         prev = tau

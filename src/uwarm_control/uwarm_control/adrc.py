@@ -78,7 +78,7 @@ TABLE3: dict[str, tuple[float, ...]] = {
 }
 # Defaults measured in closed loop (see config/adrc.yaml for the numbers behind them).
 DEFAULT_SUBSTEPS = 10
-DEFAULT_KD_DT_MAX = 1.2
+DEFAULT_KD_DT_MAX = 1.0
 DEFAULT_MODE = "direct"
 DEFAULT_FEEDFORWARD = True
 DEFAULT_VELOCITY = "measured"
