@@ -34,7 +34,8 @@ _STEP_TOLERANCE = 1e-6
 
 def _finite_pair(x: Any, name: str) -> tuple[float, float]:
     try:
-        a, b = (float(v) for v in x)
+        a, b = x
+        a, b = float(a), float(b)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name} must be 2 numbers, got {x!r}") from exc
     if not (math.isfinite(a) and math.isfinite(b)):
@@ -63,6 +64,8 @@ class Plant:
         self.model = model
         self.physics_dt = float(physics_dt)
         self.disturbance: Disturbance = disturbance if disturbance is not None else NoDisturbance()
+        self._aranges: dict[int, np.ndarray] = {}  # step offsets 0..n of a period of n physics steps
+        self._zeros: dict[int, np.ndarray] = {}    # W of a period of n steps without a disturbance
         self.actuators = actuators if actuators is not None else Actuators()
         self.actuators.check_step(model, self.physics_dt)
         self.sensors = sensors if sensors is not None else Sensors()
@@ -112,7 +115,7 @@ class Plant:
 
     def measure(self) -> tuple[np.ndarray, np.ndarray]:
         """(q, dq) as the rig's sensors report them now (what /joint_states publishes)."""
-        return self.sensors.measure(self._steps, self.physics_dt, self._x[:2].copy(), self._x[2:].copy())
+        return self.sensors.measure(self._steps, self.physics_dt, self._x[:2], self._x[2:])  # Sensors copies
 
     @property
     def commanded_torque(self) -> np.ndarray:
@@ -171,41 +174,59 @@ class Plant:
         if n == 0:
             return
 
-        # The disturbance at every stage time of the n steps, in one call: W[2i] at step i's
-        # start, W[2i + 1] at its midpoint (the end of step i is the start of step i + 1).
-        starts = self._t0 + (self._steps + np.arange(n + 1)) * dt
+        W = self._stage_disturbance(n, dt)
+        done = 0
+        try:
+            while done < n:
+                pending = self._pending
+                while pending and pending[0][0] <= self._steps:
+                    self._active = pending.popleft()[1]
+                seg = min(n - done, pending[0][0] - self._steps) if pending else n - done
+                if self.drive_hold.any:  # the drives' own loop: its torque anew at every physics step
+                    self._active = self._held(self._active, dt)
+                    seg = 1
+                progress = self._progress
+                progress[0] = 0
+                a1, a2 = self._active
+                if kn.JIT:  # compiled: no numpy warnings to silence (the Python kernel's floats are numpy's)
+                    k = kn.rk4(*self._k, self._act, self._x, a1, a2, W, 2 * done, self._t0, dt, self._steps, seg,
+                               progress)
+                else:
+                    with np.errstate(all="ignore"):  # a blow-up is reported as an exception, not warnings
+                        k = kn.rk4(*self._k, self._act, self._x, a1, a2, W, 2 * done, self._t0, dt, self._steps,
+                                   seg, progress)
+                self._advance(k, W[2 * (done + k)])
+                done += k
+                if k < seg:
+                    raise FloatingPointError(
+                        f"plant state became non-finite at t = {self.t + dt:.6f} s (last finite "
+                        f"q = {self._x[:2].tolist()}, dq = {self._x[2:].tolist()})")
+        except (ValueError, OverflowError, ZeroDivisionError) as exc:
+            # Pure-Python kernel: math.sin(inf) raises ValueError: a blown-up state, not a bad argument
+            self._advance(int(self._progress[0]), W[2 * (done + int(self._progress[0]))])
+            raise FloatingPointError(f"plant integration failed at t = {self.t:.6f} s: {exc}") from exc
+
+    def _stage_disturbance(self, n: int, dt: float) -> np.ndarray:
+        """The disturbance at every stage time of the next n steps, in one call: row 2i at step i's
+        start, 2i + 1 at its midpoint (the end of step i is the start of step i + 1)."""
+        w = self.disturbance
+        if type(w) is NoDisturbance:  # the same zeros every period (the kernel only reads W)
+            zeros = self._zeros.get(n)
+            if zeros is None:
+                zeros = self._zeros[n] = np.zeros((2 * n + 1, 2))
+            return zeros
+        steps = self._aranges.get(n)
+        if steps is None:
+            steps = self._aranges[n] = np.arange(n + 1)
+        starts = self._t0 + (self._steps + steps) * dt
         times = np.empty(2 * n + 1)
         times[0::2] = starts
         times[1::2] = starts[:-1] + 0.5 * dt
-        sample = getattr(self.disturbance, "sample", None)
-        done = 0
-        # One errstate for both (entering one costs ~1 us, a tenth of the loop's Python per period).
-        with np.errstate(all="ignore"):  # a blow-up is reported as an exception, not warnings
+        sample = getattr(w, "sample", None)
+        with np.errstate(all="ignore"):
             if sample is not None:
-                W = np.ascontiguousarray(sample(times), dtype=float)
-            else:
-                W = np.array([np.asarray(self.disturbance(t), dtype=float) for t in times.tolist()])
-            try:
-                while done < n:
-                    while self._pending and self._pending[0][0] <= self._steps:
-                        self._active = self._pending.popleft()[1]
-                    seg = min(n - done, self._pending[0][0] - self._steps) if self._pending else n - done
-                    if self.drive_hold.any:  # the drives' own loop: its torque anew at every physics step
-                        self._active = self._held(self._active, dt)
-                        seg = 1
-                    self._progress[0] = 0
-                    k = kn.rk4(*self._k, self._act, self._x, self._active[0], self._active[1], W, 2 * done,
-                              self._t0, dt, self._steps, seg, self._progress)
-                    self._advance(k, W[2 * (done + k)])
-                    done += k
-                    if k < seg:
-                        raise FloatingPointError(
-                            f"plant state became non-finite at t = {self.t + dt:.6f} s (last finite "
-                            f"q = {self._x[:2].tolist()}, dq = {self._x[2:].tolist()})")
-            except (ValueError, OverflowError, ZeroDivisionError) as exc:
-                # Pure-Python kernel: math.sin(inf) raises ValueError: a blown-up state, not a bad argument
-                self._advance(int(self._progress[0]), W[2 * (done + int(self._progress[0]))])
-                raise FloatingPointError(f"plant integration failed at t = {self.t:.6f} s: {exc}") from exc
+                return np.ascontiguousarray(sample(times), dtype=float)
+            return np.array([np.asarray(w(t), dtype=float) for t in times.tolist()])
 
     def _held(self, active: tuple[float, float], dt: float) -> tuple[float, float]:
         """``active`` with each held joint's torque replaced by its drive's hold loop's, now."""

@@ -56,6 +56,12 @@ class SensorConfig:
         return cls(**{name.removeprefix("sensors."): value for name, value in v.items()})
 
 
+def _round(x: float) -> float:
+    """``np.round(x)`` on a float: half to even, and the sign of a zero kept (-0.3 gives -0.0)."""
+    r = float(round(x))
+    return r if r != 0.0 else math.copysign(0.0, x)
+
+
 class Sensors:
     """Stateful measurement: remembers the last measured position for the velocity."""
 
@@ -65,23 +71,32 @@ class Sensors:
         self.reset()
 
     def reset(self) -> None:
-        self._last: tuple[int, np.ndarray, np.ndarray] | None = None  # (step, q_meas, dq_meas)
+        self._last: tuple[int, tuple[float, float], tuple[float, float]] | None = None  # (step, q_meas, dq_meas)
 
     def measure(self, step: int, dt: float, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Measured (q, dq) of the true state at plant step ``step`` (time t0 + step dt)."""
         cfg = self.config
         if not cfg.enabled:
             return q.copy(), dq.copy()
-        if self._last is not None and self._last[0] == step:
-            return self._last[1].copy(), self._last[2].copy()
-        qm = q + cfg.position_noise_std * self.rng.standard_normal(2) if cfg.position_noise_std > 0.0 else q.copy()
+        last = self._last
+        if last is not None and last[0] == step:
+            return np.array(last[1]), np.array(last[2])
+        # On Python floats: the same IEEE operations numpy would do elementwise, without a numpy call
+        # per operation on these 2-vectors (a sweep measures once a period, millions of times).
+        q1, q2 = q.tolist()
+        if cfg.position_noise_std > 0.0:
+            n1, n2 = self.rng.standard_normal(2).tolist()
+            q1, q2 = q1 + cfg.position_noise_std * n1, q2 + cfg.position_noise_std * n2
         if cfg.quantize:
-            qm = np.round(qm / cfg.step) * cfg.step
-        if self._last is not None and step > self._last[0]:
-            dqm = (qm - self._last[1]) / ((step - self._last[0]) * dt)
+            s = cfg.step
+            q1, q2 = _round(q1 / s) * s, _round(q2 / s) * s
+        if last is not None and step > last[0]:
+            h = (step - last[0]) * dt
+            d1, d2 = (q1 - last[1][0]) / h, (q2 - last[1][1]) / h
         else:
-            dqm = dq.copy()
+            d1, d2 = dq.tolist()
         if cfg.velocity_noise_std > 0.0:
-            dqm = dqm + cfg.velocity_noise_std * self.rng.standard_normal(2)
-        self._last = (step, qm, dqm)
-        return qm.copy(), dqm.copy()
+            n1, n2 = self.rng.standard_normal(2).tolist()
+            d1, d2 = d1 + cfg.velocity_noise_std * n1, d2 + cfg.velocity_noise_std * n2
+        self._last = (step, (q1, q2), (d1, d2))
+        return np.array((q1, q2)), np.array((d1, d2))
