@@ -315,10 +315,15 @@ class Adrc(Controller):
         v1, v2, ff = self._reference(qd, dqd, ddqd)
         # A joint without a finite measured velocity (the node passes NaN when the
         # JointState has none) falls back to the observer's estimate; counted as the baselines count it.
-        if self.measured_velocity and not np.isfinite(dq).all():
-            self.rejected += 1
-            self.last_rejection = f"dq = {dq.tolist()} is not finite (z2 used)"
-        x2 = np.where(np.isfinite(dq), dq, z2) if self.measured_velocity else z2
+        x2 = z2
+        if self.measured_velocity:
+            finite = np.isfinite(dq)
+            if finite.all():
+                x2 = dq
+            else:
+                self.rejected += 1
+                self.last_rejection = f"dq = {dq.tolist()} is not finite (z2 used)"
+                x2 = np.where(finite, dq, z2)
         u, f = self._virtual(z1, x2, v1, v2, ff, z3)
         U = u - f
         M = self.config.rho * np.asarray(self.model.mass_matrix(q), dtype=float)
@@ -370,9 +375,10 @@ class Adrc(Controller):
         # in effect lagging behind (a delay of a period or more, modelled or not): no news of the last.
         # Zero is always news: a plant that applies nothing (holding, before the arming takes) reports
         # it, and an old command of exactly zero (the first, from rest) must not hide that.
-        if self._M is None or np.array_equal(tau, self.internals.tau):
+        # (a == b).all(), not np.array_equal: the same answer on two (n,) arrays, at a fraction of its cost
+        if self._M is None or (tau == self.internals.tau).all():
             return
-        if tau.any() and any(np.array_equal(tau, old) for old in self._sent):
+        if tau.any() and any((tau == old).all() for old in self._sent):
             return
         self._U_applied = np.linalg.solve(self._M, tau - self._ff)
         self._tau_fed = tau.copy()

@@ -146,13 +146,14 @@ class Controller:
         if not np.all(limit > 0.0):
             raise ConfigError(f"model torque_limit = {limit.tolist()} must be positive")
         self.torque_limit = limit
-        self._floor = -limit  # the saturation's lower bound, not negated again each period
         # The rig's slew limit (arm.torque_rate_limit, enforced again by uwarm_driver): applied
         # here so the torque a law's state sees (ADRC's observer) is the torque the arm gets.
         rate = np.broadcast_to(np.asarray(getattr(model, "torque_rate_limit", np.inf), dtype=float), (n,))
         if not np.all(rate > 0.0):
             raise ConfigError(f"model torque_rate_limit = {rate.tolist()} must be positive")
         self.torque_step = rate * self.dt  # N m per period
+        # the saturation's bounds and the slew's step as floats, for update()'s float arithmetic
+        self._floor_l, self._limit_l, self._step_l = (-limit).tolist(), limit.tolist(), self.torque_step.tolist()
         self.rejected = 0
         self.last_rejection: str | None = None
         self._tau = np.zeros(n)
@@ -212,8 +213,10 @@ class Controller:
             self._blend_k = k + 1
             if weight * float(np.max(np.abs(self._offset))) < _OFFSET_EPS:
                 self._offset = None
-        tau_sat = np.minimum(np.maximum(tau, self._floor), self.torque_limit)
-        tau_sat = np.minimum(np.maximum(tau_sat, self._tau - self.torque_step), self._tau + self.torque_step)
+        # Saturation, then the slew from the last command: on floats, each as np.minimum(np.maximum(x, lo), hi)
+        # (x first, so a NaN stays NaN), without six numpy calls on (n,) arrays every period.
+        bounds = zip(tau.tolist(), self._floor_l, self._limit_l, self._tau.tolist(), self._step_l, strict=True)
+        tau_sat = np.array([min(max(min(max(x, lo), hi), p - d), p + d) for x, lo, hi, p, d in bounds])
         self._applied(tau_sat, tau)
         self._tau = tau_sat
         return tau_sat.copy()
@@ -259,9 +262,11 @@ class Controller:
             for name, x in (("q", q), ("dq", dq), ("qd", qd), ("dqd", dqd), ("ddqd", ddqd)):
                 if x.shape != shape:  # a caller's bug, not a sensor's: no sample to hold over
                     raise ValueError(f"{self.name}: {name} has shape {x.shape}, expected ({n},)")
-        # Every sample of a run passes: one finiteness test of all of them (one numpy call, not
-        # five: the per-period Python is what a closed-loop sweep spends its time on).
-        if np.isfinite(np.concatenate((q, qd, dqd, ddqd, dq) if self.needs_velocity else (q, qd, dqd, ddqd))).all():
+        # Every sample of a run passes: one finiteness test of all of them (no numpy call: the per-period
+        # Python is what a closed-loop sweep spends its time on). A finite sum means every term is finite;
+        # one that is not (a NaN, an infinity, or finite values whose sum overflows) is looked at below.
+        total = sum(q.tolist()) + sum(qd.tolist()) + sum(dqd.tolist()) + sum(ddqd.tolist())
+        if math.isfinite(total + sum(dq.tolist()) if self.needs_velocity else total):
             return None
         for name, x in (("q", q), ("qd", qd), ("dqd", dqd), ("ddqd", ddqd)) + ((("dq", dq),)
                                                                              if self.needs_velocity else ()):

@@ -275,6 +275,7 @@ class LinearEso:
         # Python loop over joints and states.
         self._phi, self._g0, self._g1 = phi, g0[:, None], g1[:, None]
         self._ahead_e, self._ahead_g = e, g  # g[:, i]: the command issued i + 1 periods ago
+        self._ahead_e3, self._ahead_g3 = e[:3].copy(), g[:3].copy()  # the rows ahead() returns
         self.gains = np.array([leso_gains(float(w), self.dt, self.order) for w in self.omega_o])  # (n, order)
         self._lc = self.gains.T.copy()  # (order, n)
         n = self.omega_o.size
@@ -308,7 +309,10 @@ class LinearEso:
 
     def _predict(self, U: ArrayLike) -> FloatArray:
         """The prior ``Phi z + G0 u_new + G1 u_old`` (order, n)."""
-        self.history = [np.broadcast_to(np.asarray(U, dtype=float), self.omega_o.shape).tolist(), *self.history[:-1]]
+        u = np.asarray(U, dtype=float)
+        if u.shape != self.omega_o.shape:
+            u = np.broadcast_to(u, self.omega_o.shape)
+        self.history = [u.tolist(), *self.history[:-1]]
         new, old = self.history[self.lag], self.history[self.lag + 1]
         return self._phi @ self.z + self._g0 * new + self._g1 * old
 
@@ -331,7 +335,7 @@ class LinearEso:
             x = x.copy()
             x[1] = z2
         flight = np.array(self.history[: self._ahead_g.shape[1]])  # (m + 1, n)
-        p = self._ahead_e[:3] @ x + self._ahead_g[:3] @ flight
+        p = self._ahead_e3 @ x + self._ahead_g3 @ flight
         return p[0], p[1], p[2]
 
 

@@ -282,6 +282,18 @@ def stage(P: np.ndarray, R: np.ndarray, KD: np.ndarray, KI: np.ndarray, ACT: np.
 
 
 @_kernel
+def stage_times(t0: float, dt: float, steps0: int, n: int, out: np.ndarray) -> None:
+    """The stage times of n RK4 steps from step ``steps0``, as ``rk4`` computes them: out[2 i] is step
+    i's start, out[2 i + 1] its midpoint, out[2 n] the end (2 n + 1 entries)."""
+    half = 0.5 * dt
+    for i in range(n):
+        t = t0 + (steps0 + i) * dt
+        out[2 * i] = t
+        out[2 * i + 1] = t + half
+    out[2 * n] = t0 + (steps0 + n) * dt
+
+
+@_kernel
 def rk4(P: np.ndarray, R: np.ndarray, KD: np.ndarray, KI: np.ndarray, ACT: np.ndarray,
         x: np.ndarray, cmd1: float, cmd2: float, W: np.ndarray, w0: int,
         t0: float, dt: float, steps0: int, n: int, progress: np.ndarray) -> int:

@@ -64,7 +64,6 @@ class Plant:
         self.model = model
         self.physics_dt = float(physics_dt)
         self.disturbance: Disturbance = disturbance if disturbance is not None else NoDisturbance()
-        self._aranges: dict[int, np.ndarray] = {}  # step offsets 0..n of a period of n physics steps
         self._zeros: dict[int, np.ndarray] = {}    # W of a period of n steps without a disturbance
         self.actuators = actuators if actuators is not None else Actuators()
         self.actuators.check_step(model, self.physics_dt)
@@ -215,13 +214,8 @@ class Plant:
             if zeros is None:
                 zeros = self._zeros[n] = np.zeros((2 * n + 1, 2))
             return zeros
-        steps = self._aranges.get(n)
-        if steps is None:
-            steps = self._aranges[n] = np.arange(n + 1)
-        starts = self._t0 + (self._steps + steps) * dt
         times = np.empty(2 * n + 1)
-        times[0::2] = starts
-        times[1::2] = starts[:-1] + 0.5 * dt
+        kn.stage_times(self._t0, dt, self._steps, n, times)
         sample = getattr(w, "sample", None)
         with np.errstate(all="ignore"):
             if sample is not None:
