@@ -27,6 +27,7 @@ initialization (``integral_laws.Integrating``).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -93,6 +94,7 @@ def sampled_pid_radius(kp: float, ki: float, kd: float, dt: float) -> float:
     return radius(pid_law(kp, ki, kd, dt), dt)
 
 
+@functools.lru_cache(maxsize=1024)  # pure; every PID built checks the same gains on the same plant gains
 def sampled_pid_limit(kp: float, ki: float, kd: float, dt: float) -> str | None:
     """Why the PID loop ``pid_law`` is unstable, or None if stable (all three roots
     of its characteristic cubic inside the unit circle). The message says which gain to lower:

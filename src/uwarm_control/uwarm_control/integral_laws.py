@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 from uwarm_core.config import ConfigError
-from uwarm_core.model import NominalFriction
+from uwarm_core.model import ArmModel, NominalFriction
 from uwarm_core.params import ParamGroup
 
 from .base import RHO, JointLoop, bumpless_tau, pid_law, sampled_pid_limit
@@ -168,10 +168,25 @@ class PidFl(Integrating):
         return v - (ddqd + self.kd * (dqd - dq) + self.kp * (qd - q))
 
 
+_RANGES: dict[tuple[bytes, int, int], list[tuple[float, float]]] = {}  # ArmModel's, by its coefficients
+
+
 def joint_inertia_range(model: Any, n: int = 2, samples: int = 73) -> list[tuple[float, float]]:
     """Per joint, the smallest and largest inertia a torque on it meets, over q2 in [-pi, pi]:
     ``1 / (M^-1)_jj`` (the other joint free) to ``M_jj`` (the other joint held). M depends on
     q2 alone (model.py)."""
+    if type(model) is not ArmModel:
+        return _inertia_range(model, n, samples)
+    # An ArmModel's M is its coefficients': a sweep's thousands of PIDs share a few nominal arms.
+    key = (model.kernel_params.tobytes(), n, samples)
+    if key not in _RANGES:
+        if len(_RANGES) >= 64:
+            _RANGES.clear()
+        _RANGES[key] = _inertia_range(model, n, samples)
+    return list(_RANGES[key])
+
+
+def _inertia_range(model: Any, n: int, samples: int) -> list[tuple[float, float]]:
     lo, hi = [math.inf] * n, [0.0] * n
     for q2 in np.linspace(-math.pi, math.pi, samples):
         m = np.asarray(model.mass_matrix((0.0, q2)), dtype=float)

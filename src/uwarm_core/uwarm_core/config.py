@@ -58,13 +58,30 @@ def load_params(paths: str | Path | Iterable[str | Path], node: str) -> dict[str
     """
     if isinstance(paths, (str, Path)):
         paths = [paths]
-    merged: dict[str, Any] = {}
-    for path in paths:
-        path = Path(path)
+    texts = []
+    for path in map(Path, paths):
         if not path.is_file():
             raise ConfigError(f"params file not found: {path}")
+        texts.append((str(path), path.read_text()))
+    # A sweep loads the same files for each of its thousands of runs: merged once per content of them,
+    # handed out as deep copies (the caller may change its dict).
+    key = (node, tuple(texts))
+    merged = _MERGED.get(key)
+    if merged is None:
+        if len(_MERGED) >= 64:
+            _MERGED.clear()
+        merged = _MERGED[key] = _merge(texts, node)
+    return copy.deepcopy(merged)
+
+
+_MERGED: dict[tuple[Any, ...], dict[str, Any]] = {}
+
+
+def _merge(texts: Iterable[tuple[str, str]], node: str) -> dict[str, Any]:
+    merged: dict[str, Any] = {}
+    for path, text in texts:
         try:
-            doc = _parsed(path.read_text()) or {}
+            doc = _parsed(text) or {}
         except yaml.YAMLError as exc:
             raise ConfigError(f"params file {path} is not valid YAML: {exc}") from exc
         if not isinstance(doc, Mapping):
@@ -76,7 +93,7 @@ def load_params(paths: str | Path | Iterable[str | Path], node: str) -> dict[str
             if not isinstance(body, Mapping) or "ros__parameters" not in body:
                 raise ConfigError(f"params file {path}: section '{section}' needs 'ros__parameters'")
             merged.update(flatten(body["ros__parameters"] or {}))
-    return copy.deepcopy(merged)
+    return merged
 
 
 def range_text(lo: float, hi: float, lo_open: bool = False, hi_open: bool = False) -> str:

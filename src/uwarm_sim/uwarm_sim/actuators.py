@@ -40,6 +40,21 @@ def _pair(key: str, default: tuple[float, float], lo_open: bool, text: str) -> P
     return Param(key, "floats", default, text, lo=0.0, lo_open=lo_open, n=2)
 
 
+_INV_MAX: dict[bytes, float] = {}  # by the model's coefficients: a sweep builds thousands of plants of few arms
+
+
+def _inverse_inertia_bound(model: ArmModel) -> float:
+    """The largest eigenvalue of M^-1 over a fine grid of q2 (M depends on q2 only)."""
+    key = model.kernel_params.tobytes()
+    bound = _INV_MAX.get(key)
+    if bound is None:
+        if len(_INV_MAX) >= 256:
+            _INV_MAX.clear()
+        bound = _INV_MAX[key] = max(1.0 / np.linalg.eigvalsh(model.mass_matrix((0.0, q2)))[0]
+                                    for q2 in np.linspace(-math.pi, math.pi, 181))
+    return bound
+
+
 # The defaults are ideal actuators (a bare Plant); config/arm.yaml holds the real ones.
 ACTUATORS = ParamGroup("actuators (uwarm_sim.actuators)", (
     Param("actuators.models", "strs", ("ideal", "ideal"), "the drives' model names, for messages", n=2),
@@ -102,9 +117,7 @@ class Actuators:
 
     def check_step(self, model: ArmModel, physics_dt: float) -> None:
         """Refuse a friction model too stiff for RK4 at ``physics_dt`` (names the key)."""
-        # M depends on q2 only; the largest eigenvalue of M^-1 over a fine grid of q2.
-        inv_max = max(1.0 / np.linalg.eigvalsh(model.mass_matrix((0.0, q2)))[0]
-                      for q2 in np.linspace(-math.pi, math.pi, 181))
+        inv_max = _inverse_inertia_bound(model)
         for j in range(2):
             slope = self.coulomb_friction[j] / self.friction_velocity_scale[j] + self.viscous_friction[j]
             if slope * inv_max * physics_dt > _MAX_STIFF_STEP:
