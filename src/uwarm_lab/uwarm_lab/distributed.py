@@ -52,6 +52,28 @@ def _call(fn: Callable[..., Any], task: Task) -> Any:
     return fn(**task)
 
 
+def _call_chunk(fn: Callable[..., Any], tasks: Sequence[Task]) -> list[Any]:
+    """Several runs in one dask task (a run is ~0.1 s; a task's own cost, on the scheduler that shares
+    the machine's cores, is not negligible next to it). A run that raises gives None: it is tried again
+    alone, with the retries a single run gets."""
+    _quiet_plant()
+    out: list[Any] = []
+    for task in tasks:
+        try:
+            out.append(fn(**task))
+        except Exception:  # tried again on its own (run_tasks), where its error is recorded
+            out.append(None)
+    return out
+
+
+CHUNK_MAX = 8  # runs per dask task at most: the last chunks still spread over the workers
+
+
+def _chunks(todo: Sequence[int], workers: int) -> list[list[int]]:
+    size = max(1, min(CHUNK_MAX, len(todo) // (8 * max(workers, 1))))
+    return [list(todo[i:i + size]) for i in range(0, len(todo), size)]
+
+
 def _call_one(fn: Callable[[Any], Any], x: Any) -> Any:
     _quiet_plant()
     return fn(x)
@@ -78,8 +100,13 @@ def cluster(scheduler: str | None = None, workers: int | None = None) -> Iterato
     n = workers or os.cpu_count() or 1
     if n < 1:
         raise ConfigError(f"workers = {n}: allowed range [1, inf)")
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, **LOCAL_CLUSTER_OPTIONS,
-                      silence_logs=logging.ERROR) as lc, Client(lc) as client:
+    import dask
+
+    # Workers forked from this process start with its imports (numpy, uwarm, dask: ~1.3 s of a
+    # spawned worker's start here), and a restarted one too: the setting stays while the cluster does.
+    with dask.config.set({"distributed.worker.multiprocessing-method": "fork"}), \
+            LocalCluster(n_workers=n, threads_per_worker=1, processes=True, **LOCAL_CLUSTER_OPTIONS,
+                         silence_logs=logging.ERROR) as lc, Client(lc) as client:
         yield client
 
 
@@ -153,10 +180,26 @@ def run_tasks(fn: Callable[..., Record], tasks: Sequence[Task], *, client: Any =
         else:
             from distributed import as_completed
 
-            # retries: dask runs a task again when its worker died (or it raised) before giving up.
-            futures = client.map(_call, [fn] * len(todo), [tasks[i] for i in todo], pure=False, retries=retries)
-            index = {f.key: i for f, i in zip(futures, todo, strict=True)}
+            chunks = _chunks(todo, sum(client.nthreads().values()))
+            futures = client.map(_call_chunk, [fn] * len(chunks), [[tasks[i] for i in c] for c in chunks], pure=False)
+            members = {f.key: c for f, c in zip(futures, chunks, strict=True)}
+            alone: list[int] = []  # runs of a chunk that raised or lost its worker: each run again, on its own
             for fut in as_completed(futures):
+                chunk = members[fut.key]
+                try:
+                    recs = fut.result()
+                except Exception:  # KilledWorker, pickling: its runs are tried one by one
+                    recs = [None] * len(chunk)
+                for i, rec in zip(chunk, recs, strict=True):
+                    if rec is None:
+                        alone.append(i)
+                    else:
+                        finish(i, rec)
+                fut.release()
+            # retries: dask runs a task again when its worker died (or it raised) before giving up.
+            singles = client.map(_call, [fn] * len(alone), [tasks[i] for i in alone], pure=False, retries=retries)
+            index = {f.key: i for f, i in zip(singles, alone, strict=True)}
+            for fut in as_completed(singles):
                 i = index[fut.key]
                 try:
                     rec = fut.result()
