@@ -14,7 +14,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "uwarm_driv
 
 from support import make_test_plant, wait_until
 from uwarm_driver.adoption import FREE, HOLDING, UNCONFIRMED
-from uwarm_driver.canopen_drive import CanopenConfig, CanopenError, CanopenTransport, next_controlword
+from uwarm_driver.canopen_config import CanopenConfig, CanopenError
+from uwarm_driver.canopen_drive import CanopenTransport
+from uwarm_driver.canopen_startup import next_controlword
 from uwarm_driver.cia402 import STATUSWORD_STATES, state_of
 from uwarm_virtual.can_drives import VirtualCanArm, next_state
 
@@ -153,11 +155,11 @@ def test_bus_off_by_error_frame_and_by_dead_bus(rig):
     # an error frame as SocketCAN reports bus-off (CAN_ERR_BUSOFF in the id)
     other = can.Bus(interface="virtual", channel=channel)
     other.send(can.Message(arbitration_id=0x40, is_error_frame=True, is_extended_id=False, data=bytes(8)))
-    assert _wait(lambda: t._bus_error is not None)
+    assert _wait(lambda: t.monitor.bus_error is not None)
     assert any(e.source == "can" and "bus-off" in e.text for e in t.poll())
     other.shutdown()
     # and the bus itself going away: sending fails, reported as bus-off, no exception escapes
-    t._bus_error = None
+    t.monitor.bus_error = None
     t.network.bus.shutdown()
     t.cycle([0.0, 0.0], enable=True)
     assert any(e.source == "can" and e.kind == "fault" for e in t.poll())

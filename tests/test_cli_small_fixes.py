@@ -110,9 +110,10 @@ def test_missing_config_root_says_which_path(tmp_path: Path, monkeypatch: pytest
 
 
 def test_choice_table_matches_the_nodes() -> None:
-    # the profiles' transports are the driver's built-in ones, every one of them registered
-    assert set(profile.TRANSPORTS) == set(transport.BUILTIN) <= set(transport.available())
     table = profile.parameter_choices()
+    # the driver's transports are its registry's: the built-ins and what packages declare (uwarm_virtual's)
+    assert table[("driver_node", "transport")] == tuple(transport.available())
+    assert set(transport.BUILTIN) | {"virtual_canopen"} <= set(table[("driver_node", "transport")])
     # the registry's names, as the node's declaration has them
     from uwarm_control.adrc_params import ADRC_NODE
 

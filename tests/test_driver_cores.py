@@ -423,3 +423,39 @@ def test_every_process_loads_the_discovery_profile_and_the_suites_profile_agrees
     assert period is not None
     seconds = int(period.findtext("d:sec", "0", ns)) + int(period.findtext("d:nanosec", "0", ns)) / 1e9
     assert 0 < seconds < 3.0, seconds
+
+
+# ----------------------------------------------------------------------------- the driver's lifecycle
+def test_the_driver_lifecycle_names_ros2_controls_states_and_refuses_a_wrong_step():
+    from uwarm_driver.lifecycle import ACTIVE, FINALIZED, INACTIVE, NOT_UP, UNCONFIGURED, Lifecycle, LifecycleError
+
+    life = Lifecycle(grace_s=10.0, now=100.0)
+    assert life.state == UNCONFIGURED and not life.up and life.ready() == (False, NOT_UP)
+    assert life.in_grace and not life.starting  # the grace runs from construction; starting needs the transport
+    with pytest.raises(LifecycleError, match="unconfigured -> active"):
+        life.activate()
+    life.configured()
+    assert life.state == INACTIVE and life.up and life.ready()[0] and life.starting
+    assert life.activate() and life.state == ACTIVE
+    assert not life.grace_over(109.9) and life.grace_over(110.0) and not life.grace_over(111.0)  # said once
+    assert not life.in_grace and not life.starting
+    life.deactivate()
+    assert life.state == INACTIVE and life.up
+    life.finalized()
+    assert life.state == FINALIZED and not life.up
+    with pytest.raises(LifecycleError):
+        life.configured()
+
+
+def test_a_transport_that_did_not_come_up_is_a_fault_that_names_why_and_never_starting():
+    from uwarm_driver.lifecycle import FAULT, Lifecycle
+
+    life = Lifecycle(grace_s=10.0, now=0.0)
+    life.failed("CAN bus socketcan 'can0' is in use by another master")
+    assert life.state == FAULT and not life.up
+    assert life.ready() == (False, "CAN bus socketcan 'can0' is in use by another master")
+    assert not life.activate() and life.state == FAULT  # the cycle runs on, without a transport
+    assert life.in_grace and not life.starting  # a failed start-up does not clear by itself
+    life.deactivate()
+    assert life.state == FAULT
+    assert not Lifecycle(grace_s=0.0, now=0.0).in_grace  # no grace asked: none

@@ -13,7 +13,8 @@ import pytest
 from support import make_test_plant, wait_until
 from uwarm_core.catalog import ARM, CONTINUOUS_TORQUE_NM, COUNTS_PER_REV, PEAK_TORQUE_NM
 from uwarm_core.config import ConfigError
-from uwarm_driver.canopen_drive import CanopenConfig, CanopenError, CanopenTransport
+from uwarm_driver.canopen_config import CanopenConfig, CanopenError
+from uwarm_driver.canopen_drive import CanopenTransport
 from uwarm_driver.serial_link import SerialLink
 from uwarm_driver.transport import DriveLimits, Transport
 from uwarm_virtual.can_drives import VirtualCanArm
@@ -95,30 +96,33 @@ def _pair(eds: str | None = None) -> tuple[VirtualCanArm, CanopenTransport]:
 
 
 def test_the_pdo_mapping_is_the_eds_s_and_a_mapping_without_an_object_is_refused(tmp_path):
+    """A transport is a context manager as well: ``with`` starts it and closes it (the drives disabled,
+    NMT PRE-OPERATIONAL); a start that is refused releases the bus before its error goes on."""
     arm, t = _pair()
     try:
-        t.start()
-        for d in t.drives:  # what the EDS lays out, as the drive now holds it (read back over SDO)
-            d.node.tpdo.read()
-            assert [[hex(v.index) for v in d.node.tpdo[n]] for n in (1, 2)] == [["0x6041", "0x6077"],
-                                                                                 ["0x6064", "0x606c"]]
-        k = arm.syncs
-        t.cycle([3.4, -2.1], enable=True)
-        assert wait_until(lambda: arm.syncs > k, 2.0)
-        t.await_feedback(0.5)
-        assert t.has_feedback
-        assert [r.state for r in t.readings()] == ["OPERATION ENABLED"] * 2
-        t.cycle([3.4, -2.1], enable=False)  # not enabled: the drives hold nothing
-        assert wait_until(lambda: arm.held_torque() == [0.0, 0.0], 2.0)
+        with t:
+            for d in t.drives:  # what the EDS lays out, as the drive now holds it (read back over SDO)
+                d.node.tpdo.read()
+                assert [[hex(v.index) for v in d.node.tpdo[n]] for n in (1, 2)] == [["0x6041", "0x6077"],
+                                                                                     ["0x6064", "0x606c"]]
+            k = arm.syncs
+            t.cycle([3.4, -2.1], enable=True)
+            assert wait_until(lambda: arm.syncs > k, 2.0)
+            t.await_feedback(0.5)
+            assert t.has_feedback
+            assert [r.state for r in t.readings()] == ["OPERATION ENABLED"] * 2
+            t.cycle([3.4, -2.1], enable=False)  # not enabled: the drives hold nothing
+            assert wait_until(lambda: arm.held_torque() == [0.0, 0.0], 2.0)
+        assert t.network.bus is None  # closed
+        assert wait_until(lambda: all(d.node.nmt.state == "PRE-OPERATIONAL" for d in arm.drives), 2.0)
     finally:
-        t.close()
         arm.stop()
     arm, t = _pair(_eds_without_velocity(tmp_path))
     try:
-        with pytest.raises(CanopenError, match=r"lacks TPDO object\(s\) \['0x606C'\]"):
-            t.start()
+        with pytest.raises(CanopenError, match=r"lacks TPDO object\(s\) \['0x606C'\]"), t:
+            pytest.fail("a refused start runs no body")
+        assert t.network.bus is None  # released
     finally:
-        t.close()
         arm.stop()
 
 

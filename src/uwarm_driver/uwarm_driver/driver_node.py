@@ -18,8 +18,11 @@ feedback of that cycle -> ``/joint_states``. At start-up, drives the transport f
 (a driver killed or stopped while they held: uwarm_driver.adoption) are adopted: the plant starts in
 HOLDING (``Engagement.adopt``, its own hold timeout) and goes on commanding the hold; a hold it
 cannot confirm is not adopted, and says why (the engagement's reason, ``adoption`` on /diagnostics).
-Wall clock always: the rig has no
-sim time. The cycle and the commands run on a thread of their own (uwarm_ros.control_thread);
+The hardware's lifecycle (unconfigured,
+inactive, active, fault: uwarm_driver.lifecycle) is one state object: the transport is held as a
+context manager from the start to the node's destruction; one that does not come up leaves the node
+running in FAULT, refusing arming with the reason. Wall clock always: the rig has no sim time.
+The cycle and the commands run on a thread of their own (uwarm_ros.control_thread);
 the services run on the executor, under the thread's lock. Health on ``/diagnostics``: the
 cycle's rate, jitter, deadline misses (a cycle longer than a period, or a late one) and its
 time from start to feedback published (latency), next to arming and faults.
@@ -27,6 +30,7 @@ time from start to feedback published (latency), next to arming and faults.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from typing import Any
@@ -60,6 +64,7 @@ from uwarm_msgs.msg import ActuatorStatus, JointTorqueCommand
 from .adoption import UNCONFIRMED, Found
 from .driver_params import DRIVER_OWN, driver_node_params
 from .hosted import HostedLoop, hosted_loop
+from .lifecycle import Lifecycle
 from .limits import CommandFilter, inside_pose, limits_from_params, outside
 from .transport import DriveLimits, make_transport
 
@@ -90,8 +95,8 @@ class DriverNode(Node):
         self.engagement = Engagement.from_params(self.period, p)
         self.cycle_clock = CycleClock(self.period)
         self.transport = make_transport(p, DriveLimits(self.period, rated, tuple(self.limits.torque)))
-        self.ready = False
-        self.start_error = ""
+        self.life = Lifecycle(DRIVER_OWN["startup_grace_s"].read(p), time.monotonic())
+        self.hardware = contextlib.ExitStack()  # the transport's ``with``, open from its start to destroy_node
         self.found: Found | None = None  # what the transport found the drives doing at start-up, once known
         self.warnings: dict[str, str] = {}
         self.pub_state = self.create_publisher(JointState, JOINT_STATES, PUBLISH_QOS)
@@ -103,12 +108,10 @@ class DriverNode(Node):
                                  on_ready=lambda: self.diag.publish())  # uwarm arm waits for it
         else:
             self.control.subscribe(JointTorqueCommand, JOINT_COMMAND, STATE_QOS, self.on_command, publisher_gid=True)
-        self.grace_s = DRIVER_OWN["startup_grace_s"].read(p)
-        self.grace_end: float | None = time.monotonic() + self.grace_s if self.grace_s > 0 else None
         self.plant_if = EngagementServer(self, self.engagement, self.control.lock, self.transport.name,
                                          self.cycle_clock,
-                                         ready=lambda: (self.ready, self.start_error or "transport not up"),
-                                         reset_faults=self.reset_faults, starting=self.starting,
+                                         ready=self.life.ready, reset_faults=self.reset_faults,
+                                         starting=lambda: self.life.starting,
                                          outside=self.outside_limits,
                                          commands=None if composed else JOINT_COMMAND)  # one writer (uwarm_core.writer)
         for name, service in self.transport.services().items():  # virtual hardware's fault injection
@@ -117,26 +120,28 @@ class DriverNode(Node):
         publish_robot_description(self, ArmParams.from_params(p), JointLimits(
             effort=self.limits.torque, lower=self.limits.position_min, upper=self.limits.position_max))
         try:
-            self.transport.start()
-            self.ready = True
-            self.adopt()  # known at once over CAN; RS232: at the box's first answer (tick)
+            self.hardware.enter_context(self.transport)
         except Exception as exc:  # a rig that does not come up is a fault, not a crash
-            self.start_error = str(exc)
+            self.life.failed(str(exc))
             self.engagement.fault("driver", 0, f"start-up failed: {exc}")
             self.plant_if.publish()
             self.get_logger().error(f"transport start-up failed: {exc}")
+        else:
+            self.life.configured()
+            self.adopt()  # known at once over CAN; RS232: at the box's first answer (tick)
         self.loop = LoopStats(self.period)  # latency: the cycle, start -> feedback published
         self.rt = apply_realtime_options(p)
         runner = self.composed.runner if self.composed is not None else None
         self.diag = DiagnosticsPublisher(self, self.loop, hardware_id=self.transport.name, options=self.rt.applied,
                                          extra=lambda: {"commands_refused": self.filter.refused,
                                                         "adoption": str(self.found) if self.found else
-                                                        "looking" if self.ready else "none: the transport is not up",
+                                                        "looking" if self.life.up else "none: the transport is not up",
                                                         **self.plant_if.values(), **self.transport.health(),
                                                         **(runner.status() if runner is not None else {})},
                                          level=self.diagnostic_level,
                                          controller_stats=runner.stats if runner is not None else None)
         self.control.every(self.period, self.tick)
+        self.life.activate()
         self.get_logger().info(f"{self.transport.name} driver at {rate:g} Hz"
                                + (f", composed with controller '{runner.controller.name}'" if runner else "")
                                + ", disarmed: call /plant/arm to apply torque"
@@ -210,11 +215,6 @@ class DriverNode(Node):
             return ["no joint position read yet: the position limits cannot be checked"], None
         return outside(self.limits, self.last_q, self.joints), inside_pose(self.limits, self.last_q)
 
-    def starting(self) -> bool:
-        """In the start-up grace with the transport up: a fault now may clear by itself (a failed
-        start-up does not: nothing retries it)."""
-        return self.grace_end is not None and self.ready
-
     def _cleared(self) -> None:
         """Every fault is gone: /diagnostics says the last error is history, not news."""
         if not self.engagement.faults:
@@ -223,15 +223,15 @@ class DriverNode(Node):
     def _say_fault(self, text: str) -> None:
         """A fault in the start-up grace (the hardware, or the virtual hardware, still coming up) is a
         WARN: a clean start logs no ERROR. It is a fault all the same: arming is refused meanwhile."""
-        if self.grace_end is not None:
-            self.get_logger().warning(f"{text} (start-up: waiting up to {self.grace_s:g} s for the hardware)")
+        if self.life.in_grace:
+            self.get_logger().warning(f"{text} (start-up: waiting up to {self.life.grace_s:g} s for the hardware)")
         else:
             self.get_logger().error(text)
 
     def reset_faults(self) -> tuple[bool, str]:
         """/plant/reset_faults: the transport's fault reset, then clear what it says is gone."""
-        if not self.ready:
-            return False, f"fault reset failed: the transport is not up ({self.start_error})"
+        if not self.life.up:
+            return False, f"fault reset failed: the transport is not up ({self.life.error})"
         try:
             self.transport.reset_faults()
         except Exception as exc:  # report, keep the fault
@@ -248,7 +248,7 @@ class DriverNode(Node):
     def tick(self) -> None:
         t0 = time.perf_counter()
         self.cycle_clock.tick()
-        if self.ready:
+        if self.life.up:
             for ev in self.transport.poll():
                 if ev.kind == "fault":
                     self.loop.error(f"{ev.source}: {ev.text}")
@@ -261,24 +261,23 @@ class DriverNode(Node):
                     self.engagement.clear_fault(ev.source)
                     self._cleared()
                     self.get_logger().info(f"{ev.source}: {ev.text}: fault cleared, still disarmed")
-        if self.grace_end is not None and time.monotonic() >= self.grace_end:
-            self.grace_end = None
-            if self.engagement.faults:  # the hardware did not come up in the grace time: now it is an error
-                self.get_logger().error("still faulted after the start-up grace of "
-                                        f"{self.grace_s:g} s: " + "; ".join(str(f) for f in self.engagement.faults))
+        # the hardware did not come up in the grace time: now it is an error
+        if self.life.grace_over(time.monotonic()) and self.engagement.faults:
+            self.get_logger().error(f"still faulted after the start-up grace of {self.life.grace_s:g} s: "
+                                    + "; ".join(str(f) for f in self.engagement.faults))
         tripped = self.engagement.check(self.cycle_clock())
         if tripped is not None:
             self.get_logger().warning(tripped)
         if self.composed is not None:
             self.composed.follow()  # an arming is answered at once, from the last state, this cycle
         self.plant_if.publish()  # only when the engagement changed
-        readings = self.transport.readings() if self.ready else []
+        readings = self.transport.readings() if self.life.up else []
         q = [r.position for r in readings] if readings else None
         res = self.filter.step(self.engagement.armed, q)
         for e in res.events:
             if (text := self.limit_log.say(e, time.monotonic())) is not None:
                 self.get_logger().warning(text)
-        if self.ready:
+        if self.life.up:
             self.transport.cycle(res.torque, enable=self.engagement.armed, hold=self.engagement.holding)
             self.transport.await_feedback(0.5 * self.period)
             received = time.perf_counter()
@@ -340,15 +339,16 @@ class DriverNode(Node):
         watch) and says so before the transport stops."""
         with self.control.lock:
             self.engagement.disarm(f"{self.get_name()} stopping", self.cycle_clock())
-            if self.ready and self.engagement.holding:
+            if self.life.up and self.engagement.holding:
                 self.transport.cycle([0.0] * len(self.joints), enable=False, hold=True)
             self.plant_if.publish()
 
     def destroy_node(self) -> None:
         try:
             self.control.stop()  # no cycle runs while the transport stops
-            if self.ready:
-                self.transport.close()
+            self.life.deactivate()
+            self.hardware.close()  # the transport's ``with`` ends: closed if it was up
+            self.life.finalized()
         finally:
             super().destroy_node()
 

@@ -12,18 +12,22 @@ The driver's cycle, whatever the wire: ``poll()`` (faults, warnings, clears sinc
 answer), ``readings()``. Around it: ``start``, ``found`` (whether the drives were found holding the
 arm at start-up, before anything was commanded that would end a hold: uwarm_driver.adoption) and
 ``release`` (let such a hold go), ``reset_faults`` / ``faults_gone``, ``health`` (counters for
-/diagnostics), ``services`` (extra Trigger services, e.g. a virtual fault), ``close``.
+/diagnostics), ``services`` (extra Trigger services, e.g. a virtual fault), ``close``. A transport
+is a context manager: ``with transport:`` starts it and closes it at the end (driver_node holds it
+so from its start to its destruction; where it is in between: uwarm_driver.lifecycle).
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from functools import cache
 from importlib.metadata import entry_points
-from typing import Any, ClassVar
+from types import TracebackType
+from typing import Any, ClassVar, Self
 
 from uwarm_core.config import ConfigError, get_str
 from uwarm_core.params import ParamGroup
@@ -139,6 +143,20 @@ class Transport(ABC):
     def close(self) -> None:
         """Leave the drives safe and release the wire: after a hold, holding under their own watch (the
         drives' heartbeat consumer, the box's watchdog); else zero torque, disabled."""
+
+    def __enter__(self) -> Self:
+        """``start``; one that fails releases what it had opened (``close``) before the error goes on."""
+        try:
+            self.start()
+        except BaseException:
+            with contextlib.suppress(Exception):  # the start-up's error is the one to report
+                self.close()
+            raise
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
 
 
 BUILTIN = {"canopen": "uwarm_driver.canopen_drive:CanopenTransport",

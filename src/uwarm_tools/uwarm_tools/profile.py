@@ -39,7 +39,8 @@ from typing import Any
 import yaml
 from uwarm_core.config import ConfigError, load_params, load_yaml
 from uwarm_core.paths import config_dir, runtime_dir
-from uwarm_driver.transport import BUILTIN
+
+from uwarm_driver import transport
 
 _VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
 _NODE_KEYS = {"name", "package", "executable", "params", "parameters", "remaps", "required", "nice",
@@ -55,20 +56,20 @@ class ProfileError(ValueError):
 
 # Inline node parameters with a closed set of values, checked before anything starts: a bad
 # --arg must not reach a node that dies after the recorder has made the run's directory.
-# The declared nodes' choices come from their declarations (uwarm_tools.paramdocs); the profiles'
-# transports are the driver's built-in ones (virtual_hw_node plays either).
-TRANSPORTS = tuple(BUILTIN)
+# The declared nodes' choices come from their declarations (uwarm_tools.paramdocs); the driver's
+# transports from its registry (uwarm_driver.transport: the built-ins and every package's entry points).
 
 
 def parameter_choices() -> dict[tuple[str, str], tuple[str, ...]]:
-    """(executable, parameter) -> its allowed values; the controllers from uwarm_control's registry."""
+    """(executable, parameter) -> its allowed values; the controllers from uwarm_control's registry, the
+    driver's transports from uwarm_driver's."""
     from uwarm_control import registry
 
     from .paramdocs import declared_nodes
 
     table = {(node.node, p.name): p.choices for node in declared_nodes() for p in node.params if p.choices}
     return {**table, ("adrc_node", "controller"): registry.names(), ("driver_node", "controller"): registry.names(),
-            ("driver_node", "transport"): TRANSPORTS}
+            ("driver_node", "transport"): tuple(transport.available())}
 
 
 def declared_params() -> dict[tuple[str, str], Any]:

@@ -31,7 +31,7 @@ virtual_hw_node's process). What each node does, as an FHA-C integrated drive wo
   DISABLED, torque off), EMCY 0x8130. Held so, it has no timeout of its own (CiA 402 has none):
   it holds until a master commands it, and, as CiA 402 has it, enable operation from any master
   ends the hold (transition 16). So the driver never sends enable operation to a drive that
-  stopped by itself unless an arming asks for it (uwarm_driver.canopen_drive), and a restarted
+  stopped by itself unless an arming asks for it (uwarm_driver.canopen_cycle), and a restarted
   driver that finds the drives so adopts their hold (uwarm_driver.adoption).
 - Faults on request (``inject_fault``): FAULT state, 0x603F, EMCY; ``stop_heartbeat``.
 """
@@ -50,7 +50,7 @@ import canopen
 from canopen.nmt import NMT_COMMANDS as NMT
 from uwarm_core.paths import package_file
 from uwarm_driver.canbus import open_bus
-from uwarm_driver.canopen_drive import EDS
+from uwarm_driver.canopen_config import EDS
 from uwarm_driver.cia402 import OPERATION_ENABLED, statusword_of
 from uwarm_sim.plant import Plant
 

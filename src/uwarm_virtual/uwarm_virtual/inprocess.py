@@ -16,6 +16,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from uwarm_driver.canopen_config import CanopenConfig
 from uwarm_driver.canopen_drive import CanopenTransport
 from uwarm_driver.transport import DriveLimits, Service
 from uwarm_sim.plant import warm_up
@@ -32,7 +33,7 @@ class VirtualCanopenTransport(CanopenTransport):
     extra_params = (VIRTUAL,)
 
     def __init__(self, params: Mapping[str, Any], limits: DriveLimits, on_event: EventSink | None = None) -> None:
-        cfg = CanopenTransport.config_from_params({**params, "canopen.interface": "virtual"}, limits)
+        cfg = CanopenConfig.from_params({**params, "canopen.interface": "virtual"}, limits)
         cfg.channel = f"{cfg.channel}-{id(cfg)}"  # python-can's virtual bus is per process: make it private
         super().__init__(cfg)
         self.fault_code = VIRTUAL["canopen.virtual_fault_code"].read(params)
