@@ -20,7 +20,7 @@ from mcap_ros2._dynamic import serialize_dynamic
 from support import PYTHON_PACKAGES
 from uwarm_tools.bag import BagWriter, cdr, msgdefs
 from uwarm_tools.report import compute_report, main, write_report
-from uwarm_tools.report.runs import ReportError
+from uwarm_tools.report.columns import ReportError
 
 ROOT = Path(__file__).resolve().parents[1]
 JS = "sensor_msgs/msg/JointState"

@@ -14,10 +14,12 @@ import uuid
 import pytest
 import serial
 from uwarm_core.host_locks import ResourceBusyError
-from uwarm_driver.canbus import CanBusError, _explain, open_bus, socketcan_problem
+from uwarm_driver.canbus import CanBusError, open_bus, socketcan_problem
 from uwarm_driver.serial_link import SerialConfig, SerialLink
 from uwarm_driver.serial_port import PortBusyError, explain
 from uwarm_virtual.virtual_hw_node import claim_endpoint
+
+from uwarm_driver import canbus
 
 RATED = (6.8, 4.2)
 HOLDER = """
@@ -110,6 +112,6 @@ def test_a_missing_can_interface_names_it_and_what_to_check(tmp_path):
     absent = socketcan_problem("can2", tmp_path)
     assert absent is not None and "no CAN interface 'can2'" in absent and "['can0', 'can1']" in absent
     assert socketcan_problem("can1", tmp_path) is None
-    # What used to be all there was to read: python-can's bare errno 97 on a kernel without SocketCAN.
-    bare = _explain("socketcan", "can0", OSError(errno.EAFNOSUPPORT, "Address family not supported by protocol"))
+    # python-can's own error on a kernel without SocketCAN is a bare errno 97: it gets a cause and a fix.
+    bare = canbus.explain("socketcan", "can0", OSError(errno.EAFNOSUPPORT, "Address family not supported by protocol"))
     assert "CAN bus socketcan 'can0'" in str(bare) and "no SocketCAN" in str(bare) and "modprobe can_raw" in str(bare)

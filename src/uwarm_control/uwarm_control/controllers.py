@@ -47,7 +47,6 @@ from .base import BUMPLESS_TAU, COMMAND_DELAY, RHO, Controller
 from .descriptor import ControllerDescriptor
 
 SHARED = ParamGroup("every controller (uwarm_control.base)", (RHO, RATE, BUMPLESS_TAU, COMMAND_DELAY))
-SHARED_KEYS = SHARED.names
 NODE = "adrc_node"  # adrc_node hosts every controller: the files' section
 
 

@@ -79,7 +79,7 @@ def socketcan_problem(channel: str, sys_net: Path = SYS_NET) -> str | None:
     return None
 
 
-def _explain(interface: str, channel: str, exc: BaseException) -> CanBusError:
+def explain(interface: str, channel: str, exc: BaseException) -> CanBusError:
     where = f"CAN bus {interface} {channel!r}"
     code = getattr(exc, "errno", None)
     if interface == SOCKETCAN and code == errno.EAFNOSUPPORT:
@@ -105,7 +105,7 @@ def open_bus(interface: str, channel: str, bitrate: int | None = None) -> can.Bu
         try:
             return can.Bus(interface=interface, channel=channel, **({"bitrate": bitrate} if bitrate else {}))
         except (OSError, can.CanError, ValueError) as exc:
-            raise _explain(interface, channel, exc) from exc
+            raise explain(interface, channel, exc) from exc
     if _is_address(channel):  # python-can's own meaning: a group, its default port and hop limit
         return can.Bus(interface=interface, channel=channel)
     group, port = udp_multicast_endpoint(channel)

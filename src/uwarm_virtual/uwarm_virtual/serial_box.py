@@ -177,10 +177,6 @@ class VirtualSerialBox:
         self._master = self._slave = None
         self._clear_wire()
 
-    @property
-    def plugged(self) -> bool:
-        return self._master is not None
-
     # ---- running ---------------------------------------------------------------------------------
     def start(self) -> VirtualSerialBox:
         self.plug()

@@ -140,9 +140,6 @@ class JointSpacePlanner:
         self._sweep = np.array((kinematics.l1 + kinematics.l2, kinematics.l2))
 
     # ------------------------------------------------------------------ validity
-    def config_free(self, q: np.ndarray) -> bool:
-        return bool(self.kin.within_limits(q)) and not self.checker.collides(np.asarray(q, dtype=float))
-
     def edge_configs(self, qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
         """The configurations an edge check visits (both ends included)."""
         dq = qb - qa

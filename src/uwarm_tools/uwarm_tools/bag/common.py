@@ -26,15 +26,15 @@ _LIVELINESS = {
     0: "system_default", 1: "automatic", 2: "manual_by_node", 3: "manual_by_topic", 4: "unknown",
     5: "best_available",
 }
-_POLICIES = {
+POLICIES = {
     "history": _HISTORY,
     "reliability": _RELIABILITY,
     "durability": _DURABILITY,
     "liveliness": _LIVELINESS,
 }
-_DURATIONS = ("deadline", "lifespan", "liveliness_lease_duration")
+DURATIONS = ("deadline", "lifespan", "liveliness_lease_duration")
 # rmw_qos_profile_default, the profile rosbag2 assumes for missing fields.
-_QOS_DEFAULTS: dict[str, Any] = {
+QOS_DEFAULTS: dict[str, Any] = {
     "history": "keep_last",
     "depth": 10,
     "reliability": "reliable",
@@ -46,8 +46,8 @@ _QOS_DEFAULTS: dict[str, Any] = {
     "avoid_ros_namespace_conventions": False,
 }
 
-_OPCODE_NAMES = {int(op): op.name.title().replace("_", "") for op in Opcode}
-_SPLIT_NAME = re.compile(r"^(?P<stem>.+)_(?P<index>\d+)\.mcap$")
+OPCODE_NAMES = {int(op): op.name.title().replace("_", "") for op in Opcode}
+SPLIT_NAME = re.compile(r"^(?P<stem>.+)_(?P<index>\d+)\.mcap$")
 
 
 class BagError(Exception):

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .common import _SPLIT_NAME
+from .common import SPLIT_NAME
 
 GAP_RECORD = "uwarm_recording_gap"  # the MCAP Metadata record's name
 GAP_CUSTOM_DATA = "recording_gap"  # the rosbag2 custom_data key (the same, as JSON)
@@ -29,7 +29,7 @@ def part_index(base: Path, file: Path) -> int | None:
     ``<run>_<i>.mcap``; None for any other file."""
     if file.name == base.name:
         return 0
-    m = _SPLIT_NAME.match(file.name)
+    m = SPLIT_NAME.match(file.name)
     return int(m.group("index")) if m and m.group("stem") == base.stem else None
 
 

@@ -8,7 +8,7 @@ from typing import Any
 
 import yaml
 
-from .common import _DURATIONS, _POLICIES, _QOS_DEFAULTS, BagError
+from .common import DURATIONS, POLICIES, QOS_DEFAULTS, BagError
 
 
 def _duration(value: Any, key: str) -> dict[str, int]:
@@ -26,15 +26,15 @@ def normalize_qos(qos: Mapping[str, Any]) -> dict[str, Any]:
     Policies may be given as v9 names (``"best_effort"``), upper-case enum names, or rmw enum
     integers; durations as ``{sec, nsec}``, integer nanoseconds or float seconds.
     """
-    unknown = set(qos) - set(_QOS_DEFAULTS)
+    unknown = set(qos) - set(QOS_DEFAULTS)
     if unknown:
         raise BagError(f"unknown QoS keys: {sorted(unknown)}")
-    merged = {**_QOS_DEFAULTS, **qos}
+    merged = {**QOS_DEFAULTS, **qos}
     out: dict[str, Any] = {}
-    for key in _QOS_DEFAULTS:  # rosbag2's key order
+    for key in QOS_DEFAULTS:  # rosbag2's key order
         value = merged[key]
-        if key in _POLICIES:
-            names = _POLICIES[key]
+        if key in POLICIES:
+            names = POLICIES[key]
             if isinstance(value, int) and not isinstance(value, bool):
                 if value not in names:
                     raise BagError(f"QoS {key}: unknown enum value {value}")
@@ -43,7 +43,7 @@ def normalize_qos(qos: Mapping[str, Any]) -> dict[str, Any]:
                 value = value.lower()
             else:
                 raise BagError(f"QoS {key}: {value!r} is not one of {sorted(names.values())}")
-        elif key in _DURATIONS:
+        elif key in DURATIONS:
             value = _duration(value, key)
         elif key == "depth":
             value = int(value)
@@ -60,7 +60,7 @@ class _Dumper(yaml.SafeDumper):
         super().increase_indent(flow, False)
 
 
-def _dump(data: Any) -> str:
+def dump_yaml(data: Any) -> str:
     return yaml.dump(data, Dumper=_Dumper, sort_keys=False, default_flow_style=False)
 
 
@@ -68,7 +68,7 @@ def qos_yaml(profiles: Sequence[Mapping[str, Any]]) -> str:
     """The ``offered_qos_profiles`` channel metadata string (``serialize_rclcpp_qos_vector``)."""
     if not profiles:
         return "[]"  # what YAML::Dump gives for an empty sequence
-    return _dump([normalize_qos(p) for p in profiles]).rstrip("\n")
+    return dump_yaml([normalize_qos(p) for p in profiles]).rstrip("\n")
 
 
 def parse_qos_yaml(text: str) -> list[dict[str, Any]]:

@@ -17,12 +17,12 @@ from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
 
-from .common import _OPCODE_NAMES, _SPLIT_NAME, MCAP_MAGIC, BagDamageError, BagError, BagMessage, RawMessage
+from .common import MCAP_MAGIC, OPCODE_NAMES, SPLIT_NAME, BagDamageError, BagError, BagMessage, RawMessage
 
 _RECORD_HEAD = struct.Struct("<BQ")
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 _CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, uncompressed crc, len(compression)
-_MSG_OP = int(Opcode.MESSAGE)
+MSG_OP = int(Opcode.MESSAGE)
 _SCHEMA_OP = int(Opcode.SCHEMA)
 _CHANNEL_OP = int(Opcode.CHANNEL)
 _CHUNK_OP = int(Opcode.CHUNK)
@@ -32,7 +32,7 @@ Progress = Callable[[int], None]  # called with the number of bytes just consume
 
 
 def _op_name(opcode: int) -> str:
-    return _OPCODE_NAMES.get(opcode, f"unknown(0x{opcode:02x})")
+    return OPCODE_NAMES.get(opcode, f"unknown(0x{opcode:02x})")
 
 
 def _parse(opcode: int, body: bytes | memoryview) -> Any:
@@ -94,15 +94,15 @@ def _chunk_records(body: bytes) -> list[tuple[int, Any]]:
         pos = start + length
         if pos > end:
             raise ValueError(f"{_op_name(opcode)} record inside the chunk overruns it")
-        if opcode == _MSG_OP:
+        if opcode == MSG_OP:
             channel_id, seq, log_time, publish_time = msg.unpack_from(data, start)
-            out.append((_MSG_OP, (channel_id, log_time, publish_time, data[start + 22:pos], seq)))
+            out.append((MSG_OP, (channel_id, log_time, publish_time, data[start + 22:pos], seq)))
         elif opcode in (_SCHEMA_OP, _CHANNEL_OP):
             out.append((opcode, _parse(opcode, data[start:pos])))
     return out
 
 
-def _scan(
+def scan_records(
     path: Path, recover: bool, damage: list[BagDamageError] | None, progress: Progress | None
 ) -> Iterator[tuple[int, int, Any]]:
     """(byte offset, opcode, record) in file order; messages as (channel, log, publish, data, sequence).
@@ -161,7 +161,7 @@ def _scan(
                 if opcode == _CHUNK_OP:
                     inner: list[tuple[int, Any]] | None = _chunk_records(body)
                     record = None
-                elif opcode == _MSG_OP:
+                elif opcode == MSG_OP:
                     channel_id, seq, log_time, publish_time = _MESSAGE_HEAD.unpack_from(body, 0)
                     inner, record = None, (channel_id, log_time, publish_time, body[22:], seq)
                 else:
@@ -242,7 +242,7 @@ def bag_files(path: str | os.PathLike[str]) -> list[Path]:
         raise BagError(f"{path}: no .mcap files in this directory")
 
     def key(p: Path) -> tuple[str, int, str]:
-        m = _SPLIT_NAME.match(p.name)
+        m = SPLIT_NAME.match(p.name)
         return (m.group("stem"), int(m.group("index")), p.name) if m else (p.stem, -1, p.name)
 
     return sorted(found, key=key)
@@ -262,8 +262,8 @@ def iter_records(
     the offset and record kind when the file is truncated or a record does not parse (after
     yielding everything before), or with ``recover`` notes it in ``damage``.
     """
-    for offset, opcode, rec in _scan(Path(path), recover, damage, None):
-        if opcode == _MSG_OP:
+    for offset, opcode, rec in scan_records(Path(path), recover, damage, None):
+        if opcode == MSG_OP:
             channel_id, log_time, publish_time, data, seq = rec
             yield offset, Message(channel_id=channel_id, log_time=log_time, data=data,
                                   publish_time=publish_time, sequence=seq)
@@ -284,15 +284,15 @@ def iter_raw(
 
     ``path`` is a .mcap file or a bag directory (split files are read in order). Damage raises
     :class:`BagDamageError` after every message before it was yielded; ``recover=True`` goes on
-    (see :func:`_scan`) and appends the errors to ``damage`` instead. ``metadata`` receives each
+    (see :func:`scan_records`) and appends the errors to ``damage`` instead. ``metadata`` receives each
     file's Metadata records as they come (a recording gap's, the rosbag2 one), read in the same pass.
     """
     wanted = set(topics) if topics is not None else None
     for file in bag_files(path):
         schemas: dict[int, Schema] = {}
         channels: dict[int, tuple[Channel, Schema | None, str, bool]] = {}
-        for offset, opcode, rec in _scan(file, recover, damage, progress):
-            if opcode == _MSG_OP:
+        for offset, opcode, rec in scan_records(file, recover, damage, progress):
+            if opcode == MSG_OP:
                 entry = channels.get(rec[0])
                 if entry is None:
                     err = BagDamageError(file, offset, "corrupt",

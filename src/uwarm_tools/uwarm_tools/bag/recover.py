@@ -3,7 +3,7 @@
 A recorder killed by ``kill -9`` or a power cut leaves its file without a summary, index or
 footer (and its directory without metadata.yaml): our reader's recover mode reads it up to the
 damage, but mcap's own reader, rosbags and ``ros2 bag`` refuse it. Recovery reads each file with
-that same scanner (:func:`uwarm_tools.bag.reader._scan`, recover mode: a truncated tail ends the
+that same scanner (:func:`uwarm_tools.bag.reader.scan_records`, recover mode: a truncated tail ends the
 file, a chunk that is corrupt but framed is skipped) and writes what it read through the mcap
 package's Writer in the recorder's configuration (:func:`uwarm_tools.bag.writer.open_mcap_writer`):
 
@@ -33,8 +33,8 @@ import yaml
 from mcap.records import Attachment, Channel, Header, Metadata, Schema
 
 from .common import COMPRESSIONS, LIBRARY, MCAP_MAGIC, ROS_DISTRO, BagDamageError, BagError
-from .qos import _dump, parse_qos_yaml
-from .reader import _MSG_OP, _scan, bag_files, chunk_compressions
+from .qos import dump_yaml, parse_qos_yaml
+from .reader import MSG_OP, bag_files, chunk_compressions, scan_records
 from .writer import CHUNK_SIZE, file_stats, open_mcap_writer, rosbag2_metadata, write_metadata_yaml
 
 RECOVERED_BY = "uwarm bag recover"
@@ -139,7 +139,7 @@ def _copy_records(src: Path, writer: Any, records: Iterable[tuple[int, int, Any]
     channels: dict[int, tuple[int, str]] = {}  # source channel id -> (output id, topic)
     had_rosbag2 = False
     for offset, opcode, r in records:
-        if opcode == _MSG_OP:
+        if opcode == MSG_OP:
             entry = channels.get(r[0])
             if entry is None:  # as iter_raw: the file's readable part ends here
                 rec.damage.append(BagDamageError(src, offset, "corrupt",
@@ -184,7 +184,7 @@ def _recover_file(src: Path, dst: Path, compression: str | None, chunk_size: int
     comp = compression or _source_compression(src)
     rec = FileRecovery(src, dst, src.stat().st_size, comp,
                        records={"schemas": 0, "channels": 0, "metadata": 0, "attachments": 0})
-    records = _scan(src, True, rec.damage, None)
+    records = scan_records(src, True, rec.damage, None)
     first = next(records, None)
     profile = "ros2"
     if first is not None and isinstance(first[2], Header):  # the Header goes first: it is the writer's start
@@ -206,7 +206,7 @@ def _recover_file(src: Path, dst: Path, compression: str | None, chunk_size: int
                 bag.custom_data.update(recovered_by=RECOVERED_BY,
                                        recovered_damage=rec.damage[0].detail if rec.damage else "none")
                 current = file_stats(dst.name, rec.start_ns, rec.end_ns, rec.message_count)
-                writer.add_metadata("rosbag2", {"serialized_metadata": _dump(bag.metadata(current))})
+                writer.add_metadata("rosbag2", {"serialized_metadata": dump_yaml(bag.metadata(current))})
                 rec.wrote_rosbag2 = True
             writer.finish()
             fh.flush()

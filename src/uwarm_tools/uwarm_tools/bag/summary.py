@@ -14,7 +14,7 @@ from mcap.records import Channel, Header, Metadata, Schema
 from .common import BagDamageError
 from .parts import Earlier, part_index, run_files
 from .qos import parse_qos_yaml
-from .reader import _MSG_OP, _scan, bag_files
+from .reader import MSG_OP, bag_files, scan_records
 from .writer import file_stats
 
 
@@ -94,8 +94,8 @@ def bag_summary(
     for file in bag_files(path):
         schemas: dict[int, Schema] = {}
         by_channel: dict[int, dict[str, Any]] = {}
-        for _, opcode, rec in _scan(file, recover, damage, None):
-            if opcode == _MSG_OP:
+        for _, opcode, rec in scan_records(file, recover, damage, None):
+            if opcode == MSG_OP:
                 info = by_channel.get(rec[0])
                 if info is not None:
                     info["count"] += 1

@@ -16,7 +16,7 @@ from mcap.writer import Writer
 from . import msgdefs
 from .common import COMPRESSIONS, LIBRARY, METADATA_VERSION, ROS_DISTRO, BagError
 from .parts import GAP_CUSTOM_DATA, GAP_RECORD, Earlier, gap_json, gap_record
-from .qos import _dump, normalize_qos, qos_yaml
+from .qos import dump_yaml, normalize_qos, qos_yaml
 
 
 @dataclass
@@ -120,7 +120,7 @@ def write_metadata_yaml(directory: str | os.PathLike[str], meta: Mapping[str, An
     """``<directory>/metadata.yaml`` for ``meta`` (:func:`rosbag2_metadata`), replaced atomically."""
     directory = Path(directory)
     tmp = directory / "metadata.yaml.tmp"
-    tmp.write_text(_dump({"rosbag2_bagfile_information": dict(meta)}), encoding="utf-8")
+    tmp.write_text(dump_yaml({"rosbag2_bagfile_information": dict(meta)}), encoding="utf-8")
     return tmp.replace(directory / "metadata.yaml")
 
 
@@ -355,7 +355,7 @@ class BagWriter:
     def _finish_file(self, f: _File) -> None:
         try:
             # Like rosbag2's update_metadata at each split: the bag as far as it goes.
-            f.writer.add_metadata("rosbag2", {"serialized_metadata": _dump(self.bag_metadata())})
+            f.writer.add_metadata("rosbag2", {"serialized_metadata": dump_yaml(self.bag_metadata())})
             f.writer.finish()
             f.fh.flush()
             os.fsync(f.fh.fileno())  # the recorder's whole point is a complete file on disk

@@ -1,6 +1,7 @@
 """The tracking report of recorded runs, from the bags alone, one job a module:
 
-- ``runs``: a bag's topics as arrays, matched by stamp (``load_run``, ``Run``, ``ReportError``);
+- ``runs``: a bag's topics as arrays, matched by stamp (``load_run``, ``Run``); ``columns``: one topic's
+  messages as columns (decoded, deduplicated by stamp), and ``ReportError``;
 - ``metrics``: the per-joint metrics; ``tables``: Table 4 and the metric tables (Markdown, CSV);
 - ``figures``: the plots; ``engagement``: an engaged run's hold, arming and tracking from Eq. 17's start;
 - ``timeline``: a run's events; ``judged``: the part of a run judged (a wall-clock run's armed, started
@@ -12,7 +13,8 @@ The names below are the package's API.
 """
 
 from .cli import main
+from .columns import ReportError
 from .document import compute_report, cut_short, report_markdown, write_report
-from .runs import ReportError, Run, load_run
+from .runs import Run, load_run
 
 __all__ = ["ReportError", "Run", "compute_report", "cut_short", "load_run", "main", "report_markdown", "write_report"]

@@ -7,9 +7,9 @@ import os
 import sys
 from pathlib import Path
 
+from .columns import ReportError
 from .document import EXIT_BROKEN_PIPE, EXIT_ERROR, EXIT_OK, EXIT_PARTIAL, write_report
 from .metrics import SETTLE_BAND_RAD, TRANSIENT_S
-from .runs import ReportError
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -74,12 +74,9 @@ from typing import Any
 import yaml
 
 from ..bag import BagError, bag_size
+from .columns import ReportError
 from .metrics import SETTLE_BAND_RAD, TRANSIENT_S, run_metrics
-from .runs import (
-    ReportError,
-    Run,
-    load_run,
-)
+from .runs import Run, load_run
 from .tables import label_runs, metrics_csv, metrics_markdown, table4_csv, table4_markdown
 
 EXIT_OK, EXIT_PARTIAL, EXIT_ERROR = 0, 1, 2

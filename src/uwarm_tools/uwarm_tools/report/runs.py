@@ -1,5 +1,6 @@
 """Runs from bags: the loop's topics matched by stamp into arrays (``load_run`` -> ``Run``), the
-recording's metadata, and the arm model a run was recorded with. No ROS, no re-simulation;
+recording's metadata, and the arm model a run was recorded with. A topic's messages as columns:
+``uwarm_tools.report.columns``. No ROS, no re-simulation;
 ``uwarm_tools.report`` computes the metrics and writes the report, ``uwarm_tools.report.figures`` draws.
 Matching and bad-input rules: see ``uwarm_tools.report``'s module doc.
 """
@@ -21,9 +22,10 @@ from uwarm_core.config import RATE_KEY
 from uwarm_core.engagement import ENGAGEMENT_TOPIC, REFERENCE_STATE_TOPIC
 from uwarm_core.names import ADRC_STATE, GROUND_TRUTH, JOINT_COMMAND, JOINT_STATES, REFERENCE, RUN_CONFIG
 
-from ..bag import BagDamageError, BagError, MessageDecoder, RawMessage, bag_files, cdr, iter_raw
+from ..bag import BagDamageError, BagError, MessageDecoder, RawMessage, bag_files, iter_raw
 from ..bag.parts import GAP_RECORD, Gap, parse_gap
 from . import timeline as tl
+from .columns import ReportError, decode_topic, joint_matrix, joint_names, topic_columns
 from .timeline import Timeline
 
 DIAGNOSTICS = "/diagnostics"
@@ -43,118 +45,7 @@ RUN_END_TOL_S = 1e-6  # a whole run's samples span the scenario's duration_s to 
 JOINT_SPACE_REFERENCES = frozenset({"eq17"})
 
 
-class ReportError(Exception):
-    """The bags cannot give a report (missing file, topic or overlap, unwritable output)."""
-
-
 # --------------------------------------------------------------------------- loading
-
-
-@dataclass
-class Columns:
-    """One topic's messages as columns, deduplicated by header stamp (first wins), by stamp."""
-
-    stamp_ns: np.ndarray  # int64
-    values: dict[str, Any]  # key -> per-row values (see uwarm_tools.bag.cdr.FlatCodec.decode_many)
-    duplicates: int = 0
-
-    def __len__(self) -> int:
-        return len(self.stamp_ns)
-
-
-def _flatten(obj: Any, prefix: str = "") -> dict[str, Any]:
-    """An mcap_ros2 message as the flat dict uwarm_tools.bag.cdr gives (the fallback path)."""
-    out: dict[str, Any] = {}
-    for name in obj.__slots__:
-        value = getattr(obj, name)
-        key = prefix + name
-        slots = set(getattr(value, "__slots__", ()))
-        if slots == {"sec", "nanosec"}:
-            out[key] = int(value.sec) * 1_000_000_000 + int(value.nanosec)
-        elif slots == {"stamp", "frame_id"}:
-            out[key + ".stamp"] = int(value.stamp.sec) * 1_000_000_000 + int(value.stamp.nanosec)
-            out[key + ".frame_id"] = value.frame_id
-        elif slots:
-            out.update(_flatten(value, key + "."))
-        elif isinstance(value, str | bytes | int | float | bool):
-            out[key] = value
-        elif value and isinstance(value[0], str):
-            out[key] = list(value)
-        else:
-            out[key] = tuple(value)
-    return out
-
-
-def _decode_topic(raws: list[RawMessage], bag: Path) -> dict[str, Any]:
-    """Columns of one topic's messages: the fast CDR path, else mcap_ros2 message by message."""
-    first = raws[0]
-    datas = [r.data for r in raws]
-    schema = first.schema
-    codec = cdr.compile_codec(schema.data) if schema is not None and schema.encoding == "ros2msg" else None
-    if codec is not None:
-        try:
-            return codec.decode_many(datas)
-        except ValueError:
-            pass  # let mcap_ros2 decide (and name the message it cannot read)
-    decode = MessageDecoder()
-    try:
-        rows = [_flatten(decode(r, bag)) for r in raws]
-    except BagError as exc:
-        raise ReportError(str(exc)) from exc
-    keys = list(rows[0])
-    return {k: [row.get(k) for row in rows] for k in keys}
-
-
-def _columns(raws: list[RawMessage], bag: Path) -> Columns | None:
-    if not raws:
-        return None
-    values = _decode_topic(raws, bag)
-    stamps = np.asarray(values.get("header.stamp", [r.log_time_ns for r in raws]), dtype=np.int64)
-    unique, first_index = np.unique(stamps, return_index=True)  # sorted; first occurrence of each
-    dup = len(stamps) - len(unique)
-    if dup == 0 and np.all(np.diff(stamps) > 0):
-        return Columns(stamps, values, 0)
-    picked = {}
-    for key, col in values.items():
-        picked[key] = col[first_index] if isinstance(col, np.ndarray) else [col[i] for i in first_index]
-    return Columns(unique, picked, dup)
-
-
-def _joint_matrix(col: Columns, key: str, joints: list[str]) -> np.ndarray:
-    """``key`` (a per-joint array) as (rows, joints) floats in ``joints`` order, NaN if absent."""
-    n = len(col)
-    out = np.full((n, len(joints)), np.nan)
-    values = col.values.get(key)
-    names = col.values.get("name")
-    if values is None or names is None or n == 0:
-        return out
-    first = names[0]
-    if isinstance(values, np.ndarray) and values.ndim == 2 and all(nm == first for nm in names):
-        for j, joint in enumerate(joints):
-            if joint in first and first.index(joint) < values.shape[1]:
-                out[:, j] = values[:, first.index(joint)]
-        return out
-    index = {joint: j for j, joint in enumerate(joints)}
-    for i in range(n):
-        row = values[i]
-        for k, name in enumerate(names[i]):
-            if name in index and k < len(row):  # arrays shorter than name: no value
-                out[i, index[name]] = row[k]
-    return out
-
-
-def _joint_names(*cols: Columns | None) -> list[str]:
-    joints: list[str] = []
-    for col in cols:
-        if col is None or "name" not in col.values:
-            continue
-        seen_first = None
-        for names in col.values["name"]:
-            if names is seen_first:
-                continue  # the fast path repeats one list object
-            seen_first = names
-            joints.extend(n for n in names if n not in joints)
-    return joints
 
 
 @dataclass
@@ -332,25 +223,25 @@ def load_run(bag: str | os.PathLike[str], progress: Callable[[int], None] | None
     configs: dict[str, dict[str, Any]] = {}
     for raw in raws[RUN_CONFIG]:
         try:
-            doc = yaml.safe_load(_decode_topic([raw], path)["data"][0])
+            doc = yaml.safe_load(decode_topic([raw], path)["data"][0])
         except (yaml.YAMLError, ReportError, KeyError, IndexError):
             continue
         if isinstance(doc, dict):
             configs[str(doc.get("node", f"unknown{len(configs)}"))] = doc
 
-    states = _columns(raws[JOINT_STATES], path)
-    reference = _columns(raws[REFERENCE], path)
+    states = topic_columns(raws[JOINT_STATES], path)
+    reference = topic_columns(raws[REFERENCE], path)
     assert states is not None and reference is not None
-    commands = _columns(raws[JOINT_COMMAND], path)
-    adrc = _columns(raws[ADRC_STATE], path)
-    truth = _columns(raws[GROUND_TRUTH], path)
-    joints = _joint_names(states)
-    ref_joints = set(_joint_names(reference))
+    commands = topic_columns(raws[JOINT_COMMAND], path)
+    adrc = topic_columns(raws[ADRC_STATE], path)
+    truth = topic_columns(raws[GROUND_TRUTH], path)
+    joints = joint_names(states)
+    ref_joints = set(joint_names(reference))
 
     run = Run(path, path.stem if path.is_file() else path.name, dict(topics), damage, configs,
               _recording_info(path))
-    q_all = _joint_matrix(states, "position", joints)
-    ref_pos = _joint_matrix(reference, "position", joints)
+    q_all = joint_matrix(states, "position", joints)
+    ref_pos = joint_matrix(reference, "position", joints)
     s_ns, r_ns = states.stamp_ns, reference.stamp_ns
     exact = np.isin(s_ns, r_ns)
     inside = (s_ns >= r_ns[0]) & (s_ns <= r_ns[-1])
@@ -387,14 +278,14 @@ def load_run(bag: str | os.PathLike[str], progress: Callable[[int], None] | None
         controllers = Counter(str(c) for c in commands.values.get("controller", []) if c)
         run.controller = controllers.most_common(1)[0][0] if controllers else None
         run.command_t = (commands.stamp_ns - run.t0_ns) / 1e9
-        run.command = _joint_matrix(commands, "effort", joints)
+        run.command = joint_matrix(commands, "effort", joints)
     if adrc is not None:
         run.adrc_t = (adrc.stamp_ns - run.t0_ns) / 1e9
-        run.z3 = _joint_matrix(adrc, "eso_z3", joints)
+        run.z3 = joint_matrix(adrc, "eso_z3", joints)
     if truth is not None:
         run.truth_t = (truth.stamp_ns - run.t0_ns) / 1e9
         if "total_disturbance" in truth.values:
-            run.total_disturbance = _joint_matrix(truth, "total_disturbance", joints)
+            run.total_disturbance = joint_matrix(truth, "total_disturbance", joints)
             run.total_disturbance_doc = _schema_comment(raws[GROUND_TRUTH][0], "total_disturbance")
     run.timeline = _timeline(raws, path)
     run.gaps = [g for file, rec in records if rec.name == GAP_RECORD
@@ -412,7 +303,7 @@ def _timeline(raws: dict[str, list[RawMessage]], bag: Path) -> Timeline:
     """The run's events from /plant/engagement, /reference/state and the guard's /diagnostics."""
     plant: list[tl.PlantState] = []
     if raws[ENGAGEMENT_TOPIC]:
-        v = _decode_topic(raws[ENGAGEMENT_TOPIC], bag)
+        v = decode_topic(raws[ENGAGEMENT_TOPIC], bag)
         n = len(v["state"])
         writer, refused = v.get("writer", [""] * n), v.get("refused_writers", [()] * n)  # older bags: none
         plant = [tl.PlantState(int(v["header.stamp"][i]), str(v["state"][i]), str(v["reason"][i]), int(v["epoch"][i]),
@@ -421,7 +312,7 @@ def _timeline(raws: dict[str, list[RawMessage]], bag: Path) -> Timeline:
                  for i in range(n)]
     phases: list[tl.ReferencePhase] = []
     if raws[REFERENCE_STATE_TOPIC]:
-        v = _decode_topic(raws[REFERENCE_STATE_TOPIC], bag)
+        v = decode_topic(raws[REFERENCE_STATE_TOPIC], bag)
         phases = [tl.ReferencePhase(int(v["header.stamp"][i]), str(v["phase"][i]), str(v["source"][i]),
                                     int(v["epoch"][i]),
                                     int(v["scenario_zero"][i]) if v["scenario_started"][i] else None)
