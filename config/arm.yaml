@@ -16,12 +16,14 @@
       # (ADRC's delay-aware ESO and predictor; every controller's margins, `uwarm margins`). Not the
       # simulator's delay (actuators.command_delay_s below, the plant's truth). Assumption while the rig's
       # delay is unknown: 15 ms, the middle of the 0-30 ms the robustness study draws (the paper's RS232 rig:
-      # likely 15-30 ms, issue 21). `uwarm identify` measures it from a commissioning bag into the overlay.
+      # likely 15-30 ms; docs/decisions.md, "ADRC for a loop whose delay nobody knows"). `uwarm identify`
+      # measures it from a commissioning bag into the overlay.
       command_delay_s: 0.015
     plant:
       # The engagement contract of every plant (sim_node and driver_node alike, uwarm_core.engagement):
       # while armed, no fresh command for more than this many control periods stops the plant (a hold,
-      # below) until armed again. Source: issue 6 / issue 12 (3 periods = 0.15 s at 20 Hz).
+      # below) until armed again. 3 periods = 0.15 s at 20 Hz, the driver's specified default, the same in
+      # the sim (docs/decisions.md, "The command deadline").
       deadline_periods: 3.0
       # A stop (the deadline, `uwarm disarm`, a plant that stops) holds the arm where it is on the drives'
       # own loop, then, this long after with nobody arming, torque off. Assumption: 30 s, time for the person
@@ -43,9 +45,9 @@
       continuous_torque: [6.8, 4.2]   # N m, allowable continuous torque, source: same catalog (warnings only)
       torque_rate_limit: [280.0, 110.0]  # N m/s, assumption: the rig's torque slew limit, full scale in 0.1 s
                                       # (2 periods at 20 Hz). uwarm_driver enforces it on every command and every
-                                      # controller respects it itself, so its observer knows the torque applied:
-                                      # a controller unaware of the driver's slew went into a +-11 N m limit cycle
-                                      # of joint 2 after a start-up stall in HIL (issue 8 notes)
+                                      # controller respects it itself, so its observer knows the torque applied
+                                      # (one unaware of the driver's slew can limit-cycle at the torque limit:
+                                      # docs/decisions.md, "Every controller slews")
       gravity: 9.81                   # m/s^2, assumption: standard gravity rounded
       gravity_direction: [0.0, -1.0]  # unit vector of gravity in the base frame: -y, the paper's simulation
                                       # frame (Eq. 17's q1 in [0, pi/2] then lifts link 1 above horizontal);

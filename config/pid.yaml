@@ -1,4 +1,4 @@
-# Independent-joint PID with gravity and buoyancy feedforward, the industrial default (issue 14):
+# Independent-joint PID with gravity and buoyancy feedforward, the industrial default:
 #   tau = Kp e + Ki int e + Kd e' + G(qd) + tau_ff,   e = qd - q,  per joint, no inertia model
 # (uwarm_control.integral_laws.Pid): what ros2_control's pid_controller (control_toolbox PID with
 # conditional-integration anti-windup) runs with a feedforward term, here the nominal model's

@@ -1,4 +1,4 @@
-# Computed torque with integral action, the stronger model-based baseline (issue 14):
+# Computed torque with integral action, the stronger model-based baseline:
 #   tau = rho M(q) (ddqd + Kd e' + Kp e + Ki int e) + C q' + D q' + G + tau_ff,   e = qd - q
 # on the nominal model of config/arm.yaml (uwarm_control.integral_laws.PidFl), saturated and slewed
 # like every controller; the integral is conditionally integrated against both limits (anti-windup)

@@ -1,7 +1,7 @@
 # sim_node: how the simulator runs (the arm itself is config/arm.yaml, the run config/scenarios/).
 sim_node:
   ros__parameters:
-    physics_dt: 0.001            # RK4 step, s (issue 2: >= 1 kHz)
+    physics_dt: 0.001            # RK4 step, s: at least 1 kHz, whole steps in a period (docs/decisions.md, "Physics step")
     clock_mode: lockstep         # lockstep | realtime (the profile overrides)
     seed: 0                      # one integer seeds every random stream of the plant (disturbance noise,
                                  # sensor noise): the same seed gives the same run; scenarios may override

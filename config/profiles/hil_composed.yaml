@@ -1,5 +1,5 @@
 # Profile `hil_composed`: `hil` with the control loop inside driver_node (composed: read, update,
-# write on the driver's control thread, as ros2_control's controller manager runs them; issue 13).
+# write on the driver's control thread, as ros2_control's controller manager runs them).
 # No adrc_node: the driver hosts its loop (uwarm_control.loop_runner) and takes adrc_node's sections
 # of the controllers' files as its own parameters (`sections`), so `ros2 param set /driver_node ...`
 # tunes it. The same topics for the recorder and the live tools, the same services for a person.

@@ -1,5 +1,5 @@
 # Profile `rig_composed`: `rig` with the control loop inside driver_node (composed: read, update,
-# write on the driver's control thread, no DDS hop between a state and its command; issue 13). The
+# write on the driver's control thread, no DDS hop between a state and its command). The
 # driver takes adrc_node's sections of the controllers' files as its own parameters (`sections`):
 # tune with `ros2 param set /driver_node ...`. Otherwise as `rig`:
 # the pool rig. driver_node on the real FHA-C drives (no virtual hardware), ADRC,

@@ -1,11 +1,11 @@
 """The limit-cycle rule, one implementation: the robustness study's classifier and the loop's guard.
 
-**The rule** (issue 21; the study's failure cause "limit-cycled"): within a window, a joint's
-torque increments reverse sign with both increments at least ``step`` of its torque limit at
-least ``reversals`` times. A reversal is counted at the sample between its two increments, so a
-window of n torque samples holds n - 1 increments and up to n - 2 reversals. Tracking moves the
-torque smoothly (0.5-0.8 rad/s references): >= 10 such reversals are 5 full swings of >= 20 % of
-the limit peak to peak, a slew/limit cycle or chattering.
+**The rule** (the study's failure cause "limit-cycled"; its values: docs/decisions.md, "The loop's
+guard"): within a window, a joint's torque increments reverse sign with both increments at least
+``step`` of its torque limit at least ``reversals`` times. A reversal is counted at the sample
+between its two increments, so a window of n torque samples holds n - 1 increments and up to n - 2
+reversals. Tracking moves the torque smoothly (0.5-0.8 rad/s references): >= 10 such reversals
+are 5 full swings of >= 20 % of the limit peak to peak, a slew/limit cycle or chattering.
 
 - :class:`ReversalCounter`: the rule online, one torque sample at a time, O(1) per sample: a ring
   buffer of the last window's reversal flags and their running count, per joint.

@@ -73,6 +73,10 @@ RETIRED = {"canopen.virtual_hardware": "was replaced by transport: virtual_canop
 
 
 class DriverNode(Node):
+    """The driver's ROS node. Over 200 lines because it is the one adapter between ROS and the driver's
+    pure parts (engagement, limits, lifecycle, adoption, the transport): each method is a few lines that
+    call one of them, and all share the node's publishers and the control thread's lock."""
+
     def __init__(self, hosted: HostedLoop | None = None) -> None:
         super().__init__("driver_node", **make_node_options())
         given = node_params(self)
@@ -121,14 +125,14 @@ class DriverNode(Node):
             effort=self.limits.torque, lower=self.limits.position_min, upper=self.limits.position_max))
         try:
             self.hardware.enter_context(self.transport)
+            self.life.configured()
+            self.adopt()  # known at once over CAN; RS232: at the box's first answer (tick)
         except Exception as exc:  # a rig that does not come up is a fault, not a crash
-            self.life.failed(str(exc))
+            if not self.life.up:  # the transport's start failed (else the adoption did: the transport is up)
+                self.life.failed(str(exc))
             self.engagement.fault("driver", 0, f"start-up failed: {exc}")
             self.plant_if.publish()
             self.get_logger().error(f"transport start-up failed: {exc}")
-        else:
-            self.life.configured()
-            self.adopt()  # known at once over CAN; RS232: at the box's first answer (tick)
         self.loop = LoopStats(self.period)  # latency: the cycle, start -> feedback published
         self.rt = apply_realtime_options(p)
         runner = self.composed.runner if self.composed is not None else None

@@ -56,6 +56,9 @@ class SerialConfig:
 
 
 class SerialLink(Transport):
+    """The RS232 transport. Over 200 lines because the port, its reconnection with backoff and the frames'
+    sequence and answers are one link's state; the frames are uwarm_driver.rs232's."""
+
     name = "rs232"
 
     @classmethod

@@ -196,7 +196,8 @@ class ControlThread:
             # signal guard condition *before* it shuts the context down (in C, so the Python
             # on_shutdown wake never runs): an executor that woke in between saw the context still
             # ok and went back to wait with nothing left to wake it. A node whose only timer is
-            # this thread's deadline (driver_node) then never exits (seen in CI: SIGTERM, hung).
+            # this thread's deadline (driver_node) would then never exit on SIGTERM
+            # (docs/decisions.md, "Stopping").
             if self._failure is not None or not context.ok():
                 with contextlib.suppress(Exception):
                     self._fail_gc.trigger()

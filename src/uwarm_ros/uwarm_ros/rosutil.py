@@ -150,8 +150,8 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
         if rclpy.ok():
             raise
         # SIGINT shuts the context down from rclpy's signal thread while a callback may still be
-        # inside rclpy (seen once in 30 HIL runs: pybind11 "Unable to convert call argument" from
-        # adrc_node while stopping). After a shutdown request that is the shutdown, not a failure.
+        # inside rclpy, which then raises from it (docs/decisions.md, "Stopping"). After a shutdown
+        # request that is the shutdown, not a failure.
         print(f"[{getattr(node, 'get_name', lambda: 'node')()}] stopped during a callback: "
               f"{type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
         code = 0

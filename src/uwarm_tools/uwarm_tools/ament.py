@@ -12,7 +12,8 @@ class ResolveError(LookupError):
     """Unknown package or executable; the message lists what exists."""
 
 
-# Executables that moved to another package, said by name (issue 13 put the virtual hardware in its own).
+# Executables that live in another package than one might look in, said by name (the virtual hardware
+# is a package of its own: docs/architecture.md).
 MOVED = {("uwarm_driver", "virtual_hw_node"): "uwarm_virtual"}
 
 

@@ -41,7 +41,7 @@ from .ament import resolve_executable
 from .profile import RESUME_PARAMETER, NodeSpec, Profile
 
 _PR_SET_PDEATHSIG = 1
-ENGAGE_WAIT_S = 60.0  # s: how long ``uwarm engage`` waits for the graph (a loaded CI machine's start-up)
+ENGAGE_WAIT_S = 60.0  # s: how long ``uwarm engage`` waits for the graph (a loaded machine's start-up)
 
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec
@@ -73,7 +73,10 @@ def _ended(code: int) -> str:
 
 
 class Launcher:
-    """Runs one profile; ``run()`` returns the exit code of the whole graph."""
+    """Runs one profile; ``run()`` returns the exit code of the whole graph. Over 200 lines because a
+    graph's processes, their restarts, the disarm before the stop and the stop order are one state (the
+    children and their exits), changed from ``run``'s thread alone; the rules it acts on are
+    uwarm_tools.profile's and uwarm_tools.stopper's."""
 
     def __init__(self, profile: Profile, log_dir: Path | None = None, out: TextIO = sys.stdout) -> None:
         self.profile = profile

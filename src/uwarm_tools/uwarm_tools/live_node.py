@@ -85,6 +85,10 @@ class _Topic:
 
 
 class LiveNode(Node):
+    """The live view's ROS side. Over 200 lines because it adapts every request a Foxglove client makes
+    (channels, parameters, services, the operator's commands) to ROS, each a short handler on the one
+    server and node; the rules they apply are uwarm_tools.live's, pure."""
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("live_node", **{**make_node_options(), **kwargs})
         p = declare_params(self, LIVE_NODE)

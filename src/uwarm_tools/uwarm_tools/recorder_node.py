@@ -130,6 +130,10 @@ def _stale_files(base: Path) -> list[Path]:
 
 
 class RecorderNode(Node):
+    """Records the graph's topics into one run's bag. Over 200 lines because the subscriptions, the writer,
+    a restarted recorder's parts and the stop's flush are one recording's state, on one executor; the
+    files are uwarm_tools.bag's."""
+
     def __init__(self, **kwargs: Any) -> None:
         # The files' parameters, described; numbers of either type (recorder_params), read by _number.
         super().__init__("recorder_node", **{**make_node_options(), **kwargs})

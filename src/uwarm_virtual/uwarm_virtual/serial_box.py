@@ -90,6 +90,10 @@ SW_ENABLED, SW_SWITCHED_ON, SW_FAULT, SW_QUICK_STOP = (
 
 
 class VirtualSerialBox:
+    """The RS232 box on a pty. Over 200 lines because the pty, the line's timing, the frames and the box's
+    own state (enable, hold, watchdog, faults) are one device's, run by its one thread; the frame format is
+    uwarm_driver.rs232's."""
+
     def __init__(self, plant: Plant, period: float, rated_nm: Sequence[float], link: str | Path,
                  hold_until_torque: bool = False, watchdog_s: float = 0.35, on_event: EventSink | None = None,
                  clock: Callable[[], float] = time.monotonic, timing: LinkTiming | None = None,

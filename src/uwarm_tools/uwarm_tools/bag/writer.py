@@ -131,7 +131,8 @@ def split_file_name(base: str | os.PathLike[str], index: int) -> Path:
 
 
 class BagWriter:
-    """Writes one bag in the rosbag2 layout. Not thread-safe: call from one thread.
+    """Writes one bag in the rosbag2 layout. Not thread-safe: call from one thread. Over 200 lines because
+    a bag's files, channels, schemas, splits and metadata are one state, each write touching several.
 
     ``metadata_yaml=True`` also writes ``metadata.yaml`` beside the files on close (removing a
     stale one at open), which makes the directory a rosbag2 bag directory (``ros2 bag info DIR``,

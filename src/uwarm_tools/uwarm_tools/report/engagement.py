@@ -1,4 +1,4 @@
-"""How an engaged wall-clock run went, from its bag (issue 12): arming, hold, approach, tracking.
+"""How an engaged wall-clock run went, from its bag: arming, hold, approach, tracking.
 
 A run engaged as a person does it (arm, wait, start) has four parts: disarmed (no command), armed
 and holding (the reference at rest where the arm was), the approach to the reference's first
