@@ -763,7 +763,7 @@ FRICTION = {"friction.coulomb": [1.0, 0.6], "friction.viscous": [0.32, 0.17], "f
 
 
 def test_friction_feedforward_is_the_sims_friction_law_on_the_reference() -> None:
-    from uwarm_core.model import NominalFriction
+    from uwarm_core.friction import NominalFriction
     from uwarm_sim.actuators import Actuators
 
     from uwarm_core import kernel
@@ -797,7 +797,7 @@ class _FrictionArm(_WeakArm):
 def test_adrc_observer_is_told_the_feedforward() -> None:
     """M q'' = tau - F(q'), F the friction law: with the exact feedforward z3 learns only what it
     leaves over, and the loop is not compensated twice; without it z3 learns -M^-1 F."""
-    from uwarm_core.model import NominalFriction
+    from uwarm_core.friction import NominalFriction
 
     arm, dt = _FrictionArm(), 0.05
     friction = NominalFriction.from_params(FRICTION)

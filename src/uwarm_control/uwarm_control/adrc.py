@@ -18,7 +18,7 @@ One period of ``Adrc.update`` at sample k (all per joint, numpy arrays of shape 
    ``tau = rho M(q) U``; plus the nominal friction feedforward ``tau_ff`` (below); saturation
    to the actuator limits.
 
-Friction feedforward (``friction.*``, ``uwarm_core.model.NominalFriction``): ``tau = rho M(q) U
+Friction feedforward (``friction.*``, ``uwarm_core.friction.NominalFriction``): ``tau = rho M(q) U
 + tau_ff`` with ``tau_ff = Fc tanh(dqd / w_s) + b dqd`` on the reference velocity. The ESO is
 told it. Its input is the total torque applied ``tau_a`` (after saturation and slew, or the
 plant's report), and its model holds the feedforward as a known part of the total
@@ -51,7 +51,7 @@ from dataclasses import dataclass, field
 from typing import Any, Self
 
 import numpy as np
-from uwarm_core.model import NominalFriction
+from uwarm_core.friction import NominalFriction
 from uwarm_core.params import Param, ParamGroup
 
 from .adrc_loop import check_linear_loop, leso_map, linear_law_gains, observer_law, paper_eso_map

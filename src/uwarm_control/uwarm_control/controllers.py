@@ -24,7 +24,7 @@ torque limit for all.
 
 Friction feedforward: every controller adds the nominal friction on the reference velocity,
 ``tau_ff = Fc tanh(dqd / w_s) + b dqd`` (``friction.*`` keys, config/arm.yaml;
-``uwarm_core.model.NominalFriction``), to its torque before the contract's limits. Zero (the
+``uwarm_core.friction.NominalFriction``), to its torque before the contract's limits. Zero (the
 default) adds nothing. ADRC's observer is told it: see ``Adrc``; the baselines' share of it:
 ``model_based.ModelBased``.
 """
@@ -37,8 +37,9 @@ from pathlib import Path
 from typing import Any
 
 from uwarm_core.config import ConfigError, control_rate_hz, load_params, period_s
+from uwarm_core.friction import FRICTION
 from uwarm_core.identified import IDENTIFIED, nominal_model
-from uwarm_core.model import ARM, FRICTION
+from uwarm_core.model import ARM
 from uwarm_core.params import RATE, ParamGroup
 from uwarm_core.paths import config_dir
 

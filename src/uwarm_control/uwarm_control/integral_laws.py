@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 from uwarm_core.config import ConfigError
-from uwarm_core.model import ArmModel, NominalFriction
+from uwarm_core.friction import NominalFriction
+from uwarm_core.model import ArmModel
 from uwarm_core.params import ParamGroup
 
 from .base import RHO, JointLoop, bumpless_tau, pid_law, sampled_pid_limit

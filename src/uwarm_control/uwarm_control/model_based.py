@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 from uwarm_core.config import ConfigError
-from uwarm_core.model import NominalFriction
+from uwarm_core.friction import NominalFriction
 from uwarm_core.params import Param, ParamGroup
 
 from .base import RHO, Controller, JointLoop, bumpless_tau, sampled_pd_limit

@@ -261,7 +261,7 @@ def coulomb_viscous(fc: float, b: float, ws: float, w: float) -> float:
     """The one friction law: smooth Coulomb ``Fc tanh(w / w_s)`` plus viscous ``b w`` at speed w.
 
     The sim's gear friction (``friction``) and the controllers' nominal-friction feedforward
-    (``uwarm_core.model.NominalFriction``) both evaluate it, each with its own parameters."""
+    (``uwarm_core.friction.NominalFriction``) both evaluate it, each with its own parameters."""
     return fc * math.tanh(w / ws) + b * w
 
 
