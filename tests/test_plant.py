@@ -15,7 +15,7 @@ from scipy.integrate import solve_ivp
 from uwarm_core.config import ConfigError, load_params
 from uwarm_core.model import ArmModel, ArmParams
 from uwarm_sim.disturbance import ConstantDisturbance, Eq19Disturbance, NoisyDisturbance
-from uwarm_sim.plant import Plant, make_plant
+from uwarm_sim.plant import Plant, make_plant, warm_up
 
 WATER = ArmModel(ArmParams())
 
@@ -271,3 +271,26 @@ def test_compiled_kernel_equals_the_pure_python_reference() -> None:
     for ref, name in zip(pure, ("pool_waves", "paper_disturbance_noise"), strict=True):
         compiled = _run(scenario_params(name, **{"disturbance.start_s": 0.0}), 1.0)
         np.testing.assert_allclose(compiled, np.array(ref), rtol=0, atol=1e-12)
+
+
+def test_the_warm_up_compiles_what_the_plants_first_period_calls():
+    """numba specializes on an array's read-only flag: a warm-up on a copy with writable coefficient
+    arrays compiled other code than the plant's, which then compiled again at its first step (in a
+    node: at the arming, or beside the drives' boot-up)."""
+    from uwarm_core import kernel as kn
+
+    if not kn.JIT:
+        pytest.fail("the kernel is not compiled here (UWARM_SIM_JIT=0?): this test checks the compiled path")
+    cfg = Path(__file__).resolve().parents[1] / "config"
+    plant = make_plant(load_params([cfg / "arm.yaml", cfg / "sim.yaml"], "sim_node"))
+    w = warm_up(plant)
+    w.start()
+    w.join()
+
+    def signatures() -> dict[str, int]:
+        return {n: len(getattr(kn, n).signatures) for n in kn._KERNELS if hasattr(getattr(kn, n), "signatures")}
+
+    before = signatures()
+    plant.step(np.array([1.0, -0.5]), plant.physics_dt)
+    _ = plant.applied_torque
+    assert signatures() == before

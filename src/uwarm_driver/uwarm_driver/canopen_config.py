@@ -26,6 +26,7 @@ COMMAND_OBJECTS = (cia.CONTROLWORD, cia.TARGET_TORQUE)  # what the driver writes
 # what it reads, in any TPDO, into which field of a drive's record
 FEEDBACK_FIELDS = {cia.STATUSWORD: "statusword", cia.TORQUE_ACTUAL: "torque_permille",
                    cia.POSITION_ACTUAL: "position", cia.VELOCITY_ACTUAL: "velocity"}
+VIRTUAL_IFACE = "virtual"  # python-can's in-process bus: the in-process virtual drives'
 VIRTUAL_BOOT_TIMEOUT_S = 30.0  # s: a virtual_hw_node coming up on a loaded 2-core machine (imports, plant compile)
 
 
@@ -68,9 +69,10 @@ class CanopenConfig:
             master_heartbeat_ms=c["master_heartbeat_ms"], abort_connection=c["abort_connection_option"],
             quick_stop_option=c["quick_stop_option"], fault_reaction=c["fault_reaction_option"],
             feedback_timeout_periods=deadline_periods(p), bus_check_s=c["bus_check_s"])
-        if cfg.interface == UDP_MULTICAST:
-            # The virtual drives are another process (virtual_hw_node), which may come up after us: wait
-            # for their boot-up as long as a loaded machine may take to start a node, not a drive's 2 s.
+        if cfg.interface in (UDP_MULTICAST, VIRTUAL_IFACE):
+            # The virtual drives are another process (virtual_hw_node), which may come up after us, or
+            # threads of this one beside their plant's first compile: wait for their boot-up as long as a
+            # loaded machine may take, not a drive's 2 s.
             cfg.boot_timeout = max(cfg.boot_timeout, VIRTUAL_BOOT_TIMEOUT_S)
         return cfg
 

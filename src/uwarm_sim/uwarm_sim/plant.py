@@ -277,11 +277,17 @@ def make_plant(params: Mapping[str, Any]) -> Plant:
 
 
 def warm_up(plant: Plant) -> threading.Thread:
-    """A thread (not yet started) that steps a copy of ``plant``, taken now, so numba compiles or
+    """A thread (not yet started) that runs a period of a copy of ``plant``, taken now, so numba compiles or
     loads its physics (~1 s of CPU on a process's first step) while the node goes on starting:
     topics, the pty, the bus. Copy before anything else steps the plant; start when the node's
     hardware is up. A first step at the arming would stall the loop past the command deadline;
     one that comes during the warm-up waits in numba for the same code."""
-    clone = copy.deepcopy(plant)
-    return threading.Thread(target=clone.step, args=(np.zeros(2), clone.physics_dt), name="uwarm-warm-up",
-                            daemon=True)
+    # The kernel's coefficient arrays are read-only, and numba specializes on that flag: shared, not
+    # copied (a copy is writable), so the warm-up compiles what the plant's own first step calls.
+    clone = copy.deepcopy(plant, {id(a): a for a in (*plant._k, plant._act)})
+
+    def first_period() -> None:  # what a node calls each period: a step, then the torque it reports
+        clone.step(np.zeros(2), clone.physics_dt)
+        _ = clone.applied_torque
+
+    return threading.Thread(target=first_period, name="uwarm-warm-up", daemon=True)

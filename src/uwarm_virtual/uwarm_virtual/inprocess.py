@@ -16,7 +16,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from uwarm_driver.canopen_config import CanopenConfig
+from uwarm_driver.canopen_config import VIRTUAL_IFACE, CanopenConfig
 from uwarm_driver.canopen_drive import CanopenTransport
 from uwarm_driver.transport import DriveLimits, Service
 from uwarm_sim.plant import warm_up
@@ -33,14 +33,14 @@ class VirtualCanopenTransport(CanopenTransport):
     extra_params = (VIRTUAL,)
 
     def __init__(self, params: Mapping[str, Any], limits: DriveLimits, on_event: EventSink | None = None) -> None:
-        cfg = CanopenConfig.from_params({**params, "canopen.interface": "virtual"}, limits)
+        cfg = CanopenConfig.from_params({**params, "canopen.interface": VIRTUAL_IFACE}, limits)
         cfg.channel = f"{cfg.channel}-{id(cfg)}"  # python-can's virtual bus is per process: make it private
         super().__init__(cfg)
         self.fault_code = VIRTUAL["canopen.virtual_fault_code"].read(params)
         plant, self.timing = virtual_plant(params, "canopen")
         warm_up(plant).start()
         self.arm = VirtualCanArm(plant, limits.period, cfg.node_ids, cfg.rated_torque_nm,
-                                 interface="virtual", channel=cfg.channel,
+                                 interface=VIRTUAL_IFACE, channel=cfg.channel,
                                  hold_until_torque=VIRTUAL["virtual_hold_until_torque"].read(params),
                                  on_event=on_event or log_event,
                                  sample_lead_s=self.timing.sample_lead_s if self.timing else 0.0)
