@@ -224,7 +224,11 @@ class AdrcInternals:
 
 
 class Adrc(Controller):
-    """ADRC with static decoupling, one ``update`` per control period dt (contract: base.py)."""
+    """ADRC with static decoupling, one ``update`` per control period dt (contract: base.py).
+
+    Over ~200 lines on purpose: the law's steps share the observer's input history (the applied
+    torque, a lagging report, the bumpless start's state); the ESO, the TD, the sampled-loop check
+    and the paper's preset are modules of their own."""
 
     name = "adrc"
     needs_velocity = False  # a missing/non-finite dq falls back to the observer's z2

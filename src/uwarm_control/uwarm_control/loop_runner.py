@@ -104,6 +104,10 @@ class ControlLoop:
     every registered one the parameters build; an offline run hosts its one). ``warm_up``: run each
     hosted law once first (a node's first armed sample must not pay a kernel's first call). Not
     thread-safe: the host serializes calls (``propose`` takes the host's lock for its commit).
+
+    Over ~200 lines on purpose: every input (a state, a reference, an arming, a switch) meets one
+    per-sample decision whose invariants (which law commands, from which state) must stay in one
+    place; the parts with a job of their own are modules already (reference_match, loop_laws, guard).
     """
 
     def __init__(self, params: Mapping[str, Any], *, on_event: EventSink | None = None,
