@@ -71,12 +71,10 @@ adrc_node:
       # gives h1 = 0.27 / 0.13 s; at 1 kHz Table 3's 0.01 is kept. .inf restores Table 3:
       # at 20 Hz that chatters bang-bang (RMS torque step 9.9/3.5 N m, RMSE 0.70/1.58). 1.6
       # tracks better at rho = 1 (0.085/0.086) but chatters at rho = 1.3 (rho scales the loop
-      # gain). 1.0, not 1.2, for the delays of the pool: with 0-30 ms of command delay the
-      # paper's ADRC limit-cycles on 14.5 % of the robustness study's variations (seed 101, the
-      # tuning's training seed) at 1.2, 4 % at 1.1, 1 % at 1.0, 0 % at 0.9; 1.0 is the largest
-      # that meets ADRC's own bar (<= 1 %): bench/results/adrc_paper_rate.md. Its price, on the
-      # ideal plant: 0.188/0.210 (rho 1), 0.142/0.162 (1.3), 0.279/0.297 (0.7); 1.2 gave
-      # 0.138/0.148 at rho 1.
+      # gain). 1.0 for the pool's delays: the largest whose runs with 0-30 ms of command delay
+      # (the robustness study on the tuning's training seed) fail at most 1 %, ADRC's own bar;
+      # stiffer ones limit-cycle (bench/results/adrc_paper_rate.md). On the ideal plant it gives
+      # 0.188/0.210 (rho 1), 0.142/0.162 (1.3), 0.279/0.297 (0.7).
       kd_dt_max: 1.0
       # assumption (measured), deviates from the paper: the paper feeds the ESO's z2 to fhan.
       # With Table 3's observer z2 lags (l1/l3 = 0.12 s^2: a velocity bias of 0.12 s^2 times
