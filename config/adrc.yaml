@@ -1,5 +1,5 @@
 # ADRC of the 2-DOF underwater arm (Tang et al. 2023). Read by
-# uwarm_control.adrc.AdrcConfig.from_params (flat dotted keys, as rclpy sees them) through
+# uwarm_control.adrc_config.AdrcConfig.from_params (flat dotted keys, as rclpy sees them) through
 # uwarm_control.controllers.make_controller("adrc"). Per-joint lists are [joint1, joint2]; a
 # scalar applies to both joints. adrc_node hosts every controller; `rho` here is read by all.
 #

@@ -10,7 +10,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-from uwarm_control.adrc import TABLE3, Adrc, AdrcConfig
+from uwarm_control.adrc import Adrc
+from uwarm_control.adrc_config import TABLE3, AdrcConfig
 from uwarm_control.eso import Eso
 from uwarm_control.td import Td
 from uwarm_core.config import ConfigError, load_params

@@ -19,7 +19,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if __name__ == "__main__":  # pytest gets these paths from conftest.py
     sys.path[:0] = [str(ROOT / "src" / p) for p in ("uwarm_core", "uwarm_sim", "uwarm_control")]
 
-from uwarm_control.adrc import Adrc, AdrcConfig  # noqa: E402
+from uwarm_control.adrc import Adrc  # noqa: E402
+from uwarm_control.adrc_config import AdrcConfig  # noqa: E402
 from uwarm_control.reference import Eq17Reference  # noqa: E402
 from uwarm_core.model import ArmModel, ArmParams  # noqa: E402
 from uwarm_sim.disturbance import Eq19Disturbance  # noqa: E402

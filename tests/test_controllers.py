@@ -9,7 +9,8 @@ from typing import Any
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
-from uwarm_control.adrc import Adrc, AdrcConfig
+from uwarm_control.adrc import Adrc
+from uwarm_control.adrc_config import AdrcConfig
 from uwarm_control.adrc_loop import adrc_linear_law, check_linear_loop, linear_law_gains, linear_loop_radius
 from uwarm_control.base import pid_law, sampled_pd_limit, sampled_pid_limit, sampled_pid_radius
 from uwarm_control.controllers import make_controller

@@ -92,7 +92,7 @@ def test_a_bad_declaration_fails_at_import() -> None:
 
 
 def test_the_cores_defaults_are_their_declarations() -> None:
-    from uwarm_control.adrc import AdrcConfig
+    from uwarm_control.adrc_config import AdrcConfig
     from uwarm_sim.actuators import ACTUATORS, Actuators
     from uwarm_sim.sensors import SENSORS, SensorConfig
 

@@ -8,7 +8,8 @@ from typing import Any, Self
 
 from uwarm_core.params import ParamGroup
 
-from .adrc import ADRC, Adrc
+from .adrc import Adrc
+from .adrc_config import ADRC
 
 
 class PaperAdrc(Adrc):
