@@ -196,13 +196,19 @@ def wait_until(cond: Any, timeout: float, poll_s: float = 0.005) -> bool:
 
 
 def make_test_plant(q0: tuple[float, float] = (0.5, 0.2)) -> Any:
-    """The simulator's plant for the arm of config/arm.yaml, at rest at ``q0`` (virtual hardware tests)."""
+    """The simulator's plant for the arm of config/arm.yaml, at rest at ``q0`` (virtual hardware tests),
+    its kernel compiled (or loaded) already: in-process virtual drives step it in their clock thread,
+    and a first compile there would share the CPU with the boot-up and heartbeats a test times."""
     from uwarm_core.config import load_params
-    from uwarm_sim.plant import make_plant
+    from uwarm_sim.plant import make_plant, warm_up
 
     p = load_params(Path(__file__).resolve().parents[1] / "config" / "arm.yaml", "sim_node")
     p["initial_position"] = list(q0)
-    return make_plant(p)
+    plant = make_plant(p)
+    compiled = warm_up(plant)
+    compiled.start()
+    compiled.join()
+    return plant
 
 
 # --------------------------------------------------------------------------- engagement

@@ -283,6 +283,38 @@ def test_a_second_master_is_refused_and_a_dead_masters_drives_are_taken_over(rig
         third.close()
 
 
+def test_a_driver_restarted_within_the_drives_timeout_stops_them_into_a_hold_and_adopts_it(rig):
+    """A master dies while its drives apply torque, and a new one starts before the drives' own heartbeat
+    timeout (here 5 s) has stopped them: it finds them still driving the dead master's last torque, unwatched.
+    It neither leaves them so nor lets them go (torque off would drop the arm): each is told to quick stop,
+    their own hold (0x605A = 6, as the dead master wrote it), and the hold is adopted."""
+    import dataclasses
+
+    arm, first, channel = rig
+    first.cfg = dataclasses.replace(first.cfg, heartbeat_timeout=5.0)  # the drives' consumer time: 5 s
+    first.start()
+    _cycle(first, arm, (2.0, -1.0), n=3)
+    assert arm.held_torque() == pytest.approx([2.0, -1.0], abs=0.01)
+    # The first master dies without a word (no more cycles, so no heartbeat); the next starts at once.
+    second = CanopenTransport(dataclasses.replace(first.cfg, heartbeat_timeout=HB_TIMEOUT_S),
+                              bus=can.Bus(interface="virtual", channel=channel))
+    try:
+        second.start()
+        assert second.found.verdict == HOLDING, second.found
+        assert "node 1 OPERATION ENABLED; node 2 OPERATION ENABLED" in second.found.text, second.found.text
+        assert "told to quick stop: node 1 QUICK STOP ACTIVE with 0x605A = 6" in second.found.text
+        assert all(d.holding for d in arm.drives) and arm.held_torque() == [0.0, 0.0]
+        assert all(d.heartbeat_trips == 0 for d in arm.drives)  # the new driver stopped them, not their timeout
+        for _ in range(4):  # its cycles go on holding, nothing applied but the hold
+            _cycle_as(second, arm, (2.0, -1.0), enable=False, hold=True)
+        assert all(d.holding for d in arm.drives) and arm.held_torque() == [0.0, 0.0]
+        with arm.lock:
+            assert arm.plant.drive_hold.any  # the arm held on the drives' loop
+        assert [e for e in second.poll() if e.kind == "fault"] == []
+    finally:
+        second.close()
+
+
 def _cycle_as(t: CanopenTransport, arm: VirtualCanArm, tau, enable: bool, hold: bool = False) -> None:
     k = arm.syncs
     t.cycle(list(tau), enable=enable, hold=hold)

@@ -12,7 +12,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "uwarm_driv
 
 from uwarm_core.engagement import ARMED, DISARMED, FAULT, HOLD_TIMEOUT_REASON, HOLDING, CycleClock, Engagement
 from uwarm_core.events import Throttle
-from uwarm_driver.adoption import FREE, UNCONFIRMED, DriveLook, canopen_found, rs232_found
+from uwarm_driver.adoption import DRIVING, FREE, UNCONFIRMED, DriveLook, canopen_found, rs232_found
 from uwarm_driver.cia402 import statusword_of
 from uwarm_driver.limits import CommandFilter, Limits, inside_pose, limits_from_params, outside
 
@@ -198,11 +198,14 @@ def test_the_adoption_rule_over_canopen():
     for drives, says in [
         ([DriveLook(1, QSA, 6), DriveLook(2, QSA, 2)], "node 2 would not be holding (0x605A must be 5-8"),
         ([DriveLook(1, QSA, 6), DriveLook(2, QSA, None)], "node 2 QUICK STOP ACTIVE with 0x605A = unread"),
-        ([DriveLook(1, QSA, 6), DriveLook(2, OE, 6)], "node 2 OPERATION ENABLED: not every drive holds the arm"),
         ([DriveLook(1, QSA, 6), DriveLook(2, None)], "node 2 did not answer 0x6041: not every drive holds the arm"),
     ]:
         found = canopen_found(drives)
         assert found.verdict == UNCONFIRMED and not found.adopt and says in found.text, (found, says)
+    # A drive still driving (a master gone within the drives' own timeout): told to quick stop, then looked at again.
+    driving = canopen_found([DriveLook(1, QSA, 6), DriveLook(2, OE, 6)])
+    assert driving.verdict == DRIVING and not driving.adopt
+    assert driving.text.endswith("node 2 OPERATION ENABLED: node 2 still applying a gone master's torque")
 
 
 def _box(holding: bool, *states: str, enabled: bool = False, can_ok: bool = True) -> rs232.Feedback:

@@ -17,7 +17,6 @@ from uwarm_driver.canopen_config import CanopenConfig, CanopenError
 from uwarm_driver.canopen_drive import CanopenTransport
 from uwarm_driver.serial_link import SerialLink
 from uwarm_driver.transport import DriveLimits, Transport
-from uwarm_sim.plant import warm_up
 from uwarm_virtual.can_drives import VirtualCanArm
 from uwarm_virtual.inprocess import INJECT_FAULT, VirtualCanopenTransport
 
@@ -89,13 +88,7 @@ def _eds_without_velocity(tmp_path: Path) -> str:
 
 def _pair(eds: str | None = None) -> tuple[VirtualCanArm, CanopenTransport]:
     channel = "uwarm-" + uuid.uuid4().hex
-    plant = make_test_plant()
-    # The plant's kernel compiled (or loaded) first: its first step in the drives' clock thread would
-    # share this process's CPU with the boot-up and heartbeats the test times.
-    compiled = warm_up(plant)
-    compiled.start()
-    compiled.join()
-    arm = VirtualCanArm(plant, 0.05, (1, 2), CONTINUOUS_TORQUE_NM,
+    arm = VirtualCanArm(make_test_plant(), 0.05, (1, 2), CONTINUOUS_TORQUE_NM,
                         bus=can.Bus(interface="virtual", channel=channel)).start()
     cfg = CanopenConfig(node_ids=(1, 2), rated_torque_nm=CONTINUOUS_TORQUE_NM, max_torque_nm=PEAK_TORQUE_NM,
                         channel=channel, heartbeat_ms=50, heartbeat_timeout=0.2, **({"eds": eds} if eds else {}))

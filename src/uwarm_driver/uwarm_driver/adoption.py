@@ -9,6 +9,12 @@ the verdict is one of:
 
 - ``HOLDING``: every drive holds, confirmed. The driver adopts the hold: it keeps commanding it and
   the plant starts in HOLDING (``uwarm_core.engagement.Engagement.adopt``), with its own hold timeout.
+- ``DRIVING`` (CAN): a drive still in OPERATION ENABLED with no master on the bus: a driver restarted
+  within the drives' own heartbeat timeout finds them applying the dead driver's last torque, unwatched.
+  The driver does not let them go (torque off would drop the arm): it sends each the quick stop, their
+  own hold, then looks again, and a hold it then confirms is adopted as any other
+  (``CanopenStartup.stop_driving``). A drive whose quick stop does not hold (0x605A outside 5-8)
+  is then ``UNCONFIRMED``, as below.
 - ``FREE``: no drive holds (none found in QUICK STOP ACTIVE, the box says no hold): the usual start-up.
 - ``UNCONFIRMED``: a hold is shown that the driver cannot confirm: a drive in QUICK STOP ACTIVE whose
   0x605A is not 5-8 (CiA 402: it would end the stop in SWITCH ON DISABLED, not hold), a drive that did
@@ -27,6 +33,7 @@ from . import cia402 as cia
 from . import rs232
 
 HOLDING = "holding"
+DRIVING = "driving"
 FREE = "not holding"
 UNCONFIRMED = "unconfirmed"
 QUICK_STOP_ACTIVE = "QUICK STOP ACTIVE"
@@ -76,6 +83,10 @@ def canopen_found(drives: Sequence[DriveLook]) -> Found:
     """The verdict on CiA 402 drives: HOLDING only if every one is in QUICK STOP ACTIVE with a quick stop
     option that stays there (0x605A 5-8, CiA 402: the codes whose quick stop holds at standstill)."""
     seen = "; ".join(_say(d) for d in drives)
+    driving = [d for d in drives if d.statusword is not None and cia.state_of(d.statusword) == cia.OPERATION_ENABLED]
+    if driving:
+        return Found(DRIVING, seen + ": " + ", ".join(f"node {d.node_id}" for d in driving)
+                     + " still applying a gone master's torque")
     in_qs = [d for d in drives if d.statusword is not None and cia.state_of(d.statusword) == QUICK_STOP_ACTIVE]
     if not in_qs:
         return Found(FREE, seen)

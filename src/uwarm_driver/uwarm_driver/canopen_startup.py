@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 
 import can
 import canopen
@@ -50,7 +50,7 @@ from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
 from . import cia402 as cia
 from . import units
-from .adoption import UNCONFIRMED, DriveLook, Found, canopen_found
+from .adoption import DRIVING, UNCONFIRMED, DriveLook, Found, canopen_found
 from .canbus import open_bus
 from .canopen_config import COMMAND_OBJECTS, FEEDBACK_FIELDS, CanopenConfig, CanopenError, DriveRecord
 from .canopen_cycle import CyclicExchange
@@ -59,6 +59,9 @@ from .cia402 import OPERATION_ENABLED, state_of
 
 SYNC_COB = 0x080
 RPDO_COBS = (0x200, 0x300, 0x400, 0x500)  # + node id: RPDO1-4, CiA 301's predefined connection set
+# s: how long drives told to quick stop at start-up may take to show QUICK STOP ACTIVE (CiA 402's
+# transition 11 is immediate; the ramp runs inside the state): SDO round trips on a loaded machine
+QUICK_STOP_WAIT_S = 1.0
 
 
 def next_controlword(state: str) -> int | None:
@@ -105,6 +108,8 @@ class Commissioning:
             self.network.add_node(node)
             self.drives.append(DriveRecord(node, rated))
         found = canopen_found([self.look(d, d.node.id in watch.drives) for d in self.drives])
+        if found.verdict == DRIVING:
+            found = self.stop_driving(found, watch.drives)
         for i, d in enumerate(self.drives):
             self.bring_up(i, d, hold=found.adopt)
         if found.adopt:
@@ -114,6 +119,21 @@ class Commissioning:
                 found = Found(UNCONFIRMED, f"{found.text}; then, configured: " + "; ".join(left))
                 self.release()
         return found
+
+    def stop_driving(self, found: Found, heard: Collection[int]) -> Found:
+        """Drives found applying a gone master's torque (``adoption.DRIVING``): each in OPERATION ENABLED told
+        to quick stop (CiA 402 transition 11: its own ramp, then, with 0x605A 5-8 as the gone master wrote it,
+        its hold), then all looked at again within ``QUICK_STOP_WAIT_S``: the verdict on what they do then."""
+        for d in self.drives:
+            if d.node.id in heard and state_of(int(d.node.sdo[cia.STATUSWORD].raw)) == OPERATION_ENABLED:
+                d.node.sdo[cia.CONTROLWORD].raw = State402.CW_QUICK_STOP
+        deadline = time.monotonic() + QUICK_STOP_WAIT_S
+        while True:
+            again = canopen_found([self.look(d, d.node.id in heard) for d in self.drives])
+            if again.verdict != DRIVING or time.monotonic() >= deadline:
+                break
+            time.sleep(0.02)
+        return Found(again.verdict, f"found {found.text}; told to quick stop: {again.text}")
 
     def look(self, d: DriveRecord, heard: bool) -> DriveLook:
         """Drive ``d`` as it is, before we send it anything: its statusword and quick stop option (SDO), if
