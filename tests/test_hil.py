@@ -185,18 +185,24 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, prof
           f"RMSE hil {rmse_hil.tolist()}, sim {rmse_sim.tolist()} ({timing.describe()})")
 
 
+def eq17_of(root: Path) -> Any:
+    """The workspace's Eq. 17 reference, as reference_node builds it from the scenario's files."""
+    from uwarm_control.reference_sources import make_analytic
+    from uwarm_core.config import load_params
+
+    cfg = root / "config"
+    return make_analytic(load_params([cfg / "arm.yaml", cfg / "reference.yaml", cfg / "scenarios" / f"{SCENARIO}.yaml"],
+                                     "reference_node"))
+
+
 def eq17_analysis(root: Path, bag: Path) -> tuple[Any, Any]:
     """(the run, its engagement analysis): until the start the reference is the arm's pose at rest, and the
     arm holds it; the reference is then Eq. 17 from its own t = 0 (its approach apart), judged from there."""
-    from uwarm_control.reference_sources import make_analytic
-    from uwarm_core.config import load_params
     from uwarm_tools.report.engagement import analyse
     from uwarm_tools.report.runs import load_run
 
     run = load_run(bag)
-    cfg = root / "config"
-    eq17 = make_analytic(load_params([cfg / "arm.yaml", cfg / "reference.yaml", cfg / "scenarios" / f"{SCENARIO}.yaml"],
-                                     "reference_node"))
+    eq17 = eq17_of(root)
     return run, analyse(run.t, run.q, run.qd, run.command_t, run.command, eq17.sample, until_s=armed_until_s(run))
 
 
@@ -211,15 +217,10 @@ def lone_sim_rmse(root: Path, window_s: float, timing: Any) -> np.ndarray:
     """The pure-sim run of the same scenario (offline: the lockstep graph's loop) over the same stretch of
     Eq. 17 from its t = 0, started as the HIL run starts it (the approach ends at rest on the trajectory's
     first point), given the link's delay from sample to torque: the RMSE per joint a HIL run is judged against."""
-    from uwarm_control.reference_sources import make_analytic
-    from uwarm_core.config import load_params
     from uwarm_lab.offline import run_scenario
 
-    cfg = root / "config"
-    eq17 = make_analytic(load_params([cfg / "arm.yaml", cfg / "reference.yaml", cfg / "scenarios" / f"{SCENARIO}.yaml"],
-                                     "reference_node"))
-    first = [float(x) for x in eq17.sample(0.0)[0]]
-    sim = run_scenario(cfg, SCENARIO, sim_overrides={
+    first = [float(x) for x in eq17_of(root).sample(0.0)[0]]
+    sim = run_scenario(root / "config", SCENARIO, sim_overrides={
         "duration_s": window_s, "actuators.command_delay_s": round(timing.sample_to_torque_s, 6),
         "initial_position": first, "initial_velocity": [0.0, 0.0]})
     return sim.rmse()

@@ -31,8 +31,8 @@ from test_hil import (
     _messages,
     _Output,
     _workspace,
-    armed_until_s,
     band_of,
+    eq17_analysis,
     link_timing_of,
     lone_sim_rmse,
     set_scenario,
@@ -149,16 +149,7 @@ def _log_times(out: _Output, text: str) -> list[float]:
 
 def _rmse(root: Path, bag: Path) -> tuple[np.ndarray, float]:
     """RMSE over Eq. 17 from its own t = 0 (the approach apart), and the window judged."""
-    from uwarm_control.reference_sources import make_analytic
-    from uwarm_core.config import load_params
-    from uwarm_tools.report.engagement import analyse
-    from uwarm_tools.report.runs import load_run
-
-    run = load_run(bag)
-    cfg = root / "config"
-    eq17 = make_analytic(load_params([cfg / "arm.yaml", cfg / "reference.yaml", cfg / "scenarios" / f"{SCENARIO}.yaml"],
-                                     "reference_node"))
-    got = analyse(run.t, run.q, run.qd, run.command_t, run.command, eq17.sample, until_s=armed_until_s(run))
+    got = eq17_analysis(root, bag)[1]
     return np.asarray(got.rmse), got.window_s
 
 

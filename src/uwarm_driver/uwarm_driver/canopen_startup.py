@@ -107,9 +107,10 @@ class Commissioning:
             node = canopen.RemoteNode(node_id, cfg.eds)
             self.network.add_node(node)
             self.drives.append(DriveRecord(node, rated))
-        found = canopen_found([self.look(d, d.node.id in watch.drives) for d in self.drives])
+        looks = [self.look(d, d.node.id in watch.drives) for d in self.drives]
+        found = canopen_found(looks)
         if found.verdict == DRIVING:
-            found = self.stop_driving(found, watch.drives)
+            found = self.stop_driving(found, looks, watch.drives)
         for i, d in enumerate(self.drives):
             self.bring_up(i, d, hold=found.adopt)
         if found.adopt:
@@ -120,17 +121,18 @@ class Commissioning:
                 self.release()
         return found
 
-    def stop_driving(self, found: Found, heard: Collection[int]) -> Found:
-        """Drives found applying a gone master's torque (``adoption.DRIVING``): each in OPERATION ENABLED told
-        to quick stop (CiA 402 transition 11: its own ramp, then, with 0x605A 5-8 as the gone master wrote it,
-        its hold), then all looked at again within ``QUICK_STOP_WAIT_S``: the verdict on what they do then."""
-        for d in self.drives:
-            if d.node.id in heard and state_of(int(d.node.sdo[cia.STATUSWORD].raw)) == OPERATION_ENABLED:
+    def stop_driving(self, found: Found, looks: Sequence[DriveLook], heard: Collection[int]) -> Found:
+        """Drives found applying a gone master's torque (``adoption.DRIVING``): each ``looks`` shows in
+        OPERATION ENABLED told to quick stop (CiA 402 transition 11: its own ramp, then, with 0x605A 5-8 as the
+        gone master wrote it, its hold), then all looked at again within ``QUICK_STOP_WAIT_S``: the verdict on
+        what they do then."""
+        for d, seen in zip(self.drives, looks, strict=True):
+            if seen.statusword is not None and state_of(seen.statusword) == OPERATION_ENABLED:
                 d.node.sdo[cia.CONTROLWORD].raw = State402.CW_QUICK_STOP
-        deadline = time.monotonic() + QUICK_STOP_WAIT_S
+        deadline = self.clock() + QUICK_STOP_WAIT_S
         while True:
             again = canopen_found([self.look(d, d.node.id in heard) for d in self.drives])
-            if again.verdict != DRIVING or time.monotonic() >= deadline:
+            if again.verdict != DRIVING or self.clock() >= deadline:
                 break
             time.sleep(0.02)
         return Found(again.verdict, f"found {found.text}; told to quick stop: {again.text}")
