@@ -118,3 +118,18 @@ def test_watchdogs_run_on_the_clock_and_say_when_to_come_back():
     pc.watchdogs.append(watchdog)
     wake = pc.advance(now[0])
     assert calls == [now[0]] and wake == pytest.approx(now[0] + 0.013)  # earlier than the next period
+
+
+@pytest.mark.parametrize("spacing", [0.6, 1.6])
+def test_no_master_runs_the_plants_time_ahead_of_the_wall(spacing: float):
+    """A master commanding faster than the period (0.6: a loop catching up after a stall) or shifting
+    its phase later by more than half a period every time (1.6): the plant's time stays within a period
+    and a half of the wall clock's (it once gained up to half a period on each such command)."""
+    pc, now, _ = _clock()
+    t0 = now[0]
+    for k in range(200):
+        now[0] = t0 + k * spacing * PERIOD
+        pc.advance(now[0])  # the clock thread, when it is due
+        pc.command([1.0, 0.0])
+        assert pc.plant.t - (now[0] - t0) <= 1.5 * PERIOD + 1e-9, k
+    assert pc.plant.t >= (now[0] - t0) - 0.5 * PERIOD  # nor behind it

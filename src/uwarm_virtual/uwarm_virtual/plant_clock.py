@@ -91,6 +91,10 @@ class PlantClock:
     says what that costs). The thread steps a
     period only when no command has done so half a period after it was due: with a live
     master it never steps, with a late one it keeps the pace, with a dead one it takes over.
+    The periods lie on the plant's own grid (each step, by a command or the clock, moves it one
+    period): a command steps only while the plant is at most half a period ahead of the wall
+    clock, so nothing a master does (a burst of catch-up commands, a phase that shifts) runs the
+    arm's time faster than the wall's; it stays within a period and a half of it.
 
     A pause of this process itself (its thread wakes more than half a period after it asked: a
     host that deschedules the VM, a starved process) is not time for the arm: the virtual world
@@ -157,7 +161,9 @@ class PlantClock:
                 return False  # a second command within the period (a late master catching up)
             self._step(tau)
             self.command_steps += 1
-            self._next_due = now + self.period  # the master's phase: its next command is due then
+            # The plant's own grid, not now + period: a master commanding faster than the period (catching
+            # up after a stall) or shifting its phase must not run the plant's time ahead of the wall's.
+            self._next_due = now + self.period if self._next_due is None else self._next_due + self.period
             return True
 
     def _step(self, tau: Sequence[float]) -> None:
