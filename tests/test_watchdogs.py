@@ -62,7 +62,8 @@ def test_a_pause_of_the_plants_own_process_is_not_time_for_the_arm():
     assert (pc.free_steps, pc.pauses) == (0, 1) and pc.paused_s == pytest.approx(0.14)
     now[0] = t0 + 0.15
     assert pc.command([1.0, -0.5])  # the master, resumed with it, steps the next period
-    assert pc.steps == 2 and pc.plant.t == pytest.approx(2 * PERIOD)
+    # the world resumed at 0.14 s: the last torque ran on 10 ms until the command came, then its period
+    assert pc.steps == 2 and pc.plant.t == pytest.approx(2 * PERIOD + 0.01)
     other, now2, _ = _clock()
     other.command([1.0, -0.5])
     other.advance(now2[0] + 0.14)  # on time, but no master: that is time for the arm
@@ -123,13 +124,13 @@ def test_watchdogs_run_on_the_clock_and_say_when_to_come_back():
 @pytest.mark.parametrize("spacing", [0.6, 1.6])
 def test_no_master_runs_the_plants_time_ahead_of_the_wall(spacing: float):
     """A master commanding faster than the period (0.6: a loop catching up after a stall) or shifting
-    its phase later by more than half a period every time (1.6): the plant's time stays within a period
-    and a half of the wall clock's (it once gained up to half a period on each such command)."""
+    its phase later by more than half a period every time (1.6): the plant's time stays the wall clock's
+    plus the period the last command opened (it once gained up to half a period on each such command)."""
     pc, now, _ = _clock()
     t0 = now[0]
     for k in range(200):
         now[0] = t0 + k * spacing * PERIOD
         pc.advance(now[0])  # the clock thread, when it is due
         pc.command([1.0, 0.0])
-        assert pc.plant.t - (now[0] - t0) <= 1.5 * PERIOD + 1e-9, k
+        assert pc.plant.t - (now[0] - t0) <= PERIOD + 1e-9, k
     assert pc.plant.t >= (now[0] - t0) - 0.5 * PERIOD  # nor behind it

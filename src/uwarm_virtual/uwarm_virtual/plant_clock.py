@@ -91,10 +91,10 @@ class PlantClock:
     says what that costs). The thread steps a
     period only when no command has done so half a period after it was due: with a live
     master it never steps, with a late one it keeps the pace, with a dead one it takes over.
-    The periods lie on the plant's own grid (each step, by a command or the clock, moves it one
-    period): a command steps only while the plant is at most half a period ahead of the wall
-    clock, so nothing a master does (a burst of catch-up commands, a phase that shifts) runs the
-    arm's time faster than the wall's; it stays within a period and a half of it.
+    The plant's time is the wall clock's, whatever the master does: a late command first lets the
+    last torque run on until it came, and one that comes soon after the clock stepped its period
+    steps only what is left of it, so a burst of catch-up commands or a phase that shifts cannot
+    run the arm's time ahead (each would have gained up to half a period).
 
     A pause of this process itself (its thread wakes more than half a period after it asked: a
     host that deschedules the VM, a starved process) is not time for the arm: the virtual world
@@ -137,6 +137,7 @@ class PlantClock:
         self._next_due: float | None = None  # steady time the next unstepped period starts
         self.pauses = 0            # times this process was paused (see the class doc)
         self.paused_s = 0.0        # their total, s: time the virtual world did not see
+        self._last_tau = [0.0] * len(plant.q)  # the torque of the last period stepped
         self._torque_on = False
         self._moving = False
         self._rest_since: float | None = None
@@ -159,26 +160,45 @@ class PlantClock:
             now = self.clock()
             if self._next_due is not None and now < self._next_due - 0.5 * self.period:
                 return False  # a second command within the period (a late master catching up)
-            self._step(tau)
+            # The plant's time is the wall's: the last torque went on until now (a late command, up to half a
+            # period: later, the clock would have stepped it), and this period ends a period from now, less
+            # what the plant already ran of it (a command soon after the clock stepped the period itself).
+            due = now if self._next_due is None else self._next_due
+            if now > due and not self.holding:
+                self._continue(self._whole(min(now - due, 0.5 * self.period)))
+            duration = self.period if now >= due else self._whole(now + self.period - due)
+            self._step(tau, duration)
             self.command_steps += 1
-            # The plant's own grid, not now + period: a master commanding faster than the period (catching
-            # up after a stall) or shifting its phase must not run the plant's time ahead of the wall's.
-            self._next_due = now + self.period if self._next_due is None else self._next_due + self.period
+            self._next_due = now + self.period  # the master's phase: its next command is due then
             return True
 
-    def _step(self, tau: Sequence[float]) -> None:
+    def _whole(self, seconds: float) -> float:
+        """``seconds`` in whole physics steps (the plant steps no other durations)."""
+        dt = self.plant.physics_dt
+        return round(seconds / dt) * dt
+
+    def _continue(self, duration: float) -> None:
+        """The last torque applied a while longer (not a period: no sample, no count)."""
+        if duration > 0.0:
+            self.plant.step(self._last_tau, duration)
+
+    def _step(self, tau: Sequence[float], duration: float | None = None) -> None:
+        """One period (``duration``: what is left of it) with ``tau``, and its sample."""
         tau = [float(t) for t in tau]
+        duration = self.period if duration is None else duration
         self.plant.drive_hold.follow(self.held(), self.plant.q.tolist())
         self.holding = self.holding and not any(tau)
         if self.holding:
             self.sampled = sample_of(self.plant)
         elif self.sample_lead_s:  # sampled within the period, then the period stepped whole
-            self.plant.step(tau, self.period - self.sample_lead_s)
+            lead = min(self.sample_lead_s, duration)
+            self.plant.step(tau, duration - lead)
             self.sampled = sample_of(self.plant)
-            self.plant.step(tau, self.sample_lead_s)  # the same command: its delay is not restarted
+            self.plant.step(tau, lead)  # the same command: its delay is not restarted
         else:
-            self.plant.step(tau, self.period)
+            self.plant.step(tau, duration)
             self.sampled = sample_of(self.plant)
+        self._last_tau = tau
         self.steps += 1
         self._watch(tau)
 
