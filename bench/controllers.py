@@ -34,8 +34,9 @@ from eso_order import ORDER4  # noqa: E402  (bench/, the script's own folder)
 from uwarm_control.controllers import make_controller  # noqa: E402
 from uwarm_control.registry import BUILTIN_NAMES  # noqa: E402
 from uwarm_core.config import load_params  # noqa: E402
-from uwarm_lab.experiment import JOINTS, model_overrides, sweep, table_rows  # noqa: E402
+from uwarm_lab.experiment import JOINTS, sweep, table_rows  # noqa: E402
 from uwarm_lab.offline import run_scenario  # noqa: E402
+from uwarm_lab.overrides import model_overrides  # noqa: E402
 
 CFG = ROOT / "config"
 SIM = {"sensors.enabled": True}

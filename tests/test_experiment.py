@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from uwarm_control.builtin_laws import pid_inertia
 from uwarm_core.config import ConfigError, load_params
-from uwarm_lab.offline import Run, run_scenario
+from uwarm_lab.offline import Run, run_scenario, sim_params
 
 from uwarm_control import registry
-from uwarm_lab import experiment, tuning
+from uwarm_lab import experiment, tuned_files, tuning
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
@@ -160,7 +160,7 @@ def test_set_values_changes_only_the_values(tmp_path: Path) -> None:
     path = tmp_path / "csmc.yaml"
     shutil.copy(CONFIG / "csmc.yaml", path)
     before = path.read_text().splitlines()
-    tuning.set_values(path, "adrc_node", {"csmc.k": [3.5, 2.25], "csmc.phi": [0.1, 0.2]})
+    tuned_files.set_values(path, "adrc_node", {"csmc.k": [3.5, 2.25], "csmc.phi": [0.1, 0.2]})
     after = path.read_text().splitlines()
     assert len(before) == len(after)
     changed = [(a, b) for a, b in zip(before, after, strict=True) if a != b]
@@ -168,7 +168,7 @@ def test_set_values_changes_only_the_values(tmp_path: Path) -> None:
     p = load_params(path, "adrc_node")
     assert p["csmc.k"] == [3.5, 2.25] and p["csmc.phi"] == [0.1, 0.2]
     with pytest.raises(ConfigError, match=r"keys \['csmc\.gamma'\] not found"):
-        tuning.set_values(path, "adrc_node", {"csmc.gamma": 1.0})
+        tuned_files.set_values(path, "adrc_node", {"csmc.gamma": 1.0})
 
 
 def test_committed_gains_are_the_tuning_records() -> None:
@@ -206,3 +206,53 @@ def test_closed_loop_numbers_are_those_of_before_the_speed_work(scenario: str, c
                        sim_overrides={"sensors.enabled": True})
     np.testing.assert_allclose(run.rmse(), rmse, rtol=1e-12)
     assert float(np.abs(run.tau).sum()) == pytest.approx(sum_abs_tau, rel=1e-12)
+
+
+def test_a_known_delay_is_tuned_for_and_written_as_an_overlay(tmp_path: Path) -> None:
+    obj = tuning.Objective("adrc", str(CONFIG), delay_known=0.045, fixed={"eso.order": 4})
+    assert obj.fixed_keys() == {"eso.kind": "linear", "law.kind": "linear", "eso.order": 4,
+                                "loop.command_delay_s": 0.045}
+    assert obj.sim_overrides()["actuators.command_delay_s"] == 0.045  # the cases' plant has the delay
+    assert tuning.delay_grid(0.045) == pytest.approx((0.040, 0.0425, 0.045, 0.0475, 0.050))
+    assert tuning.delay_grid(None) == tuning.DELAY_GRID_S
+    nominal = {"physics_dt": 1e-3}
+    assert all(0.040 - 1e-12 <= v["command_delay_s"] <= 0.050 + 1e-12 for v in obj.variations(nominal))
+    # The procedure itself, on a tiny budget: the record says what it was tuned for.
+    cfg = tmp_path / "config"
+    shutil.copytree(CONFIG, cfg)
+    identified = tmp_path / "identified.yaml"  # as `uwarm identify` writes one: every node's, its own delay
+    identified.write_text("/**:\n  ros__parameters:\n    loop:\n      command_delay_s: 0.011\n    friction:\n"
+                          "      coulomb: [0.9, 0.5]\n      viscous: [0.3, 0.2]\n      velocity_scale: [0.02, 0.02]\n")
+    rec = tuning.tune("adrc", cfg, population=5, generations=1, scheduler="serial", n_train=1, delay_known=0.005,
+                      model=identified)
+    assert rec["delay_known_s"] == 0.005 and rec["fixed"]["loop.command_delay_s"] == 0.005  # the known one wins
+    assert rec["fixed"]["friction.coulomb"] == [0.9, 0.5] and rec["model"]["file"] == str(identified)
+    assert "delay 0-10 ms" in rec["training"]["distribution"] and "0-10 ms" in rec["admissible"]
+    assert all("--delay-known 0.005" in h for h in rec["held_out"])
+    before = (cfg / "adrc.yaml").read_text()
+    out = tuned_files.write_commissioned(rec, cfg, "python -m uwarm_lab.tuning --delay-known 0.005 --write")
+    assert out == cfg / "commissioned" / "adrc_5ms.yaml" and out.with_suffix(".json").is_file()
+    assert (cfg / "adrc.yaml").read_text() == before  # the default gains stay the unknown delay's
+    p = load_params(out, "adrc_node")
+    assert p["loop.command_delay_s"] == 0.005 and p["eso.omega_o"] == rec["gains"]["eso.omega_o"]
+    assert p["friction.viscous"] == [0.3, 0.2]
+    # The delay and the model are every node's, as identify's overlay they stand in for; the gains adrc_node's.
+    assert load_params(out, "driver_node") == {"loop.command_delay_s": 0.005, "friction.coulomb": [0.9, 0.5],
+                                               "friction.viscous": [0.3, 0.2], "friction.velocity_scale": [0.02, 0.02]}
+    assert "--delay-known 0.005" in out.read_text()
+
+
+def test_the_committed_commissioned_gains_hold_their_delay_and_are_the_records() -> None:
+    """config/commissioned/: ADRC for the simulated arm's own delay (what `make demo` runs beside the
+    default), as its record says, and its linearized loop holds that delay +- 5 ms at every rho."""
+    delay = float(sim_params(CONFIG, "paper_disturbance")["actuators.command_delay_s"])
+    path = tuned_files.commissioned_path(CONFIG, "adrc", delay)
+    rec = json.loads(path.with_suffix(".json").read_text())
+    p = load_params(path, "adrc_node")
+    assert rec["delay_known_s"] == delay == p["loop.command_delay_s"]
+    for key, value in {**rec["fixed"], **rec["gains"]}.items():
+        assert p[key] == value, key
+    assert rec["evaluations"] == tuning.POPULATION * (tuning.GENERATIONS + 1)
+    assert rec["training"]["seed"] == tuning.TRAIN_SEED and len(rec["training"]["costs"]) == tuning.N_TRAIN
+    obj = tuning.Objective("adrc", str(CONFIG), delay_known=delay)
+    assert obj.admissible({k: v for k, v in p.items() if k in {**rec["fixed"], **rec["gains"]}}, tuning.RHO_SET)

@@ -667,3 +667,53 @@ def test_a_bag_never_armed_says_so_with_no_tracking_metrics(tmp_path: Path,
     assert doc["run_complete"] is False and doc["incomplete"] == "never armed"
     assert doc["rmse_rad"] == {} and doc["samples"] == 0 and doc["events"] == []
     assert "never armed" in (bag.parent / "report.md").read_text()
+
+
+def test_runs_of_one_controller_are_labelled_by_what_their_names_add() -> None:
+    from types import SimpleNamespace
+
+    from uwarm_tools.report.tables import label_runs
+
+    runs = [SimpleNamespace(controller=c, name=n, label="") for c, n in (
+        ("adrc", "paper_disturbance-adrc-20261224T1"), ("adrc", "paper_disturbance-adrc-commissioned-20261224T1"),
+        ("pid", "paper_disturbance-pid-20261224T1"))]
+    label_runs(runs)
+    assert [r.label for r in runs] == ["adrc", "adrc (commissioned)", "pid"]
+    twins = [SimpleNamespace(controller="adrc", name=n, label="") for n in ("a-run", "b-run")]
+    label_runs(twins)
+    assert [r.label for r in twins] == ["adrc (a)", "adrc (b)"]
+    same = [SimpleNamespace(controller="adrc", name="x", label=""), SimpleNamespace(controller="adrc", name="x",
+                                                                                   label="")]
+    label_runs(same)
+    assert [r.label for r in same] == ["adrc (x)", "adrc (x)"]
+
+
+def test_demo_runs_the_commissioned_adrc_beside_the_default(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                           capsys: pytest.CaptureFixture[str]) -> None:
+    """`make demo` runs ADRC twice: the default gains (a delay nobody knows) and, with the committed
+    overlay for the simulated arm's own delay (config/commissioned/), as commissioning leaves it; the
+    comparison labels them apart."""
+    from uwarm_tools import cli, launcher
+
+    prefixes = msg_prefix(tmp_path, True)
+    started: list[dict[str, Any]] = []
+
+    class FakeLauncher:
+        def __init__(self, prof: Any, log_dir: Path | None = None) -> None:
+            self.variables = dict(prof.variables)
+            started.append(self.variables)
+
+        def run(self, duration_s: float | None = None) -> int:
+            v = self.variables
+            paper_like_run(Path(v["run_dir"]) / f"{v['run']}.mcap", v["controller"], seconds=4.0, prefixes=prefixes)
+            return 0
+
+    monkeypatch.setattr(launcher, "Launcher", FakeLauncher)
+    overlay = cli._commissioned_overlay("paper_disturbance")
+    assert overlay == ROOT / "config" / "commissioned" / "adrc_5ms.yaml"  # the sim's 5 ms (config/arm.yaml)
+    assert cli.main(["demo", "--controllers", "adrc,pid", "--bags", str(tmp_path / "bags")]) == 0
+    assert [(v["controller"], v.get("model", "config/arm.yaml")) for v in started] == [
+        ("adrc", "config/arm.yaml"), ("adrc", str(overlay)), ("pid", "config/arm.yaml")]
+    report = next((tmp_path / "bags").glob("paper_disturbance-compare-*")) / "report.md"
+    table = report.read_text()
+    assert "| adrc |" in table and "| adrc (commissioned) |" in table and "| pid |" in table

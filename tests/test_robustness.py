@@ -11,7 +11,9 @@ from typing import Any
 import numpy as np
 import pytest
 from uwarm_control.registry import BUILTIN_NAMES as CONTROLLERS
+from uwarm_core.config import ConfigError
 from uwarm_lab.offline import Run, sim_params
+from uwarm_lab.overrides import model_overrides
 
 from uwarm_lab import experiment, robustness
 
@@ -137,3 +139,36 @@ def test_the_cli_writes_table_figure_and_records_and_resumes(dask_client: Any, t
     rerun = out.with_suffix(".md").read_text()  # new table, the hand-written notes kept
     assert rerun.count(robustness.NOTES_MARKER) == 1 and rerun.endswith("why it fails\n") and "| pd_fl | 2 |" in rerun
     assert experiment.main(["robustness", "--controllers", "nope", "--out", str(out)]) == 2
+
+
+def test_a_known_delay_draws_the_plant_within_its_tolerance_and_leaves_the_rest_as_drawn() -> None:
+    assert robustness.delay_range() == (0.0, robustness.DELAY_MAX_S)
+    assert robustness.delay_range(0.045) == pytest.approx((0.040, 0.050))
+    assert robustness.delay_range(0.002) == pytest.approx((0.0, 0.007))  # a delay is never negative
+    unknown = robustness.sample_variations(300, 7, 1e-3)
+    known = robustness.sample_variations(300, 7, 1e-3, robustness.delay_range(0.045))
+    d = np.array([v["command_delay_s"] for v in known])
+    assert d.min() >= 0.040 - 1e-12 and d.max() <= 0.050 + 1e-12 and np.ptp(d) > 0.008
+    assert np.allclose(d / 1e-3, np.round(d / 1e-3))
+    # Every other factor is the same draw: the studies compare the same arms.
+    assert [{k: x for k, x in v.items() if k != "command_delay_s"} for v in known] == \
+        [{k: x for k, x in v.items() if k != "command_delay_s"} for v in unknown]
+    for bad in (-0.001, math.nan, 0.2):
+        with pytest.raises(ConfigError, match=r"--delay-known .*allowed range \[0, 0.1\] s"):
+            robustness.delay_range(bad)
+
+
+def test_a_study_with_a_known_delay_tells_the_controllers_and_takes_the_overlay(tmp_path: Path) -> None:
+    overlay = tmp_path / "gains.yaml"
+    overlay.write_text("adrc_node:\n  ros__parameters:\n    law:\n      omega_c: [9.0, 8.0]\n")
+    records, rows = robustness.study(["adrc"], 2, seed=3, scheduler="serial", delay_known=0.020,
+                                     overrides=model_overrides(overlay))
+    assert [r["index"] for r in records] == [0, 1] and rows[0]["runs"] == 2
+    for r in records:
+        assert 0.015 - 1e-12 <= r["variation"]["command_delay_s"] <= 0.025 + 1e-12
+        assert r["overrides"] == {"law.omega_c": [9.0, 8.0], "loop.command_delay_s": 0.02}
+    tasks = robustness.tasks_for(["adrc"], [records[0]["variation"]], "paper_disturbance", 20.0, None,
+                                 {"loop.command_delay_s": 0.02, "law.omega_c": [9.0, 8.0]})
+    assert tasks[0]["overrides"] == {"loop.command_delay_s": 0.02, "law.omega_c": [9.0, 8.0]}
+    assert "overrides" not in robustness.tasks_for(["adrc"], [records[0]["variation"]], "paper_disturbance",
+                                                   20.0, None)[0]

@@ -42,9 +42,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from uwarm_control.controllers import controller_params, known_keys
-from uwarm_core.config import ConfigError, load_params
+from uwarm_core.config import ConfigError
 from uwarm_core.paths import config_dir
 from uwarm_sim.scenarios import scenario_path
 
@@ -52,6 +51,7 @@ from uwarm_control import registry
 
 from .distributed import add_backend_args, cluster, run_tasks
 from .offline import JOINTS, Run, run_scenario
+from .overrides import key_values, model_overrides
 
 T_SETTLE = 3.0  # s: the paper's "first 3 s" transient
 WINDOWS = ((3.0, 10.0), (13.0, None))
@@ -108,30 +108,6 @@ def run_one(scenario: str, controller: str, rate: float | None = None, rho: floa
     rec["status"] = "ok"
     rec["wall_s"] = round(time.perf_counter() - start, 3)
     return rec
-
-
-def _value(text: str) -> Any:
-    return yaml.safe_load(text)  # KEY=VALUE with YAML values: 0.7, [1, 2], linear, true
-
-
-def model_overrides(path: Path | None) -> dict[str, Any]:
-    """A params overlay's controller keys (``uwarm identify``'s: ``identified.*``, ``friction.*``),
-    as adrc_node would load it after its files; ``--set`` goes on top."""
-    if path is None:
-        return {}
-    if not Path(path).is_file():
-        raise ConfigError(f"--model {path}: no such file (write one with `uwarm identify BAG --out FILE`)")
-    return load_params(Path(path), "adrc_node")
-
-
-def _overrides(pairs: Sequence[str]) -> dict[str, Any]:
-    out = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep or not key:
-            raise ConfigError(f"--set {pair!r}: expected KEY=VALUE")
-        out[key] = _value(value)
-    return out
 
 
 def check_inputs(cfg: Path | None, scenarios: Sequence[str], overrides: Mapping[str, Any]) -> Path:
@@ -274,9 +250,9 @@ def _single(argv: Sequence[str]) -> int:
         print(f"uwarm experiment: unknown controller {ns.controller!r}; known: {list(registry.names())}",
               file=sys.stderr)
         return 2
-    overrides = {**model_overrides(ns.model), **_overrides(ns.set)}
+    overrides = {**model_overrides(ns.model), **key_values(ns.set)}
     cfg = check_inputs(ns.config_dir, [ns.scenario], overrides)
-    rec = run_one(ns.scenario, ns.controller, ns.rate, ns.rho, ns.seed, cfg, overrides, _overrides(ns.sim_set))
+    rec = run_one(ns.scenario, ns.controller, ns.rate, ns.rho, ns.seed, cfg, overrides, key_values(ns.sim_set))
     if ns.json is not None:
         ns.json.parent.mkdir(parents=True, exist_ok=True)
         ns.json.write_text(json.dumps(rec, indent=2) + "\n")
@@ -304,10 +280,10 @@ def _sweep(argv: Sequence[str]) -> int:
     ns = p.parse_args(argv)
     controllers = registry.parse(ns.controllers)
     seeds = [int(x) for x in _floats(ns.seeds, "--seeds")]
-    scenarios, overrides = _names(ns.scenarios), {**model_overrides(ns.model), **_overrides(ns.set)}
+    scenarios, overrides = _names(ns.scenarios), {**model_overrides(ns.model), **key_values(ns.set)}
     cfg = check_inputs(ns.config_dir, scenarios, overrides)
     records = sweep(controllers, scenarios, _floats(ns.rho, "--rho"), _floats(ns.rates, "--rates"), seeds, cfg,
-                    ns.jobs, overrides, progress=not ns.no_progress, sim_overrides=_overrides(ns.sim_set),
+                    ns.jobs, overrides, progress=not ns.no_progress, sim_overrides=key_values(ns.sim_set),
                     scheduler=ns.scheduler, journal=journal_path(ns.out), resume=ns.resume)
     csv_path, md_path = write_table(records, ns.out)
     if ns.json is not None:

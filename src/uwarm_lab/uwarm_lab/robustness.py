@@ -1,8 +1,8 @@
 """``uwarm experiment robustness``: Monte Carlo over plant variations, every controller on the same ones.
 
     uwarm experiment robustness [--n 200] [--controllers adrc,pd_fl,...] [--scenario paper_disturbance]
-                                [--rate 20] [--seed 0] [--jobs N] [--scheduler ADDRESS] [--resume]
-                                [--out bench/results/robustness]
+                                [--rate 20] [--seed 0] [--delay-known S [--model FILE]] [--jobs N]
+                                [--scheduler ADDRESS] [--resume] [--out bench/results/robustness]
     -> OUT.md (table, ranges, rules), OUT.csv (the table), OUT.png (figure), OUT.jsonl (every run)
 
 Run i applies variation i to every controller (``--controllers``, default: every registered one):
@@ -16,7 +16,11 @@ files' (it knows none of this):
   factor, log-uniform on [0.5, 2] (as likely halved as doubled; config/arm.yaml's values are
   themselves assumptions);
 - command delay: ``actuators.command_delay_s`` = k physics steps, k uniform on 0..30 ms / physics_dt (the
-  paper's RS232 rig will likely have 15-30 ms; the controllers assume ``loop.command_delay_s``);
+  paper's RS232 rig will likely have 15-30 ms; the controllers assume ``loop.command_delay_s``).
+  ``--delay-known S`` studies a commissioned arm instead: the controllers are told S
+  (``loop.command_delay_s``) and the plant's delay is drawn within ``DELAY_TOLERANCE_S`` of it
+  (``delay_range``); ``--model FILE`` adds a params overlay's controller keys (``uwarm identify``'s,
+  or the commissioned gains ``uwarm experiment tune --delay-known S`` writes);
 - encoders: ``sensors.enabled`` (14-bit quantization, config/sim.yaml) with
   ``position_noise_std`` ~ U(0, 5e-4) rad (up to 1.3 counts of the 16384-count encoder:
   assumption, electrical noise and backlash jitter; the FHA-C catalog gives no noise figure) and
@@ -57,6 +61,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from uwarm_control.base import COMMAND_DELAY
 from uwarm_control.limit_cycle import LC_REVERSALS, limit_cycle_reversals
 from uwarm_core.config import ConfigError
 from uwarm_core.paths import config_dir
@@ -65,6 +70,7 @@ from uwarm_control import registry
 
 from .distributed import SERIAL, add_backend_args, cluster, run_tasks
 from .offline import JOINTS, Run, run_scenario, sim_params
+from .overrides import model_overrides
 
 N_DEFAULT = 200
 SCENARIO = "paper_disturbance"
@@ -72,6 +78,9 @@ RATE_HZ = 20.0
 RHO = (0.7, 1.3)
 FRICTION = (0.5, 2.0)        # factor, log-uniform
 DELAY_MAX_S = 0.030
+# A commissioned delay: the plant's within +-5 ms of the controllers' model (the RS232 rig's frames
+# are timed to about that from the link budget, docs/pool.md; issue 21 item 2).
+DELAY_TOLERANCE_S = 0.005
 POSITION_NOISE = (0.0, 5e-4)  # rad
 VELOCITY_NOISE = (0.0, 0.02)  # rad/s
 CURRENT = (0.0, 0.3)          # m/s
@@ -91,15 +100,26 @@ def payload_link(mass: float, com: float, izz: float, length: float, payload: fl
     return m, c, izz + mass * (com - c) ** 2 + payload * (length - c) ** 2
 
 
-def sample_variations(n: int, seed: int, physics_dt: float) -> list[dict[str, float]]:
-    """N variations, each factor drawn as a whole block from one seeded Generator (module doc)."""
+def delay_range(known: float | None = None) -> tuple[float, float]:
+    """The plant delays the study draws [s]: 0-DELAY_MAX_S when the controllers do not know the delay,
+    else ``known`` +- DELAY_TOLERANCE_S (not below 0)."""
+    if known is None:
+        return 0.0, DELAY_MAX_S
+    if not (math.isfinite(known) and 0.0 <= known <= 0.1):
+        raise ConfigError(f"--delay-known {known}: allowed range [0, 0.1] s")
+    return max(0.0, known - DELAY_TOLERANCE_S), known + DELAY_TOLERANCE_S
+
+
+def sample_variations(n: int, seed: int, physics_dt: float,
+                      delays: tuple[float, float] = (0.0, DELAY_MAX_S)) -> list[dict[str, float]]:
+    """N variations, each factor drawn as a whole block from one seeded Generator (module doc);
+    ``delays``: the plant delay's range [s] (``delay_range``)."""
     if n < 1:
         raise ConfigError(f"--n {n}: allowed range [1, inf)")
     rng = np.random.default_rng(seed)
     rho = rng.uniform(*RHO, n)
     friction = np.exp(rng.uniform(*np.log(FRICTION), n))
-    max_steps = round(DELAY_MAX_S / physics_dt)
-    delay = rng.integers(0, max_steps, n, endpoint=True) * physics_dt
+    delay = rng.integers(round(delays[0] / physics_dt), round(delays[1] / physics_dt), n, endpoint=True) * physics_dt
     pos_noise = rng.uniform(*POSITION_NOISE, n)
     vel_noise = rng.uniform(*VELOCITY_NOISE, n)
     speed = rng.uniform(*CURRENT, n)
@@ -171,7 +191,7 @@ def run_variation(controller: str, index: int, variation: Mapping[str, float], s
     ``variation_run`` takes them."""
     cfg_path = Path(cfg) if cfg is not None else config_dir()
     rec: dict[str, Any] = {"controller": controller, "index": index, "scenario": scenario, "rate_hz": rate,
-                           "variation": dict(variation)}
+                           "variation": dict(variation), **({"overrides": dict(overrides)} if overrides else {})}
     nominal = sim_params(cfg_path, scenario)
     try:
         run = variation_run(cfg_path, scenario, controller, index, variation, rate, nominal, overrides)
@@ -188,9 +208,10 @@ def run_variation(controller: str, index: int, variation: Mapping[str, float], s
 
 
 def tasks_for(controllers: Sequence[str], variations: Sequence[Mapping[str, float]], scenario: str, rate: float,
-              cfg: Path | None) -> list[dict[str, Any]]:
+              cfg: Path | None, overrides: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
+    extra = {"overrides": dict(overrides)} if overrides else {}
     return [{"controller": c, "index": i, "variation": dict(v), "scenario": scenario, "rate": rate,
-             "cfg": None if cfg is None else str(cfg)} for c in controllers for i, v in enumerate(variations)]
+             "cfg": None if cfg is None else str(cfg), **extra} for c in controllers for i, v in enumerate(variations)]
 
 
 def summarize(records: Sequence[Mapping[str, Any]], controllers: Sequence[str]) -> list[dict[str, Any]]:
@@ -273,11 +294,14 @@ def figure(records: Sequence[Mapping[str, Any]], rows: Sequence[Mapping[str, Any
 def study(controllers: Sequence[str], n: int = N_DEFAULT, *, scenario: str = SCENARIO, rate: float = RATE_HZ,
           seed: int = 0, cfg: Path | None = None, client: Any = None, scheduler: str | None = None,
           jobs: int | None = None, journal: Path | None = None, resume: bool = False,
-          progress: bool = False) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-    """(records, summary rows) of the study; records in (controller, index) order."""
+          progress: bool = False, delay_known: float | None = None,
+          overrides: Mapping[str, Any] | None = None) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """(records, summary rows) of the study; records in (controller, index) order. ``delay_known``: a
+    commissioned arm (module doc); ``overrides``: controller keys for every run (``--model``)."""
     nominal = sim_params(cfg or config_dir(), scenario)
-    variations = sample_variations(n, seed, float(nominal.get("physics_dt", 1e-3)))
-    tasks = tasks_for(controllers, variations, scenario, rate, cfg)
+    variations = sample_variations(n, seed, float(nominal.get("physics_dt", 1e-3)), delay_range(delay_known))
+    overrides = {**(overrides or {}), **({} if delay_known is None else {COMMAND_DELAY.name: delay_known})}
+    tasks = tasks_for(controllers, variations, scenario, rate, cfg, overrides)
     if client is not None:
         records = run_tasks(run_variation, tasks, client=client, journal=journal, resume=resume, progress=progress)
     else:
@@ -295,6 +319,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--rate", type=float, default=RATE_HZ, help="control rate [Hz]")
     p.add_argument("--seed", type=int, default=0, help="seeds the variations")
     p.add_argument("--out", type=Path, default=Path("robustness"), help="path without suffix (.md .csv .png .jsonl)")
+    p.add_argument("--delay-known", type=float, default=None, metavar="S",
+                   help="a commissioned arm: the controllers told S, the plant's delay within +-5 ms of it")
+    p.add_argument("--model", type=Path, default=None, metavar="FILE",
+                   help="a params overlay for the controllers (uwarm identify --out, uwarm experiment tune --out)")
     p.add_argument("--config-dir", type=Path, default=None)
     p.add_argument("--no-progress", action="store_true")
     add_backend_args(p)
@@ -306,13 +334,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     ns.out.parent.mkdir(parents=True, exist_ok=True)
     records, rows = study(names, ns.n, scenario=ns.scenario, rate=ns.rate, seed=ns.seed, cfg=ns.config_dir,
                           scheduler=ns.scheduler, jobs=ns.jobs, journal=ns.out.with_suffix(".jsonl"),
-                          resume=ns.resume, progress=not ns.no_progress)
+                          resume=ns.resume, progress=not ns.no_progress, delay_known=ns.delay_known,
+                          overrides=model_overrides(ns.model))
     wall = time.perf_counter() - start
     table = markdown_table(rows)
     where = (f"a LocalCluster of {ns.jobs or os.cpu_count()} workers" if ns.scheduler is None
              else "in this process" if ns.scheduler == SERIAL else f"the cluster at {ns.scheduler}")
     write_csv(rows, ns.out.with_suffix(".csv"))
-    title = f"{ns.scenario} at {ns.rate:g} Hz, {ns.n} plant variations per controller (seed {ns.seed})"
+    lo, hi = delay_range(ns.delay_known)
+    known = ("unknown to the controllers" if ns.delay_known is None
+             else f"the controllers told {1e3 * ns.delay_known:g} ms")
+    title = (f"{ns.scenario} at {ns.rate:g} Hz, {ns.n} plant variations per controller (seed {ns.seed}), "
+             f"delay {1e3 * lo:g}-{1e3 * hi:g} ms, {known}" + (f", {ns.model.name}" if ns.model else ""))
     figure(records, rows, ns.out.with_suffix(".png"), title)
     command = "uwarm experiment robustness " + " ".join(list(sys.argv[1:] if argv is None else argv))
     md = (f"# Robustness study\n\n- command: `{command.strip()}`\n- date: {time.strftime('%Y-%m-%d %H:%M:%S %Z')}\n"

@@ -1,6 +1,7 @@
 """One tuning procedure for every controller: same cases, cost, budget and seed.
 
     python -m uwarm_lab.tuning [--controllers adrc,pd_fl,csmc,pid_fl,pid] [--seed 1] [--write]
+    python -m uwarm_lab.tuning --controllers adrc --delay-known S [--set eso.order=4] [--write]
     uwarm experiment tune ...                       (the same)
 
 Procedure (identical for each controller, only the gains searched differ):
@@ -44,6 +45,16 @@ Procedure (identical for each controller, only the gains searched differ):
   the cost of every run, the training and held-out sets, the margins of the written gains
   (``margins.summary``), the run count, the wall time and the unrounded optimum.
 - ``adrc_paper`` is not tuned: it is the paper's Table 3.
+- **A commissioned delay** (``--delay-known S``): the same procedure for an arm whose delay is known
+  to within ``robustness.DELAY_TOLERANCE_S`` (5 ms): every run's controller is told S
+  (``loop.command_delay_s``), the cases' plant has S, the training variations draw the plant's delay
+  within S +- 5 ms (``robustness.delay_range``; all else as the study's), and the delay grid is
+  S +- 5 ms. ``--set KEY=VALUE`` fixes further keys (e.g. ``eso.order=4``), ``--model FILE`` gives the
+  controllers ``uwarm identify``'s overlay (the identified model and friction) in every run. ``--write``
+  then writes one params overlay, ``config/commissioned/NAME_<S in ms>ms.yaml``: the delay and the
+  model's keys for every node, the gains for adrc_node (load it as the profiles' ``model``, in place
+  of identify's), with the record beside it, and leaves the controller's file alone: the default
+  gains stay the ones for a delay nobody knows.
 
 ``--write`` puts the gains into the controller's file (its descriptor's: config/adrc.yaml, pd_fl.yaml,
 csmc.yaml, pid_fl.yaml, pid.yaml for uwarm's own) in place (the value of each tuned key's line;
@@ -54,11 +65,9 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import logging
 import math
 import os
-import re
 import subprocess
 import sys
 import time
@@ -70,10 +79,11 @@ from typing import Any
 import numpy as np
 from scipy.optimize import differential_evolution
 from scipy.stats import qmc
+from uwarm_control.base import COMMAND_DELAY
 from uwarm_control.controllers import controller_params, make_controller
 from uwarm_control.descriptor import TuningSpace
 from uwarm_control.margins import controller_margins, holds, summary
-from uwarm_core.config import ConfigError, load_params, period_s
+from uwarm_core.config import ConfigError, period_s
 from uwarm_core.paths import config_dir
 
 from uwarm_control import registry
@@ -81,6 +91,8 @@ from uwarm_control import registry
 from . import robustness
 from .distributed import cluster, mapper
 from .offline import run_scenario, sim_params
+from .overrides import key_values, model_overrides
+from .tuned_files import write, write_commissioned
 
 SCENARIOS = ("paper_nominal", "paper_disturbance")
 RATE_HZ = 20.0
@@ -108,7 +120,8 @@ INADMISSIBLE = 2.0 * (PENALTY + FAIL_PENALTY)
 # The minimum delay margin: the linearized loop holds every delay on this grid, at each rho of the set,
 # with every oscillatory pole inside the tuning space's ringing_max (sampled.ringing_radius; ADRC's
 # 0.97: a ringing dies by 1/e in ~33 periods, 1.6 s).
-DELAY_GRID_S = tuple(float(d) for d in np.arange(0.0, 0.0301, 0.0025))
+DELAY_STEP_S = 0.0025
+DELAY_GRID_S = tuple(float(d) for d in np.arange(0.0, 0.0301, DELAY_STEP_S))
 POPULATION = 16
 GENERATIONS = 12  # -> 208 evaluations (9568 plant runs) per controller
 SEED = 1
@@ -138,6 +151,15 @@ def gains_from_x(controller: str, x: Sequence[float]) -> dict[str, list[float]]:
     return space.gains(v) if space.gains is not None else v
 
 
+def delay_grid(known: float | None) -> tuple[float, ...]:
+    """The delays the linearized loop must hold: ``DELAY_GRID_S`` (0-30 ms), or a known delay's
+    +- ``robustness.DELAY_TOLERANCE_S`` in the same steps."""
+    if known is None:
+        return DELAY_GRID_S
+    lo, hi = robustness.delay_range(known)
+    return tuple(float(d) for d in np.arange(lo, hi + 1e-9, DELAY_STEP_S))
+
+
 def round_sig(v: float, digits: int = SIG_DIGITS) -> float:
     return float(f"{v:.{digits}g}")
 
@@ -150,14 +172,29 @@ class Objective:
     cfg: str
     n_train: int = N_TRAIN
     train_seed: int = TRAIN_SEED
+    delay_known: float | None = None  # a commissioned delay (module doc); None: unknown, 0-30 ms
+    fixed: Mapping[str, Any] | None = None  # keys fixed on top of the space's (``--set``)
 
     def overrides(self, x: Sequence[float]) -> dict[str, Any]:
-        return {**space_of(self.controller).fixed, **gains_from_x(self.controller, x)}
+        return {**self.fixed_keys(), **gains_from_x(self.controller, x)}
+
+    def fixed_keys(self) -> dict[str, Any]:
+        """The keys every run carries besides the searched gains: the space's fixed ones, ``--set``'s
+        and a known delay."""
+        known = {} if self.delay_known is None else {COMMAND_DELAY.name: self.delay_known}
+        return {**space_of(self.controller).fixed, **(self.fixed or {}), **known}
+
+    def sim_overrides(self) -> dict[str, Any]:
+        """The cases' plant: the rig's encoder, and a known delay's plant delay."""
+        known = {} if self.delay_known is None else {"actuators.command_delay_s": self.delay_known}
+        return {**SIM_OVERRIDES, **known}
 
     def admissible(self, ov: Mapping[str, Any], rho_set: Sequence[float] = RHO_ADMISSIBLE,
-                   delays: Sequence[float] = DELAY_GRID_S) -> bool:
+                   delays: Sequence[float] | None = None) -> bool:
         """Accepted at every rho of the set, and at each its linearized loop holds every plant delay
-        of ``delays``: the minimum delay margin, over the model errors the study draws."""
+        of ``delays`` (default: ``delay_grid``): the minimum delay margin, over the model errors the
+        study draws."""
+        delays = delay_grid(self.delay_known) if delays is None else delays
         params = controller_params(Path(self.cfg), None, ov)
         try:
             ctrls = [make_controller(self.controller, {**params, "rho": rho}, period_s(RATE_HZ)) for rho in rho_set]
@@ -166,7 +203,8 @@ class Objective:
         return all(holds(c, delays, space_of(self.controller).ringing_max) for c in ctrls)
 
     def variations(self, nominal: Mapping[str, Any]) -> list[dict[str, float]]:
-        return robustness.sample_variations(self.n_train, self.train_seed, float(nominal.get("physics_dt", 1e-3)))
+        return robustness.sample_variations(self.n_train, self.train_seed, float(nominal.get("physics_dt", 1e-3)),
+                                            robustness.delay_range(self.delay_known))
 
     def _cost(self, run: Any) -> float:
         tv = np.sum(np.abs(np.diff(run.tau, axis=0)), axis=0)
@@ -180,7 +218,7 @@ class Objective:
         for scenario, rho in CASES:
             try:
                 run = run_scenario(self.cfg, scenario, ov, controller=self.controller, rate_hz=RATE_HZ, rho=rho,
-                                   sim_overrides=SIM_OVERRIDES)
+                                   sim_overrides=self.sim_overrides())
             except (FloatingPointError, ConfigError):
                 out.append(PENALTY)
                 continue
@@ -222,17 +260,22 @@ def _quiet_plant() -> Iterator[None]:
 
 def tune(controller: str, cfg: Path | None = None, seed: int = SEED, workers: int | None = None,
          population: int = POPULATION, generations: int = GENERATIONS, *, scheduler: str | None = None,
-         client: Any = None, n_train: int = N_TRAIN) -> dict[str, Any]:
+         client: Any = None, n_train: int = N_TRAIN, delay_known: float | None = None,
+         fixed: Mapping[str, Any] | None = None, model: Path | None = None) -> dict[str, Any]:
     """Run the procedure for one controller; returns the record (gains rounded). The population
     is evaluated on ``client``, else on the cluster ``scheduler`` names (None: a LocalCluster
     of ``workers`` processes; ``serial``: this process). ``n_train``: the training set's size
-    (the procedure's is ``N_TRAIN``; a smaller one only for a quick check of the machinery)."""
+    (the procedure's is ``N_TRAIN``; a smaller one only for a quick check of the machinery);
+    ``delay_known``, ``fixed``, ``model``: a commissioned delay, keys fixed by ``--set`` and an overlay
+    of ``uwarm identify`` for the controllers (module doc)."""
+    model_keys = model_overrides(model)
+    fixed = {**model_keys, **(fixed or {})}
     cfg = cfg or config_dir()
     space = space_of(controller)
     lo = np.log10([v.lo for v in space.variables])
     hi = np.log10([v.hi for v in space.variables])
     init = qmc.scale(qmc.LatinHypercube(d=len(space.variables), seed=seed).random(population), lo, hi)
-    objective = Objective(controller, str(cfg), n_train=n_train)
+    objective = Objective(controller, str(cfg), n_train=n_train, delay_known=delay_known, fixed=dict(fixed or {}))
     workers = workers or os.cpu_count() or 1
     start = time.perf_counter()
     with _quiet_plant(), contextlib.nullcontext(client) if client is not None else cluster(scheduler, workers) as cl:
@@ -244,7 +287,7 @@ def tune(controller: str, cfg: Path | None = None, seed: int = SEED, workers: in
     wall = time.perf_counter() - start
     best = gains_from_x(controller, res.x)
     rounded = {k: [round_sig(v) for v in vals] for k, vals in best.items()}
-    written = {**space.fixed, **rounded}
+    written = {**objective.fixed_keys(), **rounded}
     ok = objective.admissible(written, RHO_SET)
     with _quiet_plant():
         per_case = objective.case_costs(written) if ok else [PENALTY] * (len(CASES) + objective.n_train)
@@ -252,30 +295,36 @@ def tune(controller: str, cfg: Path | None = None, seed: int = SEED, workers: in
     margins = summary(controller_margins(make_controller(controller, params, period_s(RATE_HZ)))) if ok else \
         {"stable": False}
     nominal_cases = per_case[:len(CASES)]
+    lo, hi = robustness.delay_range(delay_known)
+    grid = delay_grid(delay_known)
     return {
         "controller": controller,
         "cases": [{"scenario": sc, "rho": rho, "cost": round(c, 6)} for (sc, rho), c in zip(CASES, nominal_cases,
                                                                                             strict=True)],
-        "training": {"distribution": "uwarm_lab.robustness.sample_variations (the study's, delay 0-"
-                                     f"{1e3 * robustness.DELAY_MAX_S:g} ms)", "seed": objective.train_seed,
+        "delay_known_s": delay_known,
+        "training": {"distribution": "uwarm_lab.robustness.sample_variations (the study's, delay "
+                                     f"{1e3 * lo:g}-{1e3 * hi:g} ms)", "seed": objective.train_seed,
                      "n": objective.n_train, "failed_run_penalty": FAIL_PENALTY,
                      "costs": [round(c, 6) for c in per_case[len(CASES):]],
                      "penalized": sum(c >= FAIL_PENALTY for c in per_case[len(CASES):])},
-        "held_out": [f"uwarm experiment robustness --n 200 --seed {s}" for s in VALIDATION_SEEDS],
+        "held_out": [f"uwarm experiment robustness --n 200 --seed {s}" +
+                     ("" if delay_known is None else f" --delay-known {delay_known:g} --model FILE")
+                     for s in VALIDATION_SEEDS],
         "margins": margins,
         "rate_hz": RATE_HZ,
-        "sim_overrides": SIM_OVERRIDES,
+        "sim_overrides": objective.sim_overrides(),
         "cost": f"mean over the cases and the training variations of sum_j RMSE_j(t >= {T_SETTLE:g} s) + "
                 f"{W_TV:g} * sum_j TV_j, + {FAIL_PENALTY:g} for a run the robustness study counts as failed",
         "admissible": f"accepted at rho in {list(RHO_SET)}, and there its linearized loop stable, its oscillatory "
-                      f"poles inside radius {space.ringing_max:g}, at every delay of 0-{1e3 * DELAY_GRID_S[-1]:g} ms, "
+                      f"poles inside radius {space.ringing_max:g}, at every delay of {1e3 * grid[0]:g}-"
+                      f"{1e3 * grid[-1]:g} ms, "
                       f"else cost {INADMISSIBLE:g}",
         "optimizer": {"method": "scipy.optimize.differential_evolution", "init": "LatinHypercube",
                       "population": population, "generations": generations, "seed": seed,
                       "mutation": [0.5, 1.0], "recombination": 0.7, "polish": False, "tol": 0.0},
         "bounds": {f"{k}[{j}]": [a, b] for k, j, a, b in space.variables},
         "variables": {k: [round_sig(x) for x in v] for k, v in variables_at(controller, res.x).items()},
-        "fixed": dict(space.fixed),
+        "fixed": objective.fixed_keys(),
         "evaluations": int(res.nfev),
         "wall_s": round(wall, 1),
         "workers": workers,
@@ -283,62 +332,8 @@ def tune(controller: str, cfg: Path | None = None, seed: int = SEED, workers: in
         "best_unrounded": best,
         "gains": rounded,
         "cost_of_written_gains": float(np.mean(per_case)),
+        **({"model": {"file": str(model), "keys": model_keys}} if model is not None else {}),
     }
-
-
-# ----------------------------------------------------------------------------- writing
-_LINE = re.compile(r"^(?P<indent>\s*)(?P<key>[A-Za-z_][\w]*):(?P<sp>\s*)(?P<value>[^#\n]*?)(?P<comment>\s+#.*)?$")
-
-
-def _render(value: Any) -> str:
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_render(v) for v in value) + "]"
-    if isinstance(value, float):
-        return repr(value)
-    return str(value)
-
-
-def set_values(path: Path, section: str, values: Mapping[str, Any]) -> None:
-    """Set dotted keys of ``section``'s ros__parameters in a params file, in place.
-
-    Only the value of each key's existing line changes; comments and layout stay. Every key
-    must already be in the file (a tuned key nobody reads would be a silent typo)."""
-    lines = path.read_text().splitlines(keepends=True)
-    stack: list[tuple[int, str]] = []
-    pending = dict(values)
-    for i, line in enumerate(lines):
-        m = _LINE.match(line.rstrip("\n"))
-        if not m:
-            continue
-        indent = len(m["indent"])
-        while stack and stack[-1][0] >= indent:
-            stack.pop()
-        path_keys = [k for _, k in stack] + [m["key"]]
-        if m["value"].strip() == "":
-            stack.append((indent, m["key"]))
-            continue
-        if len(path_keys) >= 3 and path_keys[0] in (section, "/" + section) and path_keys[1] == "ros__parameters":
-            dotted = ".".join(path_keys[2:])
-            if dotted in pending:
-                value = _render(pending.pop(dotted))
-                lines[i] = f"{m['indent']}{m['key']}:{m['sp'] or ' '}{value}{m['comment'] or ''}\n"
-    if pending:
-        raise ConfigError(f"{path}: keys {sorted(pending)} not found in section '{section}'; add them by hand first")
-    path.write_text("".join(lines))
-    loaded = load_params(path, section)
-    for key, value in values.items():
-        if loaded.get(key) != value:
-            raise ConfigError(f"{path}: writing {key} = {value!r} read back as {loaded.get(key)!r}")
-
-
-def write(record: Mapping[str, Any], cfg: Path) -> Path:
-    """The gains into the controller's config file; the record into config/tuned/NAME.json."""
-    name = record["controller"]
-    set_values(registry.descriptor(name).config_path(cfg), "adrc_node", record["gains"])
-    out = cfg / "tuned" / f"{name}.json"
-    out.parent.mkdir(exist_ok=True)
-    out.write_text(json.dumps(record, indent=2) + "\n")
-    return out
 
 
 def _source_version(cfg: Path) -> str:
@@ -359,21 +354,34 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="a running dask scheduler (tcp://host:8786); 'serial': in this process; "
                         "default: a LocalCluster")
     p.add_argument("--config-dir", type=Path, default=None)
+    p.add_argument("--delay-known", type=float, default=None, metavar="S",
+                   help="tune for a commissioned delay S known to +-5 ms (module doc); --write writes an overlay")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a key fixed during the search")
+    p.add_argument("--model", type=Path, default=None, metavar="FILE",
+                   help="uwarm identify's overlay: the controllers' model and friction during the search (with "
+                        "--delay-known, carried into the written overlay)")
     p.add_argument("--write", action="store_true", help="write the gains into config/ (and config/tuned/)")
-    ns = p.parse_args(list(sys.argv[1:] if argv is None else argv))
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ns = p.parse_args(argv)
     cfg = ns.config_dir or config_dir()
     names = [x.strip() for x in ns.controllers.split(",") if x.strip()]
     bad = [x for x in names if x not in registry.tuned()]
     if bad:
         print(f"tuning: no search space for {bad}; tunable: {list(registry.tuned())}", file=sys.stderr)
         return 2
+    if ns.delay_known is not None:
+        robustness.delay_range(ns.delay_known)  # out of range: refused before any run
+    command = "python -m uwarm_lab.tuning " + " ".join(argv)
     for name in names:
-        rec = tune(name, cfg, ns.seed, ns.workers, scheduler=ns.scheduler)
+        rec = tune(name, cfg, ns.seed, ns.workers, scheduler=ns.scheduler, delay_known=ns.delay_known,
+                   fixed=key_values(ns.set), model=ns.model)
         rec["source_version"] = _source_version(cfg)
         print(f"{name}: cost {rec['best_cost']:.5f} (written gains {rec['cost_of_written_gains']:.5f}), "
               f"{rec['evaluations']} runs in {rec['wall_s']} s: {rec['gains']}", flush=True)
         if ns.write and rec["best_cost"] >= INADMISSIBLE:
             print(f"  not written: no admissible gains in the box (every evaluation cost {INADMISSIBLE:g})")
+        elif ns.write and ns.delay_known is not None:
+            print(f"  wrote {write_commissioned(rec, cfg, command)} (and its .json)")
         elif ns.write:
             print(f"  wrote {registry.descriptor(name).config_text} and {write(rec, cfg)}")
     return 0

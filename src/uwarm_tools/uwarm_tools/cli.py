@@ -79,16 +79,20 @@ def cmd_run(ns: argparse.Namespace) -> int:
     return 0  # not reached
 
 
-def _demo_run(scenario: str, controller: str, bags: Path, stamp: str, timeout: float) -> Path | None:
-    """One lockstep run of ``scenario`` under ``controller``: its bag, or None if not recorded whole."""
+def _demo_run(scenario: str, controller: str, bags: Path, stamp: str, timeout: float,
+              model: Path | None = None) -> Path | None:
+    """One lockstep run of ``scenario`` under ``controller`` (``model``: a params overlay for it, the run
+    named ``commissioned``): its bag, or None if not recorded whole."""
     from .launcher import Launcher
     from .report import cut_short, write_report
 
-    run = f"{scenario}-{controller}-{stamp}"
+    run = f"{scenario}-{controller}{'-commissioned' if model else ''}-{stamp}"
     run_dir = (bags / run).resolve()
-    profile = load_profile("sim", {"scenario": scenario, "clock": "lockstep", "run_dir": str(run_dir),
-                                   "run": run, "controller": controller, "engage": "true"})
-    print(f"[uwarm demo] {scenario} under {controller}, lockstep, bag in {run_dir}", flush=True)
+    args = {"scenario": scenario, "clock": "lockstep", "run_dir": str(run_dir), "run": run,
+            "controller": controller, "engage": "true", **({"model": str(model)} if model else {})}
+    profile = load_profile("sim", args)
+    print(f"[uwarm demo] {scenario} under {controller}{f' with {model.name}' if model else ''}, lockstep, "
+          f"bag in {run_dir}", flush=True)
     code = Launcher(profile, log_dir=run_dir / "logs").run(duration_s=timeout)
     bag = run_dir / f"{run}.mcap"
     if code != 0 or not bag.is_file():
@@ -104,6 +108,19 @@ def _demo_run(scenario: str, controller: str, bags: Path, stamp: str, timeout: f
     return bag
 
 
+def _commissioned_overlay(scenario: str) -> Path | None:
+    """The default controller's overlay for the simulated arm's own delay, as commissioning gives it
+    (``uwarm experiment tune --delay-known S --write``), if one is committed."""
+    from uwarm_lab.offline import sim_params
+    from uwarm_lab.tuned_files import commissioned_path
+
+    from uwarm_control import registry
+
+    cfg = config_root() / "config"
+    path = commissioned_path(cfg, registry.DEFAULT, float(sim_params(cfg, scenario)["actuators.command_delay_s"]))
+    return path if path.is_file() else None
+
+
 def cmd_demo(ns: argparse.Namespace) -> int:
     """The main job: a scenario in lockstep under each controller, one bag each, one comparison report."""
     from uwarm_sim.scenarios import scenario_path
@@ -116,8 +133,12 @@ def cmd_demo(ns: argparse.Namespace) -> int:
     from uwarm_control import registry
 
     names = registry.parse(ns.controllers) if ns.controllers is not None else list(registry.tuned())
-    for controller in names:
-        bag = _demo_run(ns.scenario, controller, Path(ns.bags), stamp, ns.timeout)
+    runs = [(c, None) for c in names]
+    commissioned = _commissioned_overlay(ns.scenario)
+    if commissioned is not None and registry.DEFAULT in names:  # beside the default: the arm commissioned
+        runs.insert(names.index(registry.DEFAULT) + 1, (registry.DEFAULT, commissioned))
+    for controller, model in runs:
+        bag = _demo_run(ns.scenario, controller, Path(ns.bags), stamp, ns.timeout, model)
         if bag is None:
             return 1
         bags.append(bag)

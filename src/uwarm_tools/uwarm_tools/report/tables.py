@@ -20,12 +20,35 @@ def _fmt(x: Any, digits: int = 4) -> str:
     return str(x)
 
 
+def _distinct_parts(names: Sequence[str]) -> list[str]:
+    """Each name's ``-``-separated words without those every name starts or ends with."""
+    words = [n.split("-") for n in names]
+    head = 0
+    while all(len(w) > head for w in words) and len({w[head] for w in words}) == 1:
+        head += 1
+    tail = 0
+    while all(len(w) > head + tail for w in words) and len({w[-1 - tail] for w in words}) == 1:
+        tail += 1
+    return ["-".join(w[head:len(w) - tail]) for w in words]
+
+
 def label_runs(runs: Sequence[Run]) -> None:
-    """Legend labels: the controller name, with the run name where two runs share one."""
+    """Legend labels: the controller name, and where runs share one, what their run names add to the
+    name they have in common (``paper-adrc-T``, ``paper-adrc-commissioned-T``: ``adrc``, ``adrc
+    (commissioned)``); the whole run name where that leaves two alike."""
     base = [r.controller or r.name for r in runs]
     counts = Counter(base)
-    for r, b in zip(runs, base, strict=True):
-        r.label = b if counts[b] == 1 else f"{b} ({r.name})"
+    for b in counts:
+        group = [r for r, x in zip(runs, base, strict=True) if x == b]
+        if len(group) == 1:
+            group[0].label = b
+            continue
+        names = [r.name for r in group]
+        labels = [f"{b} ({x})" if x else b for x in _distinct_parts(names)]
+        if len(set(labels)) < len(labels):
+            labels = [f"{b} ({n})" for n in names]
+        for r, label in zip(group, labels, strict=True):
+            r.label = label
 
 
 def table4_rows(reports: Sequence[dict[str, Any]], joints: Sequence[str]) -> list[list[str]]:
