@@ -322,7 +322,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--delay-known", type=float, default=None, metavar="S",
                    help="a commissioned arm: the controllers told S, the plant's delay within +-5 ms of it")
     p.add_argument("--model", type=Path, default=None, metavar="FILE",
-                   help="a params overlay for the controllers (uwarm identify --out, uwarm experiment tune --out)")
+                   help="a params overlay for the controllers (uwarm identify --out; uwarm experiment tune "
+                        "--delay-known S --write)")
     p.add_argument("--config-dir", type=Path, default=None)
     p.add_argument("--no-progress", action="store_true")
     add_backend_args(p)

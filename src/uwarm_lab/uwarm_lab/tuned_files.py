@@ -54,6 +54,11 @@ def set_values(path: Path, section: str, values: Mapping[str, Any]) -> None:
     if pending:
         raise ConfigError(f"{path}: keys {sorted(pending)} not found in section '{section}'; add them by hand first")
     path.write_text("".join(lines))
+    _check_read_back(path, section, values)
+
+
+def _check_read_back(path: Path, section: str, values: Mapping[str, Any]) -> None:
+    """What was written reads back as ``values`` for ``section`` (else the file is wrong: refused)."""
     loaded = load_params(path, section)
     for key, value in values.items():
         if loaded.get(key) != value:
@@ -114,8 +119,6 @@ def write_commissioned(record: Mapping[str, Any], cfg: Path, command: str) -> Pa
     out.parent.mkdir(exist_ok=True)
     out.write_text(overlay_text(record, command))
     out.with_suffix(".json").write_text(json.dumps(record, indent=2) + "\n")
-    loaded = load_params(out, "adrc_node")
-    for key, value in {**record["fixed"], **record["gains"], COMMAND_DELAY.name: record["delay_known_s"]}.items():
-        if loaded.get(key) != value:
-            raise ConfigError(f"{out}: writing {key} = {value!r} read back as {loaded.get(key)!r}")
+    _check_read_back(out, "adrc_node", {**record["fixed"], **record["gains"],
+                                        COMMAND_DELAY.name: record["delay_known_s"]})
     return out

@@ -275,7 +275,7 @@ def tune(controller: str, cfg: Path | None = None, seed: int = SEED, workers: in
     lo = np.log10([v.lo for v in space.variables])
     hi = np.log10([v.hi for v in space.variables])
     init = qmc.scale(qmc.LatinHypercube(d=len(space.variables), seed=seed).random(population), lo, hi)
-    objective = Objective(controller, str(cfg), n_train=n_train, delay_known=delay_known, fixed=dict(fixed or {}))
+    objective = Objective(controller, str(cfg), n_train=n_train, delay_known=delay_known, fixed=fixed)
     workers = workers or os.cpu_count() or 1
     start = time.perf_counter()
     with _quiet_plant(), contextlib.nullcontext(client) if client is not None else cluster(scheduler, workers) as cl:
