@@ -31,7 +31,7 @@ for pkg in ("uwarm_core", "uwarm_sim", "uwarm_control", "uwarm_lab"):
 import numpy as np  # noqa: E402
 from uwarm_lab.offline import Run, run_scenario, sim_params  # noqa: E402
 from uwarm_lab.overrides import model_overrides  # noqa: E402
-from uwarm_lab.tuned_files import commissioned_path  # noqa: E402
+from uwarm_lab.tuned_files import simulated_arm_overlay  # noqa: E402
 
 CFG = ROOT / "config"
 SCENARIO = "paper_disturbance"
@@ -51,7 +51,7 @@ def window_max(run: Run, lo: float, hi: float) -> np.ndarray:
 def main() -> int:
     logging.getLogger("uwarm_sim.plant").setLevel(logging.ERROR)
     delay = float(sim_params(CFG, SCENARIO)["actuators.command_delay_s"])
-    overlay = commissioned_path(CFG, "adrc", delay)
+    overlay = simulated_arm_overlay(CFG, "adrc", SCENARIO)
     configs = (("default (delay unknown, 0-30 ms)", {}), (f"commissioned ({overlay.name})", model_overrides(overlay)))
     print(f"The simulator's command delay: {1e3 * delay:g} ms. "
           f"Target of `make demo`'s ADRC row (issue 21): {pair(np.array(TARGET_RMSE))} rad.\n")

@@ -246,7 +246,7 @@ def test_the_committed_commissioned_gains_hold_their_delay_and_are_the_records()
     """config/commissioned/: ADRC for the simulated arm's own delay (what `make demo` runs beside the
     default), as its record says, and its linearized loop holds that delay +- 5 ms at every rho."""
     delay = float(sim_params(CONFIG, "paper_disturbance")["actuators.command_delay_s"])
-    path = tuned_files.commissioned_path(CONFIG, "adrc", delay)
+    path = tuned_files.simulated_arm_overlay(CONFIG, "adrc", "paper_disturbance")
     rec = json.loads(path.with_suffix(".json").read_text())
     p = load_params(path, "adrc_node")
     assert rec["delay_known_s"] == delay == p["loop.command_delay_s"]

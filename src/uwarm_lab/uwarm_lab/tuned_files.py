@@ -14,6 +14,7 @@ from uwarm_core.config import ConfigError, load_params
 
 from uwarm_control import registry
 
+from .offline import sim_params
 from .robustness import DELAY_TOLERANCE_S
 
 _LINE = re.compile(r"^(?P<indent>\s*)(?P<key>[A-Za-z_][\w]*):(?P<sp>\s*)(?P<value>[^#\n]*?)(?P<comment>\s+#.*)?$")
@@ -78,6 +79,12 @@ def write(record: Mapping[str, Any], cfg: Path) -> Path:
 def commissioned_path(cfg: Path, name: str, delay_known: float) -> Path:
     """Where ``--delay-known`` writes NAME's overlay (its record beside it, .json)."""
     return cfg / "commissioned" / f"{name}_{1e3 * delay_known:g}ms.yaml"
+
+
+def simulated_arm_overlay(cfg: Path, name: str, scenario: str) -> Path:
+    """NAME's overlay for the simulated arm commissioned: the one for the plant delay ``scenario``'s
+    simulator has (config/commissioned/; it may not exist)."""
+    return commissioned_path(cfg, name, float(sim_params(cfg, scenario)["actuators.command_delay_s"]))
 
 
 def _yaml_value(value: Any) -> str:

@@ -111,13 +111,11 @@ def _demo_run(scenario: str, controller: str, bags: Path, stamp: str, timeout: f
 def _commissioned_overlay(scenario: str) -> Path | None:
     """The default controller's overlay for the simulated arm's own delay, as commissioning gives it
     (``uwarm experiment tune --delay-known S --write``), if one is committed."""
-    from uwarm_lab.offline import sim_params
-    from uwarm_lab.tuned_files import commissioned_path
+    from uwarm_lab.tuned_files import simulated_arm_overlay
 
     from uwarm_control import registry
 
-    cfg = config_root() / "config"
-    path = commissioned_path(cfg, registry.DEFAULT, float(sim_params(cfg, scenario)["actuators.command_delay_s"]))
+    path = simulated_arm_overlay(config_root() / "config", registry.DEFAULT, scenario)
     return path if path.is_file() else None
 
 
