@@ -67,6 +67,18 @@ fi
 # node would compile every uwarm module again at each start (bench/startup.py measures start-up).
 "$VENV/bin/python" -m compileall -q src >/dev/null
 
+# 4b. the plant's physics into numba's cache (uwarm_sim.precompile): else the first node to step a plant
+# on a fresh clone compiles it at its start-up, seconds a HIL driver's start-up grace does not wait.
+# The stamp sits in the cache's own directory, keyed as numba keys it: the kernel source's mtime and size.
+kernel_src=src/uwarm_core/uwarm_core/kernel.py
+nb_stamp="$(dirname "$kernel_src")/__pycache__/.uwarm-precompiled"
+nb_key="$(stat -c '%Y %s' "$kernel_src") $req_hash"
+if [ "$(cat "$nb_stamp" 2>/dev/null)" != "$nb_key" ]; then
+  ( set +u; source scripts/env.sh && python -m uwarm_sim.precompile ) || {
+    echo "setup: compiling the plant's physics failed (above)" >&2; exit 1; }
+  echo "$nb_key" > "$nb_stamp"
+fi
+
 # 5. the front door: `uwarm` on the venv's PATH, with the overlay sourced
 cat > "$VENV/bin/uwarm" <<SHIM
 #!/usr/bin/env bash

@@ -294,3 +294,38 @@ def test_the_warm_up_compiles_what_the_plants_first_period_calls():
     plant.step(np.array([1.0, -0.5]), plant.physics_dt)
     _ = plant.applied_torque
     assert signatures() == before
+
+
+def test_setup_precompiles_every_kernel_a_node_calls(tmp_path: Path) -> None:
+    """`make setup` runs uwarm_sim.precompile: afterwards a new process (a node's) finds every kernel its
+    first periods call in numba's cache, on sim_node's plants and virtual_hw_node's, and compiles none
+    (on a fresh clone the first virtual box compiled them for seconds, past the driver's start-up grace)."""
+    import subprocess
+    import sys
+
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}  # this test's own, empty cache
+    pre = subprocess.run([sys.executable, "-m", "uwarm_sim.precompile"], capture_output=True, text=True, env=env,
+                         timeout=300)
+    assert pre.returncode == 0 and "compiled or loaded" in pre.stdout, pre.stdout + pre.stderr[-3000:]
+    code = (
+        "import json, sys\n"
+        f"sys.path[:0] = [{str(Path(__file__).resolve().parent)!r}]\n"
+        "import numpy as np\n"
+        "from test_plant import scenario_params\n"
+        "from uwarm_core import kernel as kn\n"
+        "from uwarm_sim.plant import make_plant\n"
+        "from uwarm_virtual.plant_clock import virtual_plant\n"
+        "plants = [make_plant(scenario_params(s)) for s in ('paper_nominal', 'paper_disturbance', 'pool_waves')]\n"
+        "plants += [virtual_plant(scenario_params('paper_nominal'), t)[0] for t in ('rs232', 'canopen')]\n"
+        "for p in plants:\n"
+        "    for _ in range(3):  # what sim_node and virtual_hw_node call each period\n"
+        "        p.step(np.array([1.0, -0.5]), 0.05)\n"
+        "        _ = (p.measure(), p.applied_torque, p.acceleration, p.total_disturbance)\n"
+        "misses = {n: len(getattr(kn, n).stats.cache_misses) for n in kn._KERNELS\n"
+        "          if hasattr(getattr(kn, n), 'stats')}\n"
+        "print(json.dumps(misses))\n")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert run.returncode == 0, run.stderr[-3000:]
+    misses = json.loads(run.stdout.strip().splitlines()[-1])
+    assert "rk4" in misses
+    assert {n: k for n, k in misses.items() if k} == {}  # the kernels the second process had to compile
