@@ -10,7 +10,8 @@
   ``ros_workspace``, ``domain`` or ``ros``: marked ``graph``) or judges the wall clock (a module's
   ``wallclock`` mark) runs in one xdist group, so they still run one at a time, as their timing
   checks were measured; the pure tests run beside them on the other worker at a lower CPU
-  priority, so they take only what a graph leaves.
+  priority, so they take only what a graph leaves. So do the graph tests marked ``lockstep``
+  (a lockstep graph waits for each command, its results are the same at any speed).
 """
 
 from __future__ import annotations
@@ -48,14 +49,22 @@ def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("markers", "graph: starts ROS nodes (a DDS graph); one at a time under xdist")
     config.addinivalue_line("markers", "wallclock: judges timing on the wall clock (heartbeats, wire times); "
                             "runs with the graphs, one at a time")
+    config.addinivalue_line("markers", "lockstep: a graph test judged by its results only (sim time, or no graph "
+                            "at all beyond the install): runs beside the timed graphs, at the pure tests' niceness")
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     for item in items:
         if GRAPH_FIXTURES & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.graph)
-        if item.get_closest_marker("graph") or item.get_closest_marker("wallclock"):
+        if _timed(item):
             item.add_marker(pytest.mark.xdist_group("graph"))
+
+
+def _timed(item: pytest.Item) -> bool:
+    """A test whose checks depend on the CPU it gets: a graph on the wall clock, or a wall-clock judgement."""
+    return bool(item.get_closest_marker("graph") or item.get_closest_marker("wallclock")) and \
+        item.get_closest_marker("lockstep") is None
 
 
 def pytest_runtest_setup(item: pytest.Item) -> None:
@@ -63,8 +72,7 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
     worker that may not raise its priority back keeps the one it has)."""
     if "PYTEST_XDIST_WORKER" not in os.environ:
         return
-    timed = item.get_closest_marker("graph") or item.get_closest_marker("wallclock")
-    want = 0 if timed else PURE_NICE
+    want = 0 if _timed(item) else PURE_NICE
     with contextlib.suppress(PermissionError):
         os.setpriority(os.PRIO_PROCESS, 0, want)
 
