@@ -7,10 +7,12 @@ import collections
 import fcntl
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -272,3 +274,30 @@ def short_scenario_workspace(tmp_path: Path, name: str, duration_s: float, base:
     scen["sim_node"]["ros__parameters"]["duration_s"] = duration_s
     (root / "config" / "scenarios" / f"{name}.yaml").write_text(yaml.safe_dump(scen))
     return root
+
+
+class LaunchOutput:
+    """A launcher's (or a node's) output, read by a thread (a blocking readline must not outlive a timeout)."""
+
+    def __init__(self, proc: subprocess.Popen[str]) -> None:
+        self.lines: list[str] = []
+        self._thread = threading.Thread(target=lambda: self.lines.extend(iter(proc.stdout.readline, "")), daemon=True)
+        self._thread.start()
+
+    def find(self, pattern: str) -> re.Match[str] | None:
+        for line in list(self.lines):
+            if m := re.search(pattern, line):
+                return m
+        return None
+
+    def wait(self, pattern: str, timeout: float) -> re.Match[str] | None:
+        t_end = time.monotonic() + timeout
+        while time.monotonic() < t_end:
+            if m := self.find(pattern):
+                return m
+            time.sleep(0.02)
+        return None
+
+    def text(self) -> str:
+        self._thread.join(timeout=10)
+        return "".join(self.lines)

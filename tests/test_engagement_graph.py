@@ -14,41 +14,20 @@ from __future__ import annotations
 
 import io
 import os
-import re
 import shutil
 import signal
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
-from support import RT_ENV
+from support import RT_ENV, LaunchOutput
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = "engage_rt"
 PERIOD = 0.05
-
-
-class _Output:
-    """The launcher's output, read by a thread (a blocking readline must not outlive a timeout)."""
-
-    def __init__(self, proc: subprocess.Popen[str]) -> None:
-        self.lines: list[str] = []
-        self._thread = threading.Thread(target=lambda: self.lines.extend(iter(proc.stdout.readline, "")), daemon=True)
-        self._thread.start()
-
-    def find(self, pattern: str) -> re.Match[str] | None:
-        for line in list(self.lines):
-            if m := re.search(pattern, line):
-                return m
-        return None
-
-    def text(self) -> str:
-        self._thread.join(timeout=10)
-        return "".join(self.lines)
 
 
 def _stamp(msg) -> float:
@@ -73,7 +52,7 @@ def test_realtime_sim_arm_hold_start_track_freeze(ros_workspace, domain, tmp_pat
                                "--arg", "reference_sync=latest", "--arg", f"scenario={SCENARIO}",
                                "--arg", "run=run", "--arg", f"run_dir={run_dir}"],
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
-    out = _Output(launch)
+    out = LaunchOutput(launch)
     op = operate.Operator("engage_test_person")
     states: list = []
     from sensor_msgs.msg import JointState

@@ -15,7 +15,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -23,7 +22,7 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
-from support import RT_ENV
+from support import RT_ENV, LaunchOutput
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = "hil_test"
@@ -244,7 +243,7 @@ def _by_hand(transport: str, run_dir: Path, env: dict[str, str], profile: str = 
 
     cmd = [c for c in _launch_cmd(transport, run_dir, profile, duration=LAUNCH_S + HOLD_S) if c != "--engage"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
-    out = _Output(proc)
+    out = LaunchOutput(proc)
     try:
         arm = uwarm("arm")
         assert arm.returncode == 0 and "armed" in arm.stdout, arm.stdout + arm.stderr + "".join(out.lines[-30:])
@@ -269,28 +268,6 @@ def _stamp(msg) -> float:
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
-class _Output:
-    """The launcher's output, read by a thread (a blocking readline must not outlive a timeout)."""
-
-    def __init__(self, proc: subprocess.Popen[str]) -> None:
-        self.lines: list[str] = []
-        self._thread = threading.Thread(target=lambda: self.lines.extend(iter(proc.stdout.readline, "")), daemon=True)
-        self._thread.start()
-
-    def wait(self, pattern: str, timeout: float) -> re.Match[str] | None:
-        t_end = time.monotonic() + timeout
-        while time.monotonic() < t_end:
-            for line in list(self.lines):
-                if m := re.search(pattern, line):
-                    return m
-            time.sleep(0.02)
-        return None
-
-    def text(self) -> str:
-        self._thread.join(timeout=10)
-        return "".join(self.lines)
-
-
 @pytest.mark.timeout(120)
 def test_driver_killed_controller_stops_commanding(ros_workspace, domain, rclpy_context, tmp_path):
     """kill -9 of driver_node in the running hil graph: adrc_node answers no more states, sends zero
@@ -304,7 +281,7 @@ def test_driver_killed_controller_stops_commanding(ros_workspace, domain, rclpy_
     run_dir = tmp_path / "hil-kill"
     proc = subprocess.Popen(_launch_cmd("rs232", run_dir, "hil_kill", duration=None), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, env=env)
-    out = _Output(proc)
+    out = LaunchOutput(proc)
     try:
         started = out.wait(r"started driver_node \(pid (\d+)\)", 30)
         assert started, "".join(out.lines)
@@ -359,7 +336,7 @@ def test_rig_profile_without_hardware_stays_disarmed_and_says_why(ros_workspace,
     cmd = [sys.executable, "-m", "uwarm_tools.cli", "launch", "rig", "--arg", "run=rig", "--arg", f"run_dir={run_dir}",
            "--arg", "can_channel=uwarm-no-such-can"]  # never present
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
-    out = _Output(proc)
+    out = LaunchOutput(proc)
 
     def uwarm(*args: str) -> subprocess.CompletedProcess[str]:
         return subprocess.run([sys.executable, "-m", "uwarm_tools.cli", *args], capture_output=True, text=True,

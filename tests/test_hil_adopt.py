@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support import RT_ENV
-from test_hil import _launch_cmd, _Output, _workspace
+from support import RT_ENV, LaunchOutput
+from test_hil import _launch_cmd, _workspace
 from test_hil_driver_kill import SLACK_S, _timeout_s
 from uwarm_core.engagement import ADOPTED_CAUSE, ENGAGEMENT_TOPIC
 from uwarm_ros.engagement_ros import ENGAGEMENT_QOS
@@ -54,7 +54,7 @@ class _Graph:
         self.timeout_s = _timeout_s(root, transport)  # the drives' consumer time, or the box's watchdog
         self.base = [c for c in _launch_cmd(transport, tmp_path / "adopt", duration=None) if c != "--engage"]
         self.tmp = tmp_path
-        self.procs: list[tuple[str, subprocess.Popen[str], _Output]] = []
+        self.procs: list[tuple[str, subprocess.Popen[str], LaunchOutput]] = []
         self.node = rclpy_context.create_node("adopt_test_peer")
         self.states: list[JointState] = []
         self.plant: list[Engagement] = []
@@ -62,14 +62,14 @@ class _Graph:
         self.node.create_subscription(Engagement, ENGAGEMENT_TOPIC, self.plant.append, ENGAGEMENT_QOS)
         self.hw = self._launch("hardware", "--without", "driver_node,live_node,recorder_node")
 
-    def _launch(self, name: str, *args: str) -> _Output:
+    def _launch(self, name: str, *args: str) -> LaunchOutput:
         proc = subprocess.Popen([*self.base, *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                 env=self.env)
-        out = _Output(proc)
+        out = LaunchOutput(proc)
         self.procs.append((name, proc, out))
         return out
 
-    def driver(self, k: int, hold_timeout_s: float) -> tuple[_Output, int]:
+    def driver(self, k: int, hold_timeout_s: float) -> tuple[LaunchOutput, int]:
         """The k-th driver_node (its launcher, its own log directory, its hold timeout), and its pid."""
         out = self._launch(f"driver {k}", "--only", "driver_node", "--arg", f"run_dir={self.tmp / f'driver{k}'}",
                            "--arg", f"hold_timeout_s={hold_timeout_s}")
@@ -77,7 +77,7 @@ class _Graph:
         self.wait(out, rf"{self.transport} driver at 20 Hz", 60)
         return out, int(m.group(1))
 
-    def wait(self, out: _Output, pattern: str, timeout: float, after: int = 0) -> re.Match[str]:
+    def wait(self, out: LaunchOutput, pattern: str, timeout: float, after: int = 0) -> re.Match[str]:
         """The first line from index ``after`` on that matches, spinning the peer meanwhile."""
         found: list[re.Match[str]] = []
 

@@ -13,12 +13,11 @@ import subprocess
 
 import numpy as np
 import pytest
-from support import RT_ENV, pick_domain, release_domain
+from support import RT_ENV, LaunchOutput, pick_domain, release_domain
 from test_hil import (
     JUDGED_MIN_S,
     _launch_cmd,
     _messages,
-    _Output,
     _stamp,
     _workspace,
     armed_spans,
@@ -70,7 +69,7 @@ def _run_side_by_side(root, env: dict[str, str], tmp_path, domain: int, other: i
         cmd = [*_launch_cmd("rs232", run_dir, duration=None), "--arg", "live=false"]
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                 env={**env, **RT_ENV, "ROS_DOMAIN_ID": str(d)})
-        graphs[name] = (d, run_dir, proc, _Output(proc))
+        graphs[name] = (d, run_dir, proc, LaunchOutput(proc))
     try:
         for _, _, proc, _ in graphs.values():
             proc.wait(timeout=170)

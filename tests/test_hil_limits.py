@@ -18,8 +18,8 @@ import xml.etree.ElementTree as ET
 
 import pytest
 import yaml
-from support import RT_ENV
-from test_hil import _launch_cmd, _messages, _Output, _workspace, set_scenario
+from support import RT_ENV, LaunchOutput
+from test_hil import _launch_cmd, _messages, _workspace, set_scenario
 from uwarm_ros.rosutil import STATE_QOS, spin_until
 
 OUTSIDE = (-0.8, 0.24)  # rad: joint 1 0.15 rad below the position_min set (driver.yaml's: -0.6)
@@ -40,7 +40,7 @@ def test_arming_outside_the_limits_is_refused_and_recover_brings_the_arm_back(ro
     cmd += ["--set", f"driver_node.limits.position_min=[{POSITION_MIN}, -3.1]",
             "--set", "driver_node.limits.torque=[20, 9]"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env={**env, **RT_ENV})
-    out = _Output(proc)
+    out = LaunchOutput(proc)
     node = rclpy_context.create_node("limits_test_peer")
     states: list[list[float]] = []
     node.create_subscription(JointState, "/joint_states", lambda m: states.append(list(m.position)), STATE_QOS)

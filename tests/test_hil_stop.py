@@ -14,8 +14,8 @@ import subprocess
 
 import numpy as np
 import pytest
-from support import RT_ENV
-from test_hil import _launch_cmd, _Output, _workspace
+from support import RT_ENV, LaunchOutput
+from test_hil import _launch_cmd, _workspace
 from uwarm_core.engagement import ENGAGEMENT_TOPIC
 from uwarm_ros.engagement_ros import ENGAGEMENT_QOS
 from uwarm_ros.rosutil import STATE_QOS, spin_until
@@ -42,11 +42,11 @@ def test_controller_killed_the_drives_hold_then_torque_goes_off(ros_workspace, d
     base += ["--arg", f"hold_timeout_s={HOLD_S}"]
     rig_proc = subprocess.Popen([*base, "--only", "driver_node,virtual_hw_node", "--duration", "120"],
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
-    rig = _Output(rig_proc)
+    rig = LaunchOutput(rig_proc)
     top_proc = subprocess.Popen([*base, "--without", "driver_node,virtual_hw_node,live_node", "--engage",
                                  "--duration", "100"],
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
-    top = _Output(top_proc)
+    top = LaunchOutput(top_proc)
     node = rclpy_context.create_node("stop_test_peer")
     states: list[JointState] = []
     plant: list[Engagement] = []

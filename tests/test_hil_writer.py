@@ -14,12 +14,11 @@ import time
 import numpy as np
 import pytest
 import yaml
-from support import RT_ENV, stop
+from support import RT_ENV, LaunchOutput, stop
 from test_hil import (
     SCENARIO,
     _launch_cmd,
     _messages,
-    _Output,
     _stamp,
     _workspace,
     armed_spans,
@@ -117,7 +116,7 @@ def test_a_second_controller_on_an_armed_hil_graph_is_refused_named_and_can_take
     cmd = [c for c in _launch_cmd("rs232", run_dir, duration=None) if c != "--engage"]
     graph = subprocess.Popen([*cmd, "--arg", "live=false"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                              text=True, env={**env, **RT_ENV})
-    out = _Output(graph)
+    out = LaunchOutput(graph)
     second = None
     try:
         # Armed by hand with one controller up: it binds. The scenario's clock waits for `uwarm start`, so

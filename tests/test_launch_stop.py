@@ -22,8 +22,8 @@ from pathlib import Path
 
 import pytest
 import yaml
-from support import RT_ENV
-from test_hil import SCENARIO, _launch_cmd, _Output, _stamp, _workspace
+from support import RT_ENV, LaunchOutput
+from test_hil import SCENARIO, _launch_cmd, _stamp, _workspace
 
 PART_COMMANDS = 20  # /joint_command messages the restarted recorder's file must hold before the stop (1 s)
 
@@ -56,7 +56,7 @@ def test_a_killed_recorder_restarts_into_the_run_and_a_stop_disarms_first(ros_wo
     run_dir = tmp_path / "hil"
     cmd = [*_launch_cmd("rs232", run_dir, duration=None), "--arg", "live=false"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env={**env, **RT_ENV})
-    out = _Output(proc)
+    out = LaunchOutput(proc)
     try:
         first = out.wait(r"started recorder_node \(pid (\d+)\)", 30)
         assert first, "".join(out.lines)

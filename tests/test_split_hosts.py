@@ -23,13 +23,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support import RT_ENV
+from support import RT_ENV, LaunchOutput
 from test_hil import (
     JUDGED_MIN_S,
     SCENARIO,
     _launch_cmd,
     _messages,
-    _Output,
     _workspace,
     band_of,
     eq17_analysis,
@@ -101,7 +100,7 @@ def _env(base: dict[str, str], peer: Host) -> dict[str, str]:
     return env
 
 
-def _wait(out: _Output, pattern: str, timeout: float, proc: subprocess.Popen[str], what: str) -> re.Match[str]:
+def _wait(out: LaunchOutput, pattern: str, timeout: float, proc: subprocess.Popen[str], what: str) -> re.Match[str]:
     m = out.wait(pattern, timeout)
     if m is None:
         pytest.fail(f"{what}: no '{pattern}' within {timeout:g} s (exit {proc.poll()}):\n" + "".join(out.lines[-40:]))
@@ -120,20 +119,20 @@ def _stop(proc: subprocess.Popen[str]) -> None:
 
 @contextlib.contextmanager
 def _split_run(top: Host, rig: Host, root_env: dict[str, str], run_dir: Path,
-               duration: float | None) -> Iterator[tuple[subprocess.Popen[str], _Output, _Output]]:
+               duration: float | None) -> Iterator[tuple[subprocess.Popen[str], LaunchOutput, LaunchOutput]]:
     """The rig's part, then the topside's (engaging once the whole graph is up); both stopped at the end."""
     rig_cmd = [c for c in _launch_cmd("rs232", run_dir.with_name(run_dir.name + "-rig"), duration=None)
                if c != "--engage"] + ["--only", RIG_NODES]
     rig_proc = subprocess.Popen(rig.cmd(*rig_cmd), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                 env=_env(root_env, top))
-    rig_out = _Output(rig_proc)
+    rig_out = LaunchOutput(rig_proc)
     top_proc = None
     try:
         _wait(rig_out, r"rs232 driver at 20 Hz", 60, rig_proc, "rig computer")
         top_cmd = [*_launch_cmd("rs232", run_dir, duration=duration), "--without", RIG_NODES]
         top_proc = subprocess.Popen(top.cmd(*top_cmd), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                     env=_env(root_env, rig))
-        top_out = _Output(top_proc)
+        top_out = LaunchOutput(top_proc)
         yield top_proc, top_out, rig_out
     finally:
         if top_proc is not None:
@@ -141,7 +140,7 @@ def _split_run(top: Host, rig: Host, root_env: dict[str, str], run_dir: Path,
         _stop(rig_proc)
 
 
-def _log_times(out: _Output, text: str) -> list[float]:
+def _log_times(out: LaunchOutput, text: str) -> list[float]:
     """The ROS log stamps (this machine's clock, shared by both namespaces) of the lines saying ``text``."""
     stamps = [re.search(r"\] \[(\d+\.\d+)\] \[", ln) for ln in out.lines if text in ln]
     return [float(m.group(1)) for m in stamps if m]

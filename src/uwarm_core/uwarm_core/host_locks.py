@@ -56,10 +56,20 @@ def holders_text(path: str | Path) -> str:
     return "held by " + ", ".join(describe_pid(p) for p in pids) if pids else "holder not found in /proc/locks"
 
 
-class Claim:
-    """An exclusive claim on a lock file, for as long as this process lives or until ``release``."""
+def _note(lock: Path) -> str:
+    """What the holder wrote into the lock file about itself (``Claim``'s ``note``), in brackets."""
+    try:
+        text = lock.read_text(errors="replace").strip()
+    except OSError:
+        return ""
+    return f" [{text}]" if text else ""
 
-    def __init__(self, lock: Path, what: str) -> None:
+
+class Claim:
+    """An exclusive claim on a lock file, for as long as this process lives or until ``release``;
+    ``note``: what the holder is, written into the file for a refused claimant to read."""
+
+    def __init__(self, lock: Path, what: str, note: str = "") -> None:
         self.lock, self.what = lock, what
         lock.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
         owner = lock.parent.stat().st_uid
@@ -73,7 +83,10 @@ class Claim:
             self._fd = None
             if exc.errno not in (errno.EAGAIN, errno.EWOULDBLOCK):
                 raise
-            raise ResourceBusyError(f"{what} is in use: {lock} {holders_text(lock)}") from None
+            raise ResourceBusyError(f"{what} is in use: {lock} {holders_text(lock)}{_note(lock)}") from None
+        if note:
+            os.ftruncate(self._fd, 0)
+            os.pwrite(self._fd, note.encode(), 0)
 
     def release(self) -> None:
         if self._fd is not None:

@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 
 from uwarm_core.config import ConfigError
+from uwarm_core.host_locks import ResourceBusyError
 
 from .ament import ResolveError, resolve_executable
 from .operate import COMMANDS as OPERATOR_COMMANDS
@@ -240,7 +241,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         ns = build_parser().parse_args(argv)  # inside: the demo's default --bags needs the config root
         return int(ns.func(ns) or 0)
-    except (ProfileError, ResolveError, ConfigError) as exc:
+    except (ProfileError, ResolveError, ConfigError, ResourceBusyError) as exc:
         print(f"uwarm: error: {exc}", file=sys.stderr)
         return 2
 

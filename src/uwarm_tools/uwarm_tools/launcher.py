@@ -36,7 +36,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TextIO
 
-from . import stopper
+from . import graph_claim, stopper
 from .ament import resolve_executable
 from .profile import RESUME_PARAMETER, NodeSpec, Profile
 
@@ -244,7 +244,10 @@ class Launcher:
             child.pump.join(timeout=2.0)
 
     def run(self, duration_s: float | None = None) -> int:
-        """Start every node, supervise until done, stop the rest; 0 unless a required node failed."""
+        """Start every node, supervise until done, stop the rest; 0 unless a required node failed.
+        ResourceBusyError, nothing started, if another graph holds a node name or the plant of this
+        domain (uwarm_tools.graph_claim)."""
+        claims = graph_claim.claim_domain(self.profile)
         old_int = signal.signal(signal.SIGINT, self.request_stop)
         old_term = signal.signal(signal.SIGTERM, self.request_stop)
         failed: list[str] = []
@@ -292,6 +295,7 @@ class Launcher:
             signal.signal(signal.SIGINT, old_int)
             signal.signal(signal.SIGTERM, old_term)
             self._tmp.cleanup()
+            graph_claim.release(claims)  # the nodes are down: the domain is free for the next graph
         self._check_children(failed, stopping=True)
         for name in self._gave_up:
             self.say(f"{name} stayed down after its last restart: the launch fails")
