@@ -10,8 +10,10 @@
   ``ros_workspace``, ``domain`` or ``ros``: marked ``graph``) or judges the wall clock (a module's
   ``wallclock`` mark) runs in one xdist group, so they still run one at a time, as their timing
   checks were measured; the pure tests run beside them on the other worker at a lower CPU
-  priority, so they take only what a graph leaves. So do the graph tests marked ``lockstep``
-  (a lockstep graph waits for each command, its results are the same at any speed).
+  priority, so they take only what a graph leaves. So do the tests marked ``untimed``: they need
+  the install (``ros_workspace``) but start no graph. A lockstep graph is not one of them: its results
+  do not depend on speed, but its launcher's stop timeouts do (measured: starved at nice 10, nodes
+  missed the 5 s SIGINT stop).
 """
 
 from __future__ import annotations
@@ -49,8 +51,8 @@ def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("markers", "graph: starts ROS nodes (a DDS graph); one at a time under xdist")
     config.addinivalue_line("markers", "wallclock: judges timing on the wall clock (heartbeats, wire times); "
                             "runs with the graphs, one at a time")
-    config.addinivalue_line("markers", "lockstep: a graph test judged by its results only (sim time, or no graph "
-                            "at all beyond the install): runs beside the timed graphs, at the pure tests' niceness")
+    config.addinivalue_line("markers", "untimed: needs the built workspace but starts no graph (imports, CDR): runs "
+                            "beside the timed graphs, at the pure tests' niceness")
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
@@ -64,7 +66,7 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
 def _timed(item: pytest.Item) -> bool:
     """A test whose checks depend on the CPU it gets: a graph on the wall clock, or a wall-clock judgement."""
     return bool(item.get_closest_marker("graph") or item.get_closest_marker("wallclock")) and \
-        item.get_closest_marker("lockstep") is None
+        item.get_closest_marker("untimed") is None
 
 
 def pytest_runtest_setup(item: pytest.Item) -> None:

@@ -22,7 +22,7 @@ import pytest
 from support import PYTHON_PACKAGES
 
 ROOT = Path(__file__).resolve().parents[1]
-pytestmark = pytest.mark.lockstep  # imports in fresh processes from the install: no graph, no timing
+pytestmark = pytest.mark.untimed  # imports in fresh processes from the install: no graph, no timing
 
 CORE = ("uwarm_core.config", "uwarm_core.params", "uwarm_core.kernel", "uwarm_core.model", "uwarm_core.engagement",
         "uwarm_core.loop_stats", "uwarm_core.catalog", "uwarm_core.paths", "uwarm_core.names",

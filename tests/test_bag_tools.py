@@ -57,7 +57,6 @@ def run_cli(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, s
 # --------------------------------------------------------------------------- a real graph
 
 
-@pytest.mark.lockstep
 @pytest.mark.timeout(300)
 def test_info_on_a_bag_recorded_by_the_lockstep_graph(
         ros_workspace: Path, domain: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

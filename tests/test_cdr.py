@@ -24,7 +24,7 @@ from uwarm_msgs.msg import AdrcState, JointReference, JointTorqueCommand, SimGro
 
 # The built workspace: rclpy classes and .msg definitions from the same build (install/), so a
 # field being added to a .msg in src/ cannot make the two disagree.
-pytestmark = [pytest.mark.usefixtures("ros_workspace"), pytest.mark.lockstep]  # the install, no graph
+pytestmark = [pytest.mark.usefixtures("ros_workspace"), pytest.mark.untimed]  # the install, no graph
 
 FLAT = {
     "sensor_msgs/msg/JointState": JointState,

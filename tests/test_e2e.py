@@ -38,7 +38,6 @@ def _independent_rmse(bag: Path) -> dict[str, float]:
             "n": len(common)}
 
 
-@pytest.mark.lockstep
 @pytest.mark.timeout(300)
 def test_lockstep_run_tracks_and_records(ros_workspace, domain, tmp_path):
     root = tmp_path / "ws"

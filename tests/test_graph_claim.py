@@ -17,7 +17,6 @@ def _launch(*args: str, env: dict[str, str]) -> subprocess.Popen[str]:
                             stderr=subprocess.STDOUT, text=True, env=env, stdin=subprocess.DEVNULL)
 
 
-@pytest.mark.lockstep
 @pytest.mark.timeout(240)
 def test_a_second_graph_on_the_domain_is_refused_and_the_first_runs_as_alone(ros_workspace, domain, tmp_path):
     """A second `uwarm launch` on a domain whose graph is running (what a second terminal at the pool

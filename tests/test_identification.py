@@ -279,7 +279,6 @@ def test_overlay_loads_as_every_controllers_nominal_model(sim: dict, identified,
 
 
 # ------------------------------------------------------------------ the CLI on a real bag
-@pytest.mark.lockstep
 @pytest.mark.timeout(400)
 def test_uwarm_identify_on_a_lockstep_bag(ros_workspace, domain, tmp_path: Path, sim: dict, identified) -> None:
     root = tmp_path / "ws"

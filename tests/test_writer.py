@@ -108,7 +108,6 @@ def test_the_taken_gid_is_the_publishers_endpoint_gid_in_the_graph(ros):
             n.destroy_node()
 
 
-@pytest.mark.lockstep
 @pytest.mark.timeout(240)
 def test_a_second_writer_in_a_lockstep_run_is_refused_and_the_run_stays_the_offline_one(ros_workspace, domain, ros,
                                                                                          tmp_path):
