@@ -1,9 +1,8 @@
 """One graph per ROS domain on this host: what ``uwarm launch`` claims before it starts a node.
 
 Two graphs on one domain cross-talk over DDS: the second graph's /joint_states and /clock reach the
-first graph's controller and reference, and its engage's /plant/arm reaches the first plant (measured:
-a second realtime sim graph on a tracking one put its plant on hold by the deadline, then re-armed
-it; on the rig it would arm the real drives for another graph's controller). So the launcher claims
+first graph's controller and reference, and its engage's /plant/arm reaches the first plant (tried:
+docs/pool.md; on the rig it would arm the real drives for another graph's controller). So the launcher claims
 each node name it starts, and the plant if it starts one, on this domain, before anything runs; a
 second launch that needs any of them is refused, naming who holds it. The two parts of a split
 graph (``--only`` / ``--without``) start different nodes and one plant between them, so they do not
