@@ -23,10 +23,10 @@ import numpy as np
 from uwarm_control.controllers import controller_params
 from uwarm_control.loop_runner import ControlLoop
 from uwarm_control.reference_sources import make_analytic
-from uwarm_core.config import RATE_KEY, ConfigError, control_rate_hz, load_params, period_ns
+from uwarm_core.config import RATE_KEY, control_rate_hz, load_params, period_ns
 from uwarm_core.engagement import ARMED
 from uwarm_sim.plant import make_plant
-from uwarm_sim.scenarios import SCENARIO
+from uwarm_sim.scenarios import SCENARIO, sim_node_params
 
 from uwarm_control import registry
 
@@ -55,12 +55,7 @@ class Run:
 def sim_params(config_dir: str | Path, scenario: str, extra_sim_files: Sequence[str | Path] = ()) -> dict[str, Any]:
     """sim_node's parameters for ``scenario`` (arm.yaml, sim.yaml, the scenario, extra files):
     the plant ``run_scenario`` builds before its ``sim_overrides``."""
-    cfg = Path(config_dir)
-    scen = cfg / "scenarios" / f"{scenario}.yaml"
-    if not scen.is_file():
-        known = sorted(p.stem for p in (cfg / "scenarios").glob("*.yaml"))
-        raise ConfigError(f"unknown scenario {scenario!r}; known scenarios: {known}")
-    return load_params([cfg / "arm.yaml", cfg / "sim.yaml", scen, *extra_sim_files], "sim_node")
+    return sim_node_params(config_dir, scenario, extra_sim_files)
 
 
 def run_scenario(config_dir: str | Path, scenario: str, adrc_overrides: Mapping[str, Any] | None = None,

@@ -1,7 +1,7 @@
 """Compile the plant's physics into numba's on-disk cache, once, at set-up (scripts/setup.sh runs it).
 
 On a fresh clone the cache is empty, and the first node that steps a plant (sim_node, virtual_hw_node)
-compiles every kernel at its start-up: 6-11 s of CPU on this 2-core machine, during which a HIL
+compiles every kernel at its start-up: 4-11 s on this 2-core machine (docs/decisions.md), during which a HIL
 driver's start-up grace runs out before its virtual box answers. Compiled here, every node loads
 the kernels (~1 s, in its warm-up thread) instead. The cache is keyed by the kernel source's
 mtime and size (numba), so an edit of uwarm_core/kernel.py makes set-up compile again.
@@ -16,12 +16,12 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from uwarm_core.config import load_params
 from uwarm_core.paths import config_dir
 
 from uwarm_core import kernel
 
 from .plant import make_plant, warm_up
+from .scenarios import sim_node_params
 
 SCENARIO = "paper_disturbance"  # a disturbed scenario: its stage times are a kernel too
 
@@ -33,8 +33,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("precompile: UWARM_SIM_JIT=0 or no numba: the physics runs as Python, nothing to compile")
         return 0
     t0 = time.monotonic()
-    params = load_params([cfg / "arm.yaml", cfg / "sim.yaml", cfg / "scenarios" / f"{SCENARIO}.yaml"], "sim_node")
-    first = warm_up(make_plant(params))  # what a node's warm-up thread runs: the same signatures
+    first = warm_up(make_plant(sim_node_params(cfg, SCENARIO)))  # a node's warm-up: the same signatures
     first.start()
     first.join()
     print(f"precompile: the plant's kernels compiled or loaded in {time.monotonic() - t0:.1f} s")

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from uwarm_core.config import ConfigError, load_params
 from uwarm_core.params import Param, ParamGroup
@@ -40,3 +42,10 @@ def scenario_path(config_dir: str | Path, name: str) -> Path:
 def scenario_duration_s(config_dir: str | Path, name: str) -> float:
     """Scenario ``name``'s ``duration_s`` (its sim_node section), the length every clock runs it for."""
     return float(SCENARIO["duration_s"].read(load_params(scenario_path(config_dir, name), "sim_node")))
+
+
+def sim_node_params(config_dir: str | Path, name: str, extra_files: Sequence[str | Path] = ()) -> dict[str, Any]:
+    """sim_node's parameters for scenario ``name``, as the sim profile loads them: arm.yaml, sim.yaml,
+    the scenario, then ``extra_files``; ConfigError for an unknown scenario (``scenario_path``)."""
+    cfg = Path(config_dir)
+    return load_params([cfg / "arm.yaml", cfg / "sim.yaml", scenario_path(cfg, name), *extra_files], "sim_node")

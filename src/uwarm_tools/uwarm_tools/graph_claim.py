@@ -42,8 +42,7 @@ def claim_domain(profile: Profile, environ: Mapping[str, str] = os.environ) -> l
         for key, what in wanted:
             claims.append(Claim(where / f"{key}.lock", what, note))
     except ResourceBusyError as exc:
-        for c in claims:
-            c.release()
+        release(claims)
         raise ResourceBusyError(
             f"{exc}. Another graph runs on ROS domain {domain} on this host, and a second one would cross-talk "
             "with it over DDS (its states, /clock and /plant/arm reach the other's nodes). Stop that one, or "
