@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
 import tempfile
-import time
 
 import pytest
 from support import LaunchOutput, short_scenario_workspace
@@ -22,8 +22,7 @@ def test_a_second_graph_on_the_domain_is_refused_and_the_first_runs_as_alone(ros
     """A second `uwarm launch` on a domain whose graph is running (what a second terminal at the pool
     gives by default) starts no node: refused, naming the holder and what to do, while the first
     graph's lockstep run is the offline loop's to rounding (a second plant's states, /clock or arming
-    would show at once);
-    once the first graph is down, the domain is free again."""
+    would show at once); once the first graph is down, the domain is free again."""
     from uwarm_lab.offline import run_scenario
     from uwarm_tools.graph_claim import claim_domain, release
     from uwarm_tools.profile import load_profile
@@ -46,9 +45,8 @@ def test_a_second_graph_on_the_domain_is_refused_and_the_first_runs_as_alone(ros
         assert f"the plant of ROS domain {domain} is in use" in said, said
         assert f"uwarm launch sim (pid {first.pid}, run 'first'" in said and "ROS_DOMAIN_ID=" in said, said
         assert "started" not in second.stdout and not (tmp_path / "bags" / "second").exists(), second.stdout
-        t_end = time.monotonic() + 120
-        while first.poll() is None and time.monotonic() < t_end:
-            time.sleep(0.1)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            first.wait(timeout=120)  # the 8 s scenario's end stops it
     finally:
         if first.poll() is None:
             first.kill()
