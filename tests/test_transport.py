@@ -95,6 +95,7 @@ def _pair(eds: str | None = None) -> tuple[VirtualCanArm, CanopenTransport]:
     return arm, CanopenTransport(cfg, bus=can.Bus(interface="virtual", channel=channel))
 
 
+@pytest.mark.wallclock  # a CANopen master and its virtual drives in this process: SDO answers within canopen's 0.3 s
 def test_the_pdo_mapping_is_the_eds_s_and_a_mapping_without_an_object_is_refused(tmp_path):
     """A transport is a context manager as well: ``with`` starts it and closes it (the drives disabled,
     NMT PRE-OPERATIONAL); a start that is refused releases the bus before its error goes on."""
@@ -126,6 +127,7 @@ def test_the_pdo_mapping_is_the_eds_s_and_a_mapping_without_an_object_is_refused
         arm.stop()
 
 
+@pytest.mark.wallclock  # a CANopen master and its virtual drives in this process: SDO answers within canopen's 0.3 s
 def test_the_in_process_virtual_transport_offers_its_fault_and_clears_up():
     params = {"transport": "virtual_canopen", "canopen.heartbeat_timeout_s": 0.35}
     t = transport.make_transport(params, LIMITS)
