@@ -233,13 +233,27 @@ def band_of(rmse_sim: np.ndarray) -> np.ndarray:
 HOLD_S = 3.0  # the person's pause between `uwarm arm` and `uwarm start`: the hold that is judged
 
 
+def uwarm_cli(env: dict[str, str], *args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
+    """A person's ``uwarm`` command on the test graph's domain (``env``), its output captured."""
+    return subprocess.run([sys.executable, "-m", "uwarm_tools.cli", *args], capture_output=True, text=True,
+                          timeout=timeout, env=env)
+
+
+def start_unengaged(transport: str, run_dir: Path, env: dict[str, str]) -> tuple[subprocess.Popen[str], LaunchOutput]:
+    """The HIL graph over ``transport`` without --engage, live view off, ended by its scenario: the
+    plant waits for a person's ``uwarm arm``."""
+    cmd = [c for c in _launch_cmd(transport, run_dir, duration=None) if c != "--engage"]
+    graph = subprocess.Popen([*cmd, "--arg", "live=false"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                             text=True, env={**env, **RT_ENV})
+    return graph, LaunchOutput(graph)
+
+
 def _by_hand(transport: str, run_dir: Path, env: dict[str, str], profile: str = "hil"
              ) -> subprocess.CompletedProcess[str]:
     """The launch without --engage, then a person's `uwarm arm` (it waits for the graph), 3 s of
     hold, `uwarm start`; the launcher's output once its --duration is over."""
     def uwarm(*args: str) -> subprocess.CompletedProcess[str]:
-        return subprocess.run([sys.executable, "-m", "uwarm_tools.cli", *args, "--wait", "40"], capture_output=True,
-                              text=True, timeout=90, env=env)
+        return uwarm_cli(env, *args, "--wait", "40", timeout=90)
 
     cmd = [c for c in _launch_cmd(transport, run_dir, profile, duration=LAUNCH_S + HOLD_S) if c != "--engage"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
@@ -339,8 +353,7 @@ def test_rig_profile_without_hardware_stays_disarmed_and_says_why(ros_workspace,
     out = LaunchOutput(proc)
 
     def uwarm(*args: str) -> subprocess.CompletedProcess[str]:
-        return subprocess.run([sys.executable, "-m", "uwarm_tools.cli", *args], capture_output=True, text=True,
-                              timeout=60, env=env)
+        return uwarm_cli(env, *args)
 
     try:
         assert out.wait(r"transport start-up failed", 60), "".join(out.lines)

@@ -14,10 +14,9 @@ import time
 import numpy as np
 import pytest
 import yaml
-from support import RT_ENV, LaunchOutput, stop
+from support import stop
 from test_hil import (
     SCENARIO,
-    _launch_cmd,
     _messages,
     _stamp,
     _workspace,
@@ -27,6 +26,8 @@ from test_hil import (
     link_timing_of,
     lone_sim_rmse,
     set_scenario,
+    start_unengaged,
+    uwarm_cli,
 )
 from test_hil_isolation import RATED
 
@@ -109,14 +110,10 @@ def test_a_second_controller_on_an_armed_hil_graph_is_refused_named_and_can_take
         return rosutil.spin_until(node, cond, timeout, executor=executor)
 
     def uwarm(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
-        return subprocess.run([sys.executable, "-m", "uwarm_tools.cli", *args], capture_output=True, text=True,
-                              timeout=timeout, env=env)
+        return uwarm_cli(env, *args, timeout=timeout)
 
     run_dir = tmp_path / "hil-writer"
-    cmd = [c for c in _launch_cmd("rs232", run_dir, duration=None) if c != "--engage"]
-    graph = subprocess.Popen([*cmd, "--arg", "live=false"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                             text=True, env={**env, **RT_ENV})
-    out = LaunchOutput(graph)
+    graph, out = start_unengaged("rs232", run_dir, env)
     second = None
     try:
         # Armed by hand with one controller up: it binds. The scenario's clock waits for `uwarm start`, so

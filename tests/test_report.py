@@ -657,6 +657,27 @@ def test_a_restarted_driver_s_adopted_hold_is_an_event_and_its_end_torque_off():
     assert tl.armed == [(1 * S, 5 * S), (8 * S, 20 * S)]
 
 
+def test_a_second_plant_on_the_domain_is_an_event_and_leaves_the_judged_plant_s_arming_alone():
+    """Two plants' /plant/engagement in one bag (a second sim_node on the rig's domain): the events are
+    the armed plant's; the other, never armed, flips nothing; the run is not complete (its states are mixed in)."""
+    from uwarm_tools.report.timeline import PlantState, build, verdict
+
+    def st(t: float, state: str, epoch: int, instance: str) -> PlantState:
+        return PlantState(int(t * S), state, state.lower(), epoch, (), 0, "steady", instance=instance, plant="sim")
+
+    rig, rogue = "rig:1:aa", "laptop:2:bb"
+    tl = build([st(0.5, "DISARMED", 0, rogue), st(1, "DISARMED", 0, rig), st(2, "ARMED", 1, rig),
+                st(3, "DISARMED", 0, rogue), st(4, "ARMED", 1, rig), st(9, "DISARMED", 1, rig)], [], [])
+    assert [(e.kind, e.stamp_ns // S) for e in tl.events] == [("other plant", 0), ("arm", 2), ("disarm", 9)]
+    assert rogue in tl.events[0].detail and rig in tl.events[0].detail
+    assert tl.armed == [(2 * S, 9 * S)] and tl.other_plants == [f"sim plant {rogue}"]
+    tl.zero_ns = 2 * S
+    why = verdict(tl, 5.0, 5.0, 0.05, None)
+    assert why is not None and why[0] == "two plants" and rogue in why[1]
+    alone = build([st(1, "DISARMED", 0, rig), st(2, "ARMED", 1, rig)], [], [])
+    assert alone.other_plants == [] and [e.kind for e in alone.events] == ["arm"]
+
+
 def test_a_bag_never_armed_says_so_with_no_tracking_metrics(tmp_path: Path,
                                                            capsys: pytest.CaptureFixture[str]) -> None:
     bag = tmp_path / "never" / "run.mcap"

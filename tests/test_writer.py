@@ -71,10 +71,11 @@ def test_a_copy_under_the_same_name_is_told_apart_by_its_gid():
 
 @pytest.mark.timeout(60)
 def test_the_taken_gid_is_the_publishers_endpoint_gid_in_the_graph(ros):
-    """rcl's message info through ctypes: a change of rmw's structs (GID size, layout) fails here."""
+    """rcl's message info through ctypes: a change of rmw's structs (GID size, layout) fails here. A
+    publisher's own GID (what a plant announces of its /joint_states: own_gid) is the one its subscribers take."""
     from rclpy.node import Node
     from uwarm_core.names import JOINT_COMMAND
-    from uwarm_ros.publisher_gid import GidTaker, publisher_nodes
+    from uwarm_ros.publisher_gid import GidTaker, own_gid, publisher_nodes
     from uwarm_ros.rosutil import STATE_QOS
 
     from uwarm_msgs.msg import JointTorqueCommand
@@ -97,6 +98,7 @@ def test_the_taken_gid_is_the_publishers_endpoint_gid_in_the_graph(ros):
                 assert list(msg.effort)[1] == 1.0 and msg.seq == 7  # deserialized whole
                 got[msg.controller] = gid
         assert set(got) == {"c0", "c1"} and got["c0"] != got["c1"]
+        assert [own_gid(p) for p in pubs] == [got["c0"], got["c1"]]
         names: dict[bytes, str] = {}
         while time.monotonic() < t_end and set(got.values()) - set(names):
             names = publisher_nodes(node, JOINT_COMMAND)

@@ -17,6 +17,9 @@ same loop; this node only adapts it to ROS:
   thread (uwarm_ros.control_thread), away from the executor that serves parameters and
   diagnostics; staleness is judged on the node's clock (sim time on sim graphs, so a lockstep
   sim waiting for us is never stale);
+- one plant: it follows the engagement of one plant process (its ``instance``) and uses only the
+  states of that plant's publisher (its ``states_gid``; uwarm_core.plant_source); another plant's
+  are refused, counted and named (``plant.*`` in /diagnostics, one WARN each);
 - /diagnostics carries the loop's timing (latency: state receipt to command out) and the
   runner's status, its guard's (``guard.*``: the limit-cycle rule online, uwarm_control.guard) included.
 """
@@ -27,12 +30,14 @@ import time
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from uwarm_core.engagement import ENGAGEMENT_TOPIC
+from uwarm_core.engagement import ARMED, ENGAGEMENT_TOPIC
 from uwarm_core.names import JOINT_STATES, REFERENCE
+from uwarm_core.plant_source import FIRST_REFUSED, FOLLOW, PlantFollower
 from uwarm_ros.control_thread import ControlThread
 from uwarm_ros.diagnostics import DiagnosticsPublisher, apply_realtime_options
 from uwarm_ros.engagement_ros import ENGAGEMENT_QOS
 from uwarm_ros.params import declare_params
+from uwarm_ros.publisher_gid import publisher_nodes
 from uwarm_ros.rosutil import (
     STATE_QOS,
     event_sink,
@@ -64,7 +69,8 @@ class AdrcNode(Node):
         self.control = ControlThread(self)
         # The engagement first: when it and a state are both waiting, the arming is seen first.
         self.control.subscribe(Engagement, ENGAGEMENT_TOPIC, ENGAGEMENT_QOS, self.on_engagement)
-        self.control.subscribe(JointState, JOINT_STATES, STATE_QOS, self.on_state)
+        self.control.subscribe(JointState, JOINT_STATES, STATE_QOS, self.on_state, publisher_gid=True)
+        self.plant = PlantFollower()
         self.control.subscribe(JointReference, REFERENCE, STATE_QOS, self.on_reference)
         self.add_on_set_parameters_callback(parameter_callback(self.runner, self.control.lock))
         publish_run_config(self, "uwarm_control")
@@ -73,21 +79,47 @@ class AdrcNode(Node):
         self.control.every(self.runner.dt, self.check_stale)
         self.rt = apply_realtime_options(p)
         self.diag = DiagnosticsPublisher(self, self.loop, hardware_id="controller", options=self.rt.applied,
-                                         extra=self.runner.status, level=self.runner.health)
+                                         extra=self.status, level=self.runner.health)
         self.control.start()
 
     def destroy_node(self) -> None:
         self.control.stop()
         super().destroy_node()
 
+    def status(self) -> dict[str, object]:
+        p = self.plant
+        return {**self.runner.status(), "plant.instance": p.instance or "none", "plant.refused": p.total_refused,
+                "plant.others": "; ".join(p.others()) or "none", "plant.refused_states": p.total_refused_states}
+
     def on_engagement(self, msg: Engagement) -> None:
+        before = self.plant.instance
+        verdict = self.plant.admit(str(msg.instance), str(msg.state) == ARMED, time.monotonic(), bytes(msg.states_gid))
+        if verdict != FOLLOW:
+            if verdict == FIRST_REFUSED:
+                self.get_logger().warning(
+                    f"the engagement of plant {msg.instance} ({msg.plant}) is refused: this controller follows "
+                    f"plant {self.plant.instance}; another plant publishes on this ROS domain: stop it, or give "
+                    "one of the graphs another ROS_DOMAIN_ID")
+            return
+        if before is not None and self.plant.instance != before:
+            self.runner.forget_plant()
+            self.get_logger().warning(f"now following plant {self.plant.instance} ({msg.plant}, {msg.state}) in place "
+                                      f"of plant {before}")
         self.send(self.runner.on_engagement(str(msg.state), int(msg.epoch), str(msg.reason)))
 
     def on_reference(self, msg: JointReference) -> None:
         self.send(on_reference(self.runner, msg))
 
-    def on_state(self, msg: JointState) -> None:
+    def on_state(self, msg: JointState, gid: bytes) -> None:
         t_recv = time.perf_counter()
+        verdict = self.plant.admit_state(gid)
+        if verdict != FOLLOW:
+            if verdict == FIRST_REFUSED:
+                who = publisher_nodes(self, JOINT_STATES).get(gid, f"gid {gid.hex()}")
+                self.get_logger().warning(
+                    f"joint states from {who} refused (not used): this controller uses those of plant "
+                    f"{self.plant.instance}; another plant publishes on this ROS domain")
+            return
         self.send(self.runner.on_state(stamp_to_ns(msg.header.stamp), msg.name, msg.position, msg.velocity,
                                        msg.effort, self.get_clock().now().nanoseconds, t_recv))
 

@@ -215,6 +215,11 @@ class ControlLoop:
             self.on_event("info", f"plant {state} ({reason}): not commanding; following the measured state")
         return None
 
+    def forget_plant(self) -> None:
+        """Another plant is followed now (uwarm_core.plant_source): no state seen of the one before may
+        answer this one's arming."""
+        self.pending, self.last_seen, self.last_stamp = None, None, None
+
     def on_reference(self, stamp_ns: int, names: Sequence[str], qd: Sequence[float], dqd: Sequence[float],
                      ddqd: Sequence[float]) -> Command | None:
         """A reference message; it may complete a pending state (the answer is returned)."""

@@ -23,6 +23,10 @@ where it is. Trajectories, goals and starts while the plant is not armed are ref
 reason. With ``clock_mode: lockstep`` (the lockstep sim holds sim time until armed) the source
 runs from sim time 0, as the run starts.
 
+One plant: like the controller, it follows one plant's engagement and uses only that plant's states
+(uwarm_core.plant_source); those come on a thread of their own (uwarm_ros.control_thread), taken with
+their publishers' GIDs.
+
 ``/reference/state`` (uwarm_msgs/ReferenceState, latched) says the phase at every change, with the
 started analytic source's t = 0: the scenario clock, on which the realtime sim runs its disturbance
 and a report measures the run. Off lockstep, ``end_after_s`` ends the run that long after that t = 0
@@ -46,6 +50,8 @@ from uwarm_core.config import control_rate_hz, period_ns
 from uwarm_core.engagement import ARMED, ENGAGEMENT_TOPIC, HOLD_SERVICE, REFERENCE_STATE_TOPIC, START_SERVICE
 from uwarm_core.loop_stats import LoopStats
 from uwarm_core.names import CLOCK, JOINT_STATES, REFERENCE, joint_order
+from uwarm_core.plant_source import FIRST_REFUSED, FOLLOW, PlantFollower
+from uwarm_ros.control_thread import ControlThread
 from uwarm_ros.diagnostics import DiagnosticsPublisher
 from uwarm_ros.engagement_ros import ENGAGEMENT_QOS
 from uwarm_ros.params import declare_params
@@ -92,8 +98,10 @@ class ReferenceNode(Node):
         self.pub_state = self.create_publisher(ReferenceState, REFERENCE_STATE_TOPIC, ENGAGEMENT_QOS)
         self._said: tuple[object, ...] | None = None
         # Engagement and states before /clock: in lockstep the arming is known before t = 0 comes.
+        self.plant = PlantFollower()
         self.create_subscription(Engagement, ENGAGEMENT_TOPIC, self.on_engagement, ENGAGEMENT_QOS)
-        self.create_subscription(JointState, JOINT_STATES, self.on_state, STATE_QOS)
+        self.states = ControlThread(self, "states")
+        self.states.subscribe(JointState, JOINT_STATES, STATE_QOS, self.on_state, publisher_gid=True)
         self.create_subscription(JointTrajectoryMsg, "/reference/trajectory", self.on_trajectory, STATE_QOS)
         self.create_subscription(PointStamped, "/reference/goal", self.on_goal, STATE_QOS)
         self.create_service(Trigger, START_SERVICE, self.on_start)
@@ -109,12 +117,20 @@ class ReferenceNode(Node):
         self.loop = LoopStats(self.period_ns / 1e9)
         self.diag = DiagnosticsPublisher(self, self.loop, hardware_id="reference",
                                          extra=lambda: {"source": self.gate.source, "phase": self.gate.phase,
-                                                        "plant_armed": self.gate.armed})
+                                                        "plant_armed": self.gate.armed,
+                                                        "plant.instance": self.plant.instance or "none",
+                                                        "plant.refused": self.plant.total_refused,
+                                                        "plant.refused_states": self.plant.total_refused_states})
         self.get_logger().info(f"reference '{KIND.read(p)}' at {rate:g} Hz, "
                                f"source '{self.source0}', "
                                + ("lockstep: runs from sim time 0" if self.immediate else
                                   f"holds the arm's pose until armed and started ({START_SERVICE})"))
         self.publish_state()
+        self.states.start()
+
+    def destroy_node(self) -> None:
+        self.states.stop()
+        super().destroy_node()
 
     def _new_gate(self) -> EngagedReference:
         return EngagedReference(ReferenceMux(self.params, self.joints), self.limits, self.source0, self.immediate)
@@ -164,12 +180,29 @@ class ReferenceNode(Node):
         return SetParametersResult(successful=True)
 
     def on_engagement(self, msg: Engagement) -> None:
+        with self.states.lock:  # the states' thread admits states by the plant followed, into the gate
+            self._on_engagement(msg)
+
+    def _on_engagement(self, msg: Engagement) -> None:
+        before = self.plant.instance
+        verdict = self.plant.admit(str(msg.instance), msg.state == ARMED, time.monotonic(), bytes(msg.states_gid))
+        if verdict != FOLLOW:
+            if verdict == FIRST_REFUSED:
+                self.get_logger().warning(f"the engagement of plant {msg.instance} ({msg.plant}) is refused: this "
+                                          f"reference follows plant {self.plant.instance}")
+            return
+        if before is not None and self.plant.instance != before:
+            self.gate = self._new_gate()  # nothing of the plant before (its pose, its hold) is this one's
+            self.get_logger().warning(f"now following plant {self.plant.instance} ({msg.plant}, {msg.state}) in place "
+                                      f"of plant {before}: its pose is held once it is known")
         said = self.gate.on_engagement(msg.state == ARMED, int(msg.epoch), tuple(msg.recover_to))
         if said:
             self.get_logger().info(said)
         self.publish_state()
 
-    def on_state(self, msg: JointState) -> None:
+    def on_state(self, msg: JointState, gid: bytes) -> None:
+        if self.plant.admit_state(gid) != FOLLOW:
+            return  # another plant's (the controller names it)
         order = joint_order(list(msg.name), self.joints)
         if order is None or len(msg.position) != len(msg.name):
             return

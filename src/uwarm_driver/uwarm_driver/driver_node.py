@@ -117,7 +117,8 @@ class DriverNode(Node):
                                          ready=self.life.ready, reset_faults=self.reset_faults,
                                          starting=lambda: self.life.starting,
                                          outside=self.outside_limits,
-                                         commands=None if composed else JOINT_COMMAND)  # one writer (uwarm_core.writer)
+                                         commands=None if composed else JOINT_COMMAND,  # one writer (uwarm_core.writer)
+                                         states=self.pub_state)
         for name, service in self.transport.services().items():  # virtual hardware's fault injection
             self.create_service(Trigger, name, self._locked(self._trigger(name, service)))
         publish_run_config(self, "uwarm_driver")

@@ -10,6 +10,8 @@ string[] active_faults   # every active fault with its cause; arming is refused 
 uint32 deadline_trips    # times the command deadline stopped the plant
 float64 deadline_s       # the command deadline: no fresh command for longer means a stop (a hold)
 string plant             # sim | canopen | rs232
+string instance          # this plant process (host:pid:token): a controller follows one plant by it
+uint8[] states_gid       # the GID of this plant's /joint_states publisher: a controller uses only its states
 string clock             # steady (cycles paced by the wall clock) | lockstep (sim time: nothing runs until armed)
 bool starting            # the plant is still coming up (driver.yaml startup_grace_s): a fault now may clear by itself
 float64[] recover_to      # this arming's first pose, inside the position limits (uwarm arm --recover); empty: hold where armed

@@ -9,6 +9,7 @@ this only adapts it, so the sim and the driver cannot differ.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -26,9 +27,11 @@ from uwarm_core.engagement import (
     TORQUE_OFF_SERVICE,
     Engagement,
 )
+from uwarm_core.plant_source import HEARTBEAT_S, PlantsHeard, plant_instance
 
 from uwarm_msgs.msg import Engagement as EngagementMsg
 
+from .publisher_gid import own_gid
 from .rosutil import ns_to_stamp
 from .writer_ros import WriterGuard
 
@@ -54,7 +57,10 @@ class EngagementServer:
     ``stamp_ns()`` stamps the state on the clock of the plant's joint states (default: the node's),
     so a report can place an arming among the samples. ``commands``: the command topic the plant
     takes with its publishers' GIDs, under the one-writer rule (``admit``; None: the controller is
-    the plant's own, composed).
+    the plant's own, composed). The message's ``instance`` names this plant process and its
+    ``states_gid`` the plant's ``states`` publisher (its /joint_states): a controller and a reference
+    follow one plant by them (uwarm_core.plant_source). An arming is refused while another plant's
+    engagement is heard on the domain.
     """
 
     def __init__(self, node: Node, engagement: Engagement, lock: Any, plant: str, clock: Callable[[], float],
@@ -62,7 +68,8 @@ class EngagementServer:
                  reset_faults: Callable[[], tuple[bool, str]] | None = None,
                  on_change: Callable[[], None] | None = None, starting: Callable[[], bool] | None = None,
                  outside: Callable[[], tuple[list[str], tuple[float, ...] | None]] | None = None,
-                 stamp_ns: Callable[[], int] | None = None, commands: str | None = None) -> None:
+                 stamp_ns: Callable[[], int] | None = None, commands: str | None = None,
+                 states: Any | None = None) -> None:
         self.node, self.engagement, self.lock, self.plant = node, engagement, lock, plant
         self.clock_kind = "lockstep" if lockstep else "steady"
         self.clock = clock
@@ -72,6 +79,10 @@ class EngagementServer:
         self.starting = starting or (lambda: False)
         self.outside = outside or (lambda: ([], ()))
         self.stamp_ns = stamp_ns or (lambda: node.get_clock().now().nanoseconds)
+        self.instance = plant_instance()
+        self.states_gid = own_gid(states) if states is not None else b""
+        self.others = PlantsHeard(self.instance)
+        node.create_subscription(EngagementMsg, ENGAGEMENT_TOPIC, self._on_other, ENGAGEMENT_QOS)
         self.pub = node.create_publisher(EngagementMsg, ENGAGEMENT_TOPIC, ENGAGEMENT_QOS)
         self.writer = WriterGuard(node, commands) if commands is not None else None
         node.create_service(Trigger, ARM_TAKE_OVER_SERVICE, self._locked(self._on_take_over))
@@ -82,7 +93,7 @@ class EngagementServer:
         node.create_service(Trigger, RESET_FAULTS_SERVICE, self._locked(self._on_reset))
         self._last: tuple[Any, ...] | None = None
         # Steady clock: a lockstep sim's frozen time must not silence the state.
-        node.create_timer(1.0, self._heartbeat, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        node.create_timer(HEARTBEAT_S, self._heartbeat, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.publish()
 
     def _locked(self, callback: Callable[[], tuple[bool, str]]) -> Callable[[Any, Any], Any]:
@@ -101,8 +112,28 @@ class EngagementServer:
             return res
         return run
 
-    def _on_arm(self) -> tuple[bool, str]:
+    def _on_other(self, msg: EngagementMsg) -> None:
+        """Every engagement on the domain, this plant's own included (ignored)."""
+        instance = str(msg.instance)
+        with self.lock:
+            new = instance != self.instance and instance not in self.others.last
+            self.others.heard(instance, str(msg.plant), time.monotonic())
+        if new:
+            self.node.get_logger().warning(
+                f"another plant publishes on this ROS domain: {msg.plant} plant {instance}; arming is refused while "
+                "it does: stop it, or give one of the graphs another ROS_DOMAIN_ID")
+
+    def _ready(self) -> tuple[bool, str]:
+        """The plant's own readiness, and no second plant heard on the domain."""
         ok, why = self.ready()
+        others = self.others.alive(time.monotonic())
+        if ok and not self.engagement.armed and others:
+            ok, why = False, (f"arming refused: another plant publishes on this ROS domain ({', '.join(others)}); "
+                              "stop it, or give one of the graphs another ROS_DOMAIN_ID")
+        return ok, why
+
+    def _on_arm(self) -> tuple[bool, str]:
+        ok, why = self._ready()
         out, inside = self.outside()
         if ok and not self.engagement.armed and out:
             ok, why = False, "; ".join(out) + ("" if inside is None else
@@ -110,7 +141,7 @@ class EngagementServer:
         return self.engagement.arm(self.clock(), ok, why or "not ready")
 
     def _on_arm_recover(self) -> tuple[bool, str]:
-        ok, why = self.ready()
+        ok, why = self._ready()
         out, inside = self.outside()
         if ok and inside is None:
             ok, why = False, "; ".join(out)
@@ -167,6 +198,7 @@ class EngagementServer:
         msg.deadline_trips = e.deadline_trips
         msg.deadline_s = e.deadline_s
         msg.plant, msg.clock, msg.starting = self.plant, self.clock_kind, starting
+        msg.instance, msg.states_gid = self.instance, self.states_gid
         msg.recover_to = list(e.recover_to)
         msg.hold_timeout_s = e.hold_timeout_s
         msg.hold_left_s = e.hold_left(self.clock())
@@ -182,4 +214,6 @@ class EngagementServer:
         return {"engagement": e.state, "engagement_reason": e.reason, "arm_epoch": e.epoch,
                 "deadline_trips": e.deadline_trips, "commands_ignored_disarmed": e.ignored,
                 "holds": e.holds, "hold_left_s": round(e.hold_left(self.clock()), 2),
-                "history": " | ".join(e.history[-5:]), **(self.writer.values() if self.writer is not None else {})}
+                "history": " | ".join(e.history[-5:]),
+                "other_plants": "; ".join(self.others.alive(time.monotonic())) or "none",
+                **(self.writer.values() if self.writer is not None else {})}

@@ -96,3 +96,22 @@ def publisher_nodes(node: Node, topic: str) -> dict[bytes, str]:
         ns = info.node_namespace.rstrip("/")
         out[bytes(info.endpoint_gid[:GID_SIZE])] = f"{ns}/{info.node_name}"
     return out
+
+
+def own_gid(publisher: Any) -> bytes:
+    """The GID of one of this process's publishers (what its subscribers take with each message):
+    ``rmw_get_gid_for_publisher`` on the publisher's rmw handle, from the rmw library rcl loaded
+    (this environment's rcl links rmw_fastrtps_cpp directly)."""
+    rcl = ctypes.CDLL("librcl.so", mode=os.RTLD_NOLOAD)
+    rmw = ctypes.CDLL("librmw_fastrtps_cpp.so", mode=os.RTLD_NOLOAD)
+    rcl.rcl_publisher_get_rmw_handle.argtypes = [ctypes.c_void_p]
+    rcl.rcl_publisher_get_rmw_handle.restype = ctypes.c_void_p
+    rmw.rmw_get_gid_for_publisher.argtypes = [ctypes.c_void_p, ctypes.POINTER(_Gid)]
+    rmw.rmw_get_gid_for_publisher.restype = ctypes.c_int32
+    gid = _Gid()
+    with publisher.handle:
+        handle = rcl.rcl_publisher_get_rmw_handle(ctypes.c_void_p(publisher.handle.pointer))
+        ret = rmw.rmw_get_gid_for_publisher(ctypes.c_void_p(handle), ctypes.byref(gid)) if handle else -1
+    if ret != RCL_RET_OK:
+        raise RuntimeError(f"rmw_get_gid_for_publisher on {publisher.topic_name} failed: rmw_ret {ret}")
+    return bytes(gid.data)

@@ -109,7 +109,8 @@ class SimNode(Node):
         self.cycle_clock = CycleClock(self.period)  # one period per step: in lockstep, sim time
         self.plant_if = EngagementServer(self, self.engagement, self.control.lock, "sim", self.cycle_clock,
                                          lockstep=self.mode == "lockstep", on_change=self.on_engagement,
-                                         stamp_ns=lambda: self.now_ns, commands=JOINT_COMMAND)
+                                         stamp_ns=lambda: self.now_ns, commands=JOINT_COMMAND,
+                                         states=self.pub_state)
         if self.mode == "realtime":
             self.create_subscription(ReferenceState, REFERENCE_STATE_TOPIC, self.on_reference_state, ENGAGEMENT_QOS)
         publish_run_config(self, "uwarm_sim")

@@ -45,6 +45,7 @@ from uwarm_core.engagement import (
     TORQUE_OFF_SERVICE,
 )
 from uwarm_core.names import DIAGNOSTICS, JOINT_COMMAND, JOINT_STATES, REFERENCE
+from uwarm_core.plant_source import FOLLOW, PlantFollower
 
 RESEND_S = 2.0  # s without an answer before a request is sent again (see Operator.call)
 WATCH_DEADLINES = 2.0  # after an arming: command deadlines the plant must stay armed through
@@ -64,13 +65,13 @@ class Operator:
 
         self.rclpy = rclpy
         self.context = Context()
-        # No command-line arguments: in a node's process (live_node) rclpy would take the node's own
-        # (its name remap, its params files) for this context too.
+        # No command-line arguments: in a node's process (live_node) rclpy would take the node's own.
         init_rclpy(context=self.context, args=[], **({} if domain_id is None else {"domain_id": domain_id}))
         self.node = rclpy.create_node(name, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self.engagement: Any = None
+        self.engagement: Any = None  # the followed plant's latest (one plant: uwarm_core.plant_source)
+        self.plant = PlantFollower()
         self.clients: dict[str, Any] = {}
         self.node.create_subscription(Engagement, ENGAGEMENT_TOPIC, self._on_engagement, ENGAGEMENT_QOS)
         self.heard: set[str] = set()  # data topics a message came on (volatile: live data, not history)
@@ -102,7 +103,8 @@ class Operator:
         self.node.create_subscription(DiagnosticArray, DIAGNOSTICS, on_diag, 50)
 
     def _on_engagement(self, msg: Any) -> None:
-        self.engagement = msg
+        if self.plant.admit(str(msg.instance), msg.state == ARMED, time.monotonic(), bytes(msg.states_gid)) == FOLLOW:
+            self.engagement = msg
 
     def close(self) -> None:
         self.executor.shutdown()

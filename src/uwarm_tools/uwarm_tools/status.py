@@ -4,9 +4,11 @@
 
 Listens to /diagnostics for ``--wait`` seconds (default 2.5: every node reports at 1 Hz), keeps
 each node's newest status and prints node, level, rate, deadline misses, latency and last error.
-The first line is the plant's engagement (``/plant/engagement``, latched): state, epoch, reason;
-then its writer (the one publisher whose commands drive the arm, uwarm_core.writer) and any other
-publisher whose commands it refused; then the control loop's guard (``guard.*`` on the loop's
+The first line is the plant's engagement (``/plant/engagement``, latched): state, epoch, reason
+(of the plant the controller follows); then, if more than one plant is heard on the domain, each
+of them and what the controller refused of the others (uwarm_core.plant_source); then its writer
+(the one publisher whose commands drive the arm, uwarm_core.writer) and any other publisher whose
+commands it refused; then the control loop's guard (``guard.*`` on the loop's
 /diagnostics: adrc_node, or driver_node composed): watching or the reaction in force, and why.
 Exit 0 if any node was heard, 2 if none (nothing running on this ROS_DOMAIN_ID).
 """
@@ -39,11 +41,16 @@ def collect(wait_s: float, engagement: dict[str, Any] | None = None) -> dict[str
     seen: dict[str, dict[str, Any]] = {}
 
     def on_engagement(msg: Engagement) -> None:
-        if engagement is not None:
-            engagement.update(state=msg.state, epoch=int(msg.epoch), reason=msg.reason, plant=msg.plant,
-                              faults=list(msg.active_faults), deadline_trips=int(msg.deadline_trips),
-                              hold_left_s=float(msg.hold_left_s), writer=msg.writer,
-                              writer_refused=int(msg.writer_refused), refused_writers=list(msg.refused_writers))
+        if engagement is None:
+            return
+        word = dict(state=msg.state, epoch=int(msg.epoch), reason=msg.reason, plant=msg.plant,
+                    instance=msg.instance, faults=list(msg.active_faults), deadline_trips=int(msg.deadline_trips),
+                    hold_left_s=float(msg.hold_left_s), writer=msg.writer,
+                    writer_refused=int(msg.writer_refused), refused_writers=list(msg.refused_writers))
+        plants = engagement.setdefault("plants", {})  # every plant heard, by instance (one, by the book)
+        plants[msg.instance] = word
+        if engagement.get("instance", msg.instance) == msg.instance:  # the first plant heard, until followed()
+            engagement.update(word)
 
     def on_diag(msg: DiagnosticArray) -> None:
         for st in msg.status:
@@ -103,6 +110,33 @@ def writer_line(e: dict[str, Any], seen: dict[str, dict[str, Any]]) -> str | Non
     return line
 
 
+def followed(e: dict[str, Any], seen: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The engagement of the plant the controller follows (``plant.instance`` on its /diagnostics), where
+    more than one plant was heard; else ``e`` as it is."""
+    loop = _loop_plant(seen)
+    word = e.get("plants", {}).get(loop.get("plant.instance"))
+    return {**e, **word} if word else e
+
+
+def _loop_plant(seen: dict[str, dict[str, Any]]) -> dict[str, str]:
+    return next((v["values"] for v in seen.values() if "plant.refused_states" in v["values"]), {})
+
+
+def plants_line(e: dict[str, Any], seen: dict[str, dict[str, Any]]) -> str | None:
+    """The plants on the domain and what the controller refused of the others (None: one plant, none refused)."""
+    plants = e.get("plants", {})
+    loop = _loop_plant(seen)
+    refused = int(loop.get("plant.refused", 0)), int(loop.get("plant.refused_states", 0))
+    if len(plants) <= 1 and not any(refused):
+        return None
+    heard = ", ".join(f"{w['plant']} plant {i} ({w['state']})" for i, w in plants.items())
+    line = f"PLANTS: {len(plants)} heard on this ROS domain: {heard}"
+    if loop:
+        line += (f"; the controller follows {loop.get('plant.instance', 'none')} and REFUSED {refused[0]} "
+                 f"engagement(s) and {refused[1]} joint state(s) of the others")
+    return line + "; stop the other plant, or give one of the graphs another ROS_DOMAIN_ID"
+
+
 def guard_line(seen: dict[str, dict[str, Any]]) -> str | None:
     """The loop's guard in one line (None: no loop reports one)."""
     for name in sorted(seen):
@@ -143,6 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     ns = parser.parse_args(argv)
     engagement: dict[str, Any] = {}
     seen = collect(ns.wait, engagement)
+    engagement = followed(engagement, seen)
     if not seen and not engagement:
         print(f"uwarm status: no /diagnostics heard in {ns.wait:g} s (nothing running on this ROS_DOMAIN_ID?)",
               file=sys.stderr)
@@ -151,6 +186,8 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({"engagement": engagement, "nodes": seen}, indent=1, sort_keys=True))
     else:
         print(engagement_line(engagement))
+        if (line := plants_line(engagement, seen)) is not None:
+            print(line)
         if (line := writer_line(engagement, seen)) is not None:
             print(line)
         if (line := guard_line(seen)) is not None:

@@ -44,7 +44,8 @@ by ``--duration`` or Ctrl-C) is cut short: ``run_complete: false`` with ``durati
 ``scenario_duration_s``, a warning in report.md and on stderr, and exit 1 (``uwarm demo`` refuses
 it). A wall-clock run (realtime sim, HIL, rig) is judged over its armed, started part from the
 scenario's t = 0, and is not complete when cut short of reference_node's ``end_after_s``, never
-armed (no tracking metrics), never started or recovered (``report.timeline``); every bag with the
+armed (no tracking metrics), never started, recovered, or beside another plant whose states the
+bag mixes in (``report.timeline``); every bag with the
 plant's engagement gets an events table (``events``). A reader that closes the output early
 (``| head``) ends the command quietly, exit 141.
 A run whose recorder was restarted (``uwarm launch`` restarts a recorder that died, into the same run
@@ -136,7 +137,7 @@ def _config_section(run: Run) -> list[str]:
 
 
 def cut_short(report: dict[str, Any]) -> str | None:
-    """Why a run is not complete (cut short, never armed or started, recovered), or None if it is."""
+    """Why a run is not complete (cut short, never armed or started, recovered, two plants), or None if it is."""
     if report.get("run_complete", True):
         return None
     return (f"{report['label']}: {report['incomplete_reason']} (stamps {report['first_stamp_s']:.2f} .. "
@@ -155,7 +156,8 @@ def gap_lines(report: dict[str, Any]) -> list[str]:
 
 
 def _headline(report: dict[str, Any]) -> str:
-    return {"cut short": "run cut short"}.get(str(report.get("incomplete")), f"run {report.get('incomplete')}")
+    named = {"cut short": "run cut short", "two plants": "two plants on the domain"}
+    return named.get(str(report.get("incomplete")), f"run {report.get('incomplete')}")
 
 
 def events_markdown(reports: Sequence[dict[str, Any]]) -> list[str]:

@@ -109,7 +109,7 @@ def run_metrics(whole: Run, transient_s: float = TRANSIENT_S, band: float = SETT
         "settling_window_end_s": window,
         "samples": len(run.t),
         "duration_s": judged.duration_s,
-        # False: cut short (stopped early), never armed or started, or recovered after a crash.
+        # False: cut short (stopped early), never armed or started, recovered after a crash, two plants.
         "run_complete": judged.incomplete is None,
         "incomplete": None if judged.incomplete is None else judged.incomplete[0],
         "incomplete_reason": None if judged.incomplete is None else judged.incomplete[1],

@@ -306,9 +306,10 @@ def _timeline(raws: dict[str, list[RawMessage]], bag: Path) -> Timeline:
         v = decode_topic(raws[ENGAGEMENT_TOPIC], bag)
         n = len(v["state"])
         writer, refused = v.get("writer", [""] * n), v.get("refused_writers", [()] * n)  # older bags: none
+        instance = v.get("instance", [""] * n)
         plant = [tl.PlantState(int(v["header.stamp"][i]), str(v["state"][i]), str(v["reason"][i]), int(v["epoch"][i]),
                                tuple(v["active_faults"][i] or ()), int(v["deadline_trips"][i]), str(v["clock"][i]),
-                               str(writer[i]), tuple(refused[i] or ()))
+                               str(writer[i]), tuple(refused[i] or ()), str(instance[i]), str(v["plant"][i]))
                  for i in range(n)]
     phases: list[tl.ReferencePhase] = []
     if raws[REFERENCE_STATE_TOPIC]:

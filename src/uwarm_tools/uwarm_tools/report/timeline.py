@@ -1,6 +1,7 @@
 """What happened in a run, from its bag: the events (arming, start, hold, disarm, deadline trips, a hold
 a restarted plant adopted, faults, the writer bound and the other writers refused, guard actions) and
-the part of a wall-clock run that a report judges. Pure: plain records in.
+the part of a wall-clock run that a report judges. Where two plants published their engagement
+(another plant on the domain), the events are the judged plant's, and the run is not complete. Pure: plain records in.
 
 A wall-clock run (realtime sim, HIL, rig: the plant's engagement clock is ``steady``) is judged
 over its armed, started part from the scenario's t = 0: the ``scenario_zero`` of the last start on
@@ -36,6 +37,8 @@ class PlantState:
     clock: str
     writer: str = ""  # the publisher whose commands drive the arm (uwarm_core.writer); "" : none bound, or an older bag
     refused_writers: tuple[str, ...] = ()
+    instance: str = ""  # the plant process (uwarm_core.plant_source); "": an older bag
+    plant: str = ""     # sim | canopen | rs232
 
 
 @dataclass(frozen=True)
@@ -65,7 +68,7 @@ class GuardStatus:
 class Event:
     stamp_ns: int
     kind: str  # arm | disarm | deadline trip | hold adopted | torque off | fault | fault cleared | writer
-    # | refused writer | start | t = 0 | hold | held | guard
+    # | refused writer | other plant | start | t = 0 | hold | held | guard
     detail: str
 
 
@@ -77,6 +80,7 @@ class Timeline:
     ever_armed: bool = False
     zero_ns: int | None = None  # the judged start's t = 0
     started_until_ns: int | None = None  # when that start stopped running (None: still running at the end)
+    other_plants: list[str] = field(default_factory=list)  # plants beside the judged one on the domain
 
 
 def _plant_events(states: list[PlantState]) -> tuple[list[Event], list[tuple[int, int | None]]]:
@@ -163,12 +167,31 @@ def _guard_events(statuses: list[GuardStatus]) -> list[Event]:
     return events
 
 
+def _one_plant(states: list[PlantState]) -> tuple[list[PlantState], list[Event], list[str]]:
+    """The judged plant's engagement (the one armed most, else the first heard), and an event and a name
+    for each other plant heard on the domain (a second sim_node, another graph: uwarm_core.plant_source)."""
+    heard: dict[str, list[PlantState]] = {}
+    for s in sorted(states, key=lambda s: s.stamp_ns):
+        heard.setdefault(s.instance, []).append(s)
+    if len(heard) <= 1:
+        return states, [], []
+    judged = max(heard, key=lambda i: sum(s.state == ARMED for s in heard[i]))  # ties: the first heard
+    others = [i for i in heard if i != judged]
+    events = [Event(heard[i][0].stamp_ns, "other plant",
+                    f"{heard[i][0].plant} plant {i} published on this domain beside the judged plant {judged}: its "
+                    "engagement is left out of these events; its /joint_states share the topic and this bag "
+                    "cannot tell them apart") for i in others]
+    return heard[judged], events, [f"{heard[i][0].plant} plant {i}" for i in others]
+
+
 def build(plant: list[PlantState], reference: list[ReferencePhase], guard: list[GuardStatus]) -> Timeline:
+    plant, other_events, others = _one_plant(plant)
     plant_events, armed = _plant_events(plant)
     ref_events, zero, until = _reference_events(reference)
-    events = sorted(plant_events + _writer_events(plant) + ref_events + _guard_events(guard), key=lambda e: e.stamp_ns)
+    events = sorted(plant_events + _writer_events(plant) + other_events + ref_events + _guard_events(guard),
+                    key=lambda e: e.stamp_ns)
     return Timeline(events, armed, wall_clock=any(s.clock == STEADY for s in plant), ever_armed=bool(armed),
-                    zero_ns=zero, started_until_ns=until)
+                    zero_ns=zero, started_until_ns=until, other_plants=others)
 
 
 def judged_window(tl: Timeline, planned_s: float | None, last_ns: int) -> tuple[int, int] | None:
@@ -200,6 +223,10 @@ def verdict(tl: Timeline, planned_s: float | None, judged_s: float, period_s: fl
         return "never armed", "the plant was never armed: no tracking to report"
     if tl.zero_ns is None:
         return "never started", "armed, but the scenario's reference was never started (uwarm start): no tracking"
+    if tl.other_plants:
+        return "two plants", (f"another plant published on this domain ({', '.join(tl.other_plants)}): the bag's "
+                              "/joint_states mix its states with the judged plant's, so the tracking figures are "
+                              "not that plant's alone (the controller used only its own plant's)")
     if recovered:
         return "recovered", f"the bag was recovered after a crash ({recovered}): the run did not end as planned"
     if planned_s and judged_s + period_s + 1e-6 < planned_s:
