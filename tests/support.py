@@ -11,7 +11,6 @@ import re
 import signal
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from pathlib import Path
@@ -89,10 +88,12 @@ PYTHON_PACKAGES = tuple(p for p in PACKAGES if (ROOT / "src" / p / "setup.py").i
 # Domains held by this process (a lock file each): another test process on the host, another
 # suite, a bench, picks around them, so two graphs never share a domain. A released domain stays
 # held for the next RECENT_DOMAINS picks: a straggler of its graph must not meet the next test.
-_DOMAIN_LOCKS: dict[int, Any] = {}
+_DOMAIN_LOCKS: dict[int, int] = {}  # domain -> its lock file's descriptor
 _RECENT: collections.deque[int] = collections.deque()
 RECENT_DOMAINS = 30
-DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / "uwarm-test-domains"
+# /tmp itself, not $TMPDIR: a suite run with a TMPDIR of its own (a bench, another user) must see the
+# domains every other one holds. Sticky and world-writable, so every user's suite can add its locks.
+DOMAIN_LOCK_DIR = Path("/tmp") / "uwarm-test-domains"
 
 
 def pick_domain() -> int:
@@ -101,16 +102,21 @@ def pick_domain() -> int:
     (an flock) until ``release_domain`` and RECENT_DOMAINS picks more, or until this process ends."""
     session = int(os.environ.get("ROS_DOMAIN_ID", "0"))
     DOMAIN_LOCK_DIR.mkdir(exist_ok=True)
+    if DOMAIN_LOCK_DIR.stat().st_uid == os.getuid():
+        DOMAIN_LOCK_DIR.chmod(0o1777)
     candidates = [d for d in range(1, 102) if d != session and d not in _DOMAIN_LOCKS]
     random.shuffle(candidates)
     for d in candidates:
-        f = open(DOMAIN_LOCK_DIR / f"{d}.lock", "a")  # noqa: SIM115 (held open: the lock is the file's)
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        try:  # read-only: flock needs no write access, so another user's lock file serves too
+            fd = os.open(DOMAIN_LOCK_DIR / f"{d}.lock", os.O_RDONLY | os.O_CREAT | os.O_CLOEXEC, 0o644)
         except OSError:
-            f.close()
             continue
-        _DOMAIN_LOCKS[d] = f
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            continue
+        _DOMAIN_LOCKS[d] = fd
         return d
     raise RuntimeError(f"every ROS domain 1..101 is held by a test process on this host ({DOMAIN_LOCK_DIR})")
 
@@ -121,7 +127,7 @@ def release_domain(domain_id: int) -> None:
         return
     _RECENT.append(domain_id)
     while len(_RECENT) > RECENT_DOMAINS:
-        _DOMAIN_LOCKS.pop(_RECENT.popleft()).close()
+        os.close(_DOMAIN_LOCKS.pop(_RECENT.popleft()))
 
 
 # The suite's DDS: one host, off the network, no shared memory (config/dds/localhost_udp.xml says

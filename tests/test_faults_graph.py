@@ -335,9 +335,9 @@ def test_kill_restart_each_node_others_notice_stay_safe_recover(ros_workspace, t
                         "adrc_node WARN at rate 0 without the sim")
         assert len(peer.commands) == n_cmd, "adrc_node commanded without joint states"
 
-        # sim_node restarted: a new run, its time from 0 again. reference_node and adrc_node see
-        # time go back, start over (new references, the controller re-initialized from where the
-        # arm is) and every new state is answered.
+        # sim_node restarted: a new plant (another instance), its time from 0 again. adrc_node follows
+        # it once the old one is silent and starts over (new references, the controller re-initialized
+        # from where the arm is), reference_node sees its time go back, and every new state is answered.
         peer.states.clear()
         peer.commands.clear()
         graph.start("sim_node")
@@ -362,7 +362,7 @@ def test_kill_restart_each_node_others_notice_stay_safe_recover(ros_workspace, t
             peer.executor.spin_once(timeout_sec=0.02)
         assert max(peer.states) < 30e9, "the restarted sim's time starts at 0"
         graph.kill("sim_node", signal.SIGINT)
-        assert "went back" in graph.kill("adrc_node", signal.SIGINT)
+        assert "now following plant" in graph.kill("adrc_node", signal.SIGINT)
         assert "went back" in graph.kill("reference_node", signal.SIGINT)
     finally:
         if peer is not None:

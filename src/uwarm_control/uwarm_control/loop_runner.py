@@ -215,10 +215,19 @@ class ControlLoop:
             self.on_event("info", f"plant {state} ({reason}): not commanding; following the measured state")
         return None
 
+    def _new_run(self) -> None:
+        """Nothing of the run before applies: its references, its stamps, its statistics; the
+        controller starts again from the next state (``started``)."""
+        self.stats.restart()
+        self.refs.clear()
+        self.started = False
+        self.last_stamp, self.last_command = None, None
+
     def forget_plant(self) -> None:
-        """Another plant is followed now (uwarm_core.plant_source): no state seen of the one before may
-        answer this one's arming."""
-        self.pending, self.last_seen, self.last_stamp = None, None, None
+        """Another plant is followed now (uwarm_core.plant_source): a new run, as when time goes back,
+        and no state seen of the one before may answer this one's arming."""
+        self._new_run()
+        self.pending, self.last_seen = None, None
 
     def on_reference(self, stamp_ns: int, names: Sequence[str], qd: Sequence[float], dqd: Sequence[float],
                      ddqd: Sequence[float]) -> Command | None:
@@ -284,10 +293,7 @@ class ControlLoop:
                                          f"{stamp_ns / 1e9:.3f} s: a new run; controller re-initialized from "
                                          "where the arm is, old references dropped")
                 self.stats.error("state stamp went back: controller re-initialized")
-                self.stats.restart()
-                self.refs.clear()
-                self.started = False
-                self.last_stamp, self.last_command = None, None
+                self._new_run()
         state = _State(stamp_ns, q, dq, applied, received_s)
         self.last_seen = state
         if self.plant_state != ARMED:
