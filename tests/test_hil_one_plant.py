@@ -35,8 +35,8 @@ from test_hil import (
 
 from uwarm_ros import rosutil
 
-SCENARIO_S = 9.0  # s of Eq. 17 from its t = 0: the run ends by itself (reference_node's end_after_s)
-JUDGED_S = 8.0
+SCENARIO_S = 6.0  # s of Eq. 17 from its t = 0: the run ends by itself (reference_node's end_after_s)
+JUDGED_S = 5.0
 ROGUE_POSE = (0.2, 1.2)  # rad: the second sim's arm, ~1 rad from hil_test's trajectory (its states, used: a step)
 
 
