@@ -67,8 +67,11 @@ def test_trajectory_and_goal_sources_at_run_time(ros_workspace, domain, rclpy_co
     pose = [1.0, 0.2]
     try:
         wait_matched(pub_state)
-        pub_state.publish(JointState(name=["joint1", "joint2"], position=pose, velocity=[0.0, 0.0]))
-        assert _spin(rclpy_context, node, lambda: len(refs) >= 10, 30), "reference_node did not publish"
+        # As a plant does, until the node uses one: it uses no state before it follows a plant's
+        # engagement (uwarm_core.plant_source), and the two topics match in either order.
+        state = JointState(name=["joint1", "joint2"], position=pose, velocity=[0.0, 0.0])
+        assert _spin(rclpy_context, node, lambda: len(refs) >= 10 or pub_state.publish(state), 30), \
+            "reference_node did not publish"
         wait_matched(pub_traj)
         wait_matched(pub_goal)
         assert list(refs[-1].name) == ["joint1", "joint2"]
