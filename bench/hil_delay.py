@@ -1,7 +1,6 @@
 """HIL with the rig's link delays against the lockstep sim given the same delay (issue 21 item 6).
 
-    python bench/hil_delay.py [--only rs232-9600,rs232-9600-known,rs232-38400,canopen,canopen-10ms,rs232-off]
-                              [--track S] [--runs N]
+    python bench/hil_delay.py [--only CASE,...] [--track S] [--runs N]     (the cases: CASES below)
 
 Each case is one `uwarm launch hil --engage` of `paper_nominal` (Eq. 17, 20 s) with the virtual
 hardware's link model (uwarm_virtual.link_timing) set as the case says, one graph at a time, with
@@ -15,8 +14,11 @@ scenario over the same span, started where the engaged run starts: at rest on Eq
 when the driver's cycle did not get the box's answer within its wait (driver_node's latency p50 at
 the wait, from /diagnostics in the bag), that plus one period: the driver then publishes each
 state one cycle late (driver_node waits as long as the wire needs: uwarm_driver.cycle_timing). The
-``-known`` case tells the controller the link's delay (``loop.command_delay_s``, as `uwarm identify` writes it
-after commissioning), the lockstep run too. Ratio = HIL / lockstep; the issue's target is 1.2 or less.
+``-known`` case tells the controller the link's delay (``loop.command_delay_s``, as `uwarm identify` writes
+it after commissioning), the lockstep run too; the ``-commissioned`` case runs both with the overlay tuned
+for that delay (config/commissioned/adrc_46ms.yaml: the simulated arm's identified model,
+docs/commissioning.md); ``-composed-known`` runs the loop in driver_node's cycle (``hil_composed``), where no DDS
+hop stands between a state and its command. Ratio = HIL / lockstep; the issue's target is 1.2 or less.
 
 "Stale states" is driver_node's count (/diagnostics ``states_stale`` of ``states_out``) of states published
 that were not their cycle's answer (its wait ran out). "Commands after their cycle" is driver_node's count
@@ -52,6 +54,8 @@ SCENARIO = "paper_nominal"
 CASES: dict[str, tuple[str, dict[str, Any]]] = {
     "rs232-9600": ("rs232", {}),                                   # the paper's line, today's frames
     "rs232-9600-known": ("rs232", {}),                             # the same, the controller told its delay
+    "rs232-9600-commissioned": ("rs232", {}),                      # the same, ADRC commissioned for it
+    "rs232-9600-composed-known": ("rs232", {}),                    # the loop in driver_node, told the delay
     "rs232-38400": ("rs232", {"rs232.baudrate": 38400}),           # a line the tuned ADRC holds
     "rs232-off": ("rs232", {"virtual_wire_time": False}),          # before: the plant's 5 ms alone
     "canopen": ("canopen", {}),                                    # canopen.virtual_latency_s, 1 ms each way
@@ -59,7 +63,12 @@ CASES: dict[str, tuple[str, dict[str, Any]]] = {
 }
 # Cases whose controller is told the link's sample to torque (loop.command_delay_s in the copied arm.yaml),
 # as `uwarm identify` would write it after commissioning; the others keep config/arm.yaml's model.
-KNOWN = {"rs232-9600-known"}
+KNOWN = {"rs232-9600-known", "rs232-9600-composed-known"}
+# Cases run on the composed profile (the loop in driver_node's cycle: no DDS hop between state and command)
+COMPOSED = {"rs232-9600-composed-known"}
+# Cases run with a commissioned overlay as the profile's model (and the lockstep run's): the simulated arm's
+# identified model with ADRC tuned for the link's delay (docs/commissioning.md step 5).
+COMMISSIONED = {"rs232-9600-commissioned": "config/commissioned/adrc_46ms.yaml"}
 
 
 def _set(doc: dict[str, Any], dotted: str, value: Any) -> None:
@@ -95,6 +104,7 @@ def one_case(name: str, tmp: Path, track_s: float) -> dict[str, Any]:
     from uwarm_core.config import control_rate_hz, load_params, period_s
     from uwarm_driver.cycle_timing import feedback_wait_s
     from uwarm_lab.offline import run_scenario
+    from uwarm_lab.overrides import model_overrides
     from uwarm_sim.actuators import ACTUATORS
     from uwarm_tools.report.engagement import analyse
     from uwarm_tools.report.runs import load_run
@@ -122,8 +132,12 @@ def one_case(name: str, tmp: Path, track_s: float) -> dict[str, Any]:
     run_dir = ws / "run"
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "UWARM_ROOT": str(ws), "UWARM_RT_GC": "idle",
            "UWARM_RT_FIFO": "50"}
-    cmd = [sys.executable, "-m", "uwarm_tools.cli", "launch", "hil", "--engage", "--arg", f"transport={transport}",
+    profile = "hil_composed" if name in COMPOSED else "hil"
+    cmd = [sys.executable, "-m", "uwarm_tools.cli", "launch", profile, "--engage", "--arg", f"transport={transport}",
            "--arg", f"scenario={SCENARIO}", "--arg", "run=run", "--arg", f"run_dir={run_dir}"]
+    overlay = cfg.parent / COMMISSIONED[name] if name in COMMISSIONED else None
+    if overlay is not None:
+        cmd += ["--arg", f"model={overlay}"]
     out = subprocess.run(cmd, env=env, cwd=ROOT, capture_output=True, text=True, timeout=180)
     if out.returncode != 0 or "engaged: plant armed, reference started" not in out.stdout:
         raise RuntimeError(f"{name}: launch failed ({out.returncode}):\n{out.stdout[-3000:]}{out.stderr[-2000:]}")
@@ -144,8 +158,9 @@ def one_case(name: str, tmp: Path, track_s: float) -> dict[str, Any]:
     start = eq17.sample(0.0)[0].tolist()
 
     def lockstep(d: float) -> np.ndarray:
-        r = run_scenario(cfg, SCENARIO, sim_overrides={"duration_s": got.window_s, "actuators.command_delay_s": d,
-                                                       "initial_position": start})
+        r = run_scenario(cfg, SCENARIO, model_overrides(overlay) if overlay is not None else None,
+                         sim_overrides={"duration_s": got.window_s, "actuators.command_delay_s": d,
+                                        "initial_position": start})
         return r.rmse()
 
     sims = {round(delay, 4): lockstep(round(delay, 3))}
