@@ -1,15 +1,15 @@
-"""The paper's line: an RS232 HIL graph at 9600 bps (config/driver.yaml's rate), the controller told the link's
-delay from sample to torque (``loop.command_delay_s``, as `uwarm identify` writes it after commissioning),
-started without --duration: the run is the scenario's, ``duration_s`` of Eq. 17 from its own t = 0 (after the
-engagement and the approach), and reference_node then ends the graph, cleanly.
+"""The paper's line: an RS232 HIL graph at 9600 bps (config/driver.yaml's rate) with the committed config, the
+controllers' delay model left at its default (delay unknown), started without --duration: the run is the
+scenario's, ``duration_s`` of Eq. 17 from its own t = 0 (after the engagement and the approach), and
+reference_node then ends the graph, cleanly.
 
 The box's answer comes both frames' wire time after a command (45.8 ms of the 50 ms period), so driver_node's
 cycle waits for it that long (uwarm_driver.cycle_timing) instead of half a period: each state goes out in
 its own cycle, sample to torque is the link's 46 ms, not 96 ms (with the half-period wait the ADRC limit-cycled
 here at 0.4-0.6 rad RMSE: bench/results/hil_delay.md). The driver says so at start-up and counts on
-/diagnostics each cycle whose command did not answer the last state (the controller's 4 ms to answer
-missed); the run holds: no deadline trip, no guard reaction, tracking in the band of the lockstep sim given
-the same delay."""
+/diagnostics the states that were not their cycle's answer and each cycle whose command did not answer the
+last state (the controller's ~3 ms to answer missed); the run holds: no deadline trip, no guard reaction,
+tracking in the band of the lockstep sim given the same delay."""
 
 from __future__ import annotations
 
@@ -34,18 +34,12 @@ JUDGED_S = SCENARIO_S
 PAPER_BAUD = 9600  # paper Sect. 6.2; config/driver.yaml's rs232.baudrate
 
 
-def _the_papers_line(root) -> float:
-    """The workspace at 9600 bps, the controllers told the link's delay; returns that delay [s]."""
+def _the_papers_line(root) -> None:
+    """The workspace's line back at the paper's 9600 bps (test_hil's workspace runs at its HIL_BAUD)."""
     drv = root / "config" / "driver.yaml"
     doc = yaml.safe_load(drv.read_text())
     doc["/**"]["ros__parameters"]["rs232"]["baudrate"] = PAPER_BAUD
     drv.write_text(yaml.safe_dump(doc))
-    delay = round(link_timing_of(root, "rs232").sample_to_torque_s, 3)
-    arm = root / "config" / "arm.yaml"
-    doc = yaml.safe_load(arm.read_text())
-    doc["/**"]["ros__parameters"]["loop"]["command_delay_s"] = delay
-    arm.write_text(yaml.safe_dump(doc))
-    return delay
 
 
 @pytest.mark.timeout(150)
@@ -57,7 +51,7 @@ def test_at_9600_bps_each_state_goes_out_in_its_own_cycle_the_loop_holds_and_the
     from uwarm_driver import rs232
 
     root, env = _workspace(tmp_path)
-    delay = _the_papers_line(root)
+    _the_papers_line(root)
     set_scenario(root, duration_s=SCENARIO_S)
     run_dir = tmp_path / "hil-9600"
     out = subprocess.run(_launch_cmd("rs232", run_dir, duration=None), capture_output=True, text=True, timeout=130,
@@ -67,7 +61,7 @@ def test_at_9600_bps_each_state_goes_out_in_its_own_cycle_the_loop_holds_and_the
     assert f"run complete: 'eq17' ran {SCENARIO_S:g} s from its start" in log, log[-4000:]
     assert "reference_node finished: stopping the graph" in log, log[-4000:]
     timing = link_timing_of(root, "rs232")
-    assert timing.baud == PAPER_BAUD and delay == pytest.approx(0.046)
+    assert timing.baud == PAPER_BAUD and timing.sample_to_torque_s == pytest.approx(0.046)
     answer, wait = rs232.answer_time(PAPER_BAUD), feedback_wait_s(0.05, rs232.answer_time(PAPER_BAUD))
     assert f"each cycle waits up to {wait * 1e3:.1f} ms for it" in log, log[-4000:]
     assert "disarmed: command deadline" not in log and "guard: torque limit cycle" not in log, log[-4000:]
