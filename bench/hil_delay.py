@@ -11,9 +11,10 @@ Against it, the offline loop (the lockstep graph's, to rounding: tests/test_e2e.
 scenario over the same span, started where the engaged run starts: at rest on Eq. 17's first point
 (the HIL run approaches it before Eq. 17 starts; the scenario's own start is 0.1 rad off). Its
 ``actuators.command_delay_s`` is the link's sample-to-torque in plant time (``LinkTiming``), and,
-when the driver's cycle did not get the box's answer within its wait (driver_node's latency p50 at
-the wait, from /diagnostics in the bag), that plus one period: the driver then publishes each
-state one cycle late (driver_node waits as long as the wire needs: uwarm_driver.cycle_timing). The
+when the driver's cycle did not get the box's answer within its wait (most of the states it published
+were not their cycle's answer: ``states_stale`` on /diagnostics in the bag), that plus one period: the
+driver then publishes each state one cycle late (driver_node waits as long as the wire needs since
+2026-12-25: uwarm_driver.cycle_timing). The
 ``-known`` case tells the controller the link's delay (``loop.command_delay_s``, as `uwarm identify` writes
 it after commissioning), the lockstep run too; the ``-commissioned`` case runs both with the overlay tuned
 for that delay (config/commissioned/adrc_46ms.yaml: the simulated arm's identified model,
@@ -102,15 +103,12 @@ def repeated_states(bag: Path) -> int:
 def one_case(name: str, tmp: Path, track_s: float) -> dict[str, Any]:
     from uwarm_control.reference_sources import make_analytic
     from uwarm_core.config import control_rate_hz, load_params, period_s
-    from uwarm_driver.cycle_timing import feedback_wait_s
     from uwarm_lab.offline import run_scenario
     from uwarm_lab.overrides import model_overrides
     from uwarm_sim.actuators import ACTUATORS
     from uwarm_tools.report.engagement import analyse
     from uwarm_tools.report.runs import load_run
     from uwarm_virtual.plant_clock import timing_from_files
-
-    from uwarm_driver import rs232
 
     transport, overrides = CASES[name]
     domain = random.randint(1, 101)
@@ -152,8 +150,7 @@ def one_case(name: str, tmp: Path, track_s: float) -> dict[str, Any]:
     latency_ms = _driver_said(bag, "latency_p50_ms")
     late_commands = (_driver_said(bag, "commands_late"), _driver_said(bag, "commands_judged"))
     stale_states = (_driver_said(bag, "states_stale"), _driver_said(bag, "states_out"))
-    answer = rs232.answer_time(int(shared["rs232"]["baudrate"])) if transport == "rs232" else 0.0
-    late = latency_ms >= feedback_wait_s(period, answer) * 1e3 - 0.5  # the driver's wait ran out: the answer came later
+    late = stale_states[0] > 0.5 * stale_states[1]  # most states out were not their cycle's answer: a cycle late
     effective = delay + (period if late else 0.0)
     start = eq17.sample(0.0)[0].tolist()
 
