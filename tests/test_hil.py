@@ -212,14 +212,15 @@ def armed_until_s(run: Any) -> float | None:
     return None if not armed or armed[-1][1] is None else (armed[-1][1] - run.t0_ns) / 1e9
 
 
-def lone_sim_rmse(root: Path, window_s: float, timing: Any) -> np.ndarray:
+def lone_sim_rmse(root: Path, window_s: float, timing: Any, controller: dict[str, Any] | None = None) -> np.ndarray:
     """The pure-sim run of the same scenario (offline: the lockstep graph's loop) over the same stretch of
     Eq. 17 from its t = 0, started as the HIL run starts it (the approach ends at rest on the trajectory's
-    first point), given the link's delay from sample to torque: the RMSE per joint a HIL run is judged against."""
+    first point), given the link's delay from sample to torque (and ``controller``'s keys, a profile's model
+    overlay): the RMSE per joint a HIL run is judged against."""
     from uwarm_lab.offline import run_scenario
 
     first = [float(x) for x in eq17_of(root).sample(0.0)[0]]
-    sim = run_scenario(root / "config", SCENARIO, sim_overrides={
+    sim = run_scenario(root / "config", SCENARIO, controller, sim_overrides={
         "duration_s": window_s, "actuators.command_delay_s": round(timing.sample_to_torque_s, 6),
         "initial_position": first, "initial_velocity": [0.0, 0.0]})
     return sim.rmse()

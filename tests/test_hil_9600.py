@@ -1,15 +1,16 @@
-"""The paper's line: an RS232 HIL graph at 9600 bps (config/driver.yaml's rate) with the committed config, the
-controllers' delay model left at its default (delay unknown), started without --duration: the run is the
-scenario's, ``duration_s`` of Eq. 17 from its own t = 0 (after the engagement and the approach), and
-reference_node then ends the graph, cleanly.
+"""The paper's line: an RS232 HIL graph at 9600 bps (config/driver.yaml's rate) with ADRC commissioned for it
+(config/commissioned/adrc_46ms.yaml: the link's 46 ms from sample to torque known to +-5 ms, the simulated
+arm's identified model; docs/commissioning.md), started without --duration: the run is the scenario's,
+``duration_s`` of Eq. 17 from its own t = 0 (after the engagement and the approach), and reference_node then
+ends the graph, cleanly.
 
 The box's answer comes both frames' wire time after a command (45.8 ms of the 50 ms period), so driver_node's
 cycle waits for it that long (uwarm_driver.cycle_timing) instead of half a period: each state goes out in
-its own cycle, sample to torque is the link's 46 ms, not 96 ms (with the half-period wait the ADRC limit-cycled
-here at 0.4-0.6 rad RMSE: bench/results/hil_delay.md). The driver says so at start-up and counts on
+its own cycle, sample to torque is the link's 46 ms, not 96 ms (with the half-period wait every ADRC here
+limit-cycled or lagged: bench/results/hil_delay.md). The driver says so at start-up and counts on
 /diagnostics the states that were not their cycle's answer and each cycle whose command did not answer the
 last state (the controller's ~3 ms to answer missed); the run holds: no deadline trip, no guard reaction,
-tracking in the band of the lockstep sim given the same delay."""
+tracking in the band of the lockstep sim given the same delay and overlay."""
 
 from __future__ import annotations
 
@@ -32,6 +33,7 @@ from test_hil import (
 SCENARIO_S = 5.0  # s of Eq. 17 from its t = 0: the run ends by itself (reference_node's end_after_s)
 JUDGED_S = SCENARIO_S
 PAPER_BAUD = 9600  # paper Sect. 6.2; config/driver.yaml's rs232.baudrate
+OVERLAY = "adrc_46ms.yaml"  # config/commissioned/: ADRC for this link's delay
 
 
 def _the_papers_line(root) -> None:
@@ -46,6 +48,7 @@ def _the_papers_line(root) -> None:
 def test_at_9600_bps_each_state_goes_out_in_its_own_cycle_the_loop_holds_and_the_run_ends_with_its_scenario(
         ros_workspace, domain, tmp_path):
     from uwarm_driver.cycle_timing import feedback_wait_s
+    from uwarm_lab.overrides import model_overrides
     from uwarm_tools.report.runs import node_diagnostics
 
     from uwarm_driver import rs232
@@ -54,8 +57,9 @@ def test_at_9600_bps_each_state_goes_out_in_its_own_cycle_the_loop_holds_and_the
     _the_papers_line(root)
     set_scenario(root, duration_s=SCENARIO_S)
     run_dir = tmp_path / "hil-9600"
-    out = subprocess.run(_launch_cmd("rs232", run_dir, duration=None), capture_output=True, text=True, timeout=130,
-                         env={**env, **RT_ENV})
+    overlay = root / "config" / "commissioned" / OVERLAY
+    out = subprocess.run([*_launch_cmd("rs232", run_dir, duration=None), "--arg", f"model={overlay}"],
+                         capture_output=True, text=True, timeout=130, env={**env, **RT_ENV})
     log = out.stdout
     assert out.returncode == 0 and "engaged: plant armed, reference started" in log, log[-4000:] + out.stderr[-2000:]
     assert f"run complete: 'eq17' ran {SCENARIO_S:g} s from its start" in log, log[-4000:]
@@ -88,7 +92,7 @@ def test_at_9600_bps_each_state_goes_out_in_its_own_cycle_the_loop_holds_and_the
     judged = (run.t >= got.reference_t0_s - 1e-9) & (run.t <= got.reference_t0_s + JUDGED_S)
     window = float(run.t[judged][-1] - got.reference_t0_s)
     rmse = np.sqrt(np.mean((run.qd[judged] - run.q[judged]) ** 2, axis=0))
-    band = band_of(lone_sim_rmse(root, window, timing))
+    band = band_of(lone_sim_rmse(root, window, timing, model_overrides(overlay)))
     assert np.all(rmse <= band), (rmse.tolist(), band.tolist(), f"{late} of {of} commands after their cycle")
     print(f"\n9600 bps: latency p50 {p50:.1f} ms (wire {answer * 1e3:.1f}, wait {wait * 1e3:.1f}); "
           f"{stale} of {out_n} states stale; {late} of {of} commands after their cycle; "
