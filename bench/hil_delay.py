@@ -1,6 +1,6 @@
 """HIL with the rig's link delays against the lockstep sim given the same delay (issue 21 item 6).
 
-    python bench/hil_delay.py [--only CASE,...] [--track S] [--runs N]     (the cases: CASES below)
+    python bench/hil_delay.py [--only rs232-9600,rs232-38400,canopen,canopen-10ms,rs232-off] [--track S]
 
 Each case is one `uwarm launch hil --engage` of `paper_nominal` (Eq. 17, 20 s) with the virtual
 hardware's link model (uwarm_virtual.link_timing) set as the case says, one graph at a time, with
@@ -11,21 +11,9 @@ Against it, the offline loop (the lockstep graph's, to rounding: tests/test_e2e.
 scenario over the same span, started where the engaged run starts: at rest on Eq. 17's first point
 (the HIL run approaches it before Eq. 17 starts; the scenario's own start is 0.1 rad off). Its
 ``actuators.command_delay_s`` is the link's sample-to-torque in plant time (``LinkTiming``), and,
-when the driver's cycle did not get the box's answer within its wait (most of the states it published
-were not their cycle's answer: ``states_stale`` on /diagnostics in the bag), that plus one period: the
-driver then publishes each state one cycle late (driver_node waits as long as the wire needs since
-2026-12-25: uwarm_driver.cycle_timing). The
-``-known`` case tells the controller the link's delay (``loop.command_delay_s``, as `uwarm identify` writes
-it after commissioning), the lockstep run too; the ``-commissioned`` case runs both with the overlay tuned
-for that delay (config/commissioned/adrc_46ms.yaml: the simulated arm's identified model,
-docs/commissioning.md); ``-composed-known`` runs the loop in driver_node's cycle (``hil_composed``), where no DDS
-hop stands between a state and its command. Ratio = HIL / lockstep; the issue's target is 1.2 or less.
-
-"Stale states" is driver_node's count (/diagnostics ``states_stale`` of ``states_out``) of states published
-that were not their cycle's answer (its wait ran out). "Commands after their cycle" is driver_node's count
-(/diagnostics ``commands_late`` of ``commands_judged``): cycles whose command did not answer the last state
-published, because the controller's answer came after the cycle; the drives then got the command before it
-again, a period later than the delay model says.
+when the driver's cycle did not get the box's answer within its wait (driver_node's latency p50 at
+the wait, from /diagnostics in the bag), that plus one period: the driver then publishes each
+state one cycle late. Ratio = HIL / lockstep; the issue's target is 1.2 or less.
 
 "Repeated states" counts /joint_states that repeat the one before to the bit while the arm moves:
 driver_node publishes its last feedback again when the box's answer misses its wait (a stall of the
@@ -54,22 +42,12 @@ SCENARIO = "paper_nominal"
 # case: (transport, driver.yaml /** overrides); every other value is the committed config's
 CASES: dict[str, tuple[str, dict[str, Any]]] = {
     "rs232-9600": ("rs232", {}),                                   # the paper's line, today's frames
-    "rs232-9600-known": ("rs232", {}),                             # the same, the controller told its delay
-    "rs232-9600-commissioned": ("rs232", {}),                      # the same, ADRC commissioned for it
-    "rs232-9600-composed-known": ("rs232", {}),                    # the loop in driver_node, told the delay
     "rs232-38400": ("rs232", {"rs232.baudrate": 38400}),           # a line the tuned ADRC holds
     "rs232-off": ("rs232", {"virtual_wire_time": False}),          # before: the plant's 5 ms alone
     "canopen": ("canopen", {}),                                    # canopen.virtual_latency_s, 1 ms each way
     "canopen-10ms": ("canopen", {"canopen.virtual_latency_s": 0.010}),  # 20 ms sample to torque
 }
-# Cases whose controller is told the link's sample to torque (loop.command_delay_s in the copied arm.yaml),
-# as `uwarm identify` would write it after commissioning; the others keep config/arm.yaml's model.
-KNOWN = {"rs232-9600-known", "rs232-9600-composed-known"}
-# Cases run on the composed profile (the loop in driver_node's cycle: no DDS hop between state and command)
-COMPOSED = {"rs232-9600-composed-known"}
-# Cases run with a commissioned overlay as the profile's model (and the lockstep run's): the simulated arm's
-# identified model with ADRC tuned for the link's delay (docs/commissioning.md step 5).
-COMMISSIONED = {"rs232-9600-commissioned": "config/commissioned/adrc_46ms.yaml"}
+WAIT_FRACTION = 0.5  # driver_node waits this fraction of a period for the box's answer (driver_node.tick)
 
 
 def _set(doc: dict[str, Any], dotted: str, value: Any) -> None:
@@ -80,11 +58,11 @@ def _set(doc: dict[str, Any], dotted: str, value: Any) -> None:
     node[last] = value
 
 
-def _driver_said(bag: Path, key: str) -> float:
-    """driver_node's last /diagnostics value of ``key`` (latency_p50_ms: cycle start to feedback published)."""
+def _driver_latency_p50_ms(bag: Path) -> float:
+    """driver_node's last /diagnostics latency p50 (cycle start to feedback published) [ms]."""
     from uwarm_tools.report.runs import node_diagnostics
 
-    said = [float(v[key]) for v in node_diagnostics(bag, "driver_node") if key in v]
+    said = [float(v["latency_p50_ms"]) for v in node_diagnostics(bag, "driver_node") if "latency_p50_ms" in v]
     return said[-1] if said else float("nan")
 
 
@@ -104,7 +82,6 @@ def one_case(name: str, tmp: Path, track_s: float) -> dict[str, Any]:
     from uwarm_control.reference_sources import make_analytic
     from uwarm_core.config import control_rate_hz, load_params, period_s
     from uwarm_lab.offline import run_scenario
-    from uwarm_lab.overrides import model_overrides
     from uwarm_sim.actuators import ACTUATORS
     from uwarm_tools.report.engagement import analyse
     from uwarm_tools.report.runs import load_run
@@ -120,52 +97,40 @@ def one_case(name: str, tmp: Path, track_s: float) -> dict[str, Any]:
     for key, value in overrides.items():
         _set(shared, key, value)
     (cfg / "driver.yaml").write_text(yaml.safe_dump(drv))
-    scen = cfg / "scenarios" / f"{SCENARIO}.yaml"
-    # What virtual_hw_node models, from the same files it reads (the hil profile's)
-    timing = timing_from_files([cfg / "arm.yaml", cfg / "driver.yaml", scen], [cfg / "sim.yaml", scen], transport)
-    if name in KNOWN:
-        arm = yaml.safe_load((cfg / "arm.yaml").read_text())
-        _set(arm["/**"]["ros__parameters"], "loop.command_delay_s", round(timing.sample_to_torque_s, 3))
-        (cfg / "arm.yaml").write_text(yaml.safe_dump(arm))
     run_dir = ws / "run"
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "UWARM_ROOT": str(ws), "UWARM_RT_GC": "idle",
            "UWARM_RT_FIFO": "50"}
-    profile = "hil_composed" if name in COMPOSED else "hil"
-    cmd = [sys.executable, "-m", "uwarm_tools.cli", "launch", profile, "--engage", "--arg", f"transport={transport}",
+    cmd = [sys.executable, "-m", "uwarm_tools.cli", "launch", "hil", "--engage", "--arg", f"transport={transport}",
            "--arg", f"scenario={SCENARIO}", "--arg", "run=run", "--arg", f"run_dir={run_dir}"]
-    overlay = cfg.parent / COMMISSIONED[name] if name in COMMISSIONED else None
-    if overlay is not None:
-        cmd += ["--arg", f"model={overlay}"]
     out = subprocess.run(cmd, env=env, cwd=ROOT, capture_output=True, text=True, timeout=180)
     if out.returncode != 0 or "engaged: plant armed, reference started" not in out.stdout:
         raise RuntimeError(f"{name}: launch failed ({out.returncode}):\n{out.stdout[-3000:]}{out.stderr[-2000:]}")
     bag = run_dir / "run.mcap"
     run = load_run(bag)
+    scen = cfg / "scenarios" / f"{SCENARIO}.yaml"
     eq17 = make_analytic(load_params([cfg / "arm.yaml", cfg / "reference.yaml", scen], "reference_node"))
     got = analyse(run.t, run.q, run.qd, run.command_t, run.command, eq17.sample, window_s=track_s)
 
+    # What virtual_hw_node modelled, from the same files it read (the hil profile's)
+    timing = timing_from_files([cfg / "arm.yaml", cfg / "driver.yaml", scen], [cfg / "sim.yaml", scen], transport)
     p_sim = load_params([cfg / "arm.yaml", cfg / "sim.yaml", scen], "sim_node")
     period = period_s(control_rate_hz(p_sim))
     delay = timing.sample_to_torque_s if timing is not None else ACTUATORS["actuators.command_delay_s"].read(p_sim)
-    latency_ms = _driver_said(bag, "latency_p50_ms")
-    late_commands = (_driver_said(bag, "commands_late"), _driver_said(bag, "commands_judged"))
-    stale_states = (_driver_said(bag, "states_stale"), _driver_said(bag, "states_out"))
-    late = stale_states[0] > 0.5 * stale_states[1]  # most states out were not their cycle's answer: a cycle late
+    latency_ms = _driver_latency_p50_ms(bag)
+    late = latency_ms >= WAIT_FRACTION * period * 1e3 - 0.5  # the driver's wait ran out: the answer came later
     effective = delay + (period if late else 0.0)
     start = eq17.sample(0.0)[0].tolist()
 
     def lockstep(d: float) -> np.ndarray:
-        r = run_scenario(cfg, SCENARIO, model_overrides(overlay) if overlay is not None else None,
-                         sim_overrides={"duration_s": got.window_s, "actuators.command_delay_s": d,
-                                        "initial_position": start})
+        r = run_scenario(cfg, SCENARIO, sim_overrides={"duration_s": got.window_s, "actuators.command_delay_s": d,
+                                                       "initial_position": start})
         return r.rmse()
 
     sims = {round(delay, 4): lockstep(round(delay, 3))}
     if late:
         sims[round(effective, 4)] = lockstep(round(effective, 3))
     return {"name": name, "got": got, "timing": timing, "delay": delay, "effective": effective, "late": late,
-            "latency_ms": latency_ms, "sims": sims, "repeated": repeated_states(bag), "late_commands": late_commands,
-            "stale_states": stale_states}
+            "latency_ms": latency_ms, "sims": sims, "repeated": repeated_states(bag)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -175,9 +140,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--track", type=float, default=20.0)
     ns = parser.parse_args(argv)
     print("| case | run | link (plant time) | driver latency p50 [ms] | driver got the answer in its cycle | "
-          "stale states (driver) | commands after their cycle | repeated states | window [s] | HIL RMSE [rad] | "
-          "lockstep delay [ms] | lockstep RMSE [rad] | ratio | within 1.2x |\n"
-          "|---|---:|---|---:|---|---|---|---:|---:|---|---:|---|---|---|")
+          "repeated states | window [s] | HIL RMSE [rad] | lockstep delay [ms] | lockstep RMSE [rad] | ratio | "
+          "within 1.2x |\n|---|---:|---|---:|---|---:|---:|---|---:|---|---|---|")
     ratios: dict[tuple[str, str], list[np.ndarray]] = {}
     with tempfile.TemporaryDirectory(prefix="uwarm-hil-delay-") as tmp:
         for name in ns.only.split(","):
@@ -191,10 +155,8 @@ def main(argv: list[str] | None = None) -> int:
                     ratio = got.rmse / rmse
                     what = "the link's" if abs(d - r["delay"]) < 1e-9 else "the link's + 1 period (driver late)"
                     ratios.setdefault((name, what), []).append(ratio)
-                    (late, of), (stale, out_n) = r["late_commands"], r["stale_states"]
                     print(f"| {name} | {k} | {link} | {r['latency_ms']:.1f} | {'no' if r['late'] else 'yes'} | "
-                          f"{stale:.0f} of {out_n:.0f} | {late:.0f} of {of:.0f} | {r['repeated']} | "
-                          f"{got.window_s:.1f} | {np.round(got.rmse, 4).tolist()} | "
+                          f"{r['repeated']} | {got.window_s:.1f} | {np.round(got.rmse, 4).tolist()} | "
                           f"{d * 1e3:.0f} ({what}) | {np.round(rmse, 4).tolist()} | {np.round(ratio, 2).tolist()} | "
                           f"{'yes' if np.all(ratio <= 1.2) else 'NO'} ({time.monotonic() - t0:.0f} s) |", flush=True)
     print("\n| case | lockstep given | runs | median ratio (joint1, joint2) | runs within 1.2x |\n"
@@ -205,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{sum(bool(np.all(x <= 1.2)) for x in rs)} of {len(rs)} |")
     print(f"\nScenario {SCENARIO} under adrc at 20 Hz; RMSE over up to {ns.track:g} s from Eq. 17's t = 0. Lockstep: "
           "uwarm_lab.offline.run_scenario from Eq. 17's first point at rest, actuators.command_delay_s as in "
-          "the column. One graph at a time on this 2-core machine.")
+          "the column. One graph at a time on a 2-core machine shared with two other engineers' jobs.")
     return 0
 
 

@@ -5,7 +5,7 @@
 Each round runs every HIL test, `pytest tests/test_hil*.py tests/test_split_hosts.py` (both transports:
 engaged tracking, the driver-kill tests, the rig without hardware, the guard on a delay limit cycle,
 stops that hold, adoption, one writer, arming inside the limits, two graphs side by side, the split
-graph and its cut tether, the paper's 9600 bps line), serially in a fresh pytest process.
+graph and its cut tether), serially in a fresh pytest process.
 With load (the default), a busy loop pinned to the last core runs throughout, at normal priority,
 as another job on a shared 2-core CI machine would. `--load-nice N` runs it at niceness N, so other
 work pinned to that core (`taskset -c 1`) takes the core's time in its place and the load stays one

@@ -212,15 +212,14 @@ def armed_until_s(run: Any) -> float | None:
     return None if not armed or armed[-1][1] is None else (armed[-1][1] - run.t0_ns) / 1e9
 
 
-def lone_sim_rmse(root: Path, window_s: float, timing: Any, controller: dict[str, Any] | None = None) -> np.ndarray:
+def lone_sim_rmse(root: Path, window_s: float, timing: Any) -> np.ndarray:
     """The pure-sim run of the same scenario (offline: the lockstep graph's loop) over the same stretch of
     Eq. 17 from its t = 0, started as the HIL run starts it (the approach ends at rest on the trajectory's
-    first point), given the link's delay from sample to torque (and ``controller``'s keys, a profile's model
-    overlay): the RMSE per joint a HIL run is judged against."""
+    first point), given the link's delay from sample to torque: the RMSE per joint a HIL run is judged against."""
     from uwarm_lab.offline import run_scenario
 
     first = [float(x) for x in eq17_of(root).sample(0.0)[0]]
-    sim = run_scenario(root / "config", SCENARIO, controller, sim_overrides={
+    sim = run_scenario(root / "config", SCENARIO, sim_overrides={
         "duration_s": window_s, "actuators.command_delay_s": round(timing.sample_to_torque_s, 6),
         "initial_position": first, "initial_velocity": [0.0, 0.0]})
     return sim.rmse()
@@ -414,3 +413,31 @@ def test_a_stricter_drive_is_what_the_observer_is_fed(ros_workspace, domain, tmp
     assert np.any(np.abs(asked) > limit + 0.1), np.abs(asked).max(axis=0)  # the drive did clip
     np.testing.assert_array_equal(fed, reported)  # the observer took the plant's report, every period
     assert np.all(np.abs(fed) <= limit + 1e-9), np.abs(fed).max(axis=0)
+
+
+@pytest.mark.timeout(150)
+def test_a_hil_run_without_duration_ends_with_its_scenario(ros_workspace, domain, tmp_path):
+    """No --duration: the run is the scenario's, duration_s of Eq. 17 from its own t = 0 (after
+    `uwarm start` and the approach); reference_node then ends the graph, cleanly."""
+    root, env = _workspace(tmp_path)
+    set_scenario(root, duration_s=3.0)
+    run_dir = tmp_path / "whole"
+    out = subprocess.run(_launch_cmd("rs232", run_dir, duration=None), capture_output=True, text=True, timeout=130,
+                         env={**env, **RT_ENV})
+    assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-2000:]
+    assert "run complete: 'eq17' ran 3 s from its start" in out.stdout, out.stdout[-4000:]
+    assert "reference_node finished: stopping the graph" in out.stdout, out.stdout[-4000:]
+    assert "[ERROR]" not in out.stdout, [ln for ln in out.stdout.splitlines() if "[ERROR]" in ln]
+
+    from uwarm_control.reference_sources import make_analytic
+    from uwarm_core.config import load_params
+    from uwarm_tools.report.engagement import analyse
+    from uwarm_tools.report.runs import load_run
+
+    run = load_run(run_dir / f"{run_dir.name}.mcap")
+    cfg = root / "config"
+    scen = cfg / "scenarios" / f"{SCENARIO}.yaml"
+    eq17 = make_analytic(load_params([cfg / "arm.yaml", cfg / "reference.yaml", scen], "reference_node"))
+    got = analyse(run.t, run.q, run.qd, run.command_t, run.command, eq17.sample, until_s=armed_until_s(run))
+    # The scenario's 3 s, to a period: the reference's end instant is published, and the fit of t0 is to the ms.
+    assert 3.0 - 0.1 <= got.window_s <= 3.0 + 0.05, got.summary()

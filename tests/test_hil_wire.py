@@ -237,35 +237,3 @@ def test_with_the_wire_off_frames_are_handled_and_answered_at_once(tmp_path):
     (ft,) = box.timings
     assert ft.arrived == ft.read and ft.due == ft.handled <= ft.written <= chunks[0][0]
     assert box.plant_clock.sample_lead_s == 0.0
-
-
-def test_at_9600_bps_the_answer_is_never_in_before_both_frames_wire_time(tmp_path):
-    """Why driver_node waits for the answer as long as the wire needs (transport.feedback_wait_s): at the
-    paper's 9600 bps the box's answer to a frame cannot be in within half a period of its writing, so the
-    half-period wait published every state a cycle late. Order only: nothing here asserts how long it took."""
-    from uwarm_driver.cycle_timing import feedback_wait_s
-    from uwarm_driver.serial_link import SerialConfig, SerialLink
-
-    box = VirtualSerialBox(make_test_plant(), PERIOD, RATED, tmp_path / "tty",
-                           timing=rs232_timing(9600, PERIOD, DT)).start()
-    link = SerialLink(SerialConfig(port=str(box.link), rated_torque_nm=RATED, baudrate=9600, period=PERIOD))
-    try:
-        link.start()
-        assert link.answer_s == pytest.approx(rs232.answer_time(9600)) and link.answer_s > 0.5 * PERIOD
-        assert feedback_wait_s(PERIOD, link.answer_s) > link.answer_s
-        for k in range(3):
-            before = link.decoder.stats.frames_ok
-            written = time.monotonic()
-            link.cycle([0.0, 0.0], enable=False)
-            link.await_feedback(0.5 * PERIOD)
-            missed = link.decoder.stats.frames_ok == before and time.monotonic() - written < link.answer_s
-            link.await_feedback(5.0)  # then it comes: the answer to this frame, not a later one
-            assert link.decoder.stats.frames_ok == before + 1, k
-            ft = box.timings[-1]
-            assert ft.due - ft.read >= link.answer_s - 1e-9  # its wire, both ways, from the box's reading
-            # the host wrote before the box read, and had it only once the wire was through
-            assert written <= ft.read and ft.written >= written + link.answer_s - 1e-6
-            assert missed or time.monotonic() - written >= link.answer_s  # the half period never had it in time
-    finally:
-        link.close()
-        box.stop()

@@ -20,7 +20,7 @@ from uwarm_driver.transport import DriveLimits, Transport
 from uwarm_virtual.can_drives import VirtualCanArm
 from uwarm_virtual.inprocess import INJECT_FAULT, VirtualCanopenTransport
 
-from uwarm_driver import cycle_timing, transport, units
+from uwarm_driver import transport, units
 
 ROOT = Path(__file__).resolve().parents[1]
 LIMITS = DriveLimits(0.05, CONTINUOUS_TORQUE_NM, PEAK_TORQUE_NM)
@@ -58,47 +58,6 @@ def test_transports_are_built_from_the_drivers_params_with_their_checks():
     assert isinstance(can_t, CanopenTransport) and can_t.mode == "tq" and can_t.cfg.max_torque_nm == PEAK_TORQUE_NM
     with pytest.raises(ConfigError, match=r"canopen\.mode"):
         transport.make_transport({"transport": "canopen", "canopen.mode": "csp"}, LIMITS)
-
-
-def test_the_cycle_waits_for_the_answer_as_long_as_the_wire_needs_and_no_longer():
-    period = LIMITS.period
-    # a fast wire keeps the half period: a stalled host publishes the last state and keeps its rhythm
-    assert cycle_timing.feedback_wait_s(period, 0.0) == 0.5 * period
-    fast = transport.make_transport({"transport": "rs232", "rs232.port": "/nonexistent/tty", "rs232.baudrate": 38400},
-                                    LIMITS)
-    assert fast.answer_s == pytest.approx((12 + 32) / 3840)  # 44 bytes at 3840 bytes/s (8N1)
-    assert cycle_timing.feedback_wait_s(period, fast.answer_s) == 0.5 * period
-    can_t = transport.make_transport({"transport": "canopen", "canopen.interface": "virtual"}, LIMITS)
-    assert can_t.answer_s == 0.0
-    # the paper's line: 12.5 + 33.3 ms of wire, past the half period; waited for, short of the next cycle
-    slow = transport.make_transport({"transport": "rs232", "rs232.port": "/nonexistent/tty", "rs232.baudrate": 9600},
-                                    LIMITS)
-    assert slow.answer_s == pytest.approx(0.0125 + 1 / 30)
-    wait = cycle_timing.feedback_wait_s(period, slow.answer_s)
-    assert wait == pytest.approx(slow.answer_s + cycle_timing.ANSWER_MARGIN_S)
-    assert wait < period - cycle_timing.CYCLE_END_S
-    # a line too slow to answer within the period: the wait ends with the cycle
-    assert cycle_timing.feedback_wait_s(period, 0.049) == pytest.approx(period - cycle_timing.CYCLE_END_S)
-
-
-def test_a_stale_state_and_a_command_that_does_not_answer_the_last_state_are_counted():
-    # driver_node's order: each cycle judges, writes, then publishes its state; the controller answers between
-    t = cycle_timing.CycleCounts()
-    t.published(100, fresh=True)
-    assert not t.cycle(armed=True) and t.cycles == 0  # nothing answered since the arming: not judged
-    t.published(150, fresh=True)
-    t.answered(150)
-    assert not t.cycle(armed=True) and (t.late, t.cycles) == (0, 1)  # the last state's answer is in: on time
-    t.published(200, fresh=False)  # the wait ran out: an older cycle's readings with a new stamp
-    assert t.cycle(armed=True) and (t.late, t.cycles) == (1, 2)  # and its answer missed the next cycle
-    t.answered(200)  # late
-    t.published(250, fresh=True)
-    t.answered(250)
-    assert not t.cycle(armed=True) and (t.late, t.cycles) == (1, 3)
-    assert not t.cycle(armed=False) and (t.late, t.cycles) == (1, 3)  # disarmed: not judged, the answers forgotten
-    t.published(300, fresh=True)
-    assert not t.cycle(armed=True) and t.cycles == 3
-    assert t.values() == {"states_stale": 1, "states_out": 5, "commands_late": 1, "commands_judged": 3}
 
 
 def test_driver_node_never_asks_which_transport_it_has():

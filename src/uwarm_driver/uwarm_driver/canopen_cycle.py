@@ -76,7 +76,7 @@ class CyclicExchange:
         except (can.CanError, RuntimeError, OSError) as exc:
             self.on_send_failed(exc)
 
-    def await_feedback(self, timeout_s: float) -> bool:
+    def await_feedback(self, timeout_s: float) -> None:
         """Until every drive's TPDOs answered the last SYNC (their callbacks run on the notifier thread,
         and may have come already)."""
         start = self.cycle_start
@@ -84,9 +84,8 @@ class CyclicExchange:
         while self.clock() < t_end:
             with self.lock:
                 if all(min(d.tpdo_time.values(), default=0.0) >= start for d in self.drives):
-                    return True
+                    return
             time.sleep(0.001)
-        return False
 
     def on_tpdo(self, d: DriveRecord, number: int, m: Any) -> None:
         """A TPDO of drive ``d`` (notifier thread): its mapped objects into the record."""

@@ -91,8 +91,8 @@ class CanopenTransport(Transport):
     def cycle(self, torque_nm: Sequence[float], enable: bool, hold: bool = False) -> None:
         self.exchange.cycle(torque_nm, enable, hold)
 
-    def await_feedback(self, timeout_s: float) -> bool:
-        return self.exchange.await_feedback(timeout_s)
+    def await_feedback(self, timeout_s: float) -> None:
+        self.exchange.await_feedback(timeout_s)
 
     @property
     def has_feedback(self) -> bool:

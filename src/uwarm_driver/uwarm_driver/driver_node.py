@@ -57,13 +57,11 @@ from uwarm_ros.rosutil import (
     publish_robot_description,
     publish_run_config,
     run_node,
-    stamp_to_ns,
 )
 
 from uwarm_msgs.msg import ActuatorStatus, JointTorqueCommand
 
 from .adoption import UNCONFIRMED, Found
-from .cycle_timing import CycleCounts, feedback_wait_s
 from .driver_params import DRIVER_OWN, driver_node_params
 from .hosted import HostedLoop, hosted_loop
 from .lifecycle import Lifecycle
@@ -101,8 +99,6 @@ class DriverNode(Node):
         self.engagement = Engagement.from_params(self.period, p)
         self.cycle_clock = CycleClock(self.period)
         self.transport = make_transport(p, DriveLimits(self.period, rated, tuple(self.limits.torque)))
-        self.feedback_wait = feedback_wait_s(self.period, self.transport.answer_s)
-        self.counts = CycleCounts()  # the states out, each its cycle's answer or not; the commands' answers to them
         self.life = Lifecycle(DRIVER_OWN["startup_grace_s"].read(p), time.monotonic())
         self.hardware = contextlib.ExitStack()  # the transport's ``with``, open from its start to destroy_node
         self.found: Found | None = None  # what the transport found the drives doing at start-up, once known
@@ -143,7 +139,6 @@ class DriverNode(Node):
         runner = self.composed.runner if self.composed is not None else None
         self.diag = DiagnosticsPublisher(self, self.loop, hardware_id=self.transport.name, options=self.rt.applied,
                                          extra=lambda: {"commands_refused": self.filter.refused,
-                                                        **self.counts.values(),
                                                         "adoption": str(self.found) if self.found else
                                                         "looking" if self.life.up else "none: the transport is not up",
                                                         **self.plant_if.values(), **self.transport.health(),
@@ -156,13 +151,6 @@ class DriverNode(Node):
                                + (f", composed with controller '{runner.controller.name}'" if runner else "")
                                + ", disarmed: call /plant/arm to apply torque"
                                f" (gc {self.rt.applied['gc']}, {self.rt.applied['sched']})")
-        if self.feedback_wait > 0.5 * self.period:
-            ms = 1e3
-            self.get_logger().warning(
-                f"the wire takes {self.transport.answer_s * ms:.1f} ms from a command to its answer: each cycle waits "
-                f"up to {self.feedback_wait * ms:.1f} ms for it, so a controller has "
-                f"{(self.period - self.transport.answer_s) * ms:.1f} ms to answer before the next cycle (an answer "
-                "after it is counted on /diagnostics: commands_late)")
         self.control.start()
 
     def _locked(self, callback: Any) -> Any:
@@ -190,21 +178,18 @@ class DriverNode(Node):
             return
         if not self.plant_if.admit(gid):  # another publisher than this arming's writer
             return
-        if self.accept([effort[i] for i in order]):
-            self.counts.answered(stamp_to_ns(msg.header.stamp))  # its stamp: the state it answers
+        self.accept([effort[i] for i in order])
 
-    def accept(self, effort: list[float]) -> bool:
+    def accept(self, effort: list[float]) -> None:
         """A command in joint order (from /joint_command, or the composed loop): checked, then held
-        for the next cycle if the plant is armed (True: held)."""
+        for the next cycle if the plant is armed."""
         values, why = self.filter.check(effort)
         if why is not None:
             self.get_logger().warning(f"command refused: {why}", throttle_duration_sec=1.0)
         elif self.engagement.command(self.cycle_clock()):
             self.filter.submit(values)
-            return True
         elif note := self.engagement.ignored_note(self.cycle_clock()):
             self.get_logger().warning(note, throttle_duration_sec=2.0)
-        return False
 
     def adopt(self) -> None:
         """Once the transport knows what the drives were doing at start-up: a hold it confirmed is adopted
@@ -298,26 +283,23 @@ class DriverNode(Node):
             if (text := self.limit_log.say(e, time.monotonic())) is not None:
                 self.get_logger().warning(text)
         if self.life.up:
-            if self.composed is None:
-                self.counts.cycle(self.engagement.armed)
             self.transport.cycle(res.torque, enable=self.engagement.armed, hold=self.engagement.holding)
-            answered = self.transport.await_feedback(self.feedback_wait)
+            self.transport.await_feedback(0.5 * self.period)
             received = time.perf_counter()
             self.adopt()  # before the state goes out: an arming needs one, and must find the hold adopted
             readings, fresh = self.transport.readings(), self.transport.has_feedback
             now = self.get_clock().now()
             if self.composed is not None and fresh:  # read, update, write: the answer first, the topics after
                 self.composed.update(now.nanoseconds, self.joints, readings, now.nanoseconds, received)
-            self.publish(readings, fresh, now, answered)
+            self.publish(readings, fresh, now)
             self.loop.latency(time.perf_counter() - t0)
         if self.composed is not None:
             self.composed.check_stale(self.get_clock().now().nanoseconds)
         self.loop.tick(t0)
         self.rt.idle()
 
-    def publish(self, readings: list[Any], states: bool, now: Any, answered: bool) -> None:
-        """/joint_states (once every joint has reported) and /driver/status, stamped ``now``; ``answered``: the
-        readings are this cycle's answer (counted on /diagnostics when not)."""
+    def publish(self, readings: list[Any], states: bool, now: Any) -> None:
+        """/joint_states (once every joint has reported) and /driver/status, stamped ``now``."""
         stamp = now.to_msg()
         if states:  # never a placeholder 0 rad as a joint state: a controller would start from it
             js = JointState()
@@ -325,7 +307,6 @@ class DriverNode(Node):
             js.name = self.joints
             js.position = [r.position for r in readings]
             self.last_q = list(js.position)
-            self.counts.published(now.nanoseconds, answered)
             js.velocity = [r.velocity for r in readings]
             js.effort = [r.torque for r in readings]
             self.pub_state.publish(js)

@@ -288,12 +288,6 @@ def wire_time(n_bytes: int, baud: int) -> float:
     return n_bytes * bits_per_byte() / baud
 
 
-def answer_time(baud: int) -> float:
-    """Seconds from writing a command frame to the box's answer being in, when the box answers at once:
-    both frames' wire time (45.8 ms at 9600 bps, 11.5 ms at 38400)."""
-    return wire_time(COMMAND_FRAME_BYTES, baud) + wire_time(FEEDBACK_FRAME_BYTES, baud)
-
-
 @dataclass(frozen=True)
 class Budget:
     bytes_per_cycle: float      # what the line carries per control period, one direction

@@ -188,20 +188,15 @@ class SerialLink(Transport):
         if self.awaiting_since is None:
             self.awaiting_since = self.clock()
 
-    def await_feedback(self, timeout_s: float) -> bool:
+    def await_feedback(self, timeout_s: float) -> None:
         """Until the box's answer to the frame just sent is decoded (or the line is gone)."""
         t_end = time.monotonic() + timeout_s
         before = self.decoder.stats.frames_ok
         while time.monotonic() < t_end and self.connected:
             self.read()
             if self.decoder.stats.frames_ok != before:
-                return True
+                return
             time.sleep(0.001)
-        return False
-
-    @property
-    def answer_s(self) -> float:
-        return rs232.answer_time(self.cfg.baudrate)
 
     @property
     def has_feedback(self) -> bool:

@@ -107,15 +107,8 @@ class Transport(ABC):
         the torque, until a cycle without it."""
 
     @abstractmethod
-    def await_feedback(self, timeout_s: float) -> bool:
-        """Wait up to ``timeout_s`` for the answer to the last cycle (return as soon as it is in): True once it
-        is, False if the wait ran out (the readings are then an older cycle's)."""
-
-    @property
-    def answer_s(self) -> float:
-        """Seconds from a cycle's command to its answer that the wire itself takes (``cycle_timing.feedback_wait_s``);
-        0: nothing worth waiting for beyond the usual half period."""
-        return 0.0
+    def await_feedback(self, timeout_s: float) -> None:
+        """Wait up to ``timeout_s`` for the answer to the last cycle (return as soon as it is in)."""
 
     @abstractmethod
     def readings(self) -> list[JointReading]:
