@@ -242,14 +242,21 @@ def test_a_known_delay_is_tuned_for_and_written_as_an_overlay(tmp_path: Path) ->
     assert "--delay-known 0.005" in out.read_text()
 
 
-def test_the_committed_commissioned_gains_hold_their_delay_and_are_the_records() -> None:
-    """config/commissioned/: ADRC for the simulated arm's own delay (what `make demo` runs beside the
-    default), as its record says, and its linearized loop holds that delay +- 5 ms at every rho."""
+def test_the_simulated_arms_commissioned_overlay_is_for_its_delay() -> None:
+    """config/commissioned/: ADRC for the simulated arm's own delay is what `make demo` runs beside the default."""
     delay = float(sim_params(CONFIG, "paper_disturbance")["actuators.command_delay_s"])
     path = tuned_files.simulated_arm_overlay(CONFIG, "adrc", "paper_disturbance")
-    rec = json.loads(path.with_suffix(".json").read_text())
-    p = load_params(path, "adrc_node")
-    assert rec["delay_known_s"] == delay == p["loop.command_delay_s"]
+    assert json.loads(path.with_suffix(".json").read_text())["delay_known_s"] == delay
+
+
+@pytest.mark.parametrize("record", sorted((CONFIG / "commissioned").glob("adrc_*ms.json")), ids=lambda p: p.stem)
+def test_every_committed_commissioned_overlay_holds_its_delay_and_is_its_record(record: Path) -> None:
+    """Each overlay of config/commissioned/ (the simulated arm at its own 5 ms; its RS232 rig at 9600 bps, 46 ms
+    from sample to torque) is what its record says, and its linearized loop holds that delay +- 5 ms at every rho."""
+    rec = json.loads(record.read_text())
+    p = load_params(record.with_suffix(".yaml"), "adrc_node")
+    delay = rec["delay_known_s"]
+    assert delay == p["loop.command_delay_s"]
     for key, value in {**rec["fixed"], **rec["gains"]}.items():
         assert p[key] == value, key
     assert rec["evaluations"] == tuning.POPULATION * (tuning.GENERATIONS + 1)
