@@ -13,6 +13,7 @@ import pytest
 from uwarm_control.guard import FALLBACK_OMEGA_C, FALLBACK_OMEGA_O
 from uwarm_control.limit_cycle import LC_REVERSALS, LC_STEP, LC_WINDOW_S, ReversalCounter, window_samples
 from uwarm_control.loop_runner import ControlLoop
+from uwarm_control.margins import controller_margins, holds, summary
 from uwarm_core.config import ConfigError, load_params
 from uwarm_core.engagement import ARMED, DISARMED
 from uwarm_lab.offline import Run
@@ -231,6 +232,33 @@ def test_invalid_guard_settings_are_refused_with_the_key(params, key, value, mat
     lp = Loop(params)
     ok, why = lp.r.propose({key: value})
     assert not ok and key in why
+
+
+def test_the_fallback_holds_the_loops_delay_plus_a_period_or_is_refused(params):
+    """A safety net must hold where the running gains may not: the default fallback's linear loop holds
+    every delay from none to the loop's model plus a period, the 46 ms commissioning's too (96 ms: the
+    9600 bps rig with every state a cycle late); a faster set that holds less is refused, with its keys."""
+    for delay in (0.015, 0.046):
+        p = {**params, "loop.command_delay_s": delay}
+        law = ControlLoop(p, warm_up=False).laws.fallback(p)
+        assert holds(law, np.arange(0.0, delay + DT + 1e-4, 1e-3))
+    assert summary(controller_margins(law, 0.0))["delay_range_ms"][1] > 1e3 * (0.046 + DT)
+    fast = {"guard.fallback.eso.omega_o": [80.0, 80.0], "guard.fallback.law.omega_c": [5.0, 5.0]}
+    with pytest.raises(ConfigError, match=r"guard.fallback.eso.omega_o.*must hold every command delay of 0-65 ms "
+                                          r"\(loop.command_delay_s plus one period\), its linear loop holds 0-37"):
+        ControlLoop({**params, **fast}, warm_up=False)
+    ok, why = Loop(params).r.propose(fast)  # at run time too: refused, the running set kept
+    assert not ok and "must hold every command delay" in why
+    p = {**params, "loop.command_delay_s": 0.1}  # a delay the default fallback cannot cover
+    with pytest.raises(ConfigError, match=r"0-150 ms .* holds 0-111"):
+        ControlLoop(p, warm_up=False)
+
+
+def test_the_running_sets_observer_order_never_reaches_the_fallback(params):
+    lp = Loop(params, **{"guard.reaction": "fallback", "eso.order": 4, "loop.command_delay_s": 0.046})
+    assert lp.r.controller.config.eso_order == 4
+    lp.bang_until_detected()
+    assert lp.r.status()["guard"] == "fallback" and lp.r.controller.config.eso_order == 3
 
 
 def test_uwarm_status_says_the_guard_in_one_line(params):

@@ -24,7 +24,7 @@ parameter change (the gains are a person's again); the guard then watches afresh
 Default reaction ``hold``: at the pool a limit cycle means the plant is not the one the gains
 were tuned for. Holding stops the motion the operator asked for (the least the loop can be asked
 to do) without dropping the arm, which ``disarm`` would; ``fallback`` goes on moving the arm
-along the trajectory on gains that track 5-10x worse (docs/pool.md).
+along the trajectory on gains that track about 10x worse (docs/pool.md).
 """
 
 from __future__ import annotations
@@ -38,17 +38,21 @@ from uwarm_core.config import ConfigError
 from uwarm_core.events import EventSink
 from uwarm_core.params import Param, ParamGroup
 
+from .base import COMMAND_DELAY
 from .limit_cycle import LC_STEP, ReversalCounter, window_samples
 from .reference_match import Reference
 
 REACTIONS = ("fallback", "hold", "disarm")  # in escalation order
 WATCHING, OFF = "watching", "off"
 ARMED_AGAIN = "armed again"  # the release that ends every reaction, a disarm too
-# The fallback set (measured offline, docs/pool.md "The guard"): on paper_disturbance, command
-# delay 0-250 ms, rho 0.7-1.3, friction x0.5-1.8, at most 2 of the rule's reversals in the last 5 s.
-FALLBACK_OMEGA_O = (80.0, 80.0)  # rad/s
-FALLBACK_OMEGA_C = (5.0, 5.0)    # rad/s
-# The fallback law is the linear ADRC with these keys replaced (uwarm_control.adrc).
+# The fallback set, chosen by its margins (bench/results/guard_rule.md, docs/pool.md "The guard"): the
+# linear loop holds any delay of 0-111 ms (the 9600 bps rig with every state a cycle late: 96 ms), and
+# offline no run of 9 plants (rho 0.7-1.3, friction x0.5-1.8) fails at 0-250 ms on paper_nominal or at
+# 0-150 ms on paper_disturbance. Faster observers track better and hold less: 80 / 5 rad/s hold 38 ms.
+FALLBACK_OMEGA_O = (12.0, 12.0)  # rad/s
+FALLBACK_OMEGA_C = (2.5, 2.5)    # rad/s
+# The fallback law is the linear ADRC with these keys replaced (uwarm_control.adrc); its structure is
+# pinned too, so a running set's observer order (a commissioned overlay's 4) never reaches it.
 # The online threshold: 8 reversals in 2 s (docs/decisions.md "The guard's rule"): on the study's
 # 200 variations (seed 0) it fires on 29 of the 31 runs the study calls limit-cycled and on 12 of the
 # 160 it passes, all at command delays >= 10 ms; 10 in 2 s misses 6, 4 in 2 s (the study's rate)
@@ -57,7 +61,7 @@ ONLINE_WINDOW_S = 2.0
 ONLINE_REVERSALS = 8
 FALLBACK_KEYS = {"guard.fallback.eso.omega_o": "eso.omega_o", "guard.fallback.law.omega_c": "law.omega_c",
                  "guard.fallback.command_delay_s": "loop.command_delay_s"}
-FALLBACK_KINDS = {"eso.kind": "linear", "law.kind": "linear"}
+FALLBACK_KINDS = {"eso.kind": "linear", "law.kind": "linear", "eso.order": 3}
 
 GUARD = ParamGroup("the loop's runtime guard (uwarm_control.guard)", (
     Param("guard.enabled", "bool", True, "detect a torque limit cycle on the commanded torque and react",
@@ -76,8 +80,8 @@ GUARD = ParamGroup("the loop's runtime guard (uwarm_control.guard)", (
     Param("guard.fallback.law.omega_c", "floats", FALLBACK_OMEGA_C, "the fallback ADRC's controller bandwidth "
           "[rad/s]", lo=0.0, hi=1e5, lo_open=True, n=2, read_only=False),
     Param("guard.fallback.command_delay_s", "float", 0.0, "the delay the fallback ADRC models (0: no prediction, "
-          "what the fallback set was measured with over 0-250 ms; a predictor on a delay that proved wrong "
-          "costs the fallback its margin) [s]", lo=0.0, hi=0.5, read_only=False),
+          "what the fallback set was chosen with; a predictor on a delay that proved wrong costs the fallback its "
+          "margin) [s]", lo=0.0, hi=0.5, read_only=False),
 ), "guard", ("guard.",))
 
 
@@ -110,6 +114,14 @@ def fallback_params(params: Mapping[str, Any]) -> dict[str, Any]:
         return list(v) if isinstance(v, (list, tuple)) else v
 
     return {**params, **FALLBACK_KINDS, **{key: value(g) for g, key in FALLBACK_KEYS.items()}}
+
+
+def fallback_must_hold_s(params: Mapping[str, Any], dt: float) -> float:
+    """The longest delay the fallback's linear loop must hold, from no delay up: the running loop's own
+    model (``loop.command_delay_s``) plus one period. The fallback takes over when the running gains
+    cycle, most often on a delay longer than they model; a state a whole cycle late is the commonest
+    such delay (a driver that waits out half a period for a slow line's answer)."""
+    return float(COMMAND_DELAY.read(params)) + dt
 
 
 @dataclass(frozen=True)

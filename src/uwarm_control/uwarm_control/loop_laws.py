@@ -16,7 +16,8 @@ from uwarm_core.config import ConfigError
 
 from .base import Controller
 from .controllers import make_controller
-from .guard import GUARD, fallback_params
+from .guard import GUARD, fallback_must_hold_s, fallback_params
+from .margins import DELAY_STEP_S, controller_margins, holds, summary
 
 
 class LoopLaws:
@@ -38,12 +39,22 @@ class LoopLaws:
             return None
 
     def fallback(self, params: Mapping[str, Any]) -> Controller:
-        """The guard's fallback: the linear ADRC with the fallback bandwidths (a ConfigError names them)."""
+        """The guard's fallback: the linear ADRC with the fallback bandwidths, refused (a ConfigError
+        names its keys) if invalid or if its linear loop does not hold every delay from none up to
+        ``guard.fallback_must_hold_s``: a safety net must hold where the running gains may not."""
+        keys = ", ".join(k for k in GUARD.names if k.startswith("guard.fallback."))
         try:
-            return self.make("adrc", fallback_params(params))
+            law = self.make("adrc", fallback_params(params))
         except ConfigError as exc:
-            keys = ", ".join(k for k in GUARD.names if k.startswith("guard.fallback."))
             raise ConfigError(f"the guard's fallback ({keys}): {exc}") from exc
+        need = fallback_must_hold_s(params, self.dt)
+        if not holds(law, np.arange(0.0, need + 0.5 * DELAY_STEP_S, DELAY_STEP_S)):
+            got = summary(controller_margins(law, 0.0))
+            held = f"{got['delay_range_ms'][0]:g}-{got['delay_range_ms'][1]:g} ms" if got["stable"] else "none"
+            raise ConfigError(f"the guard's fallback ({keys}) must hold every command delay of 0-{1e3 * need:g} ms "
+                              f"(loop.command_delay_s plus one period), its linear loop holds {held}: lower its "
+                              "bandwidths (uwarm margins, docs/pool.md \"The guard\")")
+        return law
 
     @staticmethod
     def warm_up(laws: Iterable[Controller], params: Mapping[str, Any], n: int) -> None:
