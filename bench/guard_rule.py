@@ -38,7 +38,7 @@ RHOS = (0.7, 1.0, 1.3)
 FRICTION = (0.5, 1.0, 1.8)  # x the nominal; 2 makes the friction too stiff for the plant's RK4 step
 SCENARIOS = ("paper_nominal", robustness.SCENARIO)
 # Sets compared with the fallback: the one it replaced (80 / 5 rad/s) and its neighbours on the margin's edge.
-CANDIDATES = ((80.0, 5.0), (12.0, 2.5), (15.0, 3.0), (20.0, 3.0), (8.0, 2.0))
+CANDIDATES = ((80.0, 5.0), (8.0, 4.0), (12.0, 2.5), (10.0, 3.0), (15.0, 3.0), (20.0, 3.0), (8.0, 2.0))
 
 
 def _gains(omega_o: float, omega_c: float) -> dict[str, Any]:

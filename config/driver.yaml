@@ -49,6 +49,12 @@ driver_node:
       # (the driver warns: the controllers' observers then see torque they did not get).
       position_min: [-0.6, -2.4]   # rad, assumption: pool mounting; Eq. 17 needs q1 in [0, pi/2], q2 in
       position_max: [2.2, 2.4]     # [-pi/6, pi/6]; margins leave the transient room. Commission per rig.
+      # The stop before a limit (docs/pool.md, "Stopping before a position limit"): the driver stops the
+      # plant (the drives hold) when a joint moving out could no longer stop inside its limits.
+      predictive_stop: true
+      stop_deceleration: [25.0, 40.0]  # rad/s^2, assumption: 0.65x the least full-torque acceleration of the
+                                   # simulated arm over its poses (39 / 59 rad/s^2): room for a payload. Commission.
+      # stop_lag_s: computed, 2 periods + the line's wire time (0.1 s over CAN, 0.146 s at 9600 bps)
     canopen:
       interface: socketcan         # python-can interface: socketcan | virtual | udp_multicast | pcan | slcan | ...
       channel: can0                # socketcan device (docs/pool.md bring-up); udp_multicast (hil): a key naming a

@@ -14,7 +14,7 @@ from uwarm_core.engagement import ARMED, DISARMED, FAULT, HOLD_TIMEOUT_REASON, H
 from uwarm_core.events import Throttle
 from uwarm_driver.adoption import DRIVING, FREE, UNCONFIRMED, DriveLook, canopen_found, rs232_found
 from uwarm_driver.cia402 import statusword_of
-from uwarm_driver.limits import CommandFilter, Limits, inside_pose, limits_from_params, outside
+from uwarm_driver.limits import CommandFilter, Limits, inside_pose, limits_from_params, outside, predicted_stop
 
 from uwarm_driver import rs232, units
 
@@ -278,6 +278,79 @@ def test_position_limit_removes_outward_torque_only():
     assert r.torque == [0.0, 0.0] and len(r.events) == 2
     f.submit([-5.0, 3.0])
     assert f.step(armed=True, q=[2.6, -2.1]).torque == [-5.0, 3.0]
+
+
+def test_the_predictive_stop_names_a_joint_that_could_no_longer_stop_inside():
+    lim = _limits(stop_deceleration=(25.0, 40.0), stop_lag_s=0.1)
+    names = ["joint1", "joint2"]
+    # joint1 0.5 rad below its 2.5 rad limit at 3 rad/s: 0.3 rad in the lag, 0.18 braking: inside, just.
+    assert predicted_stop(lim, [2.0, 0.0], [3.0, 0.0], names) is None
+    why = predicted_stop(lim, [2.0, 0.0], [3.5, 0.0], names)  # 0.35 + 0.245: past it
+    assert why is not None and why.startswith("joint1 at 2.000 rad moving +3.50 rad/s would stop at 2.60 rad, "
+                                              "past limits.position_max 2.5 rad")
+    why = predicted_stop(lim, [0.0, -1.5], [0.0, -4.0], names)  # the lower limit, on joint2: 0.4 + 0.2 past
+    assert why is not None and "joint2" in why and "limits.position_min -2 rad" in why
+    assert predicted_stop(lim, [2.0, 0.0], [-6.0, 0.0], names) is None  # moving in, however fast
+    assert predicted_stop(lim, [2.6, 0.0], [1.0, 0.0], names) is None  # outside: the outward-torque rule's
+    assert predicted_stop(lim, [2.0, 0.0], [math.nan, 0.0], names) is None
+    assert predicted_stop(_limits(), [2.0, 0.0], [6.0, 0.0], names) is None  # the rule off
+    with pytest.raises(ValueError, match="stop_deceleration"):
+        _limits(stop_deceleration=(25.0, 0.0))
+
+
+def test_the_stops_lag_is_two_periods_and_the_lines_wire_time():
+    from uwarm_core.config import load_params
+
+    root = Path(__file__).resolve().parents[1] / "config"
+    p = load_params([root / "arm.yaml", root / "driver.yaml"], "driver_node")
+    lim, _ = limits_from_params(p, 2, 0.05)
+    assert lim.stop_lag_s == pytest.approx(0.1) and lim.stop_deceleration == (25.0, 40.0)
+    lim, _ = limits_from_params(p, 2, 0.05, rs232.sample_to_torque_s(9600))
+    assert lim.stop_lag_s == pytest.approx(0.1 + (12 + 32) * 10 / 9600)
+    assert limits_from_params({**p, "limits.stop_lag_s": 0.3}, 2, 0.05)[0].stop_lag_s == 0.3
+    assert limits_from_params({**p, "limits.predictive_stop": False}, 2, 0.05)[0].stop_deceleration is None
+    with pytest.raises(Exception, match=r"limits\.stop_deceleration"):
+        limits_from_params({**p, "limits.stop_deceleration": [25.0, -1.0]}, 2, 0.05)
+
+
+@pytest.mark.parametrize(("predictive", "delay", "stale"), [(True, 0.005, 0), (True, 0.046, 1), (False, 0.005, 0)])
+def test_a_runaway_controller_is_held_inside_the_limits_by_the_predictive_stop(predictive, delay, stale):
+    """A controller stuck at full torque towards joint 1's limit, on the simulated arm in water (the sim's
+    plant, its drives' own hold): the driver's rules as driver_node applies them each period, on a state
+    ``stale`` periods old and a command taking ``delay`` to act. Cutting the outward torque at the limit
+    lets the arm coast past it by radians; the predictive stop holds it inside."""
+    from uwarm_lab.offline import sim_params
+    from uwarm_sim.plant import make_plant
+
+    root = Path(__file__).resolve().parents[1] / "config"
+    from uwarm_core.config import load_params
+
+    p = load_params([root / "arm.yaml", root / "driver.yaml"], "driver_node")
+    link = 0.0 if delay < 0.01 else rs232.sample_to_torque_s(9600)
+    lim, _ = limits_from_params({**p, "limits.predictive_stop": predictive}, 2, PERIOD, link)
+    plant = make_plant({**sim_params(root, "paper_nominal"), "actuators.command_delay_s": delay,
+                        "initial_position": [1.2, 0.0]})
+    f, eng = CommandFilter(lim), Engagement.for_period(PERIOD)
+    assert eng.arm(0.0)[0]
+    states, q1_max, stopped = [(list(plant.q), list(plant.dq))], -math.inf, None
+    for k in range(80):
+        q, dq = states[max(0, len(states) - 1 - stale)]
+        if eng.armed and predicted_stop(lim, q, dq, ["joint1", "joint2"]) is not None:
+            eng.disarm("position limit", k * PERIOD)
+            stopped = k
+        if eng.holding and not plant.drive_hold.any:  # the stop reaches the drives with the next frame
+            for j in range(2):
+                plant.drive_hold.engage(j, plant.q[j])
+        f.submit([28.0, 0.0])
+        plant.step(f.step(eng.armed, q).torque, PERIOD)
+        states.append((list(plant.q), list(plant.dq)))
+        q1_max = max(q1_max, plant.q[0])
+    top = lim.position_max[0]
+    if predictive:
+        assert stopped is not None and eng.holding
+        assert q1_max < top + 0.15, q1_max  # fresh: inside; a period stale at 9600 bps: 0.14 rad past
+    else:
+        assert stopped is None and q1_max > top + 1.0, q1_max  # the outward-torque cut alone: coasting
 
 
 def test_limits_validation():

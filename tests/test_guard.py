@@ -250,7 +250,7 @@ def test_the_fallback_holds_the_loops_delay_plus_a_period_or_is_refused(params):
     ok, why = Loop(params).r.propose(fast)  # at run time too: refused, the running set kept
     assert not ok and "must hold every command delay" in why
     p = {**params, "loop.command_delay_s": 0.1}  # a delay the default fallback cannot cover
-    with pytest.raises(ConfigError, match=r"0-150 ms .* holds 0-111"):
+    with pytest.raises(ConfigError, match=r"0-150 ms .* holds 0-109.9"):
         ControlLoop(p, warm_up=False)
 
 

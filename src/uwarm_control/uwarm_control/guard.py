@@ -24,7 +24,7 @@ parameter change (the gains are a person's again); the guard then watches afresh
 Default reaction ``hold``: at the pool a limit cycle means the plant is not the one the gains
 were tuned for. Holding stops the motion the operator asked for (the least the loop can be asked
 to do) without dropping the arm, which ``disarm`` would; ``fallback`` goes on moving the arm
-along the trajectory on gains that track about 10x worse (docs/pool.md).
+along the trajectory on gains that track 6-8x worse (docs/pool.md).
 """
 
 from __future__ import annotations
@@ -46,11 +46,11 @@ REACTIONS = ("fallback", "hold", "disarm")  # in escalation order
 WATCHING, OFF = "watching", "off"
 ARMED_AGAIN = "armed again"  # the release that ends every reaction, a disarm too
 # The fallback set, chosen by its margins (bench/results/guard_rule.md, docs/pool.md "The guard"): the
-# linear loop holds any delay of 0-111 ms (the 9600 bps rig with every state a cycle late: 96 ms), and
-# offline no run of 9 plants (rho 0.7-1.3, friction x0.5-1.8) fails at 0-250 ms on paper_nominal or at
-# 0-150 ms on paper_disturbance. Faster observers track better and hold less: 80 / 5 rad/s hold 38 ms.
-FALLBACK_OMEGA_O = (12.0, 12.0)  # rad/s
-FALLBACK_OMEGA_C = (2.5, 2.5)    # rad/s
+# linear loop holds any delay of 0-110 ms (the 9600 bps rig with every state a cycle late: 96 ms), and
+# offline no run of 9 plants (rho 0.7-1.3, friction x0.5-1.8) fails at 0-150 ms on paper_nominal or
+# paper_disturbance. Faster observers track better and hold less: 80 / 5 rad/s hold 38 ms.
+FALLBACK_OMEGA_O = (8.0, 8.0)  # rad/s
+FALLBACK_OMEGA_C = (4.0, 4.0)    # rad/s
 # The fallback law is the linear ADRC with these keys replaced (uwarm_control.adrc); its structure is
 # pinned too, so a running set's observer order (a commissioned overlay's 4) never reaches it.
 # The online threshold: 8 reversals in 2 s (docs/decisions.md "The guard's rule"): on the study's

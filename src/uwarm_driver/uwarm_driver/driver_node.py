@@ -61,11 +61,12 @@ from uwarm_ros.rosutil import (
 
 from uwarm_msgs.msg import ActuatorStatus, JointTorqueCommand
 
+from . import rs232
 from .adoption import UNCONFIRMED, Found
-from .driver_params import DRIVER_OWN, driver_node_params
+from .driver_params import DRIVER_OWN, RS232, driver_node_params
 from .hosted import HostedLoop, hosted_loop
 from .lifecycle import Lifecycle
-from .limits import CommandFilter, inside_pose, limits_from_params, outside
+from .limits import CommandFilter, inside_pose, limits_from_params, outside, predicted_stop
 from .transport import DriveLimits, make_transport
 
 LIMIT_LOG_S = 1.0  # a limit the filter applies every period is logged at most once a second
@@ -90,11 +91,14 @@ class DriverNode(Node):
         self.period = period_s(rate)
         refuse_retired(p, RETIRED)
         rated = tuple(DRIVER_OWN["rated_torque"].read(p, n=n))
-        self.limits, warnings = limits_from_params(p, n, self.period)
+        link_s = rs232.sample_to_torque_s(RS232["rs232.baudrate"].read(p)) \
+            if DRIVER_OWN["transport"].read(p) == "rs232" else 0.0
+        self.limits, warnings = limits_from_params(p, n, self.period, link_s)
         for w in warnings:
             self.get_logger().warning(w)
         self.filter = CommandFilter(self.limits)
         self.last_q: list[float] | None = None  # the last positions published (the arming checks the limits on them)
+        self.limit_stop: tuple[int, str] | None = None  # (epoch, what was said) of the last predictive stop
         self.limit_log = Throttle(LIMIT_LOG_S)
         self.engagement = Engagement.from_params(self.period, p)
         self.cycle_clock = CycleClock(self.period)
@@ -273,11 +277,17 @@ class DriverNode(Node):
         tripped = self.engagement.check(self.cycle_clock())
         if tripped is not None:
             self.get_logger().warning(tripped)
+        readings = self.transport.readings() if self.life.up else []
+        q = [r.position for r in readings] if readings else None
+        if self.engagement.armed and q is not None and (why := predicted_stop(
+                self.limits, q, [r.velocity for r in readings], self.joints)) is not None:
+            _, said = self.engagement.disarm(f"position limit: {why}", self.cycle_clock())
+            self.limit_stop = (self.engagement.epoch, said)
+            self.get_logger().error(said)
+            self.diag.publish()  # the stop on /diagnostics at once
         if self.composed is not None:
             self.composed.follow()  # an arming is answered at once, from the last state, this cycle
         self.plant_if.publish()  # only when the engagement changed
-        readings = self.transport.readings() if self.life.up else []
-        q = [r.position for r in readings] if readings else None
         res = self.filter.step(self.engagement.armed, q)
         for e in res.events:
             if (text := self.limit_log.say(e, time.monotonic())) is not None:
@@ -324,8 +334,8 @@ class DriverNode(Node):
         self.pub_status.publish(st)
 
     def diagnostic_level(self) -> tuple[int, str] | None:
-        """/diagnostics: ERROR with the active faults, WARN with the transport's warnings or a deadline
-        disarm; else the loop's own verdict (misses, rate, errors)."""
+        """/diagnostics: ERROR with the active faults, WARN with the transport's warnings, a deadline
+        disarm or a position-limit stop; else the loop's own verdict (misses, rate, errors)."""
         e = self.engagement
         if e.faults:
             return ERROR, "; ".join(str(f) for f in e.faults)
@@ -333,6 +343,8 @@ class DriverNode(Node):
             return WARN, "; ".join(self.warnings.values())
         if e.disarmed_by_deadline:
             return WARN, e.reason
+        if self.limit_stop is not None and self.limit_stop[0] == e.epoch and not e.armed:  # until armed again
+            return WARN, self.limit_stop[1]
         if self.found is not None and self.found.verdict == UNCONFIRMED and not e.epoch:
             return WARN, f"start-up: the drives' hold not adopted: {self.found.text}"
         if self.composed is not None and (said := self.composed.runner.health()) is not None and said[0] > OK:

@@ -40,6 +40,12 @@ LIMITS = ParamGroup("the command filter (uwarm_driver.limits)", (
           lo=-100.0, hi=100.0, n=2),
     Param("limits.recover_margin", "float", 0.05, "how far inside its limit uwarm arm --recover brings a joint "
           "back [rad]", lo=0.0, hi=1.0),
+    Param("limits.predictive_stop", "bool", True, "stop the plant (the drives hold) when a joint moving out could "
+          "no longer stop inside its position limits"),
+    Param("limits.stop_deceleration", "floats", (25.0, 40.0), "how fast the drives' hold is taken to stop each "
+          "joint, for the predictive stop [rad/s^2]", lo=0.0, hi=1e4, lo_open=True, n=2),
+    Param("limits.stop_lag_s", "float", None, "longest time from a state's sampling to the drives holding, for the "
+          "predictive stop [s]", lo=0.0, hi=2.0, default_doc="2 periods + the link's wire time"),
 ))
 
 RS232 = ParamGroup("the RS232 transport (uwarm_driver.serial_link)", (

@@ -16,6 +16,10 @@ Rules (each reported in ``CommandResult.events``):
 - Joint beyond a position limit: torque pushing further out is removed, torque back in
   passes. Arming there is refused (``outside``); the recovery arming brings the arm back to
   ``inside_pose`` first.
+- Joint that could no longer stop inside its limits (``predicted_stop``): the driver stops the
+  plant, and the drives hold the arm on their own loop. Cutting the torque at the limit is too late
+  for an arm in motion: at 6 rad/s (the catalog's top speed, which a controller stuck at full torque
+  reaches in 0.2 s) it coasts on for metres of arc, and the state it is judged on is a period old.
 """
 
 from __future__ import annotations
@@ -34,6 +38,8 @@ class Limits:
     position_max: tuple[float, ...]    # rad
     period: float                      # s, the control period
     recover_margin: float = 0.05       # rad inside a limit that a recovery returns a joint to
+    stop_deceleration: tuple[float, ...] | None = None  # rad/s^2 the drives' hold stops a joint at; None: no stop
+    stop_lag_s: float = 0.0            # s from a state's sampling to the drives holding, at most
 
     def __post_init__(self) -> None:
         n = len(self.torque)
@@ -46,13 +52,23 @@ class Limits:
             raise ValueError("position_min must be below position_max")
         if not self.period > 0:
             raise ValueError("period must be > 0")
+        if self.stop_deceleration is not None and (len(self.stop_deceleration) != n
+                                                   or not all(a > 0 for a in self.stop_deceleration)):
+            raise ValueError(f"limits.stop_deceleration needs {n} positive values")
 
     @property
     def n(self) -> int:
         return len(self.torque)
 
 
-def limits_from_params(p: Mapping[str, Any], n: int, period: float) -> tuple[Limits, list[str]]:
+def stop_lag_s(period: float, link_s: float) -> float:
+    """The longest time from a state's sampling to the drives holding: the state is up to a period old
+    when the driver judges it (more on a slow line: ``link_s``, the link's sample to torque), and the
+    stop goes out with the next cycle's command, up to a period later."""
+    return 2.0 * period + link_s
+
+
+def limits_from_params(p: Mapping[str, Any], n: int, period: float, link_s: float = 0.0) -> tuple[Limits, list[str]]:
     """The driver's limits from its parameters, and a warning per limit stricter than the arm's.
 
     ``limits.torque`` / ``limits.torque_rate`` default to ``arm.torque_limit`` /
@@ -78,7 +94,10 @@ def limits_from_params(p: Mapping[str, Any], n: int, period: float) -> tuple[Lim
         torque=torque, rate=rate,
         position_min=tuple(LIMITS["limits.position_min"].read(p, n=n)),
         position_max=tuple(LIMITS["limits.position_max"].read(p, n=n)),
-        period=period, recover_margin=LIMITS["limits.recover_margin"].read(p))
+        period=period, recover_margin=LIMITS["limits.recover_margin"].read(p),
+        stop_deceleration=tuple(LIMITS["limits.stop_deceleration"].read(p, n=n))
+        if LIMITS["limits.predictive_stop"].read(p) else None,
+        stop_lag_s=LIMITS["limits.stop_lag_s"].read(p, stop_lag_s(period, link_s)))
     return limits, warnings
 
 
@@ -91,6 +110,25 @@ def outside(limits: Limits, q: Sequence[float], names: Sequence[str]) -> list[st
         elif x > hi:
             out.append(f"{name} at {x:.3f} rad is above limits.position_max {hi:g} rad")
     return out
+
+
+def predicted_stop(limits: Limits, q: Sequence[float], dq: Sequence[float], names: Sequence[str]) -> str | None:
+    """Why the plant must stop now, or None: a joint inside its limits, moving out, that would not stop
+    inside them if the drives began holding ``stop_lag_s`` from now (at its velocity until then, then
+    at ``stop_deceleration``). A joint already outside is the outward-torque rule's (a recovery
+    starts there)."""
+    if limits.stop_deceleration is None:
+        return None
+    for name, x, v, lo, hi, a in zip(names, q, dq, limits.position_min, limits.position_max,
+                                     limits.stop_deceleration, strict=True):
+        if not (lo <= x <= hi and math.isfinite(v)) or v == 0.0:
+            continue
+        stop = x + v * limits.stop_lag_s + v * abs(v) / (2.0 * a)
+        edge, key = (hi, "limits.position_max") if v > 0 else (lo, "limits.position_min")
+        if (stop - edge) * v > 0:
+            return (f"{name} at {x:.3f} rad moving {v:+.2f} rad/s would stop at {stop:.2f} rad, past {key} {edge:g} "
+                    f"rad (held {limits.stop_lag_s * 1e3:.0f} ms from its state, then {a:g} rad/s^2)")
+    return None
 
 
 def inside_pose(limits: Limits, q: Sequence[float]) -> tuple[float, ...]:

@@ -75,6 +75,12 @@ def crc16(data: bytes | bytearray | memoryview) -> int:
     return binascii.crc_hqx(data, 0xFFFF)
 
 
+def sample_to_torque_s(baud: int) -> float:
+    """The line's share of a state's sampling to its answer's torque: a feedback frame up, a command
+    frame down (45.8 ms at 9600 bps)."""
+    return wire_time(FEEDBACK_FRAME_BYTES, baud) + wire_time(COMMAND_FRAME_BYTES, baud)
+
+
 @dataclass(frozen=True)
 class Command:
     torque_permille: tuple[int, ...]
