@@ -263,3 +263,31 @@ def test_every_committed_commissioned_overlay_holds_its_delay_and_is_its_record(
     assert rec["training"]["seed"] == tuning.TRAIN_SEED and len(rec["training"]["costs"]) == tuning.N_TRAIN
     obj = tuning.Objective("adrc", str(CONFIG), delay_known=delay)
     assert obj.admissible({k: v for k, v in p.items() if k in {**rec["fixed"], **rec["gains"]}}, tuning.RHO_SET)
+    # adrc_node takes it, guard on: its fallback holds the delay plus a period (the overlay's own, if it needs one).
+    from uwarm_control.controllers import controller_params
+    from uwarm_control.loop_runner import ControlLoop
+
+    ControlLoop({**controller_params(CONFIG), **p, "reference_sync": "exact"}, warm_up=False)
+
+
+def test_a_commissioned_delay_the_default_fallback_cannot_hold_gets_its_own_in_the_overlay(tmp_path: Path) -> None:
+    """At 80 ms the default fallback (0-110 ms) cannot hold the delay plus a period (130 ms): the overlay
+    carries the default scaled down until it does, and adrc_node accepts it (without: refused, the keys named)."""
+    from uwarm_control.controllers import controller_params
+    from uwarm_control.loop_runner import ControlLoop
+
+    rec = {**json.loads((CONFIG / "commissioned" / "adrc_46ms.json").read_text()), "delay_known_s": 0.08}
+    rec["fixed"] = {**rec["fixed"], "loop.command_delay_s": 0.08}
+    fallback = tuned_files.commissioned_fallback(rec, CONFIG)
+    assert set(fallback) == {"guard.fallback.eso.omega_o", "guard.fallback.law.omega_c"}
+    assert fallback["guard.fallback.law.omega_c"][0] < 4.0
+    path = tmp_path / "adrc_80ms.yaml"
+    path.write_text(tuned_files.overlay_text(rec, "test", fallback))
+    p = {**controller_params(CONFIG), **load_params(path, "adrc_node"), "reference_sync": "exact"}
+    assert p["guard.fallback.law.omega_c"] == fallback["guard.fallback.law.omega_c"]
+    ControlLoop(p, warm_up=False)
+    bare = {k: v for k, v in p.items() if not k.startswith("guard.fallback.")}
+    with pytest.raises(ConfigError, match=r"guard.fallback.eso.omega_o.*0-130 ms"):
+        ControlLoop(bare, warm_up=False)
+    assert tuned_files.commissioned_fallback(json.loads((CONFIG / "commissioned" / "adrc_46ms.json").read_text()),
+                                             CONFIG) == {}  # 96 ms: the default holds it

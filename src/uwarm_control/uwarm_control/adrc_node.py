@@ -30,12 +30,12 @@ import time
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from uwarm_core.engagement import ARMED, ENGAGEMENT_TOPIC
+from uwarm_core.engagement import ENGAGEMENT_TOPIC
 from uwarm_core.names import JOINT_STATES, REFERENCE
 from uwarm_core.plant_source import FIRST_REFUSED, FOLLOW, PlantFollower
 from uwarm_ros.control_thread import ControlThread
 from uwarm_ros.diagnostics import DiagnosticsPublisher, apply_realtime_options
-from uwarm_ros.engagement_ros import ENGAGEMENT_QOS
+from uwarm_ros.engagement_ros import ENGAGEMENT_QOS, follow_engagement
 from uwarm_ros.params import declare_params
 from uwarm_ros.publisher_gid import publisher_nodes
 from uwarm_ros.rosutil import (
@@ -92,19 +92,11 @@ class AdrcNode(Node):
                 "plant.others": "; ".join(p.others()) or "none", "plant.refused_states": p.total_refused_states}
 
     def on_engagement(self, msg: Engagement) -> None:
-        before = self.plant.instance
-        verdict = self.plant.admit(str(msg.instance), str(msg.state) == ARMED, time.monotonic(), bytes(msg.states_gid))
-        if verdict != FOLLOW:
-            if verdict == FIRST_REFUSED:
-                self.get_logger().warning(
-                    f"the engagement of plant {msg.instance} ({msg.plant}) is refused: this controller follows "
-                    f"plant {self.plant.instance}; another plant publishes on this ROS domain: stop it, or give "
-                    "one of the graphs another ROS_DOMAIN_ID")
+        follow, before = follow_engagement(self, self.plant, msg, "controller")
+        if not follow:
             return
-        if before is not None and self.plant.instance != before:
+        if before is not None:
             self.runner.forget_plant()
-            self.get_logger().warning(f"now following plant {self.plant.instance} ({msg.plant}, {msg.state}) in place "
-                                      f"of plant {before}")
         self.send(self.runner.on_engagement(str(msg.state), int(msg.epoch), str(msg.reason)))
 
     def on_reference(self, msg: JointReference) -> None:

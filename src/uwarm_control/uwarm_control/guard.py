@@ -62,6 +62,7 @@ ONLINE_REVERSALS = 8
 FALLBACK_KEYS = {"guard.fallback.eso.omega_o": "eso.omega_o", "guard.fallback.law.omega_c": "law.omega_c",
                  "guard.fallback.command_delay_s": "loop.command_delay_s"}
 FALLBACK_KINDS = {"eso.kind": "linear", "law.kind": "linear", "eso.order": 3}
+FALLBACK_GAIN_KEYS = ("guard.fallback.eso.omega_o", "guard.fallback.law.omega_c")
 
 GUARD = ParamGroup("the loop's runtime guard (uwarm_control.guard)", (
     Param("guard.enabled", "bool", True, "detect a torque limit cycle on the commanded torque and react",

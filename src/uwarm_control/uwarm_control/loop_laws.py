@@ -16,7 +16,7 @@ from uwarm_core.config import ConfigError
 
 from .base import Controller
 from .controllers import make_controller
-from .guard import GUARD, fallback_must_hold_s, fallback_params
+from .guard import FALLBACK_GAIN_KEYS, GUARD, fallback_must_hold_s, fallback_params
 from .margins import DELAY_STEP_S, controller_margins, holds, summary
 
 
@@ -38,23 +38,41 @@ class LoopLaws:
         except ConfigError:
             return None
 
+    def _fallback_holds(self, params: Mapping[str, Any]) -> tuple[Controller, bool]:
+        law = self.make("adrc", fallback_params(params))
+        need = fallback_must_hold_s(params, self.dt)
+        return law, holds(law, np.arange(0.0, need + 0.5 * DELAY_STEP_S, DELAY_STEP_S))
+
     def fallback(self, params: Mapping[str, Any]) -> Controller:
         """The guard's fallback: the linear ADRC with the fallback bandwidths, refused (a ConfigError
         names its keys) if invalid or if its linear loop does not hold every delay from none up to
         ``guard.fallback_must_hold_s``: a safety net must hold where the running gains may not."""
-        keys = ", ".join(k for k in GUARD.names if k.startswith("guard.fallback."))
+        keys = ", ".join((*FALLBACK_GAIN_KEYS, "guard.fallback.command_delay_s"))
         try:
-            law = self.make("adrc", fallback_params(params))
+            law, ok = self._fallback_holds(params)
         except ConfigError as exc:
             raise ConfigError(f"the guard's fallback ({keys}): {exc}") from exc
-        need = fallback_must_hold_s(params, self.dt)
-        if not holds(law, np.arange(0.0, need + 0.5 * DELAY_STEP_S, DELAY_STEP_S)):
+        if not ok:
+            need = fallback_must_hold_s(params, self.dt)
             got = summary(controller_margins(law, 0.0))
             held = f"{got['delay_range_ms'][0]:g}-{got['delay_range_ms'][1]:g} ms" if got["stable"] else "none"
             raise ConfigError(f"the guard's fallback ({keys}) must hold every command delay of 0-{1e3 * need:g} ms "
                               f"(loop.command_delay_s plus one period), its linear loop holds {held}: lower its "
                               "bandwidths (uwarm margins, docs/pool.md \"The guard\")")
         return law
+
+    def fallback_for_delay(self, params: Mapping[str, Any]) -> dict[str, list[float]]:
+        """The fallback bandwidths (``guard.fallback.*`` keys) for the loop's delay: the configured ones
+        if they hold it (``fallback``'s rule), else both scaled down together, 5 % at a time, to the first
+        that does (a longer delay is held by a slower law). A ConfigError if none down to a tenth does."""
+        base = {k: [float(x) for x in GUARD[k].read(params)] for k in FALLBACK_GAIN_KEYS}
+        for step in range(19):
+            scale = 1.0 - 0.05 * step
+            gains = {k: [round(scale * x, 3) for x in v] for k, v in base.items()}
+            if self._fallback_holds({**params, **gains})[1]:
+                return gains
+        raise ConfigError(f"no fallback down to a tenth of {base} holds 0-"
+                          f"{1e3 * fallback_must_hold_s(params, self.dt):g} ms")
 
     @staticmethod
     def warm_up(laws: Iterable[Controller], params: Mapping[str, Any], n: int) -> None:

@@ -50,10 +50,10 @@ from uwarm_core.config import control_rate_hz, period_ns
 from uwarm_core.engagement import ARMED, ENGAGEMENT_TOPIC, HOLD_SERVICE, REFERENCE_STATE_TOPIC, START_SERVICE
 from uwarm_core.loop_stats import LoopStats
 from uwarm_core.names import CLOCK, JOINT_STATES, REFERENCE, joint_order
-from uwarm_core.plant_source import FIRST_REFUSED, FOLLOW, PlantFollower
+from uwarm_core.plant_source import FOLLOW, PlantFollower
 from uwarm_ros.control_thread import ControlThread
 from uwarm_ros.diagnostics import DiagnosticsPublisher
-from uwarm_ros.engagement_ros import ENGAGEMENT_QOS
+from uwarm_ros.engagement_ros import ENGAGEMENT_QOS, follow_engagement
 from uwarm_ros.params import declare_params
 from uwarm_ros.rosutil import (
     PUBLISH_QOS,
@@ -184,17 +184,11 @@ class ReferenceNode(Node):
             self._on_engagement(msg)
 
     def _on_engagement(self, msg: Engagement) -> None:
-        before = self.plant.instance
-        verdict = self.plant.admit(str(msg.instance), msg.state == ARMED, time.monotonic(), bytes(msg.states_gid))
-        if verdict != FOLLOW:
-            if verdict == FIRST_REFUSED:
-                self.get_logger().warning(f"the engagement of plant {msg.instance} ({msg.plant}) is refused: this "
-                                          f"reference follows plant {self.plant.instance}")
+        follow, before = follow_engagement(self, self.plant, msg, "reference")
+        if not follow:
             return
-        if before is not None and self.plant.instance != before:
-            self.gate = self._new_gate()  # nothing of the plant before (its pose, its hold) is this one's
-            self.get_logger().warning(f"now following plant {self.plant.instance} ({msg.plant}, {msg.state}) in place "
-                                      f"of plant {before}: its pose is held once it is known")
+        if before is not None:  # nothing of the plant before (its pose, its hold) is this one's: its pose is held
+            self.gate = self._new_gate()  # once it is known
         said = self.gate.on_engagement(msg.state == ARMED, int(msg.epoch), tuple(msg.recover_to))
         if said:
             self.get_logger().info(said)

@@ -100,12 +100,28 @@ def _sections(keys: Mapping[str, Any], indent: str) -> list[str]:
     return [line for head, items in groups.items() for line in (f"{indent}{head}:", *items)]
 
 
-def overlay_text(record: Mapping[str, Any], command: str) -> str:
+def commissioned_fallback(record: Mapping[str, Any], cfg: Path) -> dict[str, list[float]]:
+    """The guard's fallback bandwidths a commissioned delay's overlay must carry ({}: the default set
+    holds its delay plus a period, ``LoopLaws.fallback``'s rule; else the default scaled down to hold)."""
+    from uwarm_control.controllers import controller_params
+    from uwarm_control.guard import FALLBACK_GAIN_KEYS, GUARD
+    from uwarm_control.loop_laws import LoopLaws
+    from uwarm_core.config import control_rate_hz, period_s
+    from uwarm_core.identified import nominal_model
+
+    params = controller_params(Path(cfg), None, {**record.get("model", {}).get("keys", {}), **record["fixed"],
+                                                 **record["gains"], COMMAND_DELAY.name: record["delay_known_s"]})
+    gains = LoopLaws(nominal_model(params), period_s(control_rate_hz(params))).fallback_for_delay(params)
+    return {} if all(gains[k] == list(GUARD[k].read(params)) for k in FALLBACK_GAIN_KEYS) else gains
+
+
+def overlay_text(record: Mapping[str, Any], command: str, fallback: Mapping[str, Any] | None = None) -> str:
     """A commissioned delay's params overlay: for every node the delay and the model's keys (``--model``:
-    ``uwarm identify``'s overlay, which it stands in for), for adrc_node the tuned and fixed keys."""
+    ``uwarm identify``'s overlay, which it stands in for), for adrc_node the tuned and fixed keys, and
+    ``fallback`` (``commissioned_fallback``), the guard's set for a delay the default does not hold."""
     delay = record["delay_known_s"]
     shared = {**record.get("model", {}).get("keys", {}), COMMAND_DELAY.name: delay}
-    keys = {k: v for k, v in {**record["fixed"], **record["gains"]}.items() if k not in shared}
+    keys = {k: v for k, v in {**record["fixed"], **record["gains"], **(fallback or {})}.items() if k not in shared}
     model = record.get("model", {}).get("file")
     lines = [f"# {record['controller']} for a command delay known to be {1e3 * delay:g} +- "
              f"{1e3 * DELAY_TOLERANCE_S:g} ms",
@@ -124,7 +140,7 @@ def write_commissioned(record: Mapping[str, Any], cfg: Path, command: str) -> Pa
     """``--delay-known``'s overlay and its record; the controller's own file is left alone."""
     out = commissioned_path(cfg, record["controller"], record["delay_known_s"])
     out.parent.mkdir(exist_ok=True)
-    out.write_text(overlay_text(record, command))
+    out.write_text(overlay_text(record, command, commissioned_fallback(record, cfg)))
     out.with_suffix(".json").write_text(json.dumps(record, indent=2) + "\n")
     _check_read_back(out, "adrc_node", {**record["fixed"], **record["gains"],
                                         COMMAND_DELAY.name: record["delay_known_s"]})

@@ -21,13 +21,14 @@ from uwarm_core.engagement import (
     ARM_RECOVER_SERVICE,
     ARM_SERVICE,
     ARM_TAKE_OVER_SERVICE,
+    ARMED,
     DISARM_SERVICE,
     ENGAGEMENT_TOPIC,
     RESET_FAULTS_SERVICE,
     TORQUE_OFF_SERVICE,
     Engagement,
 )
-from uwarm_core.plant_source import HEARTBEAT_S, PlantsHeard, plant_instance
+from uwarm_core.plant_source import FIRST_REFUSED, FOLLOW, HEARTBEAT_S, PlantFollower, PlantsHeard, plant_instance
 
 from uwarm_msgs.msg import Engagement as EngagementMsg
 
@@ -38,6 +39,26 @@ from .writer_ros import WriterGuard
 # Latched: a node that starts (or restarts) later learns the plant's state at once.
 ENGAGEMENT_QOS = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
                             durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def follow_engagement(node: Node, plant: PlantFollower, msg: Any, role: str) -> tuple[bool, str | None]:
+    """A plant's engagement message as a controller or reference (``role``) following one plant takes it:
+    (follow it, the plant followed before when this one takes its place). The first refusal of each other
+    plant, and a change of plant, are logged here, once."""
+    before = plant.instance
+    verdict = plant.admit(str(msg.instance), str(msg.state) == ARMED, time.monotonic(), bytes(msg.states_gid))
+    if verdict != FOLLOW:
+        if verdict == FIRST_REFUSED:
+            node.get_logger().warning(
+                f"the engagement of plant {msg.instance} ({msg.plant}) is refused: this {role} follows plant "
+                f"{plant.instance}; another plant publishes on this ROS domain: stop it, or give one of the graphs "
+                "another ROS_DOMAIN_ID")
+        return False, None
+    if before is None or plant.instance == before:
+        return True, None
+    node.get_logger().warning(f"now following plant {plant.instance} ({msg.plant}, {msg.state}) in place of plant "
+                              f"{before}")
+    return True, before
 
 
 class EngagementServer:
