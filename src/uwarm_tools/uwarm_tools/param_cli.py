@@ -25,7 +25,7 @@ from typing import Any
 
 import yaml
 
-from .operate import Operator
+from .operate import Operator, close_bounded
 
 ACTIONS = ("list", "get", "set", "describe")
 # rcl_interfaces/ParameterType
@@ -205,15 +205,15 @@ def main(argv: Sequence[str] | None = None, out: Any = sys.stdout, err: Any = sy
         print(f"uwarm param: --wait must be > 0, got {ns.wait}", file=err)
         return 2
     op = Operator("uwarm_param")
+    code = 1  # an exception's
     try:
         cmd = ParamCommand(op, ns.node, ns.wait, out, err)
-        if ns.action == "list":
-            return cmd.list()
-        if ns.action == "set":
-            return cmd.set(ns.key, ns.value)
-        return cmd.get(ns.key) if ns.action == "get" else cmd.describe(ns.key)
+        actions = {"list": cmd.list, "set": lambda: cmd.set(ns.key, ns.value), "get": lambda: cmd.get(ns.key),
+                   "describe": lambda: cmd.describe(ns.key)}
+        code = actions[ns.action]()
+        return code
     finally:
-        op.close()
+        close_bounded(op, code)
 
 
 if __name__ == "__main__":

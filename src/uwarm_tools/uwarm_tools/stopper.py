@@ -72,9 +72,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ns = parser.parse_args(argv)
     from uwarm_core.engagement import DISARM_SERVICE
 
-    from .operate import Operator
+    from .operate import Operator, close_bounded
 
     op = Operator("uwarm_stopper")
+    code = 1  # an exception's
     try:
         op.trigger_client(DISARM_SERVICE)  # matched while the graph runs, not at the stop
         if ns.now:
@@ -85,9 +86,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             op.spin_until(asked.is_set, float("inf"))
         said = disarm_if_armed(op, ns.wait)
         print(RESULT_PREFIX + json.dumps(said), flush=True)
+        code = 0
     finally:
-        op.close()
-    return 0
+        close_bounded(op, code)
+    return code
 
 
 if __name__ == "__main__":
