@@ -18,8 +18,8 @@ Rules (each reported in ``CommandResult.events``):
   ``inside_pose`` first.
 - Joint that could no longer stop inside its limits (``predicted_stop``): the driver stops the
   plant, and the drives hold the arm on their own loop. Cutting the torque at the limit is too late
-  for an arm in motion: at 6 rad/s (the catalog's top speed, which a controller stuck at full torque
-  reaches in 0.2 s) it coasts on for metres of arc, and the state it is judged on is a period old.
+  for an arm in motion, judged on a state a period old: it coasts on by radians (docs/decisions.md,
+  "A stop before a position limit").
 """
 
 from __future__ import annotations
