@@ -235,14 +235,14 @@ def test_adrc_counts_a_nan_velocity_only_when_it_uses_measured_velocity() -> Non
 
 
 def test_a_command_whose_teardown_hangs_after_its_answer_still_exits_with_its_code() -> None:
-    """uwarm_tools.operate.close_bounded: once the answer is printed, a hanging teardown (here a close that never
+    """uwarm_tools.cli_exit.close_bounded: once the answer is printed, a hanging teardown (here a close that never
     returns; once seen under load in `uwarm param get`) is given its grace, then the process exits with the
     command's code, the threads' stacks on stderr; a teardown that returns exits as usual."""
     import subprocess
     import sys
 
     prog = ("import threading, time\n"
-            "from uwarm_tools.operate import close_bounded\n"
+            "from uwarm_tools.cli_exit import close_bounded\n"
             "class Op:\n"
             "    def __init__(self, hang): self.hang = hang\n"
             "    def close(self):\n"
@@ -250,9 +250,11 @@ def test_a_command_whose_teardown_hangs_after_its_answer_still_exits_with_its_co
             "print('[9.879, 8.491]')\n"
             "close_bounded(Op({hang}), 3, grace_s={grace})\n"
             "raise SystemExit(4)\n")
-    hung = subprocess.run([sys.executable, "-c", prog.format(hang=True, grace=0.5)], capture_output=True, text=True, timeout=60)
+    hung = subprocess.run([sys.executable, "-c", prog.format(hang=True, grace=0.5)], capture_output=True, text=True,
+                          timeout=60)
     assert hung.returncode == 3 and hung.stdout == "[9.879, 8.491]\n", (hung.returncode, hung.stdout, hung.stderr)
     assert "the teardown outlasted 0.5 s after the answer; exiting with 3" in hung.stderr
     assert "in close" in hung.stderr  # where it hung, for the next look
-    clean = subprocess.run([sys.executable, "-c", prog.format(hang=False, grace=30)], capture_output=True, text=True, timeout=60)
+    clean = subprocess.run([sys.executable, "-c", prog.format(hang=False, grace=30)], capture_output=True, text=True,
+                           timeout=60)
     assert clean.returncode == 4 and "outlasted" not in clean.stderr

@@ -304,10 +304,11 @@ def test_the_stops_lag_is_two_periods_and_the_lines_wire_time():
     root = Path(__file__).resolve().parents[1] / "config"
     p = load_params([root / "arm.yaml", root / "driver.yaml"], "driver_node")
     lim, _ = limits_from_params(p, 2, 0.05)
-    assert lim.stop_lag_s == pytest.approx(0.1) and lim.stop_deceleration == (25.0, 40.0)
-    lim, _ = limits_from_params(p, 2, 0.05, rs232.sample_to_torque_s(9600))
-    assert lim.stop_lag_s == pytest.approx(0.1 + (12 + 32) * 10 / 9600)
-    assert limits_from_params({**p, "limits.stop_lag_s": 0.3}, 2, 0.05)[0].stop_lag_s == 0.3
+    assert lim.lag_s == pytest.approx(0.1) and lim.stop_deceleration == (25.0, 40.0)
+    assert lim.with_link(0.0).lag_s == pytest.approx(0.1)  # CAN: no wire time worth counting
+    assert lim.with_link(rs232.answer_time(9600)).lag_s == pytest.approx(0.1 + (12 + 32) * 10 / 9600)
+    given = limits_from_params({**p, "limits.stop_lag_s": 0.3}, 2, 0.05)[0]
+    assert given.lag_s == 0.3 and given.with_link(rs232.answer_time(9600)).lag_s == 0.3  # a person's value stays
     assert limits_from_params({**p, "limits.predictive_stop": False}, 2, 0.05)[0].stop_deceleration is None
     with pytest.raises(Exception, match=r"limits\.stop_deceleration"):
         limits_from_params({**p, "limits.stop_deceleration": [25.0, -1.0]}, 2, 0.05)
@@ -326,8 +327,8 @@ def test_a_runaway_controller_is_held_inside_the_limits_by_the_predictive_stop(p
     from uwarm_core.config import load_params
 
     p = load_params([root / "arm.yaml", root / "driver.yaml"], "driver_node")
-    link = 0.0 if delay < 0.01 else rs232.sample_to_torque_s(9600)
-    lim, _ = limits_from_params({**p, "limits.predictive_stop": predictive}, 2, PERIOD, link)
+    link = 0.0 if delay < 0.01 else rs232.answer_time(9600)
+    lim = limits_from_params({**p, "limits.predictive_stop": predictive}, 2, PERIOD)[0].with_link(link)
     plant = make_plant({**sim_params(root, "paper_nominal"), "actuators.command_delay_s": delay,
                         "initial_position": [1.2, 0.0]})
     f, eng = CommandFilter(lim), Engagement.for_period(PERIOD)

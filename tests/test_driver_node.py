@@ -64,7 +64,10 @@ def test_canopen_virtual_arm_command_and_stale_zero(ros_workspace, domain, rclpy
     from uwarm_msgs.msg import JointTorqueCommand
 
     node, states, status, diags, pub, arm = _peer(rclpy_context, "driver_test_peer")
-    proc = _start(tmp_path, {"transport": "virtual_canopen", "plant": {"hold_timeout_s": 1.0}})
+    # An open-loop torque on the free arm runs it towards a limit: the stop before the limits would rightly
+    # end the run early (its own tests: test_driver_cores, test_hil_limit_stop).
+    proc = _start(tmp_path, {"transport": "virtual_canopen", "plant": {"hold_timeout_s": 1.0},
+                             "limits": {"predictive_stop": False}})
     try:
         assert _spin(rclpy_context, node, lambda: len(status) >= 5, 30), "driver did not come up"
         assert not status[-1].armed and status[-1].arming_state == "DISARMED"

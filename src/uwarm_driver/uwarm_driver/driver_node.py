@@ -61,9 +61,8 @@ from uwarm_ros.rosutil import (
 
 from uwarm_msgs.msg import ActuatorStatus, JointTorqueCommand
 
-from . import rs232
 from .adoption import UNCONFIRMED, Found
-from .driver_params import DRIVER_OWN, RS232, driver_node_params
+from .driver_params import DRIVER_OWN, driver_node_params
 from .hosted import HostedLoop, hosted_loop
 from .lifecycle import Lifecycle
 from .limits import CommandFilter, inside_pose, limits_from_params, outside, predicted_stop
@@ -91,18 +90,17 @@ class DriverNode(Node):
         self.period = period_s(rate)
         refuse_retired(p, RETIRED)
         rated = tuple(DRIVER_OWN["rated_torque"].read(p, n=n))
-        link_s = rs232.sample_to_torque_s(RS232["rs232.baudrate"].read(p)) \
-            if DRIVER_OWN["transport"].read(p) == "rs232" else 0.0
-        self.limits, warnings = limits_from_params(p, n, self.period, link_s)
+        self.limits, warnings = limits_from_params(p, n, self.period)
         for w in warnings:
             self.get_logger().warning(w)
-        self.filter = CommandFilter(self.limits)
         self.last_q: list[float] | None = None  # the last positions published (the arming checks the limits on them)
         self.limit_stop: tuple[int, str] | None = None  # (epoch, what was said) of the last predictive stop
         self.limit_log = Throttle(LIMIT_LOG_S)
         self.engagement = Engagement.from_params(self.period, p)
         self.cycle_clock = CycleClock(self.period)
         self.transport = make_transport(p, DriveLimits(self.period, rated, tuple(self.limits.torque)))
+        self.limits = self.limits.with_link(self.transport.answer_s)  # the stop's lag counts the line's wire
+        self.filter = CommandFilter(self.limits)
         self.life = Lifecycle(DRIVER_OWN["startup_grace_s"].read(p), time.monotonic())
         self.hardware = contextlib.ExitStack()  # the transport's ``with``, open from its start to destroy_node
         self.found: Found | None = None  # what the transport found the drives doing at start-up, once known

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 
@@ -39,7 +39,7 @@ class Limits:
     period: float                      # s, the control period
     recover_margin: float = 0.05       # rad inside a limit that a recovery returns a joint to
     stop_deceleration: tuple[float, ...] | None = None  # rad/s^2 the drives' hold stops a joint at; None: no stop
-    stop_lag_s: float = 0.0            # s from a state's sampling to the drives holding, at most
+    stop_lag_s: float | None = None    # s from a state's sampling to the drives holding, at most; None: computed
 
     def __post_init__(self) -> None:
         n = len(self.torque)
@@ -60,15 +60,25 @@ class Limits:
     def n(self) -> int:
         return len(self.torque)
 
+    @property
+    def lag_s(self) -> float:
+        """The stop's lag: ``stop_lag_s`` as given, else ``stop_lag`` without a line's wire time."""
+        return self.stop_lag_s if self.stop_lag_s is not None else stop_lag(self.period, 0.0)
 
-def stop_lag_s(period: float, link_s: float) -> float:
+    def with_link(self, link_s: float) -> Limits:
+        """These limits on a transport whose wire takes ``link_s`` from a command to its answer: a computed
+        lag counts it, a given one stays."""
+        return self if self.stop_lag_s is not None else replace(self, stop_lag_s=stop_lag(self.period, link_s))
+
+
+def stop_lag(period: float, link_s: float) -> float:
     """The longest time from a state's sampling to the drives holding: the state is up to a period old
     when the driver judges it (more on a slow line: ``link_s``, the link's sample to torque), and the
     stop goes out with the next cycle's command, up to a period later."""
     return 2.0 * period + link_s
 
 
-def limits_from_params(p: Mapping[str, Any], n: int, period: float, link_s: float = 0.0) -> tuple[Limits, list[str]]:
+def limits_from_params(p: Mapping[str, Any], n: int, period: float) -> tuple[Limits, list[str]]:
     """The driver's limits from its parameters, and a warning per limit stricter than the arm's.
 
     ``limits.torque`` / ``limits.torque_rate`` default to ``arm.torque_limit`` /
@@ -97,7 +107,7 @@ def limits_from_params(p: Mapping[str, Any], n: int, period: float, link_s: floa
         period=period, recover_margin=LIMITS["limits.recover_margin"].read(p),
         stop_deceleration=tuple(LIMITS["limits.stop_deceleration"].read(p, n=n))
         if LIMITS["limits.predictive_stop"].read(p) else None,
-        stop_lag_s=LIMITS["limits.stop_lag_s"].read(p, stop_lag_s(period, link_s)))
+        stop_lag_s=LIMITS["limits.stop_lag_s"].read(p) if "limits.stop_lag_s" in p else None)
     return limits, warnings
 
 
@@ -123,11 +133,11 @@ def predicted_stop(limits: Limits, q: Sequence[float], dq: Sequence[float], name
                                      limits.stop_deceleration, strict=True):
         if not (lo <= x <= hi and math.isfinite(v)) or v == 0.0:
             continue
-        stop = x + v * limits.stop_lag_s + v * abs(v) / (2.0 * a)
+        stop = x + v * limits.lag_s + v * abs(v) / (2.0 * a)
         edge, key = (hi, "limits.position_max") if v > 0 else (lo, "limits.position_min")
         if (stop - edge) * v > 0:
             return (f"{name} at {x:.3f} rad moving {v:+.2f} rad/s would stop at {stop:.2f} rad, past {key} {edge:g} "
-                    f"rad (held {limits.stop_lag_s * 1e3:.0f} ms from its state, then {a:g} rad/s^2)")
+                    f"rad (held {limits.lag_s * 1e3:.0f} ms from its state, then {a:g} rad/s^2)")
     return None
 
 

@@ -75,9 +75,9 @@ def crc16(data: bytes | bytearray | memoryview) -> int:
     return binascii.crc_hqx(data, 0xFFFF)
 
 
-def sample_to_torque_s(baud: int) -> float:
-    """The line's share of a state's sampling to its answer's torque: a feedback frame up, a command
-    frame down (45.8 ms at 9600 bps)."""
+def answer_time(baud: int) -> float:
+    """Seconds the line takes from a command frame's writing to the box's answer being in, when the box
+    answers at once: both frames' wire time (45.8 ms at 9600 bps, 11.5 ms at 38400)."""
     return wire_time(FEEDBACK_FRAME_BYTES, baud) + wire_time(COMMAND_FRAME_BYTES, baud)
 
 

@@ -199,6 +199,10 @@ class SerialLink(Transport):
             time.sleep(0.001)
 
     @property
+    def answer_s(self) -> float:
+        return rs232.answer_time(self.cfg.baudrate)
+
+    @property
     def has_feedback(self) -> bool:
         return self.feedback is not None
 

@@ -110,6 +110,12 @@ class Transport(ABC):
     def await_feedback(self, timeout_s: float) -> None:
         """Wait up to ``timeout_s`` for the answer to the last cycle (return as soon as it is in)."""
 
+    @property
+    def answer_s(self) -> float:
+        """Seconds the wire itself takes from a cycle's command to its answer (the command's frame down, the
+        state's up); 0: nothing worth counting (a bus at 1 Mbit/s)."""
+        return 0.0
+
     @abstractmethod
     def readings(self) -> list[JointReading]:
         """The latest reading per joint (placeholders until ``has_feedback``)."""

@@ -25,10 +25,7 @@ names), never a shortcut.
 from __future__ import annotations
 
 import argparse
-import faulthandler
-import os
 import sys
-import threading
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -50,30 +47,10 @@ from uwarm_core.engagement import (
 from uwarm_core.names import DIAGNOSTICS, JOINT_COMMAND, JOINT_STATES, REFERENCE
 from uwarm_core.plant_source import FOLLOW, PlantFollower
 
+from .cli_exit import run_bounded
+
 RESEND_S = 2.0  # s without an answer before a request is sent again (see Operator.call)
 WATCH_DEADLINES = 2.0  # after an arming: command deadlines the plant must stay armed through
-
-
-EXIT_GRACE_S = 10.0  # a CLI's teardown (rclpy, DDS) after its answer is out, before it exits regardless
-
-
-def close_bounded(op: Any, code: int, grace_s: float = EXIT_GRACE_S) -> None:
-    """A command-line process's last step: its answer is printed, so the teardown (``op.close``, then the
-    interpreter's: rclpy and DDS threads) gets ``grace_s``; past it the process exits with ``code``
-    anyway, every thread's stack on stderr. A terminal at the pool must not hang on an answer given."""
-    sys.stdout.flush()
-    sys.stderr.flush()
-
-    def force() -> None:
-        print(f"uwarm: the teardown outlasted {grace_s:g} s after the answer; exiting with {code}. Threads:",
-              file=sys.stderr, flush=True)
-        faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
-        os._exit(code)
-
-    timer = threading.Timer(grace_s, force)
-    timer.daemon = True  # never what keeps the process alive
-    timer.start()
-    op.close()
 
 
 class Operator:
@@ -450,14 +427,10 @@ def main(command: str, argv: Sequence[str] | None = None) -> int:
         print(f"uwarm {command}: --wait must be > 0, got {ns.wait}", file=sys.stderr)
         return 2
     op = Operator(f"uwarm_{command.replace('-', '_')}")
-    code = 1  # an exception's
-    try:
-        code = run(op, command, ns.wait, now=getattr(ns, "now", False), source=getattr(ns, "source", None),
-                   nodes=[n for n in getattr(ns, "nodes", "").split(",") if n], recover=getattr(ns, "recover", False),
-                   take_over=getattr(ns, "take_over", False), off=getattr(ns, "off", False))
-        return code
-    finally:
-        close_bounded(op, code)
+    return run_bounded(op, lambda: run(
+        op, command, ns.wait, now=getattr(ns, "now", False), source=getattr(ns, "source", None),
+        nodes=[n for n in getattr(ns, "nodes", "").split(",") if n], recover=getattr(ns, "recover", False),
+        take_over=getattr(ns, "take_over", False), off=getattr(ns, "off", False)))
 
 
 def run(op: Operator, command: str, wait_s: float, out: Any = sys.stdout, now: bool = False,

@@ -25,7 +25,8 @@ from typing import Any
 
 import yaml
 
-from .operate import Operator, close_bounded
+from .cli_exit import run_bounded
+from .operate import Operator
 
 ACTIONS = ("list", "get", "set", "describe")
 # rcl_interfaces/ParameterType
@@ -205,15 +206,10 @@ def main(argv: Sequence[str] | None = None, out: Any = sys.stdout, err: Any = sy
         print(f"uwarm param: --wait must be > 0, got {ns.wait}", file=err)
         return 2
     op = Operator("uwarm_param")
-    code = 1  # an exception's
-    try:
-        cmd = ParamCommand(op, ns.node, ns.wait, out, err)
-        actions = {"list": cmd.list, "set": lambda: cmd.set(ns.key, ns.value), "get": lambda: cmd.get(ns.key),
-                   "describe": lambda: cmd.describe(ns.key)}
-        code = actions[ns.action]()
-        return code
-    finally:
-        close_bounded(op, code)
+    cmd = ParamCommand(op, ns.node, ns.wait, out, err)
+    actions = {"list": cmd.list, "set": lambda: cmd.set(ns.key, ns.value), "get": lambda: cmd.get(ns.key),
+               "describe": lambda: cmd.describe(ns.key)}
+    return run_bounded(op, actions[ns.action])
 
 
 if __name__ == "__main__":

@@ -72,7 +72,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ns = parser.parse_args(argv)
     from uwarm_core.engagement import DISARM_SERVICE
 
-    from .operate import Operator, close_bounded
+    from .cli_exit import close_bounded
+    from .operate import Operator
 
     op = Operator("uwarm_stopper")
     code = 1  # an exception's
