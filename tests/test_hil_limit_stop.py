@@ -16,6 +16,8 @@ from test_hil import _launch_cmd, _messages, _stamp, _workspace, armed_spans
 
 LIMIT = 1.4  # rad: joint 1's position_max for the run; Eq. 17 takes q1 to pi/2 from hil_test's 1.19
 OVERSHOOT = 0.02  # rad: the held arm's sag past where the drives took it (their loop's stiffness)
+LAUNCH_S = 14.0  # s of graph: start-up and engagement (up to ~8 s on a loaded CI machine), the stop ~1.5 s after
+# the arming, then more than 2 s held
 
 
 @pytest.mark.timeout(150)
@@ -24,7 +26,8 @@ def test_hil_the_driver_stops_the_arm_before_a_position_limit_and_holds_it(ros_w
                                                                            transport):
     _, env = _workspace(tmp_path)
     run_dir = tmp_path / f"limit-stop-{transport}"
-    cmd = [*_launch_cmd(transport, run_dir, duration=20.0), "--set", f"driver_node.limits.position_max=[{LIMIT}, 2.4]"]
+    cmd = [*_launch_cmd(transport, run_dir, duration=LAUNCH_S),
+           "--set", f"driver_node.limits.position_max=[{LIMIT}, 2.4]"]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=130, env={**env, **RT_ENV})
     assert out.returncode == 0 and "engaged: plant armed, reference started" in out.stdout, out.stdout[-4000:]
     said = [ln for ln in out.stdout.splitlines() if "holding: position limit: joint1 at" in ln]
