@@ -349,7 +349,7 @@ def test_a_runaway_controller_is_held_inside_the_limits_by_the_predictive_stop(p
     top = lim.position_max[0]
     if predictive:
         assert stopped is not None and eng.holding
-        assert q1_max < top + 0.15, q1_max  # fresh: inside; a period stale at 9600 bps: 0.14 rad past
+        assert q1_max < top, q1_max  # inside: 1.91 rad fresh, 1.97 rad on a state a period old at 9600 bps
     else:
         assert stopped is None and q1_max > top + 1.0, q1_max  # the outward-torque cut alone: coasting
 
