@@ -38,22 +38,22 @@ class LoopLaws:
         except ConfigError:
             return None
 
-    def _fallback_holds(self, params: Mapping[str, Any]) -> tuple[Controller, bool]:
+    def _fallback(self, params: Mapping[str, Any]) -> tuple[Controller, float, bool]:
+        """The fallback law of ``params``, the delay it must hold from none up, and whether it does."""
         law = self.make("adrc", fallback_params(params))
         need = fallback_must_hold_s(params, self.dt)
-        return law, holds(law, np.arange(0.0, need + 0.5 * DELAY_STEP_S, DELAY_STEP_S))
+        return law, need, holds(law, np.arange(0.0, need + 0.5 * DELAY_STEP_S, DELAY_STEP_S))
 
     def fallback(self, params: Mapping[str, Any]) -> Controller:
         """The guard's fallback: the linear ADRC with the fallback bandwidths, refused (a ConfigError
         names its keys) if invalid or if its linear loop does not hold every delay from none up to
         ``guard.fallback_must_hold_s``: a safety net must hold where the running gains may not."""
-        keys = ", ".join((*FALLBACK_GAIN_KEYS, "guard.fallback.command_delay_s"))
+        keys = ", ".join(k for k in GUARD.names if k.startswith("guard.fallback."))
         try:
-            law, ok = self._fallback_holds(params)
+            law, need, ok = self._fallback(params)
         except ConfigError as exc:
             raise ConfigError(f"the guard's fallback ({keys}): {exc}") from exc
         if not ok:
-            need = fallback_must_hold_s(params, self.dt)
             got = summary(controller_margins(law, 0.0))
             held = f"{got['delay_range_ms'][0]:g}-{got['delay_range_ms'][1]:g} ms" if got["stable"] else "none"
             raise ConfigError(f"the guard's fallback ({keys}) must hold every command delay of 0-{1e3 * need:g} ms "
@@ -62,14 +62,16 @@ class LoopLaws:
         return law
 
     def fallback_for_delay(self, params: Mapping[str, Any]) -> dict[str, list[float]]:
-        """The fallback bandwidths (``guard.fallback.*`` keys) for the loop's delay: the configured ones
-        if they hold it (``fallback``'s rule), else both scaled down together, 5 % at a time, to the first
-        that does (a longer delay is held by a slower law). A ConfigError if none down to a tenth does."""
+        """The fallback bandwidths (``guard.fallback.*`` keys) the loop's delay needs: none ({}) if the
+        configured ones hold it (``fallback``'s rule), else both scaled down together, 5 % at a time, to the
+        first that does (a longer delay is held by a slower law). A ConfigError if none down to a tenth does."""
+        if self._fallback(params)[2]:
+            return {}
         base = {k: [float(x) for x in GUARD[k].read(params)] for k in FALLBACK_GAIN_KEYS}
-        for step in range(19):
+        for step in range(1, 19):
             scale = 1.0 - 0.05 * step
             gains = {k: [round(scale * x, 3) for x in v] for k, v in base.items()}
-            if self._fallback_holds({**params, **gains})[1]:
+            if self._fallback({**params, **gains})[2]:
                 return gains
         raise ConfigError(f"no fallback down to a tenth of {base} holds 0-"
                           f"{1e3 * fallback_must_hold_s(params, self.dt):g} ms")

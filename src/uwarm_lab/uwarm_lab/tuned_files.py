@@ -104,15 +104,13 @@ def commissioned_fallback(record: Mapping[str, Any], cfg: Path) -> dict[str, lis
     """The guard's fallback bandwidths a commissioned delay's overlay must carry ({}: the default set
     holds its delay plus a period, ``LoopLaws.fallback``'s rule; else the default scaled down to hold)."""
     from uwarm_control.controllers import controller_params
-    from uwarm_control.guard import FALLBACK_GAIN_KEYS, GUARD
     from uwarm_control.loop_laws import LoopLaws
     from uwarm_core.config import control_rate_hz, period_s
     from uwarm_core.identified import nominal_model
 
     params = controller_params(Path(cfg), None, {**record.get("model", {}).get("keys", {}), **record["fixed"],
                                                  **record["gains"], COMMAND_DELAY.name: record["delay_known_s"]})
-    gains = LoopLaws(nominal_model(params), period_s(control_rate_hz(params))).fallback_for_delay(params)
-    return {} if all(gains[k] == list(GUARD[k].read(params)) for k in FALLBACK_GAIN_KEYS) else gains
+    return LoopLaws(nominal_model(params), period_s(control_rate_hz(params))).fallback_for_delay(params)
 
 
 def overlay_text(record: Mapping[str, Any], command: str, fallback: Mapping[str, Any] | None = None) -> str:
