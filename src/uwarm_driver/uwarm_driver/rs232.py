@@ -75,12 +75,6 @@ def crc16(data: bytes | bytearray | memoryview) -> int:
     return binascii.crc_hqx(data, 0xFFFF)
 
 
-def answer_time(baud: int) -> float:
-    """Seconds the line takes from a command frame's writing to the box's answer being in, when the box
-    answers at once: both frames' wire time (45.8 ms at 9600 bps, 11.5 ms at 38400)."""
-    return wire_time(FEEDBACK_FRAME_BYTES, baud) + wire_time(COMMAND_FRAME_BYTES, baud)
-
-
 @dataclass(frozen=True)
 class Command:
     torque_permille: tuple[int, ...]
@@ -292,6 +286,12 @@ def wire_time(n_bytes: int, baud: int) -> float:
     """Seconds ``n_bytes`` take on the line at ``baud``, 8N1, back to back: from the first start bit to
     the last stop bit (a 12-byte command frame at 9600 bps: 12.5 ms; a 32-byte feedback frame: 33.3 ms)."""
     return n_bytes * bits_per_byte() / baud
+
+
+def answer_time(baud: int) -> float:
+    """Seconds from writing a command frame to the box's answer being in, when the box answers at once:
+    both frames' wire time (45.8 ms at 9600 bps, 11.5 ms at 38400)."""
+    return wire_time(COMMAND_FRAME_BYTES, baud) + wire_time(FEEDBACK_FRAME_BYTES, baud)
 
 
 @dataclass(frozen=True)

@@ -72,12 +72,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ns = parser.parse_args(argv)
     from uwarm_core.engagement import DISARM_SERVICE
 
-    from .cli_exit import close_bounded
+    from .cli_exit import run_bounded
     from .operate import Operator
 
     op = Operator("uwarm_stopper")
-    code = 1  # an exception's
-    try:
+
+    def stop() -> int:
         op.trigger_client(DISARM_SERVICE)  # matched while the graph runs, not at the stop
         if ns.now:
             op.spin_until(lambda: op.engagement is not None, ns.wait)
@@ -87,11 +87,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             op.spin_until(asked.is_set, float("inf"))
         said = disarm_if_armed(op, ns.wait)
         print(RESULT_PREFIX + json.dumps(said), flush=True)
-        code = 0
-    finally:
-        close_bounded(op, code)
-    return code
+        return 0
 
+    return run_bounded(op, stop)
 
 if __name__ == "__main__":
     sys.exit(main())
