@@ -891,3 +891,42 @@ def test_adrc_holds_one_period_of_delay_known_to_5_ms(model_ms: float) -> None:
                        sim_overrides={"sensors.enabled": True, "actuators.command_delay_s": 0.05})
     assert classify(run, limit)[0] is None
     assert np.all(run.rmse() < [0.08, 0.12]), run.rmse()
+
+
+def test_a_report_of_the_torque_in_effect_corrects_the_command_the_delay_says_it_is() -> None:
+    """With whole periods of delay modelled (96 ms at 20 Hz: one), the ESO takes the plant's report as the input
+    issued that many periods before the last, and leaves the last one's entry alone."""
+    eso = LinearEso([10.0, 10.0], 0.05, 0.096)
+    assert eso.lag == 1
+    eso.reset([0.0, 0.0])
+    eso.step([0.0, 0.0], [1.0, 2.0], in_effect=[0.5, 0.25])
+    assert eso.history[0] == [1.0, 2.0] and eso.history[1] == [0.5, 0.25]
+
+
+def test_adrc_commissioned_for_96_ms_holds_with_a_drives_quantized_torque_report(monkeypatch) -> None:
+    """RS232 at 9600 bps through adrc_node: 96 ms from sample to torque (uwarm_driver.cycle_timing), the drives
+    reporting their torque in per-mille of rated (uwarm_driver.units), never equal to a command. The ESO once
+    matched a lagging report by equality, so it took every quantized report for the last period's input, a
+    period early: 0.76 rad of limit cycle in the lockstep sim, the arm driven to its limit in HIL. Matched by the
+    modelled delay, the loop tracks as with an exact report (measured 0.037 / 0.034 rad either way)."""
+    import yaml
+    from uwarm_core.config import load_params
+    from uwarm_lab.offline import run_scenario
+    from uwarm_lab.overrides import model_overrides
+    from uwarm_lab.robustness import classify
+    from uwarm_sim.plant import Plant
+
+    from uwarm_driver import units
+
+    rated = yaml.safe_load((CONFIG / "driver.yaml").read_text())["/**"]["ros__parameters"]["rated_torque"]
+    exact = Plant.applied_torque.fget
+    quantized = property(lambda plant: np.array([units.permille_to_nm(units.nm_to_permille(t, r), r)
+                                                 for t, r in zip(exact(plant).tolist(), rated, strict=True)]))
+    overlay = model_overrides(CONFIG / "commissioned" / "adrc_96ms.yaml")
+    sim = {"actuators.command_delay_s": 0.096}
+    reference = run_scenario(CONFIG, "paper_nominal", overlay, sim_overrides=sim).rmse()
+    monkeypatch.setattr(Plant, "applied_torque", quantized)
+    run = run_scenario(CONFIG, "paper_nominal", overlay, sim_overrides=sim)
+    assert classify(run, load_params(CONFIG / "arm.yaml", "sim_node")["arm.torque_limit"])[0] is None
+    np.testing.assert_allclose(run.rmse(), reference, rtol=0.05)
+    assert np.all(run.rmse() < 0.06), run.rmse()

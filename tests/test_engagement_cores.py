@@ -114,6 +114,7 @@ def test_observer_fed_the_applied_torque_does_not_wind_up_under_a_stricter_drive
     """A drive clamping harder than the controller knows (driver.yaml limits.torque, stricter while
     commissioning): fed the torque the plant reports, the observer's total disturbance stays the
     plant's; fed its own command, it absorbs the clamped part (winds up)."""
+    from uwarm_control.adrc import REPORT_TOLERANCE
     from uwarm_control.controllers import controller_params, make_controller
     from uwarm_control.reference_sources import make_analytic
     from uwarm_sim.plant import make_plant
@@ -131,8 +132,10 @@ def test_observer_fed_the_applied_torque_does_not_wind_up_under_a_stricter_drive
             q, dq = plant.measure()
             applied = plant.applied_torque.copy()
             tau = ctrl.update(q, dq, *ref.sample(0.05 * k), applied=applied if fed else None)
-            if fed and k:  # what it took as applied, published on /adrc/state as tau_applied
-                np.testing.assert_array_equal(ctrl.internals.tau_applied, applied)
+            if fed and k:  # what it took as applied, published on /adrc/state as tau_applied (a report within
+                # REPORT_TOLERANCE of the command is the command: a drive's quantized report of it)
+                np.testing.assert_allclose(ctrl.internals.tau_applied, applied, rtol=0,
+                                           atol=REPORT_TOLERANCE * float(np.max(ctrl.torque_limit)))
             gap.append(np.abs(ctrl.internals.z3 - plant.total_disturbance))
             plant.step(np.clip(tau, -drive, drive), 0.05)
         errors[fed] = np.sqrt(np.mean(np.array(gap[40:]) ** 2, axis=0))

@@ -58,6 +58,16 @@ from .eso import Eso, LinearEso, linear_gains
 from .nonlinear import fhan
 from .td import Td
 
+# Of the torque limit: how far a plant's torque report may be from a command it applied. A drive reports in
+# per-mille of its rated torque (uwarm_driver.units): within half a step, 3.4 / 2.1 mN m at the rig's; this is
+# 28 / 11 mN m. A stricter drive's clip is larger.
+REPORT_TOLERANCE = 1e-3
+
+
+def _within(a: list[float], b: list[float], tol: list[float]) -> bool:
+    """Each |a_j - b_j| <= tol_j (on floats: once a period in every sweep's run)."""
+    return all(abs(x - y) <= t for x, y, t in zip(a, b, tol, strict=True))
+
 
 @dataclass
 class AdrcInternals:
@@ -126,6 +136,7 @@ class Adrc(Controller):
         self._U_applied = np.zeros(n)
         self._tau_fed = np.zeros(n)  # the torque behind _U_applied (published as tau_applied)
         self._fresh = False  # observer initialized at this sample: skip its first step
+        self._report_tol = (REPORT_TOLERANCE * self.torque_limit).tolist()  # N m, per joint
         self._reset(np.zeros(n))  # state allocated; update() still needs reset(q0) from where the arm is
 
     @classmethod
@@ -147,6 +158,8 @@ class Adrc(Controller):
         self._tau_fed = np.zeros(self.n)
         self._ff = np.zeros(self.n)
         self._sent: list[np.ndarray] = []  # the commands before the last, newest first (a lagging report)
+        self._issued: list[tuple[np.ndarray, np.ndarray]] = []  # rho M(q) and feedforward of each command, newest first
+        self._in_effect: np.ndarray | None = None  # the report's input, for the ESO's next step (a modelled lag)
         self._M: np.ndarray | None = None  # rho M(q) of the last command computed
         self._fresh = False
         self.internals = AdrcInternals.zeros(self.n)
@@ -171,6 +184,8 @@ class Adrc(Controller):
         if self._fresh:
             self._fresh = False
             z1, z2, z3 = self.eso.z1, self.eso.z2, self.eso.z3
+        elif (in_effect := self._take_in_effect()) is not None:
+            z1, z2, z3 = self.eso.step(q, self._U_applied, in_effect)  # type: ignore[call-arg]  (linear: a lag)
         else:
             z1, z2, z3 = self.eso.step(q, self._U_applied)
         v1, v2, ff = self._reference(qd, dqd, ddqd)
@@ -220,6 +235,7 @@ class Adrc(Controller):
         U_applied = np.linalg.solve(self._M, tau_sat - self._ff) if (tau_sat != tau).any() else s.U
         if self._M is not None:  # read by _plant_applied
             self._sent = [self._tau.copy(), *self._sent][: self.eso_lag + 2]  # self._tau: the command before
+            self._issued = [(self._M, self._ff), *self._issued][: self.eso_lag + 1]
         self._U_applied = U_applied
         self._tau_fed = tau_sat.copy()
         s.tau, s.U_applied = tau_sat, U_applied
@@ -230,24 +246,44 @@ class Adrc(Controller):
         return getattr(self.eso, "lag", 0)
 
     def _plant_applied(self, tau: np.ndarray) -> None:
-        # The period's input is what the plant applied, not what was asked: same M and the same
-        # feedforward as that command. Before this controller's first command since a reset there
-        # is nothing of its own to correct. A report equal to an older command is the plant's torque
-        # in effect lagging behind (a delay of a period or more, modelled or not): no news of the last.
-        # Zero is always news: a plant that applies nothing (holding, before the arming takes) reports
-        # it, and an old command of exactly zero (the first, from rest) must not hide that.
-        # (a == b).all(), not np.array_equal: the same answer on two (n,) arrays, at a fraction of its cost
-        if self._M is None or (tau == self.internals.tau).all():
+        # The period's input is what the plant applied, not what was asked. Before this controller's first
+        # command since a reset there is nothing of its own to correct. A report that is one of the last
+        # commands (the last, or an older one: the torque in effect lagging behind, by a delay of a period
+        # or more, modelled or not) says the plant applied it as recorded: no news. Matched within
+        # REPORT_TOLERANCE, as a drive reports its torque quantized, never equal to a command. Zero is
+        # always news: a plant that applies nothing (holding, before the arming takes) reports it, and an
+        # old command of zero (the first, from rest) must not hide that.
+        if self._M is None:
             return
-        if tau.any() and any((tau == old).all() for old in self._sent):
+        got, tol = tau.tolist(), self._report_tol
+        if _within(got, self.internals.tau.tolist(), tol) or (
+                any(got) and any(_within(got, old.tolist(), tol) for old in self._sent)):
             return
-        self._U_applied = np.linalg.solve(self._M, tau - self._ff)
+        # Something else was applied (a stricter drive's clip): the torque in effect at the sample, which
+        # by the modelled delay is the command issued lag periods before the last (with that command's M
+        # and feedforward), in the observer's input history.
+        lag = self.eso_lag
+        if lag == 0:
+            self._U_applied = np.linalg.solve(self._M, tau - self._ff)
+        elif len(self._issued) > lag:
+            M, ff = self._issued[lag]
+            self._in_effect = np.linalg.solve(M, tau - ff)
+        else:
+            return
         self._tau_fed = tau.copy()
+
+    def _take_in_effect(self) -> np.ndarray | None:
+        """The plant's report for the ESO's next step (``_plant_applied``), once."""
+        in_effect, self._in_effect = self._in_effect, None
+        return in_effect
 
     def _hold(self) -> None:
         # A refused sample: the plant still gets the held torque over this period, so the
         # observer follows it open loop (prediction without correction) instead of freezing.
-        self.eso.predict(self._U_applied)
+        if (in_effect := self._take_in_effect()) is not None:
+            self.eso.predict(self._U_applied, in_effect)  # type: ignore[call-arg]  (linear: a lag)
+        else:
+            self.eso.predict(self._U_applied)
 
     def reset_bumpless(self, q: Any, dq: Any, tau_prev: Any, qd: Any, dqd: Any, ddqd: Any) -> None:
         """Take over from a controller whose last command was ``tau_prev``, without a jump.

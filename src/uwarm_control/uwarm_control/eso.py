@@ -307,25 +307,29 @@ class LinearEso:
         u = np.broadcast_to(np.asarray(held, dtype=float), shape).tolist()
         self.history = [list(u) for _ in range(self.lag + 2)]
 
-    def _predict(self, U: ArrayLike) -> FloatArray:
+    def _predict(self, U: ArrayLike, in_effect: ArrayLike | None = None) -> FloatArray:
         """The prior ``Phi z + G0 u_new + G1 u_old`` (order, n)."""
         u = np.asarray(U, dtype=float)
         if u.shape != self.omega_o.shape:
             u = np.broadcast_to(u, self.omega_o.shape)
         self.history = [u.tolist(), *self.history[:-1]]
+        if in_effect is not None:
+            self.history[self.lag] = np.broadcast_to(np.asarray(in_effect, dtype=float), self.omega_o.shape).tolist()
         new, old = self.history[self.lag], self.history[self.lag + 1]
         return self._phi @ self.z + self._g0 * new + self._g1 * old
 
-    def step(self, q: ArrayLike, U: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+    def step(self, q: ArrayLike, U: ArrayLike, in_effect: ArrayLike | None = None
+             ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Take U as the input issued at the last sample, predict over the period, correct with q;
-        returns ``(z1, z2, z3)``."""
-        prior = self._predict(U)
+        returns ``(z1, z2, z3)``. ``in_effect``: the input the plant reports in effect at this sample, the
+        one issued ``lag + 1`` periods before it (the delay's whole periods): it replaces that one's entry."""
+        prior = self._predict(U, in_effect)
         self.z = prior + self._lc * (np.asarray(q, dtype=float) - prior[0])
         return self.z1, self.z2, self.z3
 
-    def predict(self, U: ArrayLike) -> None:
+    def predict(self, U: ArrayLike, in_effect: ArrayLike | None = None) -> None:
         """Open-loop step (a refused sample): the prediction without correction."""
-        self.z = self._predict(U)
+        self.z = self._predict(U, in_effect)
 
     def ahead(self, z2: ArrayLike | None = None) -> tuple[FloatArray, FloatArray, FloatArray]:
         """``(q, q', f)`` predicted ``delay`` after the last sample, from the estimate (its velocity
