@@ -47,7 +47,6 @@ CASES: dict[str, tuple[str, dict[str, Any]]] = {
     "canopen": ("canopen", {}),                                    # canopen.virtual_latency_s, 1 ms each way
     "canopen-10ms": ("canopen", {"canopen.virtual_latency_s": 0.010}),  # 20 ms sample to torque
 }
-WAIT_FRACTION = 0.5  # driver_node waits this fraction of a period for the box's answer (driver_node.tick)
 
 
 def _set(doc: dict[str, Any], dotted: str, value: Any) -> None:
@@ -81,6 +80,7 @@ def repeated_states(bag: Path) -> int:
 def one_case(name: str, tmp: Path, track_s: float) -> dict[str, Any]:
     from uwarm_control.reference_sources import make_analytic
     from uwarm_core.config import control_rate_hz, load_params, period_s
+    from uwarm_driver.cycle_timing import feedback_wait_s
     from uwarm_lab.offline import run_scenario
     from uwarm_sim.actuators import ACTUATORS
     from uwarm_tools.report.engagement import analyse
@@ -117,7 +117,7 @@ def one_case(name: str, tmp: Path, track_s: float) -> dict[str, Any]:
     period = period_s(control_rate_hz(p_sim))
     delay = timing.sample_to_torque_s if timing is not None else ACTUATORS["actuators.command_delay_s"].read(p_sim)
     latency_ms = _driver_latency_p50_ms(bag)
-    late = latency_ms >= WAIT_FRACTION * period * 1e3 - 0.5  # the driver's wait ran out: the answer came later
+    late = latency_ms >= feedback_wait_s(period) * 1e3 - 0.5  # the driver's wait ran out: the answer came later
     effective = delay + (period if late else 0.0)
     start = eq17.sample(0.0)[0].tolist()
 

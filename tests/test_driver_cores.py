@@ -14,6 +14,7 @@ from uwarm_core.engagement import ARMED, DISARMED, FAULT, HOLD_TIMEOUT_REASON, H
 from uwarm_core.events import Throttle
 from uwarm_driver.adoption import DRIVING, FREE, UNCONFIRMED, DriveLook, canopen_found, rs232_found
 from uwarm_driver.cia402 import statusword_of
+from uwarm_driver.cycle_timing import feedback_wait_s, late_warning, states_a_cycle_late
 from uwarm_driver.limits import CommandFilter, Limits, inside_pose, limits_from_params, outside, predicted_stop
 
 from uwarm_driver import rs232, units
@@ -536,3 +537,16 @@ def test_a_transport_that_did_not_come_up_is_a_fault_that_names_why_and_never_st
     life.deactivate()
     assert life.state == FAULT
     assert not Lifecycle(grace_s=0.0, now=0.0).in_grace  # no grace asked: none
+
+
+def test_the_papers_line_answers_after_the_cycles_wait_and_the_driver_says_so():
+    """9600 bps: both frames take 45.8 ms, past the 25 ms the cycle waits, so every state goes out a cycle late;
+    38400 bps (11.5 ms) and CAN (no wire time counted) answer within it and say nothing."""
+    period = 0.05
+    assert feedback_wait_s(period) == pytest.approx(0.025)
+    assert states_a_cycle_late(period, rs232.answer_time(9600))
+    text = late_warning("rs232", period, rs232.answer_time(9600))
+    assert text is not None and "45.8 ms" in text and "cycle late" in text and "adrc_96ms.yaml" in text
+    assert not states_a_cycle_late(period, rs232.answer_time(38400))
+    assert late_warning("rs232", period, rs232.answer_time(38400)) is None
+    assert late_warning("canopen", period, 0.0) is None

@@ -62,6 +62,7 @@ from uwarm_ros.rosutil import (
 from uwarm_msgs.msg import ActuatorStatus, JointTorqueCommand
 
 from .adoption import UNCONFIRMED, Found
+from .cycle_timing import feedback_wait_s, late_warning
 from .driver_params import DRIVER_OWN, driver_node_params
 from .hosted import HostedLoop, hosted_loop
 from .lifecycle import Lifecycle
@@ -153,6 +154,8 @@ class DriverNode(Node):
                                + (f", composed with controller '{runner.controller.name}'" if runner else "")
                                + ", disarmed: call /plant/arm to apply torque"
                                f" (gc {self.rt.applied['gc']}, {self.rt.applied['sched']})")
+        if (late := late_warning(self.transport.name, self.period, self.transport.answer_s)) is not None:
+            self.get_logger().warning(late)
         self.control.start()
 
     def _locked(self, callback: Any) -> Any:
@@ -292,7 +295,7 @@ class DriverNode(Node):
                 self.get_logger().warning(text)
         if self.life.up:
             self.transport.cycle(res.torque, enable=self.engagement.armed, hold=self.engagement.holding)
-            self.transport.await_feedback(0.5 * self.period)
+            self.transport.await_feedback(feedback_wait_s(self.period))
             received = time.perf_counter()
             self.adopt()  # before the state goes out: an arming needs one, and must find the hold adopted
             readings, fresh = self.transport.readings(), self.transport.has_feedback
