@@ -41,10 +41,14 @@ START = (1.19, 0.24)  # rad: hil_test's start, 0.05 / 0.03 rad from paper_nomina
 # (bench/results/hil_delay.md). At 38400 bps it is 11 ms, which the tuned ADRC holds: the tests judge
 # tracking under the modelled delay, against the lockstep sim given the same.
 HIL_BAUD = 38400
+# The paper's own line, where each state goes out a cycle late (uwarm_driver.cycle_timing): the tracking test runs
+# it with the ADRC commissioned for that loop's delay, the link's 46 ms plus a period.
+PAPER_BAUD = 9600
+CYCLE_LATE_OVERLAY = "config/commissioned/adrc_96ms.yaml"
 
 
-def _workspace(tmp_path: Path) -> tuple[Path, dict[str, str]]:
-    """A copied config/ with a short paper_nominal, the box's line at HIL_BAUD. (Each graph's pty link and CAN bus
+def _workspace(tmp_path: Path, baud: int = HIL_BAUD) -> tuple[Path, dict[str, str]]:
+    """A copied config/ with a short paper_nominal, the box's line at ``baud``. (Each graph's pty link and CAN bus
     are its own: the hil profiles derive them from the test's ROS domain.)"""
     root = tmp_path / "ws"
     shutil.copytree(ROOT / "config", root / "config")
@@ -54,7 +58,7 @@ def _workspace(tmp_path: Path) -> tuple[Path, dict[str, str]]:
     scen["sim_node"]["ros__parameters"]["initial_position"] = list(START)
     (root / "config" / "scenarios" / f"{SCENARIO}.yaml").write_text(yaml.safe_dump(scen))
     driver = yaml.safe_load((root / "config" / "driver.yaml").read_text())
-    driver["/**"]["ros__parameters"]["rs232"]["baudrate"] = HIL_BAUD
+    driver["/**"]["ros__parameters"]["rs232"]["baudrate"] = baud
     (root / "config" / "driver.yaml").write_text(yaml.safe_dump(driver))
     return root, {**os.environ, "UWARM_ROOT": str(root)}
 
@@ -94,24 +98,45 @@ def link_timing_of(root: Path, transport: str) -> Any:
     return timing
 
 
-def _launch_cmd(transport: str, run_dir: Path, profile: str = "hil", duration: float | None = LAUNCH_S) -> list[str]:
+def _launch_cmd(transport: str, run_dir: Path, profile: str = "hil", duration: float | None = LAUNCH_S,
+                model: str | None = None) -> list[str]:
     cmd = [sys.executable, "-m", "uwarm_tools.cli", "launch", profile, "--engage", "--arg", f"transport={transport}",
            "--arg", f"scenario={SCENARIO}", "--arg", f"run={run_dir.name}", "--arg", f"run_dir={run_dir}"]
-    return cmd + (["--duration", str(duration)] if duration is not None else [])
+    return cmd + (["--arg", f"model={model}"] if model else []) + (["--duration", str(duration)] if duration is not None
+                                                                     else [])
+
+
+def loop_delay_s(root: Path, transport: str, timing: Any) -> float:
+    """From a state's sampling to its torque as driver_node closes the loop over the workspace's link: the link's,
+    plus a period when the box's answer comes after the cycle's wait (uwarm_driver.cycle_timing)."""
+    from uwarm_core.config import control_rate_hz, load_params, period_s
+    from uwarm_driver.cycle_timing import states_a_cycle_late
+
+    from uwarm_driver import rs232
+
+    cfg = root / "config"
+    period = period_s(control_rate_hz(load_params(cfg / "arm.yaml", "driver_node")))
+    baud = int(load_params(cfg / "driver.yaml", "driver_node")["rs232.baudrate"])
+    late = transport == "rs232" and states_a_cycle_late(period, rs232.answer_time(baud))
+    return timing.sample_to_torque_s + (period if late else 0.0)
 
 
 @pytest.mark.timeout(150)
-@pytest.mark.parametrize(("profile", "transport"), [("hil", "rs232"), ("hil", "canopen"), ("hil_composed", "canopen")])
-def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, profile, transport):
-    root, env = _workspace(tmp_path)
+@pytest.mark.parametrize(("profile", "transport", "baud"), [("hil", "rs232", PAPER_BAUD), ("hil", "canopen", HIL_BAUD),
+                                                            ("hil_composed", "canopen", HIL_BAUD)])
+def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, profile, transport, baud):
+    """At the paper's 9600 bps over RS232, with the ADRC commissioned for the loop that line gives; over CANopen with
+    the default gains."""
+    root, env = _workspace(tmp_path, baud)
+    overlay = str(root / CYCLE_LATE_OVERLAY) if baud == PAPER_BAUD else None
     # The rig's real-time options (bench/loop_timing.py "tuned": gc idle, SCHED_FIFO where
     # permitted, else ignored): a wall-clock loop judged against the lockstep sim must not be
     # judged on what else the shared CI machine happens to run.
     env = {**env, **RT_ENV}
     run_dir = tmp_path / f"{profile}-{transport}"
     if transport == "rs232":
-        out = subprocess.run(_launch_cmd(transport, run_dir, profile), capture_output=True, text=True, timeout=130,
-                             env=env)
+        out = subprocess.run(_launch_cmd(transport, run_dir, profile, model=overlay), capture_output=True, text=True,
+                             timeout=130, env=env)
         assert "engaged: plant armed, reference started" in out.stdout, out.stdout[-4000:]
     else:
         out = _by_hand(transport, run_dir, env, profile)
@@ -164,11 +189,21 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, prof
 
     from uwarm_driver import rs232
 
+    # At 9600 bps the answer comes after the cycle's wait: the driver says so at start-up, publishes each state
+    # with the next cycle (its latency is then the wait), and the loop's delay is the link's plus a period, which
+    # the commissioned overlay was tuned for and the lockstep sim is given.
+    delay = loop_delay_s(root, transport, timing)
+    late = delay > timing.sample_to_torque_s
+    assert ("every state goes out a cycle late" in out.stdout) is late, out.stdout[-4000:]
+    assert late is (overlay is not None)
     p50 = [float(v["latency_p50_ms"]) for v in node_diagnostics(bag, "driver_node") if "latency_p50_ms" in v]
     wire_ms = timing.wire_s(rs232.COMMAND_FRAME_BYTES + rs232.FEEDBACK_FRAME_BYTES) * 1e3
-    assert p50 and p50[-1] >= wire_ms, (p50[-3:], wire_ms)  # canopen: no wire, 0 ms
+    from uwarm_driver.cycle_timing import feedback_wait_s
 
-    rmse_sim = lone_sim_rmse(root, window, timing)
+    # late: the wait ran out (its length is the loop's extra period's share); canopen: no wire, 0 ms
+    least_ms = 1e3 * feedback_wait_s(delay - timing.sample_to_torque_s) - 0.5 if late else wire_ms
+    assert p50 and p50[-1] >= least_ms, (p50[-3:], least_ms)
+    rmse_sim = lone_sim_rmse(root, window, timing, delay, overlay)
     for j, joint in enumerate(("joint1", "joint2")):
         if rmse_hil[j] > band_of(rmse_sim)[j]:  # say where and what the graph logged
             e = np.abs(err[:, j])
@@ -178,10 +213,11 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, prof
             pytest.fail(f"{transport} {joint}: RMSE {rmse_hil[j]:.5f} > 1.2 x {rmse_sim[j]:.5f} + 1 count (trajectory "
                         f"from {t0:.3f} s, first command {run.command_t[0]:.2f} s); largest errors {worst}\n"
                         + "\n".join(events))
-        assert rmse_hil[j] < 0.02  # and it is tracking (zero torque lets the arm fall by radians)
+        # and it is tracking (zero torque lets the arm fall by radians; at 96 ms the law is slower, ~0.04 rad)
+        assert rmse_hil[j] < (0.08 if late else 0.02)
     print(f"\n{profile} {transport}: Eq. 17 from {t0:.3f} s, controller from {run.command_t[0]:.2f} s, "
           f"window {window:.2f} s; "
-          f"RMSE hil {rmse_hil.tolist()}, sim {rmse_sim.tolist()} ({timing.describe()})")
+          f"RMSE hil {rmse_hil.tolist()}, sim {rmse_sim.tolist()} ({timing.describe()}; loop {delay * 1e3:.0f} ms)")
 
 
 def eq17_of(root: Path) -> Any:
@@ -212,15 +248,19 @@ def armed_until_s(run: Any) -> float | None:
     return None if not armed or armed[-1][1] is None else (armed[-1][1] - run.t0_ns) / 1e9
 
 
-def lone_sim_rmse(root: Path, window_s: float, timing: Any) -> np.ndarray:
+def lone_sim_rmse(root: Path, window_s: float, timing: Any, delay_s: float | None = None,
+                  overlay: str | None = None) -> np.ndarray:
     """The pure-sim run of the same scenario (offline: the lockstep graph's loop) over the same stretch of
     Eq. 17 from its t = 0, started as the HIL run starts it (the approach ends at rest on the trajectory's
-    first point), given the link's delay from sample to torque: the RMSE per joint a HIL run is judged against."""
+    first point), given the loop's delay from sample to torque (default: the link's) and the controller's
+    ``overlay`` (the launch's ``model``): the RMSE per joint a HIL run is judged against."""
     from uwarm_lab.offline import run_scenario
+    from uwarm_lab.overrides import model_overrides
 
     first = [float(x) for x in eq17_of(root).sample(0.0)[0]]
-    sim = run_scenario(root / "config", SCENARIO, sim_overrides={
-        "duration_s": window_s, "actuators.command_delay_s": round(timing.sample_to_torque_s, 6),
+    delay = timing.sample_to_torque_s if delay_s is None else delay_s
+    sim = run_scenario(root / "config", SCENARIO, model_overrides(Path(overlay)) if overlay else None, sim_overrides={
+        "duration_s": window_s, "actuators.command_delay_s": round(delay, 6),
         "initial_position": first, "initial_velocity": [0.0, 0.0]})
     return sim.rmse()
 
