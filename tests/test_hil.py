@@ -429,9 +429,12 @@ DRIVE_LIMIT = (8.0, 3.0)  # N m: below what Eq. 17's approach and swing ask at t
 def test_a_stricter_drive_is_what_the_observer_is_fed(ros_workspace, domain, tmp_path):
     """`uwarm launch hil --set driver_node.limits.torque=[8,3]`, stricter than the arm's (as while
     commissioning): the driver clips, reports the clipped torque in /joint_states' effort, and
-    adrc_node's observer is fed exactly that (/adrc/state tau_applied), not its own larger command, so
+    adrc_node's observer is fed that (/adrc/state tau_applied), not its own larger command, so
     it does not wind up (the observer's side: tests/test_engagement_cores.py). The bag's run config
     has the limit set."""
+    from uwarm_control.adrc import REPORT_TOLERANCE
+    from uwarm_core.config import load_params
+
     _, env = _workspace(tmp_path)
     run_dir = tmp_path / "strict"
     cmd = [*_launch_cmd("rs232", run_dir, duration=20.0), "--set", "driver_node.limits.torque=[8,3]"]
@@ -451,8 +454,12 @@ def test_a_stricter_drive_is_what_the_observer_is_fed(ros_workspace, domain, tmp
     fed = np.array([m.tau_applied for m in states])
     reported = np.array([effort[_stamp(m)] for m in states])
     assert np.any(np.abs(asked) > limit + 0.1), np.abs(asked).max(axis=0)  # the drive did clip
-    np.testing.assert_array_equal(fed, reported)  # the observer took the plant's report, every period
-    assert np.all(np.abs(fed) <= limit + 1e-9), np.abs(fed).max(axis=0)
+    # The observer took the plant's report every period, to within the report's resolution (a report within
+    # REPORT_TOLERANCE of a command is that command, quantized): never its own command where the drive clipped
+    # it by 0.1 N m or more.
+    tol = REPORT_TOLERANCE * np.array(load_params(ROOT / "config" / "arm.yaml", "adrc_node")["arm.torque_limit"])
+    assert np.all(np.abs(fed - reported) <= tol + 1e-12), np.abs(fed - reported).max(axis=0)
+    assert np.all(np.abs(fed) <= limit + tol), np.abs(fed).max(axis=0)
 
 
 @pytest.mark.timeout(150)
