@@ -550,3 +550,13 @@ def test_the_papers_line_answers_after_the_cycles_wait_and_the_driver_says_so():
     assert not states_a_cycle_late(period, rs232.answer_time(38400))
     assert late_warning("rs232", period, rs232.answer_time(38400)) is None
     assert late_warning("canopen", period, 0.0) is None
+
+
+def test_uwarm_status_says_a_late_link_in_one_line():
+    from uwarm_tools.status import link_line
+
+    text = late_warning("rs232", 0.05, rs232.answer_time(9600))
+    seen = {"driver_node": {"values": {"link": text}}, "adrc_node": {"values": {}}}
+    assert link_line(seen) == f"LINK (driver_node): {text}"
+    assert link_line({"driver_node": {"values": {"link": "answers within the cycle"}}}) is None
+    assert link_line({"sim_node": {"values": {}}}) is None

@@ -196,6 +196,8 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, prof
     late = delay > timing.sample_to_torque_s
     assert ("every state goes out a cycle late" in out.stdout) is late, out.stdout[-4000:]
     assert late is (overlay is not None)
+    said_link = [v["link"] for v in node_diagnostics(bag, "driver_node") if "link" in v]
+    assert said_link and ("cycle late" in said_link[-1]) is late, said_link[-1:]  # /diagnostics, `uwarm status`
     p50 = [float(v["latency_p50_ms"]) for v in node_diagnostics(bag, "driver_node") if "latency_p50_ms" in v]
     wire_ms = timing.wire_s(rs232.COMMAND_FRAME_BYTES + rs232.FEEDBACK_FRAME_BYTES) * 1e3
     from uwarm_driver.cycle_timing import feedback_wait_s

@@ -139,12 +139,15 @@ class DriverNode(Node):
             self.get_logger().error(f"transport start-up failed: {exc}")
         self.loop = LoopStats(self.period)  # latency: the cycle, start -> feedback published
         self.rt = apply_realtime_options(p)
+        late = late_warning(self.transport.name, self.period, self.transport.answer_s)
+        self.link_note = late or "answers within the cycle"  # /diagnostics `link`, `uwarm status`
         runner = self.composed.runner if self.composed is not None else None
         self.diag = DiagnosticsPublisher(self, self.loop, hardware_id=self.transport.name, options=self.rt.applied,
                                          extra=lambda: {"commands_refused": self.filter.refused,
                                                         "adoption": str(self.found) if self.found else
                                                         "looking" if self.life.up else "none: the transport is not up",
-                                                        **self.plant_if.values(), **self.transport.health(),
+                                                        "link": self.link_note, **self.plant_if.values(),
+                                                        **self.transport.health(),
                                                         **(runner.status() if runner is not None else {})},
                                          level=self.diagnostic_level,
                                          controller_stats=runner.stats if runner is not None else None)
@@ -154,7 +157,7 @@ class DriverNode(Node):
                                + (f", composed with controller '{runner.controller.name}'" if runner else "")
                                + ", disarmed: call /plant/arm to apply torque"
                                f" (gc {self.rt.applied['gc']}, {self.rt.applied['sched']})")
-        if (late := late_warning(self.transport.name, self.period, self.transport.answer_s)) is not None:
+        if late is not None:
             self.get_logger().warning(late)
         self.control.start()
 

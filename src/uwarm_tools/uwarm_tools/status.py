@@ -151,6 +151,15 @@ def guard_line(seen: dict[str, dict[str, Any]]) -> str | None:
     return None
 
 
+def link_line(seen: dict[str, dict[str, Any]]) -> str | None:
+    """A driver whose link answers after its cycle's wait, in one line (None: every link answers in time)."""
+    for name in sorted(seen):
+        note = seen[name]["values"].get("link")
+        if note and "cycle late" in note:
+            return f"LINK ({name}): {note}"
+    return None
+
+
 def render(seen: dict[str, dict[str, Any]]) -> str:
     rows = [("node", "level", "rate Hz", "misses", "lat p99 ms", "jit p99 ms", "message / last error")]
     for name in sorted(seen):
@@ -191,6 +200,8 @@ def main(argv: list[str] | None = None) -> int:
         if (line := writer_line(engagement, seen)) is not None:
             print(line)
         if (line := guard_line(seen)) is not None:
+            print(line)
+        if (line := link_line(seen)) is not None:
             print(line)
         print(render(seen))
     return 0
