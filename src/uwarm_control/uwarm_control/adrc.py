@@ -184,10 +184,8 @@ class Adrc(Controller):
         if self._fresh:
             self._fresh = False
             z1, z2, z3 = self.eso.z1, self.eso.z2, self.eso.z3
-        elif (in_effect := self._take_in_effect()) is not None:
-            z1, z2, z3 = self.eso.step(q, self._U_applied, in_effect)  # type: ignore[call-arg]  (linear: a lag)
         else:
-            z1, z2, z3 = self.eso.step(q, self._U_applied)
+            z1, z2, z3 = self.eso.step(q, self._U_applied, self._take_in_effect())
         v1, v2, ff = self._reference(qd, dqd, ddqd)
         # A joint without a finite measured velocity (the node passes NaN when the
         # JointState has none) falls back to the observer's estimate; counted as the baselines count it.
@@ -280,10 +278,7 @@ class Adrc(Controller):
     def _hold(self) -> None:
         # A refused sample: the plant still gets the held torque over this period, so the
         # observer follows it open loop (prediction without correction) instead of freezing.
-        if (in_effect := self._take_in_effect()) is not None:
-            self.eso.predict(self._U_applied, in_effect)  # type: ignore[call-arg]  (linear: a lag)
-        else:
-            self.eso.predict(self._U_applied)
+        self.eso.predict(self._U_applied, self._take_in_effect())
 
     def reset_bumpless(self, q: Any, dq: Any, tau_prev: Any, qd: Any, dqd: Any, ddqd: Any) -> None:
         """Take over from a controller whose last command was ``tau_prev``, without a jump.

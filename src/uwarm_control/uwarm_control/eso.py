@@ -129,8 +129,10 @@ class Eso:
         """At q0 (z2, z3). ``held``, the input in flight, is LinearEso's: Eq. 11 takes one input a period."""
         self.z1, self.z2, self.z3 = _state(self.b1.shape, q0, z2, z3)
 
-    def step(self, q: ArrayLike, U: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Integrate over one period with q and U held; returns the new ``(z1, z2, z3)``.
+    def step(self, q: ArrayLike, U: ArrayLike, in_effect: ArrayLike | None = None
+             ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Integrate over one period with q and U held; returns the new ``(z1, z2, z3)``. ``in_effect``
+        (``LinearEso.step``'s): the input the plant reports in effect; with no delay modelled, U itself.
 
         In error coordinates ``e = z1 - q`` (q constant over the period) one backward-Euler
         sub-step with frozen secant gains ``l_i = b_i k_i`` solves::
@@ -142,7 +144,7 @@ class Eso:
         whose closed form is below (determinant ``1 + h l1 + h^2 l2 + h^3 l3 > 0``).
         """
         q_l = np.asarray(q, dtype=float).tolist()
-        U_l = np.broadcast_to(np.asarray(U, dtype=float), self.b1.shape).tolist()
+        U_l = np.broadcast_to(np.asarray(U if in_effect is None else in_effect, dtype=float), self.b1.shape).tolist()
         h = self._h
         p1, p2, p3 = self._p
         z1, z2, z3 = self.z1.tolist(), self.z2.tolist(), self.z3.tolist()
@@ -165,14 +167,15 @@ class Eso:
         self.z1, self.z2, self.z3 = np.array(z1), np.array(z2), np.array(z3)
         return self.z1, self.z2, self.z3
 
-    def predict(self, U: ArrayLike) -> None:
+    def predict(self, U: ArrayLike, in_effect: ArrayLike | None = None) -> None:
         """Open-loop step over one period (no measurement): the chain z1' = z2, z2' = z3 + U.
 
         Used when a sample is refused (non-finite q): the held input still acts on the plant,
         so the estimate follows it instead of freezing. Exact for the chain with U held.
+        ``in_effect``: as ``step``'s.
         """
         h = self.dt
-        U = np.broadcast_to(np.asarray(U, dtype=float), self.b1.shape)
+        U = np.broadcast_to(np.asarray(U if in_effect is None else in_effect, dtype=float), self.b1.shape)
         acc = self.z3 + U
         self.z1 = self.z1 + h * self.z2 + 0.5 * h * h * acc
         self.z2 = self.z2 + h * acc
