@@ -57,10 +57,15 @@ def _workspace(tmp_path: Path, baud: int = HIL_BAUD) -> tuple[Path, dict[str, st
     # A start pose of its own (not driver.yaml's): the virtual arm must take the scenario's plant.
     scen["sim_node"]["ros__parameters"]["initial_position"] = list(START)
     (root / "config" / "scenarios" / f"{SCENARIO}.yaml").write_text(yaml.safe_dump(scen))
+    set_baud(root, baud)
+    return root, {**os.environ, "UWARM_ROOT": str(root)}
+
+
+def set_baud(root: Path, baud: int) -> None:
+    """The workspace's RS232 line (driver.yaml rs232.baudrate: the driver's and the virtual box's) at ``baud``."""
     driver = yaml.safe_load((root / "config" / "driver.yaml").read_text())
     driver["/**"]["ros__parameters"]["rs232"]["baudrate"] = baud
     (root / "config" / "driver.yaml").write_text(yaml.safe_dump(driver))
-    return root, {**os.environ, "UWARM_ROOT": str(root)}
 
 
 def armed_spans(bag: Path) -> list[tuple[float, float]]:

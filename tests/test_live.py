@@ -18,7 +18,7 @@ import pytest
 import yaml
 from live_support import client_missing, connect, free_port
 from support import RT_ENV, start_module, stop
-from test_hil import HIL_BAUD
+from test_hil import HIL_BAUD, set_baud
 from uwarm_core.model import ArmModel, ArmParams
 from uwarm_tools.bag import msgdefs, read_messages
 from uwarm_tools.live_frames import GHOST, MEASURED
@@ -198,9 +198,7 @@ def test_npm_client_watches_tunes_and_engages_a_graph(ros_workspace, domain, tmp
     (root / "config" / "scenarios" / "paper_nominal.yaml").write_text(yaml.safe_dump(scen))
     # The box's line as the other HIL tests have it: at the paper's 9600 bps every state goes out a cycle late
     # (96 ms), which the default gains do not hold (the commissioned set does: tests/test_hil.py).
-    driver = yaml.safe_load((root / "config" / "driver.yaml").read_text())
-    driver["/**"]["ros__parameters"]["rs232"]["baudrate"] = HIL_BAUD
-    (root / "config" / "driver.yaml").write_text(yaml.safe_dump(driver))
+    set_baud(root, HIL_BAUD)
     port, run_dir = free_port(), tmp_path / "run"
     env = {**os.environ, "UWARM_ROOT": str(root), **RT_ENV}
     launch = subprocess.Popen(
