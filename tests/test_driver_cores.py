@@ -556,7 +556,7 @@ def test_uwarm_status_says_a_late_link_in_one_line():
     from uwarm_tools.status import link_line
 
     text = late_warning("rs232", 0.05, rs232.answer_time(9600))
-    seen = {"driver_node": {"values": {"link": text}}, "adrc_node": {"values": {}}}
+    seen = {"driver_node": {"values": {"link": text, "link.late": "True"}}, "adrc_node": {"values": {}}}
     assert link_line(seen) == f"LINK (driver_node): {text}"
-    assert link_line({"driver_node": {"values": {"link": "answers within the cycle"}}}) is None
+    assert link_line({"driver_node": {"values": {"link": "answers within the cycle", "link.late": "False"}}}) is None
     assert link_line({"sim_node": {"values": {}}}) is None

@@ -140,13 +140,14 @@ class DriverNode(Node):
         self.loop = LoopStats(self.period)  # latency: the cycle, start -> feedback published
         self.rt = apply_realtime_options(p)
         late = late_warning(self.transport.name, self.period, self.transport.answer_s)
-        self.link_note = late or "answers within the cycle"  # /diagnostics `link`, `uwarm status`
+        # /diagnostics, read by `uwarm status`: fixed at start-up, as the link's timing is
+        self.link_values = {"link": late or "answers within the cycle", "link.late": str(late is not None)}
         runner = self.composed.runner if self.composed is not None else None
         self.diag = DiagnosticsPublisher(self, self.loop, hardware_id=self.transport.name, options=self.rt.applied,
                                          extra=lambda: {"commands_refused": self.filter.refused,
                                                         "adoption": str(self.found) if self.found else
                                                         "looking" if self.life.up else "none: the transport is not up",
-                                                        "link": self.link_note, **self.plant_if.values(),
+                                                        **self.link_values, **self.plant_if.values(),
                                                         **self.transport.health(),
                                                         **(runner.status() if runner is not None else {})},
                                          level=self.diagnostic_level,

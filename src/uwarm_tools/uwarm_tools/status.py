@@ -154,9 +154,9 @@ def guard_line(seen: dict[str, dict[str, Any]]) -> str | None:
 def link_line(seen: dict[str, dict[str, Any]]) -> str | None:
     """A driver whose link answers after its cycle's wait, in one line (None: every link answers in time)."""
     for name in sorted(seen):
-        note = seen[name]["values"].get("link")
-        if note and "cycle late" in note:
-            return f"LINK ({name}): {note}"
+        v = seen[name]["values"]
+        if v.get("link.late") == "True":
+            return f"LINK ({name}): {v.get('link', '')}"
     return None
 
 
