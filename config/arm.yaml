@@ -112,7 +112,7 @@
       command_delay_s: 0.005          # s, source: paper Sect. 6.2, RS232 at 9600 bps, 8N1 = 10 bit/byte = 1.04 ms
                                       # per byte; assumption: a 5-byte command frame (start byte + 2 x int16
                                       # torque) = 5.2 ms, taken as 5 whole 1 ms steps; the CAN leg (~0.1 ms) neglected.
-                                      # The frame rs232.py defines is 12 B (12.5 ms) and the feedback 32 B (33.3 ms):
+                                      # The frame rs232.py defines is 12 B (12.5 ms) and the feedback 24 B (25.0 ms):
                                       # HIL models those (driver.yaml virtual_wire_time, uwarm_virtual.link_timing)
                                       # in place of this value; the sim keeps it (its results were tuned with it)
       continuous_warn_s: 2.0          # s, assumption: log once when |torque| stays above the allowable continuous

@@ -13,8 +13,8 @@
                                       # pose, as in the lockstep sim
     virtual_wire_time: true           # virtual hardware only: it models its link's delay (uwarm_virtual.link_timing),
                                       # so HIL shows the rig's: RS232, each frame's wire time at rs232.baudrate (at
-                                      # 9600 bps a 12 B command 12.5 ms, a 32 B feedback 33.3 ms: the torque acts
-                                      # 46 ms of plant time after the state it answers); CANopen, canopen.
+                                      # 9600 bps a 12 B command 12.5 ms, a 24 B feedback 25.0 ms: the torque acts
+                                      # 38 ms of plant time after the state it answers); CANopen, canopen.
                                       # virtual_latency_s each way. It replaces the plant's actuators.command_delay_s
                                       # (config/arm.yaml's estimate of the same link). false: that delay alone, the sim's
     rs232:

@@ -904,8 +904,9 @@ def test_a_report_of_the_torque_in_effect_corrects_the_command_the_delay_says_it
 
 
 def test_adrc_commissioned_for_96_ms_holds_with_a_drives_quantized_torque_report(monkeypatch) -> None:
-    """RS232 at 9600 bps through adrc_node: 96 ms from sample to torque (uwarm_driver.cycle_timing), the drives
-    reporting their torque in per-mille of rated (uwarm_driver.units), never equal to a command. The ESO once
+    """A loop of 96 ms from sample to torque (a line's answer after the driver's wait, every state a cycle late:
+    uwarm_driver.cycle_timing), the drives reporting their torque in per-mille of rated (uwarm_driver.units),
+    never equal to a command. The ESO once
     matched a lagging report by equality, so it took every quantized report for the last period's input, a
     period early: 0.76 rad of limit cycle in the lockstep sim, the arm driven to its limit in HIL. Matched by the
     modelled delay, the loop tracks as with an exact report (measured 0.037 / 0.034 rad either way)."""

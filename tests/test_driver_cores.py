@@ -209,24 +209,27 @@ def test_the_adoption_rule_over_canopen():
     assert driving.text.endswith("node 2 OPERATION ENABLED: node 2 still applying a gone master's torque")
 
 
-def _box(holding: bool, *states: str, enabled: bool = False, can_ok: bool = True) -> rs232.Feedback:
-    return rs232.Feedback(tuple(rs232.JointFeedback(0, 0, 0, statusword_of(s)) for s in states), enabled=enabled,
-                          can_ok=can_ok, holding=holding)
+def _box(holding: bool, *states: str, enabled: bool = False, can_ok: bool = True
+         ) -> tuple[rs232.Feedback, rs232.Status]:
+    """The box's first answer: its feedback frame and the status frame after it."""
+    return (rs232.Feedback(tuple(rs232.JointFeedback(0, 0, 0) for _ in states), enabled=enabled, can_ok=can_ok,
+                           holding=holding),
+            rs232.Status(tuple(rs232.JointStatus(statusword_of(s)) for s in states)))
 
 
 def test_the_adoption_rule_over_rs232():
     """HOLDING only if the box says it holds, every drive says QUICK STOP ACTIVE, CAN is up and nothing is
     enabled; the flag without the statuswords (or these without the flag) is a hold not confirmed."""
-    held = rs232_found(_box(True, "QUICK STOP ACTIVE", "QUICK STOP ACTIVE"))
+    held = rs232_found(*_box(True, "QUICK STOP ACTIVE", "QUICK STOP ACTIVE"))
     assert held.adopt and held.text == "box holding; joint1 QUICK STOP ACTIVE; joint2 QUICK STOP ACTIVE"
-    assert rs232_found(_box(False, "SWITCHED ON", "FAULT")).verdict == FREE
-    for fb, says in [
+    assert rs232_found(*_box(False, "SWITCHED ON", "FAULT")).verdict == FREE
+    for answer, says in [
         (_box(True, "QUICK STOP ACTIVE", "SWITCHED ON"), "not every drive is in QUICK STOP ACTIVE"),
         (_box(False, "QUICK STOP ACTIVE", "QUICK STOP ACTIVE"), "the box does not say it holds"),
         (_box(True, "QUICK STOP ACTIVE", "QUICK STOP ACTIVE", can_ok=False), "the box reports CAN down"),
         (_box(True, "QUICK STOP ACTIVE", "QUICK STOP ACTIVE", enabled=True), "the box says its drives are enabled"),
     ]:
-        found = rs232_found(fb)
+        found = rs232_found(*answer)
         assert found.verdict == UNCONFIRMED and says in found.text, (found, says)
 
 
@@ -307,7 +310,7 @@ def test_the_stops_lag_is_two_periods_and_the_lines_wire_time():
     lim, _ = limits_from_params(p, 2, 0.05)
     assert lim.lag_s == pytest.approx(0.1) and lim.stop_deceleration == (25.0, 40.0)
     assert lim.with_link(0.0).lag_s == pytest.approx(0.1)  # CAN: no wire time worth counting
-    assert lim.with_link(rs232.answer_time(9600)).lag_s == pytest.approx(0.1 + (12 + 32) * 10 / 9600)
+    assert lim.with_link(rs232.answer_time(9600)).lag_s == pytest.approx(0.1 + (12 + 24) * 10 / 9600)
     given = limits_from_params({**p, "limits.stop_lag_s": 0.3}, 2, 0.05)[0]
     assert given.lag_s == 0.3 and given.with_link(rs232.answer_time(9600)).lag_s == 0.3  # a person's value stays
     assert limits_from_params({**p, "limits.predictive_stop": False}, 2, 0.05)[0].stop_deceleration is None
@@ -539,23 +542,24 @@ def test_a_transport_that_did_not_come_up_is_a_fault_that_names_why_and_never_st
     assert not Lifecycle(grace_s=0.0, now=0.0).in_grace  # no grace asked: none
 
 
-def test_the_papers_line_answers_after_the_cycles_wait_and_the_driver_says_so():
-    """9600 bps: both frames take 45.8 ms, past the 25 ms the cycle waits, so every state goes out a cycle late;
-    38400 bps (11.5 ms) and CAN (no wire time counted) answer within it and say nothing."""
+def test_the_papers_line_answers_within_the_cycles_wait_and_a_slower_one_is_said():
+    """9600 bps: both frames take 37.5 ms, inside the 42.5 ms the cycle waits: each state goes out in its own cycle;
+    so do 38400 bps and CAN (no wire time counted). 7200 bps (50 ms) answers after the wait: every state a cycle
+    late, and the driver says so, with what to do."""
     period = 0.05
-    assert feedback_wait_s(period) == pytest.approx(0.025)
-    assert states_a_cycle_late(period, rs232.answer_time(9600))
-    text = late_warning("rs232", period, rs232.answer_time(9600))
-    assert text is not None and "45.8 ms" in text and "cycle late" in text and "adrc_96ms.yaml" in text
-    assert not states_a_cycle_late(period, rs232.answer_time(38400))
-    assert late_warning("rs232", period, rs232.answer_time(38400)) is None
-    assert late_warning("canopen", period, 0.0) is None
+    assert feedback_wait_s(period) == pytest.approx(0.0425)
+    assert rs232.answer_time(9600) == pytest.approx(0.0375)
+    for answer in (rs232.answer_time(9600), rs232.answer_time(38400), 0.0):
+        assert not states_a_cycle_late(period, answer) and late_warning("rs232", period, answer) is None
+    assert states_a_cycle_late(period, rs232.answer_time(7200))
+    text = late_warning("rs232", period, rs232.answer_time(7200))
+    assert text is not None and "50.0 ms" in text and "cycle late" in text and "--delay-known" in text
 
 
 def test_uwarm_status_says_a_late_link_in_one_line():
     from uwarm_tools.status import link_line
 
-    text = late_warning("rs232", 0.05, rs232.answer_time(9600))
+    text = late_warning("rs232", 0.05, rs232.answer_time(7200))
     seen = {"driver_node": {"values": {"link": text, "link.late": "True"}}, "adrc_node": {"values": {}}}
     assert link_line(seen) == f"LINK (driver_node): {text}"
     assert link_line({"driver_node": {"values": {"link": "answers within the cycle", "link.late": "False"}}}) is None

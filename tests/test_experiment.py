@@ -251,8 +251,9 @@ def test_the_simulated_arms_commissioned_overlay_is_for_its_delay() -> None:
 
 @pytest.mark.parametrize("record", sorted((CONFIG / "commissioned").glob("adrc_*ms.json")), ids=lambda p: p.stem)
 def test_every_committed_commissioned_overlay_holds_its_delay_and_is_its_record(record: Path) -> None:
-    """Each overlay of config/commissioned/ (the simulated arm at its own 5 ms; its RS232 rig at 9600 bps, 46 ms
-    from sample to torque) is what its record says, and its linearized loop holds that delay +- 5 ms at every rho."""
+    """Each overlay of config/commissioned/ (the simulated arm at its own 5 ms; its RS232 rig at 9600 bps, 38 ms
+    from sample to torque; about one and two periods, 46 and 96 ms) is what its record says, and its linearized loop
+    holds that delay +- 5 ms at every rho."""
     rec = json.loads(record.read_text())
     p = load_params(record.with_suffix(".yaml"), "adrc_node")
     delay = rec["delay_known_s"]

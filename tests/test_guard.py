@@ -236,8 +236,8 @@ def test_invalid_guard_settings_are_refused_with_the_key(params, key, value, mat
 
 def test_the_fallback_holds_the_loops_delay_plus_a_period_or_is_refused(params):
     """A safety net must hold where the running gains may not: the default fallback's linear loop holds
-    every delay from none to the loop's model plus a period, the 46 ms commissioning's too (96 ms: the
-    9600 bps rig with every state a cycle late); a faster set that holds less is refused, with its keys."""
+    every delay from none to the loop's model plus a period, the 46 ms commissioning's too (96 ms: as a line
+    whose every state goes out a cycle late gives); a faster set that holds less is refused, with its keys."""
     for delay in (0.015, 0.046):
         p = {**params, "loop.command_delay_s": delay}
         law = ControlLoop(p, warm_up=False).laws.fallback(p)

@@ -35,16 +35,14 @@ JUDGED_MIN_S = 8.0  # s of Eq. 17 after its start that must be in the bag
 ENCODER_COUNT_RAD = 2 * math.pi / 16384
 START = (1.19, 0.24)  # rad: hil_test's start, 0.05 / 0.03 rad from paper_nominal's (and driver.yaml's)
 # The line the HIL tests' virtual box times its wire at (driver.yaml rs232.baudrate: the driver's and the
-# box's). At the paper's 9600 bps the 12 B command and 32 B feedback need 45.8 ms of wire, more than the
-# driver's half-period wait for the answer, so each state is published a cycle late: 96 ms from sample to
-# torque, where the ADRC tuned for 5 ms limit-cycles, as the lockstep sim at 96 ms does
-# (bench/results/hil_delay.md). At 38400 bps it is 11 ms, which the tuned ADRC holds: the tests judge
+# box's). At the paper's 9600 bps the 12 B command and 24 B feedback need 37.5 ms of wire: 38 ms from sample
+# to torque, where the ADRC tuned for an unknown 0-30 ms limit-cycles, as the lockstep sim at 38 ms does
+# (bench/results/hil_delay.md). At 38400 bps it is 9 ms, which the tuned ADRC holds: the tests judge
 # tracking under the modelled delay, against the lockstep sim given the same.
 HIL_BAUD = 38400
-# The paper's own line, where each state goes out a cycle late (uwarm_driver.cycle_timing): the tracking test runs
-# it with the ADRC commissioned for that loop's delay, the link's 46 ms plus a period.
+# The paper's own line: the tracking test runs it with the ADRC commissioned for that loop's delay.
 PAPER_BAUD = 9600
-CYCLE_LATE_OVERLAY = "config/commissioned/adrc_96ms.yaml"
+PAPER_LINE_OVERLAY = "config/commissioned/adrc_38ms.yaml"
 
 
 def _workspace(tmp_path: Path, baud: int = HIL_BAUD) -> tuple[Path, dict[str, str]]:
@@ -111,21 +109,6 @@ def _launch_cmd(transport: str, run_dir: Path, profile: str = "hil", duration: f
                                                                      else [])
 
 
-def loop_delay_s(root: Path, transport: str, timing: Any) -> float:
-    """From a state's sampling to its torque as driver_node closes the loop over the workspace's link: the link's,
-    plus a period when the box's answer comes after the cycle's wait (uwarm_driver.cycle_timing)."""
-    from uwarm_core.config import control_rate_hz, load_params, period_s
-    from uwarm_driver.cycle_timing import states_a_cycle_late
-
-    from uwarm_driver import rs232
-
-    cfg = root / "config"
-    period = period_s(control_rate_hz(load_params(cfg / "arm.yaml", "driver_node")))
-    baud = int(load_params(cfg / "driver.yaml", "driver_node")["rs232.baudrate"])
-    late = transport == "rs232" and states_a_cycle_late(period, rs232.answer_time(baud))
-    return timing.sample_to_torque_s + (period if late else 0.0)
-
-
 @pytest.mark.timeout(150)
 @pytest.mark.parametrize(("profile", "transport", "baud"), [("hil", "rs232", PAPER_BAUD), ("hil", "canopen", HIL_BAUD),
                                                             ("hil_composed", "canopen", HIL_BAUD)])
@@ -133,7 +116,7 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, prof
     """At the paper's 9600 bps over RS232, with the ADRC commissioned for the loop that line gives; over CANopen with
     the default gains."""
     root, env = _workspace(tmp_path, baud)
-    overlay = str(root / CYCLE_LATE_OVERLAY) if baud == PAPER_BAUD else None
+    overlay = str(root / PAPER_LINE_OVERLAY) if baud == PAPER_BAUD else None
     # The rig's real-time options (bench/loop_timing.py "tuned": gc idle, SCHED_FIFO where
     # permitted, else ignored): a wall-clock loop judged against the lockstep sim must not be
     # judged on what else the shared CI machine happens to run.
@@ -194,23 +177,21 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, prof
 
     from uwarm_driver import rs232
 
-    # At 9600 bps the answer comes after the cycle's wait: the driver says so at start-up, publishes each state
-    # with the next cycle (its latency is then the wait), and the loop's delay is the link's plus a period, which
-    # the commissioned overlay was tuned for and the lockstep sim is given.
-    delay = loop_delay_s(root, transport, timing)
-    late = delay > timing.sample_to_torque_s
-    assert ("every state goes out a cycle late" in out.stdout) is late, out.stdout[-4000:]
-    assert late is (overlay is not None)
-    said_link = [v["link"] for v in node_diagnostics(bag, "driver_node") if "link" in v]
-    assert said_link and ("cycle late" in said_link[-1]) is late, said_link[-1:]  # /diagnostics, `uwarm status`
+    # Even at 9600 bps the answer comes inside the cycle's wait (uwarm_driver.cycle_timing): each state goes out in
+    # its own cycle, the loop's delay is the link's, and the driver does not warn of a late one.
+    assert "every state goes out a cycle late" not in out.stdout, out.stdout[-4000:]
+    said_link = [v for v in node_diagnostics(bag, "driver_node") if "link" in v]
+    assert said_link and said_link[-1]["link.late"] == "False", said_link[-1:]  # /diagnostics, `uwarm status`
     p50 = [float(v["latency_p50_ms"]) for v in node_diagnostics(bag, "driver_node") if "latency_p50_ms" in v]
     wire_ms = timing.wire_s(rs232.COMMAND_FRAME_BYTES + rs232.FEEDBACK_FRAME_BYTES) * 1e3
+    from uwarm_core.config import control_rate_hz, period_s
     from uwarm_driver.cycle_timing import feedback_wait_s
 
-    # late: the wait ran out (its length is the loop's extra period's share); canopen: no wire, 0 ms
-    least_ms = 1e3 * feedback_wait_s(delay - timing.sample_to_torque_s) - 0.5 if late else wire_ms
-    assert p50 and p50[-1] >= least_ms, (p50[-3:], least_ms)
-    rmse_sim = lone_sim_rmse(root, window, timing, delay, overlay)
+    # canopen: no wire, 0 ms; the median answer inside the wait (one ran out: the wait itself)
+    wait_ms = 1e3 * feedback_wait_s(period_s(control_rate_hz(load_params(cfg / "arm.yaml", "driver_node"))))
+    assert p50 and wire_ms <= p50[-1] < wait_ms, (p50[-3:], wire_ms, wait_ms)
+    delay = timing.sample_to_torque_s
+    rmse_sim = lone_sim_rmse(root, window, timing, overlay=overlay)
     for j, joint in enumerate(("joint1", "joint2")):
         if rmse_hil[j] > band_of(rmse_sim)[j]:  # say where and what the graph logged
             e = np.abs(err[:, j])
@@ -220,8 +201,8 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, prof
             pytest.fail(f"{transport} {joint}: RMSE {rmse_hil[j]:.5f} > 1.2 x {rmse_sim[j]:.5f} + 1 count (trajectory "
                         f"from {t0:.3f} s, first command {run.command_t[0]:.2f} s); largest errors {worst}\n"
                         + "\n".join(events))
-        # and it is tracking (zero torque lets the arm fall by radians; at 96 ms the law is slower, ~0.04 rad)
-        assert rmse_hil[j] < (0.08 if late else 0.02)
+        # and it is tracking (zero torque lets the arm fall by radians)
+        assert rmse_hil[j] < 0.02
     print(f"\n{profile} {transport}: Eq. 17 from {t0:.3f} s, controller from {run.command_t[0]:.2f} s, "
           f"window {window:.2f} s; "
           f"RMSE hil {rmse_hil.tolist()}, sim {rmse_sim.tolist()} ({timing.describe()}; loop {delay * 1e3:.0f} ms)")
@@ -255,19 +236,17 @@ def armed_until_s(run: Any) -> float | None:
     return None if not armed or armed[-1][1] is None else (armed[-1][1] - run.t0_ns) / 1e9
 
 
-def lone_sim_rmse(root: Path, window_s: float, timing: Any, delay_s: float | None = None,
-                  overlay: str | None = None) -> np.ndarray:
+def lone_sim_rmse(root: Path, window_s: float, timing: Any, overlay: str | None = None) -> np.ndarray:
     """The pure-sim run of the same scenario (offline: the lockstep graph's loop) over the same stretch of
     Eq. 17 from its t = 0, started as the HIL run starts it (the approach ends at rest on the trajectory's
-    first point), given the loop's delay from sample to torque (default: the link's) and the controller's
-    ``overlay`` (the launch's ``model``): the RMSE per joint a HIL run is judged against."""
+    first point), given the link's delay from sample to torque and the controller's ``overlay`` (the
+    launch's ``model``): the RMSE per joint a HIL run is judged against."""
     from uwarm_lab.offline import run_scenario
     from uwarm_lab.overrides import model_overrides
 
     first = [float(x) for x in eq17_of(root).sample(0.0)[0]]
-    delay = timing.sample_to_torque_s if delay_s is None else delay_s
     sim = run_scenario(root / "config", SCENARIO, model_overrides(Path(overlay)) if overlay else None, sim_overrides={
-        "duration_s": window_s, "actuators.command_delay_s": round(delay, 6),
+        "duration_s": window_s, "actuators.command_delay_s": round(timing.sample_to_torque_s, 6),
         "initial_position": first, "initial_velocity": [0.0, 0.0]})
     return sim.rmse()
 

@@ -46,29 +46,29 @@ PERIOD, DT = 0.05, 1e-3
 def test_frames_wire_times_at_9600_bps():
     assert rs232.bits_per_byte() == 10  # 8N1: start, 8 data, stop
     assert len(rs232.encode_command(rs232.Command((1, 2), enable=True), 0)) == rs232.COMMAND_FRAME_BYTES == 12
-    fb = rs232.Feedback(tuple(rs232.JointFeedback(0, 0, 0, 0) for _ in range(2)))
-    assert len(rs232.encode_feedback(fb, 0)) == rs232.FEEDBACK_FRAME_BYTES == 32
+    fb = rs232.Feedback(tuple(rs232.JointFeedback(0, 0, 0) for _ in range(2)))
+    assert len(rs232.encode_feedback(fb, 0)) == rs232.FEEDBACK_FRAME_BYTES == 24
     assert rs232.wire_time(12, 9600) == pytest.approx(0.0125)
-    assert rs232.wire_time(32, 9600) == pytest.approx(1 / 30)
+    assert rs232.wire_time(24, 9600) == pytest.approx(0.025)
     assert rs232.wire_time(1, 9600) == pytest.approx(1 / rs232.line_bytes_per_second(9600))
 
 
 def test_rs232_timing_in_whole_physics_steps():
     t = rs232_timing(9600, PERIOD, DT)
-    # 12.5 ms -> 13 ms (halves up), 33.3 ms -> 33 ms: the torque lands 46 ms after the state it answers
-    assert (t.command_s, t.sample_lead_s, t.sample_to_torque_s) == pytest.approx((0.013, 0.033, 0.046))
+    # 12.5 ms -> 13 ms (halves up), 25.0 ms -> 25 ms: the torque lands 38 ms after the state it answers
+    assert (t.command_s, t.sample_lead_s, t.sample_to_torque_s) == pytest.approx((0.013, 0.025, 0.038))
     assert t.wire_s(rs232.COMMAND_FRAME_BYTES) == pytest.approx(0.0125) and t.baud == 9600
     fast = rs232_timing(38400, PERIOD, DT)
-    assert (fast.command_s, fast.sample_lead_s) == pytest.approx((0.003, 0.008))
+    assert (fast.command_s, fast.sample_lead_s) == pytest.approx((0.003, 0.006))
     assert whole_steps(0.0125, DT) == pytest.approx(0.013) and whole_steps(0.0124, DT) == pytest.approx(0.012)
-    assert "sample to torque 46 ms" in t.describe() and "32 B = 33.3 ms" in t.describe()
+    assert "sample to torque 38 ms" in t.describe() and "24 B = 25.0 ms" in t.describe()
 
 
 def test_a_line_too_slow_for_a_feedback_frame_per_period_is_refused():
-    with pytest.raises(ConfigError, match=r"'rs232.baudrate' = 4800 cannot carry a 32-byte feedback frame per "
-                                          r"control period of 0.05 s .*allowed range \(6400, 115200\]"):
+    with pytest.raises(ConfigError, match=r"'rs232.baudrate' = 4800 cannot carry a 24-byte feedback frame per "
+                                          r"control period of 0.05 s .*allowed range \(4800, 115200\]"):
         rs232_timing(4800, PERIOD, DT)
-    rs232_timing(6500, PERIOD, DT)  # just above: 49.2 ms of wire, 49 ms of lead
+    rs232_timing(4900, PERIOD, DT)  # just above: 49.0 ms of wire, 49 ms of lead
 
 
 def test_canopen_timing_and_its_checks():
@@ -103,7 +103,7 @@ def test_a_line_serializes_back_to_back_frames():
     line = Line(bs)
     assert line.send(12, 1.0) == pytest.approx(1.0 + 12 * bs)  # an idle line: from the hand-over
     assert line.send(12, 1.001) == pytest.approx(1.0 + 24 * bs)  # the line still busy: it waits its turn
-    assert line.send(32, 2.0) == pytest.approx(2.0 + 32 * bs)  # idle again
+    assert line.send(24, 2.0) == pytest.approx(2.0 + 24 * bs)  # idle again
     line.clear()
     assert line.send(1, 0.0) == pytest.approx(bs)
     with pytest.raises(ValueError, match="byte_s"):
@@ -220,7 +220,10 @@ def test_back_to_back_frames_queue_on_the_wire_both_ways(wired_box):
     # the second frame's bytes wait for the first's (written together, they are read together: then
     # b.read < a.arrived and it lands one frame time after the first)
     assert b.arrived == pytest.approx(max(a.arrived, b.read) + wire(rs232.COMMAND_FRAME_BYTES), abs=1e-9)
-    assert b.due == pytest.approx(max(b.handled, a.due) + wire(rs232.FEEDBACK_FRAME_BYTES), abs=1e-9)
+    # the first answer's status frame (the box's first) goes out after it, the second answer after both
+    assert box.status_frames == 1
+    assert b.due == pytest.approx(max(b.handled, a.due + wire(rs232.STATUS_FRAME_BYTES))
+                                  + wire(rs232.FEEDBACK_FRAME_BYTES), abs=1e-9)
     assert a.due <= b.due - wire(rs232.FEEDBACK_FRAME_BYTES) + 1e-9 and a.written <= b.written
     assert box.commands == 2 and box.last_command.torque_permille == (200, -200)
 
@@ -237,3 +240,28 @@ def test_with_the_wire_off_frames_are_handled_and_answered_at_once(tmp_path):
     (ft,) = box.timings
     assert ft.arrived == ft.read and ft.due == ft.handled <= ft.written <= chunks[0][0]
     assert box.plant_clock.sample_lead_s == 0.0
+
+
+def test_the_box_sends_its_status_when_asked_on_a_change_and_every_half_second(tmp_path):
+    """After a feedback frame, a status frame (statuswords, error codes) when the command asks for it, when one
+    changed, and when the last is rs232.STATUS_PERIOD_S old; else none, so the feedback frame keeps the line."""
+    now = [0.0]
+    box = VirtualSerialBox(make_test_plant(), PERIOD, RATED, tmp_path / "tty", clock=lambda: now[0])
+
+    def status_after(cmd: rs232.Command, at: float) -> rs232.Status | None:
+        now[0] = at
+        fb, st = box.handle(cmd)
+        assert len(fb) == rs232.FEEDBACK_FRAME_BYTES
+        return rs232.decode_status(st[rs232.HEADER_SIZE:-rs232.CRC_SIZE]) if st else None
+
+    looking = rs232.Command((0, 0), status_request=True)
+    assert status_after(looking, 0.0) is not None  # the first, and asked for
+    assert status_after(rs232.Command((0, 0)), 0.05) is None  # nothing changed
+    assert status_after(looking, 0.1) is not None  # asked for
+    assert status_after(rs232.Command((0, 0)), 0.1 + rs232.STATUS_PERIOD_S - 0.01) is None
+    assert status_after(rs232.Command((0, 0)), 0.1 + rs232.STATUS_PERIOD_S) is not None  # the period's
+    box.inject_fault(1, 0x2310)
+    st = status_after(rs232.Command((0, 0)), 0.65)  # a change
+    assert st is not None and st.joints[1].error_code == 0x2310 and st.fault
+    enabled = status_after(rs232.Command((0, 0), enable=True), 0.7)  # enable: OPERATION ENABLED, a change
+    assert enabled is not None and box.status_frames == 5

@@ -196,8 +196,8 @@ def test_npm_client_watches_tunes_and_engages_a_graph(ros_workspace, domain, tmp
     scen = yaml.safe_load((root / "config" / "scenarios" / "paper_nominal.yaml").read_text())
     scen["sim_node"]["ros__parameters"]["duration_s"] = 600.0  # the test stops the run, not the scenario
     (root / "config" / "scenarios" / "paper_nominal.yaml").write_text(yaml.safe_dump(scen))
-    # The box's line as the other HIL tests have it: at the paper's 9600 bps every state goes out a cycle late
-    # (96 ms), which the default gains do not hold (the commissioned set does: tests/test_hil.py).
+    # The box's line as the other HIL tests have it: the paper's 9600 bps gives 38 ms from sample to torque,
+    # more than the default gains' 0-30 ms (the commissioned set holds it: tests/test_hil.py).
     set_baud(root, HIL_BAUD)
     port, run_dir = free_port(), tmp_path / "run"
     env = {**os.environ, "UWARM_ROOT": str(root), **RT_ENV}

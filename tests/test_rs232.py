@@ -16,11 +16,15 @@ from uwarm_driver.rs232 import (
     Command,
     Feedback,
     JointFeedback,
+    JointStatus,
+    Status,
     StreamDecoder,
     decode_command,
     decode_feedback,
+    decode_status,
     encode_command,
     encode_feedback,
+    encode_status,
 )
 
 from uwarm_driver import rs232
@@ -38,8 +42,10 @@ def _crc16_ccitt_false_bitwise(data: bytes) -> int:
 
 
 def _fb(k: int = 0) -> Feedback:
-    return Feedback((JointFeedback(123456 + k, -1500, 250, 0x0627, 0),
-                     JointFeedback(-9000 - k, 16384, -1000, 0x0627, 0x2310)), enabled=True)
+    return Feedback((JointFeedback(123456 + k, -1500, 250), JointFeedback(-9000 - k, 16384, -1000)), enabled=True)
+
+
+STATUS = Status((JointStatus(0x0627, 0), JointStatus(0x0608, 0x2310)))
 
 
 def _stream(n: int, seq0: int = 0) -> tuple[list[bytes], list[Feedback]]:
@@ -72,20 +78,38 @@ def test_round_trip_both_types():
     assert _accounted(dec)
 
 
+def test_the_status_frame_follows_a_feedback_frame_in_the_one_sequence():
+    """Statuswords and error codes in a frame of their own, after a feedback frame, the box's sequence counting both;
+    the feedback frame's fault flag says a drive is faulted before its status is in. A host that expects only
+    feedback frames refuses a status frame (its type), as any frame it does not take."""
+    assert STATUS.fault and not Status((JointStatus(0x0627), JointStatus(0x0627))).fault
+    faulted = Feedback(_fb().joints, enabled=False, fault=True)
+    data = encode_feedback(faulted, 9) + encode_status(STATUS, 10) + encode_feedback(_fb(1), 11)
+    dec = StreamDecoder(expect=(rs232.TYPE_FEEDBACK, rs232.TYPE_STATUS))
+    got = dec.feed(data)
+    assert [(f.type, f.seq) for f in got] == [(rs232.TYPE_FEEDBACK, 9), (rs232.TYPE_STATUS, 10),
+                                              (rs232.TYPE_FEEDBACK, 11)]
+    assert decode_feedback(got[0].payload) == faulted and got[0].payload[0] & rs232.FB_FAULT
+    assert decode_status(got[1].payload) == STATUS and dec.stats.lost == 0 and _accounted(dec)
+    only = StreamDecoder()
+    assert [f.seq for f in only.feed(data)] == [9, 11] and only.stats.unknown_type == 1
+
+
 def test_the_hold_flags_round_trip_each_on_a_bit_of_its_own():
     """The release (torque off: leave a hold) command flag and the holding feedback flag, bit 3 each, beside
     the others; a command with none of enable, quick stop, release changes nothing at the box (rs232.py)."""
-    cmd_flags = (rs232.CMD_ENABLE, rs232.CMD_QUICK_STOP, rs232.CMD_FAULT_RESET, rs232.CMD_RELEASE)
-    fb_flags = (rs232.FB_ENABLED, rs232.FB_CAN_OK, rs232.FB_WATCHDOG, rs232.FB_HOLDING)
+    cmd_flags = (rs232.CMD_ENABLE, rs232.CMD_QUICK_STOP, rs232.CMD_FAULT_RESET, rs232.CMD_RELEASE,
+                 rs232.CMD_STATUS_REQUEST)
+    fb_flags = (rs232.FB_ENABLED, rs232.FB_CAN_OK, rs232.FB_WATCHDOG, rs232.FB_HOLDING, rs232.FB_FAULT)
     for flags in (cmd_flags, fb_flags):
-        assert sorted(flags) == [1, 2, 4, 8]
+        assert sorted(flags) == [1, 2, 4, 8, 16]
     dec = StreamDecoder(expect=(rs232.TYPE_COMMAND,))
     for k, cmd in enumerate([Command((0, 0), release=True), Command((0, 0), quick_stop=True, fault_reset=True),
-                             Command((0, 0)), Command((5, -5), enable=True)]):
+                             Command((0, 0), status_request=True), Command((5, -5), enable=True)]):
         (got,) = dec.feed(encode_command(cmd, k))
         assert decode_command(got.payload) == cmd
-        assert got.payload[0] == (rs232.CMD_RELEASE, rs232.CMD_QUICK_STOP | rs232.CMD_FAULT_RESET, 0,
-                                  rs232.CMD_ENABLE)[k]
+        assert got.payload[0] == (rs232.CMD_RELEASE, rs232.CMD_QUICK_STOP | rs232.CMD_FAULT_RESET,
+                                  rs232.CMD_STATUS_REQUEST, rs232.CMD_ENABLE)[k]
     held = Feedback(_fb().joints, can_ok=True, holding=True)
     payload = encode_feedback(held, 0)[rs232.HEADER_SIZE:-rs232.CRC_SIZE]
     assert payload[0] == rs232.FB_CAN_OK | rs232.FB_HOLDING and decode_feedback(payload) == held
@@ -151,11 +175,15 @@ def test_wrong_length_for_type_and_unexpected_type_refused():
 def test_9600_bps_budget_at_20_hz_has_margin():
     b = rs232.cycle_budget(9600, 20.0)
     assert b.bytes_per_cycle == pytest.approx(48.0)  # 9600 / 10 bit per byte / 20 Hz
-    # the frames actually produced, not only the declared sizes
+    # the frames actually produced, not only the declared sizes: a cycle's feedback and, at most, a status
     assert len(encode_command(Command((1000, -1000), enable=True), 0)) == b.command_bytes == 12
-    assert len(encode_feedback(_fb(), 0)) == b.feedback_bytes == 32
-    # margin: at most 75 % of the line per direction, so a retransmit-free link has slack for jitter
-    assert b.command_use <= 0.75 and b.feedback_use <= 0.75
+    assert len(encode_feedback(_fb(), 0)) == rs232.FEEDBACK_FRAME_BYTES == 24
+    assert len(encode_status(STATUS, 0)) == rs232.STATUS_FRAME_BYTES == 15
+    assert b.feedback_bytes == 24 + 15
+    # margin: at most 85 % of the line per direction, so a retransmit-free link has slack for jitter
+    assert b.command_use <= 0.85 and b.feedback_use <= 0.85
+    # the answer (command and feedback frames) fits the driver's wait, so a state goes out in its own cycle
+    assert rs232.answer_time(9600) == pytest.approx(0.0375)
     # doubling the rate would not fit: the check is not vacuous
     assert rs232.cycle_budget(9600, 40.0).feedback_use > 1.0
 
@@ -178,9 +206,9 @@ def test_fuzz_random_bytes_never_raise_and_account_for_every_byte():
             # sync pairs sprinkled in, with plausible length/type bytes, so header and CRC paths run
             for _ in range(len(data) // 16):
                 i = rnd.randrange(len(data) + 1)
-                data[i:i] = rs232.SYNC + bytes([rnd.choice((25, 5, rnd.randrange(256))),
-                                                rnd.choice((0x81, 0x01, 0x55))])
-            dec = StreamDecoder()
+                data[i:i] = rs232.SYNC + bytes([rnd.choice((17, 8, 5, rnd.randrange(256))),
+                                                rnd.choice((0x81, 0x82, 0x01, 0x55))])
+            dec = StreamDecoder(expect=(rs232.TYPE_FEEDBACK, rs232.TYPE_STATUS))  # the host's
             for i in range(0, len(data), chunk):
                 dec.feed(bytes(data[i:i + chunk]))
             inputs[0] += 1

@@ -31,10 +31,10 @@ RATED = (6.8, 4.2)
 
 def _exchange(link: SerialLink, tau, enable=True, n=1, timeout=2.0) -> None:
     for _ in range(n):
-        before = link.decoder.stats.frames_ok
+        before = link.feedback_count
         link.cycle(list(tau), enable=enable)
         t_end = time.monotonic() + timeout
-        while link.decoder.stats.frames_ok == before:
+        while link.feedback_count == before:
             assert time.monotonic() < t_end, "no feedback from the box"
             link.read()
             time.sleep(0.002)
@@ -50,11 +50,13 @@ def box(tmp_path, request):
 
 
 def _look(link: SerialLink, box: VirtualSerialBox) -> None:
-    """A new link's first exchange: its frame changes nothing (no enable, quick stop or release); the box's
-    answer is what it found. Then the next period (the box steps its plant once a period)."""
+    """A new link's first exchange: its frame changes nothing (no enable, quick stop or release) and asks for the
+    box's status; the box's answer, its feedback and status frames, is what it found. Then the next period (the
+    box steps its plant once a period)."""
     _exchange(link, (3.4, -2.1))
     cmd = box.last_command
-    assert link.found is not None and not (cmd.enable or cmd.quick_stop or cmd.release), cmd
+    assert cmd.status_request and not (cmd.enable or cmd.quick_stop or cmd.release), cmd
+    assert _wait(lambda: (link.read(), link.found is not None)[1]), "no status from the box"
     time.sleep(box.period)
 
 
@@ -131,12 +133,28 @@ def test_box_fault_reported_and_reset(box):
     _exchange(link, (1.0, 1.0))
     box.inject_fault(0, 0x2310)
     _exchange(link, (1.0, 1.0))
-    assert any(e.source == "joint1" and e.code == 0x2310 for e in link.poll())
+    assert link.feedback.fault  # the feedback frame's flag at once; which drive, its status frame after it
+    assert _wait(lambda: (link.read(), link.status.joints[0].error_code == 0x2310)[1]), "no status after the fault"
+    ev = link.poll()
+    assert any(e.source == "joint1" and e.code == 0x2310 for e in ev) and not any(e.source == "drives" for e in ev)
     assert box.held_torque()[0] == 0.0 and link.readings()[0].torque == 0.0  # a faulted joint applies nothing
     link.reset_faults()
     _exchange(link, (0.0, 0.0), enable=False)
-    assert link.faults_gone("joint1")
+    assert not link.feedback.fault  # the flag down at once; the status that says so after it
+    assert _wait(lambda: (link.read(), link.faults_gone("joint1"))[1])
     link.close()
+
+
+def test_a_fault_flag_before_its_status_is_a_fault_until_the_flag_is_down():
+    """The feedback frame says a drive is faulted, the status frame that says which is not in (lost, or still on
+    the wire): a fault of source ``drives``, gone when the flag is."""
+    link = SerialLink(SerialConfig("/nonexistent/ttyUWARM", RATED))
+    ok = rs232.Status((rs232.JointStatus(cia402.statusword_of("OPERATION ENABLED")),) * 2)
+    link.feedback, link.status = rs232.Feedback((rs232.JointFeedback(0, 0, 0),) * 2, fault=True), ok
+    (ev,) = [e for e in link.poll() if e.kind == "fault"]
+    assert ev.source == "drives" and "status frame" in ev.text and not link.faults_gone("drives")
+    link.feedback = rs232.Feedback(link.feedback.joints)
+    assert link.faults_gone("drives") and [e for e in link.poll() if e.kind == "fault"] == []
 
 
 def _wait(cond, timeout: float = 5.0) -> bool:
@@ -145,10 +163,10 @@ def _wait(cond, timeout: float = 5.0) -> bool:
 
 def _send(link: SerialLink, cmd: rs232.Command) -> rs232.Feedback:
     """One command frame as a host writes it (whatever the link itself would send), and the box's answer."""
-    before = link.decoder.stats.frames_ok
+    before = link.feedback_count
     link.port.write(rs232.encode_command(cmd, link.seq))
     link.seq = (link.seq + 1) & 0xFF
-    assert _wait(lambda: (link.read(), link.decoder.stats.frames_ok > before)[1]), "no feedback from the box"
+    assert _wait(lambda: (link.read(), link.feedback_count > before)[1]), "no feedback from the box"
     return link.feedback
 
 

@@ -46,7 +46,7 @@ REACTIONS = ("fallback", "hold", "disarm")  # in escalation order
 WATCHING, OFF = "watching", "off"
 ARMED_AGAIN = "armed again"  # the release that ends every reaction, a disarm too
 # The fallback set, chosen by its margins (bench/results/guard_rule.md, docs/pool.md "The guard"): the
-# linear loop holds any delay of 0-110 ms (the 9600 bps rig with every state a cycle late: 96 ms), and
+# linear loop holds any delay of 0-110 ms (a slow line's every state a cycle late: the link's + 50 ms), and
 # offline no run of 9 plants (rho 0.7-1.3, friction x0.5-1.8) fails at 0-150 ms on paper_nominal or
 # paper_disturbance. Faster observers track better and hold less: 80 / 5 rad/s hold 38 ms.
 FALLBACK_OMEGA_O = (8.0, 8.0)  # rad/s
@@ -121,7 +121,7 @@ def fallback_must_hold_s(params: Mapping[str, Any], dt: float) -> float:
     """The longest delay the fallback's linear loop must hold, from no delay up: the running loop's own
     model (``loop.command_delay_s``) plus one period. The fallback takes over when the running gains
     cycle, most often on a delay longer than they model; a state a whole cycle late is the commonest
-    such delay (a driver that waits out half a period for a slow line's answer)."""
+    such delay (a line whose answer comes after the driver's wait: uwarm_driver.cycle_timing)."""
     return float(COMMAND_DELAY.read(params)) + dt
 
 

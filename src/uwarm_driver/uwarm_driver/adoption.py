@@ -100,11 +100,11 @@ def canopen_found(drives: Sequence[DriveLook]) -> Found:
     return Found(HOLDING, seen)
 
 
-def rs232_found(fb: rs232.Feedback) -> Found:
-    """The verdict on the RS232 box's answer to a frame that neither enables nor releases: HOLDING only if
-    the box says its drives hold (``Feedback.holding``) and every joint's statusword says QUICK STOP ACTIVE,
-    with CAN up and nothing enabled."""
-    states = [cia.state_of(j.statusword) for j in fb.joints]
+def rs232_found(fb: rs232.Feedback, status: rs232.Status) -> Found:
+    """The verdict on the RS232 box's answer to a frame that neither enables nor releases (its feedback and
+    status frames): HOLDING only if the box says its drives hold (``Feedback.holding``) and every joint's
+    statusword says QUICK STOP ACTIVE, with CAN up and nothing enabled."""
+    states = [cia.state_of(j.statusword) for j in status.joints]
     seen = "box " + ("holding" if fb.holding else "not holding") + "; " + \
         "; ".join(f"joint{i + 1} {s}" for i, s in enumerate(states))
     in_qs = [s == QUICK_STOP_ACTIVE for s in states]

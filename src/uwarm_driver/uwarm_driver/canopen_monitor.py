@@ -141,7 +141,7 @@ class Monitor:
             events.append(Event("fault", src, cia.EMCY_HEARTBEAT, f"node {d.node.id} left OPERATIONAL "
                                 f"(NMT state {d.heartbeat_state})"))
         state = state_of(d.statusword)
-        if state in ("FAULT", "FAULT REACTION ACTIVE"):
+        if state in cia.FAULT_STATES:
             events.append(Event("fault", src, d.error_code, f"drive in FAULT: {d.error_text or 'no EMCY'}"))
         elif state == "QUICK STOP ACTIVE" and exchange.cycles - exchange.hold_cycle > SELF_STOP_CYCLES:
             d.stopped_itself = True  # not our hold: it lost us

@@ -120,6 +120,14 @@ def state_of(statusword: int) -> str:
     return "UNKNOWN"
 
 
+FAULT_STATES = ("FAULT", "FAULT REACTION ACTIVE")
+
+
+def in_fault(statusword: int) -> bool:
+    """Whether a 0x6041 statusword shows a fault (or its reaction under way)."""
+    return state_of(statusword) in FAULT_STATES
+
+
 # EMCY / 0x603F codes (CiA 301 / 402)
 EMCY_HEARTBEAT = 0x8130          # heartbeat / life guard error
 

@@ -1,18 +1,18 @@
 """How long driver_node's cycle waits for the drives' answer, and what a slower answer does to the loop. Pure.
 
 Each cycle writes its command, waits up to ``feedback_wait_s`` for the answer (the state sampled as the
-command arrived) and publishes the state it has. An answer that takes longer (``Transport.answer_s``:
-at the paper's 9600 bps the two RS232 frames alone are 45.8 ms) comes after the wait and goes out with
-the next cycle: every state a cycle late, so the loop's delay from sample to torque is the link's plus
-one period (96 ms at 9600 bps, bench/results/hil_delay.md), and the controller must be commissioned for
-that (docs/commissioning.md).
+command arrived) and publishes the state it has; the controller's next command must be back before the
+next cycle. An answer that takes longer than the wait (``Transport.answer_s``: both RS232 frames' wire
+time, 37.5 ms at the paper's 9600 bps, 75 ms at 4800) comes after it and goes out with the next cycle:
+every state a cycle late, so the loop's delay from sample to torque is the link's plus one period, and the
+controller must be commissioned for that (docs/commissioning.md).
 """
 
 from __future__ import annotations
 
-# Of a period: long enough for a CAN or fast serial answer, short enough that a late one leaves the rest
-# of the period for the publish and the controller's answer.
-FEEDBACK_WAIT_FRACTION = 0.5
+# Of a period: 42.5 ms at 20 Hz holds the 37.5 ms answer of 9600 bps with 5 ms for its jitter, and leaves
+# 7.5 ms for the state's publish, the controller and its command back (~3 ms on this machine's HIL graph).
+FEEDBACK_WAIT_FRACTION = 0.85
 
 
 def feedback_wait_s(period: float) -> float:
@@ -30,6 +30,6 @@ def late_warning(link: str, period: float, answer_s: float) -> str | None:
     if not states_a_cycle_late(period, answer_s):
         return None
     return (f"{link}: the drives' answer comes {answer_s * 1e3:.1f} ms after each command, after the cycle's "
-            f"{feedback_wait_s(period) * 1e3:.0f} ms wait, so every state goes out a cycle late: the loop's delay is "
-            f"the link's plus {period * 1e3:.0f} ms (96 ms at 9600 bps); run a controller commissioned for it "
-            "(config/commissioned/adrc_96ms.yaml at 9600 bps, docs/commissioning.md)")
+            f"{feedback_wait_s(period) * 1e3:.1f} ms wait, so every state goes out a cycle late: the loop's delay "
+            f"is the link's plus {period * 1e3:.0f} ms; run a controller commissioned for it (uwarm identify on a "
+            "commissioning run, then the tuning with --delay-known: docs/commissioning.md)")

@@ -20,22 +20,32 @@ Payloads (units are the drives' own: counts, per-mille of rated torque, see unit
 
 - command (5 bytes): flags u8 (bit0 enable: drives may apply torque; bit1 quick stop: the
   drives hold the arm where it is; bit2 fault reset: the box resets faulted drives; bit3
-  release: torque off, the drives leave a hold), then target torque per joint, i16 per-mille
-  of rated torque.
-- feedback (25 bytes): flags u8 (bit0 drives enabled, bit1 CAN ok, bit2 box watchdog
-  tripped, bit3 holding: the drives hold the arm, a quick stop, the host's or the box
-  watchdog's), then per joint: position i32 counts (14-bit output encoder, multi-turn),
-  velocity i16 counts/s (60 r/min = 16384 counts/s fits with 2x headroom), torque i16
-  per-mille, statusword u16 (CiA 402 0x6041), error code u16 (CiA 402 0x603F / EMCY).
+  release: torque off, the drives leave a hold; bit4 status request: the box sends a status
+  frame with its answer), then target torque per joint, i16 per-mille of rated torque.
+- feedback (17 bytes), the answer to every command frame: flags u8 (bit0 drives enabled, bit1
+  CAN ok, bit2 box watchdog tripped, bit3 holding: the drives hold the arm, a quick stop, the
+  host's or the box watchdog's; bit4 fault: a drive is in FAULT or has an error code), then per
+  joint: position i32 counts (14-bit output encoder, multi-turn), velocity i16 counts/s (60 r/min
+  = 16384 counts/s fits with 2x headroom), torque i16 per-mille.
+- status (8 bytes), per joint: statusword u16 (CiA 402 0x6041), error code u16 (CiA 402 0x603F /
+  EMCY). The box sends it right after a feedback frame when a statusword or error code changed,
+  when the command asked for it (a host starting up), and when its last status is
+  ``STATUS_PERIOD_S`` old. It is the detail; what safety needs (enabled, holding, fault,
+  watchdog) is in every feedback frame's flags.
 
 A hold lasts until a frame asks to leave it: enable (driving again: an arming takes over) or
 release (torque off). A frame with none of enable, quick stop and release keeps a hold under way
 (and withdraws enable from drives that were driving): a driver starting up sends such frames
-until the box's first answer says whether its drives hold (uwarm_driver.adoption).
+until the box's first answer (a feedback frame and its status) says whether its drives hold
+(uwarm_driver.adoption).
 
 Budget at 9600 bps 8N1 (10 bit times per byte): 960 B/s, 48 B per 50 ms cycle and
-direction. Command frame 7 + 5 = 12 B (25 %), feedback frame 7 + 25 = 32 B (67 %):
-``cycle_budget`` computes it and the tests check it.
+direction. Command frame 7 + 5 = 12 B (25 %), feedback frame 7 + 17 = 24 B (50 %), plus a
+status frame 7 + 8 = 15 B at most every cycle (81 % with it) and at least every 0.5 s:
+``cycle_budget`` computes it and the tests check it. The feedback frame is kept that short so the
+box's answer (both frames: 12.5 + 25.0 = 37.5 ms at 9600 bps) comes inside the driver's wait
+(uwarm_driver.cycle_timing) and the loop keeps one period of delay; with the statuswords in it
+(32 B, 45.8 ms) it did not, and every state went out a cycle late (docs/decisions.md).
 """
 
 from __future__ import annotations
@@ -43,6 +53,8 @@ from __future__ import annotations
 import binascii
 import struct
 from dataclasses import dataclass, field
+
+from .cia402 import in_fault
 
 SYNC = b"\xa5\x5a"
 HEADER_SIZE = 5  # sync(2) + length + type + seq
@@ -52,22 +64,28 @@ MAX_PAYLOAD = 64  # larger length bytes are corrupt by definition: resync at onc
 
 TYPE_COMMAND = 0x01
 TYPE_FEEDBACK = 0x81
+TYPE_STATUS = 0x82
+STATUS_PERIOD_S = 0.5  # the longest a status frame waits when nothing changed: the host's detail is fresh
 
 N_JOINTS = 2
 _COMMAND = struct.Struct("<B" + "h" * N_JOINTS)
-_JOINT_FEEDBACK = struct.Struct("<ihhHH")
+_JOINT_FEEDBACK = struct.Struct("<ihh")
 _FEEDBACK_FLAGS = struct.Struct("<B")
+_JOINT_STATUS = struct.Struct("<HH")
 PAYLOAD_SIZE = {TYPE_COMMAND: _COMMAND.size,
-                TYPE_FEEDBACK: _FEEDBACK_FLAGS.size + N_JOINTS * _JOINT_FEEDBACK.size}
+                TYPE_FEEDBACK: _FEEDBACK_FLAGS.size + N_JOINTS * _JOINT_FEEDBACK.size,
+                TYPE_STATUS: N_JOINTS * _JOINT_STATUS.size}
 
 CMD_ENABLE = 0x01
 CMD_QUICK_STOP = 0x02
 CMD_FAULT_RESET = 0x04
 CMD_RELEASE = 0x08
+CMD_STATUS_REQUEST = 0x10
 FB_ENABLED = 0x01
 FB_CAN_OK = 0x02
 FB_WATCHDOG = 0x04
 FB_HOLDING = 0x08
+FB_FAULT = 0x10
 
 
 def crc16(data: bytes | bytearray | memoryview) -> int:
@@ -82,6 +100,7 @@ class Command:
     quick_stop: bool = False
     fault_reset: bool = False
     release: bool = False  # torque off: the drives leave a hold (without it, a frame keeps one)
+    status_request: bool = False  # the box answers with a status frame too
 
 
 @dataclass(frozen=True)
@@ -89,8 +108,6 @@ class JointFeedback:
     position_counts: int
     velocity_counts_s: int
     torque_permille: int
-    statusword: int
-    error_code: int = 0
 
 
 @dataclass(frozen=True)
@@ -100,6 +117,23 @@ class Feedback:
     can_ok: bool = True
     watchdog: bool = False
     holding: bool = False  # the box's drives hold the arm (a quick stop)
+    fault: bool = False    # a drive is in FAULT or has an error code (which: the status frame)
+
+
+@dataclass(frozen=True)
+class JointStatus:
+    statusword: int
+    error_code: int = 0
+
+
+@dataclass(frozen=True)
+class Status:
+    joints: tuple[JointStatus, ...]
+
+    @property
+    def fault(self) -> bool:
+        """What a feedback frame's fault flag says of this status: a drive with an error code or in FAULT."""
+        return any(j.error_code or in_fault(j.statusword) for j in self.joints)
 
 
 @dataclass(frozen=True)
@@ -124,24 +158,26 @@ def encode_command(cmd: Command, seq: int) -> bytes:
     if len(cmd.torque_permille) != N_JOINTS:
         raise ValueError(f"command needs {N_JOINTS} torques, got {len(cmd.torque_permille)}")
     flags = (CMD_ENABLE if cmd.enable else 0) | (CMD_QUICK_STOP if cmd.quick_stop else 0) \
-        | (CMD_FAULT_RESET if cmd.fault_reset else 0) | (CMD_RELEASE if cmd.release else 0)
+        | (CMD_FAULT_RESET if cmd.fault_reset else 0) | (CMD_RELEASE if cmd.release else 0) \
+        | (CMD_STATUS_REQUEST if cmd.status_request else 0)
     return encode_frame(TYPE_COMMAND, seq, _COMMAND.pack(flags, *(_clamp_i16(t) for t in cmd.torque_permille)))
 
 
 def decode_command(payload: bytes) -> Command:
     flags, *tau = _COMMAND.unpack(payload)
     return Command(tuple(tau), enable=bool(flags & CMD_ENABLE), quick_stop=bool(flags & CMD_QUICK_STOP),
-                   fault_reset=bool(flags & CMD_FAULT_RESET), release=bool(flags & CMD_RELEASE))
+                   fault_reset=bool(flags & CMD_FAULT_RESET), release=bool(flags & CMD_RELEASE),
+                   status_request=bool(flags & CMD_STATUS_REQUEST))
 
 
 def encode_feedback(fb: Feedback, seq: int) -> bytes:
     if len(fb.joints) != N_JOINTS:
         raise ValueError(f"feedback needs {N_JOINTS} joints, got {len(fb.joints)}")
     flags = (FB_ENABLED if fb.enabled else 0) | (FB_CAN_OK if fb.can_ok else 0) | (FB_WATCHDOG if fb.watchdog else 0) \
-        | (FB_HOLDING if fb.holding else 0)
+        | (FB_HOLDING if fb.holding else 0) | (FB_FAULT if fb.fault else 0)
     body = _FEEDBACK_FLAGS.pack(flags) + b"".join(
         _JOINT_FEEDBACK.pack(max(-2**31, min(2**31 - 1, j.position_counts)), _clamp_i16(j.velocity_counts_s),
-                             _clamp_i16(j.torque_permille), j.statusword & 0xFFFF, j.error_code & 0xFFFF)
+                             _clamp_i16(j.torque_permille))
         for j in fb.joints)
     return encode_frame(TYPE_FEEDBACK, seq, body)
 
@@ -151,7 +187,19 @@ def decode_feedback(payload: bytes) -> Feedback:
     joints = tuple(JointFeedback(*_JOINT_FEEDBACK.unpack_from(payload, _FEEDBACK_FLAGS.size + i * _JOINT_FEEDBACK.size))
                    for i in range(N_JOINTS))
     return Feedback(joints, enabled=bool(flags & FB_ENABLED), can_ok=bool(flags & FB_CAN_OK),
-                    watchdog=bool(flags & FB_WATCHDOG), holding=bool(flags & FB_HOLDING))
+                    watchdog=bool(flags & FB_WATCHDOG), holding=bool(flags & FB_HOLDING), fault=bool(flags & FB_FAULT))
+
+
+def encode_status(status: Status, seq: int) -> bytes:
+    if len(status.joints) != N_JOINTS:
+        raise ValueError(f"status needs {N_JOINTS} joints, got {len(status.joints)}")
+    return encode_frame(TYPE_STATUS, seq, b"".join(_JOINT_STATUS.pack(j.statusword & 0xFFFF, j.error_code & 0xFFFF)
+                                                   for j in status.joints))
+
+
+def decode_status(payload: bytes) -> Status:
+    return Status(tuple(JointStatus(*_JOINT_STATUS.unpack_from(payload, i * _JOINT_STATUS.size))
+                        for i in range(N_JOINTS)))
 
 
 @dataclass
@@ -269,7 +317,8 @@ class StreamDecoder:
 
 
 COMMAND_FRAME_BYTES = OVERHEAD + PAYLOAD_SIZE[TYPE_COMMAND]    # 12
-FEEDBACK_FRAME_BYTES = OVERHEAD + PAYLOAD_SIZE[TYPE_FEEDBACK]  # 32
+FEEDBACK_FRAME_BYTES = OVERHEAD + PAYLOAD_SIZE[TYPE_FEEDBACK]  # 24
+STATUS_FRAME_BYTES = OVERHEAD + PAYLOAD_SIZE[TYPE_STATUS]      # 15
 
 
 def bits_per_byte(data_bits: int = 8, parity: bool = False, stop_bits: int = 1) -> int:
@@ -284,13 +333,14 @@ def line_bytes_per_second(baud: int, data_bits: int = 8, parity: bool = False, s
 
 def wire_time(n_bytes: int, baud: int) -> float:
     """Seconds ``n_bytes`` take on the line at ``baud``, 8N1, back to back: from the first start bit to
-    the last stop bit (a 12-byte command frame at 9600 bps: 12.5 ms; a 32-byte feedback frame: 33.3 ms)."""
+    the last stop bit (a 12-byte command frame at 9600 bps: 12.5 ms; a 24-byte feedback frame: 25.0 ms)."""
     return n_bytes * bits_per_byte() / baud
 
 
 def answer_time(baud: int) -> float:
     """Seconds from writing a command frame to the box's answer being in, when the box answers at once:
-    both frames' wire time (45.8 ms at 9600 bps, 11.5 ms at 38400)."""
+    both frames' wire time (37.5 ms at 9600 bps, 9.4 ms at 38400). A status frame comes after the feedback
+    frame and does not delay it."""
     return wire_time(COMMAND_FRAME_BYTES, baud) + wire_time(FEEDBACK_FRAME_BYTES, baud)
 
 
@@ -298,7 +348,7 @@ def answer_time(baud: int) -> float:
 class Budget:
     bytes_per_cycle: float      # what the line carries per control period, one direction
     command_bytes: int
-    feedback_bytes: int
+    feedback_bytes: int         # box to host in a cycle with a status frame, the most it sends
 
     @property
     def command_use(self) -> float:
@@ -311,4 +361,4 @@ class Budget:
 
 def cycle_budget(baud: int = 9600, rate_hz: float = 20.0) -> Budget:
     """One control cycle's traffic per direction against what the line can carry (8N1)."""
-    return Budget(line_bytes_per_second(baud) / rate_hz, COMMAND_FRAME_BYTES, FEEDBACK_FRAME_BYTES)
+    return Budget(line_bytes_per_second(baud) / rate_hz, COMMAND_FRAME_BYTES, FEEDBACK_FRAME_BYTES + STATUS_FRAME_BYTES)

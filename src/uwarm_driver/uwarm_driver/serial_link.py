@@ -13,8 +13,11 @@ drives hold the arm on their own loop until a frame asks them to leave it, enabl
 release (torque off, every frame of a disarmed or faulted driver).
 At start-up the link looks before it commands: until the box's first answer, its frames carry
 none of enable, quick stop and release, which leave a hold under way as it is (a previous driver
-killed while the box held, its watchdog's hold); that answer's holding flag and statuswords are
-what it found (``found``, uwarm_driver.adoption's verdict): adopted, its next frames hold.
+killed while the box held, its watchdog's hold), and ask for the box's status; that answer's
+holding flag and statuswords are what it found (``found``, uwarm_driver.adoption's verdict):
+adopted, its next frames hold. The statuswords and error codes come in their own frame
+(rs232.py), after the feedback frame; a feedback frame's fault flag before the status that says
+which drive is a fault of source ``drives`` until the flag is down.
 The box has a watchdog of its own (``watchdog_s``, config/driver.yaml ``rs232.watchdog_s``):
 no valid command frame for that long and it stops by itself: its drives hold the arm for the box's
 hold time (``plant.hold_timeout_s``), then torque off. It says so in every feedback frame (flag
@@ -76,11 +79,13 @@ class SerialLink(Transport):
         self.clock = clock
         self._open = opener or open_port
         self.port: Any = None
-        self.decoder = rs232.StreamDecoder(expect=(rs232.TYPE_FEEDBACK,))
+        self.decoder = rs232.StreamDecoder(expect=(rs232.TYPE_FEEDBACK, rs232.TYPE_STATUS))
         self.seq = 0
         self.holding = False  # the last frame asked the box to hold (its quick-stop flag)
         self._found: Found | None = None  # what the box's first answer said (None: none yet, still looking)
         self.feedback: rs232.Feedback | None = None
+        self.feedback_count = 0  # feedback frames decoded (a status frame is not an answer of its own)
+        self.status: rs232.Status | None = None  # the box's last status frame: statuswords, error codes
         self.feedback_time: float | None = None
         self.awaiting_since: float | None = None  # when the oldest unanswered command was sent
         self.backoff = config.backoff_min
@@ -152,11 +157,16 @@ class SerialLink(Transport):
             self._lost(exc)
             return
         for frame in self.decoder.feed(data):
-            self.feedback = rs232.decode_feedback(frame.payload)
-            self.feedback_time = self.clock()
-            self.awaiting_since = None
-            if self._found is None:  # the first answer, to a frame that changed nothing: what the box was doing
-                self._found = rs232_found(self.feedback)
+            if frame.type == rs232.TYPE_STATUS:
+                self.status = rs232.decode_status(frame.payload)
+            else:
+                self.feedback = rs232.decode_feedback(frame.payload)
+                self.feedback_count += 1
+                self.feedback_time = self.clock()
+                self.awaiting_since = None
+            if self._found is None and self.feedback is not None and self.status is not None:
+                # the first answer, to frames that changed nothing: what the box was doing
+                self._found = rs232_found(self.feedback, self.status)
 
     @property
     def found(self) -> Found | None:
@@ -177,7 +187,8 @@ class SerialLink(Transport):
                          for t, r in zip(torque_nm, self.cfg.rated_torque_nm, strict=True))
         frame = rs232.encode_command(rs232.Command(permille, enable=enable and not hold, quick_stop=hold,
                                                    fault_reset=self._reset_request,
-                                                   release=not (enable or hold or looking)), self.seq)
+                                                   release=not (enable or hold or looking),
+                                                   status_request=looking), self.seq)
         self._reset_request = False
         self.seq = (self.seq + 1) & 0xFF
         try:
@@ -189,12 +200,13 @@ class SerialLink(Transport):
             self.awaiting_since = self.clock()
 
     def await_feedback(self, timeout_s: float) -> None:
-        """Until the box's answer to the frame just sent is decoded (or the line is gone)."""
+        """Until the box's answer to the frame just sent is decoded (or the line is gone); while the link looks,
+        the status frame after it too (``found``)."""
         t_end = time.monotonic() + timeout_s
-        before = self.decoder.stats.frames_ok
+        before = self.feedback_count
         while time.monotonic() < t_end and self.connected:
             self.read()
-            if self.decoder.stats.frames_ok != before:
+            if self.feedback_count != before and self._found is not None:
                 return
             time.sleep(0.001)
 
@@ -215,10 +227,12 @@ class SerialLink(Transport):
         fb = self.feedback
         if fb is None:
             return [JointReading() for _ in self.cfg.rated_torque_nm]
+        status = self.status.joints if self.status is not None else (None,) * len(fb.joints)
         return [JointReading(units.counts_to_rad(j.position_counts), units.velocity_to_rad_s(j.velocity_counts_s),
-                             units.permille_to_nm(j.torque_permille, r), j.statusword, state_of(j.statusword),
-                             j.error_code, f"0x{j.error_code:04X}" if j.error_code else "")
-                for j, r in zip(fb.joints, self.cfg.rated_torque_nm, strict=True)]
+                             units.permille_to_nm(j.torque_permille, r),
+                             *((st.statusword, state_of(st.statusword), st.error_code,
+                                f"0x{st.error_code:04X}" if st.error_code else "") if st is not None else ()))
+                for j, st, r in zip(fb.joints, status, self.cfg.rated_torque_nm, strict=True)]
 
     def poll(self) -> list[Event]:
         if self.port is not None:
@@ -238,11 +252,15 @@ class SerialLink(Transport):
                                 f"resyncs, {s.lost} lost, {s.duplicates} dup, {s.reordered} reordered"))
             self._last_stats = stats
         fb = self.feedback
+        faulted = [i for i, j in enumerate(self.status.joints) if cia.in_fault(j.statusword)] \
+            if self.status is not None else []
+        for i in faulted:
+            code = self.status.joints[i].error_code
+            events.append(Event("fault", f"joint{i + 1}", code, f"drive in FAULT (0x{code:04X})"))
         if fb is not None:
-            for i, j in enumerate(fb.joints):
-                if state_of(j.statusword) in ("FAULT", "FAULT REACTION ACTIVE"):
-                    events.append(Event("fault", f"joint{i + 1}", j.error_code,
-                                        f"drive in FAULT (0x{j.error_code:04X})"))
+            if fb.fault and not faulted:
+                events.append(Event("fault", "drives", 0, "box reports a drive fault; its status frame (which drive, "
+                                    "which code) not in yet"))
             if not fb.can_ok:
                 events.append(Event("fault", "can", 0x8140, "box reports CAN down"))
             if fb.watchdog:
@@ -263,8 +281,10 @@ class SerialLink(Transport):
             return fb.can_ok
         if source == "box":
             return not fb.watchdog
+        if source == "drives":
+            return not fb.fault
         i = int(source.removeprefix("joint")) - 1
-        return state_of(fb.joints[i].statusword) != "FAULT"
+        return self.status is not None and state_of(self.status.joints[i].statusword) != "FAULT"
 
     def reset_faults(self) -> None:
         """The next command frame carries the fault-reset flag: the box resets its drives."""

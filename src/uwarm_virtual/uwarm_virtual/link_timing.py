@@ -16,7 +16,7 @@ top is counted, in two places:
 
 RS232 (``rs232_timing``): a command frame's torque takes effect its wire time after the host
 wrote it, and a feedback frame's state is its wire time old when the host has it: at 9600 bps
-12 B = 12.5 ms and 32 B = 33.3 ms, 45.8 ms from sampling to torque (46 ms in whole 1 ms steps).
+12 B = 12.5 ms and 24 B = 25.0 ms, 37.5 ms from sampling to torque (38 ms in whole 1 ms steps).
 CANopen (``canopen_timing``): ``canopen.virtual_latency_s`` each way, a synchronous RPDO's torque
 that long after the SYNC, the TPDO's sample that long before it is sent.
 

@@ -8,7 +8,9 @@ Per command frame (rs232 framing of uwarm_driver, imported: the box speaks the d
 documented format): the torque is what the box holds from then on (if the frame enables the
 drives and the joint is not faulted); the frame steps the period it opens on the plant's own
 clock (``plant_clock.PlantClock``, as the CAN drives' SYNC does), and a feedback frame goes
-back from the state after it. Without frames the clock steps the plant on with the torque held.
+back from the state after it, then a status frame (the statuswords and error codes) when one
+changed, the command asked for it, or the last went out ``rs232.STATUS_PERIOD_S`` ago. Without
+frames the clock steps the plant on with the torque held.
 
 Hold: a frame with the quick-stop flag makes the box quick-stop its drives, which hold the arm
 on their own loop (the plant's ``drive_hold``) until a frame asks them to leave it: enable (torque
@@ -27,9 +29,10 @@ Wire time (``timing``, link_timing.LinkTiming with a byte time; None: frames at 
 the host's bytes over at once, so the box puts them on its own model of the line (``Line``, host to
 box) from the instant it reads them, and handles a command frame only when its last byte is through;
 its reply goes on the other line from its sampling instant and is written to the pty when its last
-byte would be through. In plant time the command's torque acts the command frame's wire time into
-the period it opens (the plant's command delay) and the reply's state is the feedback frame's wire
-time old (the plant clock's sample lead). ``timings`` keeps each frame's schedule for tests and logs.
+byte would be through (a status frame after it, on the same line, when its own last byte is). In
+plant time the command's torque acts the command frame's wire time into the period it opens (the
+plant's command delay) and the reply's state is the feedback frame's wire time old (the plant
+clock's sample lead). ``timings`` keeps each frame's schedule for tests and logs.
 """
 
 from __future__ import annotations
@@ -83,6 +86,7 @@ class _Pending:
     arrived: float = 0.0
     handled: float = 0.0
     reply: bytes = b""
+    status: bool = False  # a status frame after the reply: no schedule of its own kept
 
 
 SW_ENABLED, SW_SWITCHED_ON, SW_FAULT, SW_QUICK_STOP = (
@@ -119,6 +123,9 @@ class VirtualSerialBox:
         self.watchdog_trips = 0
         self.last_trip_age: float | None = None  # s since the last valid frame, at the last trip
         self.reported: tuple[list[float], list[float], list[float]] | None = None  # q, dq, torque of the last reply
+        self.status: rs232.Status | None = None  # the last status frame sent
+        self.status_at: float | None = None        # plant-clock time it was sent
+        self.status_frames = 0
         self.garbage_out = b""  # test hook: bytes to send before the next reply
         self.on_event = on_event or log_event
         self._master: int | None = None
@@ -242,23 +249,28 @@ class VirtualSerialBox:
                 if not self._arriving or self._arriving[0].at > now:
                     break
                 cmd = self._arriving.popleft()
-                reply = self.handle(self.rs232.decode_command(cmd.frame.payload))
+                reply, status = self.handle(self.rs232.decode_command(cmd.frame.payload))
                 out = self.garbage_out + reply
                 self.garbage_out = b""
                 due = self._to_host.send(len(out), now) if self._to_host is not None else now
                 self._leaving.append(_Pending(due, cmd.read, cmd.frame, arrived=cmd.at, handled=now, reply=out))
+                if status:
+                    due = self._to_host.send(len(status), now) if self._to_host is not None else now
+                    self._leaving.append(_Pending(due, cmd.read, reply=status, status=True))
         while True:
             with self.lock:
                 if not self._leaving or self._leaving[0].at > now:
                     return
                 rep = self._leaving.popleft()
             # kept before the write: whoever reads the reply finds its schedule already there
-            self.timings.append(FrameTiming(rep.frame.seq, rep.read, rep.arrived, rep.handled, rep.at,
-                                            self.plant_clock.clock()))
+            if not rep.status:
+                self.timings.append(FrameTiming(rep.frame.seq, rep.read, rep.arrived, rep.handled, rep.at,
+                                                self.plant_clock.clock()))
             with contextlib.suppress(OSError, TypeError):
                 os.write(fd, rep.reply)
 
-    def handle(self, cmd: object) -> bytes:
+    def handle(self, cmd: object) -> tuple[bytes, bytes]:
+        """One command frame: the feedback frame answering it, and a status frame to follow (or b"")."""
         rs = self.rs232
         with self.lock:
             self.commands += 1
@@ -282,17 +294,24 @@ class VirtualSerialBox:
             applied = [a if h or (self.drives_hold and not e) else 0.0
                        for a, h, e in zip(applied, held, self.errors, strict=True)]
             self.reported = (q, dq, applied)
-            joints = []
-            for i, r in enumerate(self.rated):
-                sw = SW_FAULT if self.errors[i] else (SW_ENABLED if self.enabled else
-                                                      SW_QUICK_STOP if self.drives_hold else SW_SWITCHED_ON)
-                joints.append(rs.JointFeedback(units.rad_to_counts(q[i]), units.rad_s_to_velocity(dq[i]),
-                                               units.nm_to_permille(applied[i], r), sw, self.errors[i]))
-            fb = rs.Feedback(tuple(joints), enabled=self.enabled, can_ok=True, watchdog=self.tripped,
-                             holding=self.drives_hold)
+            status = rs.Status(tuple(
+                rs.JointStatus(SW_FAULT if e else SW_ENABLED if self.enabled else
+                               SW_QUICK_STOP if self.drives_hold else SW_SWITCHED_ON, e) for e in self.errors))
+            joints = tuple(rs.JointFeedback(units.rad_to_counts(q[i]), units.rad_s_to_velocity(dq[i]),
+                                            units.nm_to_permille(applied[i], r)) for i, r in enumerate(self.rated))
+            fb = rs.Feedback(joints, enabled=self.enabled, can_ok=True, watchdog=self.tripped,
+                             holding=self.drives_hold, fault=status.fault)
             out = rs.encode_feedback(fb, self.seq)
             self.seq = (self.seq + 1) & 0xFF
-            return out
+            now = self.last_frame
+            if not (cmd.status_request or status != self.status or self.status_at is None
+                    or now - self.status_at >= rs.STATUS_PERIOD_S):
+                return out, b""
+            self.status, self.status_at = status, now
+            self.status_frames += 1
+            detail = rs.encode_status(status, self.seq)
+            self.seq = (self.seq + 1) & 0xFF
+            return out, detail
 
     def _line_pending(self) -> bool:
         """Bytes the box's UART would have had by now: unread on the pty, or a frame through the wire."""
