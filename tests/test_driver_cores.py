@@ -318,12 +318,14 @@ def test_the_stops_lag_is_two_periods_and_the_lines_wire_time():
         limits_from_params({**p, "limits.stop_deceleration": [25.0, -1.0]}, 2, 0.05)
 
 
-@pytest.mark.parametrize(("predictive", "delay", "stale"), [(True, 0.005, 0), (True, 0.046, 1), (False, 0.005, 0)])
-def test_a_runaway_controller_is_held_inside_the_limits_by_the_predictive_stop(predictive, delay, stale):
+@pytest.mark.parametrize(("predictive", "delay", "stale", "baud"), [
+    (True, 0.005, 0, None), (True, 0.038, 0, 9600), (True, 0.05, 1, 7200), (False, 0.005, 0, None)])
+def test_a_runaway_controller_is_held_inside_the_limits_by_the_predictive_stop(predictive, delay, stale, baud):
     """A controller stuck at full torque towards joint 1's limit, on the simulated arm in water (the sim's
     plant, its drives' own hold): the driver's rules as driver_node applies them each period, on a state
-    ``stale`` periods old and a command taking ``delay`` to act. Cutting the outward torque at the limit
-    lets the arm coast past it by radians; the predictive stop holds it inside."""
+    ``stale`` periods old and a command taking ``delay`` to act, over RS232 at ``baud`` (9600: the paper's line;
+    7200: one whose every state goes out a cycle late). Cutting the outward torque at the limit lets the arm
+    coast past it by radians; the predictive stop holds it inside."""
     from uwarm_lab.offline import sim_params
     from uwarm_sim.plant import make_plant
 
@@ -331,7 +333,7 @@ def test_a_runaway_controller_is_held_inside_the_limits_by_the_predictive_stop(p
     from uwarm_core.config import load_params
 
     p = load_params([root / "arm.yaml", root / "driver.yaml"], "driver_node")
-    link = 0.0 if delay < 0.01 else rs232.answer_time(9600)
+    link = rs232.answer_time(baud) if baud else 0.0
     lim = limits_from_params({**p, "limits.predictive_stop": predictive}, 2, PERIOD)[0].with_link(link)
     plant = make_plant({**sim_params(root, "paper_nominal"), "actuators.command_delay_s": delay,
                         "initial_position": [1.2, 0.0]})
@@ -353,7 +355,7 @@ def test_a_runaway_controller_is_held_inside_the_limits_by_the_predictive_stop(p
     top = lim.position_max[0]
     if predictive:
         assert stopped is not None and eng.holding
-        assert q1_max < top, q1_max  # inside: 1.91 rad fresh, 1.97 rad on a state a period old at 9600 bps
+        assert q1_max < top, (q1_max, top)  # inside: 1.91 rad (5 ms), 1.65 (9600 bps), 1.94 (7200, a state late)
     else:
         assert stopped is None and q1_max > top + 1.0, q1_max  # the outward-torque cut alone: coasting
 
