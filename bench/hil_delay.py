@@ -39,13 +39,15 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = "paper_nominal"
-# case: (transport, driver.yaml /** overrides); every other value is the committed config's
-CASES: dict[str, tuple[str, dict[str, Any]]] = {
-    "rs232-9600": ("rs232", {}),                                   # the paper's line, today's frames
-    "rs232-38400": ("rs232", {"rs232.baudrate": 38400}),           # a line the tuned ADRC holds
-    "rs232-off": ("rs232", {"virtual_wire_time": False}),          # before: the plant's 5 ms alone
-    "canopen": ("canopen", {}),                                    # canopen.virtual_latency_s, 1 ms each way
-    "canopen-10ms": ("canopen", {"canopen.virtual_latency_s": 0.010}),  # 20 ms sample to torque
+# case: (transport, driver.yaml /** overrides, the controller's model overlay or None: the default gains); every
+# other value is the committed config's
+CASES: dict[str, tuple[str, dict[str, Any], str | None]] = {
+    # the paper's line (38 ms), with the ADRC commissioned for it, as the rig would run it
+    "rs232-9600": ("rs232", {}, "config/commissioned/adrc_38ms.yaml"),
+    "rs232-38400": ("rs232", {"rs232.baudrate": 38400}, None),           # a line the tuned ADRC holds
+    "rs232-off": ("rs232", {"virtual_wire_time": False}, None),          # before: the plant's 5 ms alone
+    "canopen": ("canopen", {}, None),                                    # canopen.virtual_latency_s, 1 ms each way
+    "canopen-10ms": ("canopen", {"canopen.virtual_latency_s": 0.010}, None),  # 20 ms sample to torque
 }
 
 
@@ -82,12 +84,13 @@ def one_case(name: str, tmp: Path, track_s: float) -> dict[str, Any]:
     from uwarm_core.config import control_rate_hz, load_params, period_s
     from uwarm_driver.cycle_timing import feedback_wait_s
     from uwarm_lab.offline import run_scenario
+    from uwarm_lab.overrides import model_overrides
     from uwarm_sim.actuators import ACTUATORS
     from uwarm_tools.report.engagement import analyse
     from uwarm_tools.report.runs import load_run
     from uwarm_virtual.plant_clock import timing_from_files
 
-    transport, overrides = CASES[name]
+    transport, overrides, model = CASES[name]
     domain = random.randint(1, 101)
     ws = tmp / f"{name}-{domain}"
     cfg = ws / "config"
@@ -102,6 +105,7 @@ def one_case(name: str, tmp: Path, track_s: float) -> dict[str, Any]:
            "UWARM_RT_FIFO": "50"}
     cmd = [sys.executable, "-m", "uwarm_tools.cli", "launch", "hil", "--engage", "--arg", f"transport={transport}",
            "--arg", f"scenario={SCENARIO}", "--arg", "run=run", "--arg", f"run_dir={run_dir}"]
+    cmd += ["--arg", f"model={ws / model}"] if model else []
     out = subprocess.run(cmd, env=env, cwd=ROOT, capture_output=True, text=True, timeout=180)
     if out.returncode != 0 or "engaged: plant armed, reference started" not in out.stdout:
         raise RuntimeError(f"{name}: launch failed ({out.returncode}):\n{out.stdout[-3000:]}{out.stderr[-2000:]}")
@@ -122,8 +126,9 @@ def one_case(name: str, tmp: Path, track_s: float) -> dict[str, Any]:
     start = eq17.sample(0.0)[0].tolist()
 
     def lockstep(d: float) -> np.ndarray:
-        r = run_scenario(cfg, SCENARIO, sim_overrides={"duration_s": got.window_s, "actuators.command_delay_s": d,
-                                                       "initial_position": start})
+        r = run_scenario(cfg, SCENARIO, model_overrides(ws / model) if model else None,
+                         sim_overrides={"duration_s": got.window_s, "actuators.command_delay_s": d,
+                                        "initial_position": start})
         return r.rmse()
 
     sims = {round(delay, 4): lockstep(round(delay, 3))}
@@ -168,6 +173,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\nScenario {SCENARIO} under adrc at 20 Hz; RMSE over up to {ns.track:g} s from Eq. 17's t = 0. Lockstep: "
           "uwarm_lab.offline.run_scenario from Eq. 17's first point at rest, actuators.command_delay_s as in "
           "the column. One graph at a time on a 2-core machine shared with two other engineers' jobs.")
+    for name in ns.only.split(","):
+        model = CASES[name][2]
+        print(f"- {name}: {'the model overlay ' + model + ' (launch and lockstep)' if model else 'the default gains'}")
     return 0
 
 
