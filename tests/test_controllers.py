@@ -903,6 +903,22 @@ def test_a_report_of_the_torque_in_effect_corrects_the_command_the_delay_says_it
     assert eso.history[0] == [1.0, 2.0] and eso.history[1] == [0.5, 0.25]
 
 
+def test_a_clipped_report_near_an_older_command_is_a_clip_not_a_lag() -> None:
+    """A drive's limit holds its report at ~8 N m while the commands pass through it (7.99, 8.2, then 8.768 in
+    effect): the report 7.997 is 7 mN m from the older 7.99, inside the report's tolerance, but it is a clip of
+    the command in effect, so it is news (HIL once fed the ESO the 8.768 for it). A report of an older command
+    that no clip of the one in effect explains is a lag: no news. So is the command in effect itself, quantized."""
+    from uwarm_control.adrc import report_is_news
+
+    tol = [0.028, 0.011]
+    older = [[8.768, 2.132], [8.2, 2.077], [7.99, 2.13]]
+    assert report_is_news([7.997, 2.134], [8.768, 2.132], older, tol)
+    assert not report_is_news([8.2, 2.077], [7.5, 2.132], [[7.5, 2.132], [8.2, 2.077]], tol)  # larger: a lag
+    assert not report_is_news([8.766, 2.134], [8.768, 2.132], older, tol)
+    assert report_is_news([0.0, 0.0], [8.768, 2.132], [*older, [0.0, 0.0]], tol)  # nothing applied: always news
+    assert not report_is_news([7.99, 2.13], None, older, tol)  # nothing in effect yet: any of the last
+
+
 def test_adrc_commissioned_for_96_ms_holds_with_a_drives_quantized_torque_report(monkeypatch) -> None:
     """A loop of 96 ms from sample to torque (a line's answer after the driver's wait, every state a cycle late:
     uwarm_driver.cycle_timing), the drives reporting their torque in per-mille of rated (uwarm_driver.units),

@@ -172,6 +172,19 @@ def test_wrong_length_for_type_and_unexpected_type_refused():
     assert len(dec.feed(frames[0])) == 1
 
 
+def test_a_box_speaking_another_version_of_the_format_is_named_not_taken_for_line_noise():
+    """The feedback frame was 32 B (statuswords in it) before the status frame: a box still sending those is
+    refused frame by frame for its length, and after three in a row with nothing accepted the decoder says
+    so, with both lengths; one odd length (noise) says nothing, and a good frame ends the run."""
+    old = [rs232.encode_frame(rs232.TYPE_FEEDBACK, k, bytes(25)) for k in range(3)]
+    dec = StreamDecoder(expect=(rs232.TYPE_FEEDBACK, rs232.TYPE_STATUS))
+    assert dec.feed(old[0] + old[1]) == [] and rs232.protocol_mismatch(dec.stats) is None
+    assert dec.feed(old[2]) == []
+    said = rs232.protocol_mismatch(dec.stats)
+    assert said is not None and "type 0x81 with a 25-byte payload" in said and "protocol has 17" in said
+    assert len(dec.feed(encode_feedback(_fb(), 3))) == 1 and rs232.protocol_mismatch(dec.stats) is None
+
+
 def test_9600_bps_budget_at_20_hz_has_margin():
     b = rs232.cycle_budget(9600, 20.0)
     assert b.bytes_per_cycle == pytest.approx(48.0)  # 9600 / 10 bit per byte / 20 Hz

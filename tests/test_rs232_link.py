@@ -157,6 +157,15 @@ def test_a_fault_flag_before_its_status_is_a_fault_until_the_flag_is_down():
     assert link.faults_gone("drives") and [e for e in link.poll() if e.kind == "fault"] == []
 
 
+def test_a_box_of_another_protocol_version_is_said_in_the_line_errors():
+    """Every frame refused for the same wrong length (a box still sending the 32 B feedback frame): the link's
+    line-error warning names it, so the person at the pool looks at the firmware, not the cable."""
+    link = SerialLink(SerialConfig("/nonexistent/ttyUWARM", RATED))
+    link.decoder.feed(b"".join(rs232.encode_frame(rs232.TYPE_FEEDBACK, k, bytes(25)) for k in range(4)))
+    (warn,) = [e for e in link.poll() if e.kind == "warning"]
+    assert "4 bad frames" in warn.text and "different versions of uwarm_driver/rs232.py" in warn.text, warn.text
+
+
 def _wait(cond, timeout: float = 5.0) -> bool:
     return wait_until(cond, timeout)
 

@@ -69,6 +69,31 @@ def _within(a: list[float], b: list[float], tol: list[float]) -> bool:
     return all(abs(x - y) <= t for x, y, t in zip(a, b, tol, strict=True))
 
 
+def _a_clip_of(report: list[float], command: list[float], tol: list[float]) -> bool:
+    """Whether ``report`` is what a limit makes of ``command``: each joint the command (within ``tol``) or cut
+    towards zero (the same sign, or zero, and smaller)."""
+    return all(abs(r - c) <= t or (r * c >= 0.0 and abs(r) < abs(c))
+               for r, c, t in zip(report, command, tol, strict=True))
+
+
+def report_is_news(report: list[float], in_effect: list[float] | None, others: list[list[float]],
+                   tol: list[float]) -> bool:
+    """Whether a plant's torque report says something the observer's own input history does not.
+
+    ``in_effect``: the command the modelled delay says acted at the sample (None: none yet); ``others``: the
+    other last commands. The report is no news if it is ``in_effect`` (within ``tol``: a drive reports
+    quantized), or another of them (the torque in effect lagging behind by more than the model, or ahead),
+    unless it is also a clip of ``in_effect``: a limit holds a clipped report still while the commands pass
+    through it, so an older command near the limit is no evidence of a lag. Zero is always news: a plant that
+    applies nothing (holding, before the arming takes) reports it, and an old command of zero (the first,
+    from rest) must not hide that."""
+    if in_effect is not None and _within(report, in_effect, tol):
+        return False
+    if in_effect is not None and _a_clip_of(report, in_effect, tol):
+        return True
+    return not (any(report) and any(_within(report, c, tol) for c in others))
+
+
 @dataclass
 class AdrcInternals:
     """Values from the last update, shape (n,) each (see uwarm_msgs/AdrcState)."""
@@ -244,23 +269,19 @@ class Adrc(Controller):
         return getattr(self.eso, "lag", 0)
 
     def _plant_applied(self, tau: np.ndarray) -> None:
-        # The period's input is what the plant applied, not what was asked. Before this controller's first
-        # command since a reset there is nothing of its own to correct. A report that is one of the last
-        # commands (the last, or an older one: the torque in effect lagging behind, by a delay of a period
-        # or more, modelled or not) says the plant applied it as recorded: no news. Matched within
-        # REPORT_TOLERANCE, as a drive reports its torque quantized, never equal to a command. Zero is
-        # always news: a plant that applies nothing (holding, before the arming takes) reports it, and an
-        # old command of zero (the first, from rest) must not hide that.
+        # The period's input is what the plant applied, not what was asked, when the report is news
+        # (``report_is_news``). Before this controller's first command since a reset there is nothing of its
+        # own to correct.
         if self._M is None:
             return
-        got, tol = tau.tolist(), self._report_tol
-        if _within(got, self.internals.tau.tolist(), tol) or (
-                any(got) and any(_within(got, old.tolist(), tol) for old in self._sent)):
+        lag, last = self.eso_lag, self.internals.tau
+        in_effect = last if lag == 0 else (self._sent[lag - 1] if len(self._sent) >= lag else None)
+        if not report_is_news(tau.tolist(), None if in_effect is None else in_effect.tolist(),
+                              [c.tolist() for c in (last, *self._sent)], self._report_tol):
             return
         # Something else was applied (a stricter drive's clip): the torque in effect at the sample, which
         # by the modelled delay is the command issued lag periods before the last (with that command's M
         # and feedforward), in the observer's input history.
-        lag = self.eso_lag
         if lag == 0:
             self._U_applied = np.linalg.solve(self._M, tau - self._ff)
         elif len(self._issued) > lag:

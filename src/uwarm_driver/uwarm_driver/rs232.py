@@ -218,17 +218,33 @@ class DecoderStats:
     lost: int = 0               # frames missing from the sequence (gaps)
     duplicates: int = 0         # same seq as the last accepted frame: dropped
     reordered: int = 0          # seq behind the last accepted one: dropped (stale)
+    last_bad_length: tuple[int, int] | None = None  # (type, length byte) of the last length error
+    same_bad_length: int = 0    # length errors in a row with that (type, length), no frame accepted between
 
     @property
     def bad_frames(self) -> int:
         return self.crc_errors + self.length_errors + self.unknown_type
 
 
+PROTOCOL_MISMATCH_AFTER = 3  # the same wrong length this many times in a row, nothing accepted: not line noise
+
+
+def protocol_mismatch(stats: DecoderStats) -> str | None:
+    """What a run of frames refused for one and the same wrong length says, or None: a box and a driver
+    built for different versions of this format (the feedback frame was 32 B before the status frame)."""
+    if stats.same_bad_length < PROTOCOL_MISMATCH_AFTER or stats.last_bad_length is None:
+        return None
+    ftype, length = stats.last_bad_length
+    ours = PAYLOAD_SIZE.get(ftype)
+    return (f"{stats.same_bad_length} frames in a row of type 0x{ftype:02X} with a {length}-byte payload, where this "
+            f"driver's protocol has {ours}: box firmware and driver from different versions of uwarm_driver/rs232.py")
+
+
 @dataclass
 class StreamDecoder:
     """Bytes in, frames out; resynchronizes after garbage, never raises on input.
 
-    ``expect`` lists the frame types this end accepts (a host accepts feedback only), so a
+    ``expect`` lists the frame types this end accepts (a host: feedback and status), so a
     frame whose length does not match its type is refused before its CRC is even checked.
     Sequence tracking: a seq one ahead of the last accepted is in order; further ahead
     means frames were lost (accepted, gap counted); equal is a duplicate and older (up to
@@ -281,6 +297,9 @@ class StreamDecoder:
                 continue
             if length > MAX_PAYLOAD or length != PAYLOAD_SIZE.get(ftype, length):
                 self.stats.length_errors += 1
+                same = self.stats.last_bad_length == (ftype, length)
+                self.stats.same_bad_length = self.stats.same_bad_length + 1 if same else 1
+                self.stats.last_bad_length = (ftype, length)
                 self._discard(1)
                 continue
             total = HEADER_SIZE + length + CRC_SIZE
@@ -296,6 +315,7 @@ class StreamDecoder:
             self._in_garbage = False
             self.stats.frame_bytes += total
             frame = Frame(ftype, seq, body[3:])
+            self.stats.same_bad_length = 0
             if self._accept_seq(seq):
                 self.stats.frames_ok += 1
                 out.append(frame)

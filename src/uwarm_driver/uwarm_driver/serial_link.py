@@ -248,8 +248,9 @@ class SerialLink(Transport):
         s = self.decoder.stats
         stats = (s.bad_frames, s.garbage_runs, s.lost, s.duplicates + s.reordered)
         if stats != self._last_stats:
+            bad = f"; {mismatch}" if (mismatch := rs232.protocol_mismatch(s)) else ""
             events.append(Event("warning", "serial", 0, f"line errors: {s.bad_frames} bad frames, {s.garbage_runs} "
-                                f"resyncs, {s.lost} lost, {s.duplicates} dup, {s.reordered} reordered"))
+                                f"resyncs, {s.lost} lost, {s.duplicates} dup, {s.reordered} reordered{bad}"))
             self._last_stats = stats
         fb = self.feedback
         faulted = [i for i, j in enumerate(self.status.joints) if cia.in_fault(j.statusword)] \
