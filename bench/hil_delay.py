@@ -17,8 +17,8 @@ state one cycle late. Ratio = HIL / lockstep; the issue's target is 1.2 or less.
 
 "Repeated states" counts /joint_states that repeat the one before to the bit while the arm moves:
 driver_node publishes its last feedback again when the box's answer misses its wait (a stall of the
-host longer than the wait minus the wire's round trip), and the controller takes that for an arm
-that stopped for a period. ``--runs`` repeats each case; the summary gives the median ratio.
+host longer than the wait minus the wire's round trip); the control loop holds over them
+(uwarm_control.repeated_state). ``--runs`` repeats each case; the summary gives the median ratio.
 """
 
 from __future__ import annotations
@@ -67,14 +67,16 @@ def _driver_latency_p50_ms(bag: Path) -> float:
     return said[-1] if said else float("nan")
 
 
-def repeated_states(bag: Path) -> int:
-    """/joint_states equal to the previous one in position and velocity, the arm moving (see the doc)."""
+def repeated_states(bag: Path, period: float) -> int:
+    """/joint_states equal to the previous one in position and velocity, the arm moving (see the doc): what
+    the control loop takes for a repeat (uwarm_control.repeated_state.repeats) and holds."""
+    from uwarm_control.repeated_state import repeats
     from uwarm_tools.bag import read_messages
 
     prev, n = None, 0
     for m in read_messages(bag, topics=["/joint_states"]):
-        now = (tuple(m.message.position), tuple(m.message.velocity))
-        n += prev is not None and now == prev and any(abs(v) > 1e-3 for v in now[1])
+        now = (list(m.message.position), list(m.message.velocity))
+        n += repeats(*now, prev, period)
         prev = now
     return n
 
@@ -135,7 +137,7 @@ def one_case(name: str, tmp: Path, track_s: float) -> dict[str, Any]:
     if late:
         sims[round(effective, 4)] = lockstep(round(effective, 3))
     return {"name": name, "got": got, "timing": timing, "delay": delay, "effective": effective, "late": late,
-            "latency_ms": latency_ms, "sims": sims, "repeated": repeated_states(bag)}
+            "latency_ms": latency_ms, "sims": sims, "repeated": repeated_states(bag, period)}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -947,3 +947,37 @@ def test_adrc_commissioned_for_96_ms_holds_with_a_drives_quantized_torque_report
     assert classify(run, load_params(CONFIG / "arm.yaml", "sim_node")["arm.torque_limit"])[0] is None
     np.testing.assert_allclose(run.rmse(), reference, rtol=0.05)
     assert np.all(run.rmse() < 0.06), run.rmse()
+
+
+def test_a_repeated_state_is_held_not_taken_for_an_arm_that_stopped(monkeypatch) -> None:
+    """A driver whose drives' answer missed its cycle publishes its last feedback again (a new stamp, the same
+    position and velocity). Taken as a measurement, it tells ADRC's observer the arm stopped for a period: at the
+    9600 bps line's 38 ms with its commissioned set, one state in 10 repeated took paper_nominal from 0.021 to
+    0.067 rad (joint 1). Held (``repeated_state.repeats``: the last command, the observer predicting), it tracks
+    as with none. At rest a repeat is a measurement: a still arm's encoder reads the same."""
+    from pathlib import Path
+
+    from uwarm_control.repeated_state import repeats
+    from uwarm_lab.offline import run_scenario
+    from uwarm_lab.overrides import model_overrides
+    from uwarm_sim.plant import Plant
+
+    assert repeats([1.0, 0.5], [0.4, 0.0], ([1.0, 0.5], [0.4, 0.0]), 0.05)
+    assert not repeats([1.0, 0.5], [0.01, 0.0], ([1.0, 0.5], [0.01, 0.0]), 0.05)  # 0.5 mrad a period: too slow
+    assert not repeats([1.0, 0.5], [0.4, 0.0], ([1.0, 0.5001], [0.4, 0.0]), 0.05)
+    assert not repeats([1.0], [0.4], None, 0.05)
+    overlay = model_overrides(Path(CONFIG) / "commissioned" / "adrc_38ms.yaml")
+    sim = {"actuators.command_delay_s": 0.038}
+    clean = run_scenario(CONFIG, "paper_nominal", overlay, sim_overrides=sim).rmse()
+    measure, seen = Plant.measure, {"k": 0, "last": None}
+
+    def every_tenth_repeated(plant: Plant) -> tuple[np.ndarray, np.ndarray]:
+        seen["k"] += 1
+        if seen["last"] is not None and seen["k"] % 10 == 0:
+            return seen["last"]
+        seen["last"] = tuple(x.copy() for x in measure(plant))
+        return seen["last"]
+
+    monkeypatch.setattr(Plant, "measure", every_tenth_repeated)
+    run = run_scenario(CONFIG, "paper_nominal", overlay, sim_overrides=sim)
+    np.testing.assert_allclose(run.rmse(), clean, rtol=0.1)

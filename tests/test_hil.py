@@ -36,9 +36,9 @@ ENCODER_COUNT_RAD = 2 * math.pi / 16384
 START = (1.19, 0.24)  # rad: hil_test's start, 0.05 / 0.03 rad from paper_nominal's (and driver.yaml's)
 # The line the HIL tests' virtual box times its wire at (driver.yaml rs232.baudrate: the driver's and the
 # box's). At the paper's 9600 bps the 12 B command and 24 B feedback need 37.5 ms of wire: 38 ms from sample
-# to torque, where the ADRC tuned for an unknown 0-30 ms limit-cycles, as the lockstep sim at 38 ms does
-# (bench/results/hil_delay.md). At 38400 bps it is 9 ms, which the tuned ADRC holds: the tests judge
-# tracking under the modelled delay, against the lockstep sim given the same.
+# to torque, past the 0-30 ms the default gains are designed for (the nominal arm's loop holds 0-44 ms), so the
+# tracking test runs it with the ADRC commissioned for it. At 38400 bps it is 9 ms, inside that design: the
+# tests judge tracking under the modelled delay, against the lockstep sim given the same.
 HIL_BAUD = 38400
 # The paper's own line: the tracking test runs it with the ADRC commissioned for that loop's delay.
 PAPER_BAUD = 9600

@@ -197,7 +197,7 @@ def test_npm_client_watches_tunes_and_engages_a_graph(ros_workspace, domain, tmp
     scen["sim_node"]["ros__parameters"]["duration_s"] = 600.0  # the test stops the run, not the scenario
     (root / "config" / "scenarios" / "paper_nominal.yaml").write_text(yaml.safe_dump(scen))
     # The box's line as the other HIL tests have it: the paper's 9600 bps gives 38 ms from sample to torque,
-    # more than the default gains' 0-30 ms (the commissioned set holds it: tests/test_hil.py).
+    # past the 0-30 ms the default gains are designed for (its commissioned set: tests/test_hil.py).
     set_baud(root, HIL_BAUD)
     port, run_dir = free_port(), tmp_path / "run"
     env = {**os.environ, "UWARM_ROOT": str(root), **RT_ENV}

@@ -44,7 +44,7 @@ its margins against a delay it does not know are ``margins``'. Zero: the plain A
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any, Self
 
@@ -76,17 +76,17 @@ def _a_clip_of(report: list[float], command: list[float], tol: list[float]) -> b
                for r, c, t in zip(report, command, tol, strict=True))
 
 
-def report_is_news(report: list[float], in_effect: list[float] | None, others: list[list[float]],
+def report_is_news(report: list[float], in_effect: list[float] | None, others: Iterable[list[float]],
                    tol: list[float]) -> bool:
     """Whether a plant's torque report says something the observer's own input history does not.
 
     ``in_effect``: the command the modelled delay says acted at the sample (None: none yet); ``others``: the
-    other last commands. The report is no news if it is ``in_effect`` (within ``tol``: a drive reports
-    quantized), or another of them (the torque in effect lagging behind by more than the model, or ahead),
-    unless it is also a clip of ``in_effect``: a limit holds a clipped report still while the commands pass
-    through it, so an older command near the limit is no evidence of a lag. Zero is always news: a plant that
-    applies nothing (holding, before the arming takes) reports it, and an old command of zero (the first,
-    from rest) must not hide that."""
+    other last commands, read only when needed (once a period in every sweep's run). The report is no news
+    if it is ``in_effect`` (within ``tol``: a drive reports quantized), or another of them (the torque in
+    effect lagging behind by more than the model, or ahead), unless it is also a clip of ``in_effect``: a
+    limit holds a clipped report still while the commands pass through it, so an older command near the
+    limit is no evidence of a lag. Zero is always news: a plant that applies nothing (holding, before the
+    arming takes) reports it, and an old command of zero (the first, from rest) must not hide that."""
     if in_effect is not None and _within(report, in_effect, tol):
         return False
     if in_effect is not None and _a_clip_of(report, in_effect, tol):
@@ -277,7 +277,7 @@ class Adrc(Controller):
         lag, last = self.eso_lag, self.internals.tau
         in_effect = last if lag == 0 else (self._sent[lag - 1] if len(self._sent) >= lag else None)
         if not report_is_news(tau.tolist(), None if in_effect is None else in_effect.tolist(),
-                              [c.tolist() for c in (last, *self._sent)], self._report_tol):
+                              (c.tolist() for c in (last, *self._sent)), self._report_tol):
             return
         # Something else was applied (a stricter drive's clip): the torque in effect at the sample, which
         # by the modelled delay is the command issued lag periods before the last (with that command's M

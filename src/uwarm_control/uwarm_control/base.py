@@ -6,6 +6,7 @@
     ctrl.extras()                                    # dict of (n,) arrays: internals to log/publish
     ctrl.reset_bumpless(q, dq, tau_prev, qd, dqd, ddqd)   # take over from another controller
     ctrl.rejected, ctrl.last_rejection               # refused samples (non-finite input)
+    tau = ctrl.hold()                                # a period without a measurement: the last command
 
 Bad input: a non-finite q or reference entry (or dq, for a law that needs it) computes no
 torque: the last safe command (zero before the first) is returned again, ``rejected`` counts
@@ -222,6 +223,12 @@ class Controller:
         self._applied(tau_sat, tau)
         self._tau = tau_sat
         return tau_sat.copy()
+
+    def hold(self) -> np.ndarray:
+        """A period with no new measurement (a repeated state: uwarm_control.repeated_state): the last
+        command again, and an observer predicting without correction, as over a refused sample."""
+        self._hold()
+        return self._tau.copy()
 
     def _take_over(self, q: Any, dq: Any, tau_prev: Any, qd: Any, dqd: Any,
                    ddqd: Any) -> tuple[tuple[np.ndarray, ...], np.ndarray] | None:

@@ -25,7 +25,7 @@ clock's now in ns (sim time on sim graphs), a steady time in s for the loop's ow
   or an accepted parameter change.
 - A stamp already commanded (a lockstep resend) gets the same command, the law stepped once;
   a stamp that goes back is a new run (references dropped, controller re-initialized);
-  non-finite states are refused and counted, the last command held.
+  non-finite and repeated states (uwarm_control.repeated_state) are counted, the last command held.
 """
 
 from __future__ import annotations
@@ -51,6 +51,7 @@ from .base import RHO, Controller
 from .guard import ARMED_AGAIN, Detection, Guard, GuardConfig, Reactions
 from .loop_laws import LoopLaws
 from .reference_match import SYNCS, Reference, References
+from .repeated_state import RepeatGate
 
 FIXED_KEYS = frozenset({RATE_KEY, "reference_sync", "arm.joint_names"})  # cannot change at run time
 LOOP_RUNNER = ParamGroup("the control loop (uwarm_control.loop_runner, hosted by adrc_node or driver_node)", (
@@ -137,9 +138,8 @@ class ControlLoop:
                 laws[name] = law
         self.available = list(laws)
         self.guard = Guard(GuardConfig.read(p, self.dt), self.joints, self.model.torque_limit)
-        # The guard's fallback is refused at start-up, not at the detection. With the guard off it never
-        # runs (an offline study's loop spares its build); a change that turns the guard on is checked
-        # with it by propose().
+        # The guard's fallback is refused at start-up, not at the detection; with the guard off it never runs
+        # (an offline study's loop spares its build), and propose() checks a change that turns it on.
         fallback = [self.laws.fallback(p)] if self.guard.config.enabled else []
         if warm_up:
             self.laws.warm_up([*laws.values(), *fallback], p, len(self.joints))
@@ -156,6 +156,7 @@ class ControlLoop:
         self.started = False
         self.seq = 0
         self.refused = 0
+        self.repeats = RepeatGate(self.dt)
         self._order_of: tuple[tuple[str, ...], np.ndarray | None] = ((), None)  # _order's last names
         self.last_state_ns: int | None = None  # host clock at the last armed state, for staleness
         self._last_check: float | None = None  # steady time of the last stale check (our own liveness)
@@ -188,7 +189,7 @@ class ControlLoop:
         """The loop's state for /diagnostics."""
         return {"controller": self.controller.name, "stale": self.stale, "plant": self.plant_state,
                 "plant_epoch": self.plant_epoch, "ready": self.ready, "refused_states": self.refused,
-                "parameter_changes": self.param_changes, **self.guard.status()}
+                "repeated_states": self.repeats.count, "parameter_changes": self.param_changes, **self.guard.status()}
 
     def internals(self) -> AdrcInternals | None:
         """The running ADRC's TD, ESO and law values of its last update (None for the baselines)."""
@@ -367,8 +368,8 @@ class ControlLoop:
             self.next_controller = built[name]
             self.param_changes += 1
             self._release("a parameter change was accepted")
-        # One line per second at most: a tuning script at 100 changes/s must not turn the log (and
-        # /rosout, recorded) into the host's main load. Every change is on /parameter_events.
+        # One line per second at most: a tuning script at 100 changes/s must not make the log (and /rosout,
+        # recorded) the host's main load. Every change is on /parameter_events.
         now = self.steady()
         if now - self._change_logged[0] >= 1.0:
             more = self.param_changes - self._change_logged[1] - 1
@@ -399,13 +400,12 @@ class ControlLoop:
                 self.started = False  # nothing to take over from: it starts below
             self.controller = new
         if not self.started:
-            # From zero torque where the arm is: reset() starts the controller's slew at zero, so no
-            # first command steps by more than the slew limit, and the plant's report of the torque
-            # before it is not this controller's to correct (Controller.update).
+            # From zero torque where the arm is: reset() starts the slew at zero (no first command steps past the
+            # slew limit), and the plant's report of the torque before it is not this controller's to correct.
             self.controller.reset(q)
             self.started = True
             self.guard.restart()  # the torque starts from zero here: that step is no increment
-        tau = self.controller.update(q, dq, qd, dqd, ddqd, applied=applied)
+        tau = self.repeats.step(self.controller, q, dq, qd, dqd, ddqd, applied)
         self.seq += 1
         cmd = Command(stamp, tuple(tau.tolist()), self.controller.name, self.seq, "law", received_s)
         if (detection := self.guard.observe(tau, stamp)) is not None:
