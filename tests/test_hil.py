@@ -26,7 +26,7 @@ from support import RT_ENV, LaunchOutput
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = "hil_test"
-LAUNCH_S = 24.0  # s of graph: start-up and engagement (up to ~8 s on a loaded CI machine), approach, >= 8 s judged
+LAUNCH_S = 20.0  # s of graph: start-up and engagement (up to ~8 s on a loaded CI machine), approach, >= 8 s judged
 JUDGED_MIN_S = 8.0  # s of Eq. 17 after its start that must be in the bag
 # One count of the FHA-C's 14-bit output encoder. The virtual hardware reports whole counts (as the
 # drives do); the pure-sim run reports the true state (sensors off). Quantization alone puts

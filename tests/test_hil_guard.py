@@ -32,6 +32,9 @@ RHO = 1.3  # Eq. 18's model error, the paper's upper case (Sect. 5.1): 30 % more
 LIMIT = (28.0, 11.0)  # config/arm.yaml arm.torque_limit
 REACT_S = 2.0  # issue 21: the guard reacts within 2 s of the cycle's onset
 SETTLED_S = 4.0  # the last seconds judged: no reversal, the arm at rest
+# s of graph: the detection comes ~2-4 s after start-up, and the fallback creeps the last centimetres in to the
+# held pose for seconds after it (at 20 s: within 0.068 of the 0.08 rad allowed once, against 0.016 at 24 s)
+GUARD_LAUNCH_S = 24.0
 REST_RAD_S = 0.05  # rad/s: at rest (a cycle of the kind caught swings at rad/s)
 NEAR_RAD = 0.08  # rad: near the held pose (measured: within 0.021 / 0.071 of it)
 CYCLE_GAP_S = 0.5  # reversals of one limit cycle follow within a few periods (they come every 1-2 at 20 Hz)
@@ -67,7 +70,8 @@ def test_hil_guard_catches_a_delay_limit_cycle_and_the_arm_settles(ros_workspace
     root, env = _workspace(tmp_path)
     _setup(root)
     run_dir = tmp_path / "guard"
-    out = subprocess.run(_launch_cmd("rs232", run_dir, profile), capture_output=True, text=True, timeout=130,
+    out = subprocess.run(_launch_cmd("rs232", run_dir, profile, duration=GUARD_LAUNCH_S), capture_output=True,
+                         text=True, timeout=130,
                          env={**env, **RT_ENV})
     assert out.returncode == 0 and "engaged: plant armed, reference started" in out.stdout, out.stdout[-4000:]
     m = re.search(r"guard: torque limit cycle on (joint\d)[^\n]* \(at ([0-9.]+) s\): hold: the fallback gains take "
