@@ -304,8 +304,7 @@ class VirtualSerialBox:
             out = rs.encode_feedback(fb, self.seq)
             self.seq = (self.seq + 1) & 0xFF
             now = self.last_frame
-            if not (cmd.status_request or status != self.status or self.status_at is None
-                    or now - self.status_at >= rs.STATUS_PERIOD_S):
+            if not (cmd.status_request or status != self.status or now - self.status_at >= rs.STATUS_PERIOD_S):
                 return out, b""
             self.status, self.status_at = status, now
             self.status_frames += 1
