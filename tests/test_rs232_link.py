@@ -157,6 +157,19 @@ def test_a_fault_flag_before_its_status_is_a_fault_until_the_flag_is_down():
     assert link.faults_gone("drives") and [e for e in link.poll() if e.kind == "fault"] == []
 
 
+def test_a_drive_in_its_fault_reaction_is_not_cleared():
+    """A fault reset clears a joint's fault by the rule that raised it: FAULT REACTION ACTIVE (the drive still
+    braking, on its way to FAULT) is in fault, as FAULT is; any other state is not."""
+    link = SerialLink(SerialConfig("/nonexistent/ttyUWARM", RATED))
+    link.feedback = rs232.Feedback((rs232.JointFeedback(0, 0, 0),) * 2, fault=True)
+    for state, gone in (("FAULT REACTION ACTIVE", False), ("FAULT", False), ("SWITCH ON DISABLED", True)):
+        link.status = rs232.Status((rs232.JointStatus(cia402.statusword_of(state), 0x2310),
+                                    rs232.JointStatus(cia402.statusword_of("OPERATION ENABLED"))))
+        assert any(e.source == "joint1" for e in link.poll() if e.kind == "fault") is not gone, state
+        assert link.faults_gone("joint1") is gone, state
+        assert link.faults_gone("joint2")
+
+
 def test_a_box_of_another_protocol_version_is_said_in_the_line_errors():
     """Every frame refused for the same wrong length (a box still sending the 32 B feedback frame): the link's
     line-error warning names it, so the person at the pool looks at the firmware, not the cable."""

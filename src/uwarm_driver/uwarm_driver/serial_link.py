@@ -285,7 +285,8 @@ class SerialLink(Transport):
         if source == "drives":
             return not fb.fault
         i = int(source.removeprefix("joint")) - 1
-        return self.status is not None and state_of(self.status.joints[i].statusword) != "FAULT"
+        # the rule poll() faults by (FAULT or FAULT REACTION ACTIVE): a drive still braking is not cleared
+        return self.status is not None and not cia.in_fault(self.status.joints[i].statusword)
 
     def reset_faults(self) -> None:
         """The next command frame carries the fault-reset flag: the box resets its drives."""
