@@ -179,6 +179,40 @@ def test_arm_refused_while_fault_active_until_the_box_comes_up(ros_workspace, do
 
 
 @pytest.mark.timeout(60)
+def test_a_line_too_slow_for_the_cycle_is_said_at_start_up_on_diagnostics_and_in_status(ros_workspace, domain,
+                                                                                        rclpy_context, tmp_path):
+    """At 7200 bps the command and feedback frames take 50 ms of wire, past the cycle's wait (0.85 of the
+    20 Hz period): every state goes out a cycle late. driver_node says so when it starts (before any box
+    answers), /diagnostics carries it (``link``, ``link.late``), and `uwarm status` prints its LINK line."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from uwarm_driver.cycle_timing import late_warning
+
+    from uwarm_driver import rs232
+
+    node = rclpy_context.create_node("driver_test_peer_late")
+    link: list[dict[str, str]] = []
+    node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: link.extend(
+        {kv.key: kv.value for kv in st.values} for st in m.status if st.name == "driver_node"), 100)
+    baud = 7200
+    proc = _start(tmp_path, {"transport": "rs232", "rs232": {"port": str(tmp_path / "tty-none"), "baudrate": baud},
+                             "startup_grace_s": 60.0})
+    try:
+        assert _spin(rclpy_context, node, lambda: any(v.get("link.late") == "True" for v in link), 30), link[-1:]
+        said = next(v["link"] for v in link if v.get("link.late") == "True")
+        answer_s = (rs232.COMMAND_FRAME_BYTES + rs232.FEEDBACK_FRAME_BYTES) * 10 / baud  # 8N1: 10 bits a byte
+        assert said == late_warning("rs232", 0.05, answer_s), said
+        assert "50.0 ms after each command" in said and "every state goes out a cycle late" in said, said
+        status = subprocess.run([sys.executable, "-m", "uwarm_tools.cli", "status", "--wait", "3"],
+                                capture_output=True, text=True, timeout=60)
+        assert f"LINK (driver_node): {said}" in status.stdout, status.stdout
+    finally:
+        proc.terminate()
+        out, _ = proc.communicate(timeout=20)
+        node.destroy_node()
+    assert said in out, out[-3000:]
+
+
+@pytest.mark.timeout(60)
 def test_a_second_driver_on_a_held_port_is_refused_naming_the_port_and_holder(ros_workspace, domain, rclpy_context,
                                                                               tmp_path):
     """The box's port held by a first driver (this test's process): driver_node's start is refused, on its

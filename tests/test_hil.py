@@ -26,8 +26,10 @@ from support import RT_ENV, LaunchOutput
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = "hil_test"
-LAUNCH_S = 20.0  # s of graph: start-up and engagement (up to ~8 s on a loaded CI machine), approach, >= 8 s judged
 JUDGED_MIN_S = 8.0  # s of Eq. 17 after its start that must be in the bag
+# The tracking cases' run: Eq. 17 for this long from its own t = 0, then reference_node ends the graph. The
+# judged window is then the same however long the start-up took, and the graph no longer runs a fixed time.
+EQ17_S = 10.0
 # One count of the FHA-C's 14-bit output encoder. The virtual hardware reports whole counts (as the
 # drives do); the pure-sim run reports the true state (sensors off). Quantization alone puts
 # ~count/sqrt(12) of noise on the HIL error, and the loop acting on quantized feedback adds as much
@@ -101,7 +103,7 @@ def link_timing_of(root: Path, transport: str) -> Any:
     return timing
 
 
-def _launch_cmd(transport: str, run_dir: Path, profile: str = "hil", duration: float | None = LAUNCH_S,
+def _launch_cmd(transport: str, run_dir: Path, profile: str = "hil", duration: float | None = None,
                 model: str | None = None) -> list[str]:
     cmd = [sys.executable, "-m", "uwarm_tools.cli", "launch", profile, "--engage", "--arg", f"transport={transport}",
            "--arg", f"scenario={SCENARIO}", "--arg", f"run={run_dir.name}", "--arg", f"run_dir={run_dir}"]
@@ -116,6 +118,7 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, prof
     """At the paper's 9600 bps over RS232, with the ADRC commissioned for the loop that line gives; over CANopen with
     the default gains."""
     root, env = _workspace(tmp_path, baud)
+    set_scenario(root, duration_s=EQ17_S)
     overlay = str(root / PAPER_LINE_OVERLAY) if baud == PAPER_BAUD else None
     # The rig's real-time options (bench/loop_timing.py "tuned": gc idle, SCHED_FIFO where
     # permitted, else ignored): a wall-clock loop judged against the lockstep sim must not be
@@ -123,12 +126,13 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, prof
     env = {**env, **RT_ENV}
     run_dir = tmp_path / f"{profile}-{transport}"
     if transport == "rs232":
-        out = subprocess.run(_launch_cmd(transport, run_dir, profile, model=overlay), capture_output=True, text=True,
-                             timeout=130, env=env)
+        out = subprocess.run(_launch_cmd(transport, run_dir, profile, duration=None, model=overlay),
+                             capture_output=True, text=True, timeout=130, env=env)
         assert "engaged: plant armed, reference started" in out.stdout, out.stdout[-4000:]
     else:
         out = _by_hand(transport, run_dir, env, profile)
     assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-2000:]
+    assert f"run complete: 'eq17' ran {EQ17_S:g} s from its start" in out.stdout, out.stdout[-4000:]
     composed = profile == "hil_composed"  # the loop in driver_node: no adrc_node, the same topics
     assert f"{transport} driver at 20 Hz" + (", composed with controller 'adrc'" if composed else "") in out.stdout
     assert ("started adrc_node" in out.stdout) is not composed
@@ -277,11 +281,11 @@ def start_unengaged(transport: str, run_dir: Path, env: dict[str, str]) -> tuple
 def _by_hand(transport: str, run_dir: Path, env: dict[str, str], profile: str = "hil"
              ) -> subprocess.CompletedProcess[str]:
     """The launch without --engage, then a person's `uwarm arm` (it waits for the graph), 3 s of
-    hold, `uwarm start`; the launcher's output once its --duration is over."""
+    hold, `uwarm start`; the launcher's output once the scenario has ended the run."""
     def uwarm(*args: str) -> subprocess.CompletedProcess[str]:
         return uwarm_cli(env, *args, "--wait", "40", timeout=90)
 
-    cmd = [c for c in _launch_cmd(transport, run_dir, profile, duration=LAUNCH_S + HOLD_S) if c != "--engage"]
+    cmd = [c for c in _launch_cmd(transport, run_dir, profile, duration=None) if c != "--engage"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     out = LaunchOutput(proc)
     try:
@@ -290,7 +294,7 @@ def _by_hand(transport: str, run_dir: Path, env: dict[str, str], profile: str = 
         time.sleep(HOLD_S)  # what is measured: the arm held, armed, with the reference at rest
         start = uwarm("start")
         assert start.returncode == 0, start.stdout + start.stderr + "".join(out.lines[-30:])
-        proc.wait(timeout=LAUNCH_S + HOLD_S + 60)
+        proc.wait(timeout=EQ17_S + HOLD_S + 90)
     finally:
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
@@ -421,9 +425,10 @@ def test_a_stricter_drive_is_what_the_observer_is_fed(ros_workspace, domain, tmp
     from uwarm_control.adrc import REPORT_TOLERANCE
     from uwarm_core.config import load_params
 
-    _, env = _workspace(tmp_path)
+    root, env = _workspace(tmp_path)
+    set_scenario(root, duration_s=EQ17_S)
     run_dir = tmp_path / "strict"
-    cmd = [*_launch_cmd("rs232", run_dir, duration=20.0), "--set", "driver_node.limits.torque=[8,3]"]
+    cmd = [*_launch_cmd("rs232", run_dir), "--set", "driver_node.limits.torque=[8,3]"]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=130, env={**env, **RT_ENV})
     assert out.returncode == 0 and "engaged: plant armed, reference started" in out.stdout, out.stdout[-4000:]
     assert "limits.torque [8.0, 3.0] is stricter than the arm's" in out.stdout, out.stdout[-4000:]
