@@ -126,7 +126,7 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, prof
     env = {**env, **RT_ENV}
     run_dir = tmp_path / f"{profile}-{transport}"
     if transport == "rs232":
-        out = subprocess.run(_launch_cmd(transport, run_dir, profile, duration=None, model=overlay),
+        out = subprocess.run(_launch_cmd(transport, run_dir, profile, model=overlay),
                              capture_output=True, text=True, timeout=130, env=env)
         assert "engaged: plant armed, reference started" in out.stdout, out.stdout[-4000:]
     else:
