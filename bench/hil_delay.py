@@ -5,7 +5,9 @@
 Each case is one `uwarm launch hil --engage` of `paper_nominal` (Eq. 17, 20 s) with the virtual
 hardware's link model (uwarm_virtual.link_timing) set as the case says, one graph at a time, with
 the rig's real-time options (gc idle, SCHED_FIFO 50 where permitted). From the bag
-(uwarm_tools.report.engagement.analyse): the RMSE over ``--track`` s from Eq. 17's t = 0.
+(uwarm_tools.report.engagement.analyse): the RMSE over ``--track`` s from Eq. 17's t = 0, less its first
+``LONE_SIM_SETTLE_S`` (the lockstep run starts its controller there from zero torque, the graph's has held
+the arm through the approach: that start is not the link's delay).
 
 Against it, the offline loop (the lockstep graph's, to rounding: tests/test_e2e.py) of the same
 scenario over the same span, started where the engaged run starts: at rest on Eq. 17's first point
@@ -88,7 +90,7 @@ def one_case(name: str, tmp: Path, track_s: float) -> dict[str, Any]:
     from uwarm_lab.offline import run_scenario
     from uwarm_lab.overrides import model_overrides
     from uwarm_sim.actuators import ACTUATORS
-    from uwarm_tools.report.engagement import analyse
+    from uwarm_tools.report.engagement import LONE_SIM_SETTLE_S, analyse
     from uwarm_tools.report.runs import load_run
     from uwarm_virtual.plant_clock import timing_from_files
 
@@ -115,7 +117,8 @@ def one_case(name: str, tmp: Path, track_s: float) -> dict[str, Any]:
     run = load_run(bag)
     scen = cfg / "scenarios" / f"{SCENARIO}.yaml"
     eq17 = make_analytic(load_params([cfg / "arm.yaml", cfg / "reference.yaml", scen], "reference_node"))
-    got = analyse(run.t, run.q, run.qd, run.command_t, run.command, eq17.sample, window_s=track_s)
+    got = analyse(run.t, run.q, run.qd, run.command_t, run.command, eq17.sample, window_s=track_s,
+                  from_s=LONE_SIM_SETTLE_S)
 
     # What virtual_hw_node modelled, from the same files it read (the hil profile's)
     timing = timing_from_files([cfg / "arm.yaml", cfg / "driver.yaml", scen], [cfg / "sim.yaml", scen], transport)
@@ -131,7 +134,7 @@ def one_case(name: str, tmp: Path, track_s: float) -> dict[str, Any]:
         r = run_scenario(cfg, SCENARIO, model_overrides(ws / model) if model else None,
                          sim_overrides={"duration_s": got.window_s, "actuators.command_delay_s": d,
                                         "initial_position": start})
-        return r.rmse()
+        return r.rmse(LONE_SIM_SETTLE_S)
 
     sims = {round(delay, 4): lockstep(round(delay, 3))}
     if late:
@@ -141,6 +144,8 @@ def one_case(name: str, tmp: Path, track_s: float) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from uwarm_tools.report.engagement import LONE_SIM_SETTLE_S
+
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--only", default=",".join(CASES))
     parser.add_argument("--runs", type=int, default=3)
@@ -172,7 +177,8 @@ def main(argv: list[str] | None = None) -> int:
         med = np.median(np.array(rs), axis=0)
         print(f"| {name} | {what} | {len(rs)} | {np.round(med, 2).tolist()} | "
               f"{sum(bool(np.all(x <= 1.2)) for x in rs)} of {len(rs)} |")
-    print(f"\nScenario {SCENARIO} under adrc at 20 Hz; RMSE over up to {ns.track:g} s from Eq. 17's t = 0. Lockstep: "
+    print(f"\nScenario {SCENARIO} under adrc at 20 Hz; RMSE over up to {ns.track:g} s from Eq. 17's t = 0, less "
+          f"its first {LONE_SIM_SETTLE_S:g} s (report.engagement.LONE_SIM_SETTLE_S). Lockstep: "
           "uwarm_lab.offline.run_scenario from Eq. 17's first point at rest, actuators.command_delay_s as in "
           "the column. One graph at a time on a 2-core machine shared with two other engineers' jobs.")
     for name in ns.only.split(","):

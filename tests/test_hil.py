@@ -143,7 +143,9 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, prof
     assert "[ERROR]" not in out.stdout, [ln for ln in out.stdout.splitlines() if "[ERROR]" in ln]
 
     bag = run_dir / f"{run_dir.name}.mcap"
-    run, got = eq17_analysis(root, bag)
+    from uwarm_tools.report.engagement import LONE_SIM_SETTLE_S
+
+    run, got = eq17_analysis(root, bag, from_s=LONE_SIM_SETTLE_S)  # judged as the lone sim below is
     assert run.command_t is not None and len(run.command_t) > 50
     np.testing.assert_allclose(run.q[0], START, atol=ENCODER_COUNT_RAD)  # the scenario's pose, held until torque
     from uwarm_core.config import load_params
@@ -156,7 +158,7 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, prof
     assert np.all(got.step_max <= slew + 1e-9), (got.step_max, slew)
     t0, window, rmse_hil = got.reference_t0_s, got.window_s, got.rmse
     assert window >= JUDGED_MIN_S, f"only {window:.2f} s of Eq. 17 recorded: {got.summary()}"
-    judged = (run.t >= t0 - 1e-9)
+    judged = (run.t >= t0 + LONE_SIM_SETTLE_S - 1e-9)
     err = run.qd[judged] - run.q[judged]
 
     # The scenario's clock is the trajectory's (its t = 0 on /reference/state), in the virtual plant too:
@@ -195,7 +197,7 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, prof
     wait_ms = 1e3 * feedback_wait_s(period_s(control_rate_hz(load_params(cfg / "arm.yaml", "driver_node"))))
     assert p50 and wire_ms <= p50[-1] < wait_ms, (p50[-3:], wire_ms, wait_ms)
     delay = timing.sample_to_torque_s
-    rmse_sim = lone_sim_rmse(root, window, timing, overlay=overlay)
+    rmse_sim = lone_sim_rmse(root, window, timing, overlay=overlay, from_s=LONE_SIM_SETTLE_S)
     for j, joint in enumerate(("joint1", "joint2")):
         if rmse_hil[j] > band_of(rmse_sim)[j]:  # say where and what the graph logged
             e = np.abs(err[:, j])
@@ -205,8 +207,9 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, prof
             pytest.fail(f"{transport} {joint}: RMSE {rmse_hil[j]:.5f} > 1.2 x {rmse_sim[j]:.5f} + 1 count (trajectory "
                         f"from {t0:.3f} s, first command {run.command_t[0]:.2f} s); largest errors {worst}\n"
                         + "\n".join(events))
-        # and it is tracking (zero torque lets the arm fall by radians)
-        assert rmse_hil[j] < 0.02
+        # and it is tracking: zero torque lets the arm fall by radians (the default gains' joint 2 over CANopen
+        # tracks at ~0.019 rad from a second in, as the lone sim does; the band above is the judgement)
+        assert rmse_hil[j] < 0.03
     print(f"\n{profile} {transport}: Eq. 17 from {t0:.3f} s, controller from {run.command_t[0]:.2f} s, "
           f"window {window:.2f} s; "
           f"RMSE hil {rmse_hil.tolist()}, sim {rmse_sim.tolist()} ({timing.describe()}; loop {delay * 1e3:.0f} ms)")
@@ -222,15 +225,17 @@ def eq17_of(root: Path) -> Any:
                                      "reference_node"))
 
 
-def eq17_analysis(root: Path, bag: Path) -> tuple[Any, Any]:
+def eq17_analysis(root: Path, bag: Path, from_s: float = 0.0) -> tuple[Any, Any]:
     """(the run, its engagement analysis): until the start the reference is the arm's pose at rest, and the
-    arm holds it; the reference is then Eq. 17 from its own t = 0 (its approach apart), judged from there."""
+    arm holds it; the reference is then Eq. 17 from its own t = 0 (its approach apart), judged from ``from_s``
+    after it."""
     from uwarm_tools.report.engagement import analyse
     from uwarm_tools.report.runs import load_run
 
     run = load_run(bag)
     eq17 = eq17_of(root)
-    return run, analyse(run.t, run.q, run.qd, run.command_t, run.command, eq17.sample, until_s=armed_until_s(run))
+    return run, analyse(run.t, run.q, run.qd, run.command_t, run.command, eq17.sample, until_s=armed_until_s(run),
+                        from_s=from_s)
 
 
 def armed_until_s(run: Any) -> float | None:
@@ -240,11 +245,13 @@ def armed_until_s(run: Any) -> float | None:
     return None if not armed or armed[-1][1] is None else (armed[-1][1] - run.t0_ns) / 1e9
 
 
-def lone_sim_rmse(root: Path, window_s: float, timing: Any, overlay: str | None = None) -> np.ndarray:
+def lone_sim_rmse(root: Path, window_s: float, timing: Any, overlay: str | None = None,
+                  from_s: float = 0.0) -> np.ndarray:
     """The pure-sim run of the same scenario (offline: the lockstep graph's loop) over the same stretch of
-    Eq. 17 from its t = 0, started as the HIL run starts it (the approach ends at rest on the trajectory's
-    first point), given the link's delay from sample to torque and the controller's ``overlay`` (the
-    launch's ``model``): the RMSE per joint a HIL run is judged against."""
+    Eq. 17 from its t = 0 (less its first ``from_s``), started on the trajectory's first point at rest, its
+    controller from zero torque there, given the link's delay from sample to torque and the controller's
+    ``overlay`` (the launch's ``model``): the RMSE per joint a HIL run is judged against. (The HIL run's
+    controller has held the arm through the approach: report.engagement.LONE_SIM_SETTLE_S.)"""
     from uwarm_lab.offline import run_scenario
     from uwarm_lab.overrides import model_overrides
 
@@ -252,7 +259,7 @@ def lone_sim_rmse(root: Path, window_s: float, timing: Any, overlay: str | None 
     sim = run_scenario(root / "config", SCENARIO, model_overrides(Path(overlay)) if overlay else None, sim_overrides={
         "duration_s": window_s, "actuators.command_delay_s": round(timing.sample_to_torque_s, 6),
         "initial_position": first, "initial_velocity": [0.0, 0.0]})
-    return sim.rmse()
+    return sim.rmse(from_s)
 
 
 def band_of(rmse_sim: np.ndarray) -> np.ndarray:

@@ -17,6 +17,13 @@ import numpy as np
 
 Sampler = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
+# A lone sim set beside an engaged run (its scenario, offline) starts its controller at the reference's
+# t = 0, from zero torque at rest on the first point, where the graph's controller has held the arm through
+# the approach: their first second differs by that start alone (at 9600 bps, joint 1: 0.032 rad against the
+# graph's 0.014; from a second on 0.002-0.005 in both). A comparison of the two judges from this far past t = 0
+# (``analyse(from_s=...)``, ``offline.Run.rmse(t_from)``: tests/test_hil.py, bench/hil_delay.py).
+LONE_SIM_SETTLE_S = 1.0
+
 
 def reference_start(reference: Sampler, t: np.ndarray, qd: np.ndarray, step: float = 1e-3,
                     margin_s: float = 0.5) -> tuple[float, float]:
@@ -43,7 +50,7 @@ class EngagedRun:
     hold_max_rad: float     # largest |q - q(arming)| between the arming and the start
     step_max: np.ndarray    # N m per joint: largest command step, from zero at the arming
     window_s: float         # tracking judged over [reference_t0_s, reference_t0_s + window_s]
-    rmse: np.ndarray        # rad per joint, over that window
+    rmse: np.ndarray        # rad per joint, over that window (less its first ``from_s``)
 
     def summary(self) -> dict[str, object]:
         return {"armed_s": round(self.armed_s, 3), "moving_s": round(self.moving_s, 3),
@@ -54,10 +61,11 @@ class EngagedRun:
 
 def analyse(t: np.ndarray, q: np.ndarray, qd: np.ndarray, command_t: np.ndarray, command: np.ndarray,
             reference: Sampler | None = None, window_s: float | None = None, until_s: float | None = None,
-            t0: float | None = None) -> EngagedRun:
+            t0: float | None = None, from_s: float = 0.0) -> EngagedRun:
     """Measure one engaged run: matched samples ``t, q, qd`` and the commands, all in s from the
     run's start; ``window_s`` (default: to the end, or ``until_s``) of tracking from the reference's t = 0:
-    ``t0`` where the bag says it (/reference/state), else found by fitting ``reference`` (fit NaN when given)."""
+    ``t0`` where the bag says it (/reference/state), else found by fitting ``reference`` (fit NaN when given).
+    The RMSE leaves out the first ``from_s`` of that window (LONE_SIM_SETTLE_S beside a lone sim)."""
     if t0 is None and reference is None:
         raise ValueError("analyse needs the reference's t0 or the reference to find it")
     armed = float(command_t[0])
@@ -76,6 +84,6 @@ def analyse(t: np.ndarray, q: np.ndarray, qd: np.ndarray, command_t: np.ndarray,
     steps = np.abs(np.diff(np.vstack([np.zeros(command.shape[1]), command[:40]]), axis=0)).max(axis=0)
     span = (end - t0) if window_s is None else window_s
     judged = (t >= t0 - 1e-9) & (t <= t0 + span + 1e-9) & (t <= end)
-    err = qd[judged] - q[judged]
+    err = (qd - q)[judged & (t >= t0 + from_s - 1e-9)]
     return EngagedRun(armed, moving, t0, fit, hold, steps, float(t[judged][-1] - t0),
                       np.sqrt(np.mean(err ** 2, axis=0)))
