@@ -180,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\nScenario {SCENARIO} under adrc at 20 Hz; RMSE over up to {ns.track:g} s from Eq. 17's t = 0, less "
           f"its first {LONE_SIM_SETTLE_S:g} s (report.engagement.LONE_SIM_SETTLE_S). Lockstep: "
           "uwarm_lab.offline.run_scenario from Eq. 17's first point at rest, actuators.command_delay_s as in "
-          "the column. One graph at a time on a 2-core machine shared with two other engineers' jobs.")
+          "the column. One graph at a time on this 2-core machine.")
     for name in ns.only.split(","):
         model = CASES[name][2]
         print(f"- {name}: {'the model overlay ' + model + ' (launch and lockstep)' if model else 'the default gains'}")
