@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 import yaml
 from support import RT_ENV, LaunchOutput
+from uwarm_tools.report.engagement import LONE_SIM_SETTLE_S
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = "hil_test"
@@ -143,9 +144,7 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, prof
     assert "[ERROR]" not in out.stdout, [ln for ln in out.stdout.splitlines() if "[ERROR]" in ln]
 
     bag = run_dir / f"{run_dir.name}.mcap"
-    from uwarm_tools.report.engagement import LONE_SIM_SETTLE_S
-
-    run, got = eq17_analysis(root, bag, from_s=LONE_SIM_SETTLE_S)  # judged as the lone sim below is
+    run, got = eq17_analysis(root, bag)  # judged as the lone sim below is: from a second after t = 0
     assert run.command_t is not None and len(run.command_t) > 50
     np.testing.assert_allclose(run.q[0], START, atol=ENCODER_COUNT_RAD)  # the scenario's pose, held until torque
     from uwarm_core.config import load_params
@@ -197,7 +196,7 @@ def test_hil_tracks_eq17_like_the_pure_sim(ros_workspace, domain, tmp_path, prof
     wait_ms = 1e3 * feedback_wait_s(period_s(control_rate_hz(load_params(cfg / "arm.yaml", "driver_node"))))
     assert p50 and wire_ms <= p50[-1] < wait_ms, (p50[-3:], wire_ms, wait_ms)
     delay = timing.sample_to_torque_s
-    rmse_sim = lone_sim_rmse(root, window, timing, overlay=overlay, from_s=LONE_SIM_SETTLE_S)
+    rmse_sim = lone_sim_rmse(root, window, timing, overlay=overlay)
     for j, joint in enumerate(("joint1", "joint2")):
         if rmse_hil[j] > band_of(rmse_sim)[j]:  # say where and what the graph logged
             e = np.abs(err[:, j])
@@ -225,10 +224,10 @@ def eq17_of(root: Path) -> Any:
                                      "reference_node"))
 
 
-def eq17_analysis(root: Path, bag: Path, from_s: float = 0.0) -> tuple[Any, Any]:
+def eq17_analysis(root: Path, bag: Path, from_s: float = LONE_SIM_SETTLE_S) -> tuple[Any, Any]:
     """(the run, its engagement analysis): until the start the reference is the arm's pose at rest, and the
-    arm holds it; the reference is then Eq. 17 from its own t = 0 (its approach apart), judged from ``from_s``
-    after it."""
+    arm holds it; the reference is then Eq. 17 from its own t = 0 (its approach apart), its RMSE from ``from_s``
+    after it (by default as ``lone_sim_rmse`` judges the lone sim)."""
     from uwarm_tools.report.engagement import analyse
     from uwarm_tools.report.runs import load_run
 
@@ -246,7 +245,7 @@ def armed_until_s(run: Any) -> float | None:
 
 
 def lone_sim_rmse(root: Path, window_s: float, timing: Any, overlay: str | None = None,
-                  from_s: float = 0.0) -> np.ndarray:
+                  from_s: float = LONE_SIM_SETTLE_S) -> np.ndarray:
     """The pure-sim run of the same scenario (offline: the lockstep graph's loop) over the same stretch of
     Eq. 17 from its t = 0 (less its first ``from_s``), started on the trajectory's first point at rest, its
     controller from zero torque there, given the link's delay from sample to torque and the controller's

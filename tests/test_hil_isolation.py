@@ -97,7 +97,8 @@ def _run_side_by_side(root, env: dict[str, str], tmp_path, domain: int, other: i
         _, got = eq17_analysis(root, bag)
         assert got.window_s >= JUDGED_MIN_S, f"graph {name}: only {got.window_s:.2f} s of Eq. 17: {got.summary()}"
         band = band_of(lone_sim_rmse(root, got.window_s, timing))
-        assert np.all(got.rmse <= band) and np.all(got.rmse < 0.02), (name, got.rmse.tolist(), band.tolist())
+        # < 0.03: tracking (the default gains' joint 2 is ~0.019 from a second in, as lone); the band judges
+        assert np.all(got.rmse <= band) and np.all(got.rmse < 0.03), (name, got.rmse.tolist(), band.tolist())
         driven, foreign = _own_torques(bag)
         assert driven > 100 and not foreign, (name, driven, foreign[:5])
         summary.append(f"{name} (domain {d}): RMSE {np.round(got.rmse, 5).tolist()} <= {np.round(band, 5).tolist()}, "

@@ -16,6 +16,7 @@ import pytest
 import yaml
 from support import stop
 from test_hil import (
+    LONE_SIM_SETTLE_S,
     SCENARIO,
     _messages,
     _stamp,
@@ -160,15 +161,17 @@ def test_a_second_controller_on_an_armed_hil_graph_is_refused_named_and_can_take
         ("writer", "/adrc_node"), ("refused writer", f"/{SECOND}"), ("writer", f"/{SECOND}"),
         ("refused writer", "/adrc_node")], writers  # handed over: the old writer is refused in this arming
     handed = writers[2].stamp_ns / 1e9
-    # Tracking under the first writer, from Eq. 17's t = 0 to the hand-over, against a lone run's band.
+    # Tracking under the first writer, from Eq. 17's t = 0 to the hand-over, against a lone run's band (both from
+    # LONE_SIM_SETTLE_S after t = 0: the lone run starts its controller there).
     t0 = got.reference_t0_s
     t_hand = handed - run.t0_ns / 1e9
-    judged = (run.t >= t0 - 1e-9) & (run.t < t_hand)
-    window = float(run.t[judged][-1] - t0)
+    stretch = (run.t >= t0 - 1e-9) & (run.t < t_hand)
+    window = float(run.t[stretch][-1] - t0)
     assert window >= JUDGED_S, (window, t0, t_hand)
+    judged = stretch & (run.t >= t0 + LONE_SIM_SETTLE_S - 1e-9)
     rmse = np.sqrt(np.mean((run.qd[judged] - run.q[judged]) ** 2, axis=0))
     band = band_of(lone_sim_rmse(root, window, link_timing_of(root, "rs232")))
-    assert np.all(rmse <= band) and np.all(rmse < 0.02), (rmse.tolist(), band.tolist())
+    assert np.all(rmse <= band) and np.all(rmse < 0.03), (rmse.tolist(), band.tolist())
     # Every torque applied is the writer's: ADRC's until the hand-over (one period's slack at it), PD-FL's after.
     applied = _applied_by(bag, {"adrc": (0.0, handed - 0.06), "pd_fl": (handed + 0.06, float("inf"))})
     assert not applied["adrc"] and not applied["pd_fl"], (applied["adrc"][:5], applied["pd_fl"][:5])

@@ -147,7 +147,7 @@ def _log_times(out: LaunchOutput, text: str) -> list[float]:
 
 
 def _rmse(root: Path, bag: Path) -> tuple[np.ndarray, float]:
-    """RMSE over Eq. 17 from its own t = 0 (the approach apart), and the window judged."""
+    """RMSE over Eq. 17 from a second after its own t = 0 (as the lone sim is judged), and the window."""
     got = eq17_analysis(root, bag)[1]
     return np.asarray(got.rmse), got.window_s
 
