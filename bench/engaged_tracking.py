@@ -7,7 +7,9 @@ is ready, `uwarm arm`, hold ``--hold`` s, `uwarm start`, let the approach and ``
 Eq. 17 (paper_nominal) run, stop. From the bag (uwarm_tools.report.engagement.analyse): the
 largest command step after the arming (against the slew limit), the hold's largest deviation
 (target 0.02 rad), and the RMSE over the ``--track`` s from Eq. 17's t = 0 (the approach apart),
-against the lockstep run of the same scenario over the same span (target: within 1.2x). Nodes
+against the lockstep run of the same scenario over the same span, started on Eq. 17's first point
+(target: within 1.2x); both leave out the first ``LONE_SIM_SETTLE_S``, where the lockstep run's
+controller starts from zero torque and the engaged one has held the arm through the approach. Nodes
 run with the rig's real-time options (gc idle, SCHED_FIFO 50 where permitted).
 """
 
@@ -39,7 +41,7 @@ def one_run(name: str, tmp: Path, hold_s: float, track_s: float) -> dict[str, ob
     from uwarm_core.config import load_params
     from uwarm_lab.offline import run_scenario
     from uwarm_tools.operate import Operator
-    from uwarm_tools.report.engagement import analyse
+    from uwarm_tools.report.engagement import LONE_SIM_SETTLE_S, analyse
     from uwarm_tools.report.runs import load_run
 
     domain = random.randint(1, 101)
@@ -78,10 +80,15 @@ def one_run(name: str, tmp: Path, hold_s: float, track_s: float) -> dict[str, ob
         launch.wait(timeout=60)
     run = load_run(run_dir if not (run_dir / f"{run_dir.name}.mcap").is_file() else run_dir / f"{run_dir.name}.mcap")
     eq17 = make_analytic(load_params([cfg / "arm.yaml", cfg / "reference.yaml", scen], "reference_node"))
-    got = analyse(run.t, run.q, run.qd, run.command_t, run.command, eq17.sample, window_s=track_s)
-    lock = run_scenario(cfg, SCENARIO, sim_overrides={"duration_s": got.window_s})  # lockstep, from t = 0
+    got = analyse(run.t, run.q, run.qd, run.command_t, run.command, eq17.sample, window_s=track_s,
+                  from_s=LONE_SIM_SETTLE_S)
+    # Lockstep over the same stretch, started as the engaged run meets Eq. 17: on its first point (at rest,
+    # the controller from zero torque there: both judged from LONE_SIM_SETTLE_S on).
+    first = [float(x) for x in eq17.sample(0.0)[0]]
+    lock = run_scenario(cfg, SCENARIO, sim_overrides={"duration_s": got.window_s, "initial_position": first,
+                                                      "initial_velocity": [0.0, 0.0]})
     slew = np.array(load_params(cfg / "arm.yaml", "adrc_node")["arm.torque_rate_limit"]) * 0.05
-    return {"run": got, "lock": lock.rmse(), "slew": slew, "disarmed": disarmed}
+    return {"run": got, "lock": lock.rmse(LONE_SIM_SETTLE_S), "slew": slew, "disarmed": disarmed}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -107,8 +114,9 @@ def main(argv: list[str] | None = None) -> int:
                       f"{np.round(lock, 4).tolist()} | {np.round(ratio, 2).tolist()} | "
                       f"{'met' if met else 'NOT met'} ({time.monotonic() - t0:.0f} s) |", flush=True)
     print(f"\nScenario {SCENARIO}; hold {ns.hold:g} s; RMSE over {ns.track:g} s from Eq. 17's t = 0 (the "
-          "approach from the arm's pose apart); lockstep RMSE from t = 0 of the lockstep run (it starts 0.1 rad "
-          "off Eq. 17 at t = 0, which the engaged runs approach instead).")
+          "approach from the arm's pose apart), less its first second (report.engagement.LONE_SIM_SETTLE_S); "
+          "lockstep: the same stretch of a run started on Eq. 17's first point at rest (the scenario's own start "
+          "is 0.1 rad off it, which the engaged runs approach instead).")
     return 0
 
 

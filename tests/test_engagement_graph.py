@@ -116,7 +116,7 @@ def test_realtime_sim_arm_hold_start_track_freeze(ros_workspace, domain, tmp_pat
     from uwarm_control.reference_sources import make_analytic
     from uwarm_core.config import load_params
     from uwarm_lab.offline import run_scenario
-    from uwarm_tools.report.engagement import analyse
+    from uwarm_tools.report.engagement import LONE_SIM_SETTLE_S, analyse
     from uwarm_tools.report.runs import load_run
 
     cfg = root / "config"
@@ -124,7 +124,8 @@ def test_realtime_sim_arm_hold_start_track_freeze(ros_workspace, domain, tmp_pat
     t_freeze_run = t_freeze - run.t0_ns / 1e9  # the run's time axis starts at its first sample
     eq17 = make_analytic(load_params([cfg / "arm.yaml", cfg / "reference.yaml", cfg / "scenarios" / f"{SCENARIO}.yaml"],
                                      "reference_node"))
-    got = analyse(run.t, run.q, run.qd, run.command_t, run.command, eq17.sample, until_s=t_freeze_run - 0.2)
+    got = analyse(run.t, run.q, run.qd, run.command_t, run.command, eq17.sample, until_s=t_freeze_run - 0.2,
+                  from_s=LONE_SIM_SETTLE_S)  # as the lockstep run below is judged
     print(f"\n{got.summary()}")
     # Disarmed: on the stand, exactly; the first commands step from zero within the slew limit.
     assert np.abs(run.q[run.t < got.armed_s] - run.q[0]).max() == 0.0
@@ -135,9 +136,13 @@ def test_realtime_sim_arm_hold_start_track_freeze(ros_workspace, domain, tmp_pat
     assert got.moving_s - got.armed_s > 2.0 and got.hold_max_rad < 0.02, got.summary()
     assert got.reference_fit < 1e-3, got.summary()  # Eq. 17 from t0 (t0 found to the ms)
     assert got.window_s > 10.0, got.summary()
-    lock = run_scenario(cfg, SCENARIO, sim_overrides={"duration_s": got.window_s})
-    print(f"lockstep over the same {got.window_s:.1f} s of Eq. 17: {lock.rmse().tolist()}")
-    assert np.all(got.rmse <= 1.2 * lock.rmse()), (got.rmse, lock.rmse())
+    # Lockstep over the same stretch, started where the engaged run meets Eq. 17 (its first point, at rest; the
+    # scenario's own start is 0.1 rad off it), its controller from zero torque there: both judged from a second on.
+    first = [float(x) for x in eq17.sample(0.0)[0]]
+    lock = run_scenario(cfg, SCENARIO, sim_overrides={"duration_s": got.window_s, "initial_position": first,
+                                                      "initial_velocity": [0.0, 0.0]}).rmse(LONE_SIM_SETTLE_S)
+    print(f"lockstep over the same {got.window_s:.1f} s of Eq. 17: {lock.tolist()}")
+    assert np.all(got.rmse <= 1.2 * lock), (got.rmse, lock)
 
 
 @pytest.mark.parametrize("after, code, said", [
