@@ -17,11 +17,10 @@ import numpy as np
 
 Sampler = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
-# A lone sim set beside an engaged run (its scenario, offline) starts its controller at the reference's
-# t = 0, from zero torque at rest on the first point, where the graph's controller has held the arm through
-# the approach: their first second differs by that start alone (at 9600 bps, joint 1: 0.032 rad against the
-# graph's 0.014; from a second on 0.002-0.005 in both). A comparison of the two judges from this far past t = 0
-# (``analyse(from_s=...)``, ``offline.Run.rmse(t_from)``: tests/test_hil.py, bench/hil_delay.py).
+# A lone sim set beside an engaged run starts its controller at the reference's t = 0, from zero torque at rest
+# on the first point, where the graph's has held the arm through the approach: their first second differs by
+# that start alone (measured: bench/results/hil_delay.md). A comparison of the two judges from this far past
+# t = 0 (``analyse(from_s=...)``, ``offline.Run.rmse(t_from)``).
 LONE_SIM_SETTLE_S = 1.0
 
 
