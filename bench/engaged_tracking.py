@@ -84,9 +84,7 @@ def one_run(name: str, tmp: Path, hold_s: float, track_s: float) -> dict[str, ob
                   from_s=LONE_SIM_SETTLE_S)
     # Lockstep over the same stretch, started as the engaged run meets Eq. 17: on its first point (at rest,
     # the controller from zero torque there: both judged from LONE_SIM_SETTLE_S on).
-    first = [float(x) for x in eq17.sample(0.0)[0]]
-    lock = run_scenario(cfg, SCENARIO, sim_overrides={"duration_s": got.window_s, "initial_position": first,
-                                                      "initial_velocity": [0.0, 0.0]})
+    lock = run_scenario(cfg, SCENARIO, sim_overrides={"duration_s": got.window_s}, on_reference=True)
     slew = np.array(load_params(cfg / "arm.yaml", "adrc_node")["arm.torque_rate_limit"]) * 0.05
     return {"run": got, "lock": lock.rmse(LONE_SIM_SETTLE_S), "slew": slew, "disarmed": disarmed}
 

@@ -128,12 +128,10 @@ def one_case(name: str, tmp: Path, track_s: float) -> dict[str, Any]:
     latency_ms = _driver_latency_p50_ms(bag)
     late = latency_ms >= feedback_wait_s(period) * 1e3 - 0.5  # the driver's wait ran out: the answer came later
     effective = delay + (period if late else 0.0)
-    start = eq17.sample(0.0)[0].tolist()
 
     def lockstep(d: float) -> np.ndarray:
         r = run_scenario(cfg, SCENARIO, model_overrides(ws / model) if model else None,
-                         sim_overrides={"duration_s": got.window_s, "actuators.command_delay_s": d,
-                                        "initial_position": start})
+                         sim_overrides={"duration_s": got.window_s, "actuators.command_delay_s": d}, on_reference=True)
         return r.rmse(LONE_SIM_SETTLE_S)
 
     sims = {round(delay, 4): lockstep(round(delay, 3))}

@@ -138,9 +138,8 @@ def test_realtime_sim_arm_hold_start_track_freeze(ros_workspace, domain, tmp_pat
     assert got.window_s > 10.0, got.summary()
     # Lockstep over the same stretch, started where the engaged run meets Eq. 17 (its first point, at rest; the
     # scenario's own start is 0.1 rad off it), its controller from zero torque there: both judged from a second on.
-    first = [float(x) for x in eq17.sample(0.0)[0]]
-    lock = run_scenario(cfg, SCENARIO, sim_overrides={"duration_s": got.window_s, "initial_position": first,
-                                                      "initial_velocity": [0.0, 0.0]}).rmse(LONE_SIM_SETTLE_S)
+    lock = run_scenario(cfg, SCENARIO, sim_overrides={"duration_s": got.window_s},
+                        on_reference=True).rmse(LONE_SIM_SETTLE_S)
     print(f"lockstep over the same {got.window_s:.1f} s of Eq. 17: {lock.tolist()}")
     assert np.all(got.rmse <= 1.2 * lock), (got.rmse, lock)
 

@@ -254,10 +254,8 @@ def lone_sim_rmse(root: Path, window_s: float, timing: Any, overlay: str | None 
     from uwarm_lab.offline import run_scenario
     from uwarm_lab.overrides import model_overrides
 
-    first = [float(x) for x in eq17_of(root).sample(0.0)[0]]
     sim = run_scenario(root / "config", SCENARIO, model_overrides(Path(overlay)) if overlay else None, sim_overrides={
-        "duration_s": window_s, "actuators.command_delay_s": round(timing.sample_to_torque_s, 6),
-        "initial_position": first, "initial_velocity": [0.0, 0.0]})
+        "duration_s": window_s, "actuators.command_delay_s": round(timing.sample_to_torque_s, 6)}, on_reference=True)
     return sim.rmse(from_s)
 
 

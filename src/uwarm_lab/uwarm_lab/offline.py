@@ -62,13 +62,15 @@ def run_scenario(config_dir: str | Path, scenario: str, adrc_overrides: Mapping[
                  extra_sim_files: Sequence[str | Path] = (), *, controller: str = "adrc",
                  controller_config: str | Path | None = None, rate_hz: float | None = None,
                  rho: float | None = None, seed: int | None = None,
-                 sim_overrides: Mapping[str, Any] | None = None) -> Run:
+                 sim_overrides: Mapping[str, Any] | None = None, on_reference: bool = False) -> Run:
     """Run ``config/scenarios/<scenario>.yaml`` under ``controller`` as the ``sim`` profile would.
 
     ``adrc_overrides``: controller keys applied last (any controller's, despite the name);
     ``rate_hz``: the control rate of sim, reference and controller alike (default: the
     files', 20 Hz); ``rho``: Eq. 18's inertia factor of the controller's nominal model;
-    ``seed``: the simulator's random seed (sim key ``seed``); ``sim_overrides``: sim keys.
+    ``seed``: the simulator's random seed (sim key ``seed``); ``sim_overrides``: sim keys;
+    ``on_reference``: the arm starts at rest on the reference's first point (where an engaged run
+    meets it after its approach), not at the scenario's own start.
     """
     registry.descriptor(controller)  # an unknown name is refused as make_controller words it
     cfg = Path(config_dir)
@@ -78,6 +80,9 @@ def run_scenario(config_dir: str | Path, scenario: str, adrc_overrides: Mapping[
     if seed is not None:
         p_sim["seed"] = seed
     p_ref = load_params([cfg / "arm.yaml", cfg / "reference.yaml", scen], "reference_node")
+    reference = make_analytic(p_ref)
+    if on_reference:
+        p_sim["initial_position"], p_sim["initial_velocity"] = reference.sample(0.0)[0].tolist(), [0.0, 0.0]
     overrides = dict(adrc_overrides or {})
     if rho is not None:
         overrides["rho"] = rho
@@ -92,7 +97,6 @@ def run_scenario(config_dir: str | Path, scenario: str, adrc_overrides: Mapping[
     plant = make_plant(p_sim)
     # The reference and the loop, as reference_node and adrc_node build them (the sim profile's
     # exact matching: one clock stamps states and references); the plant armed from the start.
-    reference = make_analytic(p_ref)
     loop = ControlLoop({**p_ctl, "controller": controller, "reference_sync": "exact",
                         "guard.enabled": overrides.get("guard.enabled", False)},
                        on_event=_quiet, warm_up=False, hosted=(controller,))
