@@ -332,3 +332,38 @@ def rk4(P: np.ndarray, R: np.ndarray, KD: np.ndarray, KI: np.ndarray, ACT: np.nd
         x[3] = v2
         progress[0] = i + 1
     return n
+
+
+@_kernel
+def rk4_batch(P: np.ndarray, R: np.ndarray, KD: np.ndarray, KI: np.ndarray, ACT: np.ndarray,
+              X: np.ndarray, A: np.ndarray, C: np.ndarray, switch: np.ndarray, W: np.ndarray, alive: np.ndarray,
+              t0: float, dt: float, steps0: int, n: int, done: np.ndarray, progress: np.ndarray) -> None:
+    """``rk4`` for B plants over one period of n steps: plant b (row b of every array) holds command
+    A[b] for its first switch[b] steps, then C[b] (a command delay that ends inside the period).
+
+    W[b] (or W[0] when W holds one row: a disturbance every plant shares) is b's stage disturbance
+    as ``rk4`` reads it. Plants with ``alive[b]`` false are skipped. done[b]: the steps b completed,
+    fewer than n if its next state would not be finite (X[b] then holds the last finite one);
+    progress[b]: those of the segment under way (``rk4``'s, for a pure-Python run that raised)."""
+    for b in range(X.shape[0]):
+        done[b] = 0
+        if not alive[b]:
+            continue
+        w = W[b] if W.shape[0] > 1 else W[0]
+        s = switch[b]
+        prog = progress[b:b + 1]
+        if s > 0:
+            prog[0] = 0
+            done[b] = rk4(P[b], R[b], KD[b], KI[b], ACT[b], X[b], A[b, 0], A[b, 1], w, 0, t0, dt, steps0, s, prog)
+        if done[b] == s and s < n:
+            prog[0] = 0
+            done[b] += rk4(P[b], R[b], KD[b], KI[b], ACT[b], X[b], C[b, 0], C[b, 1], w, 2 * s, t0, dt, steps0 + s,
+                           n - s, prog)
+
+
+@_kernel
+def applied_batch(ACT: np.ndarray, active: np.ndarray, X: np.ndarray, out: np.ndarray) -> None:
+    """``motor_torque`` of every plant's active command at its current speed: out[b, j]."""
+    for b in range(X.shape[0]):
+        for j in range(2):
+            out[b, j] = motor_torque(ACT[b], j, active[b, j], X[b, 2 + j])

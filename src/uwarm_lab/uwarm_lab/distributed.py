@@ -57,6 +57,12 @@ def _call_chunk(fn: Callable[..., Any], tasks: Sequence[Task]) -> list[Any]:
     the machine's cores, is not negligible next to it). A run that raises gives None: it is tried again
     alone, with the retries a single run gets."""
     _quiet_plant()
+    batch = getattr(fn, "batch", None)
+    if batch is not None:  # fn.batch(tasks): the chunk's runs stepped as one (uwarm_lab.offline.run_batch)
+        try:
+            return list(batch(tasks))
+        except Exception:  # tried again one by one (run_tasks), where each run's error is recorded
+            return [None] * len(tasks)
     out: list[Any] = []
     for task in tasks:
         try:
@@ -67,10 +73,11 @@ def _call_chunk(fn: Callable[..., Any], tasks: Sequence[Task]) -> list[Any]:
 
 
 CHUNK_MAX = 8  # runs per dask task at most: the last chunks still spread over the workers
+BATCH_MAX = 40  # for a fn that steps a chunk as one batch: the per-period Python is shared by this many
 
 
-def _chunks(todo: Sequence[int], workers: int) -> list[list[int]]:
-    size = max(1, min(CHUNK_MAX, len(todo) // (8 * max(workers, 1))))
+def _chunks(todo: Sequence[int], workers: int, most: int = CHUNK_MAX) -> list[list[int]]:
+    size = max(1, min(most, len(todo) // (8 * max(workers, 1))))
     return [list(todo[i:i + size]) for i in range(0, len(todo), size)]
 
 
@@ -180,7 +187,7 @@ def run_tasks(fn: Callable[..., Record], tasks: Sequence[Task], *, client: Any =
         else:
             from distributed import as_completed
 
-            chunks = _chunks(todo, sum(client.nthreads().values()))
+            chunks = _chunks(todo, sum(client.nthreads().values()), BATCH_MAX if hasattr(fn, "batch") else CHUNK_MAX)
             futures = client.map(_call_chunk, [fn] * len(chunks), [[tasks[i] for i in c] for c in chunks], pure=False)
             members = {f.key: c for f, c in zip(futures, chunks, strict=True)}
             alone: list[int] = []  # runs of a chunk that raised or lost its worker: each run again, on its own

@@ -50,7 +50,7 @@ from uwarm_sim.scenarios import scenario_path
 from uwarm_control import registry
 
 from .distributed import add_backend_args, cluster, run_tasks
-from .offline import JOINTS, Run, run_scenario
+from .offline import JOINTS, Run, RunSpec, run_batch
 from .overrides import key_values, model_overrides
 
 T_SETTLE = 3.0  # s: the paper's "first 3 s" transient
@@ -89,24 +89,40 @@ def run_one(scenario: str, controller: str, rate: float | None = None, rho: floa
             sim_overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """One run as a JSON-ready record; a refused configuration or a blown-up plant is a
     record with ``status`` saying so (a sweep goes on)."""
-    cfg = Path(cfg) if cfg is not None else config_dir()
-    rec: dict[str, Any] = {"scenario": scenario, "controller": controller, "rate_hz": rate, "rho": rho,
-                           "seed": seed, "overrides": dict(overrides or {}),
-                           "sim_overrides": dict(sim_overrides or {})}
+    return run_tasks_together([{"scenario": scenario, "controller": controller, "rate": rate, "rho": rho,
+                                "seed": seed, "cfg": cfg, "overrides": overrides,
+                                "sim_overrides": sim_overrides}])[0]
+
+
+def run_tasks_together(tasks: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """``run_task``'s records of several runs, stepped as one batch where they share a scenario and a
+    rate (``offline.run_batch``); each as its run alone gives it. ``wall_s``: the batch's wall time
+    shared out over its runs."""
+    recs, specs = [], []
+    for t in tasks:
+        cfg = Path(t["cfg"]) if t.get("cfg") is not None else config_dir()
+        recs.append({"scenario": t["scenario"], "controller": t["controller"], "rate_hz": t["rate"], "rho": t["rho"],
+                     "seed": t["seed"], "overrides": dict(t.get("overrides") or {}),
+                     "sim_overrides": dict(t.get("sim_overrides") or {})})
+        specs.append(RunSpec(cfg, t["scenario"], t.get("overrides"), controller=t["controller"], rate_hz=t["rate"],
+                             rho=t["rho"], seed=t["seed"], sim_overrides=t.get("sim_overrides")))
     start = time.perf_counter()
-    try:
-        run = run_scenario(cfg, scenario, overrides, controller=controller, rate_hz=rate, rho=rho, seed=seed,
-                           sim_overrides=sim_overrides)
-    except ConfigError as exc:
-        return {**rec, "status": f"refused: {exc}"}
-    except FloatingPointError as exc:
-        return {**rec, "status": f"diverged: {exc}"}
-    except Exception as exc:  # a sweep records a run's bug as that run's status, never loses it
-        return {**rec, "status": f"error: {type(exc).__name__}: {exc}"}
-    rec.update(metrics(run))
-    rec["rho"] = run.rho  # what the controller used: the files' value when --rho is not given
+    results = run_batch(specs)
+    wall = (time.perf_counter() - start) / max(len(specs), 1)
+    return [_record(rec, result, wall) for rec, result in zip(recs, results, strict=True)]
+
+
+def _record(rec: dict[str, Any], result: Run | Exception, wall: float) -> dict[str, Any]:
+    if isinstance(result, ConfigError):
+        return {**rec, "status": f"refused: {result}"}
+    if isinstance(result, FloatingPointError):
+        return {**rec, "status": f"diverged: {result}"}
+    if isinstance(result, Exception):  # a sweep records a run's bug as that run's status, never loses it
+        return {**rec, "status": f"error: {type(result).__name__}: {result}"}
+    rec.update(metrics(result))
+    rec["rho"] = result.rho  # what the controller used: the files' value when --rho is not given
     rec["status"] = "ok"
-    rec["wall_s"] = round(time.perf_counter() - start, 3)
+    rec["wall_s"] = round(wall, 3)
     return rec
 
 
@@ -186,6 +202,9 @@ def run_task(scenario: str, controller: str, rate: float | None, rho: float | No
              sim_overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """The task form of :func:`run_one` (keyword arguments: a journal keys a run by them)."""
     return run_one(scenario, controller, rate, rho, seed, cfg, overrides, sim_overrides)
+
+
+run_task.batch = run_tasks_together  # type: ignore[attr-defined]  # distributed: a chunk of tasks as one batch
 
 
 def _describe(task: Mapping[str, Any]) -> dict[str, Any]:

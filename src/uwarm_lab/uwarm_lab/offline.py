@@ -22,10 +22,11 @@ from typing import Any
 import numpy as np
 from uwarm_control.controllers import controller_params
 from uwarm_control.loop_runner import ControlLoop
-from uwarm_control.reference_sources import make_analytic
+from uwarm_control.reference_sources import Reference, make_analytic
 from uwarm_core.config import RATE_KEY, control_rate_hz, load_params, period_ns
 from uwarm_core.engagement import ARMED
-from uwarm_sim.plant import make_plant
+from uwarm_sim.plant import Plant, make_plant, whole_steps
+from uwarm_sim.plant_batch import OnePlant, PlantBatch
 from uwarm_sim.scenarios import SCENARIO, sim_node_params
 
 from uwarm_control import registry
@@ -70,61 +71,144 @@ def run_scenario(config_dir: str | Path, scenario: str, adrc_overrides: Mapping[
     files', 20 Hz); ``rho``: Eq. 18's inertia factor of the controller's nominal model;
     ``seed``: the simulator's random seed (sim key ``seed``); ``sim_overrides``: sim keys;
     ``on_reference``: the arm starts at rest on the reference's first point (where an engaged run
-    meets it after its approach), not at the scenario's own start.
+    meets it after its approach), not at the scenario's own start. Raises what the run raised:
+    ConfigError (refused), FloatingPointError (the plant blew up), ValueError (a non-finite command).
     """
-    registry.descriptor(controller)  # an unknown name is refused as make_controller words it
-    cfg = Path(config_dir)
-    scen = cfg / "scenarios" / f"{scenario}.yaml"
-    p_sim = sim_params(cfg, scenario, extra_sim_files)
-    p_sim.update(sim_overrides or {})
-    if seed is not None:
-        p_sim["seed"] = seed
+    result = run_batch([RunSpec(config_dir, scenario, adrc_overrides, tuple(extra_sim_files), controller,
+                                controller_config, rate_hz, rho, seed, sim_overrides, on_reference)])[0]
+    if isinstance(result, Exception):
+        raise result
+    return result
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run's arguments, as ``run_scenario`` takes them."""
+    config_dir: str | Path
+    scenario: str
+    adrc_overrides: Mapping[str, Any] | None = None
+    extra_sim_files: Sequence[str | Path] = ()
+    controller: str = "adrc"
+    controller_config: str | Path | None = None
+    rate_hz: float | None = None
+    rho: float | None = None
+    seed: int | None = None
+    sim_overrides: Mapping[str, Any] | None = None
+    on_reference: bool = False
+
+
+@dataclass
+class _Setup:
+    """A run built as the sim profile's nodes build it, before its first period."""
+    plant: Plant
+    loop: ControlLoop
+    reference: Reference
+    controller: str
+    step_ns: int
+    steps: int
+    shares: tuple[Any, ...]  # what the runs of one batch must have alike: the reference, the clock, the physics step
+
+
+def run_batch(specs: Sequence[RunSpec]) -> list[Run | Exception]:
+    """Every run of ``specs``, each a Run or the exception it raised (``run_scenario``'s), in order.
+
+    Runs of one scenario at one rate are stepped together: their plants as one batch
+    (``uwarm_sim.plant_batch``), the reference sampled once a period; each has its own control loop.
+    A run equals ``run_scenario`` of its spec alone, to the bit (tests/test_offline_batch.py)."""
+    results: list[Run | Exception | None] = [None] * len(specs)
+    groups: dict[tuple[Any, ...], list[tuple[int, _Setup]]] = {}
+    for i, spec in enumerate(specs):
+        try:
+            setup = _setup(spec)
+        except Exception as exc:  # refused before its first period: its answer is that
+            results[i] = exc
+            continue
+        groups.setdefault(setup.shares, []).append((i, setup))
+    for members in groups.values():
+        for (i, _), result in zip(members, _run_together([s for _, s in members]), strict=True):
+            results[i] = result
+    return [r for r in results if r is not None]
+
+
+def _setup(spec: RunSpec) -> _Setup:
+    registry.descriptor(spec.controller)  # an unknown name is refused as make_controller words it
+    cfg = Path(spec.config_dir)
+    scen = cfg / "scenarios" / f"{spec.scenario}.yaml"
+    p_sim = sim_params(cfg, spec.scenario, spec.extra_sim_files)
+    p_sim.update(spec.sim_overrides or {})
+    if spec.seed is not None:
+        p_sim["seed"] = spec.seed
     p_ref = load_params([cfg / "arm.yaml", cfg / "reference.yaml", scen], "reference_node")
     reference = make_analytic(p_ref)
-    if on_reference:
+    if spec.on_reference:
         p_sim["initial_position"], p_sim["initial_velocity"] = reference.sample(0.0)[0].tolist(), [0.0, 0.0]
-    overrides = dict(adrc_overrides or {})
-    if rho is not None:
-        overrides["rho"] = rho
-    if rate_hz is not None:
-        p_sim[RATE_KEY] = overrides[RATE_KEY] = rate_hz
-    p_ctl = controller_params(cfg, controller_config, overrides, scen)
+    overrides = dict(spec.adrc_overrides or {})
+    if spec.rho is not None:
+        overrides["rho"] = spec.rho
+    if spec.rate_hz is not None:
+        p_sim[RATE_KEY] = overrides[RATE_KEY] = spec.rate_hz
+    p_ctl = controller_params(cfg, spec.controller_config, overrides, scen)
 
     # The plant, as sim_node builds it.
     step_ns = period_ns(control_rate_hz(p_sim))
-    period = step_ns / 1e9
     duration_ns = round(SCENARIO["duration_s"].read(p_sim) * 1e9)
     plant = make_plant(p_sim)
     # The reference and the loop, as reference_node and adrc_node build them (the sim profile's
     # exact matching: one clock stamps states and references); the plant armed from the start.
-    loop = ControlLoop({**p_ctl, "controller": controller, "reference_sync": "exact",
+    loop = ControlLoop({**p_ctl, "controller": spec.controller, "reference_sync": "exact",
                         "guard.enabled": overrides.get("guard.enabled", False)},
-                       on_event=_quiet, warm_up=False, hosted=(controller,))
+                       on_event=_quiet, warm_up=False, hosted=(spec.controller,))
     loop.on_engagement(ARMED, 1, "offline run")
-
     steps = -(-duration_ns // step_ns)  # states at k = 0..steps, as the lockstep sim publishes
+    shares = (repr(sorted(p_ref.items())), step_ns, steps, plant.physics_dt, plant.t)
+    return _Setup(plant, loop, reference, spec.controller, step_ns, steps, shares)
+
+
+def _run_together(setups: Sequence[_Setup]) -> list[Run | Exception]:
+    """The runs of ``setups`` (one reference, one clock), a period at a time: the loop the offline run is."""
+    first = setups[0]
+    step_ns, steps, reference = first.step_ns, first.steps, first.reference
+    try:
+        n = whole_steps(step_ns / 1e9, first.plant.physics_dt)
+    except ValueError as exc:  # every plant of the group would refuse its first step so
+        return [exc] * len(setups)
+    plants = PlantBatch([s.plant for s in setups], n) if len(setups) > 1 else OnePlant(first.plant, step_ns / 1e9)
+    loops = [s.loop for s in setups]
+    B = len(setups)
     t = np.arange(steps + 1) * step_ns / 1e9
-    q = np.zeros((steps + 1, 2))
+    q = np.zeros((B, steps + 1, 2))
     qd = np.zeros((steps + 1, 2))
-    tau = np.zeros((steps, 2))
+    tau = np.zeros((B, steps, 2))
+    errors: list[Exception | None] = [None] * B
     for k in range(steps + 1):
-        q_meas, dq_meas = plant.measure()  # what sim_node publishes on /joint_states
-        q[k] = q_meas
+        q_meas, dq_meas = plants.measure()  # what sim_node publishes on /joint_states
+        q[:, k] = q_meas
         stamp = k * step_ns
         ref = reference.sample(stamp / 1e9)
         qd[k] = ref[0]
         if k == steps:
             break
-        # The plant's and the reference's values are in the loop's joint order, and finite (the plant
-        # raises before a state is not): no message to match by name.
-        loop.take_reference(stamp, ref)
-        cmd = loop.take_state(stamp, q_meas, dq_meas, plant.applied_torque, stamp)  # effort: the applied torque
-        # No answer only after the guard's disarm (guard.reaction: disarm): no torque from then on.
-        tau[k] = cmd.effort if cmd is not None else 0.0
-        plant.step(tau[k], period)
-    ctrl = loop.controller
-    return Run(t=t, q=q, qd=qd, tau=tau, controller=controller, rejected=ctrl.rejected,
-               rho=getattr(ctrl, "rho", None))
+        applied = plants.applied_torque  # effort: the applied torque
+        for b in np.flatnonzero(plants.alive).tolist():
+            # The plant's and the reference's values are in the loop's joint order, and finite (the plant
+            # stops before a state is not): no message to match by name.
+            try:
+                loops[b].take_reference(stamp, ref)
+                cmd = loops[b].take_state(stamp, q_meas[b], dq_meas[b], applied[b], stamp)
+            except Exception as exc:  # this run's bug ends this run, not the batch
+                errors[b], plants.alive[b] = exc, False
+                continue
+            # No answer only after the guard's disarm (guard.reaction: disarm): no torque from then on.
+            tau[b, k] = cmd.effort if cmd is not None else 0.0
+        plants.step(tau[:, k])
+    out: list[Run | Exception] = []
+    for b, loop in enumerate(loops):
+        err = errors[b] or plants.failed[b]
+        ctrl = loop.controller
+        out.append(err if err is not None else
+                   Run(t=t, q=q[b], qd=qd.copy(), tau=tau[b], controller=setups[b].controller,
+                       rejected=ctrl.rejected, rho=getattr(ctrl, "rho", None)))
+    return out
 
 
 def _quiet(level: str, text: str) -> None:

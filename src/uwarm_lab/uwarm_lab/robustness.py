@@ -69,7 +69,7 @@ from uwarm_core.paths import config_dir
 from uwarm_control import registry
 
 from .distributed import SERIAL, add_backend_args, cluster, run_tasks
-from .offline import JOINTS, Run, run_scenario, sim_params
+from .offline import JOINTS, Run, RunSpec, run_batch, sim_params
 from .overrides import model_overrides
 
 N_DEFAULT = 200
@@ -176,8 +176,17 @@ def variation_run(cfg: Path, scenario: str, controller: str, index: int, variati
                   rate: float, nominal: Mapping[str, Any], overrides: Mapping[str, Any] | None = None) -> Run:
     """Variation ``index`` of the study run under ``controller`` (``overrides``: its keys, as the tuning
     tries them); ``nominal``: the scenario's plant parameters (``sim_params``). Raises as run_scenario."""
-    return run_scenario(cfg, scenario, overrides, controller=controller, rate_hz=rate, rho=variation["rho"],
-                        seed=index, sim_overrides=sim_overrides(variation, nominal))
+    result = run_batch([variation_spec(cfg, scenario, controller, index, variation, rate, nominal, overrides)])[0]
+    if isinstance(result, Exception):
+        raise result
+    return result
+
+
+def variation_spec(cfg: Path, scenario: str, controller: str, index: int, variation: Mapping[str, float],
+                   rate: float, nominal: Mapping[str, Any], overrides: Mapping[str, Any] | None = None) -> RunSpec:
+    """``variation_run``'s run, as ``offline.run_batch`` takes it."""
+    return RunSpec(cfg, scenario, overrides, controller=controller, rate_hz=rate, rho=variation["rho"], seed=index,
+                   sim_overrides=sim_overrides(variation, nominal))
 
 
 def torque_limit(nominal: Mapping[str, Any]) -> list[float]:
@@ -189,22 +198,44 @@ def run_variation(controller: str, index: int, variation: Mapping[str, float], s
                   cfg: str | None = None, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """One run of the study as a record (a worker's task); ``overrides``: controller keys, as
     ``variation_run`` takes them."""
-    cfg_path = Path(cfg) if cfg is not None else config_dir()
-    rec: dict[str, Any] = {"controller": controller, "index": index, "scenario": scenario, "rate_hz": rate,
-                           "variation": dict(variation), **({"overrides": dict(overrides)} if overrides else {})}
-    nominal = sim_params(cfg_path, scenario)
-    try:
-        run = variation_run(cfg_path, scenario, controller, index, variation, rate, nominal, overrides)
-    except ConfigError as exc:
-        return {**rec, "status": "ok", "failure": "diverged", "cause": f"refused: {exc}"[:300]}
-    except FloatingPointError as exc:
-        return {**rec, "status": "ok", "failure": "diverged", "cause": f"non-finite: {exc}"[:300]}
-    except Exception as exc:  # a bug in one run is that run's record, the study goes on
-        return {**rec, "status": "ok", "failure": "diverged", "cause": f"error: {type(exc).__name__}: {exc}"[:300]}
-    failure, facts = classify(run, torque_limit(nominal))
-    rmse = run.rmse()
+    return run_variations([{"controller": controller, "index": index, "variation": variation, "scenario": scenario,
+                            "rate": rate, "cfg": cfg, **({"overrides": overrides} if overrides else {})}])[0]
+
+
+def run_variations(tasks: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """The records of several of the study's runs (``run_variation``'s tasks), stepped as one batch where
+    they share a scenario and a rate (``offline.run_batch``): each record as its run alone gives it."""
+    recs, specs, nominals = [], [], []
+    for task in tasks:
+        cfg = task.get("cfg")
+        cfg_path = Path(cfg) if cfg is not None else config_dir()
+        overrides = task.get("overrides")
+        recs.append({"controller": task["controller"], "index": task["index"], "scenario": task["scenario"],
+                     "rate_hz": task["rate"], "variation": dict(task["variation"]),
+                     **({"overrides": dict(overrides)} if overrides else {})})
+        nominal = sim_params(cfg_path, task["scenario"])
+        nominals.append(nominal)
+        specs.append(variation_spec(cfg_path, task["scenario"], task["controller"], task["index"], task["variation"],
+                                    task["rate"], nominal, overrides))
+    results = run_batch(specs)
+    return [_record(rec, result, nominal) for rec, result, nominal in zip(recs, results, nominals, strict=True)]
+
+
+def _record(rec: dict[str, Any], result: Run | Exception, nominal: Mapping[str, Any]) -> dict[str, Any]:
+    if isinstance(result, ConfigError):
+        return {**rec, "status": "ok", "failure": "diverged", "cause": f"refused: {result}"[:300]}
+    if isinstance(result, FloatingPointError):
+        return {**rec, "status": "ok", "failure": "diverged", "cause": f"non-finite: {result}"[:300]}
+    if isinstance(result, Exception):  # a bug in one run is that run's record, the study goes on
+        return {**rec, "status": "ok", "failure": "diverged",
+                "cause": f"error: {type(result).__name__}: {result}"[:300]}
+    failure, facts = classify(result, torque_limit(nominal))
+    rmse = result.rmse()
     return {**rec, "status": "ok", "failure": failure, **facts,
             "rmse_rad": {j: float(v) for j, v in zip(JOINTS, rmse, strict=True)}}
+
+
+run_variation.batch = run_variations  # type: ignore[attr-defined]  # distributed: a chunk of tasks as one batch
 
 
 def tasks_for(controllers: Sequence[str], variations: Sequence[Mapping[str, float]], scenario: str, rate: float,

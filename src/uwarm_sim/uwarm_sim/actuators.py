@@ -50,8 +50,8 @@ def _inverse_inertia_bound(model: ArmModel) -> float:
     if bound is None:
         if len(_INV_MAX) >= 256:
             _INV_MAX.clear()
-        bound = _INV_MAX[key] = max(1.0 / np.linalg.eigvalsh(model.mass_matrix((0.0, q2)))[0]
-                                    for q2 in np.linspace(-math.pi, math.pi, 181))
+        stack = np.array([model.mass_matrix((0.0, q2)) for q2 in np.linspace(-math.pi, math.pi, 181)])
+        bound = _INV_MAX[key] = float(np.max(1.0 / np.linalg.eigvalsh(stack)[:, 0]))  # one LAPACK call
     return bound
 
 

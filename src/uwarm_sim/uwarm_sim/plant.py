@@ -32,7 +32,7 @@ log = logging.getLogger(__name__)
 _STEP_TOLERANCE = 1e-6
 
 
-def _finite_pair(x: Any, name: str) -> tuple[float, float]:
+def finite_pair(x: Any, name: str) -> tuple[float, float]:
     try:
         a, b = x
         a, b = float(a), float(b)
@@ -79,8 +79,8 @@ class Plant:
         self.reset(q0, dq0, t0)
 
     def reset(self, q0: Any, dq0: Any = (0.0, 0.0), t0: float = 0.0) -> None:
-        q = _finite_pair(q0, "q0")
-        dq = _finite_pair(dq0, "dq0")
+        q = finite_pair(q0, "q0")
+        dq = finite_pair(dq0, "dq0")
         if not math.isfinite(t0):
             raise ValueError(f"t0 must be finite, got {t0!r}")
         self._x = np.array((*q, *dq), dtype=float)
@@ -158,14 +158,11 @@ class Plant:
         not a multiple of physics_dt; FloatingPointError (state left at the last finite value)
         if the integration blows up.
         """
-        tau1, tau2 = _finite_pair(tau_cmd, "tau_cmd")
+        tau1, tau2 = finite_pair(tau_cmd, "tau_cmd")
         dt = self.physics_dt
         if not (math.isfinite(duration) and duration >= 0.0):
             raise ValueError(f"duration must be a finite non-negative number, got {duration!r}")
-        n = round(duration / dt)
-        if abs(duration / dt - n) > _STEP_TOLERANCE:
-            raise ValueError(f"duration {duration!r} s is not a whole number of physics steps "
-                             f"of {dt!r} s")
+        n = whole_steps(duration, dt)
         lim1, lim2 = self._limit
         cmd = (min(max(tau1, -lim1), lim1), min(max(tau2, -lim2), lim2))
         self._commanded = cmd
@@ -197,17 +194,16 @@ class Plant:
                 self._advance(k, W[2 * (done + k)])
                 done += k
                 if k < seg:
-                    raise FloatingPointError(
-                        f"plant state became non-finite at t = {self.t + dt:.6f} s (last finite "
-                        f"q = {self._x[:2].tolist()}, dq = {self._x[2:].tolist()})")
+                    raise FloatingPointError(blow_up_message(self.t + dt, self._x))
         except (ValueError, OverflowError, ZeroDivisionError) as exc:
             # Pure-Python kernel: math.sin(inf) raises ValueError: a blown-up state, not a bad argument
             self._advance(int(self._progress[0]), W[2 * (done + int(self._progress[0]))])
-            raise FloatingPointError(f"plant integration failed at t = {self.t:.6f} s: {exc}") from exc
+            raise integration_error(self.t, exc) from exc
 
-    def _stage_disturbance(self, n: int, dt: float) -> np.ndarray:
-        """The disturbance at every stage time of the next n steps, in one call: row 2i at step i's
-        start, 2i + 1 at its midpoint (the end of step i is the start of step i + 1)."""
+    def _stage_disturbance(self, n: int, dt: float, steps: int | None = None) -> np.ndarray:
+        """The disturbance at every stage time of the next n steps (from step ``steps``, default now), in
+        one call: row 2i at step i's start, 2i + 1 at its midpoint (the end of step i is the start of
+        step i + 1)."""
         w = self.disturbance
         if type(w) is NoDisturbance:  # the same zeros every period (the kernel only reads W)
             zeros = self._zeros.get(n)
@@ -215,7 +211,7 @@ class Plant:
                 zeros = self._zeros[n] = np.zeros((2 * n + 1, 2))
             return zeros
         times = np.empty(2 * n + 1)
-        kn.stage_times(self._t0, dt, self._steps, n, times)
+        kn.stage_times(self._t0, dt, self._steps if steps is None else steps, n, times)
         sample = getattr(w, "sample", None)
         with np.errstate(all="ignore"):
             if sample is not None:
@@ -239,13 +235,37 @@ class Plant:
                 self._over_s[j] += k * self.physics_dt
                 if self._over_s[j] > self.actuators.continuous_warn_s and not self._warned[j]:
                     self._warned[j] = True
-                    msg = (f"{self.model.joint_names[j]} ({self.actuators.models[j]}): |torque| above the "
-                           f"allowable continuous {self._continuous[j]:g} N m for {self._over_s[j]:.2f} s "
-                           f"(now {self._active[j]:.2f} N m at t = {self.t:.2f} s); the real drive would overheat")
+                    msg = overload_message(self, j, self._over_s[j], self._active[j], self.t)
                     self.overload_warnings.append(msg)
                     log.warning(msg)
             else:
                 self._over_s[j] = 0.0
+
+
+def whole_steps(duration: float, dt: float) -> int:
+    """``duration`` in physics steps of ``dt``; ValueError when it is not a whole number of them."""
+    n = round(duration / dt)
+    if abs(duration / dt - n) > _STEP_TOLERANCE:
+        raise ValueError(f"duration {duration!r} s is not a whole number of physics steps of {dt!r} s")
+    return n
+
+
+def integration_error(t: float, exc: Exception) -> FloatingPointError:
+    """The pure-Python kernel raised (math.sin(inf) is a ValueError): a blown-up state, not a bad argument."""
+    return FloatingPointError(f"plant integration failed at t = {t:.6f} s: {exc}")
+
+
+def blow_up_message(t_next: float, x: np.ndarray) -> str:
+    """A plant's integration stopped before a state that would not be finite (``x``: the last finite one)."""
+    return (f"plant state became non-finite at t = {t_next:.6f} s (last finite q = {x[:2].tolist()}, "
+            f"dq = {x[2:].tolist()})")
+
+
+def overload_message(plant: Plant, j: int, over_s: float, torque: float, t: float) -> str:
+    """Joint j of ``plant`` has run above its allowable continuous torque for ``over_s`` seconds."""
+    return (f"{plant.model.joint_names[j]} ({plant.actuators.models[j]}): |torque| above the allowable "
+            f"continuous {plant._continuous[j]:g} N m for {over_s:.2f} s (now {torque:.2f} N m at t = {t:.2f} s); "
+            "the real drive would overheat")
 
 
 PLANT = ParamGroup("the plant (uwarm_sim.plant.make_plant)", (

@@ -16,11 +16,13 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
 from uwarm_core.paths import config_dir
 
 from uwarm_core import kernel
 
 from .plant import make_plant, warm_up
+from .plant_batch import PlantBatch
 from .scenarios import sim_node_params
 
 SCENARIO = "paper_disturbance"  # a disturbed scenario: its stage times are a kernel too
@@ -33,9 +35,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("precompile: UWARM_SIM_JIT=0 or no numba: the physics runs as Python, nothing to compile")
         return 0
     t0 = time.monotonic()
-    first = warm_up(make_plant(sim_node_params(cfg, SCENARIO)))  # a node's warm-up: the same signatures
+    params = sim_node_params(cfg, SCENARIO)
+    first = warm_up(make_plant(params))  # a node's warm-up: the same signatures
     first.start()
     first.join()
+    # The offline studies' batch (uwarm_sim.plant_batch): its kernels' own signatures, a period of two plants
+    batch = PlantBatch([make_plant(params), make_plant(params)], 1)
+    batch.step(np.zeros((2, 2)))
+    _ = batch.applied_torque
     print(f"precompile: the plant's kernels compiled or loaded in {time.monotonic() - t0:.1f} s")
     return 0
 

@@ -16,7 +16,7 @@ the plant's seed, so the same seed gives the same measurements.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -56,47 +56,74 @@ class SensorConfig:
         return cls(**{name.removeprefix("sensors."): value for name, value in v.items()})
 
 
-def _round(x: float) -> float:
-    """``np.round(x)`` on a float: half to even, and the sign of a zero kept (-0.3 gives -0.0)."""
-    r = float(round(x))
-    return r if r != 0.0 else math.copysign(0.0, x)
+class SensorBatch:
+    """The measurement of B arms at once, each with its own config and noise stream (rows of (B, 2) arrays):
+    the one implementation (``Sensors`` is a batch of one). Remembers the last measured positions for the
+    velocity. Elementwise, the same IEEE operations on every row as on the arm alone."""
+
+    def __init__(self, configs: Sequence[SensorConfig], rngs: Sequence[np.random.Generator]) -> None:
+        self.configs, self.rngs = list(configs), list(rngs)
+        on = np.array([c.enabled for c in self.configs])
+        self._on = on
+        self._all_on = bool(on.all())
+        self._any_on = bool(on.any())
+        self._pos_noisy = [b for b, c in enumerate(self.configs) if c.enabled and c.position_noise_std > 0.0]
+        self._vel_noisy = [b for b, c in enumerate(self.configs) if c.enabled and c.velocity_noise_std > 0.0]
+        quant = [b for b, c in enumerate(self.configs) if c.enabled and c.quantize]
+        self._quant = np.array(quant, dtype=np.intp)
+        self._quant_all = len(quant) == len(self.configs)
+        self._qstep = np.array([[self.configs[b].step] for b in quant])
+        self.reset()
+
+    @classmethod
+    def of(cls, sensors: Sequence[Sensors]) -> SensorBatch:
+        """A batch of these arms' sensors: their configs and noise streams, none measured yet."""
+        return cls([s.config for s in sensors], [s.rng for s in sensors])
+
+    def reset(self) -> None:
+        self._step: int | None = None   # the plant step last measured, and what was reported then
+        self._q = self._dq = np.zeros((len(self.configs), 2))
+
+    def measure(self, step: int, dt: float, Q: np.ndarray, DQ: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Measured (q, dq), (B, 2) new arrays, of the true states Q, DQ at plant step ``step``."""
+        if not self._any_on:
+            return Q.copy(), DQ.copy()
+        if self._step == step:
+            return self._q.copy(), self._dq.copy()
+        q = Q.copy()
+        for b in self._pos_noisy:
+            q[b] = q[b] + self.configs[b].position_noise_std * self.rngs[b].standard_normal(2)
+        if self._quant_all:
+            q = np.round(q / self._qstep) * self._qstep  # half to even, a zero's sign kept, as the arm alone
+        elif self._quant.size:
+            rows = self._quant
+            q[rows] = np.round(q[rows] / self._qstep) * self._qstep
+        if self._step is not None and step > self._step:
+            h = (step - self._step) * dt
+            d = (q - self._q) / h
+        else:
+            d = DQ.copy()
+        for b in self._vel_noisy:
+            d[b] = d[b] + self.configs[b].velocity_noise_std * self.rngs[b].standard_normal(2)
+        if not self._all_on:  # an arm without sensors reports its true state
+            off = ~self._on
+            q[off], d[off] = Q[off], DQ[off]
+        self._step, self._q, self._dq = step, q, d
+        return q.copy(), d.copy()
 
 
 class Sensors:
-    """Stateful measurement: remembers the last measured position for the velocity."""
+    """One arm's measurement (a ``SensorBatch`` of one): remembers the last measured position for the velocity."""
 
     def __init__(self, config: SensorConfig | None = None, rng: np.random.Generator | None = None) -> None:
         self.config = config or SensorConfig()
         self.rng = rng if rng is not None else np.random.default_rng(0)
-        self.reset()
+        self._batch = SensorBatch([self.config], [self.rng])
 
     def reset(self) -> None:
-        self._last: tuple[int, tuple[float, float], tuple[float, float]] | None = None  # (step, q_meas, dq_meas)
+        self._batch.reset()
 
     def measure(self, step: int, dt: float, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Measured (q, dq) of the true state at plant step ``step`` (time t0 + step dt)."""
-        cfg = self.config
-        if not cfg.enabled:
-            return q.copy(), dq.copy()
-        last = self._last
-        if last is not None and last[0] == step:
-            return np.array(last[1]), np.array(last[2])
-        # On Python floats: the same IEEE operations numpy would do elementwise, without a numpy call
-        # per operation on these 2-vectors (a sweep measures once a period, millions of times).
-        q1, q2 = q.tolist()
-        if cfg.position_noise_std > 0.0:
-            n1, n2 = self.rng.standard_normal(2).tolist()
-            q1, q2 = q1 + cfg.position_noise_std * n1, q2 + cfg.position_noise_std * n2
-        if cfg.quantize:
-            s = cfg.step
-            q1, q2 = _round(q1 / s) * s, _round(q2 / s) * s
-        if last is not None and step > last[0]:
-            h = (step - last[0]) * dt
-            d1, d2 = (q1 - last[1][0]) / h, (q2 - last[1][1]) / h
-        else:
-            d1, d2 = dq.tolist()
-        if cfg.velocity_noise_std > 0.0:
-            n1, n2 = self.rng.standard_normal(2).tolist()
-            d1, d2 = d1 + cfg.velocity_noise_std * n1, d2 + cfg.velocity_noise_std * n2
-        self._last = (step, (q1, q2), (d1, d2))
-        return np.array((q1, q2)), np.array((d1, d2))
+        mq, mdq = self._batch.measure(step, dt, q[None], dq[None])
+        return mq[0], mdq[0]
