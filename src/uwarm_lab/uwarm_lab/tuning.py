@@ -13,8 +13,8 @@ Procedure (identical for each controller, only the gains searched differ):
   **training set** of ``N_TRAIN`` plant variations drawn as the robustness study draws them
   (``robustness.sample_variations``: rho, friction x0.5-2, command delay 0-30 ms, encoder noise,
   current, payload) with seed ``TRAIN_SEED``, which the study's validations never use
-  (``VALIDATION_SEEDS``: held out). Every run goes through ``offline.run_scenario`` (the loop the
-  lockstep graph runs). ``pool_waves`` stays out: a held-out scenario.
+  (``VALIDATION_SEEDS``: held out). Every run goes through ``offline.run_batch`` (the loop the
+  lockstep graph runs; a candidate's runs stepped as batches). ``pool_waves`` stays out: a held-out scenario.
 - **Cost**: the mean over all runs of ``sum_j RMSE_j(t >= 3 s) + W_TV sum_j TV_j``, with TV
   the torque total variation (N m) and ``W_TV = 1e-5`` rad per N m (a chattering loop pays
   ~0.1 rad, a smooth one ~1e-3: smoothness breaks ties without hiding error), plus
@@ -90,7 +90,7 @@ from uwarm_control import registry
 
 from . import robustness
 from .distributed import cluster, mapper
-from .offline import run_scenario, sim_params
+from .offline import RunSpec, run_batch, sim_params
 from .overrides import key_values, model_overrides
 from .tuned_files import write, write_commissioned
 
@@ -213,27 +213,26 @@ class Objective:
 
     def case_costs(self, ov: Mapping[str, Any]) -> list[float]:
         """The cost of each of ``CASES``, then of each training variation (PENALTY where the plant
-        blew up or refused the gains; FAIL_PENALTY more where the study's rules call a run failed)."""
-        out = []
-        for scenario, rho in CASES:
-            try:
-                run = run_scenario(self.cfg, scenario, ov, controller=self.controller, rate_hz=RATE_HZ, rho=rho,
-                                   sim_overrides=self.sim_overrides())
-            except (FloatingPointError, ConfigError):
-                out.append(PENALTY)
-                continue
-            out.append(self._cost(run))
+        blew up or refused the gains; FAIL_PENALTY more where the study's rules call a run failed).
+        The runs are stepped as batches (``offline.run_batch``): each as it would be alone."""
         nominal = sim_params(Path(self.cfg), robustness.SCENARIO)
         limit = robustness.torque_limit(nominal)
-        for i, v in enumerate(self.variations(nominal)):
-            try:
-                run = robustness.variation_run(Path(self.cfg), robustness.SCENARIO, self.controller, i, v, RATE_HZ,
-                                               nominal, ov)
-            except (FloatingPointError, ConfigError):
+        variations = self.variations(nominal)
+        specs = [RunSpec(self.cfg, scenario, ov, controller=self.controller, rate_hz=RATE_HZ, rho=rho,
+                         sim_overrides=self.sim_overrides()) for scenario, rho in CASES]
+        specs += [robustness.variation_spec(Path(self.cfg), robustness.SCENARIO, self.controller, i, v, RATE_HZ,
+                                            nominal, ov) for i, v in enumerate(variations)]
+        out = []
+        for k, run in enumerate(run_batch(specs)):
+            if isinstance(run, (FloatingPointError, ConfigError)):
                 out.append(PENALTY)
-                continue
-            failure, _ = robustness.classify(run, limit)
-            out.append(self._cost(run) + (FAIL_PENALTY if failure else 0.0))
+            elif isinstance(run, Exception):
+                raise run  # a bug, not a cost
+            elif k < len(CASES):
+                out.append(self._cost(run))
+            else:
+                failure, _ = robustness.classify(run, limit)
+                out.append(self._cost(run) + (FAIL_PENALTY if failure else 0.0))
         return out
 
     def cost_of(self, ov: Mapping[str, Any]) -> float:
