@@ -78,3 +78,35 @@ def test_the_studies_batches_give_the_records_of_their_runs_alone() -> None:
     drop = "wall_s"
     assert [{k: v for k, v in r.items() if k != drop} for r in experiment.run_tasks_together(sweep)] == \
         [{k: v for k, v in experiment.run_task(**t).items() if k != drop} for t in sweep]
+
+
+def test_alike_runs_of_a_law_that_stacks_step_as_rows_of_one_controller_to_the_bit() -> None:
+    delays = (0.0, 0.013, 0.05)
+    specs = [_spec("pid", i, **{"actuators.command_delay_s": d}) for i, d in enumerate(delays)]
+    specs.append(_spec("pid_fl", 9))  # another law in the batch: its own loop
+    setups = [offline._setup(s) for s in specs]
+    laws = offline._laws(setups, stacked=True)
+    assert [(rows, law is not None) for rows, law in laws] == [([0, 1, 2], True), ([3], False)]
+    for spec, run in zip(specs, run_batch(specs), strict=True):
+        alone = run_scenario(spec.config_dir, spec.scenario, controller=spec.controller, seed=spec.seed,
+                             sim_overrides=spec.sim_overrides)
+        np.testing.assert_array_equal(run.q, alone.q)
+        np.testing.assert_array_equal(run.tau, alone.tau)
+
+
+def test_a_stacked_law_that_meets_a_sample_only_a_run_alone_answers_hands_the_runs_back(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    seen = []
+
+    def repeat_at_the_fifth(q: np.ndarray, dq: np.ndarray, last: object, dt: float) -> np.ndarray:
+        seen.append(len(seen))
+        return np.full(len(q), len(seen) == 5)
+
+    monkeypatch.setattr(offline, "repeat_rows", repeat_at_the_fifth)
+    specs = [_spec("pid", i) for i in range(3)]
+    together = run_batch(specs)
+    assert len(seen) == 5  # the stacked run stopped there; the runs were then stepped each by its loop
+    for spec, run in zip(specs, together, strict=True):
+        alone = run_scenario(spec.config_dir, spec.scenario, controller="pid", seed=spec.seed,
+                             sim_overrides=spec.sim_overrides)
+        np.testing.assert_array_equal(run.tau, alone.tau)

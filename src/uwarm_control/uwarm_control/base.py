@@ -117,6 +117,10 @@ def sampled_pid_limit(kp: float, ki: float, kd: float, dt: float) -> str | None:
             f"kd = {kd:.6g} at dt = {dt:g} s")
 
 
+class BatchRefusedError(RuntimeError):
+    """A stacked controller met what only a run alone can answer (a refused sample): step its runs alone."""
+
+
 @dataclass(frozen=True)
 class JointLoop:
     """One joint's law in its linear zone and the plant gains it must hold at (``margins``)."""
@@ -140,6 +144,9 @@ class Controller:
 
     name = "controller"
     needs_velocity = True  # False: a non-finite dq is handled by the law itself
+    # The law's arithmetic is elementwise on (B, n) rows too: ``batched.stack`` may step B alike runs as one
+    BATCHABLE = False
+    batch: int | None = None  # B rows per update (a stacked controller), or None: one run, (n,)
 
     def __init__(self, model: Any, dt: float, n: int = 2, blend_tau_s: float = DEFAULT_BUMPLESS_TAU_S) -> None:
         self.dt = check_dt(dt)
@@ -171,9 +178,10 @@ class Controller:
     def reset(self, q0: Any) -> None:
         """Start at q0 at rest: no command applied yet, no blend, rejection count kept."""
         q0 = np.asarray(q0, dtype=float)
-        if q0.shape not in ((), (self.n,)):
-            raise ValueError(f"{self.name}.reset: q0 has shape {q0.shape}, expected ({self.n},)")
-        q0 = np.broadcast_to(q0, (self.n,))
+        shape = self._shape
+        if q0.shape not in ((), shape):
+            raise ValueError(f"{self.name}.reset: q0 has shape {q0.shape}, expected {shape}")
+        q0 = np.broadcast_to(q0, shape)
         if not np.all(np.isfinite(q0)):
             raise ValueError(f"q0 must be finite, got {q0.tolist()}")
         self._tau = np.zeros(self.n)
@@ -195,7 +203,7 @@ class Controller:
         if applied is not None:
             applied = np.asarray(applied, dtype=float)
             # ndarray methods, not np.all / np.any: a third of the cost, once a period in every sweep's run
-            if applied.shape == (self.n,) and np.isfinite(applied).all():
+            if applied.shape == self._shape and np.isfinite(applied).all():
                 self._plant_applied(applied)
         q = np.asarray(q, dtype=float)
         dq = np.asarray(dq, dtype=float)
@@ -204,6 +212,8 @@ class Controller:
         ddqd = np.asarray(ddqd, dtype=float)
         bad = self._bad_input(q, dq, qd, dqd, ddqd)
         if bad is not None:
+            if self.batch is not None:  # a held row among stepped ones: the runs are stepped alone instead
+                raise BatchRefusedError(f"{self.name}: {bad}")
             self.rejected += 1
             self.last_rejection = bad
             self._hold()
@@ -217,9 +227,14 @@ class Controller:
             if weight * float(np.max(np.abs(self._offset))) < _OFFSET_EPS:
                 self._offset = None
         # Saturation, then the slew from the last command: on floats, each as np.minimum(np.maximum(x, lo), hi)
-        # (x first, so a NaN stays NaN), without six numpy calls on (n,) arrays every period.
-        bounds = zip(tau.tolist(), self._floor_l, self._limit_l, self._tau.tolist(), self._step_l, strict=True)
-        tau_sat = np.array([min(max(min(max(x, lo), hi), p - d), p + d) for x, lo, hi, p, d in bounds])
+        # (x first, so a NaN stays NaN), without six numpy calls on (n,) arrays every period; rows elementwise.
+        if self.batch is None:
+            bounds = zip(tau.tolist(), self._floor_l, self._limit_l, self._tau.tolist(), self._step_l, strict=True)
+            tau_sat = np.array([min(max(min(max(x, lo), hi), p - d), p + d) for x, lo, hi, p, d in bounds])
+        else:
+            prev = self._tau
+            tau_sat = np.minimum(np.maximum(np.minimum(np.maximum(tau, -self.torque_limit), self.torque_limit),
+                                            prev - self.torque_step), prev + self.torque_step)
         self._applied(tau_sat, tau)
         self._tau = tau_sat
         return tau_sat.copy()
@@ -262,10 +277,22 @@ class Controller:
         return self._tau.copy()
 
     # ------------------------------------------------------------------ hooks
+    @property
+    def _shape(self) -> tuple[int, ...]:
+        """The shape of a state: (n,), or (B, n) rows for a stacked controller."""
+        return (self.n,) if self.batch is None else (self.batch, self.n)
+
     def _bad_input(self, q: np.ndarray, dq: np.ndarray, qd: np.ndarray, dqd: np.ndarray,
                    ddqd: np.ndarray) -> str | None:
         n = self.n
         shape = (n,)
+        if self.batch is not None:  # rows of the runs; the reference is theirs alike, (n,)
+            if q.shape != (self.batch, n) or dq.shape != q.shape:
+                raise ValueError(f"{self.name}: q, dq have shapes {q.shape}, {dq.shape}, expected {self._shape}")
+            if np.isfinite(q).all() and np.isfinite(dq).all() and np.isfinite(qd).all() \
+                    and np.isfinite(dqd).all() and np.isfinite(ddqd).all():
+                return None
+            return "a row's input is not finite"
         if not (q.shape == shape and dq.shape == shape and qd.shape == shape and dqd.shape == shape
                 and ddqd.shape == shape):  # (one test in the usual case)
             for name, x in (("q", q), ("dq", dq), ("qd", qd), ("dqd", dqd), ("ddqd", ddqd)):

@@ -222,6 +222,7 @@ class Pid(Integrating):
     """
 
     name = "pid"
+    BATCHABLE = True  # elementwise on its state; G(qd) and the friction feedforward are of the shared reference
     # assumption: PID-FL-like poles on inertias of ~0.7 / 0.12 kg m^2, inside the sampled limits; tuned in the file
     DEFAULT_KP = (100.0, 16.0)
     DEFAULT_KI = (100.0, 16.0)

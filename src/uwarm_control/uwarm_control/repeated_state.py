@@ -24,6 +24,12 @@ def repeats(q: list[float], dq: list[float], last: tuple[list[float], list[float
     return last is not None and last[0] == q and last[1] == dq and max(map(abs, dq)) * dt >= REPEAT_MOTION_RAD
 
 
+def repeat_rows(q: np.ndarray, dq: np.ndarray, last: tuple[np.ndarray, np.ndarray], dt: float) -> np.ndarray:
+    """``repeats`` for rows of states (B, n) against the rows ``last``: which rows are a repeat."""
+    return (q == last[0]).all(axis=1) & (dq == last[1]).all(axis=1) & \
+        (np.abs(dq).max(axis=1) * dt >= REPEAT_MOTION_RAD)
+
+
 class RepeatGate:
     """The control loop's side of it: each state either updates the controller or, a repeat, holds it
     (``Controller.hold``: the last command, its observer predicting without correction); ``count`` of

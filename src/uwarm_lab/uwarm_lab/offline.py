@@ -20,9 +20,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from uwarm_control.base import BatchRefusedError, Controller
+from uwarm_control.batched import stack
 from uwarm_control.controllers import controller_params
 from uwarm_control.loop_runner import ControlLoop
 from uwarm_control.reference_sources import Reference, make_analytic
+from uwarm_control.repeated_state import repeat_rows
 from uwarm_core.config import RATE_KEY, control_rate_hz, load_params, period_ns
 from uwarm_core.engagement import ARMED
 from uwarm_sim.plant import Plant, make_plant, whole_steps
@@ -107,6 +110,7 @@ class _Setup:
     step_ns: int
     steps: int
     shares: tuple[Any, ...]  # what the runs of one batch must have alike: the reference, the clock, the physics step
+    guarded: bool  # the loop's guard is on: its runtime reactions are the loop's, run by run
 
 
 def run_batch(specs: Sequence[RunSpec]) -> list[Run | Exception]:
@@ -125,7 +129,11 @@ def run_batch(specs: Sequence[RunSpec]) -> list[Run | Exception]:
             continue
         groups.setdefault(setup.shares, []).append((i, setup))
     for members in groups.values():
-        for (i, _), result in zip(members, _run_together([s for _, s in members]), strict=True):
+        try:
+            together = _run_together([s for _, s in members], stacked=True)
+        except BatchRefusedError:  # a stacked law met a sample only a run alone answers: each with its own loop
+            together = _run_together([_setup(specs[i]) for i, _ in members], stacked=False)
+        for (i, _), result in zip(members, together, strict=True):
             results[i] = result
     return [r for r in results if r is not None]
 
@@ -161,11 +169,26 @@ def _setup(spec: RunSpec) -> _Setup:
     loop.on_engagement(ARMED, 1, "offline run")
     steps = -(-duration_ns // step_ns)  # states at k = 0..steps, as the lockstep sim publishes
     shares = (repr(sorted(p_ref.items())), step_ns, steps, plant.physics_dt, plant.t)
-    return _Setup(plant, loop, reference, spec.controller, step_ns, steps, shares)
+    return _Setup(plant, loop, reference, spec.controller, step_ns, steps, shares,
+                  bool(overrides.get("guard.enabled", False)))
 
 
-def _run_together(setups: Sequence[_Setup]) -> list[Run | Exception]:
-    """The runs of ``setups`` (one reference, one clock), a period at a time: the loop the offline run is."""
+def _laws(setups: Sequence[_Setup], stacked: bool) -> list[tuple[list[int], Controller | None]]:
+    """The runs' laws: (rows, one controller stepping them: ``uwarm_control.batched.stack``) for alike runs of
+    a law that stacks, ([b], None) for a run its own ControlLoop steps."""
+    by_name: dict[str, list[int]] = {}
+    for b, s in enumerate(setups):
+        by_name.setdefault(s.controller if stacked and not s.guarded else f"#{b}", []).append(b)
+    out: list[tuple[list[int], Controller | None]] = []
+    for rows in by_name.values():
+        law = stack([setups[b].loop.controller for b in rows]) if len(rows) > 1 else None
+        out += [(rows, law)] if law is not None else [([b], None) for b in rows]
+    return out
+
+
+def _run_together(setups: Sequence[_Setup], stacked: bool = True) -> list[Run | Exception]:
+    """The runs of ``setups`` (one reference, one clock), a period at a time: the loop the offline run is.
+    ``stacked``: alike runs of one law step as rows of one controller (BatchRefusedError when one cannot)."""
     first = setups[0]
     step_ns, steps, reference = first.step_ns, first.steps, first.reference
     try:
@@ -180,6 +203,9 @@ def _run_together(setups: Sequence[_Setup]) -> list[Run | Exception]:
     qd = np.zeros((steps + 1, 2))
     tau = np.zeros((B, steps, 2))
     errors: list[Exception | None] = [None] * B
+    laws = _laws(setups, stacked)
+    single = [rows[0] for rows, law in laws if law is None]
+    last: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     for k in range(steps + 1):
         q_meas, dq_meas = plants.measure()  # what sim_node publishes on /joint_states
         q[:, k] = q_meas
@@ -189,7 +215,21 @@ def _run_together(setups: Sequence[_Setup]) -> list[Run | Exception]:
         if k == steps:
             break
         applied = plants.applied_torque  # effort: the applied torque
-        for b in np.flatnonzero(plants.alive).tolist():
+        for rows, law in laws:
+            if law is None:
+                continue
+            # ControlLoop's path for a run armed from the start: reset where the arm is at the first state,
+            # then the law each period (a repeated state, held by the loop's RepeatGate, is a run's alone)
+            qb, dqb = q_meas[rows], dq_meas[rows]
+            if k == 0:
+                law.reset(qb)
+            elif repeat_rows(qb, dqb, last[id(law)], law.dt).any():
+                raise BatchRefusedError(f"{law.name}: a repeated state")
+            last[id(law)] = (qb, dqb)
+            tau[rows, k] = law.update(qb, dqb, ref[0], ref[1], ref[2], applied=applied[rows])
+        for b in single:
+            if not plants.alive[b]:
+                continue
             # The plant's and the reference's values are in the loop's joint order, and finite (the plant
             # stops before a state is not): no message to match by name.
             try:
