@@ -14,9 +14,13 @@ from uwarm_core.config import load_params
 DT = 0.05
 
 
+def _make(name: str, **keys: object):  # type: ignore[no-untyped-def]
+    params = load_params([ROOT / "config" / "arm.yaml", ROOT / "config" / f"{name}.yaml"], "adrc_node")
+    return make_controller(name, {**params, **keys}, DT)
+
+
 def _pid(**keys: object):  # type: ignore[no-untyped-def]
-    params = load_params([ROOT / "config" / "arm.yaml", ROOT / "config" / "pid.yaml"], "adrc_node")
-    return make_controller("pid", {**params, **keys}, DT)
+    return _make("pid", **keys)
 
 
 def test_alike_compares_values_not_identities() -> None:
@@ -31,26 +35,48 @@ def test_alike_compares_values_not_identities() -> None:
 def test_only_alike_controllers_of_a_law_that_stacks_stack() -> None:
     assert stack([_pid()]) is None  # one run needs no rows
     assert stack([_pid(), _pid(**{"pid.kd": [10.0, 2.0]})]) is None
-    params = load_params([ROOT / "config" / "arm.yaml", ROOT / "config" / "adrc.yaml"], "adrc_node")
-    adrc = [make_controller("adrc", params, DT) for _ in range(2)]
-    assert stack(adrc) is None  # not (yet) a law whose arithmetic takes rows
     assert stack([_pid(), _pid()]).batch == 2
+    assert stack([_make("adrc", rho=0.8), _make("adrc", rho=1.2)]).batch == 2  # rho: a row per run
+    assert stack([_make("adrc"), _make("adrc", **{"eso.omega_o": [30.0, 40.0]})]) is None
+    # the paper's observer and law are not (yet) written for rows
+    paper = {"eso.kind": "nonlinear", "law.kind": "fhan", "reference.mode": "td"}
+    assert stack([_make("adrc", **paper), _make("adrc", **paper)]) is None
 
 
-def test_a_stacked_controllers_rows_are_each_runs_own_command_and_a_bad_row_is_refused() -> None:
-    runs = [_pid() for _ in range(3)]
+CASES = {
+    "pid": {},
+    "pd_fl": {},
+    "pid_fl": {},
+    "csmc": {},
+    "adrc": {},  # the loop's modelled delay (15 ms): inside a period
+    "adrc-lag": {"loop.command_delay_s": 0.06},  # more than a period: the observer's input history lags
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_a_stacked_controllers_rows_are_each_runs_own_command_and_a_bad_row_is_refused(case: str) -> None:
+    name = case.split("-")[0]
+    rhos = (0.7, 1.0, 1.3) if name != "pid" else (1.0, 1.0, 1.0)
+    runs = [_make(name, rho=rho, **CASES[case]) for rho in rhos]
     rows = stack(runs)
+    assert rows is not None
     rng = np.random.default_rng(4)
     q0 = rng.normal(0.0, 0.3, (3, 2))
     rows.reset(q0)
     for c, q in zip(runs, q0, strict=True):
         c.reset(q)
     qd, dqd, ddqd = np.array([0.4, -0.2]), np.array([0.1, 0.0]), np.array([0.0, 0.3])
-    for k in range(40):  # large errors: the saturation, the slew and the conditional integration all act
+    last = np.zeros((3, 2))
+    for k in range(60):  # large errors: the saturation, the slew and the conditional integration all act
         q, dq = q0 + rng.normal(0.0, 0.5, (3, 2)), rng.normal(0.0, 1.0, (3, 2))
-        got = rows.update(q, dq, qd, dqd, ddqd)
-        want = np.array([c.update(qi, dqi, qd, dqd, ddqd) for c, qi, dqi in zip(runs, q, dq, strict=True)])
+        # the plant's report: the last command, or (rows 1 and 2, some periods) a clipped one: news to ADRC
+        applied = last.copy()
+        applied[1:] *= np.where(rng.random((2, 1)) < 0.5, 1.0, 0.5)
+        got = rows.update(q, dq, qd, dqd, ddqd, applied=applied)
+        want = np.array([c.update(qi, dqi, qd, dqd, ddqd, applied=a)
+                         for c, qi, dqi, a in zip(runs, q, dq, applied, strict=True)])
         assert got.tolist() == want.tolist(), k
+        last = got
     with pytest.raises(BatchRefusedError):
         rows.update(np.array([[np.nan, 0.0], [0.0, 0.0], [0.0, 0.0]]), np.zeros((3, 2)), qd, dqd, ddqd)
 

@@ -44,7 +44,8 @@ its margins against a delay it does not know are ``margins``'. Zero: the plain A
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+import dataclasses
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Self
 
@@ -62,6 +63,11 @@ from .td import Td
 # per-mille of its rated torque (uwarm_driver.units): within half a step, 3.4 / 2.1 mN m at the rig's; this is
 # 28 / 11 mN m. A stricter drive's clip is larger.
 REPORT_TOLERANCE = 1e-3
+
+
+def _solve_rows(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``np.linalg.solve(M[b], v[b])`` for every row b, as one stacked LAPACK call."""
+    return np.linalg.solve(M, v[..., None])[..., 0]
 
 
 def _within(a: list[float], b: list[float], tol: list[float]) -> bool:
@@ -175,9 +181,21 @@ class Adrc(Controller):
         """Eq. 18's inertia factor in use (as the baselines' ``rho``)."""
         return self.config.rho
 
+    @property
+    def batchable(self) -> bool:
+        # The linear ESO and law on the reference itself take rows; the paper's ESO, fhan and the TD do not (yet).
+        return isinstance(self.eso, LinearEso) and self.linear_law and self.direct
+
+    def _alike_key(self) -> Any:
+        return {**vars(self), "config": dataclasses.replace(self.config, rho=1.0)}  # rho: a row per run
+
+    def _stack_rows(self, controllers: Sequence[Controller]) -> None:
+        self._rho_rows = np.array([c.rho for c in controllers])[:, None, None]  # type: ignore[attr-defined]
+
     def _reset(self, q0: np.ndarray) -> None:
         """TD and ESO start at q0 at rest with zero disturbance estimate; no input applied yet."""
-        self.td.reset(q0)
+        if self.batch is None:  # rows are of the direct reference only (``batchable``): no TD to start
+            self.td.reset(q0)
         self.eso.reset(q0)
         self._U_applied = np.zeros(self.n)
         self._tau_fed = np.zeros(self.n)
@@ -225,14 +243,19 @@ class Adrc(Controller):
                 x2 = np.where(finite, dq, z2)
         u, f = self._virtual(z1, x2, v1, v2, ff, z3)
         U = u - f
-        M = self.config.rho * np.asarray(self.model.mass_matrix(q), dtype=float)
+        if self.batch is None:
+            M = self.config.rho * np.asarray(self.model.mass_matrix(q), dtype=float)
+            MU = M @ U
+        else:  # a row per run: its own M(q) and rho (``batched``), the products and solves row by row
+            M = self._rho_rows * np.array([self.model.mass_matrix(qb) for qb in q])
+            MU = (M @ U[..., None])[..., 0]
         self._M = M
         self.internals = AdrcInternals(v1=np.array(v1), v2=np.array(v2), z1=z1, z2=z2, z3=z3, u=u,
                                        U=U, tau=U, error=qd - q, U_applied=U, tau_applied=self._tau_fed.copy())
         if self.friction.zero:
-            return M @ U
+            return MU
         self._ff = self._feedforward(dqd, ddqd)
-        return M @ U + self._ff
+        return MU + self._ff
 
     def _feedforward(self, dqd: np.ndarray, ddqd: np.ndarray) -> np.ndarray:
         """The nominal friction on the reference velocity when the torque acts (``delay`` ahead)."""
@@ -255,7 +278,12 @@ class Adrc(Controller):
         # and winds up; without clipping U is exact, so skip the solve. Its input is the law's
         # part of the applied torque, the friction feedforward taken out (module doc).
         s = self.internals
-        U_applied = np.linalg.solve(self._M, tau_sat - self._ff) if (tau_sat != tau).any() else s.U
+        if self.batch is None:
+            U_applied = np.linalg.solve(self._M, tau_sat - self._ff) if (tau_sat != tau).any() else s.U
+        else:
+            clipped = (tau_sat != tau).any(axis=-1)
+            U_applied = np.where(clipped[:, None], _solve_rows(self._M, tau_sat - self._ff), s.U) \
+                if clipped.any() else s.U
         if self._M is not None:  # read by _plant_applied
             self._sent = [self._tau.copy(), *self._sent][: self.eso_lag + 2]  # self._tau: the command before
             self._issued = [(self._M, self._ff), *self._issued][: self.eso_lag + 1]
@@ -274,6 +302,9 @@ class Adrc(Controller):
         # own to correct.
         if self._M is None:
             return
+        if self.batch is not None:
+            self._plant_applied_rows(tau)
+            return
         lag, last = self.eso_lag, self.internals.tau
         in_effect = last if lag == 0 else (self._sent[lag - 1] if len(self._sent) >= lag else None)
         if not report_is_news(tau.tolist(), None if in_effect is None else in_effect.tolist(),
@@ -290,6 +321,28 @@ class Adrc(Controller):
         else:
             return
         self._tau_fed = tau.copy()
+
+    def _plant_applied_rows(self, tau: np.ndarray) -> None:
+        """``_plant_applied`` row by row (``batched``): each row's report judged as its run's alone."""
+        lag, shape = self.eso_lag, tau.shape
+        last, sent = np.broadcast_to(self.internals.tau, shape), [np.broadcast_to(c, shape) for c in self._sent]
+        in_effect = last if lag == 0 else (sent[lag - 1] if len(sent) >= lag else None)  # (n,) zeros before rows
+        news = np.array([report_is_news(tau[b].tolist(), None if in_effect is None else in_effect[b].tolist(),
+                                        (c[b].tolist() for c in (last, *sent)), self._report_tol)
+                         for b in range(len(tau))])
+        if not news.any():
+            return
+        rows = news[:, None]
+        if lag == 0:
+            self._U_applied = np.where(rows, _solve_rows(self._M, tau - self._ff), self._U_applied)
+        elif len(self._issued) > lag:
+            M, ff = self._issued[lag]
+            # rows without news keep the input the observer's history will hold there (the one shifted in)
+            kept = np.asarray(self.eso.history[lag - 1])  # type: ignore[union-attr]  (linear ESO when batched)
+            self._in_effect = np.where(rows, _solve_rows(M, tau - ff), kept)
+        else:
+            return
+        self._tau_fed = np.where(rows, tau, self._tau_fed)
 
     def _take_in_effect(self) -> np.ndarray | None:
         """The plant's report for the ESO's next step (``_plant_applied``), once."""

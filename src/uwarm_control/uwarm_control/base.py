@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -147,6 +147,18 @@ class Controller:
     # The law's arithmetic is elementwise on (B, n) rows too: ``batched.stack`` may step B alike runs as one
     BATCHABLE = False
     batch: int | None = None  # B rows per update (a stacked controller), or None: one run, (n,)
+
+    @property
+    def batchable(self) -> bool:
+        """Whether this controller's law takes rows (``batched.stack``)."""
+        return self.BATCHABLE
+
+    def _alike_key(self) -> Any:
+        """What must be alike between controllers that stack (all of it, unless a law takes a parameter by row)."""
+        return self
+
+    def _stack_rows(self, controllers: Sequence[Controller]) -> None:
+        """Take ``controllers``' row parameters (those ``_alike_key`` leaves out), one row each."""
 
     def __init__(self, model: Any, dt: float, n: int = 2, blend_tau_s: float = DEFAULT_BUMPLESS_TAU_S) -> None:
         self.dt = check_dt(dt)

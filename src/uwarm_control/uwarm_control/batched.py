@@ -48,10 +48,12 @@ def alike(a: Any, b: Any, depth: int = _DEPTH) -> bool:
 def stack(controllers: Sequence[Controller]) -> Controller | None:
     """A controller stepping ``controllers``' runs as rows, or None when their law cannot or they differ."""
     first = controllers[0]
-    if len(controllers) < 2 or not type(first).BATCHABLE or first.batch is not None:
+    if len(controllers) < 2 or not first.batchable or first.batch is not None:
         return None
-    if not all(alike(first, c) for c in controllers[1:]):
+    key = first._alike_key()
+    if not all(type(c) is type(first) and alike(key, c._alike_key()) for c in controllers[1:]):
         return None
     out = copy.deepcopy(first)
     out.batch = len(controllers)
+    out._stack_rows(controllers)
     return out

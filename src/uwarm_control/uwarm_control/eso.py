@@ -282,44 +282,48 @@ class LinearEso:
         self.gains = np.array([leso_gains(float(w), self.dt, self.order) for w in self.omega_o])  # (n, order)
         self._lc = self.gains.T.copy()  # (order, n)
         n = self.omega_o.size
-        self.z = np.zeros((self.order, n))  # z[i]: state i + 1 per joint
+        self._shape: tuple[int, ...] = (n,)  # a state's: (n,), or (B, n) for rows (reset)
+        self.z = np.zeros((self.order, n))  # z[i]: state i + 1 per joint (z[b, i] of row b)
         # history[i]: the input issued i + 1 periods before the last step's sample, per joint
         self.history: list[list[float]] = [[0.0] * n for _ in range(self.lag + 2)]
 
     @property
     def z1(self) -> FloatArray:
-        return self.z[0]
+        return self.z[..., 0, :]
 
     @property
     def z2(self) -> FloatArray:
-        return self.z[1]
+        return self.z[..., 1, :]
 
     @property
     def z3(self) -> FloatArray:
-        return self.z[2]
+        return self.z[..., 2, :]
 
     @property
     def z4(self) -> FloatArray:
         """The disturbance's rate (order 4; zeros at order 3)."""
-        return self.z[3] if self.order > 3 else np.zeros_like(self.z[2])
+        return self.z[..., 3, :] if self.order > 3 else np.zeros_like(self.z[..., 2, :])
 
     def reset(self, q0: ArrayLike, z2: ArrayLike = 0.0, z3: ArrayLike = 0.0, held: ArrayLike = 0.0) -> None:
-        """At q0 (z2, z3; f' = 0); every input in flight is ``held`` (zero: at rest, nothing commanded)."""
-        shape = self.omega_o.shape
-        self.z = np.array(_state(shape, q0, z2, z3, *([0.0] * (self.order - 3))))
+        """At q0 (z2, z3; f' = 0); every input in flight is ``held`` (zero: at rest, nothing commanded).
+        A q0 of rows (B, n) gives an observer per row (``batched``): z of shape (B, order, n)."""
+        shape = np.broadcast_shapes(np.shape(q0), self.omega_o.shape)
+        self._shape = shape
+        self.z = np.stack(_state(shape, q0, z2, z3, *([0.0] * (self.order - 3))), axis=-2)
         u = np.broadcast_to(np.asarray(held, dtype=float), shape).tolist()
         self.history = [list(u) for _ in range(self.lag + 2)]
 
     def _predict(self, U: ArrayLike, in_effect: ArrayLike | None = None) -> FloatArray:
         """The prior ``Phi z + G0 u_new + G1 u_old`` (order, n)."""
         u = np.asarray(U, dtype=float)
-        if u.shape != self.omega_o.shape:
-            u = np.broadcast_to(u, self.omega_o.shape)
+        if u.shape != self._shape:
+            u = np.broadcast_to(u, self._shape)
         self.history = [u.tolist(), *self.history[:-1]]
         if in_effect is not None:
-            self.history[self.lag] = np.broadcast_to(np.asarray(in_effect, dtype=float), self.omega_o.shape).tolist()
-        new, old = self.history[self.lag], self.history[self.lag + 1]
-        return self._phi @ self.z + self._g0 * new + self._g1 * old
+            self.history[self.lag] = np.broadcast_to(np.asarray(in_effect, dtype=float), self._shape).tolist()
+        new, old = np.asarray(self.history[self.lag]), np.asarray(self.history[self.lag + 1])
+        # [..., None, :]: an input per joint (and row) against the gains' state axis
+        return self._phi @ self.z + self._g0 * new[..., None, :] + self._g1 * old[..., None, :]
 
     def step(self, q: ArrayLike, U: ArrayLike, in_effect: ArrayLike | None = None
              ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -327,7 +331,7 @@ class LinearEso:
         returns ``(z1, z2, z3)``. ``in_effect``: the input the plant reports in effect at this sample, the
         one issued ``lag + 1`` periods before it (the delay's whole periods): it replaces that one's entry."""
         prior = self._predict(U, in_effect)
-        self.z = prior + self._lc * (np.asarray(q, dtype=float) - prior[0])
+        self.z = prior + self._lc * (np.asarray(q, dtype=float) - prior[..., 0, :])[..., None, :]
         return self.z1, self.z2, self.z3
 
     def predict(self, U: ArrayLike, in_effect: ArrayLike | None = None) -> None:
@@ -340,10 +344,10 @@ class LinearEso:
         x = self.z
         if z2 is not None:
             x = x.copy()
-            x[1] = z2
-        flight = np.array(self.history[: self._ahead_g.shape[1]])  # (m + 1, n)
+            x[..., 1, :] = z2
+        flight = np.moveaxis(np.array(self.history[: self._ahead_g.shape[1]]), 0, -2)  # (m + 1, n), or rows of it
         p = self._ahead_e3 @ x + self._ahead_g3 @ flight
-        return p[0], p[1], p[2]
+        return p[..., 0, :], p[..., 1, :], p[..., 2, :]
 
 
 def leso_continuous_gains(omega_o: float) -> tuple[float, float, float]:

@@ -152,11 +152,13 @@ class PidFl(Integrating):
 
     def _compute(self, q: np.ndarray, dq: np.ndarray, qd: np.ndarray, dqd: np.ndarray,
                  ddqd: np.ndarray) -> np.ndarray:
-        self._M = self.rho * np.asarray(self.model.mass_matrix(q), dtype=float)
+        self._M = self._mass(q)
         return super()._compute(q, dq, qd, dqd, ddqd)
 
     def _excess(self, tau_sat: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        return np.linalg.solve(self._M, tau - tau_sat)
+        if self.batch is None:
+            return np.linalg.solve(self._M, tau - tau_sat)
+        return np.linalg.solve(self._M, (tau - tau_sat)[..., None])[..., 0]  # row by row, one stacked call
 
     def linear_joints(self) -> list[JointLoop]:
         return [JointLoop(pid_law(kp, ki, kd, self.dt), (self.rho,))
@@ -222,7 +224,7 @@ class Pid(Integrating):
     """
 
     name = "pid"
-    BATCHABLE = True  # elementwise on its state; G(qd) and the friction feedforward are of the shared reference
+    # elementwise on its state; G(qd) and the friction feedforward are of the shared reference. No rho: alike runs
     # assumption: PID-FL-like poles on inertias of ~0.7 / 0.12 kg m^2, inside the sampled limits; tuned in the file
     DEFAULT_KP = (100.0, 16.0)
     DEFAULT_KI = (100.0, 16.0)

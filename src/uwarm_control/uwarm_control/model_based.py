@@ -8,7 +8,7 @@ nominal friction (uwarm_control.controllers' module doc: the friction feedforwar
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -47,9 +47,29 @@ class ModelBased(Controller):
         """The nominal friction along the reference [N m] (zeros without a friction model)."""
         return self.friction.torque(dqd)
 
+    # Stacked (``batched``), rho is a row per run: every run's own Eq. 18 factor, (B, 1)
+    BATCHABLE = True
+
+    def _alike_key(self) -> Any:
+        return {k: v for k, v in vars(self).items() if k != "rho"}
+
+    def _stack_rows(self, controllers: Sequence[Controller]) -> None:
+        self._rho_rows = np.array([c.rho for c in controllers])[:, None]  # type: ignore[attr-defined]
+
+    def _mass(self, q: np.ndarray) -> np.ndarray:
+        """rho M(q): (n, n), or a matrix per row (B, n, n)."""
+        if self.batch is None:
+            return self.rho * np.asarray(self.model.mass_matrix(q), dtype=float)
+        return self._rho_rows[..., None] * np.array([self.model.mass_matrix(qb) for qb in q])
+
     def _torque(self, q: np.ndarray, dq: np.ndarray, v: np.ndarray, dqd: np.ndarray) -> np.ndarray:
         # ArmModel.inverse_dynamics is M v + bias; rho scales only M (Eq. 18), so use its parts.
-        tau = self.rho * (self.model.mass_matrix(q) @ v) + self.model.bias(q, dq)
+        if self.batch is None:
+            tau = self.rho * (self.model.mass_matrix(q) @ v) + self.model.bias(q, dq)
+        else:  # row by row: each run's M(q) v (one stacked product) and bias
+            M = np.array([self.model.mass_matrix(qb) for qb in q])
+            tau = self._rho_rows * (M @ v[..., None])[..., 0] + np.array(
+                [self.model.bias(qb, dqb) for qb, dqb in zip(q, dq, strict=True)])
         if not self.friction.zero:
             ff = self._friction_ff(dqd)
             self.internals["tau_ff"] = ff
