@@ -28,6 +28,7 @@ serves the simulator and the controllers' nominal models: only the parameters di
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -242,6 +243,16 @@ def _trig(q1: float, q2: float) -> tuple[float, float, float, float, float, floa
     return (math.sin(q1), math.cos(q1), math.sin(q2), math.cos(q2), math.sin(q1 + q2), math.cos(q1 + q2))
 
 
+@functools.lru_cache(maxsize=8)
+def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """numpy's n-point Gauss-Legendre nodes and weights on [-1, 1], read-only: every arm built (two a
+    study run: the plant's and the controller's) asks for the same few."""
+    x, w = np.polynomial.legendre.leggauss(n)
+    x.setflags(write=False)
+    w.setflags(write=False)
+    return x, w
+
+
 class ArmModel:
     """Closed-form 2x2 terms and Gauss-Legendre strips, as coefficient arrays for ``kernel``.
 
@@ -290,7 +301,7 @@ class ArmModel:
 
         # Strips: Gauss-Legendre nodes r and weights dr on [0, l_i] (exact for the polynomial
         # added-mass integrals with n >= 2; drag |v|v has a kink where v_n = 0).
-        x, w = np.polynomial.legendre.leggauss(params.strips)
+        x, w = _gauss_legendre(params.strips)
         lengths = params.link_length[:, None]
         r = 0.5 * lengths * (x + 1.0)  # (2, N)
         dr = 0.5 * lengths * w
