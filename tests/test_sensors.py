@@ -10,7 +10,7 @@ import pytest
 from uwarm_core.config import ConfigError
 from uwarm_core.model import ArmModel, ArmParams
 from uwarm_sim.plant import Plant
-from uwarm_sim.sensors import SensorConfig, Sensors
+from uwarm_sim.sensors import NOISE_BLOCK, SensorConfig, Sensors
 
 STEP = 2 * math.pi / 16384
 MODEL = ArmModel(ArmParams())
@@ -93,3 +93,20 @@ def test_noise_is_seeded_and_has_the_configured_size() -> None:
 def test_bad_sensor_config_names_the_key(key: str, value: object, needle: str) -> None:
     with pytest.raises(ConfigError, match=re.escape(needle)):
         SensorConfig.from_params({key: value})
+
+
+def test_the_noise_is_the_seeded_stream_two_at_a_time_position_then_velocity() -> None:
+    # The sensors draw a block of measurements' noise at once: the values must be those drawn two at a
+    # time in a measurement's order (numpy's Generator gives the same normals however many a call draws).
+    cfg = SensorConfig(enabled=True, quantize=False, position_noise_std=0.01, velocity_noise_std=0.1)
+    sensors = Sensors(cfg, np.random.default_rng(7))
+    ref = np.random.default_rng(7)
+    q_true, dq_true = np.array([0.3, -0.2]), np.array([0.5, 0.1])
+    last = None
+    for k in range(3 * NOISE_BLOCK + 5):  # past several blocks
+        q, dq = sensors.measure(k, 0.05, q_true, dq_true)
+        want_q = q_true + 0.01 * ref.standard_normal(2)
+        want_dq = (dq_true if last is None else (want_q - last) / 0.05) + 0.1 * ref.standard_normal(2)
+        assert q.tolist() == want_q.tolist() and dq.tolist() == want_dq.tolist(), k
+        last = want_q
+        assert sensors.measure(k, 0.05, q_true, dq_true)[0].tolist() == q.tolist()  # a resent state: no draw

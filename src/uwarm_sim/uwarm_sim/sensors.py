@@ -56,6 +56,9 @@ class SensorConfig:
         return cls(**{name.removeprefix("sensors."): value for name, value in v.items()})
 
 
+NOISE_BLOCK = 64  # measurements whose noise a row draws at once
+
+
 class SensorBatch:
     """The measurement of B arms at once, each with its own config and noise stream (rows of (B, 2) arrays):
     the one implementation (``Sensors`` is a batch of one). Remembers the last measured positions for the
@@ -73,7 +76,30 @@ class SensorBatch:
         self._quant = np.array(quant, dtype=np.intp)
         self._quant_all = len(quant) == len(self.configs)
         self._qstep = np.array([[self.configs[b].step] for b in quant])
+        self._pos_rows = np.array(self._pos_noisy, dtype=np.intp)
+        self._vel_rows = np.array(self._vel_noisy, dtype=np.intp)
+        self._pos_std = np.array([[self.configs[b].position_noise_std] for b in self._pos_noisy])
+        self._vel_std = np.array([[self.configs[b].velocity_noise_std] for b in self._vel_noisy])
+        # The noise of NOISE_BLOCK measurements drawn at once per row: a Generator's normals are the same
+        # stream however many a call draws (tests/test_sensors.py), so each row's values are those drawn
+        # two at a time, position then velocity, as a measurement uses them.
+        self._pos_buf = self._vel_buf = np.zeros((0, NOISE_BLOCK, 2))
+        self._drawn = NOISE_BLOCK  # measurements of the buffers used
         self.reset()
+
+    def _draw(self) -> None:
+        pos, vel = set(self._pos_noisy), set(self._vel_noisy)
+        pos_buf, vel_buf = [], []
+        for b in sorted(pos | vel):
+            width = 2 * ((b in pos) + (b in vel))
+            draws = self.rngs[b].standard_normal(NOISE_BLOCK * width).reshape(NOISE_BLOCK, width)
+            if b in pos:
+                pos_buf.append(draws[:, :2])
+            if b in vel:
+                vel_buf.append(draws[:, width - 2:])
+        self._pos_buf = np.array(pos_buf).reshape(-1, NOISE_BLOCK, 2)
+        self._vel_buf = np.array(vel_buf).reshape(-1, NOISE_BLOCK, 2)
+        self._drawn = 0
 
     @classmethod
     def of(cls, sensors: Sequence[Sensors]) -> SensorBatch:
@@ -91,8 +117,14 @@ class SensorBatch:
         if self._step == step:
             return self._q.copy(), self._dq.copy()
         q = Q.copy()
-        for b in self._pos_noisy:
-            q[b] = q[b] + self.configs[b].position_noise_std * self.rngs[b].standard_normal(2)
+        noisy = self._pos_noisy or self._vel_noisy
+        if noisy:
+            if self._drawn == NOISE_BLOCK:
+                self._draw()
+            k, self._drawn = self._drawn, self._drawn + 1
+            if self._pos_noisy:
+                rows = self._pos_rows
+                q[rows] = q[rows] + self._pos_std * self._pos_buf[:, k]
         if self._quant_all:
             q = np.round(q / self._qstep) * self._qstep  # half to even, a zero's sign kept, as the arm alone
         elif self._quant.size:
@@ -103,8 +135,9 @@ class SensorBatch:
             d = (q - self._q) / h
         else:
             d = DQ.copy()
-        for b in self._vel_noisy:
-            d[b] = d[b] + self.configs[b].velocity_noise_std * self.rngs[b].standard_normal(2)
+        if self._vel_noisy:
+            rows = self._vel_rows
+            d[rows] = d[rows] + self._vel_std * self._vel_buf[:, k]
         if not self._all_on:  # an arm without sensors reports its true state
             off = ~self._on
             q[off], d[off] = Q[off], DQ[off]
