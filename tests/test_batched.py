@@ -38,11 +38,9 @@ def test_only_alike_controllers_of_a_law_that_stacks_stack() -> None:
     assert stack([_pid(), _pid()]).batch == 2
     assert stack([_make("adrc", rho=0.8), _make("adrc", rho=1.2)]).batch == 2  # rho: a row per run
     assert stack([_make("adrc"), _make("adrc", **{"eso.omega_o": [30.0, 40.0]})]) is None
-    # the paper's observer and law are not (yet) written for rows
-    paper = {"eso.kind": "nonlinear", "law.kind": "fhan", "reference.mode": "td"}
-    assert stack([_make("adrc", **paper), _make("adrc", **paper)]) is None
 
 
+PAPER = {"eso.kind": "nonlinear", "law.kind": "fhan", "reference.mode": "td"}
 CASES = {
     "pid": {},
     "pd_fl": {},
@@ -50,6 +48,7 @@ CASES = {
     "csmc": {},
     "adrc": {},  # the loop's modelled delay (15 ms): inside a period
     "adrc-lag": {"loop.command_delay_s": 0.06},  # more than a period: the observer's input history lags
+    "adrc-paper": PAPER,  # the paper's observer (kernel.fal_eso), fhan and the TD
 }
 
 

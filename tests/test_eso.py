@@ -148,3 +148,50 @@ def test_invalid_substeps_and_alpha_refused() -> None:
         Eso(B1, B2, B3, ALPHA, DELTA, 0.05, 0)
     with pytest.raises(ConfigError, match=r"eso\.alpha"):
         Eso(B1, B2, B3, (1.0, 0.5, 1.5), DELTA, 0.05, 1)
+
+
+def _observer_track(rows: int | None) -> list[list[float]]:
+    """The paper's observer over 200 periods of a noisy, saturating input: its z3, flattened per period."""
+    eso = table3(0.05)
+    rng = np.random.default_rng(3)
+    shape = (2,) if rows is None else (rows, 2)
+    eso.reset(np.zeros(shape))
+    out = []
+    for k in range(200):
+        q = np.sin(0.1 * k) + 0.01 * rng.standard_normal(shape)
+        eso.step(q, np.clip(rng.normal(0.0, 30.0, shape), -20.0, 20.0))
+        out.append(np.ravel(eso.z3).tolist())
+    return out
+
+
+def test_the_compiled_observer_is_its_python_source_to_the_bit_and_rows_are_runs() -> None:
+    """kernel.fal_eso compiled (the offline runs) and as Python (a node: kernel.interpret(); here
+    UWARM_SIM_JIT=0 in a subprocess) give the same bits; an observer of rows gives each row's own."""
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from uwarm_core import kernel
+
+    assert kernel.JIT, "numba missing: the observer runs as Python only"
+    code = ("import json, sys\n"
+            f"sys.path[:0] = [{str(Path(__file__).resolve().parent)!r}]\n"
+            "from uwarm_core import kernel\nassert not kernel.JIT\n"
+            "from test_eso import _observer_track\nprint(json.dumps(_observer_track(None)))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "UWARM_SIM_JIT": "0"})
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert json.loads(proc.stdout) == _observer_track(None)
+    # rows: row b of a 3-row observer fed row b's inputs is the observer fed those alone
+    eso, single = table3(0.05), [table3(0.05) for _ in range(3)]
+    rng = np.random.default_rng(5)
+    eso.reset(np.zeros((3, 2)))
+    for s in single:
+        s.reset(np.zeros(2))
+    for k in range(100):
+        q, U = rng.normal(0.0, 0.5, (3, 2)), rng.normal(0.0, 20.0, (3, 2))
+        z = eso.step(q, U)
+        for b, s in enumerate(single):
+            assert [x[b].tolist() for x in z] == [v.tolist() for v in s.step(q[b], U[b])], (k, b)

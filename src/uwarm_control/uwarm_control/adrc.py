@@ -181,10 +181,7 @@ class Adrc(Controller):
         """Eq. 18's inertia factor in use (as the baselines' ``rho``)."""
         return self.config.rho
 
-    @property
-    def batchable(self) -> bool:
-        # The linear ESO and law on the reference itself take rows; the paper's ESO, fhan and the TD do not (yet).
-        return isinstance(self.eso, LinearEso) and self.linear_law and self.direct
+    BATCHABLE = True  # both observers, both laws and the TD take rows
 
     def _alike_key(self) -> Any:
         return {**vars(self), "config": dataclasses.replace(self.config, rho=1.0)}  # rho: a row per run
@@ -194,8 +191,7 @@ class Adrc(Controller):
 
     def _reset(self, q0: np.ndarray) -> None:
         """TD and ESO start at q0 at rest with zero disturbance estimate; no input applied yet."""
-        if self.batch is None:  # rows are of the direct reference only (``batchable``): no TD to start
-            self.td.reset(q0)
+        self.td.reset(q0)
         self.eso.reset(q0)
         self._U_applied = np.zeros(self.n)
         self._tau_fed = np.zeros(self.n)

@@ -36,6 +36,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from uwarm_core.config import ConfigError
 
+from uwarm_core import kernel as kn
+
 from .sampled import chain_hold, hold_split, prediction
 
 FloatArray = NDArray[np.float64]
@@ -117,9 +119,9 @@ class Eso:
         self._h = self.dt / self.substeps
         # Loop-invariant products, so each sub-step is a handful of (n,) array operations.
         h = self._h
-        self._coef = [(h * b1j, h * h * b2j, h ** 3 * b3j, h * b2j, h * b3j, dj) for b1j, b2j, b3j, dj
-                      in zip(self.b1.tolist(), self.b2.tolist(), self.b3.tolist(), self.delta.tolist(),
-                             strict=True)]
+        self._coef = np.array([(h * b1j, h * h * b2j, h ** 3 * b3j, h * b2j, h * b3j, dj) for b1j, b2j, b3j, dj
+                               in zip(self.b1.tolist(), self.b2.tolist(), self.b3.tolist(), self.delta.tolist(),
+                                      strict=True)])
         self._p = tuple(a - 1.0 for a in self.alpha)  # exponents of the secant gains, all <= 0
         self.z1 = np.zeros(n)
         self.z2 = np.zeros(n)
@@ -127,7 +129,7 @@ class Eso:
 
     def reset(self, q0: ArrayLike, z2: ArrayLike = 0.0, z3: ArrayLike = 0.0, held: ArrayLike = 0.0) -> None:
         """At q0 (z2, z3). ``held``, the input in flight, is LinearEso's: Eq. 11 takes one input a period."""
-        self.z1, self.z2, self.z3 = _state(self.b1.shape, q0, z2, z3)
+        self.z1, self.z2, self.z3 = _state(np.broadcast_shapes(np.shape(q0), self.b1.shape), q0, z2, z3)
 
     def step(self, q: ArrayLike, U: ArrayLike, in_effect: ArrayLike | None = None
              ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -143,28 +145,13 @@ class Eso:
 
         whose closed form is below (determinant ``1 + h l1 + h^2 l2 + h^3 l3 > 0``).
         """
-        q_l = np.asarray(q, dtype=float).tolist()
-        U_l = np.broadcast_to(np.asarray(U if in_effect is None else in_effect, dtype=float), self.b1.shape).tolist()
-        h = self._h
-        p1, p2, p3 = self._p
-        z1, z2, z3 = self.z1.tolist(), self.z2.tolist(), self.z3.tolist()
-        # Per-joint loop on Python floats: at n = 2 numpy's per-call overhead (~1 us per
-        # array op) would make this ~10x slower than scalar arithmetic.
-        for j, (hb1, h2b2, h3b3, hb2, hb3, d) in enumerate(self._coef):
-            e, a, b = z1[j] - q_l[j], z2[j], z3[j]
-            hU = h * U_l[j]
-            for _ in range(self.substeps):
-                m = abs(e)
-                if m < d:
-                    m = d  # inside fal's linear segment the secant gain is d^(alpha-1)
-                k2 = m ** p2
-                k3 = m ** p3
-                rhs2 = a + hU
-                e = (e + h * rhs2 + h * h * b) / (1.0 + hb1 * m ** p1 + h2b2 * k2 + h3b3 * k3)
-                b = b - hb3 * k3 * e
-                a = rhs2 + h * b - hb2 * k2 * e
-            z1[j], z2[j], z3[j] = q_l[j] + e, a, b
-        self.z1, self.z2, self.z3 = np.array(z1), np.array(z2), np.array(z3)
+        shape = self.z1.shape  # (n,), or rows (B, n) (``batched``)
+        # new writable arrays, always: the compiled kernel is specialized on that (uwarm_sim.precompile)
+        q = np.array(np.broadcast_to(np.asarray(q, dtype=float), shape)).reshape(-1)
+        U = np.array(np.broadcast_to(np.asarray(U if in_effect is None else in_effect, dtype=float), shape)).reshape(-1)
+        z1, z2, z3 = (np.array(z, dtype=float).reshape(-1) for z in (self.z1, self.z2, self.z3))
+        kn.fal_eso(z1, z2, z3, q, U, self._coef, *self._p, self._h, self.substeps)
+        self.z1, self.z2, self.z3 = z1.reshape(shape), z2.reshape(shape), z3.reshape(shape)
         return self.z1, self.z2, self.z3
 
     def predict(self, U: ArrayLike, in_effect: ArrayLike | None = None) -> None:
@@ -175,7 +162,7 @@ class Eso:
         ``in_effect``: as ``step``'s.
         """
         h = self.dt
-        U = np.broadcast_to(np.asarray(U if in_effect is None else in_effect, dtype=float), self.b1.shape)
+        U = np.broadcast_to(np.asarray(U if in_effect is None else in_effect, dtype=float), self.z1.shape)
         acc = self.z3 + U
         self.z1 = self.z1 + h * self.z2 + 0.5 * h * h * acc
         self.z2 = self.z2 + h * acc

@@ -58,9 +58,11 @@ class Td:
         self.v2 = np.zeros(n)
 
     def reset(self, v1: ArrayLike, v2: ArrayLike | None = None) -> None:
-        self.v1 = np.array(np.broadcast_to(np.asarray(v1, dtype=float), self.r.shape))
+        """At v1 (v2, default 0): per joint, or rows of joints (B, n) (``batched``)."""
+        shape = np.broadcast_shapes(np.shape(v1), self.r.shape)
+        self.v1 = np.array(np.broadcast_to(np.asarray(v1, dtype=float), shape))
         self.v2 = np.zeros_like(self.v1) if v2 is None else np.array(
-            np.broadcast_to(np.asarray(v2, dtype=float), self.r.shape))
+            np.broadcast_to(np.asarray(v2, dtype=float), shape))
 
     def step(self, qd: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Advance one period dt with ``qd`` held constant over it; returns ``(v1, v2)``."""

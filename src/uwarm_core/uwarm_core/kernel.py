@@ -11,7 +11,9 @@ Everything the arm does per RK4 stage lives here, on flat float64 arrays that ``
   plus added-mass inertia of the flow acceleration, the added-mass velocity product).
 - ``motor_torque``, ``friction``: the actuator's torque-speed envelope and gear friction
   (``coulomb_viscous``, the friction law the controllers' feedforward shares).
-- ``rk4``: classic RK4 over n physics steps with a held drive command.
+- ``rk4``: classic RK4 over n physics steps with a held drive command; ``rk4_batch``: it for B plants.
+- ``fal_eso``: the paper's observer (Eq. 11) over a period, for uwarm_control.eso.Eso: a controller's
+  arithmetic, here so that a study's thousands of observers run compiled.
 
 ``UWARM_SIM_JIT=0`` (read at import) runs the identical source as plain Python: the reference
 path tests compare the compiled kernel with; ``interpret()`` does the same for one process.
@@ -367,3 +369,33 @@ def applied_batch(ACT: np.ndarray, active: np.ndarray, X: np.ndarray, out: np.nd
     for b in range(X.shape[0]):
         for j in range(2):
             out[b, j] = motor_torque(ACT[b], j, active[b, j], X[b, 2 + j])
+
+
+# ---------------------------------------------------------------- the paper's observer
+@_kernel
+def fal_eso(z1: np.ndarray, z2: np.ndarray, z3: np.ndarray, q: np.ndarray, U: np.ndarray, coef: np.ndarray,
+            p1: float, p2: float, p3: float, h: float, substeps: int) -> None:
+    """Eq. 11's observer (uwarm_control.eso.Eso.step, which documents it) over one period, in place, for
+    every entry of the flat arrays z1, z2, z3 (q, U held): entry i is joint i % n, coef[j] =
+    (h b1, h^2 b2, h^3 b3, h b2, h b3, delta) of joint j. Here, not in the controller, so that a
+    study's many observers run compiled; on floats, so that compiled and Python agree to the bit
+    (numba's ``**`` is libm's pow, as Python's is)."""
+    n = coef.shape[0]
+    for i in range(z1.size):
+        j = i % n
+        hb1, h2b2, h3b3 = float(coef[j, 0]), float(coef[j, 1]), float(coef[j, 2])
+        hb2, hb3, d = float(coef[j, 3]), float(coef[j, 4]), float(coef[j, 5])
+        qi = float(q[i])
+        e, a, b = float(z1[i]) - qi, float(z2[i]), float(z3[i])
+        hU = h * float(U[i])
+        for _ in range(substeps):
+            m = abs(e)
+            if m < d:
+                m = d  # inside fal's linear segment the secant gain is d^(alpha-1)
+            k2 = m ** p2
+            k3 = m ** p3
+            rhs2 = a + hU
+            e = (e + h * rhs2 + h * h * b) / (1.0 + hb1 * m ** p1 + h2b2 * k2 + h3b3 * k3)
+            b = b - hb3 * k3 * e
+            a = rhs2 + h * b - hb2 * k2 * e
+        z1[i], z2[i], z3[i] = qi + e, a, b

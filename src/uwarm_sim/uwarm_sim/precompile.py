@@ -43,6 +43,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     batch = PlantBatch([make_plant(params), make_plant(params)], 1)
     batch.step(np.zeros((2, 2)))
     _ = batch.applied_torque
+    # The paper's observer (uwarm_control.eso.Eso.step): its arrays' kinds as the controller passes them
+    coef = np.tile([5e-3, 1e-4, 1e-6, 0.1, 0.1, 0.03], (2, 1))
+    kernel.fal_eso(*(np.zeros(2) for _ in range(5)), coef, 0.0, -0.5, -0.75, 5e-3, 10)
     print(f"precompile: the plant's kernels compiled or loaded in {time.monotonic() - t0:.1f} s")
     return 0
 
