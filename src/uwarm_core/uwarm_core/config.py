@@ -8,7 +8,6 @@ name the key and the allowed range.
 
 from __future__ import annotations
 
-import copy
 import functools
 import math
 import numbers
@@ -71,7 +70,16 @@ def load_params(paths: str | Path | Iterable[str | Path], node: str) -> dict[str
         if len(_MERGED) >= 64:
             _MERGED.clear()
         merged = _MERGED[key] = _merge(texts, node)
-    return copy.deepcopy(merged)
+    return _copied(merged)
+
+
+def _copied(tree: Any) -> Any:
+    """A copy of parsed YAML (mappings, lists, scalars): ``copy.deepcopy``'s result, its cost a fifth."""
+    if isinstance(tree, dict):
+        return {k: _copied(v) for k, v in tree.items()}
+    if isinstance(tree, list):
+        return [_copied(v) for v in tree]
+    return tree
 
 
 _MERGED: dict[tuple[Any, ...], dict[str, Any]] = {}
@@ -101,16 +109,24 @@ def range_text(lo: float, hi: float, lo_open: bool = False, hi_open: bool = Fals
     return f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
 
 
-def _check_number(key: str, value: Any, lo: float, hi: float, lo_open: bool, hi_open: bool) -> float:
-    allowed = range_text(lo, hi, lo_open, hi_open)
+def _check_number(key: str, value: Any, lo: float, hi: float, lo_open: bool, hi_open: bool,
+                  index: int | None = None) -> float:
+    """``value`` as a float in range, else a ConfigError naming ``key`` (``key[index]``) and the range. The
+    message is only built for an error: a study checks thousands of numbers a run."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"config key '{key}' = {value!r} is not a number; allowed range {allowed}")
+        raise ConfigError(f"config key '{_entry(key, index)}' = {value!r} is not a number; allowed range "
+                          f"{range_text(lo, hi, lo_open, hi_open)}")
     x = float(value)
     ok = math.isfinite(x) or (math.isinf(x) and math.isinf(hi) and x > 0 and not hi_open)
     ok = ok and (x > lo if lo_open else x >= lo) and (x < hi if hi_open else x <= hi)
     if not ok:
-        raise ConfigError(f"config key '{key}' = {value!r} is out of range; allowed range {allowed}")
+        raise ConfigError(f"config key '{_entry(key, index)}' = {value!r} is out of range; allowed range "
+                          f"{range_text(lo, hi, lo_open, hi_open)}")
     return x
+
+
+def _entry(key: str, index: int | None) -> str:
+    return key if index is None else f"{key}[{index}]"
 
 
 def get_float(
@@ -155,7 +171,7 @@ def get_floats(
         value = [value] * n
     if not isinstance(value, (list, tuple)) or len(value) != n:
         raise ConfigError(f"config key '{key}' = {value!r} must be a list of {n} numbers")
-    return [_check_number(f"{key}[{i}]", v, lo, hi, lo_open, hi_open) for i, v in enumerate(value)]
+    return [_check_number(key, v, lo, hi, lo_open, hi_open, i) for i, v in enumerate(value)]
 
 
 def get_str(params: Params, key: str, choices: Iterable[str] | None = None,
