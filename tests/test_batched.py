@@ -39,6 +39,14 @@ def test_only_alike_controllers_of_a_law_that_stacks_stack() -> None:
     assert stack([_make("adrc", rho=0.8), _make("adrc", rho=1.2)]).batch == 2  # rho: a row per run
     assert stack([_make("adrc"), _make("adrc", **{"eso.omega_o": [30.0, 40.0]})]) is None
 
+    class Derived(type(_pid())):  # a law built on PID's without saying its own arithmetic takes rows
+        pass
+
+    derived = [_pid(), _pid()]
+    for c in derived:
+        c.__class__ = Derived
+    assert stack(derived) is None
+
 
 PAPER = {"eso.kind": "nonlinear", "law.kind": "fhan", "reference.mode": "td"}
 CASES = {

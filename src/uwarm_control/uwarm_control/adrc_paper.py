@@ -17,6 +17,7 @@ class PaperAdrc(Adrc):
     loop's delay come from the parameters (the files' ADRC keys, tuned for ``adrc``, are dropped)."""
 
     name = "adrc_paper"
+    BATCHABLE = True  # Adrc's arithmetic, other parameters
     PARAMS = ParamGroup("the paper's ADRC (uwarm_control.adrc_paper: Table 3, no keys of its own)", ())
 
     @classmethod

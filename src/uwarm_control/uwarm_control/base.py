@@ -144,14 +144,15 @@ class Controller:
 
     name = "controller"
     needs_velocity = True  # False: a non-finite dq is handled by the law itself
-    # The law's arithmetic is elementwise on (B, n) rows too: ``batched.stack`` may step B alike runs as one
+    # Declared by a law whose arithmetic is elementwise on (B, n) rows too: ``batched.stack`` may then step
+    # B alike runs as one. Not inherited: a subclass that changes the arithmetic declares it again.
     BATCHABLE = False
     batch: int | None = None  # B rows per update (a stacked controller), or None: one run, (n,)
 
     @property
     def batchable(self) -> bool:
-        """Whether this controller's law takes rows (``batched.stack``)."""
-        return self.BATCHABLE
+        """Whether this controller's own class declares that its law takes rows (``batched.stack``)."""
+        return bool(vars(type(self)).get("BATCHABLE", False))
 
     def _alike_key(self) -> Any:
         """What must be alike between controllers that stack (all of it, unless a law takes a parameter by row)."""

@@ -116,6 +116,7 @@ class PidFl(Integrating):
     """
 
     name = "pid_fl"
+    BATCHABLE = True  # elementwise on its state; M(q) and the bias row by row (ModelBased)
     # assumption: poles (s + 2)(s + 10)^2, PD-FL's 10 rad/s plus a slower integral; tuned values in the file
     DEFAULT_KP = (140.0, 140.0)
     DEFAULT_KI = (200.0, 200.0)
@@ -224,7 +225,7 @@ class Pid(Integrating):
     """
 
     name = "pid"
-    # elementwise on its state; G(qd) and the friction feedforward are of the shared reference. No rho: alike runs
+    BATCHABLE = True  # elementwise on its state; G(qd) and the friction feedforward are of the shared reference
     # assumption: PID-FL-like poles on inertias of ~0.7 / 0.12 kg m^2, inside the sampled limits; tuned in the file
     DEFAULT_KP = (100.0, 16.0)
     DEFAULT_KI = (100.0, 16.0)

@@ -47,9 +47,7 @@ class ModelBased(Controller):
         """The nominal friction along the reference [N m] (zeros without a friction model)."""
         return self.friction.torque(dqd)
 
-    # Stacked (``batched``), rho is a row per run: every run's own Eq. 18 factor, (B, 1)
-    BATCHABLE = True
-
+    # Stacked (``batched``; each law declares BATCHABLE), rho is a row per run: every run's own Eq. 18 factor, (B, 1)
     def _alike_key(self) -> Any:
         return {k: v for k, v in vars(self).items() if k != "rho"}
 
@@ -98,6 +96,7 @@ class PdFl(ModelBased):
     """
 
     name = "pd_fl"
+    BATCHABLE = True  # elementwise on its state; M(q) and the bias row by row (ModelBased)
     DEFAULT_KP = (100.0, 100.0)  # assumption: 10 rad/s, critically damped; tuned values in the file
     DEFAULT_KD = (20.0, 20.0)
     PARAMS = ParamGroup("PD-FL (uwarm_control.model_based.PdFl)", (
@@ -148,6 +147,7 @@ class Csmc(ModelBased):
     """
 
     name = "csmc"
+    BATCHABLE = True  # elementwise on its state; M(q) and the bias row by row (ModelBased)
     DEFAULT_LAMBDA = (5.0, 5.0)  # assumptions; tuned values in config/csmc.yaml
     DEFAULT_K = (5.0, 5.0)
     DEFAULT_PHI = (0.5, 0.5)
