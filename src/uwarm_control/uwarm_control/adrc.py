@@ -55,6 +55,7 @@ from uwarm_core.friction import NominalFriction
 from .adrc_config import ADRC, AdrcConfig
 from .adrc_loop import check_linear_loop, leso_map, linear_law_gains, observer_law, paper_eso_map
 from .base import COMMAND_DELAY, Controller, JointLoop
+from .batched import mass_rows, matvec_rows, solve_rows
 from .eso import Eso, LinearEso, linear_gains
 from .nonlinear import fhan
 from .td import Td
@@ -63,11 +64,6 @@ from .td import Td
 # per-mille of its rated torque (uwarm_driver.units): within half a step, 3.4 / 2.1 mN m at the rig's; this is
 # 28 / 11 mN m. A stricter drive's clip is larger.
 REPORT_TOLERANCE = 1e-3
-
-
-def _solve_rows(M: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``np.linalg.solve(M[b], v[b])`` for every row b, as one stacked LAPACK call."""
-    return np.linalg.solve(M, v[..., None])[..., 0]
 
 
 def _within(a: list[float], b: list[float], tol: list[float]) -> bool:
@@ -243,8 +239,8 @@ class Adrc(Controller):
             M = self.config.rho * np.asarray(self.model.mass_matrix(q), dtype=float)
             MU = M @ U
         else:  # a row per run: its own M(q) and rho (``batched``), the products and solves row by row
-            M = self._rho_rows * np.array([self.model.mass_matrix(qb) for qb in q])
-            MU = (M @ U[..., None])[..., 0]
+            M = self._rho_rows * mass_rows(self.model, q)
+            MU = matvec_rows(M, U)
         self._M = M
         self.internals = AdrcInternals(v1=np.array(v1), v2=np.array(v2), z1=z1, z2=z2, z3=z3, u=u,
                                        U=U, tau=U, error=qd - q, U_applied=U, tau_applied=self._tau_fed.copy())
@@ -278,7 +274,7 @@ class Adrc(Controller):
             U_applied = np.linalg.solve(self._M, tau_sat - self._ff) if (tau_sat != tau).any() else s.U
         else:
             clipped = (tau_sat != tau).any(axis=-1)
-            U_applied = np.where(clipped[:, None], _solve_rows(self._M, tau_sat - self._ff), s.U) \
+            U_applied = np.where(clipped[:, None], solve_rows(self._M, tau_sat - self._ff), s.U) \
                 if clipped.any() else s.U
         if self._M is not None:  # read by _plant_applied
             self._sent = [self._tau.copy(), *self._sent][: self.eso_lag + 2]  # self._tau: the command before
@@ -330,12 +326,12 @@ class Adrc(Controller):
             return
         rows = news[:, None]
         if lag == 0:
-            self._U_applied = np.where(rows, _solve_rows(self._M, tau - self._ff), self._U_applied)
+            self._U_applied = np.where(rows, solve_rows(self._M, tau - self._ff), self._U_applied)
         elif len(self._issued) > lag:
             M, ff = self._issued[lag]
             # rows without news keep the input the observer's history will hold there (the one shifted in)
             kept = np.asarray(self.eso.history[lag - 1])  # type: ignore[union-attr]  (linear ESO when batched)
-            self._in_effect = np.where(rows, _solve_rows(M, tau - ff), kept)
+            self._in_effect = np.where(rows, solve_rows(M, tau - ff), kept)
         else:
             return
         self._tau_fed = np.where(rows, tau, self._tau_fed)

@@ -45,6 +45,21 @@ def alike(a: Any, b: Any, depth: int = _DEPTH) -> bool:
     return alike(state_a, state_b, depth)  # the attributes: a level of their own (the dict's)
 
 
+def mass_rows(model: Any, q: np.ndarray) -> np.ndarray:
+    """M(q) of every row of q (B, n): ``model.mass_matrix`` row by row, (B, n, n)."""
+    return np.array([model.mass_matrix(qb) for qb in q])
+
+
+def matvec_rows(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``M[b] @ v[b]`` for every row b, one stacked product (each row the bits of its product alone)."""
+    return (M @ v[..., None])[..., 0]
+
+
+def solve_rows(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``np.linalg.solve(M[b], v[b])`` for every row b, as one stacked LAPACK call."""
+    return np.linalg.solve(M, v[..., None])[..., 0]
+
+
 def stack(controllers: Sequence[Controller]) -> Controller | None:
     """A controller stepping ``controllers``' runs as rows, or None when their law cannot or they differ."""
     first = controllers[0]

@@ -269,10 +269,14 @@ class LinearEso:
         self.gains = np.array([leso_gains(float(w), self.dt, self.order) for w in self.omega_o])  # (n, order)
         self._lc = self.gains.T.copy()  # (order, n)
         n = self.omega_o.size
-        self._shape: tuple[int, ...] = (n,)  # a state's: (n,), or (B, n) for rows (reset)
         self.z = np.zeros((self.order, n))  # z[i]: state i + 1 per joint (z[b, i] of row b)
         # history[i]: the input issued i + 1 periods before the last step's sample, per joint
         self.history: list[list[float]] = [[0.0] * n for _ in range(self.lag + 2)]
+
+    @property
+    def _shape(self) -> tuple[int, ...]:
+        """A state's shape: (n,), or (B, n) for an observer of rows (z is (..., order, n))."""
+        return self.z.shape[:-2] + self.z.shape[-1:]
 
     @property
     def z1(self) -> FloatArray:
@@ -295,7 +299,6 @@ class LinearEso:
         """At q0 (z2, z3; f' = 0); every input in flight is ``held`` (zero: at rest, nothing commanded).
         A q0 of rows (B, n) gives an observer per row (``batched``): z of shape (B, order, n)."""
         shape = np.broadcast_shapes(np.shape(q0), self.omega_o.shape)
-        self._shape = shape
         self.z = np.stack(_state(shape, q0, z2, z3, *([0.0] * (self.order - 3))), axis=-2)
         u = np.broadcast_to(np.asarray(held, dtype=float), shape).tolist()
         self.history = [list(u) for _ in range(self.lag + 2)]

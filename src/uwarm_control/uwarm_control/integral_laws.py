@@ -19,6 +19,7 @@ from uwarm_core.model import ArmModel
 from uwarm_core.params import ParamGroup
 
 from .base import RHO, JointLoop, bumpless_tau, pid_law, sampled_pid_limit
+from .batched import solve_rows
 from .model_based import ModelBased, gain_param, read_gains
 
 
@@ -159,7 +160,7 @@ class PidFl(Integrating):
     def _excess(self, tau_sat: np.ndarray, tau: np.ndarray) -> np.ndarray:
         if self.batch is None:
             return np.linalg.solve(self._M, tau - tau_sat)
-        return np.linalg.solve(self._M, (tau - tau_sat)[..., None])[..., 0]  # row by row, one stacked call
+        return solve_rows(self._M, tau - tau_sat)
 
     def linear_joints(self) -> list[JointLoop]:
         return [JointLoop(pid_law(kp, ki, kd, self.dt), (self.rho,))

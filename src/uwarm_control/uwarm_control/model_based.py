@@ -17,6 +17,7 @@ from uwarm_core.friction import NominalFriction
 from uwarm_core.params import Param, ParamGroup
 
 from .base import RHO, Controller, JointLoop, bumpless_tau, sampled_pd_limit
+from .batched import mass_rows, matvec_rows
 from .sampled import LinearLaw
 
 GAIN_MAX = 1e6
@@ -58,15 +59,14 @@ class ModelBased(Controller):
         """rho M(q): (n, n), or a matrix per row (B, n, n)."""
         if self.batch is None:
             return self.rho * np.asarray(self.model.mass_matrix(q), dtype=float)
-        return self._rho_rows[..., None] * np.array([self.model.mass_matrix(qb) for qb in q])
+        return self._rho_rows[..., None] * mass_rows(self.model, q)
 
     def _torque(self, q: np.ndarray, dq: np.ndarray, v: np.ndarray, dqd: np.ndarray) -> np.ndarray:
         # ArmModel.inverse_dynamics is M v + bias; rho scales only M (Eq. 18), so use its parts.
         if self.batch is None:
             tau = self.rho * (self.model.mass_matrix(q) @ v) + self.model.bias(q, dq)
         else:  # row by row: each run's M(q) v (one stacked product) and bias
-            M = np.array([self.model.mass_matrix(qb) for qb in q])
-            tau = self._rho_rows * (M @ v[..., None])[..., 0] + np.array(
+            tau = self._rho_rows * matvec_rows(mass_rows(self.model, q), v) + np.array(
                 [self.model.bias(qb, dqb) for qb, dqb in zip(q, dq, strict=True)])
         if not self.friction.zero:
             ff = self._friction_ff(dqd)

@@ -17,7 +17,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from uwarm_control.base import BatchRefusedError, Controller
@@ -77,11 +77,8 @@ def run_scenario(config_dir: str | Path, scenario: str, adrc_overrides: Mapping[
     meets it after its approach), not at the scenario's own start. Raises what the run raised:
     ConfigError (refused), FloatingPointError (the plant blew up), ValueError (a non-finite command).
     """
-    result = run_batch([RunSpec(config_dir, scenario, adrc_overrides, tuple(extra_sim_files), controller,
-                                controller_config, rate_hz, rho, seed, sim_overrides, on_reference)])[0]
-    if isinstance(result, Exception):
-        raise result
-    return result
+    return run_spec(RunSpec(config_dir, scenario, adrc_overrides, tuple(extra_sim_files), controller,
+                            controller_config, rate_hz, rho, seed, sim_overrides, on_reference))
 
 
 @dataclass(frozen=True)
@@ -113,6 +110,14 @@ class _Setup:
     guarded: bool  # the loop's guard is on: its runtime reactions are the loop's, run by run
 
 
+def run_spec(spec: RunSpec) -> Run:
+    """The run of ``spec`` alone; raises what it raised (``run_scenario``'s)."""
+    result = run_batch([spec])[0]
+    if isinstance(result, Exception):
+        raise result
+    return result
+
+
 def run_batch(specs: Sequence[RunSpec]) -> list[Run | Exception]:
     """Every run of ``specs``, each a Run or the exception it raised (``run_scenario``'s), in order.
 
@@ -135,7 +140,7 @@ def run_batch(specs: Sequence[RunSpec]) -> list[Run | Exception]:
             together = _run_together([_setup(specs[i]) for i, _ in members], stacked=False)
         for (i, _), result in zip(members, together, strict=True):
             results[i] = result
-    return [r for r in results if r is not None]
+    return cast("list[Run | Exception]", results)  # every entry set above
 
 
 def _setup(spec: RunSpec) -> _Setup:

@@ -69,7 +69,7 @@ from uwarm_core.paths import config_dir
 from uwarm_control import registry
 
 from .distributed import SERIAL, add_backend_args, cluster, run_tasks
-from .offline import JOINTS, Run, RunSpec, run_batch, sim_params
+from .offline import JOINTS, Run, RunSpec, run_batch, run_spec, sim_params
 from .overrides import model_overrides
 
 N_DEFAULT = 200
@@ -176,10 +176,7 @@ def variation_run(cfg: Path, scenario: str, controller: str, index: int, variati
                   rate: float, nominal: Mapping[str, Any], overrides: Mapping[str, Any] | None = None) -> Run:
     """Variation ``index`` of the study run under ``controller`` (``overrides``: its keys, as the tuning
     tries them); ``nominal``: the scenario's plant parameters (``sim_params``). Raises as run_scenario."""
-    result = run_batch([variation_spec(cfg, scenario, controller, index, variation, rate, nominal, overrides)])[0]
-    if isinstance(result, Exception):
-        raise result
-    return result
+    return run_spec(variation_spec(cfg, scenario, controller, index, variation, rate, nominal, overrides))
 
 
 def variation_spec(cfg: Path, scenario: str, controller: str, index: int, variation: Mapping[str, float],
@@ -206,6 +203,7 @@ def run_variations(tasks: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     """The records of several of the study's runs (``run_variation``'s tasks), stepped as one batch where
     they share a scenario and a rate (``offline.run_batch``): each record as its run alone gives it."""
     recs, specs, nominals = [], [], []
+    nominal_of: dict[tuple[Path, str], dict[str, Any]] = {}  # read once per scenario (only read from)
     for task in tasks:
         cfg = task.get("cfg")
         cfg_path = Path(cfg) if cfg is not None else config_dir()
@@ -213,7 +211,10 @@ def run_variations(tasks: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
         recs.append({"controller": task["controller"], "index": task["index"], "scenario": task["scenario"],
                      "rate_hz": task["rate"], "variation": dict(task["variation"]),
                      **({"overrides": dict(overrides)} if overrides else {})})
-        nominal = sim_params(cfg_path, task["scenario"])
+        key = (cfg_path, task["scenario"])
+        if key not in nominal_of:
+            nominal_of[key] = sim_params(cfg_path, task["scenario"])
+        nominal = nominal_of[key]
         nominals.append(nominal)
         specs.append(variation_spec(cfg_path, task["scenario"], task["controller"], task["index"], task["variation"],
                                     task["rate"], nominal, overrides))

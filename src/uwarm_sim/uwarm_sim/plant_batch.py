@@ -74,12 +74,10 @@ class PlantBatch:
         self._warned = np.zeros((self.B, 2), dtype=bool)
         self.overload_warnings: list[list[str]] = [[] for _ in plants]
         self.sensors = SensorBatch.of([p.sensors for p in plants])
-        self._disturbances = [p.disturbance for p in plants]
-        d0 = repr(self._disturbances[0])
-        self._shared_w = all(type(d) is not NoisyDisturbance and repr(d) == d0 for d in self._disturbances)
+        d0 = repr(first.disturbance)
+        self._shared_w = all(type(p.disturbance) is not NoisyDisturbance and repr(p.disturbance) == d0 for p in plants)
         self._done = np.zeros(self.B, dtype=np.int64)
         self._progress = np.zeros(self.B, dtype=np.int64)
-        self._times = np.empty(2 * self.n + 1)
 
     @property
     def steps(self) -> int:
@@ -119,7 +117,7 @@ class PlantBatch:
         older, newer = k - self._m - 1, k - self._m
         first = np.where((older >= 0)[:, None], self._issued[older % ring, self._rows], 0.0)
         second = np.where((newer >= 0)[:, None], self._issued[newer % ring, self._rows], 0.0)
-        switch = np.where(self._r > 0, self._r, 0)
+        switch = self._r  # the step of the period where the newer command takes over (0: at its start)
         W = self._stage_disturbance()
         done, raised = self._integrate(first, second, switch, W)
         # The overload bookkeeping of each segment, as the single plant books it (_advance)
